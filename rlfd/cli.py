@@ -1,0 +1,53 @@
+"""The ``berth`` command: one entry point, one module per subcommand in ``rlfd.commands``.
+
+Each command module defines ``register(subparsers)``, which adds its parser and sets
+``handler=func(args) -> int``; handlers import heavy packages (torch, meshcat) only when run.
+A :class:`fmu.errors.UserError` becomes one line on stderr and exit status 2 (CONVENTIONS §6).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from fmu.errors import UserError
+
+COMMANDS = ("fmu", "simulate", "train", "eval", "export", "view", "plot")
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """argparse whose usage errors are one line naming the flag, exit status 2."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = OneLineParser(prog="berth", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=OneLineParser, metavar="COMMAND")
+    for name in COMMANDS:
+        try:
+            module = importlib.import_module(f"rlfd.commands.{name}_cmd")
+        except ModuleNotFoundError as exc:
+            if exc.name != f"rlfd.commands.{name}_cmd":
+                raise
+            continue  # a command not built yet
+        module.register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.handler(args) or 0)
+    except UserError as exc:
+        print(f"berth {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"berth {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

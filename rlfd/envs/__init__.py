@@ -1,0 +1,1 @@
+"""Berthing environments: the gymnasium env over the co-simulation master and its batched numpy twin."""
