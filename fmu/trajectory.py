@@ -1,0 +1,148 @@
+"""Trajectory files (CONVENTIONS §6): a CSV of signals, one row per communication point, and a JSON sidecar.
+
+The CSV starts with the columns ``time,u,v,r,X,Y,psi,tau_u,tau_r,contact,clearance``; more may follow.
+Row k holds the state at time t_k and the action applied from t_k. The sidecar ``NAME.json`` beside
+``NAME.csv`` carries the harbor (inline), hull, step size, case, controller provenance and outcome.
+One format serves ``berth simulate``, ``berth eval``, ``berth view`` and ``berth plot``.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import tempfile
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fmu.errors import UserError
+
+TRAJECTORY_COLUMNS: tuple[str, ...] = (
+    "time", "u", "v", "r", "X", "Y", "psi", "tau_u", "tau_r", "contact", "clearance",
+)
+POSE_COLUMNS: tuple[str, ...] = ("X", "Y", "psi")
+SIDECAR_FORMAT = "usv-berthing-trajectory"
+SIDECAR_VERSION = 1
+
+
+@dataclass
+class Trajectory:
+    """A trajectory read back: columns by name (float arrays of equal length) and the sidecar dict."""
+
+    path: Path
+    columns: dict[str, np.ndarray]
+    sidecar: dict[str, Any]
+
+    def __len__(self) -> int:
+        return len(self.columns["time"])
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.columns[name]
+
+
+def sidecar_path(csv_path: str | os.PathLike) -> Path:
+    """``runs/a.csv`` -> ``runs/a.json``."""
+    return Path(csv_path).with_suffix(".json")
+
+
+def _atomic_write_text(path: Path, text: str) -> None:
+    """Write next to the target and rename, so a reader never sees half a file."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", newline="") as handle:
+            handle.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _json_default(value: Any) -> Any:
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+
+
+def write_trajectory(path: str | os.PathLike, columns: Mapping[str, Any], sidecar: Mapping[str, Any]) -> Path:
+    """Write ``path`` (CSV) and its sidecar; returns the CSV path. Both writes are atomic.
+
+    ``columns`` must hold every name of TRAJECTORY_COLUMNS (in any order; they are written first,
+    in the contract's order) and may hold more, all of one length.
+    """
+    path = Path(path)
+    missing = [name for name in TRAJECTORY_COLUMNS if name not in columns]
+    assert not missing, f"trajectory is missing columns {missing}"
+    names = list(TRAJECTORY_COLUMNS) + [name for name in columns if name not in TRAJECTORY_COLUMNS]
+    data = [np.asarray(columns[name], dtype=float).reshape(-1) for name in names]
+    lengths = {len(col) for col in data}
+    assert len(lengths) == 1, f"trajectory columns differ in length: {sorted(lengths)}"
+    if not path.parent.exists():
+        try:
+            path.parent.mkdir(parents=True)
+        except OSError as exc:
+            raise UserError(f"{path}: cannot create the output folder ({exc.strerror})") from None
+    lines = [",".join(names)]
+    lines += [",".join(repr(float(x)) for x in row) for row in zip(*data)]
+    meta = {"format": SIDECAR_FORMAT, "version": SIDECAR_VERSION, "csv": path.name, **dict(sidecar)}
+    try:
+        _atomic_write_text(path, "\n".join(lines) + "\n")
+        _atomic_write_text(sidecar_path(path), json.dumps(meta, indent=2, default=_json_default) + "\n")
+    except OSError as exc:
+        raise UserError(f"{path}: cannot write the trajectory ({exc.strerror})") from None
+    return path
+
+
+def read_trajectory(path: str | os.PathLike, require_sidecar: bool = True) -> Trajectory:
+    """Read a trajectory CSV and its sidecar, refusing files the viewer or plots would misdraw."""
+    path = Path(path)
+    if not path.is_file():
+        raise UserError(f"{path}: no such trajectory file")
+    try:
+        with path.open(newline="") as handle:
+            rows = list(csv.reader(handle))
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        raise UserError(f"{path}: cannot read the trajectory ({exc})") from None
+    if not rows:
+        raise UserError(f"{path}: empty file, expected a header {','.join(TRAJECTORY_COLUMNS)}")
+    header = [name.strip() for name in rows[0]]
+    missing = [name for name in TRAJECTORY_COLUMNS if name not in header]
+    if missing:
+        raise UserError(f"{path}: missing column(s) {', '.join(missing)}")
+    body = [row for row in rows[1:] if row]
+    if not body:
+        raise UserError(f"{path}: no rows after the header")
+    try:
+        table = np.array([[float(x) for x in row] for row in body], dtype=float)
+    except ValueError as exc:
+        raise UserError(f"{path}: a value is not a number ({exc})") from None
+    if table.ndim != 2 or table.shape[1] != len(header):
+        raise UserError(f"{path}: rows do not all have {len(header)} values")
+    columns = {name: table[:, i] for i, name in enumerate(header)}
+    for name in POSE_COLUMNS + ("time",):
+        bad = np.flatnonzero(~np.isfinite(columns[name]))
+        if bad.size:
+            raise UserError(f"{path}: column {name} is not finite at row {int(bad[0]) + 1}")
+    sidecar: dict[str, Any] = {}
+    meta_path = sidecar_path(path)
+    if meta_path.is_file():
+        try:
+            sidecar = json.loads(meta_path.read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            raise UserError(f"{meta_path}: not a valid JSON sidecar ({exc})") from None
+        if not isinstance(sidecar, dict) or sidecar.get("format") != SIDECAR_FORMAT:
+            raise UserError(f"{meta_path}: not a usv-berthing trajectory sidecar (format must be {SIDECAR_FORMAT!r})")
+    elif require_sidecar:
+        raise UserError(f"{path}: its sidecar {meta_path.name} is missing")
+    return Trajectory(path=path, columns=columns, sidecar=sidecar)
+
+
+def finite_or_none(value: float) -> float | None:
+    """JSON has no NaN: store non-finite numbers as null."""
+    return value if math.isfinite(value) else None
