@@ -1,0 +1,188 @@
+"""The co-simulation master: step order, validation before the run, errors, externals, recording."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cosim_components import Failing, Gain, Integrator
+from fmu.errors import UserError
+from fmu.master import Connection, Master, SimulationError
+
+LOOP = ["plant.x -> controller.x", "controller.y -> plant.u"]
+
+
+def closed_loop(feedthrough: bool, **kwargs) -> Master:
+    return Master([Integrator(), Gain(feedthrough=feedthrough)], LOOP, **kwargs)
+
+
+def test_feedthrough_controller_sees_the_state_of_the_same_point():
+    master = closed_loop(feedthrough=True)
+    master.initialize(start_values={"plant": {"x": 1.0}})
+    rec = master.run(steps=4)
+    assert rec.status == "completed"
+    np.testing.assert_allclose(rec["time"], [0, 1, 2, 3, 4])
+    np.testing.assert_allclose(rec["plant.x"], [1, 0.5, 0.25, 0.125, 0.0625])  # x+ = x - 0.5 x
+    np.testing.assert_allclose(rec["controller.y"], -0.5 * rec["plant.x"])
+
+
+def test_delayed_controller_acts_on_the_previous_state():
+    master = closed_loop(feedthrough=False)
+    master.initialize(start_values={"plant": {"x": 1.0}})
+    rec = master.run(steps=4)
+    x, y = [1.0], [0.0]  # y_k = -0.5 x_{k-1}, y_0 = 0
+    for _ in range(4):
+        x.append(x[-1] + y[-1])
+        y.append(-0.5 * x[-2])
+    np.testing.assert_allclose(rec["plant.x"], x)
+    np.testing.assert_allclose(rec["controller.y"], y)
+
+
+def test_order_is_independent_of_the_component_list_order():
+    master = Master([Gain(), Integrator()], LOOP)
+    master.initialize(start_values={"plant": {"x": 1.0}})
+    np.testing.assert_allclose(master.run(steps=2)["plant.x"], [1, 0.5, 0.25])
+
+
+def test_algebraic_loop_is_refused_naming_the_cycle():
+    with pytest.raises(UserError, match=r"algebraic loop.*a\.y -> b\.x -> b\.y -> a\.x -> a\.y|algebraic loop.*b\.y -> a\.x -> a\.y -> b\.x -> b\.y"):
+        Master([Gain("a"), Gain("b")], ["a.y -> b.x", "b.y -> a.x"])
+
+
+def test_loop_through_a_delayed_component_is_accepted():
+    Master([Gain("a"), Gain("b", feedthrough=False)], ["a.y -> b.x", "b.y -> a.x"])
+
+
+@pytest.mark.parametrize(
+    ("connections", "externals", "message"),
+    [
+        (["ghost.x -> controller.x"], (), r"unknown component 'ghost'"),
+        (["plant.z -> controller.x"], (), r"component 'plant' has no variable 'z'"),
+        (["plant.x -> controller.y"], (), r"controller\.y is an output; a connection ends at an input"),
+        (["plant.u -> controller.x"], (), r"plant\.u is an input; a connection starts at an output"),
+        (["plant.gain -> controller.x"], (), r"plant\.gain is a parameter"),
+        (["plant.x -> controller.x", "controller.y -> plant.u"], ["plant.u"], r"plant\.u is driven twice"),
+        (["plant.x -> controller.x", "plant.x -> controller.x"], (), r"controller\.x is driven twice"),
+        (["plant.x -> controller.x"], ["plant.x"], r"plant\.x is an output, not an input"),
+    ],
+)
+def test_bad_systems_are_refused_before_the_run(connections, externals, message):
+    with pytest.raises(UserError, match=message):
+        Master([Integrator(), Gain()], connections, external_inputs=externals, source="loop.ssd")
+
+
+def test_error_messages_name_the_source_and_element():
+    bad = Connection("plant", "z", "controller", "x", where="ssd:Connection #1")
+    with pytest.raises(UserError, match=r"^loop\.ssd: ssd:Connection #1: component 'plant' has no variable 'z'$"):
+        Master([Integrator(), Gain()], [bad], source="loop.ssd")
+
+
+def test_type_mismatch_is_refused():
+    with pytest.raises(UserError, match=r"type mismatch: plant\.x is Real, controller\.x is Integer"):
+        Master([Integrator(), Gain(type="Integer")], ["plant.x -> controller.x"])
+
+
+def test_required_input_left_unconnected_is_refused():
+    with pytest.raises(UserError, match=r"input plant\.u: required input is neither connected nor external"):
+        Master([Integrator(required=True)], [])
+    Master([Integrator(required=True)], [], external_inputs=["plant.u"])  # external is fine
+
+
+def test_unknown_parameter_is_refused():
+    master = Master([Integrator()], [])
+    with pytest.raises(UserError, match=r"component 'plant' has no variable 'gian'"):
+        master.initialize(parameters={"plant": {"gian": 2.0}})
+
+
+def test_external_inputs_drive_the_plant_from_the_current_point():
+    master = Master([Integrator()], [], external_inputs=["plant.u"])
+    u = master.external_handle("plant.u")
+    x = master.output_handle("plant.x")
+    master.initialize(start_values={"plant": {"x": 1.0}})
+    for value in (2.0, -1.0, 0.5):
+        master.set_external(u, value)
+        master.step()
+    assert master.output(x)[0] == pytest.approx(1 + 2 - 1 + 0.5)
+    rec = master.recording
+    np.testing.assert_allclose(rec["plant.u"], [2.0, -1.0, 0.5, 0.5])  # action applied from that row's time
+    np.testing.assert_allclose(rec["plant.x"], [1.0, 3.0, 2.0, 2.5])
+
+
+def test_an_external_feeding_a_feedthrough_component_is_re_evaluated_before_the_step():
+    master = Master([Gain(), Integrator()], ["controller.y -> plant.u"], external_inputs=["controller.x"])
+    handle = master.external_handle("controller.x")
+    master.initialize()
+    master.set_external(handle, 4.0)
+    master.step()
+    assert master.signal("plant.x") == pytest.approx(-2.0)
+    assert master.recording["controller.y"][0] == pytest.approx(-2.0)
+
+
+def test_one_external_can_drive_several_inputs():
+    master = Master([Integrator("a"), Integrator("b")], [], external_inputs={"thrust": ["a.u", "b.u"]})
+    master.initialize()
+    master.set_external(master.external_handle("thrust"), 1.5)
+    master.step()
+    assert master.signal("a.x") == master.signal("b.x") == pytest.approx(1.5)
+
+
+def test_model_error_stops_the_run_and_keeps_the_recording():
+    master = Master([Failing(fail_at=3.0), Gain()], LOOP)
+    master.initialize(start_values={"plant": {"x": 1.0}})
+    with pytest.raises(SimulationError) as info:
+        master.run(steps=10)
+    err = info.value
+    assert (err.component, err.time) == ("plant", 3.0)
+    assert "blew up" in str(err) and "t=3" in str(err)
+    assert err.recording.status == "error"
+    np.testing.assert_allclose(err.recording["time"], [0, 1, 2, 3])
+    np.testing.assert_allclose(err.recording["plant.x"], [1, 0.5, 0.25, 0.125])
+    with pytest.raises(RuntimeError):
+        master.step()
+
+
+def test_stop_on_records_the_stopping_row():
+    master = Master([Integrator()], [], external_inputs=["plant.u"], record=["plant.x"])
+    master.initialize()
+    master.set_external(master.external_handle("plant.u"), 1.0)
+    rec = master.run(steps=10, stop_on=["plant.x"])
+    assert rec.status == "stopped" and "plant.x at t=1" in rec.reason
+    np.testing.assert_allclose(rec["plant.x"], [0.0, 1.0])
+
+
+def test_reset_and_reinitialize_start_over():
+    master = closed_loop(feedthrough=True)
+    master.initialize(start_values={"plant": {"x": 1.0}})
+    first = master.run(steps=3)["plant.x"]
+    master.reset()
+    np.testing.assert_allclose(master.run(steps=3)["plant.x"], first)
+    master.initialize(start_values={"plant": {"x": 2.0}})
+    np.testing.assert_allclose(master.run(steps=3)["plant.x"], 2 * first)
+
+
+def test_recording_grows_beyond_its_first_allocation():
+    master = Master([Integrator()], [], external_inputs=["plant.u"])
+    master.initialize()
+    master.set_external(master.external_handle("plant.u"), 1.0)
+    for _ in range(300):
+        master.step()
+    rec = master.recording
+    assert len(rec) == 301
+    np.testing.assert_allclose(rec["plant.x"], np.arange(301.0))
+
+
+def test_no_recording_when_asked_and_parameters_reach_the_component():
+    master = Master([Integrator()], [], external_inputs=["plant.u"], record=False, parameters={"plant": {"gain": 3.0}})
+    master.initialize(start_values={"plant": {"u": 1.0}})
+    master.step()
+    assert master.signal("plant.x") == pytest.approx(3.0)
+    assert len(master.recording) == 0
+
+
+def test_skips_setting_inputs_that_cannot_have_changed():
+    plant = Integrator()
+    master = Master([plant], [], external_inputs=["plant.u"], record=False)
+    master.initialize()
+    plant.calls.clear()
+    master.step()
+    assert plant.calls == ["set", "step", "get"]
