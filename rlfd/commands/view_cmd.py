@@ -1,0 +1,31 @@
+"""``berth view TRAJ.csv... | RUN_DIR [--html FILE | --serve [--host H] [--port P]] [--speed F]``."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    sub = subparsers.add_parser(
+        "view",
+        help="play trajectories in 3D (meshcat): offline HTML file or a local server",
+        description="Play trajectories (CSV + JSON sidecar) or a run directory's eval/ trajectories in a meshcat "
+        "scene: top-down camera, berth zone, ships animated at 1 step = 1 s times --speed.",
+    )
+    sub.add_argument("inputs", nargs="+", metavar="TRAJ.csv|RUN_DIR", help="trajectory files and/or run directories")
+    mode = sub.add_mutually_exclusive_group(required=True)
+    mode.add_argument("--html", metavar="FILE", help="write one self-contained HTML file that works offline")
+    mode.add_argument("--serve", action="store_true", help="serve the scene with meshcat on localhost until Ctrl-C")
+    sub.add_argument("--speed", type=float, default=1.0, help="playback speed factor (default 1: one 1 s step per second)")
+    sub.add_argument("--host", default="127.0.0.1", help="address --serve listens on (default 127.0.0.1)")
+    sub.add_argument("--port", type=int, default=7000, help="port --serve listens on (default 7000)")
+    sub.set_defaults(handler=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from visualization.playback import export_html, serve
+
+    if args.serve:
+        return serve(args.inputs, host=args.host, port=args.port, speed=args.speed)
+    print(export_html(args.inputs, args.html, speed=args.speed))
+    return 0

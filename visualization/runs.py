@@ -1,0 +1,126 @@
+"""Finding what to draw: trajectory files given directly or inside run directories, and training metrics.
+
+A run directory (CONVENTIONS §6) holds ``config.json``, ``metrics.csv`` and ``eval/`` with the
+trajectories ``berth eval --traj-out`` wrote (CSV + JSON sidecar pairs).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+from collections.abc import Iterable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fmu.errors import UserError
+from fmu.trajectory import Trajectory, read_trajectory, sidecar_path
+
+METRICS_COLUMNS: tuple[str, ...] = ("episode", "steps", "return", "success", "final_distance", "lambda", "wall_time")
+
+
+def trajectories_in(directory: Path) -> list[Path]:
+    """Trajectory CSVs (those with a sidecar) in a run directory's eval/ folder, or in the folder itself."""
+    for folder in (directory / "eval", directory):
+        if folder.is_dir():
+            found = sorted(p for p in folder.glob("*.csv") if p.name != "metrics.csv" and sidecar_path(p).is_file())
+            if found:
+                return found
+    return []
+
+
+def resolve_trajectory_paths(inputs: Iterable[str | os.PathLike]) -> list[Path]:
+    """Trajectory files from a mix of CSV paths and run directories; a directory without any is a UserError."""
+    paths: list[Path] = []
+    for item in inputs:
+        path = Path(item)
+        if path.is_dir():
+            found = trajectories_in(path)
+            if not found:
+                raise UserError(f"{path}: no trajectories in {path / 'eval'} (write them with `berth eval {path} --traj-out {path / 'eval'}`)")
+            paths.extend(found)
+        elif path.exists():
+            paths.append(path)
+        else:
+            raise UserError(f"{path}: no such trajectory file or run directory")
+    if not paths:
+        raise UserError("no trajectory given")
+    return paths
+
+
+def load_trajectories(inputs: Iterable[str | os.PathLike]) -> list[Trajectory]:
+    return [read_trajectory(p) for p in resolve_trajectory_paths(inputs)]
+
+
+@dataclass
+class Run:
+    """A training run: its directory, config.json and metrics.csv columns (floats; NaN where empty)."""
+
+    path: Path
+    config: dict[str, Any]
+    metrics: dict[str, np.ndarray]
+
+    @property
+    def algo(self) -> str:
+        return str(self.config.get("algo", "unknown"))
+
+    @property
+    def case(self) -> str:
+        return str(self.config.get("case", "?"))
+
+    @property
+    def seed(self) -> str:
+        return str(self.config.get("seed", "?"))
+
+
+def _float(text: str) -> float:
+    text = text.strip()
+    if text == "" or text.lower() in ("none", "null", "nan"):
+        return math.nan
+    if text.lower() in ("true", "false"):
+        return float(text.lower() == "true")
+    return float(text)
+
+
+def read_run(directory: str | os.PathLike) -> Run:
+    """Read config.json and metrics.csv of a run directory, refusing a wrong header."""
+    directory = Path(directory)
+    if not directory.is_dir():
+        raise UserError(f"{directory}: no such run directory")
+    config_file = directory / "config.json"
+    config: dict[str, Any] = {}
+    if config_file.is_file():
+        try:
+            config = json.loads(config_file.read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            raise UserError(f"{config_file}: not valid JSON ({exc})") from None
+        if not isinstance(config, dict):
+            raise UserError(f"{config_file}: must hold a JSON object")
+    metrics_file = directory / "metrics.csv"
+    if not metrics_file.is_file():
+        raise UserError(f"{metrics_file}: missing (is {directory} a run directory written by `berth train`?)")
+    try:
+        with metrics_file.open(newline="") as handle:
+            rows = [row for row in csv.reader(handle) if row]
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        raise UserError(f"{metrics_file}: cannot read ({exc})") from None
+    if not rows or tuple(name.strip() for name in rows[0]) != METRICS_COLUMNS:
+        raise UserError(f"{metrics_file}: header must be exactly {','.join(METRICS_COLUMNS)}")
+    try:
+        table = np.array([[_float(x) for x in row] for row in rows[1:]], dtype=float).reshape(-1, len(METRICS_COLUMNS))
+    except ValueError as exc:
+        raise UserError(f"{metrics_file}: a value is not a number or rows differ in length ({exc})") from None
+    metrics = {name: table[:, i] for i, name in enumerate(METRICS_COLUMNS)}
+    return Run(path=directory, config=config, metrics=metrics)
+
+
+def group_runs(runs: Iterable[Run]) -> dict[tuple[str, str], list[Run]]:
+    """Runs with the same algo and case (different seeds) grouped together, in first-seen order."""
+    groups: dict[tuple[str, str], list[Run]] = {}
+    for run in runs:
+        groups.setdefault((run.algo, run.case), []).append(run)
+    return groups

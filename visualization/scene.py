@@ -1,0 +1,252 @@
+"""The meshcat scene of one or more trajectories: harbor in 3D, berth zone, ships, paths, contacts, animation.
+
+The scene is recorded as meshcat commands (msgpack bytes, the viewer's wire format) by
+:class:`SceneRecorder`, so one recording feeds both the offline HTML file and a live meshcat server.
+Layout of the scene tree (all under ``/meshcat/berthing``, moved so the harbor centre is the origin,
+which is where meshcat's orbit controls look):
+
+    harbor/water, harbor/walls/<i>, harbor/obstacles/<name>, harbor/zone, harbor/target, harbor/redundancy
+    ships/<i>        group posed by the animation from (X, Y, psi); hull, deck (unlit, flat colour), bow
+    paths/<i>        line through the reference point (bow) positions
+    contacts/<i>/<k> red spheres where the trajectory records contact
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import meshcat.geometry as g
+import numpy as np
+import umsgpack
+from meshcat.animation import Animation
+from meshcat.commands import SetAnimation, SetObject, SetProperty, SetTransform
+from meshcat.path import Path as MeshcatPath
+
+from fmu.trajectory import Trajectory
+from visualization.geometry import as_polygon, centroid, extrude, flat_mesh, pose_polygon, wall_segments
+from visualization.layout import HarborLayout, hull_from_sidecar, layout_of
+
+ROOT = "/meshcat/berthing"
+CAMERA = "/Cameras/default/rotated"
+
+# Ship colours (deck), chosen apart from the harbor's blue, grey, green, the red contacts and the yellow bow.
+SHIP_COLOURS: tuple[int, ...] = (0xFF7F0E, 0xD62FD6, 0x8C564B, 0x17BECF, 0x9467BD, 0xE377C2, 0x7F7F7F, 0xBCBD22)
+WATER_COLOUR = 0x2E6DA4
+WALL_COLOUR = 0x8A8F98
+ZONE_COLOUR = 0x2CA02C
+CONTACT_COLOUR = 0xE41A1C
+BOW_COLOUR = 0xFFE119
+OBSTACLE_STYLE: dict[str, tuple[int, float]] = {  # kind -> colour, height (m)
+    "quay": (0x9E9E9E, 0.30),
+    "pier": (0xA47148, 0.20),
+    "moored_ship": (0x37474F, 0.25),
+    "breakwater": (0x6D6D6D, 0.35),
+    "other": (0x8D8D8D, 0.20),
+}
+WALL_HEIGHT = 0.30
+WALL_THICKNESS = 0.15
+HULL_HEIGHT = 0.08
+DECK_Z = HULL_HEIGHT + 0.002  # the flat-coloured deck lies just above the hull top
+BOW_RADIUS = 0.03
+
+
+def lighter(colour: int, amount: float = 0.5) -> int:
+    """Blend a 0xRRGGBB colour towards white (used for the path, so it never matches the deck colour)."""
+    rgb = [(colour >> s) & 0xFF for s in (16, 8, 0)]
+    out = [round(c + (255 - c) * amount) for c in rgb]
+    return (out[0] << 16) | (out[1] << 8) | out[2]
+
+
+def translation(x: float, y: float, z: float = 0.0) -> np.ndarray:
+    matrix = np.eye(4)
+    matrix[:3, 3] = (x, y, z)
+    return matrix
+
+
+def yaw_pose(x: float, y: float, psi: float, z: float = 0.0) -> np.ndarray:
+    """4x4 transform: rotation psi about the vertical axis, then translation."""
+    c, s = np.cos(psi), np.sin(psi)
+    matrix = translation(x, y, z)
+    matrix[:2, :2] = [[c, -s], [s, c]]
+    return matrix
+
+
+class SceneRecorder:
+    """Collects meshcat commands in order, as (type, path, msgpack bytes) triples."""
+
+    def __init__(self) -> None:
+        self.commands: list[tuple[str, str, bytes]] = []
+
+    def _add(self, command: Any) -> None:
+        data = command.lower()
+        self.commands.append((data["type"], data["path"], umsgpack.packb(data)))
+
+    def set_object(self, path: str, geometry: Any, material: Any = None) -> None:
+        self._add(SetObject(geometry, material, MeshcatPath(tuple(p for p in path.split("/") if p))))
+
+    def set_transform(self, path: str, matrix: np.ndarray) -> None:
+        self._add(SetTransform(matrix, MeshcatPath(tuple(p for p in path.split("/") if p))))
+
+    def set_property(self, path: str, key: str, value: Any) -> None:
+        self._add(SetProperty(key, value, MeshcatPath(tuple(p for p in path.split("/") if p))))
+
+    def set_animation(self, animation: Animation, play: bool = True, repetitions: int = 1) -> None:
+        self._add(SetAnimation(animation, play=play, repetitions=repetitions))
+
+
+@dataclass(frozen=True)
+class Legend:
+    label: str
+    colour: int
+
+
+def mesh(vertices: np.ndarray, faces: np.ndarray) -> g.TriangularMeshGeometry:
+    return g.TriangularMeshGeometry(vertices, faces)
+
+
+def _add_harbor(rec: SceneRecorder, layout: HarborLayout) -> None:
+    rec.set_object(f"{ROOT}/harbor/water", mesh(*flat_mesh(layout.water, 0.0)), g.MeshLambertMaterial(color=WATER_COLOUR))
+    for i, wall in enumerate(wall_segments(layout.water, WALL_THICKNESS)):
+        rec.set_object(f"{ROOT}/harbor/walls/{i}", mesh(*extrude(wall, 0.0, WALL_HEIGHT)), g.MeshLambertMaterial(color=WALL_COLOUR))
+    for i, obstacle in enumerate(layout.obstacles):
+        colour, height = OBSTACLE_STYLE.get(obstacle.kind, OBSTACLE_STYLE["other"])
+        name = f"{i}-{obstacle.name}".replace("/", "_")
+        rec.set_object(f"{ROOT}/harbor/obstacles/{name}", mesh(*extrude(obstacle.polygon, 0.0, height)), g.MeshLambertMaterial(color=colour))
+    rec.set_object(
+        f"{ROOT}/harbor/zone",
+        mesh(*flat_mesh(layout.zone, 0.004)),
+        g.MeshBasicMaterial(color=ZONE_COLOUR, opacity=0.45, transparent=True),
+    )
+    zone_loop = np.vstack([layout.zone, layout.zone[:1]])
+    rec.set_object(f"{ROOT}/harbor/zone_outline", _line(zone_loop, 0.006, ZONE_COLOUR))
+    box = layout.redundancy_box()
+    if box is not None:
+        rec.set_object(f"{ROOT}/harbor/redundancy", _line(np.vstack([box, box[:1]]), 0.003, 0xB0C4DE))
+
+
+def _line(points: np.ndarray, z: float, colour: int) -> g.Line:
+    xyz = np.column_stack([points, np.full(len(points), z)]).T.astype(np.float32)
+    return g.Line(g.PointsGeometry(xyz), g.LineBasicMaterial(color=colour))
+
+
+def _add_target(rec: SceneRecorder, layout: HarborLayout, hull_polygon: np.ndarray) -> None:
+    x, y, psi = layout.target
+    outline = pose_polygon(hull_polygon, x, y, psi)
+    rec.set_object(f"{ROOT}/harbor/target", _line(np.vstack([outline, outline[:1]]), 0.008, 0xFFFFFF))
+
+
+def _add_ship(rec: SceneRecorder, index: int, hull_polygon: np.ndarray, colour: int) -> None:
+    base = f"{ROOT}/ships/{index}"
+    rec.set_object(f"{base}/hull", mesh(*extrude(hull_polygon, 0.0, HULL_HEIGHT)), g.MeshLambertMaterial(color=colour))
+    rec.set_object(f"{base}/deck", mesh(*flat_mesh(hull_polygon, DECK_Z)), g.MeshBasicMaterial(color=colour))
+    bow = hull_polygon[int(np.argmax(hull_polygon[:, 0]))]
+    rec.set_object(f"{base}/bow", g.Sphere(BOW_RADIUS), g.MeshBasicMaterial(color=BOW_COLOUR))
+    rec.set_transform(f"{base}/bow", translation(bow[0] + BOW_RADIUS, bow[1], DECK_Z))
+
+
+def contact_points(traj: Trajectory) -> np.ndarray:
+    """(k, 2) positions of the recorded contacts: contact_x/contact_y when present, else the bow."""
+    rows = np.flatnonzero(traj["contact"] > 0)
+    if "contact_x" in traj.columns and "contact_y" in traj.columns:
+        xy = np.column_stack([traj["contact_x"][rows], traj["contact_y"][rows]])
+        rows_ok = np.all(np.isfinite(xy), axis=1)
+        fallback = np.column_stack([traj["X"][rows], traj["Y"][rows]])
+        xy[~rows_ok] = fallback[~rows_ok]
+    else:
+        xy = np.column_stack([traj["X"][rows], traj["Y"][rows]])
+    return np.unique(np.round(xy, 4), axis=0) if len(xy) else xy
+
+
+def trajectory_label(traj: Trajectory) -> str:
+    """File stem, controller, case and outcome, e.g. ``eval_case1 · sgac · case 1 · berthed``."""
+    side = traj.sidecar
+    parts = [traj.path.stem]
+    controller = side.get("controller")
+    if isinstance(controller, dict):
+        name = controller.get("algo") or controller.get("kind")
+        if name:
+            parts.append(str(name))
+    if side.get("case") is not None:
+        parts.append(f"case {side['case']}")
+    outcome = side.get("outcome")
+    if isinstance(outcome, dict):
+        if outcome.get("success"):
+            parts.append("berthed")
+        elif outcome.get("terminated") not in (None, "none"):
+            parts.append(str(outcome["terminated"]))
+        elif "success" in outcome:
+            parts.append("not berthed")
+    return " · ".join(parts)
+
+
+def build_scene(trajectories: list[Trajectory], speed: float = 1.0) -> tuple[SceneRecorder, HarborLayout, list[Legend], float]:
+    """Record the scene and its animation; returns (recorder, harbor layout, legend, duration in trajectory seconds).
+
+    Animation time = trajectory time / speed, so speed 1 plays one 1 s step per second.
+    The harbor of the first trajectory is drawn (all of them are expected to share it).
+    """
+    assert trajectories and speed > 0
+    layout = layout_of(trajectories[0].sidecar, trajectories[0].path)
+    rec = SceneRecorder()
+    xmin, ymin, xmax, ymax = layout.bounds
+    rec.set_transform(ROOT, translation(-(xmin + xmax) / 2, -(ymin + ymax) / 2))
+    rec.set_property("/Grid", "visible", False)
+    rec.set_property("/Axes", "visible", False)
+    _add_harbor(rec, layout)
+    first_hull = as_polygon(hull_from_sidecar(trajectories[0].sidecar, str(trajectories[0].path)).polygon())
+    _add_target(rec, layout, first_hull)
+    animation = Animation(default_framerate=1)
+    legend = []
+    duration = 0.0
+    for i, traj in enumerate(trajectories):
+        colour = SHIP_COLOURS[i % len(SHIP_COLOURS)]
+        hull_polygon = as_polygon(hull_from_sidecar(traj.sidecar, str(traj.path)).polygon())
+        _add_ship(rec, i, hull_polygon, colour)
+        xy = np.column_stack([traj["X"], traj["Y"]])
+        rec.set_object(f"{ROOT}/paths/{i}", _line(xy, 0.012 + 0.001 * i, lighter(colour)))
+        for k, (cx, cy) in enumerate(contact_points(traj)):
+            rec.set_object(f"{ROOT}/contacts/{i}/{k}", g.Sphere(0.06), g.MeshBasicMaterial(color=CONTACT_COLOUR))
+            rec.set_transform(f"{ROOT}/contacts/{i}/{k}", translation(cx, cy, 0.05))
+        time = traj["time"] - traj["time"][0]
+        rec.set_transform(f"{ROOT}/ships/{i}", yaw_pose(traj["X"][0], traj["Y"][0], traj["psi"][0]))
+        for t, x, y, psi in zip(time, traj["X"], traj["Y"], traj["psi"]):
+            with animation.at_frame(_ShipPath(i), float(t) / speed) as frame:
+                frame.set_transform(yaw_pose(x, y, psi))
+        duration = max(duration, float(time[-1]))
+        legend.append(Legend(trajectory_label(traj), colour))
+    rec.set_animation(animation, play=True, repetitions=1)
+    _add_camera(rec, layout)
+    return rec, layout, legend, duration
+
+
+class _ShipPath:
+    """Just enough of a Visualizer for ``Animation.at_frame``: the ship group's path."""
+
+    def __init__(self, index: int) -> None:
+        self.path = MeshcatPath(tuple(p for p in f"{ROOT}/ships/{index}".split("/") if p))
+
+
+def _add_camera(rec: SceneRecorder, layout: HarborLayout) -> None:
+    """Orthographic camera straight above the harbor centre (the scene origin), north (+Y) up.
+
+    The camera sits under meshcat's ``rotated`` frame (x, y, z) -> world (x, -z, y); a tiny -Y offset
+    keeps the orbit controls away from their singular straight-down pose, so screen-up is +Y.
+    """
+    xmin, ymin, xmax, ymax = layout.bounds
+    half_w = 0.5 * (xmax - xmin) + 0.5
+    half_h = 0.5 * (ymax - ymin) + 0.5
+    height = 30.0
+    rec.set_object(CAMERA, g.OrthographicCamera(-half_w, half_w, half_h, -half_h, 0.1, 100.0))
+    rec.set_property(f"{CAMERA}/<object>", "position", [0.0, height, 1e-3 * height])
+
+
+def ship_reference_centroid(traj: Trajectory) -> np.ndarray:
+    """Body-frame area centroid of the deck (what a top-down screenshot shows in the ship colour)."""
+    return centroid(as_polygon(hull_from_sidecar(traj.sidecar).polygon()))
+
+
+def scene_json(layout: HarborLayout) -> dict[str, Any]:
+    """Numbers the HTML page needs to frame the top-down view (same margin as the camera)."""
+    xmin, ymin, xmax, ymax = layout.bounds
+    return {"bounds": [xmin, ymin, xmax, ymax], "margin": 0.5}
