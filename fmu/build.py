@@ -1,0 +1,462 @@
+"""Build FMI 2.0 Co-Simulation FMUs from C: one model description, generated XML and C table, a cache.
+
+A model is described once, as a :class:`ModelSpec`. From it come both ``modelDescription.xml`` and
+the C side of the variables (``variables.h``: the struct ``ModelVariables``; ``variables.c``: the
+table the generic wrapper in ``fmu/c/common`` uses for value references, types, settability and
+bounds, and the start values). :func:`build_fmu` compiles the wrapper, the generated files and the
+model's own sources with the system C compiler, zips a standard ``.fmu`` (``binaries/<platform>/``,
+``sources/`` with every C file and header, the file list in ``<SourceFiles>``) and keeps it in a
+cache keyed by a hash of all inputs, so an unchanged model is not compiled twice.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import keyword
+import os
+import re
+import shutil
+import subprocess
+import tempfile
+import uuid
+import xml.etree.ElementTree as ET
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import fmpy
+from fmpy.util import create_zip_archive
+
+from fmu.errors import UserError
+from fmu.vessel import EULER, PAPER_VESSEL, RK4
+
+C_DIR = Path(__file__).parent / "c"
+COMMON_SOURCES = ("fmi2_wrapper.c", "model.h", "fmu_types.h")  # in fmu/c/common
+FMI_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")  # shipped by fmpy
+CFLAGS = ("-O2", "-shared", "-fPIC", "-std=c99", "-ffp-contract=off", "-Wall", "-Wextra")
+LIBS = ("-lm",)
+LOG_CATEGORIES = ("logStatusError", "logModel")  # must match LOG_CATEGORIES in fmi2_wrapper.c
+GENERATION_TOOL = "usv-berthing"
+CACHE_ENV = "USV_BERTHING_CACHE"
+
+# ModelState bits of fmu/c/common/fmu_types.h that matter for settability
+_INSTANTIATED, _INITIALIZATION_MODE, _STEP_COMPLETE = 1 << 0, 1 << 1, 1 << 2
+_C_KEYWORDS = frozenset(
+    "auto break case char const continue default do double else enum extern float for goto if inline int long "
+    "register restrict return short signed sizeof static struct switch typedef union unsigned void volatile while "
+    .split()
+)
+
+
+@dataclass(frozen=True)
+class Variable:
+    """One FMI scalar variable. ``depends_on`` (outputs only): the inputs it depends on without delay."""
+
+    name: str
+    causality: str  # "parameter" | "input" | "output" | "local"
+    type: str = "Real"  # "Real" | "Integer"
+    start: float | int | None = None
+    unit: str = ""
+    description: str = ""
+    variability: str = ""  # default: parameters fixed, Reals continuous, Integers discrete
+    initial: str = ""  # "exact" | "approx" | "calculated" | "" (FMI default)
+    min: float | None = None
+    max: float | None = None
+    depends_on: tuple[str, ...] = ()
+
+    @property
+    def resolved_variability(self) -> str:
+        if self.variability:
+            return self.variability
+        if self.causality == "parameter":
+            return "fixed"
+        return "continuous" if self.type == "Real" else "discrete"
+
+    @property
+    def c_type(self) -> str:
+        return "double" if self.type == "Real" else "int"
+
+    def settable_mask(self) -> int:
+        """States in which fmi2Set* may write this variable (FMI 2.0 section 2.2.7 and 4.2.4)."""
+        if self.causality == "parameter":
+            tunable = self.resolved_variability == "tunable"
+            return _INSTANTIATED | _INITIALIZATION_MODE | (_STEP_COMPLETE if tunable else 0)
+        if self.causality == "input":
+            return _INSTANTIATED | _INITIALIZATION_MODE | _STEP_COMPLETE
+        if self.initial == "exact":
+            return _INSTANTIATED | _INITIALIZATION_MODE
+        if self.initial == "approx":
+            return _INSTANTIATED
+        return 0
+
+
+@dataclass(frozen=True)
+class ModelSpec:
+    """Everything the model description and the generated C table need, written once."""
+
+    model_identifier: str
+    description: str
+    variables: tuple[Variable, ...]
+    units: Mapping[str, Mapping[str, int]] = field(default_factory=dict)  # unit -> SI base exponents
+    step_size: float = 1.0  # DefaultExperiment
+    stop_time: float = 150.0
+    attributes: Mapping[str, str] = field(default_factory=dict)  # extra fmiModelDescription attributes
+    annotations: Mapping[str, str] = field(default_factory=dict)  # VendorAnnotations/Tool properties
+
+    def __post_init__(self) -> None:
+        names = [v.name for v in self.variables]
+        assert re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", self.model_identifier), self.model_identifier
+        assert len(set(names)) == len(names), f"duplicate variable names in {self.model_identifier}"
+        inputs = {v.name for v in self.variables if v.causality == "input"}
+        for v in self.variables:
+            assert re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", v.name) and v.name not in _C_KEYWORDS, v.name
+            assert v.causality in ("parameter", "input", "output", "local"), v.name
+            assert v.type in ("Real", "Integer"), v.name
+            assert v.unit == "" or v.unit in self.units, f"{v.name}: unit {v.unit!r} not defined"
+            assert set(v.depends_on) <= inputs and (not v.depends_on or v.causality == "output"), v.name
+            needs_start = v.causality in ("parameter", "input") or v.initial in ("exact", "approx")
+            assert (v.start is not None) == needs_start, f"{v.name}: start value and initial disagree"
+            assert v.start is None or float(v.start) == float(v.start) and abs(float(v.start)) != float("inf"), v.name
+
+    def variable(self, name: str) -> Variable:
+        return next(v for v in self.variables if v.name == name)
+
+    def value_reference(self, name: str) -> int:
+        """Value references are positions in ``variables``, from 1."""
+        return [v.name for v in self.variables].index(name) + 1
+
+
+# ---------------------------------------------------------------- generated text
+
+
+def _number(value: float | int, type_: str) -> str:
+    return str(int(value)) if type_ == "Integer" else repr(float(value))
+
+
+def model_description_xml(spec: ModelSpec, guid: str, source_files: Sequence[str]) -> str:
+    """The FMI 2.0 ``modelDescription.xml`` of ``spec``; ``source_files``: the .c files for <SourceFiles>."""
+    root = ET.Element(
+        "fmiModelDescription",
+        {
+            "fmiVersion": "2.0",
+            "modelName": spec.model_identifier,
+            "guid": guid,
+            "description": spec.description,
+            "generationTool": GENERATION_TOOL,
+            "variableNamingConvention": "flat",
+            "numberOfEventIndicators": "0",
+            **spec.attributes,
+        },
+    )
+    cs = ET.SubElement(
+        root,
+        "CoSimulation",
+        {
+            "modelIdentifier": spec.model_identifier,
+            "needsExecutionTool": "false",
+            "canHandleVariableCommunicationStepSize": "true",
+            "canInterpolateInputs": "false",
+            "maxOutputDerivativeOrder": "0",
+            "canRunAsynchronuously": "false",
+            "canBeInstantiatedOnlyOncePerProcess": "false",
+            "canNotUseMemoryManagementFunctions": "true",
+            "canGetAndSetFMUstate": "true",
+            "canSerializeFMUstate": "true",
+            "providesDirectionalDerivative": "false",
+        },
+    )
+    files = ET.SubElement(cs, "SourceFiles")
+    for name in source_files:
+        ET.SubElement(files, "File", {"name": name})
+    if spec.units:
+        units = ET.SubElement(root, "UnitDefinitions")
+        for name, exponents in spec.units.items():
+            unit = ET.SubElement(units, "Unit", {"name": name})
+            ET.SubElement(unit, "BaseUnit", {k: str(e) for k, e in exponents.items()})
+    categories = ET.SubElement(root, "LogCategories")
+    for name in LOG_CATEGORIES:
+        ET.SubElement(categories, "Category", {"name": name})
+    ET.SubElement(
+        root, "DefaultExperiment", {"startTime": "0.0", "stopTime": repr(spec.stop_time), "stepSize": repr(spec.step_size)}
+    )
+    if spec.annotations:
+        tool = ET.SubElement(ET.SubElement(root, "VendorAnnotations"), "Tool", {"name": GENERATION_TOOL})
+        for key, value in spec.annotations.items():
+            ET.SubElement(tool, "Property", {"name": key, "value": value})
+    variables = ET.SubElement(root, "ModelVariables")
+    for index, v in enumerate(spec.variables, start=1):
+        attributes = {"name": v.name, "valueReference": str(index), "causality": v.causality, "variability": v.resolved_variability}
+        if v.initial:
+            attributes["initial"] = v.initial
+        if v.description:
+            attributes["description"] = v.description
+        scalar = ET.SubElement(variables, "ScalarVariable", attributes)
+        typed: dict[str, str] = {}
+        if v.unit:
+            typed["unit"] = v.unit
+        for key in ("min", "max"):
+            if getattr(v, key) is not None:
+                typed[key] = _number(getattr(v, key), v.type)
+        if v.start is not None:
+            typed["start"] = _number(v.start, v.type)
+        ET.SubElement(scalar, v.type, typed)
+    structure = ET.SubElement(root, "ModelStructure")
+    outputs = ET.SubElement(structure, "Outputs")
+    for v in spec.variables:
+        if v.causality == "output":
+            dependencies = " ".join(str(spec.value_reference(n)) for n in v.depends_on)
+            ET.SubElement(outputs, "Unknown", {"index": str(spec.value_reference(v.name)), "dependencies": dependencies})
+    initial_unknowns = [v for v in spec.variables if v.causality == "output" and v.initial in ("", "approx", "calculated")]
+    if initial_unknowns:
+        unknowns = ET.SubElement(structure, "InitialUnknowns")
+        for v in initial_unknowns:  # dependencies omitted: may depend on all knowns
+            ET.SubElement(unknowns, "Unknown", {"index": str(spec.value_reference(v.name))})
+    ET.indent(root)
+    return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
+
+
+def variables_header(spec: ModelSpec, guid: str) -> str:
+    """``variables.h``: identifier, token, the struct of all variables and their value references."""
+    assert len(guid) < 64
+    lines = [
+        f"/* Generated by fmu/build.py from the ModelSpec of {spec.model_identifier}: do not edit. */",
+        "#ifndef GENERATED_VARIABLES_H",
+        "#define GENERATED_VARIABLES_H",
+        '#include "fmu_types.h"',
+        "",
+        f'#define MODEL_IDENTIFIER_STRING "{spec.model_identifier}"',
+        f'#define INSTANTIATION_TOKEN "{guid}"',
+        f"#define N_VARIABLES {len(spec.variables)}",
+        "",
+        "typedef struct {",
+    ]
+    for v in spec.variables:
+        unit = f" [{v.unit}]" if v.unit else ""
+        lines.append(f"    {v.c_type} {v.name}; /* {v.causality}{unit} {v.description} */")
+    lines += ["} ModelVariables;", ""]
+    lines += [f"#define VR_{v.name} {spec.value_reference(v.name)}u" for v in spec.variables]
+    lines += [
+        "",
+        "extern const VariableInfo VARIABLES[N_VARIABLES];",
+        "void set_start_values(ModelVariables *v);",
+        "",
+        "#endif",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def variables_source(spec: ModelSpec) -> str:
+    """``variables.c``: the variable table (sorted by value reference) and the start values."""
+
+    def bound(value: float | None, default: str) -> str:
+        return default if value is None else repr(float(value))
+
+    lines = [
+        f"/* Generated by fmu/build.py from the ModelSpec of {spec.model_identifier}: do not edit. */",
+        "#include <math.h>",
+        "#include <stddef.h>",
+        '#include "variables.h"',
+        "",
+        "const VariableInfo VARIABLES[N_VARIABLES] = {",
+    ]
+    for v in spec.variables:
+        kind = "VAR_REAL" if v.type == "Real" else "VAR_INTEGER"
+        lines.append(
+            f"    {{VR_{v.name}, {kind}, offsetof(ModelVariables, {v.name}), {v.settable_mask()}, "
+            f'{bound(v.min, "-INFINITY")}, {bound(v.max, "INFINITY")}, "{v.name}"}},'
+        )
+    lines += ["};", "", "void set_start_values(ModelVariables *v) {"]
+    for v in spec.variables:
+        if v.start is not None:
+            lines.append(f"    v->{v.name} = {_number(v.start, v.type)};")
+    lines += ["}", ""]
+    return "\n".join(lines)
+
+
+# ---------------------------------------------------------------- compiling, zipping, caching
+
+
+def cache_root() -> Path:
+    """``$USV_BERTHING_CACHE``, else ``$XDG_CACHE_HOME/usv-berthing``, else ``~/.cache/usv-berthing``."""
+    if os.environ.get(CACHE_ENV):
+        return Path(os.environ[CACHE_ENV])
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "usv-berthing"
+
+
+def find_compiler() -> str:
+    """The C compiler: ``$CC`` if set, else cc, gcc or clang on PATH; a UserError if there is none."""
+    requested = os.environ.get("CC")
+    if requested:
+        found = shutil.which(requested)
+        if not found:
+            raise UserError(f"C compiler {requested!r} (from $CC) not found: install it or unset CC")
+        return found
+    for name in ("cc", "gcc", "clang"):
+        found = shutil.which(name)
+        if found:
+            return found
+    raise UserError("no C compiler found (cc, gcc or clang): install one (e.g. apt-get install gcc) or set CC")
+
+
+def _fmi_header_dir() -> Path:
+    return Path(fmpy.__file__).parent / "c-code"
+
+
+def _collect_files(spec: ModelSpec, sources: Sequence[Path]) -> dict[str, bytes]:
+    """All files of sources/ except the generated ones: name -> content (names must be unique)."""
+    files: dict[str, bytes] = {}
+    paths = [C_DIR / "common" / n for n in COMMON_SOURCES] + [_fmi_header_dir() / n for n in FMI_HEADERS]
+    paths += [Path(p) for p in sources]
+    for path in paths:
+        assert path.name not in files and path.name not in ("variables.h", "variables.c"), f"duplicate {path.name}"
+        try:
+            files[path.name] = path.read_bytes()
+        except OSError as exc:
+            raise UserError(f"{path}: cannot read model source: {exc.strerror}") from exc
+    return files
+
+
+def _build_key(spec: ModelSpec, files: Mapping[str, bytes]) -> str:
+    digest = hashlib.sha256()
+    digest.update(model_description_xml(spec, "", []).encode())
+    digest.update(variables_header(spec, "").encode() + variables_source(spec).encode())
+    for name in sorted(files):
+        digest.update(name.encode() + b"\0" + files[name] + b"\0")
+    digest.update(" ".join((os.environ.get("CC", ""), *CFLAGS, *LIBS, fmpy.platform)).encode())
+    return digest.hexdigest()
+
+
+def _compile(compiler: str, source_dir: Path, c_files: Sequence[str], library: Path, identifier: str) -> None:
+    command = [compiler, *CFLAGS, "-I", str(source_dir), "-o", str(library), *(str(source_dir / f) for f in c_files), *LIBS]
+    result = subprocess.run(command, capture_output=True, text=True)
+    if result.returncode != 0:
+        first = next((line for line in result.stderr.splitlines() if "error" in line), result.stderr.strip()[:300])
+        raise UserError(f"C compiler {compiler} failed on {identifier}: {first}")
+
+
+def _write_fmu(spec: ModelSpec, files: Mapping[str, bytes], guid: str, target: Path) -> None:
+    """Compile and zip into ``target`` (in a scratch directory next to nothing else)."""
+    c_files = sorted(n for n in files if n.endswith(".c")) + ["variables.c"]
+    compiler = find_compiler()
+    with tempfile.TemporaryDirectory(prefix=f"fmu-{spec.model_identifier}-") as scratch:
+        root = Path(scratch) / "fmu"
+        source_dir = root / "sources"
+        binary_dir = root / "binaries" / fmpy.platform
+        source_dir.mkdir(parents=True)
+        binary_dir.mkdir(parents=True)
+        for name, content in files.items():
+            (source_dir / name).write_bytes(content)
+        (source_dir / "variables.h").write_text(variables_header(spec, guid))
+        (source_dir / "variables.c").write_text(variables_source(spec))
+        (root / "modelDescription.xml").write_text(model_description_xml(spec, guid, c_files))
+        library = binary_dir / (spec.model_identifier + fmpy.sharedLibraryExtension)
+        _compile(compiler, source_dir, c_files, library, spec.model_identifier)
+        create_zip_archive(str(target), str(root))
+
+
+def _copy_atomically(source: Path, target: Path) -> None:
+    partial = target.with_name(f".{target.name}.{os.getpid()}.partial")
+    shutil.copyfile(source, partial)
+    os.replace(partial, target)
+
+
+def build_fmu(spec: ModelSpec, sources: Sequence[Path], out_path: Path, *, use_cache: bool = True) -> Path:
+    """Build the FMU of ``spec`` from the model's own ``sources`` (its model.c, config.h and any extra
+    .c/.h files; the generic wrapper and the generated variable files are added) into ``out_path``.
+
+    A cached build is reused while sources, spec and flags are unchanged. Returns ``out_path``.
+    """
+    out_path = Path(out_path)
+    files = _collect_files(spec, sources)
+    key = _build_key(spec, files)
+    guid = "{" + str(uuid.UUID(hex=key[:32])) + "}"
+    cached = cache_root() / "fmu" / f"{spec.model_identifier}-{key[:20]}.fmu"
+    try:
+        out_path.parent.mkdir(parents=True, exist_ok=True)
+        if use_cache and cached.is_file():
+            _copy_atomically(cached, out_path)
+            return out_path
+        if use_cache:
+            try:
+                cached.parent.mkdir(parents=True, exist_ok=True)
+                partial = cached.with_name(f".{cached.name}.{os.getpid()}.partial")
+                _write_fmu(spec, files, guid, partial)
+                os.replace(partial, cached)
+                _copy_atomically(cached, out_path)
+                return out_path
+            except PermissionError:
+                pass  # unwritable cache: build without it
+        partial = out_path.with_name(f".{out_path.name}.{os.getpid()}.partial")
+        _write_fmu(spec, files, guid, partial)
+        os.replace(partial, out_path)
+    except OSError as exc:
+        raise UserError(f"{out_path}: cannot write the FMU: {exc.strerror or exc}") from exc
+    return out_path
+
+
+# ---------------------------------------------------------------- the vessel
+
+VESSEL_UNITS: dict[str, dict[str, int]] = {
+    "m": {"m": 1},
+    "m/s": {"m": 1, "s": -1},
+    "rad": {"rad": 1},
+    "rad/s": {"rad": 1, "s": -1},
+    "N": {"kg": 1, "m": 1, "s": -2},
+    "N.m": {"kg": 1, "m": 2, "s": -2},
+    "kg": {"kg": 1},
+    "kg.m2": {"kg": 1, "m": 2},
+    "kg/s": {"kg": 1, "s": -1},
+    "kg.m2/s": {"kg": 1, "m": 2, "s": -1},
+    "s": {"s": 1},
+}
+
+
+def _vessel_spec() -> ModelSpec:
+    def state(name: str, unit: str, description: str) -> Variable:
+        return Variable(name, "output", start=0.0, unit=unit, initial="exact", description=description)
+
+    def force(name: str, unit: str, description: str) -> Variable:
+        return Variable(name, "input", start=0.0, unit=unit, description=description)
+
+    p = PAPER_VESSEL
+    return ModelSpec(
+        model_identifier="Vessel",
+        description="Underactuated surface vessel of the paper, eq. (1)-(5): surge, sway, yaw; outputs are the state",
+        variables=(
+            state("u", "m/s", "surge speed"),
+            state("v", "m/s", "sway speed"),
+            state("r", "rad/s", "yaw rate"),
+            state("X", "m", "x of the reference point (bow), earth frame"),
+            state("Y", "m", "y of the reference point (bow), earth frame"),
+            state("psi", "rad", "heading, not wrapped"),
+            force("tau_u", "N", "surge force (action)"),
+            force("tau_r", "N.m", "yaw moment (action)"),
+            force("tau_d_u", "N", "surge disturbance"),
+            force("tau_d_v", "N", "sway disturbance"),
+            force("tau_d_r", "N.m", "yaw disturbance"),
+            Variable("m11", "parameter", start=p.m11, unit="kg", description="surge inertia, eq. (3)"),
+            Variable("m22", "parameter", start=p.m22, unit="kg", description="sway inertia"),
+            Variable("m33", "parameter", start=p.m33, unit="kg.m2", description="yaw inertia"),
+            Variable("d11", "parameter", start=p.d11, unit="kg/s", description="surge damping"),
+            Variable("d22", "parameter", start=p.d22, unit="kg/s", description="sway damping"),
+            Variable("d33", "parameter", start=p.d33, unit="kg.m2/s", description="yaw damping"),
+            Variable("h", "parameter", start=1.0, unit="s", description="largest internal integration step"),
+            Variable(
+                "integrator", "parameter", type="Integer", start=EULER, min=EULER, max=RK4,
+                description="0: forward Euler (eq. (5) with h = 1), 1: classical RK4",
+            ),
+        ),
+        units=VESSEL_UNITS,
+        attributes={"author": "usv-berthing", "version": "1.0", "license": "MIT"},
+    )
+
+
+VESSEL_SPEC = _vessel_spec()
+VESSEL_SOURCES = (C_DIR / "vessel" / "model.c", C_DIR / "vessel" / "config.h")
+
+
+def build_vessel_fmu(out_dir: Path, *, use_cache: bool = True) -> Path:
+    """Build (or take from the cache) ``out_dir/vessel.fmu``; returns its path."""
+    return build_fmu(VESSEL_SPEC, VESSEL_SOURCES, Path(out_dir) / "vessel.fmu", use_cache=use_cache)

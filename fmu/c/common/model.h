@@ -1,0 +1,57 @@
+/* The interface between the generic FMI 2.0 Co-Simulation wrapper (fmi2_wrapper.c) and one model.
+ *
+ * A model directory holds config.h (includes the generated variables.h and defines ModelInternal,
+ * the model's non-FMI state) and model.c, which implements the four hooks below. Everything FMI
+ * (state machine, argument checks, logging, FMU state, serialization) lives in the wrapper.
+ */
+#ifndef FMU_MODEL_H
+#define FMU_MODEL_H
+
+#include <stdbool.h>
+#include "fmi2Functions.h"
+#include "config.h" /* the model's: variables.h (ModelVariables, VARIABLES, ...) and ModelInternal */
+
+/* Everything fmi2GetFMUstate copies: wrapper state, all FMI variables, the model's internal state. */
+typedef struct {
+    ModelState state;
+    double time;
+    bool outputs_dirty; /* inputs changed since outputs were last calculated */
+    ModelVariables v;
+    ModelInternal internal;
+} InstanceData;
+
+typedef struct {
+    unsigned int magic; /* INSTANCE_MAGIC while alive */
+    InstanceData d;
+    char *instance_name;
+    fmi2CallbackLogger logger;
+    fmi2ComponentEnvironment environment;
+    bool logging_on;
+    unsigned int log_categories; /* bit i: LOG_CATEGORIES[i] enabled for debug messages */
+} ModelInstance;
+
+/* ---- hooks every model implements ---- */
+
+/* Put ModelInternal to its initial value (after the generated start values are set). */
+void model_reset(ModelInstance *comp);
+
+/* fmi2ExitInitializationMode: check parameters and start values, prepare internal state. */
+fmi2Status model_exit_initialization(ModelInstance *comp);
+
+/* Outputs from inputs and internal state (direct feedthrough). Called lazily by fmi2Get* after
+ * inputs changed, and before a step; a model without feedthrough may do nothing. */
+fmi2Status model_calculate_outputs(ModelInstance *comp);
+
+/* Advance from t to t + dt (dt > 0, finite, t equal to the instance time). */
+fmi2Status model_do_step(ModelInstance *comp, double t, double dt);
+
+/* ---- services of the wrapper ---- */
+
+/* printf-style message through the environment's logger; errors are always logged, other
+ * statuses only with logging on and the category enabled. */
+void fmu_log(ModelInstance *comp, fmi2Status status, const char *category, const char *format, ...);
+
+#define fmu_error(comp, ...) fmu_log((comp), fmi2Error, "logStatusError", __VA_ARGS__)
+#define fmu_debug(comp, ...) fmu_log((comp), fmi2OK, "logModel", __VA_ARGS__)
+
+#endif
