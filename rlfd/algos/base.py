@@ -1,0 +1,179 @@
+"""Machinery every learner shares: networks and their targets, fused Adam, clipped target noise,
+soft target updates (``torch._foreach_lerp_``), the behaviour policy, buffers, MPBE and checkpoints.
+
+A learner subclass defines only what differs: who acts and where the transition goes
+(``behaviour``), and its ``update`` read beside the paper. The train loop calls, per environment
+step, ``behaviour`` -> env.step -> ``store`` -> ``update`` (once, for every learner), and
+``end_episode`` after each episode (the dynamics model's training, Algorithm 2 step 19 / 3 step 14).
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from rlfd.buffers import ReplayBuffer
+from rlfd.config import TrainConfig
+from rlfd.dynamics import KnownModel, LearnedModel
+from rlfd.mpbe import MPBE, Rule
+from rlfd.nets import EnsembleCritic, make_actor
+from rlfd.task import BerthTask
+
+MAIN = "main"
+
+
+@dataclass
+class Decision:
+    """What the behaviour policy chose at one step: the action to execute, the expert label, the buffer."""
+
+    action: np.ndarray  # (2,) float64, in [-1, 1]
+    label: np.ndarray | None = None  # MPBE's a^E at this state, if computed
+    buffer: str = MAIN
+
+
+def soft_update(target: list[torch.Tensor], source: list[torch.Tensor], tau: float) -> None:
+    """theta_bar <- tau theta + (1 - tau) theta_bar, eq. (20) / (40)."""
+    torch._foreach_lerp_(target, source, tau)
+
+
+def adam(params, lr: float) -> torch.optim.Adam:
+    return torch.optim.Adam(params, lr=lr, fused=True)
+
+
+class Learner:
+    """Actor mu_theta, n critics Q_omega_j, their targets, optimisers, replay buffers and (optionally) MPBE."""
+
+    name = "base"
+    critics = 2
+    uses_mpbe = False
+    expert_column = False  # store a^E with every transition
+    buffer_names: tuple[str, ...] = (MAIN,)
+
+    def __init__(self, cfg: TrainConfig, task: BerthTask, terminates: Rule | None = None, known_model: KnownModel | None = None):
+        self.cfg, self.task = cfg, task
+        torch.manual_seed(cfg.seed)
+        self.actor = make_actor()
+        self.critic = EnsembleCritic(self.critics)
+        self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
+        self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
+        self.actor_opt = adam(self.actor.parameters(), cfg.lr)
+        self.critic_opt = adam(self.critic.parameters(), cfg.lr)
+        self._targets = list(self.actor_target.parameters()) + list(self.critic_target.parameters())
+        self._sources = list(self.actor.parameters()) + list(self.critic.parameters())
+        self.generator = torch.Generator().manual_seed(cfg.seed + 1)  # target noise
+        self.buffers = {
+            name: ReplayBuffer(cfg.buffer_size, cfg.batch_size, self.expert_column,
+                               torch.Generator().manual_seed(cfg.seed + 10 + i))
+            for i, name in enumerate(self.buffer_names)
+        }
+        self.updates = 0
+        self.lam = 0.0  # the imitation weight shown in metrics.csv (SGAC's dual variable lambda)
+        self.model: LearnedModel | KnownModel | None = None
+        self.mpbe: MPBE | None = None
+        if self.uses_mpbe:
+            self.model = (known_model or KnownModel()) if cfg.model == "known" else LearnedModel(task, cfg.lr)
+            self.mpbe = MPBE(self.actor, self.critic_target, self.model, task, cfg.gamma, cfg.sigma, cfg.sequences,
+                             cfg.horizon, cfg.include_actor, terminates, torch.Generator().manual_seed(cfg.seed + 2))
+
+    # ---- acting -------------------------------------------------------------------------------
+    @torch.no_grad()
+    def policy(self, obs: torch.Tensor) -> np.ndarray:
+        """Deterministic mu_theta(s) (testing, export)."""
+        return self.actor(obs).numpy().astype(np.float64)
+
+    def explore(self, obs: torch.Tensor, rng: np.random.Generator, warmup: bool) -> np.ndarray:
+        """The agent's behaviour pi_theta = mu_theta(s) + Z, Z ~ N(0, sigma^2 I), clipped (eq. 17); uniform in warm-up."""
+        if warmup:
+            return rng.uniform(-1.0, 1.0, 2)
+        return np.clip(self.policy(obs) + rng.normal(0.0, self.cfg.sigma, 2), -1.0, 1.0)
+
+    def expert(self, state: torch.Tensor, prev_action: torch.Tensor) -> np.ndarray:
+        """MPBE's a^E at one visited state (Algorithm 1)."""
+        assert self.mpbe is not None
+        return self.mpbe.label(state.unsqueeze(0), prev_action.unsqueeze(0))[0].numpy().astype(np.float64)
+
+    def behaviour(self, k: int, obs: torch.Tensor, state: torch.Tensor, prev_action: torch.Tensor,
+                  rng: np.random.Generator, warmup: bool) -> Decision:
+        """Default (TD3): the agent acts into the one buffer."""
+        return Decision(self.explore(obs, rng, warmup))
+
+    # ---- learning -----------------------------------------------------------------------------
+    def store(self, d: Decision, obs, next_obs, reward: float, terminated: bool, state, prev_action, next_state) -> None:
+        self.buffers[d.buffer].add(obs, d.action, reward, next_obs, terminated, state, prev_action, next_state, d.label)
+
+    def ready(self) -> bool:
+        return all(len(b) > 0 for b in self.buffers.values())
+
+    def update(self) -> None:
+        raise NotImplementedError
+
+    def end_episode(self) -> None:
+        if self.model is not None:
+            self.model.fit(list(self.buffers.values()), self.cfg.model_updates, self.cfg.model_batch)
+
+    # ---- shared pieces of the updates ---------------------------------------------------------
+    @torch.no_grad()
+    def smoothed_target(self, rew: torch.Tensor, next_obs: torch.Tensor, terminated: torch.Tensor) -> torch.Tensor:
+        """y = r + gamma (1 - terminated) min_j Q_bar_j(s', clip(mu_bar(s') + Z_c)), Z_c clipped at c: eq. (39).
+
+        A truncated transition (time limit) is stored with terminated = 0 and bootstraps."""
+        noise = torch.randn(next_obs.shape[0], 2, generator=self.generator) * self.cfg.target_noise
+        a_next = (self.actor_target(next_obs) + noise.clamp(-self.cfg.noise_clip, self.cfg.noise_clip)).clamp(-1.0, 1.0)
+        q_next = self.critic_target(next_obs, a_next).min(0).values
+        return rew + self.cfg.gamma * (1.0 - terminated) * q_next
+
+    @torch.no_grad()
+    def ddpg_target(self, rew: torch.Tensor, next_obs: torch.Tensor, terminated: torch.Tensor) -> torch.Tensor:
+        """y = r + gamma (1 - terminated) Q_bar(s', mu_bar(s')): eq. (19) / (25)."""
+        q_next = self.critic_target(next_obs, self.actor_target(next_obs)).min(0).values
+        return rew + self.cfg.gamma * (1.0 - terminated) * q_next
+
+    def critic_step(self, loss: torch.Tensor) -> None:
+        self.critic_opt.zero_grad(set_to_none=True)
+        loss.backward()
+        self.critic_opt.step()
+
+    def actor_step(self, loss: torch.Tensor) -> None:
+        self.actor_opt.zero_grad(set_to_none=True)
+        loss.backward()
+        self.actor_opt.step()
+
+    def update_targets(self) -> None:
+        soft_update(self._targets, self._sources, self.cfg.tau)  # eq. (20) / (40)
+
+    def actor_due(self) -> bool:
+        """Count one critic update; True when the actor (and targets) update too (policy delay)."""
+        self.updates += 1
+        return self.updates % self.cfg.actor_delay == 0
+
+    # ---- checkpoints --------------------------------------------------------------------------
+    def state_dict(self) -> dict:
+        return {
+            "actor": self.actor.state_dict(), "critic": self.critic.state_dict(),
+            "actor_target": self.actor_target.state_dict(), "critic_target": self.critic_target.state_dict(),
+            "actor_opt": self.actor_opt.state_dict(), "critic_opt": self.critic_opt.state_dict(),
+            "generator": self.generator.get_state(), "updates": self.updates, "lambda": self.lam,
+            "buffers": {name: b.state_dict() for name, b in self.buffers.items()},
+            "model": self.model.full_state() if self.model is not None else None,
+            "mpbe": self.mpbe.state_dict() if self.mpbe is not None else None,
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        for name in ("actor", "critic", "actor_target", "critic_target", "actor_opt", "critic_opt"):
+            getattr(self, name).load_state_dict(state[name])
+        self.generator.set_state(state["generator"])
+        self.updates, self.lam = int(state["updates"]), float(state["lambda"])
+        for name, b in self.buffers.items():
+            b.load_state_dict(state["buffers"][name])
+        if self.model is not None:
+            self.model.load_full_state(state["model"])
+        if self.mpbe is not None:
+            self.mpbe.load_state_dict(state["mpbe"])
+
+
+def q_loss(q: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    """Sum over heads of the mean squared TD error: eq. (19) / (38)."""
+    return ((q - y) ** 2).mean(-1).sum()

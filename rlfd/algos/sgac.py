@@ -1,0 +1,51 @@
+"""SGAC (section 4, Algorithm 3): the agent acts, MPBE labels every visited state, the actor ascends Q
+under a dual-weighted KL to the expert (eq. 33-37); the critics are TD3's (eq. 38-40)."""
+
+from __future__ import annotations
+
+import torch
+
+from rlfd.algos.base import Decision, Learner, q_loss
+
+
+class SGAC(Learner):
+    name = "sgac"
+    uses_mpbe = True
+    expert_column = True  # the augmented transition (s, a, a^E, r, s'), Algorithm 3 step 7
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.lam = self.cfg.lambda_init
+
+    def behaviour(self, k, obs, state, prev_action, rng, warmup) -> Decision:
+        label = self.expert(state, prev_action)  # Algorithm 3 step 4: a^E as a label
+        return Decision(self.explore(obs, rng, warmup), label)  # step 5: the agent acts, mu(s) + Z
+
+    def kl(self, mu: torch.Tensor, a_expert: torch.Tensor) -> torch.Tensor:
+        """D = ||mu(s) - a^E||^2 / (2 sigma^2): eq. (24) for equal covariances, per sample."""
+        return ((mu - a_expert) ** 2).sum(-1) / (2.0 * self.cfg.sigma ** 2)
+
+    def update(self) -> None:
+        cfg = self.cfg
+        b = self.buffers["main"].sample()
+        y = self.smoothed_target(b.rew, b.next_obs, b.terminated)  # eq. (39)
+        self.critic_step(q_loss(self.critic(b.obs, b.act), y))  # eq. (38), j = 1, 2
+        if not self.actor_due():
+            return
+        mu = self.actor(b.obs)
+        q = self.critic.q1(b.obs, mu)
+        mask = 1.0
+        if cfg.q_filter:  # ablation: imitate only where the expert's action looks better
+            with torch.no_grad():
+                mask = (self.critic.q1(b.obs, b.act_expert) > q).float()
+        d = self.kl(mu, b.act_expert) * mask
+        if cfg.lambda_mode == "dual":
+            self.actor_step((-q + self.lam * d).mean())  # eq. (34)-(35): ascend Q - lambda D
+            with torch.no_grad():
+                d_new = self.kl(self.actor(b.obs), b.act_expert) * mask  # D under the updated theta', eq. (37)
+            self.lam = max(0.0, self.lam + cfg.zeta * (float(d_new.mean()) - cfg.epsilon))  # eq. (36), lambda >= 0
+        else:  # ablation: a fixed weight normalised by |Q| (TD3+BC); lambda shown = its equivalent D weight
+            scale = cfg.bc_alpha / q.abs().mean().detach()
+            self.actor_step(-scale * q.mean() + d.mean())
+            self.lam = float(1.0 / scale)
+        self.update_targets()  # eq. (40)

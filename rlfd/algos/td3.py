@@ -1,0 +1,17 @@
+"""TD3 (Fujimoto et al. 2018): clipped double Q, target policy smoothing, delayed actor and targets."""
+
+from __future__ import annotations
+
+from rlfd.algos.base import Learner, q_loss
+
+
+class TD3(Learner):
+    name = "td3"
+
+    def update(self) -> None:
+        b = self.buffers["main"].sample()
+        y = self.smoothed_target(b.rew, b.next_obs, b.terminated)  # clipped double Q with smoothing noise
+        self.critic_step(q_loss(self.critic(b.obs, b.act), y))
+        if self.actor_due():  # policy delay (default 2)
+            self.actor_step(-self.critic.q1(b.obs, self.actor(b.obs)).mean())  # deterministic policy gradient
+            self.update_targets()

@@ -1,0 +1,152 @@
+"""One typed configuration per training run, saved beside it as ``config.json`` and loaded back.
+
+Paper values (section 5) are marked *paper*; the values the paper leaves open are *open* and
+their evidence is in ``docs/hyperparameters.md``. Every field whose metadata carries ``flag``
+becomes a ``berth train`` override (``--batch-size 128`` ...), so the CLI and this file never drift.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+from fmu.errors import UserError
+
+ALGOS = ("sgac", "mpddpg", "mpddpg-smbc", "td3")
+BACKENDS = ("fmu", "twin")
+MODELS = ("learned", "known")
+LAMBDA_MODES = ("dual", "fixed")
+
+
+def _hp(default: Any, help: str, **kw: Any) -> Any:
+    """A hyper-parameter field exposed as a CLI override."""
+    return field(default=default, metadata={"flag": True, "help": help, **kw})
+
+
+@dataclass
+class TrainConfig:
+    """Everything that defines a training run (the run directory is not part of it)."""
+
+    algo: str = "sgac"
+    case: int = 1
+    harbor: str | None = None  # harbor file; None = the paper harbor
+    episodes: int = 700  # paper
+    seed: int = 0
+    backend: str = "fmu"
+
+    # shared learner settings
+    gamma: float = _hp(0.9, "discount factor (paper 0.9)")
+    lr: float = _hp(1e-3, "learning rate of actor, critics and model (paper 1e-3)")
+    batch_size: int = _hp(256, "minibatch size N (open)")
+    tau: float = _hp(0.005, "soft target update rate, eq. (20)/(40) (open; TD3's 0.005)")
+    sigma: float = _hp(0.3, "exploration and MPBE noise std, Z ~ N(0, sigma^2 I) (paper 1.0 fails; open)")
+    warmup_steps: int = _hp(1000, "environment steps with uniform random agent actions and no updates (open)")
+    buffer_size: int = _hp(300_000, "replay capacity in transitions")
+    termination_penalty: float = _hp(-150.0, "reward of a transition that ends in contact/violation/divergence")
+    policy_delay: int = _hp(0, "actor and target update every k critic updates; 0 = the algorithm's own (TD3 2, others 1)")
+    target_noise: float = _hp(0.2, "TD3/SGAC target policy smoothing std, eq. (39)")
+    noise_clip: float = _hp(0.5, "clip c of the target noise Z_c, eq. (39)")
+
+    # MPBE and the dynamics model
+    sequences: int = _hp(10, "MPBE sequences M (paper 10)")
+    horizon: int = _hp(3, "MPBE horizon H (paper 3)")
+    model: str = _hp("learned", "MPBE dynamics: learned f_hat (eq. 22) or the known twin", choices=MODELS)
+    include_actor: bool = _hp(False, "make the noise-free actor sequence one of the M MPBE candidates")
+    model_updates: int = _hp(100, "f_hat gradient steps after every episode (open)")
+    model_batch: int = _hp(256, "f_hat minibatch size (open)")
+
+    # SGAC
+    lambda_init: float = _hp(1.0, "initial dual variable lambda (open)")
+    zeta: float = _hp(1e-3, "dual step size zeta, eq. (36) (open)")
+    epsilon: float = _hp(0.1, "dual tolerance: lambda <- max(0, lambda + zeta (D - epsilon)); paper 0")
+    lambda_mode: str = _hp("dual", "dual ascent (paper) or fixed lambda normalised by |Q| (TD3+BC)", choices=LAMBDA_MODES)
+    bc_alpha: float = _hp(2.5, "fixed mode: actor loss = -alpha Q/mean|Q| + D")
+    q_filter: bool = _hp(False, "imitate only where Q1(s, a_E) > Q1(s, mu(s))")
+
+    # MP-DDPG with SM & BC
+    lambda_bc: float = _hp(0.5, "behaviour cloning weight, eq. (31) (paper 0.5)")
+
+    # bookkeeping
+    eval_every: int = _hp(50, "evaluate the deterministic actor every k episodes")
+    eval_episodes: int = _hp(1, "test episodes per evaluation (the task is deterministic)")
+    checkpoint_every: int = _hp(10, "write checkpoints/last.pt every k episodes")
+
+    def __post_init__(self) -> None:
+        self.validate()
+
+    def validate(self) -> None:
+        """Raise UserError naming the flag of the first bad value."""
+        checks = [
+            (self.algo in ALGOS, "--algo", f"must be one of {', '.join(ALGOS)}"),
+            (self.backend in BACKENDS, "--backend", f"must be one of {', '.join(BACKENDS)}"),
+            (self.model in MODELS, "--model", f"must be one of {', '.join(MODELS)}"),
+            (self.lambda_mode in LAMBDA_MODES, "--lambda-mode", f"must be one of {', '.join(LAMBDA_MODES)}"),
+            (self.episodes >= 1, "--episodes", "must be >= 1"),
+            (0.0 <= self.gamma < 1.0, "--gamma", "must be in [0, 1)"),
+            (self.lr > 0, "--lr", "must be > 0"),
+            (self.batch_size >= 1, "--batch-size", "must be >= 1"),
+            (0.0 < self.tau <= 1.0, "--tau", "must be in (0, 1]"),
+            (self.sigma > 0, "--sigma", "must be > 0"),
+            (self.warmup_steps >= 0, "--warmup-steps", "must be >= 0"),
+            (self.buffer_size >= self.batch_size, "--buffer-size", "must be >= --batch-size"),
+            (self.policy_delay >= 0, "--policy-delay", "must be >= 0"),
+            (self.sequences >= 1, "--sequences", "must be >= 1"),
+            (self.horizon >= 1, "--horizon", "must be >= 1"),
+            (self.model_updates >= 0, "--model-updates", "must be >= 0"),
+            (self.lambda_init >= 0, "--lambda-init", "must be >= 0"),
+            (self.zeta >= 0, "--zeta", "must be >= 0"),
+            (self.eval_every >= 1, "--eval-every", "must be >= 1"),
+            (self.eval_episodes >= 1, "--eval-episodes", "must be >= 1"),
+            (self.checkpoint_every >= 1, "--checkpoint-every", "must be >= 1"),
+        ]
+        for ok, flag, message in checks:
+            if not ok:
+                raise UserError(f"{flag}: {message}")
+
+    @property
+    def actor_delay(self) -> int:
+        """Critic updates per actor/target update: TD3's 2 unless overridden; 1 for the paper's learners."""
+        if self.policy_delay:
+            return self.policy_delay
+        return 2 if self.algo == "td3" else 1
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any], source: str = "config") -> TrainConfig:
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise UserError(f"{source}: unknown field(s) {', '.join(unknown)}")
+        try:
+            return cls(**data)
+        except TypeError as exc:
+            raise UserError(f"{source}: {exc}") from None
+
+    def save(self, path: str | os.PathLike) -> None:
+        path = Path(path)
+        tmp = path.with_name(f".{path.name}.tmp")
+        tmp.write_text(json.dumps(self.to_dict(), indent=2) + "\n")
+        os.replace(tmp, path)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> TrainConfig:
+        path = Path(path)
+        try:
+            data = json.loads(path.read_text())
+        except FileNotFoundError:
+            raise UserError(f"{path}: no such file (not a run directory?)") from None
+        except (OSError, json.JSONDecodeError) as exc:
+            raise UserError(f"{path}: cannot read the run configuration ({exc})") from None
+        if not isinstance(data, dict):
+            raise UserError(f"{path}: expected a JSON object")
+        return cls.from_dict(data, str(path))
+
+
+def override_fields() -> list[Any]:
+    """The dataclass fields exposed as CLI overrides, in declaration order."""
+    return [f for f in fields(TrainConfig) if f.metadata.get("flag")]

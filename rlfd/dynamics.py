@@ -1,0 +1,94 @@
+"""MPBE's predictive models: the learned f_hat of eq. (22) and the known twin.
+
+Both map raw SI states (..., 6) and actions (..., 2) to next states: s_hat_{l+1} = s_hat_l + f_hat(s_hat_l, a_l).
+The learned model sees normalised inputs (the observation's fixed scales, heading as sin/cos) and
+predicts the state delta divided by per-component scales fixed from the data of its first fit.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from torch import nn
+
+from fmu import twin
+from fmu.vessel import EULER, PAPER_VESSEL, VesselParams
+from rlfd.buffers import STATE_DIM, ReplayBuffer
+from rlfd.nets import make_model
+from rlfd.task import ACT_DIM, BerthTask
+
+MODEL_IN = 7 + ACT_DIM  # u, v, r, X, Y scaled; sin psi, cos psi; tau_u, tau_r
+
+
+class LearnedModel(nn.Module):
+    """f_hat (eq. 22): a 2x100 ReLU MLP of normalised (s, a) predicting s_{k+1} - s_k, trained by MSE."""
+
+    def __init__(self, task: BerthTask, lr: float = 1e-3):
+        super().__init__()
+        sc = task.scale
+        self.net = make_model(MODEL_IN, STATE_DIM)
+        self.register_buffer("in_scale", torch.tensor([sc.u, sc.v, sc.r, sc.position, sc.position]))
+        self.register_buffer("in_offset", torch.tensor([0.0, 0.0, 0.0, task.target[3], task.target[4]]))
+        self.register_buffer("out_scale", torch.ones(STATE_DIM))
+        self.register_buffer("fitted", torch.zeros(()))
+        self.optimizer = torch.optim.Adam(self.net.parameters(), lr=lr, fused=True)
+
+    def features(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        psi = state[..., 5:6]
+        lin = (state[..., :5] - self.in_offset) / self.in_scale
+        return torch.cat([lin, torch.sin(psi), torch.cos(psi), action], -1)
+
+    def forward(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        return state + self.net(self.features(state, action)) * self.out_scale  # eq. (22)
+
+    def fit(self, buffers: Sequence[ReplayBuffer], steps: int, batch_size: int) -> float:
+        """``steps`` MSE gradient steps on minibatches split evenly over ``buffers``; returns the last loss."""
+        filled = [b for b in buffers if len(b) > 0]
+        if steps == 0 or sum(len(b) for b in filled) < batch_size:
+            return float("nan")
+        if not bool(self.fitted):
+            deltas = torch.cat([(b.all().next_state - b.all().state) for b in filled])
+            self.out_scale.copy_(deltas.std(0).clamp_min(1e-4))
+            self.fitted.fill_(1.0)
+        per = max(1, batch_size // len(filled))
+        loss = torch.zeros(())
+        for _ in range(steps):
+            batches = [b.sample(per) for b in filled]
+            s = torch.cat([b.state for b in batches])
+            a = torch.cat([b.act for b in batches])
+            target = (torch.cat([b.next_state for b in batches]) - s) / self.out_scale
+            loss = torch.mean((self.net(self.features(s, a)) - target) ** 2)  # MSE on replay data (section 3.2)
+            self.optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            self.optimizer.step()
+        return float(loss)
+
+    def full_state(self) -> dict:
+        return {"module": self.state_dict(), "optimizer": self.optimizer.state_dict()}
+
+    def load_full_state(self, state: dict) -> None:
+        self.load_state_dict(state["module"])
+        self.optimizer.load_state_dict(state["optimizer"])
+
+
+class KnownModel:
+    """The exact discrete model (eq. 5) through ``fmu.twin``, evaluated on tensors."""
+
+    def __init__(self, params: VesselParams = PAPER_VESSEL, step_size: float = 1.0, integrator_step: float = 1.0,
+                 integrator: int = EULER):
+        self.params, self.step_size, self.h, self.integrator = params, step_size, integrator_step, integrator
+
+    def __call__(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        if self.integrator == EULER and self.step_size == 1.0 and self.h == 1.0:
+            return twin.euler_step(state, action, self.params)  # eq. (5)
+        return twin.integrate(state, action, self.step_size, self.h, self.integrator, self.params)
+
+    def fit(self, buffers: Sequence[ReplayBuffer], steps: int, batch_size: int) -> float:
+        return float("nan")  # nothing to learn
+
+    def full_state(self) -> dict:
+        return {}
+
+    def load_full_state(self, state: dict) -> None:
+        pass

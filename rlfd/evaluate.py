@@ -1,0 +1,139 @@
+"""Deterministic test episodes of a trained actor (mu_theta without noise), the eval JSON and trajectories.
+
+``run_episode`` is shared by the training loop's periodic evaluation and ``berth eval``.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from fmu.errors import UserError
+from fmu.trajectory import write_trajectory
+from rlfd.config import TrainConfig
+
+RESULT_KEYS = ("episodes", "mean_return", "success_rate", "final_position_error", "final_heading_error", "final_speed")
+
+
+@dataclass
+class Episode:
+    """One test episode; ``rows`` holds trajectory columns when recorded."""
+
+    ret: float
+    steps: int
+    success: bool
+    final_position_error: float
+    final_heading_error: float
+    final_speed: float
+    reason: str  # "truncated" | "contact" | "boundary_violation" | "diverged"
+    rows: dict[str, list[float]] = field(default_factory=dict)
+
+
+@torch.no_grad()
+def run_episode(env, actor: nn.Module, seed: int | None = None, record: bool = False) -> Episode:
+    """Drive ``env`` with the deterministic actor until termination or truncation."""
+    obs, info = env.reset(seed=seed)
+    step_size = float(getattr(env, "step_size", 1.0))
+    rows: dict[str, list[float]] = {name: [] for name in ("time", "u", "v", "r", "X", "Y", "psi", "tau_u", "tau_r",
+                                                          "contact", "clearance")}
+
+    def row(k: int, state: np.ndarray, action: np.ndarray, contact: bool, clearance: float) -> None:
+        for name, value in zip(("u", "v", "r", "X", "Y", "psi"), state):
+            rows[name].append(float(value))
+        rows["time"].append(k * step_size)
+        rows["tau_u"].append(float(action[0]))
+        rows["tau_r"].append(float(action[1]))
+        rows["contact"].append(float(contact))
+        rows["clearance"].append(clearance)
+
+    contact, clearance = False, float(info.get("clearance", math.nan))
+    ret, k = 0.0, 0
+    while True:
+        action = actor(torch.as_tensor(obs, dtype=torch.float32)).numpy().astype(np.float64)
+        if record:
+            row(k, np.asarray(env.state, dtype=float), action, contact, clearance)
+        obs, r, terminated, truncated, info = env.step(action)
+        ret += float(r)
+        k += 1
+        contact, clearance = bool(info["contact"]), float(info["clearance"])
+        if terminated or truncated:
+            break
+    if record:  # the last row: the action the controller would apply at t_T
+        row(k, np.asarray(env.state, dtype=float), actor(torch.as_tensor(obs, dtype=torch.float32)).numpy(), contact, clearance)
+    if not terminated:
+        reason = "truncated"
+    elif info.get("diverged"):
+        reason = "diverged"
+    elif info["contact"]:
+        reason = "contact"
+    else:
+        reason = "boundary_violation"
+    return Episode(ret, k, bool(info["success"]), float(info["final_position_error"]), float(info["final_heading_error"]),
+                   float(info["final_speed"]), reason, rows if record else {})
+
+
+def summarise(episodes: list[Episode]) -> dict[str, Any]:
+    """The eval JSON (CONVENTIONS §6): means over the test episodes."""
+    return {
+        "episodes": len(episodes),
+        "mean_return": float(np.mean([e.ret for e in episodes])),
+        "success_rate": float(np.mean([e.success for e in episodes])),
+        "final_position_error": float(np.mean([e.final_position_error for e in episodes])),
+        "final_heading_error": float(np.mean([e.final_heading_error for e in episodes])),
+        "final_speed": float(np.mean([e.final_speed for e in episodes])),
+    }
+
+
+def make_env(cfg: TrainConfig, case: int | None = None):
+    """The berthing environment a run trains on (its harbor, backend and termination penalty)."""
+    from dataclasses import replace
+
+    from fmu.harbor import resolve_harbor
+    from rlfd.envs.berthing import BerthingEnv
+    from rlfd.task import task_from_harbor
+
+    harbor = resolve_harbor(cfg.harbor)
+    task = replace(task_from_harbor(harbor), termination_penalty=cfg.termination_penalty)
+    return BerthingEnv(case=cfg.case if case is None else case, harbor=harbor, backend=cfg.backend, task=task)
+
+
+def evaluate_run(run_dir: str | Path, case: int | None = None, episodes: int = 1, traj_out: str | Path | None = None,
+                 progress: bool = True) -> dict[str, Any]:
+    """Load ``run_dir``'s actor, run ``episodes`` deterministic test episodes, optionally write trajectories."""
+    from tqdm import tqdm
+
+    from rlfd.checkpoint import load_actor
+
+    run_dir = Path(run_dir)
+    if episodes < 1:
+        raise UserError("--episodes: must be >= 1")
+    cfg = TrainConfig.load(run_dir / "config.json")
+    actor, trained_episodes = load_actor(run_dir)
+    env = make_env(cfg, case)
+    torch.set_num_threads(1)
+    results = []
+    for i in tqdm(range(episodes), desc="eval", file=sys.stderr, disable=not progress):
+        ep = run_episode(env, actor, seed=cfg.seed + 1000 + i, record=traj_out is not None)
+        results.append(ep)
+        if traj_out is not None:
+            sidecar = {
+                "harbor": env.harbor.to_dict(),
+                "hull": asdict(env.hull),
+                "step_size": float(getattr(env, "step_size", 1.0)),
+                "case": env.case,
+                "controller": {"algo": cfg.algo, "case": cfg.case, "seed": cfg.seed, "episodes": trained_episodes,
+                               "run_dir": str(run_dir.resolve()), "backend": cfg.backend},
+                "outcome": {"success": ep.success, "final_position_error": ep.final_position_error,
+                            "final_heading_error": ep.final_heading_error, "final_speed": ep.final_speed,
+                            "terminated_reason": ep.reason, "steps": ep.steps, "return": ep.ret},
+            }
+            write_trajectory(Path(traj_out) / f"case{env.case}_episode{i:03d}.csv", ep.rows, sidecar)
+    env.close()
+    return summarise(results)
