@@ -515,7 +515,7 @@ class Master:
                 if first:
                     comp.setup(self._t0, p, s)
                 else:
-                    comp.reset(parameters=p, start_values=s)
+                    _reset(comp, p, s)
             except FMUError as exc:
                 self._failed(exc, comp)
         self._used_parameters, self._used_starts = merged_p, merged_s
@@ -531,13 +531,8 @@ class Master:
         self._check_settings(start_values or {}, "start value")
         self._begin()
         for comp in self.components:
-            p = (parameters or {}).get(comp.name)
-            s = (start_values or {}).get(comp.name)
             try:
-                if p is None and s is None:
-                    comp.reset()
-                else:
-                    comp.reset(parameters=p or {}, start_values=s or {})
+                _reset(comp, (parameters or {}).get(comp.name), (start_values or {}).get(comp.name))
             except FMUError as exc:
                 self._failed(exc, comp)
         self._fill_start_slots(_merge(self._used_starts, start_values or {}))
@@ -676,6 +671,14 @@ class Master:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def _reset(comp: Component, parameters: Mapping | None, start_values: Mapping | None) -> None:
+    """``comp.reset()``, with overrides only when there are any (so ``reset(self)`` suffices for most)."""
+    if parameters or start_values:
+        comp.reset(parameters=dict(parameters or {}), start_values=dict(start_values or {}))
+    else:
+        comp.reset()
 
 
 def _merge(base: Mapping[str, Mapping], over: Mapping[str, Mapping]) -> dict[str, dict]:
