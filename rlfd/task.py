@@ -56,9 +56,7 @@ class BerthTask:
 
 def wrap_angle(angle: Array) -> Array:
     """Wrap to (-pi, pi]."""
-    xp = array_module(angle)
-    wrapped = xp.arctan2(xp.sin(angle), xp.cos(angle))
-    return xp.where(wrapped <= -math.pi, wrapped + 2 * math.pi, wrapped)
+    return math.pi - (math.pi - angle) % (2.0 * math.pi)
 
 
 def state_error(state: Array, task: BerthTask) -> Array:
@@ -69,37 +67,35 @@ def state_error(state: Array, task: BerthTask) -> Array:
 
 
 def distance(state: Array, task: BerthTask) -> Array:
-    """d_k = ||W (s_k - s_F)||_2 of eq. (45)."""
+    """d_k = ||W (s_k - s_F)||_2 of eq. (45), the heading error wrapped."""
     xp = array_module(state)
     weighted = state_error(state, task) * _like(task.weights, state)
     return xp.sqrt((weighted * weighted).sum(-1))
 
 
-def reward(state: Array, action: Array, prev_action: Array, task: BerthTask) -> Array:
+def reward_from_distance(d: Array, action: Array, prev_action: Array, task: BerthTask) -> Array:
     """R(s_k, a_k) = -(d_k + log(d_k + 0.001)) - 0.1 ||a_k - a_{k-1}||, eq. (45) with the sign fixed."""
-    xp = array_module(state)
-    d = distance(state, task)
+    xp = array_module(d)
     change = action - prev_action
     return -(d + xp.log(d + 0.001)) - task.action_change_weight * xp.sqrt((change * change).sum(-1))  # eq. (45)
 
 
+def reward(state: Array, action: Array, prev_action: Array, task: BerthTask) -> Array:
+    """Eq. (45) of a state and action (see :func:`reward_from_distance`)."""
+    return reward_from_distance(distance(state, task), action, prev_action, task)
+
+
 def observation(state: Array, prev_action: Array, task: BerthTask) -> Array:
-    """Normalised state, psi as (sin, cos), plus the previous action: 9 numbers (CONVENTIONS §3)."""
+    """Normalised state, psi as (sin, cos), plus the previous action: 9 numbers (CONVENTIONS §3).
+
+    [u / s_u, v / s_v, r / s_r, (X - X_F) / s_p, (Y - Y_F) / s_p, sin psi, cos psi, tau_u_prev, tau_r_prev]
+    """
     xp = array_module(state)
     sc = task.scale
-    psi = state[..., 5]
-    parts = [
-        state[..., 0] / sc.u,
-        state[..., 1] / sc.v,
-        state[..., 2] / sc.r,
-        (state[..., 3] - task.target[3]) / sc.position,
-        (state[..., 4] - task.target[4]) / sc.position,
-        xp.sin(psi),
-        xp.cos(psi),
-        prev_action[..., 0],
-        prev_action[..., 1],
-    ]
-    return xp.stack(parts, -1)
+    offset = _like((0.0, 0.0, 0.0, task.target[3], task.target[4]), state)
+    scale = _like((sc.u, sc.v, sc.r, sc.position, sc.position), state)
+    psi = state[..., 5:6]
+    return xp.concatenate([(state[..., :5] - offset) / scale, xp.sin(psi), xp.cos(psi), prev_action], -1)
 
 
 def in_berth_zone(state: Array, task: BerthTask) -> Array:
@@ -133,3 +129,8 @@ def is_success(state: Array, task: BerthTask, crashed: Array | bool) -> Array:
 def _like(values: tuple[float, ...], ref: Array) -> Array:
     """A constant vector with the dtype and device of ``ref``."""
     return array_module(ref).asarray(values, dtype=ref.dtype, device=ref.device)
+
+
+def task_from_harbor(harbor: object, **overrides: object) -> BerthTask:
+    """The task of a harbor (:class:`fmu.harbor.Harbor`): its target and berth zone, other fields default."""
+    return BerthTask(**{**harbor.berth_task_fields(), **overrides})  # type: ignore[attr-defined]

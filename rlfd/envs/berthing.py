@@ -1,0 +1,177 @@
+"""``USVBerthing-v0``: the berthing task as a gymnasium environment over the co-simulation.
+
+One step (CONVENTIONS §2-3, §5): the action a_k (clipped to [-1, 1]) drives the vessel from s_k to
+s_{k+1}; the harbor layer poses the hull at s_{k+1} and reports contact and clearance; the reward
+is R(s_k, a_k) of eq. (45), replaced by the termination penalty when the step ends in a contact, a
+boundary violation or a diverged state. Reaching T steps truncates (bootstrap through it).
+
+Backends: ``fmu`` steps the vessel FMU and the pymunk harbor layer through :class:`fmu.master.Master`;
+``twin`` steps the numpy twin and the same harbor layer in-process (faster, same semantics; runs
+agree step by step, see tests).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from fmu.errors import UserError
+from fmu.harbor import Harbor, resolve_harbor
+from fmu.vessel import ACTION_HIGH, ACTION_LOW, PAPER_HULL, PAPER_VESSEL, Hull, VesselParams
+from rlfd.envs.backends import Backend, make_backend
+from rlfd.task import (
+    OBS_DIM,
+    BerthTask,
+    distance,
+    final_errors,
+    in_berth_zone,
+    is_success,
+    observation,
+    reward_from_distance,
+    task_from_harbor,
+)
+
+# A state beyond these is "diverged": the episode terminates (CONVENTIONS §7).
+SPEED_LIMIT = 10.0  # m/s, |u| and |v|
+YAW_RATE_LIMIT = 5.0  # rad/s
+OBS_BOUND = 100.0  # observations are clipped to [-OBS_BOUND, OBS_BOUND]
+
+
+class BerthingEnv(gym.Env):
+    """Berth the paper's USV (or a custom hull) in a harbor; observations and rewards per CONVENTIONS §3."""
+
+    metadata = {"render_modes": []}
+
+    def __init__(
+        self,
+        case: int = 1,
+        harbor: str | Path | Harbor | None = None,
+        backend: str = "fmu",
+        start_state: Any = None,
+        disturbance: Any = None,
+        task: BerthTask | None = None,
+        vessel: VesselParams = PAPER_VESSEL,
+        hull: Hull = PAPER_HULL,
+        max_steps: int | None = None,
+    ) -> None:
+        self.harbor = resolve_harbor(harbor)
+        self.case = case
+        self.task = task if task is not None else task_from_harbor(self.harbor)
+        if max_steps is not None:
+            self.task = replace(self.task, max_steps=int(max_steps))
+        self._start = self._start_state(case, start_state)
+        self.disturbance = _vector(disturbance, 3, "disturbance") if disturbance is not None else np.zeros(3)
+        self.hull = hull
+        self.vessel = vessel
+        self.backend_name = backend
+        self._backend: Backend = make_backend(backend, self.harbor, hull, vessel)
+        self.action_space = gym.spaces.Box(ACTION_LOW, ACTION_HIGH, shape=(2,), dtype=np.float32)
+        self.observation_space = gym.spaces.Box(-OBS_BOUND, OBS_BOUND, shape=(OBS_DIM,), dtype=np.float32)
+        self.state = self._start.copy()
+        self.prev_action = np.zeros(2)
+        self._distance = float(distance(self.state, self.task))
+        self.steps = 0
+        self.clipped_actions = 0
+
+    # -- gymnasium API -------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
+        super().reset(seed=seed)
+        options = options or {}
+        start = self._start
+        if "case" in options or "start_state" in options:
+            start = self._start_state(options.get("case", self.case), options.get("start_state"))
+        check = self._backend.reset(start, self.disturbance)
+        if check.contact or check.boundary_violation:
+            raise UserError(
+                f"start pose {start[3:].tolist()} is not free in harbor {self.harbor.name!r}"
+                f" ({'contact with ' + str(check.obstacle) if check.contact else 'inside the redundancy distance'})"
+            )
+        self.state = start.copy()
+        self.prev_action = np.zeros(2)  # a_{-1} = 0, eq. (45)
+        self._distance = float(distance(self.state, self.task))
+        self.steps = 0
+        self.clipped_actions = 0
+        return self._observe(self.state), {"state": self.state.tolist(), "prev_action": [0.0, 0.0]}
+
+    def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict]:
+        a = np.asarray(action, dtype=float).reshape(-1)
+        if a.shape != (2,):
+            raise ValueError(f"action must have 2 numbers (tau_u, tau_r), got shape {np.shape(action)}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"action must be finite, got {a.tolist()}")
+        clipped = np.clip(a, ACTION_LOW, ACTION_HIGH)
+        if not np.array_equal(clipped, a):
+            self.clipped_actions += 1
+        r = float(reward_from_distance(self._distance, clipped, self.prev_action, self.task))  # R(s_k, a_k), eq. (45)
+        new_state, check = self._backend.step(clipped)
+        self.steps += 1
+        diverged = not _is_sane(new_state)
+        crashed = bool(check.contact or check.boundary_violation or diverged)
+        if crashed:
+            r = self.task.termination_penalty  # a crash never pays (CONVENTIONS §3)
+        terminated = crashed
+        truncated = (not terminated) and self.steps >= self.task.max_steps
+        self.prev_action = clipped
+        if not diverged:
+            self.state = new_state
+            self._distance = float(distance(new_state, self.task))
+        info: dict[str, Any] = {
+            "state": new_state.tolist(),
+            "prev_action": clipped.tolist(),
+            "distance": self._distance,
+            "clearance": float(check.clearance),
+            "contact": bool(check.contact),
+            "boundary_violation": bool(check.boundary_violation),
+            "diverged": diverged,
+            "in_berth_zone": bool(in_berth_zone(self.state, self.task)),
+            "clipped_actions": self.clipped_actions,
+        }
+        if check.contact:
+            info["obstacle"] = check.obstacle
+            info["contact_point"] = list(check.contact_point)
+        if terminated or truncated:
+            position, heading, speed = final_errors(self.state, self.task)
+            info["success"] = bool(is_success(self.state, self.task, crashed))
+            info["final_position_error"] = float(position)
+            info["final_heading_error"] = float(heading)
+            info["final_speed"] = float(speed)
+        return self._observe(self.state), r, terminated, truncated, info
+
+    def close(self) -> None:
+        self._backend.close()
+
+    # -- helpers ---------------------------------------------------------------------------------
+    def observe(self, state: np.ndarray, prev_action: np.ndarray) -> np.ndarray:
+        """The observation of any (state, previous action), clipped to the observation space."""
+        obs = observation(np.asarray(state, dtype=float), np.asarray(prev_action, dtype=float), self.task)
+        return np.clip(obs, -OBS_BOUND, OBS_BOUND).astype(np.float32)
+
+    def _observe(self, state: np.ndarray) -> np.ndarray:
+        return self.observe(state, self.prev_action)
+
+    def _start_state(self, case: int, start_state: Any) -> np.ndarray:
+        if start_state is not None:
+            return _vector(start_state, 6, "start_state")
+        return np.asarray(self.harbor.start_state(case), dtype=float)
+
+
+def _vector(value: Any, n: int, name: str) -> np.ndarray:
+    arr = np.asarray(value, dtype=float).reshape(-1)
+    if arr.shape != (n,) or not np.all(np.isfinite(arr)):
+        raise UserError(f"{name} must be {n} finite numbers, got {value!r}")
+    return arr
+
+
+def _is_sane(state: np.ndarray) -> bool:
+    return bool(
+        np.all(np.isfinite(state))
+        and abs(state[0]) <= SPEED_LIMIT
+        and abs(state[1]) <= SPEED_LIMIT
+        and abs(state[2]) <= YAW_RATE_LIMIT
+        and math.isfinite(state[5])
+    )

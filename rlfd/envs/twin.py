@@ -1,0 +1,98 @@
+"""A batched numpy twin of ``USVBerthing-v0`` for fast rollouts of many ships at once.
+
+Same dynamics (eq. 5), reward (eq. 45), termination penalty, boundary rule, divergence guard and
+success test as :class:`rlfd.envs.berthing.BerthingEnv`; hull-polygon contact is left to the FMU
+environment (the redundancy rule on the reference point still applies). Finished ships stay frozen
+(reward 0) until :meth:`reset`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fmu.harbor import Harbor, resolve_harbor
+from fmu.twin import integrate
+from fmu.vessel import ACTION_HIGH, ACTION_LOW, EULER, PAPER_VESSEL, VesselParams
+from rlfd.envs.berthing import OBS_BOUND, SPEED_LIMIT, YAW_RATE_LIMIT
+from rlfd.task import BerthTask, distance, final_errors, in_berth_zone, is_success, observation, reward, task_from_harbor
+
+
+class BatchedTwinEnv:
+    """``num_envs`` independent berthing episodes stepped as one array computation."""
+
+    def __init__(
+        self,
+        num_envs: int,
+        harbor: str | Path | Harbor | None = None,
+        task: BerthTask | None = None,
+        vessel: VesselParams = PAPER_VESSEL,
+        disturbance: Any = None,
+    ) -> None:
+        self.num_envs = int(num_envs)
+        self.harbor = resolve_harbor(harbor)
+        self.task = task if task is not None else task_from_harbor(self.harbor)
+        self.vessel = vessel
+        self.disturbance = None if disturbance is None else np.broadcast_to(np.asarray(disturbance, float), (self.num_envs, 3))
+        self.state = np.zeros((self.num_envs, 6))
+        self.prev_action = np.zeros((self.num_envs, 2))
+        self.done = np.zeros(self.num_envs, dtype=bool)
+        self.crashed = np.zeros(self.num_envs, dtype=bool)
+        self.steps = 0
+
+    def reset(self, states: Any = None, case: int = 1) -> np.ndarray:
+        """Start every ship at ``states`` (N, 6) or, by default, at the harbor's start ``case``."""
+        if states is None:
+            states = np.asarray(self.harbor.start_state(case), dtype=float)
+        self.state = np.array(np.broadcast_to(np.asarray(states, dtype=float), (self.num_envs, 6)))
+        self.prev_action = np.zeros((self.num_envs, 2))
+        self.done[:] = False
+        self.crashed[:] = False
+        self.steps = 0
+        return self.observe()
+
+    def observe(self) -> np.ndarray:
+        return np.clip(observation(self.state, self.prev_action, self.task), -OBS_BOUND, OBS_BOUND).astype(np.float32)
+
+    def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
+        a = np.clip(np.asarray(actions, dtype=float).reshape(self.num_envs, 2), ACTION_LOW, ACTION_HIGH)
+        if not np.all(np.isfinite(a)):
+            raise ValueError("actions must be finite")
+        active = ~self.done
+        r = reward(self.state, a, self.prev_action, self.task)  # eq. (45)
+        new_state = integrate(self.state, a, integrator=EULER, params=self.vessel, disturbance=self.disturbance)
+        with np.errstate(invalid="ignore"):
+            sane = (
+                np.all(np.isfinite(new_state), axis=1)
+                & (np.abs(new_state[:, 0]) <= SPEED_LIMIT)
+                & (np.abs(new_state[:, 1]) <= SPEED_LIMIT)
+                & (np.abs(new_state[:, 2]) <= YAW_RATE_LIMIT)
+            )
+        clearance = np.full(self.num_envs, -np.inf)
+        clearance[sane] = self.harbor.reference_clearance(new_state[sane, 3:5])
+        violation = clearance < self.harbor.redundancy_distance
+        terminated = active & (violation | ~sane)
+        r = np.where(terminated, self.task.termination_penalty, r)  # a crash never pays
+        r = np.where(active, r, 0.0)
+        self.steps += 1
+        truncated = active & ~terminated & (self.steps >= self.task.max_steps)
+        keep = active & sane
+        self.state[keep] = new_state[keep]
+        self.prev_action[active] = a[active]
+        self.crashed |= terminated
+        self.done |= terminated | truncated
+        position, heading, speed = final_errors(self.state, self.task)
+        info = {
+            "state": self.state.copy(),
+            "distance": distance(self.state, self.task),
+            "boundary_violation": active & violation,
+            "diverged": active & ~sane,
+            "in_berth_zone": in_berth_zone(self.state, self.task),
+            "success": is_success(self.state, self.task, self.crashed),
+            "final_position_error": position,
+            "final_heading_error": heading,
+            "final_speed": speed,
+        }
+        return self.observe(), r, terminated, truncated, info
