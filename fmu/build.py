@@ -457,6 +457,8 @@ VESSEL_SPEC = _vessel_spec()
 VESSEL_SOURCES = (C_DIR / "vessel" / "model.c", C_DIR / "vessel" / "config.h")
 
 
-def build_vessel_fmu(out_dir: Path, *, use_cache: bool = True) -> Path:
-    """Build (or take from the cache) ``out_dir/vessel.fmu``; returns its path."""
-    return build_fmu(VESSEL_SPEC, VESSEL_SOURCES, Path(out_dir) / "vessel.fmu", use_cache=use_cache)
+def build_vessel_fmu(out_dir: Path | None = None, *, use_cache: bool = True) -> Path:
+    """Build (or take from the cache) ``out_dir/vessel.fmu`` and return its path; without
+    ``out_dir`` the FMU stays in the cache directory (``cache_root()/fmu/vessel.fmu``)."""
+    target = (cache_root() / "fmu" if out_dir is None else Path(out_dir)) / "vessel.fmu"
+    return build_fmu(VESSEL_SPEC, VESSEL_SOURCES, target, use_cache=use_cache)

@@ -1,0 +1,43 @@
+"""``berth fmu build --out DIR``: compile the vessel FMU with the system C compiler (cached)."""
+
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    sub = subparsers.add_parser(
+        "fmu",
+        help="build FMUs",
+        description="FMI 2.0 Co-Simulation FMUs built from the C sources in fmu/c with the system C compiler.",
+    )
+    actions = sub.add_subparsers(dest="fmu_command", required=True, metavar="ACTION")
+    build = actions.add_parser(
+        "build",
+        help="write DIR/vessel.fmu and print its path",
+        description="Compile the vessel FMU (model identifier Vessel) and write DIR/vessel.fmu; prints its path. "
+        "A build is cached (in $USV_BERTHING_CACHE, else $XDG_CACHE_HOME/usv-berthing or ~/.cache/usv-berthing) "
+        "and reused while sources and flags are unchanged. The compiler is $CC, else cc, gcc or clang.",
+    )
+    build.add_argument("--out", required=True, metavar="DIR", help="folder for vessel.fmu (created)")
+    build.add_argument("--no-cache", action="store_true", help="compile even when a cached build exists")
+    build.set_defaults(handler=run_build)
+
+
+def run_build(args: argparse.Namespace) -> int:
+    from fmu.build import build_vessel_fmu
+    from fmu.errors import UserError
+
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise UserError(f"--out {out}: exists and is not a directory")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UserError(f"--out {out}: cannot create the directory: {exc.strerror}") from exc
+    if not os.access(out, os.W_OK | os.X_OK):
+        raise UserError(f"--out {out}: directory is not writable")
+    print(build_vessel_fmu(out, use_cache=not args.no_cache))
+    return 0
