@@ -2,7 +2,8 @@
 
 The HTML inlines meshcat's viewer (``main.min.js``, three.js included) and the scene commands, and adds a
 legend, a clock, a top-down/perspective camera switch (button or key ``p``) and a URL fragment to seek:
-``berth.html#t=40`` shows trajectory time 40 s paused; ``#camera=perspective`` starts in perspective.
+``berth.html#t=40`` shows trajectory time 40 s paused; ``#camera=perspective`` starts in perspective;
+``#legend=hide`` hides the legend (parts join with ``&``).
 """
 
 from __future__ import annotations
@@ -119,6 +120,7 @@ var BERTH = %(config)s;
     var p = kv.split("="); if (p[0]) query[p[0]] = decodeURIComponent(p[1] || "");
   });
   if (query.camera === "perspective") toggle();
+  if (query.legend === "hide") document.getElementById("berth-legend").style.display = "none";
   if (query.t !== undefined && isFinite(parseFloat(query.t))) {
     viewer.animator.pause();
     viewer.animator.seek(parseFloat(query.t) / BERTH.speed);
@@ -127,6 +129,16 @@ var BERTH = %(config)s;
   viewer.set_dirty();
 })();
 """
+
+
+def top_down_pixel(layout: HarborLayout, x: float, y: float, width: int, height: int) -> tuple[float, float]:
+    """Where the offline page's top-down view draws the harbor point (x, y) in a width x height window
+    (pixels from the top-left corner): the ``fit`` rule of the page, uniform scale, harbor centred, +Y up."""
+    frame = scene_json(layout)
+    xmin, ymin, xmax, ymax = frame["bounds"]
+    margin = frame["margin"]
+    scale = min(width / (xmax - xmin + 2 * margin), height / (ymax - ymin + 2 * margin))
+    return width / 2 + (x - (xmin + xmax) / 2) * scale, height / 2 - (y - (ymin + ymax) / 2) * scale
 
 
 def _legend_html(legend: list[Legend]) -> str:
@@ -140,7 +152,7 @@ def _legend_html(legend: list[Legend]) -> str:
 def static_html(rec: SceneRecorder, layout: HarborLayout, legend: list[Legend], speed: float, title: str = "usv-berthing") -> str:
     """One self-contained HTML page: viewer, scene, animation, legend; loads nothing from the network."""
     commands = [base64.b64encode(data).decode("ascii") for _, _, data in rec.commands]
-    config = {**scene_json(layout), "speed": speed, "height": 30.0}
+    config = {**scene_json(layout), "speed": speed}
     return _PAGE.format(
         title=html.escape(title),
         legend=_legend_html(legend),

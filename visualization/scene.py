@@ -49,6 +49,8 @@ WALL_THICKNESS = 0.15
 HULL_HEIGHT = 0.08
 DECK_Z = HULL_HEIGHT + 0.002  # the flat-coloured deck lies just above the hull top
 BOW_RADIUS = 0.03
+CAMERA_HEIGHT = 30.0  # m above the water
+FRAME_MARGIN = 0.5  # m of view around the harbor in the top-down frame
 
 
 def lighter(colour: int, amount: float = 0.5) -> int:
@@ -155,7 +157,10 @@ def contact_points(traj: Trajectory) -> np.ndarray:
         xy[~rows_ok] = fallback[~rows_ok]
     else:
         xy = np.column_stack([traj["X"][rows], traj["Y"][rows]])
-    return np.unique(np.round(xy, 4), axis=0) if len(xy) else xy
+    if not len(xy):
+        return xy
+    _, first = np.unique(np.round(xy, 3), axis=0, return_index=True)  # one marker per place
+    return xy[np.sort(first)]
 
 
 def trajectory_label(traj: Trajectory) -> str:
@@ -234,11 +239,10 @@ def _add_camera(rec: SceneRecorder, layout: HarborLayout) -> None:
     keeps the orbit controls away from their singular straight-down pose, so screen-up is +Y.
     """
     xmin, ymin, xmax, ymax = layout.bounds
-    half_w = 0.5 * (xmax - xmin) + 0.5
-    half_h = 0.5 * (ymax - ymin) + 0.5
-    height = 30.0
-    rec.set_object(CAMERA, g.OrthographicCamera(-half_w, half_w, half_h, -half_h, 0.1, 100.0))
-    rec.set_property(f"{CAMERA}/<object>", "position", [0.0, height, 1e-3 * height])
+    half_w = 0.5 * (xmax - xmin) + FRAME_MARGIN
+    half_h = 0.5 * (ymax - ymin) + FRAME_MARGIN
+    rec.set_object(CAMERA, g.OrthographicCamera(-half_w, half_w, half_h, -half_h, 0.1, 3.0 * CAMERA_HEIGHT))
+    rec.set_property(f"{CAMERA}/<object>", "position", [0.0, CAMERA_HEIGHT, 1e-3 * CAMERA_HEIGHT])
 
 
 def ship_reference_centroid(traj: Trajectory) -> np.ndarray:
@@ -249,4 +253,4 @@ def ship_reference_centroid(traj: Trajectory) -> np.ndarray:
 def scene_json(layout: HarborLayout) -> dict[str, Any]:
     """Numbers the HTML page needs to frame the top-down view (same margin as the camera)."""
     xmin, ymin, xmax, ymax = layout.bounds
-    return {"bounds": [xmin, ymin, xmax, ymax], "margin": 0.5}
+    return {"bounds": [xmin, ymin, xmax, ymax], "margin": FRAME_MARGIN, "height": CAMERA_HEIGHT}

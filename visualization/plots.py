@@ -1,0 +1,198 @@
+"""The paper's figures with matplotlib (Agg, no pyplot state): harbor plane (Fig. 5), time histories
+(Figs. 6-11), learning curves (Figs. 12-15). Each function returns the Figure; lines carry a ``gid``
+(``path:<stem>``, ``<signal>:<stem>``, ``return:<algo>:<case>``) so callers and tests can find them.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.patches import Polygon as PolygonPatch
+
+from fmu.errors import UserError
+from fmu.trajectory import Trajectory, read_trajectory
+from visualization.geometry import as_polygon, pose_polygon
+from visualization.layout import HarborLayout, hull_from_sidecar, layout_of
+from visualization.runs import Run, group_runs, read_run, trajectories_in
+from visualization.scene import trajectory_label
+
+SIGNALS: tuple[tuple[str, str], ...] = (
+    ("u", "u (m/s)"), ("v", "v (m/s)"), ("r", "r (rad/s)"), ("X", "X of the bow (m)"), ("Y", "Y of the bow (m)"), ("psi", "psi (deg)"),
+)
+
+
+def _figure(width: float, height: float) -> Figure:
+    fig = Figure(figsize=(width, height), dpi=100)
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def draw_harbor(ax, layout: HarborLayout) -> None:
+    """Water outline, obstacles, redundancy box (dashed), berth zone and target pose."""
+    water = np.vstack([layout.water, layout.water[:1]])
+    ax.plot(water[:, 0], water[:, 1], color="0.25", lw=1.5, gid="harbor:water")
+    for obstacle in layout.obstacles:
+        ax.add_patch(PolygonPatch(obstacle.polygon, closed=True, facecolor="0.6", edgecolor="0.3", label=None))
+    box = layout.redundancy_box()
+    if box is not None:
+        loop = np.vstack([box, box[:1]])
+        ax.plot(loop[:, 0], loop[:, 1], color="0.55", lw=0.8, ls="--", gid="harbor:redundancy")
+    ax.add_patch(PolygonPatch(layout.zone, closed=True, facecolor="tab:green", alpha=0.3, edgecolor="tab:green", label="berth zone"))
+    ax.plot([layout.target[0]], [layout.target[1]], marker="*", color="tab:green", ms=10, ls="none", gid="harbor:target")
+    ax.set_aspect("equal")
+    ax.set_xlabel("X (m)")
+    ax.set_ylabel("Y (m)")
+
+
+def plot_harbor_plane(trajectories: Sequence[Trajectory], hull_every: int = 10) -> Figure:
+    """Fig. 5: paths of the bow in the harbor plane with the hull outline every ``hull_every`` steps."""
+    assert trajectories and hull_every >= 1
+    layout = layout_of(trajectories[0].sidecar, trajectories[0].path)
+    xmin, ymin, xmax, ymax = layout.bounds
+    fig = _figure(10.0, 10.0 * (ymax - ymin + 1.0) / (xmax - xmin + 1.0) + 0.8)
+    ax = fig.add_subplot()
+    draw_harbor(ax, layout)
+    for i, traj in enumerate(trajectories):
+        colour = f"C{i % 10}"
+        stem = traj.path.stem
+        ax.plot(traj["X"], traj["Y"], color=colour, lw=1.5, label=trajectory_label(traj), gid=f"path:{stem}")
+        hull = as_polygon(hull_from_sidecar(traj.sidecar, str(traj.path)).polygon())
+        rows = list(range(0, len(traj), hull_every))
+        if rows[-1] != len(traj) - 1:
+            rows.append(len(traj) - 1)
+        for k in rows:
+            outline = pose_polygon(hull, traj["X"][k], traj["Y"][k], traj["psi"][k])
+            ax.add_patch(PolygonPatch(outline, closed=True, fill=False, edgecolor=colour, lw=0.8, gid=f"hull:{stem}:{k}"))
+        contacts = np.flatnonzero(traj["contact"] > 0)
+        if contacts.size:
+            ax.plot(traj["X"][contacts], traj["Y"][contacts], "x", color="red", ms=8, gid=f"contact:{stem}")
+    ax.set_xlim(xmin - 0.3, xmax + 0.3)
+    ax.set_ylim(ymin - 0.3, ymax + 0.3)
+    ax.legend(loc="upper left", fontsize=8, framealpha=0.85)
+    ax.set_title(f"Trajectories in the harbor plane ({layout.name}); hull every {hull_every} steps")
+    fig.tight_layout()
+    return fig
+
+
+def plot_time_histories(traj: Trajectory) -> Figure:
+    """Figs. 6-11: u, v, r, X, Y, psi of one episode against time, with the target as a dashed line."""
+    layout = layout_of(traj.sidecar, traj.path)
+    targets = {"u": 0.0, "v": 0.0, "r": 0.0, "X": layout.target[0], "Y": layout.target[1], "psi": math.degrees(layout.target[2])}
+    fig = _figure(11.0, 7.5)
+    axes = fig.subplots(3, 2, sharex=True).ravel()
+    stem = traj.path.stem
+    for ax, (name, label) in zip(axes, SIGNALS):
+        values = np.degrees(traj[name]) if name == "psi" else traj[name]
+        ax.plot(traj["time"], values, color="C0", lw=1.4, gid=f"{name}:{stem}")
+        ax.axhline(targets[name], color="tab:green", ls="--", lw=0.9)
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    for ax in axes[-2:]:
+        ax.set_xlabel("time (s)")
+    fig.suptitle(f"Time histories: {trajectory_label(traj)}")
+    fig.tight_layout()
+    return fig
+
+
+def learning_curve_stats(runs: Sequence[Run], column: str = "return") -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Episodes shared by every run, and the mean, min and max over the runs (seeds) of ``column``."""
+    count = min(len(run.metrics["episode"]) for run in runs)
+    assert count > 0
+    episodes = runs[0].metrics["episode"][:count]
+    values = np.vstack([run.metrics[column][:count] for run in runs])
+    return episodes, np.nanmean(values, axis=0), np.nanmin(values, axis=0), np.nanmax(values, axis=0)
+
+
+def plot_learning_curves(runs: Sequence[Run]) -> Figure:
+    """Figs. 12-15: return and final distance per episode, one line per learner and case (mean over
+    seeds, band from the worst to the best seed). Runs with no episode yet are left out."""
+    groups = {key: group for key, group in group_runs(r for r in runs if len(r.metrics["episode"])).items()}
+    if not groups:
+        raise UserError("no episodes in any metrics.csv: nothing to plot as learning curves")
+    fig = _figure(11.0, 7.0)
+    ax_return, ax_distance = fig.subplots(2, 1, sharex=True)
+    for i, ((algo, case), group) in enumerate(groups.items()):
+        colour = f"C{i % 10}"
+        label = f"{algo}, case {case} ({len(group)} seed{'s' if len(group) > 1 else ''})"
+        for ax, column in ((ax_return, "return"), (ax_distance, "final_distance")):
+            episodes, mean, low, high = learning_curve_stats(group, column)
+            ax.plot(episodes, mean, color=colour, lw=1.4, label=label, gid=f"{column}:{algo}:{case}")
+            if len(group) > 1:
+                ax.fill_between(episodes, low, high, color=colour, alpha=0.2, lw=0)
+    ax_return.set_ylabel("episode return")
+    ax_distance.set_ylabel("final distance to target")
+    ax_distance.set_xlabel("episode")
+    ax_return.legend(fontsize=8)
+    for ax in (ax_return, ax_distance):
+        ax.grid(alpha=0.3)
+    fig.suptitle("Learning curves: mean over seeds, band = min..max")
+    fig.tight_layout()
+    return fig
+
+
+def _case_of(traj: Trajectory) -> str:
+    return str(traj.sidecar.get("case", "?"))
+
+
+def _save(fig: Figure, path: Path) -> Path:
+    try:
+        fig.savefig(path, dpi=110)
+    except OSError as exc:
+        raise UserError(f"{path}: cannot write the figure ({exc.strerror})") from None
+    return path
+
+
+def write_figures(inputs: Iterable[str | os.PathLike], out_dir: str | os.PathLike, hull_every: int = 10) -> list[Path]:
+    """Write the figures for run directories (and/or trajectory CSVs) into ``out_dir``; returns the paths.
+
+    harbor_plane.png (all trajectories found), time_histories_case<N>.png (the first trajectory of each
+    case), learning_curves.png (runs with metrics.csv, grouped by algo and case across seeds).
+    """
+    if hull_every < 1:
+        raise UserError(f"--hull-every must be at least 1, got {hull_every}")
+    runs: list[Run] = []
+    traj_paths: list[Path] = []
+    for item in inputs:
+        path = Path(item)
+        if path.is_dir():
+            has_metrics = (path / "metrics.csv").is_file()
+            if has_metrics:
+                runs.append(read_run(path))
+            found = trajectories_in(path)
+            if not has_metrics and not found:
+                raise UserError(f"{path}: neither metrics.csv nor trajectories in {path / 'eval'}: not a run directory")
+            traj_paths.extend(found)
+        elif path.is_file():
+            traj_paths.append(path)
+        else:
+            raise UserError(f"{path}: no such run directory or trajectory file")
+    if not runs and not traj_paths:
+        raise UserError("nothing to plot: give run directories or trajectory files")
+    out = Path(out_dir)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UserError(f"--out {out}: cannot create the folder ({exc.strerror})") from None
+    written: list[Path] = []
+    trajectories = [read_trajectory(p) for p in traj_paths]
+    if trajectories:
+        written.append(_save(plot_harbor_plane(trajectories, hull_every), out / "harbor_plane.png"))
+        first_of_case: dict[str, Trajectory] = {}
+        for traj in trajectories:
+            first_of_case.setdefault(_case_of(traj), traj)
+        for case, traj in first_of_case.items():
+            written.append(_save(plot_time_histories(traj), out / f"time_histories_case{case}.png"))
+    else:
+        print("berth plot: no eval trajectories found: skipping the harbor-plane and time-history figures", file=sys.stderr)
+    if any(len(r.metrics["episode"]) for r in runs):
+        written.append(_save(plot_learning_curves(runs), out / "learning_curves.png"))
+    elif runs:
+        print("berth plot: metrics.csv has no episodes yet: skipping the learning curves", file=sys.stderr)
+    return written
