@@ -88,8 +88,11 @@ class Recording:
         return self.columns[name]
 
 
-class SimulationError(Exception):
-    """A component failed during the run; ``recording`` holds what was simulated before."""
+class SimulationError(UserError):
+    """A component failed during the run; ``recording`` holds what was simulated before.
+
+    A UserError (like ``FMUError``): its cause is the model or its settings, so the CLI prints one line.
+    """
 
     def __init__(self, component: str, time: float, message: str, recording: Recording) -> None:
         super().__init__(f"{component} at t={time:g} s: {message}")

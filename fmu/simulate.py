@@ -1,0 +1,237 @@
+"""Simulation facade for ``berth simulate``: a start case or an .ssd system -> a trajectory.
+
+Both stop at the first contact or boundary violation (that row is recorded) or after ``steps``
+communication steps (``steps + 1`` rows, time 0 included). The result's columns start with the
+trajectory columns of CONVENTIONS §6; :meth:`Simulation.sidecar` is the JSON sidecar without the
+outcome's success figures (``rlfd`` adds those: ``fmu`` does not import ``rlfd``).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fmu.component import Component
+from fmu.errors import UserError
+from fmu.master import Connection, Master, Recording, SimulationError
+from fmu.trajectory import TRAJECTORY_COLUMNS
+from fmu.vessel import ACTION_HIGH, ACTION_LOW, ACTION_NAMES, DISTURBANCE_NAMES, STATE_NAMES, Hull
+
+HARBOR_OUTPUTS = ("contact", "clearance", "boundary_violation", "depth", "contact_x", "contact_y", "obstacle", "reference_clearance")
+STOP_SIGNALS = ("contact", "boundary_violation")
+
+
+@dataclass
+class Simulation:
+    """A finished (or stopped, or failed) simulation: trajectory columns and what produced them."""
+
+    columns: dict[str, np.ndarray]
+    status: str  # "completed" | "stopped" | "error" (see fmu.master.Recording)
+    reason: str
+    step_size: float
+    harbor: Any = None  # fmu.harbor.Harbor of the harbor layer
+    hull: Hull | None = None
+    case: int | None = None
+    source: dict[str, Any] = field(default_factory=dict)  # provenance: system file, actions, controller
+
+    def __len__(self) -> int:
+        return len(self.columns["time"])
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.columns[name]
+
+    @property
+    def final_state(self) -> np.ndarray:
+        return np.array([self.columns[n][-1] for n in STATE_NAMES])
+
+    @property
+    def crashed(self) -> bool:
+        return bool(self.columns["contact"].any() or self.columns["boundary_violation"].any())
+
+    def sidecar(self) -> dict[str, Any]:
+        return {
+            "harbor": self.harbor.to_dict() if self.harbor is not None else None,
+            "hull": asdict(self.hull) if self.hull is not None else None,
+            "step_size": self.step_size,
+            "case": self.case,
+            "controller": self.source,
+            "outcome": {"status": self.status, "reason": self.reason, "steps": len(self) - 1, "crashed": self.crashed},
+        }
+
+
+def simulate_case(
+    case: int,
+    harbor_path: str | os.PathLike | None = None,
+    actions: np.ndarray | None = None,
+    steps: int = 150,
+    controller_fmu: str | os.PathLike | None = None,
+    disturbance: np.ndarray | None = None,
+    hull: Hull | None = None,
+) -> Simulation:
+    """Vessel FMU + harbor layer from start ``case`` of the harbor (the paper's when None).
+
+    ``actions`` (K, 2) are [tau_u, tau_r] per step; after the K-th step the thrust is zero.
+    ``disturbance`` is a constant [tau_d_u, tau_d_v, tau_d_r].
+    """
+    from fmu.build import build_vessel_fmu
+    from fmu.collision import HarborLayer
+    from fmu.harbor import load_harbor, paper_harbor
+    from fmu.runtime import FMUComponent
+    from fmu.vessel import PAPER_HULL
+
+    if controller_fmu is not None:
+        raise UserError("--controller: not yet supported (needs the exported controller FMU)")
+    hull = hull or PAPER_HULL
+    harbor = paper_harbor() if harbor_path is None else load_harbor(harbor_path, hull=hull)
+    start = harbor.start_state(case)
+    _check_steps(steps)
+    actions = _check_actions(actions, "actions")
+    tau_d = np.zeros(3) if disturbance is None else np.asarray(disturbance, dtype=float).reshape(3)
+    vessel = FMUComponent(build_vessel_fmu(), name="vessel")
+    layer = HarborLayer(harbor, hull=hull, name="harbor")
+    connections = [Connection("vessel", n, "harbor", n) for n in ("X", "Y", "psi")]
+    externals = [("vessel", n) for n in ACTION_NAMES + DISTURBANCE_NAMES]
+    master = Master([vessel, layer], connections, external_inputs=externals, source=f"case {case}")
+    starts = {"vessel": {**dict(zip(STATE_NAMES, map(float, start))), **dict(zip(DISTURBANCE_NAMES, map(float, tau_d)))}}
+    source = {"kind": "actions" if actions is not None else "zero", "harbor_file": None if harbor_path is None else str(harbor_path)}
+    return _run(master, steps, actions, vessel, layer, starts=starts, case=case, source=source)
+
+
+def simulate_system(ssd_path: str | os.PathLike, steps: int | None = None, actions: np.ndarray | None = None) -> Simulation:
+    """An .ssd system (see docs/cosimulation.md) for ``steps`` steps (default: its DefaultExperiment).
+
+    The system needs one vessel (a component with outputs u, v, r, X, Y, psi and inputs tau_u,
+    tau_r) and one harbor layer (outputs contact, clearance, boundary_violation). External
+    inputs driving the vessel's tau_u/tau_r take ``actions`` (zero without); others hold their start values.
+    """
+    from fmu.ssp import read_system
+
+    spec = read_system(ssd_path)
+    master = spec.master(record=True)
+    vessel = _find(spec.components, outputs=STATE_NAMES, inputs=ACTION_NAMES, what="a vessel (outputs u, v, r, X, Y, psi; inputs tau_u, tau_r)", where=spec.path.name)
+    layer = _find(spec.components, outputs=STOP_SIGNALS + ("clearance",), inputs=(), what="a harbor layer (outputs contact, clearance, boundary_violation)", where=spec.path.name)
+    if steps is None:
+        if spec.stop_time is None:
+            raise UserError(f"{spec.path.name}: no DefaultExperiment stopTime: give --steps")
+        steps = int(round((spec.stop_time - spec.start_time) / spec.step_size))
+    _check_steps(steps)
+    actions = _check_actions(actions, "actions")
+    source = {"kind": "system", "system": str(ssd_path), "actions": actions is not None}
+    return _run(master, steps, actions, vessel, layer, starts=None, case=None, source=source)
+
+
+def _run(master: Master, steps: int, actions: np.ndarray | None, vessel: Component, layer: Component,
+         starts: dict | None, case: int | None, source: dict) -> Simulation:
+    action_refs = [(vessel.name, n) for n in ACTION_NAMES]
+    handle = None
+    if actions is not None:
+        try:
+            handle = master.external_handle(action_refs)
+        except UserError:
+            raise UserError(f"{master.source}: --actions needs {vessel.name}.tau_u and {vessel.name}.tau_r driven by system inputs") from None
+    stops = [master.output_handle((layer.name, n)).index.start for n in STOP_SIGNALS]
+    status, reason = "completed", ""
+    try:
+        master.initialize(start_values=starts)
+        master.reserve(steps)
+        for k in range(steps):
+            if any(master.signals[s] for s in stops):
+                break
+            if handle is not None:
+                master.set_external(handle, actions[k] if k < len(actions) else 0.0)
+            master.step()
+        recording = master.recording
+        hit = [f"{layer.name}.{n}" for n, s in zip(STOP_SIGNALS, stops) if master.signals[s]]
+        if hit:
+            status, reason = "stopped", f"{' and '.join(hit)} at t={master.time:g} s"
+    except SimulationError as exc:
+        recording, status, reason = exc.recording, "error", str(exc)
+    finally:
+        master.close()
+    columns = _trajectory_columns(master, recording, vessel, layer)
+    return Simulation(columns, status, reason, master.step_size, getattr(layer, "harbor", None), getattr(layer, "hull", None), case, source)
+
+
+def _trajectory_columns(master: Master, recording: Recording, vessel: Component, layer: Component) -> dict[str, np.ndarray]:
+    """CONVENTIONS §6 names first (time, state, action, contact, clearance), then the rest."""
+    refs = {n: (vessel.name, n) for n in STATE_NAMES + ACTION_NAMES + DISTURBANCE_NAMES if vessel.variable(n) is not None}
+    refs.update({n: (layer.name, n) for n in HARBOR_OUTPUTS if layer.variable(n) is not None})
+    columns: dict[str, np.ndarray] = {"time": recording["time"]}
+    used = {"time"}
+    for name, ref in refs.items():
+        handle = master.output_handle(ref)
+        slot_name = handle.names[0]
+        if slot_name in recording.columns:
+            columns[name] = recording[slot_name]
+            used.add(slot_name)
+        else:  # an unconnected input: its constant value
+            columns[name] = np.full(len(recording), float(master.signals[handle.index][0]))
+    missing = [n for n in TRAJECTORY_COLUMNS if n not in columns]
+    assert not missing, f"trajectory columns {missing} not found"
+    columns.update({n: v for n, v in recording.columns.items() if n not in used and n not in columns})
+    return columns
+
+
+def _find(components: list[Component], outputs: tuple[str, ...], inputs: tuple[str, ...], what: str, where: str) -> Component:
+    found = [c for c in components
+             if all(c.variable(n) is not None and c.variable(n).causality == "output" for n in outputs)
+             and all(c.variable(n) is not None and c.variable(n).causality == "input" for n in inputs)]
+    if len(found) != 1:
+        raise UserError(f"{where}: berth simulate needs exactly one component that is {what}; found {len(found)}")
+    return found[0]
+
+
+def _check_steps(steps: int) -> None:
+    if not isinstance(steps, (int, np.integer)) or steps < 0:
+        raise UserError(f"--steps must be a whole number >= 0, got {steps!r}")
+
+
+def _check_actions(actions: np.ndarray | None, where: str) -> np.ndarray | None:
+    if actions is None:
+        return None
+    actions = np.asarray(actions, dtype=float)
+    if actions.ndim != 2 or actions.shape[1] != 2:
+        raise UserError(f"{where}: expected K rows of [tau_u, tau_r], got shape {actions.shape}")
+    _check_range(actions, f"{where}: row", first=1)
+    return actions
+
+
+def _check_range(actions: np.ndarray, where: str, first: int) -> None:
+    """Every action finite and within [ACTION_LOW, ACTION_HIGH] (CONVENTIONS §1); rows count from ``first``."""
+    bad = np.flatnonzero(~np.isfinite(actions).all(1) | (actions < ACTION_LOW).any(1) | (actions > ACTION_HIGH).any(1))
+    if bad.size:
+        raise UserError(f"{where} {int(bad[0]) + first}: {actions[bad[0]].tolist()} is not within [{ACTION_LOW:g}, {ACTION_HIGH:g}]")
+
+
+def read_actions(path: str | os.PathLike) -> np.ndarray:
+    """An actions CSV: header ``tau_u,tau_r``, one row per step (K, 2); a bad file is a UserError."""
+    import csv
+
+    path = Path(path)
+    try:
+        with path.open(newline="") as handle:
+            rows = [row for row in csv.reader(handle) if row and any(cell.strip() for cell in row)]
+    except OSError as exc:
+        raise UserError(f"{path}: cannot read the actions file ({exc.strerror})") from None
+    except (UnicodeDecodeError, csv.Error) as exc:
+        raise UserError(f"{path}: not a CSV file ({exc})") from None
+    if not rows or [c.strip() for c in rows[0]] != list(ACTION_NAMES):
+        got = ",".join(rows[0]) if rows else "an empty file"
+        raise UserError(f"{path}: the header must be exactly {','.join(ACTION_NAMES)}, got {got!r}")
+    values = []
+    for i, row in enumerate(rows[1:], start=2):
+        if len(row) != 2:
+            raise UserError(f"{path}: line {i}: expected 2 values (tau_u,tau_r), got {len(row)}")
+        try:
+            values.append([float(c) for c in row])
+        except ValueError:
+            raise UserError(f"{path}: line {i}: {','.join(row)!r} is not two numbers") from None
+    if not values:
+        raise UserError(f"{path}: no action rows after the header")
+    array = np.array(values)
+    _check_range(array, f"{path}: line", first=2)
+    return array

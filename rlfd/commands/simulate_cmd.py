@@ -1,0 +1,74 @@
+"""``berth simulate``: run a start case or an .ssd system and write the trajectory CSV and its sidecar."""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    sub = subparsers.add_parser(
+        "simulate",
+        help="simulate the vessel in a harbor and write a trajectory",
+        description="Simulate the vessel FMU and the harbor layer through the co-simulation master, from a start case "
+        "(--case) or an SSP system (--system), and write the trajectory CSV (CONVENTIONS §6) and its JSON sidecar. "
+        "The run stops at the first contact or boundary violation (that row is written).",
+    )
+    what = sub.add_mutually_exclusive_group(required=True)
+    what.add_argument("--system", metavar="FILE.ssd", help="an SSP 1.0 system (see docs/cosimulation.md)")
+    what.add_argument("--case", type=int, metavar="N", help="start case of the harbor (paper: 1, 2, 3)")
+    sub.add_argument("--harbor", metavar="FILE", help="harbor file (with --case; default: the paper's harbor)")
+    sub.add_argument("--actions", metavar="FILE.csv",
+                     help="header tau_u,tau_r, one row per step, values in [-1, 1]; after the last row the thrust is zero "
+                     "(default: zero thrust throughout)")
+    sub.add_argument("--controller", metavar="FILE.fmu", help="an exported controller FMU (not yet supported)")
+    sub.add_argument("--steps", type=int, metavar="K",
+                     help="communication steps of 1 s (default 150; with --system its DefaultExperiment if it has one)")
+    sub.add_argument("--out", required=True, metavar="FILE.csv", help="trajectory CSV; the sidecar FILE.json goes beside it")
+    sub.set_defaults(handler=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from fmu.errors import UserError
+    from fmu.simulate import read_actions, simulate_case, simulate_system
+    from fmu.trajectory import write_trajectory
+
+    if args.system is not None and args.harbor is not None:
+        raise UserError("--harbor goes with --case; a system names its harbor in its harbor-layer component")
+    if args.controller is not None:
+        raise UserError("--controller: not yet supported (needs the exported controller FMU)")
+    if args.steps is not None and args.steps < 0:
+        raise UserError(f"--steps must be >= 0, got {args.steps}")
+    actions = read_actions(args.actions) if args.actions else None
+    if args.system is not None:
+        sim = simulate_system(args.system, steps=args.steps, actions=actions)
+    else:
+        sim = simulate_case(args.case, harbor_path=args.harbor, actions=actions, steps=150 if args.steps is None else args.steps)
+    sidecar = sim.sidecar()
+    sidecar["controller"]["actions_file"] = args.actions
+    sidecar["outcome"].update(_outcome(sim))
+    path = write_trajectory(args.out, sim.columns, sidecar)
+    if sim.status == "error":
+        raise UserError(f"{sim.reason} (trajectory up to then written to {path})")
+    print(path)
+    return 0
+
+
+def _outcome(sim: object) -> dict[str, object]:
+    """Success and final errors by the task of the simulated harbor (CONVENTIONS §2)."""
+    from fmu.trajectory import finite_or_none
+    from rlfd.task import final_errors, is_success, task_from_harbor
+
+    if sim.harbor is None:  # type: ignore[attr-defined]
+        return {}
+    task = task_from_harbor(sim.harbor)  # type: ignore[attr-defined]
+    state = sim.final_state  # type: ignore[attr-defined]
+    position, heading, speed = (float(x) for x in final_errors(state, task))
+    finite = all(math.isfinite(x) for x in state)
+    success = bool(finite and is_success(state, task, sim.crashed))  # type: ignore[attr-defined]
+    return {
+        "success": success,
+        "final_position_error": finite_or_none(position),
+        "final_heading_error": finite_or_none(heading),
+        "final_speed": finite_or_none(speed),
+    }
