@@ -26,15 +26,7 @@ from typing import Union
 import numpy as np
 
 from fmu.component import Component, Variable
-from fmu.errors import UserError
-
-try:
-    from fmu.errors import FMUError
-except ImportError:  # pragma: no cover - until fmu.errors defines it (helper "FMU")
-    class FMUError(Exception):  # type: ignore[no-redef]
-        def __init__(self, component: str, time: float, message: str) -> None:
-            super().__init__(f"{component} at t={time:g} s: {message}")
-            self.component, self.time, self.message = component, time, message
+from fmu.errors import FMUError, UserError
 
 Ref = Union[str, tuple[str, str]]  # "component.variable" or ("component", "variable")
 

@@ -172,8 +172,10 @@ def _trajectory_columns(master: Master, recording: Recording, vessel: Component,
             columns[name] = np.full(len(recording), float(master.signals[handle.index][0]))
     missing = [n for n in TRAJECTORY_COLUMNS if n not in columns]
     assert not missing, f"trajectory columns {missing} not found"
-    columns.update({n: v for n, v in recording.columns.items() if n not in used and n not in columns})
-    return columns
+    ordered = {n: columns[n] for n in TRAJECTORY_COLUMNS}
+    ordered.update({n: v for n, v in columns.items() if n not in ordered})
+    ordered.update({n: v for n, v in recording.columns.items() if n not in used and n not in ordered})
+    return ordered
 
 
 def _find(components: list[Component], outputs: tuple[str, ...], inputs: tuple[str, ...], what: str, where: str) -> Component:

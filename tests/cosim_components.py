@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from fmu.component import Component, Variable
-from fmu.master import FMUError
+from fmu.errors import FMUError
 
 
 class Integrator(Component):

@@ -186,3 +186,66 @@ def test_skips_setting_inputs_that_cannot_have_changed():
     plant.calls.clear()
     master.step()
     assert plant.calls == ["set", "step", "get"]
+
+
+# -- with the vessel FMU ------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def vessel_fmu():
+    from fmu.build import build_vessel_fmu
+
+    return build_vessel_fmu()
+
+
+def vessel_master(path, **kwargs) -> Master:
+    from fmu.runtime import FMUComponent
+
+    return Master([FMUComponent(path, name="vessel")], [], external_inputs=["vessel.tau_u", "vessel.tau_r"], **kwargs)
+
+
+def test_recording_matches_a_hand_loop_over_the_fmu(vessel_fmu):
+    from fmu.runtime import FMUInstance
+
+    rng = np.random.default_rng(0)
+    actions = rng.uniform(-1, 1, size=(20, 2))
+    start = {"X": 9.0, "Y": 5.0, "psi": 4.71238898038469}
+    master = vessel_master(vessel_fmu)
+    master.initialize(start_values={"vessel": start})
+    handle = master.external_handle(["vessel.tau_u", "vessel.tau_r"])
+    for a in actions:
+        master.set_external(handle, a)
+        master.step()
+    rec = master.recording
+
+    inst = FMUInstance(vessel_fmu, "hand", inputs=["tau_u", "tau_r"], outputs=["u", "v", "r", "X", "Y", "psi"])
+    inst.setup(0.0, {}, start)
+    rows = [inst.get_outputs().copy()]
+    for k, a in enumerate(actions):
+        inst.set_inputs(a)
+        inst.do_step(float(k), 1.0)
+        rows.append(inst.get_outputs().copy())
+    inst.free()
+    expected = np.array(rows)
+    for j, name in enumerate(["u", "v", "r", "X", "Y", "psi"]):
+        np.testing.assert_array_equal(rec[f"vessel.{name}"], expected[:, j])
+    np.testing.assert_array_equal(rec["vessel.tau_u"][:-1], actions[:, 0])
+    assert rec["vessel.u"][1] == pytest.approx(1 / 19 * actions[0, 0])  # CONVENTIONS §1 hand check
+    master.close()
+
+
+def test_fmu_error_stops_the_run_with_component_time_and_the_recording(vessel_fmu):
+    master = vessel_master(vessel_fmu)
+    master.initialize()
+    handle = master.external_handle(["vessel.tau_u", "vessel.tau_r"])
+    for value in (1.0, 1.0, 1.0, float("nan")):
+        master.set_external(handle, [value, 0.0])
+        if np.isnan(value):
+            with pytest.raises(SimulationError) as info:
+                master.step()
+        else:
+            master.step()
+    err = info.value
+    assert err.component == "vessel" and err.time == 3.0 and "not finite" in err.message
+    np.testing.assert_allclose(err.recording["time"], [0, 1, 2, 3])
+    assert err.recording["vessel.u"][1] == pytest.approx(1 / 19)
+    master.close()
