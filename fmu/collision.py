@@ -226,8 +226,11 @@ class HarborLayer(Component):
                     point = (0.5 * (p.point_a.x + p.point_b.x), 0.5 * (p.point_a.y + p.point_b.y))
         if vertex_depth > 0.0:
             vertex = hull_points[deepest]
+            parity = np.add.reduceat(geo.crossings(vertex[None], self._starts, self._vectors)[0], self._ring_offsets) % 2 == 1
+            inside_obstacle = np.flatnonzero(parity[1:])
+            wall = int(inside_obstacle[0]) + 1 if len(inside_obstacle) else 0  # the wall the vertex is beyond
             dist = geo.point_segments_distance(vertex[None], self._starts, self._vectors)[0]
-            edge = int(np.argmin(dist))
+            edge = int(np.argmin(np.where(self._owner == wall, dist, np.inf)))
             a, v = self._starts[edge], self._vectors[edge]
             t = min(1.0, max(0.0, float(np.dot(vertex - a, v) / np.dot(v, v))))
             point, owner = (float(a[0] + t * v[0]), float(a[1] + t * v[1])), int(self._owner[edge])
