@@ -188,9 +188,13 @@ class FMUInstance:
         self, start_time: float = 0.0, parameters: Mapping[str, Any] | None = None, start_values: Mapping[str, Any] | None = None
     ) -> None:
         """fmi2SetupExperiment, set parameters and start values by name, enter and exit initialization."""
+        settings = (("parameter", parameters or {}), ("start value", start_values or {}))
+        for what, values in settings:  # every name checked before the FMU is touched
+            for name in values:
+                self.fmu.variable(name, what)
         self.time = float(start_time)
         self._call("fmi2SetupExperiment", 0, 0.0, self.time, 0, 0.0)
-        for what, values in (("parameter", parameters or {}), ("start value", start_values or {})):
+        for what, values in settings:
             for name, value in values.items():
                 self.set_value(name, value, what)
         self._call("fmi2EnterInitializationMode")

@@ -1,0 +1,15 @@
+"""Shared fixtures: the vessel FMU, compiled once per test session from the current sources."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+
+@pytest.fixture(scope="session")
+def vessel_fmu_path(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """``vessel.fmu`` built without the cache (so the sources under test are the ones compiled)."""
+    from fmu.build import build_vessel_fmu
+
+    return build_vessel_fmu(tmp_path_factory.mktemp("vessel_fmu"), use_cache=False)
