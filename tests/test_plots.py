@@ -87,7 +87,7 @@ def test_plot_errors_are_one_line(tmp_path, capsys):
     (bad / "metrics.csv").write_text("episode,return\n0,1\n")
     not_run = tmp_path / "empty"
     not_run.mkdir()
-    for path, message in ((bad, "header must be exactly"), (not_run, "not a run directory"), (tmp_path / "nope", "no such")):
+    for path, message in ((bad, "header must be exactly"), (not_run, "neither metrics.csv nor trajectories"), (tmp_path / "nope", "no such")):
         code = main(["plot", str(path), "--out", str(tmp_path / "o")])
         err = capsys.readouterr().err
         assert code == 2 and err.count("\n") == 1 and message in err and str(path) in err, err

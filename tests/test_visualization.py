@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import re
 import shutil
 import socket
@@ -112,7 +113,7 @@ def test_scene_draws_harbor_obstacles_zone_and_contacts(tmp_path, traj_dir):
     src = read_trajectory(traj_dir / "case1.csv")
     path = rewrite(traj_dir / "case1.csv", tmp_path / "crash.csv", lambda c: {**c, "contact": (np.arange(len(c["time"])) == 30).astype(float)})
     side = src.sidecar | {"harbor": harbor}
-    path.with_suffix(".json").write_text(__import__("json").dumps(side))
+    path.with_suffix(".json").write_text(json.dumps(side))
     rec, layout, _, _ = build_scene([read_trajectory(path)])
     paths = [p for _, p, _ in rec.commands]
     assert f"{ROOT}/harbor/obstacles/0-L pier" in paths and f"{ROOT}/harbor/obstacles/1-tanker" in paths
@@ -147,7 +148,7 @@ def test_static_html_is_self_contained(traj_dir, tmp_path):
     assert not re.search(r"<link[^>]+href\s*=", page, re.I)
     assert not re.search(r"""(src|href)\s*=\s*["']?(https?:)?//""", page, re.I)
     assert not re.search(r"""(fetch|import)\s*\(\s*["']https?://""", page)
-    assert "case1 · actions · case 1 · berthed" in page and "case2" in page  # the legend
+    assert "case1 · scripted · case 1 · berthed" in page and "case2" in page  # the legend
 
 
 def test_view_cli_writes_html_for_a_run_directory(tmp_path, capsys):

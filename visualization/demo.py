@@ -89,7 +89,7 @@ def write_synthetic_trajectory(path: str | os.PathLike, case: int = 1, steps: in
         "hull": {"length": PAPER_HULL.length, "beam": PAPER_HULL.beam, "bow_offset": PAPER_HULL.bow_offset},
         "step_size": 1.0,
         "case": case,
-        "controller": {"kind": "actions", "source": "visualization.demo scripted waypoint follower"},
+        "controller": {"kind": "actions", "name": "scripted", "source": "visualization.demo waypoint follower"},
         "outcome": {
             "success": bool(in_zone and speed < 0.05 and heading_error < math.radians(15) and not columns["contact"].any()),
             "final_position_error": position_error,

@@ -20,7 +20,7 @@ from fmu.errors import UserError
 from fmu.trajectory import Trajectory, read_trajectory
 from visualization.geometry import as_polygon, pose_polygon
 from visualization.layout import HarborLayout, hull_from_sidecar, layout_of
-from visualization.runs import Run, group_runs, read_run, trajectories_in
+from visualization.runs import Run, group_runs, resolve_inputs
 from visualization.scene import trajectory_label
 
 SIGNALS: tuple[tuple[str, str], ...] = (
@@ -157,24 +157,7 @@ def write_figures(inputs: Iterable[str | os.PathLike], out_dir: str | os.PathLik
     """
     if hull_every < 1:
         raise UserError(f"--hull-every must be at least 1, got {hull_every}")
-    runs: list[Run] = []
-    traj_paths: list[Path] = []
-    for item in inputs:
-        path = Path(item)
-        if path.is_dir():
-            has_metrics = (path / "metrics.csv").is_file()
-            if has_metrics:
-                runs.append(read_run(path))
-            found = trajectories_in(path)
-            if not has_metrics and not found:
-                raise UserError(f"{path}: neither metrics.csv nor trajectories in {path / 'eval'}: not a run directory")
-            traj_paths.extend(found)
-        elif path.is_file():
-            traj_paths.append(path)
-        else:
-            raise UserError(f"{path}: no such run directory or trajectory file")
-    if not runs and not traj_paths:
-        raise UserError("nothing to plot: give run directories or trajectory files")
+    runs, traj_paths = resolve_inputs(inputs, with_runs=True)
     out = Path(out_dir)
     try:
         out.mkdir(parents=True, exist_ok=True)

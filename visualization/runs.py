@@ -33,23 +33,36 @@ def trajectories_in(directory: Path) -> list[Path]:
     return []
 
 
-def resolve_trajectory_paths(inputs: Iterable[str | os.PathLike]) -> list[Path]:
-    """Trajectory files from a mix of CSV paths and run directories; a directory without any is a UserError."""
+def resolve_inputs(inputs: Iterable[str | os.PathLike], with_runs: bool = False) -> tuple[list["Run"], list[Path]]:
+    """Split CSV paths and run directories into (runs read from metrics.csv, trajectory files).
+
+    Without ``with_runs`` every directory must hold trajectories; with it, metrics.csv is enough.
+    """
+    runs: list[Run] = []
     paths: list[Path] = []
     for item in inputs:
         path = Path(item)
         if path.is_dir():
             found = trajectories_in(path)
-            if not found:
-                raise UserError(f"{path}: no trajectories in {path / 'eval'} (write them with `berth eval {path} --traj-out {path / 'eval'}`)")
+            has_metrics = with_runs and (path / "metrics.csv").is_file()
+            if has_metrics:
+                runs.append(read_run(path))
+            if not found and not has_metrics:
+                what = "neither metrics.csv nor trajectories" if with_runs else "no trajectories"
+                raise UserError(f"{path}: {what} in {path / 'eval'} (write them with `berth eval {path} --traj-out {path / 'eval'}`)")
             paths.extend(found)
         elif path.exists():
             paths.append(path)
         else:
             raise UserError(f"{path}: no such trajectory file or run directory")
-    if not paths:
-        raise UserError("no trajectory given")
-    return paths
+    if not runs and not paths:
+        raise UserError("no trajectory or run directory given")
+    return runs, paths
+
+
+def resolve_trajectory_paths(inputs: Iterable[str | os.PathLike]) -> list[Path]:
+    """Trajectory files from a mix of CSV paths and run directories; a directory without any is a UserError."""
+    return resolve_inputs(inputs)[1]
 
 
 def load_trajectories(inputs: Iterable[str | os.PathLike]) -> list[Trajectory]:

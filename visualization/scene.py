@@ -32,7 +32,7 @@ CAMERA = "/Cameras/default/rotated"
 
 # Ship colours (deck), chosen apart from the harbor's blue, grey, green, the red contacts and the yellow bow.
 SHIP_COLOURS: tuple[int, ...] = (0xFF7F0E, 0xD62FD6, 0x8C564B, 0x17BECF, 0x9467BD, 0xE377C2, 0x7F7F7F, 0xBCBD22)
-WATER_COLOUR = 0x2E6DA4
+WATER_COLOUR = 0x4A90D0
 WALL_COLOUR = 0x8A8F98
 ZONE_COLOUR = 0x2CA02C
 CONTACT_COLOUR = 0xE41A1C
@@ -169,7 +169,7 @@ def trajectory_label(traj: Trajectory) -> str:
     parts = [traj.path.stem]
     controller = side.get("controller")
     if isinstance(controller, dict):
-        name = controller.get("algo") or controller.get("kind")
+        name = controller.get("algo") or controller.get("name") or controller.get("kind")
         if name:
             parts.append(str(name))
     if side.get("case") is not None:
