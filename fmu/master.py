@@ -204,10 +204,13 @@ class Master:
         self._check_settings(self.default_start_values, "start value")
         self._plan = self._resolve(external_inputs, aliases or {})
         self._ops_init, self._ops_after, self._ops_before = self._build_ops()
-        self._record_index = self._record_slots(record)
-        self.record_names: tuple[str, ...] = tuple(self._plan.slot_names[s] for s in self._record_index)
+        slots = self._record_slots(record)
+        self._record_index = np.asarray(slots, dtype=np.intp)
+        self._recording = bool(slots)
+        self.record_names: tuple[str, ...] = tuple(self._plan.slot_names[s] for s in slots)
         self._rec = np.zeros((0, 1 + len(self._record_index)))
         self._rows = 0
+        self._pending = False  # the current point is evaluated but not yet written as a row
         self._k = 0
         self._t0 = 0.0
         self.time = 0.0
@@ -535,6 +538,7 @@ class Master:
 
     def _begin(self) -> None:
         self._k, self._rows, self.time = 0, 0, self._t0
+        self._pending = False
         self._status, self._reason = "running", ""
 
     def _fill_start_slots(self, starts: Mapping[str, Mapping[str, float]]) -> None:
@@ -549,7 +553,7 @@ class Master:
     def _ready(self) -> None:
         self._state = "ready"
         self._evaluate(self._ops_init)
-        self._record()
+        self._pending = True
 
     def _evaluate(self, ops: list[_Op]) -> None:
         signals = self.signals
@@ -567,8 +571,9 @@ class Master:
             self._failed(exc, comp)
 
     def _record(self) -> None:
-        index = self._record_index
-        if not index:
+        """Write the current point t_k as row k (each row is written once, before its do_step)."""
+        self._pending = False
+        if not self._recording:
             return
         k = self._k
         if k >= len(self._rec):
@@ -577,24 +582,24 @@ class Master:
             self._rec = grown
         row = self._rec[k]
         row[0] = self.time
-        np.take(self.signals, index, out=row[1:])
+        np.take(self.signals, self._record_index, out=row[1:])
         self._rows = k + 1
 
     def reserve(self, steps: int) -> None:
         """Preallocate the recording for ``steps`` more communication steps."""
         need = self._k + steps + 1
-        if need > len(self._rec) and self._record_index:
+        if need > len(self._rec) and self._recording:
             grown = np.zeros((need, self._rec.shape[1]))
             grown[: len(self._rec)] = self._rec
             self._rec = grown
 
     def step(self) -> None:
-        """One communication step: t_k -> t_k + h, then evaluate and record t_{k+1}."""
+        """One communication step: record t_k, do_step every component to t_k + h, evaluate t_{k+1}."""
         if self._state != "ready":
             raise RuntimeError(f"master is {self._state}: initialize() first" if self._state == "new" else f"master is {self._state}")
         if self._ops_before:  # externals may have changed since t_k was evaluated
             self._evaluate(self._ops_before)
-            self._record()
+        self._record()
         t, h = self.time, self.step_size
         comp = None
         try:
@@ -605,7 +610,7 @@ class Master:
         self._k += 1
         self.time = self._t0 + self._k * h
         self._evaluate(self._ops_after)
-        self._record()
+        self._pending = True  # t_{k+1} is evaluated; recorded at the next step (or by `recording`)
 
     def run(self, stop_time: float | None = None, steps: int | None = None, stop_on: Iterable[Ref] = ()) -> Recording:
         """Step to ``stop_time`` (or ``steps`` steps, or the system's stop time); initializes if needed.
@@ -645,8 +650,13 @@ class Master:
 
     @property
     def recording(self) -> Recording:
-        """A copy of the rows so far (``status``/``reason`` say how the run ended)."""
+        """A copy of the rows so far, the current point last (``status``/``reason``: how the run ended)."""
         data = self._rec[: self._rows]
+        if self._pending and self._recording:
+            row = np.empty((1, data.shape[1]))
+            row[0, 0] = self.time
+            np.take(self.signals, self._record_index, out=row[0, 1:])
+            data = np.vstack([data, row])
         columns = {"time": data[:, 0].copy()}
         for j, name in enumerate(self.record_names):
             columns[name] = data[:, j + 1].copy()
