@@ -20,7 +20,8 @@ from fmu.trajectory import read_trajectory
 from rlfd.cli import main
 from visualization.demo import write_synthetic_trajectory
 from visualization.geometry import centroid, extrude, signed_area, triangulate, wall_segments
-from visualization.layout import PAPER_HARBOR, harbor_layout
+from fmu.harbor import paper_harbor
+from visualization.layout import layout_of
 from visualization.playback import export_html
 from visualization.scene import ROOT, SHIP_COLOURS, build_scene, lighter
 from viz_helpers import make_run, rewrite
@@ -68,7 +69,7 @@ def test_extrusion_is_a_closed_prism():
 
 
 def test_walls_lie_outside_the_water():
-    water = np.array(PAPER_HARBOR["water"], dtype=float)
+    water = paper_harbor().water
     walls = wall_segments(water, 0.2)
     assert len(walls) == 4
     for wall in walls:
@@ -105,7 +106,7 @@ def test_animation_keys_follow_the_trajectory_at_the_speed_factor(traj_dir):
 
 
 def test_scene_draws_harbor_obstacles_zone_and_contacts(tmp_path, traj_dir):
-    harbor = dict(PAPER_HARBOR)
+    harbor = paper_harbor().to_dict()
     harbor["obstacles"] = [
         {"name": "L pier", "kind": "pier", "polygon": [[4, 6], [4, 4], [6, 4], [6, 4.4], [4.4, 4.4], [4.4, 6]]},
         {"name": "tanker", "kind": "moored_ship", "polygon": [[7, 0], [9, 0], [9, 0.5], [7, 0.5]]},
@@ -133,8 +134,8 @@ def test_path_colour_never_equals_the_ship_colour():
 def test_malformed_harbor_is_a_user_error():
     from fmu.errors import UserError
 
-    with pytest.raises(UserError, match="obstacle 'bad'"):
-        harbor_layout({**PAPER_HARBOR, "obstacles": [{"name": "bad", "polygon": [[0, 0], [1, 1]]}]}, "x.json")
+    with pytest.raises(UserError, match=r"x\.json: harbor.*obstacles\[0\]"):
+        layout_of({"harbor": {**paper_harbor().to_dict(), "obstacles": [{"name": "bad", "kind": "pier", "polygon": [[0, 0], [1, 1]]}]}}, "x.csv")
 
 
 # --- offline HTML ------------------------------------------------------------------------------------

@@ -18,7 +18,7 @@ from fmu.trajectory import write_trajectory
 from fmu.twin import euler_step
 from fmu.vessel import ACTION_HIGH, ACTION_LOW, PAPER_HULL, START_CASES, TARGET_STATE
 from visualization.geometry import as_polygon, pose_polygon
-from visualization.layout import PAPER_HARBOR
+from fmu.harbor import paper_harbor
 
 # Waypoints per start case (m): swing round to the west along Y = 1 and stop in the berth zone.
 WAYPOINTS: dict[int, tuple[tuple[float, float], ...]] = {
@@ -62,7 +62,7 @@ def synthetic_columns(case: int = 1, steps: int = 150) -> dict[str, np.ndarray]:
     state = np.array(START_CASES[case], dtype=float)
     waypoints = list(WAYPOINTS[case])
     hull = as_polygon(PAPER_HULL.polygon())
-    water = as_polygon(PAPER_HARBOR["water"])
+    water = paper_harbor().water
     rows = []
     for k in range(steps + 1):
         while len(waypoints) > 1 and math.hypot(waypoints[0][0] - state[3], waypoints[0][1] - state[4]) < 0.6:
@@ -85,7 +85,7 @@ def write_synthetic_trajectory(path: str | os.PathLike, case: int = 1, steps: in
     speed = math.hypot(u, v)
     in_zone = abs(x - 0.65) <= 0.5 and abs(y - 1.0) <= 0.25
     sidecar = {
-        "harbor": PAPER_HARBOR,
+        "harbor": paper_harbor().to_dict(),
         "hull": {"length": PAPER_HULL.length, "beam": PAPER_HULL.beam, "bow_offset": PAPER_HULL.bow_offset},
         "step_size": 1.0,
         "case": case,

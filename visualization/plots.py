@@ -19,7 +19,7 @@ from matplotlib.patches import Polygon as PolygonPatch
 from fmu.errors import UserError
 from fmu.trajectory import Trajectory, read_trajectory
 from visualization.geometry import as_polygon, pose_polygon
-from visualization.layout import HarborLayout, hull_from_sidecar, layout_of
+from visualization.layout import HarborLayout, bounds, hull_from_sidecar, layout_of, redundancy_box, zone_polygon
 from visualization.runs import Run, group_runs, resolve_inputs
 from visualization.scene import trajectory_label
 
@@ -40,11 +40,11 @@ def draw_harbor(ax, layout: HarborLayout) -> None:
     ax.plot(water[:, 0], water[:, 1], color="0.25", lw=1.5, gid="harbor:water")
     for obstacle in layout.obstacles:
         ax.add_patch(PolygonPatch(obstacle.polygon, closed=True, facecolor="0.6", edgecolor="0.3", label=None))
-    box = layout.redundancy_box()
+    box = redundancy_box(layout)
     if box is not None:
         loop = np.vstack([box, box[:1]])
         ax.plot(loop[:, 0], loop[:, 1], color="0.55", lw=0.8, ls="--", gid="harbor:redundancy")
-    ax.add_patch(PolygonPatch(layout.zone, closed=True, facecolor="tab:green", alpha=0.3, edgecolor="tab:green", label="berth zone"))
+    ax.add_patch(PolygonPatch(zone_polygon(layout), closed=True, facecolor="tab:green", alpha=0.3, edgecolor="tab:green", label="berth zone"))
     ax.plot([layout.target[0]], [layout.target[1]], marker="*", color="tab:green", ms=10, ls="none", gid="harbor:target")
     ax.set_aspect("equal")
     ax.set_xlabel("X (m)")
@@ -55,7 +55,7 @@ def plot_harbor_plane(trajectories: Sequence[Trajectory], hull_every: int = 10) 
     """Fig. 5: paths of the bow in the harbor plane with the hull outline every ``hull_every`` steps."""
     assert trajectories and hull_every >= 1
     layout = layout_of(trajectories[0].sidecar, trajectories[0].path)
-    xmin, ymin, xmax, ymax = layout.bounds
+    xmin, ymin, xmax, ymax = bounds(layout)
     fig = _figure(10.0, 10.0 * (ymax - ymin + 1.0) / (xmax - xmin + 1.0) + 0.8)
     ax = fig.add_subplot()
     draw_harbor(ax, layout)

@@ -25,7 +25,7 @@ from meshcat.path import Path as MeshcatPath
 
 from fmu.trajectory import Trajectory
 from visualization.geometry import as_polygon, centroid, extrude, flat_mesh, pose_polygon, wall_segments
-from visualization.layout import HarborLayout, hull_from_sidecar, layout_of
+from visualization.layout import HarborLayout, bounds, hull_from_sidecar, layout_of, redundancy_box, zone_polygon
 
 ROOT = "/meshcat/berthing"
 CAMERA = "/Cameras/default/rotated"
@@ -117,12 +117,13 @@ def _add_harbor(rec: SceneRecorder, layout: HarborLayout) -> None:
         rec.set_object(f"{ROOT}/harbor/obstacles/{name}", mesh(*extrude(obstacle.polygon, 0.0, height)), g.MeshLambertMaterial(color=colour))
     rec.set_object(
         f"{ROOT}/harbor/zone",
-        mesh(*flat_mesh(layout.zone, 0.004)),
+        mesh(*flat_mesh(zone_polygon(layout), 0.004)),
         g.MeshBasicMaterial(color=ZONE_COLOUR, opacity=0.45, transparent=True),
     )
-    zone_loop = np.vstack([layout.zone, layout.zone[:1]])
+    zone = zone_polygon(layout)
+    zone_loop = np.vstack([zone, zone[:1]])
     rec.set_object(f"{ROOT}/harbor/zone_outline", _line(zone_loop, 0.006, ZONE_COLOUR))
-    box = layout.redundancy_box()
+    box = redundancy_box(layout)
     if box is not None:
         rec.set_object(f"{ROOT}/harbor/redundancy", _line(np.vstack([box, box[:1]]), 0.003, 0xB0C4DE))
 
@@ -194,7 +195,7 @@ def build_scene(trajectories: list[Trajectory], speed: float = 1.0) -> tuple[Sce
     assert trajectories and speed > 0
     layout = layout_of(trajectories[0].sidecar, trajectories[0].path)
     rec = SceneRecorder()
-    xmin, ymin, xmax, ymax = layout.bounds
+    xmin, ymin, xmax, ymax = bounds(layout)
     rec.set_transform(ROOT, translation(-(xmin + xmax) / 2, -(ymin + ymax) / 2))
     rec.set_property("/Grid", "visible", False)
     rec.set_property("/Axes", "visible", False)
@@ -238,7 +239,7 @@ def _add_camera(rec: SceneRecorder, layout: HarborLayout) -> None:
     The camera sits under meshcat's ``rotated`` frame (x, y, z) -> world (x, -z, y); a tiny -Y offset
     keeps the orbit controls away from their singular straight-down pose, so screen-up is +Y.
     """
-    xmin, ymin, xmax, ymax = layout.bounds
+    xmin, ymin, xmax, ymax = bounds(layout)
     half_w = 0.5 * (xmax - xmin) + FRAME_MARGIN
     half_h = 0.5 * (ymax - ymin) + FRAME_MARGIN
     rec.set_object(CAMERA, g.OrthographicCamera(-half_w, half_w, half_h, -half_h, 0.1, 3.0 * CAMERA_HEIGHT))
@@ -252,5 +253,5 @@ def ship_reference_centroid(traj: Trajectory) -> np.ndarray:
 
 def scene_json(layout: HarborLayout) -> dict[str, Any]:
     """Numbers the HTML page needs to frame the top-down view (same margin as the camera)."""
-    xmin, ymin, xmax, ymax = layout.bounds
+    xmin, ymin, xmax, ymax = bounds(layout)
     return {"bounds": [xmin, ymin, xmax, ymax], "margin": FRAME_MARGIN, "height": CAMERA_HEIGHT}
