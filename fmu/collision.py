@@ -82,6 +82,7 @@ class HarborLayer(Component):
         self._inputs = np.zeros(len(POSE_INPUTS))
         self._outputs = np.zeros(len(OUTPUT_NAMES))
         self.last_result: CheckResult = CheckResult.diverged()
+        self.query_count = 0  # pymunk shape queries run (the broad phase skips the rest)
         self._prepare_geometry()
         self._prepare_space()
 
@@ -198,6 +199,7 @@ class HarborLayer(Component):
             self._body.angle = psi
             self._space.reindex_shapes_for_body(self._body)
             hits = self._space.shape_query(self._hull_shape)
+            self.query_count += 1
         if not hits and ref_free:
             flat = int(self._hull_d2.argmin())
             edge = flat % d2.shape[2]

@@ -97,6 +97,7 @@ def test_contact_and_clearance_match_independent_geometry(name: str) -> None:
         assert result.clearance == pytest.approx(clearance, abs=1e-9), (X, Y, psi)
         assert result.clearance == reference.clearance and result.obstacle == reference.obstacle
         assert result.boundary_violation == (result.reference_clearance < harbor.redundancy_distance)
+    assert layer.query_count < exact.query_count  # the broad phase did skip queries, soundly
 
 
 @pytest.mark.parametrize("name", sorted(HARBORS))
