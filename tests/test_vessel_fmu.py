@@ -619,3 +619,67 @@ def test_valgrind_finds_no_leaks_or_bad_accesses(vessel: FMU, tmp_path: Path) ->
     command = ["valgrind", "--leak-check=full", "--errors-for-leak-kinds=definite,indirect", "--error-exitcode=99", "-q"]
     result = subprocess.run([*command, str(tmp_path / "driver"), str(library), vessel.model_description.guid], capture_output=True, text=True, timeout=120)
     assert result.returncode == 0, result.stderr[-3000:]
+
+
+# ---------------------------------------------------------------- a second model on the same wrapper
+
+FEEDTHROUGH_CONFIG = """
+#include "variables.h"
+typedef struct { double previous; } ModelInternal;
+"""
+
+FEEDTHROUGH_MODEL = r"""
+#include "model.h"
+void model_reset(ModelInstance *comp) { comp->d.internal.previous = 0.0; }
+fmi2Status model_exit_initialization(ModelInstance *comp) { comp->d.internal.previous = 0.0; return fmi2OK; }
+fmi2Status model_calculate_outputs(ModelInstance *comp) {
+    ModelVariables *v = &comp->d.v;
+    const double y = v->gain * v->x + v->previous_weight * comp->d.internal.previous;
+    v->y = y > v->limit ? v->limit : y < -v->limit ? -v->limit : y;
+    v->calls += 1;
+    return fmi2OK;
+}
+fmi2Status model_do_step(ModelInstance *comp, double t, double dt) {
+    (void)t; (void)dt;
+    comp->d.internal.previous = comp->d.v.y;  /* outputs are fresh here: the wrapper calculated them */
+    return fmi2OK;
+}
+"""
+
+
+def test_wrapper_serves_a_feedthrough_model(tmp_path: Path) -> None:
+    """What the controller FMU needs: outputs computed on demand from inputs, internal state advanced
+    in doStep, Real and Integer parameters, extra sources, provenance annotations."""
+    (tmp_path / "config.h").write_text(FEEDTHROUGH_CONFIG)
+    (tmp_path / "model.c").write_text(FEEDTHROUGH_MODEL)
+    spec = build.ModelSpec(
+        "Gain",
+        "y = clip(gain x + w y_prev)",
+        (
+            build.Variable("x", "input", start=0.0),
+            build.Variable("y", "output", initial="calculated", depends_on=("x",)),
+            build.Variable("gain", "parameter", start=2.0),
+            build.Variable("previous_weight", "parameter", start=0.5),
+            build.Variable("limit", "parameter", start=10.0),
+            build.Variable("calls", "local", type="Integer", variability="discrete", initial="exact", start=0),
+        ),
+        annotations={"checkpoint": "runs/x/last.pt"},
+    )
+    path = build.build_fmu(spec, [tmp_path / "model.c", tmp_path / "config.h"], tmp_path / "gain.fmu", use_cache=False)
+    assert validate_fmu(str(path)) == []
+    comp = FMUComponent(path, name="ctrl")
+    assert comp.feedthrough == {"y": ("x",)}
+    comp.setup(0.0, {"limit": 3.0}, {})
+    inst = comp.instance
+    comp.set_inputs(np.array([1.0]))
+    assert comp.get_outputs()[0] == 2.0  # fresh after set, before any step
+    comp.set_inputs(np.array([1.25]))
+    assert comp.get_outputs()[0] == 2.5
+    calls = inst.get_value("calls")
+    comp.get_outputs()
+    assert inst.get_value("calls") == calls  # lazy: no inputs changed, no recalculation
+    comp.do_step(0.0, 1.0)  # previous := 2.5
+    assert comp.get_outputs()[0] == 3.0  # 2.5 + 0.5 * 2.5 = 3.75, clipped at limit 3
+    comp.set_inputs(np.array([0.0]))
+    assert comp.get_outputs()[0] == 1.25
+    comp.terminate()
