@@ -19,7 +19,8 @@ import umsgpack
 from fmu.trajectory import read_trajectory
 from rlfd.cli import main
 from visualization.demo import write_synthetic_trajectory
-from visualization.geometry import centroid, extrude, signed_area, triangulate, wall_segments
+from fmu.geometry import signed_area
+from visualization.geometry import centroid, extrude, flat_mesh, wall_segments
 from fmu.harbor import paper_harbor
 from visualization.layout import layout_of
 from visualization.playback import export_html
@@ -44,17 +45,18 @@ def run_cli(args: list[str], capsys) -> tuple[int, str, str]:
 # --- geometry -------------------------------------------------------------------------------------
 
 
-def test_ear_clipping_covers_a_non_convex_outline_exactly():
+def test_flat_mesh_covers_a_non_convex_outline_exactly():
     u_shape = np.array([[0, 0], [3, 0], [3, 3], [2, 3], [2, 1], [1, 1], [1, 3], [0, 3]], dtype=float)
     for poly in (u_shape, u_shape[::-1]):
-        tris = triangulate(poly)
-        assert tris.shape == (len(poly) - 2, 3)
-        areas = [signed_area(poly[list(t)]) for t in tris]
-        assert min(areas) > 0  # every triangle counter-clockwise, none degenerate
+        vertices, faces = flat_mesh(poly, 0.25)
+        assert np.all(vertices[:, 2] == 0.25)
+        tris = [vertices[f, :2] for f in faces]
+        areas = [signed_area(t) for t in tris]
+        assert min(areas) > 0  # every triangle counter-clockwise (facing up), none degenerate
         assert sum(areas) == pytest.approx(abs(signed_area(poly)))
-        # no triangle pokes into the notch of the U
-        for t in tris:
-            assert not (1 < centroid(poly[list(t)])[0] < 2 and centroid(poly[list(t)])[1] > 1)
+        for t in tris:  # no triangle pokes into the notch of the U
+            c = centroid(t)
+            assert not (1 < c[0] < 2 and c[1] > 1)
 
 
 def test_extrusion_is_a_closed_prism():
