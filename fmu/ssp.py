@@ -30,7 +30,7 @@ from pathlib import Path
 
 from lxml import etree
 
-from fmu.component import Component, Variable
+from fmu.component import Component
 from fmu.errors import UserError
 from fmu.master import Connection, Master
 
@@ -212,15 +212,23 @@ class _Reader:
             spec.stop_time = _number(exp.get("stopTime"), None, f"{self.file}: DefaultExperiment stopTime")
             if spec.stop_time < spec.start_time:
                 raise self.fail(exp, "DefaultExperiment stopTime is before startTime")
-        for ann in exp.findall("ssd:Annotations/ssc:Annotation", NS):
-            if ann.get("type") != MASTER_ANNOTATION:
+        for child in self._annotations(exp, MASTER_ANNOTATION, "Master"):
+            spec.step_size = _number(child.get("stepSize"), 1.0, f"{self.file}: usv:Master stepSize")
+            if spec.step_size <= 0:
+                raise self.fail(child, "usv:Master stepSize must be positive")
+
+    def _annotations(self, parent: etree._Element, type_: str, tag: str) -> list[etree._Element]:
+        """The ``<usv:TAG>`` contents of ``parent``'s ``ssc:Annotation`` elements of type ``type_``."""
+        found = []
+        for ann in parent.findall("ssd:Annotations/ssc:Annotation", NS):
+            if ann.get("type") != type_:
                 continue
             for child in ann:
-                if _local(child) != "Master":
-                    raise self.fail(child, f"annotation {MASTER_ANNOTATION}: expected <usv:Master stepSize=.../>, got <{_local(child)}>")
-                spec.step_size = _number(child.get("stepSize"), 1.0, f"{self.file}: usv:Master stepSize")
-                if spec.step_size <= 0:
-                    raise self.fail(child, "usv:Master stepSize must be positive")
+                if isinstance(child.tag, str) and _local(child) != tag:
+                    raise self.fail(child, f"annotation {type_}: expected <usv:{tag}>, got <{_local(child)}>")
+                if isinstance(child.tag, str):
+                    found.append(child)
+        return found
 
     # -- components --------------------------------------------------------------------------
     def _fmu_component(self, element: etree._Element, spec: SystemSpec) -> Component:
@@ -242,18 +250,13 @@ class _Reader:
 
     def _python_components(self, system: etree._Element) -> list[etree._Element]:
         found = []
-        for ann in system.findall("ssd:Annotations/ssc:Annotation", NS):
-            if ann.get("type") != PYTHON_COMPONENTS_ANNOTATION:
-                continue
-            for wrapper in ann:
-                if _local(wrapper) != "PythonComponents":
-                    raise self.fail(wrapper, f"annotation {PYTHON_COMPONENTS_ANNOTATION}: expected <usv:PythonComponents>, got <{_local(wrapper)}>")
-                for child in wrapper:
-                    if not isinstance(child.tag, str):
-                        continue  # comments
-                    if _local(child) != "Component":
-                        raise self.fail(child, f"usv:PythonComponents: expected <usv:Component>, got <{_local(child)}>")
-                    found.append(child)
+        for wrapper in self._annotations(system, PYTHON_COMPONENTS_ANNOTATION, "PythonComponents"):
+            for child in wrapper:
+                if not isinstance(child.tag, str):
+                    continue  # comments
+                if _local(child) != "Component":
+                    raise self.fail(child, f"usv:PythonComponents: expected <usv:Component>, got <{_local(child)}>")
+                found.append(child)
         return found
 
     def _python_component(self, element: etree._Element) -> tuple[Component, str]:
@@ -429,5 +432,5 @@ def _schema(path: str) -> etree.XMLSchema:
 
 __all__ = [
     "PYTHON_COMPONENTS", "PYTHON_COMPONENTS_ANNOTATION", "MASTER_ANNOTATION", "VESSEL_SOURCE",
-    "SystemSpec", "load_system", "read_system", "register_python_component", "Variable",
+    "SystemSpec", "load_system", "read_system", "register_python_component",
 ]
