@@ -7,18 +7,27 @@ predicts the state delta divided by per-component scales fixed from the data of 
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
+import numpy as np
 import torch
 from torch import nn
 
 from fmu import twin
+from fmu.twin import Array, array_module
 from fmu.vessel import EULER, PAPER_VESSEL, VesselParams
 from rlfd.buffers import STATE_DIM, ReplayBuffer
-from rlfd.nets import make_model
+from rlfd.nets import make_model, numpy_mlp
 from rlfd.task import ACT_DIM, BerthTask
 
 MODEL_IN = 7 + ACT_DIM  # u, v, r, X, Y scaled; sin psi, cos psi; tau_u, tau_r
+
+
+def model_input(state: Array, action: Array, offset: Array, scale: Array) -> Array:
+    """f_hat's input: (u, v, r, X - X_F, Y - Y_F) / fixed scales, sin psi, cos psi, action (numpy or torch)."""
+    xp = array_module(state)
+    psi = state[..., 5:6]
+    return xp.concatenate([(state[..., :5] - offset) / scale, xp.sin(psi), xp.cos(psi), action], -1)
 
 
 class LearnedModel(nn.Module):
@@ -35,12 +44,20 @@ class LearnedModel(nn.Module):
         self.optimizer = torch.optim.Adam(self.net.parameters(), lr=lr, fused=True)
 
     def features(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        psi = state[..., 5:6]
-        lin = (state[..., :5] - self.in_offset) / self.in_scale
-        return torch.cat([lin, torch.sin(psi), torch.cos(psi), action], -1)
+        return model_input(state, action, self.in_offset, self.in_scale)
 
     def forward(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         return state + self.net(self.features(state, action)) * self.out_scale  # eq. (22)
+
+    def numpy_forward(self) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+        """``forward`` in numpy on live views of the parameters and scales (for MPBE)."""
+        net = numpy_mlp(self.net)
+        in_scale, in_offset, out_scale = (t.numpy() for t in (self.in_scale, self.in_offset, self.out_scale))
+
+        def forward(state: np.ndarray, action: np.ndarray) -> np.ndarray:
+            return state + net(model_input(state, action, in_offset, in_scale)) * out_scale  # eq. (22)
+
+        return forward
 
     def fit(self, buffers: Sequence[ReplayBuffer], steps: int, batch_size: int) -> float:
         """``steps`` MSE gradient steps on minibatches split evenly over ``buffers``; returns the last loss."""
@@ -62,7 +79,7 @@ class LearnedModel(nn.Module):
             self.optimizer.zero_grad(set_to_none=True)
             loss.backward()
             self.optimizer.step()
-        return float(loss)
+        return float(loss.detach())
 
     def full_state(self) -> dict:
         return {"module": self.state_dict(), "optimizer": self.optimizer.state_dict()}
@@ -83,6 +100,9 @@ class KnownModel:
         if self.integrator == EULER and self.step_size == 1.0 and self.h == 1.0:
             return twin.euler_step(state, action, self.params)  # eq. (5)
         return twin.integrate(state, action, self.step_size, self.h, self.integrator, self.params)
+
+    def numpy_forward(self) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+        return self  # fmu.twin is numpy/torch generic
 
     def fit(self, buffers: Sequence[ReplayBuffer], steps: int, batch_size: int) -> float:
         return float("nan")  # nothing to learn

@@ -16,19 +16,21 @@ import torch
 from torch import nn
 
 from fmu.harbor import Harbor
+from fmu.twin import array_module
 from rlfd.envs.berthing import OBS_BOUND, SPEED_LIMIT, YAW_RATE_LIMIT
+from rlfd.nets import EnsembleCritic, numpy_critic, numpy_mlp
 from rlfd.task import BerthTask, observation, reward
 
 PAPER_BOUNDS = (0.5, 9.5, 0.5, 5.5)  # X and Y limits of the redundancy rule, CONVENTIONS §2
 
-Rule = Callable[[torch.Tensor], torch.Tensor]  # states (..., 6) -> bool (...)
+Rule = Callable  # states (..., 6) -> bool (...), numpy or torch alike
 
 
 def box_rule(bounds: tuple[float, float, float, float] = PAPER_BOUNDS) -> Rule:
     """Boundary violation: the reference point outside [x_min, x_max] x [y_min, y_max]."""
     x_min, x_max, y_min, y_max = bounds
 
-    def violates(state: torch.Tensor) -> torch.Tensor:
+    def violates(state):
         x, y = state[..., 3], state[..., 4]
         return (x < x_min) | (x > x_max) | (y < y_min) | (y > y_max)
 
@@ -44,31 +46,46 @@ def harbor_rule(harbor: Harbor) -> Rule:
         d = harbor.redundancy_distance
         return box_rule((xs[0] + d, xs[1] - d, ys[0] + d, ys[1] - d))
 
-    def violates(state: torch.Tensor) -> torch.Tensor:
-        points = state[..., 3:5].reshape(-1, 2).double().numpy()
+    def violates(state):
+        is_np = isinstance(state, np.ndarray)
+        points = np.asarray(state[..., 3:5] if is_np else state[..., 3:5].double().numpy(), dtype=float).reshape(-1, 2)
         flags = np.ones(len(points), dtype=bool)  # non-finite points count as violations
         ok = np.isfinite(points).all(1)
         flags[ok] = harbor.boundary_violation(points[ok])
-        return torch.from_numpy(flags).reshape(state.shape[:-1])
+        flags = flags.reshape(state.shape[:-1])
+        return flags if is_np else torch.from_numpy(flags)
 
     return violates
 
 
-def diverged(state: torch.Tensor) -> torch.Tensor:
-    """Non-finite or absurd states (a learned model can blow up; CONVENTIONS §7)."""
-    finite = torch.isfinite(state).all(-1)
-    absurd = (state[..., 0].abs() > SPEED_LIMIT) | (state[..., 1].abs() > SPEED_LIMIT) | (state[..., 2].abs() > YAW_RATE_LIMIT)
+def diverged(state):
+    """Non-finite or absurd states (a learned model can blow up; CONVENTIONS §7); numpy or torch."""
+    xp = array_module(state)
+    finite = xp.isfinite(state).all(-1)
+    absurd = (xp.abs(state[..., 0]) > SPEED_LIMIT) | (xp.abs(state[..., 1]) > SPEED_LIMIT) | (xp.abs(state[..., 2]) > YAW_RATE_LIMIT)
     return ~finite | absurd  # the environment's divergence rule
 
 
+def _numpy(module: nn.Module, fast, kind: type):
+    """A numpy-in, numpy-out version of ``module``: zero-copy views for our networks, a torch round trip otherwise."""
+    if type(module) is kind:
+        return fast(module)
+    return lambda *xs: module(*(torch.from_numpy(np.ascontiguousarray(x)) for x in xs)).numpy()
+
+
 class MPBE:
-    """Expert labels a^E for batches of states by random shooting around the current actor."""
+    """Expert labels a^E for batches of states by random shooting around the current actor.
+
+    ``label`` runs in torch for tensor input and in numpy for numpy input (the per-step query of one
+    state: numpy's small-array overhead is a fraction of torch's), with the same formulas from
+    ``rlfd.task`` and ``fmu.twin`` and the networks evaluated on live views of their weights.
+    """
 
     def __init__(
         self,
         actor: nn.Module,
-        critic_target: nn.Module,
-        model: Callable[[torch.Tensor, torch.Tensor], torch.Tensor],
+        critic_target: EnsembleCritic,
+        model,
         task: BerthTask,
         gamma: float,
         sigma: float,
@@ -76,59 +93,75 @@ class MPBE:
         horizon: int = 3,
         include_actor: bool = False,
         terminates: Rule | None = None,
-        generator: torch.Generator | None = None,
+        seed: int = 0,
     ):
-        self.actor, self.critic_target, self.model, self.task = actor, critic_target, model, task
-        self.gamma, self.sigma, self.M, self.H = gamma, sigma, sequences, horizon
+        self.task, self.gamma, self.sigma, self.M, self.H = task, gamma, sigma, sequences, horizon
         self.include_actor = include_actor
         self.terminates = terminates if terminates is not None else box_rule()
-        self.generator = generator if generator is not None else torch.Generator().manual_seed(0)
+        self.generator = torch.Generator().manual_seed(seed)  # torch path
+        self.rng = np.random.default_rng(seed)  # numpy path
+        numpy_model = model.numpy_forward() if hasattr(model, "numpy_forward") else model
+        self.nets = {
+            torch: (actor, critic_target, model),
+            np: (_numpy(actor, numpy_mlp, nn.Sequential), _numpy(critic_target, numpy_critic, EnsembleCritic), numpy_model),
+        }
         self.invalid_count = 0  # predicted states that diverged (non-finite or absurd)
         self.queries = 0
 
+    def noise(self, xp, shape: tuple[int, ...]):
+        if xp is np:
+            return self.rng.standard_normal(shape) * self.sigma
+        return torch.randn(shape, generator=self.generator) * self.sigma
+
     @torch.no_grad()
-    def label(self, states: torch.Tensor, prev_actions: torch.Tensor, return_scores: bool = False):
-        """Expert actions (N, 2) for raw states (N, 6) with previous actions (N, 2); optionally the scores (N, M)."""
+    def label(self, states, prev_actions, return_scores: bool = False):
+        """Expert actions (N, 2) for raw states (N, 6) with previous actions (N, 2); optionally the scores (N, M).
+
+        numpy in -> numpy out, tensors in -> tensors out."""
+        xp = array_module(states)
+        actor, critic, model = self.nets[xp]
         n, m, h = states.shape[0], self.M, self.H
-        noise = torch.randn(h, n * m, prev_actions.shape[-1], generator=self.generator) * self.sigma
+        z = self.noise(xp, (h, n * m, prev_actions.shape[-1]))
         if self.include_actor:
-            noise.view(h, n, m, -1)[:, :, 0] = 0.0  # candidate 0: the noise-free actor sequence
-        s = states.repeat_interleave(m, 0)
-        prev = prev_actions.repeat_interleave(m, 0)
-        score = torch.zeros(n * m)
-        alive = torch.ones(n * m, dtype=torch.bool)
+            z.reshape(h, n, m, -1)[:, :, 0] = 0.0  # candidate 0: the noise-free actor sequence
+        repeat = np.repeat if xp is np else torch.repeat_interleave
+        s, prev = repeat(states, m, 0), repeat(prev_actions, m, 0)
+        score = xp.zeros(n * m, dtype=s.dtype)
+        alive = xp.ones(n * m, dtype=bool if xp is np else torch.bool)
         first = prev
         discount = 1.0
         for l in range(h):
-            a = (self.actor(self.observe(s, prev)) + noise[l]).clamp(-1.0, 1.0)  # eq. (21)
+            a = xp.clip(actor(self.observe(s, prev)) + z[l], -1.0, 1.0)  # eq. (21)
             if l == 0:
                 first = a
-            s_next = self.model(s, a)  # eq. (22)
+            s_next = model(s, a)  # eq. (22)
             bad = diverged(s_next)
             end = bad | self.terminates(s_next)
-            self.invalid_count += int(bad.sum())
-            r = torch.where(end, self.task.termination_penalty, reward(s, a, prev, self.task))
-            score += discount * alive * r  # eq. (23): discounted model rewards
+            self.invalid_count += int((bad & alive).sum())
+            r = xp.where(end, self.task.termination_penalty, reward(s, a, prev, self.task))
+            score += discount * alive * r  # eq. (23): discounted model rewards, masked after a termination
             alive &= ~end
-            s = torch.where(bad.unsqueeze(-1), s, s_next)
+            s = xp.where(bad[:, None], s, s_next)
             prev = a
             discount *= self.gamma
         obs = self.observe(s, prev)
-        tail = self.critic_target(obs, self.actor(obs)).min(0).values
+        tail = xp.amin(critic(obs, actor(obs)), 0)
         score += discount * alive * tail  # eq. (23): gamma^H min_j Q_target_j(s_H, mu(s_H))
-        scores = score.view(n, m)
+        scores = score.reshape(n, m)
         best = scores.argmax(1)
         self.queries += n
-        expert = first.view(n, m, -1)[torch.arange(n), best]  # Algorithm 1 step 11-12
+        expert = first.reshape(n, m, -1)[xp.arange(n), best]  # Algorithm 1 step 11-12
         return (expert, scores) if return_scores else expert
 
-    def observe(self, state: torch.Tensor, prev_action: torch.Tensor) -> torch.Tensor:
+    def observe(self, state, prev_action):
         """The environment's observation (same fixed scales and clip) of predicted states."""
-        return observation(state, prev_action, self.task).clamp(-OBS_BOUND, OBS_BOUND)
+        return array_module(state).clip(observation(state, prev_action, self.task), -OBS_BOUND, OBS_BOUND)
 
     def state_dict(self) -> dict:
-        return {"generator": self.generator.get_state(), "invalid_count": self.invalid_count, "queries": self.queries}
+        return {"generator": self.generator.get_state(), "rng": self.rng.bit_generator.state,
+                "invalid_count": self.invalid_count, "queries": self.queries}
 
     def load_state_dict(self, state: dict) -> None:
         self.generator.set_state(state["generator"])
+        self.rng.bit_generator.state = state["rng"]
         self.invalid_count, self.queries = int(state["invalid_count"]), int(state["queries"])

@@ -9,7 +9,9 @@ weight tensors and evaluate them in one ``torch.baddbmm`` per layer.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -57,6 +59,52 @@ class EnsembleCritic(nn.Module):
             if i < last:
                 x = torch.relu(x)
         return x.squeeze(-1)
+
+
+def numpy_mlp(seq: nn.Sequential) -> Callable[[np.ndarray], np.ndarray]:
+    """The same network evaluated in numpy on zero-copy views of its live parameters.
+
+    Optimiser steps, soft updates and ``load_state_dict`` all write the parameters in place, so the
+    views always show the current weights. For MPBE's small per-step batches numpy's per-call
+    overhead is a fraction of torch's.
+    """
+    ops: list[tuple] = []
+    for mod in seq:
+        if isinstance(mod, nn.Linear):
+            ops.append(("linear", mod.weight.detach().numpy().T, mod.bias.detach().numpy()))
+        elif isinstance(mod, nn.ReLU):
+            ops.append(("relu",))
+        elif isinstance(mod, nn.Tanh):
+            ops.append(("tanh",))
+        else:
+            raise AssertionError(f"numpy_mlp: unsupported layer {type(mod).__name__}")
+
+    def forward(x: np.ndarray) -> np.ndarray:
+        for op in ops:
+            if op[0] == "linear":
+                x = x @ op[1] + op[2]
+            elif op[0] == "relu":
+                x = np.maximum(x, 0.0)
+            else:
+                x = np.tanh(x)
+        return x
+
+    return forward
+
+
+def numpy_critic(critic: EnsembleCritic) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+    """``critic.forward`` in numpy on views of its live parameters: (n, B)."""
+    layers = [(w.detach().numpy(), b.detach().numpy()) for w, b in zip(critic.weights, critic.biases)]
+
+    def forward(obs: np.ndarray, act: np.ndarray) -> np.ndarray:
+        x = np.concatenate([obs, act], -1)[None]
+        for i, (w, b) in enumerate(layers):
+            x = np.matmul(x, w) + b
+            if i < len(layers) - 1:
+                x = np.maximum(x, 0.0)
+        return x[..., 0]
+
+    return forward
 
 
 def make_model(in_dim: int, out_dim: int, hidden: int = MODEL_HIDDEN) -> nn.Sequential:

@@ -148,24 +148,23 @@ def train(cfg: TrainConfig, run_dir: str | os.PathLike, resume: bool = False, pr
     try:
         while episode < cfg.episodes:
             obs, info = env.reset()
-            state = np.asarray(info["state"], dtype=np.float32)
-            prev = np.zeros(2, dtype=np.float32)
+            state = np.asarray(info["state"], dtype=float)
+            prev = np.zeros(2)
             ret, k = 0.0, 0
             while True:
                 warmup = total_steps < cfg.warmup_steps
-                decision = learner.behaviour(k, torch.from_numpy(obs), torch.from_numpy(state), torch.from_numpy(prev),
-                                             rng, warmup)
+                decision = learner.behaviour(k, obs, state, prev, rng, warmup)
                 next_obs, r, terminated, truncated, info = env.step(decision.action)
-                next_state = np.asarray(info["state"], dtype=np.float32)
+                next_state = np.asarray(info["state"], dtype=float)
                 if not np.isfinite(next_state).all():  # diverged: keep the env's last sane state
-                    next_state = np.asarray(env.state, dtype=np.float32)
+                    next_state = np.asarray(env.state, dtype=float)
                 learner.store(decision, obs, next_obs, r, terminated, state, prev, next_state)  # truncation bootstraps
                 total_steps += 1
                 k += 1
                 ret += r
                 if not warmup and learner.ready():
                     learner.update()  # one gradient update per environment step
-                obs, state, prev = next_obs, next_state, np.asarray(info["prev_action"], dtype=np.float32)
+                obs, state, prev = next_obs, next_state, np.asarray(info["prev_action"], dtype=float)
                 if terminated or truncated:
                     break
             learner.end_episode()  # f_hat training (Algorithm 2 step 19, Algorithm 3 step 14)

@@ -19,7 +19,7 @@ from rlfd.buffers import ReplayBuffer
 from rlfd.config import TrainConfig
 from rlfd.dynamics import KnownModel, LearnedModel
 from rlfd.mpbe import MPBE, Rule
-from rlfd.nets import EnsembleCritic, make_actor
+from rlfd.nets import EnsembleCritic, make_actor, numpy_mlp
 from rlfd.task import BerthTask
 
 MAIN = "main"
@@ -76,26 +76,26 @@ class Learner:
         if self.uses_mpbe:
             self.model = (known_model or KnownModel()) if cfg.model == "known" else LearnedModel(task, cfg.lr)
             self.mpbe = MPBE(self.actor, self.critic_target, self.model, task, cfg.gamma, cfg.sigma, cfg.sequences,
-                             cfg.horizon, cfg.include_actor, terminates, torch.Generator().manual_seed(cfg.seed + 2))
+                             cfg.horizon, cfg.include_actor, terminates, seed=cfg.seed + 2)
+        self._mu = numpy_mlp(self.actor)  # acting: numpy on live views of the actor's weights
 
     # ---- acting -------------------------------------------------------------------------------
-    @torch.no_grad()
-    def policy(self, obs: torch.Tensor) -> np.ndarray:
-        """Deterministic mu_theta(s) (testing, export)."""
-        return self.actor(obs).numpy().astype(np.float64)
+    def policy(self, obs: np.ndarray) -> np.ndarray:
+        """Deterministic mu_theta(s) of one observation (9,)."""
+        return self._mu(obs).astype(np.float64)
 
-    def explore(self, obs: torch.Tensor, rng: np.random.Generator, warmup: bool) -> np.ndarray:
+    def explore(self, obs: np.ndarray, rng: np.random.Generator, warmup: bool) -> np.ndarray:
         """The agent's behaviour pi_theta = mu_theta(s) + Z, Z ~ N(0, sigma^2 I), clipped (eq. 17); uniform in warm-up."""
         if warmup:
             return rng.uniform(-1.0, 1.0, 2)
         return np.clip(self.policy(obs) + rng.normal(0.0, self.cfg.sigma, 2), -1.0, 1.0)
 
-    def expert(self, state: torch.Tensor, prev_action: torch.Tensor) -> np.ndarray:
-        """MPBE's a^E at one visited state (Algorithm 1)."""
+    def expert(self, state: np.ndarray, prev_action: np.ndarray) -> np.ndarray:
+        """MPBE's a^E at one visited state (Algorithm 1), raw SI state (6,) and previous action (2,)."""
         assert self.mpbe is not None
-        return self.mpbe.label(state.unsqueeze(0), prev_action.unsqueeze(0))[0].numpy().astype(np.float64)
+        return self.mpbe.label(state[None], prev_action[None])[0]
 
-    def behaviour(self, k: int, obs: torch.Tensor, state: torch.Tensor, prev_action: torch.Tensor,
+    def behaviour(self, k: int, obs: np.ndarray, state: np.ndarray, prev_action: np.ndarray,
                   rng: np.random.Generator, warmup: bool) -> Decision:
         """Default (TD3): the agent acts into the one buffer."""
         return Decision(self.explore(obs, rng, warmup))

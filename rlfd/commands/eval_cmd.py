@@ -1,0 +1,29 @@
+"""``berth eval``: deterministic test episodes of a trained run; one JSON object on stdout (CONVENTIONS §6)."""
+
+from __future__ import annotations
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("eval", help="test a trained run with its deterministic actor",
+                              description="Print one JSON object (episodes, mean_return, success_rate, final errors).")
+    p.add_argument("run_dir", metavar="RUN_DIR")
+    p.add_argument("--case", type=int, default=None, help="start case (default: the case it trained on)")
+    p.add_argument("--episodes", type=int, default=1, help="test episodes (default 1: the task is deterministic)")
+    p.add_argument("--traj-out", default=None, metavar="DIR", help="write each episode's trajectory CSV + sidecar here")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(handler=run)
+
+
+def run(args) -> int:
+    import json
+    from pathlib import Path
+
+    from fmu.errors import UserError
+    from rlfd.evaluate import evaluate_run
+
+    if not Path(args.run_dir).is_dir():
+        raise UserError(f"{args.run_dir}: no such run directory")
+    result = evaluate_run(args.run_dir, case=args.case, episodes=args.episodes, traj_out=args.traj_out,
+                          progress=not args.quiet)
+    print(json.dumps(result))
+    return 0

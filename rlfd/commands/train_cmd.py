@@ -1,0 +1,60 @@
+"""``berth train``: train one learner on one start case into a run directory (CONVENTIONS §6)."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def register(subparsers) -> None:
+    from rlfd.config import ALGOS, BACKENDS, TrainConfig, override_fields
+
+    p = subparsers.add_parser("train", help="train a berthing controller (sgac, mpddpg, mpddpg-smbc, td3)",
+                              description="Train a learner; progress on stderr, results in RUN_DIR.")
+    p.add_argument("--algo", required=True, choices=ALGOS)
+    p.add_argument("--case", type=int, required=True, help="start case of the harbor (paper: 1, 2, 3)")
+    p.add_argument("--harbor", default=None, metavar="FILE", help="harbor file (default: the paper harbor)")
+    p.add_argument("--episodes", type=int, required=True)
+    p.add_argument("--seed", type=int, required=True)
+    p.add_argument("--out", required=True, metavar="RUN_DIR")
+    p.add_argument("--resume", action="store_true", help="continue RUN_DIR from checkpoints/last.pt")
+    p.add_argument("--backend", default="fmu", choices=BACKENDS)
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    group = p.add_argument_group("hyper-parameters (defaults: docs/hyperparameters.md)")
+    defaults = TrainConfig()
+    for f in override_fields():
+        flag = "--" + f.name.replace("_", "-")
+        default = getattr(defaults, f.name)
+        if isinstance(default, bool):
+            group.add_argument(flag, dest=f.name, action=argparse.BooleanOptionalAction, default=None,
+                               help=f"{f.metadata['help']} (default {default})")
+        else:
+            group.add_argument(flag, dest=f.name, type=type(default), default=None, choices=f.metadata.get("choices"),
+                               help=f"{f.metadata['help']} (default {default})")
+    p.set_defaults(handler=run)
+
+
+def config_from_args(args):
+    from rlfd.config import TrainConfig, override_fields
+
+    values = {"algo": args.algo, "case": args.case, "harbor": args.harbor, "episodes": args.episodes,
+              "seed": args.seed, "backend": args.backend}
+    values.update({f.name: getattr(args, f.name) for f in override_fields() if getattr(args, f.name) is not None})
+    return TrainConfig(**values)
+
+
+def run(args) -> int:
+    import sys
+    from pathlib import Path
+
+    from rlfd.config import TrainConfig
+    from rlfd.train import train
+
+    run_dir = Path(args.out)
+    cfg = config_from_args(args)
+    if args.resume and (run_dir / "config.json").is_file():  # unspecified overrides keep the run's own values
+        saved = TrainConfig.load(run_dir / "config.json").to_dict()
+        given = {k: v for k, v in cfg.to_dict().items() if k in vars(args) and getattr(args, k) is not None}
+        cfg = TrainConfig.from_dict({**saved, **given, "episodes": args.episodes})
+    train(cfg, run_dir, resume=args.resume, progress=not args.quiet)
+    print(run_dir, file=sys.stderr)
+    return 0
