@@ -1,0 +1,191 @@
+"""USVBerthing-v0: API, reward/termination/truncation semantics, both backends, the batched twin."""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import rlfd  # noqa: F401  (registers USVBerthing-v0)
+from fmu.errors import UserError
+from rlfd.envs.berthing import BerthingEnv
+from rlfd.envs.twin import BatchedTwinEnv
+
+BACKENDS = ["twin", "fmu"]
+M11, M22, M33, D11, D22, D33 = 19.0, 35.2, 4.2, 4.0, 10.0, 1.0
+
+
+def paper_step(s: list[float], a: list[float]) -> list[float]:
+    """Eq. (5) written out again, independently of fmu/twin.py and the C model."""
+    u, v, r, x, y, psi = s
+    return [
+        u + M22 / M11 * v * r - D11 / M11 * u + a[0] / M11,
+        v - M11 / M22 * u * r - D22 / M22 * v,
+        r + (M11 - M22) / M33 * u * v - D33 / M33 * r + a[1] / M33,
+        x + math.cos(psi) * u - math.sin(psi) * v,
+        y + math.sin(psi) * u + math.cos(psi) * v,
+        psi + r,
+    ]
+
+
+def paper_reward(s: list[float], a: list[float], a_prev: list[float]) -> float:
+    """Eq. (45) with the sign fixed, target (0, 0, 0, 0.65, 1.0, pi), W = I."""
+    err = [s[0], s[1], s[2], s[3] - 0.65, s[4] - 1.0, (s[5] - math.pi + math.pi) % (2 * math.pi) - math.pi]
+    d = math.sqrt(sum(e * e for e in err))
+    return -(d + math.log(d + 0.001)) - 0.1 * math.hypot(a[0] - a_prev[0], a[1] - a_prev[1])
+
+
+@pytest.fixture(params=BACKENDS)
+def backend(request, vessel_fmu_path):  # the fixture builds the FMU once for the session
+    return request.param
+
+
+def test_make_registers_and_check_env_passes(backend):
+    env = gymnasium.make("USVBerthing-v0", case=1, backend=backend)
+    check_env(env.unwrapped)
+    obs, info = env.reset(seed=3)
+    assert obs.shape == (9,) and env.observation_space.contains(obs)
+    assert info["state"] == pytest.approx([0, 0, 0, 9.0, 5.0, math.radians(270)])
+    env.close()
+
+
+def test_step_matches_independent_model_and_reward(backend):
+    env = BerthingEnv(case=1, backend=backend)
+    env.reset(seed=0)
+    rng = np.random.default_rng(1)
+    s, a_prev = [0, 0, 0, 9.0, 5.0, math.radians(270)], [0.0, 0.0]
+    for _ in range(40):
+        a = rng.uniform(-1, 1, 2).tolist()
+        _, r, terminated, truncated, info = env.step(a)
+        expected_r = paper_reward(s, a, a_prev)
+        s, a_prev = paper_step(s, a), a
+        if terminated:
+            assert r == env.task.termination_penalty
+            break
+        assert r == pytest.approx(expected_r, rel=1e-12, abs=1e-12)
+        assert info["state"] == pytest.approx(s, rel=1e-9, abs=1e-12)
+        assert set(info) >= {"state", "distance", "clearance", "contact", "boundary_violation", "in_berth_zone"}
+        assert not truncated
+
+
+def test_truncation_at_T_and_final_info():
+    env = BerthingEnv(case=1, backend="twin")
+    env.reset()
+    for k in range(150):
+        _, _, terminated, truncated, info = env.step([0.0, 0.0])  # at rest: nothing happens
+        assert not terminated
+        assert truncated == (k == 149)
+    assert {"success", "final_position_error", "final_heading_error", "final_speed"} <= set(info)
+    assert info["success"] is False
+    assert info["final_position_error"] == pytest.approx(math.hypot(9.0 - 0.65, 5.0 - 1.0))
+
+
+def test_success_at_the_berth():
+    env = BerthingEnv(backend="twin", start_state=[0, 0, 0, 0.65, 1.0, math.pi], max_steps=3)
+    env.reset()
+    for _ in range(3):
+        _, r, terminated, truncated, info = env.step([0.0, 0.0])
+    assert truncated and not terminated and info["success"] is True
+    assert r == pytest.approx(-(0.0 + math.log(0.001)))  # about +6.9, the best reward
+
+
+def test_boundary_violation_terminates_with_penalty_even_inside_the_zone():
+    # 0.2 m from the redundancy line X = 0.5, inside the berth zone, moving towards the quay.
+    env = BerthingEnv(backend="twin", start_state=[0.3, 0, 0, 0.7, 1.0, math.pi])
+    env.reset()
+    _, r, terminated, _, info = env.step([0.0, 0.0])
+    assert terminated and info["boundary_violation"] and r == -150.0
+    assert info["success"] is False
+
+
+def test_actions_are_clipped_and_counted_nan_refused():
+    env = BerthingEnv(backend="twin")
+    env.reset()
+    _, _, _, _, info = env.step([5.0, -3.0])
+    assert info["prev_action"] == [1.0, -1.0] and info["clipped_actions"] == 1
+    with pytest.raises(ValueError, match="finite"):
+        env.step([math.nan, 0.0])
+
+
+def test_diverged_state_terminates():
+    env = BerthingEnv(backend="twin", start_state=[0, 0, 7.0, 5.0, 3.0, 0.0])  # 7 rad/s: next r = 5.3 > 5
+    env.reset()
+    _, r, terminated, _, info = env.step([0.0, 0.0])
+    assert terminated and info["diverged"] and r == -150.0
+
+
+def test_unknown_case_and_bad_start_are_user_errors():
+    with pytest.raises(UserError, match="case"):
+        BerthingEnv(case=7, backend="twin")
+    with pytest.raises(UserError, match="start_state"):
+        BerthingEnv(backend="twin", start_state=[1, 2, 3])
+    env = BerthingEnv(backend="twin", start_state=[0, 0, 0, 0.1, 3.0, 0.0])  # hull through the wall
+    with pytest.raises(UserError, match="not free"):
+        env.reset()
+
+
+def test_disturbance_pushes_the_ship():
+    env = BerthingEnv(backend="twin", case=1, disturbance=[0.0, 0.5, 0.0])
+    env.reset()
+    _, _, _, _, info = env.step([0.0, 0.0])
+    assert info["state"][1] == pytest.approx(0.5 / M22)
+
+
+def test_seeding_is_reproducible():
+    a = BerthingEnv(backend="twin")
+    obs1, _ = a.reset(seed=5)
+    obs2, _ = a.reset(seed=5)
+    assert np.array_equal(obs1, obs2)
+
+
+def test_fmu_and_twin_env_agree_per_step(vessel_fmu_path):
+    rng = np.random.default_rng(7)
+    for case in (1, 2, 3):
+        fmu_env, twin_env = BerthingEnv(case=case, backend="fmu"), BerthingEnv(case=case, backend="twin")
+        fmu_env.reset(), twin_env.reset()
+        actions = rng.uniform(-1, 1, (150, 2)) * [1.0, 0.3]
+        for a in actions:
+            o1, r1, t1, tr1, i1 = fmu_env.step(a)
+            o2, r2, t2, tr2, i2 = twin_env.step(a)
+            np.testing.assert_allclose(i1["state"], i2["state"], rtol=1e-9, atol=1e-9)
+            np.testing.assert_allclose(o1, o2, rtol=1e-6, atol=1e-6)
+            assert r1 == pytest.approx(r2, rel=1e-9, abs=1e-9)
+            assert (t1, tr1, i1["contact"]) == (t2, tr2, i2["contact"])
+            if t1 or tr1:
+                break
+        fmu_env.close()
+
+
+def test_batched_twin_agrees_with_env_per_step():
+    """CONVENTIONS §7: the batched twin and the FMU env's twin backend, same fixed action sequences."""
+    rng = np.random.default_rng(11)
+    n = 6
+    batched = BatchedTwinEnv(n)
+    starts = np.array([BerthingEnv(case=c, backend="twin")._start for c in (1, 2, 3)] * 2)
+    batched.reset(starts)
+    envs = [BerthingEnv(backend="twin", start_state=s) for s in starts]
+    for env in envs:
+        env.reset()
+    done = np.zeros(n, dtype=bool)
+    for _ in range(150):
+        actions = rng.uniform(-1, 1, (n, 2))
+        finished = batched.done.copy()
+        obs_b, r_b, term_b, trunc_b, info_b = batched.step(actions)
+        assert np.all(r_b[finished] == 0.0)
+        for i, env in enumerate(envs):
+            if done[i]:
+                continue
+            obs, r, term, trunc, info = env.step(actions[i])
+            if info["contact"]:  # polygon contact is the FMU env's alone
+                done[i] = True
+                continue
+            assert r_b[i] == pytest.approx(r, rel=1e-12, abs=1e-12)
+            assert (term_b[i], trunc_b[i]) == (term, trunc)
+            np.testing.assert_allclose(info_b["state"][i], info["state"], rtol=1e-12, atol=1e-12)
+            np.testing.assert_allclose(obs_b[i], obs, rtol=1e-6)
+            done[i] = term or trunc
+        if done.all():
+            break
