@@ -126,9 +126,16 @@ def is_success(state: Array, task: BerthTask, crashed: Array | bool) -> Array:
     return ok & ~xp.asarray(crashed)
 
 
+_CONSTANTS: dict[tuple, Array] = {}
+
+
 def _like(values: tuple[float, ...], ref: Array) -> Array:
-    """A constant vector with the dtype and device of ``ref``."""
-    return array_module(ref).asarray(values, dtype=ref.dtype, device=ref.device)
+    """A constant vector with the dtype and device of ``ref`` (made once per values, dtype, device)."""
+    key = (values, ref.dtype, str(ref.device))
+    const = _CONSTANTS.get(key)
+    if const is None:
+        const = _CONSTANTS[key] = array_module(ref).asarray(values, dtype=ref.dtype, device=ref.device)
+    return const
 
 
 def task_from_harbor(harbor: object, **overrides: object) -> BerthTask:

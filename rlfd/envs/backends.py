@@ -74,8 +74,6 @@ class FMUBackend:
     def reset(self, state: np.ndarray, disturbance: np.ndarray) -> CheckResult:
         starts = {"vessel": dict(zip(STATE_NAMES, map(float, state)))}
         params = {"vessel": {**self.vessel_params.as_dict(), "h": 1.0, "integrator": EULER}}
-        if self._initialized:
-            self.master.reset()
         self.master.initialize(start_time=0.0, parameters=params, start_values=starts)
         self._initialized = True
         self.master.set_external(self._disturbance, np.asarray(disturbance, dtype=float))

@@ -102,15 +102,18 @@ class BerthingEnv(gym.Env):
         a = np.asarray(action, dtype=float).reshape(-1)
         if a.shape != (2,):
             raise ValueError(f"action must have 2 numbers (tau_u, tau_r), got shape {np.shape(action)}")
-        if not np.all(np.isfinite(a)):
-            raise ValueError(f"action must be finite, got {a.tolist()}")
-        clipped = np.clip(a, ACTION_LOW, ACTION_HIGH)
-        if not np.array_equal(clipped, a):
+        tau_u, tau_r = a.tolist()
+        if not (math.isfinite(tau_u) and math.isfinite(tau_r)):
+            raise ValueError(f"action must be finite, got {[tau_u, tau_r]}")
+        if not (ACTION_LOW <= tau_u <= ACTION_HIGH and ACTION_LOW <= tau_r <= ACTION_HIGH):
             self.clipped_actions += 1
+            tau_u, tau_r = min(max(tau_u, ACTION_LOW), ACTION_HIGH), min(max(tau_r, ACTION_LOW), ACTION_HIGH)
+        clipped = np.array((tau_u, tau_r))
         r = float(reward_from_distance(self._distance, clipped, self.prev_action, self.task))  # R(s_k, a_k), eq. (45)
         new_state, check = self._backend.step(clipped)
         self.steps += 1
-        diverged = not _is_sane(new_state)
+        state_list = new_state.tolist()
+        diverged = not _is_sane(state_list)
         crashed = bool(check.contact or check.boundary_violation or diverged)
         if crashed:
             r = self.task.termination_penalty  # a crash never pays (CONVENTIONS §3)
@@ -121,8 +124,8 @@ class BerthingEnv(gym.Env):
             self.state = new_state
             self._distance = float(distance(new_state, self.task))
         info: dict[str, Any] = {
-            "state": new_state.tolist(),
-            "prev_action": clipped.tolist(),
+            "state": state_list,
+            "prev_action": [tau_u, tau_r],
             "distance": self._distance,
             "clearance": float(check.clearance),
             "contact": bool(check.contact),
@@ -149,7 +152,7 @@ class BerthingEnv(gym.Env):
     def observe(self, state: np.ndarray, prev_action: np.ndarray) -> np.ndarray:
         """The observation of any (state, previous action), clipped to the observation space."""
         obs = observation(np.asarray(state, dtype=float), np.asarray(prev_action, dtype=float), self.task)
-        return np.clip(obs, -OBS_BOUND, OBS_BOUND).astype(np.float32)
+        return np.clip(obs, -OBS_BOUND, OBS_BOUND, out=obs).astype(np.float32)
 
     def _observe(self, state: np.ndarray) -> np.ndarray:
         return self.observe(state, self.prev_action)
@@ -167,11 +170,9 @@ def _vector(value: Any, n: int, name: str) -> np.ndarray:
     return arr
 
 
-def _is_sane(state: np.ndarray) -> bool:
-    return bool(
-        np.all(np.isfinite(state))
-        and abs(state[0]) <= SPEED_LIMIT
-        and abs(state[1]) <= SPEED_LIMIT
-        and abs(state[2]) <= YAW_RATE_LIMIT
-        and math.isfinite(state[5])
+def _is_sane(state: list[float]) -> bool:
+    """Finite, and speeds inside the divergence guard (NaN fails every comparison)."""
+    u, v, r, x, y, psi = state
+    return abs(u) <= SPEED_LIMIT and abs(v) <= SPEED_LIMIT and abs(r) <= YAW_RATE_LIMIT and all(
+        map(math.isfinite, (x, y, psi))
     )
