@@ -1,0 +1,26 @@
+"""``berth export RUN_DIR --out FILE.fmu [--format fmu|onnx]``: the trained actor as an FMU or ONNX."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    sub = subparsers.add_parser(
+        "export",
+        help="export a run's trained actor as an FMI 2.0 co-simulation FMU or as ONNX",
+        description="Export RUN_DIR/checkpoints/last.pt as a standalone FMI 2.0 Co-Simulation FMU "
+        "(BerthingController: native C, weights inside) or as an ONNX graph; prints the written path.",
+    )
+    sub.add_argument("run_dir", metavar="RUN_DIR", help="a training run directory (config.json, checkpoints/last.pt)")
+    sub.add_argument("--out", required=True, metavar="FILE", help="the .fmu or .onnx file to write")
+    sub.add_argument("--format", choices=("fmu", "onnx"), default=None,
+                     help="output format (default: from the extension of --out)")
+    sub.set_defaults(handler=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from rlfd.export import export
+
+    print(export(args.run_dir, args.out, args.format))
+    return 0

@@ -1,0 +1,508 @@
+"""Export a trained actor as a standalone FMI 2.0 Co-Simulation FMU (``BerthingController``) or as ONNX.
+
+The FMU is native C (``fmu/c/controller`` behind the generic wrapper of ``fmu/c/common``) with the
+weights generated into ``policy_weights.h`` as ``static const double`` arrays: no Python or torch at
+run time. Inputs u, v, r, X, Y, psi; outputs tau_u, tau_r with direct feedthrough; the previous
+action of the observation is FMU state (locals prev_tau_u, prev_tau_r) that doStep advances to the
+current output; parameters tau_u_max, tau_r_max saturate the outputs. The C code computes the
+observation exactly as ``rlfd.task.observation`` + the environment's clip and float32 cast, and the
+network in double on the float32 weights (torch differs by its float32 rounding only).
+
+The ONNX graph contains the same observation: inputs ``state`` (N, 6) and ``prev_action`` (N, 2),
+output ``action`` (N, 2), all float32. Both carry provenance (algorithm, case, seed, episodes, test
+return, weights hash). See docs/export.md.
+
+torch is imported only where a checkpoint is loaded or ONNX is written, so code generation and
+:func:`read_provenance` work without it.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+import os
+import tempfile
+import time
+import xml.etree.ElementTree as ET
+import zipfile
+from collections.abc import Callable, Mapping
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterator
+
+import numpy as np
+
+from fmu.errors import UserError
+from rlfd.task import ACT_DIM, OBS_DIM, BerthTask
+
+MODEL_IDENTIFIER = "BerthingController"
+TOOL = "usv-berthing rlfd.export"
+PROVENANCE_PROPERTY = "provenance"  # VendorAnnotations/Tool[usv-berthing]/Property: JSON object
+FORMATS = {".fmu": "fmu", ".onnx": "onnx"}
+CONTROLLER_DIR = Path(__file__).resolve().parent.parent / "fmu" / "c" / "controller"
+CONTROLLER_SOURCES = (CONTROLLER_DIR / "model.c", CONTROLLER_DIR / "config.h")
+WEIGHTS_HEADER = "policy_weights.h"
+STATE_NAMES = ("u", "v", "r", "X", "Y", "psi")
+ACTION_NAMES = ("tau_u", "tau_r")
+_ACTIVATIONS = {"identity": "ACTIVATION_IDENTITY", "relu": "ACTIVATION_RELU", "tanh": "ACTIVATION_TANH"}
+
+
+# ---------------------------------------------------------------- the policy as numbers
+
+
+@dataclass(frozen=True)
+class PolicyWeights:
+    """A dense network: per layer W (out, in) and b (out,), float32, and the activation after it."""
+
+    weights: tuple[np.ndarray, ...]
+    biases: tuple[np.ndarray, ...]
+    activations: tuple[str, ...]
+
+    @property
+    def sizes(self) -> tuple[int, ...]:
+        return (self.weights[0].shape[1], *(w.shape[0] for w in self.weights))
+
+    def sha256(self) -> str:
+        """sha256 of the float32 little-endian bytes of 0.weight, 0.bias, 2.weight, 2.bias, ... in order."""
+        digest = hashlib.sha256()
+        for w, b in zip(self.weights, self.biases):
+            digest.update(w.astype("<f4").tobytes(order="C"))
+            digest.update(b.astype("<f4").tobytes(order="C"))
+        return digest.hexdigest()
+
+
+def policy_from_state_dict(state_dict: Mapping[str, Any], source: str) -> PolicyWeights:
+    """The actor of ``rlfd.nets.make_actor`` (any hidden sizes): keys ``0.weight``, ``0.bias``, ``2.weight``, ...
+    of Linear layers with ReLU between and tanh after the last; 9 inputs, 2 outputs, float32."""
+    if not isinstance(state_dict, Mapping) or not state_dict:
+        raise UserError(f"{source}: the actor weights are not a state_dict")
+    keys = set(state_dict)
+    n_layers = len(keys) // 2
+    expected = {f"{2 * i}.{kind}" for i in range(n_layers) for kind in ("weight", "bias")}
+    if keys != expected:
+        raise UserError(f"{source}: the actor is not a Linear/ReLU/.../Linear/tanh stack (keys {', '.join(sorted(keys))})")
+    weights, biases = [], []
+    for i in range(n_layers):
+        w, b = (_float32(state_dict[f"{2 * i}.{kind}"], f"{source}: {2 * i}.{kind}") for kind in ("weight", "bias"))
+        if w.ndim != 2 or b.shape != (w.shape[0],) or (weights and w.shape[1] != weights[-1].shape[0]):
+            raise UserError(f"{source}: layer {2 * i} has shapes {tuple(w.shape)} and {tuple(b.shape)}, which do not chain")
+        weights.append(w)
+        biases.append(b)
+    if weights[0].shape[1] != OBS_DIM or weights[-1].shape[0] != ACT_DIM:
+        raise UserError(f"{source}: the actor maps {weights[0].shape[1]} inputs to {weights[-1].shape[0]} outputs, "
+                        f"expected {OBS_DIM} observations to {ACT_DIM} actions")
+    return PolicyWeights(tuple(weights), tuple(biases), ("relu",) * (n_layers - 1) + ("tanh",))
+
+
+def _float32(tensor: Any, name: str) -> np.ndarray:
+    if hasattr(tensor, "detach"):
+        tensor = tensor.detach().cpu()
+    array = np.asarray(tensor)
+    if array.dtype != np.float32:
+        raise UserError(f"{name}: dtype {array.dtype}, expected float32 weights")
+    if not np.all(np.isfinite(array)):
+        raise UserError(f"{name}: holds non-finite weights")
+    return np.array(array, dtype=np.float32, order="C")
+
+
+def as_policy(actor: Any) -> PolicyWeights:
+    """A PolicyWeights from itself, an ``nn.Module`` (its state_dict) or a state_dict."""
+    if isinstance(actor, PolicyWeights):
+        return actor
+    state_dict = actor.state_dict() if hasattr(actor, "state_dict") else actor
+    return policy_from_state_dict(state_dict, "actor")
+
+
+def policy_numpy(policy: PolicyWeights, task: BerthTask, state: np.ndarray, prev_action: np.ndarray) -> np.ndarray:
+    """What the FMU computes, in numpy (float64): observation, clip, float32 cast, network in double."""
+    from rlfd.envs.berthing import OBS_BOUND
+    from rlfd.task import observation
+
+    obs = np.clip(observation(np.asarray(state, float), np.asarray(prev_action, float), task), -OBS_BOUND, OBS_BOUND)
+    x = obs.astype(np.float32).astype(np.float64)
+    for w, b, activation in zip(policy.weights, policy.biases, policy.activations):
+        x = x @ w.astype(np.float64).T + b.astype(np.float64)
+        x = np.maximum(x, 0.0) if activation == "relu" else np.tanh(x) if activation == "tanh" else x
+    return x
+
+
+# ---------------------------------------------------------------- the run: checkpoint, task, provenance
+
+
+@dataclass(frozen=True)
+class RunPolicy:
+    """What an export needs from a run directory."""
+
+    policy: PolicyWeights
+    task: BerthTask
+    provenance: dict[str, Any]
+
+
+def load_run(run_dir: str | os.PathLike) -> RunPolicy:
+    """The actor of ``RUN_DIR/checkpoints/last.pt`` (``torch.load(weights_only=True)``), the run's task
+    (its harbor's target and the fixed observation scales) and its provenance."""
+    from fmu.harbor import resolve_harbor
+    from rlfd.checkpoint import LAST
+    from rlfd.config import TrainConfig
+    from rlfd.task import task_from_harbor
+
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        raise UserError(f"{run_dir}: not a run directory (no such directory)")
+    path = run_dir / LAST
+    if not path.is_file():
+        raise UserError(f"{path}: no checkpoint (train the run first)")
+    cfg = TrainConfig.load(run_dir / "config.json")
+    data = _load_checkpoint(path)
+    learner = data.get("learner")
+    if not isinstance(learner, Mapping) or "actor" not in learner:
+        raise UserError(f"{path}: no actor weights in the checkpoint (learner.actor missing)")
+    policy = policy_from_state_dict(learner["actor"], str(path))
+    harbor = resolve_harbor(cfg.harbor)
+    episodes = int(data.get("episode", 0))
+    provenance = {
+        "algorithm": cfg.algo,
+        "case": cfg.case,
+        "seed": cfg.seed,
+        "episodes": episodes,
+        "backend": cfg.backend,
+        "harbor": harbor.name,
+        "run": run_dir.resolve().name,
+        **_test_result(run_dir / "evaluations.csv", episodes),
+    }
+    return RunPolicy(policy, task_from_harbor(harbor), provenance)
+
+
+def _load_checkpoint(path: Path) -> dict[str, Any]:
+    import torch
+
+    try:
+        data = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises many types for a damaged or foreign file
+        first = (str(exc).strip().splitlines() or [""])[0][:160]
+        raise UserError(f"{path}: corrupt or unreadable checkpoint ({type(exc).__name__}: {first})") from None
+    if not isinstance(data, dict):
+        raise UserError(f"{path}: not a usv-berthing checkpoint (a {type(data).__name__}, expected a dict)")
+    return data
+
+
+def _test_result(path: Path, episodes: int) -> dict[str, Any]:
+    """The evaluation row of ``evaluations.csv`` at ``episodes`` (else the latest before it), if any."""
+    try:
+        with path.open(newline="") as handle:
+            rows = [r for r in csv.DictReader(handle) if r.get("episode", "").isdigit() and int(r["episode"]) <= episodes]
+        row = max(rows, key=lambda r: int(r["episode"]))
+        return {"test_episode": int(row["episode"]), "test_return": float(row["return"]),
+                "test_success": float(row["success"]), "test_final_distance": float(row["final_distance"])}
+    except (OSError, ValueError, KeyError, csv.Error):
+        return {"test_episode": None, "test_return": None, "test_success": None, "test_final_distance": None}
+
+
+def full_provenance(policy: PolicyWeights, provenance: Mapping[str, Any] | None) -> dict[str, Any]:
+    """Run provenance plus the weights hash, the network, the tool and the generation date."""
+    return {
+        "algorithm": "unknown", "case": None, "seed": None, "episodes": None, "test_return": None,
+        **(provenance or {}),
+        "weights_sha256": policy.sha256(),
+        "network": "-".join(map(str, policy.sizes)) + " " + ",".join(policy.activations),
+        "generation_tool": TOOL,
+        "generation_date": generation_date(),
+    }
+
+
+def generation_date() -> str:
+    """UTC now, or ``$SOURCE_DATE_EPOCH`` for reproducible builds, as xs:dateTime."""
+    epoch = os.environ.get("SOURCE_DATE_EPOCH")
+    seconds = int(epoch) if epoch and epoch.isdigit() else time.time()
+    return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(seconds))
+
+
+# ---------------------------------------------------------------- the FMU
+
+
+def weights_header(policy: PolicyWeights, task: BerthTask, weights_sha256: str) -> str:
+    """``policy_weights.h``: network sizes, activations, weights and the observation constants."""
+    from rlfd.envs.berthing import OBS_BOUND
+
+    sc = task.scale
+    sizes = policy.sizes
+
+    def array(name: str, values: np.ndarray) -> list[str]:
+        numbers = [repr(float(x)) for x in values.reshape(-1)]  # float32 -> double is exact; repr round-trips
+        rows = [", ".join(numbers[i:i + 6]) for i in range(0, len(numbers), 6)]
+        return [f"static const double {name}[{len(numbers)}] = {{", *(f"    {row}," for row in rows), "};"]
+
+    lines = [
+        f"/* Generated by {TOOL} from a trained actor: do not edit. Weights sha256 {weights_sha256}. */",
+        "#ifndef POLICY_WEIGHTS_H",
+        "#define POLICY_WEIGHTS_H",
+        "",
+        f"#define POLICY_N_LAYERS {len(policy.weights)}",
+        f"#define POLICY_N_INPUTS {sizes[0]}",
+        f"#define POLICY_N_OUTPUTS {sizes[-1]}",
+        f"#define POLICY_MAX_WIDTH {max(sizes[1:])}",
+        f'#define POLICY_WEIGHTS_SHA256 "{weights_sha256}"',
+        "",
+        "/* observation of rlfd.task.observation (CONVENTIONS §3) and the environment's clip */",
+        f"#define OBS_SCALE_U {float(sc.u)!r}",
+        f"#define OBS_SCALE_V {float(sc.v)!r}",
+        f"#define OBS_SCALE_R {float(sc.r)!r}",
+        f"#define OBS_SCALE_POSITION {float(sc.position)!r}",
+        f"#define OBS_TARGET_X {float(task.target[3])!r}",
+        f"#define OBS_TARGET_Y {float(task.target[4])!r}",
+        f"#define OBS_BOUND {float(OBS_BOUND)!r}",
+        "#define OBS_ROUND_TO_FLOAT32 1 /* the environment casts the observation to float32 */",
+        "",
+        f"static const int POLICY_LAYER_SIZES[POLICY_N_LAYERS + 1] = {{{', '.join(map(str, sizes))}}};",
+        "static const int POLICY_ACTIVATIONS[POLICY_N_LAYERS] = {"
+        + ", ".join(_ACTIVATIONS[a] for a in policy.activations) + "};",
+        "",
+    ]
+    for i, (w, b) in enumerate(zip(policy.weights, policy.biases)):
+        lines += [f"/* layer {i}: torch key {2 * i}.weight {tuple(w.shape)} row-major, {2 * i}.bias */"]
+        lines += array(f"POLICY_W{i}", w) + array(f"POLICY_B{i}", b) + [""]
+    n = len(policy.weights)
+    lines += [
+        "static const double *const POLICY_WEIGHTS[POLICY_N_LAYERS] = {"
+        + ", ".join(f"POLICY_W{i}" for i in range(n)) + "};",
+        "static const double *const POLICY_BIASES[POLICY_N_LAYERS] = {"
+        + ", ".join(f"POLICY_B{i}" for i in range(n)) + "};",
+        "",
+        "#endif",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def controller_spec(provenance: Mapping[str, Any]) -> Any:
+    """The ModelSpec of ``BerthingController`` (variables, units, provenance in the model description)."""
+    from fmu.build import VESSEL_UNITS, ModelSpec, Variable
+
+    state_units = ("m/s", "m/s", "rad/s", "m", "m", "rad")
+    state_text = ("surge speed", "sway speed", "yaw rate", "x of the reference point (bow), earth frame",
+                  "y of the reference point (bow), earth frame", "heading, not wrapped")
+    inputs = tuple(Variable(n, "input", start=0.0, unit=u, description=d)
+                   for n, u, d in zip(STATE_NAMES, state_units, state_text))
+    p = provenance
+    summary = (f"{p.get('algorithm')} actor of usv-berthing (case {p.get('case')}, seed {p.get('seed')}, "
+               f"{p.get('episodes')} episodes, test return {p.get('test_return')}, weights sha256 {p['weights_sha256'][:16]})")
+    variables = inputs + (
+        Variable("tau_u", "output", unit="N", depends_on=STATE_NAMES,
+                 description="surge force clip(mu(s)[0], +-tau_u_max) (direct feedthrough)"),
+        Variable("tau_r", "output", unit="N.m", depends_on=STATE_NAMES,
+                 description="yaw moment clip(mu(s)[1], +-tau_r_max) (direct feedthrough)"),
+        Variable("tau_u_max", "parameter", start=1.0, unit="N", min=0.0, max=1.0, description="saturation of tau_u"),
+        Variable("tau_r_max", "parameter", start=1.0, unit="N.m", min=0.0, max=1.0, description="saturation of tau_r"),
+        Variable("prev_tau_u", "local", start=0.0, unit="N", variability="discrete", initial="exact", min=-1.0, max=1.0,
+                 description="previous tau_u in the observation (a_{-1}; becomes tau_u at each doStep)"),
+        Variable("prev_tau_r", "local", start=0.0, unit="N.m", variability="discrete", initial="exact", min=-1.0, max=1.0,
+                 description="previous tau_r in the observation (a_{-1}; becomes tau_r at each doStep)"),
+    )
+    units = {u: VESSEL_UNITS[u] for u in ("m/s", "rad/s", "m", "rad", "N", "N.m")}
+    return ModelSpec(
+        model_identifier=MODEL_IDENTIFIER,
+        description=f"Berthing controller: the {summary}",
+        variables=variables,
+        units=units,
+        attributes={
+            "author": "usv-berthing",
+            "version": p["weights_sha256"][:12],
+            "license": "MIT",
+            "generationTool": TOOL,
+            "generationDateAndTime": p["generation_date"],
+        },
+        annotations={PROVENANCE_PROPERTY: json.dumps(dict(provenance), sort_keys=True)},
+    )
+
+
+def actor_to_fmu(actor: Any, task: BerthTask, out_path: str | os.PathLike,
+                 provenance: Mapping[str, Any] | None = None, *, use_cache: bool = True) -> Path:
+    """Build ``BerthingController`` from an actor (``nn.Module``, state_dict or PolicyWeights) and its task."""
+    from fmu.build import build_fmu
+
+    policy = as_policy(actor)
+    info = full_provenance(policy, provenance)
+    spec = controller_spec(info)
+    with tempfile.TemporaryDirectory(prefix="berthing-controller-") as scratch:
+        header = Path(scratch) / WEIGHTS_HEADER
+        header.write_text(weights_header(policy, task, info["weights_sha256"]))
+        with _atomic_output(out_path, ".fmu") as partial:
+            build_fmu(spec, (*CONTROLLER_SOURCES, header), partial, use_cache=use_cache)
+    return Path(out_path)
+
+
+def read_provenance(fmu_path: str | os.PathLike) -> dict[str, Any]:
+    """The provenance JSON of an exported controller FMU (no torch); {} when it has none."""
+    try:
+        with zipfile.ZipFile(fmu_path) as archive:
+            root = ET.fromstring(archive.read("modelDescription.xml"))
+    except (OSError, KeyError, zipfile.BadZipFile, ET.ParseError) as exc:
+        raise UserError(f"{fmu_path}: not a readable FMU ({exc})") from None
+    for prop in root.iterfind("./VendorAnnotations/Tool/Property"):
+        if prop.get("name") == PROVENANCE_PROPERTY:
+            try:
+                return json.loads(prop.get("value", ""))
+            except json.JSONDecodeError:
+                raise UserError(f"{fmu_path}: provenance annotation is not JSON") from None
+    return {}
+
+
+# ---------------------------------------------------------------- ONNX
+
+
+def make_torch_actor(policy: PolicyWeights) -> Any:
+    """The torch ``nn.Sequential`` of a PolicyWeights (float32, eval mode)."""
+    import torch
+    from torch import nn
+
+    layers: list[nn.Module] = []
+    for w, b, activation in zip(policy.weights, policy.biases, policy.activations):
+        linear = nn.Linear(w.shape[1], w.shape[0])
+        with torch.no_grad():
+            linear.weight.copy_(torch.from_numpy(w))
+            linear.bias.copy_(torch.from_numpy(b))
+        layers += [linear, {"relu": nn.ReLU, "tanh": nn.Tanh, "identity": nn.Identity}[activation]()]
+    return nn.Sequential(*layers).eval()
+
+
+def onnx_graph_module(policy: PolicyWeights, task: BerthTask) -> Any:
+    """(state (N, 6), prev_action (N, 2)) -> action (N, 2), float32: the observation inside the graph.
+
+    The observation is ``rlfd.task.observation`` with its constants as buffers (that function caches
+    its constant tensors per process, which torch.export's fake tensors must not enter).
+    """
+    import torch
+    from torch import nn
+
+    from rlfd.envs.berthing import OBS_BOUND
+
+    sc = task.scale
+
+    class ObservingActor(nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            self.actor = make_torch_actor(policy)
+            self.register_buffer("offset", torch.tensor([0.0, 0.0, 0.0, task.target[3], task.target[4]]))
+            self.register_buffer("scale", torch.tensor([sc.u, sc.v, sc.r, sc.position, sc.position]))
+
+        def forward(self, state: torch.Tensor, prev_action: torch.Tensor) -> torch.Tensor:
+            psi = state[..., 5:6]
+            obs = torch.cat([(state[..., :5] - self.offset) / self.scale, torch.sin(psi), torch.cos(psi), prev_action], -1)
+            return self.actor(obs.clamp(-OBS_BOUND, OBS_BOUND))  # CONVENTIONS §3, the env's clip
+
+    return ObservingActor().eval()
+
+
+def actor_to_onnx(actor: Any, task: BerthTask, out_path: str | os.PathLike,
+                  provenance: Mapping[str, Any] | None = None) -> Path:
+    """Write the actor with its observation as ONNX (torch.onnx, dynamo exporter), provenance as metadata."""
+    import logging
+    import warnings
+
+    import torch
+
+    policy = as_policy(actor)
+    info = full_provenance(policy, provenance)
+    module = onnx_graph_module(policy, task)
+    example = (torch.zeros(2, len(STATE_NAMES)), torch.zeros(2, len(ACTION_NAMES)))
+    batch = torch.export.Dim("batch")
+    onnx_logger = logging.getLogger("torch.onnx")
+    level = onnx_logger.level
+    with _atomic_output(out_path, ".onnx") as partial, warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        onnx_logger.setLevel(logging.ERROR)
+        try:
+            program = torch.onnx.export(module, example, input_names=["state", "prev_action"],
+                                        output_names=["action"], dynamic_shapes=({0: batch}, {0: batch}),
+                                        dynamo=True, verbose=False)
+        except ImportError as exc:
+            raise UserError(f"ONNX export needs the 'onnx' extra (pip install 'usv-berthing[onnx]'): {exc}") from None
+        finally:
+            onnx_logger.setLevel(level)
+        model = program.model_proto
+        model.doc_string = ("usv-berthing berthing controller: action = mu(observation(state, prev_action)); "
+                            "state = [u, v, r, X, Y, psi] (SI, rad), prev_action = [tau_u, tau_r] applied at the "
+                            "previous step (0 at the first), float32; see docs/export.md")
+        for key, value in {**info, "provenance": json.dumps(info, sort_keys=True)}.items():
+            entry = model.metadata_props.add()
+            entry.key, entry.value = key, "" if value is None else str(value)
+        import onnx
+
+        onnx.save_model(model, str(partial))
+    return Path(out_path)
+
+
+# ---------------------------------------------------------------- from a run directory
+
+
+def export_fmu(run_dir: str | os.PathLike, out_path: str | os.PathLike, *, use_cache: bool = True) -> Path:
+    """``berth export RUN_DIR --out FILE.fmu``: the run's actor as ``BerthingController``."""
+    _check_output(out_path, "fmu")
+    run = load_run(run_dir)
+    return actor_to_fmu(run.policy, run.task, out_path, run.provenance, use_cache=use_cache)
+
+
+def export_onnx(run_dir: str | os.PathLike, out_path: str | os.PathLike) -> Path:
+    """``berth export RUN_DIR --format onnx --out FILE.onnx``."""
+    _check_output(out_path, "onnx")
+    run = load_run(run_dir)
+    return actor_to_onnx(run.policy, run.task, out_path, run.provenance)
+
+
+EXPORTERS: dict[str, Callable[[str | os.PathLike, str | os.PathLike], Path]] = {"fmu": export_fmu, "onnx": export_onnx}
+
+
+def export(run_dir: str | os.PathLike, out_path: str | os.PathLike, fmt: str | None = None) -> Path:
+    """Export in ``fmt``, or in the format of the extension of ``out_path`` when ``fmt`` is None."""
+    return EXPORTERS[output_format(out_path, fmt)](run_dir, out_path)
+
+
+def output_format(out_path: str | os.PathLike, fmt: str | None) -> str:
+    suffix = Path(out_path).suffix.lower()
+    if fmt is None:
+        if suffix not in FORMATS:
+            raise UserError(f"--out {out_path}: extension must be .fmu or .onnx (or give --format)")
+        return FORMATS[suffix]
+    if fmt not in FORMATS.values():
+        raise UserError(f"--format {fmt}: must be fmu or onnx")
+    if FORMATS.get(suffix) != fmt:
+        raise UserError(f"--out {out_path}: extension does not match --format {fmt} (expected .{fmt})")
+    return fmt
+
+
+def _check_output(out_path: str | os.PathLike, fmt: str) -> None:
+    output_format(out_path, fmt)
+    if Path(out_path).is_dir():
+        raise UserError(f"--out {out_path}: is a directory")
+
+
+@contextmanager
+def _atomic_output(out_path: str | os.PathLike, suffix: str) -> Iterator[Path]:
+    """A temporary file beside ``out_path``, renamed over it when the block succeeds, removed if not."""
+    out_path = Path(out_path)
+    if out_path.is_dir():
+        raise UserError(f"--out {out_path}: is a directory")
+    try:
+        out_path.parent.mkdir(parents=True, exist_ok=True)
+        fd, name = tempfile.mkstemp(dir=out_path.parent, prefix=f".{out_path.name}.", suffix=".partial" + suffix)
+        os.close(fd)
+    except OSError as exc:
+        raise UserError(f"--out {out_path}: cannot write ({exc.strerror or exc})") from None
+    partial = Path(name)
+    try:
+        yield partial
+        os.chmod(partial, 0o666 & ~_umask())  # mkstemp makes 0600; give the output the usual mode
+        os.replace(partial, out_path)
+    except OSError as exc:
+        raise UserError(f"--out {out_path}: cannot write ({exc.strerror or exc})") from None
+    finally:
+        partial.unlink(missing_ok=True)
+
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
