@@ -35,6 +35,7 @@ from typing import Any, Iterator
 import numpy as np
 
 from fmu.errors import UserError
+from fmu.vessel import ACTION_NAMES, STATE_NAMES
 from rlfd.task import ACT_DIM, OBS_DIM, BerthTask
 
 MODEL_IDENTIFIER = "BerthingController"
@@ -44,8 +45,6 @@ FORMATS = {".fmu": "fmu", ".onnx": "onnx"}
 CONTROLLER_DIR = Path(__file__).resolve().parent.parent / "fmu" / "c" / "controller"
 CONTROLLER_SOURCES = (CONTROLLER_DIR / "model.c", CONTROLLER_DIR / "config.h")
 WEIGHTS_HEADER = "policy_weights.h"
-STATE_NAMES = ("u", "v", "r", "X", "Y", "psi")
-ACTION_NAMES = ("tau_u", "tau_r")
 _ACTIVATIONS = {"identity": "ACTIVATION_IDENTITY", "relu": "ACTIVATION_RELU", "tanh": "ACTIVATION_TANH"}
 
 
@@ -286,8 +285,10 @@ def controller_spec(provenance: Mapping[str, Any]) -> Any:
     inputs = tuple(Variable(n, "input", start=0.0, unit=u, description=d)
                    for n, u, d in zip(STATE_NAMES, state_units, state_text))
     p = provenance
-    summary = (f"{p.get('algorithm')} actor of usv-berthing (case {p.get('case')}, seed {p.get('seed')}, "
-               f"{p.get('episodes')} episodes, test return {p.get('test_return')}, weights sha256 {p['weights_sha256'][:16]})")
+    facts = [f"{label} {p[key]:.6g}" if isinstance(p[key], float) else f"{label} {p[key]}"
+             for key, label in (("case", "case"), ("seed", "seed"), ("episodes", "episodes"), ("test_return", "test return"))
+             if p.get(key) is not None]
+    summary = f"{p.get('algorithm')} actor of usv-berthing ({', '.join([*facts, 'weights sha256 ' + p['weights_sha256'][:16]])})"
     variables = inputs + (
         Variable("tau_u", "output", unit="N", depends_on=STATE_NAMES,
                  description="surge force clip(mu(s)[0], +-tau_u_max) (direct feedthrough)"),
@@ -318,8 +319,11 @@ def controller_spec(provenance: Mapping[str, Any]) -> Any:
 
 
 def actor_to_fmu(actor: Any, task: BerthTask, out_path: str | os.PathLike,
-                 provenance: Mapping[str, Any] | None = None, *, use_cache: bool = True) -> Path:
-    """Build ``BerthingController`` from an actor (``nn.Module``, state_dict or PolicyWeights) and its task."""
+                 provenance: Mapping[str, Any] | None = None, *, use_cache: bool = False) -> Path:
+    """Build ``BerthingController`` from an actor (``nn.Module``, state_dict or PolicyWeights) and its task.
+
+    Compiled afresh by default: every export has its own generation date, so a cached build would
+    only fill the cache."""
     from fmu.build import build_fmu
 
     policy = as_policy(actor)
@@ -437,7 +441,7 @@ def actor_to_onnx(actor: Any, task: BerthTask, out_path: str | os.PathLike,
 # ---------------------------------------------------------------- from a run directory
 
 
-def export_fmu(run_dir: str | os.PathLike, out_path: str | os.PathLike, *, use_cache: bool = True) -> Path:
+def export_fmu(run_dir: str | os.PathLike, out_path: str | os.PathLike, *, use_cache: bool = False) -> Path:
     """``berth export RUN_DIR --out FILE.fmu``: the run's actor as ``BerthingController``."""
     _check_output(out_path, "fmu")
     run = load_run(run_dir)

@@ -353,17 +353,11 @@ def copy_run(run_dir: Path, target: Path) -> Path:
     return target
 
 
-def checkpoint_with_actor(run_dir: Path, actor_state: object) -> bytes:
+def checkpoint_with_actor(run_dir: Path, actor_state: object | None) -> bytes:
+    """The run's checkpoint with another actor state_dict (None: without one)."""
     data = torch.load(run_dir / "checkpoints" / "last.pt", weights_only=True)
-    data["learner"] = {**data["learner"], "actor": actor_state}
-    buffer = io.BytesIO()
-    torch.save(data, buffer)
-    return buffer.getvalue()
-
-
-def checkpoint_without_actor(run_dir: Path) -> bytes:
-    data = torch.load(run_dir / "checkpoints" / "last.pt", weights_only=True)
-    data["learner"] = {k: v for k, v in data["learner"].items() if k != "actor"}
+    learner = {k: v for k, v in data["learner"].items() if k != "actor"}
+    data["learner"] = learner if actor_state is None else {**learner, "actor": actor_state}
     buffer = io.BytesIO()
     torch.save(data, buffer)
     return buffer.getvalue()
@@ -388,7 +382,7 @@ def bad_checkpoints(run_dir: Path) -> dict[str, tuple[bytes | None, str]]:
         "truncated": (real[: len(real) // 2], "corrupt or unreadable"),
         "unsafe_pickle": (foreign.getvalue(), "corrupt or unreadable"),
         "empty": (b"", "corrupt or unreadable"),
-        "no_actor": (checkpoint_without_actor(run_dir), "learner.actor missing"),
+        "no_actor": (checkpoint_with_actor(run_dir, None), "learner.actor missing"),
     }
 
 
@@ -441,6 +435,16 @@ def test_cli_exports_fmu_and_prints_its_path(trained_run: Path, tmp_path: Path, 
     assert out.is_file() and read_provenance(out)["algorithm"] == "td3"
     assert [p.name for p in out.parent.iterdir()] == ["ctrl.fmu"]  # no temporary file left beside it
     assert oct(out.stat().st_mode & 0o777) != oct(0o600)
+
+
+def test_deeper_actor_runs_through_the_generic_c_network(tmp_path: Path) -> None:
+    torch.manual_seed(12)
+    actor = torch.nn.Sequential(torch.nn.Linear(9, 16), torch.nn.ReLU(), torch.nn.Linear(16, 40), torch.nn.ReLU(),
+                                torch.nn.Linear(40, 2), torch.nn.Tanh()).eval()
+    path = actor_to_fmu(actor, CUSTOM_TASK, tmp_path / "deep.fmu")
+    states = random_states(500, np.random.default_rng(13))
+    assert np.abs(fmu_actions_stepped(controller(path), states) - torch_actions_stepped(actor, CUSTOM_TASK, states)).max() < TOL
+    assert read_provenance(path)["network"] == "9-16-40-2 relu,relu,tanh"
 
 
 def test_policy_weights_reject_other_dtypes() -> None:
