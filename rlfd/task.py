@@ -126,15 +126,22 @@ def is_success(state: Array, task: BerthTask, crashed: Array | bool) -> Array:
     return ok & ~xp.asarray(crashed)
 
 
-_CONSTANTS: dict[tuple, Array] = {}
+_CONSTANTS: dict[tuple, np.ndarray] = {}
 
 
 def _like(values: tuple[float, ...], ref: Array) -> Array:
-    """A constant vector with the dtype and device of ``ref`` (made once per values, dtype, device)."""
-    key = (values, ref.dtype, str(ref.device))
+    """A constant vector with the dtype and device of ``ref``.
+
+    numpy constants are made once and kept (read-only); tensors are made per call, so that a
+    cached tensor can never leak out of a torch trace or export.
+    """
+    if not isinstance(ref, np.ndarray):
+        return array_module(ref).asarray(values, dtype=ref.dtype, device=ref.device)
+    key = (values, ref.dtype)
     const = _CONSTANTS.get(key)
     if const is None:
-        const = _CONSTANTS[key] = array_module(ref).asarray(values, dtype=ref.dtype, device=ref.device)
+        const = _CONSTANTS[key] = np.asarray(values, dtype=ref.dtype)
+        const.flags.writeable = False
     return const
 
 
