@@ -92,13 +92,13 @@ def train(cfg: TrainConfig, run_dir: str | os.PathLike, resume: bool = False, pr
     from tqdm import tqdm
 
     run_dir = Path(run_dir)
+    env, eval_env = make_env(cfg), make_env(cfg)  # bad harbor or case: fail before touching run_dir
     cfg = prepare_run_dir(run_dir, cfg, resume)
     torch.set_num_threads(1)
     random.seed(cfg.seed)
     np.random.seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)  # exploration noise and warm-up actions
 
-    env, eval_env = make_env(cfg), make_env(cfg)
     known = KnownModel(env.vessel)
     learner = make_learner(cfg, env.task, harbor_rule(env.harbor), known)
     env.reset(seed=cfg.seed)

@@ -17,7 +17,7 @@ def register(subparsers) -> None:
     p.add_argument("--seed", type=int, required=True)
     p.add_argument("--out", required=True, metavar="RUN_DIR")
     p.add_argument("--resume", action="store_true", help="continue RUN_DIR from checkpoints/last.pt")
-    p.add_argument("--backend", default="fmu", choices=BACKENDS)
+    p.add_argument("--backend", default=None, choices=BACKENDS, help="fmu (default) or twin; --resume keeps the run's")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     group = p.add_argument_group("hyper-parameters (defaults: docs/hyperparameters.md)")
     defaults = TrainConfig()
@@ -34,10 +34,13 @@ def register(subparsers) -> None:
 
 
 def config_from_args(args):
+    from pathlib import Path
+
     from rlfd.config import TrainConfig, override_fields
 
-    values = {"algo": args.algo, "case": args.case, "harbor": args.harbor, "episodes": args.episodes,
-              "seed": args.seed, "backend": args.backend}
+    harbor = str(Path(args.harbor).resolve()) if args.harbor else None  # runs stay evaluable from anywhere
+    values = {"algo": args.algo, "case": args.case, "harbor": harbor, "episodes": args.episodes,
+              "seed": args.seed, "backend": args.backend or "fmu"}
     values.update({f.name: getattr(args, f.name) for f in override_fields() if getattr(args, f.name) is not None})
     return TrainConfig(**values)
 
@@ -53,7 +56,7 @@ def run(args) -> int:
     cfg = config_from_args(args)
     if args.resume and (run_dir / "config.json").is_file():  # unspecified overrides keep the run's own values
         saved = TrainConfig.load(run_dir / "config.json").to_dict()
-        given = {k: v for k, v in cfg.to_dict().items() if k in vars(args) and getattr(args, k) is not None}
+        given = {k: v for k, v in cfg.to_dict().items() if getattr(args, k, None) is not None}
         cfg = TrainConfig.from_dict({**saved, **given, "episodes": args.episodes})
     train(cfg, run_dir, resume=args.resume, progress=not args.quiet)
     print(run_dir, file=sys.stderr)
