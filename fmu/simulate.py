@@ -1,14 +1,19 @@
 """Simulation facade for ``berth simulate``: a start case or an .ssd system -> a trajectory.
 
+The vessel's thrust comes from an actions table, from a controller FMU (the closed loop: vessel
+FMU -> controller FMU -> vessel FMU, CONVENTIONS §5), or from what the system connects to it.
 Both stop at the first contact or boundary violation (that row is recorded) or after ``steps``
 communication steps (``steps + 1`` rows, time 0 included). The result's columns start with the
 trajectory columns of CONVENTIONS §6; :meth:`Simulation.sidecar` is the JSON sidecar without the
-outcome's success figures (``rlfd`` adds those: ``fmu`` does not import ``rlfd``).
+outcome's success figures and the controller FMU's provenance (``rlfd`` adds those: ``fmu`` does
+not import ``rlfd``).
 """
 
 from __future__ import annotations
 
 import os
+import zipfile
+import zlib
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -74,7 +79,9 @@ def simulate_case(
 ) -> Simulation:
     """Vessel FMU + harbor layer from start ``case`` of the harbor (the paper's when None).
 
-    ``actions`` (K, 2) are [tau_u, tau_r] per step; after the K-th step the thrust is zero.
+    The thrust is ``actions`` (K, 2), [tau_u, tau_r] per step and zero after the K-th step; or,
+    with ``controller_fmu``, the outputs of that FMU (an exported controller: inputs u, v, r, X,
+    Y, psi; outputs tau_u, tau_r), connected vessel -> controller -> vessel in the master.
     ``disturbance`` is a constant [tau_d_u, tau_d_v, tau_d_r].
     """
     from fmu.build import build_vessel_fmu
@@ -83,22 +90,64 @@ def simulate_case(
     from fmu.runtime import FMUComponent
     from fmu.vessel import PAPER_HULL
 
-    if controller_fmu is not None:
-        raise UserError("--controller: not yet supported (needs the exported controller FMU)")
+    if controller_fmu is not None and actions is not None:
+        raise UserError("--actions and --controller exclude each other: the controller FMU sets the thrust")
     hull = hull or PAPER_HULL
     harbor = paper_harbor() if harbor_path is None else load_harbor(harbor_path, hull=hull)
     start = harbor.start_state(case)
     _check_steps(steps)
     actions = _check_actions(actions, "actions")
+    controller = None if controller_fmu is None else load_controller(controller_fmu)
     tau_d = np.zeros(3) if disturbance is None else np.asarray(disturbance, dtype=float).reshape(3)
     vessel = FMUComponent(build_vessel_fmu(), name="vessel")
     layer = HarborLayer(harbor, hull=hull, name="harbor")
+    components: list[Component] = [vessel, layer]
     connections = [Connection("vessel", n, "harbor", n) for n in ("X", "Y", "psi")]
-    externals = [("vessel", n) for n in ACTION_NAMES + DISTURBANCE_NAMES]
-    master = Master([vessel, layer], connections, external_inputs=externals, source=f"case {case}")
+    externals = [("vessel", n) for n in DISTURBANCE_NAMES]
+    harbor_file = None if harbor_path is None else str(harbor_path)
+    if controller is None:
+        externals += [("vessel", n) for n in ACTION_NAMES]
+        source = {"kind": "actions" if actions is not None else "zero", "harbor_file": harbor_file}
+    else:
+        components.insert(1, controller)
+        connections += [Connection("vessel", n, controller.name, n) for n in STATE_NAMES]
+        connections += [Connection(controller.name, n, "vessel", n) for n in ACTION_NAMES]
+        source = {"kind": "fmu", "path": str(controller_fmu), "harbor_file": harbor_file}
+    master = Master(components, connections, external_inputs=externals, source=f"case {case}")
     starts = {"vessel": {**dict(zip(STATE_NAMES, map(float, start))), **dict(zip(DISTURBANCE_NAMES, map(float, tau_d)))}}
-    source = {"kind": "actions" if actions is not None else "zero", "harbor_file": None if harbor_path is None else str(harbor_path)}
     return _run(master, steps, actions, vessel, layer, starts=starts, case=case, source=source)
+
+
+def load_controller(path: str | os.PathLike, name: str = "controller") -> Component:
+    """A controller FMU as a master component, its interface checked (UserError naming the file)."""
+    from fmu.runtime import FMUComponent
+
+    path = Path(path)
+    try:
+        controller = FMUComponent(path, name=name)
+    except (zipfile.BadZipFile, zlib.error, EOFError, OSError) as exc:  # a damaged archive member
+        raise UserError(f"{path}: not a valid FMU: {exc}") from None
+    check_controller(controller, path)
+    return controller
+
+
+def check_controller(controller: Component, path: Path) -> None:
+    """Inputs u, v, r, X, Y, psi and outputs tau_u, tau_r (Real), and a binary for this platform."""
+    from fmpy import platform, sharedLibraryExtension
+
+    def missing(names: tuple[str, ...], causality: str) -> list[str]:
+        return [n for n in names if (v := controller.variable(n)) is None or v.causality != causality or v.type != "Real"]
+
+    lacks = [f"{causality}s {', '.join(names)}" for causality, names in
+             (("input", missing(STATE_NAMES, "input")), ("output", missing(ACTION_NAMES, "output"))) if names]
+    if lacks:
+        raise UserError(f"{path}: not a berthing controller FMU: no Real {' and no Real '.join(lacks)} "
+                        f"(needs inputs {', '.join(STATE_NAMES)} and outputs {', '.join(ACTION_NAMES)})")
+    fmu = controller.fmu  # type: ignore[attr-defined]  (an FMUComponent)
+    binary = fmu.unzip_dir / "binaries" / platform / f"{fmu.model_identifier}{sharedLibraryExtension}"
+    if not binary.is_file():
+        raise UserError(f"{path}: the FMU has no binary for {platform} (binaries/{platform}/{binary.name}); "
+                        "compile its sources for this platform first")
 
 
 def simulate_system(ssd_path: str | os.PathLike, steps: int | None = None, actions: np.ndarray | None = None) -> Simulation:
@@ -107,10 +156,15 @@ def simulate_system(ssd_path: str | os.PathLike, steps: int | None = None, actio
     The system needs one vessel (a component with outputs u, v, r, X, Y, psi and inputs tau_u,
     tau_r) and one harbor layer (outputs contact, clearance, boundary_violation). External
     inputs driving the vessel's tau_u/tau_r take ``actions`` (zero without); others hold their start values.
+    A controller FMU connected to the vessel's tau_u/tau_r (examples/systems/closed_loop.ssd) is
+    checked like ``load_controller``'s and named in the source as ``{"kind": "fmu", "path": ...}``.
     """
     from fmu.ssp import read_system
 
-    spec = read_system(ssd_path)
+    try:
+        spec = read_system(ssd_path)
+    except (zipfile.BadZipFile, zlib.error, EOFError) as exc:  # a damaged archive member of one of its FMUs
+        raise UserError(f"{ssd_path}: an FMU of the system is not a valid FMU: {exc}") from None
     master = spec.master(record=True)
     vessel = _find(spec.components, outputs=STATE_NAMES, inputs=ACTION_NAMES, what="a vessel (outputs u, v, r, X, Y, psi; inputs tau_u, tau_r)", where=spec.path.name)
     layer = _find(spec.components, outputs=STOP_SIGNALS + ("clearance",), inputs=(), what="a harbor layer (outputs contact, clearance, boundary_violation)", where=spec.path.name)
@@ -120,8 +174,23 @@ def simulate_system(ssd_path: str | os.PathLike, steps: int | None = None, actio
         steps = int(round((spec.stop_time - spec.start_time) / spec.step_size))
     _check_steps(steps)
     actions = _check_actions(actions, "actions")
-    source = {"kind": "system", "system": str(ssd_path), "actions": actions is not None}
+    controller = _thrust_source(spec.components, spec.connections, vessel)
+    if controller is None:
+        source = {"kind": "system", "system": str(ssd_path), "actions": actions is not None}
+    else:
+        fmu_path = controller.fmu.path  # type: ignore[attr-defined]
+        check_controller(controller, fmu_path)
+        source = {"kind": "fmu", "path": str(fmu_path), "system": str(ssd_path)}
     return _run(master, steps, actions, vessel, layer, starts=None, case=None, source=source)
+
+
+def _thrust_source(components: list[Component], connections: list[Connection], vessel: Component) -> Component | None:
+    """The FMU component driving the vessel's tau_u and tau_r (a closed-loop system's controller), if any."""
+    from fmu.runtime import FMUComponent
+
+    drivers = {c.source_component for c in connections if c.target_component == vessel.name and c.target_variable in ACTION_NAMES}
+    found = [c for c in components if c.name in drivers and isinstance(c, FMUComponent)]
+    return found[0] if len(found) == 1 else None
 
 
 def _run(master: Master, steps: int, actions: np.ndarray | None, vessel: Component, layer: Component,

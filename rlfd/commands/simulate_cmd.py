@@ -12,6 +12,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="simulate the vessel in a harbor and write a trajectory",
         description="Simulate the vessel FMU and the harbor layer through the co-simulation master, from a start case "
         "(--case) or an SSP system (--system), and write the trajectory CSV (CONVENTIONS §6) and its JSON sidecar. "
+        "The thrust comes from --actions, from an exported controller FMU (--controller: the closed loop with FMUs "
+        "only, no torch), or from what the system connects to the vessel. "
         "The run stops at the first contact or boundary violation (that row is written).",
     )
     what = sub.add_mutually_exclusive_group(required=True)
@@ -21,7 +23,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     sub.add_argument("--actions", metavar="FILE.csv",
                      help="header tau_u,tau_r, one row per step, values in [-1, 1]; after the last row the thrust is zero "
                      "(default: zero thrust throughout)")
-    sub.add_argument("--controller", metavar="FILE.fmu", help="an exported controller FMU (not yet supported)")
+    sub.add_argument("--controller", metavar="FILE.fmu",
+                     help="with --case: a controller FMU (from berth export; inputs u, v, r, X, Y, psi, outputs tau_u, "
+                     "tau_r) closing the loop with the vessel FMU; not with --actions. A system names its controller "
+                     "as a component instead (examples/systems/closed_loop.ssd)")
     sub.add_argument("--steps", type=int, metavar="K",
                      help="communication steps of 1 s (default 150; with --system its DefaultExperiment if it has one)")
     sub.add_argument("--out", required=True, metavar="FILE.csv", help="trajectory CSV; the sidecar FILE.json goes beside it")
@@ -35,23 +40,37 @@ def run(args: argparse.Namespace) -> int:
 
     if args.system is not None and args.harbor is not None:
         raise UserError("--harbor goes with --case; a system names its harbor in its harbor-layer component")
-    if args.controller is not None:
-        raise UserError("--controller: not yet supported (needs the exported controller FMU)")
+    if args.system is not None and args.controller is not None:
+        raise UserError("--controller goes with --case; a system names its controller FMU as a component")
+    if args.controller is not None and args.actions is not None:
+        raise UserError("--actions and --controller exclude each other: the controller FMU sets the thrust")
     if args.steps is not None and args.steps < 0:
         raise UserError(f"--steps must be >= 0, got {args.steps}")
     actions = read_actions(args.actions) if args.actions else None
     if args.system is not None:
         sim = simulate_system(args.system, steps=args.steps, actions=actions)
     else:
-        sim = simulate_case(args.case, harbor_path=args.harbor, actions=actions, steps=150 if args.steps is None else args.steps)
+        sim = simulate_case(args.case, harbor_path=args.harbor, actions=actions, controller_fmu=args.controller,
+                            steps=150 if args.steps is None else args.steps)
     sidecar = sim.sidecar()
-    sidecar["controller"]["actions_file"] = args.actions
+    if sidecar["controller"]["kind"] == "fmu":
+        sidecar["controller"] = _with_provenance(sidecar["controller"])
+    else:
+        sidecar["controller"]["actions_file"] = args.actions
     sidecar["outcome"].update(_outcome(sim))
     path = write_trajectory(args.out, sim.columns, sidecar)
     if sim.status == "error":
         raise UserError(f"{sim.reason} (trajectory up to then written to {path})")
     print(path)
     return 0
+
+
+def _with_provenance(controller: dict[str, object]) -> dict[str, object]:
+    """The controller FMU's source plus its export provenance (algorithm, seed, weights hash ...; no torch)."""
+    from rlfd.export import read_provenance
+
+    provenance = read_provenance(str(controller["path"]))
+    return {**controller, **{k: v for k, v in provenance.items() if k not in controller}}
 
 
 def _outcome(sim: object) -> dict[str, object]:
