@@ -16,7 +16,7 @@ import zipfile
 import zlib
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -28,6 +28,9 @@ from fmu.vessel import ACTION_HIGH, ACTION_LOW, ACTION_NAMES, DISTURBANCE_NAMES,
 
 HARBOR_OUTPUTS = ("contact", "clearance", "boundary_violation", "depth", "contact_x", "contact_y", "obstacle", "reference_clearance")
 STOP_SIGNALS = ("contact", "boundary_violation")
+
+if TYPE_CHECKING:
+    from fmu.runtime import FMUComponent
 
 
 @dataclass
@@ -118,7 +121,7 @@ def simulate_case(
     return _run(master, steps, actions, vessel, layer, starts=starts, case=case, source=source)
 
 
-def load_controller(path: str | os.PathLike, name: str = "controller") -> Component:
+def load_controller(path: str | os.PathLike, name: str = "controller") -> FMUComponent:
     """A controller FMU as a master component, its interface checked (UserError naming the file)."""
     from fmu.runtime import FMUComponent
 
@@ -131,9 +134,8 @@ def load_controller(path: str | os.PathLike, name: str = "controller") -> Compon
     return controller
 
 
-def check_controller(controller: Component, path: Path) -> None:
+def check_controller(controller: FMUComponent, path: Path) -> None:
     """Inputs u, v, r, X, Y, psi and outputs tau_u, tau_r (Real), and a binary for this platform."""
-    from fmpy import platform, sharedLibraryExtension
 
     def missing(names: tuple[str, ...], causality: str) -> list[str]:
         return [n for n in names if (v := controller.variable(n)) is None or v.causality != causality or v.type != "Real"]
@@ -143,7 +145,14 @@ def check_controller(controller: Component, path: Path) -> None:
     if lacks:
         raise UserError(f"{path}: not a berthing controller FMU: no Real {' and no Real '.join(lacks)} "
                         f"(needs inputs {', '.join(STATE_NAMES)} and outputs {', '.join(ACTION_NAMES)})")
-    fmu = controller.fmu  # type: ignore[attr-defined]  (an FMUComponent)
+    check_binary(controller, path)
+
+
+def check_binary(component: FMUComponent, path: Path) -> None:
+    """An FMU component has a binary for this platform (else fmpy fails later with a bare Exception)."""
+    from fmpy import platform, sharedLibraryExtension
+
+    fmu = component.fmu
     binary = fmu.unzip_dir / "binaries" / platform / f"{fmu.model_identifier}{sharedLibraryExtension}"
     if not binary.is_file():
         raise UserError(f"{path}: the FMU has no binary for {platform} (binaries/{platform}/{binary.name}); "
@@ -156,8 +165,9 @@ def simulate_system(ssd_path: str | os.PathLike, steps: int | None = None, actio
     The system needs one vessel (a component with outputs u, v, r, X, Y, psi and inputs tau_u,
     tau_r) and one harbor layer (outputs contact, clearance, boundary_violation). External
     inputs driving the vessel's tau_u/tau_r take ``actions`` (zero without); others hold their start values.
-    A controller FMU connected to the vessel's tau_u/tau_r (examples/systems/closed_loop.ssd) is
-    checked like ``load_controller``'s and named in the source as ``{"kind": "fmu", "path": ...}``.
+    An FMU driving the vessel's tau_u/tau_r (the controller of examples/systems/closed_loop.ssd) is
+    named in the source as ``{"kind": "fmu", "path": ..., "system": ...}``. Every FMU of the system
+    must have a binary for this platform.
     """
     from fmu.ssp import read_system
 
@@ -174,23 +184,22 @@ def simulate_system(ssd_path: str | os.PathLike, steps: int | None = None, actio
         steps = int(round((spec.stop_time - spec.start_time) / spec.step_size))
     _check_steps(steps)
     actions = _check_actions(actions, "actions")
-    controller = _thrust_source(spec.components, spec.connections, vessel)
-    if controller is None:
-        source = {"kind": "system", "system": str(ssd_path), "actions": actions is not None}
+    fmus = _fmu_components(spec.components)
+    for comp in fmus:
+        check_binary(comp, comp.fmu.path)
+    drivers = {c.source_component for c in spec.connections if c.target_component == vessel.name and c.target_variable in ACTION_NAMES}
+    controllers = [c for c in fmus if c.name in drivers]
+    if len(controllers) == 1:  # a closed loop: name the FMU driving the thrust
+        source = {"kind": "fmu", "path": str(controllers[0].fmu.path), "system": str(ssd_path)}
     else:
-        fmu_path = controller.fmu.path  # type: ignore[attr-defined]
-        check_controller(controller, fmu_path)
-        source = {"kind": "fmu", "path": str(fmu_path), "system": str(ssd_path)}
+        source = {"kind": "system", "system": str(ssd_path), "actions": actions is not None}
     return _run(master, steps, actions, vessel, layer, starts=None, case=None, source=source)
 
 
-def _thrust_source(components: list[Component], connections: list[Connection], vessel: Component) -> Component | None:
-    """The FMU component driving the vessel's tau_u and tau_r (a closed-loop system's controller), if any."""
+def _fmu_components(components: list[Component]) -> list[FMUComponent]:
     from fmu.runtime import FMUComponent
 
-    drivers = {c.source_component for c in connections if c.target_component == vessel.name and c.target_variable in ACTION_NAMES}
-    found = [c for c in components if c.name in drivers and isinstance(c, FMUComponent)]
-    return found[0] if len(found) == 1 else None
+    return [c for c in components if isinstance(c, FMUComponent)]
 
 
 def _run(master: Master, steps: int, actions: np.ndarray | None, vessel: Component, layer: Component,
