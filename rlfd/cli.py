@@ -24,7 +24,11 @@ class OneLineParser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = OneLineParser(prog="berth", description=__doc__.splitlines()[0])
+    parser = OneLineParser(
+        prog="berth",
+        description="usv-berthing: build the vessel FMU, simulate, train RLfD berthing controllers "
+        "(SGAC, MP-DDPG, TD3), export them as FMUs, and watch them berth.",
+    )
     sub = parser.add_subparsers(dest="command", required=True, parser_class=OneLineParser, metavar="COMMAND")
     for name in COMMANDS:
         try:

@@ -1,0 +1,62 @@
+"""The berthing demo: a controller this project trained, exported as an FMU, berths the vessel FMU.
+
+    python examples/demo.py [--out DIR] [--run RUN_DIR] [--case N]
+
+1. builds the vessel FMU (C sources compiled here, cached),
+2. exports the trained actor of RUN_DIR (default: the shipped examples/pretrained/sgac-case1,
+   made by the command in its README.md) as the native controller FMU ``BerthingController.fmu``,
+3. runs the closed loop with FMUs only (vessel FMU + controller FMU + pymunk harbor layer in our
+   co-simulation master; no torch on this path) and writes the trajectory CSV and its sidecar,
+4. writes an offline ``berth.html`` (meshcat playback) and the paper's figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from fmu.build import build_vessel_fmu
+from rlfd.cli import main as berth
+
+HERE = Path(__file__).resolve().parent
+PRETRAINED = HERE / "pretrained" / "sgac-case1"
+
+
+def run(out: Path, run_dir: Path, case: int) -> int:
+    out.mkdir(parents=True, exist_ok=True)
+    vessel = build_vessel_fmu(out)
+    print(vessel)
+    controller = out / "BerthingController.fmu"
+    if berth(["export", str(run_dir), "--out", str(controller)]) != 0:
+        return 2
+    trajectory = out / f"berth_case{case}.csv"
+    if berth(["simulate", "--controller", str(controller), "--case", str(case), "--out", str(trajectory)]) != 0:
+        return 2
+    outcome = json.loads(trajectory.with_suffix(".json").read_text())["outcome"]
+    if berth(["view", str(trajectory), "--html", str(out / "berth.html")]) != 0:
+        return 2
+    if berth(["plot", str(trajectory), str(run_dir), "--out", str(out / "figures")]) != 0:
+        return 2
+    verdict = "berthed" if outcome.get("success") else "did NOT berth"
+    print(
+        f"case {case}: {verdict} after {outcome.get('steps')} steps; final position error "
+        f"{outcome.get('final_position_error'):.3f} m, heading error "
+        f"{outcome.get('final_heading_error'):.3f} rad, speed {outcome.get('final_speed'):.3f} m/s"
+    )
+    print(f"open {out / 'berth.html'} in a browser (works offline)")
+    return 0
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, default=Path("demo-out"), help="output folder (default demo-out)")
+    parser.add_argument("--run", type=Path, default=PRETRAINED, help="trained run directory to export")
+    parser.add_argument("--case", type=int, default=1, help="start case 1-3 (default 1)")
+    args = parser.parse_args()
+    return run(args.out, args.run, args.case)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
