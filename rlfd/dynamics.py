@@ -18,6 +18,7 @@ from fmu.twin import Array, array_module
 from fmu.vessel import EULER, PAPER_VESSEL, VesselParams
 from rlfd.buffers import STATE_DIM, ReplayBuffer
 from rlfd.nets import make_model, numpy_mlp
+from rlfd.optim import FusedAdam
 from rlfd.task import ACT_DIM, BerthTask
 
 MODEL_IN = 7 + ACT_DIM  # u, v, r, X, Y scaled; sin psi, cos psi; tau_u, tau_r
@@ -41,7 +42,7 @@ class LearnedModel(nn.Module):
         self.register_buffer("in_offset", torch.tensor([0.0, 0.0, 0.0, task.target[3], task.target[4]]))
         self.register_buffer("out_scale", torch.ones(STATE_DIM))
         self.register_buffer("fitted", torch.zeros(()))
-        self.optimizer = torch.optim.Adam(self.net.parameters(), lr=lr, fused=True)
+        self.optimizer = FusedAdam(self.net.parameters(), lr=lr)
 
     def features(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         return model_input(state, action, self.in_offset, self.in_scale)
@@ -76,7 +77,7 @@ class LearnedModel(nn.Module):
             a = torch.cat([b.act for b in batches])
             target = (torch.cat([b.next_state for b in batches]) - s) / self.out_scale
             loss = torch.mean((self.net(self.features(s, a)) - target) ** 2)  # MSE on replay data (section 3.2)
-            self.optimizer.zero_grad(set_to_none=True)
+            self.optimizer.zero_grad()
             loss.backward()
             self.optimizer.step()
         return float(loss.detach())

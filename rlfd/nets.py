@@ -51,11 +51,12 @@ class EnsembleCritic(nn.Module):
         return x.squeeze(-1)
 
     def q1(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
-        """The first head alone, (B,): what the actor ascends (eq. 18, 35)."""
+        """The first head alone, (B,): what the actor ascends (eq. 18, 35). Its weights are detached, so a
+        loss built on it moves only the actor (and backward skips the critic's weight gradients)."""
         x = torch.cat([obs, act], -1)
         last = len(self.weights) - 1
         for i, (w, b) in enumerate(zip(self.weights, self.biases)):
-            x = torch.addmm(b[0], x, w[0])
+            x = torch.addmm(b[0].detach(), x, w[0].detach())
             if i < last:
                 x = torch.relu(x)
         return x.squeeze(-1)

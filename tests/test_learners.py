@@ -270,7 +270,7 @@ def capture_actor_grad(lrn, buffer: str) -> tuple[dict, dict]:
     grads, seen = {}, {}
 
     def capture(loss):
-        lrn.actor_opt.zero_grad(set_to_none=True)
+        lrn.actor_opt.zero_grad()
         loss.backward()
         grads["b2"] = lrn.actor[2].bias.grad.clone()
 
@@ -325,3 +325,35 @@ def test_learned_model_fits_twin_transitions():
         pred = model(batch.state[:100], batch.act[:100])
     np.testing.assert_allclose(model.numpy_forward()(batch.state[:100].numpy(), batch.act[:100].numpy()), pred.numpy(),
                                rtol=1e-4, atol=1e-4)
+
+
+@pytest.mark.parametrize("options", [{"q_filter": True}, {"lambda_mode": "fixed"}])
+def test_sgac_ablations_update(options):
+    """Both ablations update the actor; fixed mode shows its equivalent weight mean|Q| / alpha as lambda."""
+    lrn = learner("sgac", lambda_init=1.0, zeta=0.1, **options)
+    fill(lrn)
+    actor0 = params(lrn.actor)
+    lrn.update()
+    assert not same(params(lrn.actor), actor0) and lrn.lam >= 0.0
+    if options.get("lambda_mode") == "fixed":
+        assert lrn.lam > 0.0 and lrn.lam != 1.0  # mean|Q| / alpha of the batch, not the dual variable
+
+
+def test_fused_adam_matches_torch_adam():
+    from rlfd.optim import FusedAdam
+
+    torch.manual_seed(0)
+    ours_net, ref_net = make_actor(), make_actor()
+    ref_net.load_state_dict(ours_net.state_dict())
+    ours, ref = FusedAdam(ours_net.parameters(), lr=1e-2), torch.optim.Adam(ref_net.parameters(), lr=1e-2, fused=True)
+    for _ in range(5):
+        x = torch.randn(16, 9)
+        for net, opt in ((ours_net, ours), (ref_net, ref)):
+            opt.zero_grad()
+            (net(x) ** 2).sum().backward()
+            opt.step()
+    for a, b in zip(ours_net.parameters(), ref_net.parameters()):
+        assert torch.equal(a, b)
+    copy = FusedAdam(ours_net.parameters())
+    copy.load_state_dict(ours.state_dict())
+    assert all(torch.equal(a, b) for a, b in zip(copy.exp_avg_sq, ours.exp_avg_sq))

@@ -20,6 +20,7 @@ from rlfd.config import TrainConfig
 from rlfd.dynamics import KnownModel, LearnedModel
 from rlfd.mpbe import MPBE, Rule
 from rlfd.nets import EnsembleCritic, make_actor, numpy_mlp
+from rlfd.optim import FusedAdam
 from rlfd.task import BerthTask
 
 MAIN = "main"
@@ -39,8 +40,8 @@ def soft_update(target: list[torch.Tensor], source: list[torch.Tensor], tau: flo
     torch._foreach_lerp_(target, source, tau)
 
 
-def adam(params, lr: float) -> torch.optim.Adam:
-    return torch.optim.Adam(params, lr=lr, fused=True)
+def adam(params, lr: float) -> FusedAdam:
+    return FusedAdam(params, lr=lr)
 
 
 class Learner:
@@ -132,12 +133,12 @@ class Learner:
         return rew + self.cfg.gamma * (1.0 - terminated) * q_next
 
     def critic_step(self, loss: torch.Tensor) -> None:
-        self.critic_opt.zero_grad(set_to_none=True)
+        self.critic_opt.zero_grad()
         loss.backward()
         self.critic_opt.step()
 
     def actor_step(self, loss: torch.Tensor) -> None:
-        self.actor_opt.zero_grad(set_to_none=True)
+        self.actor_opt.zero_grad()
         loss.backward()
         self.actor_opt.step()
 
