@@ -61,8 +61,8 @@ class TrainConfig:
     # SGAC
     lambda_init: float = _hp(1.0, "initial dual variable lambda (open)")
     zeta: float = _hp(1e-3, "dual step size zeta, eq. (36) (open)")
-    epsilon: float = _hp(1.1, "dual tolerance: lambda <- max(0, lambda + zeta (D - epsilon)); paper 0; "
-                         "the labels' own noise puts D near n/2 = 1")
+    epsilon: float = _hp(0.0, "dual tolerance: lambda <- max(0, lambda + zeta (D - epsilon)) (paper 0; "
+                         "the labels' own noise keeps D near n/2 = 1, so lambda grows unless epsilon > ~1)")
     lambda_mode: str = _hp("dual", "dual ascent (paper) or fixed lambda normalised by |Q| (TD3+BC)", choices=LAMBDA_MODES)
     bc_alpha: float = _hp(2.5, "fixed mode: actor loss = -alpha Q/mean|Q| + D")
     q_filter: bool = _hp(False, "imitate only where Q1(s, a_E) > Q1(s, mu(s))")
