@@ -34,15 +34,18 @@ class SGAC(Learner):
             return
         mu = self.actor(b.obs)
         q = self.critic.q1(b.obs, mu)
-        mask = 1.0
+        d = self.kl(mu, b.act_expert)
+        mask = None
         if cfg.q_filter:  # ablation: imitate only where the expert's action looks better
             with torch.no_grad():
                 mask = (self.critic.q1(b.obs, b.act_expert) > q).float()
-        d = self.kl(mu, b.act_expert) * mask
+            d = d * mask
         if cfg.lambda_mode == "dual":
             self.actor_step((-q + self.lam * d).mean())  # eq. (34)-(35): ascend Q - lambda D
             with torch.no_grad():
-                d_new = self.kl(self.actor(b.obs), b.act_expert) * mask  # D under the updated theta', eq. (37)
+                d_new = self.kl(self.actor(b.obs), b.act_expert)  # D under the updated theta', eq. (37)
+                if mask is not None:
+                    d_new = d_new * mask
             self.lam = max(0.0, self.lam + cfg.zeta * (float(d_new.mean()) - cfg.epsilon))  # eq. (36), lambda >= 0
         else:  # ablation: a fixed weight normalised by |Q| (TD3+BC); lambda shown = its equivalent D weight
             scale = cfg.bc_alpha / q.abs().mean().detach()
