@@ -10,6 +10,7 @@ numpy, python and env generator states) and ``recent_success``.
 from __future__ import annotations
 
 import os
+import re
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -23,6 +24,7 @@ from rlfd.nets import make_actor
 FORMAT = "usv-berthing-checkpoint"
 VERSION = 1
 LAST = Path("checkpoints") / "last.pt"
+SNAPSHOT = re.compile(r"actor_ep(\d+)\.pt")  # checkpoints/actor_epNNNNN.pt, written at each evaluation
 
 
 def save_checkpoint(path: str | os.PathLike, payload: dict[str, Any]) -> None:
@@ -46,22 +48,61 @@ def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
     if not path.is_file():
         raise UserError(f"{path}: no checkpoint (nothing to resume or evaluate)")
     try:
-        data = torch.load(path, map_location="cpu", weights_only=False)
+        data = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # torch raises many types for a damaged file
-        raise UserError(f"{path}: corrupt checkpoint ({type(exc).__name__}: {str(exc).splitlines()[0][:120]})") from None
-    if not isinstance(data, dict) or data.get("format") != FORMAT:
-        raise UserError(f"{path}: not a usv-berthing checkpoint")
+        raise UserError(f"{path}: corrupt or unreadable checkpoint ({_first_line(exc)})") from None
+    if not isinstance(data, dict):
+        raise UserError(f"{path}: not a usv-berthing checkpoint (a {type(data).__name__}, expected a dict)")
+    if data.get("format") != FORMAT:
+        raise UserError(f"{path}: not a usv-berthing checkpoint (no format tag {FORMAT!r})")
     if data.get("version") != VERSION:
         raise UserError(f"{path}: checkpoint version {data.get('version')} is not {VERSION}")
     return data
 
 
+def final_actor_state(run_dir: str | os.PathLike) -> tuple[Path, dict[str, Any], int]:
+    """(file, actor state_dict, episodes trained) of a run's final actor.
+
+    From ``checkpoints/last.pt``; a run kept without it (e.g. the shipped example, whose replay
+    buffer would weigh 15 MB) falls back to its newest ``checkpoints/actor_epNNNNN.pt`` snapshot.
+    """
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        raise UserError(f"{run_dir}: not a run directory (no such directory)")
+    last = run_dir / LAST
+    if last.is_file():
+        data = load_checkpoint(last)
+        learner = data.get("learner")
+        if not isinstance(learner, dict) or "actor" not in learner:
+            raise UserError(f"{last}: no actor weights in the checkpoint (learner.actor missing)")
+        return last, learner["actor"], int(data.get("episode", 0))
+    snapshots = sorted(
+        ((int(m.group(1)), p) for p in (run_dir / "checkpoints").glob("actor_ep*.pt") if (m := SNAPSHOT.fullmatch(p.name))),
+    )
+    if not snapshots:
+        raise UserError(f"{last}: no checkpoint (train the run first)")
+    episode, path = snapshots[-1]
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises many types for a damaged file
+        raise UserError(f"{path}: corrupt actor snapshot ({_first_line(exc)})") from None
+    if not isinstance(state, dict):
+        raise UserError(f"{path}: not an actor state_dict")
+    return path, state, episode
+
+
 def load_actor(run_dir: str | os.PathLike) -> tuple[nn.Module, int]:
-    """The trained actor of a run (from ``checkpoints/last.pt``) and the episodes it trained."""
-    data = load_checkpoint(Path(run_dir) / LAST)
+    """The trained actor of a run (see :func:`final_actor_state`) and the episodes it trained."""
+    path, state, episode = final_actor_state(run_dir)
     actor = make_actor()
     try:
-        actor.load_state_dict(data["learner"]["actor"])
+        actor.load_state_dict(state)
     except (KeyError, RuntimeError) as exc:
-        raise UserError(f"{Path(run_dir) / LAST}: actor weights do not fit ({str(exc).splitlines()[0][:120]})") from None
-    return actor.eval(), int(data["episode"])
+        raise UserError(f"{path}: actor weights do not fit ({str(exc).splitlines()[0][:120]})") from None
+    return actor.eval(), episode
+
+
+def _first_line(exc: BaseException) -> str:
+    """``Type: first line of the message`` (torch's load errors run over many lines)."""
+    lines = str(exc).strip().splitlines()
+    return f"{type(exc).__name__}: {lines[0][:120] if lines else ''}"

@@ -140,27 +140,19 @@ class RunPolicy:
 
 
 def load_run(run_dir: str | os.PathLike) -> RunPolicy:
-    """The actor of ``RUN_DIR/checkpoints/last.pt`` (``torch.load(weights_only=True)``), the run's task
-    (its harbor's target and the fixed observation scales) and its provenance."""
+    """The run's final actor (``rlfd.checkpoint.final_actor_state``: ``checkpoints/last.pt`` loaded with
+    ``torch.load(weights_only=True)``), its task (the harbor's target and the fixed observation
+    scales) and its provenance."""
     from fmu.harbor import resolve_harbor
-    from rlfd.checkpoint import LAST
+    from rlfd.checkpoint import final_actor_state
     from rlfd.config import TrainConfig
     from rlfd.task import task_from_harbor
 
     run_dir = Path(run_dir)
-    if not run_dir.is_dir():
-        raise UserError(f"{run_dir}: not a run directory (no such directory)")
-    path = run_dir / LAST
-    if not path.is_file():
-        raise UserError(f"{path}: no checkpoint (train the run first)")
+    path, actor_state, episodes = final_actor_state(run_dir)
     cfg = TrainConfig.load(run_dir / "config.json")
-    data = _load_checkpoint(path)
-    learner = data.get("learner")
-    if not isinstance(learner, Mapping) or "actor" not in learner:
-        raise UserError(f"{path}: no actor weights in the checkpoint (learner.actor missing)")
-    policy = policy_from_state_dict(learner["actor"], str(path))
+    policy = policy_from_state_dict(actor_state, str(path))
     harbor = resolve_harbor(cfg.harbor)
-    episodes = int(data.get("episode", 0))
     provenance = {
         "algorithm": cfg.algo,
         "case": cfg.case,
@@ -172,19 +164,6 @@ def load_run(run_dir: str | os.PathLike) -> RunPolicy:
         **_test_result(run_dir / "evaluations.csv", episodes),
     }
     return RunPolicy(policy, task_from_harbor(harbor), provenance)
-
-
-def _load_checkpoint(path: Path) -> dict[str, Any]:
-    import torch
-
-    try:
-        data = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # torch raises many types for a damaged or foreign file
-        first = (str(exc).strip().splitlines() or [""])[0][:160]
-        raise UserError(f"{path}: corrupt or unreadable checkpoint ({type(exc).__name__}: {first})") from None
-    if not isinstance(data, dict):
-        raise UserError(f"{path}: not a usv-berthing checkpoint (a {type(data).__name__}, expected a dict)")
-    return data
 
 
 def _test_result(path: Path, episodes: int) -> dict[str, Any]:

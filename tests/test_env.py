@@ -49,6 +49,7 @@ def test_make_registers_and_check_env_passes(backend):
     obs, info = env.reset(seed=3)
     assert obs.shape == (9,) and env.observation_space.contains(obs)
     assert info["state"] == pytest.approx([0, 0, 0, 9.0, 5.0, math.radians(270)])
+    assert info["contact"] is False and info["clearance"] == pytest.approx(0.4)  # stern 0.6 m aft: 5.6 m, 0.4 m to Y = 6
     env.close()
 
 

@@ -140,7 +140,7 @@ def test_cli_user_errors_are_one_line(tmp_path):
     assert bad.returncode == 2 and "--batch-size" in bad.stderr
     (run / "checkpoints" / "last.pt").write_bytes(b"not a checkpoint")
     corrupt = cli("eval", str(run))
-    assert corrupt.returncode == 2 and "corrupt checkpoint" in corrupt.stderr
+    assert corrupt.returncode == 2 and "corrupt or unreadable checkpoint" in corrupt.stderr
     assert "Traceback" not in corrupt.stderr
     nodir = cli("eval", str(tmp_path / "nowhere"))
     assert nodir.returncode == 2 and "nowhere" in nodir.stderr

@@ -96,7 +96,16 @@ class BerthingEnv(gym.Env):
         self._distance = float(distance(self.state, self.task))
         self.steps = 0
         self.clipped_actions = 0
-        return self._observe(self.state), {"state": self.state.tolist(), "prev_action": [0.0, 0.0]}
+        info = {
+            "state": self.state.tolist(),
+            "prev_action": [0.0, 0.0],
+            "distance": self._distance,
+            "clearance": float(check.clearance),
+            "contact": False,
+            "boundary_violation": False,
+            "in_berth_zone": bool(in_berth_zone(self.state, self.task)),
+        }
+        return self._observe(self.state), info
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict]:
         a = np.asarray(action, dtype=float).reshape(-1)
