@@ -35,8 +35,9 @@ class Decision:
     buffer: str = MAIN
 
 
+@torch.no_grad()
 def soft_update(target: list[torch.Tensor], source: list[torch.Tensor], tau: float) -> None:
-    """theta_bar <- tau theta + (1 - tau) theta_bar, eq. (20) / (40)."""
+    """theta_bar <- tau theta + (1 - tau) theta_bar, eq. (20) / (40); outside autograd (no history kept)."""
     torch._foreach_lerp_(target, source, tau)
 
 
