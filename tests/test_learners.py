@@ -128,6 +128,20 @@ def test_soft_update_is_lerp_by_tau():
         torch.testing.assert_close(t, b + 0.25)  # eq. (40): 0.25 (b + 1) + 0.75 b
 
 
+@pytest.mark.parametrize("algo", ["td3", "sgac", "mpddpg", "mpddpg-smbc"])
+def test_target_networks_keep_no_autograd_history(algo):
+    """Soft updates run outside autograd: after several updates no target parameter requires grad or
+    carries a grad_fn (a recorded LerpBackward chain grows memory and slows every update)."""
+    lrn = learner(algo)
+    fill(lrn)
+    for _ in range(4):  # TD3's policy delay 2: two target updates
+        lrn.update()
+    targets = list(lrn.actor_target.parameters()) + list(lrn.critic_target.parameters())
+    assert targets and lrn.updates == 4
+    assert not any(p.requires_grad for p in targets)
+    assert all(p.grad_fn is None for p in targets)
+
+
 # ---- SGAC ---------------------------------------------------------------------------------------
 
 def test_sgac_actor_gradient_includes_lambda_term():
