@@ -19,6 +19,11 @@ ALGOS = ("sgac", "mpddpg", "mpddpg-smbc", "td3")
 BACKENDS = ("fmu", "twin")
 MODELS = ("learned", "known")
 LAMBDA_MODES = ("dual", "fixed")
+MAX_SEED = 2**32 - 1  # np.random.seed's limit; torch and the derived seeds (seed + 1000 ...) accept more
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
 
 
 def _hp(default: Any, help: str, **kw: Any) -> Any:
@@ -85,6 +90,7 @@ class TrainConfig:
             (self.backend in BACKENDS, "--backend", f"must be one of {', '.join(BACKENDS)}"),
             (self.model in MODELS, "--model", f"must be one of {', '.join(MODELS)}"),
             (self.lambda_mode in LAMBDA_MODES, "--lambda-mode", f"must be one of {', '.join(LAMBDA_MODES)}"),
+            (_is_int(self.seed) and 0 <= self.seed <= MAX_SEED, "--seed", f"must be an integer in [0, {MAX_SEED}] (numpy's seed range)"),
             (self.episodes >= 1, "--episodes", "must be >= 1"),
             (0.0 <= self.gamma < 1.0, "--gamma", "must be in [0, 1)"),
             (self.lr > 0, "--lr", "must be > 0"),

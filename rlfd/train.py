@@ -40,28 +40,51 @@ class Interrupt(Exception):
     """Raised by ``train(stop_after=...)``: simulates a kill after that many episodes (tests)."""
 
 
-def prepare_run_dir(run_dir: Path, cfg: TrainConfig, resume: bool) -> TrainConfig:
-    """Create a fresh run directory or check one to resume; returns the config to run."""
+def check_run_dir(run_dir: Path, cfg: TrainConfig, resume: bool) -> TrainConfig:
+    """Refuse a bad ``--out``/``--resume`` without writing anything; returns the config to run."""
+    if not resume:
+        if run_dir.exists() and (not run_dir.is_dir() or any(run_dir.iterdir())):
+            raise UserError(f"--out {run_dir}: exists and is not empty (use --resume to continue it, or a new --out)")
+        return cfg
+    if not (run_dir / LAST).is_file():
+        raise UserError(f"--resume: {run_dir / LAST} does not exist (nothing to resume)")
     config_path = run_dir / "config.json"
-    if resume:
-        if not (run_dir / LAST).is_file():
-            raise UserError(f"--resume: {run_dir / LAST} does not exist (nothing to resume)")
-        saved = TrainConfig.load(config_path)
-        mine, theirs = cfg.to_dict(), saved.to_dict()
-        differ = [k for k in mine if k != "episodes" and mine[k] != theirs[k]]
-        if differ:
-            raise UserError(f"--resume: {config_path} differs in {', '.join(differ)}; resume with the run's own settings")
-        saved.episodes = cfg.episodes  # resuming may extend a run
-        saved.save(config_path)
-        return saved
-    if run_dir.exists() and (not run_dir.is_dir() or any(run_dir.iterdir())):
-        raise UserError(f"--out {run_dir}: exists and is not empty (use --resume to continue it, or a new --out)")
+    saved = TrainConfig.load(config_path)
+    mine, theirs = cfg.to_dict(), saved.to_dict()
+    differ = [k for k in mine if k != "episodes" and mine[k] != theirs[k]]
+    if differ:
+        raise UserError(f"--resume: {config_path} differs in {', '.join(differ)}; resume with the run's own settings")
+    saved.episodes = cfg.episodes  # resuming may extend a run (never shorten it: checked against the checkpoint)
+    return saved
+
+
+def write_run_dir(run_dir: Path, cfg: TrainConfig, resume: bool) -> None:
+    """Create the run directory (fresh run) and write ``config.json``: only after every check passed."""
     try:
-        (run_dir / "checkpoints").mkdir(parents=True, exist_ok=True)
+        if not resume:
+            (run_dir / "checkpoints").mkdir(parents=True, exist_ok=True)
+        cfg.save(run_dir / "config.json")
     except OSError as exc:
-        raise UserError(f"--out {run_dir}: cannot create ({exc.strerror})") from None
-    cfg.save(config_path)
-    return cfg
+        raise UserError(f"--out {run_dir}: cannot write ({exc.strerror})") from None
+
+
+def restore(learner, path: Path, cfg: TrainConfig, rng: np.random.Generator, env) -> tuple[int, int, float, list]:
+    """Load ``last.pt`` into the learner and the generators; (episode, total_steps, wall_time, recent successes)."""
+    ckpt = load_checkpoint(path)
+    try:
+        episode = int(ckpt["episode"])
+        if cfg.episodes < episode:
+            raise UserError(f"--episodes {cfg.episodes}: {path} already holds {episode} episodes; "
+                            f"resume with --episodes >= {episode}")
+        learner.load_state_dict(ckpt["learner"])
+        states = ckpt["rng"]
+        torch.set_rng_state(states["torch"])
+        rng.bit_generator.state = states["numpy"]
+        random.setstate(states["python"])
+        env.unwrapped.np_random.bit_generator.state = states["env"]
+        return episode, int(ckpt["total_steps"]), float(ckpt["wall_time"]), list(ckpt["recent_success"])
+    except (KeyError, RuntimeError, ValueError, TypeError, AssertionError) as exc:
+        raise UserError(f"{path}: checkpoint does not match this run ({type(exc).__name__}: {exc})") from None
 
 
 def _keep_rows(path: Path, episodes: int) -> None:
@@ -92,31 +115,27 @@ def train(cfg: TrainConfig, run_dir: str | os.PathLike, resume: bool = False, pr
     from tqdm import tqdm
 
     run_dir = Path(run_dir)
-    env, eval_env = make_env(cfg), make_env(cfg)  # bad harbor or case: fail before touching run_dir
-    cfg = prepare_run_dir(run_dir, cfg, resume)
-    torch.set_num_threads(1)
-    random.seed(cfg.seed)
-    np.random.seed(cfg.seed)
-    rng = np.random.default_rng(cfg.seed)  # exploration noise and warm-up actions
-
-    known = KnownModel(env.vessel)
-    learner = make_learner(cfg, env.task, harbor_rule(env.harbor), known)
-    env.reset(seed=cfg.seed)
-    episode, total_steps, wall_offset = 0, 0, 0.0
-    recent = deque(maxlen=SUCCESS_WINDOW)
+    cfg.validate()  # a config edited after construction (every UserError comes before run_dir is touched)
+    env, eval_env = make_env(cfg), make_env(cfg)  # bad harbor or case
+    try:
+        cfg = check_run_dir(run_dir, cfg, resume)
+        torch.set_num_threads(1)
+        random.seed(cfg.seed)
+        np.random.seed(cfg.seed)
+        rng = np.random.default_rng(cfg.seed)  # exploration noise and warm-up actions
+        learner = make_learner(cfg, env.task, harbor_rule(env.harbor), KnownModel(env.vessel))
+        env.reset(seed=cfg.seed)
+        episode, total_steps, wall_offset = 0, 0, 0.0
+        recent = deque(maxlen=SUCCESS_WINDOW)
+        if resume:
+            episode, total_steps, wall_offset, done = restore(learner, run_dir / LAST, cfg, rng, env)
+            recent.extend(done)
+        write_run_dir(run_dir, cfg, resume)
+    except BaseException:
+        env.close()
+        eval_env.close()
+        raise
     if resume:
-        ckpt = load_checkpoint(run_dir / LAST)
-        try:
-            learner.load_state_dict(ckpt["learner"])
-            episode, total_steps, wall_offset = int(ckpt["episode"]), int(ckpt["total_steps"]), float(ckpt["wall_time"])
-            states = ckpt["rng"]
-            torch.set_rng_state(states["torch"])
-            rng.bit_generator.state = states["numpy"]
-            random.setstate(states["python"])
-            env.unwrapped.np_random.bit_generator.state = states["env"]
-            recent.extend(ckpt["recent_success"])
-        except (KeyError, RuntimeError, ValueError, TypeError, AssertionError) as exc:
-            raise UserError(f"{run_dir / LAST}: checkpoint does not match this run ({type(exc).__name__}: {exc})") from None
         for name in ("metrics.csv", "evaluations.csv"):
             _keep_rows(run_dir / name, episode)
 

@@ -17,7 +17,8 @@ import torch
 
 from rlfd.algos.base import Learner
 from rlfd.checkpoint import LAST, load_checkpoint
-from rlfd.config import TrainConfig
+from fmu.errors import UserError
+from rlfd.config import MAX_SEED, TrainConfig
 from rlfd.train import Interrupt, METRICS_HEADER, train
 
 BERTH = [sys.executable, "-m", "rlfd.cli"]
@@ -82,6 +83,44 @@ def test_interrupted_then_resumed_equals_unbroken(tmp_path, algo):
     assert all(torch.equal(whole[k], resumed[k]) for k in whole)
 
 
+@pytest.mark.parametrize("seed", [-1, 2**32, 2**40])
+def test_bad_seed_is_refused_before_the_run_dir_exists(tmp_path, seed):
+    with pytest.raises(UserError, match="^--seed: "):
+        tiny(seed=seed)
+    cfg = tiny()
+    cfg.seed = seed  # edited after construction: train validates again
+    with pytest.raises(UserError, match="^--seed: "):
+        train(cfg, tmp_path / "run", progress=False)
+    assert not (tmp_path / "run").exists()
+
+
+def test_largest_seed_trains(tmp_path):
+    train(tiny("td3", episodes=1, seed=MAX_SEED), tmp_path / "run", progress=False)
+    assert len(rows(tmp_path / "run" / "metrics.csv")) == 2
+
+
+@pytest.mark.parametrize("bad", [{"case": 99}, {"harbor": "no-such-harbor.json"}, {"lr": -1.0}])
+def test_user_errors_leave_no_half_made_run_dir(tmp_path, bad):
+    cfg = tiny("td3")
+    for key, value in bad.items():
+        setattr(cfg, key, value)
+    with pytest.raises(UserError):
+        train(cfg, tmp_path / "run", progress=False)
+    assert not (tmp_path / "run").exists()
+
+
+def test_resume_refuses_fewer_episodes_than_done_and_changes_nothing(tmp_path):
+    run = tmp_path / "run"
+    train(tiny("td3", episodes=3, checkpoint_every=1), run, progress=False)
+    config, metrics = (run / "config.json").read_bytes(), (run / "metrics.csv").read_bytes()
+    with pytest.raises(UserError, match="^--episodes 2: .*3 episodes") as err:
+        train(tiny("td3", episodes=2, checkpoint_every=1), run, resume=True, progress=False)
+    assert "\n" not in str(err.value)
+    assert (run / "config.json").read_bytes() == config and (run / "metrics.csv").read_bytes() == metrics
+    train(tiny("td3", episodes=3, checkpoint_every=1), run, resume=True, progress=False)  # as many as done: a no-op
+    assert rows(run / "metrics.csv") == [r[:-1] for r in csv.reader(metrics.decode().splitlines())]
+
+
 def cli(*args: str, **kw) -> subprocess.CompletedProcess:
     return subprocess.run(BERTH + list(args), capture_output=True, text=True, timeout=300, **kw)
 
@@ -138,6 +177,10 @@ def test_cli_user_errors_are_one_line(tmp_path):
     assert again.returncode == 2 and "not empty" in again.stderr  # never overwrite work
     bad = cli("train", *common, "--out", str(tmp_path / "x"), "--batch-size", "0")
     assert bad.returncode == 2 and "--batch-size" in bad.stderr
+    negative = cli("train", "--algo", "td3", "--case", "1", "--episodes", "1", "--seed", "-1", "--backend", "twin",
+                   "--out", str(tmp_path / "x"))
+    assert negative.returncode == 2 and "--seed" in negative.stderr and "Traceback" not in negative.stderr
+    assert len(negative.stderr.strip().splitlines()) == 1 and not (tmp_path / "x").exists()
     (run / "checkpoints" / "last.pt").write_bytes(b"not a checkpoint")
     corrupt = cli("eval", str(run))
     assert corrupt.returncode == 2 and "corrupt or unreadable checkpoint" in corrupt.stderr
