@@ -1,7 +1,7 @@
 """Environment + update steps per second of each learner (the real training loop), and our TD3 against
 stable-baselines3's TD3 on the same environment with matched sizes, batch, gamma and one update per step.
 
-    python benchmarks/bench_learners.py [--episodes 30] [--backend twin|fmu] [--no-sb3]
+    python benchmarks/bench_learners.py [--episodes 100] [--min-steps 1000] [--backend twin|fmu] [--no-sb3]
 
 Prints one line per learner and a summary of the targets (our TD3 >= 1.5x SB3; SGAC <= 1.5x TD3's
 cost per step). Single thread, like training. Numbers depend on the machine and its load.
@@ -21,19 +21,38 @@ import torch
 from rlfd.config import TrainConfig
 
 
-def ours(algo: str, episodes: int, backend: str, model: str, batch: int) -> tuple[float, int]:
+def ours(algo: str, episodes: int, backend: str, model: str, batch: int, warmup: int = 256,
+         min_steps: int = 1000) -> tuple[float, int]:
     """Steady-state steps/s of ``rlfd.train.train`` for ``algo``: from metrics.csv's steps and wall_time,
-    counted after the warm-up (256 steps) so start-up and warm-up do not count."""
+    counted after twice the warm-up so start-up and warm-up do not count. When early episodes crash and
+    ``episodes`` gives fewer than ``min_steps`` such steps, the run is resumed with twice the episodes
+    until it has them (the first episode after each resume is not counted: it carries the final test)."""
     from rlfd.train import train
 
-    cfg = TrainConfig(algo=algo, backend=backend, episodes=episodes, seed=0, warmup_steps=256, model=model, batch_size=batch,
-                      eval_every=10**6, checkpoint_every=10**6)
+    cfg = TrainConfig(algo=algo, backend=backend, episodes=episodes, seed=0, warmup_steps=warmup, model=model,
+                      batch_size=batch, eval_every=10**6, checkpoint_every=10**6)
     with tempfile.TemporaryDirectory() as tmp:
-        train(cfg, Path(tmp) / "run", progress=False)
-        table = list(csv.DictReader((Path(tmp) / "run" / "metrics.csv").open()))
-    first = next(r for r in table if int(r["steps"]) >= 2 * cfg.warmup_steps)
-    steps = int(table[-1]["steps"]) - int(first["steps"])
-    return steps / (float(table[-1]["wall_time"]) - float(first["wall_time"])), steps
+        run, resumed = Path(tmp) / "run", set()
+        train(cfg, run, progress=False)
+        while True:
+            table = list(csv.DictReader((run / "metrics.csv").open()))
+            steps, seconds = measured(table, 2 * warmup, resumed)
+            if steps >= min_steps:
+                return steps / seconds, steps
+            resumed.add(cfg.episodes)
+            cfg.episodes *= 2
+            train(cfg, run, resume=True, progress=False)
+
+
+def measured(table: list[dict], after_steps: int, resumed: set[int]) -> tuple[int, float]:
+    """(steps, seconds) summed over episodes that start at or after ``after_steps`` total steps, skipping the
+    first episode after each resume (``resumed`` holds the episode counts a run was resumed from)."""
+    steps, seconds = 0, 0.0
+    for prev, row in zip(table, table[1:]):
+        if int(prev["steps"]) >= after_steps and int(prev["episode"]) not in resumed:
+            steps += int(row["steps"]) - int(prev["steps"])
+            seconds += float(row["wall_time"]) - float(prev["wall_time"])
+    return steps, seconds
 
 
 def sb3_td3(steps: int, backend: str, batch: int) -> tuple[float, str]:
@@ -64,6 +83,7 @@ def main() -> int:
     parser.add_argument("--model", default="known", choices=("known", "learned"), help="MPBE dynamics")
     parser.add_argument("--batch-size", type=int, default=TrainConfig().batch_size)
     parser.add_argument("--algos", default="td3,sgac,mpddpg,mpddpg-smbc")
+    parser.add_argument("--min-steps", type=int, default=1000, help="measured steps per learner at least (more episodes if needed)")
     parser.add_argument("--no-sb3", action="store_true")
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -71,7 +91,7 @@ def main() -> int:
           f"{args.episodes} episodes each, batch {args.batch_size}", flush=True)
     rates = {}
     for algo in args.algos.split(","):
-        rate, steps = ours(algo, args.episodes, args.backend, args.model, args.batch_size)
+        rate, steps = ours(algo, args.episodes, args.backend, args.model, args.batch_size, min_steps=args.min_steps)
         rates[algo] = (rate, steps)
         print(f"{algo:12s} {rate:7.1f} env+update steps/s  ({steps} steps)", flush=True)
     td3_rate, td3_steps = rates["td3"]

@@ -121,6 +121,27 @@ def test_resume_refuses_fewer_episodes_than_done_and_changes_nothing(tmp_path):
     assert rows(run / "metrics.csv") == [r[:-1] for r in csv.reader(metrics.decode().splitlines())]
 
 
+def load_learner_benchmark():
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "bench_learners.py"
+    spec = importlib.util.spec_from_file_location("bench_learners", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_learner_benchmark_extends_a_run_too_short_to_measure():
+    """One episode (at most 150 steps) cannot give 300 steps after the warm-up: the benchmark resumes the run
+    with more episodes instead of failing, and does not count the first episode after a resume."""
+    bench = load_learner_benchmark()
+    rate, steps = bench.ours("td3", 1, "twin", "known", 16, warmup=20, min_steps=300)
+    assert steps >= 300 and rate > 0
+    table = [{"episode": e, "steps": s, "wall_time": w} for e, s, w in [(1, 30, 1.0), (2, 60, 2.0), (3, 100, 9.0), (4, 110, 9.5)]]
+    assert bench.measured(table, 40, resumed={2}) == (10, 0.5)  # episode 3 (after the resume at 2) skipped
+    assert bench.measured(table, 0, resumed=set()) == (80, 8.5)
+
+
 def cli(*args: str, **kw) -> subprocess.CompletedProcess:
     return subprocess.run(BERTH + list(args), capture_output=True, text=True, timeout=300, **kw)
 
