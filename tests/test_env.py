@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import json
 import math
+from pathlib import Path
 
 import gymnasium
 import numpy as np
@@ -135,11 +137,19 @@ def test_disturbance_pushes_the_ship():
     assert info["state"][1] == pytest.approx(0.5 / M22)
 
 
-def test_seeding_is_reproducible():
-    a = BerthingEnv(backend="twin")
-    obs1, _ = a.reset(seed=5)
-    obs2, _ = a.reset(seed=5)
-    assert np.array_equal(obs1, obs2)
+def test_seeding_follows_gymnasium():
+    """The task is deterministic; reset(seed=...) still seeds env.np_random and the action space."""
+    env = BerthingEnv(backend="twin")
+    obs1, _ = env.reset(seed=5)
+    draw1 = env.np_random.random()
+    obs2, _ = env.reset(seed=5)
+    assert np.array_equal(obs1, obs2) and env.np_random.random() == draw1
+    env.reset(seed=6)
+    assert env.np_random.random() != draw1
+    env.action_space.seed(3)
+    a = env.action_space.sample()
+    env.action_space.seed(3)
+    assert np.array_equal(a, env.action_space.sample())
 
 
 def test_fmu_and_twin_env_agree_per_step(vessel_fmu_path):
@@ -190,3 +200,79 @@ def test_batched_twin_agrees_with_env_per_step():
             done[i] = term or trunc
         if done.all():
             break
+
+
+# --- a scripted run into a wall, predicted with geometry written here (not fmu/geometry.py) -------
+HULL = [(0.0, 0.0), (-0.15, 0.1), (-0.6, 0.1), (-0.6, -0.1), (-0.15, -0.1)]  # CONVENTIONS §1: bow first, aft
+HARBOR_FILES = sorted((Path(__file__).resolve().parents[1] / "examples" / "harbors").glob("*.json"))
+
+
+def _inside(p, poly) -> bool:
+    x, y, inside = p[0], p[1], False
+    for (x1, y1), (x2, y2) in zip(poly, poly[1:] + poly[:1]):
+        if (y1 > y) != (y2 > y) and x < x1 + (y - y1) * (x2 - x1) / (y2 - y1):
+            inside = not inside
+    return inside
+
+
+def _cross(o, a, b) -> float:
+    return (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+
+
+def _segments_meet(p1, p2, q1, q2) -> bool:
+    d1, d2, d3, d4 = _cross(q1, q2, p1), _cross(q1, q2, p2), _cross(p1, p2, q1), _cross(p1, p2, q2)
+    return (d1 * d2 <= 0) and (d3 * d4 <= 0)
+
+
+def _point_segment(p, a, b) -> float:
+    ax, ay, bx, by = a[0], a[1], b[0], b[1]
+    t = max(0.0, min(1.0, ((p[0] - ax) * (bx - ax) + (p[1] - ay) * (by - ay)) / ((bx - ax) ** 2 + (by - ay) ** 2)))
+    return math.hypot(p[0] - ax - t * (bx - ax), p[1] - ay - t * (by - ay))
+
+
+def _predict(harbor: dict, start: list[float], action: list[float]) -> tuple[int, str]:
+    """First step whose pose touches a wall ("contact") or breaks the redundancy rule ("boundary")."""
+    water = [tuple(p) for p in harbor["water"]]
+    obstacles = [[tuple(p) for p in o["polygon"]] for o in harbor.get("obstacles", [])]
+    rings = [water] + obstacles
+    edges = [(a, b) for ring in rings for a, b in zip(ring, ring[1:] + ring[:1])]
+    s = list(start)
+    for k in range(1, 151):
+        s = paper_step(s, action)
+        x, y, psi = s[3], s[4], s[5]
+        c, sn = math.cos(psi), math.sin(psi)
+        hull = [(x + c * hx - sn * hy, y + sn * hx + c * hy) for hx, hy in HULL]
+        hull_edges = list(zip(hull, hull[1:] + hull[:1]))
+        touching = (
+            any(_segments_meet(a, b, p, q) for a, b in hull_edges for p, q in edges)
+            or any(not _inside(v, water) or any(_inside(v, o) for o in obstacles) for v in hull)
+            or any(_inside(v, hull) for o in obstacles for v in o)
+        )
+        if touching:
+            return k, "contact"
+        if min(_point_segment((x, y), a, b) for a, b in edges) < harbor["redundancy_distance"] or not _inside((x, y), water):
+            return k, "boundary"
+    return 150, "none"
+
+
+@pytest.mark.parametrize("harbor_file", HARBOR_FILES, ids=lambda p: p.stem)
+def test_full_astern_into_a_wall_ends_in_contact_at_the_predicted_step(harbor_file, vessel_fmu_path):
+    harbor = json.loads(harbor_file.read_text())
+    outcomes = []
+    for case, pose in harbor["starts"].items():
+        start = [0.0, 0.0, 0.0, pose["X"], pose["Y"], math.radians(pose["psi_deg"])]
+        step, reason = _predict(harbor, start, [-1.0, 0.0])
+        env = BerthingEnv(case=int(case), harbor=harbor_file, backend="fmu")
+        env.reset()
+        for k in range(1, 151):
+            _, r, terminated, truncated, info = env.step([-1.0, 0.0])
+            if terminated or truncated:
+                break
+        env.close()
+        assert k == step, (case, reason)
+        assert info["contact"] == (reason == "contact")
+        if reason == "boundary":
+            assert info["boundary_violation"]
+        assert terminated == (reason != "none") and (r == -150.0) == terminated
+        outcomes.append(reason)
+    assert "contact" in outcomes  # the stern leads: the hull hits before the bow nears a wall

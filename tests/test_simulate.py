@@ -13,6 +13,9 @@ from fmu.simulate import read_actions, simulate_case, simulate_system
 from fmu.trajectory import TRAJECTORY_COLUMNS, read_trajectory
 from fmu.ssp import read_system
 from rlfd.cli import main
+from pathlib import Path
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 
 EXAMPLE = "examples/systems/vessel_harbor.ssd"
 
@@ -106,3 +109,13 @@ def test_berth_simulate_system_and_user_errors(tmp_path, capsys):
     assert err.count("\n") == 1 and "bad.csv: line 2" in err
     assert main(["simulate", "--system", str(tmp_path / "none.ssd"), "--out", str(out)]) == 2
     assert "no such system file" in capsys.readouterr().err
+
+
+def test_a_parameter_refused_at_initialisation_is_one_line_and_writes_nothing(tmp_path, capsys, vessel_fmu_path):
+    ssd = (EXAMPLES / "systems" / "vessel_harbor.ssd").read_text()
+    bad = tmp_path / "neg.ssd"
+    bad.write_text(ssd.replace('name="m11"><ssv:Real value="19.0"', 'name="m11"><ssv:Real value="-5"'))
+    assert main(["simulate", "--system", str(bad), "--out", str(tmp_path / "x.csv")]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "m11" in err and "Traceback" not in err
+    assert not (tmp_path / "x.csv").exists()

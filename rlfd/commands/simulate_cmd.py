@@ -52,6 +52,8 @@ def run(args: argparse.Namespace) -> int:
     else:
         sim = simulate_case(args.case, harbor_path=args.harbor, actions=actions, controller_fmu=args.controller,
                             steps=150 if args.steps is None else args.steps)
+    if len(sim.columns["time"]) == 0:  # failed before the first communication point (e.g. a bad parameter)
+        raise UserError(f"{sim.reason or 'the simulation recorded nothing'} (no trajectory written)")
     sidecar = sim.sidecar()
     if sidecar["controller"]["kind"] == "fmu":
         sidecar["controller"] = _with_provenance(sidecar["controller"])
