@@ -87,6 +87,18 @@ def main() -> None:
 
     master = fmu_env._backend.master
     handle = fmu_env._backend._action
+    vessel, harbor = fmu_env._backend.fmu, fmu_env._backend.layer
+    inputs = np.zeros(len(vessel.inputs))
+    inputs[:2] = ACTION
+
+    def bare_components(steps: int) -> None:  # what the master calls, without the master
+        t = master.time
+        for _ in range(steps):
+            vessel.set_inputs(inputs)
+            vessel.do_step(t, 1.0)
+            harbor.set_inputs(vessel.get_outputs()[3:6])
+            harbor.get_outputs()
+            t += 1.0
 
     def master_step(steps: int) -> None:
         for _ in range(steps):
@@ -102,6 +114,7 @@ def main() -> None:
         "pymunk shape_query (pose + reindex + query)": best_us(query, args.steps * 10, args.repeat),
         "harbor layer check (query + exact clearance)": best_us(check, args.steps * 10, args.repeat),
         "master step (set_external + step, vessel + harbor)": best_us(master_step, args.steps, args.repeat, fmu_env.reset),
+        "the same component calls without the master": best_us(bare_components, args.steps, args.repeat, fmu_env.reset),
         "env reset (FMU backend: fmi2Reset + initialise)": best_us(lambda n: [fmu_env.reset() for _ in range(n)], 20, args.repeat),
     }
     width = max(map(len, rows))
@@ -114,7 +127,8 @@ def main() -> None:
     parts = rows["master step (set_external + step, vessel + harbor)"]
     print(f"ratio FMU env / (raw fmi2 + pymunk query)        = {env_us / (raw + q):.2f}  (issue target <= 1.5)")
     print(f"ratio FMU env / (raw fmi2 + harbor layer check)  = {env_us / (raw + full):.2f}")
-    print(f"master's own share of a master step              = {max(parts - raw - full, 0.0):.2f} us of {parts:.2f} us")
+    bare = rows["the same component calls without the master"]
+    print(f"master's own share of a master step              = {parts - bare:.2f} us of {parts:.2f} us")
     print(f"env layer (reward, observation, info) per step   = {env_us - parts:.2f} us")
 
 
