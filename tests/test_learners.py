@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import math
 
 import numpy as np
@@ -44,6 +45,34 @@ def params(module: nn.Module) -> list[torch.Tensor]:
 
 def same(a: list[torch.Tensor], b: list[torch.Tensor]) -> bool:
     return all(torch.equal(x, y) for x, y in zip(a, b))
+
+
+def remember_batches(lrn, buffer: str) -> dict:
+    """Keep a copy of the last minibatch ``buffer`` hands out (its views die at the next sample)."""
+    seen: dict = {}
+    sample = lrn.buffers[buffer].sample
+
+    def remember(*a, **k):
+        b = sample(*a, **k)
+        seen["obs"], seen["act"] = b.obs.clone(), b.act.clone()
+        seen["act_expert"] = None if b.act_expert is None else b.act_expert.clone()
+        return b
+
+    lrn.buffers[buffer].sample = remember
+    return seen
+
+
+def capture_actor_grad(lrn, buffer: str) -> tuple[dict, dict]:
+    """Replace the actor step by a gradient capture and remember the sampled batch of ``buffer``."""
+    grads = {}
+
+    def capture(loss):
+        lrn.actor_opt.zero_grad()
+        loss.backward()
+        grads["b2"] = lrn.actor[2].bias.grad.clone()
+
+    lrn.actor_step = capture
+    return grads, remember_batches(lrn, buffer)
 
 
 # ---- networks and buffers -----------------------------------------------------------------------
@@ -176,6 +205,25 @@ def test_dual_lambda_rises_while_d_exceeds_epsilon_and_never_goes_negative():
     assert lrn.lam == 0.0
 
 
+def test_dual_step_uses_d_under_the_updated_actor():
+    """Eq. (36)-(37): lambda <- max(0, lambda + zeta (mean D(theta') - epsilon)), D evaluated on the batch after
+    the actor step (theta'), not before it. A large lr makes the two D differ clearly."""
+    sigma, zeta, eps = 0.5, 1.0, 0.3
+    lrn = learner("sgac", lambda_init=0.5, zeta=zeta, epsilon=eps, sigma=sigma, lr=0.05)
+    fill(lrn)
+    seen = remember_batches(lrn, "main")
+    theta = copy.deepcopy(lrn.actor)
+    lrn.update()
+
+    def mean_d(actor):  # eq. (24): ||mu(s) - a_E||^2 / (2 sigma^2)
+        with torch.no_grad():
+            return float(((actor(seen["obs"]) - seen["act_expert"]) ** 2).sum(-1).mean() / (2 * sigma ** 2))
+
+    d_new, d_old = mean_d(lrn.actor), mean_d(theta)
+    assert abs(d_new - d_old) > 1e-2  # the step moved D: theta and theta' are distinguishable
+    assert lrn.lam == pytest.approx(max(0.0, 0.5 + zeta * (d_new - eps)), rel=1e-6)
+
+
 def test_sgac_agent_acts_and_mpbe_labels():
     lrn = learner("sgac")
     rng = np.random.default_rng(0)
@@ -211,20 +259,62 @@ def test_mpbe_returns_the_best_scored_candidate():
     np.testing.assert_allclose(label[0], candidates[np.argmax(hand)])
 
 
+class PrevActionActor(nn.Module):
+    """mu(s) from the previous-action part of the observation: mu(s_H) depends on the candidate's last action."""
+
+    def forward(self, obs):
+        return torch.tanh(obs[..., 7:9] * torch.tensor([-1.5, 2.0], dtype=obs.dtype) + torch.tensor([0.2, -0.1], dtype=obs.dtype))
+
+
+class TwoHeadCritic(nn.Module):
+    """Two different heads: Q_1 grows with the surge speed, Q_2 falls with it, and each reads its own action part."""
+
+    def forward(self, obs, act):
+        return torch.stack([40.0 * obs[:, 0] + 3.0 * act[:, 0], 2.0 - 40.0 * obs[:, 0] + 3.0 * act[:, 1]])
+
+
+def one_step(candidates: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+    """obs(s_1) and mu(s_1) after each candidate first action from START (the exact model, eq. 5)."""
+    from fmu.twin import euler_step
+
+    obs1 = torch.from_numpy(observation(euler_step(np.repeat(START[None], len(candidates), 0), candidates), candidates, TASK))
+    return obs1, PrevActionActor()(obs1)
+
+
+def hand_scores_h1(candidates: np.ndarray, prev: np.ndarray, tail: str = "min_mu") -> np.ndarray:
+    """Eq. (23) for H = 1 from START, computed here: R(s_0, a_0) + gamma min_j Q_j(s_1, mu(s_1)), or a wrong variant."""
+    obs1, mu1 = one_step(candidates)
+    mu0 = PrevActionActor()(torch.from_numpy(observation(START, prev, TASK)))
+    act = {"min_a0": torch.from_numpy(candidates), "min_mu0": mu0.expand(len(candidates), -1)}.get(tail, mu1)
+    q = TwoHeadCritic()(obs1, act).numpy()
+    value = {"q1_mu": q[0], "q2_mu": q[1]}.get(tail, q.min(0))
+    return reward(START, candidates, prev, TASK) + 0.9 * value
+
+
 def test_mpbe_prefers_what_the_critic_values():
-    """H = 1 with a terminal critic that rewards surge speed: the expert picks the largest tau_u."""
-
-    class SpeedCritic(nn.Module):
-        def forward(self, obs, act):
-            return (1000.0 * obs[:, 0]).expand(2, -1)  # obs[0] = u / 0.5
-
-    expert = MPBE(zero_actor(), SpeedCritic(), KnownModel(), TASK, 0.9, 0.3, sequences=10, horizon=1, seed=3)
-    for states in (torch.tensor(START[None], dtype=torch.float32), START[None]):  # torch and numpy paths
-        prev = states[:, :2] * 0
-        label, scores = expert.label(states, prev, return_scores=True)
-        assert scores.shape == (1, 10)
-    candidates = np.clip(np.random.default_rng(3).standard_normal((1, 10, 2)) * 0.3, -1, 1)[0]
-    assert label[0][0] == candidates[:, 0].max()
+    """H = 1, two different critic heads and an actor that reads the previous action: the scores are
+    R(s_0, a_0) + gamma min_j Q_j(s_1, mu(s_1)) (eq. 23) in the torch and the numpy path, and the expert is
+    the best of them. Taking one head, the candidate's own action or mu(s_0) in the tail gives other scores."""
+    z = np.random.default_rng(3).standard_normal((1, 10, 2)) * 0.5
+    prev = np.array([0.1, -0.3])
+    mu0 = PrevActionActor()(torch.from_numpy(observation(START, prev, TASK))).numpy()
+    candidates = np.clip(mu0 + z[0], -1.0, 1.0)
+    hand = hand_scores_h1(candidates, prev)
+    for wrong in ("q1_mu", "q2_mu", "min_a0", "min_mu0"):  # the test can tell these apart
+        assert np.abs(hand_scores_h1(candidates, prev, wrong) - hand).max() > 1e-2, wrong
+    q = TwoHeadCritic()(*one_step(candidates))
+    assert bool((q[0] < q[1]).any() and (q[1] < q[0]).any())  # min_j switches heads between candidates
+    expert = MPBE(PrevActionActor(), TwoHeadCritic(), KnownModel(), TASK, 0.9, 0.5, sequences=10, horizon=1)
+    for xp in (torch, np):
+        expert.noise = lambda _xp, shape: torch.from_numpy(z).float() if xp is torch else z.copy()
+        if xp is torch:
+            label, scores = expert.label(torch.tensor(START[None], dtype=torch.float32),
+                                         torch.tensor(prev[None], dtype=torch.float32), return_scores=True)
+            label, scores = label.numpy(), scores.numpy()
+        else:
+            label, scores = expert.label(START[None], prev[None], return_scores=True)
+        np.testing.assert_allclose(scores[0], hand, rtol=1e-4, atol=1e-4)
+        np.testing.assert_allclose(label[0], candidates[np.argmax(hand)], rtol=1e-5, atol=1e-6)
 
 
 def test_mpbe_masks_after_a_predicted_termination_and_counts_divergence():
@@ -238,12 +328,37 @@ def test_mpbe_masks_after_a_predicted_termination_and_counts_divergence():
     assert blow_up.invalid_count == 10 and np.all(scores == TASK.termination_penalty)
 
 
-def test_mpbe_batched_label_matches_per_state_shape_and_harbor_rule():
+@pytest.mark.parametrize("xp", [torch, np], ids=["torch", "numpy"])
+def test_mpbe_batched_label_matches_per_state_labels_under_the_same_noise(xp):
+    """One query of N states gives, state by state, the labels and scores of N single-state queries that see
+    the same noise (a stub hands each query its slice), here with the harbor rule, the actor candidate and
+    one state whose every sequence crosses the redundancy line."""
+    from fmu.harbor import paper_harbor
+
+    torch.manual_seed(0)
     expert = MPBE(make_actor(), EnsembleCritic(2), KnownModel(), TASK, 0.9, 0.3, include_actor=True,
-                  terminates=harbor_rule(__import__("fmu.harbor", fromlist=["paper_harbor"]).paper_harbor()))
-    states = torch.tensor(np.stack([START, START + 0.1, START - 0.1]), dtype=torch.float32)
-    labels = expert.label(states, torch.zeros(3, 2))
-    assert labels.shape == (3, 2) and bool((labels.abs() <= 1).all())
+                  terminates=harbor_rule(paper_harbor()))
+    rng = np.random.default_rng(1)
+    states = np.stack([START, START + rng.normal(0, 0.3, 6), [0.2, 0.0, 0.0, 9.4, 3.0, 0.0], [0.1, 0.0, 0.05, 4.0, 2.0, 3.0]])
+    prev = rng.uniform(-1, 1, (len(states), 2))
+    n, m, h = len(states), expert.M, expert.H
+    z = rng.standard_normal((h, n, m, 2)) * 0.3
+
+    def query(noise, s, p):
+        expert.noise = lambda _xp, shape: noise.reshape(shape).copy() if xp is np else torch.from_numpy(noise).float().reshape(shape)
+        if xp is np:
+            return expert.label(s, p, return_scores=True)
+        label, scores = expert.label(torch.from_numpy(s).float(), torch.from_numpy(p).float(), return_scores=True)
+        return label.numpy(), scores.numpy()
+
+    labels, scores = query(z, states, prev)
+    assert labels.shape == (n, 2) and scores.shape == (n, m)
+    for i in range(n):
+        label_i, scores_i = query(z[:, i], states[i:i + 1], prev[i:i + 1])
+        np.testing.assert_allclose(scores[i], scores_i[0], rtol=1e-5, atol=1e-5)
+        np.testing.assert_allclose(labels[i], label_i[0], rtol=1e-6, atol=1e-6)
+    np.testing.assert_array_equal(scores[2], np.full(m, TASK.termination_penalty))  # all cross X = 9.5
+    assert len({tuple(np.round(label, 6)) for label in labels}) == n  # the states got different labels
 
 
 # ---- MP-DDPG ------------------------------------------------------------------------------------
@@ -279,26 +394,26 @@ def test_sm_alternates_expert_and_agent_into_two_buffers():
     assert not same(params(lrn.actor), actor0)
 
 
-def capture_actor_grad(lrn, buffer: str) -> tuple[dict, dict]:
-    """Replace the actor step by a gradient capture and remember the sampled batch of ``buffer``."""
-    grads, seen = {}, {}
-
-    def capture(loss):
-        lrn.actor_opt.zero_grad()
-        loss.backward()
-        grads["b2"] = lrn.actor[2].bias.grad.clone()
-
-    lrn.actor_step = capture
-    sample = lrn.buffers[buffer].sample
-
-    def remember(*a, **k):
-        b = sample(*a, **k)
-        seen["obs"], seen["act"] = b.obs.clone(), b.act.clone()
-        seen["act_expert"] = None if b.act_expert is None else b.act_expert.clone()
-        return b
-
-    lrn.buffers[buffer].sample = remember
-    return grads, seen
+def test_smbc_critic_loss_is_the_sum_of_the_two_buffer_means():
+    """Eq. (30): L = mean_RB_E (Q - y)^2 + mean_RB_theta (Q - y)^2, y = r + gamma (1 - terminated) Q_bar(s', mu_bar(s')).
+    Q = 0.5 and Q_bar = 3 everywhere (zero weights, last bias set). RB_E holds r = -1, not terminated:
+    y = -1 + 0.9 * 3 = 1.7, (0.5 - 1.7)^2 = 1.44. RB_theta holds r = 2, terminated: y = 2, (0.5 - 2)^2 = 2.25.
+    L = 3.69 (one mean over both halves would give 1.845, sums over the batch 8 times more)."""
+    lrn = learner("mpddpg-smbc")
+    with torch.no_grad():
+        for net, value in ((lrn.critic, 0.5), (lrn.critic_target, 3.0)):
+            for w, b in zip(net.weights, net.biases):
+                w.zero_()
+                b.zero_()
+            net.biases[-1].fill_(value)
+    obs, s = observation(START, np.zeros(2), TASK), START
+    lrn.buffers["expert"].add(obs, [0.5, 0.0], -1.0, obs, False, s, np.zeros(2), s)
+    lrn.buffers["agent"].add(obs, [-0.5, 0.2], 2.0, obs, True, s, np.zeros(2), s)
+    losses = []
+    lrn.critic_step = lambda loss: losses.append(float(loss.detach()))
+    lrn.actor_step = lambda loss: None
+    lrn.update()
+    assert losses == [pytest.approx(1.44 + 2.25, rel=1e-6)]
 
 
 def test_smbc_actor_gradient_is_lambda_bc_times_the_bc_norm_gradient():
@@ -339,6 +454,33 @@ def test_learned_model_fits_twin_transitions():
         pred = model(batch.state[:100], batch.act[:100])
     np.testing.assert_allclose(model.numpy_forward()(batch.state[:100].numpy(), batch.act[:100].numpy()), pred.numpy(),
                                rtol=1e-4, atol=1e-4)
+
+
+@pytest.mark.parametrize("expert_better", [False, True])
+def test_q_filter_imitates_only_where_the_expert_looks_better(expert_better):
+    """Q_1(s, a) = tau_u (a stub). a_E with tau_u = -1 looks worse than mu(s) everywhere: the mask is 0, the actor's
+    gradient is that of mean(-Q_1) alone and the masked D(theta') = 0 leaves lambda unchanged (epsilon = 0).
+    a_E with tau_u = +1 looks better everywhere: the lambda term is back in the gradient and lambda rises."""
+    lam, sigma = 2.0, 0.5
+    lrn = learner("sgac", q_filter=True, lambda_init=lam, sigma=sigma, zeta=0.1, epsilon=0.0)
+    fill(lrn)
+    buf = lrn.buffers["main"]
+    buf.data[: len(buf), buf.slices["act_expert"].start] = 1.0 if expert_better else -1.0
+    lrn.critic.q1 = lambda obs, act: act[:, 0]
+    lrn.critic_step = lambda loss: None
+    grads, seen = capture_actor_grad(lrn, "main")
+    lrn.update()
+    obs, a_e = seen["obs"], seen["act_expert"]
+    with torch.no_grad():
+        mu = lrn.actor(obs)
+    n = len(obs)
+    expected = torch.stack([-(1 - mu[:, 0] ** 2).sum() / n, torch.zeros(())])  # d/d b2 of mean(-tanh(.)_u)
+    if expert_better:
+        expected = expected + lam / (n * sigma ** 2) * ((mu - a_e) * (1 - mu ** 2)).sum(0)  # eq. (35)
+        assert lrn.lam > lam
+    else:
+        assert lrn.lam == lam
+    torch.testing.assert_close(grads["b2"], expected, rtol=1e-4, atol=1e-6)
 
 
 @pytest.mark.parametrize("options", [{"q_filter": True}, {"lambda_mode": "fixed"}])
