@@ -22,6 +22,15 @@ TASK = BerthTask()
 START = np.array([0.0, 0.0, 0.0, 9.0, 5.0, 1.5 * math.pi])
 
 
+@pytest.fixture(autouse=True)
+def one_thread():
+    """One torch thread, as in training: two threads on a busy 2-core machine made f_hat's fit 100x slower."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
 def learner(algo: str, **kw):
     cfg = TrainConfig(algo=algo, backend="twin", batch_size=8, buffer_size=64, model="known", **kw)
     return make_learner(cfg, TASK, box_rule(), KnownModel())
