@@ -83,7 +83,8 @@ def main() -> int:
     parser.add_argument("--model", default="known", choices=("known", "learned"), help="MPBE dynamics")
     parser.add_argument("--batch-size", type=int, default=TrainConfig().batch_size)
     parser.add_argument("--algos", default="td3,sgac,mpddpg,mpddpg-smbc")
-    parser.add_argument("--min-steps", type=int, default=1000, help="measured steps per learner at least (more episodes if needed)")
+    parser.add_argument("--min-steps", type=int, default=1000,
+                        help="measured steps per learner at least (more episodes if needed)")
     parser.add_argument("--no-sb3", action="store_true")
     args = parser.parse_args()
     torch.set_num_threads(1)

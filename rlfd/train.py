@@ -9,6 +9,8 @@ autoreset). Every ``eval_every`` episodes the deterministic actor is tested on a
 Run directory (CONVENTIONS §6): ``config.json``, ``metrics.csv`` (one row per training episode),
 ``evaluations.csv`` (one row per evaluation, same header: return/success/final_distance are the
 test episodes' means), ``checkpoints/last.pt`` and ``checkpoints/actor_epNNNNN.pt`` at evaluations.
+Every user mistake (config, harbor, case, ``--out``, a resume that does not fit) is refused before the
+run directory is created or its ``config.json`` rewritten.
 """
 
 from __future__ import annotations

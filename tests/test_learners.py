@@ -272,7 +272,8 @@ class PrevActionActor(nn.Module):
     """mu(s) from the previous-action part of the observation: mu(s_H) depends on the candidate's last action."""
 
     def forward(self, obs):
-        return torch.tanh(obs[..., 7:9] * torch.tensor([-1.5, 2.0], dtype=obs.dtype) + torch.tensor([0.2, -0.1], dtype=obs.dtype))
+        weight, bias = torch.tensor([-1.5, 2.0], dtype=obs.dtype), torch.tensor([0.2, -0.1], dtype=obs.dtype)
+        return torch.tanh(obs[..., 7:9] * weight + bias)
 
 
 class TwoHeadCritic(nn.Module):
@@ -286,7 +287,8 @@ def one_step(candidates: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
     """obs(s_1) and mu(s_1) after each candidate first action from START (the exact model, eq. 5)."""
     from fmu.twin import euler_step
 
-    obs1 = torch.from_numpy(observation(euler_step(np.repeat(START[None], len(candidates), 0), candidates), candidates, TASK))
+    s1 = euler_step(np.repeat(START[None], len(candidates), 0), candidates)
+    obs1 = torch.from_numpy(observation(s1, candidates, TASK))
     return obs1, PrevActionActor()(obs1)
 
 
@@ -348,13 +350,15 @@ def test_mpbe_batched_label_matches_per_state_labels_under_the_same_noise(xp):
     expert = MPBE(make_actor(), EnsembleCritic(2), KnownModel(), TASK, 0.9, 0.3, include_actor=True,
                   terminates=harbor_rule(paper_harbor()))
     rng = np.random.default_rng(1)
-    states = np.stack([START, START + rng.normal(0, 0.3, 6), [0.2, 0.0, 0.0, 9.4, 3.0, 0.0], [0.1, 0.0, 0.05, 4.0, 2.0, 3.0]])
+    crossing, elsewhere = [0.2, 0.0, 0.0, 9.4, 3.0, 0.0], [0.1, 0.0, 0.05, 4.0, 2.0, 3.0]
+    states = np.stack([START, START + rng.normal(0, 0.3, 6), crossing, elsewhere])
     prev = rng.uniform(-1, 1, (len(states), 2))
     n, m, h = len(states), expert.M, expert.H
     z = rng.standard_normal((h, n, m, 2)) * 0.3
 
     def query(noise, s, p):
-        expert.noise = lambda _xp, shape: noise.reshape(shape).copy() if xp is np else torch.from_numpy(noise).float().reshape(shape)
+        fixed = noise.copy() if xp is np else torch.from_numpy(noise).float()
+        expert.noise = lambda _xp, shape: fixed.reshape(shape)
         if xp is np:
             return expert.label(s, p, return_scores=True)
         label, scores = expert.label(torch.from_numpy(s).float(), torch.from_numpy(p).float(), return_scores=True)

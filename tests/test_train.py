@@ -137,7 +137,8 @@ def test_learner_benchmark_extends_a_run_too_short_to_measure():
     bench = load_learner_benchmark()
     rate, steps = bench.ours("td3", 1, "twin", "known", 16, warmup=20, min_steps=300)
     assert steps >= 300 and rate > 0
-    table = [{"episode": e, "steps": s, "wall_time": w} for e, s, w in [(1, 30, 1.0), (2, 60, 2.0), (3, 100, 9.0), (4, 110, 9.5)]]
+    runs = [(1, 30, 1.0), (2, 60, 2.0), (3, 100, 9.0), (4, 110, 9.5)]
+    table = [{"episode": e, "steps": s, "wall_time": w} for e, s, w in runs]
     assert bench.measured(table, 40, resumed={2}) == (10, 0.5)  # episode 3 (after the resume at 2) skipped
     assert bench.measured(table, 0, resumed=set()) == (80, 8.5)
 
