@@ -76,7 +76,7 @@ class LearnedModel(nn.Module):
             s = torch.cat([b.state for b in batches])
             a = torch.cat([b.act for b in batches])
             target = (torch.cat([b.next_state for b in batches]) - s) / self.out_scale
-            loss = torch.mean((self.net(self.features(s, a)) - target) ** 2)  # MSE on replay data (section 3.2)
+            loss = torch.mean((self.net(self.features(s, a)) - target) ** 2)  # f_hat of eq. (22) by MSE on replay data (section 3.2)
             self.optimizer.zero_grad()
             loss.backward()
             self.optimizer.step()

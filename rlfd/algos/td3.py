@@ -10,8 +10,8 @@ class TD3(Learner):
 
     def update(self) -> None:
         b = self.buffers["main"].sample()
-        y = self.smoothed_target(b.rew, b.next_obs, b.terminated)  # clipped double Q with smoothing noise
-        self.critic_step(q_loss(self.critic(b.obs, b.act), y))
+        y = self.smoothed_target(b.rew, b.next_obs, b.terminated)  # eq. (39): clipped double Q with smoothing noise
+        self.critic_step(q_loss(self.critic(b.obs, b.act), y))  # eq. (38), j = 1, 2
         if self.actor_due():  # policy delay (default 2)
-            self.actor_step(-self.critic.q1(b.obs, self.actor(b.obs)).mean())  # deterministic policy gradient
-            self.update_targets()
+            self.actor_step(-self.critic.q1(b.obs, self.actor(b.obs)).mean())  # eq. (18): deterministic policy gradient on Q_1
+            self.update_targets()  # eq. (40)
