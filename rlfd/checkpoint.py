@@ -47,12 +47,7 @@ def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
     path = Path(path)
     if not path.is_file():
         raise UserError(f"{path}: no checkpoint (nothing to resume or evaluate)")
-    try:
-        data = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # torch raises many types for a damaged file
-        raise UserError(f"{path}: corrupt or unreadable checkpoint ({_first_line(exc)})") from None
-    if not isinstance(data, dict):
-        raise UserError(f"{path}: not a usv-berthing checkpoint (a {type(data).__name__}, expected a dict)")
+    data = _load_dict(path, "checkpoint")
     if data.get("format") != FORMAT:
         raise UserError(f"{path}: not a usv-berthing checkpoint (no format tag {FORMAT!r})")
     if data.get("version") != VERSION:
@@ -82,13 +77,7 @@ def final_actor_state(run_dir: str | os.PathLike) -> tuple[Path, dict[str, Any],
     if not snapshots:
         raise UserError(f"{last}: no checkpoint (train the run first)")
     episode, path = snapshots[-1]
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # torch raises many types for a damaged file
-        raise UserError(f"{path}: corrupt actor snapshot ({_first_line(exc)})") from None
-    if not isinstance(state, dict):
-        raise UserError(f"{path}: not an actor state_dict")
-    return path, state, episode
+    return path, _load_dict(path, "actor snapshot"), episode
 
 
 def load_actor(run_dir: str | os.PathLike) -> tuple[nn.Module, int]:
@@ -100,6 +89,17 @@ def load_actor(run_dir: str | os.PathLike) -> tuple[nn.Module, int]:
     except (KeyError, RuntimeError) as exc:
         raise UserError(f"{path}: actor weights do not fit ({str(exc).splitlines()[0][:120]})") from None
     return actor.eval(), episode
+
+
+def _load_dict(path: Path, what: str) -> dict[str, Any]:
+    """``torch.load(weights_only=True)`` of a file that must hold a dict; UserError naming it otherwise."""
+    try:
+        data = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises many types for a damaged file
+        raise UserError(f"{path}: corrupt or unreadable {what} ({_first_line(exc)})") from None
+    if not isinstance(data, dict):
+        raise UserError(f"{path}: not a usv-berthing {what} (a {type(data).__name__}, expected a dict)")
+    return data
 
 
 def _first_line(exc: BaseException) -> str:
