@@ -12,7 +12,6 @@ cache keyed by a hash of all inputs, so an unchanged model is not compiled twice
 from __future__ import annotations
 
 import hashlib
-import keyword
 import os
 import re
 import shutil

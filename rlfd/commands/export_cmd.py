@@ -9,10 +9,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     sub = subparsers.add_parser(
         "export",
         help="export a run's trained actor as an FMI 2.0 co-simulation FMU or as ONNX",
-        description="Export RUN_DIR/checkpoints/last.pt as a standalone FMI 2.0 Co-Simulation FMU "
+        description="Export the run's final actor (checkpoints/last.pt, else its newest actor snapshot) as a standalone FMI 2.0 Co-Simulation FMU "
         "(BerthingController: native C, weights inside) or as an ONNX graph; prints the written path.",
     )
-    sub.add_argument("run_dir", metavar="RUN_DIR", help="a training run directory (config.json, checkpoints/last.pt)")
+    sub.add_argument("run_dir", metavar="RUN_DIR", help="a training run directory (config.json, checkpoints/last.pt or actor_epNNNNN.pt)")
     sub.add_argument("--out", required=True, metavar="FILE", help="the .fmu or .onnx file to write")
     sub.add_argument("--format", choices=("fmu", "onnx"), default=None,
                      help="output format (default: from the extension of --out)")
