@@ -26,6 +26,7 @@ from pathlib import Path
 import fmpy
 from fmpy.util import create_zip_archive
 
+from fmu.annotations import add_annotations
 from fmu.errors import UserError
 from fmu.vessel import EULER, PAPER_VESSEL, RK4
 
@@ -100,7 +101,7 @@ class ModelSpec:
     step_size: float = 1.0  # DefaultExperiment
     stop_time: float = 150.0
     attributes: Mapping[str, str] = field(default_factory=dict)  # extra fmiModelDescription attributes
-    annotations: Mapping[str, str] = field(default_factory=dict)  # VendorAnnotations/Tool properties
+    annotations: Mapping[str, str] = field(default_factory=dict)  # VendorAnnotations (fmu.annotations)
 
     def __post_init__(self) -> None:
         names = [v.name for v in self.variables]
@@ -179,9 +180,7 @@ def model_description_xml(spec: ModelSpec, guid: str, source_files: Sequence[str
         root, "DefaultExperiment", {"startTime": "0.0", "stopTime": repr(spec.stop_time), "stepSize": repr(spec.step_size)}
     )
     if spec.annotations:
-        tool = ET.SubElement(ET.SubElement(root, "VendorAnnotations"), "Tool", {"name": GENERATION_TOOL})
-        for key, value in spec.annotations.items():
-            ET.SubElement(tool, "Property", {"name": key, "value": value})
+        add_annotations(root, spec.annotations)
     variables = ET.SubElement(root, "ModelVariables")
     for index, v in enumerate(spec.variables, start=1):
         attributes = {"name": v.name, "valueReference": str(index), "causality": v.causality, "variability": v.resolved_variability}

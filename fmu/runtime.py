@@ -18,6 +18,8 @@ from __future__ import annotations
 import ctypes
 import shutil
 import weakref
+import zipfile
+import zlib
 from collections import deque
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -26,7 +28,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from fmpy import extract, read_model_description
+from fmpy import extract, platform, read_model_description, sharedLibraryExtension
 from fmpy.fmi2 import FMU2Slave, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2CoSimulation
 
 from fmu.component import Component, Variable
@@ -52,7 +54,10 @@ class FMU:
         if md.fmiVersion != "2.0" or md.coSimulation is None:
             raise UserError(f"{self.path}: not an FMI 2.0 Co-Simulation FMU (fmiVersion {md.fmiVersion})")
         self.model_identifier: str = md.coSimulation.modelIdentifier
-        self.unzip_dir = Path(extract(str(self.path)))
+        try:
+            self.unzip_dir = Path(extract(str(self.path)))
+        except (zipfile.BadZipFile, zlib.error, EOFError, OSError) as exc:  # a damaged archive member
+            raise UserError(f"{self.path}: not a valid FMU: {exc}") from None
         self._cleanup = weakref.finalize(self, shutil.rmtree, str(self.unzip_dir), True)
         self.variables = {v.name: v for v in md.modelVariables}
 
@@ -62,6 +67,17 @@ class FMU:
             return self.variables[name]
         except KeyError:
             raise UserError(f"{self.path.name}: no {what} named {name!r}") from None
+
+    @property
+    def binary(self) -> Path:
+        """The shared library of this platform inside the extracted FMU (it may be missing)."""
+        return self.unzip_dir / "binaries" / platform / f"{self.model_identifier}{sharedLibraryExtension}"
+
+    def require_binary(self) -> None:
+        """A UserError naming the FMU if it has no binary for this platform (fmpy would fail later, unclearly)."""
+        if not self.binary.is_file():
+            raise UserError(f"{self.path}: the FMU has no binary for {platform} (binaries/{platform}/{self.binary.name}); "
+                            "compile its sources for this platform first")
 
     def names(self, causality: str) -> list[str]:
         return [v.name for v in self.model_description.modelVariables if v.causality == causality]
@@ -136,6 +152,7 @@ class FMUInstance:
         self.output_names = tuple(self.fmu.names("output") if outputs is None else outputs)
         self.time: float = 0.0
         self.log: deque = deque(maxlen=200)  # (status, category, message) as logged by the FMU
+        self.fmu.require_binary()
         self._slave = FMU2Slave(
             guid=md.guid, unzipDirectory=str(self.fmu.unzip_dir), modelIdentifier=self.fmu.model_identifier, instanceName=self.name
         )

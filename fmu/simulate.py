@@ -12,8 +12,6 @@ not import ``rlfd``).
 from __future__ import annotations
 
 import os
-import zipfile
-import zlib
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -28,6 +26,7 @@ from fmu.vessel import ACTION_HIGH, ACTION_LOW, ACTION_NAMES, DISTURBANCE_NAMES,
 
 HARBOR_OUTPUTS = ("contact", "clearance", "boundary_violation", "depth", "contact_x", "contact_y", "obstacle", "reference_clearance")
 STOP_SIGNALS = ("contact", "boundary_violation")
+MAX_STEPS = 1_000_000  # about 20 recorded columns of float64: 160 MB at the limit
 
 if TYPE_CHECKING:
     from fmu.runtime import FMUComponent
@@ -115,7 +114,7 @@ def simulate_case(
         components.insert(1, controller)
         connections += [Connection("vessel", n, controller.name, n) for n in STATE_NAMES]
         connections += [Connection(controller.name, n, "vessel", n) for n in ACTION_NAMES]
-        source = {"kind": "fmu", "path": str(controller_fmu), "harbor_file": harbor_file}
+        source = _with_provenance({"kind": "fmu", "path": str(controller_fmu), "harbor_file": harbor_file})
     master = Master(components, connections, external_inputs=externals, source=f"case {case}")
     starts = {"vessel": {**dict(zip(STATE_NAMES, map(float, start))), **dict(zip(DISTURBANCE_NAMES, map(float, tau_d)))}}
     return _run(master, steps, actions, vessel, layer, starts=starts, case=case, source=source)
@@ -126,12 +125,16 @@ def load_controller(path: str | os.PathLike, name: str = "controller") -> FMUCom
     from fmu.runtime import FMUComponent
 
     path = Path(path)
-    try:
-        controller = FMUComponent(path, name=name)
-    except (zipfile.BadZipFile, zlib.error, EOFError, OSError) as exc:  # a damaged archive member
-        raise UserError(f"{path}: not a valid FMU: {exc}") from None
+    controller = FMUComponent(path, name=name)  # a damaged archive is a UserError there
     check_controller(controller, path)
     return controller
+
+
+def _with_provenance(source: dict[str, Any]) -> dict[str, Any]:
+    """A controller FMU's source plus its export provenance (algorithm, seed, weights hash, ...), if it has one."""
+    from fmu.annotations import read_provenance
+
+    return {**source, **{k: v for k, v in read_provenance(source["path"]).items() if k not in source}}
 
 
 def check_controller(controller: FMUComponent, path: Path) -> None:
@@ -145,18 +148,7 @@ def check_controller(controller: FMUComponent, path: Path) -> None:
     if lacks:
         raise UserError(f"{path}: not a berthing controller FMU: no Real {' and no Real '.join(lacks)} "
                         f"(needs inputs {', '.join(STATE_NAMES)} and outputs {', '.join(ACTION_NAMES)})")
-    check_binary(controller, path)
-
-
-def check_binary(component: FMUComponent, path: Path) -> None:
-    """An FMU component has a binary for this platform (else fmpy fails later with a bare Exception)."""
-    from fmpy import platform, sharedLibraryExtension
-
-    fmu = component.fmu
-    binary = fmu.unzip_dir / "binaries" / platform / f"{fmu.model_identifier}{sharedLibraryExtension}"
-    if not binary.is_file():
-        raise UserError(f"{path}: the FMU has no binary for {platform} (binaries/{platform}/{binary.name}); "
-                        "compile its sources for this platform first")
+    controller.fmu.require_binary()
 
 
 def simulate_system(ssd_path: str | os.PathLike, steps: int | None = None, actions: np.ndarray | None = None) -> Simulation:
@@ -171,10 +163,7 @@ def simulate_system(ssd_path: str | os.PathLike, steps: int | None = None, actio
     """
     from fmu.ssp import read_system
 
-    try:
-        spec = read_system(ssd_path)
-    except (zipfile.BadZipFile, zlib.error, EOFError) as exc:  # a damaged archive member of one of its FMUs
-        raise UserError(f"{ssd_path}: an FMU of the system is not a valid FMU: {exc}") from None
+    spec = read_system(ssd_path)  # an FMU that cannot be read is a UserError naming the file and the component
     master = spec.master(record=True)
     vessel = _find(spec.components, outputs=STATE_NAMES, inputs=ACTION_NAMES, what="a vessel (outputs u, v, r, X, Y, psi; inputs tau_u, tau_r)", where=spec.path.name)
     layer = _find(spec.components, outputs=STOP_SIGNALS + ("clearance",), inputs=(), what="a harbor layer (outputs contact, clearance, boundary_violation)", where=spec.path.name)
@@ -185,12 +174,12 @@ def simulate_system(ssd_path: str | os.PathLike, steps: int | None = None, actio
     _check_steps(steps)
     actions = _check_actions(actions, "actions")
     fmus = _fmu_components(spec.components)
-    for comp in fmus:
-        check_binary(comp, comp.fmu.path)
+    for comp in fmus:  # before the run, not when the master instantiates it
+        comp.fmu.require_binary()
     drivers = {c.source_component for c in spec.connections if c.target_component == vessel.name and c.target_variable in ACTION_NAMES}
     controllers = [c for c in fmus if c.name in drivers]
     if len(controllers) == 1:  # a closed loop: name the FMU driving the thrust
-        source = {"kind": "fmu", "path": str(controllers[0].fmu.path), "system": str(ssd_path)}
+        source = _with_provenance({"kind": "fmu", "path": str(controllers[0].fmu.path), "system": str(ssd_path)})
     else:
         source = {"kind": "system", "system": str(ssd_path), "actions": actions is not None}
     return _run(master, steps, actions, vessel, layer, starts=None, case=None, source=source)
@@ -268,6 +257,9 @@ def _find(components: list[Component], outputs: tuple[str, ...], inputs: tuple[s
 def _check_steps(steps: int) -> None:
     if not isinstance(steps, (int, np.integer)) or steps < 0:
         raise UserError(f"--steps must be a whole number >= 0, got {steps!r}")
+    if steps > MAX_STEPS:
+        raise UserError(f"--steps {steps} is more than {MAX_STEPS:,} (the whole trajectory is recorded in memory); "
+                        "split the run")
 
 
 def _check_actions(actions: np.ndarray | None, where: str) -> np.ndarray | None:

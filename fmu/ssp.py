@@ -246,7 +246,10 @@ class _Reader:
                 raise self.fail(element, f"{where}: FMU {source!r} not found (looked for {fmu_path})")
         from fmu.runtime import FMUComponent
 
-        return FMUComponent(fmu_path, name=name)
+        try:
+            return FMUComponent(fmu_path, name=name)
+        except UserError as exc:  # a damaged or foreign FMU: say which component of the system
+            raise self.fail(element, f"{where}: {exc}") from None
 
     def _python_components(self, system: etree._Element) -> list[etree._Element]:
         found = []

@@ -13,7 +13,7 @@ output ``action`` (N, 2), all float32. Both carry provenance (algorithm, case, s
 return, weights hash). See docs/export.md.
 
 torch is imported only where a checkpoint is loaded or ONNX is written, so code generation and
-:func:`read_provenance` work without it.
+:func:`read_provenance` (from ``fmu.annotations``) work without it.
 """
 
 from __future__ import annotations
@@ -24,8 +24,6 @@ import json
 import os
 import tempfile
 import time
-import xml.etree.ElementTree as ET
-import zipfile
 from collections.abc import Callable, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -34,13 +32,13 @@ from typing import Any, Iterator
 
 import numpy as np
 
+from fmu.annotations import PROVENANCE
 from fmu.errors import UserError
 from fmu.vessel import ACTION_NAMES, STATE_NAMES
 from rlfd.task import ACT_DIM, OBS_DIM, BerthTask
 
 MODEL_IDENTIFIER = "BerthingController"
 TOOL = "usv-berthing rlfd.export"
-PROVENANCE_PROPERTY = "provenance"  # VendorAnnotations/Tool[usv-berthing]/Property: JSON object
 FORMATS = {".fmu": "fmu", ".onnx": "onnx"}
 CONTROLLER_DIR = Path(__file__).resolve().parent.parent / "fmu" / "c" / "controller"
 CONTROLLER_SOURCES = (CONTROLLER_DIR / "model.c", CONTROLLER_DIR / "config.h")
@@ -293,7 +291,7 @@ def controller_spec(provenance: Mapping[str, Any]) -> Any:
             "generationTool": TOOL,
             "generationDateAndTime": p["generation_date"],
         },
-        annotations={PROVENANCE_PROPERTY: json.dumps(dict(provenance), sort_keys=True)},
+        annotations={PROVENANCE: json.dumps(dict(provenance), sort_keys=True)},
     )
 
 
@@ -314,22 +312,6 @@ def actor_to_fmu(actor: Any, task: BerthTask, out_path: str | os.PathLike,
         with _atomic_output(out_path, ".fmu") as partial:
             build_fmu(spec, (*CONTROLLER_SOURCES, header), partial, use_cache=use_cache)
     return Path(out_path)
-
-
-def read_provenance(fmu_path: str | os.PathLike) -> dict[str, Any]:
-    """The provenance JSON of an exported controller FMU (no torch); {} when it has none."""
-    try:
-        with zipfile.ZipFile(fmu_path) as archive:
-            root = ET.fromstring(archive.read("modelDescription.xml"))
-    except (OSError, KeyError, zipfile.BadZipFile, ET.ParseError) as exc:
-        raise UserError(f"{fmu_path}: not a readable FMU ({exc})") from None
-    for prop in root.iterfind("./VendorAnnotations/Tool/Property"):
-        if prop.get("name") == PROVENANCE_PROPERTY:
-            try:
-                return json.loads(prop.get("value", ""))
-            except json.JSONDecodeError:
-                raise UserError(f"{fmu_path}: provenance annotation is not JSON") from None
-    return {}
 
 
 # ---------------------------------------------------------------- ONNX

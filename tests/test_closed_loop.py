@@ -7,16 +7,16 @@ from __future__ import annotations
 import json
 import math
 import shutil
-import struct
 import subprocess
 import sys
-import zipfile
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
+from fmu_files import corrupt_member, rewrite_fmu
 
+from fmu.annotations import read_provenance
 from fmu.simulate import simulate_case
 from fmu.trajectory import TRAJECTORY_COLUMNS, read_trajectory
 from fmu.vessel import ACTION_NAMES, STATE_NAMES
@@ -119,8 +119,6 @@ def test_controller_fmu_trajectory_equals_python_loop(trained_run: Path, control
 
 
 def test_sidecar_names_the_controller_and_its_provenance(controller_fmu: Path, tmp_path: Path) -> None:
-    from rlfd.export import read_provenance
-
     out = simulate("--case", "1", "--controller", str(controller_fmu), "--steps", "5", "--out", str(tmp_path / "t.csv"))
     sidecar = read_trajectory(out).sidecar
     controller = sidecar["controller"]
@@ -128,6 +126,8 @@ def test_sidecar_names_the_controller_and_its_provenance(controller_fmu: Path, t
     provenance = read_provenance(controller_fmu)
     assert provenance["weights_sha256"] and {k: controller[k] for k in provenance} == provenance
     assert sidecar["case"] == 1 and sidecar["harbor"]["name"] == "paper" and len(read_trajectory(out)) == 6
+    from_python = simulate_case(1, controller_fmu=controller_fmu, steps=5).sidecar()["controller"]
+    assert {k: from_python[k] for k in provenance} == provenance  # the Python API records it too, not only the CLI
 
 
 def test_system_gives_the_same_trajectory_as_controller(controller_fmu: Path, system_dir: Path) -> None:
@@ -195,27 +195,6 @@ def test_closed_loop_runs_without_torch(controller_fmu: Path, system_dir: Path, 
 
 
 # ---------------------------------------------------------------- bad controllers and flags
-
-
-def rewrite_fmu(source: Path, target: Path, change) -> Path:
-    """A copy of ``source`` with each member's bytes passed through ``change(name, data)`` (None drops it)."""
-    with zipfile.ZipFile(source) as zin, zipfile.ZipFile(target, "w", zipfile.ZIP_DEFLATED) as zout:
-        for name in zin.namelist():
-            data = change(name, zin.read(name))
-            if data is not None:
-                zout.writestr(name, data)
-    return target
-
-
-def corrupt_member(source: Path, target: Path, member: str) -> Path:
-    """Zero 16 bytes in the middle of ``member``'s compressed data (its CRC no longer matches)."""
-    data = bytearray(source.read_bytes())
-    info = zipfile.ZipFile(source).getinfo(member)
-    name_len, extra_len = struct.unpack("<HH", data[info.header_offset + 26: info.header_offset + 30])
-    middle = info.header_offset + 30 + name_len + extra_len + info.compress_size // 2
-    data[middle: middle + 16] = bytes(16)
-    target.write_bytes(bytes(data))
-    return target
 
 
 def model_exchange_only(name: str, data: bytes) -> bytes:

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 import torch
 
+from fmu.annotations import read_provenance
 from fmu.runtime import FMUInstance
 from fmu.vessel import STATE_NAMES
 from rlfd.cli import main
@@ -28,7 +29,6 @@ from rlfd.export import (
     export_fmu,
     load_run,
     policy_numpy,
-    read_provenance,
 )
 from rlfd.nets import make_actor
 from rlfd.task import BerthTask, observation
@@ -298,7 +298,7 @@ def test_export_is_reproducible(trained_run: Path, trained_fmu: Path, tmp_path: 
 
 
 def test_provenance_reader_imports_no_torch(trained_fmu: Path) -> None:
-    code = ("import sys; from rlfd.export import read_provenance; "
+    code = ("import sys; from fmu.annotations import read_provenance; "
             f"print(read_provenance({str(trained_fmu)!r})['algorithm']); assert 'torch' not in sys.modules")
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert result.returncode == 0, result.stderr

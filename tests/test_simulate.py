@@ -83,6 +83,12 @@ def test_bad_actions_are_user_errors(tmp_path):
             read_actions(tmp_path / name)
 
 
+@pytest.mark.parametrize("steps, needle", [(-1, "whole number >= 0"), (2.5, "whole number >= 0"), (10**9, "more than 1,000,000")])
+def test_bad_step_counts_are_user_errors(steps, needle):
+    with pytest.raises(UserError, match=needle):
+        simulate_case(1, steps=steps)
+
+
 def test_berth_simulate_writes_trajectory_and_sidecar(tmp_path, capsys):
     actions = tmp_path / "a.csv"
     actions.write_text("tau_u,tau_r\n" + "1,0\n" * 150)

@@ -8,6 +8,7 @@ import os
 import shutil
 import subprocess
 import sys
+import xml.etree.ElementTree as ET
 import zipfile
 from ctypes import CFUNCTYPE, byref, c_char_p, c_double, c_int, c_size_t, c_uint, c_void_p
 from pathlib import Path
@@ -18,6 +19,8 @@ from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.validation import validate_fmu
 
 from fmu import build
+from fmu.annotations import read_annotations
+from fmu_files import corrupt_member, rewrite_fmu
 from fmu.errors import FMUError, UserError
 from fmu.runtime import FMU, FMUComponent, FMUInstance
 from fmu.twin import integrate
@@ -116,7 +119,9 @@ def test_spec_generates_feedthrough_initial_unknowns_and_annotations() -> None:
     )
     xml = build.model_description_xml(spec, "{g}", ["model.c"])
     assert '<Unknown index="2" dependencies="1" />' in xml and "<InitialUnknowns>" in xml
-    assert '<Property name="checkpoint" value="run/last.pt" />' in xml and 'author="me"' in xml
+    tool = ET.fromstring(xml.encode()).find("./VendorAnnotations/Tool")
+    assert [child.tag for child in tool] == ["Annotations"] and 'author="me"' in xml  # FMI: one element in Tool
+    assert tool.find("./Annotations/Property").attrib == {"name": "checkpoint", "value": "run/last.pt"}
     assert "offsetof(ModelVariables, y), 0," in build.variables_source(spec)  # a calculated output is never settable
 
 
@@ -476,6 +481,20 @@ def test_null_component_and_bad_instantiation(vessel: FMU) -> None:
     raw.free()
 
 
+def test_damaged_archive_or_missing_binary_is_a_user_error(vessel_fmu_path: Path, tmp_path: Path) -> None:
+    """The runtime itself names the file: a corrupt member fails at FMU(), a missing binary at instantiation."""
+    binary = next(n for n in zipfile.ZipFile(vessel_fmu_path).namelist() if n.endswith(".so"))
+    crc = corrupt_member(vessel_fmu_path, tmp_path / "crc.fmu", binary)
+    with pytest.raises(UserError, match="crc.fmu: not a valid FMU"):
+        FMU(crc)
+    nobin = rewrite_fmu(vessel_fmu_path, tmp_path / "nobin.fmu", lambda name, data: None if name.startswith("binaries/") else data)
+    loaded = FMU(nobin)  # the model description alone is readable
+    assert loaded.model_identifier and not loaded.binary.exists()
+    with pytest.raises(UserError, match="nobin.fmu: the FMU has no binary for"):
+        FMUInstance(loaded)
+    FMUInstance(vessel_fmu_path).free()  # the intact FMU instantiates
+
+
 def test_state_machine_after_terminate_and_after_error(vessel: FMU) -> None:
     raw = Raw(vessel)
     raw.init()
@@ -663,10 +682,11 @@ def test_wrapper_serves_a_feedthrough_model(tmp_path: Path) -> None:
             build.Variable("limit", "parameter", start=10.0),
             build.Variable("calls", "local", type="Integer", variability="discrete", initial="exact", start=0),
         ),
-        annotations={"checkpoint": "runs/x/last.pt"},
+        annotations={"checkpoint": "runs/x/last.pt", "seed": "3"},
     )
     path = build.build_fmu(spec, [tmp_path / "model.c", tmp_path / "config.h"], tmp_path / "gain.fmu", use_cache=False)
-    assert validate_fmu(str(path)) == []
+    assert validate_fmu(str(path)) == []  # FMI allows one element in VendorAnnotations/Tool: both sit in one wrapper
+    assert read_annotations(path) == {"checkpoint": "runs/x/last.pt", "seed": "3"}
     comp = FMUComponent(path, name="ctrl")
     assert comp.feedthrough == {"y": ("x",)}
     comp.setup(0.0, {"limit": 3.0}, {})

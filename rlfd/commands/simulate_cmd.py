@@ -55,9 +55,7 @@ def run(args: argparse.Namespace) -> int:
     if len(sim.columns["time"]) == 0:  # failed before the first communication point (e.g. a bad parameter)
         raise UserError(f"{sim.reason or 'the simulation recorded nothing'} (no trajectory written)")
     sidecar = sim.sidecar()
-    if sidecar["controller"]["kind"] == "fmu":
-        sidecar["controller"] = _with_provenance(sidecar["controller"])
-    else:
+    if sidecar["controller"]["kind"] != "fmu":  # an FMU's source already carries its provenance
         sidecar["controller"]["actions_file"] = args.actions
     sidecar["outcome"].update(_outcome(sim))
     path = write_trajectory(args.out, sim.columns, sidecar)
@@ -65,14 +63,6 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"{sim.reason} (trajectory up to then written to {path})")
     print(path)
     return 0
-
-
-def _with_provenance(controller: dict[str, object]) -> dict[str, object]:
-    """The controller FMU's source plus its export provenance (algorithm, seed, weights hash ...; no torch)."""
-    from rlfd.export import read_provenance
-
-    provenance = read_provenance(str(controller["path"]))
-    return {**controller, **{k: v for k, v in provenance.items() if k not in controller}}
 
 
 def _outcome(sim: object) -> dict[str, object]:
