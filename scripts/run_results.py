@@ -7,6 +7,7 @@ from the measured metrics. Resumable (finished runs are skipped, interrupted one
     # a short comparison of settings (docs/hyperparameters.md): NAME=FLAGS ...
     python scripts/run_results.py compare --runs runs/hp --out docs/hp_sigma.md --algo sgac --episodes 200 \\
         --seeds 0 1 --backend twin --variant "sigma 0.3=--sigma 0.3" --variant "sigma 1.0=--sigma 1.0"
+    # (a variant's own --episodes N trains that variant longer, e.g. --variant "longer=--episodes 1500")
     # only rebuild a report from existing runs
     python scripts/run_results.py grid --runs runs/results --out docs/results.md --report-only
 """
@@ -215,14 +216,29 @@ def grid_jobs(args) -> list[Job]:
     return jobs
 
 
+def variant_episodes(flags: list[str], default: int) -> tuple[list[str], int]:
+    """A variant may train longer: its ``--episodes N`` replaces the comparison's episode count."""
+    if "--episodes" not in flags:
+        return flags, default
+    at = flags.index("--episodes")
+    try:
+        episodes = int(flags[at + 1])
+    except (IndexError, ValueError):
+        raise SystemExit(f"variant flags {shlex.join(flags)!r}: --episodes needs a whole number") from None
+    return flags[:at] + flags[at + 2:], episodes
+
+
 def compare_jobs(args) -> list[Job]:
     jobs = []
     for spec in args.variant:
         name, _, flags = spec.partition("=")
         slug = "".join(c if c.isalnum() else "_" for c in name.strip()).strip("_")
-        for seed in args.seeds:
-            jobs.append(Job(name.strip(), args.algo, args.case, seed, args.episodes, args.backend,
-                            args.runs / f"{slug}_seed{seed}", shlex.split(flags)))
+        extra, episodes = variant_episodes(shlex.split(flags), args.episodes)
+        for case in args.case:
+            where = f"_case{case}" if len(args.case) > 1 else ""  # one case: the older names, without it
+            for seed in args.seeds:
+                jobs.append(Job(name.strip(), args.algo, case, seed, episodes, args.backend,
+                                args.runs / f"{slug}{where}_seed{seed}", extra))
     return jobs
 
 
@@ -271,7 +287,7 @@ def main() -> int:
     g.add_argument("--td3-long", type=int, default=2000, help="TD3 episodes on case 1 (0: none)")
     c = sub.choices["compare"]
     c.add_argument("--algo", default="sgac", choices=ALGOS)
-    c.add_argument("--case", type=int, default=1)
+    c.add_argument("--case", type=int, nargs="+", default=[1], help="one or more start cases (a table each)")
     c.add_argument("--episodes", type=int, default=200)
     c.add_argument("--variant", action="append", required=True, help="'NAME=FLAGS', e.g. 'sigma 1=--sigma 1.0'")
     c.add_argument("--title", default="Hyper-parameter comparison")
@@ -281,7 +297,8 @@ def main() -> int:
         args.runs.mkdir(parents=True, exist_ok=True)
         run_all(jobs, args.jobs)
     title = "Results: SGAC, MP-DDPG and TD3 on the berthing task" if args.mode == "grid" else args.title
-    report(jobs, args.out, title, per_case=args.mode == "grid", notes=args.notes)
+    per_case = args.mode == "grid" or len(args.case) > 1
+    report(jobs, args.out, title, per_case=per_case, notes=args.notes)
     return 0
 
 
