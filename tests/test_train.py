@@ -82,6 +82,16 @@ def test_interrupted_then_resumed_equals_unbroken(tmp_path, algo):
     assert all(torch.equal(whole[k], resumed[k]) for k in whole)
 
 
+def test_a_finished_run_extended_by_resume_equals_a_longer_run(tmp_path):
+    """``--resume --episodes N`` on a finished run (how docs/hp_sgac_case2.md got its 1500 episodes)."""
+    train(tiny("sgac", episodes=6), tmp_path / "long", progress=False)
+    train(tiny("sgac", episodes=4), tmp_path / "extended", progress=False)
+    train(tiny("sgac", episodes=6), tmp_path / "extended", resume=True, progress=False)
+    for name in ("metrics.csv", "evaluations.csv"):
+        assert rows(tmp_path / "long" / name) == rows(tmp_path / "extended" / name)
+    assert json.loads((tmp_path / "extended" / "config.json").read_text())["episodes"] == 6
+
+
 @pytest.mark.parametrize("seed", [-1, 2**32, 2**40])
 def test_bad_seed_is_refused_before_the_run_dir_exists(tmp_path, seed):
     with pytest.raises(UserError, match="^--seed: "):
