@@ -1,0 +1,39 @@
+"""The results pages are what their shipped runs say: rebuilding each from its runs gives the same tables."""
+
+from __future__ import annotations
+
+import re
+import shlex
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+PAGES = {  # page -> the notes file whose rebuild command makes it (results.md: the notes of the grid)
+    "docs/results.md": "docs/results/notes.md",
+    "docs/hp_sgac_case2.md": "docs/results/hp_case2_notes.md",
+    "docs/hp_sgac_horizon.md": "docs/results/hp_horizon_notes.md",
+}
+
+
+def rebuild_command(notes: Path) -> list[str]:
+    """The ``python scripts/run_results.py ... --report-only`` command quoted in a notes file."""
+    found = re.search(r"python (scripts/run_results\.py [^\n`]*--report-only[^\n`]*)", notes.read_text())
+    assert found, f"{notes} quotes no rebuild command"
+    return shlex.split(found.group(1))
+
+
+def table_rows(text: str) -> list[str]:
+    return [line for line in text.splitlines() if line.startswith("|")]
+
+
+@pytest.mark.parametrize("page", sorted(PAGES))
+def test_page_tables_rebuild_from_the_shipped_runs(page: str, tmp_path: Path) -> None:
+    cmd = rebuild_command(ROOT / PAGES[page])
+    cmd[cmd.index("--out") + 1] = str(tmp_path / Path(page).name)
+    subprocess.run([sys.executable, *cmd], cwd=ROOT, check=True, capture_output=True, text=True)
+    rebuilt = table_rows((tmp_path / Path(page).name).read_text())
+    assert rebuilt and rebuilt == table_rows((ROOT / page).read_text())
+    assert not any("| 0 |" in row for row in rebuilt), "a row of the page has no finished runs"
