@@ -43,8 +43,8 @@ def read_annotations(fmu_path: str | os.PathLike) -> dict[str, str]:
         raise UserError(f"{fmu_path}: not a readable FMU ({exc})") from None
     found: dict[str, str] = {}
     for tool in root.iterfind("./VendorAnnotations/Tool"):
-        if tool.get("name") == TOOL_NAME:
-            for prop in tool.iterfind("./Annotations/Property"):
+        if tool.get("name") == TOOL_NAME:  # ./Property: the layout of FMUs exported before the wrapper
+            for prop in [*tool.iterfind("./Property"), *tool.iterfind("./Annotations/Property")]:
                 found[prop.get("name", "")] = prop.get("value", "")
     return found
 

@@ -17,9 +17,8 @@ from __future__ import annotations
 
 import ctypes
 import shutil
+import tempfile
 import weakref
-import zipfile
-import zlib
 from collections import deque
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -49,15 +48,17 @@ class FMU:
         try:
             self.model_description = read_model_description(str(self.path))
         except Exception as exc:  # fmpy raises plain Exceptions for bad archives and XML
-            raise UserError(f"{self.path}: not a valid FMU: {exc}") from exc
+            raise UserError(f"{self.path}: not a valid FMU: {_one_line(exc)}") from exc
         md = self.model_description
         if md.fmiVersion != "2.0" or md.coSimulation is None:
             raise UserError(f"{self.path}: not an FMI 2.0 Co-Simulation FMU (fmiVersion {md.fmiVersion})")
         self.model_identifier: str = md.coSimulation.modelIdentifier
+        unzip_dir = tempfile.mkdtemp(prefix="usv-berthing-fmu-")
         try:
-            self.unzip_dir = Path(extract(str(self.path)))
-        except (zipfile.BadZipFile, zlib.error, EOFError, OSError) as exc:  # a damaged archive member
-            raise UserError(f"{self.path}: not a valid FMU: {exc}") from None
+            self.unzip_dir = Path(extract(str(self.path), unzipdir=unzip_dir))
+        except Exception as exc:  # a damaged member, an illegal path (fmpy: plain Exception), a compression zipfile lacks
+            shutil.rmtree(unzip_dir, ignore_errors=True)
+            raise UserError(f"{self.path}: not a valid FMU: {_one_line(exc)}") from None
         self._cleanup = weakref.finalize(self, shutil.rmtree, str(self.unzip_dir), True)
         self.variables = {v.name: v for v in md.modelVariables}
 
@@ -85,6 +86,11 @@ class FMU:
     def close(self) -> None:
         """Remove the extracted files (instances must be freed first)."""
         self._cleanup()
+
+
+def _one_line(exc: BaseException) -> str:
+    """An exception's message on one line (fmpy's validation errors span several)."""
+    return " ".join(str(exc).split()) or type(exc).__name__
 
 
 def _logger(log: deque) -> Any:

@@ -4,9 +4,9 @@ The vessel's thrust comes from an actions table, from a controller FMU (the clos
 FMU -> controller FMU -> vessel FMU, CONVENTIONS §5), or from what the system connects to it.
 Both stop at the first contact or boundary violation (that row is recorded) or after ``steps``
 communication steps (``steps + 1`` rows, time 0 included). The result's columns start with the
-trajectory columns of CONVENTIONS §6; :meth:`Simulation.sidecar` is the JSON sidecar without the
-outcome's success figures and the controller FMU's provenance (``rlfd`` adds those: ``fmu`` does
-not import ``rlfd``).
+trajectory columns of CONVENTIONS §6; :meth:`Simulation.sidecar` is the JSON sidecar, the
+controller FMU's provenance included (``fmu.annotations``), without the outcome's success figures
+(``berth simulate`` adds those from ``rlfd.task``: ``fmu`` does not import ``rlfd``).
 """
 
 from __future__ import annotations
@@ -171,11 +171,17 @@ def simulate_system(ssd_path: str | os.PathLike, steps: int | None = None, actio
         if spec.stop_time is None:
             raise UserError(f"{spec.path.name}: no DefaultExperiment stopTime: give --steps")
         steps = int(round((spec.stop_time - spec.start_time) / spec.step_size))
+        if steps > MAX_STEPS:
+            raise UserError(f"{spec.path.name}: DefaultExperiment stopTime {spec.stop_time:g} is {steps:,} steps, more than "
+                            f"{MAX_STEPS:,} (the whole trajectory is recorded in memory); give a smaller --steps")
     _check_steps(steps)
     actions = _check_actions(actions, "actions")
     fmus = _fmu_components(spec.components)
     for comp in fmus:  # before the run, not when the master instantiates it
-        comp.fmu.require_binary()
+        try:
+            comp.fmu.require_binary()
+        except UserError as exc:
+            raise UserError(f"{spec.path.name}: component {comp.name!r}: {exc}") from None
     drivers = {c.source_component for c in spec.connections if c.target_component == vessel.name and c.target_variable in ACTION_NAMES}
     controllers = [c for c in fmus if c.name in drivers]
     if len(controllers) == 1:  # a closed loop: name the FMU driving the thrust
@@ -258,8 +264,7 @@ def _check_steps(steps: int) -> None:
     if not isinstance(steps, (int, np.integer)) or steps < 0:
         raise UserError(f"--steps must be a whole number >= 0, got {steps!r}")
     if steps > MAX_STEPS:
-        raise UserError(f"--steps {steps} is more than {MAX_STEPS:,} (the whole trajectory is recorded in memory); "
-                        "split the run")
+        raise UserError(f"--steps {steps} is more than {MAX_STEPS:,} (the whole trajectory is recorded in memory)")
 
 
 def _check_actions(actions: np.ndarray | None, where: str) -> np.ndarray | None:

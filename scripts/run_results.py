@@ -218,6 +218,7 @@ def grid_jobs(args) -> list[Job]:
 
 def variant_episodes(flags: list[str], default: int) -> tuple[list[str], int]:
     """A variant may train longer: its ``--episodes N`` replaces the comparison's episode count."""
+    flags = [part for flag in flags for part in (flag.split("=", 1) if flag.startswith("--episodes=") else [flag])]
     if "--episodes" not in flags:
         return flags, default
     at = flags.index("--episodes")
@@ -234,8 +235,8 @@ def compare_jobs(args) -> list[Job]:
         name, _, flags = spec.partition("=")
         slug = "".join(c if c.isalnum() else "_" for c in name.strip()).strip("_")
         extra, episodes = variant_episodes(shlex.split(flags), args.episodes)
-        for case in args.case:
-            where = f"_case{case}" if len(args.case) > 1 else ""  # one case: the older names, without it
+        for case in dict.fromkeys(args.case):  # a case given twice is one set of runs
+            where = f"_case{case}" if len(set(args.case)) > 1 else ""  # one case: the older names, without it
             for seed in args.seeds:
                 jobs.append(Job(name.strip(), args.algo, case, seed, episodes, args.backend,
                                 args.runs / f"{slug}{where}_seed{seed}", extra))
@@ -297,7 +298,7 @@ def main() -> int:
         args.runs.mkdir(parents=True, exist_ok=True)
         run_all(jobs, args.jobs)
     title = "Results: SGAC, MP-DDPG and TD3 on the berthing task" if args.mode == "grid" else args.title
-    per_case = args.mode == "grid" or len(args.case) > 1
+    per_case = args.mode == "grid" or len(set(args.case)) > 1
     report(jobs, args.out, title, per_case=per_case, notes=args.notes)
     return 0
 

@@ -252,10 +252,11 @@ def test_system_with_a_bad_or_missing_controller(controller_fmu: Path, vessel_fm
     assert main(["simulate", "--system", str(ssd), "--out", str(out)]) == 2
     err = capsys.readouterr().err
     assert "controller.fmu: the FMU has no binary" in err and len(err.strip().splitlines()) == 1
+    assert "closed_loop.ssd" in err and "'controller'" in err
     corrupt_member(controller_fmu, system_dir / "controller.fmu", "binaries/linux64/BerthingController.so")
     assert main(["simulate", "--system", str(ssd), "--out", str(out)]) == 2
     err = capsys.readouterr().err
-    assert "closed_loop.ssd" in err and "not a valid FMU" in err and len(err.strip().splitlines()) == 1
+    assert "closed_loop.ssd" in err and "'controller'" in err and "not a valid FMU" in err and len(err.strip().splitlines()) == 1
     assert not out.exists()
 
 

@@ -89,6 +89,15 @@ def test_bad_step_counts_are_user_errors(steps, needle):
         simulate_case(1, steps=steps)
 
 
+def test_a_stop_time_beyond_the_step_limit_names_the_system(tmp_path):
+    ssd = tmp_path / "long.ssd"
+    text = (EXAMPLES / "systems" / "vessel_harbor.ssd").read_text()
+    ssd.write_text(text.replace('stopTime="150"', 'stopTime="1e9"'))
+    with pytest.raises(UserError, match=r"^long.ssd: DefaultExperiment stopTime 1e\+09 is 1,000,000,000 steps"):
+        simulate_system(ssd)
+    assert len(simulate_system(ssd, steps=2)["time"]) == 3  # an explicit --steps overrides it
+
+
 def test_berth_simulate_writes_trajectory_and_sidecar(tmp_path, capsys):
     actions = tmp_path / "a.csv"
     actions.write_text("tau_u,tau_r\n" + "1,0\n" * 150)

@@ -8,6 +8,7 @@ import os
 import shutil
 import subprocess
 import sys
+import tempfile
 import xml.etree.ElementTree as ET
 import zipfile
 from ctypes import CFUNCTYPE, byref, c_char_p, c_double, c_int, c_size_t, c_uint, c_void_p
@@ -19,7 +20,7 @@ from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.validation import validate_fmu
 
 from fmu import build
-from fmu.annotations import read_annotations
+from fmu.annotations import read_annotations, read_provenance
 from fmu_files import corrupt_member, rewrite_fmu
 from fmu.errors import FMUError, UserError
 from fmu.runtime import FMU, FMUComponent, FMUInstance
@@ -493,6 +494,37 @@ def test_damaged_archive_or_missing_binary_is_a_user_error(vessel_fmu_path: Path
     with pytest.raises(UserError, match="nobin.fmu: the FMU has no binary for"):
         FMUInstance(loaded)
     FMUInstance(vessel_fmu_path).free()  # the intact FMU instantiates
+
+
+def test_illegal_member_path_is_a_user_error_and_leaves_no_extraction(vessel_fmu_path: Path, tmp_path: Path) -> None:
+    bad = tmp_path / "backslash.fmu"
+    with zipfile.ZipFile(vessel_fmu_path) as zin, zipfile.ZipFile(bad, "w") as zout:
+        for name in zin.namelist():
+            zout.writestr(name, zin.read(name))
+        zout.writestr("documentation\\notes.txt", "fmpy refuses backslashes")
+    temp = Path(tempfile.gettempdir())
+    before = set(temp.glob("usv-berthing-fmu-*"))
+    with pytest.raises(UserError, match="backslash.fmu: not a valid FMU: Illegal path"):
+        FMU(bad)
+    assert set(temp.glob("usv-berthing-fmu-*")) == before
+
+
+def test_annotations_of_the_old_layout_and_bad_provenance(tmp_path: Path) -> None:
+    """FMUs exported before the <Annotations> wrapper keep their provenance; a non-object is refused."""
+    def fmu_with(tool_body: str, name: str) -> Path:
+        path = tmp_path / name
+        with zipfile.ZipFile(path, "w") as archive:
+            archive.writestr("modelDescription.xml", '<fmiModelDescription fmiVersion="2.0"><VendorAnnotations>'
+                             f'<Tool name="usv-berthing">{tool_body}</Tool></VendorAnnotations></fmiModelDescription>')
+        return path
+
+    old = fmu_with('<Property name="provenance" value="{&quot;seed&quot;: 3}"/>', "old.fmu")
+    assert read_provenance(old) == {"seed": 3}
+    with pytest.raises(UserError, match="not a JSON object"):
+        read_provenance(fmu_with('<Annotations><Property name="provenance" value="[1]"/></Annotations>', "list.fmu"))
+    with pytest.raises(UserError, match="not JSON"):
+        read_provenance(fmu_with('<Annotations><Property name="provenance" value="{"/></Annotations>', "broken.fmu"))
+    assert read_provenance(fmu_with("", "none.fmu")) == {}
 
 
 def test_state_machine_after_terminate_and_after_error(vessel: FMU) -> None:
