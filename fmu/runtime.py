@@ -58,7 +58,7 @@ class FMU:
             self.unzip_dir = Path(extract(str(self.path), unzipdir=unzip_dir))
         except Exception as exc:  # a damaged member, an illegal path (fmpy: plain Exception), a compression zipfile lacks
             shutil.rmtree(unzip_dir, ignore_errors=True)
-            raise UserError(f"{self.path}: not a valid FMU: {_one_line(exc)}") from None
+            raise UserError(f"{self.path}: not a valid FMU: {_one_line(exc)}") from exc
         self._cleanup = weakref.finalize(self, shutil.rmtree, str(self.unzip_dir), True)
         self.variables = {v.name: v for v in md.modelVariables}
 
