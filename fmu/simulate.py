@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from fmu.annotations import read_provenance
 from fmu.component import Component
 from fmu.errors import UserError
 from fmu.master import Connection, Master, Recording, SimulationError
@@ -132,8 +133,6 @@ def load_controller(path: str | os.PathLike, name: str = "controller") -> FMUCom
 
 def _with_provenance(source: dict[str, Any]) -> dict[str, Any]:
     """A controller FMU's source plus its export provenance (algorithm, seed, weights hash, ...), if it has one."""
-    from fmu.annotations import read_provenance
-
     return {**source, **{k: v for k, v in read_provenance(source["path"]).items() if k not in source}}
 
 
@@ -176,12 +175,7 @@ def simulate_system(ssd_path: str | os.PathLike, steps: int | None = None, actio
                             f"{MAX_STEPS:,} (the whole trajectory is recorded in memory); give a smaller --steps")
     _check_steps(steps)
     actions = _check_actions(actions, "actions")
-    fmus = _fmu_components(spec.components)
-    for comp in fmus:  # before the run, not when the master instantiates it
-        try:
-            comp.fmu.require_binary()
-        except UserError as exc:
-            raise UserError(f"{spec.path.name}: component {comp.name!r}: {exc}") from None
+    fmus = _fmu_components(spec.components)  # read_system has checked each for a binary of this platform
     drivers = {c.source_component for c in spec.connections if c.target_component == vessel.name and c.target_variable in ACTION_NAMES}
     controllers = [c for c in fmus if c.name in drivers]
     if len(controllers) == 1:  # a closed loop: name the FMU driving the thrust

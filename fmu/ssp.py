@@ -247,9 +247,11 @@ class _Reader:
         from fmu.runtime import FMUComponent
 
         try:
-            return FMUComponent(fmu_path, name=name)
-        except UserError as exc:  # a damaged or foreign FMU: say which component of the system
+            component = FMUComponent(fmu_path, name=name)
+            component.fmu.require_binary()  # now, not when the master instantiates it mid-setup
+        except UserError as exc:  # a damaged or foreign FMU, or none for this platform: say which component
             raise self.fail(element, f"{where}: {exc}") from None
+        return component
 
     def _python_components(self, system: etree._Element) -> list[etree._Element]:
         found = []

@@ -235,8 +235,8 @@ def compare_jobs(args) -> list[Job]:
         name, _, flags = spec.partition("=")
         slug = "".join(c if c.isalnum() else "_" for c in name.strip()).strip("_")
         extra, episodes = variant_episodes(shlex.split(flags), args.episodes)
-        for case in dict.fromkeys(args.case):  # a case given twice is one set of runs
-            where = f"_case{case}" if len(set(args.case)) > 1 else ""  # one case: the older names, without it
+        for case in args.case:
+            where = f"_case{case}" if len(args.case) > 1 else ""  # one case: the older names, without it
             for seed in args.seeds:
                 jobs.append(Job(name.strip(), args.algo, case, seed, episodes, args.backend,
                                 args.runs / f"{slug}{where}_seed{seed}", extra))
@@ -293,12 +293,14 @@ def main() -> int:
     c.add_argument("--variant", action="append", required=True, help="'NAME=FLAGS', e.g. 'sigma 1=--sigma 1.0'")
     c.add_argument("--title", default="Hyper-parameter comparison")
     args = parser.parse_args()
+    if args.mode == "compare":
+        args.case = list(dict.fromkeys(args.case))  # a case given twice is one set of runs
     jobs = grid_jobs(args) if args.mode == "grid" else compare_jobs(args)
     if not args.report_only:
         args.runs.mkdir(parents=True, exist_ok=True)
         run_all(jobs, args.jobs)
     title = "Results: SGAC, MP-DDPG and TD3 on the berthing task" if args.mode == "grid" else args.title
-    per_case = args.mode == "grid" or len(set(args.case)) > 1
+    per_case = args.mode == "grid" or len(args.case) > 1
     report(jobs, args.out, title, per_case=per_case, notes=args.notes)
     return 0
 
