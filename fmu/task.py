@@ -30,7 +30,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from fmu.twin import Array, array_module
-from fmu.vessel import TARGET_STATE
+from fmu.vessel import ACTION_HIGH, ACTION_LOW, PAPER_VESSEL, TARGET_STATE, VesselParams
 
 if TYPE_CHECKING:  # fmu.harbor may import this module; the rules take a harbor by duck typing
     from fmu.harbor import Harbor
@@ -306,6 +306,41 @@ def limit_summary(states: np.ndarray, limits: OperatingLimits) -> dict[str, floa
                 "max_speed": float(np.max(np.hypot(states[:, 0], states[:, 1]))),
                 "limit_violations": int(exceeds_limits(states, limits).sum()),
                 "heading_change": math.degrees(float(np.sum(np.abs(np.diff(states[:, 5])))))}
+
+
+# ---------------------------------------------------------------- keeping the limits in training
+# How a run keeps the operating limits (docs/conventions.md §2, chosen by measurement in
+# docs/hp_limits.md): "none" only reports them; "terminate" ends a training episode at the first
+# state beyond a limit with the termination penalty, as a boundary violation is handled; "governor"
+# puts the rate governor below in the controller's action path, in training, in evaluation and in
+# the exported controller (FMU and ONNX).
+LIMIT_HANDLING = ("none", "terminate", "governor")
+GOVERNOR_MARGIN = 0.9  # the governor holds the next |r| within this fraction of the yaw-rate limit
+
+
+def govern(state: Array, action: Array, limits: OperatingLimits, params: VesselParams = PAPER_VESSEL,
+           margin: float = GOVERNOR_MARGIN, step: float = 1.0) -> Array:
+    """The rate governor: ``action`` (..., 2), within [-1, 1], with tau_r capped so that the yaw rate
+    eq. (5) predicts one ``step`` ahead of ``state`` (..., 6) stays within ``margin`` times the
+    yaw-rate limit; then saturated at [-1, 1] again (when the actuator cannot hold the cap it
+    brakes the turn as hard as it can). The thrust passes unchanged: with this hull the speed
+    limits never bind. Array-generic (numpy or torch); exact for the vessel's own Euler step of
+    ``step`` seconds with no disturbance."""
+    xp = array_module(action)
+    p = params
+    u, v, r = state[..., 0], state[..., 1], state[..., 2]
+    cap = margin * limits.yaw_rate
+    free = (p.m11 - p.m22) * u * v - p.d33 * r  # the yaw moment without tau_r, eq. (4)
+    # eq. (5): r' = r + step (free + tau_r) / m33, so |r'| <= cap  <=>  lo <= tau_r <= hi
+    lo = p.m33 * (-cap - r) / step - free
+    hi = p.m33 * (cap - r) / step - free
+    tau_r = xp.clip(xp.minimum(xp.maximum(action[..., 1], lo), hi), ACTION_LOW, ACTION_HIGH)
+    return xp.stack([action[..., 0], tau_r], -1)
+
+
+def governor_c_defines(margin: float) -> list[str]:
+    """The governor's constant for the C controller (``GOVERNOR_MARGIN``), beside observation_c_defines."""
+    return [f"#define GOVERNOR_MARGIN {margin!r}"]
 
 
 # ================================================================ divergence guard

@@ -22,6 +22,7 @@ import numpy as np
 import torch
 
 from fmu.errors import UserError
+from fmu.task import GOVERNOR_MARGIN
 from rlfd.algos import make_learner
 from rlfd.callbacks import ProgressBar
 from rlfd.checkpoint import LAST, load_checkpoint, save_checkpoint
@@ -44,9 +45,14 @@ class Model:
         if type(self) is Model:
             raise TypeError("build a learner's model: SGAC, MPDDPG, MPDDPGSMBC or TD3")
         unwrapped = getattr(env, "unwrapped", env)
-        defaults = {"case": getattr(unwrapped, "case", 1), "backend": getattr(unwrapped, "backend_name", "fmu")}
+        defaults = {"case": getattr(unwrapped, "case", 1), "backend": getattr(unwrapped, "backend_name", "fmu"),
+                    "limit_handling": getattr(unwrapped, "limit_handling", "none"),
+                    "governor_margin": getattr(unwrapped, "governor_margin", GOVERNOR_MARGIN)}
         self.config: TrainConfig = make_config(self.algo, seed=seed, **{**defaults, **settings})
         check_env(env, self.algo)
+        if getattr(unwrapped, "limit_handling", self.config.limit_handling) != self.config.limit_handling:
+            raise UserError(f"the env keeps the limits by {unwrapped.limit_handling!r}, the settings say "
+                            f"{self.config.limit_handling!r}: build the env with the same", field="limit_handling")
         self.env = env
         task = getattr(unwrapped, "task", None) or task_from_harbor(paper_harbor())
         rule = harbor_rule(unwrapped.harbor) if needs_mpbe(self.algo) else None
@@ -105,7 +111,7 @@ class Model:
         if cls is not Model and model_class is not cls:
             raise UserError(f"{path}: holds a {config.algo} run, not {cls.algo}; load it with {model_class.__name__}.load")
         settings = {k: v for k, v in config.to_dict().items() if k not in ("algo", "seed")}
-        model = model_class(env if env is not None else make_env(config), seed=config.seed, **settings)
+        model = model_class(env if env is not None else make_env(config, training=True), seed=config.seed, **settings)
         model.trainer.load_state(load_checkpoint(path / LAST))
         return model
 

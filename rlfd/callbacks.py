@@ -2,7 +2,8 @@
 
 ``berth train`` runs, in this order: :class:`MetricsCSV` (``metrics.csv``), :class:`Evaluation`
 (``evaluations.csv`` and actor snapshots), :class:`Checkpoint` (``checkpoints/last.pt``),
-:class:`ProgressBar`, and :class:`TensorBoard` with ``--tensorboard``. A user's own callback is any
+:class:`FinalTest` (``final_test.json``), :class:`ProgressBar`, and :class:`TensorBoard` with
+``--tensorboard``. A user's own callback is any
 object with some of ``on_train_start(trainer)``, ``on_episode_end(trainer, result)`` (return False to
 stop) and ``on_train_end(trainer)``; subclass :class:`BaseCallback` for the empty defaults.
 """
@@ -22,6 +23,7 @@ from fmu.files import atomic_write
 from rlfd.trainer import EpisodeResult, Trainer
 
 METRICS_HEADER = ("episode", "steps", "return", "success", "final_distance", "lambda", "wall_time")
+FINAL_TEST = "final_test.json"  # FinalTest's file in the run directory
 
 
 class BaseCallback:
@@ -107,6 +109,40 @@ class Evaluation(CSVLog):
                     self.last["final_distance"], trainer.learner.imitation_weight, round(trainer.wall(), 3)])
         if self.snapshots is not None:
             save_actor(self.snapshots / f"actor_ep{result.episode:05d}.pt", trainer.learner.actor)
+
+
+class FinalTest(BaseCallback):
+    """After the last episode, ``final_test.json``: the final test episodes in full (success and
+    berthed, errors, the operating limits' record) and, for the learners that consult MPBE, the same
+    for MPBE acting alone with the critic, the model and the actor of the end of training ("MPBE
+    alone": a fresh expert seeded ``seed + 3``, so the learner's own state is untouched). Slim runs
+    keep no checkpoint, so this is stored when training ends; a run killed after its last checkpoint
+    writes it when resumed."""
+
+    def __init__(self, env: Any, path: Path, episodes: int, seed: int) -> None:
+        self.env, self.path, self.episodes, self.seed = env, Path(path), episodes, seed
+
+    def on_train_start(self, trainer: Trainer) -> None:
+        if trainer.episode >= trainer.episodes and not self.path.is_file():
+            self.write(trainer)
+
+    def on_episode_end(self, trainer: Trainer, result: EpisodeResult) -> None:
+        if result.episode == trainer.episodes:
+            self.write(trainer)
+
+    def write(self, trainer: Trainer) -> None:
+        import json
+
+        from rlfd.evaluate import expert_policy, run_episode, summarise
+
+        learner = trainer.learner
+        seeds = [self.seed + 1000 + i for i in range(self.episodes)]
+        report: dict[str, Any] = {"episode": trainer.episode, "seeds": seeds,
+                                  "actor": summarise([run_episode(self.env, learner.actor, seed=s) for s in seeds])}
+        if learner.mpbe is not None:
+            act = expert_policy(learner, self.env, self.seed + 3)
+            report["mpbe"] = summarise([run_episode(self.env, act, seed=s) for s in seeds])
+        atomic_write(self.path, json.dumps(report, indent=2) + "\n")
 
 
 class Checkpoint(BaseCallback):

@@ -48,8 +48,22 @@ def message(exc: UserError) -> str:
     return f"{flag(exc.field)}: {exc}" if exc.field else str(exc)
 
 
+def _interrupt_on_sigterm() -> None:
+    """SIGTERM (``kill``, a batch system's stop) ends a command like Ctrl-C does: through
+    KeyboardInterrupt, so a sweep stops its workers and a training run keeps its last checkpoint."""
+    import signal
+    import threading
+
+    def interrupt(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, interrupt)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    _interrupt_on_sigterm()
     try:
         return int(args.handler(args) or 0)
     except UserError as exc:

@@ -17,11 +17,13 @@ from typing import Any, ClassVar
 
 from fmu.errors import UserError
 from fmu.files import atomic_write, read_json
-from fmu.task import TERMINATION_PENALTY
+from fmu.task import GOVERNOR_MARGIN, LIMIT_HANDLING, TERMINATION_PENALTY
 
 ALGOS = ("sgac", "mpddpg", "mpddpg-smbc", "td3")
 BACKENDS = ("fmu", "twin")
 MODELS = ("learned", "known")
+# config.json of a run made before a field existed: the value it ran with (not today's default)
+LEGACY_DEFAULTS: dict[str, Any] = {"limit_handling": "none"}
 LAMBDA_MODES = ("dual", "fixed")
 MAX_BUFFER = 20_000_000  # transitions: about 2 GB with the expert labels
 MAX_ROLLOUT = 1_000_000  # MPBE's M x H predicted states per environment step
@@ -89,6 +91,10 @@ class TrainConfig:
     warmup_steps: int = _hp(1000, "environment steps with uniform random agent actions and no updates (open)")
     buffer_size: int = _hp(300_000, "replay capacity in transitions")
     termination_penalty: float = _hp(TERMINATION_PENALTY, "reward of a transition that ends in contact/violation/divergence")
+    limit_handling: str = _hp("none", "how training keeps the operating limits: none (reported only), terminate "
+                              "(the termination penalty at the first state beyond one), governor (a rate governor "
+                              "in the controller's action path, exported with it)", choices=LIMIT_HANDLING)
+    governor_margin: float = _hp(GOVERNOR_MARGIN, "the rate governor holds |r| within this fraction of the yaw-rate limit")
     policy_delay: int = _hp(0, "actor and target update every k critic updates; 0 = the algorithm's own (TD3 2, others 1)")
     target_noise: float = _hp(0.2, "TD3/SGAC target policy smoothing std, eq. (39)")
     noise_clip: float = _hp(0.5, "clip c of the target noise Z_c, eq. (39)")
@@ -132,6 +138,8 @@ class TrainConfig:
             (self.buffer_size >= self.batch_size, "buffer_size", "must be >= batch_size"),
             (self.buffer_size <= MAX_BUFFER, "buffer_size", f"must be <= {MAX_BUFFER:,} (the buffer is allocated up front)"),
             (self.policy_delay >= 0, "policy_delay", "must be >= 0"),
+            (self.limit_handling in LIMIT_HANDLING, "limit_handling", f"must be one of {', '.join(LIMIT_HANDLING)}"),
+            (0.0 < self.governor_margin <= 1.0, "governor_margin", "must be in (0, 1]"),
             (self.eval_every >= 1, "eval_every", "must be >= 1"),
             (self.eval_episodes >= 1, "eval_episodes", "must be >= 1"),
             (self.checkpoint_every >= 1, "checkpoint_every", "must be >= 1"),
@@ -160,6 +168,7 @@ class TrainConfig:
         unknown = sorted(set(data) - own - ALL_FIELDS)
         if unknown:
             raise UserError(f"{source}: unknown field(s) {', '.join(unknown)}")
+        data = {**LEGACY_DEFAULTS, **data}  # a run written before a field existed ran without it
         try:
             return config(**{k: v for k, v in data.items() if k in own})
         except ConfigError as exc:

@@ -10,6 +10,7 @@ import math
 import sys
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -42,8 +43,18 @@ class Episode:
 
 
 @torch.no_grad()
-def run_episode(env, actor: nn.Module, seed: int | None = None, record: bool = False) -> Episode:
-    """Drive ``env`` with the deterministic actor until termination or truncation."""
+def run_episode(env, actor: nn.Module | Callable[[np.ndarray], np.ndarray], seed: int | None = None,
+                record: bool = False) -> Episode:
+    """Drive ``env`` with the deterministic actor (or any policy: observation -> action) until
+    termination or truncation. Recorded actions are the ones the vessel was given (after the env's
+    clip and, in a governed run, its rate governor)."""
+    if isinstance(actor, nn.Module):
+        module = actor
+
+        def act(observation: np.ndarray) -> np.ndarray:
+            return module(torch.as_tensor(observation, dtype=torch.float32)).numpy().astype(np.float64)
+    else:
+        act = actor
     obs, info = env.reset(seed=seed)
     step_size = float(getattr(env, "step_size", 1.0))
     rows: dict[str, list[float]] = {name: [] for name in ("time", "u", "v", "r", "X", "Y", "psi", "tau_u", "tau_r",
@@ -61,17 +72,18 @@ def run_episode(env, actor: nn.Module, seed: int | None = None, record: bool = F
     contact, clearance = False, float(info.get("clearance", math.nan))
     ret, k = 0.0, 0
     while True:
-        action = actor(torch.as_tensor(obs, dtype=torch.float32)).numpy().astype(np.float64)
-        if record:
-            row(k, np.asarray(env.state, dtype=float), action, contact, clearance)
+        action = act(obs)
+        before = np.asarray(env.state, dtype=float)
         obs, r, terminated, truncated, info = env.step(action)
+        if record:
+            row(k, before, np.asarray(info["prev_action"], dtype=float), contact, clearance)
         ret += float(r)
         k += 1
         contact, clearance = bool(info["contact"]), float(info["clearance"])
         if terminated or truncated:
             break
     if record:  # the last row: the action the controller would apply at t_T
-        row(k, np.asarray(env.state, dtype=float), actor(torch.as_tensor(obs, dtype=torch.float32)).numpy(), contact, clearance)
+        row(k, np.asarray(env.state, dtype=float), env.applied_action(act(obs)), contact, clearance)
     if not terminated:
         reason = "truncated"
     elif info.get("diverged"):
@@ -84,6 +96,21 @@ def run_episode(env, actor: nn.Module, seed: int | None = None, record: bool = F
     return Episode(ret, k, bool(info["success"]), float(info["final_position_error"]), float(info["final_heading_error"]),
                    float(info["final_speed"]), reason, rows if record else {},
                    berthed=bool(info.get("berthed", info["success"])), limits=limits)
+
+
+def expert_policy(learner: Any, env: Any, seed: int) -> Callable[[np.ndarray], np.ndarray]:
+    """MPBE acting alone on ``env`` (observation -> action, reading the env's state and previous
+    action): a fresh expert on the learner's actor, target critic and model, seeded ``seed``."""
+    import copy
+
+    expert = copy.copy(learner.mpbe)
+    expert.generator = torch.Generator().manual_seed(seed)
+    expert.rng = np.random.default_rng(seed)
+
+    def act(observation: np.ndarray) -> np.ndarray:
+        return expert.label(np.asarray(env.state, dtype=float)[None], np.asarray(env.prev_action, dtype=float)[None])[0]
+
+    return act
 
 
 def summarise(episodes: list[Episode]) -> dict[str, Any]:
@@ -111,9 +138,11 @@ def weather_record(env: Any) -> dict[str, Any]:
             "wind_direction_deg": math.degrees(weather.env.wind_direction), "gust_std": weather.gust_std}
 
 
-def make_env(cfg: TrainConfig, case: int | None = None, disturbance: str | None = None):
-    """The berthing environment a run trains on (its harbor, backend, termination penalty and
-    disturbance; ``disturbance``, a spec as JSON text, replaces the run's)."""
+def make_env(cfg: TrainConfig, case: int | None = None, disturbance: str | None = None, training: bool = False):
+    """The berthing environment a run trains on (its harbor, backend, termination penalty,
+    disturbance and limit handling; ``disturbance``, a spec as JSON text, replaces the run's). The
+    rate governor is part of the controller, so every env of a governed run has it; ``terminate``
+    ends only ``training`` episodes at a limit (tests run to the end and count the violations)."""
     from dataclasses import replace
 
     from fmu.harbor import resolve_harbor
@@ -124,8 +153,9 @@ def make_env(cfg: TrainConfig, case: int | None = None, disturbance: str | None 
     task = replace(task_from_harbor(harbor), termination_penalty=cfg.termination_penalty)
     spec = disturbance if disturbance is not None else cfg.disturbance
     environment = json.loads(spec) if spec is not None else None
+    handling = cfg.limit_handling if training or cfg.limit_handling == "governor" else "none"
     return BerthingEnv(case=cfg.case if case is None else case, harbor=harbor, backend=cfg.backend, task=task,
-                       environment=environment)
+                       environment=environment, limit_handling=handling, governor_margin=cfg.governor_margin)
 
 
 def evaluate_run(run_dir: str | Path, case: int | None = None, episodes: int = 1, traj_out: str | Path | None = None,

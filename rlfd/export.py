@@ -13,6 +13,11 @@ tau_u_max, tau_r_max saturate the outputs. Two variants (docs/export.md, "Any ma
 - ``feedthrough`` (``berth export --feedthrough``): outputs mu(s) of the current inputs, which
   only a Gauss-Seidel master orders without delay.
 
+A run trained with the rate governor (``limit_handling = "governor"``, ``fmu.task.govern``) exports
+with it in the action path of both the FMU (``fmu/c/controller/governor.h``; parameters
+``yaw_rate_cap`` and ``governor_step`` beside the hull's) and the ONNX graph: the controller keeps the
+yaw-rate limit without Python.
+
 The observation has one home, the task core ``fmu/task.py``: the C code (``fmu/c/controller/observation.h``)
 computes its layout with the offsets, scales, clip and float32 rounding that :func:`weights_header`
 writes from ``fmu.task.observation_c_defines``, exactly as ``fmu.task.observe`` does (the env's
@@ -48,14 +53,25 @@ from fmu.build import C_DIR, build_fmu
 from fmu.annotations import PROVENANCE
 from fmu.errors import UserError
 from fmu.files import atomic_output
-from fmu.task import ACT_DIM, OBS_BOUND, OBS_DIM, BerthTask, observation_c_defines, observation_constants, observe
+from fmu.task import (
+    ACT_DIM,
+    OBS_BOUND,
+    OBS_DIM,
+    BerthTask,
+    OperatingLimits,
+    govern,
+    observation_c_defines,
+    observation_constants,
+    observe,
+)
 from fmu.vessel import ACTION_NAMES, STATE_NAMES
 
 MODEL_IDENTIFIER = "BerthingController"
 TOOL = "usv-berthing rlfd.export"
 FORMATS = {".fmu": "fmu", ".onnx": "onnx"}
 CONTROLLER_DIR = C_DIR / "controller"  # fmu's C sources, where the installed fmu package keeps them
-CONTROLLER_SOURCES = (CONTROLLER_DIR / "model.c", CONTROLLER_DIR / "config.h", CONTROLLER_DIR / "observation.h")
+CONTROLLER_SOURCES = (CONTROLLER_DIR / "model.c", CONTROLLER_DIR / "config.h", CONTROLLER_DIR / "observation.h",
+                      CONTROLLER_DIR / "governor.h")
 WEIGHTS_HEADER = "policy_weights.h"
 _ACTIVATIONS = {"identity": "ACTIVATION_IDENTITY", "relu": "ACTIVATION_RELU", "tanh": "ACTIVATION_TANH"}
 
@@ -126,14 +142,22 @@ def as_policy(actor: Any) -> PolicyWeights:
     return policy_from_state_dict(state_dict, "actor")
 
 
-def policy_numpy(policy: PolicyWeights, task: BerthTask, state: np.ndarray, prev_action: np.ndarray) -> np.ndarray:
+def policy_numpy(policy: PolicyWeights, task: BerthTask, state: np.ndarray, prev_action: np.ndarray,
+                 governor: float | None = None) -> np.ndarray:
     """What the FMU computes, in numpy (float64): the env's observation (``fmu.task.observe``: clip,
-    float32 cast), then the network in double on the float32 weights (``rlfd.nets.mlp_forward``)."""
+    float32 cast), then the network in double on the float32 weights (``rlfd.nets.mlp_forward``),
+    then with ``governor`` (a yaw-rate cap, rad/s) the rate governor at the paper's hull."""
     from rlfd.nets import ACTIVATIONS, mlp_forward
 
     network = mlp_forward([(w.T, b, ACTIVATIONS[activation])
                            for w, b, activation in zip(policy.weights, policy.biases, policy.activations)])
-    return network(observe(state, prev_action, task).astype(np.float64))
+    action = network(observe(state, prev_action, task).astype(np.float64))
+    return action if governor is None else governed(np.asarray(state, dtype=float), np.clip(action, -1.0, 1.0), governor)
+
+
+def governed(state: Any, action: Any, cap: float) -> Any:
+    """``fmu.task.govern`` at a yaw-rate cap (rad/s) instead of a margin times the task's limit."""
+    return govern(state, action, OperatingLimits(yaw_rate=cap), margin=1.0)
 
 
 # ---------------------------------------------------------------- the run: checkpoint, task, provenance
@@ -146,6 +170,7 @@ class RunPolicy:
     policy: PolicyWeights
     task: BerthTask
     provenance: dict[str, Any]
+    governor: float | None = None  # the yaw-rate cap (rad/s) of a run trained with the rate governor
 
 
 def load_run(run_dir: str | os.PathLike) -> RunPolicy:
@@ -162,6 +187,8 @@ def load_run(run_dir: str | os.PathLike) -> RunPolicy:
     cfg = TrainConfig.load(run_dir / "config.json")
     policy = policy_from_state_dict(actor_state, str(path))
     harbor = resolve_harbor(cfg.harbor)
+    task = task_from_harbor(harbor)
+    governor = cfg.governor_margin * task.limits.yaw_rate if cfg.limit_handling == "governor" else None
     provenance = {
         "algorithm": cfg.algo,
         "case": cfg.case,
@@ -170,9 +197,10 @@ def load_run(run_dir: str | os.PathLike) -> RunPolicy:
         "backend": cfg.backend,
         "harbor": harbor.name,
         "run": run_dir.resolve().name,
+        "limit_handling": cfg.limit_handling,
         **_test_result(run_dir / "evaluations.csv", episodes),
     }
-    return RunPolicy(policy, task_from_harbor(harbor), provenance)
+    return RunPolicy(policy, task, provenance, governor)
 
 
 def _test_result(path: Path, episodes: int) -> dict[str, Any]:
@@ -190,12 +218,15 @@ def _test_result(path: Path, episodes: int) -> dict[str, Any]:
 VARIANTS = ("predictive", "feedthrough")
 
 
-def full_provenance(policy: PolicyWeights, provenance: Mapping[str, Any] | None, feedthrough: bool = False) -> dict[str, Any]:
-    """Run provenance plus the variant, the weights hash, the network, the tool and the generation date."""
+def full_provenance(policy: PolicyWeights, provenance: Mapping[str, Any] | None, feedthrough: bool = False,
+                    governor: float | None = None) -> dict[str, Any]:
+    """Run provenance plus the variant, the governor's cap, the weights hash, the network, the tool
+    and the generation date."""
     return {
         "algorithm": "unknown", "case": None, "seed": None, "episodes": None, "test_return": None,
         **(provenance or {}),
         "variant": VARIANTS[int(feedthrough)],
+        "yaw_rate_cap": governor,
         "weights_sha256": policy.sha256(),
         "network": "-".join(map(str, policy.sizes)) + " " + ",".join(policy.activations),
         "generation_tool": TOOL,
@@ -213,7 +244,8 @@ def generation_date() -> str:
 # ---------------------------------------------------------------- the FMU
 
 
-def weights_header(policy: PolicyWeights, task: BerthTask, weights_sha256: str, feedthrough: bool = False) -> str:
+def weights_header(policy: PolicyWeights, task: BerthTask, weights_sha256: str, feedthrough: bool = False,
+                   governor: bool = False) -> str:
     """``policy_weights.h``: the variant, network sizes, activations, weights and the observation
     constants of the task core (``fmu.task.observation_c_defines``, used by observation.h)."""
     sizes = policy.sizes
@@ -230,6 +262,8 @@ def weights_header(policy: PolicyWeights, task: BerthTask, weights_sha256: str, 
         "",
         "/* 1: no feedthrough, predicts s_k with eq. (5) in doStep; 0: direct feedthrough (docs/export.md) */",
         f"#define CONTROLLER_PREDICTIVE {0 if feedthrough else 1}",
+        "/* 1: the rate governor in the action path (governor.h, fmu.task.govern) */",
+        f"#define CONTROLLER_GOVERNOR {int(governor)}",
         "",
         f"#define POLICY_N_LAYERS {len(policy.weights)}",
         f"#define POLICY_N_INPUTS {sizes[0]}",
@@ -270,6 +304,7 @@ def controller_spec(provenance: Mapping[str, Any]) -> Any:
     from fmu.models import VESSEL_UNITS, hull_parameters
 
     feedthrough = provenance.get("variant") == "feedthrough"
+    cap = provenance.get("yaw_rate_cap")
     state_text = ("surge speed", "sway speed", "yaw rate", "x of the reference point (bow), earth frame",
                   "y of the reference point (bow), earth frame", "heading, not wrapped")
     inputs = tuple(VariableSpec(n, "input", start=0.0, unit=u, description=d)
@@ -287,6 +322,16 @@ def controller_spec(provenance: Mapping[str, Any]) -> Any:
         variant = "no feedthrough: predicts s_k from s_(k-1) and its output with eq. (5), outputs mu(s_hat_k)"
         when, depends = "mu(s_hat_k), set in doStep (no feedthrough)", ()
         model = tuple(replace(v, description=f"predictor: {v.description}") for v in hull_parameters())
+    if cap is not None:
+        when = f"governed {when}"
+        if feedthrough:
+            model = tuple(replace(v, description=f"governor: {v.description}") for v in hull_parameters())
+        model += (
+            VariableSpec("yaw_rate_cap", "parameter", start=float(cap), unit="rad/s", min=0.0,
+                         description="rate governor: tau_r keeps the next |r| (eq. (5)) within this"),
+            VariableSpec("governor_step", "parameter", start=1.0, unit="s", min=0.0,
+                         description="rate governor: the step ahead it predicts (the communication step)"),
+        )
     variables = inputs + (
         VariableSpec("tau_u", "output", unit="N", depends_on=depends, description=f"surge force clip({when}[0], +-tau_u_max)"),
         VariableSpec("tau_r", "output", unit="N.m", depends_on=depends, description=f"yaw moment clip({when}[1], +-tau_r_max)"),
@@ -316,18 +361,19 @@ def controller_spec(provenance: Mapping[str, Any]) -> Any:
 
 def actor_to_fmu(actor: Any, task: BerthTask, out_path: str | os.PathLike,
                  provenance: Mapping[str, Any] | None = None, *, feedthrough: bool = False,
-                 use_cache: bool = False, fmi_version: int = 2) -> Path:
+                 use_cache: bool = False, fmi_version: int = 2, governor: float | None = None) -> Path:
     """Build ``BerthingController`` from an actor (``nn.Module``, state_dict or PolicyWeights) and its task:
-    the predictive variant, or with ``feedthrough`` the direct-feedthrough one.
+    the predictive variant, or with ``feedthrough`` the direct-feedthrough one; with ``governor``
+    (a yaw-rate cap, rad/s) the rate governor in its action path.
 
     Compiled afresh by default: every export has its own generation date, so a cached build would
     only fill the cache."""
     policy = as_policy(actor)
-    info = full_provenance(policy, provenance, feedthrough)
+    info = full_provenance(policy, provenance, feedthrough, governor)
     spec = controller_spec(info)
     with tempfile.TemporaryDirectory(prefix="berthing-controller-") as scratch:
         header = Path(scratch) / WEIGHTS_HEADER
-        header.write_text(weights_header(policy, task, info["weights_sha256"], feedthrough))
+        header.write_text(weights_header(policy, task, info["weights_sha256"], feedthrough, governor is not None))
         with _atomic_output(out_path, ".fmu") as partial:
             build_fmu(spec, (*CONTROLLER_SOURCES, header), partial, use_cache=use_cache, fmi_version=fmi_version)
     return Path(out_path)
@@ -351,11 +397,12 @@ def make_torch_actor(policy: PolicyWeights) -> Any:
     return nn.Sequential(*layers).eval()
 
 
-def onnx_graph_module(policy: PolicyWeights, task: BerthTask) -> Any:
+def onnx_graph_module(policy: PolicyWeights, task: BerthTask, governor: float | None = None) -> Any:
     """(state (N, 6), prev_action (N, 2)) -> action (N, 2), float32: the observation inside the graph.
 
     The observation is the task core's (``fmu.task.state_features`` with the task's
-    ``observation_constants`` as buffers, then the clip to +-OBS_BOUND), computed in float32.
+    ``observation_constants`` as buffers, then the clip to +-OBS_BOUND), computed in float32; with
+    ``governor`` (a yaw-rate cap, rad/s) the action then passes ``fmu.task.govern``.
     """
     import torch
     from torch import nn
@@ -373,22 +420,26 @@ def onnx_graph_module(policy: PolicyWeights, task: BerthTask) -> Any:
 
         def forward(self, state: torch.Tensor, prev_action: torch.Tensor) -> torch.Tensor:
             obs = state_features(state, prev_action, self.offset, self.scale)
-            return self.actor(obs.clamp(-OBS_BOUND, OBS_BOUND))  # the env's clip (fmu.task.OBS_BOUND)
+            action = self.actor(obs.clamp(-OBS_BOUND, OBS_BOUND))  # the env's clip (fmu.task.OBS_BOUND)
+            if governor is None:
+                return action
+            return governed(state, action.clamp(-1.0, 1.0), governor)
 
     return ObservingActor().eval()
 
 
 def actor_to_onnx(actor: Any, task: BerthTask, out_path: str | os.PathLike,
-                  provenance: Mapping[str, Any] | None = None) -> Path:
-    """Write the actor with its observation as ONNX (torch.onnx, dynamo exporter), provenance as metadata."""
+                  provenance: Mapping[str, Any] | None = None, governor: float | None = None) -> Path:
+    """Write the actor with its observation (and ``governor``, a yaw-rate cap in rad/s, if given) as
+    ONNX (torch.onnx, dynamo exporter), provenance as metadata."""
     import logging
     import warnings
 
     import torch
 
     policy = as_policy(actor)
-    info = full_provenance(policy, provenance)
-    module = onnx_graph_module(policy, task)
+    info = full_provenance(policy, provenance, governor=governor)
+    module = onnx_graph_module(policy, task, governor)
     example = (torch.zeros(2, len(STATE_NAMES)), torch.zeros(2, len(ACTION_NAMES)))
     batch = torch.export.Dim("batch")
     onnx_logger = logging.getLogger("torch.onnx")
@@ -405,8 +456,10 @@ def actor_to_onnx(actor: Any, task: BerthTask, out_path: str | os.PathLike,
         finally:
             onnx_logger.setLevel(level)
         model = program.model_proto
+        governed_text = (f"then the rate governor (tau_r keeps the next |r| within {governor:.6g} rad/s, fmu.task.govern); "
+                         if governor is not None else "")
         model.doc_string = ("usv-berthing berthing controller: action = mu(observation(state, prev_action)); "
-                            "state = [u, v, r, X, Y, psi] (SI, rad), prev_action = [tau_u, tau_r] applied at the "
+                            + governed_text + "state = [u, v, r, X, Y, psi] (SI, rad), prev_action = [tau_u, tau_r] applied at the "
                             "previous step (0 at the first), float32; see docs/export.md")
         for key, value in {**info, "provenance": json.dumps(info, sort_keys=True)}.items():
             entry = model.metadata_props.add()
@@ -426,14 +479,14 @@ def export_fmu(run_dir: str | os.PathLike, out_path: str | os.PathLike, *, feedt
     _check_output(out_path, "fmu")
     run = load_run(run_dir)
     return actor_to_fmu(run.policy, run.task, out_path, run.provenance, feedthrough=feedthrough, use_cache=use_cache,
-                        fmi_version=fmi_version)
+                        fmi_version=fmi_version, governor=run.governor)
 
 
 def export_onnx(run_dir: str | os.PathLike, out_path: str | os.PathLike) -> Path:
     """``berth export RUN_DIR --format onnx --out FILE.onnx``."""
     _check_output(out_path, "onnx")
     run = load_run(run_dir)
-    return actor_to_onnx(run.policy, run.task, out_path, run.provenance)
+    return actor_to_onnx(run.policy, run.task, out_path, run.provenance, run.governor)
 
 
 EXPORTERS: dict[str, Callable[[str | os.PathLike, str | os.PathLike], Path]] = {"fmu": export_fmu, "onnx": export_onnx}

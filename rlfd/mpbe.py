@@ -4,10 +4,15 @@ For N query states all N * M candidate sequences advance together through H mode
 predicted termination (boundary violation, or a non-finite/absurd state: divergence) pays the
 termination penalty instead of the step reward, exactly as the environment does, and masks every
 later reward and the terminal value; diverged states are held at their last finite value and
-counted in ``invalid_count``.
+counted in ``invalid_count``. With a ``governor`` (a run that trains with the rate governor,
+``fmu.task.govern``) every proposed action passes it before the model and the reward, so MPBE
+plans with, and labels, the actions the vessel will be given.
 """
 
 from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 import torch
@@ -54,9 +59,11 @@ class MPBE:
         include_actor: bool = False,
         terminates: Rule | None = None,
         seed: int = 0,
+        governor: Callable[[Any, Any], Any] | None = None,
     ):
         self.task, self.gamma, self.sigma, self.M, self.H = task, gamma, sigma, sequences, horizon
         self.include_actor = include_actor
+        self.governor = governor  # (state, action) -> the action the vessel is given
         self.terminates = terminates if terminates is not None else harbor_rule(paper_harbor())
         self.generator = torch.Generator().manual_seed(seed)  # torch path
         self.rng = np.random.default_rng(seed)  # numpy path
@@ -92,6 +99,8 @@ class MPBE:
         discount = 1.0
         for l in range(h):
             a = xp.clip(actor(self.observe(s, prev)) + z[l], -1.0, 1.0)  # eq. (21)
+            if self.governor is not None:
+                a = self.governor(s, a)
             if l == 0:
                 first = a
             s_next = model(s, a)  # eq. (22)

@@ -98,8 +98,26 @@ def train_one(run: Run, out: Path, callbacks: tuple[Any, ...] = ()) -> tuple[boo
         return False, f"{type(exc).__name__}: {exc}", traceback.format_exc()
 
 
+def _die_with_parent() -> None:
+    """Linux: this worker gets SIGKILL when the sweep's driver dies (``kill -9`` included), so no run
+    goes on training unwatched and holding its run directory's lock; it resumes on the next sweep."""
+    if not sys.platform.startswith("linux"):
+        return
+    import ctypes
+    import signal
+
+    PR_SET_PDEATHSIG = 1
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+    except (OSError, AttributeError):
+        return
+    if os.getppid() == 1:  # the driver died before the call
+        os._exit(1)
+
+
 def _child_main(run_data: dict[str, Any], out: str, log: str) -> None:
     """Entry point of a local worker process (spawn context)."""
+    _die_with_parent()
     Path(log).parent.mkdir(parents=True, exist_ok=True)
     fd = os.open(log, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
     os.dup2(fd, 1)

@@ -19,7 +19,17 @@ from typing import Any
 from fmu.errors import UserError
 from fmu.files import DirectoryLock, remove_stale_temporaries
 from rlfd.algos import make_learner
-from rlfd.callbacks import METRICS_HEADER, Checkpoint, Evaluation, MetricsCSV, ProgressBar, TensorBoard, keep_rows
+from rlfd.callbacks import (
+    FINAL_TEST,
+    METRICS_HEADER,
+    Checkpoint,
+    Evaluation,
+    FinalTest,
+    MetricsCSV,
+    ProgressBar,
+    TensorBoard,
+    keep_rows,
+)
 from rlfd.checkpoint import LAST, load_checkpoint
 from rlfd.config import TrainConfig
 from rlfd.dynamics import KnownModel
@@ -76,7 +86,7 @@ def write_run_dir(run_dir: Path, cfg: TrainConfig, from_scratch: bool) -> None:
         for folder in (run_dir, run_dir / "checkpoints"):  # temporaries of a process killed mid-write
             remove_stale_temporaries(folder)
         if from_scratch:
-            for name in RUN_FILES:
+            for name in (*RUN_FILES, FINAL_TEST):
                 (run_dir / name).unlink(missing_ok=True)
             for snapshot in (run_dir / "checkpoints").glob("actor_ep*.pt"):
                 snapshot.unlink()
@@ -105,7 +115,7 @@ def train(cfg: TrainConfig, run_dir: str | os.PathLike, resume: bool = False, pr
     ``tensorboard``) come first, then ``callbacks``."""
     run_dir = Path(run_dir)
     cfg.validate()  # a config edited after construction (every UserError comes before run_dir is touched)
-    env, eval_env = make_env(cfg), make_env(cfg)  # bad harbor or case
+    env, eval_env = make_env(cfg, training=True), make_env(cfg)  # bad harbor or case
     lock = DirectoryLock(run_dir)
     try:
         cfg, from_scratch = check_run_dir(run_dir, cfg, resume)
@@ -123,7 +133,8 @@ def train(cfg: TrainConfig, run_dir: str | os.PathLike, resume: bool = False, pr
         learner = make_learner(cfg, env.task, harbor_rule(env.harbor), KnownModel(env.vessel))
         evaluation = Evaluation(eval_env, run_dir / "evaluations.csv", cfg.eval_every, cfg.eval_episodes, cfg.seed,
                                 snapshots=run_dir / "checkpoints")
-        own = [MetricsCSV(run_dir / "metrics.csv"), evaluation, Checkpoint(run_dir / LAST, cfg.checkpoint_every, cfg.to_dict())]
+        own = [MetricsCSV(run_dir / "metrics.csv"), evaluation, Checkpoint(run_dir / LAST, cfg.checkpoint_every, cfg.to_dict()),
+               FinalTest(eval_env, run_dir / FINAL_TEST, cfg.eval_episodes, cfg.seed)]
         if progress:
             own.append(ProgressBar(cfg.algo))
         if tensorboard is not None:

@@ -217,6 +217,41 @@ def test_a_killed_sweep_started_again_gives_the_same_runs(reference: Path, tmp_p
     assert "5 runs: 5 done" in status_table(sweep, out)
 
 
+def _lock_free(run_dir: Path, timeout: float = 15.0) -> bool:
+    """The run directory's lock can be taken within ``timeout``: no training process holds it."""
+    from fmu.files import DirectoryLock
+
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        try:
+            DirectoryLock(run_dir).acquire().release()
+            return True
+        except UserError:
+            time.sleep(0.1)
+    return False
+
+
+@pytest.mark.parametrize("how", [signal.SIGTERM, signal.SIGKILL])
+def test_no_training_process_outlives_its_sweep(tmp_path: Path, how: signal.Signals) -> None:
+    """kill (SIGTERM) stops the workers like Ctrl-C; kill -9 of the driver alone takes them with it
+    (Linux: PR_SET_PDEATHSIG). Either way no run is left training unwatched or locked."""
+    file = tmp_path / "long.toml"
+    file.write_text('algos = ["td3"]\ncases = [1]\nseeds = [0, 1]\nepisodes = 500\nbackend = "twin"\n')
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "rlfd.cli", "sweep", str(file), "--out", str(out), "--workers", "2",
+                             "--quiet"], env={**os.environ, "OMP_NUM_THREADS": "1"}, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    metrics = [out / "default" / f"td3-case1-seed{seed}" / "metrics.csv" for seed in (0, 1)]
+    deadline = time.time() + 90
+    while time.time() < deadline and not all(m.is_file() for m in metrics):
+        time.sleep(0.05)
+    assert proc.poll() is None and all(m.is_file() for m in metrics), "the runs did not start"
+    os.kill(proc.pid, how)  # the driver only, not its process group
+    proc.communicate(timeout=60)
+    for m in metrics:
+        assert _lock_free(m.parent), f"{m.parent}: still locked by a training process"
+
+
 def test_a_failing_run_does_not_stop_the_others(tmp_path: Path, capsys) -> None:
     file = tmp_path / "two.toml"
     file.write_text('algos = ["td3"]\ncases = [1]\nseeds = [0, 1]\nepisodes = 2\nbackend = "twin"\n'

@@ -11,11 +11,14 @@ from __future__ import annotations
 
 import copy
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 import torch
 from torch import nn
 
+from fmu.task import govern
+from fmu.vessel import PAPER_VESSEL
 from rlfd.buffers import ReplayBuffer
 from rlfd.config import TrainConfig
 from rlfd.dynamics import KnownModel, LearnedModel
@@ -88,8 +91,11 @@ class Learner:
         self.mpbe: MPBE | None = None
         if self.uses_mpbe:
             self.model = (known_model or KnownModel()) if cfg.model == "known" else LearnedModel(task, cfg.lr)
+            vessel = known_model.params if known_model is not None else PAPER_VESSEL
+            governor = (partial(govern, limits=task.limits, params=vessel, margin=cfg.governor_margin)
+                        if cfg.limit_handling == "governor" else None)
             self.mpbe = MPBE(self.actor, self.critic_target, self.model, task, cfg.gamma, cfg.sigma, cfg.sequences,
-                             cfg.horizon, cfg.include_actor, terminates, seed=cfg.seed + 2)
+                             cfg.horizon, cfg.include_actor, terminates, seed=cfg.seed + 2, governor=governor)
         self._mu = numpy_mlp(self.actor)  # acting: numpy on live views of the actor's weights
 
     # ---- acting -------------------------------------------------------------------------------

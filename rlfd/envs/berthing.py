@@ -4,7 +4,13 @@ One step (README.md "The model and the task", docs/cosimulation.md): the action 
 [-1, 1]) drives the vessel from s_k to s_{k+1}; the harbor layer poses the hull at s_{k+1} and
 reports contact and clearance; the reward is R(s_k, a_k) of eq. (45), replaced by the termination
 penalty when the step ends in a contact, a boundary violation or a diverged state. Reaching T steps
-truncates (bootstrap through it). Every rule of the task (observation, reward, success, divergence
+truncates (bootstrap through it).
+
+``limit_handling`` (docs/conventions.md §2): ``"governor"`` passes the clipped action through the
+rate governor (``fmu.task.govern``) before the vessel; the governed action is the one applied,
+rewarded and observed as the previous action, and ``info["governed_actions"]`` counts the steps it
+changed. ``"terminate"`` ends the episode with the termination penalty at the first state beyond an
+operating limit (``info["limit_violation"]``), as a boundary violation is handled. Every rule of the task (observation, reward, success, divergence
 guard, the constants) comes from the task core, ``fmu/task.py``; the redundancy rule is applied by
 the harbor layer of the backend.
 
@@ -31,9 +37,13 @@ from fmu.task import (
     OBS_DIM,
     OBS_DTYPE,
     BerthTask,
+    GOVERNOR_MARGIN,
+    LIMIT_HANDLING,
     LimitMonitor,
     distance,
+    exceeds_limits,
     final_errors,
+    govern,
     in_berth_zone,
     is_berthed,
     is_sane,
@@ -63,7 +73,12 @@ class BerthingEnv(gym.Env):
         vessel: VesselParams = PAPER_VESSEL,
         hull: Hull = PAPER_HULL,
         max_steps: int | None = None,
+        limit_handling: str = "none",
+        governor_margin: float = GOVERNOR_MARGIN,
     ) -> None:
+        if limit_handling not in LIMIT_HANDLING:
+            raise UserError(f"limit_handling must be one of {', '.join(LIMIT_HANDLING)}, got {limit_handling!r}")
+        self.limit_handling, self.governor_margin = limit_handling, float(governor_margin)
         self.harbor = resolve_harbor(harbor)
         self.case = case
         self.task = task if task is not None else task_from_harbor(self.harbor)
@@ -88,6 +103,7 @@ class BerthingEnv(gym.Env):
         self._distance = float(distance(self.state, self.task))
         self.steps = 0
         self.clipped_actions = 0
+        self.governed_actions = 0
         self.limits = LimitMonitor(self.task.limits)  # the episode's record of the operating limits
 
     # -- gymnasium API -------------------------------------------------------------------------
@@ -112,6 +128,7 @@ class BerthingEnv(gym.Env):
         self._distance = float(distance(self.state, self.task))
         self.steps = 0
         self.clipped_actions = 0
+        self.governed_actions = 0
         self.limits.reset(self.state)
         info = {
             "state": self.state.tolist(),
@@ -124,6 +141,14 @@ class BerthingEnv(gym.Env):
         }
         return self._observe(self.state), info
 
+    def applied_action(self, action: Any) -> np.ndarray:
+        """The action the vessel would be given at the current state: clipped to [-1, 1] and, with
+        the rate governor, governed (``step`` applies exactly this)."""
+        a = np.clip(np.asarray(action, dtype=float).reshape(2), ACTION_LOW, ACTION_HIGH)
+        if self.limit_handling == "governor":
+            a = govern(self.state, a, self.task.limits, self.vessel, self.governor_margin)
+        return a
+
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict]:
         a = np.asarray(action, dtype=float).reshape(-1)
         if a.shape != (2,):
@@ -135,6 +160,11 @@ class BerthingEnv(gym.Env):
             self.clipped_actions += 1
             tau_u, tau_r = min(max(tau_u, ACTION_LOW), ACTION_HIGH), min(max(tau_r, ACTION_LOW), ACTION_HIGH)
         clipped = np.array((tau_u, tau_r))
+        if self.limit_handling == "governor":  # the controller's rate governor (fmu.task.govern)
+            governed = govern(self.state, clipped, self.task.limits, self.vessel, self.governor_margin)
+            if governed[1] != tau_r:
+                self.governed_actions += 1
+                clipped, tau_r = governed, float(governed[1])
         r = float(reward_from_distance(self._distance, clipped, self.prev_action, self.task))  # R(s_k, a_k), eq. (45)
         if self._weather is not None:  # tau_d of s_k over the step, as the environment FMU gives it in the master
             self._backend.set_disturbance(self.disturbance + self._weather.forces(self.state))
@@ -144,7 +174,9 @@ class BerthingEnv(gym.Env):
         self.steps += 1
         state_list = new_state.tolist()
         diverged = not is_sane(state_list)
-        crashed = bool(check.contact or check.boundary_violation or diverged)
+        beyond = (self.limit_handling == "terminate" and not diverged
+                  and bool(exceeds_limits(new_state, self.task.limits)))  # a limit ends training episodes
+        crashed = bool(check.contact or check.boundary_violation or diverged or beyond)
         if crashed:
             r = self.task.termination_penalty  # a crash never pays (fmu.task.TERMINATION_PENALTY)
         terminated = crashed
@@ -164,6 +196,8 @@ class BerthingEnv(gym.Env):
             "diverged": diverged,
             "in_berth_zone": bool(in_berth_zone(self.state, self.task)),
             "clipped_actions": self.clipped_actions,
+            "governed_actions": self.governed_actions,
+            "limit_violation": beyond,
         }
         if check.contact:
             info["obstacle"] = check.obstacle

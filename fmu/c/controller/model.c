@@ -16,6 +16,9 @@
  * action, and outputs are recalculated only when inputs are set, never with a previous action that
  * was updated in the same step.
  *
+ * With CONTROLLER_GOVERNOR (a run trained with the rate governor), tau_r then passes the governor
+ * of governor.h: capped so that eq. (5) one governor_step ahead keeps |r| within yaw_rate_cap.
+ *
  * mu(s, a_prev) = clip(actor(obs), +-tau_max) with obs the 9 numbers of the task core's
  * observation (fmu.task.observe, docs/export.md): [u/s_u, v/s_v, r/s_r, (X - X_F)/s_p,
  * (Y - Y_F)/s_p, sin psi, cos psi, prev tau_u, prev tau_r], clipped to +-OBS_BOUND and rounded to
@@ -30,6 +33,9 @@
 #include "policy_weights.h"
 #include "observation.h"
 #include "vessel_dynamics.h"
+#if CONTROLLER_GOVERNOR
+#include "governor.h"
+#endif
 
 #if POLICY_N_INPUTS != OBS_DIM || POLICY_N_OUTPUTS != 2
 #error "the berthing controller needs a policy with OBS_DIM observations and 2 actions"
@@ -76,6 +82,11 @@ static fmi2Status policy_action(ModelInstance *comp, const double s[VESSEL_N_STA
     }
     action[0] = clip(raw[0], -v->tau_u_max, v->tau_u_max);
     action[1] = clip(raw[1], -v->tau_r_max, v->tau_r_max);
+#if CONTROLLER_GOVERNOR
+    /* the rate governor the run trained with (governor.h): the next |r| within yaw_rate_cap */
+    action[1] = govern_yaw_moment(action[1], s, v->m11, v->m22, v->m33, v->d33, v->yaw_rate_cap, v->governor_step,
+                                  v->tau_r_max);
+#endif
     return fmi2OK;
 }
 
@@ -109,12 +120,19 @@ static int without_state(const ModelInstance *comp, const double s[VESSEL_N_STAT
 
 fmi2Status model_exit_initialization(ModelInstance *comp) {
     comp->d.internal.steps = 0; /* parameter and start value bounds are checked by the wrapper on set */
-#if CONTROLLER_PREDICTIVE
+#if CONTROLLER_PREDICTIVE || CONTROLLER_GOVERNOR
     const ModelVariables *v = &comp->d.v;
     double value;
     const char *bad = vessel_nonpositive(v->m11, v->m22, v->m33, v->h, &value);
     if (bad) {
         fmu_error(comp, FMI_FUNCTION("ExitInitializationMode") ": parameter %s = %g must be positive", bad, value);
+        return fmi2Error;
+    }
+#endif
+#if CONTROLLER_GOVERNOR
+    if (!(v->yaw_rate_cap > 0.0) || !(v->governor_step > 0.0)) {
+        fmu_error(comp, FMI_FUNCTION("ExitInitializationMode") ": parameters yaw_rate_cap = %g and governor_step = %g must be positive",
+                  v->yaw_rate_cap, v->governor_step);
         return fmi2Error;
     }
 #endif

@@ -1,0 +1,220 @@
+"""How training keeps the operating limits (docs/conventions.md §2, ``limit_handling``): the rate
+governor of the task core (``fmu.task.govern``), in the env, in MPBE, in the exported FMU and ONNX
+graph; and termination at a limit in training episodes."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from fmu.task import GOVERNOR_MARGIN, OperatingLimits, govern
+from fmu.twin import euler_step
+from fmu.vessel import PAPER_VESSEL
+from rlfd.cli import main
+from rlfd.config import TrainConfig, make_config
+from rlfd.envs import BerthingEnv
+from rlfd.evaluate import make_env
+from rlfd.export import actor_to_fmu, actor_to_onnx, as_policy, governed, policy_numpy
+from rlfd.nets import make_actor
+from rlfd.task import BerthTask
+
+LIMITS = OperatingLimits()
+CAP = GOVERNOR_MARGIN * LIMITS.yaw_rate
+
+
+def random_states(n: int, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    low, high = np.array([-0.3, -0.1, -0.15, 0.0, 0.0, -7.0]), np.array([0.3, 0.1, 0.15, 10.0, 6.0, 7.0])
+    return rng.uniform(low, high, size=(n, 6))
+
+
+def spinning_actor() -> torch.nn.Module:
+    """An actor that always asks for full thrust and the full yaw moment: it spins at ~13 deg/s ungoverned."""
+    actor = make_actor()
+    with torch.no_grad():
+        for p in actor.parameters():
+            p.zero_()
+        actor[-2].bias.fill_(5.0)  # tanh(5) = 0.9999
+    return actor.eval()
+
+
+# ---------------------------------------------------------------- the governor's rule
+
+
+def test_the_governed_yaw_rate_of_the_next_state_stays_within_the_cap() -> None:
+    states = random_states(4000, 1)
+    actions = np.random.default_rng(2).uniform(-1, 1, size=(4000, 2))
+    out = govern(states, actions, LIMITS)
+    nxt = euler_step(states, out)  # eq. (5), the vessel FMU's step
+    feasible = np.abs(states[:, 2]) <= CAP  # from within the cap the cap can always be held
+    assert feasible.mean() > 0.5 and (~feasible).sum() > 100
+    assert np.abs(nxt[feasible, 2]).max() <= CAP + 1e-12
+    # from beyond the cap it brakes: the next |r| is never larger than ungoverned, and shrinks
+    free = euler_step(states[~feasible], actions[~feasible])
+    assert np.all(np.abs(nxt[~feasible, 2]) <= np.maximum(np.abs(free[:, 2]), CAP) + 1e-12)
+    assert np.all(np.abs(nxt[~feasible, 2]) < np.abs(states[~feasible, 2]))
+    np.testing.assert_array_equal(out[:, 0], actions[:, 0])  # the thrust passes
+    assert np.all(np.abs(out) <= 1.0)
+    np.testing.assert_array_equal(govern(states, out, LIMITS), out)  # idempotent
+    changed = out[:, 1] != actions[:, 1]
+    assert 0.2 < changed.mean() < 0.95  # it binds where it should, not everywhere
+    inside = np.abs(euler_step(states, actions)[:, 2]) <= CAP
+    np.testing.assert_array_equal(out[inside], actions[inside])  # an action that keeps the cap is untouched
+
+
+def test_the_torch_governor_equals_the_numpy_one() -> None:
+    states, actions = random_states(500, 3), np.random.default_rng(4).uniform(-1, 1, size=(500, 2))
+    home = govern(states, actions, LIMITS)
+    mirror = govern(torch.from_numpy(states), torch.from_numpy(actions), LIMITS).numpy()
+    np.testing.assert_allclose(mirror, home, rtol=0, atol=1e-15)
+
+
+# ---------------------------------------------------------------- the env and its settings
+
+
+def full_rudder_episode(env: BerthingEnv) -> tuple[int, dict]:
+    """Zero thrust, full yaw moment to the end of the episode: (steps, final info)."""
+    env.reset(seed=0)
+    info: dict = {}
+    for _ in range(env.task.max_steps):
+        _, _, terminated, truncated, info = env.step(np.array([0.0, 1.0]))
+        if terminated or truncated:
+            break
+    return env.steps, info
+
+
+def test_the_governed_env_keeps_a_full_rudder_within_the_limit() -> None:
+    steps, info = full_rudder_episode(BerthingEnv(case=1, backend="twin", max_steps=40, limit_handling="governor"))
+    assert info["limit_violations"] == 0 and info["max_yaw_rate"] == pytest.approx(math.degrees(CAP), rel=1e-9)
+    assert steps == 40 and info["governed_actions"] > 30
+    assert info["prev_action"][1] < 1.0  # the governed action is the applied (and observed) one
+    steps, free = full_rudder_episode(BerthingEnv(case=1, backend="twin", max_steps=40))
+    assert steps == 40 and free["limit_violations"] > 30 and free["governed_actions"] == 0
+
+
+def test_terminate_ends_the_episode_at_the_first_state_beyond_a_limit() -> None:
+    env = BerthingEnv(case=1, backend="twin", max_steps=40, limit_handling="terminate")
+    env.reset(seed=0)
+    _, reward, terminated, _, info = env.step(np.array([0.3, 1.0]))  # r_1 = 1/4.2 rad/s = 13.6 deg/s
+    assert terminated and info["limit_violation"] and reward == env.task.termination_penalty
+    assert info["success"] is False and info["berthed"] is False
+
+
+def test_only_training_envs_terminate_and_every_env_of_a_governed_run_governs() -> None:
+    term = make_config("sgac", backend="twin", limit_handling="terminate")
+    assert make_env(term, training=True).limit_handling == "terminate"
+    assert make_env(term).limit_handling == "none"  # tests run to the end and count the violations
+    gov = make_config("sgac", backend="twin", limit_handling="governor", governor_margin=0.8)
+    env = make_env(gov)
+    assert env.limit_handling == "governor" and env.governor_margin == 0.8
+
+
+def test_a_run_written_before_the_setting_existed_ran_without_handling(tmp_path: Path) -> None:
+    data = make_config("sgac").to_dict()
+    del data["limit_handling"], data["governor_margin"]
+    (tmp_path / "config.json").write_text(json.dumps(data))
+    assert TrainConfig.load(tmp_path / "config.json").limit_handling == "none"
+
+
+@pytest.mark.parametrize("value", ["0", "1.5", "nan"])
+def test_a_bad_governor_margin_is_one_line(tmp_path: Path, capsys, value: str) -> None:
+    code = main(["train", "--algo", "sgac", "--case", "1", "--seed", "0", "--episodes", "1", "--backend", "twin",
+                 "--out", str(tmp_path / "run"), "--governor-margin", value])
+    err = capsys.readouterr().err
+    assert code == 2 and "--governor-margin" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
+def test_an_unknown_limit_handling_is_refused(capsys) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(["train", "--algo", "sgac", "--case", "1", "--seed", "0", "--out", "x", "--limit-handling", "brake"])
+    assert exc.value.code == 2 and "invalid choice: 'brake'" in capsys.readouterr().err
+    with pytest.raises(Exception, match="limit_handling"):
+        BerthingEnv(case=1, backend="twin", limit_handling="brake")
+
+
+def test_mpbe_plans_with_governed_actions() -> None:
+    from fmu.harbor import paper_harbor
+    from rlfd.algos import make_learner
+    from rlfd.dynamics import KnownModel
+    from rlfd.mpbe import harbor_rule
+
+    cfg = make_config("sgac", model="known", limit_handling="governor", sigma=1.0)
+    learner = make_learner(cfg, BerthTask(), harbor_rule(paper_harbor()), KnownModel())
+    states = random_states(200, 5)
+    labels = learner.mpbe.label(states, np.zeros((200, 2)))
+    np.testing.assert_array_equal(govern(states, labels, LIMITS), labels)  # every label is a governed action
+    assert np.abs(euler_step(states[np.abs(states[:, 2]) <= CAP], labels[np.abs(states[:, 2]) <= CAP])[:, 2]).max() <= CAP + 1e-12
+
+
+# ---------------------------------------------------------------- the exported controller
+
+
+@pytest.fixture(scope="module")
+def governed_fmus(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    folder = tmp_path_factory.mktemp("governed")
+    actor = spinning_actor()
+    return {variant: actor_to_fmu(actor, BerthTask(), folder / f"{variant}.fmu", {"algorithm": "scripted"},
+                                  feedthrough=variant == "feedthrough", governor=CAP)
+            for variant in ("predictive", "feedthrough")} | {
+        "free": actor_to_fmu(actor, BerthTask(), folder / "free.fmu", {"algorithm": "scripted"})}
+
+
+@pytest.mark.parametrize("variant", ["predictive", "feedthrough"])
+def test_the_governed_fmu_keeps_the_limit_in_berth_simulate(governed_fmus: dict[str, Path], tmp_path: Path, variant: str) -> None:
+    outcomes = {}
+    for name in (variant, "free"):
+        out = tmp_path / f"{name}.csv"
+        assert main(["simulate", "--case", "1", "--controller", str(governed_fmus[name]), "--steps", "30", "--out", str(out)]) == 0
+        outcomes[name] = json.loads(out.with_suffix(".json").read_text())["outcome"]
+    assert outcomes["free"]["limit_violations"] > 0 and outcomes["free"]["max_yaw_rate"] > 10.0
+    assert outcomes[variant]["limit_violations"] == 0
+    assert outcomes[variant]["max_yaw_rate"] <= math.degrees(CAP) + 1e-9
+
+
+def test_the_governed_fmu_computes_the_documented_arithmetic(governed_fmus: dict[str, Path]) -> None:
+    from fmpy import read_model_description
+
+    from tests.test_controller_variants import jacobi_run
+
+    torch.manual_seed(3)
+    actor = make_actor().eval()
+    path = actor_to_fmu(actor, BerthTask(), governed_fmus["free"].with_name("random.fmu"), feedthrough=True, governor=CAP)
+    states = random_states(80, 6)
+    outputs, previous = jacobi_run(path, states)
+    expected = policy_numpy(as_policy(actor), BerthTask(), states, np.vstack([np.zeros(2), outputs[:-1]]), governor=CAP)
+    np.testing.assert_allclose(outputs, expected, rtol=0, atol=1e-12)
+    assert (np.abs(expected[:, 1] - np.clip(policy_numpy(as_policy(actor), BerthTask(), states, previous), -1, 1)[:, 1]) > 1e-6).any()
+    parameters = {v.name: float(v.start) for v in read_model_description(str(path)).modelVariables if v.causality == "parameter"}
+    assert parameters["yaw_rate_cap"] == CAP and parameters["governor_step"] == 1.0 and parameters["m33"] == PAPER_VESSEL.m33
+
+
+def test_the_governed_onnx_graph_equals_the_governor(tmp_path: Path) -> None:
+    onnxruntime = pytest.importorskip("onnxruntime")
+    torch.manual_seed(4)
+    actor = make_actor().eval()
+    path = actor_to_onnx(actor, BerthTask(), tmp_path / "governed.onnx", {"algorithm": "random"}, governor=CAP)
+    session = onnxruntime.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    states = random_states(300, 7).astype(np.float32)
+    prev = np.random.default_rng(8).uniform(-1, 1, size=(300, 2)).astype(np.float32)
+    (got,) = session.run(None, {"state": states, "prev_action": prev})
+    raw = np.clip(policy_numpy(as_policy(actor), BerthTask(), states.astype(np.float64), prev.astype(np.float64)), -1, 1)
+    expected = governed(states.astype(np.float64), raw, CAP)
+    assert (expected[:, 1] != raw[:, 1]).mean() > 0.1  # the governor binds in this sample
+    np.testing.assert_allclose(got, expected, rtol=0, atol=2e-5)  # float32 graph against float64
+
+
+def test_a_governed_run_exports_its_governor(tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    assert main(["train", "--algo", "td3", "--case", "1", "--seed", "0", "--episodes", "1", "--backend", "twin",
+                 "--limit-handling", "governor", "--out", str(run)]) == 0
+    from fmu.annotations import read_provenance
+
+    fmu = tmp_path / "c.fmu"
+    assert main(["export", str(run), "--out", str(fmu)]) == 0
+    provenance = read_provenance(fmu)
+    assert provenance["limit_handling"] == "governor" and provenance["yaw_rate_cap"] == CAP
