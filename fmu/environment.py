@@ -3,16 +3,143 @@
 
 Directions are those the current flows and the wind blows *towards*, in the earth frame,
 counter-clockwise from +X like psi. Forces are in the vessel's body frame (N, N, N m).
+
+A current may also vary in space: a :class:`CurrentField` (a grid of earth-frame velocities,
+interpolated bilinearly, sampled at the hull's centre) adds to the uniform current. It is compiled
+into the environment FMU (``berth fmu build --model environment --current-field FILE.json``).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from fmu.vessel import PAPER_VESSEL, VesselParams
+
+
+FIELD_MAX_NODES = 256  # per axis: a harbour's current field, not a hydrodynamic model
+
+
+@dataclass(frozen=True)
+class CurrentField:
+    """A current that varies in space: earth-frame velocities (m/s) on a regular grid of ``nx`` x
+    ``ny`` nodes from (x0, y0) with spacing (dx, dy); ``vx[j][i]`` is the node (x0 + i dx, y0 + j dy).
+    Between nodes bilinear, beyond the grid the nearest edge (docs/cosimulation.md, "A current field").
+    """
+
+    x0: float
+    y0: float
+    dx: float
+    dy: float
+    vx: tuple[tuple[float, ...], ...]
+    vy: tuple[tuple[float, ...], ...]
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return len(self.vx), len(self.vx[0])  # (ny, nx)
+
+    def at(self, x: float, y: float) -> tuple[float, float]:
+        """The field's velocity at (x, y), bilinear between the nodes, clamped to the grid."""
+        ny, nx = self.shape
+        fx = min(max((x - self.x0) / self.dx, 0.0), nx - 1.0)
+        fy = min(max((y - self.y0) / self.dy, 0.0), ny - 1.0)
+        i, j = min(int(fx), nx - 2), min(int(fy), ny - 2)
+        tx, ty = fx - i, fy - j
+
+        def blend(grid: tuple[tuple[float, ...], ...]) -> float:
+            return ((1 - tx) * (1 - ty) * grid[j][i] + tx * (1 - ty) * grid[j][i + 1]
+                    + (1 - tx) * ty * grid[j + 1][i] + tx * ty * grid[j + 1][i + 1])
+
+        return blend(self.vx), blend(self.vy)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"x0": self.x0, "y0": self.y0, "dx": self.dx, "dy": self.dy,
+                "vx": [list(row) for row in self.vx], "vy": [list(row) for row in self.vy]}
+
+    @classmethod
+    def from_dict(cls, data: object, source: str = "current field") -> CurrentField:
+        """Validate a field as read from JSON; one-line UserError ``source: key: reason``."""
+        from fmu.errors import UserError
+
+        def fail(key: str, reason: str) -> UserError:
+            return UserError(f"{source}: {key}: {reason}")
+
+        if not isinstance(data, dict):
+            raise UserError(f"{source}: must be an object with x0, y0, dx, dy, vx, vy")
+        keys = ("x0", "y0", "dx", "dy", "vx", "vy")
+        for key in sorted(set(data) - set(keys) - {"description"}):
+            raise fail(key, f"unknown key (use {', '.join(keys)})")
+        numbers = {}
+        for key in keys[:4]:
+            value = data.get(key)
+            if not _finite(value):
+                raise fail(key, f"must be a finite number, got {value!r}")
+            if key in ("dx", "dy") and value <= 0:
+                raise fail(key, f"must be > 0, got {value!r}")
+            if abs(value) > 1e5:
+                raise fail(key, f"{value!r} is beyond 100 km")
+            numbers[key] = float(value)
+        grids = {}
+        for key in ("vx", "vy"):
+            grid = data.get(key)
+            if not isinstance(grid, list) or not all(isinstance(row, list) for row in grid):
+                raise fail(key, "must be a list of rows (ny rows of nx numbers)")
+            ny = len(grid)
+            nx = len(grid[0]) if ny else 0
+            if not (2 <= ny <= FIELD_MAX_NODES and 2 <= nx <= FIELD_MAX_NODES):
+                raise fail(key, f"must have 2 to {FIELD_MAX_NODES} rows of 2 to {FIELD_MAX_NODES} numbers, got {ny} x {nx}")
+            for j, row in enumerate(grid):
+                if len(row) != nx:
+                    raise fail(f"{key}[{j}]", f"has {len(row)} numbers, row 0 has {nx}")
+                for i, value in enumerate(row):
+                    if not _finite(value) or abs(value) > 2.0:
+                        raise fail(f"{key}[{j}][{i}]", f"must be a finite speed within 2 m/s, got {value!r}")
+            grids[key] = tuple(tuple(float(v) for v in row) for row in grid)
+        if len(grids["vx"]) != len(grids["vy"]) or len(grids["vx"][0]) != len(grids["vy"][0]):
+            raise fail("vy", "must have the shape of vx")
+        return cls(**numbers, **grids)
+
+    def c_header(self) -> str:
+        """``current_field.h`` for the environment FMU (:func:`empty_field_header` without a field)."""
+        ny, nx = self.shape
+
+        def array(name: str, grid: tuple[tuple[float, ...], ...]) -> list[str]:
+            values = [repr(float(v)) for row in grid for v in row]
+            return [f"static const double {name}[{ny * nx}] = {{",
+                    *(f"    {', '.join(values[k:k + 8])}," for k in range(0, len(values), 8)), "};"]
+
+        return "\n".join(["/* Generated by usv-berthing fmu.environment: the current field, do not edit. */",
+                          "#ifndef CURRENT_FIELD_H", "#define CURRENT_FIELD_H",
+                          f"#define FIELD_NX {nx}", f"#define FIELD_NY {ny}",
+                          f"#define FIELD_X0 {float(self.x0)!r}", f"#define FIELD_Y0 {float(self.y0)!r}",
+                          f"#define FIELD_DX {float(self.dx)!r}", f"#define FIELD_DY {float(self.dy)!r}",
+                          *array("FIELD_VX", self.vx), *array("FIELD_VY", self.vy), "#endif", ""])
+
+
+def empty_field_header() -> str:
+    """``current_field.h`` of an environment FMU with a uniform current only."""
+    return "/* Generated by usv-berthing fmu.environment: no current field. */\n#define FIELD_NX 0\n#define FIELD_NY 0\n"
+
+
+def read_current_field(path: str | Path) -> CurrentField:
+    """A current field from a JSON file (the format of :class:`CurrentField`)."""
+    from fmu.files import read_json
+
+    return CurrentField.from_dict(read_json(path, "current field", max_bytes=8 * 1024 * 1024), str(path))
+
+
+def _finite(value: object) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def hull_centre(state: np.ndarray, length: float) -> tuple[float, float]:
+    """The hull's centre: half a length aft of the bow reference point (X, Y) along the heading."""
+    x, y, psi = float(state[3]), float(state[4]), float(state[5])
+    return x - 0.5 * length * math.cos(psi), y - 0.5 * length * math.sin(psi)
 
 
 @dataclass(frozen=True)
@@ -31,20 +158,34 @@ class Environment:
     c_y: float = 0.9
     c_n: float = 0.1
     relative_wind: bool = False  # True: Fossen's wind relative to the moving vessel
+    current_field: CurrentField | None = None  # added to the uniform current, sampled at the hull's centre
+
+    def current_velocity(self, state: np.ndarray) -> tuple[float, float]:
+        """The current's earth-frame velocity at the hull (uniform plus the field at the hull's centre)."""
+        vx, vy = self.current_speed * math.cos(self.current_direction), self.current_speed * math.sin(self.current_direction)
+        if self.current_field is not None:
+            fx, fy = self.current_field.at(*hull_centre(state, self.length))
+            vx, vy = vx + fx, vy + fy
+        return vx, vy
 
 
 def to_body(speed: float, direction: float, psi: float) -> tuple[float, float]:
     """An earth-frame velocity of ``speed`` towards ``direction`` in the body frame at heading psi: R(psi)^T V."""
-    vx, vy = speed * math.cos(direction), speed * math.sin(direction)
+    return earth_to_body(speed * math.cos(direction), speed * math.sin(direction), psi)
+
+
+def earth_to_body(vx: float, vy: float, psi: float) -> tuple[float, float]:
+    """An earth-frame velocity (vx, vy) in the body frame at heading psi: R(psi)^T V."""
     c, s = math.cos(psi), math.sin(psi)
     return c * vx + s * vy, -s * vx + c * vy
 
 
 def current_force(state: np.ndarray, env: Environment, vessel: VesselParams = PAPER_VESSEL) -> np.ndarray:
-    """tau_d of a uniform current: the vessel's kinetics in the velocity relative to the water,
-    written as a disturbance on eq. (1)-(4) (docs/cosimulation.md)."""
+    """tau_d of the current: the vessel's kinetics in the velocity relative to the water, written as
+    a disturbance on eq. (1)-(4) (docs/cosimulation.md). A field's current is taken as uniform at
+    its value at the hull's centre (the approximation: docs/cosimulation.md, "A current field")."""
     u, v, r, _, _, psi = (float(x) for x in state)
-    u_c, v_c = to_body(env.current_speed, env.current_direction, psi)
+    u_c, v_c = earth_to_body(*env.current_velocity(state), psi)
     dm = vessel.m11 - vessel.m22
     return np.array([vessel.d11 * u_c + dm * r * v_c,
                      vessel.d22 * v_c + dm * r * u_c,

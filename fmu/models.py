@@ -8,6 +8,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from fmu.build import C_DIR, ModelSpec, VariableSpec, build_fmu, cache_root, check_fmi_version
+from fmu.environment import CurrentField, empty_field_header
 from fmu.vessel import EULER, PAPER_VESSEL, RK4, STATE_NAMES, VesselParams
 
 
@@ -94,16 +95,18 @@ def build_vessel_fmu(out_dir: Path | None = None, *, use_cache: bool = True, fmi
     return build_fmu(VESSEL_SPEC, VESSEL_SOURCES, target, use_cache=use_cache, fmi_version=fmi_version)
 
 
-def _environment_spec(params: VesselParams = PAPER_VESSEL) -> ModelSpec:
-    """The harbor environment (current and wind -> tau_d): inputs are the vessel's outputs."""
+def _environment_spec(params: VesselParams = PAPER_VESSEL, field: bool = False) -> ModelSpec:
+    """The harbor environment (current and wind -> tau_d): inputs are the vessel's outputs; with a
+    current ``field`` the forces depend on the position too."""
 
     def parameter(name: str, start: float, unit: str, description: str) -> VariableSpec:
         return VariableSpec(name, "parameter", start=start, unit=unit, description=description)
 
-    moving = ("u", "v", "r", "psi")  # what the forces depend on without delay
+    moving = ("u", "v", "r", "X", "Y", "psi") if field else ("u", "v", "r", "psi")  # what the forces depend on without delay
     return ModelSpec(
         model_identifier="HarborEnvironment",
-        description="Current and wind on the paper's vessel: the disturbance tau_d in the body frame (docs/cosimulation.md)",
+        description="Current and wind on the paper's vessel: the disturbance tau_d in the body frame (docs/cosimulation.md)"
+                    + ("; with a current field compiled in (sources/current_field.h)" if field else ""),
         variables=(
             *(VariableSpec(n, "input", start=0.0, unit=u, description=f"vessel {n}") for n, u in zip(STATE_NAMES, STATE_UNITS)),
             VariableSpec("tau_d_u", "output", unit="N", depends_on=moving, description="surge disturbance, body frame"),
@@ -140,11 +143,20 @@ ENVIRONMENT_SPEC = _environment_spec()
 ENVIRONMENT_SOURCES = (C_DIR / "environment" / "model.c", C_DIR / "environment" / "config.h")
 
 
-def build_environment_fmu(out_dir: Path | None = None, *, use_cache: bool = True, fmi_version: int = 2) -> Path:
+def build_environment_fmu(out_dir: Path | None = None, *, use_cache: bool = True, fmi_version: int = 2,
+                          current_field: CurrentField | None = None) -> Path:
     """Build (or take from the cache) ``out_dir/environment.fmu``, the harbor environment (current
     and wind as tau_d), and return its path; without ``out_dir`` it stays in the cache directory.
-    ``fmi_version``: 2 (default) or 3."""
+    ``fmi_version``: 2 (default) or 3; ``current_field`` compiles a spatial current into it."""
+    import tempfile
+
     fmi_version = check_fmi_version(fmi_version)
     cache_dir = cache_root() / ("fmu3" if fmi_version == 3 else "fmu")
-    target = (cache_dir if out_dir is None else Path(out_dir)) / "environment.fmu"
-    return build_fmu(ENVIRONMENT_SPEC, ENVIRONMENT_SOURCES, target, use_cache=use_cache, fmi_version=fmi_version)
+    name = "environment.fmu" if current_field is None else "environment-field.fmu"
+    target = (cache_dir if out_dir is None else Path(out_dir)) / name
+    spec = ENVIRONMENT_SPEC if current_field is None else _environment_spec(field=True)
+    header = empty_field_header() if current_field is None else current_field.c_header()
+    with tempfile.TemporaryDirectory(prefix="berthing-environment-") as scratch:
+        generated = Path(scratch) / "current_field.h"
+        generated.write_text(header)
+        return build_fmu(spec, (*ENVIRONMENT_SOURCES, generated), target, use_cache=use_cache, fmi_version=fmi_version)

@@ -1,20 +1,30 @@
-"""The results page of a sweep: tables (per start case) and learning curves from its runs' files.
+"""The results page of a sweep: tables (per start case), learning curves and the paper's claims
+from its runs' files.
 
-Reads only ``metrics.csv``, ``evaluations.csv`` and ``config.json`` of each run directory, so the
-slim shipped runs of ``docs/results/runs/`` rebuild ``docs/results.md`` (tests/test_results_docs.py).
-``berth sweep FILE --report DIR --out PAGE.md`` and ``scripts/run_results.py`` both write it.
+Reads only ``metrics.csv``, ``evaluations.csv``, ``final_test.json`` and ``config.json`` of each run
+directory, so the slim shipped runs of ``docs/results/runs/`` rebuild ``docs/results.md``
+(tests/test_results_docs.py). ``berth sweep FILE --report DIR --out PAGE.md`` and
+``scripts/run_results.py`` both write it.
+
+Runs with ``final_test.json`` (made since the operating limits entered the task) get the full table:
+success (limits included) and berthed with Wilson 95 % intervals over seeds, errors, the largest yaw
+rate, and a row for MPBE acting alone at the end of training. Older runs keep the table they were
+published with (their ``success`` is berthing alone).
 """
 
 from __future__ import annotations
 
 import csv
 import json
+import math
 import shlex
 import statistics
 from dataclasses import dataclass, field
 from pathlib import Path
 
 LAST_EVALS = 4  # success and distance are also reported over the last few evaluation checkpoints
+WINDOW = 50  # the moving mean of the claims' rules (episodes)
+TOLERANCE = 0.1  # the claims' rules: a fraction of the curve's range
 
 
 @dataclass
@@ -64,6 +74,9 @@ class RunSummary:
     lam: float
     steps_per_s: float
     curve: list[tuple[float, float]]  # (episode, training return)
+    tests: list[tuple[float, float]] = field(default_factory=list)  # (episode, success) of every evaluation
+    final: dict | None = None  # final_test.json's "actor": the final test in full
+    expert: dict | None = None  # final_test.json's "mpbe": MPBE alone at the end of training
 
 
 def summarise(run_dir: Path) -> RunSummary | None:
@@ -82,7 +95,35 @@ def summarise(run_dir: Path) -> RunSummary | None:
         lam=evals[-1]["lambda"],
         steps_per_s=metrics[-1]["steps"] / wall,
         curve=[(m["episode"], m["return"]) for m in metrics],
+        tests=[(e["episode"], e["success"]) for e in evals],
+        **final_test(run_dir),
     )
+
+
+def final_test(run_dir: Path) -> dict:
+    """``final`` and ``expert`` of a run's ``final_test.json`` (rlfd.callbacks.FinalTest), if it has one."""
+    from rlfd.callbacks import FINAL_TEST
+
+    path = run_dir / FINAL_TEST
+    if not path.is_file():
+        return {}
+    data = json.loads(path.read_text())
+    return {"final": data.get("actor"), "expert": data.get("mpbe")}
+
+
+def wilson(k: float, n: int, z: float = 1.96) -> tuple[float, float]:
+    """Wilson's 95 % score interval of a proportion k / n."""
+    if n == 0:
+        return float("nan"), float("nan")
+    p = k / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z / (1 + z * z / n) * (p * (1 - p) / n + z * z / (4 * n * n)) ** 0.5
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def proportion(k: float, n: int) -> str:
+    low, high = wilson(k, n)
+    return f"{k:.0f}/{n} [{low:.2f}, {high:.2f}]"
 
 
 def mean_sd(values: list[float], digits: int = 2) -> str:
@@ -94,6 +135,10 @@ def mean_sd(values: list[float], digits: int = 2) -> str:
 
 
 def table(groups: dict[str, list[RunSummary]], title: str) -> list[str]:
+    """The case's table: the full one when every run has its final test, else the pre-limits one."""
+    runs = [r for group in groups.values() for r in group]
+    if runs and all(r.final is not None for r in runs):
+        return limits_table(groups, title)
     lines = [f"### {title}", "",
              "| | runs | training max return | test return | success (final test) | final position error (m) "
              f"| success over last {LAST_EVALS} tests | median error over last {LAST_EVALS} tests (m) | lambda | steps/s |",
@@ -110,30 +155,186 @@ def table(groups: dict[str, list[RunSummary]], title: str) -> list[str]:
     return lines + [""]
 
 
+def limits_table(groups: dict[str, list[RunSummary]], title: str) -> list[str]:
+    """Success (limits included) and berthed over seeds with Wilson intervals, the late tests, the
+    final errors and the largest yaw rate of the final test; MPBE alone below each learner that has it."""
+    lines = [f"### {title}", "",
+             "| | runs | success [95 % CI] | berthed [95 % CI] | success over last "
+             f"{LAST_EVALS} tests | final position error (m) | final heading error (deg) | max yaw rate (deg/s) "
+             "| training max return | test return | lambda |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+
+    def row(label: str, runs: list[RunSummary], results: list[dict], late: str, train: str, lam: str) -> str:
+        n = len(results)
+        return (f"| {label} | {n} | {proportion(sum(r['success_rate'] for r in results), n)} "
+                f"| {proportion(sum(r['berthed_rate'] for r in results), n)} | {late} "
+                f"| {mean_sd([r['final_position_error'] for r in results])} "
+                f"| {mean_sd([math.degrees(r['final_heading_error']) for r in results], 1)} "
+                f"| {max(r['max_yaw_rate'] for r in results):.1f} | {train} "
+                f"| {mean_sd([r['mean_return'] for r in results], 1)} | {lam} |")
+
+    for label, runs in groups.items():
+        if not runs:
+            lines.append(f"| {label} | 0 | | | | | | | | | |")
+            continue
+        lines.append(row(label, runs, [r.final for r in runs if r.final], mean_sd([r.late_success for r in runs]),
+                         mean_sd([r.train_max for r in runs], 1), mean_sd([r.lam for r in runs])))
+        experts = [r.expert for r in runs if r.expert]
+        if experts:
+            lines.append(row(f"MPBE alone, end of {label}", runs, experts, "-", "-", "-"))
+    return lines + [""]
+
+
+# ---------------------------------------------------------------- the paper's claims, by stated rules
+
+
+def moving_mean(values: list[float], window: int = WINDOW) -> list[float]:
+    """The trailing ``window``-episode mean, from the ``window``-th value on."""
+    import numpy as np
+
+    if len(values) < window:
+        return []
+    return list(np.convolve(values, np.ones(window) / window, mode="valid"))
+
+
+def mean_curve(runs: list[RunSummary]) -> list[float]:
+    """The seed-mean training return per episode over the episodes every run has."""
+    n = min(len(r.curve) for r in runs)
+    return [statistics.fmean(r.curve[i][1] for r in runs) for i in range(n)]
+
+
+def convergence_episode(curve: list[float], window: int = WINDOW, tolerance: float = TOLERANCE) -> int | None:
+    """The first episode after which the ``window``-episode moving mean stays within ``tolerance``
+    of the curve's range of its final value (None without enough episodes)."""
+    smooth = moving_mean(curve, window)
+    if not smooth:
+        return None
+    span = max(smooth) - min(smooth) or 1.0
+    final = smooth[-1]
+    last_outside = max((i for i, v in enumerate(smooth) if abs(v - final) > tolerance * span), default=-1)
+    return last_outside + 1 + window  # smooth[i] ends at episode i + window
+
+
+def worst_drawdown(curve: list[float], window: int = WINDOW) -> float:
+    """The largest fall of the moving mean below its running maximum, as a fraction of its range."""
+    smooth = moving_mean(curve, window)
+    if not smooth:
+        return float("nan")
+    span = max(smooth) - min(smooth) or 1.0
+    peak, worst = smooth[0], 0.0
+    for v in smooth:
+        peak = max(peak, v)
+        worst = max(worst, peak - v)
+    return worst / span
+
+
+def flips_after(tests: list[tuple[float, float]], episode: float) -> int:
+    """How often the final-test success changes between evaluations after ``episode``."""
+    late = [s for e, s in tests if e > episode]
+    return sum(a != b for a, b in zip(late, late[1:]))
+
+
+PAPER_TEST_ORDER = ("sgac", "td3", "mpddpg-smbc", "mpddpg")  # Table 1, testing performance
+
+
+def claims(by_algo: dict[tuple[str, int, int], list[RunSummary]]) -> list[str]:
+    """The paper's claims, each judged by the rule written beside it: (algo, case, episodes) -> runs."""
+    from rlfd.sweep import NAMES
+
+    def runs(algo: str, case: int = 1, episodes: int = 700) -> list[RunSummary]:
+        return by_algo.get((algo, case, episodes), [])
+
+    rows: list[tuple[str, str, str, str]] = []
+    # Table 1: the order of the test returns on case 1
+    means = {a: statistics.fmean(r.test_return for r in runs(a)) for a in PAPER_TEST_ORDER if runs(a)}
+    if len(means) == len(PAPER_TEST_ORDER):
+        order = tuple(sorted(means, key=means.get, reverse=True))
+        verdict = "reproduced" if order == PAPER_TEST_ORDER else "partly" if order[0] == "sgac" else "not"
+        rows.append(("Table 1: at test SGAC > TD3 > MP-DDPG SM & BC > MP-DDPG plain (case 1)",
+                     "order of the mean test return over seeds",
+                     " > ".join(f"{NAMES[a]} {means[a]:.0f}" for a in order), verdict))
+    # Fig. 12: SGAC improves almost monotonically
+    cases = [c for c in (1, 2, 3) if runs("sgac", c)]
+    if cases:
+        falls = {c: worst_drawdown(mean_curve(runs("sgac", c))) for c in cases}
+        good = [c for c in cases if falls[c] <= TOLERANCE]
+        verdict = "reproduced" if len(good) == len(cases) else "partly" if good else "not"
+        rows.append(("Fig. 12: SGAC's learning improves almost monotonically",
+                     f"the seed mean's {WINDOW}-episode moving mean never falls more than {TOLERANCE:.0%} of its range "
+                     "below its running maximum", ", ".join(f"case {c}: {falls[c]:.0%}" for c in cases), verdict))
+    # Fig. 13: plain MP-DDPG's expert converges after about 150 episodes
+    if runs("mpddpg"):
+        episode = convergence_episode(mean_curve(runs("mpddpg")))
+        verdict = "not measured" if episode is None else "reproduced" if episode <= 200 else "partly" if episode <= 350 else "not"
+        rows.append(("Fig. 13: plain MP-DDPG's expert converges after about 150 episodes (case 1)",
+                     f"first episode after which the seed mean's {WINDOW}-episode moving mean of the training return stays "
+                     f"within {TOLERANCE:.0%} of the curve's range of its final value; reproduced at <= 200, partly at <= 350",
+                     f"episode {episode}", verdict))
+        expert = [r for r in runs("mpddpg") if r.expert and r.final]
+        if expert:
+            agent = sum(r.final["success_rate"] for r in expert)
+            mpbe = sum(r.expert["success_rate"] for r in expert)
+            rows.append(("MP-DDPG plain: the agent tests at less than half its expert (case 1)",
+                         "successes of the actor over seeds against those of MPBE alone at the end of training",
+                         f"actor {agent:.0f}/{len(expert)}, MPBE alone {mpbe:.0f}/{len(expert)}",
+                         "reproduced" if agent < 0.5 * mpbe else "not"))
+    # Fig. 15: TD3 still oscillates after 1500 of 2000 episodes
+    long = runs("td3", 1, 2000)
+    if long:
+        flipping = [flips_after(r.tests, 1500) for r in long]
+        moving = sum(f > 0 for f in flipping)
+        verdict = "reproduced" if moving * 2 > len(long) else "partly" if moving else "not"
+        rows.append(("Fig. 15: TD3's learning oscillates even after 1500 of 2000 episodes",
+                     "seeds whose test success changes between evaluations after episode 1500 (a majority: reproduced)",
+                     f"{moving}/{len(long)} seeds", verdict))
+    # Fig. 5: SGAC berths from all three cases
+    if len(cases) == 3 and all(r.final for c in cases for r in runs("sgac", c)):
+        wins = {c: sum(r.final["success_rate"] for r in runs("sgac", c)) for c in cases}
+        sizes = {c: len(runs("sgac", c)) for c in cases}
+        verdict = ("reproduced" if all(wins[c] >= 0.9 * sizes[c] for c in cases)
+                   else "partly" if all(wins[c] > 0 for c in cases) else "not")
+        rows.append(("Fig. 5: SGAC berths from all three cases (within the operating limits)",
+                     "success in the final test in at least 9 of 10 seeds on each case (partly: some seed on each)",
+                     ", ".join(f"case {c}: {wins[c]:.0f}/{sizes[c]}" for c in cases), verdict))
+    if not rows:
+        return []
+    return ["## The paper's claims", "", "| claim | rule | measured | verdict |", "|---|---|---|---|",
+            *(f"| {a} | {b} | {c} | {d} |" for a, b, c, d in rows), ""]
+
+
 def plot_curves(groups: dict[str, list[RunSummary]], path: Path, title: str, window: int = 20) -> None:
+    """Figs. 12-15: one panel per row of the table, the seed mean of the ``window``-episode moving
+    mean of the training return, and a band of one standard deviation over seeds."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import numpy as np
 
-    fig, ax = plt.subplots(figsize=(7, 4))
-    for label, runs in groups.items():
-        if not runs:
-            continue
+    filled = {label: runs for label, runs in groups.items() if runs}
+    if not filled:
+        return
+    columns = min(2, len(filled))
+    rows_ = math.ceil(len(filled) / columns)
+    fig, axes = plt.subplots(rows_, columns, figsize=(5.2 * columns, 3.2 * rows_), sharey=True, squeeze=False)
+    for ax in axes.ravel()[len(filled):]:
+        ax.set_visible(False)
+    for i, (ax, (label, runs)) in enumerate(zip(axes.ravel(), filled.items())):
         n = min(len(r.curve) for r in runs)
         returns = np.array([[c[1] for c in r.curve[:n]] for r in runs])
         kernel = np.ones(window) / window
         smooth = np.array([np.convolve(row, kernel, mode="valid") for row in returns]) if n >= window else returns
         x = np.arange(smooth.shape[1]) + (window if n >= window else 1)
         mean, sd = smooth.mean(0), smooth.std(0)
-        ax.plot(x, mean, label=f"{label} ({len(runs)} seeds)")
-        ax.fill_between(x, mean - sd, mean + sd, alpha=0.2)
-    ax.set_xlabel("episode")
-    ax.set_ylabel(f"training return (mean of {window} episodes)")
-    ax.set_title(title)
-    ax.set_ylim(bottom=-1500)
-    ax.legend(fontsize=8)
+        ax.plot(x, mean, color=f"C{i}", lw=1.3)
+        ax.fill_between(x, mean - sd, mean + sd, color=f"C{i}", alpha=0.25, lw=0)
+        ax.set_title(f"{label} ({len(runs)} seeds)", fontsize=9)
+        ax.set_xlabel("episode")
+        ax.grid(alpha=0.3)
+        ax.set_ylim(bottom=-1500)
+    for ax in axes[:, 0]:
+        ax.set_ylabel(f"training return ({window}-episode mean)")
+    fig.suptitle(f"{title}: mean over seeds, band = 1 sd", fontsize=10)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
@@ -168,6 +369,8 @@ def report(jobs: list[Entry], out: Path, title: str, per_case: bool, notes: Path
         lines += [notes.read_text().strip(), ""]
     figures = out.parent / "figures"
     keys = sorted({j.case for j in jobs}) if per_case else [None]
+    by_algo: dict[tuple[str, int, int], list[RunSummary]] = {}
+    complete = True  # every finished run has its final test: the claims can be judged
     for case in keys:
         chosen = [j for j in jobs if case is None or j.case == case]
         groups: dict[str, list[RunSummary]] = {}
@@ -176,12 +379,16 @@ def report(jobs: list[Entry], out: Path, title: str, per_case: bool, notes: Path
             summary = summarise(job.run_dir)
             if summary is not None and job.done_episodes() >= job.episodes:
                 groups[job.label].append(summary)
+                by_algo.setdefault((job.algo, job.case, job.episodes), []).append(summary)
+                complete &= summary.final is not None
         name = f"case {case}" if case is not None else f"case {chosen[0].case}, {chosen[0].algo}"
         episodes = sorted({j.episodes for j in chosen})
         lines += table(groups, f"{name} ({'/'.join(map(str, episodes))} episodes, backend {chosen[0].backend})")
         figure = figures / f"{out.stem}_{'case' + str(case) if case is not None else 'curves'}.png"
         plot_curves({k: v for k, v in groups.items()}, figure, name)
         lines += [f"![learning curves, {name}](figures/{figure.name})", ""]
+    if complete and by_algo:
+        lines += claims(by_algo)
     lines += provenance(jobs)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text("\n".join(lines) + "\n")

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 from pathlib import Path
 
 import numpy as np
@@ -53,6 +55,9 @@ def test_time_histories_plot_the_six_signals(runs):
         np.testing.assert_array_equal(lines[f"{name}:{stem}"].get_xdata(), traj["time"])
         np.testing.assert_array_equal(lines[f"{name}:{stem}"].get_ydata(), traj[name])
     np.testing.assert_allclose(lines[f"psi:{stem}"].get_ydata(), np.degrees(traj["psi"]))
+    limit = math.radians(5.0)  # the paper harbor's yaw-rate limit, drawn on r (Figs. 6-11)
+    assert lines[f"limit:r:{stem}:+"].get_ydata()[0] == pytest.approx(limit)
+    assert lines[f"limit:r:{stem}:-"].get_ydata()[0] == pytest.approx(-limit)
 
 
 def test_learning_curves_average_seeds_of_the_same_learner_and_case(runs):

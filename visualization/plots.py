@@ -83,7 +83,8 @@ def plot_harbor_plane(trajectories: Sequence[Trajectory], hull_every: int = 10) 
 
 
 def plot_time_histories(traj: Trajectory) -> Figure:
-    """Figs. 6-11: u, v, r, X, Y, psi of one episode against time, with the target as a dashed line."""
+    """Figs. 6-11: u, v, r, X, Y, psi of one episode against time, with the target as a dashed line
+    and the harbor's yaw-rate limit as dotted lines on r."""
     layout = layout_of(traj.sidecar, traj.path)
     targets = {"u": 0.0, "v": 0.0, "r": 0.0, "X": layout.target[0], "Y": layout.target[1], "psi": math.degrees(layout.target[2])}
     fig = _figure(11.0, 7.5)
@@ -93,6 +94,12 @@ def plot_time_histories(traj: Trajectory) -> Figure:
         values = np.degrees(traj[name]) if name == "psi" else traj[name]
         ax.plot(traj["time"], values, color="C0", lw=1.4, gid=f"{name}:{stem}")
         ax.axhline(targets[name], color="tab:green", ls="--", lw=0.9)
+        if name == "r":  # the harbor's yaw-rate operating limit (fmu.task.OperatingLimits)
+            limit = layout.limits.yaw_rate
+            for sign in (1.0, -1.0):
+                ax.axhline(sign * limit, color="tab:red", ls=":", lw=1.0, gid=f"limit:r:{stem}:{'+' if sign > 0 else '-'}")
+            ax.text(0.99, 0.97, f"|r| limit {math.degrees(limit):.3g} deg/s", transform=ax.transAxes, ha="right",
+                    va="top", fontsize=7, color="tab:red")
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
     for ax in axes[-2:]:

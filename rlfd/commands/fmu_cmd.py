@@ -28,13 +28,22 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                        "as the vessel's tau_d, docs/cosimulation.md)")
     build.add_argument("--fmi-version", choices=("2", "3"), default="2",
                        help="FMI 2.0 (default) or FMI 3.0 Co-Simulation; the file name is vessel.fmu either way (docs/export.md)")
+    build.add_argument("--current-field", metavar="FILE.json", default=None,
+                       help="with --model environment: compile this spatial current field into DIR/environment-field.fmu "
+                       "(format: docs/cosimulation.md, 'A current field')")
     build.set_defaults(handler=run_build)
 
 
 def run_build(args: argparse.Namespace) -> int:
-    from fmu.models import build_environment_fmu, build_vessel_fmu
+    from fmu.environment import read_current_field
     from fmu.errors import UserError
+    from fmu.models import build_environment_fmu, build_vessel_fmu
 
+    field = None
+    if args.current_field is not None:
+        if args.model != "environment":
+            raise UserError("goes with --model environment (the current acts through the environment FMU)", field="current_field")
+        field = read_current_field(args.current_field)  # before anything is written
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise UserError(f"--out {out}: exists and is not a directory")
@@ -44,6 +53,8 @@ def run_build(args: argparse.Namespace) -> int:
         raise UserError(f"--out {out}: cannot create the directory: {exc.strerror}") from exc
     if not os.access(out, os.W_OK | os.X_OK):
         raise UserError(f"--out {out}: directory is not writable")
-    builder = build_environment_fmu if args.model == "environment" else build_vessel_fmu
-    print(builder(out, use_cache=not args.no_cache, fmi_version=int(args.fmi_version)))
+    if args.model == "environment":
+        print(build_environment_fmu(out, use_cache=not args.no_cache, fmi_version=int(args.fmi_version), current_field=field))
+    else:
+        print(build_vessel_fmu(out, use_cache=not args.no_cache, fmi_version=int(args.fmi_version)))
     return 0
