@@ -22,6 +22,7 @@ from fmu.task import GOVERNOR_MARGIN, LIMIT_HANDLING, TERMINATION_PENALTY
 ALGOS = ("sgac", "mpddpg", "mpddpg-smbc", "td3")
 BACKENDS = ("fmu", "twin")
 MODELS = ("learned", "known")
+MPBE_OPTIMIZERS = ("shooting", "cem")  # rlfd.mpbe.OPTIMIZERS (this module imports no torch)
 # config.json of a run made before a field existed: the value it ran with (not today's default)
 LEGACY_DEFAULTS: dict[str, Any] = {"limit_handling": "none"}
 LAMBDA_MODES = ("dual", "fixed")
@@ -205,6 +206,10 @@ class MPBEConfig(TrainConfig):
     horizon: int = _hp(3, "MPBE horizon H (paper 3)")
     model: str = _hp("learned", "MPBE dynamics: learned f_hat (eq. 22) or the known twin", choices=MODELS)
     include_actor: bool = _hp(False, "make the noise-free actor sequence one of the M MPBE candidates")
+    mpbe_optimizer: str = _hp("shooting", "MPBE's optimiser: random shooting (the paper's Algorithm 1) or cem "
+                              "(the cross-entropy method over the noise sequences)", choices=MPBE_OPTIMIZERS)
+    cem_iterations: int = _hp(3, "cem: rounds of M sequences each (the first is random shooting's)")
+    cem_elites: int = _hp(3, "cem: the best sequences of a round that the next round's normal is fitted to")
     model_updates: int = _hp(100, "f_hat gradient steps after every episode (open)")
     model_batch: int = _hp(256, "f_hat minibatch size (open)")
 
@@ -217,6 +222,9 @@ class MPBEConfig(TrainConfig):
              f"times horizon must be <= {MAX_ROLLOUT:,} (MPBE's rollout per step)"),
             (self.model_updates >= 0, "model_updates", "must be >= 0"),
             (self.model_batch >= 1, "model_batch", "must be >= 1"),
+            (self.mpbe_optimizer in MPBE_OPTIMIZERS, "mpbe_optimizer", f"must be one of {', '.join(MPBE_OPTIMIZERS)}"),
+            (1 <= self.cem_iterations <= 20, "cem_iterations", "must be in [1, 20]"),
+            (1 <= self.cem_elites <= self.sequences, "cem_elites", "must be in [1, sequences]"),
         ]
 
 
@@ -229,6 +237,7 @@ class SGACConfig(MPBEConfig):
     zeta: float = _hp(1e-3, "dual step size zeta, eq. (36) (open)")
     epsilon: float = _hp(0.0, "dual tolerance: lambda <- max(0, lambda + zeta (D - epsilon)) (paper 0; "
                          "the labels' own noise keeps D near n/2 = 1, so lambda grows unless epsilon > ~1)")
+    lambda_max: float = _hp(0.0, "upper bound of the dual variable lambda (0: unbounded, the paper)")
     lambda_mode: str = _hp("dual", "dual ascent (paper) or fixed lambda normalised by |Q| (TD3+BC)", choices=LAMBDA_MODES)
     bc_alpha: float = _hp(2.5, "fixed mode: actor loss = -alpha Q/mean|Q| + D")
     q_filter: bool = _hp(False, "imitate only where Q1(s, a_E) > Q1(s, mu(s))")
@@ -239,6 +248,8 @@ class SGACConfig(MPBEConfig):
             (self.lambda_mode in LAMBDA_MODES, "lambda_mode", f"must be one of {', '.join(LAMBDA_MODES)}"),
             (self.lambda_init >= 0, "lambda_init", "must be >= 0"),
             (self.zeta >= 0, "zeta", "must be >= 0"),
+            (self.lambda_max >= 0, "lambda_max", "must be >= 0 (0: unbounded, the paper)"),
+            (self.lambda_max == 0 or self.lambda_init <= self.lambda_max, "lambda_init", "must be <= lambda_max"),
         ]
 
 

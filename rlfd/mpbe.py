@@ -24,6 +24,14 @@ from rlfd.nets import EnsembleCritic, numpy_critic, numpy_mlp
 from rlfd.task import BerthTask, Rule, clipped_observation, diverged, redundancy_rule, reward
 
 
+OPTIMIZERS = ("shooting", "cem")  # random shooting (the paper's Algorithm 1), the cross-entropy method
+
+
+def _row_max(scores):
+    """The best score per state (N, M) -> (N,), numpy or torch."""
+    return scores.max(1) if isinstance(scores, np.ndarray) else scores.amax(1)
+
+
 def harbor_rule(harbor: Harbor) -> Rule:
     """MPBE's termination test of predicted states: the harbor's redundancy rule, numpy or torch
     (``rlfd.task.redundancy_rule``, the torch mirror of ``fmu.task.redundancy_rule``)."""
@@ -60,10 +68,16 @@ class MPBE:
         terminates: Rule | None = None,
         seed: int = 0,
         governor: Callable[[Any, Any], Any] | None = None,
+        optimizer: str = "shooting",
+        iterations: int = 3,
+        elites: int = 3,
     ):
         self.task, self.gamma, self.sigma, self.M, self.H = task, gamma, sigma, sequences, horizon
         self.include_actor = include_actor
         self.governor = governor  # (state, action) -> the action the vessel is given
+        if optimizer not in OPTIMIZERS:
+            raise ValueError(f"optimizer must be one of {', '.join(OPTIMIZERS)}, got {optimizer!r}")
+        self.optimizer, self.iterations, self.elites = optimizer, iterations, elites
         self.terminates = terminates if terminates is not None else harbor_rule(paper_harbor())
         self.generator = torch.Generator().manual_seed(seed)  # torch path
         self.rng = np.random.default_rng(seed)  # numpy path
@@ -84,20 +98,43 @@ class MPBE:
     def label(self, states, prev_actions, return_scores: bool = False):
         """Expert actions (N, 2) for raw states (N, 6) with previous actions (N, 2); optionally the scores (N, M).
 
-        numpy in -> numpy out, tensors in -> tensors out."""
+        numpy in -> numpy out, tensors in -> tensors out. ``optimizer`` "shooting" (the paper's
+        random shooting, Algorithm 1) scores M noise sequences once; "cem" refits the noise's mean
+        and spread to the best ``elites`` of M for ``iterations`` rounds (the cross-entropy method)
+        and returns the best first action seen in any round."""
+        expert, _, scores = self.plan(states, prev_actions)
+        return (expert, scores) if return_scores else expert
+
+    @torch.no_grad()
+    def plan(self, states, prev_actions):
+        """(expert actions (N, 2), the best score found (N,), the last round's scores (N, M))."""
         xp = array_module(states)
-        actor, critic, model = self.nets[xp]
         n, m, h = states.shape[0], self.M, self.H
         z = self.noise(xp, (h, n * m, prev_actions.shape[-1]))
         if self.include_actor:
             z.reshape(h, n, m, -1)[:, :, 0] = 0.0  # candidate 0: the noise-free actor sequence
+        first, score = self.rollout(states, prev_actions, z)
+        scores = score.reshape(n, m)
+        best = scores.argmax(1)
+        expert = first.reshape(n, m, -1)[xp.arange(n), best]  # Algorithm 1 step 11-12
+        best_score = _row_max(scores)
+        if self.optimizer == "cem":
+            expert, best_score, scores = self.refine(states, prev_actions, z, scores, expert, best_score)
+        self.queries += n
+        return expert, best_score, scores
+
+    def rollout(self, states, prev_actions, z):
+        """Advance the N * M sequences of noise ``z`` (H, N * M, 2) through the model: (first actions, scores)."""
+        xp = array_module(states)
+        actor, critic, model = self.nets[xp]
+        m = z.shape[1] // states.shape[0]
         repeat = np.repeat if xp is np else torch.repeat_interleave
         s, prev = repeat(states, m, 0), repeat(prev_actions, m, 0)
-        score = xp.zeros(n * m, dtype=s.dtype)
-        alive = xp.ones(n * m, dtype=bool if xp is np else torch.bool)
+        score = xp.zeros(s.shape[0], dtype=s.dtype)
+        alive = xp.ones(s.shape[0], dtype=bool if xp is np else torch.bool)
         first = prev
         discount = 1.0
-        for l in range(h):
+        for l in range(z.shape[0]):
             a = xp.clip(actor(self.observe(s, prev)) + z[l], -1.0, 1.0)  # eq. (21)
             if self.governor is not None:
                 a = self.governor(s, a)
@@ -116,11 +153,29 @@ class MPBE:
         obs = self.observe(s, prev)
         tail = xp.amin(critic(obs, actor(obs)), 0)
         score += discount * alive * tail  # eq. (23): gamma^H min_j Q_target_j(s_H, mu(s_H))
-        scores = score.reshape(n, m)
-        best = scores.argmax(1)
-        self.queries += n
-        expert = first.reshape(n, m, -1)[xp.arange(n), best]  # Algorithm 1 step 11-12
-        return (expert, scores) if return_scores else expert
+        return first, score
+
+    def refine(self, states, prev_actions, z, scores, expert, best_score):
+        """The cross-entropy method over the noise sequences: each round samples M sequences from a
+        normal fitted to the previous round's ``elites`` best; the best first action of all rounds wins."""
+        xp = array_module(states)
+        n, m, h = states.shape[0], self.M, self.H
+        k = min(self.elites, m)
+        for _ in range(self.iterations - 1):
+            order = xp.argsort(-scores, 1)[:, :k] if xp is np else torch.argsort(scores, 1, descending=True)[:, :k]
+            chosen = z.reshape(h, n, m, -1)[:, xp.arange(n)[:, None], order]  # (H, N, k, 2)
+            mean = chosen.mean(2, keepdims=True) if xp is np else chosen.mean(2, keepdim=True)
+            spread = chosen.std(2, keepdims=True) if xp is np else chosen.std(2, keepdim=True, unbiased=False)
+            spread = xp.maximum(spread, 0.1 * self.sigma) if xp is np else spread.clamp_min(0.1 * self.sigma)
+            z = (mean + spread * self.noise(xp, (h, n, m, z.shape[-1])) / self.sigma).reshape(h, n * m, -1)
+            first, score = self.rollout(states, prev_actions, z)
+            scores = score.reshape(n, m)
+            top = scores.argmax(1)
+            better = _row_max(scores) > best_score
+            candidate = first.reshape(n, m, -1)[xp.arange(n), top]
+            expert = xp.where(better[:, None], candidate, expert)
+            best_score = xp.where(better, _row_max(scores), best_score)
+        return expert, best_score, scores
 
     def observe(self, state, prev_action):
         """The environment's observation (same fixed scales and clip, in the states' dtype) of predicted states."""

@@ -218,3 +218,51 @@ def test_a_governed_run_exports_its_governor(tmp_path: Path) -> None:
     assert main(["export", str(run), "--out", str(fmu)]) == 0
     provenance = read_provenance(fmu)
     assert provenance["limit_handling"] == "governor" and provenance["yaw_rate_cap"] == CAP
+
+
+def test_a_bounded_dual_variable_stops_at_its_bound() -> None:
+    from fmu.harbor import paper_harbor
+    from rlfd.algos import make_learner
+    from rlfd.dynamics import KnownModel
+    from rlfd.mpbe import harbor_rule
+
+    cfg = make_config("sgac", lambda_max=1.002, zeta=1.0, batch_size=8, model="known")
+    learner = make_learner(cfg, BerthTask(), harbor_rule(paper_harbor()), KnownModel())
+    obs = torch.zeros(8, 9)
+    far = torch.ones(8, 2)  # labels far from mu: D large, lambda would grow by ~zeta * D per step
+    learner.dual_step(obs, far, None)
+    assert learner.imitation_weight == 1.002
+    unbounded = make_learner(make_config("sgac", zeta=1.0, batch_size=8, model="known"), BerthTask(),
+                             harbor_rule(paper_harbor()), KnownModel())
+    unbounded.dual_step(obs, far, None)
+    assert unbounded.imitation_weight > 2.0
+
+
+@pytest.mark.parametrize("torch_path", [False, True])
+def test_cem_finds_sequences_at_least_as_good_as_random_shooting(torch_path: bool) -> None:
+    from fmu.harbor import paper_harbor
+    from rlfd.dynamics import KnownModel
+    from rlfd.mpbe import MPBE, harbor_rule
+    from rlfd.nets import EnsembleCritic
+
+    torch.manual_seed(0)
+    actor, critic = make_actor(), EnsembleCritic(2)
+    states = random_states(64, 9)
+    states[:, 3:5] = np.random.default_rng(1).uniform([2, 1.5], [8, 4.5], (64, 2))  # inside the redundancy box
+    prev = np.zeros((64, 2))
+    if torch_path:
+        states, prev = torch.from_numpy(states), torch.from_numpy(prev)
+        actor, critic = actor.double(), critic.double()
+
+    def plan(optimizer: str) -> tuple[np.ndarray, np.ndarray]:
+        expert = MPBE(actor, critic, KnownModel(), BerthTask(), 0.9, 0.3, sequences=10, horizon=3,
+                      terminates=harbor_rule(paper_harbor()), seed=5, optimizer=optimizer, iterations=4, elites=3)
+        labels, best, _ = expert.plan(states, prev)
+        return np.asarray(labels), np.asarray(best)
+
+    shooting, shooting_best = plan("shooting")
+    cem, cem_best = plan("cem")  # its first round is the same draw as random shooting's
+    assert cem.shape == (64, 2) and np.all(np.abs(cem) <= 1.0)
+    assert np.all(cem_best >= shooting_best)
+    assert (cem_best > shooting_best + 1e-9).mean() > 0.5  # later rounds find better sequences
+    np.testing.assert_array_equal(cem[cem_best == shooting_best], shooting[cem_best == shooting_best])

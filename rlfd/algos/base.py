@@ -95,7 +95,8 @@ class Learner:
             governor = (partial(govern, limits=task.limits, params=vessel, margin=cfg.governor_margin)
                         if cfg.limit_handling == "governor" else None)
             self.mpbe = MPBE(self.actor, self.critic_target, self.model, task, cfg.gamma, cfg.sigma, cfg.sequences,
-                             cfg.horizon, cfg.include_actor, terminates, seed=cfg.seed + 2, governor=governor)
+                             cfg.horizon, cfg.include_actor, terminates, seed=cfg.seed + 2, governor=governor,
+                             optimizer=cfg.mpbe_optimizer, iterations=cfg.cem_iterations, elites=cfg.cem_elites)
         self._mu = numpy_mlp(self.actor)  # acting: numpy on live views of the actor's weights
 
     # ---- acting -------------------------------------------------------------------------------

@@ -29,11 +29,13 @@ class SGAC(Learner):
 
     @torch.no_grad()
     def dual_step(self, obs: torch.Tensor, a_expert: torch.Tensor, mask: torch.Tensor | None) -> None:
-        """lambda <- max(0, lambda + zeta (mean D(theta') - epsilon)), D under the updated actor: eq. (36)-(37)."""
+        """lambda <- max(0, lambda + zeta (mean D(theta') - epsilon)), D under the updated actor: eq. (36)-(37);
+        held at most ``lambda_max`` when that is set (0, the default, is the paper's unbounded dual)."""
         d_new = self.kl(actor_forward(self.actor, obs)[1] if type(self.actor) is nn.Sequential else self.actor(obs), a_expert)
         if mask is not None:
             d_new = d_new * mask
-        self.imitation_weight = max(0.0, self.imitation_weight + self.cfg.zeta * (float(d_new.mean()) - self.cfg.epsilon))
+        step = max(0.0, self.imitation_weight + self.cfg.zeta * (float(d_new.mean()) - self.cfg.epsilon))
+        self.imitation_weight = min(step, self.cfg.lambda_max) if self.cfg.lambda_max > 0 else step
 
     @torch.no_grad()
     def fused_actor_step_kl(self, obs: torch.Tensor, a_expert: torch.Tensor) -> None:
