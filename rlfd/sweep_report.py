@@ -39,6 +39,7 @@ class Entry:
     backend: str
     run_dir: Path
     cmd: list[str] = field(default_factory=list)
+    variant: str = ""
 
     def command(self, resume: bool = False) -> list[str]:
         return list(self.cmd)
@@ -53,7 +54,7 @@ def entries(sweep, runs_dir: str | Path) -> list[Entry]:
     """The report entries of a sweep's runs below ``runs_dir``."""
     runs_dir = Path(runs_dir)
     return [Entry(r.label, r.algo, r.case, r.seed, r.episodes, r.backend, runs_dir / r.run_dir,
-                  r.command(runs_dir)) for r in sweep.runs]
+                  r.command(runs_dir), r.variant) for r in sweep.runs]
 
 
 def read_csv(path: Path) -> list[dict[str, float]]:
@@ -137,7 +138,7 @@ def mean_sd(values: list[float], digits: int = 2) -> str:
 def table(groups: dict[str, list[RunSummary]], title: str) -> list[str]:
     """The case's table: the full one when every run has its final test, else the pre-limits one."""
     runs = [r for group in groups.values() for r in group]
-    if runs and all(r.final is not None for r in runs):
+    if all(r.final is not None for r in runs):
         return limits_table(groups, title)
     lines = [f"### {title}", "",
              "| | runs | training max return | test return | success (final test) | final position error (m) "
@@ -235,6 +236,7 @@ def flips_after(tests: list[tuple[float, float]], episode: float) -> int:
 
 
 PAPER_TEST_ORDER = ("sgac", "td3", "mpddpg-smbc", "mpddpg")  # Table 1, testing performance
+CLAIM_VARIANTS = ("paper", "td3-2000")  # the results sweep's variants the claims are judged on
 
 
 def claims(by_algo: dict[tuple[str, int, int], list[RunSummary]]) -> list[str]:
@@ -355,7 +357,10 @@ def provenance(jobs: list[Entry]) -> list[str]:
     return ["## How these numbers were made", "",
             f"Machine: {platform.machine()}, {platform.python_version()}, torch {torch.__version__}, one torch thread per run.",
             "Every run is one `berth train` command (below); `metrics.csv` holds one row per training episode, "
-            "`evaluations.csv` one row per test of the deterministic actor (every 50 episodes and at the end). "
+            "`evaluations.csv` one row per test of the deterministic actor (every 50 episodes and at the end), "
+            "`final_test.json` (runs made since the operating limits entered the task) the final test in full and "
+            "MPBE acting alone with the critic and model of the end of training. Success includes the limits; "
+            "berthed does not. Intervals are Wilson's 95 % score intervals over seeds. "
             "'test' = the final evaluation; 'last tests' = the last evaluation checkpoints (success can flip "
             "between checkpoints, docs/conventions.md §7). Mean ± standard deviation over seeds.", "",
             "Defaults of the runs (config.json of the first run): ", "", "```json", json.dumps(cfg, indent=1), "```", "",
@@ -379,7 +384,8 @@ def report(jobs: list[Entry], out: Path, title: str, per_case: bool, notes: Path
             summary = summarise(job.run_dir)
             if summary is not None and job.done_episodes() >= job.episodes:
                 groups[job.label].append(summary)
-                by_algo.setdefault((job.algo, job.case, job.episodes), []).append(summary)
+                if job.variant in CLAIM_VARIANTS:
+                    by_algo.setdefault((job.algo, job.case, job.episodes), []).append(summary)
                 complete &= summary.final is not None
         name = f"case {case}" if case is not None else f"case {chosen[0].case}, {chosen[0].algo}"
         episodes = sorted({j.episodes for j in chosen})

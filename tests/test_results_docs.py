@@ -19,10 +19,15 @@ PAGES = {  # page -> the notes file whose rebuild command makes it (results.md: 
 
 
 def rebuild_command(notes: Path) -> list[str]:
-    """The ``python scripts/run_results.py ... --report-only`` command quoted in a notes file."""
-    found = re.search(r"python (scripts/run_results\.py [^\n`]*--report-only[^\n`]*)", notes.read_text())
+    """The rebuild command quoted in a notes file: ``python scripts/run_results.py ... --report-only``
+    or ``berth sweep FILE --report DIR --out PAGE ...`` (run as ``python -m rlfd.cli``)."""
+    text = notes.read_text()
+    found = re.search(r"python (scripts/run_results\.py [^\n`]*--report-only[^\n`]*)", text)
+    if found:
+        return shlex.split(found.group(1))
+    found = re.search(r"berth (sweep [^\n`]*--report [^\n`]*)", text)
     assert found, f"{notes} quotes no rebuild command"
-    return shlex.split(found.group(1))
+    return ["-m", "rlfd.cli", *shlex.split(found.group(1))]
 
 
 def table_rows(text: str) -> list[str]:

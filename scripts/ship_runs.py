@@ -1,0 +1,59 @@
+"""Copy the finished runs of a sweep, slim, next to the page they make: config.json, metrics.csv,
+evaluations.csv and final_test.json (no checkpoints). A slim run counts as finished for ``berth
+sweep`` (rlfd.sweep_state.finished), so a sweep resumed on the copies trains only what is missing.
+
+    python scripts/ship_runs.py examples/sweeps/limits.toml runs/limits docs/results/limits
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))  # run from a checkout without installing
+
+from fmu.errors import UserError  # noqa: E402
+from rlfd.sweep import load_sweep  # noqa: E402
+from rlfd.sweep_state import finished  # noqa: E402
+
+SLIM = ("config.json", "metrics.csv", "evaluations.csv", "final_test.json")
+
+
+def ship(sweep_file: Path, source: Path, target: Path) -> tuple[int, int]:
+    """(runs copied, runs not finished) of ``sweep_file``'s grid from ``source`` into ``target``."""
+    sweep = load_sweep(sweep_file)
+    copied = missing = 0
+    for run in sweep.runs:
+        src = source / run.run_dir
+        if not finished(src, run.episodes):
+            missing += 1
+            continue
+        dst = target / run.run_dir
+        dst.mkdir(parents=True, exist_ok=True)
+        for name in SLIM:
+            if (src / name).is_file():
+                shutil.copy2(src / name, dst / name)
+        copied += 1
+    return copied, missing
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("sweep", type=Path, help="the sweep file")
+    parser.add_argument("source", type=Path, help="the sweep's output folder")
+    parser.add_argument("target", type=Path, help="where the slim copies go")
+    args = parser.parse_args()
+    try:
+        copied, missing = ship(args.sweep, args.source, args.target)
+    except UserError as exc:
+        print(f"ship_runs: error: {exc}", file=sys.stderr)
+        return 2
+    print(f"{copied} finished runs copied to {args.target}; {missing} not finished")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
