@@ -51,8 +51,9 @@ def drift_bound(speed: float, direction: float, berth_heading: float) -> float:
 
 def evaluate_cells(run_dirs: Sequence[str | Path], cases: Sequence[int] = (1, 2, 3),
                    speeds_percent: Sequence[float] = SPEEDS_PERCENT, directions: int = DIRECTIONS,
-                   progress: bool = True) -> list[Cell]:
-    """Every (run, case, speed, direction) cell: one deterministic test episode under a fixed current."""
+                   progress: bool = True, own_case: bool = False) -> list[Cell]:
+    """Every (run, case, speed, direction) cell: one deterministic test episode under a fixed current.
+    With ``own_case`` each run is tested from the case it was trained on only (per-case controllers)."""
     import torch
     from tqdm import tqdm
 
@@ -72,7 +73,8 @@ def evaluate_cells(run_dirs: Sequence[str | Path], cases: Sequence[int] = (1, 2,
             raise UserError(f"{run_dir}: no such run directory")
         runs.append((run_dir, TrainConfig.load(run_dir / "config.json"), load_actor(run_dir)[0]))
     torch.set_num_threads(1)
-    grid = [(r, c, s, k * 360.0 / directions) for r in runs for c in cases for s in speeds_percent for k in range(directions)]
+    grid = [(r, c, s, k * 360.0 / directions) for r in runs for c in ((r[1].case,) if own_case else cases)
+            for s in speeds_percent for k in range(directions)]
     cells = []
     for (run_dir, cfg, actor), case, percent, direction in tqdm(grid, desc="robustness", disable=not progress):
         speed = TOP_SPEED * percent / 100.0

@@ -43,3 +43,11 @@ def test_berth_robustness_writes_cells_table_and_polar_plot(tmp_path: Path, caps
     still = [r for r in rows if r["speed_percent"] == "0.0"]
     assert all(r["berthed"] == "True" for r in still)  # in still water it berths from both cases (within limits or not)
     assert main(["robustness", str(PRETRAINED), "--out", str(out), "--speeds", "x"]) == 2
+
+
+def test_own_case_tests_each_run_from_its_training_case_only(tmp_path: Path) -> None:
+    from rlfd.robustness import evaluate_cells
+
+    cells = evaluate_cells([PRETRAINED], cases=(1, 2, 3), speeds_percent=(0.0,), directions=2, progress=False,
+                           own_case=True)
+    assert [c.case for c in cells] == [1, 1]  # the shipped actor was trained on case 1
