@@ -92,7 +92,7 @@ class TrainConfig:
     warmup_steps: int = _hp(1000, "environment steps with uniform random agent actions and no updates (open)")
     buffer_size: int = _hp(300_000, "replay capacity in transitions")
     termination_penalty: float = _hp(TERMINATION_PENALTY, "reward of a transition that ends in contact/violation/divergence")
-    limit_handling: str = _hp("none", "how training keeps the operating limits: none (reported only), terminate "
+    limit_handling: str = _hp("governor", "how training keeps the operating limits: none (reported only), terminate "
                               "(the termination penalty at the first state beyond one), governor (a rate governor "
                               "in the controller's action path, exported with it)", choices=LIMIT_HANDLING)
     governor_margin: float = _hp(GOVERNOR_MARGIN, "the rate governor holds |r| within this fraction of the yaw-rate limit")

@@ -42,7 +42,8 @@ def _weights(model_or_learner) -> dict[str, torch.Tensor]:
 
 def test_the_api_trains_what_train_trains(tmp_path):
     run = train(make_config("sgac", backend="twin", episodes=4, seed=5, **TINY), tmp_path / "run", progress=False)
-    model = SGAC(BerthingEnv(case=1, backend="twin"), seed=5, **TINY).learn(4)
+    # the same env as berth train's (its default limit handling, the rate governor) and the same settings
+    model = SGAC(BerthingEnv(case=1, backend="twin", limit_handling="governor"), seed=5, **TINY).learn(4)
     saved = torch.load(run / "checkpoints" / "last.pt", weights_only=True)["learner"]["actor"]
     ours = _weights(model.learner)
     assert all(torch.equal(saved[k], ours[k]) for k in saved)

@@ -107,7 +107,7 @@ def trained_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
     run_dir = tmp_path_factory.mktemp("export") / "run"
     cfg = make_config(algo="td3", backend="twin", episodes=3, seed=3, warmup_steps=100, batch_size=32,
-                      eval_every=3, checkpoint_every=3)
+                      eval_every=3, checkpoint_every=3, limit_handling="none")  # the bare network (governed: test_limit_handling)
     return train(cfg, run_dir, progress=False)
 
 

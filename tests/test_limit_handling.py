@@ -208,16 +208,35 @@ def test_the_governed_onnx_graph_equals_the_governor(tmp_path: Path) -> None:
     np.testing.assert_allclose(got, expected, rtol=0, atol=2e-5)  # float32 graph against float64
 
 
-def test_a_governed_run_exports_its_governor(tmp_path: Path) -> None:
-    run = tmp_path / "run"
-    assert main(["train", "--algo", "td3", "--case", "1", "--seed", "0", "--episodes", "1", "--backend", "twin",
-                 "--limit-handling", "governor", "--out", str(run)]) == 0
+def test_a_governed_run_exports_its_governor_and_its_fmu_flies_as_berth_eval(tmp_path: Path, capsys) -> None:
+    """A governed run's FMU in berth simulate (FMUs only) follows the trajectory berth eval drives with
+    the torch actor and the governed env, and holds the turn at the governor's cap."""
+    from rlfd.api import TD3
+
+    # a governed run whose actor asks for the full yaw moment and no thrust: it turns on the spot all episode
+    model = TD3(BerthingEnv(case=3, backend="twin", limit_handling="governor"), seed=0)
+    assert model.config.limit_handling == "governor"
+    with torch.no_grad():
+        for p in model.learner.actor.parameters():
+            p.zero_()
+        model.learner.actor[-2].bias.copy_(torch.tensor([0.0, 5.0]))
+    run = model.save(tmp_path / "run")
     from fmu.annotations import read_provenance
+    from fmu.trajectory import read_trajectory
 
     fmu = tmp_path / "c.fmu"
     assert main(["export", str(run), "--out", str(fmu)]) == 0
     provenance = read_provenance(fmu)
     assert provenance["limit_handling"] == "governor" and provenance["yaw_rate_cap"] == CAP
+    assert main(["eval", str(run), "--traj-out", str(tmp_path / "eval")]) == 0
+    assert main(["simulate", "--case", "3", "--controller", str(fmu), "--out", str(tmp_path / "fmu.csv")]) == 0
+    capsys.readouterr()
+    ours, theirs = read_trajectory(next((tmp_path / "eval").glob("*.csv"))), read_trajectory(tmp_path / "fmu.csv")
+    n = min(len(ours), len(theirs))
+    assert n == 151 and np.abs(ours["r"]).max() == pytest.approx(CAP)  # the governor held the turn at its cap
+    for name in ("u", "v", "r", "X", "Y", "psi", "tau_r"):
+        np.testing.assert_allclose(theirs[name][:n], ours[name][:n], atol=1e-4)
+    assert np.abs(ours["r"]).max() <= CAP + 1e-9 and np.abs(theirs["r"]).max() <= CAP + 1e-9
 
 
 def test_a_bounded_dual_variable_stops_at_its_bound() -> None:
@@ -266,3 +285,8 @@ def test_cem_finds_sequences_at_least_as_good_as_random_shooting(torch_path: boo
     assert np.all(cem_best >= shooting_best)
     assert (cem_best > shooting_best + 1e-9).mean() > 0.5  # later rounds find better sequences
     np.testing.assert_array_equal(cem[cem_best == shooting_best], shooting[cem_best == shooting_best])
+
+
+def test_berth_train_governs_by_default() -> None:
+    assert make_config("sgac").limit_handling == make_config("td3").limit_handling == "governor"
+    assert BerthingEnv(case=1, backend="twin").limit_handling == "none"  # the env alone is the plain task

@@ -23,9 +23,11 @@ from rlfd.sweep import load_sweep, parse_override, parse_sweep
 from rlfd.sweep_state import finished, run_state, status_table
 
 ROOT = Path(__file__).resolve().parent.parent
-RESULTS = ROOT / "examples" / "sweeps" / "results.toml"
+RESULTS = ROOT / "examples" / "sweeps" / "results.toml"  # the grid of the next docs/results.md
+SHIPPED_GRID = ROOT / "examples" / "sweeps" / "results-3seeds.toml"  # the grid of today's docs/results.md
 SHIPPED = ROOT / "docs" / "results" / "runs"
 CI = {"episodes": 3, "seeds": [0], "cases": [1], "backend": "twin", "variants.td3-2000.episodes": 4,
+      "variants.td3-2000.seeds": [0], "variants.paper-mpddpg.seeds": [0],
       "settings.warmup_steps": 50, "settings.batch_size": 16, "settings.checkpoint_every": 1,
       "settings.eval_every": 2, "settings.model_updates": 10}
 CI_FLAGS = [f"--set={k}={v!r}".replace("'", '"') if isinstance(v, str) else f"--set={k}={v}" for k, v in CI.items()]
@@ -49,8 +51,19 @@ def same_runs(a: Path, b: Path, sweep) -> None:
 
 # ---- the grid and its errors ---------------------------------------------------------------------
 
-def test_results_sweep_is_the_shipped_results_grid() -> None:
+def test_the_results_sweep_is_the_ten_seed_grid_within_the_limits() -> None:
     sweep = load_sweep(RESULTS)
+    from collections import Counter
+
+    count = Counter((r.label, r.episodes) for r in sweep.runs)
+    assert count == {("SGAC", 700): 30, ("TD3", 700): 30, ("MP-DDPG (plain)", 700): 15, ("MP-DDPG (SM & BC)", 700): 15,
+                     ("TD3, 2000 episodes", 2000): 5}
+    assert {r.settings["limit_handling"] for r in sweep.runs} == {"governor"} and {r.backend for r in sweep.runs} == {"fmu"}
+    assert {r.seed for r in sweep.runs} == set(range(10))  # the report seeds; tuning used 10-19
+
+
+def test_the_shipped_results_grid_is_its_sweep_file() -> None:
+    sweep = load_sweep(SHIPPED_GRID)
     assert len(sweep.runs) == 39 and {r.backend for r in sweep.runs} == {"fmu"}
     assert sorted(r.run_dir for r in sweep.runs) == sorted(p.name for p in SHIPPED.iterdir())
     assert {r.label for r in sweep.runs} == {"TD3", "MP-DDPG (plain)", "MP-DDPG (SM & BC)", "SGAC", "TD3, 2000 episodes"}
@@ -94,7 +107,7 @@ settings = {lr = 5e-4}
     assert [r.run_dir for r in one.runs] == ["x/td3-00"] and one.runs[0].label == "TD3"
     key, value = parse_override("seeds={start = 0, stop = 10}")
     assert key == "seeds" and value == {"start": 0, "stop": 10}
-    assert len(load_sweep(RESULTS, {"seeds": value}).runs) == 130
+    assert len(load_sweep(SHIPPED_GRID, {"seeds": value}).runs) == 130
 
 
 BASE = 'algos = ["sgac", "td3"]\ncases = [1]\nseeds = [0, 1]\nepisodes = 5\n'
@@ -196,7 +209,7 @@ def test_a_killed_sweep_started_again_gives_the_same_runs(reference: Path, tmp_p
     states = [run_state(out, r) for r in sweep.runs]
     killed = [s == "failed" and "the training process died (killed by signal 9 (SIGKILL))" in d for s, d in states]
     assert sum(killed) >= 3 and all(k or s == "done" for k, (s, _) in zip(killed, states)), states
-    assert "failed: sgac_case1_seed0_ep3: the training process died (killed by signal 9" in err
+    assert "failed: paper/sgac_case1_seed0_ep3: the training process died (killed by signal 9" in err
     # 2. the sweep itself is killed, its whole process group, while it trains
     proc = sweep_process(out)
     start = {r.run_dir: len(rows(out / r.run_dir / "metrics.csv")) for r in sweep.runs}
