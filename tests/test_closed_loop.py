@@ -112,7 +112,11 @@ def test_controller_fmu_trajectory_equals_python_loop(request: pytest.FixtureReq
 
     out = simulate("--controller", str(controller_fmu), "--case", str(case), "--out", str(tmp_path / "fmu.csv"))
     traj = read_trajectory(out)
-    env = BerthingEnv(case=case, backend="fmu", task=load_run(trained_run).task)
+    from rlfd.config import TrainConfig
+
+    cfg = TrainConfig.load(trained_run / "config.json")  # the run's limit handling: the controller's governor, if any
+    env = BerthingEnv(case=case, backend="fmu", task=load_run(trained_run).task, limit_handling=cfg.limit_handling,
+                      governor_margin=cfg.governor_margin)
     episode = run_episode(env, torch_actor(trained_run), record=True)
     env.close()
 
