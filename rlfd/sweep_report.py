@@ -333,7 +333,8 @@ def plot_curves(groups: dict[str, list[RunSummary]], path: Path, title: str, win
         ax.set_title(f"{label} ({len(runs)} seeds)", fontsize=9)
         ax.set_xlabel("episode")
         ax.grid(alpha=0.3)
-        ax.set_ylim(bottom=-1500)
+    top = max(float(np.max(line.get_ydata())) for ax in axes.ravel()[:len(filled)] for line in ax.get_lines())
+    axes[0, 0].set_ylim(-1500, top + 0.05 * (top + 1500))  # shared by every panel, set once all are drawn
     for ax in axes[:, 0]:
         ax.set_ylabel(f"training return ({window}-episode mean)")
     fig.suptitle(f"{title}: mean over seeds, band = 1 sd", fontsize=10)
