@@ -47,6 +47,8 @@ class CurrentField:
         ny, nx = self.shape
         fx = min(max((x - self.x0) / self.dx, 0.0), nx - 1.0)
         fy = min(max((y - self.y0) / self.dy, 0.0), ny - 1.0)
+        if math.isnan(fx) or math.isnan(fy):  # a non-finite position: no current is known there
+            return math.nan, math.nan
         i, j = min(int(fx), nx - 2), min(int(fy), ny - 2)
         tx, ty = fx - i, fy - j
 

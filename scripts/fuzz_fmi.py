@@ -131,18 +131,23 @@ def build_fmu(kind: str, work: Path, controller_run: str | Path = PRETRAINED_RUN
         from fmu.models import build_vessel_fmu
 
         return build_vessel_fmu(work, use_cache=False, fmi_version=fmi_version)
-    if kind == "environment":
+    if kind == "environment":  # with a small current field: its code is the uniform one's plus the field's
+        from fmu.environment import CurrentField
         from fmu.models import build_environment_fmu
 
-        return build_environment_fmu(work, use_cache=False, fmi_version=fmi_version)
+        field = CurrentField(0.0, 0.0, 5.0, 3.0, ((0.0, 0.01, 0.02), (0.01, 0.0, -0.01)), ((0.0, 0.0, 0.0), (0.02, 0.01, 0.0)))
+        return build_environment_fmu(work, use_cache=False, fmi_version=fmi_version, current_field=field)
     if kind != "controller":
         raise ValueError(kind)
     from rlfd.export import actor_to_fmu, export_fmu
     from rlfd.task import BerthTask
 
     out = work / "controller.fmu"
-    if str(controller_run) == "random":
-        return actor_to_fmu(random_policy(), BerthTask(), out, {"algorithm": "random"}, fmi_version=fmi_version)
+    if str(controller_run) == "random":  # with the rate governor: the plain controller's code plus governor.h
+        from fmu.task import GOVERNOR_MARGIN, OperatingLimits
+
+        return actor_to_fmu(random_policy(), BerthTask(), out, {"algorithm": "random"}, fmi_version=fmi_version,
+                            governor=GOVERNOR_MARGIN * OperatingLimits().yaw_rate)
     return export_fmu(controller_run, out, fmi_version=fmi_version)
 
 

@@ -45,6 +45,14 @@ def test_bilinear_is_exact_on_a_linear_field_and_clamped_beyond_the_grid() -> No
     assert field.at(30.0, -1.0) == pytest.approx(field.at(10.0, 0.0), abs=0)
 
 
+def test_a_non_finite_position_has_no_current() -> None:
+    """Found by the FMI fuzzer (scripts/fuzz_fmi.py, a deserialised state with a NaN position): the C
+    cast the NaN grid coordinate to an int index. fmi2SetReal refuses non-finite inputs; the fuzzer's
+    random sequences cover the FMU's side (tests/test_fuzz_fmi.py)."""
+    assert all(math.isnan(v) for v in tidal_field().at(math.nan, 1.0))
+    assert tidal_field().at(math.inf, -math.inf) == tidal_field().at(1e9, -1e9)  # infinities clamp to the edges
+
+
 def test_the_field_is_sampled_at_the_hull_centre_not_the_bow() -> None:
     state = np.array([0.0, 0.0, 0.0, 5.0, 3.0, math.pi / 2])  # bow at (5, 3) heading +Y: centre at (5, 2.7)
     assert hull_centre(state, 0.6) == pytest.approx((5.0, 2.7))

@@ -37,6 +37,10 @@ static void field_at(double x, double y, double *vx, double *vy) {
     double fx = (x - FIELD_X0) / FIELD_DX, fy = (y - FIELD_Y0) / FIELD_DY;
     fx = fx < 0.0 ? 0.0 : (fx > FIELD_NX - 1.0 ? FIELD_NX - 1.0 : fx);
     fy = fy < 0.0 ? 0.0 : (fy > FIELD_NY - 1.0 ? FIELD_NY - 1.0 : fy);
+    if (isnan(fx) || isnan(fy)) { /* a non-finite position: no current is known there */
+        *vx = *vy = NAN;
+        return;
+    }
     int i = (int)fx, j = (int)fy;
     if (i > FIELD_NX - 2) i = FIELD_NX - 2;
     if (j > FIELD_NY - 2) j = FIELD_NY - 2;
