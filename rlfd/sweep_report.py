@@ -344,7 +344,7 @@ def plot_curves(groups: dict[str, list[RunSummary]], path: Path, title: str, win
     plt.close(fig)
 
 
-def provenance(jobs: list[Entry]) -> list[str]:
+def provenance(jobs: list[Entry], with_limits: bool = True) -> list[str]:
     import platform
 
     import torch
@@ -358,10 +358,12 @@ def provenance(jobs: list[Entry]) -> list[str]:
     return ["## How these numbers were made", "",
             f"Machine: {platform.machine()}, {platform.python_version()}, torch {torch.__version__}, one torch thread per run.",
             "Every run is one `berth train` command (below); `metrics.csv` holds one row per training episode, "
-            "`evaluations.csv` one row per test of the deterministic actor (every 50 episodes and at the end), "
-            "`final_test.json` (runs made since the operating limits entered the task) the final test in full and "
-            "MPBE acting alone with the critic and model of the end of training. Success includes the limits; "
-            "berthed does not. Intervals are Wilson's 95 % score intervals over seeds. "
+            "`evaluations.csv` one row per test of the deterministic actor (every 50 episodes and at the end)"
+            + (", `final_test.json` the final test in full and MPBE acting alone with the critic and model of the end "
+               "of training. Success includes the operating limits; berthed does not. Intervals are Wilson's 95 % "
+               "score intervals over seeds. " if with_limits else
+               ". These runs were made before the operating limits entered the task: their success is berthing "
+               "alone. ") +
             "'test' = the final evaluation; 'last tests' = the last evaluation checkpoints (success can flip "
             "between checkpoints, docs/conventions.md §7). Mean ± standard deviation over seeds.", "",
             "Defaults of the runs (config.json of the first run): ", "", "```json", json.dumps(cfg, indent=1), "```", "",
@@ -396,7 +398,7 @@ def report(jobs: list[Entry], out: Path, title: str, per_case: bool, notes: Path
         lines += [f"![learning curves, {name}](figures/{figure.name})", ""]
     if complete and by_algo:
         lines += claims(by_algo)
-    lines += provenance(jobs)
+    lines += provenance(jobs, with_limits=complete)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text("\n".join(lines) + "\n")
     return out
