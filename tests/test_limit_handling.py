@@ -290,3 +290,17 @@ def test_cem_finds_sequences_at_least_as_good_as_random_shooting(torch_path: boo
 def test_berth_train_governs_by_default() -> None:
     assert make_config("sgac").limit_handling == make_config("td3").limit_handling == "governor"
     assert BerthingEnv(case=1, backend="twin").limit_handling == "none"  # the env alone is the plain task
+
+
+@pytest.mark.parametrize("case", [1, 2])
+def test_the_shipped_governed_actors_berth_within_the_limits_with_fmus_only(tmp_path: Path, capsys, case: int) -> None:
+    """examples/pretrained/sgac-governor-caseN (the best report seed of the results grid), exported:
+    berth simulate --controller from its own case, no torch in the loop."""
+    run = Path(__file__).resolve().parent.parent / "examples" / "pretrained" / f"sgac-governor-case{case}"
+    assert main(["export", str(run), "--out", str(tmp_path / "ctrl.fmu")]) == 0
+    assert main(["simulate", "--case", str(case), "--controller", str(tmp_path / "ctrl.fmu"),
+                 "--out", str(tmp_path / "berth.csv")]) == 0
+    capsys.readouterr()
+    outcome = json.loads((tmp_path / "berth.json").read_text())["outcome"]
+    assert outcome["success"] is True and outcome["berthed"] is True
+    assert outcome["limit_violations"] == 0 and outcome["max_yaw_rate"] <= 5.0
