@@ -292,12 +292,14 @@ def test_berth_train_governs_by_default() -> None:
     assert BerthingEnv(case=1, backend="twin").limit_handling == "none"  # the env alone is the plain task
 
 
+@pytest.mark.parametrize("fmi_version", ["2", "3"])
 @pytest.mark.parametrize("case", [1, 2])
-def test_the_shipped_governed_actors_berth_within_the_limits_with_fmus_only(tmp_path: Path, capsys, case: int) -> None:
-    """examples/pretrained/sgac-governor-caseN (the best report seed of the results grid), exported:
-    berth simulate --controller from its own case, no torch in the loop."""
+def test_the_shipped_governed_actors_berth_within_the_limits_with_fmus_only(tmp_path: Path, capsys, case: int,
+                                                                           fmi_version: str) -> None:
+    """examples/pretrained/sgac-governor-caseN (the best report seed of the results grid), exported
+    with either FMI face: berth simulate --controller from its own case, no torch in the loop."""
     run = Path(__file__).resolve().parent.parent / "examples" / "pretrained" / f"sgac-governor-case{case}"
-    assert main(["export", str(run), "--out", str(tmp_path / "ctrl.fmu")]) == 0
+    assert main(["export", str(run), "--out", str(tmp_path / "ctrl.fmu"), "--fmi-version", fmi_version]) == 0
     assert main(["simulate", "--case", str(case), "--controller", str(tmp_path / "ctrl.fmu"),
                  "--out", str(tmp_path / "berth.csv")]) == 0
     capsys.readouterr()
