@@ -338,11 +338,6 @@ def govern(state: Array, action: Array, limits: OperatingLimits, params: VesselP
     return xp.stack([action[..., 0], tau_r], -1)
 
 
-def governor_c_defines(margin: float) -> list[str]:
-    """The governor's constant for the C controller (``GOVERNOR_MARGIN``), beside observation_c_defines."""
-    return [f"#define GOVERNOR_MARGIN {margin!r}"]
-
-
 # ================================================================ divergence guard
 # Not the operating limits of the task: these are far beyond them. A state beyond them, or a
 # non-finite one, is "diverged": the env terminates with the crash penalty, MPBE masks the

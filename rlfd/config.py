@@ -22,7 +22,7 @@ from fmu.task import GOVERNOR_MARGIN, LIMIT_HANDLING, TERMINATION_PENALTY
 ALGOS = ("sgac", "mpddpg", "mpddpg-smbc", "td3")
 BACKENDS = ("fmu", "twin")
 MODELS = ("learned", "known")
-MPBE_OPTIMIZERS = ("shooting", "cem")  # rlfd.mpbe.OPTIMIZERS (this module imports no torch)
+MPBE_OPTIMIZERS = ("shooting", "cem")  # MPBE's optimisers (rlfd.mpbe; here because this module imports no torch)
 # config.json of a run made before a field existed: the value it ran with (not today's default)
 LEGACY_DEFAULTS: dict[str, Any] = {"limit_handling": "none"}
 LAMBDA_MODES = ("dual", "fixed")

@@ -9,8 +9,8 @@ import json
 import math
 import sys
 from dataclasses import asdict, dataclass, field
-from pathlib import Path
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -73,7 +73,7 @@ def run_episode(env, actor: nn.Module | Callable[[np.ndarray], np.ndarray], seed
     ret, k = 0.0, 0
     while True:
         action = act(obs)
-        before = np.asarray(env.state, dtype=float)
+        before = np.asarray(env.state, dtype=float) if record else None
         obs, r, terminated, truncated, info = env.step(action)
         if record:
             row(k, before, np.asarray(info["prev_action"], dtype=float), contact, clearance)

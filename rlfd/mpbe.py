@@ -20,11 +20,12 @@ from torch import nn
 
 from fmu.harbor import Harbor, paper_harbor
 from fmu.twin import array_module
+from rlfd.config import MPBE_OPTIMIZERS
 from rlfd.nets import EnsembleCritic, numpy_critic, numpy_mlp
 from rlfd.task import BerthTask, Rule, clipped_observation, diverged, redundancy_rule, reward
 
 
-OPTIMIZERS = ("shooting", "cem")  # random shooting (the paper's Algorithm 1), the cross-entropy method
+OPTIMIZERS = MPBE_OPTIMIZERS  # random shooting (the paper's Algorithm 1), the cross-entropy method
 
 
 def _row_max(scores):

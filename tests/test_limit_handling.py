@@ -33,13 +33,14 @@ def random_states(n: int, seed: int) -> np.ndarray:
     return rng.uniform(low, high, size=(n, 6))
 
 
-def spinning_actor() -> torch.nn.Module:
-    """An actor that always asks for full thrust and the full yaw moment: it spins at ~13 deg/s ungoverned."""
-    actor = make_actor()
+def spinning_actor(actor: torch.nn.Module | None = None, thrust: float = 5.0) -> torch.nn.Module:
+    """``actor`` (a new one by default) made to ask always for the full yaw moment, and for full
+    thrust unless ``thrust`` (the pre-tanh bias) is 0: it spins at ~13 deg/s ungoverned."""
+    actor = make_actor() if actor is None else actor
     with torch.no_grad():
         for p in actor.parameters():
             p.zero_()
-        actor[-2].bias.fill_(5.0)  # tanh(5) = 0.9999
+        actor[-2].bias.copy_(torch.tensor([thrust, 5.0]))  # tanh(5) = 0.9999
     return actor.eval()
 
 
@@ -216,10 +217,7 @@ def test_a_governed_run_exports_its_governor_and_its_fmu_flies_as_berth_eval(tmp
     # a governed run whose actor asks for the full yaw moment and no thrust: it turns on the spot all episode
     model = TD3(BerthingEnv(case=3, backend="twin", limit_handling="governor"), seed=0)
     assert model.config.limit_handling == "governor"
-    with torch.no_grad():
-        for p in model.learner.actor.parameters():
-            p.zero_()
-        model.learner.actor[-2].bias.copy_(torch.tensor([0.0, 5.0]))
+    spinning_actor(model.learner.actor, thrust=0.0)
     run = model.save(tmp_path / "run")
     from fmu.annotations import read_provenance
     from fmu.trajectory import read_trajectory

@@ -144,10 +144,13 @@ class BerthingEnv(gym.Env):
     def applied_action(self, action: Any) -> np.ndarray:
         """The action the vessel would be given at the current state: clipped to [-1, 1] and, with
         the rate governor, governed (``step`` applies exactly this)."""
-        a = np.clip(np.asarray(action, dtype=float).reshape(2), ACTION_LOW, ACTION_HIGH)
-        if self.limit_handling == "governor":
-            a = govern(self.state, a, self.task.limits, self.vessel, self.governor_margin)
-        return a
+        return self._govern(np.clip(np.asarray(action, dtype=float).reshape(2), ACTION_LOW, ACTION_HIGH))
+
+    def _govern(self, action: np.ndarray) -> np.ndarray:
+        """``action`` (within [-1, 1]) through the rate governor at the current state, if the env has it."""
+        if self.limit_handling != "governor":
+            return action
+        return govern(self.state, action, self.task.limits, self.vessel, self.governor_margin)
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict]:
         a = np.asarray(action, dtype=float).reshape(-1)
@@ -160,11 +163,10 @@ class BerthingEnv(gym.Env):
             self.clipped_actions += 1
             tau_u, tau_r = min(max(tau_u, ACTION_LOW), ACTION_HIGH), min(max(tau_r, ACTION_LOW), ACTION_HIGH)
         clipped = np.array((tau_u, tau_r))
-        if self.limit_handling == "governor":  # the controller's rate governor (fmu.task.govern)
-            governed = govern(self.state, clipped, self.task.limits, self.vessel, self.governor_margin)
-            if governed[1] != tau_r:
-                self.governed_actions += 1
-                clipped, tau_r = governed, float(governed[1])
+        governed = self._govern(clipped)  # the controller's rate governor (fmu.task.govern), if any
+        if governed[1] != tau_r:
+            self.governed_actions += 1
+            clipped, tau_r = governed, float(governed[1])
         r = float(reward_from_distance(self._distance, clipped, self.prev_action, self.task))  # R(s_k, a_k), eq. (45)
         if self._weather is not None:  # tau_d of s_k over the step, as the environment FMU gives it in the master
             self._backend.set_disturbance(self.disturbance + self._weather.forces(self.state))
