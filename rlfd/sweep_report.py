@@ -236,7 +236,7 @@ def flips_after(tests: list[tuple[float, float]], episode: float) -> int:
 
 
 PAPER_TEST_ORDER = ("sgac", "td3", "mpddpg-smbc", "mpddpg")  # Table 1, testing performance
-CLAIM_VARIANTS = ("paper", "td3-2000")  # the results sweep's variants the claims are judged on
+CLAIM_VARIANTS = ("paper", "paper-mpddpg", "td3-2000")  # the results sweep's variants the claims are judged on
 
 
 def claims(by_algo: dict[tuple[str, int, int], list[RunSummary]]) -> list[str]:

@@ -60,6 +60,9 @@ def test_the_results_sweep_is_the_ten_seed_grid_within_the_limits() -> None:
                      ("TD3, 2000 episodes", 2000): 5}
     assert {r.settings["limit_handling"] for r in sweep.runs} == {"governor"} and {r.backend for r in sweep.runs} == {"fmu"}
     assert {r.seed for r in sweep.runs} == set(range(10))  # the report seeds; tuning used 10-19
+    from rlfd.sweep_report import CLAIM_VARIANTS
+
+    assert {r.variant for r in sweep.runs} == set(CLAIM_VARIANTS)  # every run of the grid counts for the claims
 
 
 def test_the_shipped_results_grid_is_its_sweep_file() -> None:
