@@ -3,8 +3,9 @@
     python examples/demo.py [--out DIR] [--run RUN_DIR] [--case N]
 
 1. builds the vessel FMU (C sources compiled here, cached),
-2. exports the trained actor of RUN_DIR (default: the shipped examples/pretrained/sgac-case1,
-   made by the command in its README.md) as the native controller FMU ``BerthingController.fmu``,
+2. exports the trained actor of RUN_DIR (default: the shipped SGAC actor of the start case,
+   examples/pretrained/sgac-governor-caseN, trained on that case within the operating limits by the
+   command in its COMMAND file) as the native controller FMU ``BerthingController.fmu``,
 3. runs the closed loop with FMUs only (vessel FMU + controller FMU + pymunk harbor layer in our
    co-simulation master; no torch on this path) and writes the trajectory CSV and its sidecar,
 4. writes an offline ``berth.html`` (meshcat playback) and the paper's figures.
@@ -21,7 +22,14 @@ from fmu.models import build_vessel_fmu
 from rlfd.cli import main as berth
 
 HERE = Path(__file__).resolve().parent
-PRETRAINED = HERE / "pretrained" / "sgac-case1"
+PRETRAINED = HERE / "pretrained"
+
+
+def shipped_actor(case: int) -> Path:
+    """The shipped per-case SGAC run of ``case`` (the 10-seed grid's best seed); case 1's when that
+    case ships none (docs/results.md says why)."""
+    own = PRETRAINED / f"sgac-governor-case{case}"
+    return own if own.is_dir() else PRETRAINED / "sgac-governor-case1"
 
 
 def run(out: Path, run_dir: Path, case: int) -> int:
@@ -56,10 +64,11 @@ def run(out: Path, run_dir: Path, case: int) -> int:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("demo-out"), help="output folder (default demo-out)")
-    parser.add_argument("--run", type=Path, default=PRETRAINED, help="trained run directory to export")
-    parser.add_argument("--case", type=int, default=1, help="start case 1-3 (default 1)")
+    parser.add_argument("--run", type=Path, default=None,
+                        help="trained run directory to export (default: the shipped actor of --case)")
+    parser.add_argument("--case", type=int, default=1, choices=(1, 2, 3), help="start case 1-3 (default 1)")
     args = parser.parse_args()
-    return run(args.out, args.run, args.case)
+    return run(args.out, args.run or shipped_actor(args.case), args.case)
 
 
 if __name__ == "__main__":

@@ -316,6 +316,12 @@ class DisturbanceProcess:
         """tau_d for the state at the start of a step."""
         return disturbance(state, self.env, self.vessel, self.env.wind_speed + self.gust)
 
+    def record(self) -> dict:
+        """What a trajectory sidecar keeps of this episode's current and wind (the viewer draws them)."""
+        return {"spec": self.spec.to_dict(), "current_speed": self.env.current_speed,
+                "current_direction_deg": math.degrees(self.env.current_direction), "wind_speed": self.env.wind_speed,
+                "wind_direction_deg": math.degrees(self.env.wind_direction), "gust_std": self.gust_std}
+
     def advance(self, dt: float) -> None:
         if self.gust_std > 0:
             a = math.exp(-dt / self.gust_time)

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from fmu import geometry as geo
-from fmu.environment import DisturbanceSpec, parse_disturbance
+from fmu.environment_fmu import Environment, parse_environment
 from fmu.errors import UserError
 from fmu.files import parse_json, read_text
 from fmu.task import OperatingLimits, violates_redundancy
@@ -75,7 +75,7 @@ class Harbor:
     starts: dict[int, Pose]
     source: str = "<harbor>"
     limits: OperatingLimits = field(default_factory=OperatingLimits)  # the operating limits (fmu.task)
-    environment: DisturbanceSpec | None = None  # its current and wind (fmu.environment), if it names them
+    environment: Environment | None = None  # its current and wind, or a disturbance FMU (fmu.environment_fmu), if it names them
     # all edges (water first, then each obstacle): starts (E, 2), vectors (E, 2), owner index (E,)
     _edge_starts: np.ndarray = field(init=False, repr=False)
     _edge_vectors: np.ndarray = field(init=False, repr=False)
@@ -202,8 +202,9 @@ class Harbor:
         }
 
     @classmethod
-    def from_dict(cls, d: object, source: str = "<harbor>", hull: Hull = PAPER_HULL) -> Harbor:
-        """Parse and validate; every problem is a one-line UserError naming ``source`` and the element."""
+    def from_dict(cls, d: object, source: str = "<harbor>", hull: Hull = PAPER_HULL, base: Path | None = None) -> Harbor:
+        """Parse and validate; every problem is a one-line UserError naming ``source`` and the element.
+        ``base``: the folder relative paths in it (an environment FMU) start from."""
         r = _Reader(source)
         top = r.mapping(d, "harbor", required={"format", "version", "name", "water", "redundancy_distance", "berth", "starts"},
                         optional={"description", "units", "obstacles", "limits", "environment"})
@@ -247,7 +248,7 @@ class Harbor:
                 r.fail(f"starts[{key!r}]", "keys must be case numbers written 1, 2, ... (ASCII digits, no leading zero)")
             starts[int(key)] = r.pose(pose, f"starts[{key!r}]")
         limits = r.limits(top.get("limits", {}), "limits")
-        environment = parse_disturbance(top["environment"], f"{source}: environment") if "environment" in top else None
+        environment = parse_environment(top["environment"], f"{source}: environment", base) if "environment" in top else None
         harbor = cls(name, description, water, obstacles, delta, target, zone, starts, source, limits, environment)
         _check_layout(harbor, r, hull)
         return harbor
@@ -390,7 +391,7 @@ def load_harbor(path: str | Path, hull: Hull = PAPER_HULL) -> Harbor:
     """Read and validate a harbor file (size, UTF-8 and number limits: fmu.files and docs/reliability.md)."""
     path = Path(path)
     text = read_text(path, "harbor file", max_bytes=MAX_FILE_BYTES)
-    return Harbor.from_dict(parse_json(text, path.name), source=path.name, hull=hull)
+    return Harbor.from_dict(parse_json(text, path.name), source=path.name, hull=hull, base=path.resolve().parent)
 
 
 @functools.lru_cache(maxsize=1)

@@ -50,6 +50,7 @@ class Simulation:
     hull: Hull | None = None
     case: int | None = None
     source: dict[str, Any] = field(default_factory=dict)  # provenance: system file, actions, controller
+    disturbance: dict[str, Any] | None = None  # the environment's current and wind (or FMU parameters), if any
 
     def __len__(self) -> int:
         return len(self.columns["time"])
@@ -79,6 +80,7 @@ class Simulation:
             "step_size": self.step_size,
             "case": self.case,
             "controller": self.source,
+            **({"disturbance": self.disturbance} if self.disturbance is not None else {}),
             "outcome": {"status": self.status, "reason": self.reason, "steps": len(self) - 1, "crashed": self.crashed,
                         "diverged": self.diverged, **self.task_outcome()},
         }
@@ -114,6 +116,8 @@ def simulate_case(
     disturbance: np.ndarray | None = None,
     hull: Hull | None = None,
     controller_parameters: Mapping[str, float] | None = None,
+    environment: Any = None,
+    seed: int = 0,
 ) -> Simulation:
     """Vessel FMU + harbor layer from start ``case`` of the harbor (the paper's when None).
 
@@ -122,9 +126,15 @@ def simulate_case(
     Y, psi; outputs tau_u, tau_r), connected vessel -> controller -> vessel in the master.
     ``disturbance`` is a constant [tau_d_u, tau_d_v, tau_d_r]; ``controller_parameters`` are set on
     the controller FMU (e.g. the predictor's hull ``m11`` ... ``d33``, docs/export.md).
+    ``environment`` (default: the harbor's own, if it names one) is a current and wind (a
+    disturbance spec; ranges drawn from ``seed``) or a disturbance FMU (``fmu.environment_fmu``):
+    a component connected vessel -> environment -> vessel's ``tau_d_*`` in the master.
     """
     from fmu.models import build_vessel_fmu
     from fmu.collision import HarborLayer
+    from fmu.environment_fmu import EnvironmentFMU, connections as environment_connections, disturbance_record
+    from fmu.environment import DisturbanceSpec
+    from fmu.environment_fmu import environment_component, parse_environment
     from fmu.harbor import load_harbor, paper_harbor
     from fmu.runtime import FMUComponent
     from fmu.vessel import PAPER_HULL
@@ -137,12 +147,26 @@ def simulate_case(
     _check_steps(steps)
     actions = _check_actions(actions, "actions")
     controller = None if controller_fmu is None else load_controller(controller_fmu)
+    environment = harbor.environment if environment is None else environment
+    if environment is not None and not isinstance(environment, (EnvironmentFMU, DisturbanceSpec)):
+        environment = parse_environment(environment, "environment")
+    if environment is not None and disturbance is not None:
+        raise UserError("a constant disturbance and an environment both drive the vessel's tau_d: give one",
+                        field="disturbance")
     tau_d = np.zeros(3) if disturbance is None else np.asarray(disturbance, dtype=float).reshape(3)
     vessel = FMUComponent(build_vessel_fmu(), name="vessel")
     layer = HarborLayer(harbor, hull=hull, name="harbor")
     components: list[Component] = [vessel, layer]
     connections = [Connection("vessel", n, "harbor", n) for n in ("X", "Y", "psi")]
     externals = [("vessel", n) for n in DISTURBANCE_NAMES]
+    parameters: dict[str, dict[str, Any]] = {}
+    weather = None
+    if environment is not None:  # its outputs drive the vessel's tau_d (docs/cosimulation.md's convention)
+        component, parameters["environment"] = environment_component(environment, np.random.default_rng(seed))
+        components.insert(1, component)
+        connections += [Connection(*c) for c in environment_connections(component, environment)]
+        externals = []
+        weather = disturbance_record(environment, parameters["environment"])
     harbor_file = None if harbor_path is None else str(harbor_path)
     if controller is None:
         externals += [("vessel", n) for n in ACTION_NAMES]
@@ -152,10 +176,14 @@ def simulate_case(
         connections += [Connection("vessel", n, controller.name, n) for n in STATE_NAMES]
         connections += [Connection(controller.name, n, "vessel", n) for n in ACTION_NAMES]
         source = _with_provenance({"kind": "fmu", "path": str(controller_fmu), "harbor_file": harbor_file})
-    parameters = {} if controller is None else {controller.name: dict(controller_parameters or {})}
+    if controller is not None:
+        parameters[controller.name] = dict(controller_parameters or {})
     master = Master(components, connections, external_inputs=externals, source=f"case {case}", parameters=parameters)
-    starts = {"vessel": {**dict(zip(STATE_NAMES, map(float, start))), **dict(zip(DISTURBANCE_NAMES, map(float, tau_d)))}}
-    return _run(master, steps, actions, vessel, layer, starts=starts, case=case, source=source)
+    starts = {"vessel": {**dict(zip(STATE_NAMES, map(float, start))),
+                         **({} if environment is not None else dict(zip(DISTURBANCE_NAMES, map(float, tau_d))))}}
+    sim = _run(master, steps, actions, vessel, layer, starts=starts, case=case, source=source)
+    sim.disturbance = weather
+    return sim
 
 
 def load_controller(path: str | os.PathLike, name: str = "controller") -> FMUComponent:

@@ -275,12 +275,13 @@ ALL_FIELDS = frozenset(f.name for c in CONFIGS.values() for f in fields(c))
 
 
 def disturbance_spec(text: str) -> object:
-    """The parsed spec of a ``disturbance`` setting (JSON text), or ConfigError naming the field."""
-    from fmu.environment import parse_disturbance
+    """The parsed spec of a ``disturbance`` setting (JSON text: a current and wind, or a disturbance
+    FMU by path), or ConfigError naming the field."""
+    from fmu.environment_fmu import parse_environment
     from fmu.files import parse_json
 
     try:
-        return parse_disturbance(parse_json(text, "disturbance"), "spec")
+        return parse_environment(parse_json(text, "disturbance"), "spec")
     except ConfigError:
         raise
     except UserError as exc:
@@ -289,10 +290,15 @@ def disturbance_spec(text: str) -> object:
 
 def disturbance_text(value: str) -> str:
     """``--disturbance SPEC``: JSON text, or the path of a .json file holding it -> canonical JSON text."""
-    from fmu.files import read_text
+    from fmu.environment_fmu import read_environment
 
-    text = read_text(value, "disturbance spec", max_bytes=1024 * 1024) if value.endswith(".json") else value
-    spec = disturbance_spec(text)
+    if value.endswith(".json"):  # a disturbance FMU's relative path starts from the file's folder
+        try:
+            spec = read_environment(value, "spec")
+        except UserError as exc:
+            raise ConfigError("disturbance", str(exc)) from None
+    else:
+        spec = disturbance_spec(value)
     return json.dumps(spec.to_dict(), sort_keys=True)  # type: ignore[attr-defined]
 
 

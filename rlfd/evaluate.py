@@ -132,10 +132,7 @@ def summarise(episodes: list[Episode]) -> dict[str, Any]:
 
 def weather_record(env: Any) -> dict[str, Any]:
     """The current and wind of the env's last episode, for a trajectory sidecar (the viewer draws them)."""
-    weather = env._weather
-    return {"spec": env.environment.to_dict(), "current_speed": weather.env.current_speed,
-            "current_direction_deg": math.degrees(weather.env.current_direction), "wind_speed": weather.env.wind_speed,
-            "wind_direction_deg": math.degrees(weather.env.wind_direction), "gust_std": weather.gust_std}
+    return env.weather_record()
 
 
 def make_env(cfg: TrainConfig, case: int | None = None, disturbance: str | None = None, training: bool = False):

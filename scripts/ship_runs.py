@@ -1,6 +1,8 @@
 """Copy the finished runs of a sweep, slim, next to the page they make: config.json, metrics.csv,
-evaluations.csv and final_test.json (no checkpoints). A slim run counts as finished for ``berth
-sweep`` (rlfd.sweep_state.finished), so a sweep resumed on the copies trains only what is missing.
+evaluations.csv, final_test.json and the final actor snapshot (``checkpoints/actor_epNNNNN.pt``,
+4 kB; no replay buffer), so ``berth eval``, ``robustness``, ``plot`` and ``export`` work on the
+copies. A slim run counts as finished for ``berth sweep`` (rlfd.sweep_state.finished), so a sweep
+resumed on the copies trains only what is missing.
 
     python scripts/ship_runs.py examples/sweeps/limits.toml runs/limits docs/results/limits
 """
@@ -16,15 +18,23 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))  # run from a checkout without installing
 
 from fmu.errors import UserError  # noqa: E402
+from rlfd.checkpoint import SNAPSHOT  # noqa: E402
 from rlfd.sweep import load_sweep  # noqa: E402
 from rlfd.sweep_state import finished  # noqa: E402
 
 SLIM = ("config.json", "metrics.csv", "evaluations.csv", "final_test.json")
 
 
-def ship(sweep_file: Path, source: Path, target: Path) -> tuple[int, int]:
-    """(runs copied, runs not finished) of ``sweep_file``'s grid from ``source`` into ``target``."""
-    sweep = load_sweep(sweep_file)
+def final_snapshot(run_dir: Path) -> Path | None:
+    """The newest ``checkpoints/actor_epNNNNN.pt`` of a run, or None."""
+    found = [(int(m.group(1)), p) for p in (run_dir / "checkpoints").glob("actor_ep*.pt") if (m := SNAPSHOT.fullmatch(p.name))]
+    return max(found)[1] if found else None
+
+
+def ship(sweep_file: Path, source: Path, target: Path, overrides: dict | None = None) -> tuple[int, int]:
+    """(runs copied, runs not finished) of ``sweep_file``'s grid (with ``berth sweep --set``-style
+    ``overrides``) from ``source`` into ``target``."""
+    sweep = load_sweep(sweep_file, overrides)
     copied = missing = 0
     for run in sweep.runs:
         src = source / run.run_dir
@@ -36,6 +46,10 @@ def ship(sweep_file: Path, source: Path, target: Path) -> tuple[int, int]:
         for name in SLIM:
             if (src / name).is_file():
                 shutil.copy2(src / name, dst / name)
+        actor = final_snapshot(src)
+        if actor is not None:
+            (dst / "checkpoints").mkdir(exist_ok=True)
+            shutil.copy2(actor, dst / "checkpoints" / actor.name)
         copied += 1
     return copied, missing
 

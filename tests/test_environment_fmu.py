@@ -226,3 +226,93 @@ def test_the_numpy_model_equals_the_fmu_on_random_states(environment_fmu: Path) 
         instance.set_inputs(state)
         assert np.allclose(instance.get_outputs(), disturbance(state, env, PAPER_VESSEL), rtol=0, atol=1e-12)
     instance.free()
+
+
+# ---- a harbour's environment: the built-in FMU from a spec, or any disturbance FMU by path ----------
+
+def _harbor_with(folder: Path, environment: dict) -> Path:
+    import json
+
+    from fmu.harbor import paper_harbor
+
+    data = {**paper_harbor().to_dict(), "version": 2, "environment": environment}
+    path = folder / "harbor.json"
+    path.write_text(json.dumps(data))
+    return path
+
+
+CURRENT = {"current": {"speed": 0.04, "direction_deg": 135}}
+
+
+def _third_party_environment(folder: Path) -> dict:
+    """The constant-current FMU above in a harbour file: relative path, its own output names."""
+    _third_party_fmu(folder)
+    direction = math.radians(135)
+    return {"fmu": "constant_current.fmu", "parameters": {"Vx": 0.04 * math.cos(direction), "Vy": 0.04 * math.sin(direction)},
+            "outputs": {"tau_d_u": "Fx", "tau_d_v": "Fy", "tau_d_r": "Mz"}}
+
+
+def test_berth_simulate_co_simulates_the_harbour_environment(vessel_fmu_path: Path, tmp_path: Path) -> None:
+    """A harbour's current (spec) and the same current from a third-party FMU named in a harbour
+    file give the trajectory of ``--disturbance`` on the paper harbour, to 1e-9; the sidecar keeps it."""
+    import json
+
+    from rlfd.cli import main
+
+    actions = tmp_path / "actions.csv"
+    actions.write_text("tau_u,tau_r\n" + "".join(f"0.5,{0.3 * math.sin(0.1 * k):.6f}\n" for k in range(60)))
+    (tmp_path / "third").mkdir()
+    runs = {"flag": ["--disturbance", json.dumps(CURRENT)],
+            "spec": ["--harbor", str(_harbor_with(tmp_path, CURRENT))],
+            "fmu": ["--harbor", str(_harbor_with(tmp_path / "third", _third_party_environment(tmp_path / "third")))],
+            "still": []}
+    got = {}
+    for name, extra in runs.items():
+        out = tmp_path / f"{name}.csv"
+        assert main(["simulate", "--case", "1", "--actions", str(actions), "--steps", "60", "--out", str(out), *extra]) == 0
+        got[name] = (np.genfromtxt(out, delimiter=",", names=True), json.loads(out.with_suffix(".json").read_text()))
+    for name in ("spec", "fmu"):
+        for column in STATE_NAMES:
+            assert np.allclose(got[name][0][column], got["flag"][0][column], rtol=0, atol=1e-9), (name, column)
+    assert abs(got["flag"][0]["Y"][-1] - got["still"][0]["Y"][-1]) > 0.5  # the current moved it
+    assert got["flag"][1]["disturbance"]["current_speed"] == 0.04
+    assert got["fmu"][1]["disturbance"]["parameters"]["Vx"] == pytest.approx(0.04 * math.cos(math.radians(135)))
+    assert "disturbance" not in got["still"][1]
+
+
+def test_the_env_steps_a_disturbance_fmu_named_by_the_harbour(tmp_path: Path) -> None:
+    from rlfd.envs.berthing import BerthingEnv
+
+    (tmp_path / "third").mkdir()
+    harbors = {"spec": _harbor_with(tmp_path, CURRENT),
+               "fmu": _harbor_with(tmp_path / "third", _third_party_environment(tmp_path / "third"))}
+    observations = {}
+    for name, harbor in harbors.items():
+        env = BerthingEnv(case=1, harbor=harbor, backend="twin")
+        obs, _ = env.reset(seed=3)
+        trace = [obs]
+        for k in range(40):
+            obs, *_ = env.step(np.array([0.5, 0.3 * math.sin(0.1 * k)]))
+            trace.append(obs)
+        observations[name] = np.array(trace)
+        env.close()
+    assert np.allclose(observations["spec"], observations["fmu"], rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("environment, says", [
+    ({"fmu": "missing.fmu"}, "missing.fmu: no such file"),
+    ({"fmu": "constant_current.fmu", "colour": 1}, "colour: unknown key next to fmu"),
+    ({"fmu": "constant_current.fmu"}, "no Real outputs tau_d_u, tau_d_v, tau_d_r"),
+    ({"fmu": "constant_current.fmu", "outputs": {"tau_d_x": "Fx"}}, "outputs.tau_d_x: not a disturbance input"),
+    ({"fmu": "constant_current.fmu", "outputs": {"tau_d_u": "Fx", "tau_d_v": "Fy", "tau_d_r": "Mz"},
+      "parameters": {"Vz": 1.0}}, "parameters.Vz: no such parameter (it has: Vx, Vy"),
+    ({"fmu": "constant_current.fmu", "parameters": {"Vx": "fast"}}, "parameters.Vx: must be a finite number"),
+])
+def test_a_bad_environment_fmu_is_one_line_naming_the_key(tmp_path: Path, environment: dict, says: str) -> None:
+    from fmu.errors import UserError
+    from fmu.harbor import load_harbor
+
+    _third_party_fmu(tmp_path)
+    with pytest.raises(UserError) as err:
+        load_harbor(_harbor_with(tmp_path, environment))
+    assert says in str(err.value) and "harbor.json: environment" in str(err.value) and "\n" not in str(err.value)

@@ -48,12 +48,13 @@ def test_readme_demo_runs_end_to_end(tmp_path, vessel_fmu_path):
     proc = subprocess.run([sys.executable, str(ROOT / "examples" / "demo.py"), "--out", str(out)],
                           capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr
-    assert "case 1: berthed" in proc.stdout
+    assert "case 1: berthed" in proc.stdout and "within the operating limits" in proc.stdout, proc.stdout
     html = (out / "berth.html").read_text()
     assert "<script" in html and re.search(r"(src|href)\s*=\s*[\"']https?://", html) is None  # works offline
     assert {p.name for p in (out / "figures").iterdir()} >= {"harbor_plane.png", "time_histories_case1.png", "learning_curves.png"}
     sidecar = json.loads((out / "berth_case1.json").read_text())
-    assert sidecar["controller"]["kind"] == "fmu" and sidecar["outcome"]["berthed"] is True
+    assert sidecar["controller"]["kind"] == "fmu" and sidecar["outcome"]["success"] is True
+    assert sidecar["outcome"]["limit_violations"] == 0
 
 
 @pytest.mark.slow

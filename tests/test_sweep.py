@@ -284,3 +284,29 @@ def test_a_failing_run_does_not_stop_the_others(tmp_path: Path, capsys) -> None:
     assert "| default/td3-case1-seed0 | default | td3 | 1 | 0 | 2 | done |  |" in table
     assert "| default/td3-case1-seed1 | default | td3 | 1 | 1 | 2 | failed | " in table and "exists and is not empty" in table
     assert (out / "default" / "td3-case1-seed1" / "notes.txt").is_file()  # nothing of the user's is removed
+
+
+def test_shipped_slim_runs_are_finished_and_keep_their_actor(reference: Path, tmp_path: Path) -> None:
+    """scripts/ship_runs.py: the copies hold no replay buffer, count as finished, and their actor is the
+    trained one, so eval, robustness and export work on a shipped results grid."""
+    import importlib.util
+
+    import torch
+
+    from rlfd.checkpoint import final_actor_state
+    from rlfd.sweep_run import run_sweep
+
+    spec = importlib.util.spec_from_file_location("ship_runs", ROOT / "scripts" / "ship_runs.py")
+    ship_runs = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(ship_runs)
+    sweep = ci_sweep()
+    assert ship_runs.ship(RESULTS, reference, tmp_path / "slim", CI) == (5, 0)
+    for run in sweep.runs:
+        slim = tmp_path / "slim" / run.run_dir
+        assert not (slim / "checkpoints" / "last.pt").exists()
+        assert [p.name for p in (slim / "checkpoints").iterdir()] == [f"actor_ep{run.episodes:05d}.pt"]
+        _, trained, _ = final_actor_state(reference / run.run_dir)
+        _, shipped, episode = final_actor_state(slim)
+        assert episode == run.episodes
+        assert all(torch.equal(trained[k], shipped[k]) for k in trained)
+    assert [o.status for o in run_sweep(sweep, tmp_path / "slim", workers=1, progress=False)] == ["skipped"] * 5

@@ -26,6 +26,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                      help="with --case: a controller FMU (from berth export; inputs u, v, r, X, Y, psi, outputs tau_u, "
                      "tau_r) closing the loop with the vessel FMU; not with --actions. A system names its controller "
                      "as a component instead (examples/systems/closed_loop.ssd)")
+    sub.add_argument("--disturbance", metavar="SPEC",
+                     help="with --case: a current and wind, or a disturbance FMU by path, as JSON text or a .json file "
+                     "(docs/cosimulation.md, \"The disturbance spec\"); default: the harbor's own environment, if any")
+    sub.add_argument("--seed", type=int, default=0, metavar="N",
+                     help="draws the spec's ranges and the environment FMU's gust seed (default 0)")
     sub.add_argument("--steps", type=int, metavar="K",
                      help="communication steps of 1 s (default 150; with --system its DefaultExperiment if it has one)")
     sub.add_argument("--out", required=True, metavar="FILE.csv", help="trajectory CSV; the sidecar FILE.json goes beside it")
@@ -45,15 +50,22 @@ def run(args: argparse.Namespace) -> int:
         raise UserError("--controller goes with --case; a system names its controller FMU as a component")
     if args.controller is not None and args.actions is not None:
         raise UserError("--actions and --controller exclude each other: the controller FMU sets the thrust")
+    if args.system is not None and args.disturbance is not None:
+        raise UserError("--disturbance goes with --case; a system connects its environment as a component")
     if args.steps is not None and args.steps < 0:
         raise UserError(f"--steps must be >= 0, got {args.steps}")
     check_trajectory_path(args.out)
     actions = read_actions(args.actions) if args.actions else None
+    environment = None
+    if args.disturbance is not None:
+        from fmu.environment_fmu import read_environment
+
+        environment = read_environment(args.disturbance)
     if args.system is not None:
         sim = simulate_system(args.system, steps=args.steps, actions=actions)
     else:
         sim = simulate_case(args.case, harbor_path=args.harbor, actions=actions, controller_fmu=args.controller,
-                            steps=150 if args.steps is None else args.steps)
+                            steps=150 if args.steps is None else args.steps, environment=environment, seed=args.seed)
     if len(sim.columns["time"]) == 0:  # failed before the first communication point (e.g. a bad parameter)
         raise UserError(f"{sim.reason or 'the simulation recorded nothing'} (no trajectory written)")
     sidecar = sim.sidecar()

@@ -29,7 +29,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from fmu.environment import DisturbanceProcess, DisturbanceSpec, parse_disturbance
+from fmu.environment import DisturbanceProcess, DisturbanceSpec
+from fmu.environment_fmu import EnvironmentFMU, FMUDisturbance, parse_environment
 from fmu.errors import UserError
 from fmu.harbor import Harbor, resolve_harbor
 from fmu.task import (
@@ -86,12 +87,14 @@ class BerthingEnv(gym.Env):
             self.task = replace(self.task, max_steps=int(max_steps))
         self._start = self._start_state(case, start_state)
         self.disturbance = _vector(disturbance, 3, "disturbance") if disturbance is not None else np.zeros(3)
-        # a current and a wind (fmu.environment's spec, drawn per episode; the harbor's own by default)
+        # a current and a wind (fmu.environment's spec, drawn per episode) or a disturbance FMU
+        # (fmu.environment_fmu); the harbor's own by default
         spec = environment if environment is not None else self.harbor.environment
-        if spec is not None and not isinstance(spec, DisturbanceSpec):
-            spec = parse_disturbance(spec, "environment")
+        if spec is not None and not isinstance(spec, (DisturbanceSpec, EnvironmentFMU)):
+            spec = parse_environment(spec, "environment")
         self.environment = spec
-        self._weather = DisturbanceProcess(spec, vessel) if spec is not None else None
+        self._weather: DisturbanceProcess | FMUDisturbance | None = (
+            None if spec is None else FMUDisturbance(spec) if isinstance(spec, EnvironmentFMU) else DisturbanceProcess(spec, vessel))
         self.hull = hull
         self.vessel = vessel
         self.backend_name = backend
@@ -214,8 +217,16 @@ class BerthingEnv(gym.Env):
             info["final_speed"] = float(speed)
         return self._observe(self.state), r, terminated, truncated, info
 
+    def weather_record(self) -> dict[str, Any]:
+        """This episode's current and wind (or disturbance FMU parameters), for a trajectory sidecar."""
+        if self._weather is None:
+            raise RuntimeError("weather_record: the env has no environment")
+        return self._weather.record()
+
     def close(self) -> None:
         self._backend.close()
+        if isinstance(self._weather, FMUDisturbance):
+            self._weather.close()
 
     # -- helpers ---------------------------------------------------------------------------------
     def observe(self, state: np.ndarray, prev_action: np.ndarray) -> np.ndarray:
