@@ -1,5 +1,6 @@
 """Robustness of trained controllers to a current (docs/robustness.md): each run's deterministic
-actor from each start case, under a uniform current of several speeds from several directions.
+actor from each start case, under a uniform current of several speeds from several directions
+(and, with ``wind_speed``, a steady wind blowing the same way, reported apart).
 
 A cell is (run, case, speed, direction). With no sway thrust, a current across the berth heading
 leaves a ground drift of at least V_c |sin(direction - psi_F)| cos(15 deg) (the ship may point up to
@@ -42,6 +43,7 @@ class Cell:
     berthed: bool
     final_position_error: float
     max_yaw_rate: float
+    wind_speed: float = 0.0  # m/s, blowing towards direction_deg like the current
 
 
 def drift_bound(speed: float, direction: float, berth_heading: float) -> float:
@@ -51,9 +53,10 @@ def drift_bound(speed: float, direction: float, berth_heading: float) -> float:
 
 def evaluate_cells(run_dirs: Sequence[str | Path], cases: Sequence[int] = (1, 2, 3),
                    speeds_percent: Sequence[float] = SPEEDS_PERCENT, directions: int = DIRECTIONS,
-                   progress: bool = True, own_case: bool = False) -> list[Cell]:
-    """Every (run, case, speed, direction) cell: one deterministic test episode under a fixed current.
-    With ``own_case`` each run is tested from the case it was trained on only (per-case controllers)."""
+                   progress: bool = True, own_case: bool = False, wind_speed: float = 0.0) -> list[Cell]:
+    """Every (run, case, speed, direction) cell: one deterministic test episode under a fixed current
+    (plus a steady wind of ``wind_speed`` m/s towards the same direction). With ``own_case`` each
+    run is tested from the case it was trained on only (per-case controllers)."""
     import torch
     from tqdm import tqdm
 
@@ -66,6 +69,8 @@ def evaluate_cells(run_dirs: Sequence[str | Path], cases: Sequence[int] = (1, 2,
         raise UserError(f"must be >= 1, got {directions}", field="directions")
     if any(not (0 <= s <= 800) for s in speeds_percent):
         raise UserError("speeds must be in [0, 800] % of the top speed (at most 2 m/s)", field="speeds")
+    if not (math.isfinite(wind_speed) and 0 <= wind_speed <= 30):
+        raise UserError(f"must be in [0, 30] m/s, got {wind_speed:g}", field="wind")
     runs = []
     for run_dir in run_dirs:
         run_dir = Path(run_dir)
@@ -78,7 +83,8 @@ def evaluate_cells(run_dirs: Sequence[str | Path], cases: Sequence[int] = (1, 2,
     cells = []
     for (run_dir, cfg, actor), case, percent, direction in tqdm(grid, desc="robustness", disable=not progress):
         speed = TOP_SPEED * percent / 100.0
-        spec = json.dumps({"current": {"speed": speed, "direction_deg": direction}})
+        spec = json.dumps({"current": {"speed": speed, "direction_deg": direction},
+                           **({"wind": {"speed": wind_speed, "direction_deg": direction}} if wind_speed > 0 else {})})
         env = make_env(cfg, case, spec)
         psi_f = env.task.target[5]
         feasible = drift_bound(speed, math.radians(direction), psi_f) <= SUCCESS_SPEED
@@ -86,7 +92,7 @@ def evaluate_cells(run_dirs: Sequence[str | Path], cases: Sequence[int] = (1, 2,
         env.close()
         cells.append(Cell(str(run_dir), cfg.algo, cfg.disturbance is not None, cfg.seed, case, percent, direction,
                           feasible, episode.success, episode.berthed, episode.final_position_error,
-                          float(episode.limits.get("max_yaw_rate", math.nan))))
+                          float(episode.limits.get("max_yaw_rate", math.nan)), wind_speed))
     return cells
 
 
@@ -98,16 +104,16 @@ def summary(cells: Sequence[Cell]) -> list[dict[str, Any]]:
     """Per learner and current speed: success rate over the feasible cells (seeds x cases x
     directions), its spread over seeds, and the infeasible cells' count."""
     rows = []
-    keys = sorted({(learner_label(c), c.speed_percent) for c in cells})
-    for label, percent in keys:
-        group = [c for c in cells if learner_label(c) == label and c.speed_percent == percent]
+    keys = sorted({(learner_label(c), c.wind_speed, c.speed_percent) for c in cells})
+    for label, wind, percent in keys:
+        group = [c for c in cells if learner_label(c) == label and c.speed_percent == percent and c.wind_speed == wind]
         feasible = [c for c in group if c.feasible]
         seeds = sorted({c.seed for c in feasible})
         per_seed = [sum(c.success for c in feasible if c.seed == s) / max(1, sum(c.seed == s for c in feasible))
                     for s in seeds]
         mean = sum(per_seed) / len(per_seed) if per_seed else math.nan
         spread = (sum((p - mean) ** 2 for p in per_seed) / (len(per_seed) - 1)) ** 0.5 if len(per_seed) > 1 else 0.0
-        rows.append({"learner": label, "speed_percent": percent, "cells": len(feasible),
+        rows.append({"learner": label, "speed_percent": percent, "wind_speed": wind, "cells": len(feasible),
                      "infeasible": len(group) - len(feasible), "seeds": len(seeds), "success_rate": mean,
                      "success_std_over_seeds": spread,
                      "berthed_rate": sum(c.berthed for c in feasible) / len(feasible) if feasible else math.nan})
@@ -130,10 +136,10 @@ def write_outputs(cells: Sequence[Cell], out: str | Path) -> list[Path]:
     for cell in cells:
         writer.writerow(asdict(cell))
     written.append(atomic_write(out / "cells.csv", text.getvalue()))
-    table = ["| learner | current (% of 0.25 m/s) | feasible cells | infeasible | seeds | success | ± over seeds | berthed |",
-             "|---|---|---|---|---|---|---|---|"]
+    table = ["| learner | current (% of 0.25 m/s) | wind (m/s) | feasible cells | infeasible | seeds | success | ± over seeds | berthed |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for row in summary(cells):
-        table.append(f"| {row['learner']} | {row['speed_percent']:g} | {row['cells']} | {row['infeasible']} | {row['seeds']} "
+        table.append(f"| {row['learner']} | {row['speed_percent']:g} | {row['wind_speed']:g} | {row['cells']} | {row['infeasible']} | {row['seeds']} "
                      f"| {row['success_rate']:.2f} | {row['success_std_over_seeds']:.2f} | {row['berthed_rate']:.2f} |")
     written.append(atomic_write(out / "summary.md", "\n".join(table) + "\n"))
     return written

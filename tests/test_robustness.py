@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 
+from fmu.errors import UserError
 from rlfd.cli import main
 from rlfd.robustness import Cell, drift_bound, summary
 
@@ -51,3 +52,16 @@ def test_own_case_tests_each_run_from_its_training_case_only(tmp_path: Path) -> 
     cells = evaluate_cells([PRETRAINED], cases=(1, 2, 3), speeds_percent=(0.0,), directions=2, progress=False,
                            own_case=True)
     assert [c.case for c in cells] == [1, 1]  # the shipped actor was trained on case 1
+
+
+def test_a_wind_blows_the_same_way_as_each_cells_current_and_is_reported_apart(tmp_path: Path) -> None:
+    from rlfd.robustness import evaluate_cells
+
+    calm, windy = (evaluate_cells([PRETRAINED], speeds_percent=(10.0,), directions=2, progress=False, own_case=True,
+                                  wind_speed=w) for w in (0.0, 2.0))
+    assert [c.wind_speed for c in windy] == [2.0, 2.0] and [c.wind_speed for c in calm] == [0.0, 0.0]
+    assert [c.final_position_error for c in calm] != [c.final_position_error for c in windy]  # the wind pushed it
+    rows = summary(calm + windy)
+    assert [(r["wind_speed"], r["cells"]) for r in rows] == [(0.0, 2), (2.0, 2)]
+    with pytest.raises(UserError, match="must be in \\[0, 30\\] m/s"):
+        evaluate_cells([PRETRAINED], wind_speed=-1.0, progress=False)

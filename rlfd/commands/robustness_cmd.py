@@ -20,6 +20,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     sub.add_argument("--speeds", default="0,5,10,20", metavar="P,P",
                      help="current speeds in %% of the top speed through the water, 0.25 m/s (default 0,5,10,20)")
     sub.add_argument("--directions", type=int, default=8, metavar="K", help="directions, equally spaced (default 8)")
+    sub.add_argument("--wind", type=float, default=0.0, metavar="M/S",
+                     help="also a steady wind of this speed, blowing the same way as each cell's current (default 0: "
+                     "none; the goal of docs/robustness.md is judged without)")
     sub.add_argument("--own-case", action="store_true",
                      help="test each run from the case it was trained on only (per-case controllers), not from --cases")
     sub.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -46,10 +49,11 @@ def run(args: argparse.Namespace) -> int:
 
     cells = evaluate_cells(args.run_dirs, cases=_numbers(args.cases, "cases", int),
                            speeds_percent=_numbers(args.speeds, "speeds", float), directions=args.directions,
-                           progress=not args.quiet, own_case=args.own_case)
+                           progress=not args.quiet, own_case=args.own_case, wind_speed=args.wind)
     written = write_outputs(cells, args.out)
     for label, (stem, mine) in by_learner(cells).items():
-        written.append(write_polar_success(mine, Path(args.out) / f"{stem}.png", title=label))
+        title = label + (f", wind {args.wind:g} m/s the same way" if args.wind > 0 else "")
+        written.append(write_polar_success(mine, Path(args.out) / f"{stem}.png", title=title))
     for path in written:
         print(path)
     return 0
