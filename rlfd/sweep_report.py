@@ -176,14 +176,14 @@ def limits_table(groups: dict[str, list[RunSummary]], title: str) -> list[str]:
 
     for label, runs in groups.items():
         if not runs:
-            lines.append(f"| {label} | 0 | | | | | | | | | |")
             continue
         lines.append(row(label, runs, [r.final for r in runs if r.final], mean_sd([r.late_success for r in runs]),
                          mean_sd([r.train_max for r in runs], 1), mean_sd([r.lam for r in runs])))
         experts = [r.expert for r in runs if r.expert]
         if experts:
             lines.append(row(f"MPBE alone, end of {label}", runs, experts, "-", "-", "-"))
-    return lines + [""]
+    missing = [label for label, runs in groups.items() if not runs]
+    return lines + ([""] + [f"*No finished run yet: {', '.join(missing)}.*"] if missing else []) + [""]
 
 
 # ---------------------------------------------------------------- the paper's claims, by stated rules
@@ -396,6 +396,10 @@ def report(jobs: list[Entry], out: Path, title: str, per_case: bool, notes: Path
         figure = figures / f"{out.stem}_{'case' + str(case) if case is not None else 'curves'}.png"
         plot_curves({k: v for k, v in groups.items()}, figure, name)
         lines += [f"![learning curves, {name}](figures/{figure.name})", ""]
+    finished = sum(len(runs) for runs in by_algo.values())
+    if by_algo and finished < len([j for j in jobs if j.variant in CLAIM_VARIANTS]):
+        lines[4:4] = [f"**{finished} of {len(jobs)} runs of the sweep are finished.** A row counts the runs it "
+                      "names; the claims below are judged on the finished runs only.", ""]
     if complete and by_algo:
         lines += claims(by_algo)
     lines += provenance(jobs, with_limits=complete)

@@ -21,6 +21,8 @@ from rlfd.sweep_report import (
     worst_drawdown,
 )
 
+ROOT = Path(__file__).resolve().parent.parent
+
 
 def test_wilson_interval_matches_the_formula_and_its_edges() -> None:
     low, high = wilson(9, 10)
@@ -106,3 +108,21 @@ def test_a_run_with_a_final_test_is_summarised_from_it(tmp_path: Path) -> None:
     (run / "final_test.json").write_text(json.dumps({"episode": 100, "seeds": [1000], "actor": final}))
     got = summarise(run)
     assert got.final == final and got.expert is None and got.tests == [(50.0, 0.0), (100.0, 1.0)]
+
+
+def test_a_partly_finished_grid_says_how_far_it_is_and_lists_learners_without_runs(tmp_path: Path) -> None:
+    """The 10-seed grid's page while it trains: the shipped runs only, no empty rows."""
+    import subprocess
+    import sys
+
+    grid = ROOT / "docs" / "results" / "grid"
+    out = tmp_path / "results.md"
+    subprocess.run([sys.executable, "-m", "rlfd.cli", "sweep", "examples/sweeps/results.toml", "--report", str(grid),
+                    "--out", str(out)], cwd=ROOT, check=True, capture_output=True, text=True)
+    text = out.read_text()
+    shipped = sum(1 for p in grid.glob("*/*/final_test.json"))
+    assert shipped > 0 and not any(" | 0 | " in line for line in text.splitlines() if line.startswith("|"))
+    if shipped < 95:
+        assert f"**{shipped} of 95 runs of the sweep are finished.**" in text and "*No finished run yet: " in text
+    else:
+        assert "runs of the sweep are finished" not in text and "No finished run yet" not in text
