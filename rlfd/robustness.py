@@ -136,13 +136,26 @@ def write_outputs(cells: Sequence[Cell], out: str | Path) -> list[Path]:
     for cell in cells:
         writer.writerow(asdict(cell))
     written.append(atomic_write(out / "cells.csv", text.getvalue()))
+    written.append(atomic_write(out / "summary.md", "\n".join(summary_table(cells)) + "\n"))
+    return written
+
+
+def summary_table(cells: Sequence[Cell]) -> list[str]:
+    """:func:`summary` as markdown table lines (summary.md, docs/robustness.md)."""
     table = ["| learner | current (% of 0.25 m/s) | wind (m/s) | feasible cells | infeasible | seeds | success | ± over seeds | berthed |",
              "|---|---|---|---|---|---|---|---|---|"]
     for row in summary(cells):
         table.append(f"| {row['learner']} | {row['speed_percent']:g} | {row['wind_speed']:g} | {row['cells']} | {row['infeasible']} | {row['seeds']} "
                      f"| {row['success_rate']:.2f} | {row['success_std_over_seeds']:.2f} | {row['berthed_rate']:.2f} |")
-    written.append(atomic_write(out / "summary.md", "\n".join(table) + "\n"))
-    return written
+    return table
+
+
+def read_cells(path: str | Path) -> list[Cell]:
+    """The cells of a ``cells.csv`` written by :func:`write_outputs`."""
+    kinds = {"seed": int, "case": int, "trained_disturbance": lambda v: v == "True", "feasible": lambda v: v == "True",
+             "success": lambda v: v == "True", "berthed": lambda v: v == "True", "run": str, "algo": str}
+    with Path(path).open(newline="") as handle:
+        return [Cell(**{k: kinds.get(k, float)(v) for k, v in row.items()}) for row in csv.DictReader(handle)]
 
 
 def by_learner(cells: Sequence[Cell]) -> dict[str, tuple[str, list[dict[str, Any]]]]:
