@@ -170,14 +170,16 @@ def test_fmu_and_twin_env_agree_per_step(vessel_fmu_path):
         fmu_env.close()
 
 
-def test_batched_twin_agrees_with_env_per_step():
-    """docs/conventions.md §7: the batched env and the FMU env's twin backend, same fixed action sequences."""
+@pytest.mark.parametrize("limit_handling", ["none", "governor"])
+def test_batched_twin_agrees_with_env_per_step(limit_handling: str):
+    """docs/conventions.md §7: the batched env and the FMU env's twin backend, same fixed action
+    sequences, with and without the rate governor."""
     rng = np.random.default_rng(11)
     n = 6
-    batched = BatchedBerthingEnv(n)
+    batched = BatchedBerthingEnv(n, limit_handling=limit_handling)
     starts = np.array([BerthingEnv(case=c, backend="twin")._start for c in (1, 2, 3)] * 2)
     batched.reset(starts)
-    envs = [BerthingEnv(backend="twin", start_state=s) for s in starts]
+    envs = [BerthingEnv(backend="twin", start_state=s, limit_handling=limit_handling) for s in starts]
     for env in envs:
         env.reset()
     done = np.zeros(n, dtype=bool)
@@ -200,6 +202,10 @@ def test_batched_twin_agrees_with_env_per_step():
             done[i] = term or trunc
         if done.all():
             break
+    if limit_handling == "governor":  # random full-rudder actions: only the governor keeps the turn
+        assert np.abs(np.degrees(batched.state[:, 2])).max() <= 5.0 and not batched.limit_violations.any()
+    with pytest.raises(UserError, match="none or governor"):
+        BatchedBerthingEnv(2, limit_handling="terminate")
 
 
 # --- a scripted run into a wall, predicted with geometry written here (not fmu/geometry.py) -------

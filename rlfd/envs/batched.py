@@ -3,7 +3,9 @@
 Same dynamics (eq. 5), reward (eq. 45), termination penalty, boundary rule, divergence guard and
 success test as :class:`rlfd.envs.berthing.BerthingEnv`, all from the task core ``fmu/task.py``;
 hull-polygon contact is left to the FMU environment (the redundancy rule on the reference point
-still applies). Finished ships stay frozen (reward 0) until :meth:`reset`.
+still applies). Finished ships stay frozen (reward 0) until :meth:`reset`. With
+``limit_handling="governor"`` every action passes the rate governor (``fmu.task.govern``) first, as
+in a governed run's env; ``terminate`` is for training envs only and is not offered here.
 """
 
 from __future__ import annotations
@@ -14,12 +16,15 @@ from typing import Any
 import numpy as np
 
 from fmu.harbor import Harbor, resolve_harbor
+from fmu.errors import UserError
 from fmu.task import (
+    GOVERNOR_MARGIN,
     BerthTask,
     diverged_mask,
     distance,
     exceeds_limits,
     final_errors,
+    govern,
     in_berth_zone,
     is_berthed,
     is_success,
@@ -42,7 +47,13 @@ class BatchedBerthingEnv:
         task: BerthTask | None = None,
         vessel: VesselParams = PAPER_VESSEL,
         disturbance: Any = None,
+        limit_handling: str = "none",
+        governor_margin: float = GOVERNOR_MARGIN,
     ) -> None:
+        if limit_handling not in ("none", "governor"):
+            raise UserError(f"limit_handling must be none or governor here (terminate ends training episodes of "
+                            f"BerthingEnv), got {limit_handling!r}")
+        self.limit_handling, self.governor_margin = limit_handling, float(governor_margin)
         self.num_envs = int(num_envs)
         self.harbor = resolve_harbor(harbor)
         self.task = task if task is not None else task_from_harbor(self.harbor)
@@ -74,6 +85,8 @@ class BatchedBerthingEnv:
         a = np.clip(np.asarray(actions, dtype=float).reshape(self.num_envs, 2), ACTION_LOW, ACTION_HIGH)
         if not np.all(np.isfinite(a)):
             raise ValueError("actions must be finite")
+        if self.limit_handling == "governor":  # the controller's rate governor, as BerthingEnv applies it
+            a = govern(self.state, a, self.task.limits, self.vessel, self.governor_margin)
         active = ~self.done
         r = reward(self.state, a, self.prev_action, self.task)  # eq. (45)
         new_state = integrate(self.state, a, integrator=EULER, params=self.vessel, disturbance=self.disturbance)
