@@ -177,8 +177,9 @@ def limits_table(groups: dict[str, list[RunSummary]], title: str) -> list[str]:
     for label, runs in groups.items():
         if not runs:
             continue
+        lam = mean_sd([r.lam for r in runs]) if any(r.lam for r in runs) else "-"  # TD3 has no dual variable
         lines.append(row(label, runs, [r.final for r in runs if r.final], mean_sd([r.late_success for r in runs]),
-                         mean_sd([r.train_max for r in runs], 1), mean_sd([r.lam for r in runs])))
+                         mean_sd([r.train_max for r in runs], 1), lam))
         experts = [r.expert for r in runs if r.expert]
         if experts:
             lines.append(row(f"MPBE alone, end of {label}", runs, experts, "-", "-", "-"))

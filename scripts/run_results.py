@@ -3,7 +3,7 @@ from the measured metrics. The grid is the sweep file ``examples/sweeps/results.
 is ``berth sweep`` (rlfd.sweep_run: resumable, finished runs skipped, ``--jobs`` local processes
 with one torch thread each); the page is rlfd.sweep_report.
 
-    # the grid of docs/results.md: 4 learners x cases 1-3 x seeds 0-2 x 700 episodes, TD3 also 2000 on case 1
+    # the grid of docs/results.md (examples/sweeps/results.toml: 10 seeds, within the operating limits)
     python scripts/run_results.py grid --runs runs/results --out docs/results.md
     # the same: berth sweep examples/sweeps/results.toml --out runs/results
     #           berth sweep examples/sweeps/results.toml --report runs/results --out docs/results.md
@@ -11,7 +11,7 @@ with one torch thread each); the page is rlfd.sweep_report.
     python scripts/run_results.py compare --runs runs/hp --out docs/hp_sigma.md --algo sgac --episodes 200 \\
         --seeds 0 1 --backend twin --variant "sigma 0.3=--sigma 0.3" --variant "sigma 1.0=--sigma 1.0"
     # (a variant's own --episodes N trains that variant longer, e.g. --variant "longer=--episodes 1500")
-    # only rebuild a report from existing runs
+    # only rebuild a report from existing runs (docs/results-3seeds.md: --sweep examples/sweeps/results-3seeds.toml)
     python scripts/run_results.py grid --runs runs/results --out docs/results.md --report-only
 """
 

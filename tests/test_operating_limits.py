@@ -52,4 +52,4 @@ def test_berth_eval_reports_the_limits_over_its_episodes(capsys) -> None:
     result = json.loads(capsys.readouterr().out)
     for key in ("berthed_rate", "max_yaw_rate", "max_speed", "limit_violations", "heading_change"):
         assert key in result
-    assert result["max_yaw_rate"] > 5.0  # the shipped case-1 actor spins from case 3 (docs/results.md)
+    assert result["max_yaw_rate"] > 5.0  # the shipped case-1 actor spins from case 3 (docs/results-3seeds.md)

@@ -37,7 +37,7 @@ def test_pretrained_actor_berths_in_eval(tmp_path):
     result = evaluate_run(PRETRAINED, case=1, episodes=1, traj_out=tmp_path, progress=False)
     assert result["berthed_rate"] == 1.0, result
     # trained before the operating limits were part of the task: it turns faster than 5 deg/s on the
-    # way, so it berths but does not succeed (docs/results.md); the next shipped actors must
+    # way, so it berths but does not succeed (docs/results-3seeds.md); the next shipped actors must
     assert result["success_rate"] == 0.0 and result["max_yaw_rate"] > 5.0 and result["limit_violations"] > 0, result
     assert result["final_position_error"] < 0.5
 

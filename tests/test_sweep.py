@@ -23,8 +23,8 @@ from rlfd.sweep import load_sweep, parse_override, parse_sweep
 from rlfd.sweep_state import finished, run_state, status_table
 
 ROOT = Path(__file__).resolve().parent.parent
-RESULTS = ROOT / "examples" / "sweeps" / "results.toml"  # the grid of the next docs/results.md
-SHIPPED_GRID = ROOT / "examples" / "sweeps" / "results-3seeds.toml"  # the grid of today's docs/results.md
+RESULTS = ROOT / "examples" / "sweeps" / "results.toml"  # the grid of docs/results.md
+SHIPPED_GRID = ROOT / "examples" / "sweeps" / "results-3seeds.toml"  # the grid of docs/results-3seeds.md
 SHIPPED = ROOT / "docs" / "results" / "runs"
 CI = {"episodes": 3, "seeds": [0], "cases": [1], "backend": "twin", "variants.td3-2000.episodes": 4,
       "variants.td3-2000.seeds": [0], "variants.paper-mpddpg.seeds": [0],
