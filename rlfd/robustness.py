@@ -101,22 +101,23 @@ def learner_label(cell: Cell) -> str:
 
 
 def summary(cells: Sequence[Cell]) -> list[dict[str, Any]]:
-    """Per learner and current speed: success rate over the feasible cells (seeds x cases x
-    directions), its spread over seeds, and the infeasible cells' count."""
+    """Per learner, wind and current speed: the success and berthed rates over the feasible cells
+    (cases x directions) of each seed, averaged over seeds (each seed weighs the same), the success
+    rate's spread over seeds, and the infeasible cells' count."""
     rows = []
     keys = sorted({(learner_label(c), c.wind_speed, c.speed_percent) for c in cells})
     for label, wind, percent in keys:
         group = [c for c in cells if learner_label(c) == label and c.speed_percent == percent and c.wind_speed == wind]
         feasible = [c for c in group if c.feasible]
         seeds = sorted({c.seed for c in feasible})
-        per_seed = [sum(c.success for c in feasible if c.seed == s) / max(1, sum(c.seed == s for c in feasible))
-                    for s in seeds]
+        per_seed, berthed = ([sum(getattr(c, key) for c in feasible if c.seed == s) / sum(c.seed == s for c in feasible)
+                              for s in seeds] for key in ("success", "berthed"))
         mean = sum(per_seed) / len(per_seed) if per_seed else math.nan
         spread = (sum((p - mean) ** 2 for p in per_seed) / (len(per_seed) - 1)) ** 0.5 if len(per_seed) > 1 else 0.0
         rows.append({"learner": label, "speed_percent": percent, "wind_speed": wind, "cells": len(feasible),
                      "infeasible": len(group) - len(feasible), "seeds": len(seeds), "success_rate": mean,
                      "success_std_over_seeds": spread,
-                     "berthed_rate": sum(c.berthed for c in feasible) / len(feasible) if feasible else math.nan})
+                     "berthed_rate": sum(berthed) / len(berthed) if berthed else math.nan})
     return rows
 
 

@@ -65,3 +65,18 @@ def test_a_wind_blows_the_same_way_as_each_cells_current_and_is_reported_apart(t
     assert [(r["wind_speed"], r["cells"]) for r in rows] == [(0.0, 2), (2.0, 2)]
     with pytest.raises(UserError, match="must be in \\[0, 30\\] m/s"):
         evaluate_cells([PRETRAINED], wind_speed=-1.0, progress=False)
+
+
+def test_success_and_berthed_are_averaged_alike_over_seeds() -> None:
+    """Each seed weighs the same in both rates, so success (berthed and within the limits) never
+    reads above berthed, however many cells each seed has."""
+    def cell(seed: int, success: bool, berthed: bool) -> Cell:
+        return Cell(run=f"r{seed}", algo="sgac", trained_disturbance=False, seed=seed, case=1, speed_percent=10.0,
+                    direction_deg=0.0, feasible=True, success=success, berthed=berthed, final_position_error=0.1,
+                    max_yaw_rate=4.0)
+
+    cells = [cell(0, True, True), cell(0, False, False), cell(1, True, True), cell(1, False, True), cell(1, False, False),
+             cell(1, False, False)]
+    (row,) = summary(cells)
+    assert row["success_rate"] == pytest.approx((1 / 2 + 1 / 4) / 2)
+    assert row["berthed_rate"] == pytest.approx((1 / 2 + 2 / 4) / 2) and row["success_rate"] <= row["berthed_rate"]
