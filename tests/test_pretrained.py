@@ -58,14 +58,27 @@ def test_readme_demo_runs_end_to_end(tmp_path, vessel_fmu_path):
 
 
 @pytest.mark.slow
-def test_the_pretrained_command_reproduces_its_first_30_episodes(tmp_path):
-    """The shipped run's settings, trained again on today's code for 30 episodes (of its 700): the
-    same metrics.csv rows, every column but wall_time. Refactoring must not change a learner's numbers."""
+def test_the_pretrained_command_reproduces_its_first_episodes(tmp_path):
+    """The shipped run's settings, trained again on today's code: the warm-up episodes (random
+    actions, no update) give the same metrics.csv rows exactly, and the first four episodes with
+    updates the same steps, with returns within 0.1 and lambda within 1e-4. Exact equality after the
+    warm-up held on the machines of 2026-12-13 to 12-20, not on the AMD EPYC (AVX-512) of 2026-12-21:
+    there the first updated episode already differs by 7e-3 in return and 7e-6 in lambda, and the
+    runs part after about 5 updated episodes (docs/results.md, "Reproducing a run"). A refactoring
+    that changes a formula moves these numbers by far more."""
+    import csv
+
     from rlfd.train import train
 
     cfg = TrainConfig.load(PRETRAINED / "config.json")
-    cfg.episodes = 30
+    shipped = list(csv.DictReader((PRETRAINED / "metrics.csv").open()))
+    warmup = sum(int(r["steps"]) <= cfg.warmup_steps for r in shipped)
+    cfg.episodes = warmup + 4
     train(cfg, tmp_path / "run", progress=False)
-    ours = [row.rsplit(",", 1)[0] for row in (tmp_path / "run" / "metrics.csv").read_text().splitlines()]
-    shipped = [row.rsplit(",", 1)[0] for row in (PRETRAINED / "metrics.csv").read_text().splitlines()[:31]]
-    assert ours == shipped
+    ours = list(csv.DictReader((tmp_path / "run" / "metrics.csv").open()))
+    drop = lambda row: {k: v for k, v in row.items() if k != "wall_time"}  # noqa: E731
+    assert warmup >= 10 and [drop(r) for r in ours[:warmup]] == [drop(r) for r in shipped[:warmup]]
+    for mine, theirs in zip(ours[warmup:], shipped[warmup:cfg.episodes]):
+        assert mine["steps"] == theirs["steps"] and mine["success"] == theirs["success"], mine
+        assert abs(float(mine["return"]) - float(theirs["return"])) < 0.1, (mine, theirs)
+        assert abs(float(mine["lambda"]) - float(theirs["lambda"])) < 1e-4, (mine, theirs)

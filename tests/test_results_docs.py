@@ -13,6 +13,7 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 PAGES = {  # page -> the notes file whose rebuild command makes it (results.md: the notes of the grid)
     "docs/results.md": "docs/results/notes.md",
+    "docs/results-3seeds.md": "docs/results/notes-3seeds.md",
     "docs/hp_sgac_case2.md": "docs/results/hp_case2_notes.md",
     "docs/hp_sgac_horizon.md": "docs/results/hp_horizon_notes.md",
     "docs/hp_limits.md": "docs/results/hp_limits_notes.md",
@@ -43,3 +44,32 @@ def test_page_tables_rebuild_from_the_shipped_runs(page: str, tmp_path: Path) ->
     rebuilt = table_rows((tmp_path / Path(page).name).read_text())
     assert rebuilt and rebuilt == table_rows((ROOT / page).read_text())
     assert not any("| 0 |" in row for row in rebuilt), "a row of the page has no finished runs"
+
+
+# ---- docs/robustness.md: its tables from the shipped cells, the cells from the shipped actors -------
+
+ROBUSTNESS_CELLS = ("docs/results/robustness/cells.csv", "docs/results/robustness-wind/cells.csv")
+
+
+@pytest.mark.parametrize("cells", ROBUSTNESS_CELLS)
+def test_the_robustness_tables_rebuild_from_the_shipped_cells(cells: str) -> None:
+    from rlfd.robustness import read_cells, summary_table
+
+    page = table_rows((ROOT / "docs" / "robustness.md").read_text())
+    rows = summary_table(read_cells(ROOT / cells))[2:]
+    assert rows and all(row in page for row in rows), f"{cells}: a row of its summary is not on the page"
+
+
+def test_the_shipped_robustness_cells_are_what_the_shipped_actors_do() -> None:
+    """Two shipped controllers (one trained with the disturbance, one in still water) tested again at
+    10 % from all 8 directions: the cells of docs/results/robustness/cells.csv."""
+    from rlfd.robustness import evaluate_cells, read_cells
+
+    shipped = read_cells(ROOT / ROBUSTNESS_CELLS[0])
+    picks = [next(c.run for c in shipped if c.trained_disturbance == trained and c.algo == algo)
+             for trained, algo in ((True, "sgac"), (False, "td3"))]
+    for run in picks:
+        again = evaluate_cells([ROOT / run], speeds_percent=(10.0,), progress=False, own_case=True)
+        mine = [c for c in shipped if c.run == run and c.speed_percent == 10.0]
+        assert [(c.direction_deg, c.success, c.berthed) for c in again] == [(c.direction_deg, c.success, c.berthed) for c in mine]
+        assert [c.final_position_error for c in again] == pytest.approx([c.final_position_error for c in mine], abs=1e-9)

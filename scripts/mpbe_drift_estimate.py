@@ -1,0 +1,124 @@
+"""Does MPBE need an estimate of the disturbance? MPBE acting alone (the run's own actor, target
+critic and dynamics model, from ``checkpoints/last.pt``) under a fixed current from the run's start
+case, from 8 directions, planned two ways:
+
+- as trained: the model predicts still water, or the average of the disturbances it was fitted on;
+- with a one-step disturbance estimate: the model's error on the last transition (observed state
+  minus the model's prediction of it from the previous state and the action applied), smoothed
+  exponentially, is added to every predicted step of the rollouts.
+
+The env (and its rate governor) is the run's own; only MPBE's planning differs. Prints and writes
+one CSV row per (run, direction, variant): success (operating limits included), berthed, the final
+position error and the largest yaw rate.
+
+    python scripts/mpbe_drift_estimate.py runs/robustness/randomised/sgac_case1_seed0_ep700 ... \\
+        --speed 10 --out docs/results/robustness/mpbe_drift.csv
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import csv
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))  # run from a checkout without installing
+
+from fmu.errors import UserError  # noqa: E402
+from rlfd.robustness import TOP_SPEED  # noqa: E402
+
+SMOOTHING = 0.5  # weight of the newest one-step error in the estimate
+
+
+def load_learner(run_dir: Path, env):
+    """The run's learner at its last checkpoint (actor, critics, model, MPBE)."""
+    from rlfd.algos import make_learner
+    from rlfd.checkpoint import load_checkpoint
+    from rlfd.config import TrainConfig
+    from rlfd.dynamics import KnownModel
+    from rlfd.mpbe import harbor_rule
+
+    cfg = TrainConfig.load(run_dir / "config.json")
+    learner = make_learner(cfg, env.task, harbor_rule(env.harbor), KnownModel(env.vessel))
+    learner.load_state_dict(load_checkpoint(run_dir / "checkpoints" / "last.pt")["learner"])
+    if learner.mpbe is None:
+        raise UserError(f"{run_dir}: {cfg.algo} has no MPBE")
+    return cfg, learner
+
+
+def mpbe_policy(learner, env, seed: int, estimate: bool):
+    """MPBE alone on ``env`` (observation -> action), optionally with the disturbance estimate."""
+    expert = copy.copy(learner.mpbe)
+    expert.nets = dict(expert.nets)
+    expert.rng = np.random.default_rng(seed)
+    actor, critic, model = expert.nets[np]
+    offset = np.zeros(6)
+    last: list[np.ndarray] = []
+
+    if estimate:
+        expert.nets[np] = (actor, critic, lambda s, a: model(s, a) + offset)
+
+    def act(observation: np.ndarray) -> np.ndarray:
+        nonlocal offset
+        state = np.asarray(env.state, dtype=float)
+        prev = np.asarray(env.prev_action, dtype=float)
+        if estimate and last:  # the model's error on the transition just made
+            error = state - model(last[0][None], prev[None])[0]
+            offset[:] = (1 - SMOOTHING) * offset + SMOOTHING * error
+        last[:] = [state]
+        return expert.label(state[None], prev[None])[0]
+
+    return act
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("runs", nargs="+", type=Path, help="run directories with checkpoints/last.pt")
+    parser.add_argument("--speed", type=float, default=10.0, help="current speed, %% of 0.25 m/s (default 10)")
+    parser.add_argument("--directions", type=int, default=8)
+    parser.add_argument("--out", type=Path, required=True, help="CSV of the episodes")
+    args = parser.parse_args()
+
+    import torch
+
+    from rlfd.evaluate import make_env, run_episode
+
+    torch.set_num_threads(1)
+    rows = []
+    for run_dir in args.runs:
+        for k in range(args.directions):
+            direction = k * 360.0 / args.directions
+            spec = json.dumps({"current": {"speed": TOP_SPEED * args.speed / 100, "direction_deg": direction}})
+            from rlfd.config import TrainConfig
+
+            env = make_env(TrainConfig.load(run_dir / "config.json"), None, spec)
+            cfg, learner = load_learner(run_dir, env)
+            for estimate in (False, True):
+                episode = run_episode(env, mpbe_policy(learner, env, cfg.seed + 3, estimate), seed=cfg.seed + 1000)
+                rows.append({"run": str(run_dir), "algo": cfg.algo, "trained_disturbance": cfg.disturbance is not None,
+                             "seed": cfg.seed, "case": cfg.case, "speed_percent": args.speed, "direction_deg": direction,
+                             "estimate": estimate, "success": episode.success, "berthed": episode.berthed,
+                             "final_position_error": episode.final_position_error,
+                             "max_yaw_rate": float(episode.limits.get("max_yaw_rate", float("nan")))})
+                print(json.dumps(rows[-1]), flush=True)
+            env.close()
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    with args.out.open("w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    for trained in sorted({r["trained_disturbance"] for r in rows}):
+        for estimate in (False, True):
+            mine = [r for r in rows if r["trained_disturbance"] == trained and r["estimate"] == estimate]
+            print(f"trained {'with disturbance' if trained else 'in still water'}, estimate {estimate}: "
+                  f"success {sum(r['success'] for r in mine)}/{len(mine)}, berthed {sum(r['berthed'] for r in mine)}/{len(mine)}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
