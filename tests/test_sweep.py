@@ -42,6 +42,15 @@ def rows(path: Path, drop: str = "wall_time") -> list[dict[str, str]]:
         return [{k: v for k, v in row.items() if k != drop} for row in csv.DictReader(handle)]
 
 
+def count_rows(path: Path) -> int:
+    """Rows of a run's CSV now; 0 while it does not exist (a run that died before its first
+    checkpoint starts again from episode 0, and its files are written anew)."""
+    try:
+        return len(rows(path))
+    except FileNotFoundError:
+        return 0
+
+
 def same_runs(a: Path, b: Path, sweep) -> None:
     for run in sweep.runs:
         for name in ("metrics.csv", "evaluations.csv"):
@@ -215,10 +224,10 @@ def test_a_killed_sweep_started_again_gives_the_same_runs(reference: Path, tmp_p
     assert "failed: paper/sgac_case1_seed0_ep3: the training process died (killed by signal 9" in err
     # 2. the sweep itself is killed, its whole process group, while it trains
     proc = sweep_process(out)
-    start = {r.run_dir: len(rows(out / r.run_dir / "metrics.csv")) for r in sweep.runs}
+    start = {r.run_dir: count_rows(out / r.run_dir / "metrics.csv") for r in sweep.runs}
     deadline = time.time() + 90
     while time.time() < deadline and proc.poll() is None:
-        if any(len(rows(out / r.run_dir / "metrics.csv")) > start[r.run_dir] for r in sweep.runs):
+        if any(count_rows(out / r.run_dir / "metrics.csv") > start[r.run_dir] for r in sweep.runs):
             break
         time.sleep(0.05)
     assert proc.poll() is None, "the sweep ended before it could be killed"
