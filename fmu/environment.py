@@ -295,6 +295,13 @@ def parse_disturbance(spec: object, source: str = "disturbance") -> DisturbanceS
     return DisturbanceSpec(tuple(values))
 
 
+def weather_record(spec: DisturbanceSpec, env: Environment, gust_std: float) -> dict:
+    """A trajectory sidecar's ``disturbance``: the spec and one episode's draw of it, in degrees."""
+    return {"spec": spec.to_dict(), "current_speed": env.current_speed,
+            "current_direction_deg": math.degrees(env.current_direction), "wind_speed": env.wind_speed,
+            "wind_direction_deg": math.degrees(env.wind_direction), "gust_std": gust_std}
+
+
 class DisturbanceProcess:
     """One episode's disturbance in numpy: the spec drawn at reset, then per step the environment
     FMU's forces (:func:`disturbance`) with an Ornstein-Uhlenbeck gust advanced exactly over each
@@ -318,9 +325,7 @@ class DisturbanceProcess:
 
     def record(self) -> dict:
         """What a trajectory sidecar keeps of this episode's current and wind (the viewer draws them)."""
-        return {"spec": self.spec.to_dict(), "current_speed": self.env.current_speed,
-                "current_direction_deg": math.degrees(self.env.current_direction), "wind_speed": self.env.wind_speed,
-                "wind_direction_deg": math.degrees(self.env.wind_direction), "gust_std": self.gust_std}
+        return weather_record(self.spec, self.env, self.gust_std)
 
     def advance(self, dt: float) -> None:
         if self.gust_std > 0:

@@ -20,13 +20,15 @@ from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
-from fmu.environment import DisturbanceSpec, parse_disturbance
+from fmu.environment import DisturbanceSpec, parse_disturbance, weather_record
+from fmu.environment import Environment as Weather
 from fmu.errors import UserError
 from fmu.vessel import DISTURBANCE_NAMES, STATE_NAMES
 
 if TYPE_CHECKING:
     from fmu.runtime import FMUComponent
 
+WEATHER_PARAMETERS = ("current_speed", "current_direction", "wind_speed", "wind_direction")  # the built-in FMU's, as Environment's fields
 SEED_PARAMETER = "seed"  # an Integer parameter of this name is drawn per episode unless the spec fixes it
 
 
@@ -129,9 +131,7 @@ def environment_component(spec: Environment, rng: np.random.Generator, name: str
 
         component = FMUComponent(build_environment_fmu(), name=name)
         weather, gust_std, gust_time = spec.sample(rng)
-        parameters = {"current_speed": weather.current_speed, "current_direction": weather.current_direction,
-                      "wind_speed": weather.wind_speed, "wind_direction": weather.wind_direction,
-                      "gust_std": gust_std, "gust_time": gust_time}
+        parameters = {**{k: getattr(weather, k) for k in WEATHER_PARAMETERS}, "gust_std": gust_std, "gust_time": gust_time}
     return component, with_seed(component, parameters, rng)
 
 
@@ -155,9 +155,8 @@ def disturbance_record(spec: Environment, parameters: dict[str, float]) -> dict[
     wind): the spec and, for the built-in FMU, the drawn current and wind in degrees."""
     if isinstance(spec, EnvironmentFMU):
         return {"spec": spec.to_dict(), "parameters": dict(parameters)}
-    return {"spec": spec.to_dict(), "current_speed": parameters["current_speed"],
-            "current_direction_deg": math.degrees(parameters["current_direction"]), "wind_speed": parameters["wind_speed"],
-            "wind_direction_deg": math.degrees(parameters["wind_direction"]), "gust_std": parameters["gust_std"]}
+    weather = Weather(**{k: parameters[k] for k in WEATHER_PARAMETERS})
+    return weather_record(spec, weather, parameters["gust_std"])
 
 
 class FMUDisturbance:
@@ -166,8 +165,10 @@ class FMUDisturbance:
     inputs are set by name, so any FMU following the convention works."""
 
     def __init__(self, spec: EnvironmentFMU) -> None:
+        from fmu.runtime import FMUComponent
+
         self.spec = spec
-        self.component, self.parameters = environment_component(spec, np.random.default_rng(0))
+        self.component, self.parameters = FMUComponent(spec.path, name="environment"), dict(spec.parameters)
         self._inputs = np.array([STATE_NAMES.index(v.name) for v in self.component.inputs], dtype=int)
         self._outputs = np.array([self.component.output_index(n) for n in spec.outputs], dtype=int)
         self.time = 0.0

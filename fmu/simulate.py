@@ -132,9 +132,9 @@ def simulate_case(
     """
     from fmu.models import build_vessel_fmu
     from fmu.collision import HarborLayer
-    from fmu.environment_fmu import EnvironmentFMU, connections as environment_connections, disturbance_record
     from fmu.environment import DisturbanceSpec
-    from fmu.environment_fmu import environment_component, parse_environment
+    from fmu.environment_fmu import EnvironmentFMU, disturbance_record, environment_component, parse_environment
+    from fmu.environment_fmu import connections as environment_connections
     from fmu.harbor import load_harbor, paper_harbor
     from fmu.runtime import FMUComponent
     from fmu.vessel import PAPER_HULL

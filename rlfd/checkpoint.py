@@ -74,13 +74,18 @@ def final_actor_state(run_dir: str | os.PathLike) -> tuple[Path, dict[str, Any],
         if not isinstance(learner, dict) or "actor" not in learner:
             raise UserError(f"{last}: no actor weights in the checkpoint (learner.actor missing)")
         return last, learner["actor"], int(data.get("episode", 0))
-    snapshots = sorted(
-        ((int(m.group(1)), p) for p in (run_dir / "checkpoints").glob("actor_ep*.pt") if (m := SNAPSHOT.fullmatch(p.name))),
-    )
-    if not snapshots:
+    newest = newest_snapshot(run_dir)
+    if newest is None:
         raise UserError(f"{last}: no checkpoint (train the run first)")
-    episode, path = snapshots[-1]
+    episode, path = newest
     return path, _load_dict(path, "actor snapshot"), episode
+
+
+def newest_snapshot(run_dir: str | os.PathLike) -> tuple[int, Path] | None:
+    """(episode, file) of a run's newest ``checkpoints/actor_epNNNNN.pt``, or None."""
+    found = [(int(m.group(1)), p) for p in (Path(run_dir) / "checkpoints").glob("actor_ep*.pt")
+             if (m := SNAPSHOT.fullmatch(p.name))]
+    return max(found) if found else None
 
 
 def load_actor(run_dir: str | os.PathLike) -> tuple[nn.Module, int]:

@@ -130,11 +130,6 @@ def summarise(episodes: list[Episode]) -> dict[str, Any]:
     }
 
 
-def weather_record(env: Any) -> dict[str, Any]:
-    """The current and wind of the env's last episode, for a trajectory sidecar (the viewer draws them)."""
-    return env.weather_record()
-
-
 def make_env(cfg: TrainConfig, case: int | None = None, disturbance: str | None = None, training: bool = False):
     """The berthing environment a run trains on (its harbor, backend, termination penalty,
     disturbance and limit handling; ``disturbance``, a spec as JSON text, replaces the run's). The
@@ -181,7 +176,7 @@ def evaluate_run(run_dir: str | Path, case: int | None = None, episodes: int = 1
                 "case": env.case,
                 "controller": {"algo": cfg.algo, "case": cfg.case, "seed": cfg.seed, "episodes": trained_episodes,
                                "run_dir": str(run_dir.resolve()), "backend": cfg.backend},
-                **({"disturbance": weather_record(env)} if env.environment is not None else {}),
+                **({"disturbance": env.weather_record()} if env.environment is not None else {}),
                 "outcome": {"success": ep.success, "berthed": ep.berthed, **ep.limits,
                             "final_position_error": ep.final_position_error,
                             "final_heading_error": ep.final_heading_error, "final_speed": ep.final_speed,

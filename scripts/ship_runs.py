@@ -18,17 +18,11 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))  # run from a checkout without installing
 
 from fmu.errors import UserError  # noqa: E402
-from rlfd.checkpoint import SNAPSHOT  # noqa: E402
+from rlfd.checkpoint import newest_snapshot  # noqa: E402
 from rlfd.sweep import load_sweep  # noqa: E402
 from rlfd.sweep_state import finished  # noqa: E402
 
 SLIM = ("config.json", "metrics.csv", "evaluations.csv", "final_test.json")
-
-
-def final_snapshot(run_dir: Path) -> Path | None:
-    """The newest ``checkpoints/actor_epNNNNN.pt`` of a run, or None."""
-    found = [(int(m.group(1)), p) for p in (run_dir / "checkpoints").glob("actor_ep*.pt") if (m := SNAPSHOT.fullmatch(p.name))]
-    return max(found)[1] if found else None
 
 
 def ship(sweep_file: Path, source: Path, target: Path, overrides: dict | None = None) -> tuple[int, int]:
@@ -46,10 +40,10 @@ def ship(sweep_file: Path, source: Path, target: Path, overrides: dict | None = 
         for name in SLIM:
             if (src / name).is_file():
                 shutil.copy2(src / name, dst / name)
-        actor = final_snapshot(src)
-        if actor is not None:
+        newest = newest_snapshot(src)
+        if newest is not None:
             (dst / "checkpoints").mkdir(exist_ok=True)
-            shutil.copy2(actor, dst / "checkpoints" / actor.name)
+            shutil.copy2(newest[1], dst / "checkpoints" / newest[1].name)
         copied += 1
     return copied, missing
 
