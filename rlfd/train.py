@@ -4,7 +4,8 @@ The loop itself is :class:`rlfd.trainer.Trainer`; this module owns the run direc
 (docs/reliability.md): ``config.json``, ``metrics.csv`` (one row per training episode),
 ``evaluations.csv`` (one row per evaluation, same header: return/success/final_distance are the
 test episodes' means), ``checkpoints/last.pt`` and ``checkpoints/actor_epNNNNN.pt`` at evaluations,
-written by the callbacks of ``rlfd.callbacks``; the directory's lock; and resume. Every mistake
+written by the callbacks of ``rlfd.callbacks``; ``provenance.json`` (``rlfd.provenance``: the machine
+and versions of each start and resume); the directory's lock; and resume. Every mistake
 (config, harbor, case, the run directory, a resume that does not fit) is refused before the run
 directory is created or its ``config.json`` rewritten.
 """
@@ -35,6 +36,7 @@ from rlfd.config import TrainConfig
 from rlfd.dynamics import KnownModel
 from rlfd.evaluate import make_env
 from rlfd.mpbe import harbor_rule
+from rlfd.provenance import record_start
 from rlfd.trainer import Trainer, seeded
 
 __all__ = ["METRICS_HEADER", "check_run_dir", "resume_config", "train"]
@@ -147,6 +149,7 @@ def train(cfg: TrainConfig, run_dir: str | os.PathLike, resume: bool = False, pr
             if not from_scratch:
                 for name in RUN_FILES:
                     keep_rows(run_dir / name, trainer.episode)
+            record_start(run_dir, trainer.episode)  # where the numbers were made (rlfd.provenance)
         except OSError as exc:
             raise UserError(f"{run_dir}: cannot write ({exc.strerror})") from None
     except BaseException:

@@ -291,7 +291,7 @@ def test_berth_train_governs_by_default() -> None:
 
 
 @pytest.mark.parametrize("fmi_version", ["2", "3"])
-@pytest.mark.parametrize("case", [1, 2])
+@pytest.mark.parametrize("case", [1, 2, 3])
 def test_the_shipped_governed_actors_berth_within_the_limits_with_fmus_only(tmp_path: Path, capsys, case: int,
                                                                            fmi_version: str) -> None:
     """examples/pretrained/sgac-governor-caseN (the best report seed of the results grid), exported
