@@ -113,6 +113,22 @@ def expert_policy(learner: Any, env: Any, seed: int) -> Callable[[np.ndarray], n
     return act
 
 
+def load_learner(run_dir: str | Path, cfg: TrainConfig, env: Any) -> Any:
+    """``run_dir``'s whole learner at its last checkpoint (actor, critics, model, MPBE), for
+    experiments on a trained run beyond its actor; one line when the run keeps no ``last.pt``."""
+    from rlfd.algos import make_learner
+    from rlfd.checkpoint import LAST, load_checkpoint
+    from rlfd.dynamics import KnownModel
+    from rlfd.mpbe import harbor_rule
+
+    path = Path(run_dir) / LAST
+    if not path.is_file():
+        raise UserError(f"{path}: no full checkpoint (a slim run keeps only its actor)")
+    learner = make_learner(cfg, env.task, harbor_rule(env.harbor), KnownModel(env.vessel))
+    learner.load_state_dict(load_checkpoint(path)["learner"])
+    return learner
+
+
 def summarise(episodes: list[Episode]) -> dict[str, Any]:
     """The eval JSON (docs/conventions.md §6): means over the test episodes."""
     return {

@@ -161,6 +161,8 @@ class _LocalPool:
         seconds = time.time() - start
         if proc.exitcode == 0 and finished(self.out / run.run_dir, run.episodes):
             return Outcome(run, "done", "", seconds)
+        if self.stopping and proc.exitcode == -9:  # killed by stop(): the user stopped the sweep, the run is
+            return Outcome(run, "failed", "the sweep was interrupted", seconds)  # interrupted, not failed (--status)
         reason = failure_reason(self.out, run)
         if reason is None:  # the process died without a word: a signal, the OOM killer, a segfault
             code = proc.exitcode

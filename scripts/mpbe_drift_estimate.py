@@ -35,20 +35,6 @@ from rlfd.robustness import TOP_SPEED  # noqa: E402
 SMOOTHING = 0.5  # weight of the newest one-step error in the estimate
 
 
-def load_learner(run_dir: Path, cfg, env):
-    """The run's learner at its last checkpoint (actor, critics, model, MPBE)."""
-    from rlfd.algos import make_learner
-    from rlfd.checkpoint import load_checkpoint
-    from rlfd.dynamics import KnownModel
-    from rlfd.mpbe import harbor_rule
-
-    learner = make_learner(cfg, env.task, harbor_rule(env.harbor), KnownModel(env.vessel))
-    learner.load_state_dict(load_checkpoint(run_dir / "checkpoints" / "last.pt")["learner"])
-    if learner.mpbe is None:
-        raise UserError(f"{run_dir}: {cfg.algo} has no MPBE")
-    return learner
-
-
 def mpbe_policy(learner, env, seed: int, estimate: bool):
     """MPBE alone on ``env`` (observation -> action), optionally with the disturbance estimate."""
     expert = copy.copy(learner.mpbe)
@@ -85,7 +71,7 @@ def main() -> int:
     import torch
 
     from rlfd.config import TrainConfig
-    from rlfd.evaluate import make_env, run_episode
+    from rlfd.evaluate import load_learner, make_env, run_episode
 
     torch.set_num_threads(1)
     rows = []
@@ -97,6 +83,8 @@ def main() -> int:
             spec = json.dumps({"current": {"speed": TOP_SPEED * args.speed / 100, "direction_deg": direction}})
             env = make_env(cfg, None, spec)
             learner = learner or load_learner(run_dir, cfg, env)
+            if learner.mpbe is None:
+                raise UserError(f"{run_dir}: {cfg.algo} has no MPBE")
             for estimate in (False, True):
                 episode = run_episode(env, mpbe_policy(learner, env, cfg.seed + 3, estimate), seed=cfg.seed + 1000)
                 rows.append({"run": str(run_dir), "algo": cfg.algo, "trained_disturbance": cfg.disturbance is not None,

@@ -275,6 +275,9 @@ def test_no_training_process_outlives_its_sweep(tmp_path: Path, how: signal.Sign
     proc.communicate(timeout=60)
     for m in metrics:
         assert _lock_free(m.parent), f"{m.parent}: still locked by a training process"
+    # stopped by the user, the runs are interrupted (resumed by the next sweep), not failed
+    states = [run_state(out, r) for r in load_sweep(file).runs]
+    assert [s for s, _ in states] == ["interrupted", "interrupted"], states
 
 
 def test_a_failing_run_does_not_stop_the_others(tmp_path: Path, capsys) -> None:
