@@ -319,23 +319,36 @@ GOVERNOR_MARGIN = 0.9  # the governor holds the next |r| within this fraction of
 
 
 def govern(state: Array, action: Array, limits: OperatingLimits, params: VesselParams = PAPER_VESSEL,
-           margin: float = GOVERNOR_MARGIN, step: float = 1.0) -> Array:
+           margin: float = GOVERNOR_MARGIN, step: float = 1.0, yaw_disturbance: Array | None = None) -> Array:
     """The rate governor: ``action`` (..., 2), within [-1, 1], with tau_r capped so that the yaw rate
     eq. (5) predicts one ``step`` ahead of ``state`` (..., 6) stays within ``margin`` times the
     yaw-rate limit; then saturated at [-1, 1] again (when the actuator cannot hold the cap it
     brakes the turn as hard as it can). The thrust passes unchanged: with this hull the speed
     limits never bind. Array-generic (numpy or torch); exact for the vessel's own Euler step of
-    ``step`` seconds with no disturbance."""
+    ``step`` seconds with no disturbance, or with the yaw moment ``yaw_disturbance`` (N m, tau_d_r of
+    eq. (4); for example :func:`yaw_disturbance_estimate`) when it is given."""
     xp = array_module(action)
     p = params
     u, v, r = state[..., 0], state[..., 1], state[..., 2]
     cap = margin * limits.yaw_rate
     free = (p.m11 - p.m22) * u * v - p.d33 * r  # the yaw moment without tau_r, eq. (4)
+    if yaw_disturbance is not None:
+        free = free + yaw_disturbance
     # eq. (5): r' = r + step (free + tau_r) / m33, so |r'| <= cap  <=>  lo <= tau_r <= hi
     lo = p.m33 * (-cap - r) / step - free
     hi = p.m33 * (cap - r) / step - free
     tau_r = xp.clip(xp.minimum(xp.maximum(action[..., 1], lo), hi), ACTION_LOW, ACTION_HIGH)
     return xp.stack([action[..., 0], tau_r], -1)
+
+
+def yaw_disturbance_estimate(prev_state: Array, prev_tau_r: Array, state: Array, params: VesselParams = PAPER_VESSEL,
+                             step: float = 1.0) -> Array:
+    """The yaw moment tau_d_r (N m) that explains the last step: m33 (r_k - r_{k-1}) / step minus the
+    still-water yaw moment of eq. (4) at s_{k-1} with the applied tau_r (the residual of eq. (5); 0 up
+    to rounding in still water). A one-step estimate for :func:`govern` under a slowly varying disturbance."""
+    p = params
+    u, v, r = prev_state[..., 0], prev_state[..., 1], prev_state[..., 2]
+    return p.m33 * (state[..., 2] - r) / step - ((p.m11 - p.m22) * u * v - p.d33 * r + prev_tau_r)
 
 
 # ================================================================ divergence guard

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import torch
 
-from fmu.task import GOVERNOR_MARGIN, OperatingLimits, govern
+from fmu.task import GOVERNOR_MARGIN, OperatingLimits, govern, yaw_disturbance_estimate
 from fmu.twin import euler_step
 from fmu.vessel import PAPER_VESSEL
 from rlfd.cli import main
@@ -66,6 +66,26 @@ def test_the_governed_yaw_rate_of_the_next_state_stays_within_the_cap() -> None:
     assert 0.2 < changed.mean() < 0.95  # it binds where it should, not everywhere
     inside = np.abs(euler_step(states, actions)[:, 2]) <= CAP
     np.testing.assert_array_equal(out[inside], actions[inside])  # an action that keeps the cap is untouched
+
+
+def test_the_yaw_moment_estimate_recovers_a_constant_disturbance_and_lets_the_governor_hold_the_cap() -> None:
+    """fmu.task.yaw_disturbance_estimate is the residual of eq. (5): 0 in still water, the true tau_d_r
+    under a constant one; given to govern it holds the cap under that disturbance, which the
+    still-water governor does not."""
+    states = random_states(4000, 3)
+    actions = np.random.default_rng(4).uniform(-1, 1, size=(4000, 2))
+    np.testing.assert_allclose(yaw_disturbance_estimate(states, actions[:, 1], euler_step(states, actions)), 0.0, atol=1e-12)
+    moment = 0.3  # N m: about a 10 % cross current's yaw moment at speed
+    disturbance = np.zeros((4000, 3))
+    disturbance[:, 2] = moment
+    nxt = euler_step(states, actions, disturbance=disturbance)
+    np.testing.assert_allclose(yaw_disturbance_estimate(states, actions[:, 1], nxt), moment, atol=1e-12)
+    feasible = np.abs(states[:, 2]) <= CAP
+    held = euler_step(states, govern(states, actions, LIMITS, yaw_disturbance=moment), disturbance=disturbance)
+    assert np.abs(held[feasible, 2]).max() <= CAP + 1e-12
+    plain = euler_step(states, govern(states, actions, LIMITS), disturbance=disturbance)
+    assert np.abs(plain[feasible, 2]).max() > CAP + 0.01  # the still-water prediction lets it through
+    np.testing.assert_array_equal(govern(states, actions, LIMITS, yaw_disturbance=None), govern(states, actions, LIMITS))
 
 
 def test_the_torch_governor_equals_the_numpy_one() -> None:

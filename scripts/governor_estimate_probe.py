@@ -1,0 +1,110 @@
+"""Does the rate governor need an estimate of the disturbance to keep the yaw-rate limit under a
+current? Each run's shipped actor from its own start case under a fixed current from 8 directions,
+with the run's governor two ways:
+
+- as trained: the one-step prediction of eq. (5) in still water (``fmu.task.govern``);
+- with a one-step estimate: the yaw moment that explains the last step
+  (``fmu.task.yaw_disturbance_estimate``, the residual of eq. (5) from the previous state and the
+  applied tau_r) is added to the prediction (``govern(..., yaw_disturbance=...)``); 0 on the first step.
+
+The actor, the env and the current are the same for both; only the governor differs. Prints the
+per-variant totals (cells above the 5 deg/s limit, the largest yaw rate, successes) and writes one
+CSV row per (run, direction, variant).
+
+    python scripts/governor_estimate_probe.py docs/results/robustness/runs/randomised/td3_* \\
+        --speed 10 --out docs/results/robustness/governor_estimate.csv
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))  # run from a checkout without installing
+
+from fmu.errors import UserError  # noqa: E402
+from fmu.task import govern, yaw_disturbance_estimate  # noqa: E402
+from rlfd.robustness import TOP_SPEED  # noqa: E402
+
+
+def estimate_governor(env) -> None:
+    """Give ``env`` (a governed BerthingEnv) the governor with the one-step yaw-moment estimate."""
+    memory: dict[str, np.ndarray | None] = {"state": None}
+    reset = env.reset
+
+    def fresh_reset(*args, **kwargs):
+        memory["state"] = None
+        return reset(*args, **kwargs)
+
+    def governed(action: np.ndarray) -> np.ndarray:
+        previous = memory["state"]
+        estimate = 0.0 if previous is None else float(
+            yaw_disturbance_estimate(previous, env.prev_action[1], env.state, env.vessel))
+        memory["state"] = np.array(env.state, dtype=float)
+        return govern(env.state, action, env.task.limits, env.vessel, env.governor_margin, yaw_disturbance=estimate)
+
+    env.reset, env._govern = fresh_reset, governed
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("runs", type=Path, nargs="+", help="governed run directories with an actor snapshot")
+    parser.add_argument("--speed", type=float, default=10.0, help="current speed, %% of the top speed (default 10)")
+    parser.add_argument("--directions", type=int, default=8, help="directions (default 8)")
+    parser.add_argument("--out", type=Path, default=None, help="CSV of the rows")
+    args = parser.parse_args()
+    import torch
+
+    from rlfd.checkpoint import load_actor
+    from rlfd.config import TrainConfig
+    from rlfd.evaluate import make_env, run_episode
+
+    torch.set_num_threads(1)
+    rows = []
+    try:
+        for run_dir in args.runs:
+            cfg = TrainConfig.load(run_dir / "config.json")
+            if cfg.limit_handling != "governor":
+                raise UserError(f"{run_dir}: trained with limit_handling {cfg.limit_handling!r}, not the governor")
+            actor, _ = load_actor(run_dir)
+            for k in range(args.directions):
+                direction = k * 360.0 / args.directions
+                spec = json.dumps({"current": {"speed": TOP_SPEED * args.speed / 100, "direction_deg": direction}})
+                for estimate in (False, True):
+                    env = make_env(cfg, None, spec)
+                    if estimate:
+                        estimate_governor(env)
+                    episode = run_episode(env, actor, seed=cfg.seed + 1000)
+                    env.close()
+                    rows.append({"run": str(run_dir), "algo": cfg.algo, "seed": cfg.seed, "case": cfg.case,
+                                 "speed_percent": args.speed, "direction_deg": direction, "estimate": estimate,
+                                 "success": episode.success, "berthed": episode.berthed,
+                                 "max_yaw_rate": float(episode.limits.get("max_yaw_rate", math.nan)),
+                                 "limit_violations": int(episode.limits.get("limit_violations", 0))})
+    except UserError as exc:
+        print(f"governor_estimate_probe: error: {exc}", file=sys.stderr)
+        return 2
+    for estimate in (False, True):
+        mine = [r for r in rows if r["estimate"] is estimate]
+        above = sum(r["max_yaw_rate"] > 5.0 for r in mine)
+        print(f"{'with the estimate' if estimate else 'as trained':18s}: {above} of {len(mine)} cells above 5 deg/s, "
+              f"largest {max(r['max_yaw_rate'] for r in mine):.2f} deg/s; success in {sum(r['success'] for r in mine)}, "
+              f"berthed in {sum(r['berthed'] for r in mine)}")
+    if args.out is not None and rows:
+        args.out.parent.mkdir(parents=True, exist_ok=True)
+        with args.out.open("w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=list(rows[0]))
+            writer.writeheader()
+            writer.writerows(rows)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
