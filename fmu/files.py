@@ -15,6 +15,8 @@ refusal is a one-line :class:`~fmu.errors.UserError` naming the file.
 from __future__ import annotations
 
 import contextlib
+import csv
+import io
 import json
 import math
 import os
@@ -63,6 +65,15 @@ def atomic_write(path: str | os.PathLike, content: str | bytes | Callable[[IO[by
         tmp.unlink(missing_ok=True)
         raise
     return path
+
+
+def write_csv(path: str | os.PathLike, rows: list[dict[str, Any]], fieldnames: list[str] | None = None) -> Path:
+    """``rows`` (dicts) as a CSV with a header (``fieldnames``, default the first row's keys), atomically."""
+    text = io.StringIO()
+    writer = csv.DictWriter(text, fieldnames=fieldnames if fieldnames is not None else list(rows[0]))
+    writer.writeheader()
+    writer.writerows(rows)
+    return atomic_write(path, text.getvalue())
 
 
 @contextlib.contextmanager

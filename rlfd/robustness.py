@@ -12,7 +12,6 @@ reason.
 from __future__ import annotations
 
 import csv
-import io
 import json
 import math
 from collections.abc import Sequence
@@ -21,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from fmu.errors import UserError
-from fmu.files import atomic_write
+from fmu.files import atomic_write, write_csv
 
 TOP_SPEED = 0.25  # m/s: tau_u / d11 at full thrust, the hull's speed through the water
 SPEEDS_PERCENT = (0.0, 5.0, 10.0, 20.0)  # of TOP_SPEED
@@ -49,6 +48,13 @@ class Cell:
 def drift_bound(speed: float, direction: float, berth_heading: float) -> float:
     """The least ground drift (m/s) a current leaves across the berth heading."""
     return speed * abs(math.sin(direction - berth_heading)) * math.cos(HEADING_TOLERANCE)
+
+
+def weather_spec(current_speed: float, direction_deg: float, wind_speed: float = 0.0) -> str:
+    """The disturbance spec (JSON text) of a cell: a steady current, and with ``wind_speed`` > 0 a wind
+    blowing the same way (docs/cosimulation.md, the disturbance spec)."""
+    return json.dumps({"current": {"speed": current_speed, "direction_deg": direction_deg},
+                       **({"wind": {"speed": wind_speed, "direction_deg": direction_deg}} if wind_speed > 0 else {})})
 
 
 def evaluate_cells(run_dirs: Sequence[str | Path], cases: Sequence[int] = (1, 2, 3),
@@ -83,8 +89,7 @@ def evaluate_cells(run_dirs: Sequence[str | Path], cases: Sequence[int] = (1, 2,
     cells = []
     for (run_dir, cfg, actor), case, percent, direction in tqdm(grid, desc="robustness", disable=not progress):
         speed = TOP_SPEED * percent / 100.0
-        spec = json.dumps({"current": {"speed": speed, "direction_deg": direction},
-                           **({"wind": {"speed": wind_speed, "direction_deg": direction}} if wind_speed > 0 else {})})
+        spec = weather_spec(speed, direction, wind_speed)
         env = make_env(cfg, case, spec)
         psi_f = env.task.target[5]
         feasible = drift_bound(speed, math.radians(direction), psi_f) <= SUCCESS_SPEED
@@ -129,14 +134,7 @@ def write_outputs(cells: Sequence[Cell], out: str | Path) -> list[Path]:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise UserError(f"{out}: cannot create the folder ({exc.strerror})", field="out") from None
-    written = []
-    fields = list(asdict(cells[0])) if cells else list(Cell.__dataclass_fields__)
-    text = io.StringIO()
-    writer = csv.DictWriter(text, fieldnames=fields)
-    writer.writeheader()
-    for cell in cells:
-        writer.writerow(asdict(cell))
-    written.append(atomic_write(out / "cells.csv", text.getvalue()))
+    written = [write_csv(out / "cells.csv", [asdict(cell) for cell in cells], list(Cell.__dataclass_fields__))]
     written.append(atomic_write(out / "summary.md", "\n".join(summary_table(cells)) + "\n"))
     return written
 

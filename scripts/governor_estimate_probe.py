@@ -18,8 +18,6 @@ CSV row per (run, direction, variant).
 from __future__ import annotations
 
 import argparse
-import csv
-import json
 import math
 import sys
 from pathlib import Path
@@ -30,8 +28,9 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))  # run from a checkout without installing
 
 from fmu.errors import UserError  # noqa: E402
+from fmu.files import write_csv  # noqa: E402
 from fmu.task import govern, yaw_disturbance_estimate  # noqa: E402
-from rlfd.robustness import TOP_SPEED  # noqa: E402
+from rlfd.robustness import TOP_SPEED, weather_spec  # noqa: E402
 
 
 def estimate_governor(env) -> None:
@@ -76,7 +75,7 @@ def main() -> int:
             actor, _ = load_actor(run_dir)
             for k in range(args.directions):
                 direction = k * 360.0 / args.directions
-                spec = json.dumps({"current": {"speed": TOP_SPEED * args.speed / 100, "direction_deg": direction}})
+                spec = weather_spec(TOP_SPEED * args.speed / 100, direction)
                 for estimate in (False, True):
                     env = make_env(cfg, None, spec)
                     if estimate:
@@ -99,10 +98,7 @@ def main() -> int:
               f"berthed in {sum(r['berthed'] for r in mine)}")
     if args.out is not None and rows:
         args.out.parent.mkdir(parents=True, exist_ok=True)
-        with args.out.open("w", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=list(rows[0]))
-            writer.writeheader()
-            writer.writerows(rows)
+        write_csv(args.out, rows)
     return 0
 
 

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import copy
-import csv
 import json
 import sys
 from pathlib import Path
@@ -30,7 +29,8 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))  # run from a checkout without installing
 
 from fmu.errors import UserError  # noqa: E402
-from rlfd.robustness import TOP_SPEED  # noqa: E402
+from fmu.files import write_csv  # noqa: E402
+from rlfd.robustness import TOP_SPEED, weather_spec  # noqa: E402
 
 SMOOTHING = 0.5  # weight of the newest one-step error in the estimate
 
@@ -80,7 +80,7 @@ def main() -> int:
         learner = None  # loaded once per run, with its first env (the task and harbor do not change)
         for k in range(args.directions):
             direction = k * 360.0 / args.directions
-            spec = json.dumps({"current": {"speed": TOP_SPEED * args.speed / 100, "direction_deg": direction}})
+            spec = weather_spec(TOP_SPEED * args.speed / 100, direction)
             env = make_env(cfg, None, spec)
             learner = learner or load_learner(run_dir, cfg, env)
             if learner.mpbe is None:
@@ -95,10 +95,7 @@ def main() -> int:
                 print(json.dumps(rows[-1]), flush=True)
             env.close()
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    with args.out.open("w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
+    write_csv(args.out, rows)
     for trained in sorted({r["trained_disturbance"] for r in rows}):
         for estimate in (False, True):
             mine = [r for r in rows if r["trained_disturbance"] == trained and r["estimate"] == estimate]

@@ -15,7 +15,6 @@ position error and Y (the berth zone is 0.75 <= Y <= 1.25 m in the paper harbour
 from __future__ import annotations
 
 import argparse
-import csv
 import sys
 from pathlib import Path
 
@@ -25,6 +24,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))  # run from a checkout without installing
 
 from fmu.errors import UserError  # noqa: E402
+from fmu.files import write_csv  # noqa: E402
 
 # name: (horizon H, sequences M, optimizer)
 PLANNERS = {
@@ -87,10 +87,7 @@ def main() -> int:
         return 2
     if args.out is not None and rows:
         args.out.parent.mkdir(parents=True, exist_ok=True)
-        with args.out.open("w", newline="") as f:
-            writer = csv.DictWriter(f, fieldnames=list(rows[0]))
-            writer.writeheader()
-            writer.writerows(rows)
+        write_csv(args.out, rows)
     return 0
 
 
