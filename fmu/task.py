@@ -366,14 +366,16 @@ def is_sane(state: list[float] | tuple[float, ...]) -> bool:
             and all(map(math.isfinite, (x, y, psi))))
 
 
+_GUARD = np.array([DIVERGED_SPEED, DIVERGED_SPEED, DIVERGED_YAW_RATE])  # |u|, |v|, |r|
+
+
 def diverged_mask(states: np.ndarray) -> np.ndarray:
-    """Per state of an (..., 6) array: non-finite or beyond the divergence guard."""
+    """Per state of an (..., 6) array: non-finite or beyond the divergence guard. (A NaN or infinite
+    u, v or r fails its ``<=`` test, so only X, Y and psi need the finiteness test; MPBE calls this
+    at every planned step, so it is written in few operations.)"""
     states = np.asarray(states, dtype=float)
-    finite = np.isfinite(states).all(-1)
-    with np.errstate(invalid="ignore"):
-        absurd = ((np.abs(states[..., 0]) > DIVERGED_SPEED) | (np.abs(states[..., 1]) > DIVERGED_SPEED)
-                  | (np.abs(states[..., 2]) > DIVERGED_YAW_RATE))
-    return ~finite | absurd
+    sane = (np.abs(states[..., :3]) <= _GUARD).all(-1) & np.isfinite(states[..., 3:]).all(-1)
+    return ~sane
 
 
 # ================================================================ redundancy rule

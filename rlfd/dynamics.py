@@ -19,7 +19,7 @@ from fmu import twin
 from fmu.task import ACT_DIM, OBS_AFFINE, BerthTask, observation_constants, state_features
 from fmu.vessel import EULER, PAPER_VESSEL, VesselParams
 from rlfd.buffers import STATE_DIM, ReplayBuffer
-from rlfd.nets import make_model, mlp_mse_grads, numpy_mlp
+from rlfd.nets import ParameterMirror, make_model, mlp_mse_grads, numpy_mlp
 from rlfd.optim import FusedAdam
 
 MODEL_IN = OBS_AFFINE + 2 + ACT_DIM  # u, v, r, X, Y scaled; sin psi, cos psi; tau_u, tau_r (the observation's layout)
@@ -47,10 +47,12 @@ class LearnedModel(nn.Module):
     def forward(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         return state + self.net(self.features(state, action)) * self.out_scale  # eq. (22)
 
-    def numpy_forward(self) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
-        """``forward`` in numpy on live views of the parameters and scales (for MPBE)."""
-        net = numpy_mlp(self.net)
-        in_scale, in_offset, out_scale = (t.numpy() for t in (self.in_scale, self.in_offset, self.out_scale))
+    def numpy_forward(self, mirror: ParameterMirror | None = None) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+        """``forward`` in numpy on live views of the parameters and scales, or on their float64 copies in
+        ``mirror`` (for MPBE)."""
+        net = numpy_mlp(self.net, mirror)
+        in_scale, in_offset, out_scale = (t.numpy() if mirror is None else mirror.copy(t.numpy())
+                                          for t in (self.in_scale, self.in_offset, self.out_scale))
 
         def forward(state: np.ndarray, action: np.ndarray) -> np.ndarray:
             return state + net(model_input(state, action, in_offset, in_scale)) * out_scale  # eq. (22)
@@ -99,8 +101,8 @@ class KnownModel:
             return twin.euler_step(state, action, self.params)  # eq. (5)
         return twin.integrate(state, action, self.step_size, self.h, self.integrator, self.params)
 
-    def numpy_forward(self) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
-        return self  # fmu.twin is numpy/torch generic
+    def numpy_forward(self, mirror: ParameterMirror | None = None) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+        return self  # fmu.twin is numpy/torch generic; no parameters
 
     def fit(self, buffers: Sequence[ReplayBuffer], steps: int, batch_size: int) -> float:
         return float("nan")  # nothing to learn

@@ -21,7 +21,7 @@ from torch import nn
 from fmu.harbor import Harbor, paper_harbor
 from fmu.twin import array_module
 from rlfd.config import MPBE_OPTIMIZERS
-from rlfd.nets import EnsembleCritic, numpy_critic, numpy_mlp
+from rlfd.nets import EnsembleCritic, ParameterMirror, numpy_critic, numpy_mlp
 from rlfd.task import BerthTask, Rule, clipped_observation, diverged, redundancy_rule, reward
 
 
@@ -39,11 +39,16 @@ def harbor_rule(harbor: Harbor) -> Rule:
     return redundancy_rule(harbor)
 
 
-def _numpy(module: nn.Module, fast, kind: type):
-    """A numpy-in, numpy-out version of ``module``: zero-copy views for our networks, a torch round trip otherwise."""
+def _numpy(module: nn.Module, fast, kind: type, mirror: ParameterMirror | None = None):
+    """A numpy-in, numpy-out version of ``module``: views of our networks' weights (or their float64
+    copies in ``mirror``), a torch round trip otherwise."""
     if type(module) is kind:
-        return fast(module)
+        return fast(module) if mirror is None else fast(module, mirror)
     return lambda *xs: module(*(torch.from_numpy(np.ascontiguousarray(x)) for x in xs)).numpy()
+
+
+def _numpy_model(model, mirror: ParameterMirror | None = None):
+    return model.numpy_forward(mirror) if hasattr(model, "numpy_forward") else model
 
 
 class MPBE:
@@ -82,10 +87,15 @@ class MPBE:
         self.terminates = terminates if terminates is not None else harbor_rule(paper_harbor())
         self.generator = torch.Generator().manual_seed(seed)  # torch path
         self.rng = np.random.default_rng(seed)  # numpy path
-        numpy_model = model.numpy_forward() if hasattr(model, "numpy_forward") else model
+        # float64 states (the per-step query) run the actor and f_hat, called at each of the H steps, on
+        # float64 copies of their weights refreshed once per plan; the critic, called once, on its views
+        self.mirror = ParameterMirror()
+        critic_views = _numpy(critic_target, numpy_critic, EnsembleCritic)
         self.nets = {
             torch: (actor, critic_target, model),
-            np: (_numpy(actor, numpy_mlp, nn.Sequential), _numpy(critic_target, numpy_critic, EnsembleCritic), numpy_model),
+            np.float32: (_numpy(actor, numpy_mlp, nn.Sequential), critic_views, _numpy_model(model)),
+            np.float64: (_numpy(actor, numpy_mlp, nn.Sequential, self.mirror), critic_views,
+                         _numpy_model(model, self.mirror)),
         }
         self.invalid_count = 0  # predicted states that diverged (non-finite or absurd)
         self.queries = 0
@@ -110,6 +120,8 @@ class MPBE:
     def plan(self, states, prev_actions):
         """(expert actions (N, 2), the best score found (N,), the last round's scores (N, M))."""
         xp = array_module(states)
+        if xp is np and states.dtype == np.float64:
+            self.mirror.refresh()  # the weights changed since the last plan
         n, m, h = states.shape[0], self.M, self.H
         z = self.noise(xp, (h, n * m, prev_actions.shape[-1]))
         if self.include_actor:
@@ -127,7 +139,7 @@ class MPBE:
     def rollout(self, states, prev_actions, z):
         """Advance the N * M sequences of noise ``z`` (H, N * M, 2) through the model: (first actions, scores)."""
         xp = array_module(states)
-        actor, critic, model = self.nets[xp]
+        actor, critic, model = self.nets[torch if xp is torch else (np.float64 if states.dtype == np.float64 else np.float32)]
         m = z.shape[1] // states.shape[0]
         repeat = np.repeat if xp is np else torch.repeat_interleave
         s, prev = repeat(states, m, 0), repeat(prev_actions, m, 0)

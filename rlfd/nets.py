@@ -102,8 +102,35 @@ def mlp_forward(layers: Sequence[NumpyLayer]) -> Callable[[np.ndarray], np.ndarr
     return forward
 
 
-def numpy_mlp(seq: nn.Sequential) -> Callable[[np.ndarray], np.ndarray]:
-    """The same network evaluated in numpy (:func:`mlp_forward`) on zero-copy views of its live parameters.
+class ParameterMirror:
+    """float64 copies of float32 parameter views, for numpy passes on float64 inputs (MPBE's plans).
+
+    ``copy(view)`` registers a view and returns its float64 copy in the same memory layout;
+    ``refresh()`` copies the live values in (after optimiser steps, soft updates, a fit). A product
+    of float64 inputs with the copy equals the mixed-dtype product with the float32 view bit for bit
+    (numpy casts float32 to float64 exactly, then makes the same BLAS call), but the cast is made
+    once per refresh instead of on every call (docs/benchmarks.md, "MPBE's label")."""
+
+    def __init__(self) -> None:
+        self.pairs: list[tuple[np.ndarray, np.ndarray]] = []
+
+    def copy(self, view: np.ndarray) -> np.ndarray:
+        mirrored = view.astype(np.float64)  # order "K": a transposed view stays transposed
+        self.pairs.append((view, mirrored))
+        return mirrored
+
+    def refresh(self) -> None:
+        for view, mirrored in self.pairs:
+            np.copyto(mirrored, view)
+
+
+def _mirrored(array: np.ndarray, mirror: ParameterMirror | None) -> np.ndarray:
+    return array if mirror is None else mirror.copy(array)
+
+
+def numpy_mlp(seq: nn.Sequential, mirror: ParameterMirror | None = None) -> Callable[[np.ndarray], np.ndarray]:
+    """The same network evaluated in numpy (:func:`mlp_forward`) on zero-copy views of its live parameters,
+    or on their float64 copies in ``mirror`` (then refresh the mirror before use).
 
     Optimiser steps, soft updates and ``load_state_dict`` all write the parameters in place, so the
     views always show the current weights. For MPBE's small per-step batches numpy's per-call
@@ -112,7 +139,8 @@ def numpy_mlp(seq: nn.Sequential) -> Callable[[np.ndarray], np.ndarray]:
     layers: list[list] = []
     for mod in seq:
         if isinstance(mod, nn.Linear):
-            layers.append([mod.weight.detach().numpy().T, mod.bias.detach().numpy(), None])
+            layers.append([_mirrored(mod.weight.detach().numpy().T, mirror), _mirrored(mod.bias.detach().numpy(), mirror),
+                           None])
         elif isinstance(mod, (nn.ReLU, nn.Tanh)) and layers and layers[-1][2] is None:
             layers[-1][2] = _relu if isinstance(mod, nn.ReLU) else np.tanh
         else:

@@ -470,6 +470,40 @@ def test_learned_model_fits_twin_transitions():
                                rtol=1e-4, atol=1e-4)
 
 
+def test_mpbe_float64_plans_run_on_refreshed_copies_of_the_weights_bit_for_bit() -> None:
+    """The per-step query (float64 states) runs on float64 copies of the float32 weights (rlfd.nets.ParameterMirror).
+    Its labels and scores equal, bit for bit, those computed on the live float32 views, also after every
+    network changed in place (an optimiser step): stale copies would be a silent wrong label."""
+    torch.manual_seed(0)
+    actor, critic, model = make_actor(), EnsembleCritic(2), LearnedModel(TASK)
+    expert = MPBE(actor, critic, model, TASK, 0.9, 0.3, horizon=4, seed=3)
+    rng = np.random.default_rng(0)
+    states = np.stack([START + rng.normal(0, 0.3, 6) for _ in range(3)])
+    prev = rng.uniform(-1, 1, (3, 2))
+
+    def both():
+        rng_state = expert.rng.bit_generator.state
+        mirrored = expert.label(states, prev, return_scores=True)
+        expert.rng.bit_generator.state = rng_state
+        expert.nets[np.float64], kept = expert.nets[np.float32], expert.nets[np.float64]
+        try:
+            on_views = expert.label(states, prev, return_scores=True)
+        finally:
+            expert.nets[np.float64] = kept
+        return mirrored, on_views
+
+    for _ in range(2):
+        (label, scores), (label_views, scores_views) = both()
+        assert label.dtype == np.float64 and scores.dtype == np.float64
+        np.testing.assert_array_equal(label, label_views)
+        np.testing.assert_array_equal(scores, scores_views)
+        with torch.no_grad():  # every weight moves, in place, as optimiser steps and soft updates move them
+            for p in [*actor.parameters(), *critic.parameters(), *model.net.parameters()]:
+                p.add_(0.05 * torch.randn_like(p))
+            model.out_scale.mul_(1.5)
+    assert not np.array_equal(label, both()[0][0])  # the changed weights changed the label
+
+
 @pytest.mark.parametrize("expert_better", [False, True])
 def test_q_filter_imitates_only_where_the_expert_looks_better(expert_better):
     """Q_1(s, a) = tau_u (a stub). a_E with tau_u = -1 looks worse than mu(s) everywhere: the mask is 0, the actor's
