@@ -47,12 +47,16 @@ class Model:
         unwrapped = getattr(env, "unwrapped", env)
         defaults = {"case": getattr(unwrapped, "case", 1), "backend": getattr(unwrapped, "backend_name", "fmu"),
                     "limit_handling": getattr(unwrapped, "limit_handling", "none"),
-                    "governor_margin": getattr(unwrapped, "governor_margin", GOVERNOR_MARGIN)}
+                    "governor_margin": getattr(unwrapped, "governor_margin", GOVERNOR_MARGIN),
+                    "governor_estimate": getattr(unwrapped, "governor_estimate", False)}
         self.config: TrainConfig = make_config(self.algo, seed=seed, **{**defaults, **settings})
         check_env(env, self.algo)
         if getattr(unwrapped, "limit_handling", self.config.limit_handling) != self.config.limit_handling:
             raise UserError(f"the env keeps the limits by {unwrapped.limit_handling!r}, the settings say "
                             f"{self.config.limit_handling!r}: build the env with the same", field="limit_handling")
+        if getattr(unwrapped, "governor_estimate", self.config.governor_estimate) != self.config.governor_estimate:
+            raise UserError(f"the env's governor_estimate is {unwrapped.governor_estimate}, the settings say "
+                            f"{self.config.governor_estimate}: build the env with the same", field="governor_estimate")
         self.env = env
         task = getattr(unwrapped, "task", None) or task_from_harbor(paper_harbor())
         rule = harbor_rule(unwrapped.harbor) if needs_mpbe(self.algo) else None

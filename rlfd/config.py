@@ -96,6 +96,8 @@ class TrainConfig:
                               "(the termination penalty at the first state beyond one), governor (a rate governor "
                               "in the controller's action path, exported with it)", choices=LIMIT_HANDLING)
     governor_margin: float = _hp(GOVERNOR_MARGIN, "the rate governor holds |r| within this fraction of the yaw-rate limit")
+    governor_estimate: bool = _hp(False, "the rate governor adds the yaw moment that explains the last step "
+                                  "(a one-step estimate of a current's or wind's tau_d_r), exported with it")
     policy_delay: int = _hp(0, "actor and target update every k critic updates; 0 = the algorithm's own (TD3 2, others 1)")
     target_noise: float = _hp(0.2, "TD3/SGAC target policy smoothing std, eq. (39)")
     noise_clip: float = _hp(0.5, "clip c of the target noise Z_c, eq. (39)")
@@ -141,6 +143,8 @@ class TrainConfig:
             (self.policy_delay >= 0, "policy_delay", "must be >= 0"),
             (self.limit_handling in LIMIT_HANDLING, "limit_handling", f"must be one of {', '.join(LIMIT_HANDLING)}"),
             (0.0 < self.governor_margin <= 1.0, "governor_margin", "must be in (0, 1]"),
+            (not self.governor_estimate or self.limit_handling == "governor", "governor_estimate",
+             "needs limit_handling = governor"),
             (self.eval_every >= 1, "eval_every", "must be >= 1"),
             (self.eval_episodes >= 1, "eval_episodes", "must be >= 1"),
             (self.checkpoint_every >= 1, "checkpoint_every", "must be >= 1"),

@@ -146,11 +146,14 @@ def summarise(episodes: list[Episode]) -> dict[str, Any]:
     }
 
 
-def make_env(cfg: TrainConfig, case: int | None = None, disturbance: str | None = None, training: bool = False):
+def make_env(cfg: TrainConfig, case: int | None = None, disturbance: str | None = None, training: bool = False,
+             governor_estimate: bool | None = None):
     """The berthing environment a run trains on (its harbor, backend, termination penalty,
     disturbance and limit handling; ``disturbance``, a spec as JSON text, replaces the run's). The
     rate governor is part of the controller, so every env of a governed run has it; ``terminate``
-    ends only ``training`` episodes at a limit (tests run to the end and count the violations)."""
+    ends only ``training`` episodes at a limit (tests run to the end and count the violations).
+    ``governor_estimate`` replaces the run's own setting (the governor's one-step yaw-moment estimate;
+    only for a governed run)."""
     from dataclasses import replace
 
     from fmu.harbor import resolve_harbor
@@ -162,13 +165,20 @@ def make_env(cfg: TrainConfig, case: int | None = None, disturbance: str | None 
     spec = disturbance if disturbance is not None else cfg.disturbance
     environment = json.loads(spec) if spec is not None else None
     handling = cfg.limit_handling if training or cfg.limit_handling == "governor" else "none"
+    estimate = cfg.governor_estimate if governor_estimate is None else governor_estimate
+    if estimate and cfg.limit_handling != "governor":
+        raise UserError(f"the governor's estimate needs a run trained with the rate governor; this run keeps the "
+                        f"limits by {cfg.limit_handling!r}", field="governor_estimate")
     return BerthingEnv(case=cfg.case if case is None else case, harbor=harbor, backend=cfg.backend, task=task,
-                       environment=environment, limit_handling=handling, governor_margin=cfg.governor_margin)
+                       environment=environment, limit_handling=handling, governor_margin=cfg.governor_margin,
+                       governor_estimate=estimate)
 
 
 def evaluate_run(run_dir: str | Path, case: int | None = None, episodes: int = 1, traj_out: str | Path | None = None,
-                 progress: bool = True, disturbance: str | None = None) -> dict[str, Any]:
-    """Load ``run_dir``'s actor, run ``episodes`` deterministic test episodes, optionally write trajectories."""
+                 progress: bool = True, disturbance: str | None = None,
+                 governor_estimate: bool | None = None) -> dict[str, Any]:
+    """Load ``run_dir``'s actor, run ``episodes`` deterministic test episodes, optionally write trajectories
+    (``governor_estimate``: see :func:`make_env`)."""
     from tqdm import tqdm
 
     from rlfd.checkpoint import load_actor
@@ -178,7 +188,7 @@ def evaluate_run(run_dir: str | Path, case: int | None = None, episodes: int = 1
         raise UserError("must be >= 1", field="episodes")
     cfg = TrainConfig.load(run_dir / "config.json")
     actor, trained_episodes = load_actor(run_dir)
-    env = make_env(cfg, case, disturbance)
+    env = make_env(cfg, case, disturbance, governor_estimate=governor_estimate)
     torch.set_num_threads(1)
     results = []
     for i in tqdm(range(episodes), desc="eval", file=sys.stderr, disable=not progress):

@@ -16,7 +16,10 @@ tau_u_max, tau_r_max saturate the outputs. Two variants (docs/export.md, "Any ma
 A run trained with the rate governor (``limit_handling = "governor"``, ``fmu.task.govern``) exports
 with it in the action path of both the FMU (``fmu/c/controller/governor.h``; parameters
 ``yaw_rate_cap`` and ``governor_step`` beside the hull's) and the ONNX graph: the controller keeps the
-yaw-rate limit without Python.
+yaw-rate limit without Python. With the governor's estimate (``governor_estimate``: trained with it, or
+``berth export --governor-estimate``) the governor adds the yaw moment that explained the last step
+(``fmu.task.yaw_disturbance_estimate``, a current's or wind's tau_d_r): the FMU keeps that step in its
+state; the ONNX graph takes the estimate as a third input, ``yaw_disturbance``.
 
 The observation has one home, the task core ``fmu/task.py``: the C code (``fmu/c/controller/observation.h``)
 computes its layout with the offsets, scales, clip and float32 rounding that :func:`weights_header`
@@ -143,21 +146,24 @@ def as_policy(actor: Any) -> PolicyWeights:
 
 
 def policy_numpy(policy: PolicyWeights, task: BerthTask, state: np.ndarray, prev_action: np.ndarray,
-                 governor: float | None = None) -> np.ndarray:
+                 governor: float | None = None, yaw_disturbance: float | None = None) -> np.ndarray:
     """What the FMU computes, in numpy (float64): the env's observation (``fmu.task.observe``: clip,
     float32 cast), then the network in double on the float32 weights (``rlfd.nets.mlp_forward``),
-    then with ``governor`` (a yaw-rate cap, rad/s) the rate governor at the paper's hull."""
+    then with ``governor`` (a yaw-rate cap, rad/s) the rate governor at the paper's hull, with the
+    yaw moment ``yaw_disturbance`` (N m) added to its prediction if given."""
     from rlfd.nets import ACTIVATIONS, mlp_forward
 
     network = mlp_forward([(w.T, b, ACTIVATIONS[activation])
                            for w, b, activation in zip(policy.weights, policy.biases, policy.activations)])
     action = network(observe(state, prev_action, task).astype(np.float64))
-    return action if governor is None else governed(np.asarray(state, dtype=float), np.clip(action, -1.0, 1.0), governor)
+    if governor is None:
+        return action
+    return governed(np.asarray(state, dtype=float), np.clip(action, -1.0, 1.0), governor, yaw_disturbance)
 
 
-def governed(state: Any, action: Any, cap: float) -> Any:
+def governed(state: Any, action: Any, cap: float, yaw_disturbance: Any = None) -> Any:
     """``fmu.task.govern`` at a yaw-rate cap (rad/s) instead of a margin times the task's limit."""
-    return govern(state, action, OperatingLimits(yaw_rate=cap), margin=1.0)
+    return govern(state, action, OperatingLimits(yaw_rate=cap), margin=1.0, yaw_disturbance=yaw_disturbance)
 
 
 # ---------------------------------------------------------------- the run: checkpoint, task, provenance
@@ -171,6 +177,7 @@ class RunPolicy:
     task: BerthTask
     provenance: dict[str, Any]
     governor: float | None = None  # the yaw-rate cap (rad/s) of a run trained with the rate governor
+    governor_estimate: bool = False  # the governor adds its one-step yaw-moment estimate
 
 
 def load_run(run_dir: str | os.PathLike) -> RunPolicy:
@@ -200,7 +207,7 @@ def load_run(run_dir: str | os.PathLike) -> RunPolicy:
         "limit_handling": cfg.limit_handling,
         **_test_result(run_dir / "evaluations.csv", episodes),
     }
-    return RunPolicy(policy, task, provenance, governor)
+    return RunPolicy(policy, task, provenance, governor, cfg.governor_estimate)
 
 
 def _test_result(path: Path, episodes: int) -> dict[str, Any]:
@@ -219,14 +226,15 @@ VARIANTS = ("predictive", "feedthrough")
 
 
 def full_provenance(policy: PolicyWeights, provenance: Mapping[str, Any] | None, feedthrough: bool = False,
-                    governor: float | None = None) -> dict[str, Any]:
-    """Run provenance plus the variant, the governor's cap, the weights hash, the network, the tool
-    and the generation date."""
+                    governor: float | None = None, governor_estimate: bool = False) -> dict[str, Any]:
+    """Run provenance plus the variant, the governor's cap and estimate, the weights hash, the network,
+    the tool and the generation date."""
     return {
         "algorithm": "unknown", "case": None, "seed": None, "episodes": None, "test_return": None,
         **(provenance or {}),
         "variant": VARIANTS[int(feedthrough)],
         "yaw_rate_cap": governor,
+        "governor_estimate": bool(governor_estimate),
         "weights_sha256": policy.sha256(),
         "network": "-".join(map(str, policy.sizes)) + " " + ",".join(policy.activations),
         "generation_tool": TOOL,
@@ -245,7 +253,7 @@ def generation_date() -> str:
 
 
 def weights_header(policy: PolicyWeights, task: BerthTask, weights_sha256: str, feedthrough: bool = False,
-                   governor: bool = False) -> str:
+                   governor: bool = False, governor_estimate: bool = False) -> str:
     """``policy_weights.h``: the variant, network sizes, activations, weights and the observation
     constants of the task core (``fmu.task.observation_c_defines``, used by observation.h)."""
     sizes = policy.sizes
@@ -264,6 +272,8 @@ def weights_header(policy: PolicyWeights, task: BerthTask, weights_sha256: str, 
         f"#define CONTROLLER_PREDICTIVE {0 if feedthrough else 1}",
         "/* 1: the rate governor in the action path (governor.h, fmu.task.govern) */",
         f"#define CONTROLLER_GOVERNOR {int(governor)}",
+        "/* 1: the governor adds its one-step estimate of the yaw moment (governor.h, fmu.task.yaw_disturbance_estimate) */",
+        f"#define CONTROLLER_GOVERNOR_ESTIMATE {int(governor_estimate)}",
         "",
         f"#define POLICY_N_LAYERS {len(policy.weights)}",
         f"#define POLICY_N_INPUTS {sizes[0]}",
@@ -323,7 +333,7 @@ def controller_spec(provenance: Mapping[str, Any]) -> Any:
         when, depends = "mu(s_hat_k), set in doStep (no feedthrough)", ()
         model = tuple(replace(v, description=f"predictor: {v.description}") for v in hull_parameters())
     if cap is not None:
-        when = f"governed {when}"
+        when = f"governed {when}" if not provenance.get("governor_estimate") else f"governed (with the estimate) {when}"
         if feedthrough:
             model = tuple(replace(v, description=f"governor: {v.description}") for v in hull_parameters())
         model += (
@@ -361,19 +371,24 @@ def controller_spec(provenance: Mapping[str, Any]) -> Any:
 
 def actor_to_fmu(actor: Any, task: BerthTask, out_path: str | os.PathLike,
                  provenance: Mapping[str, Any] | None = None, *, feedthrough: bool = False,
-                 use_cache: bool = False, fmi_version: int = 2, governor: float | None = None) -> Path:
+                 use_cache: bool = False, fmi_version: int = 2, governor: float | None = None,
+                 governor_estimate: bool = False) -> Path:
     """Build ``BerthingController`` from an actor (``nn.Module``, state_dict or PolicyWeights) and its task:
     the predictive variant, or with ``feedthrough`` the direct-feedthrough one; with ``governor``
-    (a yaw-rate cap, rad/s) the rate governor in its action path.
+    (a yaw-rate cap, rad/s) the rate governor in its action path, with ``governor_estimate`` adding
+    its one-step estimate of the yaw moment.
 
     Compiled afresh by default: every export has its own generation date, so a cached build would
     only fill the cache."""
     policy = as_policy(actor)
-    info = full_provenance(policy, provenance, feedthrough, governor)
+    if governor_estimate and governor is None:
+        raise UserError("the governor's estimate needs the governor (a yaw-rate cap)", field="governor_estimate")
+    info = full_provenance(policy, provenance, feedthrough, governor, governor_estimate)
     spec = controller_spec(info)
     with tempfile.TemporaryDirectory(prefix="berthing-controller-") as scratch:
         header = Path(scratch) / WEIGHTS_HEADER
-        header.write_text(weights_header(policy, task, info["weights_sha256"], feedthrough, governor is not None))
+        header.write_text(weights_header(policy, task, info["weights_sha256"], feedthrough, governor is not None,
+                                         governor_estimate))
         with _atomic_output(out_path, ".fmu") as partial:
             build_fmu(spec, (*CONTROLLER_SOURCES, header), partial, use_cache=use_cache, fmi_version=fmi_version)
     return Path(out_path)
@@ -397,12 +412,16 @@ def make_torch_actor(policy: PolicyWeights) -> Any:
     return nn.Sequential(*layers).eval()
 
 
-def onnx_graph_module(policy: PolicyWeights, task: BerthTask, governor: float | None = None) -> Any:
+def onnx_graph_module(policy: PolicyWeights, task: BerthTask, governor: float | None = None,
+                      governor_estimate: bool = False) -> Any:
     """(state (N, 6), prev_action (N, 2)) -> action (N, 2), float32: the observation inside the graph.
 
     The observation is the task core's (``fmu.task.state_features`` with the task's
     ``observation_constants`` as buffers, then the clip to +-OBS_BOUND), computed in float32; with
-    ``governor`` (a yaw-rate cap, rad/s) the action then passes ``fmu.task.govern``.
+    ``governor`` (a yaw-rate cap, rad/s) the action then passes ``fmu.task.govern``. With
+    ``governor_estimate`` the module takes a third input, ``yaw_disturbance`` (N,) in N m (the
+    estimate of ``fmu.task.yaw_disturbance_estimate`` over the last step, 0 at the first), which the
+    governor adds to its prediction.
     """
     import torch
     from torch import nn
@@ -425,22 +444,35 @@ def onnx_graph_module(policy: PolicyWeights, task: BerthTask, governor: float | 
                 return action
             return governed(state, action.clamp(-1.0, 1.0), governor)
 
-    return ObservingActor().eval()
+    class EstimatingActor(ObservingActor):
+        def forward(self, state: torch.Tensor, prev_action: torch.Tensor,  # type: ignore[override]
+                    yaw_disturbance: torch.Tensor) -> torch.Tensor:
+            obs = state_features(state, prev_action, self.offset, self.scale)
+            action = self.actor(obs.clamp(-OBS_BOUND, OBS_BOUND))
+            return governed(state, action.clamp(-1.0, 1.0), governor, yaw_disturbance)
+
+    if governor_estimate and governor is None:
+        raise UserError("the governor's estimate needs the governor (a yaw-rate cap)", field="governor_estimate")
+    return (EstimatingActor() if governor_estimate else ObservingActor()).eval()
 
 
 def actor_to_onnx(actor: Any, task: BerthTask, out_path: str | os.PathLike,
-                  provenance: Mapping[str, Any] | None = None, governor: float | None = None) -> Path:
-    """Write the actor with its observation (and ``governor``, a yaw-rate cap in rad/s, if given) as
-    ONNX (torch.onnx, dynamo exporter), provenance as metadata."""
+                  provenance: Mapping[str, Any] | None = None, governor: float | None = None,
+                  governor_estimate: bool = False) -> Path:
+    """Write the actor with its observation (and ``governor``, a yaw-rate cap in rad/s, if given, with
+    ``governor_estimate`` its third input) as ONNX (torch.onnx, dynamo exporter), provenance as metadata."""
     import logging
     import warnings
 
     import torch
 
     policy = as_policy(actor)
-    info = full_provenance(policy, provenance, governor=governor)
-    module = onnx_graph_module(policy, task, governor)
-    example = (torch.zeros(2, len(STATE_NAMES)), torch.zeros(2, len(ACTION_NAMES)))
+    info = full_provenance(policy, provenance, governor=governor, governor_estimate=governor_estimate)
+    module = onnx_graph_module(policy, task, governor, governor_estimate)
+    example: tuple = (torch.zeros(2, len(STATE_NAMES)), torch.zeros(2, len(ACTION_NAMES)))
+    names = ["state", "prev_action"]
+    if governor_estimate:
+        example, names = (*example, torch.zeros(2)), [*names, "yaw_disturbance"]
     batch = torch.export.Dim("batch")
     onnx_logger = logging.getLogger("torch.onnx")
     level = onnx_logger.level
@@ -448,8 +480,8 @@ def actor_to_onnx(actor: Any, task: BerthTask, out_path: str | os.PathLike,
         warnings.simplefilter("ignore")
         onnx_logger.setLevel(logging.ERROR)
         try:
-            program = torch.onnx.export(module, example, input_names=["state", "prev_action"],
-                                        output_names=["action"], dynamic_shapes=({0: batch}, {0: batch}),
+            program = torch.onnx.export(module, example, input_names=names,
+                                        output_names=["action"], dynamic_shapes=tuple({0: batch} for _ in names),
                                         dynamo=True, verbose=False)
         except ImportError as exc:
             raise UserError(f"ONNX export needs the 'onnx' extra (pip install 'usv-berthing[onnx]'): {exc}") from None
@@ -458,6 +490,9 @@ def actor_to_onnx(actor: Any, task: BerthTask, out_path: str | os.PathLike,
         model = program.model_proto
         governed_text = (f"then the rate governor (tau_r keeps the next |r| within {governor:.6g} rad/s, fmu.task.govern); "
                          if governor is not None else "")
+        if governor_estimate:
+            governed_text += ("its prediction adds yaw_disturbance (N,), the yaw moment in N m that explained the last "
+                              "step (fmu.task.yaw_disturbance_estimate; 0 at the first); ")
         model.doc_string = ("usv-berthing berthing controller: action = mu(observation(state, prev_action)); "
                             + governed_text + "state = [u, v, r, X, Y, psi] (SI, rad), prev_action = [tau_u, tau_r] applied at the "
                             "previous step (0 at the first), float32; see docs/export.md")
@@ -474,38 +509,51 @@ def actor_to_onnx(actor: Any, task: BerthTask, out_path: str | os.PathLike,
 
 
 def export_fmu(run_dir: str | os.PathLike, out_path: str | os.PathLike, *, feedthrough: bool = False,
-               use_cache: bool = False, fmi_version: int = 2) -> Path:
-    """``berth export RUN_DIR --out FILE.fmu [--feedthrough]``: the run's actor as ``BerthingController``."""
+               use_cache: bool = False, fmi_version: int = 2, governor_estimate: bool | None = None) -> Path:
+    """``berth export RUN_DIR --out FILE.fmu [--feedthrough]``: the run's actor as ``BerthingController``
+    (``governor_estimate``: see :func:`run_estimate`)."""
     _check_output(out_path, "fmu")
     run = load_run(run_dir)
     return actor_to_fmu(run.policy, run.task, out_path, run.provenance, feedthrough=feedthrough, use_cache=use_cache,
-                        fmi_version=fmi_version, governor=run.governor)
+                        fmi_version=fmi_version, governor=run.governor,
+                        governor_estimate=run_estimate(run, governor_estimate))
 
 
-def export_onnx(run_dir: str | os.PathLike, out_path: str | os.PathLike) -> Path:
+def export_onnx(run_dir: str | os.PathLike, out_path: str | os.PathLike, governor_estimate: bool | None = None) -> Path:
     """``berth export RUN_DIR --format onnx --out FILE.onnx``."""
     _check_output(out_path, "onnx")
     run = load_run(run_dir)
-    return actor_to_onnx(run.policy, run.task, out_path, run.provenance, run.governor)
+    return actor_to_onnx(run.policy, run.task, out_path, run.provenance, run.governor, run_estimate(run, governor_estimate))
 
 
-EXPORTERS: dict[str, Callable[[str | os.PathLike, str | os.PathLike], Path]] = {"fmu": export_fmu, "onnx": export_onnx}
+def run_estimate(run: RunPolicy, governor_estimate: bool | None) -> bool:
+    """The run's own governor estimate setting, or ``governor_estimate`` when given (a governed run only)."""
+    if governor_estimate is None:
+        return run.governor_estimate
+    if governor_estimate and run.governor is None:
+        raise UserError("the governor's estimate needs a run trained with the rate governor", field="governor_estimate")
+    return governor_estimate
+
+
+EXPORTERS: dict[str, Callable[..., Path]] = {"fmu": export_fmu, "onnx": export_onnx}
 
 
 def export(run_dir: str | os.PathLike, out_path: str | os.PathLike, fmt: str | None = None,
-           feedthrough: bool = False, fmi_version: int = 2) -> Path:
+           feedthrough: bool = False, fmi_version: int = 2, governor_estimate: bool | None = None) -> Path:
     """Export in ``fmt``, or in the format of the extension of ``out_path`` when ``fmt`` is None;
-    ``feedthrough`` (FMU only) chooses the direct-feedthrough controller."""
+    ``feedthrough`` (FMU only) chooses the direct-feedthrough controller; ``governor_estimate``
+    replaces the run's own setting of the governor's estimate."""
     fmt = output_format(out_path, fmt)
     if int(fmi_version) != 2:  # --fmi-version 3 (FMI 3.0, docs/export.md)
         if fmt != "fmu":
             raise UserError("--fmi-version goes with an FMU export")
-        return export_fmu(run_dir, out_path, feedthrough=feedthrough, fmi_version=fmi_version)
+        return export_fmu(run_dir, out_path, feedthrough=feedthrough, fmi_version=fmi_version,
+                          governor_estimate=governor_estimate)
     if feedthrough:
         if fmt != "fmu":
             raise UserError("goes with an FMU export (the ONNX graph is the bare policy)", field="feedthrough")
-        return export_fmu(run_dir, out_path, feedthrough=True)
-    return EXPORTERS[fmt](run_dir, out_path)
+        return export_fmu(run_dir, out_path, feedthrough=True, governor_estimate=governor_estimate)
+    return EXPORTERS[fmt](run_dir, out_path, governor_estimate=governor_estimate)
 
 
 def output_format(out_path: str | os.PathLike, fmt: str | None) -> str:

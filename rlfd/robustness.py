@@ -59,10 +59,12 @@ def weather_spec(current_speed: float, direction_deg: float, wind_speed: float =
 
 def evaluate_cells(run_dirs: Sequence[str | Path], cases: Sequence[int] = (1, 2, 3),
                    speeds_percent: Sequence[float] = SPEEDS_PERCENT, directions: int = DIRECTIONS,
-                   progress: bool = True, own_case: bool = False, wind_speed: float = 0.0) -> list[Cell]:
+                   progress: bool = True, own_case: bool = False, wind_speed: float = 0.0,
+                   governor_estimate: bool | None = None) -> list[Cell]:
     """Every (run, case, speed, direction) cell: one deterministic test episode under a fixed current
     (plus a steady wind of ``wind_speed`` m/s towards the same direction). With ``own_case`` each
-    run is tested from the case it was trained on only (per-case controllers)."""
+    run is tested from the case it was trained on only (per-case controllers); ``governor_estimate``
+    replaces the runs' own setting (``rlfd.evaluate.make_env``)."""
     import torch
     from tqdm import tqdm
 
@@ -90,7 +92,7 @@ def evaluate_cells(run_dirs: Sequence[str | Path], cases: Sequence[int] = (1, 2,
     for (run_dir, cfg, actor), case, percent, direction in tqdm(grid, desc="robustness", disable=not progress):
         speed = TOP_SPEED * percent / 100.0
         spec = weather_spec(speed, direction, wind_speed)
-        env = make_env(cfg, case, spec)
+        env = make_env(cfg, case, spec, governor_estimate=governor_estimate)
         psi_f = env.task.target[5]
         feasible = drift_bound(speed, math.radians(direction), psi_f) <= SUCCESS_SPEED
         episode = run_episode(env, actor, seed=cfg.seed + 1000)

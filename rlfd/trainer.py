@@ -132,6 +132,7 @@ class Trainer:
         ret, k = 0.0, 0
         while True:
             warmup = self.total_steps < self.warmup_steps
+            learner.see_yaw_disturbance(estimate(env))  # the governor's estimate, for MPBE's plans
             decision = learner.behaviour(k, obs, state, prev, self.rng, warmup)
             if not np.isfinite(decision.action).all():
                 raise self._diverged("the behaviour action")
@@ -169,6 +170,12 @@ def _state_of(info: dict[str, Any], env: Any) -> np.ndarray:
     only the MPBE learners need it, and ``rlfd.protocol`` checks that their env gives it)."""
     state = info.get("state")
     return np.zeros(6) if state is None else np.asarray(state, dtype=float)
+
+
+def estimate(env: Any) -> float | None:
+    """The env's one-step estimate of tau_d_r for the rate governor (``BerthingEnv.yaw_disturbance``),
+    None for an env without it."""
+    return getattr(getattr(env, "unwrapped", env), "yaw_disturbance", None)
 
 
 def _call(callback: Any, hook: str, *args: Any) -> Any:

@@ -3,9 +3,10 @@ current? Each run's shipped actor from its own start case under a fixed current 
 with the run's governor two ways:
 
 - as trained: the one-step prediction of eq. (5) in still water (``fmu.task.govern``);
-- with a one-step estimate: the yaw moment that explains the last step
-  (``fmu.task.yaw_disturbance_estimate``, the residual of eq. (5) from the previous state and the
-  applied tau_r) is added to the prediction (``govern(..., yaw_disturbance=...)``); 0 on the first step.
+- with a one-step estimate (``governor_estimate``, as ``berth eval --governor-estimate`` runs it): the
+  yaw moment that explains the last step (``fmu.task.yaw_disturbance_estimate``, the residual of
+  eq. (5) from the previous state and the applied tau_r) is added to the prediction
+  (``govern(..., yaw_disturbance=...)``); none on the first step.
 
 The actor, the env and the current are the same for both; only the governor differs. Prints the
 per-variant totals (cells above the 5 deg/s limit, the largest yaw rate, successes) and writes one
@@ -22,34 +23,13 @@ import math
 import sys
 from pathlib import Path
 
-import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))  # run from a checkout without installing
 
 from fmu.errors import UserError  # noqa: E402
 from fmu.files import write_csv  # noqa: E402
-from fmu.task import govern, yaw_disturbance_estimate  # noqa: E402
 from rlfd.robustness import TOP_SPEED, weather_spec  # noqa: E402
-
-
-def estimate_governor(env) -> None:
-    """Give ``env`` (a governed BerthingEnv) the governor with the one-step yaw-moment estimate."""
-    memory: dict[str, np.ndarray | None] = {"state": None}
-    reset = env.reset
-
-    def fresh_reset(*args, **kwargs):
-        memory["state"] = None
-        return reset(*args, **kwargs)
-
-    def governed(action: np.ndarray) -> np.ndarray:
-        previous = memory["state"]
-        estimate = 0.0 if previous is None else float(
-            yaw_disturbance_estimate(previous, env.prev_action[1], env.state, env.vessel))
-        memory["state"] = np.array(env.state, dtype=float)
-        return govern(env.state, action, env.task.limits, env.vessel, env.governor_margin, yaw_disturbance=estimate)
-
-    env.reset, env._govern = fresh_reset, governed
 
 
 def main() -> int:
@@ -77,9 +57,7 @@ def main() -> int:
                 direction = k * 360.0 / args.directions
                 spec = weather_spec(TOP_SPEED * args.speed / 100, direction)
                 for estimate in (False, True):
-                    env = make_env(cfg, None, spec)
-                    if estimate:
-                        estimate_governor(env)
+                    env = make_env(cfg, None, spec, governor_estimate=estimate)
                     episode = run_episode(env, actor, seed=cfg.seed + 1000)
                     env.close()
                     rows.append({"run": str(run_dir), "algo": cfg.algo, "seed": cfg.seed, "case": cfg.case,

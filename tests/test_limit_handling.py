@@ -257,6 +257,201 @@ def test_a_governed_run_exports_its_governor_and_its_fmu_flies_as_berth_eval(tmp
     assert np.abs(ours["r"]).max() <= CAP + 1e-9 and np.abs(theirs["r"]).max() <= CAP + 1e-9
 
 
+# ---------------------------------------------------------------- the governor's estimate of the yaw moment
+
+
+def spin_under(moment: float, estimate: bool) -> np.ndarray:
+    """Yaw rates of 25 steps of a full-rudder, full-thrust governed env under a constant yaw moment (N m)."""
+    env = BerthingEnv(case=3, backend="twin", limit_handling="governor", disturbance=[0.0, 0.0, moment],
+                      governor_estimate=estimate)
+    env.reset()
+    rates = []
+    for _ in range(25):
+        env.step([1.0, 1.0])
+        rates.append(env.state[2])
+        if estimate:
+            assert env.yaw_disturbance == pytest.approx(moment, abs=1e-12)
+    return np.abs(rates)
+
+
+def test_the_env_governor_with_the_estimate_holds_the_cap_under_a_constant_yaw_moment() -> None:
+    """Without the estimate the governor's still-water prediction lets every step through by moment / m33;
+    with it (from the second step, when there is a last step to explain) the cap holds."""
+    moment = 0.3
+    plain, estimated = spin_under(moment, False), spin_under(moment, True)
+    assert plain.max() > CAP + 0.5 * moment / PAPER_VESSEL.m33
+    assert estimated[1:].max() <= CAP + 1e-12 and estimated[-1] == pytest.approx(CAP, abs=1e-12)
+    env = BerthingEnv(case=1, backend="twin", limit_handling="governor", governor_estimate=True)
+    env.reset()
+    assert env.yaw_disturbance is None  # nothing to explain before the first step
+    env.step([0.5, 0.5])
+    assert env.yaw_disturbance == pytest.approx(0.0, abs=1e-12)  # still water
+    with pytest.raises(Exception, match="governor_estimate"):
+        BerthingEnv(case=1, backend="twin", governor_estimate=True)
+
+
+def test_the_estimate_needs_the_governor_in_the_settings(tmp_path: Path, capsys) -> None:
+    code = main(["train", "--algo", "td3", "--case", "1", "--seed", "0", "--episodes", "1", "--backend", "twin",
+                 "--out", str(tmp_path / "run"), "--limit-handling", "none", "--governor-estimate"])
+    err = capsys.readouterr().err
+    assert code == 2 and "--governor-estimate" in err and "limit_handling" in err and len(err.strip().splitlines()) == 1
+    assert make_config("sgac", governor_estimate=True).governor_estimate
+
+
+def test_mpbe_plans_with_the_envs_estimate() -> None:
+    from fmu.harbor import paper_harbor
+    from rlfd.algos import make_learner
+    from rlfd.dynamics import KnownModel
+    from rlfd.mpbe import harbor_rule
+
+    cfg = make_config("sgac", model="known", limit_handling="governor", governor_estimate=True, sigma=1.0)
+    learner = make_learner(cfg, BerthTask(), harbor_rule(paper_harbor()), KnownModel())
+    states = random_states(200, 9)
+    learner.see_yaw_disturbance(0.3)
+    labels = learner.mpbe.label(states, np.zeros((200, 2)))
+    np.testing.assert_array_equal(govern(states, labels, LIMITS, yaw_disturbance=0.3), labels)
+    assert (govern(states, labels, LIMITS) != labels).any()  # the still-water governor would differ
+    learner.see_yaw_disturbance(None)
+    labels = learner.mpbe.label(states, np.zeros((200, 2)))
+    np.testing.assert_array_equal(govern(states, labels, LIMITS), labels)
+
+
+def test_training_hands_the_envs_estimate_to_mpbe() -> None:
+    """The train loop gives MPBE's governor the env's estimate at every step (here a constant yaw moment)."""
+    from rlfd.api import SGAC
+
+    env = BerthingEnv(case=1, backend="twin", limit_handling="governor", governor_estimate=True,
+                      disturbance=[0.0, 0.0, 0.2], max_steps=5)
+    model = SGAC(env, seed=0, model="known", warmup_steps=3, batch_size=4)
+    assert model.config.governor_estimate
+    seen = []
+    expert = model.learner.expert
+
+    def watched(state, prev_action):
+        seen.append(model.learner.mpbe.governor.yaw_disturbance)
+        return expert(state, prev_action)
+
+    model.learner.expert = watched
+    model.learn(1)
+    assert seen[0] is None and len(seen) == 5 and all(d == pytest.approx(0.2, abs=1e-12) for d in seen[1:])
+
+
+@pytest.fixture(scope="module")
+def estimating_fmus(tmp_path_factory: pytest.TempPathFactory) -> tuple[torch.nn.Module, dict[str, Path]]:
+    folder = tmp_path_factory.mktemp("estimating")
+    torch.manual_seed(5)
+    actor = make_actor().eval()
+    return actor, {variant: actor_to_fmu(actor, BerthTask(), folder / f"{variant}.fmu", {"algorithm": "random"},
+                                         feedthrough=variant == "feedthrough", governor=CAP, governor_estimate=True)
+                   for variant in ("predictive", "feedthrough")}
+
+
+def last_step_estimates(states: np.ndarray, applied_tau_r: np.ndarray) -> np.ndarray:
+    """fmu.task.yaw_disturbance_estimate over each step into states[k] (0 for the first: none to explain)."""
+    estimates = np.zeros(len(states))
+    estimates[1:] = yaw_disturbance_estimate(states[:-1], applied_tau_r[:-1], states[1:])
+    return estimates
+
+
+@pytest.mark.parametrize("variant", ["feedthrough", "predictive"])
+def test_the_fmus_governor_estimate_computes_the_documented_arithmetic(estimating_fmus, variant: str) -> None:
+    """Driven in the Jacobi order with states whose steps no still-water model explains, the FMU's action is the
+    task core's governor with fmu.task.yaw_disturbance_estimate: the feedthrough variant's over the step into
+    its inputs s_k; the predictive variant's over the step into s_k too, added to its eq. (5) prediction of s_k+1."""
+    from fmu.annotations import read_provenance
+
+    from tests.test_controller_variants import jacobi_run
+
+    actor, fmus = estimating_fmus
+    assert read_provenance(fmus[variant])["governor_estimate"] is True
+    states = random_states(60, 10)
+    outputs, previous = jacobi_run(fmus[variant], states)
+    policy = as_policy(actor)
+    if variant == "feedthrough":
+        estimates = last_step_estimates(states, outputs[:, 1])
+        expected = policy_numpy(policy, BerthTask(), states, np.vstack([np.zeros(2), outputs[:-1]]), CAP, estimates)
+    else:
+        estimates = last_step_estimates(states, previous[:, 1])
+        disturbance = np.zeros((len(states), 3))
+        disturbance[:, 2] = estimates
+        predicted = euler_step(states, previous, disturbance=disturbance)
+        expected = policy_numpy(policy, BerthTask(), predicted, previous, CAP, estimates)
+    assert np.abs(estimates[1:]).min() > 1e-3  # every step but the first has a moment to explain
+    np.testing.assert_allclose(outputs, expected, rtol=0, atol=1e-12)
+    plain = policy_numpy(policy, BerthTask(), states, np.vstack([np.zeros(2), outputs[:-1]]), CAP)
+    assert variant == "predictive" or (np.abs(plain[:, 1] - expected[:, 1]) > 1e-6).any()
+
+
+def test_the_onnx_graph_takes_the_estimate_as_its_third_input(tmp_path: Path) -> None:
+    onnxruntime = pytest.importorskip("onnxruntime")
+    torch.manual_seed(6)
+    actor = make_actor().eval()
+    path = actor_to_onnx(actor, BerthTask(), tmp_path / "estimating.onnx", {"algorithm": "random"}, governor=CAP,
+                         governor_estimate=True)
+    session = onnxruntime.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    assert [i.name for i in session.get_inputs()] == ["state", "prev_action", "yaw_disturbance"]
+    states = random_states(300, 11).astype(np.float32)
+    prev = np.random.default_rng(12).uniform(-1, 1, size=(300, 2)).astype(np.float32)
+    moment = np.random.default_rng(13).uniform(-0.5, 0.5, size=300).astype(np.float32)
+    (got,) = session.run(None, {"state": states, "prev_action": prev, "yaw_disturbance": moment})
+    raw = np.clip(policy_numpy(as_policy(actor), BerthTask(), states.astype(np.float64), prev.astype(np.float64)), -1, 1)
+    expected = governed(states.astype(np.float64), raw, CAP, moment.astype(np.float64))
+    assert (np.abs(expected[:, 1] - governed(states.astype(np.float64), raw, CAP)[:, 1]) > 1e-3).mean() > 0.1
+    np.testing.assert_allclose(got, expected, rtol=0, atol=2e-5)
+
+
+SHIPPED_TD3 = Path(__file__).resolve().parents[1] / "docs/results/robustness/runs/randomised/td3_case1_seed0_ep700"
+
+
+def test_berth_eval_and_export_turn_the_estimate_on_for_a_run_trained_without_it(tmp_path: Path, capsys) -> None:
+    """A shipped randomised TD3 run (trained with the still-water governor) under a 10 % current from 45 deg:
+    5 steps beyond the yaw-rate limit as trained, none with the estimate (docs/robustness.md)."""
+    from fmu.annotations import read_provenance
+    from rlfd.robustness import TOP_SPEED, weather_spec
+
+    spec = weather_spec(0.1 * TOP_SPEED, 45.0)
+    results = {}
+    for flag in ("--no-governor-estimate", "--governor-estimate"):
+        assert main(["eval", str(SHIPPED_TD3), "--disturbance", spec, "--quiet", flag]) == 0
+        results[flag] = json.loads(capsys.readouterr().out)
+    assert results["--no-governor-estimate"]["limit_violations"] == 5
+    assert results["--governor-estimate"]["limit_violations"] == 0 and results["--governor-estimate"]["max_yaw_rate"] < 5.0
+    assert main(["export", str(SHIPPED_TD3), "--out", str(tmp_path / "c.fmu"), "--governor-estimate"]) == 0
+    assert read_provenance(tmp_path / "c.fmu")["governor_estimate"] is True
+    assert main(["export", str(SHIPPED_TD3), "--out", str(tmp_path / "plain.fmu")]) == 0
+    assert read_provenance(tmp_path / "plain.fmu")["governor_estimate"] is False
+    capsys.readouterr()
+
+
+@pytest.mark.parametrize("fmi_version", ["2", "3"])
+def test_the_estimating_feedthrough_fmu_flies_as_berth_eval_under_a_current(tmp_path: Path, capsys,
+                                                                            fmi_version: str) -> None:
+    """The same run and current: berth simulate with the exported feedthrough controller (FMUs only, either
+    FMI face) follows berth eval's trajectory (torch actor, governed env with the estimate) and keeps the limits."""
+    from fmu.trajectory import read_trajectory
+    from rlfd.robustness import TOP_SPEED, weather_spec
+
+    spec = weather_spec(0.1 * TOP_SPEED, 45.0)
+    fmu = tmp_path / "c.fmu"
+    assert main(["export", str(SHIPPED_TD3), "--out", str(fmu), "--feedthrough", "--governor-estimate",
+                 "--fmi-version", fmi_version]) == 0
+    assert main(["eval", str(SHIPPED_TD3), "--disturbance", spec, "--governor-estimate", "--quiet",
+                 "--traj-out", str(tmp_path / "eval")]) == 0
+    assert main(["simulate", "--case", "1", "--controller", str(fmu), "--disturbance", spec,
+                 "--out", str(tmp_path / "fmu.csv")]) == 0
+    capsys.readouterr()
+    outcome = json.loads((tmp_path / "fmu.json").read_text())["outcome"]
+    assert outcome["limit_violations"] == 0 and outcome["max_yaw_rate"] < 5.0
+    ours, theirs = read_trajectory(next((tmp_path / "eval").glob("*.csv"))), read_trajectory(tmp_path / "fmu.csv")
+    n = min(len(ours), len(theirs))
+    assert n > 100
+    # the torch actor's float32 against the FMU's double, amplified where the turn switches at the cap: up to
+    # 2e-4 here; the predictive variant (one step older estimate, no u and v disturbance in its prediction) or
+    # the feedthrough one without the estimate part from this trajectory by 0.1 m and more
+    for name in ("u", "v", "r", "X", "Y", "psi", "tau_r"):
+        np.testing.assert_allclose(theirs[name][:n], ours[name][:n], atol=1e-3, err_msg=name)
+
+
 def test_a_bounded_dual_variable_stops_at_its_bound() -> None:
     from fmu.harbor import paper_harbor
     from rlfd.algos import make_learner

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import copy
 from dataclasses import dataclass
-from functools import partial
 
 import numpy as np
 import torch
@@ -37,6 +36,21 @@ class Decision:
     action: np.ndarray  # (2,) float64, in [-1, 1]
     label: np.ndarray | None = None  # MPBE's a^E at this state, if computed
     buffer: str = MAIN
+
+
+class PlanGovernor:
+    """The rate governor (``fmu.task.govern``) as MPBE's planned actions pass it. With the governor's
+    estimate (``governor_estimate``) it adds the env's latest one-step estimate of tau_d_r
+    (``yaw_disturbance``, set by the train loop at every step), held over the whole plan: f_hat and
+    the twin see no disturbance, and the estimate is the one the vessel's governor applies to the
+    planned first action."""
+
+    def __init__(self, limits, params, margin: float) -> None:
+        self.limits, self.params, self.margin = limits, params, margin
+        self.yaw_disturbance: float | None = None
+
+    def __call__(self, state, action):
+        return govern(state, action, self.limits, self.params, self.margin, yaw_disturbance=self.yaw_disturbance)
 
 
 @torch.no_grad()
@@ -92,7 +106,7 @@ class Learner:
         if self.uses_mpbe:
             self.model = (known_model or KnownModel()) if cfg.model == "known" else LearnedModel(task, cfg.lr)
             vessel = known_model.params if known_model is not None else PAPER_VESSEL
-            governor = (partial(govern, limits=task.limits, params=vessel, margin=cfg.governor_margin)
+            governor = (PlanGovernor(task.limits, vessel, cfg.governor_margin)
                         if cfg.limit_handling == "governor" else None)
             self.mpbe = MPBE(self.actor, self.critic_target, self.model, task, cfg.gamma, cfg.sigma, cfg.sequences,
                              cfg.horizon, cfg.include_actor, terminates, seed=cfg.seed + 2, governor=governor,
@@ -109,6 +123,11 @@ class Learner:
         if warmup:
             return rng.uniform(-1.0, 1.0, 2)
         return np.clip(self.policy(obs) + rng.normal(0.0, self.cfg.sigma, 2), -1.0, 1.0)
+
+    def see_yaw_disturbance(self, estimate: float | None) -> None:
+        """The env's current one-step estimate of tau_d_r (``BerthingEnv.yaw_disturbance``), for MPBE's governor."""
+        if self.mpbe is not None and isinstance(self.mpbe.governor, PlanGovernor):
+            self.mpbe.governor.yaw_disturbance = estimate
 
     def expert(self, state: np.ndarray, prev_action: np.ndarray) -> np.ndarray:
         """MPBE's a^E at one visited state (Algorithm 1), raw SI state (6,) and previous action (2,)."""

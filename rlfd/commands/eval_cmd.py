@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import argparse
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser("eval", help="test a trained run with its deterministic actor",
@@ -14,6 +16,8 @@ def register(subparsers) -> None:
     p.add_argument("--disturbance", metavar="SPEC", default=None,
                    help="evaluate under this current and wind instead of the run's: JSON text or a .json file "
                    "(docs/cosimulation.md, the disturbance spec)")
+    p.add_argument("--governor-estimate", action=argparse.BooleanOptionalAction, default=None,
+                   help="the rate governor adds its one-step estimate of the yaw moment (a current's or wind's tau_d_r), for a run trained with the governor without it (docs/robustness.md); default: the run's own setting")
     p.set_defaults(handler=run)
 
 
@@ -30,6 +34,6 @@ def run(args) -> int:
 
     disturbance = disturbance_text(args.disturbance) if args.disturbance is not None else None
     result = evaluate_run(args.run_dir, case=args.case, episodes=args.episodes, traj_out=args.traj_out,
-                          progress=not args.quiet, disturbance=disturbance)
+                          progress=not args.quiet, disturbance=disturbance, governor_estimate=args.governor_estimate)
     print(json.dumps(result))
     return 0

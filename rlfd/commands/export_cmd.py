@@ -23,11 +23,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                      "Gauss-Seidel master such as berth simulate runs without a one-step delay")
     sub.add_argument("--fmi-version", choices=("2", "3"), default="2",
                      help="FMU only: FMI 2.0 (default) or FMI 3.0 Co-Simulation (docs/export.md)")
+    sub.add_argument("--governor-estimate", action=argparse.BooleanOptionalAction, default=None,
+                     help="the rate governor adds its one-step estimate of the yaw moment (a current's or wind's tau_d_r; "
+                     "for a run trained with the governor without it; docs/export.md); default: the run's own setting")
     sub.set_defaults(handler=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from rlfd.export import export
 
-    print(export(args.run_dir, args.out, args.format, feedthrough=args.feedthrough, fmi_version=int(args.fmi_version)))
+    print(export(args.run_dir, args.out, args.format, feedthrough=args.feedthrough, fmi_version=int(args.fmi_version),
+                 governor_estimate=args.governor_estimate))
     return 0

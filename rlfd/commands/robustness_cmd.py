@@ -25,6 +25,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                      "none; the goal of docs/robustness.md is judged without)")
     sub.add_argument("--own-case", action="store_true",
                      help="test each run from the case it was trained on only (per-case controllers), not from --cases")
+    sub.add_argument("--governor-estimate", action=argparse.BooleanOptionalAction, default=None,
+                     help="the rate governor adds its one-step estimate of the yaw moment (a current's or wind's tau_d_r), for a run trained with the governor without it (docs/robustness.md); default: the run's own setting")
     sub.add_argument("--quiet", action="store_true", help="no progress bar")
     sub.set_defaults(handler=run)
 
@@ -49,7 +51,8 @@ def run(args: argparse.Namespace) -> int:
 
     cells = evaluate_cells(args.run_dirs, cases=_numbers(args.cases, "cases", int),
                            speeds_percent=_numbers(args.speeds, "speeds", float), directions=args.directions,
-                           progress=not args.quiet, own_case=args.own_case, wind_speed=args.wind)
+                           progress=not args.quiet, own_case=args.own_case, wind_speed=args.wind,
+                           governor_estimate=args.governor_estimate)
     written = write_outputs(cells, args.out)
     for label, (stem, mine) in by_learner(cells).items():
         title = label + (f", wind {args.wind:g} m/s the same way" if args.wind > 0 else "")

@@ -10,7 +10,10 @@ truncates (bootstrap through it).
 rate governor (``fmu.task.govern``) before the vessel; the governed action is the one applied,
 rewarded and observed as the previous action, and ``info["governed_actions"]`` counts the steps it
 changed. ``"terminate"`` ends the episode with the termination penalty at the first state beyond an
-operating limit (``info["limit_violation"]``), as a boundary violation is handled. Every rule of the task (observation, reward, success, divergence
+operating limit (``info["limit_violation"]``), as a boundary violation is handled. With
+``governor_estimate`` the governor also adds the yaw moment that explains the last step
+(``fmu.task.yaw_disturbance_estimate``: a one-step estimate of a current's or wind's tau_d_r;
+none at the first step), as the exported controller does. Every rule of the task (observation, reward, success, divergence
 guard, the constants) comes from the task core, ``fmu/task.py``; the redundancy rule is applied by
 the harbor layer of the backend.
 
@@ -52,6 +55,7 @@ from fmu.task import (
     observe,
     reward_from_distance,
     task_from_harbor,
+    yaw_disturbance_estimate,
 )
 from fmu.vessel import ACTION_HIGH, ACTION_LOW, PAPER_HULL, PAPER_VESSEL, Hull, VesselParams
 from rlfd.envs.backends import Backend, make_backend
@@ -76,10 +80,15 @@ class BerthingEnv(gym.Env):
         max_steps: int | None = None,
         limit_handling: str = "none",
         governor_margin: float = GOVERNOR_MARGIN,
+        governor_estimate: bool = False,
     ) -> None:
         if limit_handling not in LIMIT_HANDLING:
             raise UserError(f"limit_handling must be one of {', '.join(LIMIT_HANDLING)}, got {limit_handling!r}")
+        if governor_estimate and limit_handling != "governor":
+            raise UserError(f"governor_estimate needs limit_handling 'governor', got {limit_handling!r}")
         self.limit_handling, self.governor_margin = limit_handling, float(governor_margin)
+        self.governor_estimate = bool(governor_estimate)
+        self._last_step: tuple[np.ndarray, float] | None = None  # (s_{k-1}, applied tau_r) for the estimate
         self.harbor = resolve_harbor(harbor)
         self.case = case
         self.task = task if task is not None else task_from_harbor(self.harbor)
@@ -133,6 +142,7 @@ class BerthingEnv(gym.Env):
         self.clipped_actions = 0
         self.governed_actions = 0
         self.limits.reset(self.state)
+        self._last_step = None
         info = {
             "state": self.state.tolist(),
             "prev_action": [0.0, 0.0],
@@ -153,7 +163,17 @@ class BerthingEnv(gym.Env):
         """``action`` (within [-1, 1]) through the rate governor at the current state, if the env has it."""
         if self.limit_handling != "governor":
             return action
-        return govern(self.state, action, self.task.limits, self.vessel, self.governor_margin)
+        return govern(self.state, action, self.task.limits, self.vessel, self.governor_margin,
+                      yaw_disturbance=self.yaw_disturbance)
+
+    @property
+    def yaw_disturbance(self) -> float | None:
+        """The governor's estimate of tau_d_r (N m) over the last step (``governor_estimate``), else None
+        (also before the first step of an episode)."""
+        if not self.governor_estimate or self._last_step is None:
+            return None
+        before, tau_r = self._last_step
+        return float(yaw_disturbance_estimate(before, tau_r, self.state, self.vessel))
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict]:
         a = np.asarray(action, dtype=float).reshape(-1)
@@ -173,6 +193,7 @@ class BerthingEnv(gym.Env):
         r = float(reward_from_distance(self._distance, clipped, self.prev_action, self.task))  # R(s_k, a_k), eq. (45)
         if self._weather is not None:  # tau_d of s_k over the step, as the environment FMU gives it in the master
             self._backend.set_disturbance(self.disturbance + self._weather.forces(self.state))
+        before = self.state
         new_state, check = self._backend.step(clipped)
         if self._weather is not None:
             self._weather.advance(1.0)
@@ -191,6 +212,7 @@ class BerthingEnv(gym.Env):
             self.state = new_state
             self._distance = float(distance(new_state, self.task))
             self.limits.update(new_state)
+            self._last_step = (before, tau_r)
         info: dict[str, Any] = {
             "state": state_list,
             "prev_action": [tau_u, tau_r],

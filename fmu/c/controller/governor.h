@@ -5,20 +5,32 @@
  * With the hull's eq. (5) one step of governor_step seconds ahead, r' = r + step (free + tau_r) / m33
  * where free = (m11 - m22) u v - d33 r; tau_r is capped so that |r'| <= yaw_rate_cap and then
  * saturated at +-tau_r_max again. The thrust passes unchanged. tests/test_limit_handling.py checks
- * this equals fmu.task.govern.
+ * this equals fmu.task.govern. With CONTROLLER_GOVERNOR_ESTIMATE the prediction adds the yaw moment
+ * that explained the last step (yaw_disturbance_estimate below; model.c keeps that step).
  *
  * Include after observation.h (clip).
  */
 #ifndef CONTROLLER_GOVERNOR_H
 #define CONTROLLER_GOVERNOR_H
 
+/* yaw_disturbance: NULL, or the yaw moment tau_d_r (N m) the prediction adds (fmu.task.govern's argument). */
 static double govern_yaw_moment(double tau_r, const double s[6], double m11, double m22, double m33, double d33,
-                                double cap, double step, double tau_r_max) {
+                                double cap, double step, double tau_r_max, const double *yaw_disturbance) {
     const double u = s[0], v = s[1], r = s[2];
-    const double free = (m11 - m22) * u * v - d33 * r; /* eq. (4) without tau_r */
+    double free = (m11 - m22) * u * v - d33 * r; /* eq. (4) without tau_r */
+    if (yaw_disturbance) free = free + *yaw_disturbance;
     const double lo = m33 * (-cap - r) / step - free;
     const double hi = m33 * (cap - r) / step - free;
     return clip(tau_r < lo ? lo : (tau_r > hi ? hi : tau_r), -tau_r_max, tau_r_max);
+}
+
+/* The yaw moment tau_d_r (N m) that explains the last step from s_prev with the applied tau_r to s:
+ * m33 (r - r_prev) / step minus the still-water yaw moment of eq. (4) at s_prev (the residual of
+ * eq. (5); fmu.task.yaw_disturbance_estimate, same operations in the same order). */
+static double yaw_disturbance_estimate(const double s_prev[6], double tau_r, const double s[6], double m11, double m22,
+                                       double m33, double d33, double step) {
+    const double u = s_prev[0], v = s_prev[1], r = s_prev[2];
+    return m33 * (s[2] - r) / step - ((m11 - m22) * u * v - d33 * r + tau_r);
 }
 
 #endif

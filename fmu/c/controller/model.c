@@ -17,7 +17,12 @@
  * was updated in the same step.
  *
  * With CONTROLLER_GOVERNOR (a run trained with the rate governor), tau_r then passes the governor
- * of governor.h: capped so that eq. (5) one governor_step ahead keeps |r| within yaw_rate_cap.
+ * of governor.h: capped so that eq. (5) one governor_step ahead keeps |r| within yaw_rate_cap. With
+ * CONTROLLER_GOVERNOR_ESTIMATE the governor's prediction adds the yaw moment that explained the
+ * last step (a current's or wind's tau_d_r, governor.h): the feedthrough variant estimates it from
+ * the state and action of the last doStep and its inputs, as the env does (rlfd.envs.berthing); the
+ * predictive one, which sees s_{k-1} when it computes a_k, from the step before (one step older)
+ * and adds it to its predictor too. None before the first step.
  *
  * mu(s, a_prev) = clip(actor(obs), +-tau_max) with obs the 9 numbers of the task core's
  * observation (fmu.task.observe, docs/export.md): [u/s_u, v/s_v, r/s_r, (X - X_F)/s_p,
@@ -35,6 +40,9 @@
 #include "vessel_dynamics.h"
 #if CONTROLLER_GOVERNOR
 #include "governor.h"
+#endif
+#if CONTROLLER_GOVERNOR_ESTIMATE && !CONTROLLER_GOVERNOR
+#error "the governor's estimate needs the governor"
 #endif
 
 #if POLICY_N_INPUTS != OBS_DIM || POLICY_N_OUTPUTS != 2
@@ -70,8 +78,32 @@ static void forward(const double x[POLICY_N_INPUTS], double y[POLICY_N_OUTPUTS])
     }
 }
 
-/* action = mu(s, prev) saturated at +-tau_max; fmi2Error when the network gives a non-finite action. */
-static fmi2Status policy_action(ModelInstance *comp, const double s[VESSEL_N_STATES], const double prev[2], double action[2]) {
+/* The governor's estimate of tau_d_r over the last step ending in s, into *d: d, or NULL before the
+ * first step (and without CONTROLLER_GOVERNOR_ESTIMATE). */
+static const double *last_step_estimate(const ModelInstance *comp, const double s[VESSEL_N_STATES], double *d) {
+#if CONTROLLER_GOVERNOR_ESTIMATE
+    const ModelVariables *v = &comp->d.v;
+    if (!comp->d.internal.have_last) return NULL;
+    *d = yaw_disturbance_estimate(comp->d.internal.last_state, comp->d.internal.last_tau_r, s, v->m11, v->m22, v->m33,
+                                  v->d33, v->governor_step);
+    return d;
+#else
+    (void)comp; (void)s; (void)d;
+    return NULL;
+#endif
+}
+
+/* Keep the step just applied (the state it started from, its tau_r) for the next estimate. */
+static void remember_step(ModelInstance *comp, const double s[VESSEL_N_STATES], double tau_r) {
+    for (int i = 0; i < VESSEL_N_STATES; i++) comp->d.internal.last_state[i] = s[i];
+    comp->d.internal.last_tau_r = tau_r;
+    comp->d.internal.have_last = 1;
+}
+
+/* action = mu(s, prev) saturated at +-tau_max, then governed (with yaw_disturbance, or NULL); fmi2Error
+ * when the network gives a non-finite action. */
+static fmi2Status policy_action(ModelInstance *comp, const double s[VESSEL_N_STATES], const double prev[2],
+                                const double *yaw_disturbance, double action[2]) {
     const ModelVariables *v = &comp->d.v;
     double obs[POLICY_N_INPUTS], raw[POLICY_N_OUTPUTS];
     observe(s, prev, obs);
@@ -85,7 +117,9 @@ static fmi2Status policy_action(ModelInstance *comp, const double s[VESSEL_N_STA
 #if CONTROLLER_GOVERNOR
     /* the rate governor the run trained with (governor.h): the next |r| within yaw_rate_cap */
     action[1] = govern_yaw_moment(action[1], s, v->m11, v->m22, v->m33, v->d33, v->yaw_rate_cap, v->governor_step,
-                                  v->tau_r_max);
+                                  v->tau_r_max, yaw_disturbance);
+#else
+    (void)yaw_disturbance;
 #endif
     return fmi2OK;
 }
@@ -93,6 +127,7 @@ static fmi2Status policy_action(ModelInstance *comp, const double s[VESSEL_N_STA
 void model_reset(ModelInstance *comp) {
     comp->d.internal.steps = 0;
     comp->d.internal.state_given = 0;
+    comp->d.internal.have_last = 0;
 }
 
 void model_variables_set(ModelInstance *comp, const fmi2ValueReference vr[], size_t nvr) {
@@ -120,6 +155,7 @@ static int without_state(const ModelInstance *comp, const double s[VESSEL_N_STAT
 
 fmi2Status model_exit_initialization(ModelInstance *comp) {
     comp->d.internal.steps = 0; /* parameter and start value bounds are checked by the wrapper on set */
+    comp->d.internal.have_last = 0;
 #if CONTROLLER_PREDICTIVE || CONTROLLER_GOVERNOR
     const ModelVariables *v = &comp->d.v;
     double value;
@@ -153,7 +189,9 @@ fmi2Status model_calculate_outputs(ModelInstance *comp) {
 #else
     const int act = 1;
 #endif
-    if (act && policy_action(comp, s, prev, action) != fmi2OK) return fmi2Error;
+    double d = 0.0;
+    const double *estimate = last_step_estimate(comp, s, &d);  /* feedthrough: over the last step, ending in s */
+    if (act && policy_action(comp, s, prev, estimate, action) != fmi2OK) return fmi2Error;
     v->tau_u = action[0];
     v->tau_r = action[1];
     return fmi2OK;
@@ -168,16 +206,20 @@ fmi2Status model_do_step(ModelInstance *comp, double t, double dt) {
         return fmi2Error;
     }
     const VesselHull hull = {v->m11, v->m22, v->m33, v->d11, v->d22, v->d33};
-    const VesselForces forces = {v->tau_u, v->tau_r, 0.0, 0.0, 0.0};
     const double applied[2] = {v->tau_u, v->tau_r};
-    double s[VESSEL_N_STATES], action[2] = {0.0, 0.0};
+    double s[VESSEL_N_STATES], given[VESSEL_N_STATES], action[2] = {0.0, 0.0};
     read_inputs(v, s);  /* s_{k-1} */
+    read_inputs(v, given);
     const int hold = without_state(comp, s);
+    double d = 0.0;
+    const double *estimate = hold ? NULL : last_step_estimate(comp, s, &d);  /* over the step into s_{k-1} */
+    const VesselForces forces = {v->tau_u, v->tau_r, 0.0, 0.0, estimate ? d : 0.0};
     if (!hold && !vessel_advance(&hull, &forces, v->integrator, dt, n, s)) {  /* s_hat_k, eq. (5) */
         fmu_error(comp, FMI_FUNCTION("DoStep") ": the predicted state became non-finite in the step from t = %g", t);
         return fmi2Error;
     }
-    if (!hold && policy_action(comp, s, applied, action) != fmi2OK) return fmi2Error;
+    if (!hold && policy_action(comp, s, applied, estimate, action) != fmi2OK) return fmi2Error;
+    if (!hold) remember_step(comp, given, applied[1]);
     v->prev_tau_u = applied[0];
     v->prev_tau_r = applied[1];
     v->tau_u = action[0];  /* a_k = mu(s_hat_k, a_{k-1}): the output at t + dt */
@@ -185,6 +227,9 @@ fmi2Status model_do_step(ModelInstance *comp, double t, double dt) {
     fmu_debug(comp, FMI_FUNCTION("DoStep") ": t = %g, dt = %g: action (%.17g, %.17g) applied, (%.17g, %.17g) output next",
               t, dt, applied[0], applied[1], action[0], action[1]);
 #else
+    double given[VESSEL_N_STATES];
+    read_inputs(v, given);
+    remember_step(comp, given, v->tau_r);  /* the action output at these inputs was applied */
     v->prev_tau_u = v->tau_u;  /* the outputs stay until inputs are set */
     v->prev_tau_r = v->tau_r;
     fmu_debug(comp, FMI_FUNCTION("DoStep") ": t = %g, dt = %g: action (%.17g, %.17g) applied", t, dt, v->tau_u, v->tau_r);
