@@ -54,6 +54,9 @@ class Model:
         if getattr(unwrapped, "limit_handling", self.config.limit_handling) != self.config.limit_handling:
             raise UserError(f"the env keeps the limits by {unwrapped.limit_handling!r}, the settings say "
                             f"{self.config.limit_handling!r}: build the env with the same", field="limit_handling")
+        if self.config.governor_estimate and not hasattr(unwrapped, "yaw_disturbance"):
+            raise UserError("the settings ask for the governor's estimate, and the env gives none (no yaw_disturbance): "
+                            "build it as USVBerthing-v0 with governor_estimate=True", field="governor_estimate")
         if getattr(unwrapped, "governor_estimate", self.config.governor_estimate) != self.config.governor_estimate:
             raise UserError(f"the env's governor_estimate is {unwrapped.governor_estimate}, the settings say "
                             f"{self.config.governor_estimate}: build the env with the same", field="governor_estimate")

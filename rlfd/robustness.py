@@ -84,7 +84,11 @@ def evaluate_cells(run_dirs: Sequence[str | Path], cases: Sequence[int] = (1, 2,
         run_dir = Path(run_dir)
         if not run_dir.is_dir():
             raise UserError(f"{run_dir}: no such run directory")
-        runs.append((run_dir, TrainConfig.load(run_dir / "config.json"), load_actor(run_dir)[0]))
+        cfg = TrainConfig.load(run_dir / "config.json")
+        if governor_estimate and cfg.limit_handling != "governor":
+            raise UserError(f"{run_dir}: the governor's estimate needs a run trained with the rate governor; this run "
+                            f"keeps the limits by {cfg.limit_handling!r}", field="governor_estimate")
+        runs.append((run_dir, cfg, load_actor(run_dir)[0]))
     torch.set_num_threads(1)
     grid = [(r, c, s, k * 360.0 / directions) for r in runs for c in ((r[1].case,) if own_case else cases)
             for s in speeds_percent for k in range(directions)]

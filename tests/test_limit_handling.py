@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 import torch
 
+from fmu.errors import UserError
 from fmu.task import GOVERNOR_MARGIN, OperatingLimits, govern, yaw_disturbance_estimate
 from fmu.twin import euler_step
 from fmu.vessel import PAPER_VESSEL
@@ -286,7 +287,7 @@ def test_the_env_governor_with_the_estimate_holds_the_cap_under_a_constant_yaw_m
     assert env.yaw_disturbance is None  # nothing to explain before the first step
     env.step([0.5, 0.5])
     assert env.yaw_disturbance == pytest.approx(0.0, abs=1e-12)  # still water
-    with pytest.raises(Exception, match="governor_estimate"):
+    with pytest.raises(UserError, match="governor_estimate"):
         BerthingEnv(case=1, backend="twin", governor_estimate=True)
 
 
@@ -378,8 +379,12 @@ def test_the_fmus_governor_estimate_computes_the_documented_arithmetic(estimatin
         expected = policy_numpy(policy, BerthTask(), predicted, previous, CAP, estimates)
     assert np.abs(estimates[1:]).min() > 1e-3  # every step but the first has a moment to explain
     np.testing.assert_allclose(outputs, expected, rtol=0, atol=1e-12)
-    plain = policy_numpy(policy, BerthTask(), states, np.vstack([np.zeros(2), outputs[:-1]]), CAP)
-    assert variant == "predictive" or (np.abs(plain[:, 1] - expected[:, 1]) > 1e-6).any()
+    governed_at = predicted if variant == "predictive" else states
+    prev = previous if variant == "predictive" else np.vstack([np.zeros(2), outputs[:-1]])
+    ungoverned = np.clip(policy_numpy(policy, BerthTask(), governed_at, prev), -1, 1)
+    still_water = policy_numpy(policy, BerthTask(), governed_at, prev, CAP)
+    assert (np.abs(ungoverned[:, 1] - expected[:, 1]) > 1e-6).mean() > 0.2  # the governor binds
+    assert (np.abs(still_water[:, 1] - expected[:, 1]) > 1e-6).mean() > 0.2  # and the estimate moves its cap
 
 
 def test_the_onnx_graph_takes_the_estimate_as_its_third_input(tmp_path: Path) -> None:

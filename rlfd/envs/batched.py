@@ -5,7 +5,9 @@ success test as :class:`rlfd.envs.berthing.BerthingEnv`, all from the task core 
 hull-polygon contact is left to the FMU environment (the redundancy rule on the reference point
 still applies). Finished ships stay frozen (reward 0) until :meth:`reset`. With
 ``limit_handling="governor"`` every action passes the rate governor (``fmu.task.govern``) first, as
-in a governed run's env; ``terminate`` is for training envs only and is not offered here.
+in a governed run's env, but without the governor's one-step estimate (``governor_estimate`` of
+BerthingEnv: these ships see a constant disturbance at most); ``terminate`` is for training envs
+only and is not offered here.
 """
 
 from __future__ import annotations

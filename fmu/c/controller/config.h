@@ -24,6 +24,7 @@ typedef struct {
     int have_last; /* 0 until the first doStep with a state */
     double last_state[6]; /* the state the last applied action started from */
     double last_tau_r; /* that action's tau_r */
+    double last_dt; /* and the step it was applied over (s) */
 } ModelInternal;
 
 #endif

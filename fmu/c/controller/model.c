@@ -22,7 +22,10 @@
  * last step (a current's or wind's tau_d_r, governor.h): the feedthrough variant estimates it from
  * the state and action of the last doStep and its inputs, as the env does (rlfd.envs.berthing); the
  * predictive one, which sees s_{k-1} when it computes a_k, from the step before (one step older)
- * and adds it to its predictor too. None before the first step.
+ * and adds it to its predictor too. The feedthrough variant has none before its first doStep, the
+ * predictive one none for a_0 and a_1. The estimate assumes each doStep gives the state its action
+ * led to: a master that sets unchanged inputs again after a doStep gets an estimate over a
+ * zero-length step (ours and fmpy's do not).
  *
  * mu(s, a_prev) = clip(actor(obs), +-tau_max) with obs the 9 numbers of the task core's
  * observation (fmu.task.observe, docs/export.md): [u/s_u, v/s_v, r/s_r, (X - X_F)/s_p,
@@ -85,7 +88,7 @@ static const double *last_step_estimate(const ModelInstance *comp, const double 
     const ModelVariables *v = &comp->d.v;
     if (!comp->d.internal.have_last) return NULL;
     *d = yaw_disturbance_estimate(comp->d.internal.last_state, comp->d.internal.last_tau_r, s, v->m11, v->m22, v->m33,
-                                  v->d33, v->governor_step);
+                                  v->d33, comp->d.internal.last_dt);
     return d;
 #else
     (void)comp; (void)s; (void)d;
@@ -93,10 +96,11 @@ static const double *last_step_estimate(const ModelInstance *comp, const double 
 #endif
 }
 
-/* Keep the step just applied (the state it started from, its tau_r) for the next estimate. */
-static void remember_step(ModelInstance *comp, const double s[VESSEL_N_STATES], double tau_r) {
+/* Keep the step just applied (the state it started from, its tau_r, its length) for the next estimate. */
+static void remember_step(ModelInstance *comp, const double s[VESSEL_N_STATES], double tau_r, double dt) {
     for (int i = 0; i < VESSEL_N_STATES; i++) comp->d.internal.last_state[i] = s[i];
     comp->d.internal.last_tau_r = tau_r;
+    comp->d.internal.last_dt = dt;
     comp->d.internal.have_last = 1;
 }
 
@@ -219,7 +223,7 @@ fmi2Status model_do_step(ModelInstance *comp, double t, double dt) {
         return fmi2Error;
     }
     if (!hold && policy_action(comp, s, applied, estimate, action) != fmi2OK) return fmi2Error;
-    if (!hold) remember_step(comp, given, applied[1]);
+    if (!hold) remember_step(comp, given, applied[1], dt);
     v->prev_tau_u = applied[0];
     v->prev_tau_r = applied[1];
     v->tau_u = action[0];  /* a_k = mu(s_hat_k, a_{k-1}): the output at t + dt */
@@ -229,7 +233,7 @@ fmi2Status model_do_step(ModelInstance *comp, double t, double dt) {
 #else
     double given[VESSEL_N_STATES];
     read_inputs(v, given);
-    remember_step(comp, given, v->tau_r);  /* the action output at these inputs was applied */
+    remember_step(comp, given, v->tau_r, dt);  /* the action output at these inputs was applied */
     v->prev_tau_u = v->tau_u;  /* the outputs stay until inputs are set */
     v->prev_tau_r = v->tau_r;
     fmu_debug(comp, FMI_FUNCTION("DoStep") ": t = %g, dt = %g: action (%.17g, %.17g) applied", t, dt, v->tau_u, v->tau_r);
