@@ -387,6 +387,53 @@ def test_the_fmus_governor_estimate_computes_the_documented_arithmetic(estimatin
     assert (np.abs(still_water[:, 1] - expected[:, 1]) > 1e-6).mean() > 0.2  # and the estimate moves its cap
 
 
+def test_the_fmus_last_step_travels_with_its_fmu_state_and_reset_clears_it(estimating_fmus) -> None:
+    """The estimate's memory is FMU state: fmi2GetFMUstate/SetFMUstate (and serialize) restore it, so a
+    step repeated from a saved state gives the same action; fmi2Reset forgets it, so the first action
+    after a reset equals a fresh instance's."""
+    from fmpy import read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    from tests.test_controller_variants import _extracted
+
+    actor, fmus = estimating_fmus
+    path = fmus["feedthrough"]
+    md = read_model_description(str(path))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    states = random_states(6, 14)
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=_extracted(path), modelIdentifier=md.coSimulation.modelIdentifier,
+                    instanceName="estimating")
+    fmu.instantiate()
+
+    def start() -> None:
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        fmu.exitInitializationMode()
+
+    def step(k: int, t: float) -> list[float]:
+        fmu.setReal([vr[n] for n in ("u", "v", "r", "X", "Y", "psi")], list(states[k]))
+        action = fmu.getReal([vr["tau_u"], vr["tau_r"]])
+        fmu.doStep(currentCommunicationPoint=t, communicationStepSize=1.0)
+        return action
+
+    start()
+    first = step(0, 0.0)
+    step(1, 1.0)
+    saved = fmu.serializeFMUstate(fmu.getFMUstate())
+    after = [step(2, 2.0), step(3, 3.0)]
+    fmu.setFMUstate(fmu.deSerializeFMUstate(saved))
+    assert [step(2, 2.0), step(3, 3.0)] == after  # the remembered step came back with the state
+    fmu.reset()
+    start()
+    fresh = policy_numpy(as_policy(actor), BerthTask(), states[3:4], np.zeros((1, 2)), CAP)[0]
+    np.testing.assert_allclose(step(3, 0.0), fresh, rtol=0, atol=1e-12)  # no last step after a reset
+    fmu.reset()
+    start()
+    assert step(0, 0.0) == first
+    fmu.terminate()
+    fmu.freeInstance()
+
+
 def test_the_onnx_graph_takes_the_estimate_as_its_third_input(tmp_path: Path) -> None:
     onnxruntime = pytest.importorskip("onnxruntime")
     torch.manual_seed(6)
