@@ -25,7 +25,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                      help="FMU only: FMI 2.0 (default) or FMI 3.0 Co-Simulation (docs/export.md)")
     sub.add_argument("--governor-estimate", action=argparse.BooleanOptionalAction, default=None,
                      help="the rate governor adds its one-step estimate of the yaw moment (a current's or wind's tau_d_r; "
-                     "for a run trained with the governor without it; docs/export.md); default: the run's own setting")
+                     "for a run trained with the governor without it); default: the run's own setting. Under a disturbance use it with "
+                     "--feedthrough: the predictive variant's estimate is a step older (docs/robustness.md)")
     sub.set_defaults(handler=run)
 
 
