@@ -299,6 +299,21 @@ def test_the_estimate_needs_the_governor_in_the_settings(tmp_path: Path, capsys)
     assert make_config("sgac", governor_estimate=True).governor_estimate
 
 
+@pytest.mark.parametrize("command", ["eval", "robustness", "export"])
+def test_the_estimate_on_a_run_without_the_governor_is_one_line(tmp_path: Path, capsys, command: str) -> None:
+    run = tmp_path / "run"
+    run.mkdir()
+    make_config("td3", limit_handling="none").save(run / "config.json")
+    extra = {"eval": [], "robustness": ["--out", str(tmp_path / "rob")], "export": ["--out", str(tmp_path / "c.fmu")]}
+    from rlfd.checkpoint import save_actor
+
+    (run / "checkpoints").mkdir()
+    save_actor(run / "checkpoints" / "actor_ep00001.pt", make_actor())  # each command reads the actor too
+    code = main([command, str(run), *extra[command], "--governor-estimate"])
+    err = capsys.readouterr().err
+    assert code == 2 and "governor" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
 def test_mpbe_plans_with_the_envs_estimate() -> None:
     from fmu.harbor import paper_harbor
     from rlfd.algos import make_learner
