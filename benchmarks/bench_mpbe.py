@@ -22,15 +22,9 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from benchmarks.bench_learners import Keep  # noqa: E402
 from rlfd.config import make_config  # noqa: E402
 from rlfd.train import train  # noqa: E402
-
-
-class Keep:
-    trainer = None
-
-    def on_train_end(self, trainer) -> None:
-        self.trainer = trainer
 
 
 def main() -> int:

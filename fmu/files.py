@@ -68,7 +68,9 @@ def atomic_write(path: str | os.PathLike, content: str | bytes | Callable[[IO[by
 
 
 def write_csv(path: str | os.PathLike, rows: list[dict[str, Any]], fieldnames: list[str] | None = None) -> Path:
-    """``rows`` (dicts) as a CSV with a header (``fieldnames``, default the first row's keys), atomically."""
+    """``rows`` (dicts) as a CSV with a header (``fieldnames``, default the first row's keys), atomically,
+    making the parent folder if it is missing."""
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
     text = io.StringIO()
     writer = csv.DictWriter(text, fieldnames=fieldnames if fieldnames is not None else list(rows[0]))
     writer.writeheader()

@@ -165,13 +165,20 @@ def make_env(cfg: TrainConfig, case: int | None = None, disturbance: str | None 
     spec = disturbance if disturbance is not None else cfg.disturbance
     environment = json.loads(spec) if spec is not None else None
     handling = cfg.limit_handling if training or cfg.limit_handling == "governor" else "none"
-    estimate = cfg.governor_estimate if governor_estimate is None else governor_estimate
-    if estimate and cfg.limit_handling != "governor":
-        raise UserError(f"the governor's estimate needs a run trained with the rate governor; this run keeps the "
-                        f"limits by {cfg.limit_handling!r}", field="governor_estimate")
+    estimate = governor_estimate_of(cfg, governor_estimate)
     return BerthingEnv(case=cfg.case if case is None else case, harbor=harbor, backend=cfg.backend, task=task,
                        environment=environment, limit_handling=handling, governor_margin=cfg.governor_margin,
                        governor_estimate=estimate)
+
+
+def governor_estimate_of(cfg: TrainConfig, governor_estimate: bool | None, run: str = "") -> bool:
+    """The run's own governor estimate setting, or ``governor_estimate`` when given: a one-line error
+    (naming ``run``, if given) when it asks for the estimate of a run trained without the governor."""
+    estimate = cfg.governor_estimate if governor_estimate is None else governor_estimate
+    if estimate and cfg.limit_handling != "governor":
+        raise UserError(f"{run + ': ' if run else ''}the governor's estimate needs a run trained with the rate "
+                        f"governor; this run keeps the limits by {cfg.limit_handling!r}", field="governor_estimate")
+    return estimate
 
 
 def evaluate_run(run_dir: str | Path, case: int | None = None, episodes: int = 1, traj_out: str | Path | None = None,

@@ -437,19 +437,20 @@ def onnx_graph_module(policy: PolicyWeights, task: BerthTask, governor: float | 
             self.register_buffer("offset", torch.tensor(offset))
             self.register_buffer("scale", torch.tensor(scale))
 
-        def forward(self, state: torch.Tensor, prev_action: torch.Tensor) -> torch.Tensor:
+        def act(self, state: torch.Tensor, prev_action: torch.Tensor, yaw_disturbance: Any = None) -> torch.Tensor:
             obs = state_features(state, prev_action, self.offset, self.scale)
             action = self.actor(obs.clamp(-OBS_BOUND, OBS_BOUND))  # the env's clip (fmu.task.OBS_BOUND)
             if governor is None:
                 return action
-            return governed(state, action.clamp(-1.0, 1.0), governor)
+            return governed(state, action.clamp(-1.0, 1.0), governor, yaw_disturbance)
+
+        def forward(self, state: torch.Tensor, prev_action: torch.Tensor) -> torch.Tensor:
+            return self.act(state, prev_action)
 
     class EstimatingActor(ObservingActor):
         def forward(self, state: torch.Tensor, prev_action: torch.Tensor,  # type: ignore[override]
                     yaw_disturbance: torch.Tensor) -> torch.Tensor:
-            obs = state_features(state, prev_action, self.offset, self.scale)
-            action = self.actor(obs.clamp(-OBS_BOUND, OBS_BOUND))
-            return governed(state, action.clamp(-1.0, 1.0), governor, yaw_disturbance)
+            return self.act(state, prev_action, yaw_disturbance)
 
     if governor_estimate and governor is None:
         raise UserError("the governor's estimate needs the governor (a yaw-rate cap)", field="governor_estimate")

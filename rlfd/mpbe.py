@@ -120,7 +120,7 @@ class MPBE:
     def plan(self, states, prev_actions):
         """(expert actions (N, 2), the best score found (N,), the last round's scores (N, M))."""
         xp = array_module(states)
-        if xp is np and states.dtype == np.float64:
+        if self._nets_key(states) is np.float64:
             self.mirror.refresh()  # the weights changed since the last plan
         n, m, h = states.shape[0], self.M, self.H
         z = self.noise(xp, (h, n * m, prev_actions.shape[-1]))
@@ -139,7 +139,7 @@ class MPBE:
     def rollout(self, states, prev_actions, z):
         """Advance the N * M sequences of noise ``z`` (H, N * M, 2) through the model: (first actions, scores)."""
         xp = array_module(states)
-        actor, critic, model = self.nets[torch if xp is torch else (np.float64 if states.dtype == np.float64 else np.float32)]
+        actor, critic, model = self.nets[self._nets_key(states)]
         m = z.shape[1] // states.shape[0]
         repeat = np.repeat if xp is np else torch.repeat_interleave
         s, prev = repeat(states, m, 0), repeat(prev_actions, m, 0)
@@ -189,6 +189,13 @@ class MPBE:
             expert = xp.where(better[:, None], candidate, expert)
             best_score = xp.where(better, _row_max(scores), best_score)
         return expert, best_score, scores
+
+    @staticmethod
+    def _nets_key(states) -> Any:
+        """Which of ``self.nets`` plans ``states``: torch, or numpy on float64 copies or float32 views."""
+        if array_module(states) is torch:
+            return torch
+        return np.float64 if states.dtype == np.float64 else np.float32
 
     def observe(self, state, prev_action):
         """The environment's observation (same fixed scales and clip, in the states' dtype) of predicted states."""

@@ -11,6 +11,7 @@ reason.
 
 from __future__ import annotations
 
+import argparse
 import csv
 import json
 import math
@@ -57,6 +58,17 @@ def weather_spec(current_speed: float, direction_deg: float, wind_speed: float =
                        **({"wind": {"speed": wind_speed, "direction_deg": direction_deg}} if wind_speed > 0 else {})})
 
 
+def cell_probe_parser(description: str, runs_help: str, out_required: bool = False) -> argparse.ArgumentParser:
+    """The command line the cell probes of ``scripts/`` share: run directories, one current speed (%% of
+    the top speed) from ``--directions`` equally spaced directions, and a CSV of the rows."""
+    parser = argparse.ArgumentParser(description=description)
+    parser.add_argument("runs", type=Path, nargs="+", help=runs_help)
+    parser.add_argument("--speed", type=float, default=10.0, help="current speed, %% of the top speed (default 10)")
+    parser.add_argument("--directions", type=int, default=DIRECTIONS, help=f"directions (default {DIRECTIONS})")
+    parser.add_argument("--out", type=Path, required=out_required, default=None, help="CSV of the rows")
+    return parser
+
+
 def evaluate_cells(run_dirs: Sequence[str | Path], cases: Sequence[int] = (1, 2, 3),
                    speeds_percent: Sequence[float] = SPEEDS_PERCENT, directions: int = DIRECTIONS,
                    progress: bool = True, own_case: bool = False, wind_speed: float = 0.0,
@@ -71,7 +83,7 @@ def evaluate_cells(run_dirs: Sequence[str | Path], cases: Sequence[int] = (1, 2,
     from fmu.task import SUCCESS_SPEED
     from rlfd.checkpoint import load_actor
     from rlfd.config import TrainConfig
-    from rlfd.evaluate import make_env, run_episode
+    from rlfd.evaluate import governor_estimate_of, make_env, run_episode
 
     if directions < 1:
         raise UserError(f"must be >= 1, got {directions}", field="directions")
@@ -85,9 +97,7 @@ def evaluate_cells(run_dirs: Sequence[str | Path], cases: Sequence[int] = (1, 2,
         if not run_dir.is_dir():
             raise UserError(f"{run_dir}: no such run directory")
         cfg = TrainConfig.load(run_dir / "config.json")
-        if governor_estimate and cfg.limit_handling != "governor":
-            raise UserError(f"{run_dir}: the governor's estimate needs a run trained with the rate governor; this run "
-                            f"keeps the limits by {cfg.limit_handling!r}", field="governor_estimate")
+        governor_estimate_of(cfg, governor_estimate, str(run_dir))  # every run checked before the first cell
         runs.append((run_dir, cfg, load_actor(run_dir)[0]))
     torch.set_num_threads(1)
     grid = [(r, c, s, k * 360.0 / directions) for r in runs for c in ((r[1].case,) if own_case else cases)

@@ -14,8 +14,6 @@ final position error.
 
 from __future__ import annotations
 
-import argparse
-import json
 import math
 import sys
 import tempfile
@@ -26,16 +24,11 @@ sys.path.insert(0, str(ROOT))  # run from a checkout without installing
 
 from fmu.errors import UserError  # noqa: E402
 from fmu.files import write_csv  # noqa: E402
-from rlfd.robustness import TOP_SPEED, weather_spec  # noqa: E402
+from rlfd.robustness import TOP_SPEED, cell_probe_parser, weather_spec  # noqa: E402
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("runs", type=Path, nargs="+", help="governed run directories with an actor snapshot")
-    parser.add_argument("--speed", type=float, default=10.0, help="current speed, %% of the top speed (default 10)")
-    parser.add_argument("--directions", type=int, default=8, help="directions (default 8)")
-    parser.add_argument("--out", type=Path, default=None, help="CSV of the rows")
-    args = parser.parse_args()
+    args = cell_probe_parser(__doc__.split("\n\n")[0], "governed run directories with an actor snapshot").parse_args()
     from fmu.environment_fmu import read_environment
     from fmu.simulate import simulate_case
     from rlfd.config import TrainConfig
@@ -80,7 +73,6 @@ def main() -> int:
                for a, b in zip((r for r in rows if r["way"] == "eval"), (r for r in rows if r["way"] == "feedthrough")))
     print(f"feedthrough FMU = eval (success, violations, final error within 1 mm) in {same} of {len(rows) // 3} cells")
     if args.out is not None and rows:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
         write_csv(args.out, rows)
     return 0
 

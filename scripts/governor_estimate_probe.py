@@ -18,7 +18,6 @@ CSV row per (run, direction, variant).
 
 from __future__ import annotations
 
-import argparse
 import math
 import sys
 from pathlib import Path
@@ -29,16 +28,11 @@ sys.path.insert(0, str(ROOT))  # run from a checkout without installing
 
 from fmu.errors import UserError  # noqa: E402
 from fmu.files import write_csv  # noqa: E402
-from rlfd.robustness import TOP_SPEED, weather_spec  # noqa: E402
+from rlfd.robustness import TOP_SPEED, cell_probe_parser, weather_spec  # noqa: E402
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("runs", type=Path, nargs="+", help="governed run directories with an actor snapshot")
-    parser.add_argument("--speed", type=float, default=10.0, help="current speed, %% of the top speed (default 10)")
-    parser.add_argument("--directions", type=int, default=8, help="directions (default 8)")
-    parser.add_argument("--out", type=Path, default=None, help="CSV of the rows")
-    args = parser.parse_args()
+    args = cell_probe_parser(__doc__.split("\n\n")[0], "governed run directories with an actor snapshot").parse_args()
     import torch
 
     from rlfd.checkpoint import load_actor
@@ -75,7 +69,6 @@ def main() -> int:
               f"largest {max(r['max_yaw_rate'] for r in mine):.2f} deg/s; success in {sum(r['success'] for r in mine)}, "
               f"berthed in {sum(r['berthed'] for r in mine)}")
     if args.out is not None and rows:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
         write_csv(args.out, rows)
     return 0
 

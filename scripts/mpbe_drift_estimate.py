@@ -17,7 +17,6 @@ position error and the largest yaw rate.
 
 from __future__ import annotations
 
-import argparse
 import copy
 import json
 import sys
@@ -30,7 +29,7 @@ sys.path.insert(0, str(ROOT))  # run from a checkout without installing
 
 from fmu.errors import UserError  # noqa: E402
 from fmu.files import write_csv  # noqa: E402
-from rlfd.robustness import TOP_SPEED, weather_spec  # noqa: E402
+from rlfd.robustness import TOP_SPEED, cell_probe_parser, weather_spec  # noqa: E402
 
 SMOOTHING = 0.5  # weight of the newest one-step error in the estimate
 
@@ -61,12 +60,8 @@ def mpbe_policy(learner, env, seed: int, estimate: bool):
 
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("runs", nargs="+", type=Path, help="run directories with checkpoints/last.pt")
-    parser.add_argument("--speed", type=float, default=10.0, help="current speed, %% of 0.25 m/s (default 10)")
-    parser.add_argument("--directions", type=int, default=8)
-    parser.add_argument("--out", type=Path, required=True, help="CSV of the episodes")
-    args = parser.parse_args()
+    args = cell_probe_parser(__doc__.split("\n\n")[0], "run directories with checkpoints/last.pt",
+                             out_required=True).parse_args()
 
     import torch
 
@@ -94,7 +89,6 @@ def main() -> int:
                              "max_yaw_rate": float(episode.limits.get("max_yaw_rate", float("nan")))})
                 print(json.dumps(rows[-1]), flush=True)
             env.close()
-    args.out.parent.mkdir(parents=True, exist_ok=True)
     write_csv(args.out, rows)
     for trained in sorted({r["trained_disturbance"] for r in rows}):
         for estimate in (False, True):

@@ -86,7 +86,6 @@ def main() -> int:
         print(f"mpbe_planner_probe: error: {exc}", file=sys.stderr)
         return 2
     if args.out is not None and rows:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
         write_csv(args.out, rows)
     return 0
 
