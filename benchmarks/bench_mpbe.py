@@ -1,12 +1,12 @@
-"""MPBE's per-step label (one visited state, numpy path) on float64 copies of the weights against the
-live float32 views: the same labels bit for bit, the cast made once per plan instead of on every product.
+"""MPBE's per-step label (one visited state) three ways: the C rollout (rlfd.mpbe_kernel, the default),
+numpy on float64 copies of the weights, numpy on the live float32 views (the same labels bit for bit).
 
     OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 python benchmarks/bench_mpbe.py --horizon 10
 
 Trains a short SGAC run (twin backend, learned model, rate governor, the given horizon) so that the
-networks and f_hat are real, then times ``learner.expert`` on its last visited state both ways in
-alternated blocks (``--rounds`` of 200 calls each, the best of each way) and prints the ratio and
-whether the labels agree bit for bit.
+networks and f_hat are real, then times ``learner.expert`` on its last visited state each way in
+alternated blocks (``--rounds`` of 200 calls each, the best of each way) and prints the ratios, whether
+the numpy labels agree bit for bit and the C label's largest difference from them.
 """
 
 from __future__ import annotations
@@ -44,24 +44,29 @@ def main() -> int:
     mpbe = learner.mpbe
     rows = next(iter(learner.buffers.values())).all()
     state, prev = rows.state[-1].double().numpy(), rows.prev_act[-1].double().numpy()
-    ways = {"float64 copies": mpbe.nets[np.float64], "float32 views": mpbe.nets[np.float32]}
+    kernel, copies, views = mpbe.kernel, mpbe.nets[np.float64], mpbe.nets[np.float32]
+    assert kernel is not None, "the C rollout does not take this set-up"
+    ways = {"C rollout": (kernel, copies), "float64 copies": (None, copies), "float32 views": (None, views)}
     best = dict.fromkeys(ways, float("inf"))
     labels = {}
     start = mpbe.rng.bit_generator.state
     for _ in range(args.rounds):
-        for name, nets in ways.items():
-            mpbe.nets[np.float64] = nets
-            mpbe.rng.bit_generator.state = start  # both ways label under the same noise
+        for name, (way_kernel, nets) in ways.items():
+            mpbe.kernel, mpbe.nets[np.float64] = way_kernel, nets
+            mpbe.rng.bit_generator.state = start  # every way labels under the same noise
             labels[name] = learner.expert(state, prev)
             best[name] = min(best[name], min(timeit.repeat(lambda: learner.expert(state, prev), number=200, repeat=1)) / 200)
-    mpbe.nets[np.float64] = ways["float64 copies"]
+    mpbe.kernel, mpbe.nets[np.float64] = kernel, copies
     print(f"torch {torch.__version__}, numpy {np.__version__}, SGAC, learned model, governor, H = {args.horizon}, "
           f"M = {mpbe.M}, {args.episodes} training episodes")
     for name, seconds in best.items():
-        print(f"  MPBE label on {name}: {seconds * 1e6:7.0f} us per step (best of {args.rounds} blocks of 200)")
-    same = np.array_equal(*labels.values())
-    print(f"  views / copies: {best['float32 views'] / best['float64 copies']:.2f}x; labels bit-identical: {same}")
-    return 0 if same else 1
+        print(f"  MPBE label, {name:14s}: {seconds * 1e6:7.0f} us per step (best of {args.rounds} blocks of 200)")
+    same = np.array_equal(labels["float64 copies"], labels["float32 views"])
+    gap = float(np.max(np.abs(labels["C rollout"] - labels["float64 copies"])))
+    print(f"  float64 copies / C rollout: {best['float64 copies'] / best['C rollout']:.2f}x; "
+          f"float32 views / float64 copies: {best['float32 views'] / best['float64 copies']:.2f}x")
+    print(f"  numpy labels bit-identical: {same}; C label - numpy label: {gap:.1e} at most")
+    return 0 if same and gap < 1e-9 else 1
 
 
 if __name__ == "__main__":

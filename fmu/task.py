@@ -423,6 +423,7 @@ def box_rule(bounds: tuple[float, float, float, float]) -> Rule:
         return (x < x_min) | (x > x_max) | (y < y_min) | (y > y_max)
 
     violates.array_generic = True  # type: ignore[attr-defined]
+    violates.bounds = bounds  # type: ignore[attr-defined]  (MPBE's C rollout tests the same box)
     return violates
 
 

@@ -21,6 +21,7 @@ from torch import nn
 from fmu.harbor import Harbor, paper_harbor
 from fmu.twin import array_module
 from rlfd.config import MPBE_OPTIMIZERS
+from rlfd.mpbe_kernel import RolloutKernel
 from rlfd.nets import EnsembleCritic, ParameterMirror, numpy_critic, numpy_mlp
 from rlfd.task import BerthTask, Rule, clipped_observation, diverged, redundancy_rule, reward
 
@@ -77,6 +78,7 @@ class MPBE:
         optimizer: str = "shooting",
         iterations: int = 3,
         elites: int = 3,
+        kernel: bool = True,
     ):
         self.task, self.gamma, self.sigma, self.M, self.H = task, gamma, sigma, sequences, horizon
         self.include_actor = include_actor
@@ -97,6 +99,8 @@ class MPBE:
             np.float64: (_numpy(actor, numpy_mlp, nn.Sequential, self.mirror), critic_views,
                          _numpy_model(model, self.mirror)),
         }
+        # float64 queries plan in C where the set-up allows (rlfd.mpbe_kernel), else on the float64 copies
+        self.kernel = RolloutKernel.of(actor, critic_target, model, task, gamma, self.terminates, governor) if kernel else None
         self.invalid_count = 0  # predicted states that diverged (non-finite or absurd)
         self.queries = 0
 
@@ -120,8 +124,8 @@ class MPBE:
     def plan(self, states, prev_actions):
         """(expert actions (N, 2), the best score found (N,), the last round's scores (N, M))."""
         xp = array_module(states)
-        if self._nets_key(states) is np.float64:
-            self.mirror.refresh()  # the weights changed since the last plan
+        if self._nets_key(states) is np.float64:  # the weights changed since the last plan
+            (self.kernel or self.mirror).refresh()
         n, m, h = states.shape[0], self.M, self.H
         z = self.noise(xp, (h, n * m, prev_actions.shape[-1]))
         if self.include_actor:
@@ -139,7 +143,12 @@ class MPBE:
     def rollout(self, states, prev_actions, z):
         """Advance the N * M sequences of noise ``z`` (H, N * M, 2) through the model: (first actions, scores)."""
         xp = array_module(states)
-        actor, critic, model = self.nets[self._nets_key(states)]
+        key = self._nets_key(states)
+        if key is np.float64 and self.kernel is not None:
+            first, score, invalid = self.kernel(states, prev_actions, z)
+            self.invalid_count += invalid
+            return first, score
+        actor, critic, model = self.nets[key]
         m = z.shape[1] // states.shape[0]
         repeat = np.repeat if xp is np else torch.repeat_interleave
         s, prev = repeat(states, m, 0), repeat(prev_actions, m, 0)

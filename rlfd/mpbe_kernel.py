@@ -1,0 +1,226 @@
+"""MPBE's per-step rollout in C (``rlfd/c/mpbe_rollout.c``), called through ctypes.
+
+The per-step query plans 10 candidate sequences of one state: numpy spends its time on the
+overhead of some 200 small-array calls per planned step, not on arithmetic. The C rollout runs the
+same operations of ``MPBE.rollout`` row by row (docs/benchmarks.md, "MPBE's label"). It is the
+one path of float64 queries whenever it applies (the stock networks, the learned f_hat or the
+known eq. (5), a box redundancy rule, with or without the rate governor); other set-ups keep
+numpy. The library is compiled once per machine with the FMUs' compiler and flags (no
+``-march``, no contraction into FMAs, so one machine type gives one set of numbers) and cached.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import hashlib
+import os
+import subprocess
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from fmu.build import CFLAGS, LIBS, C_DIR as FMU_C_DIR, cache_root, find_compiler
+from fmu.errors import UserError
+from fmu.task import (DISTANCE_LOG_OFFSET, DIVERGED_SPEED, DIVERGED_YAW_RATE, OBS_BOUND, BerthTask,
+                      observation_constants)
+from fmu.vessel import ACTION_HIGH, EULER
+from rlfd.nets import EnsembleCritic
+
+SOURCE = Path(__file__).parent / "c" / "mpbe_rollout.c"
+INCLUDE = FMU_C_DIR / "controller"  # governor.h, the controller FMU's governor
+MAX_WIDTH = 512  # mpbe_rollout.c's MAX_WIDTH
+KERNEL_FLAGS = ("-O3", "-march=native")  # vectorise the dense layers for this CPU; -ffp-contract=off (CFLAGS) keeps the numbers
+ACTIVATION = {nn.ReLU: 1, nn.Tanh: 2}
+
+_D = ctypes.c_double
+
+
+class TaskStruct(ctypes.Structure):
+    """mpbe_rollout.c's Task, field for field."""
+
+    _fields_ = [("obs_offset", _D * 5), ("obs_scale", _D * 5), ("obs_bound", _D),
+                ("target", _D * 6), ("weights", _D * 6), ("change_weight", _D), ("log_offset", _D), ("penalty", _D),
+                ("gamma", _D), ("box", _D * 4), ("diverged_speed", _D), ("diverged_yaw_rate", _D),
+                ("governed", _D), ("m11", _D), ("m22", _D), ("m33", _D), ("d11", _D), ("d22", _D), ("d33", _D),
+                ("cap", _D), ("governor_step", _D), ("tau_r_max", _D), ("has_disturbance", _D), ("disturbance", _D),
+                ("model_known", _D), ("model_in_offset", _D * 5), ("model_in_scale", _D * 5),
+                ("model_out_scale", _D * 6)]
+
+
+_LIBRARY: Any = None
+
+
+def library() -> Any:
+    """The compiled rollout (built on first use, cached under the FMU cache by a hash of source and flags)."""
+    global _LIBRARY
+    if _LIBRARY is not None:
+        return _LIBRARY
+    compiler = find_compiler()
+    sources = SOURCE.read_bytes() + (INCLUDE / "governor.h").read_bytes()
+    key = hashlib.sha256(sources + " ".join((compiler, *CFLAGS, *KERNEL_FLAGS, *LIBS)).encode()).hexdigest()[:20]
+    path = cache_root() / "kernels" / f"mpbe_rollout-{key}.so"
+    if not path.is_file():
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(suffix=".so", dir=path.parent)
+        os.close(fd)
+        command = [compiler, *CFLAGS, *KERNEL_FLAGS, "-I", str(INCLUDE), "-o", tmp, str(SOURCE), *LIBS]
+        result = subprocess.run(command, capture_output=True, text=True)
+        if result.returncode != 0:
+            Path(tmp).unlink(missing_ok=True)
+            raise UserError(f"C compiler {compiler} failed on MPBE's rollout: {result.stderr.strip()[:300]}")
+        os.replace(tmp, path)
+    lib = ctypes.CDLL(str(path))
+    # arrays go in as addresses (ctypes' ndpointer checks cost more than the call): RolloutKernel owns
+    # them, C-contiguous float64 and int32
+    p, i = ctypes.c_void_p, ctypes.c_int
+    lib.mpbe_rollout.restype = ctypes.c_long
+    lib.mpbe_rollout.argtypes = [i, i, p, p, p, p, i, p, p, p, i, p, p, p, i, i, p, p, p, p, p]
+    _LIBRARY = lib
+    return lib
+
+
+class PackedNet:
+    """float64 copies of dense layers, packed W (in, out) then b per layer in ``params`` (a slice of
+    ``into`` when given); ``refresh`` copies the live tensors' current values in."""
+
+    def __init__(self, layers: list[tuple[torch.Tensor, torch.Tensor, int]], into: np.ndarray | None = None):
+        self.sizes = np.array([layers[0][0].shape[0]] + [w.shape[1] for w, _, _ in layers], dtype=np.int32)
+        self.activations = np.array([act for _, _, act in layers], dtype=np.int32)
+        if int(self.sizes.max()) > MAX_WIDTH:
+            raise ValueError(f"a layer wider than {MAX_WIDTH}")
+        self.params = np.zeros(self.size(layers)) if into is None else into
+        self.views: list[tuple[np.ndarray, np.ndarray]] = []
+        at = 0
+        for w, b, _ in layers:
+            for source in (w, b.reshape(-1)):
+                n = source.numel()
+                self.views.append((source.detach().numpy(), self.params[at:at + n].reshape(source.shape)))
+                at += n
+
+    @staticmethod
+    def size(layers: list[tuple[torch.Tensor, torch.Tensor, int]]) -> int:
+        return sum(w.numel() + b.numel() for w, b, _ in layers)
+
+    @property
+    def n(self) -> int:
+        return len(self.activations)
+
+    def refresh(self) -> None:
+        for source, packed in self.views:
+            np.copyto(packed, source)
+
+
+def _sequential_layers(seq: nn.Module) -> list[tuple[torch.Tensor, torch.Tensor, int]] | None:
+    """(W (in, out) view, b, activation code) per Linear of an nn.Sequential of Linear/ReLU/Tanh, else None."""
+    if type(seq) is not nn.Sequential:
+        return None
+    layers: list[list] = []
+    for mod in seq:
+        if type(mod) is nn.Linear and mod.bias is not None:
+            layers.append([mod.weight.T, mod.bias, 0])
+        elif type(mod) in ACTIVATION and layers and layers[-1][2] == 0:
+            layers[-1][2] = ACTIVATION[type(mod)]
+        else:
+            return None
+    return [tuple(layer) for layer in layers] or None  # type: ignore[misc]
+
+
+def _critic_heads(critic: EnsembleCritic) -> tuple[np.ndarray, list[PackedNet]]:
+    """The heads of an EnsembleCritic packed one after the other in one buffer."""
+    last = len(critic.weights) - 1
+    per_head = [[(w[j], b[j], 0 if i == last else 1) for i, (w, b) in enumerate(zip(critic.weights, critic.biases))]
+                for j in range(critic.n)]
+    sizes = [PackedNet.size(layers) for layers in per_head]
+    buffer = np.zeros(sum(sizes))
+    starts = np.cumsum([0] + sizes)
+    return buffer, [PackedNet(layers, buffer[a:b]) for layers, a, b in zip(per_head, starts[:-1], starts[1:])]
+
+
+class RolloutKernel:
+    """``MPBE.rollout`` for float64 numpy queries in C. ``RolloutKernel.of(...)`` is None where it does
+    not apply; ``refresh()`` after the weights change (MPBE.plan does, once per plan)."""
+
+    def __init__(self, task_struct: TaskStruct, actor: nn.Sequential, critic: EnsembleCritic, learned: Any,
+                 governor: Any):
+        self.task, self.governor, self.learned = task_struct, governor, learned
+        self.actor = PackedNet(_sequential_layers(actor))  # type: ignore[arg-type]
+        self.model = PackedNet(_sequential_layers(learned.net)) if learned is not None else None  # type: ignore[arg-type]
+        self.critic_params, self.critic = _critic_heads(critic)
+        model = self.model if self.model is not None else self.actor  # not read by the known model
+        head = self.critic[0]
+        self.nets = (ctypes.addressof(self.task),
+                     *self._net(self.actor), *self._net(model),
+                     len(self.critic), head.n, head.sizes.ctypes.data, head.activations.ctypes.data,
+                     self.critic_params.ctypes.data)
+        self.lib = library()
+
+    @staticmethod
+    def _net(net: PackedNet) -> tuple[int, int, int, int]:
+        return net.n, net.sizes.ctypes.data, net.activations.ctypes.data, net.params.ctypes.data
+
+    @classmethod
+    def of(cls, actor: nn.Module, critic: nn.Module, model: Any, task: BerthTask, gamma: float,
+           terminates: Callable, governor: Any) -> RolloutKernel | None:
+        """The kernel of this MPBE's set-up, or None: a box redundancy rule (``fmu.task.box_rule``), an
+        nn.Sequential actor, an EnsembleCritic, f_hat an nn.Sequential or the known eq. (5) (Euler, 1 s),
+        and no governor or MPBE's PlanGovernor."""
+        from rlfd.algos.base import PlanGovernor  # noqa: PLC0415 (rlfd.algos.base imports rlfd.mpbe)
+        from rlfd.dynamics import KnownModel, LearnedModel  # noqa: PLC0415
+
+        bounds = getattr(terminates, "bounds", None)
+        if bounds is None or _sequential_layers(actor) is None or type(critic) is not EnsembleCritic:
+            return None
+        if governor is not None and type(governor) is not PlanGovernor:
+            return None
+        known = type(model) is KnownModel
+        if known and not (model.integrator == EULER and model.step_size == 1.0 and model.h == 1.0):
+            return None
+        if not known and not (type(model) is LearnedModel and _sequential_layers(model.net) is not None):
+            return None
+        vessels = {p for p in (model.params if known else None, governor.params if governor else None) if p}
+        if len(vessels) > 1:
+            return None  # the C task holds one set of vessel parameters
+        t = TaskStruct()
+        offset, scale = observation_constants(task)
+        t.obs_offset[:], t.obs_scale[:], t.obs_bound = offset, scale, OBS_BOUND
+        t.target[:], t.weights[:] = task.target, task.weights
+        t.change_weight, t.log_offset = task.action_change_weight, DISTANCE_LOG_OFFSET
+        t.penalty, t.gamma, t.box[:] = task.termination_penalty, gamma, bounds
+        t.diverged_speed, t.diverged_yaw_rate, t.tau_r_max = DIVERGED_SPEED, DIVERGED_YAW_RATE, ACTION_HIGH
+        t.model_known = float(known)
+        if vessels:
+            p = vessels.pop()
+            t.m11, t.m22, t.m33, t.d11, t.d22, t.d33 = p.m11, p.m22, p.m33, p.d11, p.d22, p.d33
+        if governor is not None:
+            t.governed, t.cap, t.governor_step = 1.0, governor.margin * governor.limits.yaw_rate, 1.0
+        return cls(t, actor, critic, None if known else model, governor)
+
+    def refresh(self) -> None:
+        self.actor.refresh()
+        for head in self.critic:
+            head.refresh()
+        if self.model is not None:
+            self.model.refresh()
+            m = self.learned
+            self.task.model_in_offset[:] = m.in_offset.tolist()
+            self.task.model_in_scale[:] = m.in_scale.tolist()
+            self.task.model_out_scale[:] = m.out_scale.tolist()
+
+    def __call__(self, states: np.ndarray, prev_actions: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+        """(first actions (rows, 2), scores (rows,), diverged count) of the rows of ``states`` repeated per sequence."""
+        rows = z.shape[1]
+        m = rows // states.shape[0]
+        s = np.ascontiguousarray(np.repeat(states, m, 0), dtype=np.float64)
+        prev = np.ascontiguousarray(np.repeat(prev_actions, m, 0), dtype=np.float64)
+        zc = np.ascontiguousarray(z, dtype=np.float64)
+        d = None if self.governor is None else self.governor.yaw_disturbance
+        self.task.has_disturbance, self.task.disturbance = (0.0, 0.0) if d is None else (1.0, float(d))
+        first, score = np.empty((rows, 2)), np.empty(rows)
+        invalid = self.lib.mpbe_rollout(rows, z.shape[0], s.ctypes.data, prev.ctypes.data, zc.ctypes.data, *self.nets,
+                                        first.ctypes.data, score.ctypes.data)
+        return first, score, int(invalid)

@@ -1,0 +1,125 @@
+"""MPBE's C rollout (rlfd.mpbe_kernel): where it applies, and that it plans what the numpy rollout plans."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from fmu.harbor import Obstacle, paper_harbor
+from fmu.task import OperatingLimits
+from fmu.vessel import PAPER_VESSEL
+from rlfd.algos.base import PlanGovernor
+from rlfd.dynamics import KnownModel, LearnedModel
+from rlfd.mpbe import MPBE, harbor_rule
+from rlfd.nets import EnsembleCritic, make_actor
+from rlfd.task import BerthTask
+
+TASK = BerthTask()
+
+
+class Wrapped(torch.nn.Module):
+    def __init__(self, inner: torch.nn.Module):
+        super().__init__()
+        self.inner = inner
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.inner(obs)
+
+
+def nets(seed: int = 0):
+    torch.manual_seed(seed)
+    return make_actor(), EnsembleCritic(2)
+
+
+def states_near_the_walls(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Raw states all over the paper's water, many within a step of its redundancy box."""
+    rng = np.random.default_rng(seed)
+    s = np.column_stack([rng.uniform(-0.3, 0.3, (n, 3)), rng.uniform(0.2, 9.8, n), rng.uniform(0.2, 5.8, n),
+                         rng.uniform(-7.0, 7.0, n)])
+    return s, rng.uniform(-1.0, 1.0, (n, 2))
+
+
+def pair(model, governor=None, **kw) -> tuple[MPBE, MPBE]:
+    actor, critic = nets()
+    made = [MPBE(actor, critic, model, TASK, 0.9, 0.3, governor=governor, seed=5, kernel=k, **kw) for k in (True, False)]
+    assert made[0].kernel is not None and made[1].kernel is None
+    return made[0], made[1]
+
+
+def fitted_model() -> LearnedModel:
+    torch.manual_seed(1)
+    model = LearnedModel(TASK)
+    model.out_scale.copy_(torch.tensor([0.02, 0.01, 0.02, 0.2, 0.2, 0.05]))
+    return model
+
+
+@pytest.mark.parametrize("known", [True, False])
+@pytest.mark.parametrize("governed", [False, True])
+@pytest.mark.parametrize("optimizer", ["shooting", "cem"])
+def test_c_rollout_plans_what_the_numpy_rollout_plans(known, governed, optimizer):
+    """Labels to 1e-12 and scores to 1e-9 of the numpy rollout's under the same noise, for every set-up
+    the kernel takes, on states where sequences run into the walls, with the governor's estimate of a
+    yaw moment, and after every network moved in place (a stale packed copy would be a wrong label)."""
+    model = KnownModel() if known else fitted_model()
+    governor = PlanGovernor(OperatingLimits(), PAPER_VESSEL, 0.9) if governed else None
+    fast, slow = pair(model, governor, horizon=6, optimizer=optimizer, include_actor=True)
+    states, prev = states_near_the_walls(24)
+    for round_ in range(2):
+        if governor is not None:
+            governor.yaw_disturbance = 0.04 if round_ else None
+        for i in range(len(states)):
+            a, sa = fast.label(states[i:i + 1], prev[i:i + 1], return_scores=True)
+            b, sb = slow.label(states[i:i + 1], prev[i:i + 1], return_scores=True)
+            np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
+            np.testing.assert_allclose(sa, sb, rtol=1e-12, atol=1e-9)
+        with torch.no_grad():
+            for p in [*fast.nets[torch][0].parameters(), *fast.nets[torch][1].parameters(),
+                      *(model.net.parameters() if not known else [])]:
+                p.add_(0.05 * torch.randn_like(p))
+            if not known:
+                model.out_scale.mul_(1.5)
+    assert fast.queries == slow.queries == 48
+    assert fast.invalid_count == slow.invalid_count
+
+
+@pytest.mark.parametrize("surge_scale", [400.0, float("inf")])
+def test_c_rollout_counts_divergence_and_batches_many_rows(surge_scale):
+    """A model that predicts absurd (or infinite) speeds diverges in some sequences: the same count as
+    numpy's, diverged states held at their last finite value (the scores stay finite), and the same
+    labels for 7 states x 10 sequences at once (70 rows, more than one C batch of 32)."""
+    model = fitted_model()
+    model.out_scale.copy_(torch.tensor([surge_scale, 400.0, 100.0, 0.2, 0.2, 0.05]))
+    fast, slow = pair(model, horizon=3)
+    states, prev = states_near_the_walls(7, seed=3)
+    a, sa = fast.label(states, prev, return_scores=True)
+    with np.errstate(all="ignore"):
+        b, sb = slow.label(states, prev, return_scores=True)
+    np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(sa, sb, rtol=1e-12, atol=1e-9)
+    assert np.isfinite(sa).all()
+    assert fast.invalid_count == slow.invalid_count > 0
+
+
+def test_c_rollout_applies_to_the_stock_setups_only():
+    actor, critic = nets()
+    governor = PlanGovernor(OperatingLimits(), PAPER_VESSEL, 0.9)
+    for model in (KnownModel(), LearnedModel(TASK)):
+        for gov in (None, governor):
+            assert MPBE(actor, critic, model, TASK, 0.9, 0.3, governor=gov).kernel is not None
+    paper = paper_harbor()
+    pier = Obstacle("pier", "pier", np.array([[4.0, 2.0], [5.0, 2.0], [5.0, 3.0]]))
+    with_obstacle = dataclasses.replace(paper, obstacles=(pier,))
+    not_taken = [
+        dict(terminates=harbor_rule(with_obstacle)),  # not a box: the exact redundancy rule, numpy
+        dict(model=lambda s, a: s),  # a model of the user's own
+        dict(model=KnownModel(step_size=2.0)),  # eq. (5) over 2 s
+        dict(actor=Wrapped(actor)),  # an actor of the user's own (numpy calls it through torch)
+        dict(governor=lambda s, a: a),
+    ]
+    for change in not_taken:
+        kw = {"actor": actor, "model": KnownModel(), **change}
+        a, m = kw.pop("actor"), kw.pop("model")
+        assert MPBE(a, critic, m, TASK, 0.9, 0.3, **kw).kernel is None, change
