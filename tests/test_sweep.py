@@ -86,6 +86,18 @@ def test_the_shipped_results_grid_is_its_sweep_file() -> None:
     assert len(ci_sweep().runs) == 5
 
 
+def test_a_reader_that_leaves_early_is_no_traceback(tmp_path: Path) -> None:
+    """``berth sweep FILE --status DIR | head``: the table meets a pipe whose reader has left (here before
+    berth even starts writing); berth exits quietly with the shell's code for it, not with a
+    BrokenPipeError traceback."""
+    proc = subprocess.Popen([sys.executable, "-m", "rlfd.cli", "sweep", str(RESULTS), "--status", str(tmp_path)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=ROOT)
+    assert proc.stdout is not None
+    proc.stdout.close()
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 141 and b"Traceback" not in err and b"BrokenPipe" not in err, err.decode()
+
+
 def test_grid_expansion(tmp_path: Path) -> None:
     text = """
 algos = ["sgac", "td3"]
