@@ -223,4 +223,6 @@ class RolloutKernel:
         first, score = np.empty((rows, 2)), np.empty(rows)
         invalid = self.lib.mpbe_rollout(rows, z.shape[0], s.ctypes.data, prev.ctypes.data, zc.ctypes.data, *self.nets,
                                         first.ctypes.data, score.ctypes.data)
+        if invalid < 0:
+            raise MemoryError("MPBE's C rollout could not allocate its scratch memory")
         return first, score, int(invalid)

@@ -123,3 +123,24 @@ def test_c_rollout_applies_to_the_stock_setups_only():
         kw = {"actor": actor, "model": KnownModel(), **change}
         a, m = kw.pop("actor"), kw.pop("model")
         assert MPBE(a, critic, m, TASK, 0.9, 0.3, **kw).kernel is None, change
+
+
+def test_c_rollout_is_reentrant_across_threads():
+    """ctypes releases the GIL during the call: two threads planning at once (each its own MPBE) get the
+    labels each gets alone."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    states, prev = states_near_the_walls(40, seed=4)
+    experts = [pair(model, horizon=8)[0] for model in (fitted_model(), KnownModel()) * 4]  # built here: seeds torch
+    starts = [e.rng.bit_generator.state for e in experts]
+
+    def labels(i: int) -> np.ndarray:
+        experts[i].rng.bit_generator.state = starts[i]
+        return np.concatenate([experts[i].label(states[k:k + 1], prev[k:k + 1]) for k in range(len(states))])
+
+    alone = [labels(i) for i in range(2)]
+    with ThreadPoolExecutor(2) as pool:
+        together = list(pool.map(labels, range(len(experts))))
+    assert not np.array_equal(alone[0], alone[1])
+    for i, got in enumerate(together):
+        np.testing.assert_array_equal(got, alone[i % 2])

@@ -9,6 +9,7 @@
  * network is a list of dense layers y = act(x W + b), W stored (in, out).
  */
 #include <math.h>
+#include <stdlib.h>
 #include <string.h>
 
 #define MAX_WIDTH 512 /* the widest layer a network may have (rlfd/mpbe_kernel.py checks it) */
@@ -63,10 +64,12 @@ static void product(int rows, int n_in, int n_out, const double *x, int x_stride
     }
 }
 
-/* y (rows, out) = act(x (rows, in) W + b) through every layer; each weight row is read once for all
- * rows (the rows are at most MAX_ROWS, the caller's batches). */
-static void dense(const Net *net, int rows, const double *x, int x_stride, double *y, int y_stride) {
-    static double a[MAX_ROWS * MAX_WIDTH], b[MAX_ROWS * MAX_WIDTH];
+/* y (rows, out) = act(x (rows, in) W + b) through every layer (rows at most MAX_ROWS); ``scratch``
+ * holds the hidden layers: 2 * MAX_ROWS * the widest layer doubles, the caller's (reentrant). */
+static void dense(const Net *net, int rows, const double *x, int x_stride, double *y, int y_stride, double *scratch) {
+    int widest = 0;
+    for (int l = 1; l < net->n; l++) widest = net->sizes[l] > widest ? net->sizes[l] : widest;
+    double *a = scratch, *b = scratch + (size_t)MAX_ROWS * widest;
     const double *p = net->params;
     const double *in = x;
     int in_stride = x_stride;
@@ -157,14 +160,15 @@ static void euler_step(const Task *t, const double s[6], const double a[2], doub
     for (int i = 0; i < 6; i++) out[i] = s[i] + ds[i];
 }
 
-static void model_step(const Task *t, const Net *model, int rows, const double *s, const double *a, double *out) {
+static void model_step(const Task *t, const Net *model, int rows, const double *s, const double *a, double *out,
+                       double *scratch) {
     if (t->model_known != 0.0) {
         for (int k = 0; k < rows; k++) euler_step(t, s + 6 * k, a + 2 * k, out + 6 * k);
         return;
     }
     double x[MAX_ROWS * 9], delta[MAX_ROWS * 6];
     for (int k = 0; k < rows; k++) features(s + 6 * k, a + 2 * k, t->model_in_offset, t->model_in_scale, x + 9 * k);
-    dense(model, rows, x, 9, delta, 6);
+    dense(model, rows, x, 9, delta, 6, scratch);
     for (int k = 0; k < rows * 6; k++) out[k] = s[k] + delta[k] * t->model_out_scale[k % 6]; /* eq. (22) */
 }
 
@@ -181,7 +185,7 @@ static int outside_box(const Task *t, const double s[6]) {
 /* One batch of at most MAX_ROWS rows; see mpbe_rollout. */
 static long rollout_batch(int rows, int horizon, const double *states, const double *prev_actions, const double *z,
                           int z_stride, const Task *t, const Net *actor, const Net *model, int heads, const Net *head0,
-                          size_t head_size, double *first, double *score) {
+                          size_t head_size, double *first, double *score, double *scratch) {
     double s[MAX_ROWS * 6], prev[MAX_ROWS * 2], a[MAX_ROWS * 2], s_next[MAX_ROWS * 6], obs[MAX_ROWS * 11];
     double mu[MAX_ROWS * 2], total[MAX_ROWS], q[MAX_ROWS], tail[MAX_ROWS];
     int alive[MAX_ROWS];
@@ -196,7 +200,7 @@ static long rollout_batch(int rows, int horizon, const double *states, const dou
     double discount = 1.0;
     for (int l = 0; l < horizon; l++) {
         for (int k = 0; k < rows; k++) observe(t, s + 6 * k, prev + 2 * k, obs + 9 * k);
-        dense(actor, rows, obs, 9, mu, 2);
+        dense(actor, rows, obs, 9, mu, 2, scratch);
         const double *zl = z + (size_t)l * z_stride;
         for (int k = 0; k < rows * 2; k++) a[k] = clip(mu[k] + zl[k], -1.0, 1.0); /* eq. (21) */
         if (t->governed != 0.0)
@@ -205,7 +209,7 @@ static long rollout_batch(int rows, int horizon, const double *states, const dou
                                                  t->governor_step, t->tau_r_max,
                                                  t->has_disturbance != 0.0 ? &t->disturbance : NULL);
         if (l == 0) memcpy(first, a, sizeof(double) * 2 * rows);
-        model_step(t, model, rows, s, a, s_next); /* eq. (22) */
+        model_step(t, model, rows, s, a, s_next, scratch); /* eq. (22) */
         for (int k = 0; k < rows; k++) {
             const int bad = diverged(t, s_next + 6 * k);
             const int end = bad || outside_box(t, s_next + 6 * k);
@@ -220,11 +224,11 @@ static long rollout_batch(int rows, int horizon, const double *states, const dou
     }
     /* eq. (23): gamma^H min_j Q_target_j(s_H, mu(s_H)), the actor's action beside the observation */
     for (int k = 0; k < rows; k++) observe(t, s + 6 * k, prev + 2 * k, obs + 11 * k);
-    dense(actor, rows, obs, 11, obs + 9, 11);
+    dense(actor, rows, obs, 11, obs + 9, 11, scratch);
     for (int j = 0; j < heads; j++) {
         Net head = *head0;
         head.params = head0->params + j * head_size;
-        dense(&head, rows, obs, 11, q, 1);
+        dense(&head, rows, obs, 11, q, 1, scratch);
         for (int k = 0; k < rows; k++) tail[k] = (j == 0 || q[k] < tail[k] || isnan(q[k])) ? q[k] : tail[k];
     }
     for (int k = 0; k < rows; k++) score[k] = total[k] + discount * (double)alive[k] * tail[k];
@@ -233,7 +237,8 @@ static long rollout_batch(int rows, int horizon, const double *states, const dou
 
 /* rows: states (rows, 6), prev (rows, 2), z (horizon, rows, 2) -> first (rows, 2), score (rows);
  * critics heads of the critic net (parameters head after head). Returns the number of predicted
- * states that diverged while their sequence was alive (MPBE.invalid_count). */
+ * states that diverged while their sequence was alive (MPBE.invalid_count), or -1 when out of memory.
+ * Reentrant: ctypes releases the GIL, so threads may plan at once. */
 long mpbe_rollout(int rows, int horizon, const double *states, const double *prev_actions, const double *z,
                   const Task *t, int actor_n, const int *actor_sizes, const int *actor_acts, const double *actor_p,
                   int model_n, const int *model_sizes, const int *model_acts, const double *model_p,
@@ -244,11 +249,18 @@ long mpbe_rollout(int rows, int horizon, const double *states, const double *pre
     const Net head0 = {critic_n, critic_sizes, critic_acts, critic_p};
     size_t head_size = 0;
     for (int l = 0; l < critic_n; l++) head_size += (size_t)critic_sizes[l] * critic_sizes[l + 1] + critic_sizes[l + 1];
+    int widest = 1;
+    const Net *nets[3] = {&actor, &model, &head0};
+    for (int i = 0; i < 3; i++)
+        for (int l = 1; l < nets[i]->n; l++) widest = nets[i]->sizes[l] > widest ? nets[i]->sizes[l] : widest;
+    double *scratch = malloc(sizeof(double) * 2 * MAX_ROWS * (size_t)widest);
+    if (!scratch) return -1;
     long invalid = 0;
     for (int k0 = 0; k0 < rows; k0 += MAX_ROWS) {
         const int n = rows - k0 < MAX_ROWS ? rows - k0 : MAX_ROWS;
         invalid += rollout_batch(n, horizon, states + 6 * k0, prev_actions + 2 * k0, z + 2 * k0, 2 * rows, t, &actor,
-                                 &model, heads, &head0, head_size, first + 2 * k0, score + k0);
+                                 &model, heads, &head0, head_size, first + 2 * k0, score + k0, scratch);
     }
+    free(scratch);
     return invalid;
 }
