@@ -207,7 +207,7 @@ class MPBEConfig(TrainConfig):
     """The learners that consult MPBE (Algorithm 1) and its dynamics model (eq. 22)."""
 
     sequences: int = _hp(10, "MPBE sequences M (paper 10)")
-    horizon: int = _hp(3, "MPBE horizon H (paper 3)")
+    horizon: int = _hp(10, "MPBE horizon H (paper 3; 10 chosen on the tuning seeds, docs/hp_levers.md)")
     model: str = _hp("learned", "MPBE dynamics: learned f_hat (eq. 22) or the known twin", choices=MODELS)
     include_actor: bool = _hp(False, "make the noise-free actor sequence one of the M MPBE candidates")
     mpbe_optimizer: str = _hp("shooting", "MPBE's optimiser: random shooting (the paper's Algorithm 1) or cem "
