@@ -5,8 +5,9 @@ overhead of some 200 small-array calls per planned step, not on arithmetic. The 
 same operations of ``MPBE.rollout`` row by row (docs/benchmarks.md, "MPBE's label"). It is the
 one path of float64 queries whenever it applies (the stock networks, the learned f_hat or the
 known eq. (5), a box redundancy rule, with or without the rate governor); other set-ups keep
-numpy. The library is compiled once per machine with the FMUs' compiler and flags (no
-``-march``, no contraction into FMAs, so one machine type gives one set of numbers) and cached.
+numpy, and so does a machine where the library cannot be built (no C compiler: a warning says so).
+The library is compiled once per machine with the FMUs' compiler and flags (no ``-march``, no
+contraction into FMAs) and cached.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import hashlib
 import os
 import subprocess
 import tempfile
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -26,16 +28,16 @@ from torch import nn
 
 from fmu.build import CFLAGS, LIBS, C_DIR as FMU_C_DIR, cache_root, find_compiler
 from fmu.errors import UserError
-from fmu.task import (DISTANCE_LOG_OFFSET, DIVERGED_SPEED, DIVERGED_YAW_RATE, OBS_BOUND, BerthTask,
-                      observation_constants)
+from fmu.task import (ACT_DIM, DISTANCE_LOG_OFFSET, DIVERGED_SPEED, DIVERGED_YAW_RATE, OBS_BOUND, OBS_DIM, STATE_DIM,
+                      BerthTask, box_rule, observation_constants)
 from fmu.vessel import ACTION_HIGH, EULER
 from rlfd.nets import EnsembleCritic
 
 SOURCE = Path(__file__).parent / "c" / "mpbe_rollout.c"
 INCLUDE = FMU_C_DIR / "controller"  # governor.h, the controller FMU's governor
-MAX_WIDTH = 512  # mpbe_rollout.c's MAX_WIDTH
-KERNEL_FLAGS = ("-O3", "-march=native")  # vectorise the dense layers for this CPU; -ffp-contract=off (CFLAGS) keeps the numbers
+KERNEL_FLAGS = ("-O3",)  # vectorise the dense layers (baseline ISA: a cached library runs on any CPU of its platform)
 ACTIVATION = {nn.ReLU: 1, nn.Tanh: 2}
+BOX_RULE = box_rule((0.0, 0.0, 0.0, 0.0)).__code__  # what a box rule runs (a wrapper of one does not)
 
 _D = ctypes.c_double
 
@@ -91,8 +93,6 @@ class PackedNet:
     def __init__(self, layers: list[tuple[torch.Tensor, torch.Tensor, int]], into: np.ndarray | None = None):
         self.sizes = np.array([layers[0][0].shape[0]] + [w.shape[1] for w, _, _ in layers], dtype=np.int32)
         self.activations = np.array([act for _, _, act in layers], dtype=np.int32)
-        if int(self.sizes.max()) > MAX_WIDTH:
-            raise ValueError(f"a layer wider than {MAX_WIDTH}")
         self.params = np.zeros(self.size(layers)) if into is None else into
         self.views: list[tuple[np.ndarray, np.ndarray]] = []
         at = 0
@@ -130,6 +130,11 @@ def _sequential_layers(seq: nn.Module) -> list[tuple[torch.Tensor, torch.Tensor,
     return [tuple(layer) for layer in layers] or None  # type: ignore[misc]
 
 
+def _shaped(layers: list | None, n_in: int, n_out: int) -> bool:
+    """Dense layers from ``n_in`` inputs to ``n_out`` outputs (the C rollout's fixed layouts)."""
+    return layers is not None and layers[0][0].shape[0] == n_in and layers[-1][0].shape[1] == n_out
+
+
 def _critic_heads(critic: EnsembleCritic) -> tuple[np.ndarray, list[PackedNet]]:
     """The heads of an EnsembleCritic packed one after the other in one buffer."""
     last = len(critic.weights) - 1
@@ -158,6 +163,7 @@ class RolloutKernel:
                      len(self.critic), head.n, head.sizes.ctypes.data, head.activations.ctypes.data,
                      self.critic_params.ctypes.data)
         self.lib = library()
+        self.refresh()
 
     @staticmethod
     def _net(net: PackedNet) -> tuple[int, int, int, int]:
@@ -170,17 +176,19 @@ class RolloutKernel:
         nn.Sequential actor, an EnsembleCritic, f_hat an nn.Sequential or the known eq. (5) (Euler, 1 s),
         and no governor or MPBE's PlanGovernor."""
         from rlfd.algos.base import PlanGovernor  # noqa: PLC0415 (rlfd.algos.base imports rlfd.mpbe)
-        from rlfd.dynamics import KnownModel, LearnedModel  # noqa: PLC0415
+        from rlfd.dynamics import MODEL_IN, KnownModel, LearnedModel  # noqa: PLC0415
 
-        bounds = getattr(terminates, "bounds", None)
-        if bounds is None or _sequential_layers(actor) is None or type(critic) is not EnsembleCritic:
+        bounds = getattr(terminates, "bounds", None) if getattr(terminates, "__code__", None) is BOX_RULE else None
+        if bounds is None or not _shaped(_sequential_layers(actor), OBS_DIM, ACT_DIM):
+            return None
+        if type(critic) is not EnsembleCritic or critic.weights[0].shape[1] != OBS_DIM + ACT_DIM or critic.weights[-1].shape[2] != 1:
             return None
         if governor is not None and type(governor) is not PlanGovernor:
             return None
         known = type(model) is KnownModel
         if known and not (model.integrator == EULER and model.step_size == 1.0 and model.h == 1.0):
             return None
-        if not known and not (type(model) is LearnedModel and _sequential_layers(model.net) is not None):
+        if not known and not (type(model) is LearnedModel and _shaped(_sequential_layers(model.net), MODEL_IN, STATE_DIM)):
             return None
         vessels = {p for p in (model.params if known else None, governor.params if governor else None) if p}
         if len(vessels) > 1:
@@ -198,7 +206,11 @@ class RolloutKernel:
             t.m11, t.m22, t.m33, t.d11, t.d22, t.d33 = p.m11, p.m22, p.m33, p.d11, p.d22, p.d33
         if governor is not None:
             t.governed, t.cap, t.governor_step = 1.0, governor.margin * governor.limits.yaw_rate, 1.0
-        return cls(t, actor, critic, None if known else model, governor)
+        try:
+            return cls(t, actor, critic, None if known else model, governor)
+        except UserError as exc:  # no compiler, or it failed: the same plans in numpy, slower
+            warnings.warn(f"MPBE plans in numpy: its C rollout is not available ({exc})", RuntimeWarning, stacklevel=3)
+            return None
 
     def refresh(self) -> None:
         self.actor.refresh()
@@ -215,6 +227,8 @@ class RolloutKernel:
         """(first actions (rows, 2), scores (rows,), diverged count) of the rows of ``states`` repeated per sequence."""
         rows = z.shape[1]
         m = rows // states.shape[0]
+        if rows != m * states.shape[0] or z.shape[2:] != (2,) or states.shape[1:] != (6,) or prev_actions.shape != (states.shape[0], 2):
+            raise ValueError(f"rollout shapes: states {states.shape}, prev_actions {prev_actions.shape}, z {z.shape}")
         s = np.ascontiguousarray(np.repeat(states, m, 0), dtype=np.float64)
         prev = np.ascontiguousarray(np.repeat(prev_actions, m, 0), dtype=np.float64)
         zc = np.ascontiguousarray(z, dtype=np.float64)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import numpy as np
 import pytest
@@ -118,11 +119,27 @@ def test_c_rollout_applies_to_the_stock_setups_only():
         dict(model=KnownModel(step_size=2.0)),  # eq. (5) over 2 s
         dict(actor=Wrapped(actor)),  # an actor of the user's own (numpy calls it through torch)
         dict(governor=lambda s, a: a),
+        dict(terminates=functools.wraps(harbor_rule(paper))(lambda s: harbor_rule(paper)(s) | (s[..., 2] > 0.05))),
+        dict(actor=torch.nn.Sequential(torch.nn.Linear(9, 30), torch.nn.ReLU(), torch.nn.Linear(30, 3))),  # not 2 actions
+        dict(model=LearnedModel(TASK), critic=EnsembleCritic(2, obs_dim=10)),  # not the 9 + 2 inputs the C reads
     ]
     for change in not_taken:
-        kw = {"actor": actor, "model": KnownModel(), **change}
-        a, m = kw.pop("actor"), kw.pop("model")
-        assert MPBE(a, critic, m, TASK, 0.9, 0.3, **kw).kernel is None, change
+        kw = {"actor": actor, "model": KnownModel(), "critic": critic, **change}
+        a, m, c = kw.pop("actor"), kw.pop("model"), kw.pop("critic")
+        assert MPBE(a, c, m, TASK, 0.9, 0.3, **kw).kernel is None, change
+
+
+def test_without_a_compiler_mpbe_plans_in_numpy_and_says_so(monkeypatch):
+    import rlfd.mpbe_kernel as kernel_module
+
+    monkeypatch.setattr(kernel_module, "_LIBRARY", None)
+    monkeypatch.setenv("CC", "/nonexistent/cc")
+    actor, critic = nets()
+    with pytest.warns(RuntimeWarning, match="MPBE plans in numpy"):
+        expert = MPBE(actor, critic, KnownModel(), TASK, 0.9, 0.3)
+    assert expert.kernel is None
+    states, prev = states_near_the_walls(2)
+    assert np.isfinite(expert.label(states, prev)).all()
 
 
 def test_c_rollout_is_reentrant_across_threads():

@@ -12,7 +12,6 @@
 #include <stdlib.h>
 #include <string.h>
 
-#define MAX_WIDTH 512 /* the widest layer a network may have (rlfd/mpbe_kernel.py checks it) */
 #define MAX_ROWS 32 /* rows advanced together (longer inputs go in batches) */
 #define ACT_NONE 0
 #define ACT_RELU 1
