@@ -115,14 +115,17 @@ def test_a_partly_finished_grid_says_how_far_it_is_and_lists_learners_without_ru
     import subprocess
     import sys
 
+    from rlfd.sweep import load_sweep
+
     grid = ROOT / "docs" / "results" / "grid"
     out = tmp_path / "results.md"
     subprocess.run([sys.executable, "-m", "rlfd.cli", "sweep", "examples/sweeps/results.toml", "--report", str(grid),
                     "--out", str(out)], cwd=ROOT, check=True, capture_output=True, text=True)
     text = out.read_text()
     shipped = sum(1 for p in grid.glob("*/*/final_test.json"))
+    total = len(load_sweep(ROOT / "examples" / "sweeps" / "results.toml").runs)  # 95 and the 25 H = 3 comparison runs
     assert shipped > 0 and not any(" | 0 | " in line for line in text.splitlines() if line.startswith("|"))
-    if shipped < 95:
-        assert f"**{shipped} of 95 runs of the sweep are finished.**" in text and "*No finished run yet: " in text
+    if shipped < total:
+        assert f"**{shipped} of {total} runs of the sweep are finished.**" in text and "*No finished run yet: " in text
     else:
         assert "runs of the sweep are finished" not in text and "No finished run yet" not in text
