@@ -238,18 +238,20 @@ def test_cli_user_errors_are_one_line(tmp_path):
 
 @pytest.mark.slow
 def test_short_sgac_run_lowers_its_final_distance(tmp_path):
-    """60 episodes on case 1, seeds 0-2: the deterministic actor, tested every 10 episodes, gets
-    closer to the berth than its ~9.2 m start by at least 2.5 m in the median seed. A single seed can
-    stall for a while, and which one does depends on the machine's floating point (on 2026-12-21 the
-    gains were 3.2, 4.0 and 1.3 m), so the median of three is judged."""
+    """40 episodes on case 1, seeds 0-2: the deterministic actor, tested every 10 episodes, gets
+    closer to the berth than its ~9.2 m start by at least 2.5 m in the median seed, from its second
+    test on. A single seed can stall for a while, and which one does depends on the machine's
+    floating point, so the median of three is judged. With MPBE's horizon 10 (the default) the gains
+    on 2026-12-22 were 8.6, 7.5 and 8.9 m; with the paper's H = 3 this test needed 60 episodes (3.2,
+    4.0 and 1.3 m on 2026-12-21)."""
     import statistics
 
     gains = []
     for seed in (0, 1, 2):
-        cfg = make_config(algo="sgac", backend="twin", episodes=60, seed=seed, eval_every=10, model="known")
+        cfg = make_config(algo="sgac", backend="twin", episodes=40, seed=seed, eval_every=10, model="known")
         train(cfg, tmp_path / f"run{seed}", progress=False)
         start = float(next(csv.DictReader((tmp_path / f"run{seed}" / "metrics.csv").open()))["final_distance"])
         evaluations = [float(r["final_distance"]) for r in csv.DictReader((tmp_path / f"run{seed}" / "evaluations.csv").open())]
-        assert len(evaluations) == 6
-        gains.append(start - min(evaluations[2:]))
+        assert len(evaluations) == 4
+        gains.append(start - min(evaluations[1:]))
     assert statistics.median(gains) > 2.5, gains
