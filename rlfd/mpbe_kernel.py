@@ -14,9 +14,6 @@ from __future__ import annotations
 
 import ctypes
 import hashlib
-import os
-import subprocess
-import tempfile
 import warnings
 from collections.abc import Callable
 from pathlib import Path
@@ -26,8 +23,9 @@ import numpy as np
 import torch
 from torch import nn
 
-from fmu.build import CFLAGS, LIBS, C_DIR as FMU_C_DIR, cache_root, find_compiler
+from fmu.build import CFLAGS, LIBS, C_DIR as FMU_C_DIR, _compile, cache_root, find_compiler
 from fmu.errors import UserError
+from fmu.files import atomic_output
 from fmu.task import (ACT_DIM, DISTANCE_LOG_OFFSET, DIVERGED_SPEED, DIVERGED_YAW_RATE, OBS_BOUND, OBS_DIM, STATE_DIM,
                       BerthTask, box_rule, observation_constants)
 from fmu.vessel import ACTION_HIGH, EULER
@@ -66,16 +64,10 @@ def library() -> Any:
     sources = SOURCE.read_bytes() + (INCLUDE / "governor.h").read_bytes()
     key = hashlib.sha256(sources + " ".join((compiler, *CFLAGS, *KERNEL_FLAGS, *LIBS)).encode()).hexdigest()[:20]
     path = cache_root() / "kernels" / f"mpbe_rollout-{key}.so"
-    if not path.is_file():
+    if not path.is_file():  # the FMUs' compile step (its flags, its one-line error), renamed into place when done
         path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(suffix=".so", dir=path.parent)
-        os.close(fd)
-        command = [compiler, *CFLAGS, *KERNEL_FLAGS, "-I", str(INCLUDE), "-o", tmp, str(SOURCE), *LIBS]
-        result = subprocess.run(command, capture_output=True, text=True)
-        if result.returncode != 0:
-            Path(tmp).unlink(missing_ok=True)
-            raise UserError(f"C compiler {compiler} failed on MPBE's rollout: {result.stderr.strip()[:300]}")
-        os.replace(tmp, path)
+        with atomic_output(path) as partial:
+            _compile(compiler, SOURCE.parent, [SOURCE.name], partial, "MPBE's rollout", (*KERNEL_FLAGS, "-I", str(INCLUDE)))
     lib = ctypes.CDLL(str(path))
     # arrays go in as addresses (ctypes' ndpointer checks cost more than the call): RolloutKernel owns
     # them, C-contiguous float64 and int32

@@ -145,7 +145,8 @@ static double reward(const Task *t, const double s[6], const double a[2], const 
     return -(d + log(d + t->log_offset)) - t->change_weight * sqrt(c0 * c0 + c1 * c1);
 }
 
-/* eq. (5), fmu.twin.euler_step: s + the right-hand side of eq. (1)-(4) */
+/* eq. (5), fmu.twin.euler_step: s + the right-hand side of eq. (1)-(4); the "+ 0.0" terms are its zero
+ * disturbance (fmu.twin.derivatives adds d_u = d_v = d_r = 0.0), kept so that the sums round alike */
 static void euler_step(const Task *t, const double s[6], const double a[2], double out[6]) {
     const double u = s[0], v = s[1], r = s[2], c = cos(s[5]), sn = sin(s[5]);
     const double ds[6] = {
