@@ -359,8 +359,11 @@ def _build_key(spec: ModelSpec, files: Mapping[str, bytes], fmi_version: int = 2
     return digest.hexdigest()
 
 
-def _compile(compiler: str, source_dir: Path, c_files: Sequence[str], library: Path, identifier: str,
-             defines: Sequence[str] = ()) -> None:
+def compile_library(compiler: str, source_dir: Path, c_files: Sequence[str], library: Path, identifier: str,
+                    defines: Sequence[str] = ()) -> None:
+    """Compile ``c_files`` of ``source_dir`` into the shared library ``library`` with the package's C flags
+    (``CFLAGS``, ``LIBS``) and ``defines`` (any extra flags); a failure is one UserError line naming
+    ``identifier`` and the compiler's first error. Used for the FMUs and for MPBE's C rollout."""
     command = [compiler, *CFLAGS, *defines, "-I", str(source_dir), "-o", str(library), *(str(source_dir / f) for f in c_files), *LIBS]
     result = subprocess.run(command, capture_output=True, text=True)
     if result.returncode != 0:
@@ -391,9 +394,9 @@ def _write_fmu(spec: ModelSpec, files: Mapping[str, bytes], guid: str, target: P
         library = binary_dir / (spec.model_identifier + fmpy.sharedLibraryExtension)
         defines = _defines(fmi_version)
         if defines:
-            _compile(compiler, source_dir, c_files, library, spec.model_identifier, defines)
+            compile_library(compiler, source_dir, c_files, library, spec.model_identifier, defines)
         else:  # the FMI 2.0 call as before (its five arguments)
-            _compile(compiler, source_dir, c_files, library, spec.model_identifier)
+            compile_library(compiler, source_dir, c_files, library, spec.model_identifier)
         create_zip_archive(str(target), str(root))
 
 

@@ -90,7 +90,8 @@ class MPBE:
         self.generator = torch.Generator().manual_seed(seed)  # torch path
         self.rng = np.random.default_rng(seed)  # numpy path
         # float64 states (the per-step query) run the actor and f_hat, called at each of the H steps, on
-        # float64 copies of their weights refreshed once per plan; the critic, called once, on its views
+        # float64 copies of their weights refreshed once per plan; the critic, called once, on its views.
+        # Built also where the C rollout plans them (a fraction of a MB): the fallback, and bench_mpbe's reference
         self.mirror = ParameterMirror()
         critic_views = _numpy(critic_target, numpy_critic, EnsembleCritic)
         self.nets = {

@@ -23,13 +23,13 @@ import numpy as np
 import torch
 from torch import nn
 
-from fmu.build import CFLAGS, LIBS, C_DIR as FMU_C_DIR, _compile, cache_root, find_compiler
+from fmu.build import CFLAGS, LIBS, C_DIR as FMU_C_DIR, cache_root, compile_library, find_compiler
 from fmu.errors import UserError
 from fmu.files import atomic_output
 from fmu.task import (ACT_DIM, DISTANCE_LOG_OFFSET, DIVERGED_SPEED, DIVERGED_YAW_RATE, OBS_BOUND, OBS_DIM, STATE_DIM,
                       BerthTask, box_rule, observation_constants)
 from fmu.vessel import ACTION_HIGH, EULER
-from rlfd.nets import EnsembleCritic
+from rlfd.nets import EnsembleCritic, dense_layers
 
 SOURCE = Path(__file__).parent / "c" / "mpbe_rollout.c"
 INCLUDE = FMU_C_DIR / "controller"  # governor.h, the controller FMU's governor
@@ -67,7 +67,7 @@ def library() -> Any:
     if not path.is_file():  # the FMUs' compile step (its flags, its one-line error), renamed into place when done
         path.parent.mkdir(parents=True, exist_ok=True)
         with atomic_output(path) as partial:
-            _compile(compiler, SOURCE.parent, [SOURCE.name], partial, "MPBE's rollout", (*KERNEL_FLAGS, "-I", str(INCLUDE)))
+            compile_library(compiler, SOURCE.parent, [SOURCE.name], partial, "MPBE's rollout", (*KERNEL_FLAGS, "-I", str(INCLUDE)))
     lib = ctypes.CDLL(str(path))
     # arrays go in as addresses (ctypes' ndpointer checks cost more than the call): RolloutKernel owns
     # them, C-contiguous float64 and int32
@@ -108,18 +108,9 @@ class PackedNet:
 
 
 def _sequential_layers(seq: nn.Module) -> list[tuple[torch.Tensor, torch.Tensor, int]] | None:
-    """(W (in, out) view, b, activation code) per Linear of an nn.Sequential of Linear/ReLU/Tanh, else None."""
-    if type(seq) is not nn.Sequential:
-        return None
-    layers: list[list] = []
-    for mod in seq:
-        if type(mod) is nn.Linear and mod.bias is not None:
-            layers.append([mod.weight.T, mod.bias, 0])
-        elif type(mod) in ACTIVATION and layers and layers[-1][2] == 0:
-            layers[-1][2] = ACTIVATION[type(mod)]
-        else:
-            return None
-    return [tuple(layer) for layer in layers] or None  # type: ignore[misc]
+    """(W (in, out) view, b, activation code) per layer of ``rlfd.nets.dense_layers``, else None."""
+    layers = dense_layers(seq)
+    return None if layers is None else [(linear.weight.T, linear.bias, ACTIVATION.get(act, 0)) for linear, act in layers]
 
 
 def _shaped(layers: list | None, n_in: int, n_out: int) -> bool:

@@ -128,6 +128,23 @@ def _mirrored(array: np.ndarray, mirror: ParameterMirror | None) -> np.ndarray:
     return array if mirror is None else mirror.copy(array)
 
 
+def dense_layers(seq: nn.Module) -> list[tuple[nn.Linear, type[nn.Module] | None]] | None:
+    """(Linear, the ReLU or Tanh class after it or None) per layer of an ``nn.Sequential`` made only of
+    biased ``nn.Linear`` layers, each followed by at most one ReLU or Tanh; None for anything else
+    (a subclass included: its forward may differ). What :func:`numpy_mlp` and MPBE's C rollout evaluate."""
+    if type(seq) is not nn.Sequential:
+        return None
+    layers: list[list] = []
+    for mod in seq:
+        if type(mod) is nn.Linear and mod.bias is not None:
+            layers.append([mod, None])
+        elif type(mod) in (nn.ReLU, nn.Tanh) and layers and layers[-1][1] is None:
+            layers[-1][1] = type(mod)
+        else:
+            return None
+    return [(linear, act) for linear, act in layers] or None
+
+
 def numpy_mlp(seq: nn.Sequential, mirror: ParameterMirror | None = None) -> Callable[[np.ndarray], np.ndarray]:
     """The same network evaluated in numpy (:func:`mlp_forward`) on zero-copy views of its live parameters,
     or on their float64 copies in ``mirror`` (then refresh the mirror before use).
@@ -136,16 +153,11 @@ def numpy_mlp(seq: nn.Sequential, mirror: ParameterMirror | None = None) -> Call
     views always show the current weights. For MPBE's small per-step batches numpy's per-call
     overhead is a fraction of torch's.
     """
-    layers: list[list] = []
-    for mod in seq:
-        if isinstance(mod, nn.Linear):
-            layers.append([_mirrored(mod.weight.detach().numpy().T, mirror), _mirrored(mod.bias.detach().numpy(), mirror),
-                           None])
-        elif isinstance(mod, (nn.ReLU, nn.Tanh)) and layers and layers[-1][2] is None:
-            layers[-1][2] = _relu if isinstance(mod, nn.ReLU) else np.tanh
-        else:
-            raise AssertionError(f"numpy_mlp: unsupported layer {type(mod).__name__} at this place")
-    return mlp_forward([tuple(layer) for layer in layers])  # type: ignore[misc]
+    layers = dense_layers(seq)
+    if layers is None:
+        raise AssertionError(f"numpy_mlp: not a Sequential of biased Linear layers with ReLU/Tanh: {seq}")
+    return mlp_forward([(_mirrored(linear.weight.detach().numpy().T, mirror), _mirrored(linear.bias.detach().numpy(), mirror),
+                         None if act is None else (_relu if act is nn.ReLU else np.tanh)) for linear, act in layers])
 
 
 def numpy_critic(critic: EnsembleCritic) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:

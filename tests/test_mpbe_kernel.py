@@ -86,6 +86,23 @@ def test_c_rollout_plans_what_the_numpy_rollout_plans(known, governed, optimizer
     assert fast.invalid_count == slow.invalid_count
 
 
+def test_a_non_finite_yaw_estimate_is_not_an_ungoverned_action():
+    """A NaN estimate makes the governor's bounds NaN: the C governor (the controller FMU's governor.h)
+    gives NaN as numpy's does, so both paths plan the same (every sequence diverges at its first step),
+    and neither passes the actor's tau_r on ungoverned."""
+    governor = PlanGovernor(OperatingLimits(), PAPER_VESSEL, 0.9)
+    fast, slow = pair(KnownModel(), governor, horizon=3)
+    governor.yaw_disturbance = float("nan")
+    states, prev = states_near_the_walls(3, seed=2)
+    with np.errstate(all="ignore"):
+        a, sa = fast.label(states, prev, return_scores=True)
+        b, sb = slow.label(states, prev, return_scores=True)
+    assert np.isnan(a[:, 1]).all() and np.isnan(b[:, 1]).all()
+    np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(sa, sb)
+    assert fast.invalid_count == slow.invalid_count == 30
+
+
 @pytest.mark.parametrize("surge_scale", [400.0, float("inf")])
 def test_c_rollout_counts_divergence_and_batches_many_rows(surge_scale):
     """A model that predicts absurd (or infinite) speeds diverges in some sequences: the same count as

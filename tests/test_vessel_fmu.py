@@ -138,8 +138,8 @@ def test_cached_build_is_reused_until_a_source_changes(tmp_path: Path, monkeypat
     sources = (model, models.VESSEL_SOURCES[1])
     first = build.build_fmu(models.VESSEL_SPEC, sources, tmp_path / "a" / "vessel.fmu")
     compiled: list[str] = []
-    real_compile = build._compile
-    monkeypatch.setattr(build, "_compile", lambda *a: compiled.append(a[-1]) or real_compile(*a))
+    real_compile = build.compile_library
+    monkeypatch.setattr(build, "compile_library", lambda *a: compiled.append(a[-1]) or real_compile(*a))
     build.build_fmu(models.VESSEL_SPEC, sources, tmp_path / "b" / "vessel.fmu")
     assert compiled == []
     model.write_text(model.read_text() + "\n/* changed */\n")

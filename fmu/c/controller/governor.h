@@ -13,7 +13,10 @@
 #ifndef CONTROLLER_GOVERNOR_H
 #define CONTROLLER_GOVERNOR_H
 
-/* yaw_disturbance: NULL, or the yaw moment tau_d_r (N m) the prediction adds (fmu.task.govern's argument). */
+#include <math.h>
+
+/* yaw_disturbance: NULL, or the yaw moment tau_d_r (N m) the prediction adds (fmu.task.govern's argument).
+ * A non-finite bound (a NaN estimate, say) gives NaN, as numpy's maximum/minimum do, never the ungoverned tau_r. */
 static double govern_yaw_moment(double tau_r, const double s[6], double m11, double m22, double m33, double d33,
                                 double cap, double step, double tau_r_max, const double *yaw_disturbance) {
     const double u = s[0], v = s[1], r = s[2];
@@ -21,6 +24,7 @@ static double govern_yaw_moment(double tau_r, const double s[6], double m11, dou
     if (yaw_disturbance) free = free + *yaw_disturbance;
     const double lo = m33 * (-cap - r) / step - free;
     const double hi = m33 * (cap - r) / step - free;
+    if (isnan(lo) || isnan(hi)) return NAN;
     return clip(tau_r < lo ? lo : (tau_r > hi ? hi : tau_r), -tau_r_max, tau_r_max);
 }
 

@@ -105,7 +105,7 @@ static void remember_step(ModelInstance *comp, const double s[VESSEL_N_STATES], 
 }
 
 /* action = mu(s, prev) saturated at +-tau_max, then governed (with yaw_disturbance, or NULL); fmi2Error
- * when the network gives a non-finite action. */
+ * when the network or the governor gives a non-finite action. */
 static fmi2Status policy_action(ModelInstance *comp, const double s[VESSEL_N_STATES], const double prev[2],
                                 const double *yaw_disturbance, double action[2]) {
     const ModelVariables *v = &comp->d.v;
@@ -122,6 +122,11 @@ static fmi2Status policy_action(ModelInstance *comp, const double s[VESSEL_N_STA
     /* the rate governor the run trained with (governor.h): the next |r| within yaw_rate_cap */
     action[1] = govern_yaw_moment(action[1], s, v->m11, v->m22, v->m33, v->d33, v->yaw_rate_cap, v->governor_step,
                                   v->tau_r_max, yaw_disturbance);
+    if (!isfinite(action[1])) {
+        fmu_error(comp, "the rate governor gave a non-finite tau_r at t = %g (its yaw disturbance estimate is not finite)",
+                  comp->d.time);
+        return fmi2Error;
+    }
 #else
     (void)yaw_disturbance;
 #endif
