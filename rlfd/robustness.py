@@ -2,11 +2,13 @@
 actor from each start case, under a uniform current of several speeds from several directions
 (and, with ``wind_speed``, a steady wind blowing the same way, reported apart).
 
-A cell is (run, case, speed, direction). With no sway thrust, a current across the berth heading
-leaves a ground drift of at least V_c |sin(direction - psi_F)| cos(15 deg) (the ship may point up to
-15 deg into it); where that bound exceeds the success speed (0.05 m/s) berthing cannot succeed:
+A cell is (run, case, speed, direction). With no sway thrust a steady ship moves through the water
+along its heading only, so a current at an angle alpha to the berth axis leaves a ground drift of at
+least V_c sin(alpha - 15 deg) (the ship may point up to 15 deg off the berth heading; none within
+15 deg of the axis); where that bound exceeds the success speed (0.05 m/s) berthing cannot succeed:
 such cells are listed as infeasible and left out of every rate. No cell is left out for any other
-reason.
+reason. Where the drift is not zero the ship cannot stay in the berth zone either: it crosses it in
+at most ``dwell_bound`` seconds, so success needs it to be there at the episode's last step.
 """
 
 from __future__ import annotations
@@ -47,8 +49,45 @@ class Cell:
 
 
 def drift_bound(speed: float, direction: float, berth_heading: float) -> float:
-    """The least ground drift (m/s) a current leaves across the berth heading."""
-    return speed * abs(math.sin(direction - berth_heading)) * math.cos(HEADING_TOLERANCE)
+    """The least ground drift (m/s) a current of ``speed`` towards ``direction`` (rad) leaves a steady
+    ship whose heading is within the heading tolerance of ``berth_heading``.
+
+    At zero yaw rate the sway equation (eq. 4, no sway force) damps the sway through the water to
+    zero, so the ship's ground velocity is u_r (cos psi, sin psi) + V_c: the thrust cancels the
+    current's component along the heading, and the component across it, V_c |sin(direction - psi)|,
+    remains. Its least value over |psi - psi_F| <= 15 deg is V_c sin(max(0, alpha - 15 deg)), alpha
+    the angle between the current and the berth axis (0 to 90 deg)."""
+    alpha = math.asin(min(1.0, abs(math.sin(direction - berth_heading))))
+    return speed * math.sin(max(0.0, alpha - HEADING_TOLERANCE))
+
+
+def dwell_bound(speed: float, direction: float, berth_heading: float, zone_length: float, zone_width: float,
+                samples: int = 301) -> float:
+    """The longest time (s) a steady ship with its heading within the heading tolerance can stay in a
+    berth zone ``zone_length`` along and ``zone_width`` across the berth axis under the current;
+    infinite where it can keep station (``drift_bound`` zero).
+
+    Its ground velocity is g = a e_psi + p n_psi: any speed a along the heading, and the current's
+    fixed component p across it. It crosses the zone in min(L / |g_x|, W / |g_y|) in the zone's axes,
+    so the bound is the largest 1 / max(|g_x| / L, |g_y| / W) over a (the best a makes the two terms
+    equal or one of them zero) and over headings (sampled)."""
+    if drift_bound(speed, direction, berth_heading) <= 1e-12:
+        return math.inf
+    current = direction - berth_heading  # in the zone's axes: x along the berth axis
+    best = 0.0
+    for k in range(samples):
+        offset = HEADING_TOLERANCE * (2.0 * k / (samples - 1) - 1.0)  # heading minus the berth heading
+        e = (math.cos(offset), math.sin(offset))
+        n = (-e[1], e[0])
+        p = speed * (math.cos(current) * n[0] + math.sin(current) * n[1])
+        # g / (L, W) = c + a d; the least max(|.|, |.|) over a lies where a term is zero or both are equal
+        c, d = (p * n[0] / zone_length, p * n[1] / zone_width), (e[0] / zone_length, e[1] / zone_width)
+        candidates = [-c[i] / d[i] for i in (0, 1) if abs(d[i]) > 1e-15]
+        candidates += [-(c[0] - sign * c[1]) / (d[0] - sign * d[1]) for sign in (1.0, -1.0)
+                       if abs(d[0] - sign * d[1]) > 1e-15]
+        rate = min(max(abs(c[0] + a * d[0]), abs(c[1] + a * d[1])) for a in candidates)
+        best = max(best, 1.0 / rate)
+    return best
 
 
 def weather_spec(current_speed: float, direction_deg: float, wind_speed: float = 0.0) -> str:

@@ -7,20 +7,67 @@ import csv
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from fmu.errors import UserError
 from rlfd.cli import main
-from rlfd.robustness import Cell, drift_bound, summary
+from rlfd.robustness import Cell, drift_bound, dwell_bound, summary
 
 ROOT = Path(__file__).resolve().parent.parent
 PRETRAINED = ROOT / "examples" / "pretrained" / "sgac-case1"
 
 
-def test_the_drift_bound_is_the_cross_component_less_the_heading_tolerance() -> None:
+def test_the_drift_bound_is_the_least_cross_component_within_the_heading_tolerance() -> None:
     assert drift_bound(0.1, 0.0, math.pi) == pytest.approx(0.0, abs=1e-15)  # along the berth heading
     assert drift_bound(0.1, math.pi / 2, math.pi) == pytest.approx(0.1 * math.cos(math.radians(15)))
     assert drift_bound(0.05, math.pi / 2, math.pi) < 0.05  # the issue's 20 % cells are all feasible
+    headings = math.pi + np.radians(np.linspace(-15.0, 15.0, 30001))
+    for direction in np.radians([10.0, 30.0, 45.0, 100.0, 135.0, 200.0, 290.0]):
+        brute = float(np.min(0.1 * np.abs(np.sin(direction - headings))))  # the cross component, every heading
+        assert drift_bound(0.1, direction, math.pi) == pytest.approx(brute, abs=1e-8)
+
+
+@pytest.mark.parametrize("direction_deg", [45.0, 90.0, 120.0])
+def test_a_steady_ship_drifts_across_its_heading_at_the_currents_cross_component(direction_deg: float) -> None:
+    """The vessel's kinetics under the current (eq. 1-5 with the environment's tau_d): heading held by
+    the yaw moment (the one that keeps r at zero one step ahead), any thrust; after the transient the ground velocity across the heading is the
+    current's component across it, whatever the thrust, so no thrust keeps station in a cross current."""
+    from fmu.environment import Environment, current_force
+    from fmu.twin import derivatives, euler_step
+    from fmu.vessel import PAPER_VESSEL
+
+    speed, direction, heading = 0.025, math.radians(direction_deg), math.pi + math.radians(15.0)
+    env = Environment(current_speed=speed, current_direction=direction)
+    for tau_u in (-0.5, 0.0, 0.6):
+        state = np.array([0.0, 0.0, 0.0, 5.0, 3.0, heading])
+        for _ in range(400):
+            tau_d = current_force(state, env)
+            free = derivatives(state, np.array([tau_u, 0.0]), PAPER_VESSEL, tau_d)  # eq. (5) with tau_r = 0
+            tau_r = -PAPER_VESSEL.m33 * (state[2] + free[2])
+            state = euler_step(state, np.array([tau_u, tau_r]), disturbance=tau_d)
+        u, v, r, psi = state[0], state[1], state[2], state[5]
+        ground = np.array([u * math.cos(psi) - v * math.sin(psi), u * math.sin(psi) + v * math.cos(psi)])
+        across = float(ground @ np.array([-math.sin(psi), math.cos(psi)]))
+        assert abs(r) < 1e-12 and abs(psi - heading) < 1e-12 and abs(tau_r) < 0.2
+        assert across == pytest.approx(speed * math.sin(direction - heading), abs=1e-9)
+
+
+def test_the_dwell_bound_is_the_longest_steady_crossing_of_the_berth_zone() -> None:
+    """Brute force over headings within the tolerance and speeds along them: the longest time a steady
+    ship stays in a 1.0 x 0.5 m zone, against dwell_bound; infinite only along the berth axis."""
+    assert dwell_bound(0.025, 0.0, math.pi, 1.0, 0.5) == dwell_bound(0.025, math.pi, math.pi, 1.0, 0.5) == math.inf
+    along = np.linspace(-0.3, 0.3, 4001)
+    for direction_deg in (45.0, 90.0, 135.0):
+        direction, best = math.radians(direction_deg), 0.0
+        for offset in np.radians(np.linspace(-15.0, 15.0, 121)):
+            e, n = np.array([math.cos(offset), math.sin(offset)]), np.array([-math.sin(offset), math.cos(offset)])
+            p = 0.025 * np.array([math.cos(direction), math.sin(direction)]) @ n
+            g = along[:, None] * e + p * n  # ground velocities in the zone's axes
+            best = max(best, float(np.max(1.0 / np.maximum(np.abs(g[:, 0]) / 1.0, np.abs(g[:, 1]) / 0.5))))
+        bound = dwell_bound(0.025, direction, math.pi, 1.0, 0.5)
+        assert best <= bound * (1 + 1e-9) and best == pytest.approx(bound, rel=2e-3)
+    assert dwell_bound(0.025, math.pi / 2, math.pi, 1.0, 0.5) < 31.0  # 10 % across: a 31 s window of 150
 
 
 def test_infeasible_cells_are_counted_and_left_out_of_the_rates() -> None:
@@ -80,3 +127,16 @@ def test_success_and_berthed_are_averaged_alike_over_seeds() -> None:
     (row,) = summary(cells)
     assert row["success_rate"] == pytest.approx((1 / 2 + 1 / 4) / 2)
     assert row["berthed_rate"] == pytest.approx((1 / 2 + 2 / 4) / 2) and row["success_rate"] <= row["berthed_rate"]
+
+
+def test_the_dwell_table_of_the_robustness_page_is_dwell_bound() -> None:
+    """docs/robustness.md's table of crossing times: its rows are dwell_bound of the paper's zone."""
+    import re
+
+    page = (ROOT / "docs" / "robustness.md").read_text()
+    rows = re.findall(r"^  \| (\d+) \| (\d+) s \| (\d+) s \|$", page, flags=re.M)
+    assert [int(r[0]) for r in rows] == [5, 10, 20]
+    for percent, oblique, across in rows:
+        speed = 0.25 * int(percent) / 100
+        assert round(dwell_bound(speed, math.radians(45.0), math.pi, 1.0, 0.5)) == int(oblique)
+        assert round(dwell_bound(speed, math.radians(90.0), math.pi, 1.0, 0.5)) == int(across)
