@@ -36,17 +36,21 @@ def ship(sweep_file: Path, source: Path, target: Path, overrides: dict | None = 
         if not finished(src, run.episodes):
             missing += 1
             continue
-        dst = target / run.run_dir
-        dst.mkdir(parents=True, exist_ok=True)
-        for name in SLIM:
-            if (src / name).is_file():
-                shutil.copy2(src / name, dst / name)
-        newest = newest_snapshot(src)
-        if newest is not None:
-            (dst / "checkpoints").mkdir(exist_ok=True)
-            shutil.copy2(newest[1], dst / "checkpoints" / newest[1].name)
+        copy_slim(src, target / run.run_dir)
         copied += 1
     return copied, missing
+
+
+def copy_slim(src: Path, dst: Path) -> None:
+    """Copy the slim files of the run directory ``src`` and its newest actor snapshot into ``dst``."""
+    dst.mkdir(parents=True, exist_ok=True)
+    for name in SLIM:
+        if (src / name).is_file():
+            shutil.copy2(src / name, dst / name)
+    newest = newest_snapshot(src)
+    if newest is not None:
+        (dst / "checkpoints").mkdir(exist_ok=True)
+        shutil.copy2(newest[1], dst / "checkpoints" / newest[1].name)
 
 
 def main() -> int:
