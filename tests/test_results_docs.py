@@ -74,3 +74,30 @@ def test_the_shipped_robustness_cells_are_what_the_shipped_actors_do() -> None:
         mine = [c for c in shipped if c.run == run and c.speed_percent == 10.0]
         assert [(c.direction_deg, c.success, c.berthed) for c in again] == [(c.direction_deg, c.success, c.berthed) for c in mine]
         assert [c.final_position_error for c in again] == pytest.approx([c.final_position_error for c in mine], abs=1e-9)
+
+
+def test_the_first_berth_rows_agree_with_the_robustness_cells_and_the_page() -> None:
+    """docs/results/robustness/first_berth.csv (scripts/first_berth_probe.py) judges success at T as
+    `berth robustness` does, every success at T was berthed at some step, and the page prints its totals."""
+    import csv
+
+    from rlfd.robustness import read_cells
+
+    rows = list(csv.DictReader((ROOT / "docs" / "results" / "robustness" / "first_berth.csv").open()))
+    cells = {(c.run, c.direction_deg): c for c in read_cells(ROOT / ROBUSTNESS_CELLS[0]) if c.speed_percent == 10.0}
+    assert len(rows) == 336 + 112
+    for row in rows:
+        assert (row["success"] == "True") == cells[(row["run"], float(row["direction_deg"]))].success
+        assert row["success"] == "False" or row["berthed_some_step"] == "True"
+    page = (ROOT / "docs" / "robustness.md").read_text()
+    for keeps in ("True", "False"):
+        for trained in ("True", "False"):
+            for algo in ("sgac", "td3"):
+                mine = [r for r in rows if (r["algo"], r["trained_disturbance"], r["station_keeping_possible"])
+                        == (algo, trained, keeps)]
+                learner = f"{algo} ({'trained with disturbance' if trained == 'True' else 'still water'})"
+                kind = "station keeping possible" if keeps == "True" else "drifting"
+                line = (f"{learner:34s} {kind:25s}: {len(mine):3d} cells, success at T in "
+                        f"{sum(r['success'] == 'True' for r in mine):3d}, berthed at some step in "
+                        f"{sum(r['berthed_some_step'] == 'True' for r in mine):3d}")
+                assert line in page
