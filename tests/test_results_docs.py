@@ -34,7 +34,8 @@ def rebuild_command(notes: Path) -> list[str]:
 
 
 def table_rows(text: str) -> list[str]:
-    return [line for line in text.splitlines() if line.startswith("|")]
+    """The table rows of a markdown text, also those indented under a list item."""
+    return [line.strip() for line in text.splitlines() if line.lstrip().startswith("|")]
 
 
 @pytest.mark.parametrize("page", sorted(PAGES))
@@ -49,7 +50,8 @@ def test_page_tables_rebuild_from_the_shipped_runs(page: str, tmp_path: Path) ->
 
 # ---- docs/robustness.md: its tables from the shipped cells, the cells from the shipped actors -------
 
-ROBUSTNESS_CELLS = ("docs/results/robustness/cells.csv", "docs/results/robustness-wind/cells.csv")
+ROBUSTNESS_CELLS = ("docs/results/robustness/cells.csv", "docs/results/robustness-wind/cells.csv",
+                    "docs/results/robustness-h10/cells.csv")
 
 
 @pytest.mark.parametrize("cells", ROBUSTNESS_CELLS)
@@ -76,28 +78,30 @@ def test_the_shipped_robustness_cells_are_what_the_shipped_actors_do() -> None:
         assert [c.final_position_error for c in again] == pytest.approx([c.final_position_error for c in mine], abs=1e-9)
 
 
-def test_the_first_berth_rows_agree_with_the_robustness_cells_and_the_page() -> None:
-    """docs/results/robustness/first_berth.csv (scripts/first_berth_probe.py) judges success at T as
-    `berth robustness` does, every success at T was berthed at some step, and the page prints its totals."""
+@pytest.mark.parametrize("folder, cells_file, runs", [("robustness", ROBUSTNESS_CELLS[0], 56),
+                                                      ("robustness-h10", ROBUSTNESS_CELLS[2], 30)])
+def test_the_first_berth_rows_agree_with_the_robustness_cells_and_the_page(folder: str, cells_file: str,
+                                                                           runs: int) -> None:
+    """first_berth.csv (scripts/first_berth_probe.py) judges success at T as `berth robustness` does,
+    every success at T was berthed at some step, and docs/robustness.md prints its totals."""
     import csv
 
     from rlfd.robustness import read_cells
 
-    rows = list(csv.DictReader((ROOT / "docs" / "results" / "robustness" / "first_berth.csv").open()))
-    cells = {(c.run, c.direction_deg): c for c in read_cells(ROOT / ROBUSTNESS_CELLS[0]) if c.speed_percent == 10.0}
-    assert len(rows) == 336 + 112
+    rows = list(csv.DictReader((ROOT / "docs" / "results" / folder / "first_berth.csv").open()))
+    cells = {(c.run, c.direction_deg): c for c in read_cells(ROOT / cells_file) if c.speed_percent == 10.0}
+    assert len(rows) == 8 * runs
     for row in rows:
         assert (row["success"] == "True") == cells[(row["run"], float(row["direction_deg"]))].success
         assert row["success"] == "False" or row["berthed_some_step"] == "True"
     page = (ROOT / "docs" / "robustness.md").read_text()
-    for keeps in ("True", "False"):
-        for trained in ("True", "False"):
-            for algo in ("sgac", "td3"):
-                mine = [r for r in rows if (r["algo"], r["trained_disturbance"], r["station_keeping_possible"])
-                        == (algo, trained, keeps)]
-                learner = f"{algo} ({'trained with disturbance' if trained == 'True' else 'still water'})"
-                kind = "station keeping possible" if keeps == "True" else "drifting"
-                line = (f"{learner:34s} {kind:25s}: {len(mine):3d} cells, success at T in "
-                        f"{sum(r['success'] == 'True' for r in mine):3d}, berthed at some step in "
-                        f"{sum(r['berthed_some_step'] == 'True' for r in mine):3d}")
-                assert line in page
+    groups = {(r["algo"], r["trained_disturbance"], r["station_keeping_possible"]) for r in rows}
+    for algo, trained, keeps in groups:
+        mine = [r for r in rows if (r["algo"], r["trained_disturbance"], r["station_keeping_possible"])
+                == (algo, trained, keeps)]
+        learner = f"{algo} ({'trained with disturbance' if trained == 'True' else 'still water'})"
+        kind = "station keeping possible" if keeps == "True" else "drifting"
+        line = (f"{learner:34s} {kind:25s}: {len(mine):3d} cells, success at T in "
+                f"{sum(r['success'] == 'True' for r in mine):3d}, berthed at some step in "
+                f"{sum(r['berthed_some_step'] == 'True' for r in mine):3d}")
+        assert line in page
