@@ -339,3 +339,36 @@ def test_shipped_slim_runs_are_finished_and_keep_their_actor(reference: Path, tm
         assert episode == run.episodes
         assert all(torch.equal(trained[k], shipped[k]) for k in trained)
     assert [o.status for o in run_sweep(sweep, tmp_path / "slim", workers=1, progress=False)] == ["skipped"] * 7
+
+
+def test_the_best_report_seed_is_shipped_as_the_example_of_its_case(tmp_path: Path) -> None:
+    """scripts/ship_best_actors.py on the shipped results grid: per case the seed that is best by the
+    rule (final success, then successes over the last 4 tests, then the smaller final error, read here
+    from each run's evaluations.csv), copied slim with a COMMAND that trains it again."""
+    import csv
+    import importlib.util
+    import shlex
+
+    spec = importlib.util.spec_from_file_location("ship_best_actors", ROOT / "scripts" / "ship_best_actors.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    grid = ROOT / "docs" / "results" / "grid"
+    line = module.ship_case(RESULTS, grid, "paper", "sgac", 1, tmp_path)
+    runs = sorted(grid.glob("paper/sgac_case1_seed*_ep700"))
+    assert len(runs) == 10
+
+    def key(run: Path) -> tuple[float, float, float]:
+        rows = list(csv.DictReader((run / "evaluations.csv").open()))
+        return (float(rows[-1]["success"]), sum(float(r["success"]) for r in rows[-4:]), -float(rows[-1]["final_distance"]))
+
+    best = max(runs, key=key)
+    seed = int(best.name.split("seed")[1].split("_")[0])
+    shipped = tmp_path / "sgac-governor-case1"
+    assert f"seed {seed} " in line and (shipped / "checkpoints" / "actor_ep00700.pt").is_file()
+    assert (shipped / "metrics.csv").read_bytes() == (best / "metrics.csv").read_bytes()
+    command = shlex.split((shipped / "COMMAND").read_text())
+    assert command[:2] == ["berth", "train"] and command[command.index("--seed") + 1] == str(seed)
+    assert command[command.index("--case") + 1] == "1" and "--horizon" not in command
+    # the shipped example of the repository is this seed's run
+    assert ((ROOT / "examples" / "pretrained" / "sgac-governor-case1" / "metrics.csv").read_bytes()
+            == (best / "metrics.csv").read_bytes())
