@@ -88,7 +88,7 @@ class TrainConfig:
     lr: float = _hp(1e-3, "learning rate of actor, critics and model (paper 1e-3)")
     batch_size: int = _hp(256, "minibatch size N (open)")
     tau: float = _hp(0.005, "soft target update rate, eq. (20)/(40) (open; TD3's 0.005)")
-    sigma: float = _hp(0.3, "exploration and MPBE noise std, Z ~ N(0, sigma^2 I) (paper 1.0 fails; open)")
+    sigma: float = _hp(0.3, "exploration and MPBE noise std, Z ~ N(0, sigma^2 I) (the paper's 1.0 did worse: docs/hp_sigma.md)")
     warmup_steps: int = _hp(1000, "environment steps with uniform random agent actions and no updates (open)")
     buffer_size: int = _hp(300_000, "replay capacity in transitions")
     termination_penalty: float = _hp(TERMINATION_PENALTY, "reward of a transition that ends in contact/violation/divergence")

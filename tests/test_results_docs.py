@@ -18,6 +18,7 @@ PAGES = {  # page -> the notes file whose rebuild command makes it (results.md: 
     "docs/hp_sgac_horizon.md": "docs/results/hp_horizon_notes.md",
     "docs/hp_limits.md": "docs/results/hp_limits_notes.md",
     "docs/hp_levers.md": "docs/results/hp_levers_notes.md",
+    "docs/hp_sigma.md": "docs/results/hp_sigma_notes.md",
 }
 
 
