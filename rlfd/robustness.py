@@ -108,6 +108,20 @@ def cell_probe_parser(description: str, runs_help: str, out_required: bool = Fal
     return parser
 
 
+def load_runs(run_dirs: Sequence[str | Path]) -> list[tuple[Path, Any, Any]]:
+    """(run directory, its TrainConfig, its final actor) of each run, all loaded before any cell runs;
+    a UserError for a folder that is not a run directory."""
+    from rlfd.checkpoint import load_actor
+    from rlfd.config import TrainConfig
+
+    runs = []
+    for run_dir in map(Path, run_dirs):
+        if not run_dir.is_dir():
+            raise UserError(f"{run_dir}: no such run directory")
+        runs.append((run_dir, TrainConfig.load(run_dir / "config.json"), load_actor(run_dir)[0]))
+    return runs
+
+
 def evaluate_cells(run_dirs: Sequence[str | Path], cases: Sequence[int] = (1, 2, 3),
                    speeds_percent: Sequence[float] = SPEEDS_PERCENT, directions: int = DIRECTIONS,
                    progress: bool = True, own_case: bool = False, wind_speed: float = 0.0,
@@ -120,8 +134,6 @@ def evaluate_cells(run_dirs: Sequence[str | Path], cases: Sequence[int] = (1, 2,
     from tqdm import tqdm
 
     from fmu.task import SUCCESS_SPEED
-    from rlfd.checkpoint import load_actor
-    from rlfd.config import TrainConfig
     from rlfd.evaluate import governor_estimate_of, make_env, run_episode
 
     if directions < 1:
@@ -130,14 +142,9 @@ def evaluate_cells(run_dirs: Sequence[str | Path], cases: Sequence[int] = (1, 2,
         raise UserError("speeds must be in [0, 800] % of the top speed (at most 2 m/s)", field="speeds")
     if not (math.isfinite(wind_speed) and 0 <= wind_speed <= 30):
         raise UserError(f"must be in [0, 30] m/s, got {wind_speed:g}", field="wind")
-    runs = []
-    for run_dir in run_dirs:
-        run_dir = Path(run_dir)
-        if not run_dir.is_dir():
-            raise UserError(f"{run_dir}: no such run directory")
-        cfg = TrainConfig.load(run_dir / "config.json")
-        governor_estimate_of(cfg, governor_estimate, str(run_dir))  # every run checked before the first cell
-        runs.append((run_dir, cfg, load_actor(run_dir)[0]))
+    runs = load_runs(run_dirs)
+    for run_dir, cfg, _ in runs:  # every run checked before the first cell
+        governor_estimate_of(cfg, governor_estimate, str(run_dir))
     torch.set_num_threads(1)
     grid = [(r, c, s, k * 360.0 / directions) for r in runs for c in ((r[1].case,) if own_case else cases)
             for s in speeds_percent for k in range(directions)]

@@ -29,12 +29,12 @@ sys.path.insert(0, str(ROOT))  # run from a checkout without installing
 
 from fmu.errors import UserError  # noqa: E402
 from fmu.files import write_csv  # noqa: E402
-from rlfd.robustness import TOP_SPEED, cell_probe_parser, drift_bound, weather_spec  # noqa: E402
+from rlfd.robustness import TOP_SPEED, cell_probe_parser, drift_bound, load_runs, weather_spec  # noqa: E402
 
 STATE = ("u", "v", "r", "X", "Y", "psi")
 
 
-def first_berthed(rows: dict[str, list[float]], task, limits, terminated_early: bool) -> float | None:
+def first_berthed(rows: dict[str, list[float]], task, terminated_early: bool) -> float | None:
     """The time of the first recorded state that is berthed with no limit violation up to it; None if
     none is. A contact or boundary violation ends the episode, so every recorded state before the
     last is free of them, and the last one only if the episode ran to T."""
@@ -43,7 +43,7 @@ def first_berthed(rows: dict[str, list[float]], task, limits, terminated_early: 
     from fmu.task import exceeds_limits, is_berthed
 
     states = np.column_stack([rows[name] for name in STATE])
-    clean = np.cumsum(exceeds_limits(states, limits)) == 0
+    clean = np.cumsum(exceeds_limits(states, task.limits)) == 0
     berthed = is_berthed(states, task, False) & clean
     if terminated_early:
         berthed[-1] = False
@@ -55,24 +55,18 @@ def main() -> int:
     args = cell_probe_parser(__doc__.split("\n\n")[0], "run directories with an actor snapshot").parse_args()
     import torch
 
-    from rlfd.checkpoint import load_actor
-    from rlfd.config import TrainConfig
     from rlfd.evaluate import make_env, run_episode
 
     torch.set_num_threads(1)
     rows = []
     try:
-        for run_dir in args.runs:
-            if not (run_dir / "config.json").is_file():
-                raise UserError(f"{run_dir}: not a run directory (no config.json)")
-            cfg = TrainConfig.load(run_dir / "config.json")
-            actor, _ = load_actor(run_dir)
+        speed = TOP_SPEED * args.speed / 100
+        for run_dir, cfg, actor in load_runs(args.runs):
             for k in range(args.directions):
                 direction = k * 360.0 / args.directions
-                speed = TOP_SPEED * args.speed / 100
                 env = make_env(cfg, None, weather_spec(speed, direction))
                 episode = run_episode(env, actor, seed=cfg.seed + 1000, record=True)
-                first = first_berthed(episode.rows, env.task, env.task.limits, episode.reason != "truncated")
+                first = first_berthed(episode.rows, env.task, episode.reason != "truncated")
                 keeps_station = drift_bound(speed, math.radians(direction), env.task.target[5]) <= 1e-12
                 env.close()
                 rows.append({"run": str(run_dir), "algo": cfg.algo, "trained_disturbance": cfg.disturbance is not None,

@@ -28,25 +28,23 @@ sys.path.insert(0, str(ROOT))  # run from a checkout without installing
 
 from fmu.errors import UserError  # noqa: E402
 from fmu.files import write_csv  # noqa: E402
-from rlfd.robustness import TOP_SPEED, cell_probe_parser, weather_spec  # noqa: E402
+from rlfd.robustness import TOP_SPEED, cell_probe_parser, load_runs, weather_spec  # noqa: E402
 
 
 def main() -> int:
     args = cell_probe_parser(__doc__.split("\n\n")[0], "governed run directories with an actor snapshot").parse_args()
     import torch
 
-    from rlfd.checkpoint import load_actor
-    from rlfd.config import TrainConfig
     from rlfd.evaluate import make_env, run_episode
 
     torch.set_num_threads(1)
     rows = []
     try:
-        for run_dir in args.runs:
-            cfg = TrainConfig.load(run_dir / "config.json")
+        runs = load_runs(args.runs)
+        for run_dir, cfg, _ in runs:
             if cfg.limit_handling != "governor":
                 raise UserError(f"{run_dir}: trained with limit_handling {cfg.limit_handling!r}, not the governor")
-            actor, _ = load_actor(run_dir)
+        for run_dir, cfg, actor in runs:
             for k in range(args.directions):
                 direction = k * 360.0 / args.directions
                 spec = weather_spec(TOP_SPEED * args.speed / 100, direction)
