@@ -10,6 +10,8 @@ graph calls :func:`state_features`) and the viewer (``visualization.layout`` dra
 - the observation (README.md "The model and the task"; docs/export.md, the policy mu(s, a_prev));
 - the reward, eq. (45) of the paper with the sign fixed (README.md);
 - success: the berthed criteria at the final step, and the marked place of the operating limits;
+- mooring (``BerthTask.moor_at_berth``, off by default): the lines are made fast at the first
+  berthed state, and the ship is held there (:func:`moored`) until T (docs/robustness.md);
 - the divergence guard (docs/reliability.md);
 - the redundancy rule (docs/harbor-format.md, "Geometry the simulation uses").
 
@@ -104,6 +106,10 @@ class BerthTask:
     success_heading: float = SUCCESS_HEADING  # rad
     scale: ObservationScale = field(default_factory=ObservationScale)
     limits: OperatingLimits = field(default_factory=OperatingLimits)
+    # Mooring: at the first berthed state the lines are made fast and the ship is held there, at rest,
+    # until T (success is still judged at the final step). Off: the paper's task, in which the ship
+    # must still be berthed at T under its own control (docs/robustness.md, "Mooring").
+    moor_at_berth: bool = False
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -242,6 +248,12 @@ def is_berthed(state: Array, task: BerthTask, crashed: Array | bool) -> Array:
     _, heading, speed = final_errors(state, task)
     ok = in_berth_zone(state, task) & (speed < task.success_speed) & (heading < task.success_heading)
     return ok & ~xp.asarray(crashed)
+
+
+def moored(state: Array) -> Array:
+    """The state of a ship held by its lines: the pose of ``state``, at rest (u = v = r = 0)."""
+    xp = array_module(state)
+    return xp.concatenate([xp.zeros_like(state[..., :3]), state[..., 3:]], -1)
 
 
 # ---------------------------------------------------------------- operating limits

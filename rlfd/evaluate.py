@@ -40,6 +40,7 @@ class Episode:
     rows: dict[str, list[float]] = field(default_factory=dict)
     berthed: bool = False  # success before the operating limits (fmu.task.is_berthed)
     limits: dict[str, float | int] = field(default_factory=dict)  # max_yaw_rate, max_speed, limit_violations, heading_change
+    moored_at: int | None = None  # the step the lines were made fast (the mooring task), else None
 
 
 @torch.no_grad()
@@ -95,7 +96,7 @@ def run_episode(env, actor: nn.Module | Callable[[np.ndarray], np.ndarray], seed
     limits = {key: info[key] for key in LIMIT_KEYS if key in info}
     return Episode(ret, k, bool(info["success"]), float(info["final_position_error"]), float(info["final_heading_error"]),
                    float(info["final_speed"]), reason, rows if record else {},
-                   berthed=bool(info.get("berthed", info["success"])), limits=limits)
+                   berthed=bool(info.get("berthed", info["success"])), limits=limits, moored_at=info.get("moored_at"))
 
 
 def expert_policy(learner: Any, env: Any, seed: int) -> Callable[[np.ndarray], np.ndarray]:
@@ -147,13 +148,13 @@ def summarise(episodes: list[Episode]) -> dict[str, Any]:
 
 
 def make_env(cfg: TrainConfig, case: int | None = None, disturbance: str | None = None, training: bool = False,
-             governor_estimate: bool | None = None):
+             governor_estimate: bool | None = None, moor: bool | None = None):
     """The berthing environment a run trains on (its harbor, backend, termination penalty,
     disturbance and limit handling; ``disturbance``, a spec as JSON text, replaces the run's). The
     rate governor is part of the controller, so every env of a governed run has it; ``terminate``
     ends only ``training`` episodes at a limit (tests run to the end and count the violations).
     ``governor_estimate`` replaces the run's own setting (the governor's one-step yaw-moment estimate;
-    only for a governed run)."""
+    only for a governed run); ``moor`` replaces its ``moor_at_berth`` (test a run under the mooring task)."""
     from dataclasses import replace
 
     from fmu.harbor import resolve_harbor
@@ -161,7 +162,8 @@ def make_env(cfg: TrainConfig, case: int | None = None, disturbance: str | None 
     from rlfd.task import task_from_harbor
 
     harbor = resolve_harbor(cfg.harbor)
-    task = replace(task_from_harbor(harbor), termination_penalty=cfg.termination_penalty)
+    task = replace(task_from_harbor(harbor), termination_penalty=cfg.termination_penalty,
+                   moor_at_berth=cfg.moor_at_berth if moor is None else bool(moor))
     spec = disturbance if disturbance is not None else cfg.disturbance
     environment = json.loads(spec) if spec is not None else None
     handling = cfg.limit_handling if training or cfg.limit_handling == "governor" else "none"
@@ -183,9 +185,9 @@ def governor_estimate_of(cfg: TrainConfig, governor_estimate: bool | None, run: 
 
 def evaluate_run(run_dir: str | Path, case: int | None = None, episodes: int = 1, traj_out: str | Path | None = None,
                  progress: bool = True, disturbance: str | None = None,
-                 governor_estimate: bool | None = None) -> dict[str, Any]:
+                 governor_estimate: bool | None = None, moor: bool | None = None) -> dict[str, Any]:
     """Load ``run_dir``'s actor, run ``episodes`` deterministic test episodes, optionally write trajectories
-    (``governor_estimate``: see :func:`make_env`)."""
+    (``governor_estimate``, ``moor``: see :func:`make_env`)."""
     from tqdm import tqdm
 
     from rlfd.checkpoint import load_actor
@@ -195,7 +197,7 @@ def evaluate_run(run_dir: str | Path, case: int | None = None, episodes: int = 1
         raise UserError("must be >= 1", field="episodes")
     cfg = TrainConfig.load(run_dir / "config.json")
     actor, trained_episodes = load_actor(run_dir)
-    env = make_env(cfg, case, disturbance, governor_estimate=governor_estimate)
+    env = make_env(cfg, case, disturbance, governor_estimate=governor_estimate, moor=moor)
     torch.set_num_threads(1)
     results = []
     for i in tqdm(range(episodes), desc="eval", file=sys.stderr, disable=not progress):
@@ -213,7 +215,8 @@ def evaluate_run(run_dir: str | Path, case: int | None = None, episodes: int = 1
                 "outcome": {"success": ep.success, "berthed": ep.berthed, **ep.limits,
                             "final_position_error": ep.final_position_error,
                             "final_heading_error": ep.final_heading_error, "final_speed": ep.final_speed,
-                            "terminated_reason": ep.reason, "steps": ep.steps, "return": ep.ret},
+                            "terminated_reason": ep.reason, "steps": ep.steps, "return": ep.ret,
+                            **({"moored_at": ep.moored_at} if env.task.moor_at_berth else {})},
             }
             write_trajectory(Path(traj_out) / f"case{env.case}_episode{i:03d}.csv", ep.rows, sidecar)
     env.close()

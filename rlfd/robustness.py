@@ -46,6 +46,9 @@ class Cell:
     final_position_error: float
     max_yaw_rate: float
     wind_speed: float = 0.0  # m/s, blowing towards direction_deg like the current
+    trained_moored: bool = False  # trained on the mooring task (config.json's moor_at_berth)
+    moored_test: bool = False  # tested on the mooring task (the lines hold the ship at its first berthed state)
+    moored_at: float = math.nan  # the step the lines were made fast; nan: never (or not the mooring task)
 
 
 def drift_bound(speed: float, direction: float, berth_heading: float) -> float:
@@ -125,11 +128,11 @@ def load_runs(run_dirs: Sequence[str | Path]) -> list[tuple[Path, Any, Any]]:
 def evaluate_cells(run_dirs: Sequence[str | Path], cases: Sequence[int] = (1, 2, 3),
                    speeds_percent: Sequence[float] = SPEEDS_PERCENT, directions: int = DIRECTIONS,
                    progress: bool = True, own_case: bool = False, wind_speed: float = 0.0,
-                   governor_estimate: bool | None = None) -> list[Cell]:
+                   governor_estimate: bool | None = None, moor: bool | None = None) -> list[Cell]:
     """Every (run, case, speed, direction) cell: one deterministic test episode under a fixed current
     (plus a steady wind of ``wind_speed`` m/s towards the same direction). With ``own_case`` each
     run is tested from the case it was trained on only (per-case controllers); ``governor_estimate``
-    replaces the runs' own setting (``rlfd.evaluate.make_env``)."""
+    and ``moor`` (the mooring task) replace the runs' own settings (``rlfd.evaluate.make_env``)."""
     import torch
     from tqdm import tqdm
 
@@ -152,19 +155,23 @@ def evaluate_cells(run_dirs: Sequence[str | Path], cases: Sequence[int] = (1, 2,
     for (run_dir, cfg, actor), case, percent, direction in tqdm(grid, desc="robustness", disable=not progress):
         speed = TOP_SPEED * percent / 100.0
         spec = weather_spec(speed, direction, wind_speed)
-        env = make_env(cfg, case, spec, governor_estimate=governor_estimate)
+        env = make_env(cfg, case, spec, governor_estimate=governor_estimate, moor=moor)
         psi_f = env.task.target[5]
         feasible = drift_bound(speed, math.radians(direction), psi_f) <= SUCCESS_SPEED
         episode = run_episode(env, actor, seed=cfg.seed + 1000)
         env.close()
         cells.append(Cell(str(run_dir), cfg.algo, cfg.disturbance is not None, cfg.seed, case, percent, direction,
                           feasible, episode.success, episode.berthed, episode.final_position_error,
-                          float(episode.limits.get("max_yaw_rate", math.nan)), wind_speed))
+                          float(episode.limits.get("max_yaw_rate", math.nan)), wind_speed, cfg.moor_at_berth,
+                          env.task.moor_at_berth, math.nan if episode.moored_at is None else float(episode.moored_at)))
     return cells
 
 
 def learner_label(cell: Cell) -> str:
-    return f"{cell.algo} ({'trained with disturbance' if cell.trained_disturbance else 'still water'})"
+    """``algo (how it was trained)``, and the mooring task of the test when it was one."""
+    trained = ("trained with disturbance" if cell.trained_disturbance else "still water") + (
+        ", mooring" if cell.trained_moored else "")
+    return f"{cell.algo} ({trained})" + (", moored test" if cell.moored_test else "")
 
 
 def summary(cells: Sequence[Cell]) -> list[dict[str, Any]]:
@@ -213,8 +220,9 @@ def summary_table(cells: Sequence[Cell]) -> list[str]:
 
 def read_cells(path: str | Path) -> list[Cell]:
     """The cells of a ``cells.csv`` written by :func:`write_outputs`."""
-    kinds = {"seed": int, "case": int, "trained_disturbance": lambda v: v == "True", "feasible": lambda v: v == "True",
-             "success": lambda v: v == "True", "berthed": lambda v: v == "True", "run": str, "algo": str}
+    flag = lambda v: v == "True"  # noqa: E731
+    kinds = {"seed": int, "case": int, "trained_disturbance": flag, "feasible": flag, "success": flag, "berthed": flag,
+             "trained_moored": flag, "moored_test": flag, "run": str, "algo": str}
     with Path(path).open(newline="") as handle:
         return [Cell(**{k: kinds.get(k, float)(v) for k, v in row.items()}) for row in csv.DictReader(handle)]
 
@@ -223,6 +231,6 @@ def by_learner(cells: Sequence[Cell]) -> dict[str, tuple[str, list[dict[str, Any
     """label -> (file stem, its cells as dicts) for the polar plots."""
     groups = {}
     for label in sorted({learner_label(c) for c in cells}):
-        stem = "polar_" + label.replace(" ", "_").replace("(", "").replace(")", "")
+        stem = "polar_" + label.replace(" ", "_").replace("(", "").replace(")", "").replace(",", "")
         groups[label] = (stem, [asdict(c) for c in cells if learner_label(c) == label])
     return groups

@@ -282,3 +282,78 @@ def test_full_astern_into_a_wall_ends_in_contact_at_the_predicted_step(harbor_fi
         assert terminated == (reason != "none") and (r == -150.0) == terminated
         outcomes.append(reason)
     assert "contact" in outcomes  # the stern leads: the hull hits before the bow nears a wall
+
+
+# ---------------------------------------------------------------- the mooring task (docs/robustness.md, "Mooring")
+CROSS_CURRENT = {"current": {"speed": 0.025, "direction_deg": 90.0}}  # 10 % of the top speed, across the berth
+
+
+def _berthed_start(speed: float = 0.02) -> list[float]:
+    """Inside the berth zone, slow and aligned: berthed at once."""
+    return [speed, 0.0, 0.0, 0.8, 1.0, math.pi]
+
+
+def _hold(env: BerthingEnv, steps: int) -> tuple[list[list[float]], dict]:
+    env.reset(seed=0)
+    states, info = [], {}
+    for _ in range(steps):
+        _, _, terminated, truncated, info = env.step([0.0, 0.0])
+        states.append(info["state"])
+        assert not terminated
+    return states, info
+
+
+@pytest.mark.parametrize("backend_name", BACKENDS)
+def test_mooring_holds_the_ship_at_its_first_berthed_state(backend_name, vessel_fmu_path):
+    """With moor_at_berth the first berthed state moors the ship: held there at rest under a cross
+    current until T, and a success at T; without it the same ship drifts out of the zone."""
+    from dataclasses import replace
+
+    from fmu.task import BerthTask
+
+    task = replace(BerthTask(), max_steps=60)
+    free = BerthingEnv(backend=backend_name, start_state=_berthed_start(), environment=CROSS_CURRENT, task=task)
+    states, info = _hold(free, 60)
+    assert info["moored_at"] is None and not info["success"] and states[-1][4] > 1.25  # drifted across the zone
+    free.close()
+    moor = BerthingEnv(backend=backend_name, start_state=_berthed_start(), environment=CROSS_CURRENT,
+                       task=replace(task, moor_at_berth=True))
+    states, info = _hold(moor, 60)
+    first = states[0]
+    assert first[:3] == [0.0, 0.0, 0.0]  # at rest once the lines are fast
+    assert all(s == first for s in states)  # and held there, current or not
+    assert info["moored_at"] == 1 and info["moored"] and info["success"] and info["final_speed"] == 0.0
+    moor.close()
+
+
+def test_mooring_needs_a_berthed_state():
+    """Too fast to be berthed: no mooring; once the ship has slowed below the success speed it moors."""
+    from dataclasses import replace
+
+    from fmu.task import BerthTask
+
+    env = BerthingEnv(backend="twin", start_state=_berthed_start(speed=0.08),
+                      task=replace(BerthTask(), moor_at_berth=True, max_steps=10))
+    env.reset(seed=0)
+    _, _, _, _, info = env.step([0.0, 0.0])
+    assert not info["moored"] and info["state"][0] > 0.05
+    while not info["moored"]:
+        before = env.state.copy()
+        _, _, _, _, info = env.step([0.0, 0.0])
+    # eq. (5) from the last free state, then held at rest: u decays by (1 - d11/m11) per step
+    assert before[0] * (1 - D11 / M11) < 0.05 <= before[0] and info["state"][:3] == [0.0, 0.0, 0.0]
+    assert info["state"][3] == pytest.approx(before[3] - before[0])  # the pose the step reached (psi = pi)
+
+
+def test_mooring_is_off_by_default_and_the_settings_must_match_the_env():
+    from dataclasses import replace
+
+    from fmu.task import BerthTask
+    from rlfd.api import SGAC
+    from rlfd.config import make_config
+
+    assert BerthTask().moor_at_berth is False and make_config("sgac").moor_at_berth is False
+    env = BerthingEnv(backend="twin", limit_handling="governor", task=replace(BerthTask(), moor_at_berth=True))
+    assert SGAC(env, horizon=2, sequences=4).config.moor_at_berth is True  # the env's task is the default
+    with pytest.raises(UserError, match="moor_at_berth"):
+        SGAC(env, horizon=2, sequences=4, moor_at_berth=False)

@@ -18,6 +18,9 @@ def register(subparsers) -> None:
                    "(docs/cosimulation.md, the disturbance spec)")
     p.add_argument("--governor-estimate", action=argparse.BooleanOptionalAction, default=None,
                    help="the rate governor adds its one-step estimate of the yaw moment (a current's or wind's tau_d_r), for a run trained with the governor without it (docs/robustness.md); default: the run's own setting")
+    p.add_argument("--moor", action=argparse.BooleanOptionalAction, default=None,
+                   help="the mooring task: the lines hold the ship at its first berthed state until T "
+                   "(docs/robustness.md, \"Mooring\"); default: the run's own setting (moor_at_berth)")
     p.set_defaults(handler=run)
 
 
@@ -34,6 +37,6 @@ def run(args) -> int:
 
     disturbance = disturbance_text(args.disturbance) if args.disturbance is not None else None
     result = evaluate_run(args.run_dir, case=args.case, episodes=args.episodes, traj_out=args.traj_out,
-                          progress=not args.quiet, disturbance=disturbance, governor_estimate=args.governor_estimate)
+                          progress=not args.quiet, disturbance=disturbance, governor_estimate=args.governor_estimate, moor=args.moor)
     print(json.dumps(result))
     return 0

@@ -27,6 +27,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                      help="test each run from the case it was trained on only (per-case controllers), not from --cases")
     sub.add_argument("--governor-estimate", action=argparse.BooleanOptionalAction, default=None,
                      help="the rate governor adds its one-step estimate of the yaw moment (a current's or wind's tau_d_r), for a run trained with the governor without it (docs/robustness.md); default: the run's own setting")
+    sub.add_argument("--moor", action=argparse.BooleanOptionalAction, default=None,
+                     help="test under the mooring task (the lines hold the ship at its first berthed state until T; "
+                     "docs/robustness.md, \"Mooring\"); default: each run's own setting (moor_at_berth)")
     sub.add_argument("--quiet", action="store_true", help="no progress bar")
     sub.set_defaults(handler=run)
 
@@ -52,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
     cells = evaluate_cells(args.run_dirs, cases=_numbers(args.cases, "cases", int),
                            speeds_percent=_numbers(args.speeds, "speeds", float), directions=args.directions,
                            progress=not args.quiet, own_case=args.own_case, wind_speed=args.wind,
-                           governor_estimate=args.governor_estimate)
+                           governor_estimate=args.governor_estimate, moor=args.moor)
     written = write_outputs(cells, args.out)
     for label, (stem, mine) in by_learner(cells).items():
         title = label + (f", wind {args.wind:g} m/s the same way" if args.wind > 0 else "")

@@ -13,7 +13,9 @@ changed. ``"terminate"`` ends the episode with the termination penalty at the fi
 operating limit (``info["limit_violation"]``), as a boundary violation is handled. With
 ``governor_estimate`` the governor also adds the yaw moment that explains the last step
 (``fmu.task.yaw_disturbance_estimate``: a one-step estimate of a current's or wind's tau_d_r;
-none at the first step), as the exported controller does. Every rule of the task (observation, reward, success, divergence
+none at the first step), as the exported controller does. With the task's ``moor_at_berth`` the
+first berthed state moors the ship: it is held there at rest (``fmu.task.moored``) and the vessel
+is not stepped again until T (``info["moored"]``; ``info["moored_at"]`` on the last step). Every rule of the task (observation, reward, success, divergence
 guard, the constants) comes from the task core, ``fmu/task.py``; the redundancy rule is applied by
 the harbor layer of the backend.
 
@@ -32,6 +34,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from fmu.collision import CheckResult
 from fmu.environment import DisturbanceProcess, DisturbanceSpec
 from fmu.environment_fmu import EnvironmentFMU, FMUDisturbance, parse_environment
 from fmu.errors import UserError
@@ -52,6 +55,7 @@ from fmu.task import (
     is_berthed,
     is_sane,
     is_success,
+    moored,
     observe,
     reward_from_distance,
     task_from_harbor,
@@ -117,6 +121,8 @@ class BerthingEnv(gym.Env):
         self.clipped_actions = 0
         self.governed_actions = 0
         self.limits = LimitMonitor(self.task.limits)  # the episode's record of the operating limits
+        self.moored_at: int | None = None  # the step at which the lines were made fast (moor_at_berth)
+        self._held: CheckResult | None = None  # the harbour check of the moored pose
 
     # -- gymnasium API -------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
@@ -143,6 +149,7 @@ class BerthingEnv(gym.Env):
         self.governed_actions = 0
         self.limits.reset(self.state)
         self._last_step = None
+        self.moored_at, self._held = None, None
         info = {
             "state": self.state.tolist(),
             "prev_action": [0.0, 0.0],
@@ -191,18 +198,24 @@ class BerthingEnv(gym.Env):
             self.governed_actions += 1
             clipped, tau_r = governed, float(governed[1])
         r = float(reward_from_distance(self._distance, clipped, self.prev_action, self.task))  # R(s_k, a_k), eq. (45)
-        if self._weather is not None:  # tau_d of s_k over the step, as the environment FMU gives it in the master
-            self._backend.set_disturbance(self.disturbance + self._weather.forces(self.state))
         before = self.state
-        new_state, check = self._backend.step(clipped)
-        if self._weather is not None:
-            self._weather.advance(1.0)
+        if self._held is not None:  # moored: the lines hold the ship where it berthed
+            new_state, check = self.state.copy(), self._held
+        else:
+            if self._weather is not None:  # tau_d of s_k over the step, as the environment FMU gives it in the master
+                self._backend.set_disturbance(self.disturbance + self._weather.forces(self.state))
+            new_state, check = self._backend.step(clipped)
+            if self._weather is not None:
+                self._weather.advance(1.0)
         self.steps += 1
-        state_list = new_state.tolist()
-        diverged = not is_sane(state_list)
+        diverged = not is_sane(new_state.tolist())
         beyond = (self.limit_handling == "terminate" and not diverged
                   and bool(exceeds_limits(new_state, self.task.limits)))  # a limit ends training episodes
         crashed = bool(check.contact or check.boundary_violation or diverged or beyond)
+        if (self.task.moor_at_berth and self._held is None and not crashed
+                and bool(is_berthed(new_state, self.task, False))):  # the lines are made fast
+            new_state, self._held, self.moored_at = moored(new_state), check, self.steps
+        state_list = new_state.tolist()
         if crashed:
             r = self.task.termination_penalty  # a crash never pays (fmu.task.TERMINATION_PENALTY)
         terminated = crashed
@@ -225,6 +238,7 @@ class BerthingEnv(gym.Env):
             "clipped_actions": self.clipped_actions,
             "governed_actions": self.governed_actions,
             "limit_violation": beyond,
+            "moored": self._held is not None,
         }
         if check.contact:
             info["obstacle"] = check.obstacle
@@ -237,6 +251,7 @@ class BerthingEnv(gym.Env):
             info["final_position_error"] = float(position)
             info["final_heading_error"] = float(heading)
             info["final_speed"] = float(speed)
+            info["moored_at"] = self.moored_at
         return self._observe(self.state), r, terminated, truncated, info
 
     def weather_record(self) -> dict[str, Any]:
