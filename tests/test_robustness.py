@@ -140,3 +140,28 @@ def test_the_dwell_table_of_the_robustness_page_is_dwell_bound() -> None:
         speed = 0.25 * int(percent) / 100
         assert round(dwell_bound(speed, math.radians(45.0), math.pi, 1.0, 0.5)) == int(oblique)
         assert round(dwell_bound(speed, math.radians(90.0), math.pi, 1.0, 0.5)) == int(across)
+
+
+def test_the_mooring_test_is_its_own_learner_row_and_old_cells_files_still_read(tmp_path: Path) -> None:
+    """``--moor`` tests a still-water run on the mooring task: its cells say so, record when the lines
+    were made fast, and are summarised apart; a cells.csv from before these columns reads as not moored."""
+    from rlfd.robustness import evaluate_cells, learner_label, read_cells, write_outputs
+
+    plain, moored = (evaluate_cells([PRETRAINED], speeds_percent=(0.0,), directions=1, progress=False, own_case=True,
+                                    moor=m) for m in (None, True))
+    assert not plain[0].moored_test and math.isnan(plain[0].moored_at)
+    assert moored[0].moored_test and 0 < moored[0].moored_at < 150 and moored[0].berthed  # berths in still water
+    assert learner_label(moored[0]) == "sgac (still water), moored test" != learner_label(plain[0])
+    assert [r["learner"] for r in summary(plain + moored)] == ["sgac (still water)", "sgac (still water), moored test"]
+    write_outputs(plain + moored, tmp_path)
+    back = read_cells(tmp_path / "cells.csv")
+    assert [(c.moored_test, c.moored_at) for c in back[1:]] == [(True, moored[0].moored_at)] and not back[0].moored_test
+    old = tmp_path / "old.csv"
+    with (tmp_path / "cells.csv").open() as src:
+        rows = list(csv.DictReader(src))
+    keep = [k for k in rows[0] if k not in ("trained_moored", "moored_test", "moored_at")]
+    with old.open("w", newline="") as dst:
+        writer = csv.DictWriter(dst, keep, extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(rows)
+    assert [c.moored_test for c in read_cells(old)] == [False, False]
