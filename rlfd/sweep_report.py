@@ -76,6 +76,7 @@ class RunSummary:
     steps_per_s: float
     curve: list[tuple[float, float]]  # (episode, training return)
     tests: list[tuple[float, float]] = field(default_factory=list)  # (episode, success) of every evaluation
+    late_train_success: float = float("nan")  # success over the last WINDOW training episodes (its behaviour policy)
     final: dict | None = None  # final_test.json's "actor": the final test in full
     expert: dict | None = None  # final_test.json's "mpbe": MPBE alone at the end of training
 
@@ -97,6 +98,7 @@ def summarise(run_dir: Path) -> RunSummary | None:
         steps_per_s=metrics[-1]["steps"] / wall,
         curve=[(m["episode"], m["return"]) for m in metrics],
         tests=[(e["episode"], e["success"]) for e in evals],
+        late_train_success=statistics.fmean(m["success"] for m in metrics[-WINDOW:]),
         **final_test(run_dir),
     )
 
@@ -267,12 +269,18 @@ def claims(by_algo: dict[tuple[str, int, int], list[RunSummary]]) -> list[str]:
                      "below its running maximum", ", ".join(f"case {c}: {falls[c]:.0%}" for c in cases), verdict))
     # Fig. 13: plain MP-DDPG's expert converges after about 150 episodes
     if runs("mpddpg"):
-        episode = convergence_episode(mean_curve(runs("mpddpg")))
-        verdict = "not measured" if episode is None else "reproduced" if episode <= 200 else "partly" if episode <= 350 else "not"
+        curve = mean_curve(runs("mpddpg"))
+        episode = convergence_episode(curve)
+        berths = statistics.fmean(r.late_train_success for r in runs("mpddpg"))  # the expert acts in training
+        verdict = ("not measured" if episode is None else "not" if berths < 0.5
+                   else "reproduced" if episode <= 200 else "partly" if episode <= 350 else "not")
         rows.append(("Fig. 13: plain MP-DDPG's expert converges after about 150 episodes (case 1)",
                      f"first episode after which the seed mean's {WINDOW}-episode moving mean of the training return stays "
-                     f"within {TOLERANCE:.0%} of the curve's range of its final value; reproduced at <= 200, partly at <= 350",
-                     f"episode {episode}", verdict))
+                     f"within {TOLERANCE:.0%} of the curve's range of its final value; reproduced at <= 200, partly at <= 350, "
+                     f"and not if the expert berths in fewer than half of its last {WINDOW} training episodes (a converged "
+                     "failure is no convergence)",
+                     f"episode {episode}, at a moving-mean return of {moving_mean(curve)[-1]:.0f}; the expert berths in "
+                     f"{berths:.0%} of its last {WINDOW} training episodes", verdict))
         expert = [r for r in runs("mpddpg") if r.expert and r.final]
         if expert:
             agent = sum(r.final["success_rate"] for r in expert)

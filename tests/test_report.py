@@ -54,13 +54,13 @@ def test_flips_count_changes_of_the_test_success_after_an_episode() -> None:
 
 
 def summary(success: float, berthed: float, ret: float = -100.0, curve: list[float] | None = None,
-            expert: dict | None = None, tests: list | None = None) -> RunSummary:
+            expert: dict | None = None, tests: list | None = None, late_train_success: float = 1.0) -> RunSummary:
     final = {"success_rate": success, "berthed_rate": berthed, "final_position_error": 0.1,
              "final_heading_error": 0.05, "max_yaw_rate": 4.5, "mean_return": ret}
     curve = curve if curve is not None else [ret] * 700
     return RunSummary(train_max=max(curve), test_return=ret, success=success, final_error=0.1, late_success=success,
                       late_error=0.1, lam=3.0, steps_per_s=400.0, curve=list(enumerate(curve, 1)),
-                      tests=tests or [(700, success)], final=final, expert=expert)
+                      tests=tests or [(700, success)], late_train_success=late_train_success, final=final, expert=expert)
 
 
 def test_the_full_table_counts_success_and_berthed_with_intervals_and_mpbe_alone() -> None:
@@ -95,6 +95,10 @@ def test_claims_are_judged_by_their_rules() -> None:
     by[("sgac", 2, 700)] = [summary(0.0, 1.0)] * 10
     text = "\n".join(claims(by))
     assert "| case 1: 10/10, case 2: 0/10, case 3: 10/10 | not |" in text
+    # a plain MP-DDPG whose expert levels off early at a failure has not converged in the paper's sense
+    by[("mpddpg", 1, 700)] = [summary(0.0, 0.0, ret=-200.0, curve=plain_curve, late_train_success=0.2)] * 5
+    line = next(x for x in claims(by) if x.startswith("| Fig. 13"))
+    assert line.endswith("| not |") and "episode 166" in line and "the expert berths in 20% of its last 50" in line
 
 
 def test_a_run_with_a_final_test_is_summarised_from_it(tmp_path: Path) -> None:
