@@ -106,3 +106,39 @@ def test_the_first_berth_rows_agree_with_the_robustness_cells_and_the_page(folde
                 f"{sum(r['success'] == 'True' for r in mine):3d}, berthed at some step in "
                 f"{sum(r['berthed_some_step'] == 'True' for r in mine):3d}")
         assert line in page
+
+
+# ---- docs/results/notes.md: the MP-DDPG findings from the shipped training curves -------------------
+def test_the_plain_mpddpg_expert_findings_are_its_shipped_training_episodes() -> None:
+    """Plain MP-DDPG's behaviour policy is MPBE, so its training successes are the expert's: in how
+    many runs it berths in at least half of some 50 episodes in a row, and in how many at the end."""
+    import csv
+
+    runs = sorted((ROOT / "docs/results/grid/paper-mpddpg").glob("mpddpg_case*_seed*_ep700"))
+    assert len(runs) == 15
+    wins = {}
+    for run in runs:
+        with (run / "metrics.csv").open() as handle:
+            wins[run.name] = [float(row["success"]) for row in csv.DictReader(handle)]
+    best = {name: max(sum(s[i:i + 50]) for i in range(len(s) - 49)) for name, s in wins.items()}
+    late = {name: sum(s[-50:]) for name, s in wins.items()}
+    seed2 = wins["mpddpg_case1_seed2_ep700"]
+    assert sum(b >= 25 for b in best.values()) == 4 and [n for n, v in late.items() if v >= 25] == ["mpddpg_case3_seed4_ep700"]
+    assert sum(seed2) == 445 and all(sum(seed2[a:a + 50]) == 50 for a in (250, 400, 550)) and sum(seed2[-50:]) == 0
+    notes = (ROOT / "docs/results/notes.md").read_text()
+    assert "in 4 of the 15 runs the expert berths in at least half" in " ".join(notes.split())
+
+
+def test_the_td3_2000_findings_are_its_shipped_evaluations() -> None:
+    import csv
+
+    firsts, flipping = [], 0
+    for run in sorted((ROOT / "docs/results/grid/td3-2000").glob("td3_case1_seed*_ep2000")):
+        with (run / "evaluations.csv").open() as handle:
+            tests = [(float(r["episode"]), float(r["success"])) for r in csv.DictReader(handle)]
+        firsts.append(min(e for e, s in tests if s))
+        late = [s for e, s in tests if e > 1500]
+        flipping += any(a != b for a, b in zip(late, late[1:]))
+        assert tests[-1] == (2000.0, 1.0)
+    assert len(firsts) == 5 and (min(firsts), max(firsts)) == (450.0, 1200.0) and flipping == 3
+    assert "its first successful test comes at episode 450-1200" in " ".join((ROOT / "docs/results/notes.md").read_text().split())
