@@ -310,7 +310,10 @@ def claims(by_algo: dict[tuple[str, int, int], list[RunSummary]]) -> list[str]:
     if not rows:
         return []
     return ["## The paper's claims", "", "| claim | rule | measured | verdict |", "|---|---|---|---|",
-            *(f"| {a} | {b} | {c} | {d} |" for a, b, c, d in rows), ""]
+            *(f"| {a} | {b} | {c} | {d} |" for a, b, c, d in rows), "",
+            "The figures that show them: the learning-curve panels of each case above (Figs. 12-15: one panel "
+            "per learner, the mean over seeds with a band of one standard deviation; TD3 for 2000 episodes in a "
+            "panel of its own), and Fig. 5 for the berthing from each case.", ""]
 
 
 def plot_curves(groups: dict[str, list[RunSummary]], path: Path, title: str, window: int = 20) -> None:
