@@ -52,7 +52,7 @@ def test_page_tables_rebuild_from_the_shipped_runs(page: str, tmp_path: Path) ->
 # ---- docs/robustness.md: its tables from the shipped cells, the cells from the shipped actors -------
 
 ROBUSTNESS_CELLS = ("docs/results/robustness/cells.csv", "docs/results/robustness-wind/cells.csv",
-                    "docs/results/robustness-h10/cells.csv")
+                    "docs/results/robustness-h10/cells.csv", "docs/results/robustness-mooring/cells.csv")
 
 
 @pytest.mark.parametrize("cells", ROBUSTNESS_CELLS)
@@ -142,3 +142,21 @@ def test_the_td3_2000_findings_are_its_shipped_evaluations() -> None:
         assert tests[-1] == (2000.0, 1.0)
     assert len(firsts) == 5 and (min(firsts), max(firsts)) == (450.0, 1200.0) and flipping == 3
     assert "its first successful test comes at episode 450-1200" in " ".join((ROOT / "docs/results/notes.md").read_text().split())
+
+
+def test_the_mooring_findings_are_the_shipped_cells() -> None:
+    """docs/robustness.md, "Mooring": the per-direction successes of the mooring-trained runs at 10 %,
+    and the runs that berth in still water, counted from the shipped cells."""
+    from collections import Counter
+
+    from rlfd.robustness import read_cells
+
+    cells = [c for c in read_cells(ROOT / ROBUSTNESS_CELLS[3]) if c.trained_moored]
+    assert len(cells) == 15 * 4 * 8 and all(c.moored_test and c.trained_disturbance for c in cells)
+    at10 = Counter(c.direction_deg for c in cells if c.speed_percent == 10.0 and c.success)
+    assert [at10[d] for d in (225.0, 270.0, 315.0, 0.0, 180.0, 45.0, 90.0, 135.0)] == [13, 10, 12, 6, 9, 1, 1, 1]
+    still = {(c.case, c.seed) for c in cells if c.speed_percent == 0.0 and c.success}
+    assert len(still) == 8 and [sum(k[0] == case for k in still) for case in (1, 2, 3)] == [3, 2, 3]
+    page = " ".join((ROOT / "docs/robustness.md").read_text().split())
+    assert "mooring-trained runs succeed in 13, 10 and 12 of 15 cells" in page and "in 1 of 15 each" in page
+    assert "only 8 of the 15 mooring-trained runs berth (3, 2 and 3 of 5" in page
