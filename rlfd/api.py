@@ -45,11 +45,12 @@ class Model:
         if type(self) is Model:
             raise TypeError("build a learner's model: SGAC, MPDDPG, MPDDPGSMBC or TD3")
         unwrapped = getattr(env, "unwrapped", env)
+        env_task = getattr(unwrapped, "task", None)
         defaults = {"case": getattr(unwrapped, "case", 1), "backend": getattr(unwrapped, "backend_name", "fmu"),
                     "limit_handling": getattr(unwrapped, "limit_handling", "none"),
                     "governor_margin": getattr(unwrapped, "governor_margin", GOVERNOR_MARGIN),
                     "governor_estimate": getattr(unwrapped, "governor_estimate", False),
-                    "moor_at_berth": bool(getattr(getattr(unwrapped, "task", None), "moor_at_berth", False))}
+                    "moor_at_berth": bool(getattr(env_task, "moor_at_berth", False))}
         self.config: TrainConfig = make_config(self.algo, seed=seed, **{**defaults, **settings})
         check_env(env, self.algo)
         if getattr(unwrapped, "limit_handling", self.config.limit_handling) != self.config.limit_handling:
@@ -61,11 +62,11 @@ class Model:
         if getattr(unwrapped, "governor_estimate", self.config.governor_estimate) != self.config.governor_estimate:
             raise UserError(f"the env's governor_estimate is {unwrapped.governor_estimate}, the settings say "
                             f"{self.config.governor_estimate}: build the env with the same", field="governor_estimate")
-        if getattr(getattr(unwrapped, "task", None), "moor_at_berth", self.config.moor_at_berth) != self.config.moor_at_berth:
-            raise UserError(f"the env's task has moor_at_berth {unwrapped.task.moor_at_berth}, the settings say "
+        if getattr(env_task, "moor_at_berth", self.config.moor_at_berth) != self.config.moor_at_berth:
+            raise UserError(f"the env's task has moor_at_berth {env_task.moor_at_berth}, the settings say "
                             f"{self.config.moor_at_berth}: build the env with the same task", field="moor_at_berth")
         self.env = env
-        task = getattr(unwrapped, "task", None) or task_from_harbor(paper_harbor())
+        task = env_task or task_from_harbor(paper_harbor())
         rule = harbor_rule(unwrapped.harbor) if needs_mpbe(self.algo) else None
         known = KnownModel(unwrapped.vessel) if needs_mpbe(self.algo) else None
         rng = seeded(seed)  # before the learner: its initial weights come from torch's generator

@@ -162,8 +162,9 @@ def evaluate_cells(run_dirs: Sequence[str | Path], cases: Sequence[int] = (1, 2,
         env.close()
         cells.append(Cell(str(run_dir), cfg.algo, cfg.disturbance is not None, cfg.seed, case, percent, direction,
                           feasible, episode.success, episode.berthed, episode.final_position_error,
-                          float(episode.limits.get("max_yaw_rate", math.nan)), wind_speed, cfg.moor_at_berth,
-                          env.task.moor_at_berth, math.nan if episode.moored_at is None else float(episode.moored_at)))
+                          float(episode.limits.get("max_yaw_rate", math.nan)), wind_speed,
+                          trained_moored=cfg.moor_at_berth, moored_test=env.task.moor_at_berth,
+                          moored_at=math.nan if episode.moored_at is None else float(episode.moored_at)))
     return cells
 
 

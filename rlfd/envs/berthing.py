@@ -15,9 +15,9 @@ operating limit (``info["limit_violation"]``), as a boundary violation is handle
 (``fmu.task.yaw_disturbance_estimate``: a one-step estimate of a current's or wind's tau_d_r;
 none at the first step), as the exported controller does. With the task's ``moor_at_berth`` the
 first berthed state moors the ship: it is held there at rest (``fmu.task.moored``) and the vessel
-is not stepped again until T (``info["moored"]``; ``info["moored_at"]`` on the last step). Every rule of the task (observation, reward, success, divergence
-guard, the constants) comes from the task core, ``fmu/task.py``; the redundancy rule is applied by
-the harbor layer of the backend.
+is not stepped again until T (``info["moored"]``; ``info["moored_at"]`` on the last step). Every
+rule of the task (observation, reward, success, divergence guard, the constants) comes from the
+task core, ``fmu/task.py``; the redundancy rule is applied by the harbor layer of the backend.
 
 Backends: ``fmu`` steps the vessel FMU and the pymunk harbor layer through :class:`fmu.master.Master`;
 ``twin`` steps the numpy twin and the same harbor layer in-process (faster, same semantics; runs
