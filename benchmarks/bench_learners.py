@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import os
 import statistics
 import sys
 import tempfile
@@ -159,6 +160,23 @@ def label_time(learner, calls: int = 300, repeats: int = 5) -> float:
     return best_time(lambda: learner.expert(state, prev), calls, repeats)
 
 
+def env_step_time(backend: str, steps: int = 200, repeats: int = 5) -> float:
+    """Seconds per environment step of the training env (``rlfd.evaluate.make_env``, SGAC's defaults),
+    best of ``repeats`` blocks; an episode that ends is reset outside the timed calls' count."""
+    from rlfd.evaluate import make_env
+
+    env = make_env(make_config("sgac", backend=backend))
+    rng = np.random.default_rng(0)
+    env.reset(seed=0)
+
+    def step() -> None:
+        *_, terminated, truncated, _ = env.step(rng.uniform(-1.0, 1.0, 2))
+        if terminated or truncated:
+            env.reset()
+
+    return best_time(step, steps, repeats)
+
+
 def fit_time(learner, repeats: int = 3) -> float:
     """Seconds of f_hat's fit after one episode (``model_updates`` gradient steps)."""
     return best_time(learner.end_episode, 1, repeats)
@@ -214,6 +232,7 @@ def main() -> int:
     args = parser.parse_args()
     torch.set_num_threads(1)
     b = args.batch_size
+    print("command: OMP_NUM_THREADS=" + os.environ.get("OMP_NUM_THREADS", "(unset)") + " python " + " ".join(sys.argv))
     print(f"torch {torch.__version__}, 1 thread, backend {args.backend}, MPBE model {args.model}, "
           f"{args.episodes} episodes each, batch {b}", flush=True)
     print("steps/s: environment + update steps per second of the training loop (MPBE labels included);\n"
@@ -222,6 +241,7 @@ def main() -> int:
           "MMAC: multiply-adds of one update (the actor's share / policy delay); GFLOP/s = 2 MAC / time", flush=True)
     rates: dict[str, float] = {}
     td3_steps, td3_update_ratio = 0, float("nan")
+    floors: dict[str, float] = {}  # seconds per step that the training loop cannot go below (sgemm limit + label)
     header = f"{'learner':12s} {'steps/s':>8s} {'update':>9s} {'MMAC':>6s} {'GFLOP/s':>8s} {'limit':>9s} {'lim GF/s':>8s} {'ratio':>6s}"
     lines = []
     for algo in args.algos.split(","):
@@ -237,8 +257,11 @@ def main() -> int:
         if algo == "td3":
             td3_steps, td3_update_ratio = steps, ratio
         extra = ""
+        floors[algo] = t_limit
         if learner.mpbe is not None:
-            extra = f"  (MPBE label {label_time(learner) * 1e6:.0f} us/step"
+            t_label = label_time(learner)
+            floors[algo] += t_label
+            extra = f"  (MPBE label {t_label * 1e6:.0f} us/step"
             if learner.cfg.model == "learned":
                 extra += f", f_hat fit {fit_time(learner) * 1e3:.1f} ms/episode"
             extra += ")"
@@ -252,6 +275,10 @@ def main() -> int:
     print(f"  our TD3 update / same-run matmul limit: {td3_update_ratio:.2f}x (target <= 2x): {verdict(td3_update_ratio <= 2)}")
     if "sgac" in rates:
         print(f"  SGAC env+update steps/s: {rates['sgac']:.0f} (target >= 800): {verdict(rates['sgac'] >= 800)}")
+        t_env = env_step_time(args.backend)
+        ceiling = 1.0 / (floors["sgac"] + t_env)
+        print(f"    ceiling on this machine: {ceiling:.0f} steps/s with the update at the sgemm limit (limit + MPBE label "
+              f"{floors['sgac'] * 1e3:.3f} ms + env step {t_env * 1e3:.3f} ms per step)")
     if not args.no_sb3 and "td3" in rates:
         sb3_rate, version = sb3_td3(td3_steps, args.backend, b)
         print(f"  SB3 TD3 {version}: {sb3_rate:.1f} env+update steps/s ({td3_steps} steps); our TD3 / SB3 TD3: "

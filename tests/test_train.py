@@ -168,6 +168,13 @@ def test_learner_benchmark_extends_a_run_too_short_to_measure():
     assert bench.measured(table, 0, resumed=set()) == (80, 8.5)
 
 
+def test_learner_benchmark_times_the_training_env_step_alone():
+    """The SGAC ceiling's environment share: a real step of the training env, resetting across episode ends."""
+    bench = load_learner_benchmark()
+    seconds = bench.env_step_time("twin", steps=160, repeats=1)  # more steps than an episode's T
+    assert 1e-6 < seconds < 0.05
+
+
 def cli(*args: str, **kw) -> subprocess.CompletedProcess:
     return subprocess.run(BERTH + list(args), capture_output=True, text=True, timeout=300, **kw)
 
