@@ -326,6 +326,46 @@ def test_mooring_holds_the_ship_at_its_first_berthed_state(backend_name, vessel_
     moor.close()
 
 
+def test_batched_twin_moors_like_the_env():
+    """The batched env's mooring is BerthingEnv's (twin backend, a constant sideways force): a ship that
+    starts berthed moors at the first step, one that is too fast moors once it has slowed, one that
+    never berths is stepped on (into the boundary); states, rewards, moored flags and steps, and
+    successes agree."""
+    from dataclasses import replace
+
+    from fmu.task import BerthTask
+
+    task = replace(BerthTask(), moor_at_berth=True, max_steps=40)
+    push = [0.0, 0.02, 0.0]  # N: across the berth
+    starts = np.array([_berthed_start(), _berthed_start(speed=0.08), BerthingEnv(case=1, backend="twin")._start])
+    batched = BatchedBerthingEnv(len(starts), task=task, disturbance=push)
+    batched.reset(starts)
+    envs = [BerthingEnv(backend="twin", start_state=s, task=task, disturbance=push) for s in starts]
+    for env in envs:
+        env.reset(seed=0)
+    done = [False] * len(envs)
+    for _ in range(task.max_steps):
+        actions = np.array([[0.0, 0.0], [0.0, 0.0], [0.3, 0.1]])
+        _, r_b, term_b, trunc_b, info_b = batched.step(actions)
+        for i, env in enumerate(envs):
+            if done[i]:
+                assert r_b[i] == 0.0
+                continue
+            _, r, term, trunc, info = env.step(actions[i])
+            done[i] = term or trunc
+            assert r_b[i] == pytest.approx(r, rel=1e-12, abs=1e-12) and (term_b[i], trunc_b[i]) == (term, trunc)
+            np.testing.assert_allclose(info_b["state"][i], info["state"], rtol=1e-12, atol=1e-12)
+            assert info_b["moored"][i] == info["moored"]
+            if term or trunc:
+                assert info_b["success"][i] == info["success"]
+                assert (info["moored_at"] is None) == np.isnan(info_b["moored_at"][i])
+                assert info["moored_at"] is None or info_b["moored_at"][i] == info["moored_at"]
+    assert info_b["success"].tolist() == [True, True, False]  # held in the zone against the push until T
+    assert list(batched.moored_at[:2]) == [1.0, envs[1].moored_at] and envs[1].moored_at > 1
+    assert np.isnan(batched.moored_at[2]) and batched.crashed.tolist() == [False, False, True] and batched.done.all()
+    assert batched.step(np.zeros((3, 2)))[1].tolist() == [0.0, 0.0, 0.0]  # finished ships stay frozen
+
+
 def test_mooring_needs_a_berthed_state():
     """Too fast to be berthed: no mooring; once the ship has slowed below the success speed it moors."""
     from dataclasses import replace

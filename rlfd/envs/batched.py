@@ -7,7 +7,9 @@ still applies). Finished ships stay frozen (reward 0) until :meth:`reset`. With
 ``limit_handling="governor"`` every action passes the rate governor (``fmu.task.govern``) first, as
 in a governed run's env, but without the governor's one-step estimate (``governor_estimate`` of
 BerthingEnv: these ships see a constant disturbance at most); ``terminate`` is for training envs
-only and is not offered here.
+only and is not offered here. With the task's ``moor_at_berth`` a ship's first berthed state moors it,
+as in BerthingEnv: held there at rest (``fmu.task.moored``) and no longer integrated, its reward still
+paid from the held state until T (``info["moored"]``, ``info["moored_at"]``: the step, NaN if none).
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ from fmu.task import (
     in_berth_zone,
     is_berthed,
     is_success,
+    moored,
     observe,
     reward,
     task_from_harbor,
@@ -66,6 +69,7 @@ class BatchedBerthingEnv:
         self.done = np.zeros(self.num_envs, dtype=bool)
         self.crashed = np.zeros(self.num_envs, dtype=bool)
         self.limit_violations = np.zeros(self.num_envs, dtype=np.int64)
+        self.moored_at = np.full(self.num_envs, np.nan)  # the step at which each ship's lines were made fast
         self.steps = 0
 
     def reset(self, states: Any = None, case: int = 1) -> np.ndarray:
@@ -77,6 +81,7 @@ class BatchedBerthingEnv:
         self.done[:] = False
         self.crashed[:] = False
         self.limit_violations = exceeds_limits(self.state, self.task.limits).astype(np.int64)  # the start state counts
+        self.moored_at = np.full(self.num_envs, np.nan)
         self.steps = 0
         return self.observe()
 
@@ -92,6 +97,8 @@ class BatchedBerthingEnv:
         active = ~self.done
         r = reward(self.state, a, self.prev_action, self.task)  # eq. (45)
         new_state = integrate(self.state, a, integrator=EULER, params=self.vessel, disturbance=self.disturbance)
+        held = ~np.isnan(self.moored_at)
+        new_state[held] = self.state[held]  # moored: the lines hold the ship where it berthed
         sane = ~diverged_mask(new_state)  # the divergence guard (fmu.task)
         clearance = np.full(self.num_envs, -np.inf)
         clearance[sane] = self.harbor.reference_clearance(new_state[sane, 3:5])
@@ -101,6 +108,10 @@ class BatchedBerthingEnv:
         r = np.where(active, r, 0.0)
         self.steps += 1
         truncated = active & ~terminated & (self.steps >= self.task.max_steps)
+        if self.task.moor_at_berth:  # the lines are made fast at the first berthed state
+            berths = active & ~terminated & ~held & is_berthed(new_state, self.task, False)
+            new_state[berths] = moored(new_state[berths])
+            self.moored_at[berths] = self.steps
         keep = active & sane
         self.state[keep] = new_state[keep]
         self.prev_action[active] = a[active]
@@ -120,5 +131,7 @@ class BatchedBerthingEnv:
             "final_position_error": position,
             "final_heading_error": heading,
             "final_speed": speed,
+            "moored": ~np.isnan(self.moored_at),
+            "moored_at": self.moored_at.copy(),
         }
         return self.observe(), r, terminated, truncated, info
