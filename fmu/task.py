@@ -12,6 +12,8 @@ graph calls :func:`state_features`) and the viewer (``visualization.layout`` dra
 - success: the berthed criteria at the final step, and the marked place of the operating limits;
 - mooring (``BerthTask.moor_at_berth``, off by default): the lines are made fast at the first
   berthed state, and the ship is held there (:func:`moored`) until T (docs/robustness.md);
+- the drift in the observation (``BerthTask.observe_drift``, off by default): the disturbance that
+  explains the last step (:func:`disturbance_estimate`), three more observation numbers;
 - the divergence guard (docs/reliability.md);
 - the redundancy rule (docs/harbor-format.md, "Geometry the simulation uses").
 
@@ -41,7 +43,9 @@ if TYPE_CHECKING:  # fmu.harbor may import this module; the rules take a harbor 
 
 STATE_DIM = 6
 ACT_DIM = 2
-OBS_DIM = 9  # see observation()
+OBS_DIM = 9  # see observation(); a task with observe_drift adds DRIFT_DIM (BerthTask.obs_dim)
+DRIFT_DIM = 3  # the disturbance estimate [tau_d_u, tau_d_v, tau_d_r] (disturbance_estimate)
+DRIFT_SCALE = (0.2, 0.5, 0.1)  # N, N, N m: a current of 10 % of the top speed gives about 0.5, 0.5 and up to 1
 
 # Observation: fixed scales (no running statistics), obs = value / scale (README.md).
 SCALE_U = 0.5  # m/s
@@ -110,6 +114,14 @@ class BerthTask:
     # until T (success is still judged at the final step). Off: the paper's task, in which the ship
     # must still be berthed at T under its own control (docs/robustness.md, "Mooring").
     moor_at_berth: bool = False
+    # The drift in the observation: the last step's disturbance estimate (disturbance_estimate), scaled by
+    # DRIFT_SCALE, after the 9 numbers of still water. Off: the paper's observation (docs/robustness.md, "The drift").
+    observe_drift: bool = False
+
+    @property
+    def obs_dim(self) -> int:
+        """The observation's length: OBS_DIM, plus DRIFT_DIM with ``observe_drift``."""
+        return OBS_DIM + (DRIFT_DIM if self.observe_drift else 0)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -146,20 +158,33 @@ def state_features(state: Array, extra: Array, offset: Array, scale: Array) -> A
     return xp.concatenate([(state[..., :OBS_AFFINE] - offset) / scale, xp.sin(psi), xp.cos(psi), extra], -1)
 
 
-def observation(state: Array, prev_action: Array, task: BerthTask) -> Array:
-    """The 9 observation numbers before the clip, in the dtype of ``state`` (numpy or torch)."""
+def drift_features(drift: Array) -> Array:
+    """The observation's drift entries: a disturbance estimate (..., 3) divided by DRIFT_SCALE (numpy or torch)."""
+    return drift / _like(DRIFT_SCALE, drift)
+
+
+def observation(state: Array, prev_action: Array, task: BerthTask, drift: Array | None = None) -> Array:
+    """The task's observation numbers before the clip, in the dtype of ``state`` (numpy or torch): the 9
+    of still water, then with ``observe_drift`` :func:`drift_features` of ``drift`` (..., 3; zero when None)."""
     offset, scale = observation_constants(task)
-    return state_features(state, prev_action, _like(offset, state), _like(scale, state))
+    extra = prev_action
+    if task.observe_drift:
+        xp = array_module(state)
+        features = (xp.zeros_like(state[..., :DRIFT_DIM]) if drift is None
+                    else drift_features(xp.broadcast_to(xp.asarray(drift, dtype=state.dtype), state.shape[:-1] + (DRIFT_DIM,))))
+        extra = xp.concatenate([prev_action, features], -1)
+    return state_features(state, extra, _like(offset, state), _like(scale, state))
 
 
-def clipped_observation(state: Array, prev_action: Array, task: BerthTask) -> Array:
+def clipped_observation(state: Array, prev_action: Array, task: BerthTask, drift: Array | None = None) -> Array:
     """:func:`observation` clipped to [-OBS_BOUND, OBS_BOUND], in the dtype of ``state`` (what MPBE's actor sees)."""
-    return array_module(state).clip(observation(state, prev_action, task), -OBS_BOUND, OBS_BOUND)
+    return array_module(state).clip(observation(state, prev_action, task, drift), -OBS_BOUND, OBS_BOUND)
 
 
-def observe(state: np.ndarray, prev_action: np.ndarray, task: BerthTask) -> np.ndarray:
+def observe(state: np.ndarray, prev_action: np.ndarray, task: BerthTask, drift: np.ndarray | None = None) -> np.ndarray:
     """The environment's observation: :func:`observation` in float64, clipped, cast to OBS_DTYPE."""
-    obs = observation(np.asarray(state, dtype=float), np.asarray(prev_action, dtype=float), task)
+    obs = observation(np.asarray(state, dtype=float), np.asarray(prev_action, dtype=float), task,
+                      None if drift is None else np.asarray(drift, dtype=float))
     return np.clip(obs, -OBS_BOUND, OBS_BOUND, out=obs).astype(OBS_DTYPE)
 
 
@@ -351,6 +376,21 @@ def govern(state: Array, action: Array, limits: OperatingLimits, params: VesselP
     hi = p.m33 * (cap - r) / step - free
     tau_r = xp.clip(xp.minimum(xp.maximum(action[..., 1], lo), hi), ACTION_LOW, ACTION_HIGH)
     return xp.stack([action[..., 0], tau_r], -1)
+
+
+def disturbance_estimate(prev_state: Array, prev_action: Array, state: Array, params: VesselParams = PAPER_VESSEL,
+                         step: float = 1.0) -> Array:
+    """The disturbance tau_d = [tau_d_u, tau_d_v, tau_d_r] (N, N, N m, body frame) that explains the last
+    step: the residual of eq. (5) from s_{k-1} with the applied action to s_k, M (nu_k - nu_{k-1}) / step
+    minus the still-water forces of eq. (3)-(4) at s_{k-1}. Exact (to rounding) for the vessel's own
+    Euler step under a disturbance held over the step, as the environment FMU gives it; 0 up to rounding
+    in still water. Its yaw entry is :func:`yaw_disturbance_estimate`'s. Array-generic."""
+    xp = array_module(state)
+    p = params
+    u, v, r = prev_state[..., 0], prev_state[..., 1], prev_state[..., 2]
+    return xp.stack([p.m11 * (state[..., 0] - u) / step - (p.m22 * v * r - p.d11 * u + prev_action[..., 0]),
+                     p.m22 * (state[..., 1] - v) / step - (-p.m11 * u * r - p.d22 * v),
+                     yaw_disturbance_estimate(prev_state, prev_action[..., 1], state, params, step)], -1)
 
 
 def yaw_disturbance_estimate(prev_state: Array, prev_tau_r: Array, state: Array, params: VesselParams = PAPER_VESSEL,

@@ -32,6 +32,9 @@ from rlfd.protocol import check_env, needs_mpbe
 from rlfd.trainer import Trainer, seeded
 
 
+TASK_SETTINGS = ("moor_at_berth", "observe_drift")  # settings that are fields of the env's BerthTask
+
+
 class Model:
     """A learner on an env: ``learn``, ``predict``, ``save``, ``load``."""
 
@@ -50,7 +53,7 @@ class Model:
                     "limit_handling": getattr(unwrapped, "limit_handling", "none"),
                     "governor_margin": getattr(unwrapped, "governor_margin", GOVERNOR_MARGIN),
                     "governor_estimate": getattr(unwrapped, "governor_estimate", False),
-                    "moor_at_berth": bool(getattr(env_task, "moor_at_berth", False))}
+                    **{name: bool(getattr(env_task, name, False)) for name in TASK_SETTINGS}}
         self.config: TrainConfig = make_config(self.algo, seed=seed, **{**defaults, **settings})
         check_env(env, self.algo)
         if getattr(unwrapped, "limit_handling", self.config.limit_handling) != self.config.limit_handling:
@@ -62,9 +65,10 @@ class Model:
         if getattr(unwrapped, "governor_estimate", self.config.governor_estimate) != self.config.governor_estimate:
             raise UserError(f"the env's governor_estimate is {unwrapped.governor_estimate}, the settings say "
                             f"{self.config.governor_estimate}: build the env with the same", field="governor_estimate")
-        if getattr(env_task, "moor_at_berth", self.config.moor_at_berth) != self.config.moor_at_berth:
-            raise UserError(f"the env's task has moor_at_berth {env_task.moor_at_berth}, the settings say "
-                            f"{self.config.moor_at_berth}: build the env with the same task", field="moor_at_berth")
+        for name in TASK_SETTINGS:
+            if getattr(env_task, name, getattr(self.config, name)) != getattr(self.config, name):
+                raise UserError(f"the env's task has {name} {getattr(env_task, name)}, the settings say "
+                                f"{getattr(self.config, name)}: build the env with the same task", field=name)
         self.env = env
         task = env_task or task_from_harbor(paper_harbor())
         rule = harbor_rule(unwrapped.harbor) if needs_mpbe(self.algo) else None

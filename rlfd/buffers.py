@@ -35,11 +35,12 @@ class Batch:
 class ReplayBuffer:
     """Ring buffer of transitions; ``with_expert`` adds the expert-label column a_E (SGAC)."""
 
-    def __init__(self, capacity: int, batch_size: int, with_expert: bool = False, generator: torch.Generator | None = None):
-        widths = [("obs", OBS_DIM), ("act", ACT_DIM)]
+    def __init__(self, capacity: int, batch_size: int, with_expert: bool = False, generator: torch.Generator | None = None,
+                 obs_dim: int = OBS_DIM):
+        widths = [("obs", obs_dim), ("act", ACT_DIM)]
         if with_expert:
             widths.append(("act_expert", ACT_DIM))
-        widths += [("rew", 1), ("next_obs", OBS_DIM), ("terminated", 1), ("state", STATE_DIM),
+        widths += [("rew", 1), ("next_obs", obs_dim), ("terminated", 1), ("state", STATE_DIM),
                    ("prev_act", ACT_DIM), ("next_state", STATE_DIM)]
         self.slices: dict[str, slice] = {}
         start = 0

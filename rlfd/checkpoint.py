@@ -21,6 +21,7 @@ from torch import nn
 from fmu.errors import UserError
 from fmu.files import atomic_write
 from rlfd.faults import fault_point
+from fmu.task import OBS_DIM
 from rlfd.nets import make_actor
 
 FORMAT = "usv-berthing-checkpoint"
@@ -91,12 +92,18 @@ def newest_snapshot(run_dir: str | os.PathLike) -> tuple[int, Path] | None:
 def load_actor(run_dir: str | os.PathLike) -> tuple[nn.Module, int]:
     """The trained actor of a run (see :func:`final_actor_state`) and the episodes it trained."""
     path, state, episode = final_actor_state(run_dir)
-    actor = make_actor()
+    actor = make_actor(_obs_dim(state))
     try:
         actor.load_state_dict(state)
     except (KeyError, RuntimeError) as exc:
         raise UserError(f"{path}: actor weights do not fit ({str(exc).splitlines()[0][:120]})") from None
     return actor.eval(), episode
+
+
+def _obs_dim(actor_state: dict[str, Any]) -> int:
+    """The observation length an actor's saved weights take (9, or 12 for a run that observes the drift)."""
+    weight = actor_state.get("0.weight")
+    return int(weight.shape[1]) if hasattr(weight, "shape") and len(weight.shape) == 2 else OBS_DIM
 
 
 def _load_dict(path: Path, what: str) -> dict[str, Any]:

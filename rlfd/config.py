@@ -100,6 +100,8 @@ class TrainConfig:
                                   "(a one-step estimate of a current's or wind's tau_d_r), exported with it")
     moor_at_berth: bool = _hp(False, "moor at the first berthed state: the lines hold the ship there until T "
                               "(docs/robustness.md, \"Mooring\"); off: the paper's task, berthed at T under its own control")
+    observe_drift: bool = _hp(False, "observe the drift: the disturbance that explains the last step (3 more observation "
+                              "numbers, held over MPBE's plans and given to f_hat; docs/robustness.md, \"The drift\")")
     policy_delay: int = _hp(0, "actor and target update every k critic updates; 0 = the algorithm's own (TD3 2, others 1)")
     target_noise: float = _hp(0.2, "TD3/SGAC target policy smoothing std, eq. (39)")
     noise_clip: float = _hp(0.5, "clip c of the target noise Z_c, eq. (39)")

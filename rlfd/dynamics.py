@@ -4,7 +4,9 @@ Both map raw SI states (..., 6) and actions (..., 2) to next states: s_hat_{l+1}
 The learned model sees normalised inputs (the observation's layout and fixed scales from the task
 core, ``fmu.task.state_features`` and ``observation_constants``, with the action in place of the
 previous action) and predicts the state delta divided by per-component scales fixed from the data
-of its first fit.
+of its first fit. With the drift observed (``BerthTask.observe_drift``) both also take the
+disturbance estimate (..., 3; ``fmu.task.disturbance_estimate``), held over MPBE's plan: f_hat as
+three more inputs (the observation's drift entries), the known model as tau_d of eq. (5).
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ import torch
 from torch import nn
 
 from fmu import twin
-from fmu.task import ACT_DIM, OBS_AFFINE, BerthTask, observation_constants, state_features
+from fmu.task import ACT_DIM, DRIFT_DIM, OBS_AFFINE, OBS_BOUND, OBS_DIM, BerthTask, drift_features, observation_constants, state_features
 from fmu.vessel import EULER, PAPER_VESSEL, VesselParams
 from rlfd.buffers import STATE_DIM, ReplayBuffer
 from rlfd.nets import ParameterMirror, make_model, mlp_mse_grads, numpy_mlp
@@ -28,24 +30,35 @@ MODEL_IN = OBS_AFFINE + 2 + ACT_DIM  # u, v, r, X, Y scaled; sin psi, cos psi; t
 model_input = state_features
 
 
+def _feats(feats, state):
+    """Drift features, or zeros (no estimate yet) shaped like ``state``'s rows (numpy or torch)."""
+    if feats is not None:
+        return feats
+    return (np.zeros if isinstance(state, np.ndarray) else torch.zeros)(state.shape[:-1] + (DRIFT_DIM,), dtype=state.dtype)
+
+
 class LearnedModel(nn.Module):
     """f_hat (eq. 22): a 2x100 ReLU MLP of normalised (s, a) predicting s_{k+1} - s_k, trained by MSE."""
 
     def __init__(self, task: BerthTask, lr: float = 1e-3):
         super().__init__()
         offset, scale = observation_constants(task)
-        self.net = make_model(MODEL_IN, STATE_DIM)
+        self.observe_drift = task.observe_drift
+        self.net = make_model(MODEL_IN + (DRIFT_DIM if task.observe_drift else 0), STATE_DIM)
         self.register_buffer("in_scale", torch.tensor(scale))
         self.register_buffer("in_offset", torch.tensor(offset))
         self.register_buffer("out_scale", torch.ones(STATE_DIM))
         self.register_buffer("fitted", torch.zeros(()))
         self.optimizer = FusedAdam(self.net.parameters(), lr=lr)
 
-    def features(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        return model_input(state, action, self.in_offset, self.in_scale)
+    def features(self, state: torch.Tensor, action: torch.Tensor, drift_feats: torch.Tensor | None = None) -> torch.Tensor:
+        """f_hat's input; ``drift_feats`` are the observation's drift entries (with ``observe_drift`` only)."""
+        extra = action if not self.observe_drift else torch.cat([action, _feats(drift_feats, state)], -1)
+        return model_input(state, extra, self.in_offset, self.in_scale)
 
-    def forward(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        return state + self.net(self.features(state, action)) * self.out_scale  # eq. (22)
+    def forward(self, state: torch.Tensor, action: torch.Tensor, drift: torch.Tensor | None = None) -> torch.Tensor:
+        feats = None if drift is None else drift_features(drift).clamp(-OBS_BOUND, OBS_BOUND)
+        return state + self.net(self.features(state, action, feats)) * self.out_scale  # eq. (22)
 
     def numpy_forward(self, mirror: ParameterMirror | None = None) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
         """``forward`` in numpy on live views of the parameters and scales, or on their float64 copies in
@@ -54,7 +67,12 @@ class LearnedModel(nn.Module):
         in_scale, in_offset, out_scale = (t.numpy() if mirror is None else mirror.copy(t.numpy())
                                           for t in (self.in_scale, self.in_offset, self.out_scale))
 
-        def forward(state: np.ndarray, action: np.ndarray) -> np.ndarray:
+        observe_drift = self.observe_drift
+
+        def forward(state: np.ndarray, action: np.ndarray, drift: np.ndarray | None = None) -> np.ndarray:
+            if observe_drift:
+                feats = _feats(None if drift is None else np.clip(drift_features(drift), -OBS_BOUND, OBS_BOUND), state)
+                action = np.concatenate([action, feats], -1)
             return state + net(model_input(state, action, in_offset, in_scale)) * out_scale  # eq. (22)
 
         return forward
@@ -72,12 +90,13 @@ class LearnedModel(nn.Module):
         err = torch.zeros(())
         for _ in range(steps):
             batches = [b.sample(per) for b in filled]
-            s, a, s_next = ((torch.cat(cols) if len(cols) > 1 else cols[0])  # one buffer: its batch views, no copy
-                            for cols in zip(*((b.state, b.act, b.next_state) for b in batches)))
+            s, a, s_next, obs = ((torch.cat(cols) if len(cols) > 1 else cols[0])  # one buffer: its batch views, no copy
+                                 for cols in zip(*((b.state, b.act, b.next_state, b.obs) for b in batches)))
             target = (s_next - s) / self.out_scale
+            feats = obs[:, OBS_DIM:] if self.observe_drift else None  # the drift each transition started with
             # f_hat of eq. (22) by MSE on replay data (section 3.2), gradients by hand (rlfd.nets, bit-identical to autograd's)
             with torch.no_grad():
-                grads, err = mlp_mse_grads(self.net, self.features(s, a), target)
+                grads, err = mlp_mse_grads(self.net, self.features(s, a, feats), target)
                 self.optimizer.step_grads(grads)
         return float(torch.mean(err ** 2))
 
@@ -96,10 +115,11 @@ class KnownModel:
                  integrator: int = EULER):
         self.params, self.step_size, self.h, self.integrator = params, step_size, integrator_step, integrator
 
-    def __call__(self, state: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+    def __call__(self, state: torch.Tensor, action: torch.Tensor, drift: torch.Tensor | None = None) -> torch.Tensor:
+        """s_{k+1} of eq. (5); ``drift`` (a disturbance estimate, or None for still water) as its tau_d."""
         if self.integrator == EULER and self.step_size == 1.0 and self.h == 1.0:
-            return twin.euler_step(state, action, self.params)  # eq. (5)
-        return twin.integrate(state, action, self.step_size, self.h, self.integrator, self.params)
+            return twin.euler_step(state, action, self.params, drift)  # eq. (5)
+        return twin.integrate(state, action, self.step_size, self.h, self.integrator, self.params, drift)
 
     def numpy_forward(self, mirror: ParameterMirror | None = None) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
         return self  # fmu.twin is numpy/torch generic; no parameters

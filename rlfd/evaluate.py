@@ -104,12 +104,15 @@ def expert_policy(learner: Any, env: Any, seed: int) -> Callable[[np.ndarray], n
     action): a fresh expert on the learner's actor, target critic and model, seeded ``seed``."""
     import copy
 
+    from rlfd.algos.base import drift_of
+
     expert = copy.copy(learner.mpbe)
     expert.generator = torch.Generator().manual_seed(seed)
     expert.rng = np.random.default_rng(seed)
 
     def act(observation: np.ndarray) -> np.ndarray:
-        return expert.label(np.asarray(env.state, dtype=float)[None], np.asarray(env.prev_action, dtype=float)[None])[0]
+        return expert.label(np.asarray(env.state, dtype=float)[None], np.asarray(env.prev_action, dtype=float)[None],
+                            drift=drift_of(observation, expert.task))[0]
 
     return act
 
@@ -163,7 +166,7 @@ def make_env(cfg: TrainConfig, case: int | None = None, disturbance: str | None 
 
     harbor = resolve_harbor(cfg.harbor)
     task = replace(task_from_harbor(harbor), termination_penalty=cfg.termination_penalty,
-                   moor_at_berth=cfg.moor_at_berth if moor is None else bool(moor))
+                   moor_at_berth=cfg.moor_at_berth if moor is None else bool(moor), observe_drift=cfg.observe_drift)
     spec = disturbance if disturbance is not None else cfg.disturbance
     environment = json.loads(spec) if spec is not None else None
     handling = cfg.limit_handling if training or cfg.limit_handling == "governor" else "none"

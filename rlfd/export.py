@@ -192,6 +192,9 @@ def load_run(run_dir: str | os.PathLike) -> RunPolicy:
     run_dir = Path(run_dir)
     path, actor_state, episodes = final_actor_state(run_dir)
     cfg = TrainConfig.load(run_dir / "config.json")
+    if cfg.observe_drift:  # the controller FMU and the ONNX graph observe the 9 numbers of still water only
+        raise UserError(f"{run_dir}: the run observes the drift (observe_drift), which the exported controller "
+                        "does not compute yet; export a run trained without it (docs/robustness.md, \"The drift\")")
     policy = policy_from_state_dict(actor_state, str(path))
     harbor = resolve_harbor(cfg.harbor)
     task = task_from_harbor(harbor)

@@ -111,18 +111,20 @@ class MPBE:
         return torch.randn(shape, generator=self.generator) * self.sigma
 
     @torch.no_grad()
-    def label(self, states, prev_actions, return_scores: bool = False):
+    def label(self, states, prev_actions, return_scores: bool = False, drift=None):
         """Expert actions (N, 2) for raw states (N, 6) with previous actions (N, 2); optionally the scores (N, M).
+        ``drift`` (N, 3): each state's disturbance estimate, held over its plan (a task with
+        ``observe_drift``: the actor and critic observe it, f_hat takes it as input, the known model as tau_d).
 
         numpy in -> numpy out, tensors in -> tensors out. ``optimizer`` "shooting" (the paper's
         random shooting, Algorithm 1) scores M noise sequences once; "cem" refits the noise's mean
         and spread to the best ``elites`` of M for ``iterations`` rounds (the cross-entropy method)
         and returns the best first action seen in any round."""
-        expert, _, scores = self.plan(states, prev_actions)
+        expert, _, scores = self.plan(states, prev_actions, drift)
         return (expert, scores) if return_scores else expert
 
     @torch.no_grad()
-    def plan(self, states, prev_actions):
+    def plan(self, states, prev_actions, drift=None):
         """(expert actions (N, 2), the best score found (N,), the last round's scores (N, M))."""
         xp = array_module(states)
         if self._nets_key(states) is np.float64:  # the weights changed since the last plan
@@ -131,39 +133,43 @@ class MPBE:
         z = self.noise(xp, (h, n * m, prev_actions.shape[-1]))
         if self.include_actor:
             z.reshape(h, n, m, -1)[:, :, 0] = 0.0  # candidate 0: the noise-free actor sequence
-        first, score = self.rollout(states, prev_actions, z)
+        first, score = self.rollout(states, prev_actions, z, drift)
         scores = score.reshape(n, m)
         best = scores.argmax(1)
         expert = first.reshape(n, m, -1)[xp.arange(n), best]  # Algorithm 1 step 11-12
         best_score = _row_max(scores)
         if self.optimizer == "cem":
-            expert, best_score, scores = self.refine(states, prev_actions, z, scores, expert, best_score)
+            expert, best_score, scores = self.refine(states, prev_actions, z, scores, expert, best_score, drift)
         self.queries += n
         return expert, best_score, scores
 
-    def rollout(self, states, prev_actions, z):
+    def rollout(self, states, prev_actions, z, drift=None):
         """Advance the N * M sequences of noise ``z`` (H, N * M, 2) through the model: (first actions, scores)."""
         xp = array_module(states)
         key = self._nets_key(states)
+        if not self.task.observe_drift:
+            drift = None  # a still-water task plans without it
         if key is np.float64 and self.kernel is not None:
-            first, score, invalid = self.kernel(states, prev_actions, z)
+            first, score, invalid = self.kernel(states, prev_actions, z, drift)
             self.invalid_count += invalid
             return first, score
         actor, critic, model = self.nets[key]
         m = z.shape[1] // states.shape[0]
         repeat = np.repeat if xp is np else torch.repeat_interleave
         s, prev = repeat(states, m, 0), repeat(prev_actions, m, 0)
+        d = None if drift is None else repeat(drift, m, 0)  # held over the plan
+        step = model if d is None else (lambda s_, a_: model(s_, a_, d))
         score = xp.zeros(s.shape[0], dtype=s.dtype)
         alive = xp.ones(s.shape[0], dtype=bool if xp is np else torch.bool)
         first = prev
         discount = 1.0
         for l in range(z.shape[0]):
-            a = xp.clip(actor(self.observe(s, prev)) + z[l], -1.0, 1.0)  # eq. (21)
+            a = xp.clip(actor(self.observe(s, prev, d)) + z[l], -1.0, 1.0)  # eq. (21)
             if self.governor is not None:
                 a = self.governor(s, a)
             if l == 0:
                 first = a
-            s_next = model(s, a)  # eq. (22)
+            s_next = step(s, a)  # eq. (22)
             bad = diverged(s_next)
             end = bad | self.terminates(s_next)
             self.invalid_count += int((bad & alive).sum())
@@ -173,12 +179,12 @@ class MPBE:
             s = xp.where(bad[:, None], s, s_next)
             prev = a
             discount *= self.gamma
-        obs = self.observe(s, prev)
+        obs = self.observe(s, prev, d)
         tail = xp.amin(critic(obs, actor(obs)), 0)
         score += discount * alive * tail  # eq. (23): gamma^H min_j Q_target_j(s_H, mu(s_H))
         return first, score
 
-    def refine(self, states, prev_actions, z, scores, expert, best_score):
+    def refine(self, states, prev_actions, z, scores, expert, best_score, drift=None):
         """The cross-entropy method over the noise sequences: each round samples M sequences from a
         normal fitted to the previous round's ``elites`` best; the best first action of all rounds wins."""
         xp = array_module(states)
@@ -191,7 +197,7 @@ class MPBE:
             spread = chosen.std(2, keepdims=True) if xp is np else chosen.std(2, keepdim=True, unbiased=False)
             spread = xp.maximum(spread, 0.1 * self.sigma) if xp is np else spread.clamp_min(0.1 * self.sigma)
             z = (mean + spread * self.noise(xp, (h, n, m, z.shape[-1])) / self.sigma).reshape(h, n * m, -1)
-            first, score = self.rollout(states, prev_actions, z)
+            first, score = self.rollout(states, prev_actions, z, drift)
             scores = score.reshape(n, m)
             top = scores.argmax(1)
             better = _row_max(scores) > best_score
@@ -207,9 +213,9 @@ class MPBE:
             return torch
         return np.float64 if states.dtype == np.float64 else np.float32
 
-    def observe(self, state, prev_action):
+    def observe(self, state, prev_action, drift=None):
         """The environment's observation (same fixed scales and clip, in the states' dtype) of predicted states."""
-        return clipped_observation(state, prev_action, self.task)
+        return clipped_observation(state, prev_action, self.task, drift)
 
     def state_dict(self) -> dict:
         return {"generator": self.generator.get_state(), "rng": self.rng.bit_generator.state,

@@ -26,8 +26,8 @@ from torch import nn
 from fmu.build import CFLAGS, LIBS, C_DIR as FMU_C_DIR, cache_root, compile_library, find_compiler
 from fmu.errors import UserError
 from fmu.files import atomic_output
-from fmu.task import (ACT_DIM, DISTANCE_LOG_OFFSET, DIVERGED_SPEED, DIVERGED_YAW_RATE, OBS_BOUND, OBS_DIM, STATE_DIM,
-                      BerthTask, box_rule, observation_constants)
+from fmu.task import (ACT_DIM, DISTANCE_LOG_OFFSET, DIVERGED_SPEED, DIVERGED_YAW_RATE, DRIFT_DIM, OBS_BOUND, OBS_DIM,
+                      STATE_DIM, BerthTask, box_rule, drift_features, observation_constants)
 from fmu.vessel import ACTION_HIGH, EULER
 from rlfd.nets import EnsembleCritic, dense_layers
 
@@ -80,23 +80,48 @@ def library() -> Any:
 
 class PackedNet:
     """float64 copies of dense layers, packed W (in, out) then b per layer in ``params`` (a slice of
-    ``into`` when given); ``refresh`` copies the live tensors' current values in."""
+    ``into`` when given); ``refresh`` copies the live tensors' current values in.
 
-    def __init__(self, layers: list[tuple[torch.Tensor, torch.Tensor, int]], into: np.ndarray | None = None):
-        self.sizes = np.array([layers[0][0].shape[0]] + [w.shape[1] for w, _, _ in layers], dtype=np.int32)
+    With ``folded`` (the drift's input rows of the first layer, ``observe_drift``) those rows are not
+    packed: an input that is the same for every row of a plan enters the first layer's bias instead,
+    b + drift W[folded] (:meth:`fold`), so the C rollout keeps its still-water input layouts."""
+
+    def __init__(self, layers: list[tuple[torch.Tensor, torch.Tensor, int]], into: np.ndarray | None = None,
+                 folded: slice | None = None):
+        w0 = layers[0][0]
+        kept = w0.shape[0] - (0 if folded is None else folded.stop - folded.start)
+        self.sizes = np.array([kept] + [w.shape[1] for w, _, _ in layers], dtype=np.int32)
         self.activations = np.array([act for _, _, act in layers], dtype=np.int32)
-        self.params = np.zeros(self.size(layers)) if into is None else into
+        self.params = np.zeros(self.size(layers, folded)) if into is None else into
         self.views: list[tuple[np.ndarray, np.ndarray]] = []
         at = 0
-        for w, b, _ in layers:
+        for i, (w, b, _) in enumerate(layers):
             for source in (w, b.reshape(-1)):
-                n = source.numel()
-                self.views.append((source.detach().numpy(), self.params[at:at + n].reshape(source.shape)))
+                n = source.numel() - (w0.shape[1] * (w0.shape[0] - kept) if (i == 0 and source is w) else 0)
+                packed = self.params[at:at + n]
+                src = source.detach().numpy()
+                if i == 0 and source is w and folded is not None:  # the rows before and after the folded ones
+                    packed = packed.reshape(kept, w0.shape[1])
+                    self.views += [(src[:folded.start], packed[:folded.start]), (src[folded.stop:], packed[folded.start:])]
+                    self.fold_w = np.zeros((folded.stop - folded.start, w0.shape[1]))
+                    self.views.append((src[folded], self.fold_w))
+                else:
+                    self.views.append((src, packed.reshape(source.shape)))
+                if i == 0 and source is not w:
+                    self.bias = packed  # the first layer's packed bias, which fold() writes
+                    self.fold_b = np.zeros(n)
+                    self.views.append((src, self.fold_b))
                 at += n
+        self.folded = folded
 
     @staticmethod
-    def size(layers: list[tuple[torch.Tensor, torch.Tensor, int]]) -> int:
-        return sum(w.numel() + b.numel() for w, b, _ in layers)
+    def size(layers: list[tuple[torch.Tensor, torch.Tensor, int]], folded: slice | None = None) -> int:
+        removed = 0 if folded is None else (folded.stop - folded.start) * layers[0][0].shape[1]
+        return sum(w.numel() + b.numel() for w, b, _ in layers) - removed
+
+    def fold(self, inputs: np.ndarray) -> None:
+        """The first layer's bias for a plan whose folded inputs are ``inputs`` (zeros: the bias itself)."""
+        np.add(self.fold_b, inputs @ self.fold_w, out=self.bias)
 
     @property
     def n(self) -> int:
@@ -118,15 +143,15 @@ def _shaped(layers: list | None, n_in: int, n_out: int) -> bool:
     return layers is not None and layers[0][0].shape[0] == n_in and layers[-1][0].shape[1] == n_out
 
 
-def _critic_heads(critic: EnsembleCritic) -> tuple[np.ndarray, list[PackedNet]]:
+def _critic_heads(critic: EnsembleCritic, folded: slice | None) -> tuple[np.ndarray, list[PackedNet]]:
     """The heads of an EnsembleCritic packed one after the other in one buffer."""
     last = len(critic.weights) - 1
     per_head = [[(w[j], b[j], 0 if i == last else 1) for i, (w, b) in enumerate(zip(critic.weights, critic.biases))]
                 for j in range(critic.n)]
-    sizes = [PackedNet.size(layers) for layers in per_head]
+    sizes = [PackedNet.size(layers, folded) for layers in per_head]
     buffer = np.zeros(sum(sizes))
     starts = np.cumsum([0] + sizes)
-    return buffer, [PackedNet(layers, buffer[a:b]) for layers, a, b in zip(per_head, starts[:-1], starts[1:])]
+    return buffer, [PackedNet(layers, buffer[a:b], folded) for layers, a, b in zip(per_head, starts[:-1], starts[1:])]
 
 
 class RolloutKernel:
@@ -134,11 +159,15 @@ class RolloutKernel:
     not apply; ``refresh()`` after the weights change (MPBE.plan does, once per plan)."""
 
     def __init__(self, task_struct: TaskStruct, actor: nn.Sequential, critic: EnsembleCritic, learned: Any,
-                 governor: Any):
+                 governor: Any, drift: bool = False):
         self.task, self.governor, self.learned = task_struct, governor, learned
-        self.actor = PackedNet(_sequential_layers(actor))  # type: ignore[arg-type]
-        self.model = PackedNet(_sequential_layers(learned.net)) if learned is not None else None  # type: ignore[arg-type]
-        self.critic_params, self.critic = _critic_heads(critic)
+        # with the drift observed its inputs (rows 9-11 of each first layer: the observation's drift entries, f_hat's
+        # last inputs) are the same along a plan, so they are folded into the first biases (PackedNet.fold)
+        self.folded = slice(OBS_DIM, OBS_DIM + DRIFT_DIM) if drift else None
+        self.actor = PackedNet(_sequential_layers(actor), folded=self.folded)  # type: ignore[arg-type]
+        self.model = (PackedNet(_sequential_layers(learned.net), folded=self.folded)  # type: ignore[arg-type]
+                      if learned is not None else None)
+        self.critic_params, self.critic = _critic_heads(critic, self.folded)
         model = self.model if self.model is not None else self.actor  # not read by the known model
         head = self.critic[0]
         self.nets = (ctypes.addressof(self.task),
@@ -162,16 +191,19 @@ class RolloutKernel:
         from rlfd.dynamics import MODEL_IN, KnownModel, LearnedModel  # noqa: PLC0415
 
         bounds = getattr(terminates, "bounds", None) if getattr(terminates, "__code__", None) is BOX_RULE else None
-        if bounds is None or not _shaped(_sequential_layers(actor), OBS_DIM, ACT_DIM):
+        extra = task.obs_dim - OBS_DIM  # the drift's inputs, folded into the first biases
+        if bounds is None or not _shaped(_sequential_layers(actor), task.obs_dim, ACT_DIM):
             return None
-        if type(critic) is not EnsembleCritic or critic.weights[0].shape[1] != OBS_DIM + ACT_DIM or critic.weights[-1].shape[2] != 1:
+        if (type(critic) is not EnsembleCritic or critic.weights[0].shape[1] != task.obs_dim + ACT_DIM
+                or critic.weights[-1].shape[2] != 1):
             return None
         if governor is not None and type(governor) is not PlanGovernor:
             return None
         known = type(model) is KnownModel
-        if known and not (model.integrator == EULER and model.step_size == 1.0 and model.h == 1.0):
-            return None
-        if not known and not (type(model) is LearnedModel and _shaped(_sequential_layers(model.net), MODEL_IN, STATE_DIM)):
+        if known and (extra or not (model.integrator == EULER and model.step_size == 1.0 and model.h == 1.0)):
+            return None  # the known model with the drift as its tau_d plans in numpy
+        if not known and not (type(model) is LearnedModel
+                              and _shaped(_sequential_layers(model.net), MODEL_IN + extra, STATE_DIM)):
             return None
         vessels = {p for p in (model.params if known else None, governor.params if governor else None) if p}
         if len(vessels) > 1:
@@ -190,7 +222,7 @@ class RolloutKernel:
         if governor is not None:
             t.governed, t.cap, t.governor_step = 1.0, governor.margin * governor.limits.yaw_rate, 1.0
         try:
-            return cls(t, actor, critic, None if known else model, governor)
+            return cls(t, actor, critic, None if known else model, governor, drift=bool(extra))
         except UserError as exc:  # no compiler, or it failed: the same plans in numpy, slower
             warnings.warn(f"MPBE plans in numpy: its C rollout is not available ({exc})", RuntimeWarning, stacklevel=3)
             return None
@@ -206,12 +238,28 @@ class RolloutKernel:
             self.task.model_in_scale[:] = m.in_scale.tolist()
             self.task.model_out_scale[:] = m.out_scale.tolist()
 
-    def __call__(self, states: np.ndarray, prev_actions: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
-        """(first actions (rows, 2), scores (rows,), diverged count) of the rows of ``states`` repeated per sequence."""
+    def __call__(self, states: np.ndarray, prev_actions: np.ndarray, z: np.ndarray,
+                 drift: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, int]:
+        """(first actions (rows, 2), scores (rows,), diverged count) of the rows of ``states`` repeated per
+        sequence; ``drift`` (states, 3), each state's disturbance estimate, with the drift observed."""
         rows = z.shape[1]
         m = rows // states.shape[0]
         if rows != m * states.shape[0] or z.shape[2:] != (2,) or states.shape[1:] != (6,) or prev_actions.shape != (states.shape[0], 2):
             raise ValueError(f"rollout shapes: states {states.shape}, prev_actions {prev_actions.shape}, z {z.shape}")
+        if self.folded is not None:  # one plan per state, its drift folded into the first biases
+            feats = np.zeros((states.shape[0], DRIFT_DIM)) if drift is None else np.clip(drift_features(drift), -OBS_BOUND, OBS_BOUND)
+            parts = []
+            for i in range(states.shape[0]):
+                for net in (self.actor, self.model, *self.critic):
+                    if net is not None:
+                        net.fold(feats[i])
+                parts.append(self._plan(states[i:i + 1], prev_actions[i:i + 1], z[:, i * m:(i + 1) * m]))
+            return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]), sum(p[2] for p in parts)
+        return self._plan(states, prev_actions, z)
+
+    def _plan(self, states: np.ndarray, prev_actions: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+        rows = z.shape[1]
+        m = rows // states.shape[0]
         s = np.ascontiguousarray(np.repeat(states, m, 0), dtype=np.float64)
         prev = np.ascontiguousarray(np.repeat(prev_actions, m, 0), dtype=np.float64)
         zc = np.ascontiguousarray(z, dtype=np.float64)

@@ -397,3 +397,47 @@ def test_mooring_is_off_by_default_and_the_settings_must_match_the_env():
     assert SGAC(env, horizon=2, sequences=4).config.moor_at_berth is True  # the env's task is the default
     with pytest.raises(UserError, match="moor_at_berth"):
         SGAC(env, horizon=2, sequences=4, moor_at_berth=False)
+
+
+# ---------------------------------------------------------------- the drift in the observation (docs/robustness.md, "The drift")
+@pytest.mark.parametrize("backend_name", BACKENDS)
+def test_the_observed_drift_is_the_disturbance_of_the_last_step(backend_name, vessel_fmu_path):
+    """With observe_drift the observation's last 3 numbers are the disturbance estimate of the last step
+    divided by DRIFT_SCALE: under an oblique current and a gusty wind it equals, to 1e-9, the tau_d the
+    environment applied over that step (the vessel's Euler step is exact); zero at the reset, zero in
+    still water; held while moored. Without it the observation is the 9 numbers of still water."""
+    from dataclasses import replace
+
+    from fmu.task import DRIFT_SCALE, OBS_DIM, BerthTask
+
+    weather = {"current": {"speed": 0.025, "direction_deg": 120.0}, "wind": {"speed": 1.0, "direction_deg": 45.0, "gust_std": 0.2}}
+    task = replace(BerthTask(), observe_drift=True, max_steps=30)
+    env = BerthingEnv(backend=backend_name, environment=weather, task=task)
+    obs, _ = env.reset(seed=3)
+    assert env.observation_space.shape == (12,) and obs.shape == (12,) and not obs[OBS_DIM:].any()
+    for k in range(20):
+        applied = env._weather.forces(env.state) + env.disturbance
+        obs, *_ = env.step([0.6, 0.3 * math.sin(k)])
+        np.testing.assert_allclose(env.drift, applied, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(obs[OBS_DIM:], (applied / np.array(DRIFT_SCALE)).astype(np.float32), rtol=1e-6)
+    assert np.abs(env.drift).max() > 0.05
+    env.close()
+    still = BerthingEnv(backend=backend_name, task=task)
+    still.reset(seed=0)
+    for _ in range(5):
+        obs, *_ = still.step([1.0, -0.5])
+        assert np.abs(still.drift).max() < 1e-12
+    still.close()
+    moor = BerthingEnv(backend=backend_name, start_state=_berthed_start(), environment=CROSS_CURRENT,
+                       task=replace(task, moor_at_berth=True))
+    moor.reset(seed=0)
+    _, _, _, _, info = moor.step([0.0, 0.0])
+    held = moor.drift.copy()
+    assert info["moored"] and abs(held[1]) > 0.1  # the cross current's push over the step that berthed it
+    for _ in range(3):
+        obs, *_ = moor.step([0.5, 0.5])
+        np.testing.assert_array_equal(moor.drift, held)
+    moor.close()
+    plain = BerthingEnv(backend=backend_name, environment=weather)
+    assert plain.reset(seed=3)[0].shape == (OBS_DIM,) and plain.step([0.6, 0.0])[0].shape == (OBS_DIM,)
+    plain.close()

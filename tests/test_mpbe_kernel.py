@@ -178,3 +178,41 @@ def test_c_rollout_is_reentrant_across_threads():
     assert not np.array_equal(alone[0], alone[1])
     for i, got in enumerate(together):
         np.testing.assert_array_equal(got, alone[i % 2])
+
+
+DRIFT_TASK = dataclasses.replace(TASK, observe_drift=True)
+
+
+@pytest.mark.parametrize("governed", [False, True])
+def test_c_rollout_with_the_drift_folded_plans_what_numpy_plans(governed):
+    """With the drift observed (12 observations, f_hat's 12 inputs) the C rollout folds each state's drift
+    into the first layers' biases: labels to 1e-12 and scores to 1e-9 of the numpy rollout, which
+    concatenates it; several states with different drifts in one call, no drift (zeros), and after the
+    networks moved. The known model with the drift as tau_d stays in numpy."""
+    torch.manual_seed(0)
+    actor, critic = make_actor(DRIFT_TASK.obs_dim), EnsembleCritic(2, obs_dim=DRIFT_TASK.obs_dim)
+    torch.manual_seed(1)
+    model = LearnedModel(DRIFT_TASK)
+    model.out_scale.copy_(torch.tensor([0.02, 0.01, 0.02, 0.2, 0.2, 0.05]))
+    governor = PlanGovernor(OperatingLimits(), PAPER_VESSEL, 0.9) if governed else None
+    fast, slow = (MPBE(actor, critic, model, DRIFT_TASK, 0.9, 0.3, horizon=5, governor=governor, seed=5, kernel=k)
+                  for k in (True, False))
+    assert fast.kernel is not None and slow.kernel is None
+    assert MPBE(actor, critic, KnownModel(), DRIFT_TASK, 0.9, 0.3).kernel is None
+    states, prev = states_near_the_walls(6, seed=4)
+    drift = np.random.default_rng(4).normal(0.0, 0.2, (6, 3))
+    for round_ in range(2):
+        for rows in (slice(0, 1), slice(1, 4)):  # one state, and three with their own drifts in one call
+            a, sa = fast.label(states[rows], prev[rows], return_scores=True, drift=drift[rows])
+            b, sb = slow.label(states[rows], prev[rows], return_scores=True, drift=drift[rows])
+            np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
+            np.testing.assert_allclose(sa, sb, rtol=1e-12, atol=1e-9)
+        a, b = fast.label(states[4:], prev[4:]), slow.label(states[4:], prev[4:])  # no estimate yet: zeros
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-12)
+        with torch.no_grad():
+            for p in [*actor.parameters(), *critic.parameters(), *model.net.parameters()]:
+                p.add_(0.05 * torch.randn_like(p))
+    twins = [MPBE(actor, critic, model, DRIFT_TASK, 0.9, 0.3, horizon=5, governor=governor, seed=9) for _ in range(2)]
+    _, still = twins[0].label(states[:1], prev[:1], return_scores=True, drift=drift[:1])
+    _, pushed = twins[1].label(states[:1], prev[:1], return_scores=True, drift=drift[:1] + 0.5)
+    assert np.abs(still - pushed).min() > 0  # the same noise: the drift alone moves every score

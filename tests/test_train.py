@@ -262,3 +262,38 @@ def test_short_sgac_run_lowers_its_final_distance(tmp_path):
         assert len(evaluations) == 4
         gains.append(start - min(evaluations[1:]))
     assert statistics.median(gains) > 2.5, gains
+
+
+@pytest.mark.parametrize("algo", ["sgac", "td3"])
+def test_a_run_that_observes_the_drift_trains_resumes_and_evaluates(algo, tmp_path):
+    """observe_drift end to end: 12 observations in the actor, the critics, the buffers and (SGAC) f_hat
+    and MPBE's C rollout; a killed-and-resumed run gives the same metrics; eval reads the 12-input
+    actor; export refuses it in one line (the exported controller observes the 9 numbers)."""
+    from rlfd.checkpoint import load_actor
+    from rlfd.evaluate import evaluate_run
+    from rlfd.export import export
+
+    current = '{"current": {"speed": [0.0, 0.025], "direction_deg": [0.0, 360.0]}}'
+    cfg = tiny(algo, observe_drift=True, disturbance=current, episodes=4)
+    whole = train(cfg, tmp_path / "whole", progress=False)
+    keep = {}
+
+    class Keep:
+        def on_train_end(self, trainer):
+            keep["learner"] = trainer.learner
+
+    part = tmp_path / "part"
+    train(tiny(algo, observe_drift=True, disturbance=current, episodes=2), part, progress=False)
+    train(cfg, part, resume=True, progress=False, callbacks=[Keep()])
+    assert rows(whole / "metrics.csv") == rows(part / "metrics.csv")
+    learner = keep["learner"]
+    assert learner.actor[0].in_features == 12 and learner.critic.weights[0].shape[1] == 14
+    assert learner.buffers["main"].slices["obs"] == slice(0, 12)
+    if algo == "sgac":
+        assert learner.model.net[0].in_features == 12 and learner.mpbe.kernel is not None
+    actor, _ = load_actor(whole)
+    assert actor[0].in_features == 12
+    assert evaluate_run(whole, episodes=1)["episodes"] == 1
+    with pytest.raises(UserError, match="observes the drift") as err:
+        export(whole, tmp_path / "c.fmu")
+    assert "\n" not in str(err.value)

@@ -16,7 +16,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from fmu.task import govern
+from fmu.task import DRIFT_SCALE, OBS_DIM, govern
 from fmu.vessel import PAPER_VESSEL
 from rlfd.buffers import ReplayBuffer
 from rlfd.config import TrainConfig
@@ -82,8 +82,8 @@ class Learner:
     def __init__(self, cfg: TrainConfig, task: BerthTask, terminates: Rule | None = None, known_model: KnownModel | None = None):
         self.cfg, self.task = cfg, task
         torch.manual_seed(cfg.seed)
-        self.actor = make_actor()
-        self.critic = EnsembleCritic(self.critics)
+        self.actor = make_actor(task.obs_dim)  # 9 inputs, 12 with the drift (BerthTask.observe_drift)
+        self.critic = EnsembleCritic(self.critics, obs_dim=task.obs_dim)
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         self.actor_opt = adam(self.actor.parameters(), cfg.lr)
@@ -93,7 +93,7 @@ class Learner:
         self.generator = torch.Generator().manual_seed(cfg.seed + 1)  # target noise
         self.buffers = {
             name: ReplayBuffer(cfg.buffer_size, cfg.batch_size, self.expert_column,
-                               torch.Generator().manual_seed(cfg.seed + 10 + i))
+                               torch.Generator().manual_seed(cfg.seed + 10 + i), task.obs_dim)
             for i, name in enumerate(self.buffer_names)
         }
         self.updates = 0
@@ -129,10 +129,11 @@ class Learner:
         if self.mpbe is not None and isinstance(self.mpbe.governor, PlanGovernor):
             self.mpbe.governor.yaw_disturbance = estimate
 
-    def expert(self, state: np.ndarray, prev_action: np.ndarray) -> np.ndarray:
-        """MPBE's a^E at one visited state (Algorithm 1), raw SI state (6,) and previous action (2,)."""
+    def expert(self, state: np.ndarray, prev_action: np.ndarray, obs: np.ndarray | None = None) -> np.ndarray:
+        """MPBE's a^E at one visited state (Algorithm 1), raw SI state (6,) and previous action (2,); with the
+        drift observed (``observe_drift``) ``obs``, the state's observation, gives MPBE the drift it plans with."""
         assert self.mpbe is not None
-        return self.mpbe.label(state[None], prev_action[None])[0]
+        return self.mpbe.label(state[None], prev_action[None], drift=drift_of(obs, self.task))[0]
 
     def behaviour(self, k: int, obs: np.ndarray, state: np.ndarray, prev_action: np.ndarray,
                   rng: np.random.Generator, warmup: bool) -> Decision:
@@ -234,6 +235,14 @@ class Learner:
             self.model.load_full_state(state["model"])
         if self.mpbe is not None:
             self.mpbe.load_state_dict(state["mpbe"])
+
+
+def drift_of(obs: np.ndarray | None, task: BerthTask) -> np.ndarray | None:
+    """The disturbance estimate (1, DRIFT_DIM) an observation carries (``observe_drift``), unscaled and in
+    float64 for MPBE's plan; None without it."""
+    if obs is None or not task.observe_drift:
+        return None
+    return np.asarray(obs, dtype=np.float64)[None, OBS_DIM:] * np.asarray(DRIFT_SCALE)
 
 
 def q_loss(q: torch.Tensor, y: torch.Tensor) -> torch.Tensor:

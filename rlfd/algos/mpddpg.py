@@ -16,7 +16,7 @@ class MPDDPG(Learner):
     uses_mpbe = True
 
     def behaviour(self, k, obs, state, prev_action, rng, warmup) -> Decision:
-        a_e = self.expert(state, prev_action)
+        a_e = self.expert(state, prev_action, obs)
         return Decision(a_e, a_e)  # MPBE acts (its own sampling noise explores, eq. 21)
 
     def update(self) -> None:
@@ -46,7 +46,7 @@ class MPDDPGSMBC(MPDDPG):
 
     def behaviour(self, k, obs, state, prev_action, rng, warmup) -> Decision:
         if k % 2 == 1:  # Algorithm 2 step 4-8: odd steps, the expert acts into RB_E
-            a_e = self.expert(state, prev_action)
+            a_e = self.expert(state, prev_action, obs)
             return Decision(a_e, a_e, "expert")
         return Decision(self.explore(obs, rng, warmup), None, "agent")  # step 9-12: the agent, into RB_theta
 

@@ -20,7 +20,7 @@ class SGAC(Learner):
         self.imitation_weight = self.cfg.lambda_init
 
     def behaviour(self, k, obs, state, prev_action, rng, warmup) -> Decision:
-        label = self.expert(state, prev_action)  # Algorithm 3 step 4: a^E as a label
+        label = self.expert(state, prev_action, obs)  # Algorithm 3 step 4: a^E as a label
         return Decision(self.explore(obs, rng, warmup), label)  # step 5: the agent acts, mu(s) + Z
 
     def kl(self, mu: torch.Tensor, a_expert: torch.Tensor) -> torch.Tensor:

@@ -40,14 +40,15 @@ from fmu.environment_fmu import EnvironmentFMU, FMUDisturbance, parse_environmen
 from fmu.errors import UserError
 from fmu.harbor import Harbor, resolve_harbor
 from fmu.task import (
+    DRIFT_DIM,
     OBS_BOUND,
-    OBS_DIM,
     OBS_DTYPE,
     BerthTask,
     GOVERNOR_MARGIN,
     LIMIT_HANDLING,
     LimitMonitor,
     distance,
+    disturbance_estimate,
     exceeds_limits,
     final_errors,
     govern,
@@ -92,7 +93,7 @@ class BerthingEnv(gym.Env):
             raise UserError(f"governor_estimate needs limit_handling 'governor', got {limit_handling!r}")
         self.limit_handling, self.governor_margin = limit_handling, float(governor_margin)
         self.governor_estimate = bool(governor_estimate)
-        self._last_step: tuple[np.ndarray, float] | None = None  # (s_{k-1}, applied tau_r) for the estimate
+        self._last_step: tuple[np.ndarray, np.ndarray] | None = None  # (s_{k-1}, applied action) for the estimates
         self.harbor = resolve_harbor(harbor)
         self.case = case
         self.task = task if task is not None else task_from_harbor(self.harbor)
@@ -113,7 +114,8 @@ class BerthingEnv(gym.Env):
         self.backend_name = backend
         self._backend: Backend = make_backend(backend, self.harbor, hull, vessel)
         self.action_space = gym.spaces.Box(ACTION_LOW, ACTION_HIGH, shape=(2,), dtype=np.float32)
-        self.observation_space = gym.spaces.Box(-OBS_BOUND, OBS_BOUND, shape=(OBS_DIM,), dtype=OBS_DTYPE)
+        self.observation_space = gym.spaces.Box(-OBS_BOUND, OBS_BOUND, shape=(self.task.obs_dim,), dtype=OBS_DTYPE)
+        self.drift = np.zeros(DRIFT_DIM)  # the last step's disturbance estimate, observed with observe_drift
         self.state = self._start.copy()
         self.prev_action = np.zeros(2)
         self._distance = float(distance(self.state, self.task))
@@ -149,6 +151,7 @@ class BerthingEnv(gym.Env):
         self.governed_actions = 0
         self.limits.reset(self.state)
         self._last_step = None
+        self.drift = np.zeros(DRIFT_DIM)  # no step to explain yet
         self.moored_at, self._held = None, None
         info = {
             "state": self.state.tolist(),
@@ -179,8 +182,8 @@ class BerthingEnv(gym.Env):
         (also before the first step of an episode)."""
         if not self.governor_estimate or self._last_step is None:
             return None
-        before, tau_r = self._last_step
-        return float(yaw_disturbance_estimate(before, tau_r, self.state, self.vessel))
+        before, applied = self._last_step
+        return float(yaw_disturbance_estimate(before, applied[1], self.state, self.vessel))
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict]:
         a = np.asarray(action, dtype=float).reshape(-1)
@@ -198,8 +201,8 @@ class BerthingEnv(gym.Env):
             self.governed_actions += 1
             clipped, tau_r = governed, float(governed[1])
         r = float(reward_from_distance(self._distance, clipped, self.prev_action, self.task))  # R(s_k, a_k), eq. (45)
-        before = self.state
-        if self._held is not None:  # moored: the lines hold the ship where it berthed
+        before, drift = self.state, None
+        if self._held is not None:  # moored: the lines hold the ship where it berthed (its last drift estimate stands)
             new_state, check = self.state.copy(), self._held
         else:
             if self._weather is not None:  # tau_d of s_k over the step, as the environment FMU gives it in the master
@@ -207,6 +210,8 @@ class BerthingEnv(gym.Env):
             new_state, check = self._backend.step(clipped)
             if self._weather is not None:
                 self._weather.advance(1.0)
+            if self.task.observe_drift:  # what explains this step, before any mooring holds the ship
+                drift = disturbance_estimate(before, clipped, new_state, self.vessel)
         self.steps += 1
         diverged = not is_sane(new_state.tolist())
         beyond = (self.limit_handling == "terminate" and not diverged
@@ -225,7 +230,9 @@ class BerthingEnv(gym.Env):
             self.state = new_state
             self._distance = float(distance(new_state, self.task))
             self.limits.update(new_state)
-            self._last_step = (before, tau_r)
+            self._last_step = (before, clipped)
+            if drift is not None:
+                self.drift = drift
         info: dict[str, Any] = {
             "state": state_list,
             "prev_action": [tau_u, tau_r],
@@ -266,12 +273,13 @@ class BerthingEnv(gym.Env):
             self._weather.close()
 
     # -- helpers ---------------------------------------------------------------------------------
-    def observe(self, state: np.ndarray, prev_action: np.ndarray) -> np.ndarray:
-        """The observation of any (state, previous action), clipped to the observation space (``fmu.task.observe``)."""
-        return observe(state, prev_action, self.task)
+    def observe(self, state: np.ndarray, prev_action: np.ndarray, drift: np.ndarray | None = None) -> np.ndarray:
+        """The observation of any (state, previous action[, drift estimate]), clipped to the observation space
+        (``fmu.task.observe``)."""
+        return observe(state, prev_action, self.task, drift)
 
     def _observe(self, state: np.ndarray) -> np.ndarray:
-        return self.observe(state, self.prev_action)
+        return self.observe(state, self.prev_action, self.drift)
 
     def _start_state(self, case: int, start_state: Any) -> np.ndarray:
         if start_state is not None:
