@@ -330,12 +330,12 @@ def test_batched_twin_moors_like_the_env():
     """The batched env's mooring is BerthingEnv's (twin backend, a constant sideways force): a ship that
     starts berthed moors at the first step, one that is too fast moors once it has slowed, one that
     never berths is stepped on (into the boundary); states, rewards, moored flags and steps, and
-    successes agree."""
+    successes agree, and so do the observations with the drift observed (held while moored)."""
     from dataclasses import replace
 
     from fmu.task import BerthTask
 
-    task = replace(BerthTask(), moor_at_berth=True, max_steps=40)
+    task = replace(BerthTask(), moor_at_berth=True, observe_drift=True, max_steps=40)
     push = [0.0, 0.02, 0.0]  # N: across the berth
     starts = np.array([_berthed_start(), _berthed_start(speed=0.08), BerthingEnv(case=1, backend="twin")._start])
     batched = BatchedBerthingEnv(len(starts), task=task, disturbance=push)
@@ -346,12 +346,13 @@ def test_batched_twin_moors_like_the_env():
     done = [False] * len(envs)
     for _ in range(task.max_steps):
         actions = np.array([[0.0, 0.0], [0.0, 0.0], [0.3, 0.1]])
-        _, r_b, term_b, trunc_b, info_b = batched.step(actions)
+        obs_b, r_b, term_b, trunc_b, info_b = batched.step(actions)
         for i, env in enumerate(envs):
             if done[i]:
                 assert r_b[i] == 0.0
                 continue
-            _, r, term, trunc, info = env.step(actions[i])
+            obs, r, term, trunc, info = env.step(actions[i])
+            np.testing.assert_allclose(obs_b[i], obs, rtol=1e-6, atol=1e-6)
             done[i] = term or trunc
             assert r_b[i] == pytest.approx(r, rel=1e-12, abs=1e-12) and (term_b[i], trunc_b[i]) == (term, trunc)
             np.testing.assert_allclose(info_b["state"][i], info["state"], rtol=1e-12, atol=1e-12)
@@ -361,6 +362,7 @@ def test_batched_twin_moors_like_the_env():
                 assert (info["moored_at"] is None) == np.isnan(info_b["moored_at"][i])
                 assert info["moored_at"] is None or info_b["moored_at"][i] == info["moored_at"]
     assert info_b["success"].tolist() == [True, True, False]  # held in the zone against the push until T
+    np.testing.assert_allclose(batched.drift[2], push, atol=1e-9)  # the push, estimated from the free ship's steps
     assert list(batched.moored_at[:2]) == [1.0, envs[1].moored_at] and envs[1].moored_at > 1
     assert np.isnan(batched.moored_at[2]) and batched.crashed.tolist() == [False, False, True] and batched.done.all()
     assert batched.step(np.zeros((3, 2)))[1].tolist() == [0.0, 0.0, 0.0]  # finished ships stay frozen

@@ -10,6 +10,7 @@ BerthingEnv: these ships see a constant disturbance at most); ``terminate`` is f
 only and is not offered here. With the task's ``moor_at_berth`` a ship's first berthed state moors it,
 as in BerthingEnv: held there at rest (``fmu.task.moored``) and no longer integrated, its reward still
 paid from the held state until T (``info["moored"]``, ``info["moored_at"]``: the step, NaN if none).
+With ``observe_drift`` each ship observes its last step's disturbance estimate, as in BerthingEnv.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ from fmu.task import (
     BerthTask,
     diverged_mask,
     distance,
+    disturbance_estimate,
     exceeds_limits,
     final_errors,
     govern,
@@ -70,6 +72,7 @@ class BatchedBerthingEnv:
         self.crashed = np.zeros(self.num_envs, dtype=bool)
         self.limit_violations = np.zeros(self.num_envs, dtype=np.int64)
         self.moored_at = np.full(self.num_envs, np.nan)  # the step at which each ship's lines were made fast
+        self.drift = np.zeros((self.num_envs, 3))  # each ship's last disturbance estimate (observe_drift)
         self.steps = 0
 
     def reset(self, states: Any = None, case: int = 1) -> np.ndarray:
@@ -82,11 +85,12 @@ class BatchedBerthingEnv:
         self.crashed[:] = False
         self.limit_violations = exceeds_limits(self.state, self.task.limits).astype(np.int64)  # the start state counts
         self.moored_at = np.full(self.num_envs, np.nan)
+        self.drift = np.zeros((self.num_envs, 3))
         self.steps = 0
         return self.observe()
 
     def observe(self) -> np.ndarray:
-        return observe(self.state, self.prev_action, self.task)
+        return observe(self.state, self.prev_action, self.task, self.drift)
 
     def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
         a = np.clip(np.asarray(actions, dtype=float).reshape(self.num_envs, 2), ACTION_LOW, ACTION_HIGH)
@@ -108,6 +112,9 @@ class BatchedBerthingEnv:
         r = np.where(active, r, 0.0)
         self.steps += 1
         truncated = active & ~terminated & (self.steps >= self.task.max_steps)
+        if self.task.observe_drift:  # what explains the step of each ship that moved (before any mooring holds it)
+            moved = active & sane & ~held
+            self.drift[moved] = disturbance_estimate(self.state[moved], a[moved], new_state[moved], self.vessel)
         if self.task.moor_at_berth:  # the lines are made fast at the first berthed state
             berths = active & ~terminated & ~held & is_berthed(new_state, self.task, False)
             new_state[berths] = moored(new_state[berths])
