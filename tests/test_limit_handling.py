@@ -343,9 +343,9 @@ def test_training_hands_the_envs_estimate_to_mpbe() -> None:
     seen = []
     expert = model.learner.expert
 
-    def watched(state, prev_action):
+    def watched(state, prev_action, obs=None):
         seen.append(model.learner.mpbe.governor.yaw_disturbance)
-        return expert(state, prev_action)
+        return expert(state, prev_action, obs)
 
     model.learner.expert = watched
     model.learn(1)
