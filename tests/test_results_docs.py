@@ -151,7 +151,7 @@ def test_the_mooring_findings_are_the_shipped_cells() -> None:
 
     from rlfd.robustness import read_cells
 
-    cells = [c for c in read_cells(ROOT / ROBUSTNESS_CELLS[3]) if c.trained_moored]
+    cells = [c for c in read_cells(ROOT / ROBUSTNESS_CELLS[3]) if c.trained_moored and c.algo == "sgac"]
     assert len(cells) == 15 * 4 * 8 and all(c.moored_test and c.trained_disturbance for c in cells)
     at10 = Counter(c.direction_deg for c in cells if c.speed_percent == 10.0 and c.success)
     assert [at10[d] for d in (225.0, 270.0, 315.0, 0.0, 180.0, 45.0, 90.0, 135.0)] == [13, 10, 12, 6, 9, 1, 1, 1]
@@ -160,3 +160,27 @@ def test_the_mooring_findings_are_the_shipped_cells() -> None:
     page = " ".join((ROOT / "docs/robustness.md").read_text().split())
     assert "mooring-trained runs succeed in 13, 10 and 12 of 15 cells" in page and "in 1 of 15 each" in page
     assert "only 8 of the 15 mooring-trained runs berth (3, 2 and 3 of 5" in page
+
+
+def test_the_td3_mooring_findings_are_the_shipped_cells() -> None:
+    """docs/robustness.md, "Mooring": TD3 trained on the mooring task at 10 %, as tested and with the
+    governor's estimate at test (docs/results/robustness-mooring/governor-estimate/cells.csv)."""
+    from rlfd.robustness import read_cells
+
+    def at10(path: Path, algo: str) -> list:
+        return [c for c in read_cells(path) if c.trained_moored and c.algo == algo and c.speed_percent == 10.0]
+
+    td3 = at10(ROOT / ROBUSTNESS_CELLS[3], "td3")
+    assert len(td3) == 120 and sum(c.berthed for c in td3) == 40 and sum(c.success for c in td3) == 11
+    assert all(c.max_yaw_rate > 5.0 for c in td3 if c.berthed and not c.success)  # deg/s
+    estimate = ROOT / "docs/results/robustness-mooring/governor-estimate/cells.csv"
+    with_estimate = {algo: at10(estimate, algo) for algo in ("td3", "sgac")}
+    assert [sum(c.success for c in with_estimate[a]) for a in ("td3", "sgac")] == [43, 53]
+    assert max(c.max_yaw_rate for a in with_estimate for c in with_estimate[a]) <= 5.0
+    still = {(c.case, c.seed) for c in read_cells(ROOT / ROBUSTNESS_CELLS[3])
+             if c.trained_moored and c.algo == "td3" and c.speed_percent == 0.0 and c.success}
+    assert len(still) == 6
+    page = " ".join((ROOT / "docs/robustness.md").read_text().split())
+    assert "runs berth in 40 of the 120 cells at 10 % but succeed in 11: in the other 29" in page
+    assert "succeed in 43 of 120 (0.36, no cell above 5 deg/s), and SGAC's in 53 of 120 (0.44, unchanged)" in page
+    assert "In still water 6 of its 15 runs berth" in page
