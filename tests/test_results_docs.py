@@ -52,7 +52,8 @@ def test_page_tables_rebuild_from_the_shipped_runs(page: str, tmp_path: Path) ->
 # ---- docs/robustness.md: its tables from the shipped cells, the cells from the shipped actors -------
 
 ROBUSTNESS_CELLS = ("docs/results/robustness/cells.csv", "docs/results/robustness-wind/cells.csv",
-                    "docs/results/robustness-h10/cells.csv", "docs/results/robustness-mooring/cells.csv")
+                    "docs/results/robustness-h10/cells.csv", "docs/results/robustness-mooring/cells.csv",
+                    "docs/results/robustness-drift/cells.csv")
 
 
 @pytest.mark.parametrize("cells", ROBUSTNESS_CELLS)
@@ -184,3 +185,34 @@ def test_the_td3_mooring_findings_are_the_shipped_cells() -> None:
     assert "runs berth in 40 of the 120 cells at 10 % but succeed in 11: in the other 29" in page
     assert "succeed in 43 of 120 (0.36, no cell above 5 deg/s), and SGAC's in 53 of 120 (0.44, unchanged)" in page
     assert "In still water 6 of its 15 runs berth" in page
+
+
+def test_the_drift_findings_are_the_shipped_cells() -> None:
+    """docs/robustness.md, "The drift": the runs that observe the drift against the same seeds without it
+    at 10 %, run by run and by direction, and the runs that berth in still water."""
+    from collections import Counter
+
+    from rlfd.robustness import read_cells
+
+    def at(path: str, percent: float, keep=lambda c: True) -> list:
+        return [c for c in read_cells(ROOT / path) if c.speed_percent == percent and keep(c)]
+
+    drift = at(ROBUSTNESS_CELLS[4], 10.0)
+    assert len(drift) == 120 and all(c.observes_drift and c.trained_moored and c.moored_test for c in drift)
+    plain = at(ROBUSTNESS_CELLS[3], 10.0, lambda c: c.algo == "sgac" and c.trained_moored)
+    wins = lambda cells: Counter((c.case, c.seed) for c in cells if c.success)  # noqa: E731
+    diff = [wins(drift)[k] - wins(plain)[k] for k in {(c.case, c.seed) for c in plain}]
+    assert (sum(d > 0 for d in diff), sum(d < 0 for d in diff), sum(d == 0 for d in diff)) == (12, 1, 2)
+    assert round(sum(diff) / len(diff), 1) == 2.1
+    by_direction = Counter(c.direction_deg for c in drift if c.success)
+    assert [by_direction[d] for d in (225.0, 270.0, 315.0, 0.0, 180.0, 45.0, 90.0, 135.0)] == [15, 14, 14, 12, 11, 7, 5, 7]
+    still = {(c.case, c.seed) for c in at(ROBUSTNESS_CELLS[4], 0.0) if c.success}
+    assert [sum(k[0] == case for k in still) for case in (1, 2, 3)] == [2, 5, 5]
+    assert max(c.max_yaw_rate for p in (0.0, 5.0, 10.0) for c in at(ROBUSTNESS_CELLS[4], p)) <= 5.0
+    fast = [c for c in at(ROBUSTNESS_CELLS[4], 20.0) if c.max_yaw_rate > 5.0]
+    assert len(fast) == 5 and sum(c.berthed for c in fast) == 3 and round(max(c.max_yaw_rate for c in fast), 1) == 5.9
+    page = " ".join((ROOT / "docs/robustness.md").read_text().split())
+    assert "12 of the 15 do better, 1 worse, 2 the same: on average 2.1 more of its 8 directions" in page
+    assert "15, 14 and 14 onto the quay side (225, 270, 315 deg), 12 and 11 along the berth axis (0, 180 deg), and 7, 5 and 7 off the quay" in page
+    assert "In still water 12 of the 15 runs berth (2, 5 and 5 of 5 on cases 1-3), against 8 without the drift" in page
+    assert "Up to 10 % no cell passes the yaw-rate limit; at 20 % five do (at most 5.9 deg/s), three of them berthed" in page
