@@ -159,8 +159,9 @@ def state_features(state: Array, extra: Array, offset: Array, scale: Array) -> A
 
 
 def drift_features(drift: Array) -> Array:
-    """The observation's drift entries: a disturbance estimate (..., 3) divided by DRIFT_SCALE (numpy or torch)."""
-    return drift / _like(DRIFT_SCALE, drift)
+    """The observation's drift entries: a disturbance estimate (..., 3) divided by DRIFT_SCALE and clipped to
+    [-OBS_BOUND, OBS_BOUND] like every entry (numpy or torch; what f_hat and MPBE's C rollout take too)."""
+    return array_module(drift).clip(drift / _like(DRIFT_SCALE, drift), -OBS_BOUND, OBS_BOUND)
 
 
 def observation(state: Array, prev_action: Array, task: BerthTask, drift: Array | None = None) -> Array:

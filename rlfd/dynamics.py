@@ -18,7 +18,7 @@ import torch
 from torch import nn
 
 from fmu import twin
-from fmu.task import ACT_DIM, DRIFT_DIM, OBS_AFFINE, OBS_BOUND, OBS_DIM, BerthTask, drift_features, observation_constants, state_features
+from fmu.task import ACT_DIM, DRIFT_DIM, OBS_AFFINE, OBS_DIM, BerthTask, drift_features, observation_constants, state_features
 from fmu.vessel import EULER, PAPER_VESSEL, VesselParams
 from rlfd.buffers import STATE_DIM, ReplayBuffer
 from rlfd.nets import ParameterMirror, make_model, mlp_mse_grads, numpy_mlp
@@ -57,7 +57,7 @@ class LearnedModel(nn.Module):
         return model_input(state, extra, self.in_offset, self.in_scale)
 
     def forward(self, state: torch.Tensor, action: torch.Tensor, drift: torch.Tensor | None = None) -> torch.Tensor:
-        feats = None if drift is None else drift_features(drift).clamp(-OBS_BOUND, OBS_BOUND)
+        feats = None if drift is None else drift_features(drift)
         return state + self.net(self.features(state, action, feats)) * self.out_scale  # eq. (22)
 
     def numpy_forward(self, mirror: ParameterMirror | None = None) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
@@ -71,7 +71,7 @@ class LearnedModel(nn.Module):
 
         def forward(state: np.ndarray, action: np.ndarray, drift: np.ndarray | None = None) -> np.ndarray:
             if observe_drift:
-                feats = _feats(None if drift is None else np.clip(drift_features(drift), -OBS_BOUND, OBS_BOUND), state)
+                feats = _feats(None if drift is None else drift_features(drift), state)
                 action = np.concatenate([action, feats], -1)
             return state + net(model_input(state, action, in_offset, in_scale)) * out_scale  # eq. (22)
 

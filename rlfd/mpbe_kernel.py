@@ -247,7 +247,7 @@ class RolloutKernel:
         if rows != m * states.shape[0] or z.shape[2:] != (2,) or states.shape[1:] != (6,) or prev_actions.shape != (states.shape[0], 2):
             raise ValueError(f"rollout shapes: states {states.shape}, prev_actions {prev_actions.shape}, z {z.shape}")
         if self.folded is not None:  # one plan per state, its drift folded into the first biases
-            feats = np.zeros((states.shape[0], DRIFT_DIM)) if drift is None else np.clip(drift_features(drift), -OBS_BOUND, OBS_BOUND)
+            feats = np.zeros((states.shape[0], DRIFT_DIM)) if drift is None else drift_features(drift)
             parts = []
             for i in range(states.shape[0]):
                 for net in (self.actor, self.model, *self.critic):
