@@ -20,8 +20,8 @@ from torch import nn
 
 from fmu.errors import UserError
 from fmu.files import atomic_write
-from rlfd.faults import fault_point
 from fmu.task import OBS_DIM
+from rlfd.faults import fault_point
 from rlfd.nets import make_actor
 
 FORMAT = "usv-berthing-checkpoint"

@@ -18,6 +18,7 @@ import torch
 from torch import nn
 
 from fmu import twin
+from fmu.twin import array_module
 from fmu.task import ACT_DIM, DRIFT_DIM, OBS_AFFINE, OBS_DIM, BerthTask, drift_features, observation_constants, state_features
 from fmu.vessel import EULER, PAPER_VESSEL, VesselParams
 from rlfd.buffers import STATE_DIM, ReplayBuffer
@@ -30,11 +31,13 @@ MODEL_IN = OBS_AFFINE + 2 + ACT_DIM  # u, v, r, X, Y scaled; sin psi, cos psi; t
 model_input = state_features
 
 
-def _feats(feats, state):
-    """Drift features, or zeros (no estimate yet) shaped like ``state``'s rows (numpy or torch)."""
-    if feats is not None:
-        return feats
-    return (np.zeros if isinstance(state, np.ndarray) else torch.zeros)(state.shape[:-1] + (DRIFT_DIM,), dtype=state.dtype)
+def _with_drift(action, feats, state):
+    """f_hat's extra inputs with the drift observed: the action, then the drift features (zeros where there is
+    no estimate yet), numpy or torch."""
+    xp = array_module(state)
+    if feats is None:
+        feats = xp.zeros(state.shape[:-1] + (DRIFT_DIM,), dtype=state.dtype)
+    return xp.concatenate([action, feats], -1)
 
 
 class LearnedModel(nn.Module):
@@ -53,7 +56,7 @@ class LearnedModel(nn.Module):
 
     def features(self, state: torch.Tensor, action: torch.Tensor, drift_feats: torch.Tensor | None = None) -> torch.Tensor:
         """f_hat's input; ``drift_feats`` are the observation's drift entries (with ``observe_drift`` only)."""
-        extra = action if not self.observe_drift else torch.cat([action, _feats(drift_feats, state)], -1)
+        extra = _with_drift(action, drift_feats, state) if self.observe_drift else action
         return model_input(state, extra, self.in_offset, self.in_scale)
 
     def forward(self, state: torch.Tensor, action: torch.Tensor, drift: torch.Tensor | None = None) -> torch.Tensor:
@@ -71,8 +74,7 @@ class LearnedModel(nn.Module):
 
         def forward(state: np.ndarray, action: np.ndarray, drift: np.ndarray | None = None) -> np.ndarray:
             if observe_drift:
-                feats = _feats(None if drift is None else drift_features(drift), state)
-                action = np.concatenate([action, feats], -1)
+                action = _with_drift(action, None if drift is None else drift_features(drift), state)
             return state + net(model_input(state, action, in_offset, in_scale)) * out_scale  # eq. (22)
 
         return forward

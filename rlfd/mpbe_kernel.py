@@ -94,25 +94,18 @@ class PackedNet:
         self.activations = np.array([act for _, _, act in layers], dtype=np.int32)
         self.params = np.zeros(self.size(layers, folded)) if into is None else into
         self.views: list[tuple[np.ndarray, np.ndarray]] = []
+        self.folded = folded
         at = 0
         for i, (w, b, _) in enumerate(layers):
-            for source in (w, b.reshape(-1)):
-                n = source.numel() - (w0.shape[1] * (w0.shape[0] - kept) if (i == 0 and source is w) else 0)
-                packed = self.params[at:at + n]
-                src = source.detach().numpy()
-                if i == 0 and source is w and folded is not None:  # the rows before and after the folded ones
-                    packed = packed.reshape(kept, w0.shape[1])
-                    self.views += [(src[:folded.start], packed[:folded.start]), (src[folded.stop:], packed[folded.start:])]
-                    self.fold_w = np.zeros((folded.stop - folded.start, w0.shape[1]))
-                    self.views.append((src[folded], self.fold_w))
-                else:
-                    self.views.append((src, packed.reshape(source.shape)))
-                if i == 0 and source is not w:
-                    self.bias = packed  # the first layer's packed bias, which fold() writes
-                    self.fold_b = np.zeros(n)
-                    self.views.append((src, self.fold_b))
-                at += n
-        self.folded = folded
+            w_np, b_np = w.detach().numpy(), b.detach().numpy().reshape(-1)
+            rows = [w_np] if i or folded is None else [w_np[:folded.start], w_np[folded.stop:]]  # the rows kept
+            for source in (*rows, b_np):
+                packed = self.params[at:at + source.size].reshape(source.shape)
+                self.views.append((source, packed))
+                at += source.size
+            if i == 0 and folded is not None:  # fold() writes the packed bias from copies of the bias and folded rows
+                self.bias, self.fold_w, self.fold_b = packed, np.zeros(w_np[folded].shape), np.zeros(b_np.shape)
+                self.views += [(w_np[folded], self.fold_w), (b_np, self.fold_b)]
 
     @staticmethod
     def size(layers: list[tuple[torch.Tensor, torch.Tensor, int]], folded: slice | None = None) -> int:

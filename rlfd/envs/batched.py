@@ -23,6 +23,7 @@ import numpy as np
 from fmu.harbor import Harbor, resolve_harbor
 from fmu.errors import UserError
 from fmu.task import (
+    DRIFT_DIM,
     GOVERNOR_MARGIN,
     BerthTask,
     diverged_mask,
@@ -72,7 +73,7 @@ class BatchedBerthingEnv:
         self.crashed = np.zeros(self.num_envs, dtype=bool)
         self.limit_violations = np.zeros(self.num_envs, dtype=np.int64)
         self.moored_at = np.full(self.num_envs, np.nan)  # the step at which each ship's lines were made fast
-        self.drift = np.zeros((self.num_envs, 3))  # each ship's last disturbance estimate (observe_drift)
+        self.drift = np.zeros((self.num_envs, DRIFT_DIM))  # each ship's last disturbance estimate (observe_drift)
         self.steps = 0
 
     def reset(self, states: Any = None, case: int = 1) -> np.ndarray:
@@ -85,7 +86,7 @@ class BatchedBerthingEnv:
         self.crashed[:] = False
         self.limit_violations = exceeds_limits(self.state, self.task.limits).astype(np.int64)  # the start state counts
         self.moored_at = np.full(self.num_envs, np.nan)
-        self.drift = np.zeros((self.num_envs, 3))
+        self.drift = np.zeros((self.num_envs, DRIFT_DIM))
         self.steps = 0
         return self.observe()
 
