@@ -198,12 +198,15 @@ def observation_c_defines(task: BerthTask) -> list[str]:
     def numbers(values: tuple[float, ...]) -> str:
         return ", ".join(repr(float(x)) for x in values)
 
+    drift = DRIFT_DIM if task.observe_drift else 0
     return [
-        f"#define OBS_DIM {OBS_DIM}",
+        f"#define OBS_DIM {task.obs_dim}",
         f"#define OBS_AFFINE {OBS_AFFINE}",
         f"#define OBS_HEADING {OBS_HEADING}",
         f"static const double OBS_OFFSET[OBS_AFFINE] = {{{numbers(offset)}}};",
         f"static const double OBS_SCALE[OBS_AFFINE] = {{{numbers(scale)}}};",
+        f"#define OBS_DRIFT {drift}",  # the drift entries after the previous action (drift_features), or none
+        *([f"static const double OBS_DRIFT_SCALE[OBS_DRIFT] = {{{numbers(DRIFT_SCALE)}}};"] if drift else []),
         f"#define OBS_BOUND {float(OBS_BOUND)!r}",
         f"#define OBS_ROUND_TO_FLOAT32 {int(np.dtype(OBS_DTYPE) == np.float32)}",
     ]

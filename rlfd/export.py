@@ -19,7 +19,10 @@ with it in the action path of both the FMU (``fmu/c/controller/governor.h``; par
 yaw-rate limit without Python. With the governor's estimate (``governor_estimate``: trained with it, or
 ``berth export --governor-estimate``) the governor adds the yaw moment that explained the last step
 (``fmu.task.yaw_disturbance_estimate``, a current's or wind's tau_d_r): the FMU keeps that step in its
-state; the ONNX graph takes the estimate as a third input, ``yaw_disturbance``.
+state; the ONNX graph takes the estimate as a third input, ``yaw_disturbance``. A run trained with
+``observe_drift`` observes the disturbance that explains that step (``fmu.task.disturbance_estimate``,
+C: ``fmu/c/controller/estimate.h``; 12 inputs): the FMU computes it from the same remembered step, the
+ONNX graph takes it as its third input, ``drift`` (docs/export.md).
 
 The observation has one home, the task core ``fmu/task.py``: the C code (``fmu/c/controller/observation.h``)
 computes its layout with the offsets, scales, clip and float32 rounding that :func:`weights_header`
@@ -58,6 +61,7 @@ from fmu.errors import UserError
 from fmu.files import atomic_output
 from fmu.task import (
     ACT_DIM,
+    DRIFT_DIM,
     OBS_BOUND,
     OBS_DIM,
     BerthTask,
@@ -73,8 +77,8 @@ MODEL_IDENTIFIER = "BerthingController"
 TOOL = "usv-berthing rlfd.export"
 FORMATS = {".fmu": "fmu", ".onnx": "onnx"}
 CONTROLLER_DIR = C_DIR / "controller"  # fmu's C sources, where the installed fmu package keeps them
-CONTROLLER_SOURCES = (CONTROLLER_DIR / "model.c", CONTROLLER_DIR / "config.h", CONTROLLER_DIR / "observation.h",
-                      CONTROLLER_DIR / "governor.h")
+CONTROLLER_SOURCES = tuple(CONTROLLER_DIR / name for name in ("model.c", "config.h", "observation.h", "governor.h",
+                                                              "estimate.h"))
 WEIGHTS_HEADER = "policy_weights.h"
 _ACTIVATIONS = {"identity": "ACTIVATION_IDENTITY", "relu": "ACTIVATION_RELU", "tanh": "ACTIVATION_TANH"}
 
@@ -103,9 +107,10 @@ class PolicyWeights:
         return digest.hexdigest()
 
 
-def policy_from_state_dict(state_dict: Mapping[str, Any], source: str) -> PolicyWeights:
+def policy_from_state_dict(state_dict: Mapping[str, Any], source: str, inputs: int = OBS_DIM) -> PolicyWeights:
     """The actor of ``rlfd.nets.make_actor`` (any hidden sizes): keys ``0.weight``, ``0.bias``, ``2.weight``, ...
-    of Linear layers with ReLU between and tanh after the last; 9 inputs, 2 outputs, float32."""
+    of Linear layers with ReLU between and tanh after the last; ``inputs`` observations (the task's
+    ``obs_dim``: 9, or 12 with the drift), 2 outputs, float32."""
     if not isinstance(state_dict, Mapping) or not state_dict:
         raise UserError(f"{source}: the actor weights are not a state_dict")
     keys = set(state_dict)
@@ -120,9 +125,9 @@ def policy_from_state_dict(state_dict: Mapping[str, Any], source: str) -> Policy
             raise UserError(f"{source}: layer {2 * i} has shapes {tuple(w.shape)} and {tuple(b.shape)}, which do not chain")
         weights.append(w)
         biases.append(b)
-    if weights[0].shape[1] != OBS_DIM or weights[-1].shape[0] != ACT_DIM:
+    if weights[0].shape[1] != inputs or weights[-1].shape[0] != ACT_DIM:
         raise UserError(f"{source}: the actor maps {weights[0].shape[1]} inputs to {weights[-1].shape[0]} outputs, "
-                        f"expected {OBS_DIM} observations to {ACT_DIM} actions")
+                        f"expected {inputs} observations to {ACT_DIM} actions")
     return PolicyWeights(tuple(weights), tuple(biases), ("relu",) * (n_layers - 1) + ("tanh",))
 
 
@@ -137,25 +142,30 @@ def _float32(tensor: Any, name: str) -> np.ndarray:
     return np.array(array, dtype=np.float32, order="C")
 
 
-def as_policy(actor: Any) -> PolicyWeights:
-    """A PolicyWeights from itself, an ``nn.Module`` (its state_dict) or a state_dict."""
+def as_policy(actor: Any, task: BerthTask | None = None) -> PolicyWeights:
+    """A PolicyWeights from itself, an ``nn.Module`` (its state_dict) or a state_dict, for ``task``'s
+    observation (default the paper's 9 numbers)."""
+    inputs = OBS_DIM if task is None else task.obs_dim
     if isinstance(actor, PolicyWeights):
+        if actor.sizes[0] != inputs:
+            raise UserError(f"actor: it maps {actor.sizes[0]} inputs, expected the task's {inputs} observations")
         return actor
     state_dict = actor.state_dict() if hasattr(actor, "state_dict") else actor
-    return policy_from_state_dict(state_dict, "actor")
+    return policy_from_state_dict(state_dict, "actor", inputs)
 
 
 def policy_numpy(policy: PolicyWeights, task: BerthTask, state: np.ndarray, prev_action: np.ndarray,
-                 governor: float | None = None, yaw_disturbance: float | None = None) -> np.ndarray:
+                 governor: float | None = None, yaw_disturbance: Any = None, drift: Any = None) -> np.ndarray:
     """What the FMU computes, in numpy (float64): the env's observation (``fmu.task.observe``: clip,
-    float32 cast), then the network in double on the float32 weights (``rlfd.nets.mlp_forward``),
-    then with ``governor`` (a yaw-rate cap, rad/s) the rate governor at the paper's hull, with the
-    yaw moment ``yaw_disturbance`` (N m) added to its prediction if given."""
+    float32 cast; with the task's ``observe_drift`` of the disturbance estimate ``drift``, (..., 3) in
+    N, N, N m, zero when None), then the network in double on the float32 weights
+    (``rlfd.nets.mlp_forward``), then with ``governor`` (a yaw-rate cap, rad/s) the rate governor at
+    the paper's hull, with the yaw moment ``yaw_disturbance`` (N m) added to its prediction if given."""
     from rlfd.nets import ACTIVATIONS, mlp_forward
 
     network = mlp_forward([(w.T, b, ACTIVATIONS[activation])
                            for w, b, activation in zip(policy.weights, policy.biases, policy.activations)])
-    action = network(observe(state, prev_action, task).astype(np.float64))
+    action = network(observe(state, prev_action, task, drift).astype(np.float64))
     if governor is None:
         return action
     return governed(np.asarray(state, dtype=float), np.clip(action, -1.0, 1.0), governor, yaw_disturbance)
@@ -182,8 +192,8 @@ class RunPolicy:
 
 def load_run(run_dir: str | os.PathLike) -> RunPolicy:
     """The run's final actor (``rlfd.checkpoint.final_actor_state``: ``checkpoints/last.pt`` loaded with
-    ``torch.load(weights_only=True)``), its task (the harbor's target and the fixed observation
-    scales) and its provenance."""
+    ``torch.load(weights_only=True)``), its task (the harbor's target, the fixed observation
+    scales and whether it observes the drift) and its provenance."""
     from fmu.harbor import resolve_harbor
     from rlfd.checkpoint import final_actor_state
     from fmu.task import task_from_harbor
@@ -192,12 +202,9 @@ def load_run(run_dir: str | os.PathLike) -> RunPolicy:
     run_dir = Path(run_dir)
     path, actor_state, episodes = final_actor_state(run_dir)
     cfg = TrainConfig.load(run_dir / "config.json")
-    if cfg.observe_drift:  # the controller FMU and the ONNX graph observe the 9 numbers of still water only
-        raise UserError(f"{run_dir}: the run observes the drift (observe_drift), which the exported controller "
-                        "does not compute yet; export a run trained without it (docs/robustness.md, \"The drift\")")
-    policy = policy_from_state_dict(actor_state, str(path))
     harbor = resolve_harbor(cfg.harbor)
-    task = task_from_harbor(harbor)
+    task = task_from_harbor(harbor, observe_drift=cfg.observe_drift)
+    policy = policy_from_state_dict(actor_state, str(path), task.obs_dim)
     governor = cfg.governor_margin * task.limits.yaw_rate if cfg.limit_handling == "governor" else None
     provenance = {
         "algorithm": cfg.algo,
@@ -208,6 +215,7 @@ def load_run(run_dir: str | os.PathLike) -> RunPolicy:
         "harbor": harbor.name,
         "run": run_dir.resolve().name,
         "limit_handling": cfg.limit_handling,
+        "observe_drift": cfg.observe_drift,
         **_test_result(run_dir / "evaluations.csv", episodes),
     }
     return RunPolicy(policy, task, provenance, governor, cfg.governor_estimate)
@@ -275,8 +283,10 @@ def weights_header(policy: PolicyWeights, task: BerthTask, weights_sha256: str, 
         f"#define CONTROLLER_PREDICTIVE {0 if feedthrough else 1}",
         "/* 1: the rate governor in the action path (governor.h, fmu.task.govern) */",
         f"#define CONTROLLER_GOVERNOR {int(governor)}",
-        "/* 1: the governor adds its one-step estimate of the yaw moment (governor.h, fmu.task.yaw_disturbance_estimate) */",
+        "/* 1: the governor adds its one-step estimate of the yaw moment (estimate.h, fmu.task.yaw_disturbance_estimate) */",
         f"#define CONTROLLER_GOVERNOR_ESTIMATE {int(governor_estimate)}",
+        "/* 1: the observation ends in the drift, the last step's disturbance estimate (estimate.h, fmu.task.drift_features) */",
+        f"#define CONTROLLER_OBSERVE_DRIFT {int(task.observe_drift)}",
         "",
         f"#define POLICY_N_LAYERS {len(policy.weights)}",
         f"#define POLICY_N_INPUTS {sizes[0]}",
@@ -335,10 +345,14 @@ def controller_spec(provenance: Mapping[str, Any]) -> Any:
         variant = "no feedthrough: predicts s_k from s_(k-1) and its output with eq. (5), outputs mu(s_hat_k)"
         when, depends = "mu(s_hat_k), set in doStep (no feedthrough)", ()
         model = tuple(replace(v, description=f"predictor: {v.description}") for v in hull_parameters())
+    drift = bool(provenance.get("observe_drift"))
+    if drift:
+        when = when.replace("mu(s", "mu(s, drift")
+    if feedthrough and (cap is not None or drift):  # the governor's prediction and the drift's estimate use the hull
+        users = " and ".join(name for name, used in (("governor", cap is not None), ("drift estimate", drift)) if used)
+        model = tuple(replace(v, description=f"{users}: {v.description}") for v in hull_parameters())
     if cap is not None:
         when = f"governed {when}" if not provenance.get("governor_estimate") else f"governed (with the estimate) {when}"
-        if feedthrough:
-            model = tuple(replace(v, description=f"governor: {v.description}") for v in hull_parameters())
         model += (
             VariableSpec("yaw_rate_cap", "parameter", start=float(cap), unit="rad/s", min=0.0,
                          description="rate governor: tau_r keeps the next |r| (eq. (5)) within this"),
@@ -383,10 +397,11 @@ def actor_to_fmu(actor: Any, task: BerthTask, out_path: str | os.PathLike,
 
     Compiled afresh by default: every export has its own generation date, so a cached build would
     only fill the cache."""
-    policy = as_policy(actor)
+    policy = as_policy(actor, task)
     if governor_estimate and governor is None:
         raise UserError("the governor's estimate needs the governor (a yaw-rate cap)", field="governor_estimate")
-    info = full_provenance(policy, provenance, feedthrough, governor, governor_estimate)
+    info = {**full_provenance(policy, provenance, feedthrough, governor, governor_estimate),
+            "observe_drift": task.observe_drift}
     spec = controller_spec(info)
     with tempfile.TemporaryDirectory(prefix="berthing-controller-") as scratch:
         header = Path(scratch) / WEIGHTS_HEADER
@@ -417,21 +432,26 @@ def make_torch_actor(policy: PolicyWeights) -> Any:
 
 def onnx_graph_module(policy: PolicyWeights, task: BerthTask, governor: float | None = None,
                       governor_estimate: bool = False) -> Any:
-    """(state (N, 6), prev_action (N, 2)) -> action (N, 2), float32: the observation inside the graph.
+    """(state (N, 6), prev_action (N, 2)[, disturbance]) -> action (N, 2), float32: the observation inside the graph.
 
     The observation is the task core's (``fmu.task.state_features`` with the task's
     ``observation_constants`` as buffers, then the clip to +-OBS_BOUND), computed in float32; with
-    ``governor`` (a yaw-rate cap, rad/s) the action then passes ``fmu.task.govern``. With
-    ``governor_estimate`` the module takes a third input, ``yaw_disturbance`` (N,) in N m (the
-    estimate of ``fmu.task.yaw_disturbance_estimate`` over the last step, 0 at the first), which the
-    governor adds to its prediction.
+    ``governor`` (a yaw-rate cap, rad/s) the action then passes ``fmu.task.govern``. The inputs after
+    the first two (:func:`onnx_input_names`): with the task's ``observe_drift``, ``drift`` (N, 3), the
+    disturbance that explains the last step in N, N, N m (``fmu.task.disturbance_estimate``, 0 at the
+    first), which the observation ends in (``fmu.task.drift_features``) and whose yaw entry the governor
+    adds with ``governor_estimate``; else with ``governor_estimate``, ``yaw_disturbance`` (N,) in N m
+    (``fmu.task.yaw_disturbance_estimate``).
     """
     import torch
     from torch import nn
 
-    from fmu.task import state_features
+    from fmu.task import drift_features, state_features
 
     offset, scale = observation_constants(task)
+    drift = task.observe_drift
+    if governor_estimate and governor is None:
+        raise UserError("the governor's estimate needs the governor (a yaw-rate cap)", field="governor_estimate")
 
     class ObservingActor(nn.Module):
         def __init__(self) -> None:
@@ -440,11 +460,15 @@ def onnx_graph_module(policy: PolicyWeights, task: BerthTask, governor: float | 
             self.register_buffer("offset", torch.tensor(offset))
             self.register_buffer("scale", torch.tensor(scale))
 
-        def act(self, state: torch.Tensor, prev_action: torch.Tensor, yaw_disturbance: Any = None) -> torch.Tensor:
-            obs = state_features(state, prev_action, self.offset, self.scale)
+        def act(self, state: torch.Tensor, prev_action: torch.Tensor, disturbance: Any = None) -> torch.Tensor:
+            extra = torch.cat([prev_action, drift_features(disturbance)], -1) if drift else prev_action
+            obs = state_features(state, extra, self.offset, self.scale)
             action = self.actor(obs.clamp(-OBS_BOUND, OBS_BOUND))  # the env's clip (fmu.task.OBS_BOUND)
             if governor is None:
                 return action
+            yaw_disturbance = None
+            if governor_estimate:
+                yaw_disturbance = disturbance[..., 2] if drift else disturbance
             return governed(state, action.clamp(-1.0, 1.0), governor, yaw_disturbance)
 
         def forward(self, state: torch.Tensor, prev_action: torch.Tensor) -> torch.Tensor:
@@ -452,12 +476,19 @@ def onnx_graph_module(policy: PolicyWeights, task: BerthTask, governor: float | 
 
     class EstimatingActor(ObservingActor):
         def forward(self, state: torch.Tensor, prev_action: torch.Tensor,  # type: ignore[override]
-                    yaw_disturbance: torch.Tensor) -> torch.Tensor:
-            return self.act(state, prev_action, yaw_disturbance)
+                    disturbance: torch.Tensor) -> torch.Tensor:
+            return self.act(state, prev_action, disturbance)
 
-    if governor_estimate and governor is None:
-        raise UserError("the governor's estimate needs the governor (a yaw-rate cap)", field="governor_estimate")
-    return (EstimatingActor() if governor_estimate else ObservingActor()).eval()
+    return (EstimatingActor() if drift or governor_estimate else ObservingActor()).eval()
+
+
+def onnx_input_names(task: BerthTask, governor_estimate: bool = False) -> list[str]:
+    """The ONNX graph's inputs: state, prev_action, then ``drift`` (N, 3) for a task that observes the drift,
+    else ``yaw_disturbance`` (N,) with the governor's estimate."""
+    names = ["state", "prev_action"]
+    if task.observe_drift:
+        return [*names, "drift"]
+    return [*names, "yaw_disturbance"] if governor_estimate else names
 
 
 def actor_to_onnx(actor: Any, task: BerthTask, out_path: str | os.PathLike,
@@ -470,13 +501,14 @@ def actor_to_onnx(actor: Any, task: BerthTask, out_path: str | os.PathLike,
 
     import torch
 
-    policy = as_policy(actor)
-    info = full_provenance(policy, provenance, governor=governor, governor_estimate=governor_estimate)
+    policy = as_policy(actor, task)
+    info = {**full_provenance(policy, provenance, governor=governor, governor_estimate=governor_estimate),
+            "observe_drift": task.observe_drift}
     module = onnx_graph_module(policy, task, governor, governor_estimate)
-    example: tuple = (torch.zeros(2, len(STATE_NAMES)), torch.zeros(2, len(ACTION_NAMES)))
-    names = ["state", "prev_action"]
-    if governor_estimate:
-        example, names = (*example, torch.zeros(2)), [*names, "yaw_disturbance"]
+    names = onnx_input_names(task, governor_estimate)
+    shapes = {"state": (2, len(STATE_NAMES)), "prev_action": (2, len(ACTION_NAMES)), "drift": (2, DRIFT_DIM),
+              "yaw_disturbance": (2,)}
+    example = tuple(torch.zeros(shapes[name]) for name in names)
     batch = torch.export.Dim("batch")
     onnx_logger = logging.getLogger("torch.onnx")
     level = onnx_logger.level
@@ -495,11 +527,15 @@ def actor_to_onnx(actor: Any, task: BerthTask, out_path: str | os.PathLike,
         governed_text = (f"then the rate governor (tau_r keeps the next |r| within {governor:.6g} rad/s, fmu.task.govern); "
                          if governor is not None else "")
         if governor_estimate:
-            governed_text += ("its prediction adds yaw_disturbance (N,), the yaw moment in N m that explained the last "
-                              "step (fmu.task.yaw_disturbance_estimate; 0 at the first); ")
-        model.doc_string = ("usv-berthing berthing controller: action = mu(observation(state, prev_action)); "
+            governed_text += ("its prediction adds " + ("drift[:, 2]" if task.observe_drift else "yaw_disturbance (N,)")
+                              + ", the yaw moment in N m that explained the last step "
+                                "(fmu.task.yaw_disturbance_estimate; 0 at the first); ")
+        observed = "state, prev_action, drift" if task.observe_drift else "state, prev_action"
+        drift_text = ("drift = [tau_d_u, tau_d_v, tau_d_r] (N, N, N m), the disturbance that explains the last step "
+                      "(fmu.task.disturbance_estimate; 0 at the first), " if task.observe_drift else "")
+        model.doc_string = (f"usv-berthing berthing controller: action = mu(observation({observed})); "
                             + governed_text + "state = [u, v, r, X, Y, psi] (SI, rad), prev_action = [tau_u, tau_r] applied at the "
-                            "previous step (0 at the first), float32; see docs/export.md")
+                            "previous step (0 at the first), " + drift_text + "float32; see docs/export.md")
         for key, value in {**info, "provenance": json.dumps(info, sort_keys=True)}.items():
             entry = model.metadata_props.add()
             entry.key, entry.value = key, "" if value is None else str(value)

@@ -132,26 +132,28 @@ def c_observe(tmp_path_factory: pytest.TempPathFactory):
     policy = as_policy(actor)
     compiled = {}
 
-    def observe(task: core.BerthTask, states: np.ndarray, prev: np.ndarray) -> np.ndarray:
+    def observe(task: core.BerthTask, states: np.ndarray, prev: np.ndarray, drift: np.ndarray | None = None) -> np.ndarray:
         key = repr(task)
         if key not in compiled:
             build = tmp_path_factory.mktemp("observation")
-            (build / "policy_weights.h").write_text(weights_header(policy, task, policy.sha256()))
+            weights = policy if not task.observe_drift else as_policy(make_actor(task.obs_dim), task)
+            (build / "policy_weights.h").write_text(weights_header(weights, task, weights.sha256()))
             (build / "observation.h").write_bytes((CONTROLLER_DIR / "observation.h").read_bytes())
             (build / "snippet.c").write_text(
                 "enum { ACTIVATION_IDENTITY = 0, ACTIVATION_RELU = 1, ACTIVATION_TANH = 2 }; /* config.h */\n"
                 '#include "policy_weights.h"\n#include "observation.h"\n'
-                "void observe_many(const double *s, const double *prev, double *obs, long n) {\n"
-                "    for (long k = 0; k < n; k++) observe(s + 6 * k, prev + 2 * k, obs + OBS_DIM * k);\n}\n")
+                "void observe_many(const double *s, const double *prev, const double *drift, double *obs, long n) {\n"
+                "    for (long k = 0; k < n; k++) observe(s + 6 * k, prev + 2 * k, drift ? drift + 3 * k : 0, obs + OBS_DIM * k);\n}\n")
             library = build / "observation.so"
             subprocess.run([find_compiler(), *CFLAGS, "-I", str(build), "-o", str(library), str(build / "snippet.c"), "-lm"],
                            check=True, capture_output=True)
             lib = ctypes.CDLL(str(library))
-            lib.observe_many.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_long]
+            lib.observe_many.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_long]
             compiled[key] = lib
         s, p = np.ascontiguousarray(states, dtype=np.float64), np.ascontiguousarray(prev, dtype=np.float64)
-        out = np.empty((len(s), core.OBS_DIM))
-        compiled[key].observe_many(s.ctypes.data, p.ctypes.data, out.ctypes.data, len(s))
+        d = None if drift is None else np.ascontiguousarray(drift, dtype=np.float64)
+        out = np.empty((len(s), task.obs_dim))
+        compiled[key].observe_many(s.ctypes.data, p.ctypes.data, None if d is None else d.ctypes.data, out.ctypes.data, len(s))
         return out
 
     return observe
@@ -173,6 +175,20 @@ def test_c_observation_equals_the_home(c_observe, which: str) -> None:
     assert got.shape == home.shape == (N, core.OBS_DIM)
     np.testing.assert_array_equal(got, home.astype(np.float64))  # bit for bit, NaN where the home has NaN
     assert np.abs(home[np.isfinite(home)]).max() == core.OBS_BOUND  # the clip is exercised
+
+
+def test_c_observation_with_the_drift_equals_the_home(c_observe) -> None:
+    """A run that observes the drift: the 9 numbers, then the estimate over DRIFT_SCALE, clipped and rounded
+    like the rest; zeros when there is none yet (NULL), as at the env's reset."""
+    task = core.BerthTask(observe_drift=True)
+    states, prev = random_states(N, 5), random_prev(N, 6)
+    drift = np.random.default_rng(7).uniform(-15.0, 15.0, size=(N, core.DRIFT_DIM))  # beyond the clip (100) in part
+    home = core.observe(states, prev, task, drift)
+    got = c_observe(task, states, prev, drift)
+    assert got.shape == home.shape == (N, core.OBS_DIM + core.DRIFT_DIM)
+    np.testing.assert_array_equal(got, home.astype(np.float64))
+    assert np.abs(home[:, core.OBS_DIM:]).max() == core.OBS_BOUND
+    np.testing.assert_array_equal(c_observe(task, states, prev), core.observe(states, prev, task).astype(np.float64))
 
 
 def _onnx_observation_session(path: Path):

@@ -268,7 +268,7 @@ def test_short_sgac_run_lowers_its_final_distance(tmp_path):
 def test_a_run_that_observes_the_drift_trains_resumes_and_evaluates(algo, tmp_path):
     """observe_drift end to end: 12 observations in the actor, the critics, the buffers and (SGAC) f_hat
     and MPBE's C rollout; a killed-and-resumed run gives the same metrics; eval reads the 12-input
-    actor; export refuses it in one line (the exported controller observes the 9 numbers)."""
+    actor; it exports with the 12 inputs (tests/test_drift_export.py flies the FMU)."""
     from rlfd.checkpoint import load_actor
     from rlfd.evaluate import evaluate_run
     from rlfd.export import export
@@ -294,6 +294,8 @@ def test_a_run_that_observes_the_drift_trains_resumes_and_evaluates(algo, tmp_pa
     actor, _ = load_actor(whole)
     assert actor[0].in_features == 12
     assert evaluate_run(whole, episodes=1)["episodes"] == 1
-    with pytest.raises(UserError, match="observes the drift") as err:
-        export(whole, tmp_path / "c.fmu")
-    assert "\n" not in str(err.value)
+    export(whole, tmp_path / "c.onnx")
+    from fmu.annotations import read_provenance
+
+    provenance = read_provenance(export(whole, tmp_path / "c.fmu"))
+    assert provenance["observe_drift"] is True and provenance["network"].startswith("12-")

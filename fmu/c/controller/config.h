@@ -20,10 +20,10 @@ enum { ACTIVATION_IDENTITY = 0, ACTIVATION_RELU = 1, ACTIVATION_TANH = 2 };
 typedef struct {
     unsigned long long steps; /* doSteps since initialization */
     int state_given; /* an input was set before fmi2ExitInitializationMode */
-    /* the last step, for the governor's yaw-moment estimate (CONTROLLER_GOVERNOR_ESTIMATE) */
+    /* the last step, for its disturbance estimate (estimate.h: CONTROLLER_GOVERNOR_ESTIMATE, CONTROLLER_OBSERVE_DRIFT) */
     int have_last; /* 0 until the first doStep with a state */
     double last_state[6]; /* the state the last applied action started from */
-    double last_tau_r; /* that action's tau_r */
+    double last_action[2]; /* that action (tau_u, tau_r) */
     double last_dt; /* and the step it was applied over (s) */
 } ModelInternal;
 

@@ -1,12 +1,12 @@
 /* The rate governor of the controller's action path: the task core's fmu.task.govern in C
- * (docs/export.md, docs/conventions.md §2). Compiled in when the run trained with it
+ * (docs/export.md; the limits: docs/conventions.md). Compiled in when the run trained with it
  * (CONTROLLER_GOVERNOR 1 in the generated policy_weights.h).
  *
  * With the hull's eq. (5) one step of governor_step seconds ahead, r' = r + step (free + tau_r) / m33
  * where free = (m11 - m22) u v - d33 r; tau_r is capped so that |r'| <= yaw_rate_cap and then
  * saturated at +-tau_r_max again. The thrust passes unchanged. tests/test_limit_handling.py checks
  * this equals fmu.task.govern. With CONTROLLER_GOVERNOR_ESTIMATE the prediction adds the yaw moment
- * that explained the last step (yaw_disturbance_estimate below; model.c keeps that step).
+ * that explained the last step (estimate.h; model.c keeps that step).
  *
  * Include after observation.h (clip).
  */
@@ -26,15 +26,6 @@ static double govern_yaw_moment(double tau_r, const double s[6], double m11, dou
     const double hi = m33 * (cap - r) / step - free;
     if (isnan(lo) || isnan(hi)) return NAN;
     return clip(tau_r < lo ? lo : (tau_r > hi ? hi : tau_r), -tau_r_max, tau_r_max);
-}
-
-/* The yaw moment tau_d_r (N m) that explains the last step from s_prev with the applied tau_r to s:
- * m33 (r - r_prev) / step minus the still-water yaw moment of eq. (4) at s_prev (the residual of
- * eq. (5); fmu.task.yaw_disturbance_estimate, same operations in the same order). */
-static double yaw_disturbance_estimate(const double s_prev[6], double tau_r, const double s[6], double m11, double m22,
-                                       double m33, double d33, double step) {
-    const double u = s_prev[0], v = s_prev[1], r = s_prev[2];
-    return m33 * (s[2] - r) / step - ((m11 - m22) * u * v - d33 * r + tau_r);
 }
 
 #endif

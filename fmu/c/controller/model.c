@@ -27,9 +27,15 @@
  * led to: a master that sets unchanged inputs again after a doStep gets an estimate over a
  * zero-length step (ours and fmpy's do not).
  *
+ * With CONTROLLER_OBSERVE_DRIFT (a run trained with observe_drift) the observation ends in the
+ * disturbance that explains the last step, all three of tau_d_u, tau_d_v, tau_d_r (estimate.h, the
+ * same last step): the feedthrough variant's over the step into its inputs, as the env does; the
+ * predictive one's one step older, which its eq. (5) prediction then adds in full. Zero until there
+ * is a step to explain, as at the env's reset.
+ *
  * mu(s, a_prev) = clip(actor(obs), +-tau_max) with obs the 9 numbers of the task core's
  * observation (fmu.task.observe, docs/export.md): [u/s_u, v/s_v, r/s_r, (X - X_F)/s_p,
- * (Y - Y_F)/s_p, sin psi, cos psi, prev tau_u, prev tau_r], clipped to +-OBS_BOUND and rounded to
+ * (Y - Y_F)/s_p, sin psi, cos psi, prev tau_u, prev tau_r] (and the drift's 3), clipped to +-OBS_BOUND and rounded to
  * float32 like the environment does before the torch actor; observation.h computes it with the
  * constants rlfd/export.py writes into policy_weights.h from fmu/task.py. The network (any stack
  * of dense layers, sizes, weights and activations from the generated policy_weights.h) is evaluated in double
@@ -44,8 +50,15 @@
 #if CONTROLLER_GOVERNOR
 #include "governor.h"
 #endif
+#define CONTROLLER_ESTIMATES (CONTROLLER_GOVERNOR_ESTIMATE || CONTROLLER_OBSERVE_DRIFT)
+#if CONTROLLER_ESTIMATES
+#include "estimate.h"
+#endif
 #if CONTROLLER_GOVERNOR_ESTIMATE && !CONTROLLER_GOVERNOR
 #error "the governor's estimate needs the governor"
+#endif
+#if CONTROLLER_OBSERVE_DRIFT != (OBS_DRIFT > 0)
+#error "a controller that observes the drift needs the drift entries of the observation, and only it"
 #endif
 
 #if POLICY_N_INPUTS != OBS_DIM || POLICY_N_OUTPUTS != 2
@@ -81,14 +94,15 @@ static void forward(const double x[POLICY_N_INPUTS], double y[POLICY_N_OUTPUTS])
     }
 }
 
-/* The governor's estimate of tau_d_r over the last step ending in s, into *d: d, or NULL before the
- * first step (and without CONTROLLER_GOVERNOR_ESTIMATE). */
-static const double *last_step_estimate(const ModelInstance *comp, const double s[VESSEL_N_STATES], double *d) {
-#if CONTROLLER_GOVERNOR_ESTIMATE
+/* The disturbance [tau_d_u, tau_d_v, tau_d_r] that explains the last step, ending in s (estimate.h), into d:
+ * d, or NULL before the first step (and for a controller that uses no estimate). */
+static const double *last_step_disturbance(const ModelInstance *comp, const double s[VESSEL_N_STATES], double d[3]) {
+#if CONTROLLER_ESTIMATES
     const ModelVariables *v = &comp->d.v;
-    if (!comp->d.internal.have_last) return NULL;
-    *d = yaw_disturbance_estimate(comp->d.internal.last_state, comp->d.internal.last_tau_r, s, v->m11, v->m22, v->m33,
-                                  v->d33, comp->d.internal.last_dt);
+    const ModelInternal *last = &comp->d.internal;
+    if (!last->have_last) return NULL;
+    disturbance_estimate(last->last_state, last->last_action, s, v->m11, v->m22, v->m33, v->d11, v->d22, v->d33,
+                         last->last_dt, d);
     return d;
 #else
     (void)comp; (void)s; (void)d;
@@ -96,21 +110,24 @@ static const double *last_step_estimate(const ModelInstance *comp, const double 
 #endif
 }
 
-/* Keep the step just applied (the state it started from, its tau_r, its length) for the next estimate. */
-static void remember_step(ModelInstance *comp, const double s[VESSEL_N_STATES], double tau_r, double dt) {
+/* Keep the step just applied (the state it started from, its action, its length) for the next estimate. */
+static void remember_step(ModelInstance *comp, const double s[VESSEL_N_STATES], const double action[2], double dt) {
     for (int i = 0; i < VESSEL_N_STATES; i++) comp->d.internal.last_state[i] = s[i];
-    comp->d.internal.last_tau_r = tau_r;
+    comp->d.internal.last_action[0] = action[0];
+    comp->d.internal.last_action[1] = action[1];
     comp->d.internal.last_dt = dt;
     comp->d.internal.have_last = 1;
 }
 
-/* action = mu(s, prev) saturated at +-tau_max, then governed (with yaw_disturbance, or NULL); fmi2Error
- * when the network or the governor gives a non-finite action. */
+/* action = mu(s, prev[, drift]) saturated at +-tau_max, then governed; disturbance: the last step's estimate
+ * (NULL: none yet), observed with CONTROLLER_OBSERVE_DRIFT and its yaw entry added to the governor's
+ * prediction with CONTROLLER_GOVERNOR_ESTIMATE. fmi2Error when the network or the governor gives a
+ * non-finite action. */
 static fmi2Status policy_action(ModelInstance *comp, const double s[VESSEL_N_STATES], const double prev[2],
-                                const double *yaw_disturbance, double action[2]) {
+                                const double *disturbance, double action[2]) {
     const ModelVariables *v = &comp->d.v;
     double obs[POLICY_N_INPUTS], raw[POLICY_N_OUTPUTS];
-    observe(s, prev, obs);
+    observe(s, prev, CONTROLLER_OBSERVE_DRIFT ? disturbance : NULL, obs);
     forward(obs, raw);
     if (!isfinite(raw[0]) || !isfinite(raw[1])) {
         fmu_error(comp, "the policy gave a non-finite action at t = %g", comp->d.time);
@@ -120,6 +137,7 @@ static fmi2Status policy_action(ModelInstance *comp, const double s[VESSEL_N_STA
     action[1] = clip(raw[1], -v->tau_r_max, v->tau_r_max);
 #if CONTROLLER_GOVERNOR
     /* the rate governor the run trained with (governor.h): the next |r| within yaw_rate_cap */
+    const double *yaw_disturbance = CONTROLLER_GOVERNOR_ESTIMATE && disturbance ? &disturbance[2] : NULL;
     action[1] = govern_yaw_moment(action[1], s, v->m11, v->m22, v->m33, v->d33, v->yaw_rate_cap, v->governor_step,
                                   v->tau_r_max, yaw_disturbance);
     if (!isfinite(action[1])) {
@@ -127,8 +145,6 @@ static fmi2Status policy_action(ModelInstance *comp, const double s[VESSEL_N_STA
                   comp->d.time);
         return fmi2Error;
     }
-#else
-    (void)yaw_disturbance;
 #endif
     return fmi2OK;
 }
@@ -165,7 +181,7 @@ static int without_state(const ModelInstance *comp, const double s[VESSEL_N_STAT
 fmi2Status model_exit_initialization(ModelInstance *comp) {
     comp->d.internal.steps = 0; /* parameter and start value bounds are checked by the wrapper on set */
     comp->d.internal.have_last = 0;
-#if CONTROLLER_PREDICTIVE || CONTROLLER_GOVERNOR
+#if CONTROLLER_PREDICTIVE || CONTROLLER_GOVERNOR || CONTROLLER_OBSERVE_DRIFT
     const ModelVariables *v = &comp->d.v;
     double value;
     const char *bad = vessel_nonpositive(v->m11, v->m22, v->m33, v->h, &value);
@@ -198,8 +214,8 @@ fmi2Status model_calculate_outputs(ModelInstance *comp) {
 #else
     const int act = 1;
 #endif
-    double d = 0.0;
-    const double *estimate = last_step_estimate(comp, s, &d);  /* feedthrough: over the last step, ending in s */
+    double d[3];
+    const double *estimate = last_step_disturbance(comp, s, d);  /* feedthrough: over the last step, ending in s */
     if (act && policy_action(comp, s, prev, estimate, action) != fmi2OK) return fmi2Error;
     v->tau_u = action[0];
     v->tau_r = action[1];
@@ -220,15 +236,20 @@ fmi2Status model_do_step(ModelInstance *comp, double t, double dt) {
     read_inputs(v, s);  /* s_{k-1} */
     read_inputs(v, given);
     const int hold = without_state(comp, s);
-    double d = 0.0;
-    const double *estimate = hold ? NULL : last_step_estimate(comp, s, &d);  /* over the step into s_{k-1} */
-    const VesselForces forces = {v->tau_u, v->tau_r, 0.0, 0.0, estimate ? d : 0.0};
+    double d[3];
+    const double *estimate = hold ? NULL : last_step_disturbance(comp, s, d);  /* over the step into s_{k-1} */
+    VesselForces forces = {v->tau_u, v->tau_r, 0.0, 0.0, 0.0};
+    if (estimate && CONTROLLER_OBSERVE_DRIFT) {  /* the drift it observes, in full */
+        forces.tau_d_u = estimate[0];
+        forces.tau_d_v = estimate[1];
+    }
+    if (estimate) forces.tau_d_r = estimate[2];  /* the governor's estimate, or the drift's yaw moment */
     if (!hold && !vessel_advance(&hull, &forces, v->integrator, dt, n, s)) {  /* s_hat_k, eq. (5) */
         fmu_error(comp, FMI_FUNCTION("DoStep") ": the predicted state became non-finite in the step from t = %g", t);
         return fmi2Error;
     }
     if (!hold && policy_action(comp, s, applied, estimate, action) != fmi2OK) return fmi2Error;
-    if (!hold) remember_step(comp, given, applied[1], dt);
+    if (!hold) remember_step(comp, given, applied, dt);
     v->prev_tau_u = applied[0];
     v->prev_tau_r = applied[1];
     v->tau_u = action[0];  /* a_k = mu(s_hat_k, a_{k-1}): the output at t + dt */
@@ -237,8 +258,9 @@ fmi2Status model_do_step(ModelInstance *comp, double t, double dt) {
               t, dt, applied[0], applied[1], action[0], action[1]);
 #else
     double given[VESSEL_N_STATES];
+    const double applied[2] = {v->tau_u, v->tau_r};
     read_inputs(v, given);
-    remember_step(comp, given, v->tau_r, dt);  /* the action output at these inputs was applied */
+    remember_step(comp, given, applied, dt);  /* the action output at these inputs was applied */
     v->prev_tau_u = v->tau_u;  /* the outputs stay until inputs are set */
     v->prev_tau_r = v->tau_r;
     fmu_debug(comp, FMI_FUNCTION("DoStep") ": t = %g, dt = %g: action (%.17g, %.17g) applied", t, dt, v->tau_u, v->tau_r);
