@@ -50,6 +50,7 @@ class Cell:
     moored_test: bool = False  # tested on the mooring task (the lines hold the ship at its first berthed state)
     moored_at: float = math.nan  # the step the lines were made fast; nan: never (or not the mooring task)
     observes_drift: bool = False  # the controller observes the drift (config.json's observe_drift)
+    expert_model: str = ""  # what MPBE planned with in training (config.json's model), "" for TD3
 
 
 def drift_bound(speed: float, direction: float, berth_heading: float) -> float:
@@ -166,14 +167,15 @@ def evaluate_cells(run_dirs: Sequence[str | Path], cases: Sequence[int] = (1, 2,
                           float(episode.limits.get("max_yaw_rate", math.nan)), wind_speed,
                           trained_moored=cfg.moor_at_berth, moored_test=env.task.moor_at_berth,
                           moored_at=math.nan if episode.moored_at is None else float(episode.moored_at),
-                          observes_drift=cfg.observe_drift))
+                          observes_drift=cfg.observe_drift, expert_model="" if cfg.algo == "td3" else cfg.model))
     return cells
 
 
 def learner_label(cell: Cell) -> str:
     """``algo (how it was trained)``, and the mooring task of the test when it was one."""
     trained = ("trained with disturbance" if cell.trained_disturbance else "still water") + (
-        ", mooring" if cell.trained_moored else "") + (", drift observed" if cell.observes_drift else "")
+        ", mooring" if cell.trained_moored else "") + (", drift observed" if cell.observes_drift else "") + (
+        ", known model" if cell.expert_model == "known" else "")
     return f"{cell.algo} ({trained})" + (", moored test" if cell.moored_test else "")
 
 
@@ -225,7 +227,8 @@ def read_cells(path: str | Path) -> list[Cell]:
     """The cells of a ``cells.csv`` written by :func:`write_outputs`."""
     flag = lambda v: v == "True"  # noqa: E731
     kinds = {"seed": int, "case": int, "trained_disturbance": flag, "feasible": flag, "success": flag, "berthed": flag,
-             "trained_moored": flag, "moored_test": flag, "observes_drift": flag, "run": str, "algo": str}
+             "trained_moored": flag, "moored_test": flag, "observes_drift": flag, "run": str, "algo": str,
+             "expert_model": str}
     with Path(path).open(newline="") as handle:
         return [Cell(**{k: kinds.get(k, float)(v) for k, v in row.items()}) for row in csv.DictReader(handle)]
 

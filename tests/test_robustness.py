@@ -165,3 +165,24 @@ def test_the_mooring_test_is_its_own_learner_row_and_old_cells_files_still_read(
         writer.writeheader()
         writer.writerows(rows)
     assert [c.moored_test for c in read_cells(old)] == [False, False]
+
+
+def test_the_experts_model_is_recorded_and_a_known_model_is_its_own_learner_row(tmp_path: Path) -> None:
+    """MPBE's model (config.json's model) goes into each cell; a run whose expert planned with the vessel's
+    own model is its own learner row; cells files from before the column read as the learned model's."""
+    from dataclasses import replace
+
+    from rlfd.robustness import evaluate_cells, learner_label, read_cells, write_outputs
+
+    (cell,) = evaluate_cells([PRETRAINED], speeds_percent=(0.0,), directions=1, progress=False, own_case=True)
+    assert cell.expert_model == "learned" and learner_label(cell) == "sgac (still water)"
+    known = replace(cell, expert_model="known")
+    assert learner_label(known) == "sgac (still water, known model)"
+    assert learner_label(replace(cell, algo="td3", expert_model="")) == "td3 (still water)"
+    write_outputs([cell, known], tmp_path)
+    assert [c.expert_model for c in read_cells(tmp_path / "cells.csv")] == ["learned", "known"]
+    lines = (tmp_path / "cells.csv").read_text().splitlines()
+    column = lines[0].split(",").index("expert_model")
+    old = "\n".join(",".join(v for i, v in enumerate(line.split(",")) if i != column) for line in lines)
+    (tmp_path / "old.csv").write_text(old + "\n")
+    assert [learner_label(c) for c in read_cells(tmp_path / "old.csv")] == ["sgac (still water)"] * 2
