@@ -106,15 +106,15 @@ def sanitizer_env() -> dict[str, str]:
     return {**os.environ, "ASAN_OPTIONS": ASAN_OPTIONS, "UBSAN_OPTIONS": UBSAN_OPTIONS, "LSAN_OPTIONS": "exitcode=23"}
 
 
-def random_policy(seed: int = 0, hidden: tuple[int, ...] = (16,)):
-    """A tiny randomly initialised actor (9 -> hidden -> 2, ReLU then tanh) as rlfd.export.PolicyWeights."""
+def random_policy(seed: int = 0, hidden: tuple[int, ...] = (16,), inputs: int | None = None):
+    """A tiny randomly initialised actor (9 or ``inputs`` -> hidden -> 2, ReLU then tanh) as rlfd.export.PolicyWeights."""
     import numpy as np
 
     from rlfd.export import PolicyWeights
     from rlfd.task import ACT_DIM, OBS_DIM
 
     rng = np.random.default_rng(seed)
-    sizes = (OBS_DIM, *hidden, ACT_DIM)
+    sizes = (OBS_DIM if inputs is None else inputs, *hidden, ACT_DIM)
     weights = tuple(rng.normal(0.0, 0.5, (o, i)).astype(np.float32) for i, o in zip(sizes[:-1], sizes[1:]))
     biases = tuple(rng.normal(0.0, 0.1, (o,)).astype(np.float32) for o in sizes[1:])
     return PolicyWeights(weights, biases, ("relu",) * len(hidden) + ("tanh",))
@@ -143,11 +143,12 @@ def build_fmu(kind: str, work: Path, controller_run: str | Path = PRETRAINED_RUN
     from rlfd.task import BerthTask
 
     out = work / "controller.fmu"
-    if str(controller_run) == "random":  # with the rate governor: the plain controller's code plus governor.h
+    if str(controller_run) == "random":  # the plain controller's code plus governor.h, estimate.h and the drift entries
         from fmu.task import GOVERNOR_MARGIN, OperatingLimits
 
-        return actor_to_fmu(random_policy(), BerthTask(), out, {"algorithm": "random"}, fmi_version=fmi_version,
-                            governor=GOVERNOR_MARGIN * OperatingLimits().yaw_rate)
+        task = BerthTask(observe_drift=True)
+        return actor_to_fmu(random_policy(inputs=task.obs_dim), task, out, {"algorithm": "random"}, fmi_version=fmi_version,
+                            governor=GOVERNOR_MARGIN * OperatingLimits().yaw_rate, governor_estimate=True)
     return export_fmu(controller_run, out, fmi_version=fmi_version)
 
 
