@@ -3,8 +3,9 @@
 The vessel's thrust comes from an actions table, from a controller FMU (the closed loop: vessel
 FMU -> controller FMU -> vessel FMU, docs/cosimulation.md), or from what the system connects to it.
 Both stop at the first contact or boundary violation (that row is recorded) or after ``steps``
-communication steps (``steps + 1`` rows, time 0 included): the stop rules are the per-step hook of
-the master's loop (:meth:`fmu.stepper.Stepper.run`). The result's columns start with the trajectory
+communication steps (``steps + 1`` rows, time 0 included); with ``moor`` (the harbour makes the lines
+fast, as in the mooring task of docs/robustness.md) also at the first berthed state. The stop rules are
+the per-step hook of the master's loop (:meth:`fmu.stepper.Stepper.run`). The result's columns start with the trajectory
 columns (``fmu.trajectory.TRAJECTORY_COLUMNS``, README "Usage"); :meth:`Simulation.sidecar` is the JSON sidecar, the
 controller FMU's provenance included (``fmu.annotations``), with the outcome by the task
 (:meth:`Simulation.task_outcome`, from ``fmu.task``: success, berthed, final errors, operating limits).
@@ -26,7 +27,7 @@ from fmu.component import Component
 from fmu.errors import UserError
 from fmu.master import Connection, Master, Recording, SimulationError
 from fmu.stepper import Stepper
-from fmu.task import DIVERGED_SPEED, DIVERGED_YAW_RATE, is_sane
+from fmu.task import DIVERGED_SPEED, DIVERGED_YAW_RATE, is_berthed, is_sane
 from fmu.trajectory import TRAJECTORY_COLUMNS
 from fmu.vessel import ACTION_HIGH, ACTION_LOW, ACTION_NAMES, DISTURBANCE_NAMES, STATE_NAMES, Hull
 
@@ -43,7 +44,7 @@ class Simulation:
     """A finished (or stopped, or failed) simulation: trajectory columns and what produced them."""
 
     columns: dict[str, np.ndarray]
-    status: str  # "completed" | "stopped" (contact, boundary) | "diverged" (fmu.task's guard) | "error"
+    status: str  # "completed" | "stopped" (contact, boundary) | "moored" (berthed, lines fast) | "diverged" | "error"
     reason: str
     step_size: float
     harbor: Any = None  # fmu.harbor.Harbor of the harbor layer
@@ -118,6 +119,7 @@ def simulate_case(
     controller_parameters: Mapping[str, float] | None = None,
     environment: Any = None,
     seed: int = 0,
+    moor: bool = False,
 ) -> Simulation:
     """Vessel FMU + harbor layer from start ``case`` of the harbor (the paper's when None).
 
@@ -128,7 +130,8 @@ def simulate_case(
     the controller FMU (e.g. the predictor's hull ``m11`` ... ``d33``, docs/export.md).
     ``environment`` (default: the harbor's own, if it names one) is a current and wind (a
     disturbance spec; ranges drawn from ``seed``) or a disturbance FMU (``fmu.environment_fmu``):
-    a component connected vessel -> environment -> vessel's ``tau_d_*`` in the master.
+    a component connected vessel -> environment -> vessel's ``tau_d_*`` in the master. With ``moor``
+    the harbour makes the lines fast at the first berthed state (:class:`_StopRules`).
     """
     from fmu.models import build_vessel_fmu
     from fmu.collision import HarborLayer
@@ -181,7 +184,7 @@ def simulate_case(
     master = Master(components, connections, external_inputs=externals, source=f"case {case}", parameters=parameters)
     starts = {"vessel": {**dict(zip(STATE_NAMES, map(float, start))),
                          **({} if environment is not None else dict(zip(DISTURBANCE_NAMES, map(float, tau_d))))}}
-    sim = _run(master, steps, actions, vessel, layer, starts=starts, case=case, source=source)
+    sim = _run(master, steps, actions, vessel, layer, starts=starts, case=case, source=source, moor=moor)
     sim.disturbance = weather
     return sim
 
@@ -215,7 +218,8 @@ def check_controller(controller: FMUComponent, path: Path) -> None:
     controller.fmu.require_binary()
 
 
-def simulate_system(ssd_path: str | os.PathLike, steps: int | None = None, actions: np.ndarray | None = None) -> Simulation:
+def simulate_system(ssd_path: str | os.PathLike, steps: int | None = None, actions: np.ndarray | None = None,
+                    moor: bool = False) -> Simulation:
     """An .ssd system (see docs/cosimulation.md) for ``steps`` steps (default: its DefaultExperiment).
 
     The system needs one vessel (a component with outputs u, v, r, X, Y, psi and inputs tau_u,
@@ -223,7 +227,7 @@ def simulate_system(ssd_path: str | os.PathLike, steps: int | None = None, actio
     inputs driving the vessel's tau_u/tau_r take ``actions`` (zero without); others hold their start values.
     An FMU driving the vessel's tau_u/tau_r (the controller of examples/systems/closed_loop.ssd) is
     named in the source as ``{"kind": "fmu", "path": ..., "system": ...}``. Every FMU of the system
-    must have a binary for this platform.
+    must have a binary for this platform. ``moor``: as in :func:`simulate_case`.
     """
     from fmu.ssp import read_system
 
@@ -248,7 +252,7 @@ def simulate_system(ssd_path: str | os.PathLike, steps: int | None = None, actio
         source = _with_provenance({"kind": "fmu", "path": str(controllers[0].fmu.path), "system": str(ssd_path)})
     else:
         source = {"kind": "system", "system": str(ssd_path), "actions": actions is not None}
-    return _run(master, steps, actions, vessel, layer, starts=None, case=None, source=source)
+    return _run(master, steps, actions, vessel, layer, starts=None, case=None, source=source, moor=moor)
 
 
 def _fmu_components(components: list[Component]) -> list[FMUComponent]:
@@ -258,7 +262,7 @@ def _fmu_components(components: list[Component]) -> list[FMUComponent]:
 
 
 def _run(master: Master, steps: int, actions: np.ndarray | None, vessel: Component, layer: Component,
-         starts: dict | None, case: int | None, source: dict) -> Simulation:
+         starts: dict | None, case: int | None, source: dict, moor: bool = False) -> Simulation:
     """Initialise, then step through the master's loop; the stop rules and the actions are its per-step hook."""
     handle = None
     if actions is not None:
@@ -267,7 +271,7 @@ def _run(master: Master, steps: int, actions: np.ndarray | None, vessel: Compone
         except UserError:
             raise UserError(f"{master.source}: actions need {vessel.name}.tau_u and {vessel.name}.tau_r driven by system inputs",
                             field="actions") from None
-    rules = _StopRules(master, vessel, layer)
+    rules = _StopRules(master, vessel, layer, moor)
 
     def on_step(stepper: Stepper) -> bool:
         """Stop at a contact, a boundary violation or divergence; else apply the next action."""
@@ -295,12 +299,22 @@ def _run(master: Master, steps: int, actions: np.ndarray | None, vessel: Compone
 
 class _StopRules:
     """Where ``berth simulate`` stops: the divergence guard (``fmu.task.is_sane``), then a contact or
-    boundary violation of the harbor layer (docs/cosimulation.md, "The closed loop with FMUs only")."""
+    boundary violation of the harbor layer (docs/cosimulation.md, "The closed loop with FMUs only"),
+    then with ``moor`` the first berthed state of the layer's harbour task (``fmu.task.is_berthed``):
+    the lines are made fast there. The mooring task holds the ship at rest at that state until T, so
+    its outcome at T is the outcome at that state, and the run can end there."""
 
-    def __init__(self, master: Master, vessel: Component, layer: Component) -> None:
+    def __init__(self, master: Master, vessel: Component, layer: Component, moor: bool = False) -> None:
+        from fmu.task import task_from_harbor
+
         self.master, self.vessel, self.layer = master, vessel, layer
         self.state = master.output_handle([(vessel.name, n) for n in STATE_NAMES])
         self.stops = master.output_handle([(layer.name, n) for n in STOP_SIGNALS])
+        harbor = getattr(layer, "harbor", None)
+        if moor and harbor is None:
+            raise UserError(f"mooring needs the harbour's berth: {layer.name} is not the harbour layer of fmu.collision",
+                            field="moor")
+        self.task = task_from_harbor(harbor) if moor else None
 
     def outcome(self) -> tuple[str, str] | None:
         """(status, reason) at the current point, or None to go on."""
@@ -313,6 +327,8 @@ class _StopRules:
         hit = [f"{self.layer.name}.{n}" for n, x in zip(STOP_SIGNALS, master.output(self.stops)) if x]
         if hit:
             return "stopped", f"{' and '.join(hit)} at t={master.time:g} s"
+        if self.task is not None and bool(is_berthed(np.array(state), self.task, False)):
+            return "moored", f"berthed at t={master.time:g} s: the lines are made fast (the ship is held there until T)"
         return None
 
 

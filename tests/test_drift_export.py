@@ -140,3 +140,67 @@ def test_a_shipped_drift_run_exports_and_its_feedthrough_fmu_flies_as_berth_eval
         np.testing.assert_allclose(theirs[name][:n], ours[name][:n], atol=1e-3, err_msg=name)
     outcome = json.loads((tmp_path / "fmu.json").read_text())["outcome"]
     assert outcome["limit_violations"] == 0
+
+
+def test_the_exported_drift_controller_moors_in_co_simulation_as_in_the_robustness_table(tmp_path: Path) -> None:
+    """FMUs only (the feedthrough controller, the vessel, the harbour's current as the environment), with the
+    harbour making the lines fast at the first berthed state (simulate --moor): each of the 8 directions at
+    10 % current gives the success, the mooring step and the final error of the shipped robustness cells of
+    the same run (docs/results/robustness-drift/cells.csv: 6 successes, 2 failures off the quay)."""
+    from fmu.environment_fmu import read_environment
+    from fmu.simulate import simulate_case
+    from rlfd.export import export
+    from rlfd.robustness import TOP_SPEED, read_cells, weather_spec
+
+    cells = [c for c in read_cells(Path(__file__).resolve().parents[1] / "docs/results/robustness-drift/cells.csv")
+             if c.run.endswith(SHIPPED_DRIFT.name) and c.speed_percent == 10.0]
+    assert len(cells) == 8 and sum(c.success for c in cells) == 6
+    fmu = export(SHIPPED_DRIFT, tmp_path / "c.fmu", feedthrough=True)
+    for cell in cells:
+        environment = read_environment(weather_spec(0.1 * TOP_SPEED, cell.direction_deg))
+        sim = simulate_case(2, controller_fmu=fmu, environment=environment, moor=True)
+        outcome = sim.task_outcome()
+        assert outcome["success"] is cell.success and outcome["berthed"] is cell.berthed, cell.direction_deg
+        if cell.success:
+            assert sim.status == "moored" and len(sim) - 1 == cell.moored_at
+        else:
+            assert sim.status == "completed" and len(sim) - 1 == 150
+        assert outcome["final_position_error"] == pytest.approx(cell.final_position_error, abs=1e-3)
+
+
+def test_simulate_moor_on_the_command_line_and_in_a_system(tmp_path: Path, capsys) -> None:
+    """berth simulate --moor: the sidecar says moored, at the first berthed row, on the same path as without it;
+    an SSP system (examples/systems/closed_loop.ssd, the shipped still-water controller) moors the same way."""
+    import shutil
+
+    from fmu.task import is_berthed, task_from_harbor
+    from fmu.harbor import paper_harbor
+    from fmu.trajectory import read_trajectory
+    from fmu.vessel import STATE_NAMES
+    from rlfd.robustness import TOP_SPEED, weather_spec
+
+    fmu = tmp_path / "c.fmu"
+    assert main(["export", str(SHIPPED_DRIFT), "--out", str(fmu), "--feedthrough"]) == 0
+    spec = weather_spec(0.1 * TOP_SPEED, 270.0)
+    for flag in ([], ["--moor"]):
+        out = tmp_path / f"run{len(flag)}.csv"
+        assert main(["simulate", "--case", "2", "--controller", str(fmu), "--disturbance", spec, *flag, "--out", str(out)]) == 0
+    free, moored = (read_trajectory(tmp_path / f"run{i}.csv") for i in (0, 1))
+    status = moored.sidecar["outcome"]
+    assert status["status"] == "moored" and status["success"] and "lines are made fast" in status["reason"]
+    assert free.sidecar["outcome"]["status"] != "moored" and len(free) > len(moored)
+    for name in STATE_NAMES:  # the same run up to the lines
+        np.testing.assert_array_equal(moored[name], free[name][:len(moored)])
+    task = task_from_harbor(paper_harbor())
+    states = np.column_stack([free[n] for n in STATE_NAMES])
+    assert np.flatnonzero(is_berthed(states, task, False))[0] == len(moored) - 1  # the first berthed row
+
+    system = Path(__file__).resolve().parents[1] / "examples/systems/closed_loop.ssd"
+    shutil.copy(system, tmp_path / "closed_loop.ssd")
+    pretrained = Path(__file__).resolve().parents[1] / "examples/pretrained/sgac-case1"
+    assert main(["export", str(pretrained), "--out", str(tmp_path / "controller.fmu")]) == 0
+    assert main(["simulate", "--system", str(tmp_path / "closed_loop.ssd"), "--moor", "--out", str(tmp_path / "s.csv")]) == 0
+    capsys.readouterr()
+    outcome = read_trajectory(tmp_path / "s.csv").sidecar["outcome"]
+    assert outcome["status"] == "moored" and outcome["berthed"] and outcome["steps"] < 150
+    assert outcome["success"] is (outcome["limit_violations"] == 0)  # this ungoverned actor passes 5 deg/s on the way

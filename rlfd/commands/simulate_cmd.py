@@ -13,7 +13,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "(--case) or an SSP system (--system), and write the trajectory CSV (docs/conventions.md §6) and its JSON sidecar. "
         "The thrust comes from --actions, from an exported controller FMU (--controller: the closed loop with FMUs "
         "only, no torch), or from what the system connects to the vessel. "
-        "The run stops at the first contact or boundary violation (that row is written).",
+        "The run stops at the first contact or boundary violation (that row is written), and with --moor at the "
+        "first berthed state.",
     )
     what = sub.add_mutually_exclusive_group(required=True)
     what.add_argument("--system", metavar="FILE.ssd", help="an SSP 1.0 system (see docs/cosimulation.md)")
@@ -31,6 +32,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                      "(docs/cosimulation.md, \"The disturbance spec\"); default: the harbor's own environment, if any")
     sub.add_argument("--seed", type=int, default=0, metavar="N",
                      help="draws the spec's ranges and the environment FMU's gust seed (default 0)")
+    sub.add_argument("--moor", action="store_true",
+                     help="the harbour makes the lines fast at the first berthed state (in the zone, slower than 0.05 m/s, "
+                     "heading within 15 deg, nothing hit): the run ends there, moored, with the outcome the mooring task "
+                     "gives at T (docs/robustness.md, \"Mooring\")")
     sub.add_argument("--steps", type=int, metavar="K",
                      help="communication steps of 1 s (default 150; with --system its DefaultExperiment if it has one)")
     sub.add_argument("--out", required=True, metavar="FILE.csv", help="trajectory CSV; the sidecar FILE.json goes beside it")
@@ -62,10 +67,11 @@ def run(args: argparse.Namespace) -> int:
 
         environment = read_environment(args.disturbance)
     if args.system is not None:
-        sim = simulate_system(args.system, steps=args.steps, actions=actions)
+        sim = simulate_system(args.system, steps=args.steps, actions=actions, moor=args.moor)
     else:
         sim = simulate_case(args.case, harbor_path=args.harbor, actions=actions, controller_fmu=args.controller,
-                            steps=150 if args.steps is None else args.steps, environment=environment, seed=args.seed)
+                            steps=150 if args.steps is None else args.steps, environment=environment, seed=args.seed,
+                            moor=args.moor)
     if len(sim.columns["time"]) == 0:  # failed before the first communication point (e.g. a bad parameter)
         raise UserError(f"{sim.reason or 'the simulation recorded nothing'} (no trajectory written)")
     sidecar = sim.sidecar()
