@@ -53,7 +53,8 @@ def test_page_tables_rebuild_from_the_shipped_runs(page: str, tmp_path: Path) ->
 
 ROBUSTNESS_CELLS = ("docs/results/robustness/cells.csv", "docs/results/robustness-wind/cells.csv",
                     "docs/results/robustness-h10/cells.csv", "docs/results/robustness-mooring/cells.csv",
-                    "docs/results/robustness-drift/cells.csv")
+                    "docs/results/robustness-drift/cells.csv", "docs/results/robustness-drift-current10/cells.csv",
+                    "docs/results/robustness-drift-current10/wind/cells.csv")
 
 
 @pytest.mark.parametrize("cells", ROBUSTNESS_CELLS)
@@ -216,3 +217,39 @@ def test_the_drift_findings_are_the_shipped_cells() -> None:
     assert "15, 14 and 14 onto the quay side (225, 270, 315 deg), 12 and 11 along the berth axis (0, 180 deg), and 7, 5 and 7 off the quay" in page
     assert "In still water 12 of the 15 runs berth (2, 5 and 5 of 5 on cases 1-3), against 8 without the drift" in page
     assert "Up to 10 % no cell passes the yaw-rate limit; at 20 % five do (at most 5.9 deg/s), three of them berthed" in page
+
+
+def test_the_goal_range_findings_are_the_shipped_cells() -> None:
+    """docs/robustness.md, "Trained on the goal's range": the drift runs trained under a current of up to 10 %
+    against the same seeds trained under the wider range, by run, direction and speed, and with the wind."""
+    from collections import Counter
+
+    from rlfd.robustness import read_cells
+
+    cells = read_cells(ROOT / ROBUSTNESS_CELLS[5])
+    wide = read_cells(ROOT / ROBUSTNESS_CELLS[4])
+    at = lambda group, p: [c for c in group if c.speed_percent == p]  # noqa: E731
+    wins = lambda group, p: Counter((c.case, c.seed) for c in at(group, p) if c.success)  # noqa: E731
+    assert len(at(cells, 10.0)) == 120 and all(c.observes_drift and c.trained_moored and c.moored_test for c in cells)
+    assert sum(wins(cells, 10.0).values()) == 106
+    diff = [wins(cells, 10.0)[k] - wins(wide, 10.0)[k] for k in {(c.case, c.seed) for c in wide}]
+    assert (sum(d > 0 for d in diff), sum(d < 0 for d in diff), sum(d == 0 for d in diff)) == (9, 2, 4)
+    assert sum(v == 8 for v in wins(cells, 10.0).values()) == 8 and wins(cells, 10.0)[(2, 0)] == 3
+    lost = [c.final_position_error for c in at(cells, 10.0) if (c.case, c.seed) == (2, 0) and not c.success]
+    assert round(min(lost), 1) == 2.4 and round(max(lost), 1) == 3.3
+    by_direction = Counter(c.direction_deg for c in at(cells, 10.0) if c.success)
+    assert [by_direction[45.0 * k] for k in range(8)] == [15, 14, 13, 13, 12, 14, 13, 12]
+    assert sum(c.success for c in at(cells, 0.0)) == 120 and sum(c.success for c in at(cells, 5.0)) == 118
+    fast = [c for c in at(cells, 20.0) if c.max_yaw_rate > 5.0]
+    assert len(fast) == 11 and round(max(c.max_yaw_rate for c in fast), 1) == 6.8
+    assert round(max(c.max_yaw_rate for p in (0.0, 5.0, 10.0) for c in at(cells, p)), 1) == 4.8
+    windy = read_cells(ROOT / ROBUSTNESS_CELLS[6])
+    assert all(c.wind_speed == 1.0 for c in windy) and sum(c.success for c in at(windy, 10.0)) == 105
+    assert round(max(c.max_yaw_rate for c in at(windy, 10.0)), 4) == 5.0008
+    page = " ".join((ROOT / "docs/robustness.md").read_text().split())
+    assert "succeed in **0.88** of the cells (106 of 120, spread over seeds 0.09)" in page
+    assert "Run by run 9 of the 15 do better than the same case and seed trained under the wider range, 2 worse, 4 the same; 8 of the 15 succeed in all 8 directions" in page
+    assert "case 2 seed 0 succeeds in 3 of 8 and ends 2.4-3.3 m from the berth" in page
+    assert "15, 14, 13, 13, 12, 14, 13, 12 towards 0, 45, ..., 315 deg" in page
+    assert "11 cells pass 5 deg/s (at most 6.8 deg/s). Up to 10 % no cell passes the yaw-rate limit (at most 4.8 deg/s)" in page
+    assert "0.88 at 10 % (105 of 120; one cell reaches 5.0008 deg/s)" in page
