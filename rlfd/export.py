@@ -215,7 +215,6 @@ def load_run(run_dir: str | os.PathLike) -> RunPolicy:
         "harbor": harbor.name,
         "run": run_dir.resolve().name,
         "limit_handling": cfg.limit_handling,
-        "observe_drift": cfg.observe_drift,
         **_test_result(run_dir / "evaluations.csv", episodes),
     }
     return RunPolicy(policy, task, provenance, governor, cfg.governor_estimate)
@@ -237,15 +236,17 @@ VARIANTS = ("predictive", "feedthrough")
 
 
 def full_provenance(policy: PolicyWeights, provenance: Mapping[str, Any] | None, feedthrough: bool = False,
-                    governor: float | None = None, governor_estimate: bool = False) -> dict[str, Any]:
-    """Run provenance plus the variant, the governor's cap and estimate, the weights hash, the network,
-    the tool and the generation date."""
+                    governor: float | None = None, governor_estimate: bool = False,
+                    observe_drift: bool = False) -> dict[str, Any]:
+    """Run provenance plus the variant, the governor's cap and estimate, whether it observes the drift,
+    the weights hash, the network, the tool and the generation date."""
     return {
         "algorithm": "unknown", "case": None, "seed": None, "episodes": None, "test_return": None,
         **(provenance or {}),
         "variant": VARIANTS[int(feedthrough)],
         "yaw_rate_cap": governor,
         "governor_estimate": bool(governor_estimate),
+        "observe_drift": bool(observe_drift),
         "weights_sha256": policy.sha256(),
         "network": "-".join(map(str, policy.sizes)) + " " + ",".join(policy.activations),
         "generation_tool": TOOL,
@@ -400,8 +401,7 @@ def actor_to_fmu(actor: Any, task: BerthTask, out_path: str | os.PathLike,
     policy = as_policy(actor, task)
     if governor_estimate and governor is None:
         raise UserError("the governor's estimate needs the governor (a yaw-rate cap)", field="governor_estimate")
-    info = {**full_provenance(policy, provenance, feedthrough, governor, governor_estimate),
-            "observe_drift": task.observe_drift}
+    info = full_provenance(policy, provenance, feedthrough, governor, governor_estimate, task.observe_drift)
     spec = controller_spec(info)
     with tempfile.TemporaryDirectory(prefix="berthing-controller-") as scratch:
         header = Path(scratch) / WEIGHTS_HEADER
@@ -502,8 +502,8 @@ def actor_to_onnx(actor: Any, task: BerthTask, out_path: str | os.PathLike,
     import torch
 
     policy = as_policy(actor, task)
-    info = {**full_provenance(policy, provenance, governor=governor, governor_estimate=governor_estimate),
-            "observe_drift": task.observe_drift}
+    info = full_provenance(policy, provenance, governor=governor, governor_estimate=governor_estimate,
+                           observe_drift=task.observe_drift)
     module = onnx_graph_module(policy, task, governor, governor_estimate)
     names = onnx_input_names(task, governor_estimate)
     shapes = {"state": (2, len(STATE_NAMES)), "prev_action": (2, len(ACTION_NAMES)), "drift": (2, DRIFT_DIM),
