@@ -54,7 +54,8 @@ def test_page_tables_rebuild_from_the_shipped_runs(page: str, tmp_path: Path) ->
 ROBUSTNESS_CELLS = ("docs/results/robustness/cells.csv", "docs/results/robustness-wind/cells.csv",
                     "docs/results/robustness-h10/cells.csv", "docs/results/robustness-mooring/cells.csv",
                     "docs/results/robustness-drift/cells.csv", "docs/results/robustness-drift-current10/cells.csv",
-                    "docs/results/robustness-drift-current10/wind/cells.csv")
+                    "docs/results/robustness-drift-current10/wind/cells.csv", "docs/results/robustness-drift-known/cells.csv",
+                    "docs/results/robustness-drift-known/wind/cells.csv")
 
 
 @pytest.mark.parametrize("cells", ROBUSTNESS_CELLS)
@@ -253,3 +254,36 @@ def test_the_goal_range_findings_are_the_shipped_cells() -> None:
     assert "15, 14, 13, 13, 12, 14, 13, 12 towards 0, 45, ..., 315 deg" in page
     assert "11 cells pass 5 deg/s (at most 6.8 deg/s). Up to 10 % no cell passes the yaw-rate limit (at most 4.8 deg/s)" in page
     assert "0.88 at 10 % (105 of 120; one cell reaches 5.0008 deg/s)" in page
+
+
+def test_the_known_model_findings_are_the_shipped_cells() -> None:
+    """docs/robustness.md, "MPBE with the vessel's own model": against the learned model's runs of the goal's
+    range, the limit failures, still water, the wind, and the exploratory test with the governor's estimate."""
+    from collections import Counter
+
+    from rlfd.robustness import read_cells
+
+    cells, learned = read_cells(ROOT / ROBUSTNESS_CELLS[7]), read_cells(ROOT / ROBUSTNESS_CELLS[5])
+    at = lambda group, p: [c for c in group if c.speed_percent == p]  # noqa: E731
+    wins = lambda group, p: Counter((c.case, c.seed) for c in at(group, p) if c.success)  # noqa: E731
+    assert all(c.expert_model == "known" and c.observes_drift for c in cells)
+    ten = at(cells, 10.0)
+    assert (sum(c.success for c in ten), sum(c.berthed for c in ten)) == (105, 108)
+    diff = [wins(cells, 10.0)[k] - wins(learned, 10.0)[k] for k in {(c.case, c.seed) for c in learned}]
+    assert (sum(d > 0 for d in diff), sum(d < 0 for d in diff), sum(d == 0 for d in diff)) == (4, 6, 5)
+    by_direction = Counter(c.direction_deg for c in ten if c.success)
+    assert [by_direction[45.0 * k] for k in range(8)] == [15, 14, 10, 9, 13, 14, 15, 15]
+    broke = sorted(round(c.max_yaw_rate, 2) for c in ten if c.berthed and not c.success)
+    assert broke == [5.02, 5.29, 5.33]
+    assert sorted(wins(cells, 0.0)) == sorted(k for k in {(c.case, c.seed) for c in cells} if k != (1, 2))
+    windy = read_cells(ROOT / ROBUSTNESS_CELLS[8])
+    assert sum(c.success for c in at(windy, 10.0)) == 104
+    estimate = at(read_cells(ROOT / "docs/results/robustness-drift-known/governor-estimate/cells.csv"), 10.0)
+    assert len(estimate) == 120 and sum(c.success for c in estimate) == 108
+    assert round(max(c.max_yaw_rate for c in estimate), 2) == 4.65
+    page = " ".join((ROOT / "docs/robustness.md").read_text().split())
+    assert "At 10 % current **0.88** again (105 of 120, spread over seeds 0.07)" in page
+    assert "4 better, 6 worse, 5 the same" in page and "15, 14, 10, 9, 13, 14, 15, 15" in page
+    assert "108 of the 120 cells berth, but 3 of them pass the yaw-rate limit on the way (5.02-5.33 deg/s)" in page
+    assert "In still water 14 of the 15 runs berth (case 1 seed 2 does not). With a 1 m/s wind: 0.94 and 0.87 (104 of 120)" in page
+    assert "succeed in **108 of 120 (0.90)** at 10 %, no cell above 4.65 deg/s, and 0.93 in still water" in page
