@@ -31,11 +31,6 @@ def drift_actor(seed: int) -> torch.nn.Module:
     return make_actor(DRIFT_TASK.obs_dim).eval()
 
 
-def drifting_states(n: int, seed: int) -> np.ndarray:
-    """Berthing-speed states whose steps no still-water model explains: every step has a drift to estimate."""
-    return slow_states(n, seed)
-
-
 def last_step_drifts(states: np.ndarray, applied: np.ndarray) -> np.ndarray:
     """fmu.task.disturbance_estimate over each step into states[k], with the action applied over it (0 for the first)."""
     drifts = np.zeros((len(states), 3))
@@ -67,7 +62,7 @@ def test_the_fmu_observes_the_documented_drift(drift_fmus, variant: str, estimat
     path = fmus[variant, estimate]
     provenance = read_provenance(path)
     assert provenance["observe_drift"] is True and provenance["governor_estimate"] is estimate
-    states = drifting_states(60, 31)
+    states = slow_states(60, 31)  # random states: no still-water step explains them, so every step has a drift
     outputs, previous = jacobi_run(path, states)
     policy = as_policy(actor, DRIFT_TASK)
     governor = CAP if estimate else None
@@ -94,7 +89,7 @@ def test_the_onnx_graph_takes_the_drift_as_its_third_input(tmp_path: Path) -> No
     session = onnxruntime.InferenceSession(str(path), providers=["CPUExecutionProvider"])
     assert [i.name for i in session.get_inputs()] == ["state", "prev_action", "drift"]
     rng = np.random.default_rng(23)
-    states = drifting_states(300, 24).astype(np.float32)
+    states = slow_states(300, 24).astype(np.float32)
     prev = rng.uniform(-1, 1, size=(300, 2)).astype(np.float32)
     drift = rng.uniform(-0.3, 0.3, size=(300, 3)).astype(np.float32)  # beyond the clip in part
     (got,) = session.run(None, {"state": states, "prev_action": prev, "drift": drift})
@@ -103,8 +98,9 @@ def test_the_onnx_graph_takes_the_drift_as_its_third_input(tmp_path: Path) -> No
     np.testing.assert_allclose(got, expected, rtol=0, atol=2e-5)  # float32 graph against float64
     import onnx
 
-    meta = {p.key: p.value for p in onnx.load(str(path)).metadata_props}
-    assert meta["observe_drift"] == "True" and "drift = [tau_d_u" in onnx.load(str(path)).doc_string
+    model = onnx.load(str(path))
+    meta = {p.key: p.value for p in model.metadata_props}
+    assert meta["observe_drift"] == "True" and "drift = [tau_d_u" in model.doc_string
 
 
 def test_an_actor_that_does_not_fit_the_tasks_observation_is_one_line(tmp_path: Path) -> None:

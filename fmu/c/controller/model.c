@@ -127,7 +127,7 @@ static fmi2Status policy_action(ModelInstance *comp, const double s[VESSEL_N_STA
                                 const double *disturbance, double action[2]) {
     const ModelVariables *v = &comp->d.v;
     double obs[POLICY_N_INPUTS], raw[POLICY_N_OUTPUTS];
-    observe(s, prev, CONTROLLER_OBSERVE_DRIFT ? disturbance : NULL, obs);
+    observe(s, prev, disturbance, obs);  /* observation.h reads it only with the drift entries (OBS_DRIFT) */
     forward(obs, raw);
     if (!isfinite(raw[0]) || !isfinite(raw[1])) {
         fmu_error(comp, "the policy gave a non-finite action at t = %g", comp->d.time);
