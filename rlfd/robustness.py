@@ -51,6 +51,7 @@ class Cell:
     moored_at: float = math.nan  # the step the lines were made fast; nan: never (or not the mooring task)
     observes_drift: bool = False  # the controller observes the drift (config.json's observe_drift)
     expert_model: str = ""  # what MPBE planned with in training (config.json's model), "" for TD3
+    governor_estimate: bool = False  # the test's rate governor added its one-step yaw-moment estimate
 
 
 def drift_bound(speed: float, direction: float, berth_heading: float) -> float:
@@ -148,8 +149,8 @@ def evaluate_cells(run_dirs: Sequence[str | Path], cases: Sequence[int] = (1, 2,
     if not (math.isfinite(wind_speed) and 0 <= wind_speed <= 30):
         raise UserError(f"must be in [0, 30] m/s, got {wind_speed:g}", field="wind")
     runs = load_runs(run_dirs)
-    for run_dir, cfg, _ in runs:  # every run checked before the first cell
-        governor_estimate_of(cfg, governor_estimate, str(run_dir))
+    estimates = {run_dir: governor_estimate_of(cfg, governor_estimate, str(run_dir))  # checked before the first cell
+                 for run_dir, cfg, _ in runs}
     torch.set_num_threads(1)
     grid = [(r, c, s, k * 360.0 / directions) for r in runs for c in ((r[1].case,) if own_case else cases)
             for s in speeds_percent for k in range(directions)]
@@ -167,16 +168,18 @@ def evaluate_cells(run_dirs: Sequence[str | Path], cases: Sequence[int] = (1, 2,
                           float(episode.limits.get("max_yaw_rate", math.nan)), wind_speed,
                           trained_moored=cfg.moor_at_berth, moored_test=env.task.moor_at_berth,
                           moored_at=math.nan if episode.moored_at is None else float(episode.moored_at),
-                          observes_drift=cfg.observe_drift, expert_model="" if cfg.algo == "td3" else cfg.model))
+                          observes_drift=cfg.observe_drift, expert_model="" if cfg.algo == "td3" else cfg.model,
+                          governor_estimate=estimates[run_dir]))
     return cells
 
 
 def learner_label(cell: Cell) -> str:
-    """``algo (how it was trained)``, and the mooring task of the test when it was one."""
+    """``algo (how it was trained)``, then how it was tested: the mooring task, the governor's estimate."""
     trained = ("trained with disturbance" if cell.trained_disturbance else "still water") + (
         ", mooring" if cell.trained_moored else "") + (", drift observed" if cell.observes_drift else "") + (
         ", known model" if cell.expert_model == "known" else "")
-    return f"{cell.algo} ({trained})" + (", moored test" if cell.moored_test else "")
+    return f"{cell.algo} ({trained})" + (", moored test" if cell.moored_test else "") + (
+        ", governor's estimate" if cell.governor_estimate else "")
 
 
 def summary(cells: Sequence[Cell]) -> list[dict[str, Any]]:
@@ -228,7 +231,7 @@ def read_cells(path: str | Path) -> list[Cell]:
     flag = lambda v: v == "True"  # noqa: E731
     kinds = {"seed": int, "case": int, "trained_disturbance": flag, "feasible": flag, "success": flag, "berthed": flag,
              "trained_moored": flag, "moored_test": flag, "observes_drift": flag, "run": str, "algo": str,
-             "expert_model": str}
+             "expert_model": str, "governor_estimate": flag}
     with Path(path).open(newline="") as handle:
         return [Cell(**{k: kinds.get(k, float)(v) for k, v in row.items()}) for row in csv.DictReader(handle)]
 
@@ -237,6 +240,6 @@ def by_learner(cells: Sequence[Cell]) -> dict[str, tuple[str, list[dict[str, Any
     """label -> (file stem, its cells as dicts) for the polar plots."""
     groups = {}
     for label in sorted({learner_label(c) for c in cells}):
-        stem = "polar_" + label.replace(" ", "_").replace("(", "").replace(")", "").replace(",", "")
+        stem = "polar_" + label.replace(" ", "_").replace("(", "").replace(")", "").replace(",", "").replace("'", "")
         groups[label] = (stem, [asdict(c) for c in cells if learner_label(c) == label])
     return groups

@@ -1,19 +1,24 @@
-"""Do the exported controller FMUs with the governor's estimate fly as ``berth eval`` does under a current?
+"""Do the exported controller FMUs fly as ``berth eval`` does under a current?
 Each run's actor from its own case at a fixed current from 8 directions, three ways:
 
-- ``eval``: the torch actor in the governed env with the estimate (``berth eval --governor-estimate``);
-- ``feedthrough``: ``berth export --feedthrough --governor-estimate`` in ``berth simulate`` (FMUs only);
-- ``predictive``: the default ``berth export --governor-estimate`` in ``berth simulate``.
+- ``eval``: the torch actor in the env (``berth eval --disturbance``);
+- ``feedthrough``: ``berth export --feedthrough`` in ``berth simulate`` (FMUs only);
+- ``predictive``: the default ``berth export`` in ``berth simulate``.
 
-Prints and writes one CSV row per (run, direction, way): success, limit violations, largest yaw rate,
-final position error.
+All three with the run's own governor estimate and task unless ``--governor-estimate`` /
+``--no-governor-estimate`` or ``--moor`` / ``--no-moor`` say otherwise (the mooring task ends a
+``berth simulate`` run at its first berthed state, as ``berth simulate --moor``). Prints and writes
+one CSV row per (run, direction, way): success, limit violations, largest yaw rate, final position
+error.
 
     python scripts/controller_variants_under_current.py docs/results/robustness/runs/randomised/td3_case1_seed0_ep700 \\
-        docs/results/robustness/runs/randomised/sgac_case2_seed1_ep700 --out docs/results/robustness/controller_variants.csv
+        docs/results/robustness/runs/randomised/sgac_case2_seed1_ep700 --governor-estimate \\
+        --out docs/results/robustness/controller_variants.csv
 """
 
 from __future__ import annotations
 
+import argparse
 import math
 import sys
 import tempfile
@@ -28,11 +33,16 @@ from rlfd.robustness import TOP_SPEED, cell_probe_parser, weather_spec  # noqa: 
 
 
 def main() -> int:
-    args = cell_probe_parser(__doc__.split("\n\n")[0], "governed run directories with an actor snapshot").parse_args()
+    parser = cell_probe_parser(__doc__.split("\n\n")[0], "run directories with an actor snapshot")
+    parser.add_argument("--governor-estimate", action=argparse.BooleanOptionalAction, default=None,
+                        help="the governor adds its yaw-moment estimate (default: the run's own setting)")
+    parser.add_argument("--moor", action=argparse.BooleanOptionalAction, default=None,
+                        help="test on the mooring task (default: the task the run was trained on)")
+    args = parser.parse_args()
     from fmu.environment_fmu import read_environment
     from fmu.simulate import simulate_case
     from rlfd.config import TrainConfig
-    from rlfd.evaluate import evaluate_run
+    from rlfd.evaluate import evaluate_run, governor_estimate_of
     from rlfd.export import export_fmu
 
     rows = []
@@ -40,16 +50,18 @@ def main() -> int:
         with tempfile.TemporaryDirectory() as tmp:
             for run_dir in args.runs:
                 cfg = TrainConfig.load(run_dir / "config.json")
+                estimate = governor_estimate_of(cfg, args.governor_estimate, str(run_dir))
+                moor = cfg.moor_at_berth if args.moor is None else args.moor
                 fmus = {way: export_fmu(run_dir, Path(tmp) / f"{run_dir.name}-{way}.fmu", feedthrough=way == "feedthrough",
-                                        governor_estimate=True) for way in ("feedthrough", "predictive")}
+                                        governor_estimate=estimate) for way in ("feedthrough", "predictive")}
                 for k in range(args.directions):
                     direction = k * 360.0 / args.directions
                     spec = weather_spec(TOP_SPEED * args.speed / 100, direction)
-                    result = evaluate_run(run_dir, progress=False, disturbance=spec, governor_estimate=True)
+                    result = evaluate_run(run_dir, progress=False, disturbance=spec, governor_estimate=estimate, moor=moor)
                     outcomes = {"eval": (result["success_rate"] == 1.0, result["limit_violations"], result["max_yaw_rate"],
                                          result["final_position_error"])}
                     for way, fmu in fmus.items():
-                        sim = simulate_case(cfg.case, controller_fmu=fmu, environment=read_environment(spec))
+                        sim = simulate_case(cfg.case, controller_fmu=fmu, environment=read_environment(spec), moor=moor)
                         outcome = sim.task_outcome()
                         outcomes[way] = (bool(outcome["success"]), outcome["limit_violations"], outcome["max_yaw_rate"],
                                          float(outcome["final_position_error"]))

@@ -186,3 +186,23 @@ def test_the_experts_model_is_recorded_and_a_known_model_is_its_own_learner_row(
     old = "\n".join(",".join(v for i, v in enumerate(line.split(",")) if i != column) for line in lines)
     (tmp_path / "old.csv").write_text(old + "\n")
     assert [learner_label(c) for c in read_cells(tmp_path / "old.csv")] == ["sgac (still water)"] * 2
+
+
+def test_the_governors_estimate_at_test_is_recorded_and_is_its_own_learner_row(tmp_path: Path) -> None:
+    """``--governor-estimate`` on a governed run trained without it: its cells say so and are summarised
+    apart (and their polar plot's file name stays plain); cells files from before the column read as without."""
+    from rlfd.robustness import by_learner, evaluate_cells, learner_label, read_cells, write_outputs
+
+    governed = ROOT / "docs/results/robustness/runs/mooring-drift-known/sgac_case1_seed0_ep700"
+    plain, estimating = (evaluate_cells([governed], speeds_percent=(10.0,), directions=1, progress=False,
+                                        own_case=True, moor=True, governor_estimate=e)[0] for e in (None, True))
+    assert not plain.governor_estimate and estimating.governor_estimate
+    assert learner_label(estimating) == learner_label(plain) + ", governor's estimate"
+    assert [r["learner"] for r in summary([plain, estimating])] == [learner_label(plain), learner_label(estimating)]
+    assert all("'" not in stem for stem, _ in by_learner([plain, estimating]).values())
+    write_outputs([plain, estimating], tmp_path)
+    assert [c.governor_estimate for c in read_cells(tmp_path / "cells.csv")] == [False, True]
+    lines = (tmp_path / "cells.csv").read_text().splitlines()
+    assert lines[0].endswith(",governor_estimate")
+    (tmp_path / "old.csv").write_text("\n".join(line.rsplit(",", 1)[0] for line in lines) + "\n")
+    assert [c.governor_estimate for c in read_cells(tmp_path / "old.csv")] == [False, False]
