@@ -287,3 +287,38 @@ def test_the_known_model_findings_are_the_shipped_cells() -> None:
     assert "108 of the 120 cells berth, but 3 of them pass the yaw-rate limit on the way (5.02-5.33 deg/s)" in page
     assert "In still water 14 of the 15 runs berth (case 1 seed 2 does not). With a 1 m/s wind: 0.94 and 0.87 (104 of 120)" in page
     assert "succeed in **108 of 120 (0.90)** at 10 %, no cell above 4.65 deg/s, and 0.93 in still water" in page
+
+
+def test_the_drift_runs_exported_fmus_fly_their_robustness_cells() -> None:
+    """docs/robustness.md, "The exported FMUs in closed loop": the eval rows of
+    scripts/controller_variants_under_current.py are the shipped robustness cells at 10 %, the feedthrough
+    FMU's rows equal them, and the predictive FMU's counts are the page's."""
+    import csv
+    import math
+
+    from rlfd.robustness import read_cells
+
+    page = " ".join((ROOT / "docs/robustness.md").read_text().split())
+    expected = {"docs/results/robustness-drift-current10": (ROBUSTNESS_CELLS[5], 104, 1, 5.10),
+                "docs/results/robustness-drift-known/governor-estimate": (
+                    "docs/results/robustness-drift-known/governor-estimate/cells.csv", 108, 0, 4.86)}
+    for folder, (cells_file, predictive_successes, predictive_broken, predictive_peak) in expected.items():
+        with (ROOT / folder / "controller_variants.csv").open(newline="") as handle:
+            rows = list(csv.DictReader(handle))
+        way = {w: {(r["run"], float(r["direction_deg"])): r for r in rows if r["way"] == w}
+               for w in ("eval", "feedthrough", "predictive")}
+        cells = {(c.run, c.direction_deg): c for c in read_cells(ROOT / cells_file) if c.speed_percent == 10.0}
+        assert len(way["eval"]) == len(cells) == 120
+        for key, cell in cells.items():
+            ev, ft = way["eval"][key], way["feedthrough"][key]
+            assert (ev["success"] == "True") == cell.success
+            assert math.isclose(float(ev["final_position_error"]), cell.final_position_error, abs_tol=1e-9)
+            assert (ft["success"], ft["limit_violations"]) == (ev["success"], ev["limit_violations"])
+            assert math.isclose(float(ft["final_position_error"]), float(ev["final_position_error"]), abs_tol=1e-3)
+        predictive = list(way["predictive"].values())
+        assert sum(r["success"] == "True" for r in predictive) == predictive_successes
+        assert sum(int(r["limit_violations"]) > 0 for r in predictive) == predictive_broken
+        assert round(max(float(r["max_yaw_rate"]) for r in predictive), 2) == predictive_peak
+    assert "in all 240 cells, so it succeeds where the robustness cells do (106 and 108 of 120)" in page
+    assert "succeeds in 104 of 120 (the learned-model runs; one cell at 5.10 deg/s) and 108 of 120" in page
+    assert "at most 4.86 deg/s" in page
