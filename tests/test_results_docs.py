@@ -220,6 +220,14 @@ def test_the_drift_findings_are_the_shipped_cells() -> None:
     assert "Up to 10 % no cell passes the yaw-rate limit; at 20 % five do (at most 5.9 deg/s), three of them berthed" in page
 
 
+def interval_text(cells) -> str:
+    """How docs/robustness.md prints a success rate's 95 % interval (rlfd.robustness.success_interval)."""
+    from rlfd.robustness import success_interval
+
+    _, low, high = success_interval(cells)
+    return f"95 % interval {low:.2f}-{high:.2f}"
+
+
 def test_the_goal_range_findings_are_the_shipped_cells() -> None:
     """docs/robustness.md, "Trained on the goal's range": the drift runs trained under a current of up to 10 %
     against the same seeds trained under the wider range, by run, direction and speed, and with the wind."""
@@ -233,6 +241,8 @@ def test_the_goal_range_findings_are_the_shipped_cells() -> None:
     wins = lambda group, p: Counter((c.case, c.seed) for c in at(group, p) if c.success)  # noqa: E731
     assert len(at(cells, 10.0)) == 120 and all(c.observes_drift and c.trained_moored and c.moored_test for c in cells)
     assert sum(wins(cells, 10.0).values()) == 106
+    page = " ".join((ROOT / "docs/robustness.md").read_text().split())
+    assert f"(106 of 120, spread over seeds 0.09; {interval_text(at(cells, 10.0))})" in page
     diff = [wins(cells, 10.0)[k] - wins(wide, 10.0)[k] for k in {(c.case, c.seed) for c in wide}]
     assert (sum(d > 0 for d in diff), sum(d < 0 for d in diff), sum(d == 0 for d in diff)) == (9, 2, 4)
     assert sum(v == 8 for v in wins(cells, 10.0).values()) == 8 and wins(cells, 10.0)[(2, 0)] == 3
@@ -248,7 +258,6 @@ def test_the_goal_range_findings_are_the_shipped_cells() -> None:
     assert all(c.wind_speed == 1.0 for c in windy) and sum(c.success for c in at(windy, 10.0)) == 105
     assert round(max(c.max_yaw_rate for c in at(windy, 10.0)), 4) == 5.0008
     page = " ".join((ROOT / "docs/robustness.md").read_text().split())
-    assert "succeed in **0.88** of the cells (106 of 120, spread over seeds 0.09)" in page
     assert "Run by run 9 of the 15 do better than the same case and seed trained under the wider range, 2 worse, 4 the same; 8 of the 15 succeed in all 8 directions" in page
     assert "case 2 seed 0 succeeds in 3 of 8 and ends 2.4-3.3 m from the berth" in page
     assert "15, 14, 13, 13, 12, 14, 13, 12 towards 0, 45, ..., 315 deg" in page
@@ -282,11 +291,11 @@ def test_the_known_model_findings_are_the_shipped_cells() -> None:
     assert len(estimate) == 120 and sum(c.success for c in estimate) == 108
     assert round(max(c.max_yaw_rate for c in estimate), 2) == 4.65
     page = " ".join((ROOT / "docs/robustness.md").read_text().split())
-    assert "At 10 % current **0.88** again (105 of 120, spread over seeds 0.07)" in page
+    assert f"At 10 % current **0.88** again (105 of 120, spread over seeds 0.07; {interval_text(ten)})" in page
     assert "4 better, 6 worse, 5 the same" in page and "15, 14, 10, 9, 13, 14, 15, 15" in page
     assert "108 of the 120 cells berth, but 3 of them pass the yaw-rate limit on the way (5.02-5.33 deg/s)" in page
     assert "In still water 14 of the 15 runs berth (case 1 seed 2 does not). With a 1 m/s wind: 0.94 and 0.87 (104 of 120)" in page
-    assert "succeed in **108 of 120 (0.90)** at 10 %, no cell above 4.65 deg/s, and 0.93 in still water" in page
+    assert f"succeed in **108 of 120 (0.90; {interval_text(estimate)})** at 10 %, no cell above 4.65 deg/s, and 0.93 in still water" in page
 
 
 def test_the_drift_runs_exported_fmus_fly_their_robustness_cells() -> None:

@@ -206,3 +206,21 @@ def test_the_governors_estimate_at_test_is_recorded_and_is_its_own_learner_row(t
     assert lines[0].endswith(",governor_estimate")
     (tmp_path / "old.csv").write_text("\n".join(line.rsplit(",", 1)[0] for line in lines) + "\n")
     assert [c.governor_estimate for c in read_cells(tmp_path / "old.csv")] == [False, False]
+
+
+def test_the_success_interval_resamples_whole_runs() -> None:
+    """The bootstrap interval is the rate's where every run succeeds alike, widens when the runs differ
+    (cells of one run are not independent), leaves out infeasible cells, and is seeded."""
+    from rlfd.robustness import success_interval
+
+    def cells(wins_per_run: list[int], per_run: int = 8) -> list[Cell]:
+        return [Cell(f"run{r}", "sgac", True, r, 1, 10.0, 45.0 * k, True, k < wins, k < wins, 0.1, 1.0)
+                for r, wins in enumerate(wins_per_run) for k in range(per_run)]
+
+    assert success_interval(cells([8] * 10)) == (1.0, 1.0, 1.0)
+    even, uneven = success_interval(cells([6] * 10)), success_interval(cells([8] * 7 + [0] * 3))
+    assert even == (0.75, 0.75, 0.75) and uneven[0] == 0.7 and uneven[1] < 0.5 < 0.9 < uneven[2]
+    infeasible = [Cell("x", "sgac", True, 0, 1, 10.0, 0.0, False, False, False, 1.0, 1.0)]
+    assert success_interval(cells([8, 0]) + infeasible)[0] == 0.5
+    assert success_interval(cells([8, 4, 0])) == success_interval(cells([8, 4, 0]))
+    assert all(math.isnan(v) for v in success_interval(infeasible))
