@@ -55,7 +55,9 @@ ROBUSTNESS_CELLS = ("docs/results/robustness/cells.csv", "docs/results/robustnes
                     "docs/results/robustness-h10/cells.csv", "docs/results/robustness-mooring/cells.csv",
                     "docs/results/robustness-drift/cells.csv", "docs/results/robustness-drift-current10/cells.csv",
                     "docs/results/robustness-drift-current10/wind/cells.csv", "docs/results/robustness-drift-known/cells.csv",
-                    "docs/results/robustness-drift-known/wind/cells.csv")
+                    "docs/results/robustness-drift-known/wind/cells.csv", "docs/results/robustness-drift-known-confirm/cells.csv",
+                    "docs/results/robustness-drift-known-10seeds/cells.csv", "docs/results/robustness-drift-known-10seeds/wind/cells.csv",
+                    "docs/results/robustness-drift-known-10seeds/still-water/cells.csv")
 
 
 @pytest.mark.parametrize("cells", ROBUSTNESS_CELLS)
@@ -331,3 +333,44 @@ def test_the_drift_runs_exported_fmus_fly_their_robustness_cells() -> None:
     assert "in all 240 cells, so it succeeds where the robustness cells do (106 and 108 of 120)" in page
     assert "succeeds in 104 of 120 (the learned-model runs; one cell at 5.10 deg/s) and 108 of 120" in page
     assert "at most 4.86 deg/s" in page
+
+
+def test_the_goal_is_met_on_the_unseen_seeds_and_over_ten() -> None:
+    """docs/robustness.md, "Confirmed on the unseen seeds 5-9": the pre-registered test's cells, the 10-seed
+    cells (the same test on seeds 0-4 gives the exploratory cells again), the plain test of seeds 5-9, the
+    still-water controllers beside them, and one shipped actor flying its cells again."""
+    from collections import Counter
+
+    from rlfd.robustness import evaluate_cells, read_cells
+
+    at = lambda group, p: [c for c in group if c.speed_percent == p]  # noqa: E731
+    confirm, ten, windy, still = (read_cells(ROOT / ROBUSTNESS_CELLS[k]) for k in (9, 10, 11, 12))
+    assert {c.seed for c in confirm} == set(range(5, 10)) and {c.seed for c in ten} == set(range(10))
+    assert all(c.governor_estimate and c.expert_model == "known" and c.observes_drift and c.feasible for c in ten)
+    explored = {(c.run, c.speed_percent, c.direction_deg): c.success for c in
+                read_cells(ROOT / "docs/results/robustness-drift-known/governor-estimate/cells.csv")}
+    assert explored == {(c.run, c.speed_percent, c.direction_deg): c.success for c in ten if c.seed < 5 and c.speed_percent in (0, 10)}
+    assert [(sum(c.success for c in at(g, 10.0)), len(at(g, 10.0))) for g in (confirm, ten, windy, still)] == [
+        (114, 120), (222, 240), (219, 240), (64, 240)]
+    assert not any(c.berthed and not c.success for c in at(ten, 10.0)) and round(max(c.max_yaw_rate for c in at(ten, 10.0)), 2) == 4.65
+    runs = Counter((c.case, c.seed) for c in at(ten, 10.0) if c.success)
+    assert sum(runs[k] == 8 for k in {(c.case, c.seed) for c in ten}) == 23
+    assert {k for k in {(c.case, c.seed) for c in ten} if runs[k] < 8} <= {(1, s) for s in range(10)} | {(2, s) for s in range(10)}
+    by_direction = Counter(c.direction_deg for c in at(ten, 10.0) if c.success)
+    assert [by_direction[45.0 * k] for k in range(8)] == [29, 28, 24, 24, 28, 29, 30, 30]
+    assert sorted(k for k in {(c.case, c.seed) for c in ten} if not any(c.success for c in at(ten, 0.0) if (c.case, c.seed) == k)) == [(1, 2), (1, 8)]
+    plain = at(read_cells(ROOT / "docs/results/robustness-drift-known-confirm/plain-governor/cells.csv"), 10.0)
+    assert [(c.run, c.direction_deg) for c in plain if c.success] == [(c.run, c.direction_deg) for c in at(confirm, 10.0) if c.success]
+    assert [round(c.max_yaw_rate, 2) for c in plain if c.max_yaw_rate > 5] == [5.09]
+    run = next(c.run for c in confirm if (c.case, c.seed) == (1, 8))
+    again = evaluate_cells([ROOT / run], speeds_percent=(10.0,), progress=False, own_case=True, moor=True, governor_estimate=True)
+    assert [(c.direction_deg, c.success, c.berthed) for c in again] == [(c.direction_deg, c.success, c.berthed) for c in at(confirm, 10.0) if c.run == run]
+    assert [c.final_position_error for c in again] == pytest.approx([c.final_position_error for c in at(confirm, 10.0) if c.run == run], abs=1e-9)
+    page = " ".join((ROOT / "docs/robustness.md").read_text().split())
+    assert f"**114 of 120 cells at 10 % current (0.95; {interval_text(at(confirm, 10.0))})**" in page
+    assert f"in **222 of 240 (0.93; {interval_text(at(ten, 10.0))})**" in page
+    assert f"(95 % interval {interval_text(at(still, 10.0))[14:]})" in page and sum(not c.success for c in at(ten, 0.0)) == 16
+    assert "on the same test: 64 of 240 (0.27)" in page and "219 of 240 at 10 % (0.91)" in page
+    assert "29, 28, 24, 24, 28, 29, 30, 30" in page and "(23 succeed in all 8)" in page
+    readme = " ".join((ROOT / "README.md").read_text().split())
+    assert f"(222 of 240: 3 cases x 8 directions; {interval_text(at(ten, 10.0))})" in readme

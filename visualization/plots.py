@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 import os
 import sys
+import textwrap
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
@@ -151,7 +152,7 @@ def write_polar_success(cells: Sequence[dict], path: str | os.PathLike, title: s
     (each seed's rate over its start cases) with the spread over seeds as error bars; infeasible
     cells left out (``rlfd.robustness``). ``cells`` are dicts with speed_percent, direction_deg,
     seed, feasible and success."""
-    fig = _figure(5.5, 5.5)
+    fig = _figure(7.5, 5.5)
     ax = fig.add_subplot(projection="polar")
     for percent in sorted({c["speed_percent"] for c in cells}):
         directions = sorted({c["direction_deg"] for c in cells if c["speed_percent"] == percent})
@@ -169,8 +170,8 @@ def write_polar_success(cells: Sequence[dict], path: str | os.PathLike, title: s
                                 label=f"{percent:g} % ({0.25 * percent / 100:.3f} m/s)" + ("" if key == "success" else ", berthed"))
             color = drawn[0].get_color()  # berthed in the colour of its speed
     ax.set_ylim(0, 1.05)
-    ax.set_title(f"Success (limits included) against current direction\n{title}", fontsize=9)
-    ax.legend(loc="lower left", bbox_to_anchor=(-0.15, -0.2), fontsize=7)
+    ax.set_title("Success (limits included) against current direction\n" + textwrap.fill(title, 70), fontsize=9)
+    ax.legend(loc="center left", bbox_to_anchor=(1.12, 0.5), fontsize=7)  # beside the disc: long labels stay whole
     fig.tight_layout()
     return _save(fig, Path(path))
 
