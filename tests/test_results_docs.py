@@ -312,7 +312,8 @@ def test_the_drift_runs_exported_fmus_fly_their_robustness_cells() -> None:
     page = " ".join((ROOT / "docs/robustness.md").read_text().split())
     expected = {"docs/results/robustness-drift-current10": (ROBUSTNESS_CELLS[5], 104, 1, 5.10),
                 "docs/results/robustness-drift-known/governor-estimate": (
-                    "docs/results/robustness-drift-known/governor-estimate/cells.csv", 108, 0, 4.86)}
+                    "docs/results/robustness-drift-known/governor-estimate/cells.csv", 108, 0, 4.86),
+                "docs/results/robustness-drift-known-confirm": (ROBUSTNESS_CELLS[9], 114, 0, 4.86)}
     for folder, (cells_file, predictive_successes, predictive_broken, predictive_peak) in expected.items():
         with (ROOT / folder / "controller_variants.csv").open(newline="") as handle:
             rows = list(csv.DictReader(handle))
@@ -372,5 +373,7 @@ def test_the_goal_is_met_on_the_unseen_seeds_and_over_ten() -> None:
     assert f"(95 % interval {interval_text(at(still, 10.0))[14:]})" in page and sum(not c.success for c in at(ten, 0.0)) == 16
     assert "on the same test: 64 of 240 (0.27)" in page and "219 of 240 at 10 % (0.91)" in page
     assert "29, 28, 24, 24, 28, 29, 30, 30" in page and "(23 succeed in all 8)" in page
+    assert "in all 120 cells of seeds 5-9 and succeeds in the same 114" in page
+    assert "the predictive FMU also succeeds in 114, at most 4.86 deg/s" in page
     readme = " ".join((ROOT / "README.md").read_text().split())
     assert f"(222 of 240: 3 cases x 8 directions; {interval_text(at(ten, 10.0))})" in readme
