@@ -208,14 +208,16 @@ def success_interval(cells: Sequence[Cell], level: float = 0.95, draws: int = 10
     """(rate, low, high): the success rate over the feasible ``cells`` and its percentile bootstrap
     interval with whole runs resampled, because one run's cells share an actor and are not independent
     draws (a run: its directory; a run tested from several cases counts once per case)."""
+    from collections import Counter
+
     import numpy as np
 
     feasible = [c for c in cells if c.feasible]
     if not feasible:
         return math.nan, math.nan, math.nan
-    runs = sorted({(c.run, c.case) for c in feasible})
-    wins = np.array([sum(c.success for c in feasible if (c.run, c.case) == r) for r in runs], dtype=float)
-    sizes = np.array([sum((c.run, c.case) == r for c in feasible) for r in runs], dtype=float)
+    per_run, won = Counter((c.run, c.case) for c in feasible), Counter((c.run, c.case) for c in feasible if c.success)
+    runs = sorted(per_run)
+    wins, sizes = (np.array([count[r] for r in runs], dtype=float) for count in (won, per_run))
     picks = np.random.default_rng(seed).integers(0, len(runs), size=(draws, len(runs)))
     rates = wins[picks].sum(axis=1) / sizes[picks].sum(axis=1)
     low, high = np.quantile(rates, [(1 - level) / 2, (1 + level) / 2])
