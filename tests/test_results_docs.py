@@ -371,7 +371,7 @@ def test_the_goal_is_met_on_the_unseen_seeds_and_over_ten() -> None:
     assert f"**114 of 120 cells at 10 % current (0.95; {interval_text(at(confirm, 10.0))})**" in page
     assert f"in **222 of 240 (0.93; {interval_text(at(ten, 10.0))})**" in page
     assert f"(95 % interval {interval_text(at(still, 10.0))[14:]})" in page and sum(not c.success for c in at(ten, 0.0)) == 16
-    assert "on the same test: 64 of 240 (0.27)" in page and "219 of 240 at 10 % (0.91)" in page
+    assert "on the mooring test (its governor without the estimate): 64 of 240 (0.27)" in page and "219 of 240 at 10 % (0.91)" in page
     assert "29, 28, 24, 24, 28, 29, 30, 30" in page and "(23 succeed in all 8)" in page
     assert "in all 120 cells of seeds 5-9 and succeeds in the same 114" in page
     assert "the predictive FMU also succeeds in 114, at most 4.86 deg/s" in page
