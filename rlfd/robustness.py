@@ -185,7 +185,8 @@ def learner_label(cell: Cell) -> str:
 def summary(cells: Sequence[Cell]) -> list[dict[str, Any]]:
     """Per learner, wind and current speed: the success and berthed rates over the feasible cells
     (cases x directions) of each seed, averaged over seeds (each seed weighs the same), the success
-    rate's spread over seeds, and the infeasible cells' count."""
+    rate's spread over seeds and its 95 % interval (:func:`success_interval`: the pooled rate's, runs
+    resampled), and the infeasible cells' count."""
     rows = []
     keys = sorted({(learner_label(c), c.wind_speed, c.speed_percent) for c in cells})
     for label, wind, percent in keys:
@@ -198,7 +199,7 @@ def summary(cells: Sequence[Cell]) -> list[dict[str, Any]]:
         spread = (sum((p - mean) ** 2 for p in per_seed) / (len(per_seed) - 1)) ** 0.5 if len(per_seed) > 1 else 0.0
         rows.append({"learner": label, "speed_percent": percent, "wind_speed": wind, "cells": len(feasible),
                      "infeasible": len(group) - len(feasible), "seeds": len(seeds), "success_rate": mean,
-                     "success_std_over_seeds": spread,
+                     "success_std_over_seeds": spread, "success_interval": success_interval(feasible)[1:],
                      "berthed_rate": sum(berthed) / len(berthed) if berthed else math.nan})
     return rows
 
@@ -239,11 +240,14 @@ def write_outputs(cells: Sequence[Cell], out: str | Path) -> list[Path]:
 
 def summary_table(cells: Sequence[Cell]) -> list[str]:
     """:func:`summary` as markdown table lines (summary.md, docs/robustness.md)."""
-    table = ["| learner | current (% of 0.25 m/s) | wind (m/s) | feasible cells | infeasible | seeds | success | ± over seeds | berthed |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    table = ["| learner | current (% of 0.25 m/s) | wind (m/s) | feasible cells | infeasible | seeds | success | ± over seeds "
+             "| 95 % interval | berthed |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for row in summary(cells):
+        low, high = row["success_interval"]
+        interval = f"{low:.2f}-{high:.2f}" if math.isfinite(low) else "-"
         table.append(f"| {row['learner']} | {row['speed_percent']:g} | {row['wind_speed']:g} | {row['cells']} | {row['infeasible']} | {row['seeds']} "
-                     f"| {row['success_rate']:.2f} | {row['success_std_over_seeds']:.2f} | {row['berthed_rate']:.2f} |")
+                     f"| {row['success_rate']:.2f} | {row['success_std_over_seeds']:.2f} | {interval} | {row['berthed_rate']:.2f} |")
     return table
 
 

@@ -224,3 +224,5 @@ def test_the_success_interval_resamples_whole_runs() -> None:
     assert success_interval(cells([8, 0]) + infeasible)[0] == 0.5
     assert success_interval(cells([8, 4, 0])) == success_interval(cells([8, 4, 0]))
     assert all(math.isnan(v) for v in success_interval(infeasible))
+    (row,) = summary(cells([8, 4, 0]))
+    assert row["success_interval"] == success_interval(cells([8, 4, 0]))[1:]
