@@ -10,7 +10,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "robustness",
         help="test trained runs under a current from several directions and speeds; table and polar plots",
         description="Each run's deterministic actor from each start case under a uniform current (docs/robustness.md): "
-        "DIR/cells.csv (every cell), DIR/summary.md (success, limits included, per learner and speed, seeds' spread, a 95 %% interval with whole runs resampled) "
+        "DIR/cells.csv (every cell), DIR/summary.md (success, limits included, per learner and speed, seeds' spread, a 95 % interval with whole runs resampled) "
         "and DIR/polar_<learner>.png. Cells where the cross-current drift bound exceeds 0.05 m/s are infeasible "
         "and left out of the rates.",
     )
