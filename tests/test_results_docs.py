@@ -60,6 +60,19 @@ ROBUSTNESS_CELLS = ("docs/results/robustness/cells.csv", "docs/results/robustnes
                     "docs/results/robustness-drift-known-10seeds/still-water/cells.csv")
 
 
+def interval_text(cells) -> str:
+    """How docs/robustness.md prints a success rate's 95 % interval (rlfd.robustness.success_interval)."""
+    from rlfd.robustness import success_interval
+
+    _, low, high = success_interval(cells)
+    return f"{low:.2f}-{high:.2f}"
+
+
+def at_speed(cells, percent: float) -> list:
+    """The cells of one current speed (% of the top speed)."""
+    return [c for c in cells if c.speed_percent == percent]
+
+
 @pytest.mark.parametrize("cells", ROBUSTNESS_CELLS)
 def test_the_robustness_tables_rebuild_from_the_shipped_cells(cells: str) -> None:
     from rlfd.robustness import read_cells, summary_table
@@ -198,36 +211,26 @@ def test_the_drift_findings_are_the_shipped_cells() -> None:
 
     from rlfd.robustness import read_cells
 
-    def at(path: str, percent: float, keep=lambda c: True) -> list:
-        return [c for c in read_cells(ROOT / path) if c.speed_percent == percent and keep(c)]
-
-    drift = at(ROBUSTNESS_CELLS[4], 10.0)
+    cells = read_cells(ROOT / ROBUSTNESS_CELLS[4])
+    drift = at_speed(cells, 10.0)
     assert len(drift) == 120 and all(c.observes_drift and c.trained_moored and c.moored_test for c in drift)
-    plain = at(ROBUSTNESS_CELLS[3], 10.0, lambda c: c.algo == "sgac" and c.trained_moored)
+    plain = [c for c in at_speed(read_cells(ROOT / ROBUSTNESS_CELLS[3]), 10.0) if c.algo == "sgac" and c.trained_moored]
     wins = lambda cells: Counter((c.case, c.seed) for c in cells if c.success)  # noqa: E731
     diff = [wins(drift)[k] - wins(plain)[k] for k in {(c.case, c.seed) for c in plain}]
     assert (sum(d > 0 for d in diff), sum(d < 0 for d in diff), sum(d == 0 for d in diff)) == (12, 1, 2)
     assert round(sum(diff) / len(diff), 1) == 2.1
     by_direction = Counter(c.direction_deg for c in drift if c.success)
     assert [by_direction[d] for d in (225.0, 270.0, 315.0, 0.0, 180.0, 45.0, 90.0, 135.0)] == [15, 14, 14, 12, 11, 7, 5, 7]
-    still = {(c.case, c.seed) for c in at(ROBUSTNESS_CELLS[4], 0.0) if c.success}
+    still = {(c.case, c.seed) for c in at_speed(cells, 0.0) if c.success}
     assert [sum(k[0] == case for k in still) for case in (1, 2, 3)] == [2, 5, 5]
-    assert max(c.max_yaw_rate for p in (0.0, 5.0, 10.0) for c in at(ROBUSTNESS_CELLS[4], p)) <= 5.0
-    fast = [c for c in at(ROBUSTNESS_CELLS[4], 20.0) if c.max_yaw_rate > 5.0]
+    assert max(c.max_yaw_rate for p in (0.0, 5.0, 10.0) for c in at_speed(cells, p)) <= 5.0
+    fast = [c for c in at_speed(cells, 20.0) if c.max_yaw_rate > 5.0]
     assert len(fast) == 5 and sum(c.berthed for c in fast) == 3 and round(max(c.max_yaw_rate for c in fast), 1) == 5.9
     page = " ".join((ROOT / "docs/robustness.md").read_text().split())
     assert "12 of the 15 do better, 1 worse, 2 the same: on average 2.1 more of its 8 directions" in page
     assert "15, 14 and 14 onto the quay side (225, 270, 315 deg), 12 and 11 along the berth axis (0, 180 deg), and 7, 5 and 7 off the quay" in page
     assert "In still water 12 of the 15 runs berth (2, 5 and 5 of 5 on cases 1-3), against 8 without the drift" in page
     assert "Up to 10 % no cell passes the yaw-rate limit; at 20 % five do (at most 5.9 deg/s), three of them berthed" in page
-
-
-def interval_text(cells) -> str:
-    """How docs/robustness.md prints a success rate's 95 % interval (rlfd.robustness.success_interval)."""
-    from rlfd.robustness import success_interval
-
-    _, low, high = success_interval(cells)
-    return f"95 % interval {low:.2f}-{high:.2f}"
 
 
 def test_the_goal_range_findings_are_the_shipped_cells() -> None:
@@ -239,27 +242,25 @@ def test_the_goal_range_findings_are_the_shipped_cells() -> None:
 
     cells = read_cells(ROOT / ROBUSTNESS_CELLS[5])
     wide = read_cells(ROOT / ROBUSTNESS_CELLS[4])
-    at = lambda group, p: [c for c in group if c.speed_percent == p]  # noqa: E731
-    wins = lambda group, p: Counter((c.case, c.seed) for c in at(group, p) if c.success)  # noqa: E731
-    assert len(at(cells, 10.0)) == 120 and all(c.observes_drift and c.trained_moored and c.moored_test for c in cells)
+    wins = lambda group, p: Counter((c.case, c.seed) for c in at_speed(group, p) if c.success)  # noqa: E731
+    assert len(at_speed(cells, 10.0)) == 120 and all(c.observes_drift and c.trained_moored and c.moored_test for c in cells)
     assert sum(wins(cells, 10.0).values()) == 106
     page = " ".join((ROOT / "docs/robustness.md").read_text().split())
-    assert f"(106 of 120, spread over seeds 0.09; {interval_text(at(cells, 10.0))})" in page
+    assert f"(106 of 120, spread over seeds 0.09; 95 % interval {interval_text(at_speed(cells, 10.0))})" in page
     diff = [wins(cells, 10.0)[k] - wins(wide, 10.0)[k] for k in {(c.case, c.seed) for c in wide}]
     assert (sum(d > 0 for d in diff), sum(d < 0 for d in diff), sum(d == 0 for d in diff)) == (9, 2, 4)
     assert sum(v == 8 for v in wins(cells, 10.0).values()) == 8 and wins(cells, 10.0)[(2, 0)] == 3
-    lost = [c.final_position_error for c in at(cells, 10.0) if (c.case, c.seed) == (2, 0) and not c.success]
+    lost = [c.final_position_error for c in at_speed(cells, 10.0) if (c.case, c.seed) == (2, 0) and not c.success]
     assert round(min(lost), 1) == 2.4 and round(max(lost), 1) == 3.3
-    by_direction = Counter(c.direction_deg for c in at(cells, 10.0) if c.success)
+    by_direction = Counter(c.direction_deg for c in at_speed(cells, 10.0) if c.success)
     assert [by_direction[45.0 * k] for k in range(8)] == [15, 14, 13, 13, 12, 14, 13, 12]
-    assert sum(c.success for c in at(cells, 0.0)) == 120 and sum(c.success for c in at(cells, 5.0)) == 118
-    fast = [c for c in at(cells, 20.0) if c.max_yaw_rate > 5.0]
+    assert sum(c.success for c in at_speed(cells, 0.0)) == 120 and sum(c.success for c in at_speed(cells, 5.0)) == 118
+    fast = [c for c in at_speed(cells, 20.0) if c.max_yaw_rate > 5.0]
     assert len(fast) == 11 and round(max(c.max_yaw_rate for c in fast), 1) == 6.8
-    assert round(max(c.max_yaw_rate for p in (0.0, 5.0, 10.0) for c in at(cells, p)), 1) == 4.8
+    assert round(max(c.max_yaw_rate for p in (0.0, 5.0, 10.0) for c in at_speed(cells, p)), 1) == 4.8
     windy = read_cells(ROOT / ROBUSTNESS_CELLS[6])
-    assert all(c.wind_speed == 1.0 for c in windy) and sum(c.success for c in at(windy, 10.0)) == 105
-    assert round(max(c.max_yaw_rate for c in at(windy, 10.0)), 4) == 5.0008
-    page = " ".join((ROOT / "docs/robustness.md").read_text().split())
+    assert all(c.wind_speed == 1.0 for c in windy) and sum(c.success for c in at_speed(windy, 10.0)) == 105
+    assert round(max(c.max_yaw_rate for c in at_speed(windy, 10.0)), 4) == 5.0008
     assert "Run by run 9 of the 15 do better than the same case and seed trained under the wider range, 2 worse, 4 the same; 8 of the 15 succeed in all 8 directions" in page
     assert "case 2 seed 0 succeeds in 3 of 8 and ends 2.4-3.3 m from the berth" in page
     assert "15, 14, 13, 13, 12, 14, 13, 12 towards 0, 45, ..., 315 deg" in page
@@ -275,10 +276,9 @@ def test_the_known_model_findings_are_the_shipped_cells() -> None:
     from rlfd.robustness import read_cells
 
     cells, learned = read_cells(ROOT / ROBUSTNESS_CELLS[7]), read_cells(ROOT / ROBUSTNESS_CELLS[5])
-    at = lambda group, p: [c for c in group if c.speed_percent == p]  # noqa: E731
-    wins = lambda group, p: Counter((c.case, c.seed) for c in at(group, p) if c.success)  # noqa: E731
+    wins = lambda group, p: Counter((c.case, c.seed) for c in at_speed(group, p) if c.success)  # noqa: E731
     assert all(c.expert_model == "known" and c.observes_drift for c in cells)
-    ten = at(cells, 10.0)
+    ten = at_speed(cells, 10.0)
     assert (sum(c.success for c in ten), sum(c.berthed for c in ten)) == (105, 108)
     diff = [wins(cells, 10.0)[k] - wins(learned, 10.0)[k] for k in {(c.case, c.seed) for c in learned}]
     assert (sum(d > 0 for d in diff), sum(d < 0 for d in diff), sum(d == 0 for d in diff)) == (4, 6, 5)
@@ -288,16 +288,16 @@ def test_the_known_model_findings_are_the_shipped_cells() -> None:
     assert broke == [5.02, 5.29, 5.33]
     assert sorted(wins(cells, 0.0)) == sorted(k for k in {(c.case, c.seed) for c in cells} if k != (1, 2))
     windy = read_cells(ROOT / ROBUSTNESS_CELLS[8])
-    assert sum(c.success for c in at(windy, 10.0)) == 104
-    estimate = at(read_cells(ROOT / "docs/results/robustness-drift-known/governor-estimate/cells.csv"), 10.0)
+    assert sum(c.success for c in at_speed(windy, 10.0)) == 104
+    estimate = at_speed(read_cells(ROOT / "docs/results/robustness-drift-known/governor-estimate/cells.csv"), 10.0)
     assert len(estimate) == 120 and sum(c.success for c in estimate) == 108
     assert round(max(c.max_yaw_rate for c in estimate), 2) == 4.65
     page = " ".join((ROOT / "docs/robustness.md").read_text().split())
-    assert f"At 10 % current **0.88** again (105 of 120, spread over seeds 0.07; {interval_text(ten)})" in page
+    assert f"At 10 % current **0.88** again (105 of 120, spread over seeds 0.07; 95 % interval {interval_text(ten)})" in page
     assert "4 better, 6 worse, 5 the same" in page and "15, 14, 10, 9, 13, 14, 15, 15" in page
     assert "108 of the 120 cells berth, but 3 of them pass the yaw-rate limit on the way (5.02-5.33 deg/s)" in page
     assert "In still water 14 of the 15 runs berth (case 1 seed 2 does not). With a 1 m/s wind: 0.94 and 0.87 (104 of 120)" in page
-    assert f"succeed in **108 of 120 (0.90; {interval_text(estimate)})** at 10 %, no cell above 4.65 deg/s, and 0.93 in still water" in page
+    assert f"succeed in **108 of 120 (0.90; 95 % interval {interval_text(estimate)})** at 10 %, no cell above 4.65 deg/s, and 0.93 in still water" in page
 
 
 def test_the_drift_runs_exported_fmus_fly_their_robustness_cells() -> None:
@@ -344,36 +344,35 @@ def test_the_goal_is_met_on_the_unseen_seeds_and_over_ten() -> None:
 
     from rlfd.robustness import evaluate_cells, read_cells
 
-    at = lambda group, p: [c for c in group if c.speed_percent == p]  # noqa: E731
     confirm, ten, windy, still = (read_cells(ROOT / ROBUSTNESS_CELLS[k]) for k in (9, 10, 11, 12))
     assert {c.seed for c in confirm} == set(range(5, 10)) and {c.seed for c in ten} == set(range(10))
     assert all(c.governor_estimate and c.expert_model == "known" and c.observes_drift and c.feasible for c in ten)
     explored = {(c.run, c.speed_percent, c.direction_deg): c.success for c in
                 read_cells(ROOT / "docs/results/robustness-drift-known/governor-estimate/cells.csv")}
     assert explored == {(c.run, c.speed_percent, c.direction_deg): c.success for c in ten if c.seed < 5 and c.speed_percent in (0, 10)}
-    assert [(sum(c.success for c in at(g, 10.0)), len(at(g, 10.0))) for g in (confirm, ten, windy, still)] == [
+    assert [(sum(c.success for c in at_speed(g, 10.0)), len(at_speed(g, 10.0))) for g in (confirm, ten, windy, still)] == [
         (114, 120), (222, 240), (219, 240), (64, 240)]
-    assert not any(c.berthed and not c.success for c in at(ten, 10.0)) and round(max(c.max_yaw_rate for c in at(ten, 10.0)), 2) == 4.65
-    runs = Counter((c.case, c.seed) for c in at(ten, 10.0) if c.success)
+    assert not any(c.berthed and not c.success for c in at_speed(ten, 10.0)) and round(max(c.max_yaw_rate for c in at_speed(ten, 10.0)), 2) == 4.65
+    runs = Counter((c.case, c.seed) for c in at_speed(ten, 10.0) if c.success)
     assert sum(runs[k] == 8 for k in {(c.case, c.seed) for c in ten}) == 23
     assert {k for k in {(c.case, c.seed) for c in ten} if runs[k] < 8} <= {(1, s) for s in range(10)} | {(2, s) for s in range(10)}
-    by_direction = Counter(c.direction_deg for c in at(ten, 10.0) if c.success)
+    by_direction = Counter(c.direction_deg for c in at_speed(ten, 10.0) if c.success)
     assert [by_direction[45.0 * k] for k in range(8)] == [29, 28, 24, 24, 28, 29, 30, 30]
-    assert sorted(k for k in {(c.case, c.seed) for c in ten} if not any(c.success for c in at(ten, 0.0) if (c.case, c.seed) == k)) == [(1, 2), (1, 8)]
-    plain = at(read_cells(ROOT / "docs/results/robustness-drift-known-confirm/plain-governor/cells.csv"), 10.0)
-    assert [(c.run, c.direction_deg) for c in plain if c.success] == [(c.run, c.direction_deg) for c in at(confirm, 10.0) if c.success]
+    assert sorted(k for k in {(c.case, c.seed) for c in ten} if not any(c.success for c in at_speed(ten, 0.0) if (c.case, c.seed) == k)) == [(1, 2), (1, 8)]
+    plain = at_speed(read_cells(ROOT / "docs/results/robustness-drift-known-confirm/plain-governor/cells.csv"), 10.0)
+    assert [(c.run, c.direction_deg) for c in plain if c.success] == [(c.run, c.direction_deg) for c in at_speed(confirm, 10.0) if c.success]
     assert [round(c.max_yaw_rate, 2) for c in plain if c.max_yaw_rate > 5] == [5.09]
     run = next(c.run for c in confirm if (c.case, c.seed) == (1, 8))
     again = evaluate_cells([ROOT / run], speeds_percent=(10.0,), progress=False, own_case=True, moor=True, governor_estimate=True)
-    assert [(c.direction_deg, c.success, c.berthed) for c in again] == [(c.direction_deg, c.success, c.berthed) for c in at(confirm, 10.0) if c.run == run]
-    assert [c.final_position_error for c in again] == pytest.approx([c.final_position_error for c in at(confirm, 10.0) if c.run == run], abs=1e-9)
+    assert [(c.direction_deg, c.success, c.berthed) for c in again] == [(c.direction_deg, c.success, c.berthed) for c in at_speed(confirm, 10.0) if c.run == run]
+    assert [c.final_position_error for c in again] == pytest.approx([c.final_position_error for c in at_speed(confirm, 10.0) if c.run == run], abs=1e-9)
     page = " ".join((ROOT / "docs/robustness.md").read_text().split())
-    assert f"**114 of 120 cells at 10 % current (0.95; {interval_text(at(confirm, 10.0))})**" in page
-    assert f"in **222 of 240 (0.93; {interval_text(at(ten, 10.0))})**" in page
-    assert f"(95 % interval {interval_text(at(still, 10.0))[14:]})" in page and sum(not c.success for c in at(ten, 0.0)) == 16
+    assert f"**114 of 120 cells at 10 % current (0.95; 95 % interval {interval_text(at_speed(confirm, 10.0))})**" in page
+    assert f"in **222 of 240 (0.93; 95 % interval {interval_text(at_speed(ten, 10.0))})**" in page
+    assert f"(95 % interval {interval_text(at_speed(still, 10.0))})" in page and sum(not c.success for c in at_speed(ten, 0.0)) == 16
     assert "on the mooring test (its governor without the estimate): 64 of 240 (0.27)" in page and "219 of 240 at 10 % (0.91)" in page
     assert "29, 28, 24, 24, 28, 29, 30, 30" in page and "(23 succeed in all 8)" in page
     assert "in all 120 cells of seeds 5-9 and succeeds in the same 114" in page
     assert "the predictive FMU also succeeds in 114, at most 4.86 deg/s" in page
     readme = " ".join((ROOT / "README.md").read_text().split())
-    assert f"(222 of 240: 3 cases x 8 directions; {interval_text(at(ten, 10.0))})" in readme
+    assert f"(222 of 240: 3 cases x 8 directions; 95 % interval {interval_text(at_speed(ten, 10.0))})" in readme
