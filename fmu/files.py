@@ -216,3 +216,43 @@ def parse_json(text: str, source: str) -> Any:
 def read_json(path: str | os.PathLike, what: str, max_bytes: int = MAX_TEXT_BYTES) -> Any:
     """Read, decode and parse a JSON file with every limit of this module."""
     return parse_json(read_text(path, what, max_bytes), str(path))
+
+
+MAX_NAME_BYTES = 200  # a file name's part that comes from a name; file systems allow 255 bytes in all
+_NAME_FORBIDDEN = ("/", "\\", "\x00")
+
+
+def name_problem(name: object) -> str | None:
+    """Why ``name`` cannot become one path component, or None. A name that comes from inside a file
+    or a template (a component, a system, a case, a run) is a name, never a path: no separator, no
+    ``.`` or ``..``, no NUL or other control character, no lone surrogate, at most
+    :data:`MAX_NAME_BYTES` bytes of UTF-8 (docs/reliability.md, "Names are never paths")."""
+    if not isinstance(name, str):
+        return f"must be a string, got {type(name).__name__}"
+    if name in ("", ".", ".."):
+        return f"{name!r} is not a name"
+    if any(c in name for c in _NAME_FORBIDDEN):
+        return f"{name[:40]!r} holds a path separator or NUL: a name, not a path"
+    if any(ord(c) < 32 or ord(c) == 127 for c in name):
+        return f"{name[:40]!r} holds a control character"
+    try:
+        size = len(name.encode("utf-8"))
+    except UnicodeEncodeError:
+        return f"{name[:40]!r} is not valid Unicode (a lone surrogate)"
+    if size > MAX_NAME_BYTES:
+        return f"{name[:40]!r}... is {size} bytes, more than {MAX_NAME_BYTES}"
+    return None
+
+
+def safe_name(name: object, what: str) -> str:
+    """``name`` if it can be one path component, else UserError ``what: reason`` (:func:`name_problem`)."""
+    problem = name_problem(name)
+    if problem:
+        raise UserError(f"{what}: {problem}")
+    return name  # type: ignore[return-value]
+
+
+def child_path(folder: str | os.PathLike, name: object, what: str, suffix: str = "") -> Path:
+    """``folder / (name + suffix)`` for a ``name`` that passes :func:`safe_name`: the one way a
+    writer turns a name from inside a file into a path under its output folder."""
+    return Path(folder) / (safe_name(name, what) + suffix)
