@@ -22,9 +22,9 @@ from fmu.task import GOVERNOR_MARGIN, LIMIT_HANDLING, TERMINATION_PENALTY
 ALGOS = ("sgac", "mpddpg", "mpddpg-smbc", "td3")
 BACKENDS = ("fmu", "twin")
 MODELS = ("learned", "known")
-MPBE_OPTIMIZERS = ("shooting", "cem")  # MPBE's optimisers (rlfd.mpbe; here because this module imports no torch)
+MPBE_OPTIMIZERS = ("shooting", "cem", "mppi")  # MPBE's optimisers (rlfd.mpbe; here because this module imports no torch)
 # config.json of a run made before a field existed: the value it ran with (not today's default)
-LEGACY_DEFAULTS: dict[str, Any] = {"limit_handling": "none"}
+LEGACY_DEFAULTS: dict[str, Any] = {"limit_handling": "none", "mpbe_warm_start": False}
 LAMBDA_MODES = ("dual", "fixed")
 MAX_BUFFER = 20_000_000  # transitions: about 2 GB with the expert labels
 MAX_ROLLOUT = 1_000_000  # MPBE's M x H predicted states per environment step
@@ -214,10 +214,15 @@ class MPBEConfig(TrainConfig):
     horizon: int = _hp(10, "MPBE horizon H (paper 3; 10 chosen on the tuning seeds, docs/hp_levers.md)")
     model: str = _hp("learned", "MPBE dynamics: learned f_hat (eq. 22) or the known twin", choices=MODELS)
     include_actor: bool = _hp(False, "make the noise-free actor sequence one of the M MPBE candidates")
-    mpbe_optimizer: str = _hp("shooting", "MPBE's optimiser: random shooting (the paper's Algorithm 1) or cem "
-                              "(the cross-entropy method over the noise sequences)", choices=MPBE_OPTIMIZERS)
-    cem_iterations: int = _hp(3, "cem: rounds of M sequences each (the first is random shooting's)")
+    mpbe_optimizer: str = _hp("shooting", "MPBE's optimiser: random shooting (the paper's Algorithm 1), cem "
+                              "(the cross-entropy method over the noise sequences) or mppi (model predictive path "
+                              "integral: the score-weighted mean)", choices=MPBE_OPTIMIZERS)
+    cem_iterations: int = _hp(3, "cem and mppi: rounds of M sequences each (the first is random shooting's): "
+                              "iterations x M model rollouts per label")
     cem_elites: int = _hp(3, "cem: the best sequences of a round that the next round's normal is fitted to")
+    mppi_temperature: float = _hp(0.5, "mppi: the softmax temperature lambda, in units of the state's score spread (std)")
+    mpbe_warm_start: bool = _hp(True, "cem and mppi: start each step's search from the previous step's plan, shifted "
+                                "by one (within an episode); random shooting is never warmed")
     model_updates: int = _hp(100, "f_hat gradient steps after every episode (open)")
     model_batch: int = _hp(256, "f_hat minibatch size (open)")
 
@@ -233,6 +238,7 @@ class MPBEConfig(TrainConfig):
             (self.mpbe_optimizer in MPBE_OPTIMIZERS, "mpbe_optimizer", f"must be one of {', '.join(MPBE_OPTIMIZERS)}"),
             (1 <= self.cem_iterations <= 20, "cem_iterations", "must be in [1, 20]"),
             (1 <= self.cem_elites <= self.sequences, "cem_elites", "must be in [1, sequences]"),
+            (self.mppi_temperature > 0, "mppi_temperature", "must be > 0"),
         ]
 
 

@@ -111,6 +111,8 @@ def expert_policy(learner: Any, env: Any, seed: int) -> Callable[[np.ndarray], n
     expert.rng = np.random.default_rng(seed)
 
     def act(observation: np.ndarray) -> np.ndarray:
+        if getattr(env, "steps", None) == 0:
+            expert.reset_plan()  # a new episode: no warm start from the last one's plan
         return expert.label(np.asarray(env.state, dtype=float)[None], np.asarray(env.prev_action, dtype=float)[None],
                             drift=drift_of(observation, expert.task))[0]
 

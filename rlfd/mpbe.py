@@ -26,7 +26,7 @@ from rlfd.nets import EnsembleCritic, ParameterMirror, numpy_critic, numpy_mlp
 from rlfd.task import BerthTask, Rule, clipped_observation, diverged, redundancy_rule, reward
 
 
-OPTIMIZERS = MPBE_OPTIMIZERS  # random shooting (the paper's Algorithm 1), the cross-entropy method
+OPTIMIZERS = MPBE_OPTIMIZERS  # random shooting (the paper's Algorithm 1), the cross-entropy method, MPPI
 
 
 def _row_max(scores):
@@ -79,6 +79,8 @@ class MPBE:
         iterations: int = 3,
         elites: int = 3,
         kernel: bool = True,
+        temperature: float = 0.5,
+        warm_start: bool = False,
     ):
         self.task, self.gamma, self.sigma, self.M, self.H = task, gamma, sigma, sequences, horizon
         self.include_actor = include_actor
@@ -86,6 +88,11 @@ class MPBE:
         if optimizer not in OPTIMIZERS:
             raise ValueError(f"optimizer must be one of {', '.join(OPTIMIZERS)}, got {optimizer!r}")
         self.optimizer, self.iterations, self.elites = optimizer, iterations, elites
+        self.temperature = temperature  # mppi: the softmax temperature, in units of each state's score spread
+        # cem and mppi start from the previous step's plan shifted by one (the noise mean, relative to the
+        # actor as eq. (21) samples), within one episode; random shooting stays the paper's, unwarmed
+        self.warm_start = warm_start and optimizer != "shooting"
+        self.warm = None  # (H, N, 1, 2): the last plan's noise mean, or None (an episode's first step)
         self.terminates = terminates if terminates is not None else harbor_rule(paper_harbor())
         self.generator = torch.Generator().manual_seed(seed)  # torch path
         self.rng = np.random.default_rng(seed)  # numpy path
@@ -131,17 +138,38 @@ class MPBE:
             (self.kernel or self.mirror).refresh()
         n, m, h = states.shape[0], self.M, self.H
         z = self.noise(xp, (h, n * m, prev_actions.shape[-1]))
+        mean = self.shifted_plan(xp, n)
+        if mean is not None:  # warm start: around the previous plan, shifted by one step
+            z = (z.reshape(h, n, m, -1) + mean).reshape(h, n * m, -1)
         if self.include_actor:
-            z.reshape(h, n, m, -1)[:, :, 0] = 0.0  # candidate 0: the noise-free actor sequence
+            z.reshape(h, n, m, -1)[:, :, 0] = 0.0 if mean is None else mean[:, :, 0]  # candidate 0: noise-free
         first, score = self.rollout(states, prev_actions, z, drift)
         scores = score.reshape(n, m)
         best = scores.argmax(1)
         expert = first.reshape(n, m, -1)[xp.arange(n), best]  # Algorithm 1 step 11-12
         best_score = _row_max(scores)
         if self.optimizer == "cem":
-            expert, best_score, scores = self.refine(states, prev_actions, z, scores, expert, best_score, drift)
+            expert, best_score, scores, mean = self.refine(states, prev_actions, z, scores, expert, best_score, drift)
+        elif self.optimizer == "mppi":
+            expert, best_score, scores, mean = self.mppi(states, prev_actions, z, first, scores, best_score, drift)
+        if self.warm_start:
+            self.warm = mean
         self.queries += n
         return expert, best_score, scores
+
+    def shifted_plan(self, xp, n: int):
+        """The warm start's noise mean (H, N, 1, 2): the previous plan's shifted by one step, zero at the
+        end; None without a previous plan of as many states (an episode's first step, a batch query)."""
+        warm = self.warm
+        if not self.warm_start or warm is None or warm.shape[1] != n or array_module(warm) is not xp:
+            return None
+        shifted = xp.zeros_like(warm)
+        shifted[:-1] = warm[1:]
+        return shifted
+
+    def reset_plan(self) -> None:
+        """Forget the warm start's plan (an episode ended: the next state is a new start)."""
+        self.warm = None
 
     def rollout(self, states, prev_actions, z, drift=None):
         """Advance the N * M sequences of noise ``z`` (H, N * M, 2) through the model: (first actions, scores)."""
@@ -190,10 +218,13 @@ class MPBE:
         xp = array_module(states)
         n, m, h = states.shape[0], self.M, self.H
         k = min(self.elites, m)
-        for _ in range(self.iterations - 1):
+        mean = None
+        for round_ in range(self.iterations):
             order = xp.argsort(-scores, 1)[:, :k] if xp is np else torch.argsort(scores, 1, descending=True)[:, :k]
             chosen = z.reshape(h, n, m, -1)[:, xp.arange(n)[:, None], order]  # (H, N, k, 2)
             mean = chosen.mean(2, keepdims=True) if xp is np else chosen.mean(2, keepdim=True)
+            if round_ == self.iterations - 1:
+                break  # the last round's elite mean is the plan a warm start shifts
             spread = chosen.std(2, keepdims=True) if xp is np else chosen.std(2, keepdim=True, unbiased=False)
             spread = xp.maximum(spread, 0.1 * self.sigma) if xp is np else spread.clamp_min(0.1 * self.sigma)
             z = (mean + spread * self.noise(xp, (h, n, m, z.shape[-1])) / self.sigma).reshape(h, n * m, -1)
@@ -204,7 +235,29 @@ class MPBE:
             candidate = first.reshape(n, m, -1)[xp.arange(n), top]
             expert = xp.where(better[:, None], candidate, expert)
             best_score = xp.where(better, _row_max(scores), best_score)
-        return expert, best_score, scores
+        return expert, best_score, scores, mean
+
+    def mppi(self, states, prev_actions, z, first, scores, best_score, drift=None):
+        """Model predictive path integral control over the noise sequences: each round weighs the M
+        sequences by exp(score / lambda), lambda = ``temperature`` times the state's score spread, and
+        samples the next round's M around their weighted mean; the label is the last round's weighted
+        mean of first actions. (expert, best score seen, last scores, the weighted noise mean (H, N, 1, 2))."""
+        xp = array_module(states)
+        n, m, h = states.shape[0], self.M, self.H
+        for round_ in range(self.iterations):
+            spread = scores.std(1, keepdims=True) if xp is np else scores.std(1, keepdim=True, unbiased=False)
+            top = scores.max(1, keepdims=True) if xp is np else scores.amax(1, keepdim=True)
+            w = xp.exp((scores - top) / (self.temperature * spread + 1e-9))
+            w = w / w.sum(1, keepdims=True) if xp is np else w / w.sum(1, keepdim=True)  # (N, M)
+            mean = (z.reshape(h, n, m, -1) * w[None, :, :, None]).sum(2)[:, :, None]  # (H, N, 1, 2)
+            if round_ == self.iterations - 1:
+                break
+            z = (mean + self.noise(xp, (h, n, m, z.shape[-1]))).reshape(h, n * m, -1)
+            first, score = self.rollout(states, prev_actions, z, drift)
+            scores = score.reshape(n, m)
+            best_score = xp.maximum(best_score, _row_max(scores))
+        expert = (first.reshape(n, m, -1) * w[:, :, None]).sum(1)
+        return expert, best_score, scores, mean
 
     @staticmethod
     def _nets_key(states) -> Any:

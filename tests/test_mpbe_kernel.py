@@ -59,7 +59,7 @@ def fitted_model() -> LearnedModel:
 
 @pytest.mark.parametrize("known", [True, False])
 @pytest.mark.parametrize("governed", [False, True])
-@pytest.mark.parametrize("optimizer", ["shooting", "cem"])
+@pytest.mark.parametrize("optimizer", ["shooting", "cem", "mppi"])
 def test_c_rollout_plans_what_the_numpy_rollout_plans(known, governed, optimizer):
     """Labels to 1e-12 and scores to 1e-9 of the numpy rollout's under the same noise, for every set-up
     the kernel takes, on states where sequences run into the walls, with the governor's estimate of a

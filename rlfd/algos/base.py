@@ -110,7 +110,8 @@ class Learner:
                         if cfg.limit_handling == "governor" else None)
             self.mpbe = MPBE(self.actor, self.critic_target, self.model, task, cfg.gamma, cfg.sigma, cfg.sequences,
                              cfg.horizon, cfg.include_actor, terminates, seed=cfg.seed + 2, governor=governor,
-                             optimizer=cfg.mpbe_optimizer, iterations=cfg.cem_iterations, elites=cfg.cem_elites)
+                             optimizer=cfg.mpbe_optimizer, iterations=cfg.cem_iterations, elites=cfg.cem_elites,
+                             temperature=cfg.mppi_temperature, warm_start=cfg.mpbe_warm_start)
         self._mu = numpy_mlp(self.actor)  # acting: numpy on live views of the actor's weights
 
     # ---- acting -------------------------------------------------------------------------------
@@ -151,6 +152,8 @@ class Learner:
         raise NotImplementedError
 
     def end_episode(self) -> None:
+        if self.mpbe is not None:
+            self.mpbe.reset_plan()  # the next episode starts elsewhere: no warm start across it
         if self.model is not None:
             self.model.fit(list(self.buffers.values()), self.cfg.model_updates, self.cfg.model_batch)
 
