@@ -21,7 +21,7 @@ from fmu.task import GOVERNOR_MARGIN, LIMIT_HANDLING, TERMINATION_PENALTY
 
 ALGOS = ("sgac", "mpddpg", "mpddpg-smbc", "td3")
 BACKENDS = ("fmu", "twin")
-MODELS = ("learned", "known")
+MODELS = ("learned", "known", "greybox")
 MPBE_OPTIMIZERS = ("shooting", "cem", "mppi")  # MPBE's optimisers (rlfd.mpbe; here because this module imports no torch)
 # config.json of a run made before a field existed: the value it ran with (not today's default)
 LEGACY_DEFAULTS: dict[str, Any] = {"limit_handling": "none", "mpbe_warm_start": False}
@@ -212,7 +212,8 @@ class MPBEConfig(TrainConfig):
 
     sequences: int = _hp(10, "MPBE sequences M (paper 10)")
     horizon: int = _hp(10, "MPBE horizon H (paper 3; 10 chosen on the tuning seeds, docs/hp_levers.md)")
-    model: str = _hp("learned", "MPBE dynamics: learned f_hat (eq. 22) or the known twin", choices=MODELS)
+    model: str = _hp("learned", "MPBE dynamics: learned f_hat (eq. 22), the known twin (eq. 5 with the vessel's own "
+                     "hull), or greybox (eq. 5 with M and D fitted by least squares to the replay data)", choices=MODELS)
     include_actor: bool = _hp(False, "make the noise-free actor sequence one of the M MPBE candidates")
     mpbe_optimizer: str = _hp("shooting", "MPBE's optimiser: random shooting (the paper's Algorithm 1), cem "
                               "(the cross-entropy method over the noise sequences) or mppi (model predictive path "

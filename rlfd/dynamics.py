@@ -134,3 +134,89 @@ class KnownModel:
 
     def load_full_state(self, state: dict) -> None:
         pass
+
+
+GREYBOX_PRIOR = VesselParams(m11=1.0, m22=1.0, m33=1.0, d11=1.0, d22=1.0, d33=1.0)  # before the first fit: no hull known
+GREYBOX_OUTLIER = 5.0  # a second fit drops rows whose residual is beyond this many robust standard deviations
+
+
+def hull_regression(state: np.ndarray, action: np.ndarray, next_state: np.ndarray,
+                    yaw_ok: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """eq. (3)-(5) with one 1 s Euler step, written linear in theta = (m11, m22, m33, d11, d22, d33):
+    rows A theta = b, three per transition (surge, sway, yaw); ``yaw_ok`` (bool per transition) keeps
+    the yaw rows of transitions whose tau_r is the one applied (not cut by the rate governor)."""
+    u, v, r = state[:, 0], state[:, 1], state[:, 2]
+    du, dv, dr = (next_state[:, i] - state[:, i] for i in range(3))
+    zero = np.zeros_like(u)
+    surge = np.stack([du, -v * r, zero, u, zero, zero], 1)  # m11 du = m22 v r - d11 u + tau_u
+    sway = np.stack([u * r, dv, zero, zero, v, zero], 1)  # m22 dv = -m11 u r - d22 v
+    yaw = np.stack([-u * v, u * v, dr, zero, zero, r], 1)  # m33 dr = (m11 - m22) u v - d33 r + tau_r
+    rows = [surge, sway, yaw if yaw_ok is None else yaw[yaw_ok]]
+    rhs = [action[:, 0], zero, action[:, 1] if yaw_ok is None else action[yaw_ok, 1]]
+    return np.concatenate(rows), np.concatenate(rhs)
+
+
+def fit_hull(a: np.ndarray, b: np.ndarray) -> np.ndarray | None:
+    """Least squares theta of ``a theta = b``, refitted once without outliers (contact, mooring lines);
+    None when the data do not determine all six parameters."""
+    if a.shape[0] < 12 or np.linalg.matrix_rank(a) < 6:
+        return None
+    theta = np.linalg.lstsq(a, b, rcond=None)[0]
+    residual = np.abs(a @ theta - b)
+    scale = 1.4826 * np.median(residual) + 1e-12
+    keep = residual <= GREYBOX_OUTLIER * scale
+    if keep.sum() >= 12 and not keep.all() and np.linalg.matrix_rank(a[keep]) == 6:
+        theta = np.linalg.lstsq(a[keep], b[keep], rcond=None)[0]
+    return theta if np.isfinite(theta).all() and (theta > 0).all() else None
+
+
+class GreyBoxModel(KnownModel):
+    """eq. (5) with eq. (3)'s structure (diagonal inertia M, linear damping D, the Coriolis terms) and
+    its six parameters unknown: fitted by least squares to every replay transition after each episode
+    (``fit``), starting from :data:`GREYBOX_PRIOR`. Transitions that ended an episode (contact, a
+    boundary) are left out, and so are the yaw rows of transitions that end at the rate governor's cap,
+    whose applied tau_r is not the stored one."""
+
+    def __init__(self, yaw_rate_cap: float | None = None) -> None:
+        super().__init__(GREYBOX_PRIOR)
+        self.yaw_rate_cap = yaw_rate_cap  # the governor's |r| cap (rad/s), or None without a governor
+        self.fits = 0
+
+    def fit(self, buffers: Sequence[ReplayBuffer], steps: int, batch_size: int) -> float:
+        """Refit the hull to all transitions in ``buffers``; returns the RMS equation residual (NaN if not fitted)."""
+        parts = [b.all() for b in buffers if len(b) > 0]
+        if not parts:
+            return float("nan")
+        state, action, next_state, terminated = (np.concatenate([getattr(p, name).numpy() for p in parts]).astype(np.float64)
+                                                 for name in ("state", "act", "next_state", "terminated"))
+        alive = terminated.reshape(-1) < 0.5
+        state, action, next_state = state[alive], action[alive], next_state[alive]
+        yaw_ok = None
+        if self.yaw_rate_cap is not None:
+            yaw_ok = np.abs(next_state[:, 2]) < (1.0 - 1e-6) * self.yaw_rate_cap
+        a, b = hull_regression(state, action, next_state, yaw_ok)
+        theta = fit_hull(a, b)
+        if theta is None:
+            return float("nan")
+        self.params = VesselParams(*map(float, theta))
+        self.fits += 1
+        return float(np.sqrt(np.mean((a @ theta - b) ** 2)))
+
+    def full_state(self) -> dict:
+        return {"params": self.params.as_dict(), "fits": self.fits}
+
+    def load_full_state(self, state: dict) -> None:
+        if state:
+            self.params, self.fits = VesselParams(**state["params"]), int(state["fits"])
+
+
+def make_dynamics(name: str, task: BerthTask, known: KnownModel, lr: float, yaw_rate_cap: float | None):
+    """MPBE's model by its setting: ``learned`` f_hat (eq. 22), ``known`` eq. (5) with the vessel's own hull,
+    ``greybox`` eq. (5) with a hull fitted to the replay data."""
+    if name == "known":
+        return known
+    if name == "greybox":
+        return GreyBoxModel(yaw_rate_cap)
+    if name == "learned":
+        return LearnedModel(task, lr)
+    raise ValueError(f"no dynamics model {name!r}")

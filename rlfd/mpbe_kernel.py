@@ -49,7 +49,7 @@ class TaskStruct(ctypes.Structure):
                 ("governed", _D), ("m11", _D), ("m22", _D), ("m33", _D), ("d11", _D), ("d22", _D), ("d33", _D),
                 ("cap", _D), ("governor_step", _D), ("tau_r_max", _D), ("has_disturbance", _D), ("disturbance", _D),
                 ("model_known", _D), ("model_in_offset", _D * 5), ("model_in_scale", _D * 5),
-                ("model_out_scale", _D * 6)]
+                ("model_out_scale", _D * 6), ("g_m11", _D), ("g_m22", _D), ("g_m33", _D), ("g_d33", _D)]
 
 
 _LIBRARY: Any = None
@@ -152,8 +152,9 @@ class RolloutKernel:
     not apply; ``refresh()`` after the weights change (MPBE.plan does, once per plan)."""
 
     def __init__(self, task_struct: TaskStruct, actor: nn.Sequential, critic: EnsembleCritic, learned: Any,
-                 governor: Any, drift: bool = False):
+                 governor: Any, drift: bool = False, hull: Any = None):
         self.task, self.governor, self.learned = task_struct, governor, learned
+        self.hull = hull  # the eq. (5) model whose parameters the rollout plans with (its fit may move them), or None
         # with the drift observed its inputs (rows 9-11 of each first layer: the observation's drift entries, f_hat's
         # last inputs) are the same along a plan, so they are folded into the first biases (PackedNet.fold)
         self.folded = slice(OBS_DIM, OBS_DIM + DRIFT_DIM) if drift else None
@@ -178,10 +179,10 @@ class RolloutKernel:
     def of(cls, actor: nn.Module, critic: nn.Module, model: Any, task: BerthTask, gamma: float,
            terminates: Callable, governor: Any) -> RolloutKernel | None:
         """The kernel of this MPBE's set-up, or None: a box redundancy rule (``fmu.task.box_rule``), an
-        nn.Sequential actor, an EnsembleCritic, f_hat an nn.Sequential or the known eq. (5) (Euler, 1 s),
-        and no governor or MPBE's PlanGovernor."""
+        nn.Sequential actor, an EnsembleCritic, f_hat an nn.Sequential or eq. (5) (Euler, 1 s) with the
+        known or a fitted hull (``rlfd.dynamics.GreyBoxModel``), and no governor or MPBE's PlanGovernor."""
         from rlfd.algos.base import PlanGovernor  # noqa: PLC0415 (rlfd.algos.base imports rlfd.mpbe)
-        from rlfd.dynamics import MODEL_IN, KnownModel, LearnedModel  # noqa: PLC0415
+        from rlfd.dynamics import MODEL_IN, GreyBoxModel, KnownModel, LearnedModel  # noqa: PLC0415
 
         bounds = getattr(terminates, "bounds", None) if getattr(terminates, "__code__", None) is BOX_RULE else None
         extra = task.obs_dim - OBS_DIM  # the drift's inputs, folded into the first biases
@@ -192,15 +193,12 @@ class RolloutKernel:
             return None
         if governor is not None and type(governor) is not PlanGovernor:
             return None
-        known = type(model) is KnownModel
+        known = type(model) in (KnownModel, GreyBoxModel)
         if known and (extra or not (model.integrator == EULER and model.step_size == 1.0 and model.h == 1.0)):
             return None  # the known model with the drift as its tau_d plans in numpy
         if not known and not (type(model) is LearnedModel
                               and _shaped(_sequential_layers(model.net), MODEL_IN + extra, STATE_DIM)):
             return None
-        vessels = {p for p in (model.params if known else None, governor.params if governor else None) if p}
-        if len(vessels) > 1:
-            return None  # the C task holds one set of vessel parameters
         t = TaskStruct()
         offset, scale = observation_constants(task)
         t.obs_offset[:], t.obs_scale[:], t.obs_bound = offset, scale, OBS_BOUND
@@ -209,18 +207,21 @@ class RolloutKernel:
         t.penalty, t.gamma, t.box[:] = task.termination_penalty, gamma, bounds
         t.diverged_speed, t.diverged_yaw_rate, t.tau_r_max = DIVERGED_SPEED, DIVERGED_YAW_RATE, ACTION_HIGH
         t.model_known = float(known)
-        if vessels:
-            p = vessels.pop()
-            t.m11, t.m22, t.m33, t.d11, t.d22, t.d33 = p.m11, p.m22, p.m33, p.d11, p.d22, p.d33
         if governor is not None:
+            g = governor.params
+            t.g_m11, t.g_m22, t.g_m33, t.g_d33 = g.m11, g.m22, g.m33, g.d33
             t.governed, t.cap, t.governor_step = 1.0, governor.margin * governor.limits.yaw_rate, 1.0
         try:
-            return cls(t, actor, critic, None if known else model, governor, drift=bool(extra))
+            return cls(t, actor, critic, None if known else model, governor, drift=bool(extra),
+                       hull=model if known else None)
         except UserError as exc:  # no compiler, or it failed: the same plans in numpy, slower
             warnings.warn(f"MPBE plans in numpy: its C rollout is not available ({exc})", RuntimeWarning, stacklevel=3)
             return None
 
     def refresh(self) -> None:
+        if self.hull is not None:  # a fitted hull moves after every episode
+            p, t = self.hull.params, self.task
+            t.m11, t.m22, t.m33, t.d11, t.d22, t.d33 = p.m11, p.m22, p.m33, p.d11, p.d22, p.d33
         self.actor.refresh()
         for head in self.critic:
             head.refresh()

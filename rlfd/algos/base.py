@@ -20,7 +20,7 @@ from fmu.task import DRIFT_SCALE, OBS_DIM, govern
 from fmu.vessel import PAPER_VESSEL
 from rlfd.buffers import ReplayBuffer
 from rlfd.config import TrainConfig
-from rlfd.dynamics import KnownModel, LearnedModel
+from rlfd.dynamics import KnownModel, LearnedModel, make_dynamics
 from rlfd.mpbe import MPBE, Rule
 from rlfd.nets import EnsembleCritic, actor_forward, actor_grads, make_actor, mean_grad, numpy_mlp, q1_action_grad, td_grads
 from rlfd.optim import FusedAdam
@@ -104,7 +104,8 @@ class Learner:
         self.model: LearnedModel | KnownModel | None = None
         self.mpbe: MPBE | None = None
         if self.uses_mpbe:
-            self.model = (known_model or KnownModel()) if cfg.model == "known" else LearnedModel(task, cfg.lr)
+            cap = cfg.governor_margin * task.limits.yaw_rate if cfg.limit_handling == "governor" else None
+            self.model = make_dynamics(cfg.model, task, known_model or KnownModel(), cfg.lr, cap)
             vessel = known_model.params if known_model is not None else PAPER_VESSEL
             governor = (PlanGovernor(task.limits, vessel, cfg.governor_margin)
                         if cfg.limit_handling == "governor" else None)

@@ -101,8 +101,9 @@ typedef struct {
     double box[4]; /* x_min, x_max, y_min, y_max of the redundancy rule */
     double diverged_speed, diverged_yaw_rate;
     double governed, m11, m22, m33, d11, d22, d33, cap, governor_step, tau_r_max, has_disturbance, disturbance;
-    double model_known; /* 1: eq. (5) with the vessel's parameters above; 0: the learned f_hat */
+    double model_known; /* 1: eq. (5) with the parameters m11 ... d33 above (the known or a fitted hull); 0: f_hat */
     double model_in_offset[5], model_in_scale[5], model_out_scale[6];
+    double g_m11, g_m22, g_m33, g_d33; /* the rate governor's hull (the vessel's own) */
 } Task;
 
 /* fmu.task.state_features: (s[:5] - offset) / scale, sin psi, cos psi, extra[2] */
@@ -205,7 +206,7 @@ static long rollout_batch(int rows, int horizon, const double *states, const dou
         for (int k = 0; k < rows * 2; k++) a[k] = clip(mu[k] + zl[k], -1.0, 1.0); /* eq. (21) */
         if (t->governed != 0.0)
             for (int k = 0; k < rows; k++)
-                a[2 * k + 1] = govern_yaw_moment(a[2 * k + 1], s + 6 * k, t->m11, t->m22, t->m33, t->d33, t->cap,
+                a[2 * k + 1] = govern_yaw_moment(a[2 * k + 1], s + 6 * k, t->g_m11, t->g_m22, t->g_m33, t->g_d33, t->cap,
                                                  t->governor_step, t->tau_r_max,
                                                  t->has_disturbance != 0.0 ? &t->disturbance : NULL);
         if (l == 0) memcpy(first, a, sizeof(double) * 2 * rows);
