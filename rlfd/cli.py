@@ -15,7 +15,7 @@ import sys
 from fmu.errors import UserError
 from rlfd.config import ConfigError
 
-COMMANDS = ("fmu", "simulate", "train", "eval", "export", "export-system", "view", "plot", "sweep", "robustness")
+COMMANDS = ("fmu", "simulate", "train", "eval", "export", "export-system", "view", "plot", "sweep", "robustness", "nmpc")
 
 
 class OneLineParser(argparse.ArgumentParser):

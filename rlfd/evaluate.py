@@ -188,6 +188,24 @@ def governor_estimate_of(cfg: TrainConfig, governor_estimate: bool | None, run: 
     return estimate
 
 
+def episode_sidecar(env: Any, ep: Episode, controller: dict[str, Any]) -> dict[str, Any]:
+    """The trajectory sidecar of a recorded test episode on ``env`` (harbour, hull, case, the
+    ``controller``'s provenance, the weather if any, the outcome)."""
+    return {
+        "harbor": env.harbor.to_dict(),
+        "hull": asdict(env.hull),
+        "step_size": float(getattr(env, "step_size", 1.0)),
+        "case": env.case,
+        "controller": controller,
+        **({"disturbance": env.weather_record()} if env.environment is not None else {}),
+        "outcome": {"success": ep.success, "berthed": ep.berthed, **ep.limits,
+                    "final_position_error": ep.final_position_error,
+                    "final_heading_error": ep.final_heading_error, "final_speed": ep.final_speed,
+                    "terminated_reason": ep.reason, "steps": ep.steps, "return": ep.ret,
+                    **({"moored_at": ep.moored_at} if env.task.moor_at_berth else {})},
+    }
+
+
 def evaluate_run(run_dir: str | Path, case: int | None = None, episodes: int = 1, traj_out: str | Path | None = None,
                  progress: bool = True, disturbance: str | None = None,
                  governor_estimate: bool | None = None, moor: bool | None = None) -> dict[str, Any]:
@@ -209,20 +227,9 @@ def evaluate_run(run_dir: str | Path, case: int | None = None, episodes: int = 1
         ep = run_episode(env, actor, seed=cfg.seed + 1000 + i, record=traj_out is not None)
         results.append(ep)
         if traj_out is not None:
-            sidecar = {
-                "harbor": env.harbor.to_dict(),
-                "hull": asdict(env.hull),
-                "step_size": float(getattr(env, "step_size", 1.0)),
-                "case": env.case,
-                "controller": {"algo": cfg.algo, "case": cfg.case, "seed": cfg.seed, "episodes": trained_episodes,
-                               "run_dir": str(run_dir.resolve()), "backend": cfg.backend},
-                **({"disturbance": env.weather_record()} if env.environment is not None else {}),
-                "outcome": {"success": ep.success, "berthed": ep.berthed, **ep.limits,
-                            "final_position_error": ep.final_position_error,
-                            "final_heading_error": ep.final_heading_error, "final_speed": ep.final_speed,
-                            "terminated_reason": ep.reason, "steps": ep.steps, "return": ep.ret,
-                            **({"moored_at": ep.moored_at} if env.task.moor_at_berth else {})},
-            }
+            controller = {"algo": cfg.algo, "case": cfg.case, "seed": cfg.seed, "episodes": trained_episodes,
+                          "run_dir": str(run_dir.resolve()), "backend": cfg.backend}
+            sidecar = episode_sidecar(env, ep, controller)
             write_trajectory(Path(traj_out) / f"case{env.case}_episode{i:03d}.csv", ep.rows, sidecar)
     env.close()
     return summarise(results)

@@ -1,0 +1,74 @@
+"""The NMPC baseline (docs/nmpc.md): ``berth nmpc`` berths from case 1 with the constraints held at
+every step, and says in one line what is missing when casadi is not installed."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fmu.harbor import paper_harbor
+from fmu.task import redundancy_bounds
+from fmu.trajectory import read_trajectory
+from rlfd.cli import main
+from rlfd.nmpc import YAW_MARGIN, off_model_hull
+
+
+@pytest.fixture(scope="module")
+def case1(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, int]:
+    out = tmp_path_factory.mktemp("nmpc") / "case1.csv"
+    return out, main(["nmpc", "--case", "1", "--out", str(out)])
+
+
+def test_nmpc_berths_from_case_1_within_the_limits(case1: tuple[Path, int], capsys: pytest.CaptureFixture) -> None:
+    out, status = case1
+    assert status == 0
+    outcome = json.loads(out.with_suffix(".json").read_text())["outcome"]
+    assert outcome["success"] and outcome["berthed"] and outcome["terminated_reason"] == "truncated"
+    assert outcome["final_position_error"] < 0.01
+    assert outcome["solves"] == outcome["steps"] + 1 and outcome["solve_ms_median"] > 0  # one solve per step (and t_T)
+
+
+def test_the_constraints_hold_at_every_step(case1: tuple[Path, int]) -> None:
+    out, _ = case1
+    rows = read_trajectory(out).columns
+    r = np.asarray(rows["r"])
+    assert np.all(np.abs(r) <= math.radians(5.0) - YAW_MARGIN + 1e-6)  # the limit, with the plan's margin
+    x_min, x_max, y_min, y_max = redundancy_bounds(paper_harbor())
+    x, y = np.asarray(rows["X"]), np.asarray(rows["Y"])
+    assert np.all((x >= x_min) & (x <= x_max) & (y >= y_min) & (y <= y_max))  # the redundancy region
+    assert np.all(np.abs(np.asarray(rows["u"])) <= 1.0) and not np.asarray(rows["contact"]).any()
+    assert np.all(np.abs(np.asarray(rows["tau_u"])) <= 1.0) and np.all(np.abs(np.asarray(rows["tau_r"])) <= 1.0)
+
+
+def test_without_casadi_it_is_one_line(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture) -> None:
+    monkeypatch.setitem(sys.modules, "casadi", None)  # import casadi raises ImportError
+    assert main(["nmpc", "--case", "1", "--out", str(tmp_path / "o.csv")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "pip install" in err[0] and "casadi" in err[0]
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("argv, says", [
+    (["--harbor", "examples/harbors/slip.json"], "rectangular harbour"),
+    (["--hull-error", "nan"], "--hull-error"),
+    (["--hull-error", "0.9"], "--hull-error"),
+    (["--horizon", "1"], "--horizon"),
+])
+def test_what_it_cannot_plan_is_refused_in_one_line(argv: list[str], says: str, tmp_path: Path,
+                                                    capsys: pytest.CaptureFixture) -> None:
+    root = Path(__file__).resolve().parent.parent
+    argv = [str(root / a) if a.endswith(".json") else a for a in argv]
+    assert main(["nmpc", "--case", "1", *argv, "--out", str(tmp_path / "o.csv")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and says in err[0]
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_the_off_model_hull_moves_masses_and_damping_apart() -> None:
+    hull = off_model_hull(0.1)
+    assert math.isclose(hull.m11, 19.0 * 1.1) and math.isclose(hull.d33, 1.0 * 0.9)
