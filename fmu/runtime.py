@@ -141,23 +141,58 @@ def _groups(fmu: FMU, names: Sequence[str], causality: str) -> list[_Group]:
     return [_Group([variables[i] for i in idx], idx) for idx in by_type.values()]
 
 
+class _FreedLibrary:
+    """What a freed instance calls instead of its unloaded library: every function raises an
+    FMUError, so nothing reaches the freed instance or the unloaded code (docs/reliability.md)."""
+
+    def __init__(self, instance: str) -> None:
+        self.instance = instance
+
+    def __getattr__(self, function: str) -> Any:
+        def refuse(*args: Any) -> int:
+            raise FMUError(self.instance, None, f"{function} after free(): the instance is freed (make a new one)")
+
+        return refuse
+
+
 class FMUInstanceBase:
     """What both FMI faces' instances share: calling a function of the FMU and turning an error
-    status into an :class:`FMUError` with what the FMU logged, and saving, restoring and serializing
-    its FMU state. The face gives its status names (:attr:`STATUS_NAMES`), its state functions'
-    names (:attr:`STATE_FUNCTIONS`) and byte type; the instance gives ``_dll``, ``_c``, ``log``,
-    ``name`` and ``time``."""
+    status into an :class:`FMUError` with what the FMU logged, saving, restoring and serializing
+    its FMU state, and freeing. The face gives its status names (:attr:`STATUS_NAMES`), its state
+    functions' names (:attr:`STATE_FUNCTIONS`), byte type and the functions the fast path keeps
+    (:attr:`FAST_FUNCTIONS`, bound by :meth:`_bind`); the instance gives ``_dll``, ``_c``,
+    ``_release``, ``log``, ``name`` and ``time``.
+
+    After :meth:`free` every call raises an FMUError instead of reaching the freed library (it
+    used to end the process with a segmentation fault); a second ``free`` does nothing."""
 
     STATUS_NAMES: tuple[str, ...] = STATUS_NAMES
     STATE_FUNCTIONS = {"get": "fmi2GetFMUstate", "set": "fmi2SetFMUstate", "free": "fmi2FreeFMUstate",
                        "size": "fmi2SerializedFMUstateSize", "serialize": "fmi2SerializeFMUstate",
                        "deserialize": "fmi2DeSerializeFMUstate"}
     STATE_BYTE: Any = c_char
+    FAST_FUNCTIONS: Mapping[str, str] = {
+        "_setReal": "fmi2SetReal", "_getReal": "fmi2GetReal", "_setInteger": "fmi2SetInteger",
+        "_getInteger": "fmi2GetInteger", "_setBoolean": "fmi2SetBoolean", "_getBoolean": "fmi2GetBoolean",
+        "_doStep": "fmi2DoStep"}
     _dll: Any
     _c: Any
+    _release: Any
     log: deque
     name: str
     time: float
+
+    def _bind(self, dll: Any) -> None:
+        """Call the functions of ``dll`` from now on (the library, or :class:`_FreedLibrary`)."""
+        self._dll = dll
+        for attribute, function in self.FAST_FUNCTIONS.items():
+            setattr(self, attribute, getattr(dll, function))
+
+    def free(self) -> None:
+        """Free the FMI instance and unload the library; later calls raise an FMUError (idempotent)."""
+        self._release()
+        self._c = None
+        self._bind(_FreedLibrary(self.name))
 
     def _fail(self, function: str, status: int, time: float | None = None) -> None:
         errors = [m for s, _, m in self.log if s >= 3] or [m for _, _, m in self.log]
@@ -234,12 +269,7 @@ class FMUInstance(FMUInstanceBase):
         except Exception as exc:
             raise UserError(f"{self.fmu.path}: cannot load its binary {self.fmu.binary.name} "
                             f"({_one_line(exc)})") from None
-        dll = self._slave.dll  # fmpy has set argtypes/restype on these function objects
-        self._setReal, self._getReal = dll.fmi2SetReal, dll.fmi2GetReal
-        self._setInteger, self._getInteger = dll.fmi2SetInteger, dll.fmi2GetInteger
-        self._setBoolean, self._getBoolean = dll.fmi2SetBoolean, dll.fmi2GetBoolean
-        self._doStep = dll.fmi2DoStep
-        self._dll = dll
+        self._bind(self._slave.dll)  # fmpy has set argtypes/restype on these function objects
         self._callbacks = fmi2CallbackFunctions()
         self._callbacks.logger = _logger(self.log)
         self._callbacks.componentEnvironment = None
@@ -288,10 +318,6 @@ class FMUInstance(FMUInstanceBase):
 
     def terminate(self) -> None:
         self._call("fmi2Terminate")
-
-    def free(self) -> None:
-        """fmi2FreeInstance and unload the library (idempotent)."""
-        self._release()
 
     # ---- values by name (slow path: setup, tests)
 

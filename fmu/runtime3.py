@@ -87,6 +87,7 @@ class FMU3Instance(FMUInstanceBase):
                        "deserialize": "fmi3DeserializeFMUState"}
     STATE_BYTE = c_uint8
     STATUS_NAMES = STATUS_NAMES3
+    FAST_FUNCTIONS = {"_setFloat64": "fmi3SetFloat64", "_getFloat64": "fmi3GetFloat64", "_doStep": "fmi3DoStep"}
 
     def __init__(
         self,
@@ -113,10 +114,7 @@ class FMU3Instance(FMUInstanceBase):
                                     modelIdentifier=self.fmu.model_identifier, instanceName=self.name)
         except Exception as exc:
             raise UserError(f"{self.fmu.path}: cannot load its binary {self.fmu.binary.name} ({_one_line(exc)})") from None
-        dll = self._slave.dll  # fmpy has set argtypes/restype on every fmi3 function
-        self._dll = dll
-        self._setFloat64, self._getFloat64 = dll.fmi3SetFloat64, dll.fmi3GetFloat64
-        self._doStep = dll.fmi3DoStep
+        self._bind(self._slave.dll)  # fmpy has set argtypes/restype on every fmi3 function
         self._log_callback = _logger3(self.log)
         self._intermediate = fmi3IntermediateUpdateCallback()
         self._box: list = [None]
@@ -166,9 +164,6 @@ class FMU3Instance(FMUInstanceBase):
 
     def terminate(self) -> None:
         self._call("fmi3Terminate")
-
-    def free(self) -> None:
-        self._release()
 
     # ---- values by name (slow path)
 
