@@ -96,7 +96,7 @@ def read_environment(value: str, source: str = "--disturbance") -> Environment:
 def check_environment_fmu(spec: EnvironmentFMU, source: str = "environment") -> None:
     """The connection convention holds: Real outputs tau_d_*, inputs among the vessel's outputs, the
     named parameters exist (a UserError naming ``source`` and the FMU otherwise)."""
-    from fmu.runtime import FMU
+    from fmu.runtime import FMU, INTEGER_TYPES, integer_value
 
     fmu = FMU(spec.path)  # a damaged archive is a UserError naming the file
     where = f"{source}: {spec.path.name}"
@@ -109,10 +109,12 @@ def check_environment_fmu(spec: EnvironmentFMU, source: str = "environment") -> 
     if strangers:
         raise UserError(f"{where}: input {strangers[0]!r} is none of the vessel's outputs {', '.join(STATE_NAMES)}: "
                         "it could not be connected")
-    for name, _ in spec.parameters:
+    for name, value in spec.parameters:
         if name not in variables or variables[name].causality != "parameter":
             known = ", ".join(fmu.names("parameter")) or "none"
             raise UserError(f"{where}: parameters.{name}: no such parameter (it has: {known})")
+        if variables[name].type in INTEGER_TYPES:  # e.g. seed: refused here, before anything is written
+            integer_value(value, f"{where}: parameters.{name}", variables[name].type)
     fmu.require_binary()
     fmu.close()
 

@@ -18,6 +18,7 @@ the message the FMU logged. After it the FMU is in FMI's error state: ``reset``,
 from __future__ import annotations
 
 import ctypes
+import numbers
 import shutil
 import tempfile
 import weakref
@@ -91,6 +92,29 @@ class FMU:
     def close(self) -> None:
         """Remove the extracted files (instances must be freed first)."""
         self._cleanup()
+
+
+INT32_RANGE = (-(2**31), 2**31 - 1)  # FMI 2.0 Integer (fmi2Integer is a C int) and FMI 3.0 Int32
+INTEGER_TYPES = ("Integer", "Enumeration", "Int32")  # the model-description types of INT32_RANGE
+
+
+def integer_value(value: Any, label: str, type_name: str = "Integer") -> int:
+    """``value`` as an FMI integer (:data:`INT32_RANGE`); a one-line UserError ``label: ...`` if it is
+    not a whole number or does not fit in 32 bits (ctypes would wrap it: 4294967296 became 0)."""
+    if isinstance(value, numbers.Integral) and not isinstance(value, bool):
+        whole = int(value)
+    else:
+        try:
+            number = float(value)
+        except (TypeError, ValueError):
+            number = float("nan")
+        if not number.is_integer():
+            raise UserError(f"{label} is {type_name}, got {value!r}")
+        whole = int(number)
+    low, high = INT32_RANGE
+    if not low <= whole <= high:
+        raise UserError(f"{label} is {type_name} (32 bits): {whole} is outside [{low}, {high}]")
+    return whole
 
 
 def _one_line(exc: BaseException) -> str:
@@ -327,10 +351,9 @@ class FMUInstance(FMUInstanceBase):
         if v.type == "Real":
             self._call("fmi2SetReal", vr, 1, (c_double * 1)(float(value)))
         elif v.type in ("Integer", "Enumeration", "Boolean"):
-            if float(value) != int(value):
-                raise UserError(f"{self.name}: {what} {name!r} is {v.type}, got {value!r}")
+            whole = integer_value(value, f"{self.name}: {what} {name!r}", v.type)
             setter = "fmi2SetBoolean" if v.type == "Boolean" else "fmi2SetInteger"
-            self._call(setter, vr, 1, (c_int * 1)(int(value)))
+            self._call(setter, vr, 1, (c_int * 1)(whole))
         else:
             self._call("fmi2SetString", vr, 1, (ctypes.c_char_p * 1)(str(value).encode()))
 

@@ -26,7 +26,7 @@ import numpy as np
 from fmpy.fmi3 import FMU3Slave, fmi3IntermediateUpdateCallback, fmi3LogMessageCallback
 
 from fmu.errors import UserError
-from fmu.runtime import FMUInstanceBase
+from fmu.runtime import FMUInstanceBase, integer_value
 
 STATUS_NAMES3 = ("fmi3OK", "fmi3Warning", "fmi3Discard", "fmi3Error", "fmi3Fatal")
 _WARNING = 1
@@ -174,9 +174,8 @@ class FMU3Instance(FMUInstanceBase):
         if type_ == "Real":
             self._call("fmi3SetFloat64", vr, 1, (c_double * 1)(float(value)), 1)
         elif type_ in ("Integer", "Boolean"):
-            if float(value) != int(value):
-                raise UserError(f"{self.name}: {what} {name!r} is {v.type}, got {value!r}")
-            self._call(_SETTERS[type_], vr, 1, (_CTYPES[type_] * 1)(int(value)), 1)
+            whole = integer_value(value, f"{self.name}: {what} {name!r}", v.type)
+            self._call(_SETTERS[type_], vr, 1, (_CTYPES[type_] * 1)(whole), 1)
         elif v.type == "String":
             self._call("fmi3SetString", vr, 1, (ctypes.c_char_p * 1)(str(value).encode()), 1)
         else:
