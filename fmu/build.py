@@ -15,6 +15,7 @@ model description and ``sources/buildDescription.xml`` come from :mod:`fmu.fmi3`
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
 import re
@@ -23,7 +24,9 @@ import subprocess
 import tempfile
 import uuid
 import xml.etree.ElementTree as ET
-from collections.abc import Mapping, Sequence
+import zipfile
+import zlib
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -368,6 +371,7 @@ def compile_library(compiler: str, source_dir: Path, c_files: Sequence[str], lib
     result = subprocess.run(command, capture_output=True, text=True)
     if result.returncode != 0:
         first = next((line for line in result.stderr.splitlines() if "error" in line), result.stderr.strip()[:300])
+        first = " ".join(first.split()) or f"exit status {result.returncode}, no message"
         raise UserError(f"C compiler {compiler} failed on {identifier}: {first}")
 
 
@@ -400,9 +404,112 @@ def _write_fmu(spec: ModelSpec, files: Mapping[str, bytes], guid: str, target: P
         create_zip_archive(str(target), str(root))
 
 
-def _copy_atomically(source: Path, target: Path) -> None:
-    with atomic_output(target) as partial:
+@dataclass(frozen=True)
+class Build:
+    """What one build made: the FMU that :func:`fmu_problem` expects."""
+
+    model_identifier: str
+    guid: str  # FMI 3.0: the instantiationToken
+    fmi_version: int
+
+    @property
+    def binary(self) -> str:
+        """The shared library's member name in the archive."""
+        folder = fmpy.platform_tuple if self.fmi_version == 3 else fmpy.platform
+        return f"binaries/{folder}/{self.model_identifier}{fmpy.sharedLibraryExtension}"
+
+
+def fmu_problem(path: Path, build: Build) -> str | None:
+    """What is wrong with the FMU file ``path`` as the result of ``build`` (None: nothing): it must be a
+    zip whose every member passes its CRC, whose ``modelDescription.xml`` has the version and the
+    GUID (instantiationToken) of the build, and whose binary loads and has the instantiate function.
+
+    The binary is loaded here with ctypes (``RTLD_LOCAL``, unloaded again): a damaged cached copy
+    never gets that far (the CRC check), so what is loaded is what the compiler wrote, and a garbage
+    file fails ``dlopen`` cleanly. About 3.5 ms for the vessel FMU, a subprocess would cost tens of
+    milliseconds (docs/reliability.md)."""
+    try:
+        with zipfile.ZipFile(path) as archive:
+            damaged = archive.testzip()
+            if damaged is not None:
+                return f"member {damaged} is damaged"
+            missing = [m for m in ("modelDescription.xml", build.binary) if m not in archive.namelist()]
+            if missing:
+                return f"no member {missing[0]}"
+            root = ET.fromstring(archive.read("modelDescription.xml"))
+            binary = archive.read(build.binary)
+    except (zipfile.BadZipFile, ET.ParseError, zlib.error, EOFError, NotImplementedError, ValueError) as exc:
+        return f"not a readable FMU archive ({type(exc).__name__}: {' '.join(str(exc).split())})"
+    version, token = ("3.0", "instantiationToken") if build.fmi_version == 3 else ("2.0", "guid")
+    if root.get("fmiVersion") != version or root.get(token) != build.guid:
+        return f"modelDescription.xml is not that of this build (fmiVersion {root.get('fmiVersion')}, {token} {root.get(token)})"
+    return _library_problem(binary, build)
+
+
+def _library_problem(binary: bytes, build: Build) -> str | None:
+    """Why the shared library ``binary`` does not load or lacks the instantiate function (None: it is fine)."""
+    import _ctypes
+    import ctypes
+
+    instantiate = "fmi3InstantiateCoSimulation" if build.fmi_version == 3 else "fmi2Instantiate"
+    name = build.binary.rsplit("/", 1)[-1]
+    with tempfile.TemporaryDirectory(prefix="fmu-check-") as scratch:
+        library = Path(scratch) / name
+        library.write_bytes(binary)
+        try:
+            loaded = ctypes.CDLL(str(library), mode=os.RTLD_LOCAL | os.RTLD_NOW)
+        except OSError as exc:
+            return f"its binary {name} does not load ({' '.join(str(exc).replace(str(library), name).split())})"
+        try:
+            if not hasattr(loaded, instantiate):
+                return f"its binary {name} has no function {instantiate}"
+        finally:
+            _ctypes.dlclose(loaded._handle)
+    return None
+
+
+@contextlib.contextmanager
+def created_folder(folder: Path) -> Iterator[None]:
+    """``folder`` and its missing parents, made for the block and removed again (the ones made here,
+    if empty) when it fails: a failed run leaves no folder behind (docs/reliability.md)."""
+    folder = Path(folder)
+    missing = [p for p in (folder, *folder.parents) if not p.exists()]
+    folder.mkdir(parents=True, exist_ok=True)
+    try:
+        yield
+    except BaseException:
+        for made in missing:  # deepest first
+            try:
+                made.rmdir()
+            except OSError:
+                break  # not empty (someone else's file) or gone: leave it and its parents
+        raise
+
+
+def _hand_out(source: Path, target: Path, build: Build) -> Path:
+    """Copy ``source`` to ``target`` atomically, the copy checked (:func:`fmu_problem`) before it is
+    renamed over ``target`` (:class:`_BrokenFMU` if it fails); ``target``'s folder is made only now,
+    when the FMU exists, and removed again if the copy fails."""
+    with created_folder(target.parent), atomic_output(target) as partial:
         shutil.copyfile(source, partial)
+        problem = fmu_problem(partial, build)
+        if problem is not None:
+            raise _BrokenFMU(problem)
+    return target
+
+
+class _BrokenFMU(Exception):
+    """An FMU that :func:`fmu_problem` refuses (turned into a UserError by :func:`build_fmu`)."""
+
+
+def _fresh_build(spec: ModelSpec, files: Mapping[str, bytes], build: Build, target: Path) -> None:
+    """Compile and zip into ``target`` and check the result: a compiler that wrote garbage is one
+    UserError line, and ``target`` is not written (it is written atomically)."""
+    with atomic_output(target) as partial:
+        _write_fmu(spec, files, build.guid, partial, build.fmi_version)
+        problem = fmu_problem(partial, build)
+        if problem is not None:
+            raise UserError(f"C compiler {find_compiler()} built a broken FMU of {spec.model_identifier}: {problem}")
 
 
 def build_fmu(spec: ModelSpec, sources: Sequence[Path], out_path: Path, *, use_cache: bool = True,
@@ -411,34 +518,40 @@ def build_fmu(spec: ModelSpec, sources: Sequence[Path], out_path: Path, *, use_c
     .c/.h files; the generic wrapper and the generated variable files are added) into ``out_path``,
     as an FMI 2.0 (``fmi_version=2``, the default) or FMI 3.0 (``3``) Co-Simulation FMU.
 
-    A cached build is reused while sources, spec, version and flags are unchanged. Returns ``out_path``.
-    """
+    A cached build is reused while sources, spec, version and flags are unchanged. Every FMU is
+    checked (:func:`fmu_problem`) before it enters the cache and again as it is copied out: a broken
+    one is one UserError line, a damaged cache entry is removed (the next build compiles again).
+    ``out_path``'s folder is made only once the FMU exists. Returns ``out_path``."""
     out_path = Path(out_path)
     fmi_version = check_fmi_version(fmi_version)
     files = _collect_files(spec, sources, fmi_version)
     key = _build_key(spec, files, fmi_version)
-    guid = "{" + str(uuid.UUID(hex=key[:32])) + "}"
+    build = Build(spec.model_identifier, "{" + str(uuid.UUID(hex=key[:32])) + "}", fmi_version)
     suffix = "-fmi3" if fmi_version == 3 else ""
     cached = cache_root() / "fmu" / f"{spec.model_identifier}{suffix}-{key[:20]}.fmu"
     try:
-        out_path.parent.mkdir(parents=True, exist_ok=True)
-        if use_cache and cached.is_file():
-            _copy_atomically(cached, out_path)
-            return out_path
         if use_cache:
             try:
-                cached.parent.mkdir(parents=True, exist_ok=True)
-                with atomic_output(cached) as partial:
-                    _write_fmu(spec, files, guid, partial, fmi_version)
-                _copy_atomically(cached, out_path)
-                return out_path
+                if not cached.is_file():
+                    cached.parent.mkdir(parents=True, exist_ok=True)
+                    _fresh_build(spec, files, build, cached)
             except PermissionError:
                 pass  # unwritable cache: build without it
-        with atomic_output(out_path) as partial:
-            _write_fmu(spec, files, guid, partial, fmi_version)
+            else:
+                try:
+                    return _hand_out(cached, out_path, build)
+                except _BrokenFMU as exc:
+                    cached.unlink(missing_ok=True)
+                    raise UserError(f"{cached}: the cached build of {spec.model_identifier} is damaged ({exc}): "
+                                    "removed it, run again to rebuild") from None
+        with tempfile.TemporaryDirectory(prefix=f"fmu-{spec.model_identifier}-") as scratch:
+            fresh = Path(scratch) / out_path.name
+            _fresh_build(spec, files, build, fresh)
+            return _hand_out(fresh, out_path, build)
+    except _BrokenFMU as exc:  # a checked build changed on its way out: not expected
+        raise UserError(f"{out_path}: the FMU of {spec.model_identifier} is broken ({exc})") from None
     except OSError as exc:
         raise UserError(f"{out_path}: cannot write the FMU: {exc.strerror or exc}") from exc
-    return out_path
 
 
 # ---------------------------------------------------------------- the vessel

@@ -131,3 +131,172 @@ def test_integer_parameters_are_range_checked_where_values_are_set(version: int)
             assert component.instance.get_value("seed") == int(good)
     finally:
         component.terminate()
+
+
+# ---------------------------------------------------------------- 3. a built or cached FMU is checked before it is handed out
+
+GARBAGE_CC = """#!/bin/sh
+# a broken compiler: exit 0 and garbage where the library should be
+while [ $# -gt 0 ]; do
+  if [ "$1" = "-o" ]; then shift; printf 'not a library' > "$1"; fi
+  shift
+done
+exit 0
+"""
+PRETRAINED = ROOT / "examples" / "pretrained" / "sgac-case1"
+
+
+@pytest.fixture
+def cache(tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest.MonkeyPatch) -> Path:
+    """A build cache of the test's own (never the shared one), outside the folder under test."""
+    folder = tmp_path_factory.mktemp("cache")
+    monkeypatch.setenv("USV_BERTHING_CACHE", str(folder))
+    return folder
+
+
+@pytest.fixture
+def garbage_cc(tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest.MonkeyPatch, cache: Path) -> Path:
+    script = tmp_path_factory.mktemp("cc") / "garbage-cc"
+    script.write_text(GARBAGE_CC)
+    script.chmod(0o755)
+    monkeypatch.setenv("CC", str(script))
+    return script
+
+
+def cache_entries(cache: Path) -> list[str]:
+    return sorted(p.name for p in (cache / "fmu").glob("*")) if (cache / "fmu").is_dir() else []
+
+
+@pytest.mark.parametrize("version", ["2", "3"])
+@pytest.mark.parametrize("model", ["vessel", "environment"])
+def test_a_compiler_that_writes_garbage_is_one_line_and_no_fmu(model: str, version: str, garbage_cc: Path, cache: Path,
+                                                               tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Before: exit 0 and DIR/vessel.fmu whose binary could not load (and the same in the cache)."""
+    argv = ["fmu", "build", "--model", model, "--fmi-version", version, "--out", "d"]
+    line = refused(argv, tmp_path, capsys, "built a broken FMU")
+    assert "does not load" in line and str(garbage_cc) in line
+    assert cache_entries(cache) == []  # nothing broken entered the cache
+    refused([*argv, "--no-cache"], tmp_path, capsys, "built a broken FMU")
+
+
+@pytest.mark.parametrize("version", ["2", "3"])
+def test_berth_export_with_a_compiler_that_writes_garbage_is_one_line(version: str, garbage_cc: Path, tmp_path: Path,
+                                                                      capsys: pytest.CaptureFixture[str]) -> None:
+    argv = ["export", str(PRETRAINED), "--out", "c.fmu", "--fmi-version", version]
+    refused(argv, tmp_path, capsys, "built a broken FMU of BerthingController")
+
+
+def _damage_binary(path: Path) -> None:
+    """Flip a byte inside the stored binary (the archive stays a zip; the member's CRC no longer holds)."""
+    import zipfile
+
+    data = bytearray(path.read_bytes())
+    with zipfile.ZipFile(path) as archive:
+        info = next(i for i in archive.infolist() if i.filename.startswith("binaries/"))
+    start = info.header_offset + 30 + len(info.filename.encode()) + len(info.extra)
+    data[start + info.compress_size // 2] ^= 0xFF
+    path.write_bytes(bytes(data))
+
+
+def _other_guid(path: Path) -> None:
+    """The same FMU with another build's GUID (instantiationToken) in its model description."""
+    import re
+    import zipfile
+
+    with zipfile.ZipFile(path) as archive:
+        members = {i.filename: archive.read(i) for i in archive.infolist()}
+    members["modelDescription.xml"] = re.sub(rb'(guid|instantiationToken)="[^"]*"', rb'\1="{0-0-0-0-0}"',
+                                             members["modelDescription.xml"])
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as archive:
+        for name, data in members.items():
+            archive.writestr(name, data)
+
+
+DAMAGES = {
+    "eight bytes": (lambda entry: entry.write_bytes(b"12345678"), "not a readable FMU archive"),
+    "a flipped byte in the binary": (_damage_binary, "is damaged"),
+    "another build's GUID": (_other_guid, "not that of this build"),
+    "no binary": (lambda entry: _drop_binary(entry), "no member binaries/"),
+}
+
+
+def _drop_binary(path: Path) -> None:
+    import zipfile
+
+    with zipfile.ZipFile(path) as archive:
+        members = {i.filename: archive.read(i) for i in archive.infolist() if not i.filename.startswith("binaries/")}
+    with zipfile.ZipFile(path, "w") as archive:
+        for name, data in members.items():
+            archive.writestr(name, data)
+
+
+@pytest.mark.parametrize("damage", sorted(DAMAGES))
+@pytest.mark.parametrize("version", [2, 3])
+def test_a_damaged_cache_entry_is_refused_dropped_and_rebuilt_next_time(damage: str, version: int, cache: Path,
+                                                                        tmp_path: Path,
+                                                                        capsys: pytest.CaptureFixture[str]) -> None:
+    """Before: the 8-byte entry was copied out as DIR/vessel.fmu, exit 0."""
+    from fmu.models import build_vessel_fmu
+    from fmu.runtime import FMUComponent
+
+    build_vessel_fmu(fmi_version=version)
+    [entry] = [cache / "fmu" / n for n in cache_entries(cache) if n.startswith("Vessel-")]
+    change, says = DAMAGES[damage]
+    change(entry)
+    argv = ["fmu", "build", "--fmi-version", str(version), "--out", str(tmp_path / "d")]
+    line = refused(argv, tmp_path, capsys, says)
+    assert str(entry) in line and "run again to rebuild" in line
+    assert not entry.exists()
+    assert main(argv) == 0  # the next build compiles again
+    component = FMUComponent(tmp_path / "d" / "vessel.fmu")
+    component.setup(0.0, {}, {})
+    component.do_step(0.0, 1.0)
+    component.terminate()
+
+
+def test_the_check_of_a_cached_build_is_cheap(cache: Path, tmp_path: Path) -> None:
+    """The check runs on every cached build: it stays a few milliseconds (measured about 3.5 ms)."""
+    import time
+
+    from fmu.models import build_vessel_fmu
+
+    build_vessel_fmu(tmp_path)
+    start = time.perf_counter()
+    for _ in range(10):
+        build_vessel_fmu(tmp_path)
+    assert (time.perf_counter() - start) / 10 < 0.1
+
+
+# ---------------------------------------------------------------- 4. berth fmu build --out DIR: DIR only with the FMU in it
+
+@pytest.mark.parametrize("compiler", ["/nonexistent/cc", "false"])
+@pytest.mark.parametrize("cached", [True, False])
+def test_a_missing_or_failing_compiler_leaves_no_out_folder(compiler: str, cached: bool, cache: Path, tmp_path: Path,
+                                                            monkeypatch: pytest.MonkeyPatch,
+                                                            capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.setenv("CC", compiler)
+    argv = ["fmu", "build", "--out", "d/sub"] + ([] if cached else ["--no-cache"])
+    refused(argv, tmp_path, capsys, "C compiler")
+
+
+def test_an_out_folder_that_cannot_be_written_is_removed_again(cache: Path, tmp_path: Path,
+                                                               monkeypatch: pytest.MonkeyPatch,
+                                                               capsys: pytest.CaptureFixture[str]) -> None:
+    """A full disk as the FMU is copied into DIR: one line, and the DIR this run made is gone."""
+    import errno
+    import shutil
+
+    from fmu.models import build_vessel_fmu
+
+    build_vessel_fmu()  # in the cache: only the copy into DIR is left to fail
+    real_copy = shutil.copyfile
+
+    def no_space_in_d(source: object, target: object, **kwargs: object) -> object:
+        if Path(str(target)).parent.name == "sub":
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        return real_copy(source, target, **kwargs)
+
+    monkeypatch.setattr(shutil, "copyfile", no_space_in_d)
+    refused(["fmu", "build", "--out", "d/sub"], tmp_path, capsys, "No space left on device")
+    (tmp_path / "d").mkdir()  # a folder that was there before stays
+    refused(["fmu", "build", "--out", "d/sub"], tmp_path, capsys, "No space left on device")

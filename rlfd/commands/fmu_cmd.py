@@ -21,7 +21,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "A build is cached (in $USV_BERTHING_CACHE, else $XDG_CACHE_HOME/usv-berthing or ~/.cache/usv-berthing) "
         "and reused while sources and flags are unchanged. The compiler is $CC, else cc, gcc or clang.",
     )
-    build.add_argument("--out", required=True, metavar="DIR", help="folder for vessel.fmu (created)")
+    build.add_argument("--out", required=True, metavar="DIR", help="folder for vessel.fmu (created once the FMU is built)")
     build.add_argument("--no-cache", action="store_true", help="compile even when a cached build exists")
     build.add_argument("--model", choices=("vessel", "environment"), default="vessel",
                        help="vessel (DIR/vessel.fmu, default) or environment (DIR/environment.fmu: current and wind "
@@ -47,12 +47,13 @@ def run_build(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise UserError(f"--out {out}: exists and is not a directory")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UserError(f"--out {out}: cannot create the directory: {exc.strerror}") from exc
-    if not os.access(out, os.W_OK | os.X_OK):
-        raise UserError(f"--out {out}: directory is not writable")
+    # DIR is made only once the FMU exists, and removed again if writing into it fails (fmu.build.created_folder);
+    # what can be seen now is refused now, before compiling
+    existing = next(p for p in (out.absolute(), *out.absolute().parents) if p.exists())
+    if not existing.is_dir():
+        raise UserError(f"--out {out}: cannot create the directory: {existing} is not a directory")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise UserError(f"--out {out}: directory {existing} is not writable")
     if args.model == "environment":
         print(build_environment_fmu(out, use_cache=not args.no_cache, fmi_version=int(args.fmi_version), current_field=field))
     else:
