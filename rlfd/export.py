@@ -55,7 +55,7 @@ from typing import Any, Iterator
 
 import numpy as np
 
-from fmu.build import C_DIR, build_fmu
+from fmu.build import C_DIR, build_fmu, created_folder
 from fmu.annotations import PROVENANCE
 from fmu.errors import UserError
 from fmu.files import atomic_output
@@ -623,8 +623,7 @@ def _atomic_output(out_path: str | os.PathLike, suffix: str) -> Iterator[Path]:
     if out_path.is_dir():
         raise UserError(f"{out_path}: is a directory", field="out")
     try:
-        out_path.parent.mkdir(parents=True, exist_ok=True)
-        with atomic_output(out_path) as partial:
+        with created_folder(out_path.parent), atomic_output(out_path) as partial:  # no folder left by a failed export
             named = partial.with_name(partial.name + suffix)
             try:
                 yield named

@@ -182,8 +182,9 @@ def test_a_compiler_that_writes_garbage_is_one_line_and_no_fmu(model: str, versi
 @pytest.mark.parametrize("version", ["2", "3"])
 def test_berth_export_with_a_compiler_that_writes_garbage_is_one_line(version: str, garbage_cc: Path, tmp_path: Path,
                                                                       capsys: pytest.CaptureFixture[str]) -> None:
-    argv = ["export", str(PRETRAINED), "--out", "c.fmu", "--fmi-version", version]
-    refused(argv, tmp_path, capsys, "built a broken FMU of BerthingController")
+    for out in ("c.fmu", "new/sub/c.fmu"):  # and no folder is left behind
+        argv = ["export", str(PRETRAINED), "--out", out, "--fmi-version", version]
+        refused(argv, tmp_path, capsys, "built a broken FMU of BerthingController")
 
 
 def _damage_binary(path: Path) -> None:
