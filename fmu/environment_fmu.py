@@ -101,9 +101,10 @@ def check_environment_fmu(spec: EnvironmentFMU, source: str = "environment") -> 
     fmu = FMU(spec.path)  # a damaged archive is a UserError naming the file
     where = f"{source}: {spec.path.name}"
     variables = fmu.variables
-    lacks = [n for n in spec.outputs if n not in variables or variables[n].causality != "output" or variables[n].type != "Real"]
+    lacks = [n for n in spec.outputs if n not in variables or not _real_output(variables[n])]
     if lacks:
-        raise UserError(f"{where}: not a disturbance FMU: no Real outputs {', '.join(lacks)} "
+        real = "Float64" if fmu.fmi_version == 3 else "Real"
+        raise UserError(f"{where}: not a disturbance FMU: no {real} outputs {', '.join(lacks)} "
                         "(name its outputs for tau_d_u, tau_d_v, tau_d_r under outputs; docs/cosimulation.md)")
     strangers = [n for n in fmu.names("input") if n not in STATE_NAMES]
     if strangers:
@@ -117,6 +118,14 @@ def check_environment_fmu(spec: EnvironmentFMU, source: str = "environment") -> 
             integer_value(value, f"{where}: parameters.{name}", variables[name].type)
     fmu.require_binary()
     fmu.close()
+
+
+def _real_output(variable: Any) -> bool:
+    """A scalar output of FMI 2.0 type Real or FMI 3.0 type Float64 (what the instances step as Real)."""
+    from fmu.runtime3 import TYPE_OF
+
+    scalar = not getattr(variable, "dimensions", None)
+    return variable.causality == "output" and scalar and TYPE_OF.get(variable.type, variable.type) == "Real"
 
 
 def environment_component(spec: Environment, rng: np.random.Generator, name: str = "environment") -> tuple[FMUComponent, dict[str, float]]:

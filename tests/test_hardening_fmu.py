@@ -301,3 +301,122 @@ def test_an_out_folder_that_cannot_be_written_is_removed_again(cache: Path, tmp_
     refused(["fmu", "build", "--out", "d/sub"], tmp_path, capsys, "No space left on device")
     (tmp_path / "d").mkdir()  # a folder that was there before stays
     refused(["fmu", "build", "--out", "d/sub"], tmp_path, capsys, "No space left on device")
+
+
+# ---------------------------------------------------------------- 5. every FMU, both versions, every role
+
+SYSTEMS = ROOT / "examples" / "systems"
+WEATHER = {"wind_speed": 2.0, "wind_direction": 1.0, "current_speed": 0.05, "gust_std": 0.3, "seed": 3}
+STEPS = "4"
+
+
+@pytest.fixture(scope="module")
+def fmus(tmp_path_factory: pytest.TempPathFactory) -> dict[tuple[str, int], Path]:
+    """Every FMU the package builds, in FMI 2.0 and 3.0: the vessel and the environment (cached builds)
+    and the controller from ``berth export`` of the shipped run."""
+    from fmu.models import build_environment_fmu, build_vessel_fmu
+
+    folder = tmp_path_factory.mktemp("matrix")
+    found: dict[tuple[str, int], Path] = {}
+    for version in (2, 3):
+        found["vessel", version] = build_vessel_fmu(folder / f"v{version}", fmi_version=version)
+        found["environment", version] = build_environment_fmu(folder / f"v{version}", fmi_version=version)
+        controller = folder / f"v{version}" / "controller.fmu"
+        assert main(["export", str(PRETRAINED), "--out", str(controller), "--fmi-version", str(version)]) == 0
+        found["controller", version] = controller
+    return found
+
+
+def simulate(folder: Path, *argv: str) -> dict[str, list[str]]:
+    """berth simulate ... --steps STEPS in ``folder``: exit 0, the trajectory's columns."""
+    import csv
+
+    folder.mkdir(parents=True, exist_ok=True)
+    out = folder / "o.csv"
+    assert main(["simulate", *argv, "--steps", STEPS, "--out", str(out)]) == 0
+    with out.open() as handle:
+        rows = list(csv.DictReader(handle))
+    assert len(rows) == int(STEPS) + 1
+    return {name: [row[name] for row in rows] for name in rows[0]}
+
+
+def system(folder: Path, example: str, sources: dict[str, Path]) -> Path:
+    """An example system with its components' sources (``usv-berthing:vessel``, ``controller.fmu``)
+    replaced by the given FMUs."""
+    folder.mkdir(parents=True)
+    text = (SYSTEMS / example).read_text()
+    for source, path in sources.items():
+        assert f'source="{source}"' in text
+        text = text.replace(f'source="{source}"', f'source="{path}"')
+    (folder / example).write_text(text)
+    return folder / example
+
+
+VESSEL, ENVIRONMENT, CONTROLLER = "usv-berthing:vessel", "usv-berthing:environment", "controller.fmu"
+ROLES = {
+    "vessel in a system": lambda fmus, v, folder: ["--system", str(system(folder, "vessel_harbor.ssd",
+                                                                          {VESSEL: fmus["vessel", v]}))],
+    "vessel and environment in a system": lambda fmus, v, folder: [
+        "--system", str(system(folder, "vessel_environment_harbor.ssd",
+                               {VESSEL: fmus["vessel", v], ENVIRONMENT: fmus["environment", v]}))],
+    "all three in a system": lambda fmus, v, folder: [
+        "--system", str(system(folder, "closed_loop_environment.ssd", {
+            VESSEL: fmus["vessel", v], ENVIRONMENT: fmus["environment", v], CONTROLLER: fmus["controller", v]}))],
+    "environment as --disturbance": lambda fmus, v, folder: [
+        "--case", "1", "--disturbance", json_text({"fmu": str(fmus["environment", v]), "parameters": WEATHER})],
+    "environment in a --disturbance file": lambda fmus, v, folder: [
+        "--case", "1", "--disturbance", str(spec_file(folder, {"fmu": fmus["environment", v].name, "parameters": WEATHER},
+                                                      fmus["environment", v]))],
+    "controller as --controller": lambda fmus, v, folder: ["--case", "1", "--controller", str(fmus["controller", v])],
+    "controller with an environment": lambda fmus, v, folder: [
+        "--case", "1", "--controller", str(fmus["controller", v]),
+        "--disturbance", json_text({"fmu": str(fmus["environment", v]), "parameters": WEATHER})],
+}
+
+
+def json_text(value: object) -> str:
+    import json
+
+    return json.dumps(value)
+
+
+def spec_file(folder: Path, spec: dict, fmu: Path) -> Path:
+    """A disturbance spec file with the FMU beside it (its path is relative to the file's folder)."""
+    import shutil
+
+    folder.mkdir(parents=True, exist_ok=True)
+    shutil.copy(fmu, folder / fmu.name)
+    path = folder / "spec.json"
+    path.write_text(json_text(spec))
+    return path
+
+
+@pytest.mark.parametrize("role", sorted(ROLES))
+def test_every_fmu_runs_in_every_role_in_fmi2_and_fmi3_alike(role: str, fmus: dict[tuple[str, int], Path],
+                                                             tmp_path: Path) -> None:
+    """A few steps of each role with the FMI 2.0 FMUs and with the FMI 3.0 ones: both run, and give the
+    same trajectory (before, the FMI 3.0 environment was refused as having no Real outputs)."""
+    runs = {v: simulate(tmp_path / f"v{v}", *ROLES[role](fmus, v, tmp_path / f"in{v}")) for v in (2, 3)}
+    assert runs[2] == runs[3]
+    if "environment" in role:
+        assert any(float(x) != 0.0 for x in runs[3]["tau_d_u"])  # the disturbance reached the vessel
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_the_environment_fmu_steps_beside_the_gym_env(version: int, fmus: dict[tuple[str, int], Path]) -> None:
+    """The env's role of a disturbance FMU (FMUDisturbance): reset, forces, advance, in both versions."""
+    import numpy as np
+
+    from fmu.environment_fmu import FMUDisturbance, parse_environment
+
+    spec = parse_environment({"fmu": str(fmus["environment", version]), "parameters": WEATHER})
+    disturbance = FMUDisturbance(spec)
+    try:
+        disturbance.reset(np.random.default_rng(0))
+        forces = []
+        for _ in range(3):
+            forces.append(disturbance.forces(np.array([0.1, 0.0, 0.0, 5.0, 5.0, 1.0])))
+            disturbance.advance(1.0)
+        assert np.all(np.isfinite(forces)) and np.any(np.asarray(forces) != 0.0)
+    finally:
+        disturbance.close()
