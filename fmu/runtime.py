@@ -18,6 +18,7 @@ the message the FMU logged. After it the FMU is in FMI's error state: ``reset``,
 from __future__ import annotations
 
 import ctypes
+import numbers
 import shutil
 import tempfile
 import weakref
@@ -93,6 +94,29 @@ class FMU:
         self._cleanup()
 
 
+INT32_RANGE = (-(2**31), 2**31 - 1)  # FMI 2.0 Integer (fmi2Integer is a C int) and FMI 3.0 Int32
+INTEGER_TYPES = ("Integer", "Enumeration", "Int32")  # the model-description types of INT32_RANGE
+
+
+def integer_value(value: Any, label: str, type_name: str = "Integer") -> int:
+    """``value`` as an FMI integer (:data:`INT32_RANGE`); a one-line UserError ``label: ...`` if it is
+    not a whole number or does not fit in 32 bits (ctypes would wrap it: 4294967296 became 0)."""
+    if isinstance(value, numbers.Integral) and not isinstance(value, bool):
+        whole = int(value)
+    else:
+        try:
+            number = float(value)
+        except (TypeError, ValueError):
+            number = float("nan")
+        if not number.is_integer():
+            raise UserError(f"{label} is {type_name}, got {value!r}")
+        whole = int(number)
+    low, high = INT32_RANGE
+    if not low <= whole <= high:
+        raise UserError(f"{label} is {type_name} (32 bits): {whole} is outside [{low}, {high}]")
+    return whole
+
+
 def _one_line(exc: BaseException) -> str:
     """An exception's message on one line (fmpy's validation errors span several)."""
     return " ".join(str(exc).split()) or type(exc).__name__
@@ -141,23 +165,58 @@ def _groups(fmu: FMU, names: Sequence[str], causality: str) -> list[_Group]:
     return [_Group([variables[i] for i in idx], idx) for idx in by_type.values()]
 
 
+class _FreedLibrary:
+    """What a freed instance calls instead of its unloaded library: every function raises an
+    FMUError, so nothing reaches the freed instance or the unloaded code (docs/reliability.md)."""
+
+    def __init__(self, instance: str) -> None:
+        self.instance = instance
+
+    def __getattr__(self, function: str) -> Any:
+        def refuse(*args: Any) -> int:
+            raise FMUError(self.instance, None, f"{function} after free(): the instance is freed (make a new one)")
+
+        return refuse
+
+
 class FMUInstanceBase:
     """What both FMI faces' instances share: calling a function of the FMU and turning an error
-    status into an :class:`FMUError` with what the FMU logged, and saving, restoring and serializing
-    its FMU state. The face gives its status names (:attr:`STATUS_NAMES`), its state functions'
-    names (:attr:`STATE_FUNCTIONS`) and byte type; the instance gives ``_dll``, ``_c``, ``log``,
-    ``name`` and ``time``."""
+    status into an :class:`FMUError` with what the FMU logged, saving, restoring and serializing
+    its FMU state, and freeing. The face gives its status names (:attr:`STATUS_NAMES`), its state
+    functions' names (:attr:`STATE_FUNCTIONS`), byte type and the functions the fast path keeps
+    (:attr:`FAST_FUNCTIONS`, bound by :meth:`_bind`); the instance gives ``_dll``, ``_c``,
+    ``_release``, ``log``, ``name`` and ``time``.
+
+    After :meth:`free` every call raises an FMUError instead of reaching the freed library (it
+    used to end the process with a segmentation fault); a second ``free`` does nothing."""
 
     STATUS_NAMES: tuple[str, ...] = STATUS_NAMES
     STATE_FUNCTIONS = {"get": "fmi2GetFMUstate", "set": "fmi2SetFMUstate", "free": "fmi2FreeFMUstate",
                        "size": "fmi2SerializedFMUstateSize", "serialize": "fmi2SerializeFMUstate",
                        "deserialize": "fmi2DeSerializeFMUstate"}
     STATE_BYTE: Any = c_char
+    FAST_FUNCTIONS: Mapping[str, str] = {
+        "_setReal": "fmi2SetReal", "_getReal": "fmi2GetReal", "_setInteger": "fmi2SetInteger",
+        "_getInteger": "fmi2GetInteger", "_setBoolean": "fmi2SetBoolean", "_getBoolean": "fmi2GetBoolean",
+        "_doStep": "fmi2DoStep"}
     _dll: Any
     _c: Any
+    _release: Any
     log: deque
     name: str
     time: float
+
+    def _bind(self, dll: Any) -> None:
+        """Call the functions of ``dll`` from now on (the library, or :class:`_FreedLibrary`)."""
+        self._dll = dll
+        for attribute, function in self.FAST_FUNCTIONS.items():
+            setattr(self, attribute, getattr(dll, function))
+
+    def free(self) -> None:
+        """Free the FMI instance and unload the library; later calls raise an FMUError (idempotent)."""
+        self._release()
+        self._c = None
+        self._bind(_FreedLibrary(self.name))
 
     def _fail(self, function: str, status: int, time: float | None = None) -> None:
         errors = [m for s, _, m in self.log if s >= 3] or [m for _, _, m in self.log]
@@ -234,12 +293,7 @@ class FMUInstance(FMUInstanceBase):
         except Exception as exc:
             raise UserError(f"{self.fmu.path}: cannot load its binary {self.fmu.binary.name} "
                             f"({_one_line(exc)})") from None
-        dll = self._slave.dll  # fmpy has set argtypes/restype on these function objects
-        self._setReal, self._getReal = dll.fmi2SetReal, dll.fmi2GetReal
-        self._setInteger, self._getInteger = dll.fmi2SetInteger, dll.fmi2GetInteger
-        self._setBoolean, self._getBoolean = dll.fmi2SetBoolean, dll.fmi2GetBoolean
-        self._doStep = dll.fmi2DoStep
-        self._dll = dll
+        self._bind(self._slave.dll)  # fmpy has set argtypes/restype on these function objects
         self._callbacks = fmi2CallbackFunctions()
         self._callbacks.logger = _logger(self.log)
         self._callbacks.componentEnvironment = None
@@ -289,10 +343,6 @@ class FMUInstance(FMUInstanceBase):
     def terminate(self) -> None:
         self._call("fmi2Terminate")
 
-    def free(self) -> None:
-        """fmi2FreeInstance and unload the library (idempotent)."""
-        self._release()
-
     # ---- values by name (slow path: setup, tests)
 
     def set_value(self, name: str, value: Any, what: str = "variable") -> None:
@@ -301,10 +351,9 @@ class FMUInstance(FMUInstanceBase):
         if v.type == "Real":
             self._call("fmi2SetReal", vr, 1, (c_double * 1)(float(value)))
         elif v.type in ("Integer", "Enumeration", "Boolean"):
-            if float(value) != int(value):
-                raise UserError(f"{self.name}: {what} {name!r} is {v.type}, got {value!r}")
+            whole = integer_value(value, f"{self.name}: {what} {name!r}", v.type)
             setter = "fmi2SetBoolean" if v.type == "Boolean" else "fmi2SetInteger"
-            self._call(setter, vr, 1, (c_int * 1)(int(value)))
+            self._call(setter, vr, 1, (c_int * 1)(whole))
         else:
             self._call("fmi2SetString", vr, 1, (ctypes.c_char_p * 1)(str(value).encode()))
 

@@ -26,7 +26,7 @@ import numpy as np
 from fmpy.fmi3 import FMU3Slave, fmi3IntermediateUpdateCallback, fmi3LogMessageCallback
 
 from fmu.errors import UserError
-from fmu.runtime import FMUInstanceBase
+from fmu.runtime import FMUInstanceBase, integer_value
 
 STATUS_NAMES3 = ("fmi3OK", "fmi3Warning", "fmi3Discard", "fmi3Error", "fmi3Fatal")
 _WARNING = 1
@@ -87,6 +87,7 @@ class FMU3Instance(FMUInstanceBase):
                        "deserialize": "fmi3DeserializeFMUState"}
     STATE_BYTE = c_uint8
     STATUS_NAMES = STATUS_NAMES3
+    FAST_FUNCTIONS = {"_setFloat64": "fmi3SetFloat64", "_getFloat64": "fmi3GetFloat64", "_doStep": "fmi3DoStep"}
 
     def __init__(
         self,
@@ -113,10 +114,7 @@ class FMU3Instance(FMUInstanceBase):
                                     modelIdentifier=self.fmu.model_identifier, instanceName=self.name)
         except Exception as exc:
             raise UserError(f"{self.fmu.path}: cannot load its binary {self.fmu.binary.name} ({_one_line(exc)})") from None
-        dll = self._slave.dll  # fmpy has set argtypes/restype on every fmi3 function
-        self._dll = dll
-        self._setFloat64, self._getFloat64 = dll.fmi3SetFloat64, dll.fmi3GetFloat64
-        self._doStep = dll.fmi3DoStep
+        self._bind(self._slave.dll)  # fmpy has set argtypes/restype on every fmi3 function
         self._log_callback = _logger3(self.log)
         self._intermediate = fmi3IntermediateUpdateCallback()
         self._box: list = [None]
@@ -167,9 +165,6 @@ class FMU3Instance(FMUInstanceBase):
     def terminate(self) -> None:
         self._call("fmi3Terminate")
 
-    def free(self) -> None:
-        self._release()
-
     # ---- values by name (slow path)
 
     def set_value(self, name: str, value: Any, what: str = "variable") -> None:
@@ -179,9 +174,8 @@ class FMU3Instance(FMUInstanceBase):
         if type_ == "Real":
             self._call("fmi3SetFloat64", vr, 1, (c_double * 1)(float(value)), 1)
         elif type_ in ("Integer", "Boolean"):
-            if float(value) != int(value):
-                raise UserError(f"{self.name}: {what} {name!r} is {v.type}, got {value!r}")
-            self._call(_SETTERS[type_], vr, 1, (_CTYPES[type_] * 1)(int(value)), 1)
+            whole = integer_value(value, f"{self.name}: {what} {name!r}", v.type)
+            self._call(_SETTERS[type_], vr, 1, (_CTYPES[type_] * 1)(whole), 1)
         elif v.type == "String":
             self._call("fmi3SetString", vr, 1, (ctypes.c_char_p * 1)(str(value).encode()), 1)
         else:
