@@ -20,6 +20,7 @@ import io
 import json
 import math
 import os
+import shutil
 import tempfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -92,6 +93,25 @@ def atomic_output(path: str | os.PathLike) -> Iterator[Path]:
         os.replace(tmp, path)
     except BaseException:
         tmp.unlink(missing_ok=True)
+        raise
+
+
+@contextlib.contextmanager
+def new_folder(path: str | os.PathLike) -> Iterator[Path]:
+    """``path``, made with its missing parents; when the block raises, the folders made here are removed
+    again with what the block wrote into them, so a failed command leaves no folder it created
+    (docs/reliability.md, "A user mistake is one line": the output folder as it was)."""
+    path = Path(path)
+    outermost = None  # the first missing folder on the way down to path
+    probe = path
+    while not os.path.lexists(probe) and probe != probe.parent:
+        outermost, probe = probe, probe.parent
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        yield path
+    except BaseException:
+        if outermost is not None:
+            shutil.rmtree(outermost, ignore_errors=True)
         raise
 
 

@@ -21,13 +21,16 @@ because libcosim sets parameters and inputs only. Into ``DIR`` go:
 
 from __future__ import annotations
 
+import contextlib
 import shutil
+import stat
 import xml.etree.ElementTree as ET
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
 from fmu.errors import UserError
+from fmu.files import atomic_output, child_path, new_folder
 from fmu.ssp import MASTER_ANNOTATION, NS, OSP_ANNOTATION, SystemSpec, read_system
 
 FORMATS = ("osp", "ssp")
@@ -158,8 +161,32 @@ def osp_xml(system: PlainSystem) -> str:
     return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
 
 
+def _targets(system: PlainSystem, source: str, out: Path, fmt: str) -> tuple[list[tuple[Path, Path | None]], Path | None]:
+    """Every file the export writes, checked before anything is written: (target, FMU to copy or None)
+    for the FMUs, the .ssd and the .xml, and the .ssp; names from the .ssd are names, never paths."""
+    files: list[tuple[Path, Path | None]] = [(child_path(out, c.name, f"{source}: component", ".fmu"), c.fmu)
+                                             for c in system.components]
+    files.append((out / SSD_NAME, None))
+    if fmt == "osp":
+        return files + [(out / OSP_NAME, None)], None
+    return files, child_path(out, system.name, f"{source}: system name", ".ssp")
+
+
+def _archive(zf: zipfile.ZipFile, path: Path, name: str) -> None:
+    """``path`` into ``zf`` as ``name``, an ordinary file (rw-r--r--) whatever the temporary's mode."""
+    info = zipfile.ZipInfo.from_file(path, name)
+    info.external_attr = (stat.S_IFREG | 0o644) << 16
+    info.compress_type = zipfile.ZIP_DEFLATED
+    with path.open("rb") as source, zf.open(info, "w") as entry:
+        shutil.copyfileobj(source, entry)
+
+
 def export_system(ssd_path: str | Path, out_dir: str | Path, fmt: str = "osp") -> list[Path]:
-    """Write the plain system of ``ssd_path`` into ``out_dir`` (see the module docstring); returns the files written."""
+    """Write the plain system of ``ssd_path`` into ``out_dir`` (see the module docstring); returns the files written.
+
+    All or nothing (docs/reliability.md, "Files are written whole"): every file goes to a temporary
+    beside its target and the renames come after all of them are complete; on a failure the
+    temporaries and the folders this call made are removed, and the files that were there stay."""
     if fmt not in FORMATS:
         raise UserError(f"{fmt}: must be one of {', '.join(FORMATS)}", field="format")
     system = plain_system(read_system(ssd_path))
@@ -168,25 +195,25 @@ def export_system(ssd_path: str | Path, out_dir: str | Path, fmt: str = "osp") -
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise UserError(f"{out}: exists and is not a directory", field="out")
+    files, archive = _targets(system, Path(ssd_path).name, out, fmt)
+    texts = {SSD_NAME: ssd_xml, OSP_NAME: osp_xml}
     try:
-        out.mkdir(parents=True, exist_ok=True)
-        written = []
-        for comp in system.components:
-            target = out / f"{comp.name}.fmu"
-            if comp.fmu.resolve() != target.resolve():
-                shutil.copyfile(comp.fmu, target)
-            written.append(target)
-        (out / SSD_NAME).write_text(ssd_xml(system))
-        written.append(out / SSD_NAME)
-        if fmt == "osp":
-            (out / OSP_NAME).write_text(osp_xml(system))
-            written.append(out / OSP_NAME)
-        else:
-            archive = out / f"{system.name}.ssp"
-            with zipfile.ZipFile(archive, "w", zipfile.ZIP_DEFLATED) as zf:
-                for path in written:
-                    zf.write(path, path.name)
-            written.append(archive)
+        with new_folder(out), contextlib.ExitStack() as renames:
+            staged: list[tuple[Path, Path]] = []  # (target, its complete temporary or the target itself)
+            for target, fmu in files:
+                if fmu is not None and fmu.resolve() == target.resolve():  # the .ssd's FMU is already there
+                    staged.append((target, target))
+                    continue
+                partial = renames.enter_context(atomic_output(target))
+                if fmu is not None:
+                    shutil.copyfile(fmu, partial)
+                else:
+                    partial.write_text(texts[target.name](system))
+                staged.append((target, partial))
+            if archive is not None:
+                with zipfile.ZipFile(renames.enter_context(atomic_output(archive)), "w", zipfile.ZIP_DEFLATED) as zf:
+                    for target, partial in staged:
+                        _archive(zf, partial, target.name)
     except OSError as exc:
         raise UserError(f"{out}: cannot write ({exc.strerror or exc})", field="out") from None
-    return written
+    return [target for target, _ in files] + ([archive] if archive is not None else [])

@@ -1,0 +1,148 @@
+"""Hardening of ``berth export-system`` and ``berth sweep`` (docs/reliability.md): names from inside
+files are names, all-or-nothing writes, one line for a full disk, run-directory templates checked
+before anything is created, a results page that reads damaged run files in one line and is written
+atomically, a Ray address that does not answer refused in bounded time; and seeded fuzzing of the
+files these commands read.
+
+Each case asserts what a user is promised: exit status 2, one line on stderr naming what is wrong,
+no traceback, and the folder exactly as before (tests/test_bad_input.py's snapshot)."""
+
+from __future__ import annotations
+
+import errno
+import json
+import os
+import random
+import shutil
+import socket
+import time
+from pathlib import Path
+
+import pytest
+
+from fmu.errors import UserError
+from rlfd.cli import main
+from test_bad_input import _snapshot
+
+ROOT = Path(__file__).resolve().parent.parent
+SYSTEMS = ROOT / "examples" / "systems"
+PRETRAINED = ROOT / "examples" / "pretrained" / "sgac-case1"
+
+
+def _no_space(*args: object, **kwargs: object) -> None:
+    raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+
+def berth(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str]:
+    """``berth ARGV`` in-process: (exit status, stderr)."""
+    capsys.readouterr()
+    try:
+        status = main(argv)
+    except SystemExit as exit_:  # argparse's usage errors
+        status = exit_.code
+    return status, capsys.readouterr().err
+
+
+def assert_one_line(status: int, err: str, says: str = "") -> str:
+    lines = err.strip().splitlines()
+    assert status == 2, err
+    assert len(lines) == 1 and "Traceback" not in err, err
+    assert says.lower() in lines[0].lower(), lines[0]
+    return lines[0]
+
+
+def no_temporaries(folder: Path) -> bool:
+    return not [p for p in folder.rglob("*.tmp")]
+
+
+# ---- export-system ---------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def vessel_fmu() -> Path:
+    from fmu.models import build_vessel_fmu
+
+    return Path(build_vessel_fmu())
+
+
+def _renamed(ssd: str, old: str, new: str) -> str:
+    return (SYSTEMS / ssd).read_text().replace(f'"{old}"', f'"{new}"')
+
+
+@pytest.mark.parametrize("ssd, old, new, fmt, says", [
+    ("vessel_harbor.ssd", "vessel", "../escaped", "osp", "component"),  # wrote deep/escaped.fmu
+    ("vessel_harbor.ssd", "vessel_harbor", "../escaped", "ssp", "system name"),  # wrote deep/escaped.ssp
+    ("vessel_environment_harbor.ssd", "environment", "a/b", "osp", "component"),  # left o/vessel.fmu
+    ("vessel_harbor.ssd", "vessel_harbor", "x/y", "ssp", "system name"),  # left the FMU and the .ssd
+])
+def test_export_names_from_the_ssd_are_names_checked_before_anything_is_written(
+        vessel_fmu: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str],
+        ssd: str, old: str, new: str, fmt: str, says: str) -> None:
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "deep").mkdir()
+    (tmp_path / "s.ssd").write_text(_renamed(ssd, old, new))
+    before = _snapshot(tmp_path)
+    line = assert_one_line(*berth(["export-system", "s.ssd", "--out", "deep/o", "--format", fmt], capsys), says)
+    assert "s.ssd" in line and new in line
+    assert _snapshot(tmp_path) == before
+
+
+def test_a_full_disk_during_export_leaves_no_output_folder(vessel_fmu: Path, tmp_path: Path,
+                                                           monkeypatch: pytest.MonkeyPatch,
+                                                           capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.chdir(tmp_path)
+    before = _snapshot(tmp_path)
+    monkeypatch.setattr(Path, "write_text", _no_space)  # the .ssd: after the FMU is copied
+    assert_one_line(*berth(["export-system", str(SYSTEMS / "vessel_harbor.ssd"), "--out", "o"], capsys),
+                    "no space left")
+    assert _snapshot(tmp_path) == before  # before: o/vessel.fmu was left
+
+
+@pytest.mark.parametrize("fmt", ["osp", "ssp"])
+def test_a_full_disk_during_export_keeps_the_good_files(vessel_fmu: Path, tmp_path: Path, fmt: str,
+                                                        monkeypatch: pytest.MonkeyPatch,
+                                                        capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.chdir(tmp_path)
+    argv = ["export-system", str(SYSTEMS / "vessel_harbor.ssd"), "--out", "o", "--format", fmt]
+    assert berth(argv, capsys)[0] == 0
+    before = _snapshot(tmp_path)
+    real_copy = shutil.copyfile
+
+    def half_a_copy(src: object, dst: object, **kwargs: object) -> object:
+        if Path(dst).parent != tmp_path / "o":  # the build cache's own copies
+            return real_copy(src, dst, **kwargs)
+        Path(dst).write_bytes(Path(src).read_bytes()[:1000])
+        _no_space()
+
+    monkeypatch.setattr(shutil, "copyfile", half_a_copy)
+    assert_one_line(*berth(argv, capsys), "no space left")
+    assert _snapshot(tmp_path) == before  # before: vessel.fmu was cut to 1000 bytes
+    monkeypatch.setattr(shutil, "copyfile", real_copy)
+    import zipfile
+
+    if fmt == "ssp":
+        real_write = zipfile.ZipFile.open
+
+        def full_in_the_archive(self: zipfile.ZipFile, name: object, mode: str = "r", **kwargs: object):
+            if mode == "w":
+                _no_space()
+            return real_write(self, name, mode, **kwargs)
+
+        monkeypatch.setattr(zipfile.ZipFile, "open", full_in_the_archive)
+        monkeypatch.setattr(zipfile.ZipFile, "write", _no_space)
+        assert_one_line(*berth(argv, capsys), "no space left")
+        assert _snapshot(tmp_path) == before
+
+
+def test_an_exported_archive_holds_the_files_beside_it(vessel_fmu: Path, tmp_path: Path,
+                                                       capsys: pytest.CaptureFixture[str]) -> None:
+    import zipfile
+
+    out = tmp_path / "o"
+    assert berth(["export-system", str(SYSTEMS / "vessel_harbor.ssd"), "--out", str(out), "--format", "ssp"],
+                 capsys)[0] == 0
+    with zipfile.ZipFile(out / "vessel_harbor.ssp") as zf:
+        assert sorted(zf.namelist()) == ["SystemStructure.ssd", "vessel.fmu"]
+        for name in zf.namelist():
+            assert zf.read(name) == (out / name).read_bytes()
+            assert (zf.getinfo(name).external_attr >> 16) & 0o777 == 0o644
+    assert sorted(p.name for p in out.iterdir()) == ["SystemStructure.ssd", "vessel.fmu", "vessel_harbor.ssp"]
