@@ -16,13 +16,14 @@ Every mistake in the file is one :class:`fmu.errors.UserError` naming the file a
 from __future__ import annotations
 
 import os
+import re
 import string
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path, PurePosixPath
 from typing import Any
 
 from fmu.errors import UserError
-from fmu.files import read_text
+from fmu.files import name_problem, read_text
 
 try:
     import tomllib
@@ -42,6 +43,7 @@ VARIANT_KEYS = ("label",) + GRID_KEYS
 RUN_FIELDS = ("algo", "case", "harbor", "episodes", "seed", "backend")  # config fields the grid sets itself
 STATE_DIR = ".sweep"  # inside the sweep's output folder: the sweep lock, failure records, run logs
 MAX_RUNS = 100_000
+MAX_RUN_DIR_BYTES = 1000  # a run directory below --out; each of its names at most fmu.files.MAX_NAME_BYTES
 
 
 @dataclass(frozen=True)
@@ -170,21 +172,34 @@ def _show(value: Any) -> str:
 
 
 def _template_fields(template: str, allowed: tuple[str, ...], check: _Checker, key: str) -> None:
+    """Every placeholder known, and no format spec that could fill in more than :data:`MAX_RUN_DIR_BYTES`
+    (``{seed:01000000000d}`` is a gigabyte) or hold a placeholder of its own."""
     try:
         parsed = list(string.Formatter().parse(template))
     except ValueError as exc:
         raise check.fail(key, f"is not a valid template ({exc})") from None
-    for _, name, _, _ in parsed:
+    for _, name, spec, _ in parsed:
         if name is None:
             continue
         if name not in allowed:
             raise check.fail(key, f"unknown placeholder {{{name}}} (use {', '.join('{' + a + '}' for a in allowed)})")
+        if spec and ("{" in spec or any(int(n) > MAX_RUN_DIR_BYTES for n in re.findall(r"\d+", spec))):
+            raise check.fail(key, f"the format {{{name}:{spec[:20]}}} is too wide (at most {MAX_RUN_DIR_BYTES} characters, "
+                                  "no placeholder inside a format)")
 
 
 def _relative_run_dir(text: str, check: _Checker) -> str:
+    """``text`` if it is a relative run directory: names (fmu.files.name_problem) joined by ``/``, at
+    most :data:`MAX_RUN_DIR_BYTES` bytes, not in the sweep's own folder."""
     path = PurePosixPath(text)
     if not text or path.is_absolute() or "\\" in text or any(part in ("", ".", "..") for part in text.split("/")):
-        raise check.fail("run_dir", f"gives {text!r}: a run directory must be a relative path without '.' or '..' parts")
+        raise check.fail("run_dir", f"gives {text[:60]!r}: a run directory must be a relative path without '.' or '..' parts")
+    for part in text.split("/"):
+        problem = name_problem(part)
+        if problem:
+            raise check.fail("run_dir", f"gives {text[:60]!r}: {problem}")
+    if len(text.encode("utf-8")) > MAX_RUN_DIR_BYTES:
+        raise check.fail("run_dir", f"gives {text[:40]!r}...: more than {MAX_RUN_DIR_BYTES} bytes")
     if path.parts[0] == STATE_DIR:
         raise check.fail("run_dir", f"gives {text!r}: {STATE_DIR}/ is the sweep's own folder")
     return str(path)

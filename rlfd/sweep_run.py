@@ -19,6 +19,7 @@ recorded (``OUT/.sweep/failures/RUN.txt``, first line the reason) and does not s
 
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
 import tempfile
@@ -31,7 +32,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from fmu.errors import UserError
-from fmu.files import TEMP_SUFFIX, DirectoryLock, atomic_write
+from fmu.files import TEMP_SUFFIX, DirectoryLock, atomic_write, new_folder
 from rlfd.sweep import STATE_DIR, Run, Sweep
 from rlfd.sweep_state import (clear_failure, config_conflict, episodes_done, failure_reason, finished, log_path,
                               record_failure)
@@ -361,25 +362,41 @@ def run_sweep(sweep: Sweep, out: str | os.PathLike, workers: int | None = None, 
         if ray_address is not None else None  # connect first: a cluster that is not there writes nothing
     try:
         return _run(sweep, out, workers, ray_pool, storage, progress, on_outcome)
+    except OSError as exc:  # the driver's own writes (failure records, logs) on a full disk: one line
+        raise UserError(f"{out}: the sweep stopped: {exc.strerror or exc} (the runs keep their last checkpoints; "
+                        "start the sweep again to go on)", field="out") from None
     finally:
         if ray_pool is not None:
             ray_pool.close()
+
+
+def _start(sweep: Sweep, out: Path, storage: str | os.PathLike | None) -> DirectoryLock:
+    """``OUT/.sweep`` (and ``storage``) made, the sweep lock taken (one sweep per folder at a time) and the
+    sweep file kept there. A start that fails (a full disk, another sweep) removes the folders it made
+    and holds no lock (docs/reliability.md)."""
+    lock = None
+    try:
+        with new_folder(out / STATE_DIR), new_folder(storage) if storage is not None else contextlib.nullcontext():
+            lock = DirectoryLock(out / STATE_DIR, what="sweep folder").acquire()
+            if sweep.text:
+                atomic_write(out / STATE_DIR / "sweep.toml", sweep.text, fsync=False)
+    except OSError as exc:
+        if lock is not None:
+            lock.release()
+        raise UserError(f"{out}: cannot create the sweep folder ({exc.strerror or exc})", field="out") from None
+    except BaseException:
+        if lock is not None:
+            lock.release()
+        raise
+    return lock
 
 
 def _run(sweep: Sweep, out: Path, workers: int | None, ray_pool: _RayPool | None, storage: Any, progress: bool,
          on_outcome: Callable[[Outcome], None] | None) -> list[Outcome]:
     from tqdm import tqdm
 
+    sweep_lock = _start(sweep, out, storage)
     try:
-        (out / STATE_DIR).mkdir(parents=True, exist_ok=True)
-        if storage is not None:
-            Path(storage).mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UserError(f"{out}: cannot create the sweep folder ({exc.strerror})", field="out") from None
-    sweep_lock = DirectoryLock(out / STATE_DIR, what="sweep folder").acquire()  # one sweep per folder at a time
-    try:
-        if sweep.text:
-            atomic_write(out / STATE_DIR / "sweep.toml", sweep.text, fsync=False)
         outcomes: dict[str, Outcome] = {}
         todo = []
         for run in sweep.runs:

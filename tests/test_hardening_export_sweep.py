@@ -146,3 +146,90 @@ def test_an_exported_archive_holds_the_files_beside_it(vessel_fmu: Path, tmp_pat
             assert zf.read(name) == (out / name).read_bytes()
             assert (zf.getinfo(name).external_attr >> 16) & 0o777 == 0o644
     assert sorted(p.name for p in out.iterdir()) == ["SystemStructure.ssd", "vessel.fmu", "vessel_harbor.ssp"]
+
+
+# ---- sweep: run-directory templates and the start --------------------------------------------------
+
+GRID = 'algos = ["td3"]\ncases = [1]\nseeds = [0]\nepisodes = 2\nbackend = "twin"\n'
+SETTINGS = "[settings]\nwarmup_steps = 50\nbatch_size = 16\n"
+
+
+def sweep_file(folder: Path, run_dir: str | None = None, name: str = "s.toml") -> Path:
+    path = folder / name
+    template = "" if run_dir is None else f"run_dir = {json.dumps(run_dir)}\n"
+    path.write_text(GRID + template + SETTINGS, encoding="utf-8")
+    return path
+
+
+TEMPLATES = [
+    ("a" * 300, "300 bytes"),  # too long for one name: a traceback (ENAMETOOLONG) and .sweep/ left
+    ("/".join(["b" * 150] * 8) + "/{seed}", "more than 1000 bytes"),  # too long in all
+    ("a\u0000b/{seed}", "NUL"),  # ValueError: embedded null byte
+    ("x/\u0001{seed}", "control character"),
+    ("{seed:02000d}", "too wide"),  # 2,000 characters; {seed:01000000000d} was a gigabyte
+    ("{seed:{case}}", "too wide"),  # a placeholder inside a format
+    ("x/{algo}/../{seed}", "without '.' or '..'"),
+    ("/abs/{seed}", "relative path"),
+]
+
+
+@pytest.mark.parametrize("template, says", TEMPLATES, ids=[t[1] for t in TEMPLATES])
+def test_a_bad_run_dir_template_is_one_line_before_anything_is_created(
+        template: str, says: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = sweep_file(tmp_path, template)
+    before = _snapshot(tmp_path)
+    line = assert_one_line(*berth(["sweep", str(path), "--out", str(tmp_path / "out"), "--workers", "1", "--quiet"],
+                                  capsys), says)
+    assert line.startswith("berth sweep: error: s.toml: run_dir: "), line
+    assert _snapshot(tmp_path) == before
+
+
+def test_a_gigabyte_template_is_refused_without_filling_it_in() -> None:
+    from rlfd.sweep import parse_sweep
+
+    start = time.perf_counter()
+    for spec in ("{seed:01000000000d}", "{variant:>1000000000}", "{seed:.1000000000}"):
+        with pytest.raises(UserError, match="too wide"):
+            parse_sweep(GRID + f'run_dir = "{spec}"\n', "g.toml")
+    with pytest.raises(UserError, match="too wide"):
+        parse_sweep(GRID + '[variants.a]\nlabel = "{learner:1000000000}"\n', "g.toml")
+    assert time.perf_counter() - start < 5
+
+
+def test_good_templates_still_give_their_run_directories() -> None:
+    from rlfd.sweep import parse_sweep
+
+    one = parse_sweep(GRID + 'run_dir = "x/{algo}-{seed:02d}/{case:>3}"\n', "o.toml")
+    assert [r.run_dir for r in one.runs] == ["x/td3-00/  1"]
+    from rlfd.sweep import load_sweep
+
+    for toml in sorted((ROOT / "examples" / "sweeps").glob("*.toml")):
+        assert load_sweep(toml).runs
+
+
+@pytest.mark.parametrize("existing", [False, True])
+def test_a_full_disk_at_the_start_of_a_sweep_is_one_line_and_leaves_no_state(
+        existing: bool, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    import rlfd.sweep_run
+
+    path = sweep_file(tmp_path)
+    if existing:
+        (tmp_path / "out").mkdir()
+        (tmp_path / "out" / "notes.txt").write_text("mine")
+    before = _snapshot(tmp_path)
+    monkeypatch.setattr(rlfd.sweep_run, "atomic_write", _no_space)  # OUT/.sweep/sweep.toml
+    line = assert_one_line(*berth(["sweep", str(path), "--out", str(tmp_path / "out"), "--workers", "1", "--quiet"],
+                                  capsys), "no space left")
+    assert "--out" in line
+    assert _snapshot(tmp_path) == before  # before: a traceback, and out/.sweep/ with its lock left
+
+
+def test_a_failing_driver_write_during_a_sweep_is_one_line(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                           capsys: pytest.CaptureFixture[str]) -> None:
+    import rlfd.sweep_run
+
+    path = sweep_file(tmp_path)
+    monkeypatch.setattr(rlfd.sweep_run, "clear_failure", _no_space)  # the driver's state, before a run starts
+    line = assert_one_line(*berth(["sweep", str(path), "--out", str(tmp_path / "out"), "--workers", "1", "--quiet"],
+                                  capsys), "no space left")
+    assert "start the sweep again" in line
