@@ -268,6 +268,35 @@ def _ray_task(run_data: dict[str, Any], out: str, storage: str | None) -> tuple[
         return ok, reason, details
 
 
+RAY_CONNECT_TIMEOUT = 20.0  # seconds: a cluster address that does not answer within it is refused
+
+
+def _host_port(address: str) -> tuple[str, int] | None:
+    """(host, port) of ``HOST:PORT`` or ``ray://HOST:PORT`` (``[::1]:6379`` too); None for ``auto`` and the like."""
+    host, sep, port = address.removeprefix("ray://").rpartition(":")
+    if not sep or not host or not port.isdigit():
+        return None
+    return host.strip("[]"), int(port)
+
+
+def probe_ray_address(address: str, timeout: float | None = None) -> None:
+    """Refuse, within ``timeout`` (default :data:`RAY_CONNECT_TIMEOUT`), a cluster address whose port does
+    not answer: ``ray.init`` would wait for it for minutes (docs/scaling.md)."""
+    target = _host_port(address)
+    if target is None:
+        return
+    import socket
+
+    seconds = RAY_CONNECT_TIMEOUT if timeout is None else timeout
+    try:
+        socket.create_connection(target, timeout=seconds).close()
+    except socket.timeout:
+        raise UserError(f"{address}: no Ray cluster answers there (no answer in {seconds:g} s)", field="ray") from None
+    except (OSError, ValueError) as exc:
+        reason = getattr(exc, "strerror", None) or str(exc)
+        raise UserError(f"{address}: no Ray cluster answers there ({reason})", field="ray") from None
+
+
 class _RayPool:
     def __init__(self, out: Path, address: str, workers: int | None, storage: Path | None) -> None:
         try:
@@ -280,6 +309,7 @@ class _RayPool:
                 ray.init(num_cpus=workers or os.cpu_count() or 1, _node_ip_address="127.0.0.1",
                          include_dashboard=False, log_to_driver=False)
             else:
+                probe_ray_address(address)
                 try:
                     ray.init(address=address, log_to_driver=False)
                 except (ConnectionError, ValueError, RuntimeError) as exc:

@@ -233,3 +233,58 @@ def test_a_failing_driver_write_during_a_sweep_is_one_line(tmp_path: Path, monke
     line = assert_one_line(*berth(["sweep", str(path), "--out", str(tmp_path / "out"), "--workers", "1", "--quiet"],
                                   capsys), "no space left")
     assert "start the sweep again" in line
+
+
+# ---- sweep --ray: an address that does not answer ---------------------------------------------------
+
+@pytest.fixture
+def silent_port():
+    """A loopback port whose listen queue is full: a connect gets no answer (SYNs are dropped)."""
+    server = socket.socket()
+    server.bind(("127.0.0.1", 0))
+    server.listen(0)
+    port = server.getsockname()[1]
+    held = []
+    for _ in range(4):
+        client = socket.socket()
+        client.settimeout(0.2)
+        try:
+            client.connect(("127.0.0.1", port))
+        except OSError:
+            client.close()
+            continue
+        held.append(client)
+    yield port
+    for client in held:
+        client.close()
+    server.close()
+
+
+def test_a_ray_address_without_an_answer_is_refused_in_bounded_time(silent_port: int) -> None:
+    from rlfd.sweep_run import RAY_CONNECT_TIMEOUT, probe_ray_address
+
+    assert 10 <= RAY_CONNECT_TIMEOUT <= 30
+    start = time.perf_counter()
+    with pytest.raises(UserError, match="no answer in 0.3 s"):
+        probe_ray_address(f"127.0.0.1:{silent_port}", timeout=0.3)
+    assert time.perf_counter() - start < 3
+    for address in ("auto", "local", "head"):  # no port to probe: Ray's own lookup
+        probe_ray_address(address, timeout=0.3)
+
+
+@pytest.mark.parametrize("which", ["refused", "silent"])
+def test_berth_sweep_on_a_ray_address_that_does_not_answer_is_one_line(
+        which: str, silent_port: int, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    pytest.importorskip("ray")
+    import rlfd.sweep_run
+
+    monkeypatch.setattr(rlfd.sweep_run, "RAY_CONNECT_TIMEOUT", 0.5)
+    address = "127.0.0.1:1" if which == "refused" else f"127.0.0.1:{silent_port}"
+    path = sweep_file(tmp_path)
+    before = _snapshot(tmp_path)
+    start = time.perf_counter()
+    line = assert_one_line(*berth(["sweep", str(path), "--out", str(tmp_path / "out"), "--ray", address, "--quiet"],
+                                  capsys), "no Ray cluster answers")
+    assert line.startswith(f"berth sweep: error: --ray: {address}: ") and time.perf_counter() - start < 20
+    assert _snapshot(tmp_path) == before
