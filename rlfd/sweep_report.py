@@ -14,13 +14,19 @@ published with (their ``success`` is berthing alone).
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import io
 import json
 import math
+import os
 import shlex
 import statistics
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from fmu.errors import UserError
+from fmu.files import atomic_output, new_folder, read_json, read_text
 
 LAST_EVALS = 4  # success and distance are also reported over the last few evaluation checkpoints
 WINDOW = 50  # the moving mean of the claims' rules (episodes)
@@ -57,11 +63,43 @@ def entries(sweep, runs_dir: str | Path) -> list[Entry]:
                   r.command(runs_dir), r.variant) for r in sweep.runs]
 
 
-def read_csv(path: Path) -> list[dict[str, float]]:
+METRICS_COLUMNS = ("episode", "steps", "return", "success", "wall_time")  # what the page reads of metrics.csv
+EVALUATIONS_COLUMNS = ("episode", "return", "success", "final_distance", "lambda")  # and of evaluations.csv
+FINAL_FIELDS = ("success_rate", "berthed_rate", "final_position_error", "final_heading_error", "max_yaw_rate",
+                "mean_return")  # what it reads of each result of final_test.json
+
+
+def read_csv(path: Path, columns: tuple[str, ...] = ()) -> list[dict[str, float]]:
+    """A run's CSV as rows of numbers ([] when there is none). A damaged file (not UTF-8, a row of
+    another width, a value that is not a number, one of ``columns`` missing) is one UserError naming
+    the file and the line (docs/reliability.md)."""
     if not path.is_file():
         return []
-    with path.open(newline="") as handle:
-        return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(handle)]
+    reader = csv.reader(io.StringIO(read_text(path, "run's CSV file"), newline=""))
+    try:
+        header = next(reader, None)
+        if header is None:
+            return []
+        missing = [c for c in columns if c not in header]
+        if missing:
+            raise UserError(f"{path}: no column {missing[0]!r} in the header (expected {', '.join(columns)})")
+        rows = []
+        for row in reader:
+            if not row:  # a blank line, as csv.DictReader skips it
+                continue
+            if len(row) != len(header):
+                raise UserError(f"{path}: line {reader.line_num}: {len(row)} values, the header names {len(header)}")
+            rows.append({k: _number(v, path, reader.line_num, k) for k, v in zip(header, row)})
+    except csv.Error as exc:
+        raise UserError(f"{path}: line {reader.line_num}: not a CSV row ({exc})") from None
+    return rows
+
+
+def _number(text: str, path: Path, line: int, column: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        raise UserError(f"{path}: line {line}: {column}: {text[:20]!r} is not a number") from None
 
 
 @dataclass
@@ -82,7 +120,8 @@ class RunSummary:
 
 
 def summarise(run_dir: Path) -> RunSummary | None:
-    metrics, evals = read_csv(run_dir / "metrics.csv"), read_csv(run_dir / "evaluations.csv")
+    metrics = read_csv(run_dir / "metrics.csv", METRICS_COLUMNS)
+    evals = read_csv(run_dir / "evaluations.csv", EVALUATIONS_COLUMNS)
     if not metrics or not evals:
         return None
     last = evals[-LAST_EVALS:]
@@ -110,7 +149,19 @@ def final_test(run_dir: Path) -> dict:
     path = run_dir / FINAL_TEST
     if not path.is_file():
         return {}
-    data = json.loads(path.read_text())
+    data = read_json(path, "final test file")
+    if not isinstance(data, dict):
+        raise UserError(f"{path}: must be a JSON object, got {type(data).__name__}")
+    for key in ("actor", "mpbe"):
+        result = data.get(key)
+        if result is None:
+            continue
+        if not isinstance(result, dict):
+            raise UserError(f"{path}: {key}: must be an object, got {type(result).__name__}")
+        for name in FINAL_FIELDS:
+            value = result.get(name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise UserError(f"{path}: {key}.{name}: must be a number, got {type(value).__name__}")
     return {"final": data.get("actor"), "expert": data.get("mpbe")}
 
 
@@ -318,7 +369,8 @@ def claims(by_algo: dict[tuple[str, int, int], list[RunSummary]]) -> list[str]:
 
 def plot_curves(groups: dict[str, list[RunSummary]], path: Path, title: str, window: int = 20) -> None:
     """Figs. 12-15: one panel per row of the table, the seed mean of the ``window``-episode moving
-    mean of the training return, and a band of one standard deviation over seeds."""
+    mean of the training return, and a band of one standard deviation over seeds; a PNG written to
+    ``path`` whatever its name (the report hands it a temporary). Nothing without a finished run."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -351,8 +403,7 @@ def plot_curves(groups: dict[str, list[RunSummary]], path: Path, title: str, win
         ax.set_ylabel(f"training return ({window}-episode mean)")
     fig.suptitle(f"{title}: mean over seeds, band = 1 sd", fontsize=10)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=110, format="png")
     plt.close(fig)
 
 
@@ -365,7 +416,9 @@ def provenance(jobs: list[Entry], with_limits: bool = True) -> list[str]:
     for job in jobs:
         config = job.run_dir / "config.json"
         if config.is_file():
-            cfg = json.loads(config.read_text())
+            cfg = read_json(config, "run configuration")
+            if not isinstance(cfg, dict):
+                raise UserError(f"{config}: must be a JSON object, got {type(cfg).__name__}")
             break
     return ["## How these numbers were made", "",
             f"Machine: {platform.machine()}, {platform.python_version()}, torch {torch.__version__}, one torch thread per run.",
@@ -382,12 +435,40 @@ def provenance(jobs: list[Entry], with_limits: bool = True) -> list[str]:
             "Commands:", "", "```"] + [shlex.join(j.command(False)) for j in jobs] + ["```", ""]
 
 
+def _page_target(out: Path) -> None:
+    """Refuse an output page that cannot be one (before any file is read or written)."""
+    if out.is_dir():
+        raise UserError(f"{out}: is a directory, expected the page's file (PAGE.md)", field="out")
+    if out.exists() and not os.access(out, os.W_OK):
+        raise UserError(f"{out}: is read-only", field="out")
+
+
 def report(jobs: list[Entry], out: Path, title: str, per_case: bool, notes: Path | None = None,
            generator: str = "`scripts/run_results.py`") -> Path:
+    """Write the results page ``out`` and its figures (``out.parent/figures``); returns ``out``.
+
+    All or nothing (docs/reliability.md): every run's files are read and every figure and the page
+    are complete in temporaries before any is renamed over its file; a damaged file or a full disk
+    is one UserError and leaves the old page and figures."""
+    out = Path(out)
+    _page_target(out)
+    notes_text = read_text(notes, "notes file").strip() if notes is not None else None
+    try:
+        with new_folder(out.parent), contextlib.ExitStack() as staged:
+            lines = _page(jobs, out, title, per_case, notes_text, generator, staged)
+            staged.enter_context(atomic_output(out)).write_text("\n".join(lines) + "\n")
+    except OSError as exc:
+        raise UserError(f"{out}: cannot write the results page ({exc.strerror or exc})", field="out") from None
+    return out
+
+
+def _page(jobs: list[Entry], out: Path, title: str, per_case: bool, notes: str | None, generator: str,
+          staged: contextlib.ExitStack) -> list[str]:
+    """The page's lines; its figures are drawn into temporaries that ``staged`` renames when it ends."""
     lines = [f"# {title}", "", f"Generated by {generator} from the measured metrics of the runs below.", ""]
     banner_at = len(lines)  # where the "N of M runs finished" line goes, above the notes
     if notes is not None:  # hand-written findings survive regeneration
-        lines += [notes.read_text().strip(), ""]
+        lines += [notes, ""]
     figures = out.parent / "figures"
     keys = sorted({j.case for j in jobs}) if per_case else [None]
     by_algo: dict[tuple[str, int, int], list[RunSummary]] = {}
@@ -409,14 +490,14 @@ def report(jobs: list[Entry], out: Path, title: str, per_case: bool, notes: Path
         episodes = sorted({j.episodes for j in chosen})
         lines += table(groups, f"{name} ({'/'.join(map(str, episodes))} episodes, backend {chosen[0].backend})")
         figure = figures / f"{out.stem}_{'case' + str(case) if case is not None else 'curves'}.png"
-        plot_curves({k: v for k, v in groups.items()}, figure, name)
+        if any(groups.values()):  # plot_curves draws nothing without a finished run
+            if not figures.is_dir():
+                staged.enter_context(new_folder(figures))
+            plot_curves(groups, staged.enter_context(atomic_output(figure)), name)
         lines += [f"![learning curves, {name}](figures/{figure.name})", ""]
     if 0 < finished < len(jobs):
         lines[banner_at:banner_at] = [f"**{finished} of {len(jobs)} runs of the sweep are finished.** A row counts "
                                       "the runs it names; the claims below are judged on the finished runs only.", ""]
     if complete and by_algo:
         lines += claims(by_algo)
-    lines += provenance(jobs, with_limits=complete)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text("\n".join(lines) + "\n")
-    return out
+    return lines + provenance(jobs, with_limits=complete)

@@ -288,3 +288,150 @@ def test_berth_sweep_on_a_ray_address_that_does_not_answer_is_one_line(
                                   capsys), "no Ray cluster answers")
     assert line.startswith(f"berth sweep: error: --ray: {address}: ") and time.perf_counter() - start < 20
     assert _snapshot(tmp_path) == before
+
+
+# ---- sweep --report: damaged run files, the page's target, a full disk --------------------------------
+
+HEADER = "episode,steps,return,success,final_distance,lambda,wall_time\n"
+FINAL = {"episodes": 1, "mean_return": -200.0, "success_rate": 1.0, "berthed_rate": 1.0, "final_position_error": 0.1,
+         "final_heading_error": 0.0, "max_yaw_rate": 4.5}
+GOOD = {
+    "metrics.csv": HEADER + "1,150,-499,0,1.0,1.0,1.0\n2,300,-498,0,1.0,1.0,2.0\n",
+    "evaluations.csv": HEADER + "2,300,-200,1,0.1,1.0,2.0\n",
+    "final_test.json": json.dumps({"episode": 2, "seeds": [1000], "actor": FINAL}),
+}
+
+
+def report_folder(folder: Path) -> tuple[Path, Path]:
+    """A finished one-run sweep: its file, and DIR with the run ``r`` (config.json from the pretrained run)."""
+    path = sweep_file(folder, "r")
+    run = folder / "runs" / "r"
+    run.mkdir(parents=True)
+    for name, text in GOOD.items():
+        (run / name).write_text(text)
+    shutil.copy(PRETRAINED / "config.json", run / "config.json")
+    return path, run
+
+
+def report_argv(folder: Path, *extra: str) -> list[str]:
+    return ["sweep", str(folder / "s.toml"), "--report", str(folder / "runs"), "--out", str(folder / "page" / "p.md"),
+            *extra]
+
+
+REPORT_CASES: list[tuple[str, str, str | bytes, str]] = [
+    ("metrics-garbage", "metrics.csv", "this is not a table\nat all\n", "metrics.csv: no column 'episode'"),
+    ("metrics-short-row", "metrics.csv", HEADER + "1,150,-499\n2,300,-498,0,1.0,1.0,2.0\n", "line 2: 3 values"),
+    ("metrics-long-row", "metrics.csv", HEADER + "1,150,-499,0,1.0,1.0,1.0,7,8\n2,300,-498,0,1.0,1.0,2.0\n", "9 values"),
+    ("metrics-not-a-number", "metrics.csv", HEADER + "1,150,lots,0,1.0,1.0,1.0\n2,300,-498,0,1.0,1.0,2.0\n",
+     "return: 'lots' is not a number"),
+    ("metrics-not-utf8", "metrics.csv", HEADER.encode() + b"1,150,-499,0,1.0,1.0,\xff\n", "not UTF-8"),
+    ("metrics-nul", "metrics.csv", HEADER + "1,150,-4\x0099,0,1.0,1.0,1.0\n2,300,-498,0,1.0,1.0,2.0\n", "metrics.csv"),
+    ("evaluations-garbage", "evaluations.csv", HEADER + "2,300,,1\n", "evaluations.csv: line 2"),
+    ("final-garbage", "final_test.json", "{half", "final_test.json: not JSON"),
+    ("final-not-utf8", "final_test.json", b'{"actor": "\xff"}', "final_test.json: final test file is not UTF-8"),
+    ("final-a-list", "final_test.json", "[1, 2]", "final_test.json: must be a JSON object"),
+    ("final-actor-a-number", "final_test.json", '{"actor": 5}', "actor: must be an object"),
+    ("final-rate-a-string", "final_test.json", json.dumps({"actor": {**FINAL, "success_rate": "all"}}),
+     "actor.success_rate: must be a number"),
+    ("final-mpbe-missing-field", "final_test.json", json.dumps({"actor": FINAL, "mpbe": {"success_rate": 1.0}}),
+     "mpbe.berthed_rate: must be a number"),
+    ("final-nan", "final_test.json", json.dumps({"actor": {**FINAL, "max_yaw_rate": float("nan")}}),
+     "final_test.json"),
+    ("config-garbage", "config.json", "{not json", "config.json: not JSON"),
+    ("config-not-utf8", "config.json", b'{"algo": "\xfe"}', "config.json: run configuration is not UTF-8"),
+]
+
+
+def _good_page(folder: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    status, err = berth(report_argv(folder), capsys)
+    assert status == 0, err
+    assert (folder / "page" / "p.md").is_file() and (folder / "page" / "figures" / "p_curves.png").is_file()
+
+
+@pytest.mark.parametrize("name, file, content, says", REPORT_CASES, ids=[c[0] for c in REPORT_CASES])
+def test_a_damaged_run_file_is_one_line_and_keeps_the_old_page(
+        name: str, file: str, content: str | bytes, says: str, tmp_path: Path,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    _, run = report_folder(tmp_path)
+    _good_page(tmp_path, capsys)
+    (run / file).write_bytes(content if isinstance(content, bytes) else content.encode())
+    before = _snapshot(tmp_path)
+    line = assert_one_line(*berth(report_argv(tmp_path), capsys), says)
+    assert str(run / file) in line, line
+    assert _snapshot(tmp_path) == before
+
+
+def test_a_report_into_a_directory_or_a_read_only_page_is_one_line(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                                   capsys: pytest.CaptureFixture[str]) -> None:
+    report_folder(tmp_path)
+    (tmp_path / "page" / "p.md").mkdir(parents=True)
+    before = _snapshot(tmp_path)
+    assert_one_line(*berth(report_argv(tmp_path), capsys), "is a directory")
+    assert _snapshot(tmp_path) == before  # before: the figures were written, then IsADirectoryError
+    (tmp_path / "page" / "p.md").rmdir()
+    _good_page(tmp_path, capsys)
+    before = _snapshot(tmp_path)
+
+    def read_only(self: Path, *args: object, **kwargs: object) -> None:
+        raise OSError(errno.EROFS, os.strerror(errno.EROFS), str(self))
+
+    monkeypatch.setattr(Path, "write_text", read_only)  # a read-only file system (root ignores file modes)
+    assert_one_line(*berth(report_argv(tmp_path), capsys), "read-only")
+    assert _snapshot(tmp_path) == before
+
+
+def test_a_read_only_page_file_is_refused(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                          capsys: pytest.CaptureFixture[str]) -> None:
+    report_folder(tmp_path)
+    _good_page(tmp_path, capsys)
+    before = _snapshot(tmp_path)
+    real_access = os.access
+    monkeypatch.setattr(os, "access", lambda path, mode, **kw: False if str(path).endswith("p.md") else
+                        real_access(path, mode, **kw))  # as a user without write permission sees it
+    assert_one_line(*berth(report_argv(tmp_path), capsys), "p.md: is read-only")
+    assert _snapshot(tmp_path) == before
+
+
+def test_notes_that_are_not_utf8_are_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    report_folder(tmp_path)
+    (tmp_path / "notes.md").write_bytes(b"caf\xe9 notes\n")
+    before = _snapshot(tmp_path)
+    line = assert_one_line(*berth(report_argv(tmp_path, "--notes", str(tmp_path / "notes.md")), capsys), "not UTF-8")
+    assert "notes.md" in line
+    assert _snapshot(tmp_path) == before
+
+
+@pytest.mark.parametrize("where", ["page", "figure"])
+def test_a_full_disk_keeps_the_old_page_and_its_figures(where: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                         capsys: pytest.CaptureFixture[str]) -> None:
+    report_folder(tmp_path)
+    _good_page(tmp_path, capsys)
+    before = _snapshot(tmp_path)
+    if where == "page":
+        real_write = Path.write_text
+
+        def half_a_page(self: Path, text: str, *args: object, **kwargs: object) -> int:
+            real_write(self, text[:1428])
+            _no_space()
+
+        monkeypatch.setattr(Path, "write_text", half_a_page)
+    else:
+        import matplotlib.figure
+
+        def half_a_figure(self: object, target: object, **kwargs: object) -> None:
+            Path(target).write_bytes(b"\x89PNG half")
+            _no_space()
+
+        monkeypatch.setattr(matplotlib.figure.Figure, "savefig", half_a_figure)
+    assert_one_line(*berth(report_argv(tmp_path), capsys), "no space left")
+    assert _snapshot(tmp_path) == before  # before: the page was cut to 1428 bytes
+    assert no_temporaries(tmp_path)
+
+
+def test_a_failed_first_report_leaves_no_folder(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                capsys: pytest.CaptureFixture[str]) -> None:
+    report_folder(tmp_path)
+    before = _snapshot(tmp_path)
+    monkeypatch.setattr(Path, "write_text", _no_space)
+    assert_one_line(*berth(report_argv(tmp_path), capsys), "no space left")
+    assert _snapshot(tmp_path) == before  # no page/ and no page/figures/
