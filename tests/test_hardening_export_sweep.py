@@ -435,3 +435,85 @@ def test_a_failed_first_report_leaves_no_folder(tmp_path: Path, monkeypatch: pyt
     monkeypatch.setattr(Path, "write_text", _no_space)
     assert_one_line(*berth(report_argv(tmp_path), capsys), "no space left")
     assert _snapshot(tmp_path) == before  # no page/ and no page/figures/
+
+
+# ---- fuzzing the files these commands read ------------------------------------------------------------
+
+def _mutate(data: bytes, rng: random.Random) -> bytes:
+    """One seeded damage: cut short, bytes flipped, garbage inserted, a range dropped, a line doubled."""
+    if not data:
+        return bytes(rng.randrange(256) for _ in range(8))
+    kind = rng.randrange(5)
+    at = rng.randrange(len(data))
+    if kind == 0:
+        return data[:at]
+    if kind == 1:
+        out = bytearray(data)
+        for _ in range(rng.randint(1, 4)):
+            out[rng.randrange(len(out))] = rng.randrange(256)
+        return bytes(out)
+    if kind == 2:
+        return data[:at] + bytes(rng.randrange(256) for _ in range(rng.randint(1, 12))) + data[at:]
+    if kind == 3:
+        return data[:at] + data[at + rng.randint(1, 40):]
+    lines = data.split(b"\n")
+    i = rng.randrange(len(lines))
+    return b"\n".join(lines[:i] + [lines[i], lines[i]] + lines[i + 1:])
+
+
+REPORT_FUZZ = 30
+
+
+def test_fuzzed_run_files_give_a_page_or_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Seeded damage of each file the report reads: the page is written, or one line and nothing changed."""
+    rng = random.Random(31)
+    _, run = report_folder(tmp_path)
+    good = {name: (run / name).read_bytes() for name in (*GOOD, "config.json")}
+    outcomes = {0: 0, 2: 0}
+    for i in range(REPORT_FUZZ):
+        name = sorted(good)[i % len(good)]
+        for other, data in good.items():
+            (run / other).write_bytes(data)
+        (run / name).write_bytes(_mutate(good[name], rng))
+        before = _snapshot(tmp_path)
+        status, err = berth(report_argv(tmp_path), capsys)
+        assert status in (0, 2) and "Traceback" not in err, (name, err)
+        if status == 2:
+            assert len(err.strip().splitlines()) == 1, err
+            assert _snapshot(tmp_path) == before, name
+        outcomes[status] += 1
+    assert outcomes[2] > 0
+
+
+SWEEP_FUZZ = 300
+
+
+def test_fuzzed_sweep_files_are_a_sweep_or_one_line(tmp_path: Path) -> None:
+    """Seeded damage of the shipped sweep files and random run_dir templates: parse_sweep gives a sweep
+    whose every run directory is made of names, or one UserError; never another exception."""
+    from fmu.files import name_problem
+    from rlfd.sweep import MAX_RUN_DIR_BYTES, parse_sweep
+
+    rng = random.Random(31)
+    texts = [p.read_bytes() for p in sorted((ROOT / "examples" / "sweeps").glob("*.toml"))]
+    alphabet = ["{seed}", "{algo}", "{seed:0900d}", "{case:>250}", "/", "..", ".", "\x00", "\x1f", "\\", "a", "é",
+                "\ud800", "{", "}", "{variant!r}", "{seed:{case}}", "b" * 120]
+    for i in range(SWEEP_FUZZ):
+        if i % 2:
+            data = _mutate(rng.choice(texts), rng)
+            try:
+                text = data.decode("utf-8")
+            except UnicodeDecodeError:
+                continue  # fmu.files.read_text refuses it before parse_sweep (test_bad_input)
+        else:
+            template = "".join(rng.choice(alphabet) for _ in range(rng.randint(1, 8)))
+            text = GRID + f"run_dir = {json.dumps(template)}\n"
+        try:
+            sweep = parse_sweep(text, "f.toml", base=ROOT / "examples" / "sweeps")
+        except UserError as exc:
+            assert "\n" not in str(exc) and str(exc).startswith("f.toml: "), str(exc)
+            continue
+        for run in sweep.runs:
+            assert len(run.run_dir.encode("utf-8")) <= MAX_RUN_DIR_BYTES
+            assert all(name_problem(part) is None for part in run.run_dir.split("/")), run.run_dir
+
