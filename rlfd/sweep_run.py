@@ -410,13 +410,11 @@ def _start(sweep: Sweep, out: Path, storage: str | os.PathLike | None) -> Direct
             lock = DirectoryLock(out / STATE_DIR, what="sweep folder").acquire()
             if sweep.text:
                 atomic_write(out / STATE_DIR / "sweep.toml", sweep.text, fsync=False)
-    except OSError as exc:
+    except BaseException as exc:
         if lock is not None:
             lock.release()
-        raise UserError(f"{out}: cannot create the sweep folder ({exc.strerror or exc})", field="out") from None
-    except BaseException:
-        if lock is not None:
-            lock.release()
+        if isinstance(exc, OSError):
+            raise UserError(f"{out}: cannot create the sweep folder ({exc.strerror or exc})", field="out") from None
         raise
     return lock
 
