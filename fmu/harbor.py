@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from fmu import geometry as geo
+from fmu.approach import ApproachRegion, check_region, parse_region
 from fmu.environment_fmu import Environment, parse_environment
 from fmu.errors import UserError
 from fmu.files import parse_json, read_text
@@ -24,8 +25,8 @@ from fmu.task import OperatingLimits, violates_redundancy
 from fmu.vessel import PAPER_HULL, START_CASES, Hull
 
 FORMAT = "usv-berthing-harbor"
-VERSION = 2  # 2 added the optional `limits`; version 1 files still read (docs/harbor-format.md)
-VERSIONS = (1, 2)
+VERSION = 3  # 2 added the optional `limits` and `environment`, 3 `approach`; older files still read (docs/harbor-format.md)
+VERSIONS = (1, 2, 3)
 UNITS = "m, deg"
 KINDS = ("quay", "pier", "moored_ship", "breakwater", "other")
 WATER_BOUNDARY = "water boundary"  # the name of the water area's edges in nearest-obstacle reports
@@ -76,6 +77,7 @@ class Harbor:
     source: str = "<harbor>"
     limits: OperatingLimits = field(default_factory=OperatingLimits)  # the operating limits (fmu.task)
     environment: Environment | None = None  # its current and wind, or a disturbance FMU (fmu.environment_fmu), if it names them
+    approach: ApproachRegion | None = None  # where ships arrive: start poses to train and test from (fmu.approach)
     # all edges (water first, then each obstacle): starts (E, 2), vectors (E, 2), owner index (E,)
     _edge_starts: np.ndarray = field(init=False, repr=False)
     _edge_vectors: np.ndarray = field(init=False, repr=False)
@@ -179,7 +181,7 @@ class Harbor:
         """The file's dict (inverse of :meth:`from_dict`); trajectory sidecars embed it inline."""
         return {
             "format": FORMAT,
-            "version": VERSION,
+            "version": VERSION if self.approach is not None else 2,  # the lowest version that holds it
             "name": self.name,
             "description": self.description,
             "units": UNITS,
@@ -199,6 +201,7 @@ class Harbor:
             "limits": {"yaw_rate_deg_s": _degrees(self.limits.yaw_rate), "surge_speed": self.limits.surge,
                        "sway_speed": self.limits.sway},
             **({"environment": self.environment.to_dict()} if self.environment is not None else {}),
+            **({"approach": self.approach.to_dict()} if self.approach is not None else {}),
         }
 
     @classmethod
@@ -207,14 +210,14 @@ class Harbor:
         ``base``: the folder relative paths in it (an environment FMU) start from."""
         r = _Reader(source)
         top = r.mapping(d, "harbor", required={"format", "version", "name", "water", "redundancy_distance", "berth", "starts"},
-                        optional={"description", "units", "obstacles", "limits", "environment"})
+                        optional={"description", "units", "obstacles", "limits", "environment", "approach"})
         if top["format"] != FORMAT:
             r.fail("format", f"must be {FORMAT!r}, got {top['format']!r}")
         if type(top["version"]) is not int or top["version"] not in VERSIONS:  # not True, not 1.0
             r.fail("version", f"must be one of {', '.join(map(str, VERSIONS))}, got {top['version']!r}")
-        for key in ("limits", "environment"):
-            if key in top and top["version"] < 2:
-                r.fail(key, "needs version 2 (the key came with it)")
+        for key, since in (("limits", 2), ("environment", 2), ("approach", 3)):
+            if key in top and top["version"] < since:
+                r.fail(key, f"needs version {since} (the key came with it)")
         if top.get("units", UNITS) != UNITS:
             r.fail("units", f"must be {UNITS!r}, got {top['units']!r}")
         name = r.string(top["name"], "name")
@@ -249,8 +252,11 @@ class Harbor:
             starts[int(key)] = r.pose(pose, f"starts[{key!r}]")
         limits = r.limits(top.get("limits", {}), "limits")
         environment = parse_environment(top["environment"], f"{source}: environment", base) if "environment" in top else None
-        harbor = cls(name, description, water, obstacles, delta, target, zone, starts, source, limits, environment)
+        approach = parse_region(top["approach"], r) if "approach" in top else None
+        harbor = cls(name, description, water, obstacles, delta, target, zone, starts, source, limits, environment, approach)
         _check_layout(harbor, r, hull)
+        if approach is not None:
+            check_region(harbor, approach, r, hull)
         return harbor
 
 
@@ -394,6 +400,10 @@ def load_harbor(path: str | Path, hull: Hull = PAPER_HULL) -> Harbor:
     return Harbor.from_dict(parse_json(text, path.name), source=path.name, hull=hull, base=path.resolve().parent)
 
 
+# every bow position at least 0.3 m inside the redundancy margin, every heading, at rest (docs/harbor-format.md)
+PAPER_APPROACH = ApproachRegion(np.array([[0.8, 0.8], [9.2, 0.8], [9.2, 5.2], [0.8, 5.2]]), (0.0, 2 * math.pi))
+
+
 @functools.lru_cache(maxsize=1)
 def paper_harbor() -> Harbor:
     """The paper's harbor (docs/conventions.md §2): open water [0, 10] x [0, 6] m, no obstacles (validated)."""
@@ -408,6 +418,7 @@ def paper_harbor() -> Harbor:
         zone=BerthZone(center=(0.65, 1.0), length=1.0, width=0.5, angle=0.0),
         starts=starts,
         source="paper harbor",
+        approach=PAPER_APPROACH,
     )
     return Harbor.from_dict(built.to_dict(), source=built.source)
 

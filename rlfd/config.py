@@ -26,6 +26,7 @@ MPBE_OPTIMIZERS = ("shooting", "cem", "mppi")  # MPBE's optimisers (rlfd.mpbe; h
 # config.json of a run made before a field existed: the value it ran with (not today's default)
 LEGACY_DEFAULTS: dict[str, Any] = {"limit_handling": "none", "mpbe_warm_start": False}
 LAMBDA_MODES = ("dual", "fixed")
+STARTS = ("case", "approach")  # rlfd.envs.berthing.STARTS (here because this module imports no torch)
 MAX_BUFFER = 20_000_000  # transitions: about 2 GB with the expert labels
 MAX_ROLLOUT = 1_000_000  # MPBE's M x H predicted states per environment step
 MAX_SEED = 2**32 - 1  # np.random.seed's limit; torch and the derived seeds (seed + 1000 ...) accept more
@@ -82,6 +83,8 @@ class TrainConfig:
     seed: int = 0
     backend: str = "fmu"
     disturbance: str | None = None  # a current and wind spec as JSON text (docs/cosimulation.md); None: the harbor's
+    starts: str = _hp("case", "where episodes start: case (every episode from --case, the paper's) or approach (a pose drawn "
+                      "per episode from the harbour's approach region, docs/harbor-format.md)", choices=STARTS)
 
     # shared learner settings
     gamma: float = _hp(0.9, "discount factor (paper 0.9)")
@@ -134,6 +137,7 @@ class TrainConfig:
         return [
             (self.algo == type(self).ALGO, "algo", f"must be {type(self).ALGO!r} for {type(self).__name__}"),
             (self.backend in BACKENDS, "backend", f"must be one of {', '.join(BACKENDS)}"),
+            (self.starts in STARTS, "starts", f"must be one of {', '.join(STARTS)}"),
             (0 <= self.seed <= MAX_SEED, "seed", f"must be an integer in [0, {MAX_SEED}] (numpy's seed range)"),
             (self.episodes >= 1, "episodes", "must be >= 1"),
             (0.0 <= self.gamma < 1.0, "gamma", "must be in [0, 1)"),

@@ -175,7 +175,7 @@ def make_env(cfg: TrainConfig, case: int | None = None, disturbance: str | None 
     estimate = governor_estimate_of(cfg, governor_estimate)
     return BerthingEnv(case=cfg.case if case is None else case, harbor=harbor, backend=cfg.backend, task=task,
                        environment=environment, limit_handling=handling, governor_margin=cfg.governor_margin,
-                       governor_estimate=estimate)
+                       governor_estimate=estimate, starts=cfg.starts)
 
 
 def governor_estimate_of(cfg: TrainConfig, governor_estimate: bool | None, run: str = "") -> bool:

@@ -34,6 +34,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from fmu.approach import draw_pose
 from fmu.collision import CheckResult
 from fmu.environment import DisturbanceProcess, DisturbanceSpec
 from fmu.environment_fmu import EnvironmentFMU, FMUDisturbance, parse_environment
@@ -86,6 +87,7 @@ class BerthingEnv(gym.Env):
         limit_handling: str = "none",
         governor_margin: float = GOVERNOR_MARGIN,
         governor_estimate: bool = False,
+        starts: str = "case",
     ) -> None:
         if limit_handling not in LIMIT_HANDLING:
             raise UserError(f"limit_handling must be one of {', '.join(LIMIT_HANDLING)}, got {limit_handling!r}")
@@ -96,6 +98,7 @@ class BerthingEnv(gym.Env):
         self._last_step: tuple[np.ndarray, np.ndarray] | None = None  # (s_{k-1}, applied action) for the estimates
         self.harbor = resolve_harbor(harbor)
         self.case = case
+        self.starts = _starts(starts, self.harbor)  # "case": every episode from ``case``; "approach": drawn per episode
         self.task = task if task is not None else task_from_harbor(self.harbor)
         if max_steps is not None:
             self.task = replace(self.task, max_steps=int(max_steps))
@@ -133,6 +136,8 @@ class BerthingEnv(gym.Env):
         start = self._start
         if "case" in options or "start_state" in options:
             start = self._start_state(options.get("case", self.case), options.get("start_state"))
+        elif self.starts == "approach":  # a pose of the harbour's approach region, from the env's seeded generator
+            start = draw_pose(self.harbor, self.harbor.approach, self.np_random, self.hull)
         tau_d = self.disturbance
         if self._weather is not None:  # this episode's current and wind, from the env's seeded generator
             self._weather.reset(self.np_random)
@@ -294,3 +299,13 @@ def _vector(value: Any, n: int, name: str) -> np.ndarray:
     return arr
 
 
+STARTS = ("case", "approach")
+
+
+def _starts(starts: Any, harbor: Harbor) -> str:
+    """``starts`` checked: one of :data:`STARTS`, and "approach" only in a harbour that has one."""
+    if starts not in STARTS:
+        raise UserError(f"starts must be one of {', '.join(STARTS)}, got {starts!r}")
+    if starts == "approach" and harbor.approach is None:
+        raise UserError(f"harbour {harbor.name!r} has no approach region (docs/harbor-format.md, \"approach\")")
+    return starts
