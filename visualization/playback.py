@@ -10,10 +10,15 @@ from __future__ import annotations
 
 import base64
 import errno
+import functools
 import html
+import ipaddress
 import json
+import math
 import os
+import socket
 import sys
+import uuid
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
@@ -26,6 +31,8 @@ from visualization.runs import load_trajectories
 from visualization.scene import Legend, SceneRecorder, build_scene, scene_json
 
 VIEWER_JS = Path(__import__("meshcat").__file__).parent / "viewer" / "dist" / "main.min.js"
+SPEED_RANGE = (1e-6, 1e6)  # playback speed factor: beyond it the animation's times round to 0 or overflow
+PORT_RANGE = (1, 65535)
 
 _PAGE = """<!DOCTYPE html>
 <html>
@@ -163,9 +170,42 @@ def static_html(rec: SceneRecorder, layout: HarborLayout, legend: list[Legend], 
     )
 
 
+def check_speed(speed: float) -> float:
+    """``speed`` if it is a finite factor within :data:`SPEED_RANGE`, else a UserError (``--speed``)."""
+    low, high = SPEED_RANGE
+    if isinstance(speed, bool) or not isinstance(speed, (int, float)) or not (math.isfinite(speed) and low <= speed <= high):
+        raise UserError(f"must be a number from {low:g} to {high:g}, got {speed}", field="speed")
+    return float(speed)
+
+
+def check_listen_address(host: str, port: int) -> None:
+    """Refuse a port outside :data:`PORT_RANGE`, and a host that is neither ``localhost`` nor an IP
+    address of this machine (no name is looked up; a bind to port 0 that is closed at once tells)."""
+    low, high = PORT_RANGE
+    if isinstance(port, bool) or not isinstance(port, int) or not low <= port <= high:
+        raise UserError(f"must be a port number from {low} to {high}, got {port}", field="port")
+    if host == "localhost":
+        return
+    try:
+        address = ipaddress.ip_address(host)
+    except ValueError:
+        raise UserError(f"{host!r} is not an IP address (give one of this machine's, e.g. 127.0.0.1, ::1 or localhost)",
+                        field="host") from None
+    with socket.socket(socket.AF_INET6 if address.version == 6 else socket.AF_INET) as probe:
+        try:
+            probe.bind((host, 0))
+        except OSError as exc:
+            reason = "is not an address of this machine" if exc.errno == errno.EADDRNOTAVAIL else f"cannot be used ({exc.strerror})"
+            raise UserError(f"{host} {reason}", field="host") from None
+
+
+def web_url(host: str, port: int) -> str:
+    """The viewer's address: ``http://HOST:PORT/static/``, an IPv6 host in brackets."""
+    return f"http://{f'[{host}]' if ':' in host else host}:{port}/static/"
+
+
 def _scene_for(inputs: Iterable[str | os.PathLike], speed: float) -> tuple[list[Trajectory], SceneRecorder, HarborLayout, list[Legend], float]:
-    if not speed > 0:
-        raise UserError(f"must be a positive number, got {speed}", field="speed")
+    check_speed(speed)
     trajectories = load_trajectories(inputs)
     rec, layout, legend, duration = build_scene(trajectories, speed)
     return trajectories, rec, layout, legend, duration
@@ -206,25 +246,40 @@ def _feed_bridge(bridge: Any, rec: SceneRecorder) -> None:
             raise AssertionError(f"unexpected meshcat command {kind}")
 
 
-def start_server(rec: SceneRecorder, host: str = "127.0.0.1", port: int = 7000) -> Any:
-    """A meshcat ZMQWebSocketBridge serving the scene at http://host:port/static/ (not yet running).
-
-    A port in use is a UserError naming it; the zmq side uses an in-process socket, so no second port.
-    """
+def _bridge_class() -> type:
+    """meshcat's ZMQWebSocketBridge, listening on its ``host`` only: meshcat's own calls
+    ``app.listen(port)``, which tornado binds on every interface (0.0.0.0 and [::])."""
     from meshcat.servers.zmqserver import ZMQWebSocketBridge
 
+    class HostBridge(ZMQWebSocketBridge):
+        def make_app(self) -> Any:
+            app = super().make_app()
+            app.listen = functools.partial(app.listen, address=self.host)
+            return app
+
+    return HostBridge
+
+
+def start_server(rec: SceneRecorder, host: str = "127.0.0.1", port: int = 7000) -> Any:
+    """A meshcat bridge serving the scene at http://host:port/static/ (not yet running), bound to
+    ``host`` alone (docs/reliability.md). A port out of range or in use, and a host that is not
+    an address of this machine, are UserErrors naming it; the zmq side is an in-process socket,
+    so there is no second port and nothing else listens."""
+    check_listen_address(host, port)
     try:
-        bridge = ZMQWebSocketBridge(zmq_url=f"inproc://berth-view-{os.getpid()}-{port}", host=host, port=port)
+        bridge = _bridge_class()(zmq_url=f"inproc://berth-view-{uuid.uuid4().hex}", host=host, port=port)
     except OSError as exc:
         if exc.errno == errno.EADDRINUSE:
             raise UserError(f"{host}:{port} is already in use; choose another port", field="port") from None
         raise UserError(f"cannot listen on {host}:{port} ({exc.strerror})", field="port") from None
+    bridge.web_url = web_url(host, port)
     _feed_bridge(bridge, rec)
     return bridge
 
 
 def serve(inputs: Iterable[str | os.PathLike], host: str = "127.0.0.1", port: int = 7000, speed: float = 1.0) -> int:
-    """Serve the scene with meshcat until interrupted; prints the URL on stdout."""
+    """Serve the scene with meshcat on ``host`` alone until interrupted; prints the URL on stdout."""
+    check_listen_address(host, port)  # before the trajectories are read: a bad flag costs nothing
     trajectories, rec, _, legend, duration = _scene_for(inputs, speed)
     bridge = start_server(rec, host, port)
     print(bridge.web_url, flush=True)

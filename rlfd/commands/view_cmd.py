@@ -15,10 +15,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     sub.add_argument("inputs", nargs="+", metavar="TRAJ.csv|RUN_DIR", help="trajectory files and/or run directories")
     mode = sub.add_mutually_exclusive_group(required=True)
     mode.add_argument("--html", metavar="FILE", help="write one self-contained HTML file that works offline")
-    mode.add_argument("--serve", action="store_true", help="serve the scene with meshcat on localhost until Ctrl-C")
-    sub.add_argument("--speed", type=float, default=1.0, help="playback speed factor (default 1: one 1 s step per second)")
-    sub.add_argument("--host", default="127.0.0.1", help="address --serve listens on (default 127.0.0.1)")
-    sub.add_argument("--port", type=int, default=7000, help="port --serve listens on (default 7000)")
+    mode.add_argument("--serve", action="store_true", help="serve the scene with meshcat on --host (default localhost only) until Ctrl-C")
+    sub.add_argument("--speed", type=float, default=1.0,
+                     help="playback speed factor, 1e-6 to 1e6 (default 1: one 1 s step per second)")
+    sub.add_argument("--host", default="127.0.0.1",
+                     help="the one address --serve listens on: an IP address of this machine or localhost (default 127.0.0.1)")
+    sub.add_argument("--port", type=int, default=7000, help="port --serve listens on, 1 to 65535 (default 7000)")
     sub.set_defaults(handler=run)
 
 
