@@ -19,6 +19,7 @@ import numpy as np
 from fmu.errors import UserError
 from fmu import task
 from fmu.harbor import Harbor, paper_harbor
+from fmu.trajectory import Trajectory, sidecar_path
 from fmu.vessel import PAPER_HULL, Hull
 from visualization.meshes import Polygon
 
@@ -128,7 +129,15 @@ def hull_from_sidecar(sidecar: dict[str, Any], source: str = "sidecar") -> Hull:
     beam = _number(hull, "beam", where, PAPER_HULL.beam)
     if length <= 0 or beam <= 0:
         raise UserError(f"{where}: length and beam must be positive")
-    return Hull(length=length, beam=beam, bow_offset=_number(hull, "bow_offset", where, 0.0))
+    try:
+        return Hull(length=length, beam=beam, bow_offset=_number(hull, "bow_offset", where, 0.0))
+    except UserError as exc:  # Hull's own limits (fmu.vessel.HULL_SIZE_RANGE), said of this file
+        raise UserError(f"{source}: {exc}") from None
+
+
+def hull_of(traj: Trajectory) -> Hull:
+    """The hull of a trajectory, errors naming its sidecar."""
+    return hull_from_sidecar(traj.sidecar, str(sidecar_path(traj.path)))
 
 
 def layout_of(sidecar: dict[str, Any], path: Path | str) -> Harbor:

@@ -24,9 +24,9 @@ from pathlib import Path
 from typing import Any
 
 from fmu.errors import UserError
-from fmu.files import atomic_write
 from fmu.trajectory import Trajectory
 from visualization.layout import HarborLayout
+from visualization.output import write_files
 from visualization.runs import load_trajectories
 from visualization.scene import Legend, SceneRecorder, build_scene, scene_json
 
@@ -216,13 +216,8 @@ def export_html(inputs: Iterable[str | os.PathLike], out_html: str | os.PathLike
     trajectories, rec, layout, legend, _ = _scene_for(inputs, speed)
     out = Path(out_html)
     title = "usv-berthing: " + ", ".join(t.path.stem for t in trajectories)
-    page = static_html(rec, layout, legend, speed, title)
-    try:
-        if out.parent != Path(""):
-            out.parent.mkdir(parents=True, exist_ok=True)
-        atomic_write(out, page)
-    except OSError as exc:
-        raise UserError(f"{out}: cannot write the HTML file ({exc.strerror})") from None
+    page = static_html(rec, layout, legend, speed, title).encode("utf-8")
+    write_files(out.parent, {out.name: page}, "HTML file")
     return out
 
 

@@ -5,10 +5,12 @@
 
 from __future__ import annotations
 
+import io
 import math
 import os
 import sys
 import textwrap
+import warnings
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
@@ -18,11 +20,12 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Polygon as PolygonPatch
 
 from fmu.errors import UserError
-from fmu.files import atomic_output
-from fmu.trajectory import Trajectory, read_trajectory
+from fmu.files import safe_name
+from fmu.trajectory import Trajectory, sidecar_path
 from visualization.meshes import as_polygon, pose_polygon
-from visualization.layout import HarborLayout, bounds, hull_from_sidecar, layout_of, redundancy_box, zone_polygon
-from visualization.runs import Run, group_runs, resolve_inputs
+from visualization.layout import HarborLayout, bounds, hull_of, layout_of, redundancy_box, zone_polygon
+from visualization.output import write_files
+from visualization.runs import Run, check_plottable, group_runs, read_drawable, resolve_inputs
 from visualization.scene import trajectory_label
 
 SIGNALS: tuple[tuple[str, str], ...] = (
@@ -65,7 +68,7 @@ def plot_harbor_plane(trajectories: Sequence[Trajectory], hull_every: int = 10) 
         colour = f"C{i % 10}"
         stem = traj.path.stem
         ax.plot(traj["X"], traj["Y"], color=colour, lw=1.5, label=trajectory_label(traj), gid=f"path:{stem}")
-        hull = as_polygon(hull_from_sidecar(traj.sidecar, str(traj.path)).polygon())
+        hull = as_polygon(hull_of(traj).polygon())
         rows = list(range(0, len(traj), hull_every))
         if rows[-1] != len(traj) - 1:
             rows.append(len(traj) - 1)
@@ -116,7 +119,9 @@ def learning_curve_stats(runs: Sequence[Run], column: str = "return") -> tuple[n
     assert count > 0
     episodes = runs[0].metrics["episode"][:count]
     values = np.vstack([run.metrics[column][:count] for run in runs])
-    return episodes, np.nanmean(values, axis=0), np.nanmin(values, axis=0), np.nanmax(values, axis=0)
+    with warnings.catch_warnings():  # an episode empty (NaN) or infinite in every seed is a gap, not a warning line
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return episodes, np.nanmean(values, axis=0), np.nanmin(values, axis=0), np.nanmax(values, axis=0)
 
 
 def plot_learning_curves(runs: Sequence[Run]) -> Figure:
@@ -180,42 +185,62 @@ def _case_of(traj: Trajectory) -> str:
     return str(traj.sidecar.get("case", "?"))
 
 
+def _image(fig: Figure, fmt: str = "png") -> bytes:
+    """The figure drawn as a ``fmt`` file's bytes (nothing is written)."""
+    buffer = io.BytesIO()
+    fig.savefig(buffer, dpi=110, format=fmt)
+    return buffer.getvalue()
+
+
 def _save(fig: Figure, path: Path) -> Path:
-    try:
-        with atomic_output(path) as partial:
-            fig.savefig(partial, dpi=110, format=path.suffix.lstrip(".") or "png")
-    except OSError as exc:
-        raise UserError(f"{path}: cannot write the figure ({exc.strerror})") from None
-    return path
+    return write_files(path.parent, {path.name: _image(fig, path.suffix.lstrip(".") or "png")}, "figure")[0]
+
+
+def _read_plottable(path: Path) -> Trajectory:
+    """A trajectory whose drawn signals are within ``visualization.runs.PLOT_LIMIT``."""
+    traj = read_drawable(path)
+    for name in ("time",) + tuple(name for name, _ in SIGNALS):
+        check_plottable(traj[name], str(traj.path), name)
+    return traj
+
+
+def render_figures(inputs: Iterable[str | os.PathLike], hull_every: int = 10) -> tuple[dict[str, bytes], list[str]]:
+    """The figures of :func:`write_figures` as PNG bytes by file name, and the notes on what was
+    skipped: every input read, checked and drawn, nothing written."""
+    if hull_every < 1:
+        raise UserError(f"must be at least 1, got {hull_every}", field="hull_every")
+    runs, traj_paths = resolve_inputs(inputs, with_runs=True)
+    trajectories = [_read_plottable(p) for p in traj_paths]
+    figures: dict[str, bytes] = {}
+    notes: list[str] = []
+    if trajectories:
+        first_of_case: dict[str, Trajectory] = {}
+        for traj in trajectories:
+            first_of_case.setdefault(_case_of(traj), traj)
+        names = {case: safe_name(f"time_histories_case{case}.png", f"{sidecar_path(traj.path)}: case")
+                 for case, traj in first_of_case.items()}  # a name, never a path (docs/reliability.md)
+        figures["harbor_plane.png"] = _image(plot_harbor_plane(trajectories, hull_every))
+        for case, traj in first_of_case.items():
+            figures[names[case]] = _image(plot_time_histories(traj))
+    else:
+        notes.append("no eval trajectories found: skipping the harbor-plane and time-history figures")
+    if any(len(r.metrics["episode"]) for r in runs):
+        figures["learning_curves.png"] = _image(plot_learning_curves(runs))
+    elif runs:
+        notes.append("metrics.csv has no episodes yet: skipping the learning curves")
+    return figures, notes
 
 
 def write_figures(inputs: Iterable[str | os.PathLike], out_dir: str | os.PathLike, hull_every: int = 10) -> list[Path]:
     """Write the figures for run directories (and/or trajectory CSVs) into ``out_dir``; returns the paths.
 
     harbor_plane.png (all trajectories found), time_histories_case<N>.png (the first trajectory of each
-    case), learning_curves.png (runs with metrics.csv, grouped by algo and case across seeds).
+    case), learning_curves.png (runs with metrics.csv, grouped by algo and case across seeds). Every
+    input is checked and every figure drawn before ``out_dir`` is created; the figures are written
+    as a group (``visualization.output.write_files``), so a refusal or a failure leaves it as it was.
     """
-    if hull_every < 1:
-        raise UserError(f"must be at least 1, got {hull_every}", field="hull_every")
-    runs, traj_paths = resolve_inputs(inputs, with_runs=True)
-    out = Path(out_dir)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UserError(f"{out}: cannot create the folder ({exc.strerror})", field="out") from None
-    written: list[Path] = []
-    trajectories = [read_trajectory(p) for p in traj_paths]
-    if trajectories:
-        written.append(_save(plot_harbor_plane(trajectories, hull_every), out / "harbor_plane.png"))
-        first_of_case: dict[str, Trajectory] = {}
-        for traj in trajectories:
-            first_of_case.setdefault(_case_of(traj), traj)
-        for case, traj in first_of_case.items():
-            written.append(_save(plot_time_histories(traj), out / f"time_histories_case{case}.png"))
-    else:
-        print("berth plot: no eval trajectories found: skipping the harbor-plane and time-history figures", file=sys.stderr)
-    if any(len(r.metrics["episode"]) for r in runs):
-        written.append(_save(plot_learning_curves(runs), out / "learning_curves.png"))
-    elif runs:
-        print("berth plot: metrics.csv has no episodes yet: skipping the learning curves", file=sys.stderr)
+    figures, notes = render_figures(inputs, hull_every)
+    written = write_files(out_dir, figures, "figure", field="out")
+    for note in notes:
+        print(f"berth plot: {note}", file=sys.stderr)
     return written

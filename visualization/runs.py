@@ -7,6 +7,7 @@ trajectories ``berth eval --traj-out`` wrote (CSV + JSON sidecar pairs).
 from __future__ import annotations
 
 import csv
+import json
 import math
 import os
 from collections.abc import Iterable
@@ -21,6 +22,52 @@ from fmu.files import read_json
 from fmu.trajectory import Trajectory, read_trajectory, sidecar_path
 
 METRICS_COLUMNS: tuple[str, ...] = ("episode", "steps", "return", "success", "final_distance", "lambda", "wall_time")
+PLOT_LIMIT = 1e12  # largest magnitude of a number drawn (docs/reliability.md); NaN and infinity are gaps
+
+
+def invalid_text(value: Any, where: str) -> str | None:
+    """The element (``where.harbor.name``) of the first string, key or value, in parsed JSON that
+    is not valid Unicode (a lone surrogate, written ``\\udc80``: no text can be drawn or written
+    with it), or None."""
+    try:
+        json.dumps(value, ensure_ascii=False).encode("utf-8")  # the fast path: all valid
+        return None
+    except UnicodeEncodeError:
+        pass
+    if isinstance(value, str):
+        return where
+    items = value.items() if isinstance(value, dict) else enumerate(value) if isinstance(value, list) else ()
+    for key, item in items:
+        if isinstance(key, str) and invalid_text(key, where):
+            return f"{where}.{key!r}".lstrip(".")
+        element = f"{where}[{key}]" if isinstance(key, int) else f"{where}.{key}".lstrip(".")
+        found = invalid_text(item, element)
+        if found:
+            return found
+    return None
+
+
+def check_text(value: Any, source: str) -> None:
+    """UserError ``source: ELEMENT: ...`` if parsed JSON holds a string that is not valid Unicode."""
+    element = invalid_text(value, "")
+    if element is not None:
+        raise UserError(f"{source}: {element or 'the value'}: is not valid Unicode (a lone surrogate)")
+
+
+def check_plottable(values: np.ndarray, source: str, column: str) -> None:
+    """UserError naming ``source``, column and row of a finite number beyond :data:`PLOT_LIMIT`."""
+    big = np.flatnonzero(np.isfinite(values) & (np.abs(values) > PLOT_LIMIT))
+    if big.size:
+        row = int(big[0])
+        raise UserError(f"{source}: column {column} at row {row + 1}: {float(values[row])!r} is beyond the plotting limit "
+                        f"of {PLOT_LIMIT:g} in magnitude")
+
+
+def read_drawable(path: str | os.PathLike) -> Trajectory:
+    """``read_trajectory`` for the viewer and the plots, which draw the sidecar's texts too."""
+    traj = read_trajectory(path)
+    check_text(traj.sidecar, str(sidecar_path(traj.path)))
+    return traj
 
 
 def trajectories_in(directory: Path) -> list[Path]:
@@ -66,7 +113,7 @@ def resolve_trajectory_paths(inputs: Iterable[str | os.PathLike]) -> list[Path]:
 
 
 def load_trajectories(inputs: Iterable[str | os.PathLike]) -> list[Trajectory]:
-    return [read_trajectory(p) for p in resolve_trajectory_paths(inputs)]
+    return [read_drawable(p) for p in resolve_trajectory_paths(inputs)]
 
 
 @dataclass
@@ -110,6 +157,7 @@ def read_run(directory: str | os.PathLike) -> Run:
         config = read_json(config_file, "run configuration", max_bytes=1024 * 1024)
         if not isinstance(config, dict):
             raise UserError(f"{config_file}: must hold a JSON object")
+        check_text(config, str(config_file))
     metrics_file = directory / "metrics.csv"
     if not metrics_file.is_file():
         raise UserError(f"{metrics_file}: missing (is {directory} a run directory written by `berth train`?)")
@@ -125,6 +173,8 @@ def read_run(directory: str | os.PathLike) -> Run:
     except ValueError as exc:
         raise UserError(f"{metrics_file}: a value is not a number or rows differ in length ({exc})") from None
     metrics = {name: table[:, i] for i, name in enumerate(METRICS_COLUMNS)}
+    for name, values in metrics.items():
+        check_plottable(values, str(metrics_file), name)
     return Run(path=directory, config=config, metrics=metrics)
 
 

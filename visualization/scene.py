@@ -25,7 +25,7 @@ from meshcat.path import Path as MeshcatPath
 
 from fmu.trajectory import Trajectory
 from visualization.meshes import as_polygon, centroid, extrude, flat_mesh, pose_polygon, wall_segments
-from visualization.layout import HarborLayout, bounds, hull_from_sidecar, layout_of, redundancy_outlines, zone_polygon
+from visualization.layout import HarborLayout, bounds, hull_of, layout_of, redundancy_outlines, zone_polygon
 
 ROOT = "/meshcat/berthing"
 CAMERA = "/Cameras/default/rotated"
@@ -233,7 +233,7 @@ def build_scene(trajectories: list[Trajectory], speed: float = 1.0) -> tuple[Sce
     rec.set_property("/Grid", "visible", False)
     rec.set_property("/Axes", "visible", False)
     _add_harbor(rec, layout)
-    first_hull = as_polygon(hull_from_sidecar(trajectories[0].sidecar, str(trajectories[0].path)).polygon())
+    first_hull = as_polygon(hull_of(trajectories[0]).polygon())
     _add_target(rec, layout, first_hull)
     _add_weather(rec, layout, trajectories[0].sidecar)
     animation = Animation(default_framerate=1)
@@ -241,7 +241,7 @@ def build_scene(trajectories: list[Trajectory], speed: float = 1.0) -> tuple[Sce
     duration = 0.0
     for i, traj in enumerate(trajectories):
         colour = SHIP_COLOURS[i % len(SHIP_COLOURS)]
-        hull_polygon = as_polygon(hull_from_sidecar(traj.sidecar, str(traj.path)).polygon())
+        hull_polygon = as_polygon(hull_of(traj).polygon())
         _add_ship(rec, i, hull_polygon, colour)
         xy = np.column_stack([traj["X"], traj["Y"]])
         rec.set_object(f"{ROOT}/paths/{i}", _line(xy, 0.012 + 0.001 * i, lighter(colour)))
@@ -282,7 +282,7 @@ def _add_camera(rec: SceneRecorder, layout: HarborLayout) -> None:
 
 def ship_reference_centroid(traj: Trajectory) -> np.ndarray:
     """Body-frame area centroid of the deck (what a top-down screenshot shows in the ship colour)."""
-    return centroid(as_polygon(hull_from_sidecar(traj.sidecar).polygon()))
+    return centroid(as_polygon(hull_of(traj).polygon()))
 
 
 def scene_json(layout: HarborLayout) -> dict[str, Any]:

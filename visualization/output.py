@@ -1,0 +1,61 @@
+"""Writing the viewer's and the plots' files: all of them or none, the folder made only for them.
+
+docs/reliability.md: a refused or failed command leaves its output folder as it was. The callers
+draw and check everything first and hand the finished bytes here.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+from collections.abc import Mapping
+from pathlib import Path
+
+from fmu.errors import UserError
+from fmu.files import atomic_output
+
+
+def _make_folder(folder: Path) -> list[Path]:
+    """Create ``folder`` and its missing parents; returns those created, innermost first."""
+    missing = []
+    for path in (folder, *folder.parents):
+        if path.exists() or path == path.parent:
+            break
+        missing.append(path)
+    for path in reversed(missing):
+        path.mkdir()
+    return missing
+
+
+def _write_synced(path: Path, data: bytes) -> None:
+    with path.open("wb") as handle:
+        handle.write(data)
+        handle.flush()
+        os.fsync(handle.fileno())
+
+
+def write_files(folder: str | os.PathLike, files: Mapping[str, bytes], what: str, field: str | None = None) -> list[Path]:
+    """Write ``files`` (name -> bytes) into ``folder``, creating it if missing, as a group: every
+    temporary is complete before the first rename (``fmu.files.atomic_output``). On a failure
+    (a full disk, Ctrl-C) the temporaries and the folders made here are removed; an OSError
+    becomes a UserError naming the file (``what``: "figure", "HTML file"). Returns the paths."""
+    folder = Path(folder)
+    paths = [folder / name for name in files]
+    try:
+        made = _make_folder(folder)
+    except OSError as exc:
+        raise UserError(f"{folder}: cannot create the folder ({exc.strerror})", field=field) from None
+    current = folder
+    try:
+        with contextlib.ExitStack() as stack:
+            for path, data in zip(paths, files.values()):
+                current = path
+                _write_synced(stack.enter_context(atomic_output(path)), data)
+    except BaseException as exc:
+        for path in made:
+            with contextlib.suppress(OSError):
+                path.rmdir()
+        if isinstance(exc, OSError):
+            raise UserError(f"{current}: cannot write the {what} ({exc.strerror})") from None
+        raise
+    return paths
