@@ -328,3 +328,14 @@ def test_plot_draws_empty_and_infinite_metrics_as_gaps_without_warnings(tmp_path
     err = capsys.readouterr().err
     assert err.strip().splitlines() == ["berth plot: no eval trajectories found: skipping the harbor-plane and time-history figures"]
     assert (tmp_path / "out" / "learning_curves.png").is_file()
+
+
+def test_a_file_name_that_is_not_utf8_is_drawn_and_viewed(traj_file: Path, tmp_path: Path) -> None:
+    folder = tmp_path / "in"
+    folder.mkdir()
+    name = os.fsdecode(b"\xff")  # a legal Linux file name that Python holds as a lone surrogate
+    (folder / f"{name}.csv").write_bytes(traj_file.read_bytes())
+    (folder / f"{name}.json").write_bytes(traj_file.with_suffix(".json").read_bytes())
+    assert main(["plot", str(folder), "--out", str(tmp_path / "out")]) == 0
+    assert main(["view", str(folder), "--html", str(tmp_path / "v.html")]) == 0
+    assert "\ufffd" in (tmp_path / "v.html").read_text(encoding="utf-8")

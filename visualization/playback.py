@@ -28,7 +28,7 @@ from fmu.trajectory import Trajectory
 from visualization.layout import HarborLayout
 from visualization.output import write_files
 from visualization.runs import load_trajectories
-from visualization.scene import Legend, SceneRecorder, build_scene, scene_json
+from visualization.scene import Legend, SceneRecorder, build_scene, scene_json, shown_stem
 
 VIEWER_JS = Path(__import__("meshcat").__file__).parent / "viewer" / "dist" / "main.min.js"
 SPEED_RANGE = (1e-6, 1e6)  # playback speed factor: beyond it the animation's times round to 0 or overflow
@@ -215,7 +215,7 @@ def export_html(inputs: Iterable[str | os.PathLike], out_html: str | os.PathLike
     """Write the offline viewer of the trajectories (CSV files and/or run directories) to ``out_html``."""
     trajectories, rec, layout, legend, _ = _scene_for(inputs, speed)
     out = Path(out_html)
-    title = "usv-berthing: " + ", ".join(t.path.stem for t in trajectories)
+    title = "usv-berthing: " + ", ".join(shown_stem(t.path) for t in trajectories)
     page = static_html(rec, layout, legend, speed, title).encode("utf-8")
     write_files(out.parent, {out.name: page}, "HTML file")
     return out

@@ -14,6 +14,7 @@ which is where meshcat's orbit controls look):
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import meshcat.geometry as g
@@ -195,10 +196,16 @@ def contact_points(traj: Trajectory) -> np.ndarray:
     return xy[np.sort(first)]
 
 
+def shown_stem(path: Path) -> str:
+    """A file's stem as text that can be drawn and written: a byte of a name that is not UTF-8
+    (which Python holds as a lone surrogate) shows as U+FFFD."""
+    return "".join("\ufffd" if 0xD800 <= ord(c) <= 0xDFFF else c for c in path.stem)
+
+
 def trajectory_label(traj: Trajectory) -> str:
     """File stem, controller, case and outcome, e.g. ``eval_case1 · sgac · case 1 · berthed``."""
     side = traj.sidecar
-    parts = [traj.path.stem]
+    parts = [shown_stem(traj.path)]
     controller = side.get("controller")
     if isinstance(controller, dict):
         name = controller.get("algo") or controller.get("name") or controller.get("kind")
