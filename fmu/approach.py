@@ -118,6 +118,27 @@ def _ring_clearance(harbor, ring: np.ndarray) -> float:
     return float(min(gaps))
 
 
+def pose_problem(harbor, x: float, y: float, psi: float, hull) -> str | None:
+    """Why a start pose is not free in ``harbor`` (the bow within the redundancy distance, the hull
+    touching or outside the water), or None."""
+    clearance = float(harbor.reference_clearance(np.array([[x, y]]))[0])
+    if clearance < harbor.redundancy_distance:
+        return f"the bow is {clearance:.3g} m from a wall or obstacle, closer than the redundancy distance"
+    return harbor.hull_obstruction(x, y, psi, hull)
+
+
+def parse_start(text: str) -> tuple[float, float, float]:
+    """``X,Y,PSI_DEG`` (m, m, deg) -> (X, Y, psi rad), or a one-line error."""
+    parts = text.split(",")
+    try:
+        x, y, psi = (float(v) for v in parts)
+    except ValueError:
+        raise UserError(f"must be X,Y,PSI_DEG (three numbers: m, m, deg), got {text[:60]!r}", field="start") from None
+    if not all(math.isfinite(v) and abs(v) <= 1e5 for v in (x, y, psi)):
+        raise UserError(f"numbers must be finite and within 1e5, got {text[:60]!r}", field="start")
+    return x, y, math.radians(psi)
+
+
 def draw_pose(harbor, region: ApproachRegion, rng: np.random.Generator, hull) -> np.ndarray:
     """A start state from the region whose hull fits the harbour (redrawn until it does)."""
     for _ in range(MAX_REDRAWS):

@@ -109,7 +109,7 @@ class Simulation:
 
 
 def simulate_case(
-    case: int,
+    case: int | None,
     harbor_path: str | os.PathLike | None = None,
     actions: np.ndarray | None = None,
     steps: int = 150,
@@ -120,8 +120,10 @@ def simulate_case(
     environment: Any = None,
     seed: int = 0,
     moor: bool = False,
+    start: tuple[float, float, float] | None = None,
 ) -> Simulation:
-    """Vessel FMU + harbor layer from start ``case`` of the harbor (the paper's when None).
+    """Vessel FMU + harbor layer from start ``case`` of the harbor (the paper's when None), or from
+    the pose ``start`` (X, Y, psi rad; at rest), which must be free in the harbour.
 
     The thrust is ``actions`` (K, 2), [tau_u, tau_r] per step and zero after the K-th step; or,
     with ``controller_fmu``, the outputs of that FMU (an exported controller: inputs u, v, r, X,
@@ -146,7 +148,16 @@ def simulate_case(
         raise UserError("actions and a controller FMU exclude each other: the controller FMU sets the thrust", field="actions")
     hull = hull or PAPER_HULL
     harbor = paper_harbor() if harbor_path is None else load_harbor(harbor_path, hull=hull)
-    start = harbor.start_state(case)
+    if start is not None:
+        from fmu.approach import pose_problem
+
+        why = pose_problem(harbor, *start, hull)
+        if why:
+            raise UserError(f"start pose ({start[0]:g}, {start[1]:g}, {math.degrees(start[2]):g} deg) in harbour "
+                            f"{harbor.name!r}: {why}", field="start")
+        start = np.array([0.0, 0.0, 0.0, *start])
+    else:
+        start = harbor.start_state(case)
     _check_steps(steps)
     actions = _check_actions(actions, "actions")
     controller = None if controller_fmu is None else load_controller(controller_fmu)
@@ -181,7 +192,8 @@ def simulate_case(
         source = _with_provenance({"kind": "fmu", "path": str(controller_fmu), "harbor_file": harbor_file})
     if controller is not None:
         parameters[controller.name] = dict(controller_parameters or {})
-    master = Master(components, connections, external_inputs=externals, source=f"case {case}", parameters=parameters)
+    where = f"case {case}" if case is not None else f"start ({start[3]:g}, {start[4]:g}, {math.degrees(start[5]):g} deg)"
+    master = Master(components, connections, external_inputs=externals, source=where, parameters=parameters)
     starts = {"vessel": {**dict(zip(STATE_NAMES, map(float, start))),
                          **({} if environment is not None else dict(zip(DISTURBANCE_NAMES, map(float, tau_d))))}}
     sim = _run(master, steps, actions, vessel, layer, starts=starts, case=case, source=source, moor=moor)

@@ -45,10 +45,10 @@ class Episode:
 
 @torch.no_grad()
 def run_episode(env, actor: nn.Module | Callable[[np.ndarray], np.ndarray], seed: int | None = None,
-                record: bool = False) -> Episode:
+                record: bool = False, start_state: np.ndarray | None = None) -> Episode:
     """Drive ``env`` with the deterministic actor (or any policy: observation -> action) until
-    termination or truncation. Recorded actions are the ones the vessel was given (after the env's
-    clip and, in a governed run, its rate governor)."""
+    termination or truncation, from ``start_state`` (6,) if given, else the env's own start. Recorded
+    actions are the ones the vessel was given (after the env's clip and, in a governed run, its rate governor)."""
     if isinstance(actor, nn.Module):
         module = actor
 
@@ -56,7 +56,7 @@ def run_episode(env, actor: nn.Module | Callable[[np.ndarray], np.ndarray], seed
             return module(torch.as_tensor(observation, dtype=torch.float32)).numpy().astype(np.float64)
     else:
         act = actor
-    obs, info = env.reset(seed=seed)
+    obs, info = env.reset(seed=seed, options=None if start_state is None else {"start_state": start_state})
     step_size = float(getattr(env, "step_size", 1.0))
     rows: dict[str, list[float]] = {name: [] for name in ("time", "u", "v", "r", "X", "Y", "psi", "tau_u", "tau_r",
                                                           "contact", "clearance")}

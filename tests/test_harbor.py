@@ -133,7 +133,7 @@ _BOWTIE = [[0, 3.2], [3.5, 3.6], [3.5, 3.2], [0, 3.7]]
 
 BAD = {
     "wrong_format": (_set(("format",), "geojson"), r"format: must be 'usv-berthing-harbor'"),
-    "wrong_version": (_set(("version",), 3), r"version: must be one of 1, 2, got 3"),
+    "wrong_version": (_set(("version",), 4), r"version: must be one of 1, 2, 3, got 4"),
     "limits_in_version_1": (_set(("version",), 1), r"limits: needs version 2"),
     "limit_not_positive": (_set(("limits", "yaw_rate_deg_s"), 0), r"limits.yaw_rate_deg_s: must be > 0"),
     "limit_beyond_the_guard": (_set(("limits", "surge_speed"), 50), r"limits.surge_speed: 50 is beyond the limit of 10"),
@@ -195,12 +195,12 @@ def _load(tmp_path: Path, d: dict) -> Harbor:
 def test_version_1_files_still_read_with_the_default_limits(tmp_path: Path) -> None:
     data = json.loads((EXAMPLES_DIR / "slip.json").read_text())
     data["version"] = 1
-    del data["limits"]
+    del data["limits"], data["approach"]
     path = tmp_path / "old.json"
     path.write_text(json.dumps(data))
     harbor = load_harbor(path)
     assert harbor.limits == load_harbor(EXAMPLES_DIR / "slip.json").limits
-    assert harbor.to_dict()["version"] == 2  # written back in the current version
+    assert harbor.to_dict()["version"] == 2  # written back in the lowest version that holds it (3 with an approach)
 
 
 def test_a_harbor_may_set_its_own_limits(tmp_path: Path) -> None:

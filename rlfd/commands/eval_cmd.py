@@ -10,6 +10,11 @@ def register(subparsers) -> None:
                               description="Print one JSON object (episodes, mean_return, success_rate, final errors).")
     p.add_argument("run_dir", metavar="RUN_DIR")
     p.add_argument("--case", type=int, default=None, help="start case (default: the case it trained on)")
+    p.add_argument("--starts", metavar="N|FILE.csv", default=None,
+                   help="test from many start poses instead of a case: N poses drawn from the harbour's approach region "
+                   "with the held-out seed (the same set on every machine, disjoint from every training draw), or the "
+                   "poses of a CSV file with the header X,Y,psi_deg; the JSON gives the success rate with its Wilson "
+                   "95 %% interval, the reasons and the worst poses (docs/training.md)")
     p.add_argument("--episodes", type=int, default=1, help="test episodes (default 1: the task is deterministic)")
     p.add_argument("--traj-out", default=None, metavar="DIR", help="write each episode's trajectory CSV + sidecar here")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -36,6 +41,15 @@ def run(args) -> int:
     from rlfd.config import disturbance_text
 
     disturbance = disturbance_text(args.disturbance) if args.disturbance is not None else None
+    if args.starts is not None:
+        from rlfd.pose_test import evaluate_run_on_poses
+
+        if args.case is not None or args.traj_out is not None or args.episodes != 1:
+            raise UserError("--starts tests one episode from each pose: not with --case, --episodes or --traj-out")
+        result = evaluate_run_on_poses(args.run_dir, args.starts, disturbance, args.governor_estimate, args.moor,
+                                       progress=not args.quiet)
+        print(json.dumps(result))
+        return 0
     result = evaluate_run(args.run_dir, case=args.case, episodes=args.episodes, traj_out=args.traj_out,
                           progress=not args.quiet, disturbance=disturbance, governor_estimate=args.governor_estimate, moor=args.moor)
     print(json.dumps(result))

@@ -19,16 +19,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     what = sub.add_mutually_exclusive_group(required=True)
     what.add_argument("--system", metavar="FILE.ssd", help="an SSP 1.0 system (see docs/cosimulation.md)")
     what.add_argument("--case", type=int, metavar="N", help="start case of the harbor (paper: 1, 2, 3)")
-    sub.add_argument("--harbor", metavar="FILE", help="harbor file (with --case; default: the paper's harbor)")
+    what.add_argument("--start", metavar="X,Y,PSI_DEG",
+                      help="start from this pose (m, m, deg; at rest) instead of a case; it must be free in the harbour "
+                      "(the bow outside the redundancy distance, the hull in the water)")
+    sub.add_argument("--harbor", metavar="FILE", help="harbor file (with --case or --start; default: the paper's harbor)")
     sub.add_argument("--actions", metavar="FILE.csv",
                      help="header tau_u,tau_r, one row per step, values in [-1, 1]; after the last row the thrust is zero "
                      "(default: zero thrust throughout)")
     sub.add_argument("--controller", metavar="FILE.fmu",
-                     help="with --case: a controller FMU (from berth export; inputs u, v, r, X, Y, psi, outputs tau_u, "
+                     help="with --case or --start: a controller FMU (from berth export; inputs u, v, r, X, Y, psi, outputs tau_u, "
                      "tau_r) closing the loop with the vessel FMU; not with --actions. A system names its controller "
                      "as a component instead (examples/systems/closed_loop.ssd)")
     sub.add_argument("--disturbance", metavar="SPEC",
-                     help="with --case: a current and wind, or a disturbance FMU by path, as JSON text or a .json file "
+                     help="with --case or --start: a current and wind, or a disturbance FMU by path, as JSON text or a .json file "
                      "(docs/cosimulation.md, \"The disturbance spec\"); default: the harbor's own environment, if any")
     sub.add_argument("--seed", type=int, default=0, metavar="N",
                      help="draws the spec's ranges and the environment FMU's gust seed (default 0)")
@@ -49,6 +52,9 @@ def run(args: argparse.Namespace) -> int:
 
     from fmu.trajectory import check_trajectory_path, sidecar_path, write_trajectory
 
+    from fmu.approach import parse_start
+
+    start = parse_start(args.start) if args.start is not None else None
     if args.system is not None and args.harbor is not None:
         raise UserError("--harbor goes with --case; a system names its harbor in its harbor-layer component")
     if args.system is not None and args.controller is not None:
@@ -71,7 +77,7 @@ def run(args: argparse.Namespace) -> int:
     else:
         sim = simulate_case(args.case, harbor_path=args.harbor, actions=actions, controller_fmu=args.controller,
                             steps=150 if args.steps is None else args.steps, environment=environment, seed=args.seed,
-                            moor=args.moor)
+                            moor=args.moor, start=start)
     if len(sim.columns["time"]) == 0:  # failed before the first communication point (e.g. a bad parameter)
         raise UserError(f"{sim.reason or 'the simulation recorded nothing'} (no trajectory written)")
     sidecar = sim.sidecar()

@@ -1,0 +1,136 @@
+"""The approach region (docs/harbor-format.md, "approach"): validated, drawn from reproducibly,
+trained from, and tested over (``berth eval --starts``, ``berth simulate --start``)."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fmu.approach import held_out_poses, pose_problem
+from fmu.errors import UserError
+from fmu.harbor import Harbor, load_harbor, paper_harbor
+from fmu.vessel import PAPER_HULL
+from rlfd.cli import main
+
+ROOT = Path(__file__).resolve().parent.parent
+HARBORS = ROOT / "examples" / "harbors"
+GOVERNED = ROOT / "examples" / "pretrained" / "sgac-governor-case1"
+
+
+@pytest.mark.parametrize("name", ["paper", "slip", "quay_moored"])
+def test_every_shipped_harbour_has_a_valid_approach_region(name: str) -> None:
+    harbor = load_harbor(HARBORS / f"{name}.json")
+    assert harbor.approach is not None and harbor.to_dict()["version"] == 3
+    poses = held_out_poses(harbor, harbor.approach, 50, PAPER_HULL)
+    assert harbor.approach.contains(poses[:, 3:5]).all()
+    assert all(pose_problem(harbor, *p[3:], PAPER_HULL) is None for p in poses)
+    assert np.all((poses[:, 5] >= 0) & (poses[:, 5] <= 2 * math.pi)) and np.all(poses[:, :3] == 0)
+
+
+def test_the_held_out_poses_are_the_same_every_time_and_not_a_training_draw() -> None:
+    harbor = paper_harbor()
+    a = held_out_poses(harbor, harbor.approach, 20, PAPER_HULL)
+    np.testing.assert_array_equal(a, held_out_poses(harbor, harbor.approach, 20, PAPER_HULL))
+    assert not np.array_equal(a, held_out_poses(harbor, harbor.approach, 20, PAPER_HULL, salt=1))
+
+
+def test_training_episodes_start_from_poses_of_the_region_drawn_reproducibly() -> None:
+    from rlfd.config import make_config
+    from rlfd.evaluate import make_env
+
+    env = make_env(make_config("sgac", starts="approach", backend="twin"))
+    env.reset(seed=7)
+    first = [env.state.copy()] + [env.reset()[1] and env.state.copy() for _ in range(30)]
+    env.reset(seed=7)
+    again = [env.state.copy()] + [env.reset()[1] and env.state.copy() for _ in range(30)]
+    np.testing.assert_array_equal(np.array(first), np.array(again))
+    poses = np.array(first)
+    assert env.harbor.approach.contains(poses[:, 3:5]).all()
+    assert len({round(p[5], 6) for p in poses}) == len(poses)  # headings drawn, not one case's
+
+
+def _region(**changes: object) -> dict:
+    data = json.loads((HARBORS / "paper.json").read_text())
+    data["approach"] = {**data["approach"], **changes}
+    return data
+
+
+@pytest.mark.parametrize("changes, says", [
+    ({"polygon": [[-1, 1], [5, 1], [5, 3], [-1, 3]]}, "not inside the water"),
+    ({"polygon": [[0.3, 1], [5, 1], [5, 3], [0.3, 3]]}, "closer than redundancy_distance"),
+    ({"heading_deg": [90, 10]}, "above high"),
+    ({"heading_deg": [0, 400]}, "more than a full turn"),
+    ({"heading_deg": [0]}, "pair"),
+    ({"surge_speed": [0, 2.0]}, "surge limit"),
+    ({"polygon": [[1, 1], [5, 1], [1, 3], [5, 3]]}, "polygon"),
+    ({"extra": 1}, "unknown key"),
+])
+def test_a_bad_region_is_refused_in_one_line(changes: dict, says: str) -> None:
+    with pytest.raises(UserError, match=says) as info:
+        Harbor.from_dict(_region(**changes), source="h.json")
+    assert "\n" not in str(info.value) and "approach" in str(info.value)
+
+
+def test_a_region_over_an_obstacle_is_refused() -> None:
+    data = json.loads((HARBORS / "slip.json").read_text())
+    data["approach"]["polygon"] = [[1.0, 0.8], [11.2, 0.8], [11.2, 6.2], [1.0, 6.2]]
+    with pytest.raises(UserError, match="pier|obstacle|closer"):
+        Harbor.from_dict(data, source="slip.json")
+
+
+def test_simulate_from_an_arbitrary_pose(tmp_path: Path) -> None:
+    out = tmp_path / "s.csv"
+    assert main(["simulate", "--start", "5,3,200", "--steps", "3", "--out", str(out)]) == 0
+    first = out.read_text().splitlines()[1].split(",")
+    header = out.read_text().splitlines()[0].split(",")
+    row = dict(zip(header, first))
+    assert float(row["X"]) == 5.0 and float(row["Y"]) == 3.0 and math.isclose(float(row["psi"]), math.radians(200))
+
+
+@pytest.mark.parametrize("start, says", [("0.2,3,200", "redundancy"), ("5,3", "X,Y,PSI_DEG"), ("5,3,nan", "finite")])
+def test_a_bad_start_is_one_line(start: str, says: str, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    assert main(["simulate", "--start", start, "--out", str(tmp_path / "s.csv")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and says in err[0] and "--start" in err[0]
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("content, says", [
+    ("x,y,psi\n1,2,3\n", "header"), ("X,Y,psi_deg\n5,3\n", "line 2"), ("X,Y,psi_deg\n5,3,abc\n", "not a number"),
+    ("X,Y,psi_deg\n0.1,3,0\n", "redundancy"), ("X,Y,psi_deg\n", "no poses"),
+])
+def test_a_bad_pose_file_is_one_line(content: str, says: str, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    (tmp_path / "p.csv").write_text(content)
+    assert main(["eval", str(GOVERNED), "--starts", str(tmp_path / "p.csv"), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and says in err[0]
+
+
+def test_the_pose_tests_success_rate_is_a_count_of_per_pose_simulations_of_the_exported_fmu(
+        tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    harbor = paper_harbor()
+    poses = held_out_poses(harbor, harbor.approach, 6, PAPER_HULL)
+    poses[0, 3:] = (9.0, 5.0, math.radians(270.0))  # case 1's pose: the controller's own case succeeds
+    texts = [f"{float(p[3])!r},{float(p[4])!r},{math.degrees(p[5])!r}" for p in poses]
+    lines = ["X,Y,psi_deg"] + texts
+    (tmp_path / "poses.csv").write_text("\n".join(lines) + "\n")
+    assert main(["eval", str(GOVERNED), "--starts", str(tmp_path / "poses.csv"), "--quiet"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["poses"] == 6 and result["results"][0]["success"]
+    fmu = tmp_path / "c.fmu"
+    assert main(["export", str(GOVERNED), "--out", str(fmu), "--feedthrough"]) == 0
+    outcomes = []
+    for i, p in enumerate(poses):
+        out = tmp_path / f"p{i}.csv"
+        assert main(["simulate", "--start", texts[i], "--controller", str(fmu),
+                     "--out", str(out)]) == 0
+        outcomes.append(json.loads(out.with_suffix(".json").read_text())["outcome"])
+    assert [o["success"] for o in outcomes] == [r["success"] for r in result["results"]]
+    assert result["success_rate"] == sum(o["success"] for o in outcomes) / 6
+    low, high = result["success_interval_95"]
+    assert low <= result["success_rate"] <= high
+    assert sum(result["reasons"].values()) == 6
