@@ -121,9 +121,12 @@ def simulate_case(
     seed: int = 0,
     moor: bool = False,
     start: tuple[float, float, float] | None = None,
+    vessel_parameters: Mapping[str, float] | None = None,
 ) -> Simulation:
     """Vessel FMU + harbor layer from start ``case`` of the harbor (the paper's when None), or from
     the pose ``start`` (X, Y, psi rad; at rest), which must be free in the harbour.
+    ``vessel_parameters`` are set on the vessel FMU (its hull ``m11`` ... ``d33``: a vessel off a
+    controller's model).
 
     The thrust is ``actions`` (K, 2), [tau_u, tau_r] per step and zero after the K-th step; or,
     with ``controller_fmu``, the outputs of that FMU (an exported controller: inputs u, v, r, X,
@@ -173,7 +176,7 @@ def simulate_case(
     components: list[Component] = [vessel, layer]
     connections = [Connection("vessel", n, "harbor", n) for n in ("X", "Y", "psi")]
     externals = [("vessel", n) for n in DISTURBANCE_NAMES]
-    parameters: dict[str, dict[str, Any]] = {}
+    parameters: dict[str, dict[str, Any]] = {"vessel": dict(vessel_parameters)} if vessel_parameters else {}
     weather = None
     if environment is not None:  # its outputs drive the vessel's tau_d (docs/cosimulation.md's convention)
         component, parameters["environment"] = environment_component(environment, np.random.default_rng(seed))
