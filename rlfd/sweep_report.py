@@ -27,6 +27,7 @@ from pathlib import Path
 
 from fmu.errors import UserError
 from fmu.files import atomic_output, new_folder, read_json, read_text
+from rlfd.time_to_controller import Milestone, first_success, holds_from, read_trials
 
 LAST_EVALS = 4  # success and distance are also reported over the last few evaluation checkpoints
 WINDOW = 50  # the moving mean of the claims' rules (episodes)
@@ -64,7 +65,7 @@ def entries(sweep, runs_dir: str | Path) -> list[Entry]:
 
 
 METRICS_COLUMNS = ("episode", "steps", "return", "success", "wall_time")  # what the page reads of metrics.csv
-EVALUATIONS_COLUMNS = ("episode", "return", "success", "final_distance", "lambda")  # and of evaluations.csv
+EVALUATIONS_COLUMNS = ("episode", "return", "success", "final_distance", "lambda", "wall_time")  # and of evaluations.csv
 FINAL_FIELDS = ("success_rate", "berthed_rate", "final_position_error", "final_heading_error", "max_yaw_rate",
                 "mean_return")  # what it reads of each result of final_test.json
 
@@ -117,6 +118,9 @@ class RunSummary:
     late_train_success: float = float("nan")  # success over the last WINDOW training episodes (its behaviour policy)
     final: dict | None = None  # final_test.json's "actor": the final test in full
     expert: dict | None = None  # final_test.json's "mpbe": MPBE alone at the end of training
+    first_success: Milestone | None = None  # the first successful test (rlfd.time_to_controller)
+    holds_from: Milestone | None = None  # the first test a streak of 3 successes in 4 tests starts at
+    test_interval: int = 0  # episodes between tests
 
 
 def summarise(run_dir: Path) -> RunSummary | None:
@@ -139,7 +143,43 @@ def summarise(run_dir: Path) -> RunSummary | None:
         tests=[(e["episode"], e["success"]) for e in evals],
         late_train_success=statistics.fmean(m["success"] for m in metrics[-WINDOW:]),
         **final_test(run_dir),
+        **milestones(evals),
     )
+
+
+def milestones(evals: list[dict[str, float]]) -> dict:
+    """The time-to-a-controller fields of a run's tests (rlfd.time_to_controller)."""
+    trials = read_trials(evals)
+    interval = trials[0].episode if trials else 0
+    return {"first_success": first_success(trials), "holds_from": holds_from(trials), "test_interval": interval}
+
+
+def milestone_cell(marks: list[Milestone | None], wall: bool = False) -> str:
+    """Median and range over seeds of a milestone's episode (or wall time), and how many never reach it."""
+    reached = [(m.wall_time if wall else m.episode) for m in marks if m is not None]
+    never = len(marks) - len(reached)
+    if not reached:
+        return f"never ({never})"
+    unit = " s" if wall else ""
+    text = f"{statistics.median(reached):.0f}{unit} ({min(reached):.0f}-{max(reached):.0f})"
+    return text + (f", never in {never}" if never else "")
+
+
+def time_table(groups: dict[str, list[RunSummary]], title: str) -> list[str]:
+    """Time to a controller: the first successful test and the test a streak holds from, over seeds."""
+    intervals = sorted({r.test_interval for runs in groups.values() for r in runs})
+    lines = [f"#### Time to a controller, {title}", "",
+             f"Median (range) over seeds of the test's episode; tests every {'/'.join(map(str, intervals))} episodes. "
+             "\"Holds from\": the first test that starts 3 successes in 4 tests. Wall times are each run's own "
+             "clock (runs trained side by side share the cores).", "",
+             "| | runs | first successful test (episode) | holds from (episode) | holds from (wall time) |",
+             "|---|---|---|---|---|"]
+    for label, runs in groups.items():
+        if runs:
+            lines.append(f"| {label} | {len(runs)} | {milestone_cell([r.first_success for r in runs])} "
+                         f"| {milestone_cell([r.holds_from for r in runs])} "
+                         f"| {milestone_cell([r.holds_from for r in runs], wall=True)} |")
+    return lines + [""]
 
 
 def final_test(run_dir: Path) -> dict:
@@ -489,6 +529,8 @@ def _page(jobs: list[Entry], out: Path, title: str, per_case: bool, notes: str |
         name = f"case {case}" if case is not None else f"case {chosen[0].case}, {chosen[0].algo}"
         episodes = sorted({j.episodes for j in chosen})
         lines += table(groups, f"{name} ({'/'.join(map(str, episodes))} episodes, backend {chosen[0].backend})")
+        if any(groups.values()):
+            lines += time_table(groups, name)
         figure = figures / f"{out.stem}_{'case' + str(case) if case is not None else 'curves'}.png"
         if any(groups.values()):  # plot_curves draws nothing without a finished run
             if not figures.is_dir():

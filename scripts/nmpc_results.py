@@ -107,10 +107,9 @@ def policy_step_us(controller: Path, steps: int = 20000) -> float:
     inst = FMUInstance(fmu, "timing", inputs=STATE_NAMES, outputs=("tau_u", "tau_r"))
     inst.setup(0.0)
     state = np.asarray(START_CASES[1], dtype=float)
-    best = math.inf
+    best, t = math.inf, 0.0
     for _ in range(3):
         start = time.perf_counter()
-        t = 0.0
         for _ in range(steps):
             inst.set_inputs(state)
             inst.do_step(t, 1.0)
