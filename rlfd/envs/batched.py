@@ -21,7 +21,8 @@ from typing import Any
 import numpy as np
 
 from fmu.harbor import Harbor, resolve_harbor
-from fmu.errors import UserError
+from rlfd.config import ConfigError
+from rlfd.envs.berthing import check_settings
 from fmu.task import (
     DRIFT_DIM,
     GOVERNOR_MARGIN,
@@ -44,6 +45,8 @@ from fmu.task import (
 from fmu.twin import integrate
 from fmu.vessel import ACTION_HIGH, ACTION_LOW, EULER, PAPER_VESSEL, VesselParams
 
+MAX_ENVS = 10_000_000  # ships: about 1 GB of state and bookkeeping arrays
+
 
 class BatchedBerthingEnv:
     """``num_envs`` independent berthing episodes stepped as one array computation."""
@@ -58,9 +61,13 @@ class BatchedBerthingEnv:
         limit_handling: str = "none",
         governor_margin: float = GOVERNOR_MARGIN,
     ) -> None:
+        check_settings(limit_handling=limit_handling, governor_margin=governor_margin)
         if limit_handling not in ("none", "governor"):
-            raise UserError(f"limit_handling must be none or governor here (terminate ends training episodes of "
-                            f"BerthingEnv), got {limit_handling!r}")
+            raise ConfigError("limit_handling", "must be none or governor here (terminate ends training episodes of "
+                              f"BerthingEnv), got {limit_handling!r}")
+        if not (isinstance(num_envs, (int, np.integer)) and not isinstance(num_envs, (bool, np.bool_))
+                and 1 <= num_envs <= MAX_ENVS):
+            raise ConfigError("num_envs", f"must be an integer in [1, {MAX_ENVS:,}], got {num_envs!r}")
         self.limit_handling, self.governor_margin = limit_handling, float(governor_margin)
         self.num_envs = int(num_envs)
         self.harbor = resolve_harbor(harbor)

@@ -45,7 +45,6 @@ from fmu.task import (
     OBS_DTYPE,
     BerthTask,
     GOVERNOR_MARGIN,
-    LIMIT_HANDLING,
     LimitMonitor,
     distance,
     disturbance_estimate,
@@ -62,6 +61,7 @@ from fmu.task import (
     task_from_harbor,
     yaw_disturbance_estimate,
 )
+from fmu.simulate import MAX_STEPS as MAX_EPISODE_STEPS  # a simulation's bound on its steps (docs/reliability.md)
 from fmu.vessel import ACTION_HIGH, ACTION_LOW, PAPER_HULL, PAPER_VESSEL, Hull, VesselParams
 from rlfd.envs.backends import Backend, make_backend
 
@@ -87,10 +87,10 @@ class BerthingEnv(gym.Env):
         governor_margin: float = GOVERNOR_MARGIN,
         governor_estimate: bool = False,
     ) -> None:
-        if limit_handling not in LIMIT_HANDLING:
-            raise UserError(f"limit_handling must be one of {', '.join(LIMIT_HANDLING)}, got {limit_handling!r}")
-        if governor_estimate and limit_handling != "governor":
-            raise UserError(f"governor_estimate needs limit_handling 'governor', got {limit_handling!r}")
+        check_settings(case=case, backend=backend, limit_handling=limit_handling, governor_margin=governor_margin,
+                       governor_estimate=governor_estimate)
+        if max_steps is not None:
+            check_max_steps(max_steps)
         self.limit_handling, self.governor_margin = limit_handling, float(governor_margin)
         self.governor_estimate = bool(governor_estimate)
         self._last_step: tuple[np.ndarray, np.ndarray] | None = None  # (s_{k-1}, applied action) for the estimates
@@ -285,6 +285,24 @@ class BerthingEnv(gym.Env):
         if start_state is not None:
             return _vector(start_state, 6, "start_state")
         return np.asarray(self.harbor.start_state(case), dtype=float)
+
+
+def check_settings(**settings: Any) -> None:
+    """Check env settings that are also run settings (``case``, ``backend``, ``limit_handling``,
+    ``governor_margin``, ``governor_estimate``) by the run configuration's own rules (``rlfd.config``:
+    type, finiteness, range): a :class:`rlfd.config.ConfigError` (a UserError) names the setting."""
+    from rlfd.config import make_config
+
+    make_config("td3", **settings)  # TD3's config holds exactly the shared settings
+
+
+def check_max_steps(max_steps: Any) -> None:
+    """``max_steps`` (T) must be an integer in [1, ``fmu.simulate.MAX_STEPS``]; ConfigError naming it."""
+    from rlfd.config import ConfigError
+
+    if not (isinstance(max_steps, (int, np.integer)) and not isinstance(max_steps, (bool, np.bool_))
+            and 1 <= max_steps <= MAX_EPISODE_STEPS):
+        raise ConfigError("max_steps", f"must be an integer in [1, {MAX_EPISODE_STEPS:,}], got {max_steps!r}")
 
 
 def _vector(value: Any, n: int, name: str) -> np.ndarray:

@@ -1,0 +1,109 @@
+"""Hardening of the run commands (issue 31): env settings, seeds, checkpoints, robustness, resume,
+full disks and TensorBoard folders (docs/reliability.md). Each case is a user mistake or a damaged
+file: one line, exit status 2, and the folder as it was (or, where a run is kept, resumable)."""
+
+from __future__ import annotations
+
+import errno
+import json
+import math
+import os
+import shutil
+from pathlib import Path
+
+import gymnasium
+import numpy as np
+import pytest
+
+import rlfd  # noqa: F401 (registers USVBerthing-v0)
+from fmu.errors import UserError
+from rlfd.cli import main
+from rlfd.config import make_config
+from rlfd.envs import BatchedBerthingEnv, BerthingEnv
+from tests.test_bad_input import _snapshot
+
+TINY = dict(algo="td3", case=1, episodes=2, seed=0, backend="twin", warmup_steps=50, batch_size=16,
+            checkpoint_every=1, eval_every=2)
+RANGE = '{"current": {"speed": [0, 0.025], "direction_deg": [0, 360]}}'
+FIXED = '{"current": {"speed": 0.02, "direction_deg": 30}}'
+
+
+def _no_space(*args: object, **kwargs: object) -> None:
+    raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+
+def _berth(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str]:
+    """``berth argv`` in-process: (exit status, stderr)."""
+    capsys.readouterr()
+    try:
+        status = main(argv)
+    except SystemExit as exit_:
+        status = exit_.code
+    return status, capsys.readouterr().err
+
+
+def _refused(argv: list[str], folder: Path, capsys: pytest.CaptureFixture[str], says: str) -> str:
+    """``berth argv`` ends with exit 2, one line naming ``says``, and ``folder`` as it was."""
+    before = _snapshot(folder)
+    status, err = _berth(argv, capsys)
+    lines = err.strip().splitlines()
+    assert status == 2, err
+    assert len(lines) == 1 and "Traceback" not in err, err
+    assert says.lower() in lines[0].lower(), lines[0]
+    assert _snapshot(folder) == before, "the folder changed"
+    return lines[0]
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A tiny td3 run and a tiny sgac run (twin backend, 2 episodes), trained once for the module."""
+    from rlfd.train import train
+
+    folder = tmp_path_factory.mktemp("runs")
+    train(make_config(**TINY), folder / "td3", progress=False)
+    train(make_config(**{**TINY, "algo": "sgac", "sequences": 2, "horizon": 2, "model_updates": 2, "cem_elites": 1}),
+          folder / "sgac", progress=False)
+    return folder
+
+
+def _copy_run(runs: Path, name: str, into: Path) -> Path:
+    return Path(shutil.copytree(runs / name, into / "run"))
+
+
+# ---- 1. env settings are checked like flags ------------------------------------------------------
+
+@pytest.mark.parametrize("settings, name", [
+    (dict(governor_margin=math.nan, limit_handling="governor"), "governor_margin"),
+    (dict(governor_margin=-2.0, limit_handling="governor"), "governor_margin"),
+    (dict(governor_margin=math.inf), "governor_margin"),
+    (dict(max_steps=-1), "max_steps"),
+    (dict(max_steps=0), "max_steps"),
+    (dict(max_steps=2.5), "max_steps"),
+    (dict(limit_handling="sometimes"), "limit_handling"),
+    (dict(governor_estimate="yes", limit_handling="governor"), "governor_estimate"),
+    (dict(backend="warp"), "backend"),
+])
+def test_nonsense_env_settings_are_refused_naming_the_setting(settings: dict, name: str) -> None:
+    settings = {"backend": "twin", **settings}
+    for make in (lambda: gymnasium.make("USVBerthing-v0", **settings), lambda: BerthingEnv(**settings)):
+        with pytest.raises(UserError, match=name) as caught:
+            make()
+        assert caught.value.field == name
+
+
+@pytest.mark.parametrize("settings, name", [
+    (dict(num_envs=2, governor_margin=math.nan, limit_handling="governor"), "governor_margin"),
+    (dict(num_envs=2, governor_margin=-2.0, limit_handling="governor"), "governor_margin"),
+    (dict(num_envs=0), "num_envs"),
+    (dict(num_envs=2, limit_handling="terminate"), "limit_handling"),
+])
+def test_nonsense_batched_env_settings_are_refused_naming_the_setting(settings: dict, name: str) -> None:
+    with pytest.raises(UserError, match=name):
+        BatchedBerthingEnv(**settings)
+
+
+def test_valid_env_settings_still_run() -> None:
+    env = gymnasium.make("USVBerthing-v0", backend="twin", max_steps=2, limit_handling="governor", governor_margin=0.5)
+    env.reset(seed=0)
+    assert env.step([1.0, 1.0])[3] is False and env.step([1.0, 1.0])[3] is True
+    assert np.isfinite(env.unwrapped.state).all()
