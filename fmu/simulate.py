@@ -148,6 +148,7 @@ def simulate_case(
     harbor = paper_harbor() if harbor_path is None else load_harbor(harbor_path, hull=hull)
     start = harbor.start_state(case)
     _check_steps(steps)
+    _check_seed(seed)
     actions = _check_actions(actions, "actions")
     controller = None if controller_fmu is None else load_controller(controller_fmu)
     environment = harbor.environment if environment is None else environment
@@ -368,6 +369,12 @@ def _check_steps(steps: int) -> None:
         raise UserError(f"steps must be a whole number >= 0, got {steps!r}", field="steps")
     if steps > MAX_STEPS:
         raise UserError(f"steps {steps} is more than {MAX_STEPS:,} (the whole trajectory is recorded in memory)", field="steps")
+
+
+def _check_seed(seed: int) -> None:
+    """The seed of the spec's draws: a whole number >= 0 (numpy's generators take no other)."""
+    if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or seed < 0:
+        raise UserError(f"must be a whole number >= 0, got {seed!r}", field="seed")
 
 
 def _check_actions(actions: np.ndarray | None, where: str) -> np.ndarray | None:

@@ -107,3 +107,26 @@ def test_valid_env_settings_still_run() -> None:
     env.reset(seed=0)
     assert env.step([1.0, 1.0])[3] is False and env.step([1.0, 1.0])[3] is True
     assert np.isfinite(env.unwrapped.state).all()
+
+
+# ---- 2. a negative seed with a disturbance spec ----------------------------------------------------
+
+@pytest.mark.parametrize("spec", [RANGE, FIXED], ids=["range", "fixed"])
+def test_a_negative_seed_with_a_disturbance_is_one_line(spec: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                      capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.chdir(tmp_path)
+    _refused(["simulate", "--case", "1", "--disturbance", spec, "--seed", "-1", "--out", "o.csv"], tmp_path, capsys, "--seed")
+    _refused(["train", "--algo", "td3", "--case", "1", "--episodes", "1", "--seed", "-1", "--backend", "twin", "--quiet",
+              "--disturbance", spec, "--out", "r"], tmp_path, capsys, "--seed")
+
+
+@pytest.mark.parametrize("spec", [RANGE, FIXED], ids=["range", "fixed"])
+def test_eval_of_a_run_with_a_negative_seed_is_one_line(spec: str, runs: Path, tmp_path: Path,
+                                                        monkeypatch: pytest.MonkeyPatch,
+                                                        capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.chdir(tmp_path)
+    run = _copy_run(runs, "td3", tmp_path)
+    config = json.loads((run / "config.json").read_text())
+    (run / "config.json").write_text(json.dumps({**config, "seed": -1, "disturbance": spec}))
+    _refused(["eval", "run", "--quiet"], tmp_path, capsys, "seed")
+    _refused(["eval", "run", "--quiet", "--disturbance", spec], tmp_path, capsys, "seed")
