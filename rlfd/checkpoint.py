@@ -20,7 +20,8 @@ from torch import nn
 
 from fmu.errors import UserError
 from fmu.files import atomic_write
-from fmu.task import OBS_DIM
+from fmu.task import OBS_DIM, BerthTask
+from rlfd.config import TrainConfig
 from rlfd.faults import fault_point
 from rlfd.nets import make_actor
 
@@ -47,9 +48,20 @@ def save_actor(path: str | os.PathLike, actor: nn.Module) -> None:
     atomic_write(path, lambda handle: torch.save(actor.state_dict(), handle))
 
 
+def has_checkpoint(path: str | os.PathLike) -> bool:
+    """Whether ``path`` (a run's ``last.pt``) is there: True for a file, False when nothing is; a
+    UserError for anything else (a directory), which no reader may pass over."""
+    path = Path(path)
+    if path.is_file():
+        return True
+    if path.exists() or path.is_symlink():
+        raise UserError(f"{path}: is not a file (a checkpoint is one file; move it out of the way)")
+    return False
+
+
 def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
     path = Path(path)
-    if not path.is_file():
+    if not has_checkpoint(path):
         raise UserError(f"{path}: no checkpoint (nothing to resume or evaluate)")
     data = _load_dict(path, "checkpoint")
     if data.get("format") != FORMAT:
@@ -59,27 +71,41 @@ def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
     return data
 
 
-def final_actor_state(run_dir: str | os.PathLike) -> tuple[Path, dict[str, Any], int]:
-    """(file, actor state_dict, episodes trained) of a run's final actor.
+def final_actor_state(run_dir: str | os.PathLike, cfg: TrainConfig | None = None) -> tuple[Path, dict[str, Any], int]:
+    """(file, actor state_dict, episodes trained) of a run's final actor, whose weights are all finite.
 
     From ``checkpoints/last.pt``; a run kept without it (e.g. the shipped example, whose replay
     buffer would weigh 15 MB) falls back to its newest ``checkpoints/actor_epNNNNN.pt`` snapshot.
+    With ``cfg`` (the run's ``config.json``), a ``last.pt`` of another learner is refused.
     """
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise UserError(f"{run_dir}: not a run directory (no such directory)")
     last = run_dir / LAST
-    if last.is_file():
+    if has_checkpoint(last):
         data = load_checkpoint(last)
         learner = data.get("learner")
         if not isinstance(learner, dict) or "actor" not in learner:
             raise UserError(f"{last}: no actor weights in the checkpoint (learner.actor missing)")
-        return last, learner["actor"], int(data.get("episode", 0))
-    newest = newest_snapshot(run_dir)
-    if newest is None:
-        raise UserError(f"{last}: no checkpoint (train the run first)")
-    episode, path = newest
-    return path, _load_dict(path, "actor snapshot"), episode
+        algo = data.get("config", {}).get("algo") if isinstance(data.get("config"), dict) else None
+        if cfg is not None and algo is not None and algo != cfg.algo:
+            raise UserError(f"{last}: a checkpoint of a {algo} run, but {run_dir / 'config.json'} is of {cfg.algo}")
+        path, state, episode = last, learner["actor"], int(data.get("episode", 0))
+    else:
+        newest = newest_snapshot(run_dir)
+        if newest is None:
+            raise UserError(f"{last}: no checkpoint (train the run first)")
+        episode, path = newest
+        state = _load_dict(path, "actor snapshot")
+    _check_finite(path, state)
+    return path, state, episode
+
+
+def _check_finite(path: Path, state: dict[str, Any]) -> None:
+    """Every tensor of an actor's state_dict is finite (a NaN weight makes every action NaN)."""
+    for name, value in state.items():
+        if isinstance(value, torch.Tensor) and value.is_floating_point() and not bool(torch.isfinite(value).all()):
+            raise UserError(f"{path}: actor weight {name} is not finite (a run that diverged?)")
 
 
 def newest_snapshot(run_dir: str | os.PathLike) -> tuple[int, Path] | None:
@@ -89,10 +115,15 @@ def newest_snapshot(run_dir: str | os.PathLike) -> tuple[int, Path] | None:
     return max(found) if found else None
 
 
-def load_actor(run_dir: str | os.PathLike) -> tuple[nn.Module, int]:
-    """The trained actor of a run (see :func:`final_actor_state`) and the episodes it trained."""
-    path, state, episode = final_actor_state(run_dir)
-    actor = make_actor(_obs_dim(state))
+def load_actor(run_dir: str | os.PathLike, cfg: TrainConfig | None = None) -> tuple[nn.Module, int]:
+    """The trained actor of a run (see :func:`final_actor_state`) and the episodes it trained; with
+    ``cfg`` (the run's ``config.json``) it must be that learner's and take that run's observation."""
+    path, state, episode = final_actor_state(run_dir, cfg)
+    inputs = _obs_dim(state)
+    if cfg is not None and inputs != BerthTask(observe_drift=cfg.observe_drift).obs_dim:
+        raise UserError(f"{path}: the actor takes {inputs} observations, but {Path(run_dir) / 'config.json'} "
+                        f"gives {BerthTask(observe_drift=cfg.observe_drift).obs_dim} (observe_drift {cfg.observe_drift})")
+    actor = make_actor(inputs)
     try:
         actor.load_state_dict(state)
     except (KeyError, RuntimeError) as exc:

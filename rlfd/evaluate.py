@@ -121,12 +121,12 @@ def load_learner(run_dir: str | Path, cfg: TrainConfig, env: Any) -> Any:
     """``run_dir``'s whole learner at its last checkpoint (actor, critics, model, MPBE), for
     experiments on a trained run beyond its actor; one line when the run keeps no ``last.pt``."""
     from rlfd.algos import make_learner
-    from rlfd.checkpoint import LAST, load_checkpoint
+    from rlfd.checkpoint import LAST, has_checkpoint, load_checkpoint
     from rlfd.dynamics import KnownModel
     from rlfd.mpbe import harbor_rule
 
     path = Path(run_dir) / LAST
-    if not path.is_file():
+    if not has_checkpoint(path):
         raise UserError(f"{path}: no full checkpoint (a slim run keeps only its actor)")
     learner = make_learner(cfg, env.task, harbor_rule(env.harbor), KnownModel(env.vessel))
     learner.load_state_dict(load_checkpoint(path)["learner"])
@@ -199,7 +199,7 @@ def evaluate_run(run_dir: str | Path, case: int | None = None, episodes: int = 1
     if episodes < 1:
         raise UserError("must be >= 1", field="episodes")
     cfg = TrainConfig.load(run_dir / "config.json")
-    actor, trained_episodes = load_actor(run_dir)
+    actor, trained_episodes = load_actor(run_dir, cfg)
     env = make_env(cfg, case, disturbance, governor_estimate=governor_estimate, moor=moor)
     torch.set_num_threads(1)
     results = []

@@ -200,8 +200,8 @@ def load_run(run_dir: str | os.PathLike) -> RunPolicy:
     from rlfd.config import TrainConfig
 
     run_dir = Path(run_dir)
-    path, actor_state, episodes = final_actor_state(run_dir)
     cfg = TrainConfig.load(run_dir / "config.json")
+    path, actor_state, episodes = final_actor_state(run_dir, cfg)
     harbor = resolve_harbor(cfg.harbor)
     task = task_from_harbor(harbor, observe_drift=cfg.observe_drift)
     policy = policy_from_state_dict(actor_state, str(path), task.obs_dim)

@@ -124,7 +124,8 @@ def load_runs(run_dirs: Sequence[str | Path]) -> list[tuple[Path, Any, Any]]:
     for run_dir in map(Path, run_dirs):
         if not run_dir.is_dir():
             raise UserError(f"{run_dir}: no such run directory")
-        runs.append((run_dir, TrainConfig.load(run_dir / "config.json"), load_actor(run_dir)[0]))
+        cfg = TrainConfig.load(run_dir / "config.json")
+        runs.append((run_dir, cfg, load_actor(run_dir, cfg)[0]))
     return runs
 
 

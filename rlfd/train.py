@@ -31,7 +31,7 @@ from rlfd.callbacks import (
     TensorBoard,
     keep_rows,
 )
-from rlfd.checkpoint import LAST, load_checkpoint
+from rlfd.checkpoint import LAST, has_checkpoint, load_checkpoint
 from rlfd.config import TrainConfig
 from rlfd.dynamics import KnownModel
 from rlfd.evaluate import make_env
@@ -70,7 +70,7 @@ def check_run_dir(run_dir: Path, cfg: TrainConfig, resume: bool) -> tuple[TrainC
     if differ:
         raise UserError(f"{config_path} differs in {', '.join(differ)}; resume with the run's own settings", field="resume")
     saved.episodes = cfg.episodes  # resuming may extend a run (never shorten it: checked against the checkpoint)
-    return saved, not (run_dir / LAST).is_file()
+    return saved, not has_checkpoint(run_dir / LAST)
 
 
 def resume_config(run_dir: Path, episodes: int, overrides: dict[str, Any]) -> TrainConfig:

@@ -130,3 +130,60 @@ def test_eval_of_a_run_with_a_negative_seed_is_one_line(spec: str, runs: Path, t
     (run / "config.json").write_text(json.dumps({**config, "seed": -1, "disturbance": spec}))
     _refused(["eval", "run", "--quiet"], tmp_path, capsys, "seed")
     _refused(["eval", "run", "--quiet", "--disturbance", spec], tmp_path, capsys, "seed")
+
+
+# ---- 3.-5. checkpoints that are not this run's final actor ------------------------------------------
+
+READERS = {"eval": ["eval", "run", "--quiet"], "export": ["export", "run", "--out", "c.onnx"],
+           "robustness": ["robustness", "run", "--out", "rob", "--cases", "1", "--speeds", "0", "--directions", "1", "--quiet"]}
+
+
+def _nan_weights(run: Path, runs: Path) -> None:
+    import torch
+
+    data = torch.load(run / "checkpoints" / "last.pt", weights_only=True)
+    data["learner"]["actor"]["0.weight"][0, 0] = math.nan
+    torch.save(data, run / "checkpoints" / "last.pt")
+
+
+def _last_is_a_directory(run: Path, runs: Path | None = None) -> None:
+    (run / "checkpoints" / "last.pt").unlink()
+    (run / "checkpoints" / "last.pt").mkdir()
+
+
+def _config_of(**changes: object):
+    def change(run: Path, runs: Path) -> None:
+        config = json.loads((run / "config.json").read_text())
+        (run / "config.json").write_text(json.dumps({**config, **changes}))
+    return change
+
+
+DAMAGE = {  # damage: (the run it is done to, what is done, a word of the line)
+    "last-pt-a-directory": ("td3", _last_is_a_directory, "not a file"),
+    "nan-weights": ("td3", _nan_weights, "not finite"),
+    "td3-checkpoint-in-an-sgac-run": ("sgac", lambda run, runs: shutil.copy(runs / "td3" / "checkpoints" / "last.pt",
+                                                                            run / "checkpoints" / "last.pt"), "td3"),
+    "config-says-td3": ("sgac", _config_of(algo="td3"), "td3"),
+    "config-observes-the-drift": ("td3", _config_of(observe_drift=True), "observations"),
+}
+
+
+@pytest.mark.parametrize("reader", list(READERS))
+@pytest.mark.parametrize("damage", list(DAMAGE))
+def test_a_checkpoint_that_is_not_the_runs_actor_is_one_line(damage: str, reader: str, runs: Path, tmp_path: Path,
+                                                             monkeypatch: pytest.MonkeyPatch,
+                                                             capsys: pytest.CaptureFixture[str]) -> None:
+    algo, change, says = DAMAGE[damage]
+    monkeypatch.chdir(tmp_path)
+    change(_copy_run(runs, algo, tmp_path), runs)
+    _refused(READERS[reader], tmp_path, capsys, says)
+
+
+def test_resume_refuses_a_last_pt_that_is_a_directory_and_keeps_the_rows(runs: Path, tmp_path: Path,
+                                                                         monkeypatch: pytest.MonkeyPatch,
+                                                                         capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.chdir(tmp_path)
+    _last_is_a_directory(_copy_run(runs, "td3", tmp_path))
+    argv = ["train", "--algo", "td3", "--case", "1", "--episodes", "2", "--seed", "0", "--backend", "twin", "--quiet",
+            "--out", "run", "--resume"]
+    _refused(argv, tmp_path, capsys, "not a file")
