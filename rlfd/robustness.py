@@ -17,18 +17,23 @@ import argparse
 import csv
 import json
 import math
-from collections.abc import Sequence
+import os
+import shutil
+import tempfile
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 from fmu.errors import UserError
-from fmu.files import atomic_write, write_csv
+from fmu.files import TEMP_SUFFIX, atomic_write, write_csv
 
 TOP_SPEED = 0.25  # m/s: tau_u / d11 at full thrust, the hull's speed through the water
 SPEEDS_PERCENT = (0.0, 5.0, 10.0, 20.0)  # of TOP_SPEED
 DIRECTIONS = 8  # equally spaced from 0 deg
 HEADING_TOLERANCE = math.radians(15.0)  # success's heading error
+MAX_CELLS = 100_000  # test episodes of one call: about 3 h on one core (SECONDS_PER_CELL)
+SECONDS_PER_CELL = 0.1  # a 150-step episode on the fmu backend, measured on one core (the twin's is ~0.04 s)
 
 
 @dataclass(frozen=True)
@@ -114,6 +119,16 @@ def cell_probe_parser(description: str, runs_help: str, out_required: bool = Fal
     return parser
 
 
+def check_grid_size(cells: int, max_cells: int) -> None:
+    """Refuse a grid of more than ``max_cells`` cells (one test episode each), naming its count and
+    the time it would take at about ``SECONDS_PER_CELL``."""
+    if cells > max_cells:
+        hours = cells * SECONDS_PER_CELL / 3600
+        raise UserError(f"{cells:,} cells (runs x cases x speeds x directions, about {hours:,.1f} h at "
+                        f"{SECONDS_PER_CELL:g} s each) are more than {max_cells:,}: test fewer, or raise it",
+                        field="max_cells")
+
+
 def load_runs(run_dirs: Sequence[str | Path]) -> list[tuple[Path, Any, Any]]:
     """(run directory, its TrainConfig, its final actor) of each run, all loaded before any cell runs;
     a UserError for a folder that is not a run directory."""
@@ -132,11 +147,13 @@ def load_runs(run_dirs: Sequence[str | Path]) -> list[tuple[Path, Any, Any]]:
 def evaluate_cells(run_dirs: Sequence[str | Path], cases: Sequence[int] = (1, 2, 3),
                    speeds_percent: Sequence[float] = SPEEDS_PERCENT, directions: int = DIRECTIONS,
                    progress: bool = True, own_case: bool = False, wind_speed: float = 0.0,
-                   governor_estimate: bool | None = None, moor: bool | None = None) -> list[Cell]:
+                   governor_estimate: bool | None = None, moor: bool | None = None,
+                   max_cells: int = MAX_CELLS) -> list[Cell]:
     """Every (run, case, speed, direction) cell: one deterministic test episode under a fixed current
     (plus a steady wind of ``wind_speed`` m/s towards the same direction). With ``own_case`` each
     run is tested from the case it was trained on only (per-case controllers); ``governor_estimate``
-    and ``moor`` (the mooring task) replace the runs' own settings (``rlfd.evaluate.make_env``)."""
+    and ``moor`` (the mooring task) replace the runs' own settings (``rlfd.evaluate.make_env``).
+    A grid of more than ``max_cells`` cells is refused before any runs, with its count and time."""
     import torch
     from tqdm import tqdm
 
@@ -149,6 +166,7 @@ def evaluate_cells(run_dirs: Sequence[str | Path], cases: Sequence[int] = (1, 2,
         raise UserError("speeds must be in [0, 800] % of the top speed (at most 2 m/s)", field="speeds")
     if not (math.isfinite(wind_speed) and 0 <= wind_speed <= 30):
         raise UserError(f"must be in [0, 30] m/s, got {wind_speed:g}", field="wind")
+    check_grid_size(len(run_dirs) * (1 if own_case else len(cases)) * len(speeds_percent) * directions, max_cells)
     runs = load_runs(run_dirs)
     estimates = {run_dir: governor_estimate_of(cfg, governor_estimate, str(run_dir))  # checked before the first cell
                  for run_dir, cfg, _ in runs}
@@ -226,17 +244,44 @@ def success_interval(cells: Sequence[Cell], level: float = 0.95, draws: int = 10
     return float(wins.sum() / sizes.sum()), float(low), float(high)
 
 
-def write_outputs(cells: Sequence[Cell], out: str | Path) -> list[Path]:
-    """cells.csv (every cell) and summary.md (the table); the polar plots are the CLI's
-    (``visualization.plots.write_polar_success`` on :func:`by_learner`: rlfd does not draw)."""
+def write_outputs(cells: Sequence[Cell], out: str | Path, draw: Callable[[Path], list[Path]] | None = None) -> list[Path]:
+    """cells.csv (every cell), summary.md (the table) and what ``draw(folder)`` writes into ``folder``
+    (the CLI's polar plots, ``visualization.plots.write_polar_success`` on :func:`by_learner`: rlfd
+    does not draw), all or none (docs/reliability.md): each is written whole into a staging folder
+    inside ``out``, then renamed into it. On a failure (a full disk) ``out`` is as it was: earlier
+    results kept, a folder this call created removed."""
     out = Path(out)
+    created = _first_missing(out)
     try:
         out.mkdir(parents=True, exist_ok=True)
+        staging = Path(tempfile.mkdtemp(dir=out, prefix=".robustness.", suffix=TEMP_SUFFIX))
     except OSError as exc:
         raise UserError(f"{out}: cannot create the folder ({exc.strerror})", field="out") from None
-    written = [write_csv(out / "cells.csv", [asdict(cell) for cell in cells], list(Cell.__dataclass_fields__))]
-    written.append(atomic_write(out / "summary.md", "\n".join(summary_table(cells)) + "\n"))
-    return written
+    try:
+        staged = [write_csv(staging / "cells.csv", [asdict(cell) for cell in cells], list(Cell.__dataclass_fields__)),
+                  atomic_write(staging / "summary.md", "\n".join(summary_table(cells)) + "\n")]
+        staged += draw(staging) if draw is not None else []
+        for path in staged:
+            os.replace(path, out / path.name)
+        return [out / path.name for path in staged]
+    except BaseException as exc:
+        if created is not None:
+            shutil.rmtree(created, ignore_errors=True)
+        if isinstance(exc, OSError):
+            raise UserError(f"{out}: cannot write the results ({exc.strerror or exc}); the folder is as it was",
+                            field="out") from None
+        raise
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+
+
+def _first_missing(path: Path) -> Path | None:
+    """The outermost folder of ``path`` that does not exist yet (``path`` itself, or an ancestor), or None."""
+    if path.exists():
+        return None
+    while not path.parent.exists():
+        path = path.parent
+    return path
 
 
 def summary_table(cells: Sequence[Cell]) -> list[str]:

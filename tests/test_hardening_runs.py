@@ -187,3 +187,51 @@ def test_resume_refuses_a_last_pt_that_is_a_directory_and_keeps_the_rows(runs: P
     argv = ["train", "--algo", "td3", "--case", "1", "--episodes", "2", "--seed", "0", "--backend", "twin", "--quiet",
             "--out", "run", "--resume"]
     _refused(argv, tmp_path, capsys, "not a file")
+
+
+# ---- 4. berth robustness: the grid's size, a full disk ---------------------------------------------
+
+def test_a_huge_robustness_grid_is_refused_at_once_with_its_count(runs: Path, tmp_path: Path,
+                                                                  monkeypatch: pytest.MonkeyPatch,
+                                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    import time
+
+    import rlfd.evaluate
+
+    def no_cell(*args: object, **kwargs: object) -> None:
+        raise AssertionError("a cell ran")
+
+    monkeypatch.chdir(tmp_path)
+    _copy_run(runs, "td3", tmp_path)
+    start = time.perf_counter()
+    with monkeypatch.context() as patched:
+        patched.setattr(rlfd.evaluate, "run_episode", no_cell)  # refused before the first cell
+        line = _refused(READERS["robustness"][:-3] + ["--directions", "1000000", "--quiet"], tmp_path, capsys, "--max-cells")
+    assert "1,000,000 cells" in line and " h " in line and time.perf_counter() - start < 5
+    _refused(READERS["robustness"][:-3] + ["--directions", "2", "--max-cells", "1", "--quiet"], tmp_path, capsys, "2 cells")
+    status, err = _berth(READERS["robustness"][:-3] + ["--directions", "2", "--max-cells", "2", "--quiet"], capsys)
+    assert status == 0, err
+    assert len((tmp_path / "rob" / "cells.csv").read_text().splitlines()) == 3
+
+
+@pytest.mark.parametrize("before", ["missing", "empty", "earlier-results"])
+@pytest.mark.parametrize("full_at", ["summary", "figure"])
+def test_robustness_on_a_full_disk_is_one_line_and_keeps_the_folder(before: str, full_at: str, runs: Path,
+                                                                     tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                                     capsys: pytest.CaptureFixture[str]) -> None:
+    import matplotlib.figure
+
+    import rlfd.robustness
+
+    monkeypatch.chdir(tmp_path)
+    _copy_run(runs, "td3", tmp_path)
+    if before == "empty":
+        (tmp_path / "rob").mkdir()
+    if before == "earlier-results":
+        assert _berth(READERS["robustness"][:-2] + ["2", "--quiet"], capsys)[0] == 0
+        assert len(list((tmp_path / "rob").iterdir())) == 3
+    if full_at == "summary":
+        monkeypatch.setattr(rlfd.robustness, "atomic_write", _no_space)
+    else:
+        monkeypatch.setattr(matplotlib.figure.Figure, "savefig", _no_space)
+    _refused(READERS["robustness"], tmp_path, capsys, "rob")

@@ -6,6 +6,8 @@ import argparse
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
+    from rlfd.robustness import MAX_CELLS
+
     sub = subparsers.add_parser(
         "robustness",
         help="test trained runs under a current from several directions and speeds; table and polar plots",
@@ -30,6 +32,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     sub.add_argument("--moor", action=argparse.BooleanOptionalAction, default=None,
                      help="test under the mooring task (the lines hold the ship at its first berthed state until T; "
                      "docs/robustness.md, \"Mooring\"); default: each run's own setting (moor_at_berth)")
+    sub.add_argument("--max-cells", type=int, default=MAX_CELLS, metavar="N",
+                     help=f"refuse a grid of more than N cells, one test episode each (default {MAX_CELLS:,}, about 3 h)")
     sub.add_argument("--quiet", action="store_true", help="no progress bar")
     sub.set_defaults(handler=run)
 
@@ -55,11 +59,12 @@ def run(args: argparse.Namespace) -> int:
     cells = evaluate_cells(args.run_dirs, cases=_numbers(args.cases, "cases", int),
                            speeds_percent=_numbers(args.speeds, "speeds", float), directions=args.directions,
                            progress=not args.quiet, own_case=args.own_case, wind_speed=args.wind,
-                           governor_estimate=args.governor_estimate, moor=args.moor)
-    written = write_outputs(cells, args.out)
-    for label, (stem, mine) in by_learner(cells).items():
-        title = label + (f", wind {args.wind:g} m/s the same way" if args.wind > 0 else "")
-        written.append(write_polar_success(mine, Path(args.out) / f"{stem}.png", title=title))
-    for path in written:
+                           governor_estimate=args.governor_estimate, moor=args.moor, max_cells=args.max_cells)
+    def draw(folder: Path) -> list[Path]:
+        wind = f", wind {args.wind:g} m/s the same way" if args.wind > 0 else ""
+        return [write_polar_success(mine, folder / f"{stem}.png", title=label + wind)
+                for label, (stem, mine) in by_learner(cells).items()]
+
+    for path in write_outputs(cells, args.out, draw):
         print(path)
     return 0
