@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from fmu.errors import UserError
-from fmu.files import atomic_write
+from fmu.files import atomic_write, read_text
 from rlfd.trainer import EpisodeResult, Trainer
 
 METRICS_HEADER = ("episode", "steps", "return", "success", "final_distance", "lambda", "wall_time")
@@ -217,17 +217,44 @@ class TensorBoard(BaseCallback):
             self.writer.close()
 
 
-def keep_rows(path: Path, episodes: int) -> None:
-    """Keep the complete rows of ``path`` up to ``episodes`` (later ones were written after the
-    checkpoint a run resumes from; a row cut short by a kill or a full disk is dropped too); atomic."""
-    if not path.is_file():
+def read_rows(path: Path) -> list[list[str]]:
+    """The complete rows of a run's table (``metrics.csv``, ``evaluations.csv``: METRICS_HEADER)
+    after its header, none for a missing or empty file. A row cut short by a kill or a full disk, or
+    otherwise not whole, is left out; a file that is not such a table (not UTF-8 text, another header,
+    not a file) is a UserError naming it (docs/reliability.md)."""
+    if not path.exists():
+        return []
+    text = read_text(path, "run table (METRICS_HEADER rows)")
+    try:
+        rows = list(csv.reader(io.StringIO(text, newline="")))
+    except csv.Error as exc:
+        raise UserError(f"{path}: not a CSV table ({exc})") from None
+    if rows and rows[0] != list(METRICS_HEADER):
+        raise UserError(f"{path}: not a table of this run (its header is not {','.join(METRICS_HEADER)}); "
+                        "move it out of the way")
+    return [r for r in rows[1:] if _complete_row(r)]
+
+
+def rows_up_to(path: Path, episodes: int) -> list[list[str]] | None:
+    """The complete rows of ``path`` up to ``episodes`` (later ones were written after the
+    checkpoint a run resumes from), None when there is no file; a damaged file is a UserError."""
+    if not path.exists():
+        return None
+    return [r for r in read_rows(path) if int(r[0]) <= episodes]
+
+
+def write_rows(path: Path, rows: list[list[str]] | None) -> None:
+    """``rows`` under METRICS_HEADER as ``path``, atomically (nothing for None: no file to cut back)."""
+    if rows is None:
         return
-    with path.open(newline="") as handle:
-        rows = list(csv.reader(handle))
-    kept = [list(METRICS_HEADER)] + [r for r in rows[1:] if _complete_row(r) and int(r[0]) <= episodes]
     lines = io.StringIO()
-    csv.writer(lines).writerows(kept)
+    csv.writer(lines).writerows([list(METRICS_HEADER)] + rows)
     atomic_write(path, lines.getvalue())
+
+
+def keep_rows(path: Path, episodes: int) -> None:
+    """Keep the complete rows of ``path`` up to ``episodes`` (:func:`rows_up_to`); atomic."""
+    write_rows(path, rows_up_to(path, episodes))
 
 
 def _complete_row(row: list[str]) -> bool:

@@ -41,7 +41,6 @@ torch is imported only where a checkpoint is loaded or ONNX is written, so code 
 
 from __future__ import annotations
 
-import csv
 import hashlib
 import json
 import os
@@ -221,15 +220,16 @@ def load_run(run_dir: str | os.PathLike) -> RunPolicy:
 
 
 def _test_result(path: Path, episodes: int) -> dict[str, Any]:
-    """The evaluation row of ``evaluations.csv`` at ``episodes`` (else the latest before it), if any."""
-    try:
-        with path.open(newline="") as handle:
-            rows = [r for r in csv.DictReader(handle) if r.get("episode", "").isdigit() and int(r["episode"]) <= episodes]
-        row = max(rows, key=lambda r: int(r["episode"]))
-        return {"test_episode": int(row["episode"]), "test_return": float(row["return"]),
-                "test_success": float(row["success"]), "test_final_distance": float(row["final_distance"])}
-    except (OSError, ValueError, KeyError, csv.Error):
+    """The evaluation row of ``evaluations.csv`` at ``episodes`` (else the latest before it), if any:
+    its complete rows (``rlfd.callbacks.read_rows``; a damaged file is a UserError)."""
+    from rlfd.callbacks import METRICS_HEADER, read_rows
+
+    rows = [dict(zip(METRICS_HEADER, r)) for r in read_rows(path) if int(r[0]) <= episodes]
+    if not rows:
         return {"test_episode": None, "test_return": None, "test_success": None, "test_final_distance": None}
+    row = max(rows, key=lambda r: int(r["episode"]))
+    return {"test_episode": int(row["episode"]), "test_return": float(row["return"]),
+            "test_success": float(row["success"]), "test_final_distance": float(row["final_distance"])}
 
 
 VARIANTS = ("predictive", "feedthrough")

@@ -29,7 +29,8 @@ from rlfd.callbacks import (
     MetricsCSV,
     ProgressBar,
     TensorBoard,
-    keep_rows,
+    rows_up_to,
+    write_rows,
 )
 from rlfd.checkpoint import LAST, has_checkpoint, load_checkpoint
 from rlfd.config import TrainConfig
@@ -142,13 +143,14 @@ def train(cfg: TrainConfig, run_dir: str | os.PathLike, resume: bool = False, pr
         if tensorboard is not None:
             own.append(TensorBoard(Path(tensorboard), evaluation))
         trainer = Trainer(learner, env, cfg.episodes, cfg.seed, cfg.warmup_steps, rng, own + list(callbacks))
+        kept = {}
         if not from_scratch:
             restore(trainer, run_dir / LAST, cfg.episodes)
+            kept = {name: rows_up_to(run_dir / name, trainer.episode) for name in RUN_FILES}  # damaged: refused here
         write_run_dir(run_dir, cfg, from_scratch)
         try:
-            if not from_scratch:
-                for name in RUN_FILES:
-                    keep_rows(run_dir / name, trainer.episode)
+            for name, rows in kept.items():
+                write_rows(run_dir / name, rows)
             record_start(run_dir, trainer.episode)  # where the numbers were made (rlfd.provenance)
         except OSError as exc:
             raise UserError(f"{run_dir}: cannot write ({exc.strerror})") from None

@@ -235,3 +235,48 @@ def test_robustness_on_a_full_disk_is_one_line_and_keeps_the_folder(before: str,
     else:
         monkeypatch.setattr(matplotlib.figure.Figure, "savefig", _no_space)
     _refused(READERS["robustness"], tmp_path, capsys, "rob")
+
+
+# ---- 5.-6. damaged run tables ----------------------------------------------------------------------
+
+HEADER = "episode,steps,return,success,final_distance,lambda,wall_time\n"
+RESUME = ["train", "--algo", "td3", "--case", "1", "--episodes", "2", "--seed", "0", "--backend", "twin", "--quiet",
+          "--out", "run", "--resume"]
+
+
+def test_export_skips_a_short_row_of_evaluations_csv(runs: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                     capsys: pytest.CaptureFixture[str]) -> None:
+    from rlfd.export import load_run
+
+    monkeypatch.chdir(tmp_path)
+    run = _copy_run(runs, "td3", tmp_path)
+    whole = "1," + (run / "evaluations.csv").read_text().splitlines()[1].split(",", 1)[1]
+    (run / "evaluations.csv").write_text(HEADER + whole + "\n2,163\n")  # the last row cut short (a kill)
+    for argv in (["export", "run", "--out", "c.onnx"], ["eval", "run", "--quiet"]):
+        status, err = _berth(argv, capsys)
+        assert status == 0 and err == "", err
+    provenance = load_run(run).provenance
+    assert provenance["test_episode"] == 1 and provenance["test_return"] == float(whole.split(",")[2])
+
+
+@pytest.mark.parametrize("content", [b"\xff\xfe garbage \x00\x81", b"a,b\n1,2\n"], ids=["binary", "other-header"])
+def test_export_refuses_an_evaluations_csv_that_is_not_a_run_table(content: bytes, runs: Path, tmp_path: Path,
+                                                                   monkeypatch: pytest.MonkeyPatch,
+                                                                   capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.chdir(tmp_path)
+    (_copy_run(runs, "td3", tmp_path) / "evaluations.csv").write_bytes(content)
+    _refused(["export", "run", "--out", "c.onnx"], tmp_path, capsys, "evaluations.csv")
+
+
+@pytest.mark.parametrize("damage", ["binary", "other-header", "directory"])
+def test_resume_on_a_damaged_metrics_csv_is_one_line_and_writes_nothing(damage: str, runs: Path, tmp_path: Path,
+                                                                        monkeypatch: pytest.MonkeyPatch,
+                                                                        capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.chdir(tmp_path)
+    run = _copy_run(runs, "td3", tmp_path)
+    (run / "metrics.csv").unlink()
+    if damage == "directory":
+        (run / "metrics.csv").mkdir()
+    else:
+        (run / "metrics.csv").write_bytes(b"\xe8\x00\xff" * 100 if damage == "binary" else b"x,y\n1,2\n")
+    _refused(RESUME, tmp_path, capsys, "metrics.csv")
