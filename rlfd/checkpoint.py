@@ -37,7 +37,12 @@ def save_checkpoint(path: str | os.PathLike, payload: dict[str, Any]) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
 
     def write(handle: IO[bytes]) -> None:
-        torch.save({"format": FORMAT, "version": VERSION, **payload}, handle)
+        try:
+            torch.save({"format": FORMAT, "version": VERSION, **payload}, handle)
+        except RuntimeError as exc:  # torch's zip writer reports a failed write (a full disk) as "unexpected pos"
+            if isinstance(exc.__context__, OSError):
+                raise exc.__context__ from None  # the OSError it hides, which the caller reports (docs/reliability.md)
+            raise
         fault_point("checkpoint")  # the documented kill -9 hook (rlfd.faults)
 
     atomic_write(path, write)

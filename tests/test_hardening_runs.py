@@ -5,6 +5,7 @@ file: one line, exit status 2, and the folder as it was (or, where a run is kept
 from __future__ import annotations
 
 import errno
+import io
 import json
 import math
 import os
@@ -280,3 +281,64 @@ def test_resume_on_a_damaged_metrics_csv_is_one_line_and_writes_nothing(damage: 
     else:
         (run / "metrics.csv").write_bytes(b"\xe8\x00\xff" * 100 if damage == "binary" else b"x,y\n1,2\n")
     _refused(RESUME, tmp_path, capsys, "metrics.csv")
+
+
+# ---- 7. a full disk inside torch's checkpoint writer -----------------------------------------------
+
+class _FullDisk(io.RawIOBase):
+    """A binary handle whose writes fail with ENOSPC after ``room`` bytes, as a full disk's do."""
+
+    def __init__(self, room: int) -> None:
+        self.room = room
+
+    def writable(self) -> bool:
+        return True
+
+    def write(self, data: bytes) -> int:
+        self.room -= len(data)
+        if self.room < 0:
+            _no_space()
+        return len(data)
+
+
+def test_a_full_disk_in_torchs_checkpoint_writer_is_the_one_resume_line(tmp_path: Path,
+                                                                        monkeypatch: pytest.MonkeyPatch,
+                                                                        capsys: pytest.CaptureFixture[str]) -> None:
+    import rlfd.checkpoint
+    from rlfd.train import train
+
+    real, calls = rlfd.checkpoint.atomic_write, []
+
+    def full_at_the_second(path, content):  # the second checkpoint's bytes run out inside torch.save
+        calls.append(path)
+        if len(calls) == 2:
+            content(_FullDisk(4096))
+        return real(path, content)
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(rlfd.checkpoint, "atomic_write", full_at_the_second)
+    argv = ["train", "--algo", "td3", "--case", "1", "--episodes", "3", "--seed", "0", "--backend", "twin", "--quiet",
+            "--warmup-steps", "50", "--batch-size", "16", "--checkpoint-every", "1", "--eval-every", "3", "--out", "run"]
+    status, err = _berth(argv, capsys)
+    assert status == 2 and len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
+    assert "No space left" in err and "resume it" in err
+    monkeypatch.setattr(rlfd.checkpoint, "atomic_write", real)
+    assert _berth(argv + ["--resume"], capsys)[0] == 0
+    reference = train(make_config(**{**TINY, "episodes": 3, "eval_every": 3}), tmp_path / "reference", progress=False)
+    strip = lambda p: [line.rsplit(",", 1)[0] for line in p.read_text().splitlines()]  # noqa: E731 (drop wall_time)
+    assert strip(tmp_path / "run" / "metrics.csv") == strip(reference / "metrics.csv")
+
+
+def test_other_errors_of_torchs_writer_are_not_taken_for_a_full_disk(tmp_path: Path,
+                                                                     monkeypatch: pytest.MonkeyPatch) -> None:
+    import torch
+
+    import rlfd.checkpoint
+
+    def broken(*args: object, **kwargs: object) -> None:
+        raise RuntimeError("something else")
+
+    monkeypatch.setattr(torch, "save", broken)
+    with pytest.raises(RuntimeError, match="something else"):
+        rlfd.checkpoint.save_checkpoint(tmp_path / "last.pt", {})
+    assert list(tmp_path.iterdir()) == []
