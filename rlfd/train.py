@@ -13,6 +13,7 @@ directory is created or its ``config.json`` rewritten.
 from __future__ import annotations
 
 import os
+import shutil
 import sys
 from pathlib import Path
 from typing import Any
@@ -118,8 +119,11 @@ def train(cfg: TrainConfig, run_dir: str | os.PathLike, resume: bool = False, pr
     ``tensorboard``) come first, then ``callbacks``."""
     run_dir = Path(run_dir)
     cfg.validate()  # a config edited after construction (every UserError comes before run_dir is touched)
+    if tensorboard is not None:
+        check_log_dir(Path(tensorboard))
     env, eval_env = make_env(cfg, training=True), make_env(cfg)  # bad harbor or case
     lock = DirectoryLock(run_dir)
+    before = set(run_dir.iterdir()) if run_dir.is_dir() else None  # what the run directory held before this call
     try:
         cfg, from_scratch = check_run_dir(run_dir, cfg, resume)
         if not run_dir.exists():  # every check has passed: only now is anything created
@@ -161,11 +165,41 @@ def train(cfg: TrainConfig, run_dir: str | os.PathLike, resume: bool = False, pr
         raise
     try:
         trainer.run()
-    except OSError as exc:  # a full disk, a removed folder: the run is kept up to its last checkpoint
-        raise UserError(f"{run_dir}: cannot write ({exc.strerror or exc}); the run is kept up to its last "
-                        "checkpoint: free the space and resume it") from None
+    except OSError as exc:  # a full disk, a removed folder
+        raise UserError(f"{run_dir}: cannot write ({exc.strerror or exc}); {_kept(run_dir, before, lock)}") from None
+    except UserError as exc:  # training diverged, no tensorboard package
+        raise UserError(f"{exc}; {_kept(run_dir, before, lock)}", field=exc.field) from None
     finally:
         env.close()
         eval_env.close()
         lock.release()
     return run_dir
+
+
+def check_log_dir(log_dir: Path) -> None:
+    """A TensorBoard folder that exists as a writable folder or can be made in one; refused (naming
+    ``tensorboard``) before the run directory is created."""
+    existing = log_dir
+    while not existing.exists() and existing.parent != existing:
+        existing = existing.parent
+    if not existing.is_dir():
+        raise UserError(f"{existing}: is not a directory (a TensorBoard folder is made in one)", field="tensorboard")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise UserError(f"{existing}: is not writable", field="tensorboard")
+
+
+def _kept(run_dir: Path, before: set[Path] | None, lock: DirectoryLock) -> str:
+    """What a failed run leaves: itself up to its last checkpoint, which ``--resume`` continues; or,
+    without one, nothing: what this call created in ``run_dir`` (``before``: what it held) is removed."""
+    if has_checkpoint(run_dir / LAST):
+        return "the run is kept up to its last checkpoint: free the space and resume it"
+    lock.release()
+    if before is None:
+        shutil.rmtree(run_dir, ignore_errors=True)
+    else:
+        for entry in set(run_dir.iterdir()) - before:
+            if entry.is_dir():
+                shutil.rmtree(entry, ignore_errors=True)
+            else:
+                entry.unlink(missing_ok=True)
+    return "nothing was checkpointed, so nothing is kept"

@@ -162,7 +162,7 @@ class Trainer:
 
     def _diverged(self, what: str) -> UserError:
         return UserError(f"training diverged in episode {self.episode + 1}: {what} is not finite "
-                         "(a learning rate or another setting too large?); the run is kept up to its last checkpoint")
+                         "(a learning rate or another setting too large?)")
 
 
 def _state_of(info: dict[str, Any], env: Any) -> np.ndarray:

@@ -342,3 +342,42 @@ def test_other_errors_of_torchs_writer_are_not_taken_for_a_full_disk(tmp_path: P
     with pytest.raises(RuntimeError, match="something else"):
         rlfd.checkpoint.save_checkpoint(tmp_path / "last.pt", {})
     assert list(tmp_path.iterdir()) == []
+
+
+# ---- 8. a TensorBoard folder that cannot be written; a run that fails before its first checkpoint ----
+
+TRAIN = ["train", "--algo", "td3", "--case", "1", "--episodes", "2", "--seed", "0", "--backend", "twin", "--quiet",
+         "--warmup-steps", "50", "--batch-size", "16", "--out", "run"]
+
+
+def test_a_tensorboard_folder_under_a_file_is_refused_before_the_run_directory(tmp_path: Path,
+                                                                               monkeypatch: pytest.MonkeyPatch,
+                                                                               capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "afile").write_text("x")
+    _refused(TRAIN + ["--tensorboard", "afile/tb"], tmp_path, capsys, "--tensorboard")
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only folders")
+def test_a_read_only_tensorboard_folder_is_refused_before_the_run_directory(tmp_path: Path,
+                                                                            monkeypatch: pytest.MonkeyPatch,
+                                                                            capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "ro").mkdir(mode=0o555)
+    _refused(TRAIN + ["--tensorboard", "ro/tb"], tmp_path, capsys, "not writable")
+
+
+@pytest.mark.parametrize("lock_only", [False, True], ids=["new-run-dir", "run-dir-with-its-lock"])
+def test_a_run_that_fails_before_its_first_checkpoint_leaves_nothing(lock_only: bool, tmp_path: Path,
+                                                                     monkeypatch: pytest.MonkeyPatch,
+                                                                     capsys: pytest.CaptureFixture[str]) -> None:
+    import rlfd.checkpoint
+    from fmu.files import DirectoryLock
+
+    monkeypatch.chdir(tmp_path)
+    if lock_only:
+        (tmp_path / "run").mkdir()
+        DirectoryLock(tmp_path / "run").acquire().release()
+    monkeypatch.setattr(rlfd.checkpoint, "save_checkpoint", _no_space)  # the first checkpoint finds the disk full
+    line = _refused(TRAIN, tmp_path, capsys, "No space left")
+    assert "nothing is kept" in line and "last checkpoint" not in line
