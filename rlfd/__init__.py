@@ -6,6 +6,9 @@ modules (``rlfd.nets``, ``rlfd.algos`` ...) import it when used.
 
 import gymnasium
 
-gymnasium.register(id="USVBerthing-v0", entry_point="rlfd.envs.berthing:BerthingEnv")
+from fmu.task import MAX_STEPS
+
+# gymnasium's TimeLimit at the paper's T = 150, where the env truncates on its own (docs/training.md)
+gymnasium.register(id="USVBerthing-v0", entry_point="rlfd.envs.berthing:BerthingEnv", max_episode_steps=MAX_STEPS)
 
 __version__ = "0.1.0"

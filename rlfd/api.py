@@ -1,20 +1,35 @@
-"""The learners from Python, in the manner of stable-baselines3 (docs/training.md).
+"""The learners from Python, in the manner of stable-baselines3 (docs/training.md, "The Python API").
 
     from rlfd.api import SGAC
-    model = SGAC(env, seed=0, sigma=0.3).learn(700, callback=my_callback)
-    action, _ = model.predict(obs)
+    model = SGAC(env, seed=0, learning_rate=1e-3).learn(700, callback=my_callback)  # 700 episodes
+    model.learn(total_timesteps=10_000)        # or steps: to the end of the episode that reaches them
+    action, _ = model.predict(obs)             # float32, the action space's dtype
     model.save("runs/mine")                    # a run directory: berth eval / export / view read it
+    model.save("runs/mine.zip")                # or one file (the run directory's config + checkpoint)
     model = SGAC.load("runs/mine", env=env)    # continues bit for bit with .learn(...)
+    model = SGAC.load("examples/pretrained/sgac-governor-case1")  # a slim run: predicts and evaluates
 
 ``env`` is any environment that follows the learner's protocol (:mod:`rlfd.protocol`; checked
-when the model is built). Settings are the fields of the learner's config (:mod:`rlfd.config`).
-``learn`` runs :class:`rlfd.trainer.Trainer` with the given callbacks and nothing else: no files
-are written unless a callback writes them (``rlfd.callbacks``) or you call :meth:`Model.save`.
+when the model is built). Settings are the fields of the learner's config (:mod:`rlfd.config`);
+of a :class:`~rlfd.envs.BerthingEnv` (also wrapped) the env fixes those that describe it
+(``ENV_FIELDS``: its case, harbour file, backend, disturbance, limit handling, task), so the saved
+``config.json`` is the env the model trained on, and what the config cannot record (a constant
+disturbance, a custom hull, another T ...) makes :meth:`Model.save` refuse. ``learn`` runs
+:class:`rlfd.trainer.Trainer` with the given callbacks and nothing else: no files are written
+unless a callback writes them (``rlfd.callbacks``) or you call :meth:`Model.save`.
 """
 
 from __future__ import annotations
 
+import json
 import os
+import re
+import sys
+import tempfile
+import zipfile
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import fields, replace
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -22,55 +37,59 @@ import numpy as np
 import torch
 
 from fmu.errors import UserError
-from fmu.task import GOVERNOR_MARGIN
+from fmu.files import atomic_output
+from fmu.harbor import paper_harbor
+from fmu.vessel import PAPER_HULL, PAPER_VESSEL
 from rlfd.algos import make_learner
-from rlfd.callbacks import ProgressBar
-from rlfd.checkpoint import LAST, load_checkpoint, save_checkpoint
+from rlfd.callbacks import BaseCallback, ProgressBar
+from rlfd.checkpoint import LAST, final_actor_state, fit_actor, load_checkpoint, save_actor, save_checkpoint
 from rlfd.config import TrainConfig, make_config
 from rlfd.dynamics import KnownModel
 from rlfd.protocol import check_env, needs_mpbe
-from rlfd.trainer import Trainer, seeded
+from rlfd.trainer import EpisodeResult, Trainer, seeded
 
 
-TASK_SETTINGS = ("moor_at_berth", "observe_drift")  # settings that are fields of the env's BerthTask
+# the run config's fields that a BerthingEnv fixes (the env it was built as: make_env rebuilds it)
+ENV_FIELDS = ("case", "harbor", "backend", "disturbance", "limit_handling", "governor_margin", "governor_estimate",
+              "termination_penalty", "moor_at_berth", "observe_drift")
+TASK_SETTINGS = ("termination_penalty", "moor_at_berth", "observe_drift")  # env fields kept by the env's BerthTask
+ANY_ENV_FIELDS = ("case", "backend")  # load(env=...) may put a run on another start case or backend
+ZIP_MEMBERS = re.compile(r"config\.json|checkpoints/(last\.pt|actor_ep\d+\.pt)")  # what a saved model's .zip holds
+MAX_ZIP_BYTES = 4 << 30  # unpacked: a replay buffer at its cap is about 2 GB (rlfd.config.MAX_BUFFER)
 
 
 class Model:
-    """A learner on an env: ``learn``, ``predict``, ``save``, ``load``."""
+    """A learner on an env: ``learn``, ``predict``, ``evaluate``, ``save``, ``load``."""
 
     algo: ClassVar[str] = ""
 
-    def __init__(self, env: Any, seed: int = 0, **settings: Any) -> None:
-        from fmu.harbor import paper_harbor
+    def __init__(self, env: Any, seed: int = 0, learning_rate: float | None = None, verbose: int = 0,
+                 **settings: Any) -> None:
+        """``learning_rate`` is the config's ``lr`` (stable-baselines3's name); ``verbose`` 1 prints one
+        line per episode on stdout, 0 nothing."""
         from rlfd.mpbe import harbor_rule
         from rlfd.task import task_from_harbor
 
         if type(self) is Model:
             raise TypeError("build a learner's model: SGAC, MPDDPG, MPDDPGSMBC or TD3")
+        if verbose not in (0, 1):
+            raise UserError(f"must be 0 (silent) or 1 (one line per episode), got {verbose!r}", field="verbose")
+        settings = _with_learning_rate(settings, learning_rate)
         unwrapped = getattr(env, "unwrapped", env)
-        env_task = getattr(unwrapped, "task", None)
-        defaults = {"case": getattr(unwrapped, "case", 1), "backend": getattr(unwrapped, "backend_name", "fmu"),
-                    "limit_handling": getattr(unwrapped, "limit_handling", "none"),
-                    "governor_margin": getattr(unwrapped, "governor_margin", GOVERNOR_MARGIN),
-                    "governor_estimate": getattr(unwrapped, "governor_estimate", False),
-                    **{name: bool(getattr(env_task, name, False)) for name in TASK_SETTINGS}}
-        self.config: TrainConfig = make_config(self.algo, seed=seed, **{**defaults, **settings})
+        fixed, self._unrecorded = env_fields(env)
+        if fixed is not None:  # a BerthingEnv: it says what it is
+            _check_agrees(fixed, settings, "the settings")
+            values = {**settings, **fixed}
+        else:  # another env of the protocol: the settings describe it
+            values = {**_protocol_defaults(unwrapped), **settings}
+        self.config: TrainConfig = make_config(self.algo, seed=seed, **values)
         check_env(env, self.algo)
-        if getattr(unwrapped, "limit_handling", self.config.limit_handling) != self.config.limit_handling:
-            raise UserError(f"the env keeps the limits by {unwrapped.limit_handling!r}, the settings say "
-                            f"{self.config.limit_handling!r}: build the env with the same", field="limit_handling")
         if self.config.governor_estimate and not hasattr(unwrapped, "yaw_disturbance"):
             raise UserError("the settings ask for the governor's estimate, and the env gives none (no yaw_disturbance): "
                             "build it as USVBerthing-v0 with governor_estimate=True", field="governor_estimate")
-        if getattr(unwrapped, "governor_estimate", self.config.governor_estimate) != self.config.governor_estimate:
-            raise UserError(f"the env's governor_estimate is {unwrapped.governor_estimate}, the settings say "
-                            f"{self.config.governor_estimate}: build the env with the same", field="governor_estimate")
-        for name in TASK_SETTINGS:
-            if getattr(env_task, name, getattr(self.config, name)) != getattr(self.config, name):
-                raise UserError(f"the env's task has {name} {getattr(env_task, name)}, the settings say "
-                                f"{getattr(self.config, name)}: build the env with the same task", field=name)
-        self.env = env
-        task = env_task or task_from_harbor(paper_harbor())
+        self.env, self.verbose = env, verbose
+        self.slim: str | None = None  # the actor snapshot a slim run was loaded from: no training state
+        task = getattr(unwrapped, "task", None) or task_from_harbor(paper_harbor())
         rule = harbor_rule(unwrapped.harbor) if needs_mpbe(self.algo) else None
         known = KnownModel(unwrapped.vessel) if needs_mpbe(self.algo) else None
         rng = seeded(seed)  # before the learner: its initial weights come from torch's generator
@@ -81,55 +100,286 @@ class Model:
     def episodes_done(self) -> int:
         return self.trainer.episode
 
-    def learn(self, episodes: int, callback: Any = None, progress: bool = False) -> Model:
-        """Train ``episodes`` more episodes; ``callback`` is one callback or a list (``rlfd.callbacks``)."""
-        if not isinstance(episodes, int) or isinstance(episodes, bool) or episodes < 0:
-            raise UserError(f"must be a whole number >= 0, got {episodes!r}", field="episodes")
+    @property
+    def num_timesteps(self) -> int:
+        """Environment steps trained (stable-baselines3's name)."""
+        return self.trainer.total_steps
+
+    def learn(self, episodes: int | None = None, callback: Any = None, progress: bool = False, *,
+              total_timesteps: int | None = None, progress_bar: bool = False) -> Model:
+        """Train ``episodes`` more episodes (the positional argument counts episodes, not steps), or
+        ``total_timesteps`` more environment steps, to the end of the episode that reaches them.
+        ``callback`` is one callback or a list (``rlfd.callbacks``); ``progress``/``progress_bar``
+        shows a tqdm bar on stderr."""
+        if self.slim is not None:
+            raise UserError(f"{self.slim}: a slim run (its actor only, no checkpoints/last.pt): it predicts and "
+                            "evaluates, it cannot continue training")
+        if (episodes is None) == (total_timesteps is None):
+            raise UserError("give episodes or total_timesteps (one of them)", field="episodes")
+        name, count = ("episodes", episodes) if total_timesteps is None else ("total_timesteps", total_timesteps)
+        if not isinstance(count, int) or isinstance(count, bool) or count < 0:
+            raise UserError(f"must be a whole number >= 0, got {count!r}", field=name)
         callbacks = [] if callback is None else list(callback) if isinstance(callback, (list, tuple)) else [callback]
-        if progress:
-            callbacks.append(ProgressBar(self.algo))
-        self.trainer.episodes = self.trainer.episode + episodes
+        if self.verbose:
+            callbacks.append(_EpisodeLine())
+        if total_timesteps is None:
+            self.trainer.episodes = self.trainer.episode + episodes
+            if progress or progress_bar:
+                callbacks.append(ProgressBar(self.algo))
+        else:  # every episode has a step: the step limit stops the run before this many episodes
+            limit = _StepLimit(self.trainer.total_steps + total_timesteps, self.algo, progress or progress_bar)
+            self.trainer.episodes = self.trainer.episode + (total_timesteps and max(1, total_timesteps))
+            callbacks.append(limit)
         self.trainer.callbacks = callbacks
         self.trainer.run()
         return self
 
-    def predict(self, observation: Any, deterministic: bool = True) -> tuple[np.ndarray, None]:
+    def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
+                deterministic: bool = True) -> tuple[np.ndarray, None]:
         """The action for one observation (9,) or a batch (N, 9), as stable-baselines3 returns it:
-        ``(action, None)``; ``deterministic=False`` adds the exploration noise N(0, sigma^2 I), clipped."""
+        ``(action, None)``, in the action space's dtype (float32 for the berthing env); ``state`` and
+        ``episode_start`` are stable-baselines3's (no recurrent policy: ignored). ``deterministic=False``
+        adds the exploration noise N(0, sigma^2 I), clipped."""
         obs = np.asarray(observation, dtype=np.float32)
         with torch.no_grad():
             action = self.learner.actor(torch.from_numpy(obs)).numpy().astype(np.float64)
         if not deterministic:
             action = np.clip(action + self.trainer.rng.normal(0.0, self.config.sigma, action.shape), -1.0, 1.0)
-        return action, None
+        return action.astype(_action_dtype(self.env)), None
+
+    def evaluate(self, episodes: int = 1, env: Any = None) -> dict[str, Any]:
+        """``berth eval``'s JSON for ``episodes`` deterministic test episodes on ``env`` (default the
+        model's), seeded as ``berth eval`` seeds them."""
+        from rlfd.evaluate import run_episode, summarise
+
+        if not isinstance(episodes, int) or isinstance(episodes, bool) or episodes < 1:
+            raise UserError(f"must be a whole number >= 1, got {episodes!r}", field="episodes")
+        env = self.env if env is None else env
+        with torch.no_grad():
+            return summarise([run_episode(env, self.learner.actor, seed=self.config.seed + 1000 + i)
+                              for i in range(episodes)])
 
     def save(self, path: str | os.PathLike) -> Path:
-        """Write a run directory: ``config.json`` and ``checkpoints/last.pt`` (everything to continue)."""
+        """Write a run directory (``config.json`` and ``checkpoints/last.pt``, everything to continue;
+        a slim model its actor snapshot), or, for a path ending in ``.zip``, one zip file of it."""
         path = Path(path)
+        if self._unrecorded is not None:
+            raise UserError(f"{path}: cannot save: the env's {self._unrecorded} is not in a run's config.json, "
+                            "so berth eval would test another env; build the env without it")
         try:
-            (path / "checkpoints").mkdir(parents=True, exist_ok=True)
-            self.config.episodes = max(1, self.trainer.episode)
-            self.config.save(path / "config.json")
-            save_checkpoint(path / LAST, {"config": self.config.to_dict(), **self.trainer.state()})
+            if path.suffix != ".zip":
+                return self._write_run(path)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            with tempfile.TemporaryDirectory() as scratch:
+                run = self._write_run(Path(scratch))
+                with atomic_output(path) as tmp, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as archive:
+                    for member in sorted(p for p in run.rglob("*") if p.is_file()):
+                        archive.write(member, member.relative_to(run).as_posix())
         except OSError as exc:
             raise UserError(f"{path}: cannot write the model ({exc.strerror})") from None
         return path
 
+    def _write_run(self, folder: Path) -> Path:
+        (folder / "checkpoints").mkdir(parents=True, exist_ok=True)
+        self.config.episodes = max(1, self.trainer.episode)
+        self.config.save(folder / "config.json")
+        if self.slim is not None:
+            save_actor(folder / "checkpoints" / f"actor_ep{self.trainer.episode:05d}.pt", self.learner.actor)
+        else:
+            save_checkpoint(folder / LAST, {"config": self.config.to_dict(), **self.trainer.state()})
+        return folder
+
     @classmethod
     def load(cls, path: str | os.PathLike, env: Any = None) -> Model:
-        """The model saved in ``path`` (or a ``berth train`` run directory) on ``env``; without ``env``,
-        the env the run's config describes (its case, harbor and backend)."""
+        """The model saved in ``path`` (a run directory of :meth:`save` or ``berth train``, or a ``.zip``
+        of :meth:`save`) on ``env``; without ``env``, the env the run's config describes (its case,
+        harbor, backend ...). A run with ``checkpoints/last.pt`` continues bit for bit; a slim run
+        (its newest actor snapshot only, as the shipped ``examples/pretrained``) predicts and evaluates."""
         from rlfd.evaluate import make_env
 
         path = Path(path)
-        config = TrainConfig.load(path / "config.json")
-        model_class = MODELS[config.algo]
-        if cls is not Model and model_class is not cls:
-            raise UserError(f"{path}: holds a {config.algo} run, not {cls.algo}; load it with {model_class.__name__}.load")
-        settings = {k: v for k, v in config.to_dict().items() if k not in ("algo", "seed")}
-        model = model_class(env if env is not None else make_env(config, training=True), seed=config.seed, **settings)
-        model.trainer.load_state(load_checkpoint(path / LAST))
+        with _run_folder(path) as run:
+            config = TrainConfig.load(run / "config.json")
+            model_class = MODELS[config.algo]
+            if cls is not Model and model_class is not cls:
+                raise UserError(f"{path}: holds a {config.algo} run, not {cls.algo}; load it with {model_class.__name__}.load")
+            settings = {k: v for k, v in config.to_dict().items() if k not in ("algo", "seed")}
+            if env is None:
+                env = make_env(config, training=True)
+            fixed, _ = env_fields(env)
+            if fixed is not None:  # the run's description of its env must fit this one (case and backend may differ)
+                _check_agrees({k: v for k, v in fixed.items() if k not in ANY_ENV_FIELDS}, settings, f"{path / 'config.json'}")
+                settings = {k: v for k, v in settings.items() if k not in ENV_FIELDS}
+            model = model_class(env, seed=config.seed, **settings)
+            if (run / LAST).is_file():
+                model.trainer.load_state(load_checkpoint(run / LAST))
+            else:
+                snapshot, state, episode = final_actor_state(run)
+                fit_actor(model.learner.actor, state, path / snapshot.relative_to(run))
+                model.trainer.episode, model.slim = episode, str(path)
         return model
+
+
+def env_fields(env: Any) -> tuple[dict[str, Any] | None, str | None]:
+    """(the run config's fields a BerthingEnv fixes, the first thing of it that no field records, or
+    None); (None, None) for another env of the protocol."""
+    from rlfd.envs.berthing import BerthingEnv
+
+    unwrapped = getattr(env, "unwrapped", env)
+    if not isinstance(unwrapped, BerthingEnv):
+        return None, None
+    task = unwrapped.task
+    fixed = {"case": unwrapped.case, "harbor": unwrapped.harbor_file, "backend": unwrapped.backend_name,
+             "disturbance": _disturbance_text(unwrapped), "limit_handling": unwrapped.limit_handling,
+             "governor_margin": unwrapped.governor_margin, "governor_estimate": unwrapped.governor_estimate,
+             **{name: getattr(task, name) for name in TASK_SETTINGS}}
+    return fixed, _unrecorded(unwrapped)
+
+
+def _unrecorded(env: Any) -> str | None:
+    """What of a BerthingEnv a run's config has no field for (make_env would build it without it), or None."""
+    from rlfd.task import task_from_harbor
+
+    if env.harbor_file is None and env.harbor.to_dict() != paper_harbor().to_dict():
+        return f"harbour {env.harbor.name!r} (built in Python: pass harbor=FILE, its file)"
+    expected = replace(task_from_harbor(env.harbor), **{name: getattr(env.task, name) for name in TASK_SETTINGS})
+    changed = [f.name for f in fields(expected) if getattr(expected, f.name) != getattr(env.task, f.name)]
+    if changed:
+        return f"task ({', '.join(changed)} other than its harbour's)"
+    if np.any(env.disturbance != 0.0):
+        return f"constant disturbance {env.disturbance.tolist()} (use environment=, a current and wind spec)"
+    if not np.array_equal(env._start, np.asarray(env.harbor.start_state(env.case), dtype=float)):
+        return f"start_state (not its harbour's start case {env.case})"
+    if env.vessel != PAPER_VESSEL:
+        return "vessel parameters (not the paper's)"
+    if env.hull != PAPER_HULL:
+        return "hull (not the paper's)"
+    return None
+
+
+def _disturbance_text(env: Any) -> str | None:
+    """The env's current and wind (or disturbance FMU, by its absolute path) as a run config's
+    ``disturbance``; None when it is its harbour's own (or none)."""
+    from fmu.environment_fmu import EnvironmentFMU
+
+    spec = env.environment
+    if spec is None or spec is env.harbor.environment:
+        return None
+    data = spec.to_dict()
+    if isinstance(spec, EnvironmentFMU):
+        data["fmu"] = str(Path(spec.path).resolve())
+    return json.dumps(data, sort_keys=True)
+
+
+def _check_agrees(fixed: dict[str, Any], settings: dict[str, Any], source: str) -> None:
+    """UserError naming the first setting of ``settings`` (said by ``source``) that the env contradicts."""
+    for name, value in fixed.items():
+        if name in settings and not _same(name, value, settings[name]):
+            raise UserError(f"the env has {name} {value!r}, not {settings[name]!r} ({source}): build the env "
+                            "with the same", field=name)
+
+
+def _same(name: str, ours: Any, theirs: Any) -> bool:
+    """Equal settings; harbours by their content (the paper's file is the paper harbour), disturbances as JSON."""
+    from fmu.harbor import resolve_harbor
+
+    if ours == theirs:
+        return True
+    if name == "harbor" and isinstance(theirs, (str, type(None))):
+        try:
+            return resolve_harbor(ours).to_dict() == resolve_harbor(theirs).to_dict()
+        except UserError:
+            return False
+    if name == "disturbance" and isinstance(theirs, str) and ours is not None:
+        return json.loads(ours) == json.loads(theirs)
+    return False
+
+
+def _protocol_defaults(unwrapped: Any) -> dict[str, Any]:
+    """Config defaults read from an env of the protocol that is not a BerthingEnv (where it has them)."""
+    task = getattr(unwrapped, "task", None)
+    names = ("case", "limit_handling", "governor_margin", "governor_estimate")
+    return {**{n: getattr(unwrapped, n) for n in names if hasattr(unwrapped, n)},
+            **({"backend": unwrapped.backend_name} if hasattr(unwrapped, "backend_name") else {}),
+            **{n: getattr(task, n) for n in ("moor_at_berth", "observe_drift") if hasattr(task, n)}}
+
+
+def _with_learning_rate(settings: dict[str, Any], learning_rate: Any) -> dict[str, Any]:
+    """``settings`` with stable-baselines3's ``learning_rate`` as the config's ``lr``."""
+    if learning_rate is None:
+        return settings
+    if callable(learning_rate):
+        raise UserError("learning_rate: a schedule is not supported, give a number (the config's lr)", field="learning_rate")
+    if "lr" in settings and settings["lr"] != learning_rate:
+        raise UserError(f"learning_rate and lr name the same setting; got {learning_rate!r} and {settings['lr']!r}",
+                        field="learning_rate")
+    return {**settings, "lr": learning_rate}
+
+
+def _action_dtype(env: Any) -> np.dtype:
+    """The dtype of the env's action space when it is a floating one, else float32 (the actor's)."""
+    dtype = np.dtype(getattr(getattr(env, "action_space", None), "dtype", None) or np.float32)
+    return dtype if np.issubdtype(dtype, np.floating) else np.dtype(np.float32)
+
+
+@contextmanager
+def _run_folder(path: Path) -> Iterator[Path]:
+    """``path`` itself, or a ``.zip`` of :meth:`Model.save` unpacked into a temporary folder (only the
+    files a saved model holds; anything else is a one-line UserError naming it)."""
+    if path.suffix != ".zip":
+        yield path
+        return
+    if not path.is_file():
+        raise UserError(f"{path}: no such file")
+    with tempfile.TemporaryDirectory() as scratch:
+        try:
+            with zipfile.ZipFile(path) as archive:
+                members = archive.infolist()
+                if "config.json" not in {info.filename for info in members}:
+                    raise UserError(f"{path}: no config.json inside: not a zip file of a saved model")
+                for info in members:
+                    if not ZIP_MEMBERS.fullmatch(info.filename):
+                        raise UserError(f"{path}: {info.filename!r}: not a file of a saved model "
+                                        "(config.json, checkpoints/last.pt, checkpoints/actor_epNNNNN.pt)")
+                if sum(info.file_size for info in members) > MAX_ZIP_BYTES:
+                    raise UserError(f"{path}: unpacks to more than {MAX_ZIP_BYTES >> 30} GiB: not a saved model")
+                archive.extractall(scratch)
+        except (zipfile.BadZipFile, zipfile.LargeZipFile, EOFError) as exc:
+            raise UserError(f"{path}: not a zip file of a saved model ({exc})") from None
+        except OSError as exc:
+            raise UserError(f"{path}: cannot read the model ({exc.strerror})") from None
+        yield Path(scratch)
+
+
+class _EpisodeLine(BaseCallback):
+    """``verbose=1``: one line per episode on stdout."""
+
+    def on_episode_end(self, trainer: Trainer, result: EpisodeResult) -> None:
+        print(f"episode {result.episode}: return {result.ret:.1f}, {result.steps} steps "
+              f"({result.total_steps} in all), success {result.success}, final distance {result.final_distance:.2f} m",
+              flush=True)
+
+
+class _StepLimit(ProgressBar):
+    """``learn(total_timesteps=...)``: stops after the episode that reaches ``target`` steps; a bar over steps."""
+
+    def __init__(self, target: int, desc: str, bar: bool) -> None:
+        super().__init__(desc)
+        self.target, self.show = target, bar
+
+    def on_train_start(self, trainer: Trainer) -> None:
+        if self.show:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=self.target, initial=trainer.total_steps, desc=self.desc, unit="step",
+                            file=sys.stderr, dynamic_ncols=True)
+
+    def on_episode_end(self, trainer: Trainer, result: EpisodeResult) -> bool:
+        if self.bar is not None:
+            self.bar.update(result.steps)
+            self.bar.set_postfix(ret=f"{result.ret:.1f}", succ=f"{np.mean(trainer.recent):.2f}")
+        return trainer.total_steps < self.target
+
 
 
 class SGAC(Model):

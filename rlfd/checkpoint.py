@@ -93,11 +93,16 @@ def load_actor(run_dir: str | os.PathLike) -> tuple[nn.Module, int]:
     """The trained actor of a run (see :func:`final_actor_state`) and the episodes it trained."""
     path, state, episode = final_actor_state(run_dir)
     actor = make_actor(_obs_dim(state))
+    fit_actor(actor, state, path)
+    return actor.eval(), episode
+
+
+def fit_actor(actor: nn.Module, state: dict[str, Any], path: str | os.PathLike) -> None:
+    """Load the saved actor weights ``state`` (of file ``path``) into ``actor``; UserError naming it if they do not fit."""
     try:
         actor.load_state_dict(state)
     except (KeyError, RuntimeError) as exc:
         raise UserError(f"{path}: actor weights do not fit ({str(exc).splitlines()[0][:120]})") from None
-    return actor.eval(), episode
 
 
 def _obs_dim(actor_state: dict[str, Any]) -> int:

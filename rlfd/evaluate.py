@@ -166,14 +166,14 @@ def make_env(cfg: TrainConfig, case: int | None = None, disturbance: str | None 
     from rlfd.envs.berthing import BerthingEnv
     from rlfd.task import task_from_harbor
 
-    harbor = resolve_harbor(cfg.harbor)
+    harbor = resolve_harbor(cfg.harbor)  # the env reads the file again: it keeps its path (rlfd.api records it)
     task = replace(task_from_harbor(harbor), termination_penalty=cfg.termination_penalty,
                    moor_at_berth=cfg.moor_at_berth if moor is None else bool(moor), observe_drift=cfg.observe_drift)
     spec = disturbance if disturbance is not None else cfg.disturbance
     environment = json.loads(spec) if spec is not None else None
     handling = cfg.limit_handling if training or cfg.limit_handling == "governor" else "none"
     estimate = governor_estimate_of(cfg, governor_estimate)
-    return BerthingEnv(case=cfg.case if case is None else case, harbor=harbor, backend=cfg.backend, task=task,
+    return BerthingEnv(case=cfg.case if case is None else case, harbor=cfg.harbor or harbor, backend=cfg.backend, task=task,
                        environment=environment, limit_handling=handling, governor_margin=cfg.governor_margin,
                        governor_estimate=estimate)
 

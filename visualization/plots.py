@@ -20,8 +20,9 @@ from matplotlib.patches import Polygon as PolygonPatch
 from fmu.errors import UserError
 from fmu.files import atomic_output
 from fmu.trajectory import Trajectory, read_trajectory
+from visualization.frame import draw_harbor
 from visualization.meshes import as_polygon, pose_polygon
-from visualization.layout import HarborLayout, bounds, hull_from_sidecar, layout_of, redundancy_box, zone_polygon
+from visualization.layout import HarborLayout, bounds, hull_from_sidecar, layout_of
 from visualization.runs import Run, group_runs, resolve_inputs
 from visualization.scene import trajectory_label
 
@@ -34,23 +35,6 @@ def _figure(width: float, height: float) -> Figure:
     fig = Figure(figsize=(width, height), dpi=100)
     FigureCanvasAgg(fig)
     return fig
-
-
-def draw_harbor(ax, layout: HarborLayout) -> None:
-    """Water outline, obstacles, redundancy box (dashed), berth zone and target pose."""
-    water = np.vstack([layout.water, layout.water[:1]])
-    ax.plot(water[:, 0], water[:, 1], color="0.25", lw=1.5, gid="harbor:water")
-    for obstacle in layout.obstacles:
-        ax.add_patch(PolygonPatch(obstacle.polygon, closed=True, facecolor="0.6", edgecolor="0.3", label=None))
-    box = redundancy_box(layout)
-    if box is not None:
-        loop = np.vstack([box, box[:1]])
-        ax.plot(loop[:, 0], loop[:, 1], color="0.55", lw=0.8, ls="--", gid="harbor:redundancy")
-    ax.add_patch(PolygonPatch(zone_polygon(layout), closed=True, facecolor="tab:green", alpha=0.3, edgecolor="tab:green", label="berth zone"))
-    ax.plot([layout.target[0]], [layout.target[1]], marker="*", color="tab:green", ms=10, ls="none", gid="harbor:target")
-    ax.set_aspect("equal")
-    ax.set_xlabel("X (m)")
-    ax.set_ylabel("Y (m)")
 
 
 def plot_harbor_plane(trajectories: Sequence[Trajectory], hull_every: int = 10) -> Figure:

@@ -19,6 +19,12 @@ is not stepped again until T (``info["moored"]``; ``info["moored_at"]`` on the l
 rule of the task (observation, reward, success, divergence guard, the constants) comes from the
 task core, ``fmu/task.py``; the redundancy rule is applied by the harbor layer of the backend.
 
+``render_mode`` ``"rgb_array"``: ``render()`` returns the harbour-plane frame
+(:mod:`visualization.frame`); ``"human"``: the frames in a matplotlib window (docs/viewer.md,
+"Rendering the environment"). The last step's ``info`` has ``is_success`` beside ``success``
+(stable-baselines3's name); ``gymnasium.make`` wraps the env in TimeLimit at T = 150, where it
+truncates on its own (give ``max_episode_steps`` with another ``max_steps``).
+
 Backends: ``fmu`` steps the vessel FMU and the pymunk harbor layer through :class:`fmu.master.Master`;
 ``twin`` steps the numpy twin and the same harbor layer in-process (faster, same semantics; runs
 agree step by step, see tests).
@@ -65,11 +71,14 @@ from fmu.task import (
 from fmu.vessel import ACTION_HIGH, ACTION_LOW, PAPER_HULL, PAPER_VESSEL, Hull, VesselParams
 from rlfd.envs.backends import Backend, make_backend
 
+RENDER_MODES = ("rgb_array", "human")  # human: a matplotlib window of the rgb_array frames
+RENDER_FPS = 10  # frames (steps of 1 s) per second of video: ten times real time
+
 
 class BerthingEnv(gym.Env):
     """Berth the paper's USV (or a custom hull) in a harbor; observations and rewards of ``fmu.task``."""
 
-    metadata = {"render_modes": []}
+    metadata = {"render_modes": list(RENDER_MODES), "render_fps": RENDER_FPS}
 
     def __init__(
         self,
@@ -86,6 +95,7 @@ class BerthingEnv(gym.Env):
         limit_handling: str = "none",
         governor_margin: float = GOVERNOR_MARGIN,
         governor_estimate: bool = False,
+        render_mode: str | None = None,
     ) -> None:
         if limit_handling not in LIMIT_HANDLING:
             raise UserError(f"limit_handling must be one of {', '.join(LIMIT_HANDLING)}, got {limit_handling!r}")
@@ -95,6 +105,7 @@ class BerthingEnv(gym.Env):
         self.governor_estimate = bool(governor_estimate)
         self._last_step: tuple[np.ndarray, np.ndarray] | None = None  # (s_{k-1}, applied action) for the estimates
         self.harbor = resolve_harbor(harbor)
+        self.harbor_file = str(Path(harbor).resolve()) if isinstance(harbor, (str, Path)) else None  # for a run's config
         self.case = case
         self.task = task if task is not None else task_from_harbor(self.harbor)
         if max_steps is not None:
@@ -125,6 +136,7 @@ class BerthingEnv(gym.Env):
         self.limits = LimitMonitor(self.task.limits)  # the episode's record of the operating limits
         self.moored_at: int | None = None  # the step at which the lines were made fast (moor_at_berth)
         self._held: CheckResult | None = None  # the harbour check of the moored pose
+        self._init_render(render_mode)
 
     # -- gymnasium API -------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
@@ -162,6 +174,7 @@ class BerthingEnv(gym.Env):
             "boundary_violation": False,
             "in_berth_zone": bool(in_berth_zone(self.state, self.task)),
         }
+        self._record_pose()
         return self._observe(self.state), info
 
     def applied_action(self, action: Any) -> np.ndarray:
@@ -259,6 +272,8 @@ class BerthingEnv(gym.Env):
             info["final_heading_error"] = float(heading)
             info["final_speed"] = float(speed)
             info["moored_at"] = self.moored_at
+            info["is_success"] = info["success"]  # the name stable-baselines3's EvalCallback reads
+        self._record_pose()
         return self._observe(self.state), r, terminated, truncated, info
 
     def weather_record(self) -> dict[str, Any]:
@@ -267,8 +282,51 @@ class BerthingEnv(gym.Env):
             raise RuntimeError("weather_record: the env has no environment")
         return self._weather.record()
 
+    # -- rendering (docs/viewer.md, "Rendering the environment") ---------------------------------
+    def _init_render(self, render_mode: str | None) -> None:
+        if render_mode is not None and render_mode not in RENDER_MODES:
+            raise UserError(f"render_mode must be one of {', '.join(RENDER_MODES)} or None, got {render_mode!r}",
+                            field="render_mode")
+        self.render_mode = render_mode
+        self.track: list[tuple[float, float, float]] = []  # the episode's poses (X, Y, psi), drawn as its track
+        self._renderer: Any = None
+        self._window: Any = None
+        if render_mode == "human":
+            from visualization.frame import display_problem
+
+            problem = display_problem()
+            if problem is not None:  # said once, here; gymnasium's env checker also builds a human env
+                gym.logger.warn(problem)
+
+    def _record_pose(self) -> None:
+        """Extend the track by the current pose (a new one at reset); in human mode show the frame."""
+        if self.steps == 0:
+            self.track = []
+        self.track.append((float(self.state[3]), float(self.state[4]), float(self.state[5])))
+        if self.render_mode == "human":
+            self.render()
+
+    def render(self) -> np.ndarray | None:
+        """``rgb_array``: the harbour-plane frame, (480, 640, 3) uint8; ``human``: show it in a window; None: nothing."""
+        if self.render_mode is None:
+            return None
+        from visualization.frame import FrameRenderer, FrameWindow
+
+        if self._renderer is None:
+            self._renderer = FrameRenderer(self.harbor, self.hull)
+        frame = self._renderer.frame(np.array(self.track or [tuple(self.state[3:6])]), self.steps)
+        if self.render_mode == "rgb_array":
+            return frame
+        if self._window is None:
+            self._window = FrameWindow()
+        self._window.show(frame)
+        return None
+
     def close(self) -> None:
         self._backend.close()
+        if self._window is not None:
+            self._window.close()
+            self._window = None
         if isinstance(self._weather, FMUDisturbance):
             self._weather.close()
 
