@@ -128,7 +128,7 @@ class Model:
                 callbacks.append(ProgressBar(self.algo))
         else:  # every episode has a step: the step limit stops the run before this many episodes
             limit = _StepLimit(self.trainer.total_steps + total_timesteps, self.algo, progress or progress_bar)
-            self.trainer.episodes = self.trainer.episode + (total_timesteps and max(1, total_timesteps))
+            self.trainer.episodes = self.trainer.episode + total_timesteps
             callbacks.append(limit)
         self.trainer.callbacks = callbacks
         self.trainer.run()
