@@ -15,7 +15,8 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from fmu.harbor import Harbor
-from visualization.plots import _figure, draw_harbor
+from visualization.frame import draw_harbor
+from visualization.plots import _figure
 
 OUTCOMES = (  # (key, legend label, colour, marker)
     ("succeeded", "succeeded", "tab:green", "o"),
