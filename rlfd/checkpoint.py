@@ -120,7 +120,6 @@ def newest_snapshot(run_dir: str | os.PathLike) -> tuple[int, Path] | None:
     return max(found) if found else None
 
 
-<<<<<<< HEAD
 def load_actor(run_dir: str | os.PathLike, cfg: TrainConfig | None = None) -> tuple[nn.Module, int]:
     """The trained actor of a run (see :func:`final_actor_state`) and the episodes it trained; with
     ``cfg`` (the run's ``config.json``) it must be that learner's and take that run's observation."""
@@ -130,18 +129,12 @@ def load_actor(run_dir: str | os.PathLike, cfg: TrainConfig | None = None) -> tu
         raise UserError(f"{path}: the actor takes {inputs} observations, but {Path(run_dir) / 'config.json'} "
                         f"gives {BerthTask(observe_drift=cfg.observe_drift).obs_dim} (observe_drift {cfg.observe_drift})")
     actor = make_actor(inputs)
-=======
-def load_actor(run_dir: str | os.PathLike) -> tuple[nn.Module, int]:
-    """The trained actor of a run (see :func:`final_actor_state`) and the episodes it trained."""
-    path, state, episode = final_actor_state(run_dir)
-    actor = make_actor(_obs_dim(state))
     fit_actor(actor, state, path)
     return actor.eval(), episode
 
 
 def fit_actor(actor: nn.Module, state: dict[str, Any], path: str | os.PathLike) -> None:
     """Load the saved actor weights ``state`` (of file ``path``) into ``actor``; UserError naming it if they do not fit."""
->>>>>>> u-api
     try:
         actor.load_state_dict(state)
     except (KeyError, RuntimeError) as exc:

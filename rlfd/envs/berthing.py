@@ -96,11 +96,8 @@ class BerthingEnv(gym.Env):
         limit_handling: str = "none",
         governor_margin: float = GOVERNOR_MARGIN,
         governor_estimate: bool = False,
-<<<<<<< HEAD
         starts: str = "case",
-=======
         render_mode: str | None = None,
->>>>>>> u-api
     ) -> None:
         check_settings(case=case, backend=backend, limit_handling=limit_handling, governor_margin=governor_margin,
                        governor_estimate=governor_estimate)
