@@ -134,3 +134,29 @@ def test_the_pose_tests_success_rate_is_a_count_of_per_pose_simulations_of_the_e
     low, high = result["success_interval_95"]
     assert low <= result["success_rate"] <= high
     assert sum(result["reasons"].values()) == 6
+
+
+def test_the_success_map_draws_every_pose_by_outcome(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    from visualization.success_map import plot_success_map
+
+    out = tmp_path / "map.png"
+    assert main(["eval", str(GOVERNED), "--starts", "8", "--map", str(out), "--quiet"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    fig = plot_success_map(paper_harbor(), result["results"], "t")
+    ax = fig.axes[0]
+    drawn = sum(len(line.get_xdata()) for line in ax.lines if (line.get_gid() or "").endswith(":poses"))
+    assert drawn == 8  # every pose once, in its outcome's group
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert "approach region" in labels and any(label.startswith("failed") for label in labels)
+    assert ax.get_xlabel() == "X (m)" and ax.get_ylabel() == "Y (m)"
+
+
+@pytest.mark.parametrize("argv, says", [(["--map", "m.png"], "--starts"), (["--starts", "3", "--map", "m.jpg"], ".png")])
+def test_a_bad_map_request_is_one_line(argv: list[str], says: str, tmp_path: Path, capsys: pytest.CaptureFixture,
+                                        monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    assert main(["eval", str(GOVERNED), *argv, "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and says in err[0]
+    assert list(tmp_path.iterdir()) == []

@@ -15,6 +15,9 @@ def register(subparsers) -> None:
                    "with the held-out seed (the same set on every machine, disjoint from every training draw), or the "
                    "poses of a CSV file with the header X,Y,psi_deg; the JSON gives the success rate with its Wilson "
                    "95 %% interval, the reasons and the worst poses (docs/training.md)")
+    p.add_argument("--map", metavar="FILE.png", default=None,
+                   help="with --starts: draw the success map (each start pose as an arrow coloured by its outcome, "
+                   "the approach region, a few trajectories) into FILE.png")
     p.add_argument("--episodes", type=int, default=1, help="test episodes (default 1: the task is deterministic)")
     p.add_argument("--traj-out", default=None, metavar="DIR", help="write each episode's trajectory CSV + sidecar here")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -41,13 +44,15 @@ def run(args) -> int:
     from rlfd.config import disturbance_text
 
     disturbance = disturbance_text(args.disturbance) if args.disturbance is not None else None
+    if args.map is not None and args.starts is None:
+        raise UserError("--map draws the poses of --starts: give --starts N or a pose file")
     if args.starts is not None:
         from rlfd.pose_test import evaluate_run_on_poses
 
         if args.case is not None or args.traj_out is not None or args.episodes != 1:
             raise UserError("--starts tests one episode from each pose: not with --case, --episodes or --traj-out")
         result = evaluate_run_on_poses(args.run_dir, args.starts, disturbance, args.governor_estimate, args.moor,
-                                       progress=not args.quiet)
+                                       progress=not args.quiet, map_path=args.map)
         print(json.dumps(result))
         return 0
     result = evaluate_run(args.run_dir, case=args.case, episodes=args.episodes, traj_out=args.traj_out,
