@@ -51,11 +51,12 @@ def test_time_histories_plot_the_six_signals(runs):
     traj = read_trajectory(next((runs[0] / "eval").glob("*.csv")))
     lines = lines_by_gid(plot_time_histories(traj))
     stem = traj.path.stem
-    for name in ("u", "v", "r", "X", "Y"):
+    for name in ("u", "v", "X", "Y", "tau_u", "tau_r"):
         np.testing.assert_array_equal(lines[f"{name}:{stem}"].get_xdata(), traj["time"])
         np.testing.assert_array_equal(lines[f"{name}:{stem}"].get_ydata(), traj[name])
-    np.testing.assert_allclose(lines[f"psi:{stem}"].get_ydata(), np.degrees(traj["psi"]))
-    limit = math.radians(5.0)  # the paper harbor's yaw-rate limit, drawn on r (Figs. 6-11)
+    np.testing.assert_allclose(lines[f"r:{stem}"].get_ydata(), np.degrees(traj["r"]))  # deg/s, like its limit line
+    np.testing.assert_allclose(np.cos(np.radians(lines[f"psi:{stem}"].get_ydata())), np.cos(traj["psi"]), atol=1e-12)
+    limit = 5.0  # deg/s: the paper harbor's yaw-rate limit, drawn on r (Figs. 6-11)
     assert lines[f"limit:r:{stem}:+"].get_ydata()[0] == pytest.approx(limit)
     assert lines[f"limit:r:{stem}:-"].get_ydata()[0] == pytest.approx(-limit)
 

@@ -25,12 +25,15 @@ from fmu.trajectory import Trajectory, sidecar_path
 from visualization.meshes import as_polygon, pose_polygon
 from visualization.layout import HarborLayout, bounds, hull_of, layout_of, redundancy_box, zone_polygon
 from visualization.output import write_files
-from visualization.runs import Run, check_plottable, group_runs, read_drawable, resolve_inputs
-from visualization.scene import trajectory_label
+from visualization.runs import Run, check_plottable, group_labels, group_runs, read_drawable, resolve_inputs
+from visualization.scene import trajectory_labels
 
+# (column, axis label) of the time histories; r and psi are drawn in degrees (:func:`shown_signal`).
 SIGNALS: tuple[tuple[str, str], ...] = (
-    ("u", "u (m/s)"), ("v", "v (m/s)"), ("r", "r (rad/s)"), ("X", "X of the bow (m)"), ("Y", "Y of the bow (m)"), ("psi", "psi (deg)"),
+    ("u", "u (m/s)"), ("v", "v (m/s)"), ("r", "r (deg/s)"), ("X", "X of the bow (m)"), ("Y", "Y of the bow (m)"),
+    ("psi", "psi (deg)"), ("tau_u", "tau_u (N)"), ("tau_r", "tau_r (N m)"),
 )
+TIME_HISTORY_RUNS = 10  # trajectories drawn in one time-history figure (one colour each); the rest are named on stderr
 
 
 def _figure(width: float, height: float) -> Figure:
@@ -64,10 +67,10 @@ def plot_harbor_plane(trajectories: Sequence[Trajectory], hull_every: int = 10) 
     fig = _figure(10.0, 10.0 * (ymax - ymin + 1.0) / (xmax - xmin + 1.0) + 0.8)
     ax = fig.add_subplot()
     draw_harbor(ax, layout)
-    for i, traj in enumerate(trajectories):
+    for i, (traj, label) in enumerate(zip(trajectories, trajectory_labels(list(trajectories)))):
         colour = f"C{i % 10}"
         stem = traj.path.stem
-        ax.plot(traj["X"], traj["Y"], color=colour, lw=1.5, label=trajectory_label(traj), gid=f"path:{stem}")
+        ax.plot(traj["X"], traj["Y"], color=colour, lw=1.5, label=label, gid=f"path:{stem}")
         hull = as_polygon(hull_of(traj).polygon())
         rows = list(range(0, len(traj), hull_every))
         if rows[-1] != len(traj) - 1:
@@ -86,29 +89,51 @@ def plot_harbor_plane(trajectories: Sequence[Trajectory], hull_every: int = 10) 
     return fig
 
 
-def plot_time_histories(traj: Trajectory) -> Figure:
-    """Figs. 6-11: u, v, r, X, Y, psi of one episode against time, with the target as a dashed line
-    and the harbor's yaw-rate limit as dotted lines on r."""
-    layout = layout_of(traj.sidecar, traj.path)
-    targets = {"u": 0.0, "v": 0.0, "r": 0.0, "X": layout.target[0], "Y": layout.target[1], "psi": math.degrees(layout.target[2])}
-    fig = _figure(11.0, 7.5)
-    axes = fig.subplots(3, 2, sharex=True).ravel()
-    stem = traj.path.stem
+def shown_signal(traj: Trajectory, name: str, target_psi: float) -> np.ndarray:
+    """A column as the time histories draw it: r in deg/s; psi in degrees on the target's branch
+    (target + the wrapped error, so a heading that went round is not 900 deg against a 180 deg target)."""
+    if name == "r":
+        return np.degrees(traj["r"])
+    if name == "psi":
+        error = np.angle(np.exp(1j * (traj["psi"] - target_psi)))  # wrapped to (-pi, pi]
+        return np.degrees(target_psi + error)
+    return traj[name]
+
+
+def plot_time_histories(trajectories: Trajectory | Sequence[Trajectory]) -> Figure:
+    """Figs. 6-11: u, v, r, X, Y, psi and the actions tau_u, tau_r of each episode (the harbor of the
+    first) against time, one colour per episode, the target as a dashed line and the harbor's
+    yaw-rate limit as dotted lines on r, in the same unit (deg/s)."""
+    trajs = [trajectories] if isinstance(trajectories, Trajectory) else list(trajectories)
+    assert trajs
+    layout = layout_of(trajs[0].sidecar, trajs[0].path)
+    target_psi = float(layout.target[2])
+    targets = {"u": 0.0, "v": 0.0, "r": 0.0, "X": layout.target[0], "Y": layout.target[1], "psi": math.degrees(target_psi)}
+    fig = _figure(11.0, 9.5)
+    axes = fig.subplots(4, 2, sharex=True).ravel()
+    labels = trajectory_labels(trajs)
     for ax, (name, label) in zip(axes, SIGNALS):
-        values = np.degrees(traj[name]) if name == "psi" else traj[name]
-        ax.plot(traj["time"], values, color="C0", lw=1.4, gid=f"{name}:{stem}")
-        ax.axhline(targets[name], color="tab:green", ls="--", lw=0.9)
+        for i, traj in enumerate(trajs):
+            ax.plot(traj["time"], shown_signal(traj, name, target_psi), color=f"C{i % 10}", lw=1.4,
+                    gid=f"{name}:{traj.path.stem}", label=labels[i])
+        if name in targets:
+            ax.axhline(targets[name], color="tab:green", ls="--", lw=0.9)
         if name == "r":  # the harbor's yaw-rate operating limit (fmu.task.OperatingLimits)
-            limit = layout.limits.yaw_rate
+            limit = math.degrees(layout.limits.yaw_rate)
+            stem = trajs[0].path.stem
             for sign in (1.0, -1.0):
                 ax.axhline(sign * limit, color="tab:red", ls=":", lw=1.0, gid=f"limit:r:{stem}:{'+' if sign > 0 else '-'}")
-            ax.text(0.99, 0.97, f"|r| limit {math.degrees(limit):.3g} deg/s", transform=ax.transAxes, ha="right",
+            ax.text(0.99, 0.97, f"|r| limit {limit:.3g} deg/s", transform=ax.transAxes, ha="right",
                     va="top", fontsize=7, color="tab:red")
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
     for ax in axes[-2:]:
         ax.set_xlabel("time (s)")
-    fig.suptitle(f"Time histories: {trajectory_label(traj)}")
+    if len(trajs) == 1:
+        fig.suptitle(f"Time histories: {labels[0]}")
+    else:
+        fig.suptitle(f"Time histories, case {_case_of(trajs[0])}: {len(trajs)} episodes")
+        axes[0].legend(fontsize=7, loc="best")
     fig.tight_layout()
     return fig
 
@@ -125,23 +150,28 @@ def learning_curve_stats(runs: Sequence[Run], column: str = "return") -> tuple[n
 
 
 def plot_learning_curves(runs: Sequence[Run]) -> Figure:
-    """Figs. 12-15: return and final distance per episode, one line per learner and case (mean over
-    seeds, band from the worst to the best seed). Runs with no episode yet are left out."""
-    groups = {key: group for key, group in group_runs(r for r in runs if len(r.metrics["episode"])).items()}
+    """Figs. 12-15: return and final distance per episode, one line per group of runs that differ
+    only in their seed (``visualization.runs.group_runs``: mean over seeds, band from the worst to
+    the best seed), labelled with what tells groups of one algo and case apart. Runs with no
+    episode yet are left out."""
+    groups = group_runs(r for r in runs if len(r.metrics["episode"]))
     if not groups:
         raise UserError("no episodes in any metrics.csv: nothing to plot as learning curves")
     fig = _figure(11.0, 7.0)
     ax_return, ax_distance = fig.subplots(2, 1, sharex=True)
-    for i, ((algo, case), group) in enumerate(groups.items()):
+    seen: dict[tuple[str, str], int] = {}
+    for i, (group, label) in enumerate(zip(groups, group_labels(groups))):
         colour = f"C{i % 10}"
-        label = f"{algo}, case {case} ({len(group)} seed{'s' if len(group) > 1 else ''})"
+        key = (group[0].algo, group[0].case)
+        seen[key] = seen.get(key, 0) + 1
+        suffix = "" if seen[key] == 1 else f":{seen[key]}"  # gid of a second group of one algo and case
         for ax, column in ((ax_return, "return"), (ax_distance, "final_distance")):
             episodes, mean, low, high = learning_curve_stats(group, column)
-            ax.plot(episodes, mean, color=colour, lw=1.4, label=label, gid=f"{column}:{algo}:{case}")
+            ax.plot(episodes, mean, color=colour, lw=1.4, label=label, gid=f"{column}:{key[0]}:{key[1]}{suffix}")
             if len(group) > 1:
                 ax.fill_between(episodes, low, high, color=colour, alpha=0.2, lw=0)
-    ax_return.set_ylabel("episode return")
-    ax_distance.set_ylabel("final distance to target")
+    ax_return.set_ylabel("episode return (-)")
+    ax_distance.set_ylabel("final distance to target (m)")
     ax_distance.set_xlabel("episode")
     ax_return.legend(fontsize=8)
     for ax in (ax_return, ax_distance):
@@ -151,13 +181,16 @@ def plot_learning_curves(runs: Sequence[Run]) -> Figure:
     return fig
 
 
-def write_polar_success(cells: Sequence[dict], path: str | os.PathLike, title: str = "") -> Path:
-    """Success against the current's direction, one line per current speed (dotted: berthed, the
-    limits left out): the mean over seeds
-    (each seed's rate over its start cases) with the spread over seeds as error bars; infeasible
-    cells left out (``rlfd.robustness``). ``cells`` are dicts with speed_percent, direction_deg,
-    seed, feasible and success."""
-    fig = _figure(7.5, 5.5)
+POLAR_SPEED_BASE = 0.25  # m/s: the hull's top speed through the water, tau_u / d11 (rlfd.robustness.TOP_SPEED)
+
+
+def plot_polar_success(cells: Sequence[dict], title: str = "") -> Figure:
+    """Success against the current's direction (the direction it flows towards, counter-clockwise from
+    +X like psi), one line per current speed in % of :data:`POLAR_SPEED_BASE` (dotted: berthed, the
+    limits left out): the mean over seeds (each seed's rate over its start cases) with the spread
+    over seeds as error bars; infeasible cells left out (``rlfd.robustness``). ``cells`` are dicts
+    with speed_percent, direction_deg, seed, feasible and success."""
+    fig = _figure(9.0, 6.0)
     ax = fig.add_subplot(projection="polar")
     for percent in sorted({c["speed_percent"] for c in cells}):
         directions = sorted({c["direction_deg"] for c in cells if c["speed_percent"] == percent})
@@ -172,13 +205,23 @@ def write_polar_success(cells: Sequence[dict], path: str | os.PathLike, title: s
                 spreads.append(np.std(rates) if len(rates) > 1 else 0.0)
             drawn = ax.errorbar(angles, means + means[:1], yerr=spreads + spreads[:1], marker="o" if key == "success" else ".",
                                 linestyle=style, capsize=3, color=color,
-                                label=f"{percent:g} % ({0.25 * percent / 100:.3f} m/s)" + ("" if key == "success" else ", berthed"))
+                                label=f"{percent:g} % of {POLAR_SPEED_BASE:g} m/s ({POLAR_SPEED_BASE * percent / 100:.3f} m/s)"
+                                + ("" if key == "success" else ", berthed"))
             color = drawn[0].get_color()  # berthed in the colour of its speed
     ax.set_ylim(0, 1.05)
-    ax.set_title("Success (limits included) against current direction\n" + textwrap.fill(title, 70), fontsize=9)
+    ax.set_rlabel_position(100.0)
+    ax.set_ylabel("success rate (share of start cases)", labelpad=30)
+    ax.set_title("Success (limits included) against the direction the current flows towards\n"
+                 "(deg, counter-clockwise from +X); its speed in % of the hull's top speed "
+                 f"{POLAR_SPEED_BASE:g} m/s\n" + textwrap.fill(title, 70), fontsize=9, pad=14)
     ax.legend(loc="center left", bbox_to_anchor=(1.12, 0.5), fontsize=7)  # beside the disc: long labels stay whole
     fig.tight_layout()
-    return _save(fig, Path(path))
+    return fig
+
+
+def write_polar_success(cells: Sequence[dict], path: str | os.PathLike, title: str = "") -> Path:
+    """:func:`plot_polar_success` written to ``path`` (PNG)."""
+    return _save(plot_polar_success(cells, title), Path(path))
 
 
 def _case_of(traj: Trajectory) -> str:
@@ -214,14 +257,18 @@ def render_figures(inputs: Iterable[str | os.PathLike], hull_every: int = 10) ->
     figures: dict[str, bytes] = {}
     notes: list[str] = []
     if trajectories:
-        first_of_case: dict[str, Trajectory] = {}
+        of_case: dict[str, list[Trajectory]] = {}
         for traj in trajectories:
-            first_of_case.setdefault(_case_of(traj), traj)
-        names = {case: safe_name(f"time_histories_case{case}.png", f"{sidecar_path(traj.path)}: case")
-                 for case, traj in first_of_case.items()}  # a name, never a path (docs/reliability.md)
+            of_case.setdefault(_case_of(traj), []).append(traj)
+        names = {case: safe_name(f"time_histories_case{case}.png", f"{sidecar_path(trajs[0].path)}: case")
+                 for case, trajs in of_case.items()}  # a name, never a path (docs/reliability.md)
         figures["harbor_plane.png"] = _image(plot_harbor_plane(trajectories, hull_every))
-        for case, traj in first_of_case.items():
-            figures[names[case]] = _image(plot_time_histories(traj))
+        for case, trajs in of_case.items():
+            figures[names[case]] = _image(plot_time_histories(trajs[:TIME_HISTORY_RUNS]))
+            if len(trajs) > TIME_HISTORY_RUNS:
+                left = ", ".join(t.path.name for t in trajs[TIME_HISTORY_RUNS:])
+                notes.append(f"{names[case]} draws the first {TIME_HISTORY_RUNS} of {len(trajs)} trajectories of "
+                             f"case {case}; left out: {left}")
     else:
         notes.append("no eval trajectories found: skipping the harbor-plane and time-history figures")
     if any(len(r.metrics["episode"]) for r in runs):

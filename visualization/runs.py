@@ -151,13 +151,7 @@ def read_run(directory: str | os.PathLike) -> Run:
     directory = Path(directory)
     if not directory.is_dir():
         raise UserError(f"{directory}: no such run directory")
-    config_file = directory / "config.json"
-    config: dict[str, Any] = {}
-    if config_file.is_file():
-        config = read_json(config_file, "run configuration", max_bytes=1024 * 1024)
-        if not isinstance(config, dict):
-            raise UserError(f"{config_file}: must hold a JSON object")
-        check_text(config, str(config_file))
+    config = read_config(directory)
     metrics_file = directory / "metrics.csv"
     if not metrics_file.is_file():
         raise UserError(f"{metrics_file}: missing (is {directory} a run directory written by `berth train`?)")
@@ -178,9 +172,77 @@ def read_run(directory: str | os.PathLike) -> Run:
     return Run(path=directory, config=config, metrics=metrics)
 
 
-def group_runs(runs: Iterable[Run]) -> dict[tuple[str, str], list[Run]]:
-    """Runs with the same algo and case (different seeds) grouped together, in first-seen order."""
-    groups: dict[tuple[str, str], list[Run]] = {}
+def read_config(directory: Path) -> dict[str, Any]:
+    """A run directory's config.json as a dict ({} when there is none); a damaged one is a UserError naming it."""
+    config_file = directory / "config.json"
+    if not config_file.is_file():
+        return {}
+    config = read_json(config_file, "run configuration", max_bytes=1024 * 1024)
+    if not isinstance(config, dict):
+        raise UserError(f"{config_file}: must hold a JSON object")
+    check_text(config, str(config_file))
+    return config
+
+
+# What a run's settings are for grouping and labels: config.json less its bookkeeping. A config.json
+# written before limit handling existed means "none" (rlfd.config.LEGACY_DEFAULTS, docs/training.md).
+BOOKKEEPING = frozenset({"seed", "eval_every", "eval_episodes", "checkpoint_every"})
+LEGACY_SETTINGS: dict[str, Any] = {"limit_handling": "none"}
+
+
+def run_settings(config: dict[str, Any]) -> dict[str, Any]:
+    """The settings that make runs comparable: every config key but the seed and the bookkeeping."""
+    return {key: value for key, value in {**LEGACY_SETTINGS, **config}.items() if key not in BOOKKEEPING}
+
+
+def settings_agree(a: dict[str, Any], b: dict[str, Any]) -> bool:
+    """Two runs' settings agree on every key both record (a key only one records is unknown to the other)."""
+    return all(a[key] == b[key] for key in a.keys() & b.keys())
+
+
+def differing_settings(settings: list[dict[str, Any]]) -> list[str]:
+    """The keys, in first-seen order, whose recorded values are not all the same."""
+    keys = list(dict.fromkeys(key for one in settings for key in one))
+    return [key for key in keys if len({json.dumps(one[key], sort_keys=True) for one in settings if key in one}) > 1]
+
+
+def group_runs(runs: Iterable[Run]) -> list[list[Run]]:
+    """Runs that differ only in their seed (and bookkeeping: :func:`run_settings`) grouped
+    together, in first-seen order: a governed and an ungoverned run, or two MPBE horizons, stay apart."""
+    groups: list[list[Run]] = []
     for run in runs:
-        groups.setdefault((run.algo, run.case), []).append(run)
+        mine = run_settings(run.config)
+        for group in groups:
+            if settings_agree(run_settings(group[0].config), mine):
+                group.append(run)
+                break
+        else:
+            groups.append([run])
     return groups
+
+
+def group_labels(groups: list[list[Run]]) -> list[str]:
+    """``algo, case N`` of each group, with the settings that tell it from the other groups of the same
+    algo and case (``limit_handling governor, horizon 10``), and the seed count."""
+    labels = []
+    for group in groups:
+        head = group[0]
+        alike = [run_settings(g[0].config) for g in groups if (g[0].algo, g[0].case) == (head.algo, head.case)]
+        mine = run_settings(head.config)
+        parts = [f"{head.algo}, case {head.case}"]
+        parts += [f"{key} {_shown(mine[key])}" for key in differing_settings(alike) if key in mine]
+        seeds = len(group)
+        labels.append(f"{', '.join(parts)} ({seeds} seed{'s' if seeds > 1 else ''})")
+    return labels
+
+
+def config_of_trajectory(path: Path) -> dict[str, Any]:
+    """The config.json of the run a trajectory file lies in (``RUN/eval/x.csv`` or ``RUN/x.csv``), or {}."""
+    for folder in ((path.parent.parent,) if path.parent.name == "eval" else ()) + (path.parent,):
+        if (folder / "metrics.csv").is_file():
+            return read_config(folder)
+    return {}
+
+
+def _shown(value: Any) -> str:
+    return value if isinstance(value, str) else json.dumps(value)

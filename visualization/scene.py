@@ -27,6 +27,7 @@ from meshcat.path import Path as MeshcatPath
 from fmu.trajectory import Trajectory
 from visualization.meshes import as_polygon, centroid, extrude, flat_mesh, pose_polygon, wall_segments
 from visualization.layout import HarborLayout, bounds, hull_of, layout_of, redundancy_outlines, zone_polygon
+from visualization.runs import config_of_trajectory, run_settings
 
 ROOT = "/meshcat/berthing"
 CAMERA = "/Cameras/default/rotated"
@@ -202,28 +203,80 @@ def shown_stem(path: Path) -> str:
     return "".join("\ufffd" if 0xD800 <= ord(c) <= 0xDFFF else c for c in path.stem)
 
 
+LIMIT_HANDLING_SHOWN = {"governor": "governed", "none": "ungoverned"}  # rlfd.config's limit_handling
+END_REASONS = {"boundary_violation": "boundary", "truncated": None, "none": None}  # outcome reasons as shown
+
+
+def run_end(traj: Trajectory) -> str | None:
+    """Why a run ended before its time limit (``contact``, ``boundary``, ``diverged``, ...), or None when
+    it ran to the end: from the sidecar's outcome as ``berth eval`` (terminated_reason), ``berth
+    simulate`` (status and reason) or older files (terminated) write it."""
+    outcome = traj.sidecar.get("outcome")
+    if not isinstance(outcome, dict):
+        return None
+    for key in ("terminated_reason", "terminated"):
+        if isinstance(outcome.get(key), str):
+            return END_REASONS.get(outcome[key], outcome[key])
+    status, reason = outcome.get("status"), str(outcome.get("reason") or "")
+    if status == "stopped":
+        return next((word for word in ("contact", "boundary") if word in reason), "stopped")
+    return status if status in ("diverged", "error") else None
+
+
+def _controller_parts(traj: Trajectory) -> list[str]:
+    """What names the run: algorithm, trained case, seed, governed or not (the sidecar's controller
+    record, else the config.json of the run the file lies in); a controller that is no training run
+    (scripted actions, an FMU) is named by the file's stem and its name."""
+    controller = traj.sidecar.get("controller")
+    controller = controller if isinstance(controller, dict) else {}
+    algo = controller.get("algo")
+    if not algo:
+        name = controller.get("name") or controller.get("kind")
+        return [shown_stem(traj.path)] + ([str(name)] if name else [])
+    config = config_of_trajectory(traj.path)
+    parts = [str(algo)]
+    case, trained = traj.sidecar.get("case"), controller.get("case")
+    if trained is not None and case is not None and str(trained) != str(case):
+        parts.append(f"trained on case {trained}")
+    seed = controller.get("seed", config.get("seed"))
+    if seed is not None:
+        parts.append(f"seed {seed}")
+    handling = controller.get("limit_handling", run_settings(config).get("limit_handling") if config else None)
+    if handling is not None:
+        parts.append(LIMIT_HANDLING_SHOWN.get(str(handling), f"limits by {handling}"))
+    return parts
+
+
+def _outcome_part(traj: Trajectory) -> str | None:
+    outcome = traj.sidecar.get("outcome")
+    if not isinstance(outcome, dict):
+        return None
+    if outcome.get("success"):
+        return "berthed"
+    if outcome.get("berthed"):
+        return "berthed, limits broken"
+    end = run_end(traj)
+    if end is not None:
+        return f"ended: {end} at t = {float(traj['time'][-1]):.1f} s"
+    return "not berthed" if "success" in outcome else None
+
+
 def trajectory_label(traj: Trajectory) -> str:
-    """File stem, controller, case and outcome, e.g. ``eval_case1 · sgac · case 1 · berthed``."""
-    side = traj.sidecar
-    parts = [shown_stem(traj.path)]
-    controller = side.get("controller")
-    if isinstance(controller, dict):
-        name = controller.get("algo") or controller.get("name") or controller.get("kind")
-        if name:
-            parts.append(str(name))
-    if side.get("case") is not None:
-        parts.append(f"case {side['case']}")
-    outcome = side.get("outcome")
-    if isinstance(outcome, dict):
-        if outcome.get("success"):
-            parts.append("berthed")
-        elif outcome.get("berthed"):
-            parts.append("berthed, limits broken")
-        elif outcome.get("terminated") not in (None, "none"):
-            parts.append(str(outcome["terminated"]))
-        elif "success" in outcome:
-            parts.append("not berthed")
-    return " · ".join(parts)
+    """The run and its episode, e.g. ``sgac · seed 9 · governed · case 1 · berthed`` (a training
+    run's trajectory) or ``eval_case1 · scripted · case 1 · berthed`` (any other controller)."""
+    parts = _controller_parts(traj)
+    if traj.sidecar.get("case") is not None:
+        parts.append(f"case {traj.sidecar['case']}")
+    outcome = _outcome_part(traj)
+    return " · ".join(parts + ([outcome] if outcome else []))
+
+
+def trajectory_labels(trajectories: list[Trajectory]) -> list[str]:
+    """:func:`trajectory_label` of each, the file's stem added to those that would read alike."""
+    labels = [trajectory_label(t) for t in trajectories]
+    counts = {label: labels.count(label) for label in labels}
+    return [label if counts[label] == 1 or label.startswith(shown_stem(t.path)) else f"{label} · {shown_stem(t.path)}"
+            for label, t in zip(labels, trajectories)]
 
 
 def build_scene(trajectories: list[Trajectory], speed: float = 1.0) -> tuple[SceneRecorder, HarborLayout, list[Legend], float]:
@@ -246,6 +299,7 @@ def build_scene(trajectories: list[Trajectory], speed: float = 1.0) -> tuple[Sce
     animation = Animation(default_framerate=1)
     legend = []
     duration = 0.0
+    labels = trajectory_labels(trajectories)
     for i, traj in enumerate(trajectories):
         colour = SHIP_COLOURS[i % len(SHIP_COLOURS)]
         hull_polygon = as_polygon(hull_of(traj).polygon())
@@ -261,7 +315,7 @@ def build_scene(trajectories: list[Trajectory], speed: float = 1.0) -> tuple[Sce
             with animation.at_frame(_ShipPath(i), float(t) / speed) as frame:
                 frame.set_transform(yaw_pose(x, y, psi))
         duration = max(duration, float(time[-1]))
-        legend.append(Legend(trajectory_label(traj), colour))
+        legend.append(Legend(labels[i], colour))
     rec.set_animation(animation, play=True, repetitions=1)
     _add_camera(rec, layout)
     return rec, layout, legend, duration

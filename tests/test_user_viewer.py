@@ -1,0 +1,150 @@
+"""What a new user meets in `berth view` and `berth plot` (issue 32): labels that name the run, runs
+grouped only when their settings agree, every run drawn, units on every axis, one viewer page live
+and offline, current and wind from every trajectory, the video."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fmu.trajectory import read_trajectory, write_trajectory
+from rlfd.cli import main
+from visualization.plots import plot_harbor_plane, plot_learning_curves, plot_time_histories, render_figures
+from visualization.runs import read_run
+from visualization.scene import build_scene
+from viz_helpers import make_run
+
+GOVERNED = {"limit_handling": "governor", "governor_margin": 0.9, "horizon": 10, "mpbe_optimizer": "shooting"}
+LEGACY = {"horizon": 3}  # a config.json from before limit handling: no limit_handling key means none
+
+
+def lines_by_gid(fig) -> dict[str, object]:
+    return {line.get_gid(): line for ax in fig.axes for line in ax.get_lines() if line.get_gid()}
+
+
+def training_run(root: Path, name: str, seed: int, settings: dict, returns: list[float]) -> Path:
+    """A run directory whose eval/ trajectory is recorded like `berth eval` writes it (file name
+    case1_episode000.csv, the controller record without limit_handling, as the shipped runs have)."""
+    run = make_run(root, name, "sgac", 1, seed, returns, with_eval=True)
+    (run / "config.json").write_text(json.dumps({"algo": "sgac", "case": 1, "seed": seed, "episodes": 700, **settings}))
+    source = next((run / "eval").glob("*.csv"))
+    traj = read_trajectory(source)
+    sidecar = {k: v for k, v in traj.sidecar.items() if k not in ("format", "version", "csv")}
+    sidecar["controller"] = {"algo": "sgac", "case": 1, "seed": seed, "episodes": 700, "run_dir": str(run), "backend": "fmu"}
+    write_trajectory(run / "eval" / "case1_episode000.csv", traj.columns, sidecar)
+    source.unlink()
+    source.with_suffix(".json").unlink()
+    return run
+
+
+@pytest.fixture()
+def governed_and_not(tmp_path) -> tuple[Path, Path]:
+    return (training_run(tmp_path, "sgac-governor-case1", 9, GOVERNED, [-300.0, -200.0, -100.0]),
+            training_run(tmp_path, "sgac-case1", 0, LEGACY, [-250.0, -150.0, -120.0]))
+
+
+# ---- item 6: labels name the run; no silent merging; every run drawn ----------------------------------
+
+
+def test_trajectory_labels_name_the_run_not_the_file(governed_and_not):
+    trajs = [read_trajectory(run / "eval" / "case1_episode000.csv") for run in governed_and_not]
+    labels = [line.get_label() for line in plot_harbor_plane(trajs).axes[0].get_lines() if (line.get_gid() or "").startswith("path:")]
+    assert [item.label for item in build_scene(trajs)[2]] == labels  # the viewer's legend says the same
+    assert labels[0] != labels[1], labels
+    assert "seed 9" in labels[0] and "governed" in labels[0] and "ungoverned" not in labels[0]
+    assert "seed 0" in labels[1] and "ungoverned" in labels[1]
+    assert all(label.startswith("sgac") and "case 1" in label for label in labels)
+
+
+def test_learning_curves_keep_governed_and_ungoverned_runs_apart(governed_and_not):
+    fig = plot_learning_curves([read_run(run) for run in governed_and_not])
+    lines = [line for line in fig.axes[0].get_lines() if (line.get_gid() or "").startswith("return:")]
+    assert len(lines) == 2, [line.get_label() for line in lines]
+    labels = sorted(line.get_label() for line in lines)
+    assert all("(1 seed)" in label for label in labels), labels
+    assert any("limit_handling governor" in label for label in labels) and any("limit_handling none" in label for label in labels)
+    assert any("horizon 10" in label for label in labels) and any("horizon 3" in label for label in labels)
+    np.testing.assert_allclose(sorted(line.get_ydata()[0] for line in lines), [-300.0, -250.0])  # not their mean
+
+
+def test_seeds_of_the_same_settings_are_still_averaged(tmp_path):
+    runs = [training_run(tmp_path, f"s{seed}", seed, GOVERNED, [-100.0 * (seed + 1)]) for seed in (0, 1)]
+    lines = lines_by_gid(plot_learning_curves([read_run(run) for run in runs]))
+    assert lines["return:sgac:1"].get_label() == "sgac, case 1 (2 seeds)"
+    np.testing.assert_allclose(lines["return:sgac:1"].get_ydata(), [-150.0])
+
+
+def test_time_histories_draw_every_run_of_the_case(governed_and_not):
+    figures, notes = render_figures(list(governed_and_not))
+    trajs = [read_trajectory(run / "eval" / "case1_episode000.csv") for run in governed_and_not]
+    fig = plot_time_histories(trajs)
+    u_lines = [line for line in fig.axes[0].get_lines() if (line.get_gid() or "").startswith("u:")]
+    assert len(u_lines) == 2
+    assert "time_histories_case1.png" in figures and not notes
+
+
+def test_too_many_runs_for_one_figure_are_named_on_stderr(tmp_path, capsys):
+    from visualization.plots import TIME_HISTORY_RUNS
+    from visualization.synthetic import write_synthetic_trajectory
+
+    paths = [write_synthetic_trajectory(tmp_path / "in" / f"t{i:02d}.csv", case=1, steps=5) for i in range(TIME_HISTORY_RUNS + 1)]
+    assert main(["plot", *map(str, paths), "--out", str(tmp_path / "out")]) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "left out: t10.csv" in err[0], err
+
+
+# ---- item 7: units ---------------------------------------------------------------------------------------
+
+
+def _spun(tmp_path: Path) -> Path:
+    """A trajectory whose heading went round twice and a half (psi up to ~900 deg) before berthing."""
+    from visualization.synthetic import write_synthetic_trajectory
+
+    source = read_trajectory(write_synthetic_trajectory(tmp_path / "src.csv", case=1, steps=30))
+    columns = {k: np.array(v) for k, v in source.columns.items()}
+    columns["psi"] = columns["psi"] + 4 * math.pi
+    sidecar = {k: v for k, v in source.sidecar.items() if k not in ("format", "version", "csv")}
+    return write_trajectory(tmp_path / "spun.csv", columns, sidecar)
+
+
+def test_time_histories_units_are_the_limit_lines_and_the_targets(tmp_path):
+    traj = read_trajectory(_spun(tmp_path))
+    fig = plot_time_histories(traj)
+    by_label = {ax.get_ylabel(): ax for ax in fig.axes}
+    assert set(by_label) >= {"u (m/s)", "v (m/s)", "r (deg/s)", "X of the bow (m)", "Y of the bow (m)", "psi (deg)",
+                             "tau_u (N)", "tau_r (N m)"}
+    lines = lines_by_gid(fig)
+    stem = traj.path.stem
+    np.testing.assert_allclose(lines[f"r:{stem}"].get_ydata(), np.degrees(traj["r"]))
+    assert lines[f"limit:r:{stem}:+"].get_ydata()[0] == pytest.approx(5.0)  # deg/s, the axis's unit
+    psi = lines[f"psi:{stem}"].get_ydata()
+    target = 180.0  # the paper berth's heading
+    assert np.all(np.abs(psi - target) <= 180.0 + 1e-9), psi.max()
+    np.testing.assert_allclose(lines[f"tau_u:{stem}"].get_ydata(), traj["tau_u"])
+    np.testing.assert_allclose(lines[f"tau_r:{stem}"].get_ydata(), traj["tau_r"])
+    for ax in fig.axes:
+        if ax.get_xlabel():
+            assert ax.get_xlabel() == "time (s)"
+
+
+def test_learning_curve_axes_have_units(governed_and_not):
+    fig = plot_learning_curves([read_run(run) for run in governed_and_not])
+    assert fig.axes[1].get_ylabel() == "final distance to target (m)"
+    assert "(" in fig.axes[0].get_ylabel()
+
+
+def test_polar_plot_says_its_base_direction_convention_and_radial_quantity():
+    from visualization.plots import plot_polar_success
+
+    cells = [{"speed_percent": p, "direction_deg": d, "seed": 0, "feasible": True, "success": 1.0, "berthed": 1.0}
+             for p in (5.0, 10.0) for d in (0.0, 90.0, 180.0, 270.0)]
+    ax = plot_polar_success(cells, title="sgac").axes[0]
+    assert "0.25 m/s" in ax.get_title() and "top speed" in ax.get_title()  # the base of the percentages
+    assert "towards" in ax.get_title() and "counter-clockwise from +X" in ax.get_title()  # the direction convention
+    assert "success rate" in ax.get_ylabel()  # the radial quantity
+    legend = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert any(label.startswith("5 % of 0.25 m/s") for label in legend), legend
