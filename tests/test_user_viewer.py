@@ -148,3 +148,134 @@ def test_polar_plot_says_its_base_direction_convention_and_radial_quantity():
     assert "success rate" in ax.get_ylabel()  # the radial quantity
     legend = [t.get_text() for t in ax.get_legend().get_texts()]
     assert any(label.startswith("5 % of 0.25 m/s") for label in legend), legend
+
+
+# ---- items 4 and 5: one viewer page; current and wind from every trajectory ---------------------------
+
+
+def weather_pair(folder: Path) -> tuple[Path, Path]:
+    """A still-water trajectory and one under a current and wind that ended at a contact at t = 28 s."""
+    from visualization.synthetic import write_synthetic_trajectory
+
+    still = write_synthetic_trajectory(folder / "a.csv", case=1, steps=60)
+    source = read_trajectory(write_synthetic_trajectory(folder / "src.csv", case=2, steps=60))
+    columns = {k: np.array(v)[:29] for k, v in source.columns.items()}
+    sidecar = {k: v for k, v in source.sidecar.items() if k not in ("format", "version", "csv")}
+    sidecar["disturbance"] = {"current_speed": 0.025, "current_direction_deg": 135.0, "wind_speed": 1.0,
+                              "wind_direction_deg": 270.0, "gust_std": 0.0}
+    sidecar["outcome"] = {"success": False, "berthed": False, "terminated_reason": "contact", "steps": 28}
+    return still, write_trajectory(folder / "cur.csv", columns, sidecar)
+
+
+def _scene_objects(trajs):
+    import umsgpack
+
+    rec, layout, legend, _ = build_scene(trajs)
+    return rec, layout, legend, {path: umsgpack.unpackb(data) for kind, path, data in rec.commands if kind == "set_object"}
+
+
+@pytest.mark.parametrize("order", ["still first", "current first"])
+def test_current_and_wind_come_from_every_trajectory_inside_the_water(tmp_path, order):
+    from visualization.scene import ARROW_CLEARANCE, ROOT, WATER_COLOUR
+
+    still, current = weather_pair(tmp_path)
+    paths = [still, current] if order == "still first" else [current, still]
+    rec, layout, _, objects = _scene_objects([read_trajectory(p) for p in paths])
+    drawn = {path.rsplit("/", 1)[-1]: obj for path, obj in objects.items() if path.startswith(f"{ROOT}/weather/")}
+    assert set(drawn) == {"current", "wind"}, sorted(objects)
+    water = np.array([(WATER_COLOUR >> s) & 0xFF for s in (16, 8, 0)])
+    for name, obj in drawn.items():
+        obj = obj["object"]
+        xyz = np.frombuffer(obj["geometries"][0]["data"]["attributes"]["position"]["array"].data, dtype=np.float32).reshape(-1, 3)
+        assert len(xyz) >= 6
+        assert np.all(layout.reference_clearance(xyz[:, :2].astype(float)) > 0.5 * ARROW_CLEARANCE), name  # not over the walls
+        colour = obj["materials"][0]["color"]
+        rgb = np.array([(colour >> s) & 0xFF for s in (16, 8, 0)])
+        assert abs(rgb.mean() - water.mean()) > 80, (name, hex(colour))  # stands out on the water
+    rows = [item.label for item in rec.legend]
+    assert any(r.startswith("current 0.025 m/s towards 135\u00b0 (from 315\u00b0)") for r in rows), rows
+    assert any(r.startswith("wind 1 m/s towards 270\u00b0 (from 90\u00b0)") for r in rows), rows
+
+
+def test_a_run_that_ended_early_says_so_on_the_page(tmp_path):
+    from visualization.playback import export_html
+
+    still, current = weather_pair(tmp_path)
+    page = export_html([still, current], tmp_path / "v.html").read_text()
+    assert "ended: contact at t = 28.0 s" in page  # the legend
+    config = json.loads(page.split("var BERTH = ", 1)[1].split(";\n", 1)[0])
+    assert config["ships"][1] == {"name": "ship 2", "end": 28.0, "ended": "contact"}  # the clock's "ended" line
+    assert config["ships"][0]["ended"] is None and config["duration"] == 60.0
+    for part in ('id="berth-legend"', 'id="berth-clock"', 'id="berth-camera"', "grid 1 m", "north arrow", "start"):
+        assert part in page, part
+
+
+def test_live_and_offline_pages_are_one_page(tmp_path):
+    from visualization.playback import _scene_for, viewer_page
+
+    still, current = weather_pair(tmp_path)
+    trajectories, rec, layout, legend, duration = _scene_for([still, current], 1.0)
+    offline = viewer_page(rec, layout, legend, 1.0, duration, "t")
+    live = viewer_page(rec, layout, legend, 1.0, duration, "t", live=True)
+
+    def without_scene(page: str) -> str:
+        head, rest = page.split("var BERTH = ", 1)
+        config, tail = rest.split(";\n", 1)
+        config = {k: v for k, v in json.loads(config).items() if k != "live"}
+        return head + json.dumps(config) + tail.split("var commands = ", 1)[0] + tail.split("var commands = ", 1)[1].split(";\n", 1)[1]
+
+    assert without_scene(offline) == without_scene(live)
+
+
+def test_the_server_says_nothing_per_connection_or_request(tmp_path):
+    import subprocess
+    import sys
+    import time
+    import urllib.error
+    import urllib.request
+
+    from tornado.ioloop import IOLoop
+    from tornado.websocket import websocket_connect
+
+    still, current = weather_pair(tmp_path)
+    import socket
+
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    proc = subprocess.Popen([sys.executable, "-m", "rlfd.cli", "view", str(still), str(current), "--serve", "--port", str(port)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        url = proc.stdout.readline().strip()
+        assert url == f"http://127.0.0.1:{port}/static/"
+        deadline = time.monotonic() + 10
+        while True:
+            try:
+                with urllib.request.urlopen(url, timeout=2) as response:
+                    page = response.read().decode()
+                break
+            except OSError:
+                assert time.monotonic() < deadline
+                time.sleep(0.1)
+        assert 'id="berth-legend"' in page and '"live": true' in page and "ended: contact at t = 28.0 s" in page
+        urllib.request.urlopen(f"http://127.0.0.1:{port}/favicon.ico", timeout=2).close()
+        with pytest.raises(urllib.error.HTTPError):
+            urllib.request.urlopen(f"http://127.0.0.1:{port}/static/no-such-file.js", timeout=2)
+
+        async def receive() -> int:
+            socket_ = await websocket_connect(f"ws://127.0.0.1:{port}/")
+            count = 0
+            while count < json.loads(page.split("var BERTH = ", 1)[1].split(";\n", 1)[0])["commands"]:
+                assert await socket_.read_message() is not None
+                count += 1
+            socket_.close()
+            return count
+
+        assert IOLoop.current().run_sync(receive, timeout=10) > 10  # the whole scene, in the recorded order
+        time.sleep(0.3)
+    finally:
+        proc.terminate()
+        _, err = proc.communicate(timeout=10)
+    lines = err.strip().splitlines()
+    assert len(lines) == 3 and lines[-1].startswith("playing 2 trajectories"), lines  # the legend and the playing line
+    assert not any("opened" in line or "closed" in line or "404" in line or "favicon" in line for line in lines)

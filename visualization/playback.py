@@ -1,9 +1,14 @@
-"""Playing a recorded scene: one self-contained offline HTML file, or a live meshcat server on localhost.
+"""Playing a recorded scene: ONE viewer page, written as a self-contained offline HTML file or served
+live by a meshcat server on one address.
 
-The HTML inlines meshcat's viewer (``main.min.js``, three.js included) and the scene commands, and adds a
-legend, a clock, a top-down/perspective camera switch (button or key ``p``) and a URL fragment to seek:
-``berth.html#t=40`` shows trajectory time 40 s paused; ``#camera=perspective`` starts in perspective;
-``#legend=hide`` hides the legend (parts join with ``&``).
+The page (:func:`viewer_page`) inlines meshcat's viewer (``main.min.js``, three.js included) and adds a
+legend (ships, current and wind, grid, north arrow, start and end markers), a clock that says when a
+run ended early, a top-down/perspective camera switch (button or key ``p``), a fit of the harbour to
+any window size and on resize, and a URL fragment to seek: ``#t=40`` shows trajectory time 40 s
+paused; ``#camera=perspective`` starts in perspective; ``#legend=hide`` hides the legend (parts join
+with ``&``). Offline the scene commands are inlined; live the same page receives the same commands,
+in the same order, over the server's WebSocket. Either way the page sets itself up once it has
+handled them all, so both show the same thing.
 """
 
 from __future__ import annotations
@@ -42,9 +47,11 @@ _PAGE = """<!DOCTYPE html>
 <style>
   body {{ margin: 0; }}
   #meshcat-pane {{ width: 100vw; height: 100vh; overflow: hidden; }}
-  #berth-legend {{ position: absolute; left: 8px; top: 8px; padding: 6px 10px; background: rgba(255,255,255,0.85);
+  #berth-legend {{ position: absolute; left: 8px; top: 8px; max-width: 46vw; padding: 6px 10px; background: rgba(255,255,255,0.88);
     font: 13px sans-serif; color: #222; border-radius: 4px; pointer-events: auto; }}
   #berth-legend .swatch {{ display: inline-block; width: 14px; height: 10px; margin-right: 6px; border: 1px solid #444; }}
+  #berth-legend .scene {{ font-size: 12px; color: #333; }}
+  #berth-legend .ended {{ color: #b00; font-weight: bold; }}
   #berth-legend button {{ margin-top: 4px; font: 12px sans-serif; }}
 </style>
 </head>
@@ -52,15 +59,27 @@ _PAGE = """<!DOCTYPE html>
 <div id="meshcat-pane"></div>
 <div id="berth-legend">
 {legend}
-<div id="berth-clock">t = 0 s</div>
+<div id="berth-clock">t = 0.0 s</div>
+<div id="berth-ended" class="ended"></div>
 <button id="berth-camera" title="key p">perspective view</button>
 </div>
 <script>
 {viewer_js}
 </script>
 <script>
+var BERTH = {config};
 var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
 (function () {{
+  var handled = 0, handle = viewer.handle_command_bytearray.bind(viewer);
+  viewer.handle_command_bytearray = function (bytes) {{  // the page sets up once the whole scene is in
+    handle(bytes);
+    handled += 1;
+    if (handled === BERTH.commands) berthSetup();
+  }};
+  if (BERTH.live) {{
+    viewer.connect(location.protocol.replace("http", "ws") + "//" + location.host + "/");
+    return;
+  }}
   var commands = {commands};
   for (var i = 0; i < commands.length; i++) {{
     var raw = atob(commands[i]);
@@ -70,16 +89,12 @@ var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
   }}
 }})();
 </script>
-<script>
-{extras}
-</script>
 </body>
 </html>
 """
 
-_EXTRAS = """
-var BERTH = %(config)s;
-(function () {
+_SETUP = """
+function berthSetup() {
   var THREE = MeshCat.THREE;
   var topDown = viewer.camera;               // the orthographic camera the scene commands installed
   var perspective = null;
@@ -94,6 +109,7 @@ var BERTH = %(config)s;
   }
   var resize = viewer.set_3d_pane_size.bind(viewer);
   viewer.set_3d_pane_size = function (w, h) { resize(w, h); if (viewer.camera === topDown) { fit(); viewer.set_dirty(); } };
+  window.addEventListener("resize", function () { viewer.set_3d_pane_size(); });
   function useCamera(camera) {
     var node = viewer.scene_tree.find(["Cameras", "default", "rotated", "<object>"]);
     var parent = node.object.parent;         // swap the camera in place (meshcat's set_object rebuilds its GUI)
@@ -117,12 +133,20 @@ var BERTH = %(config)s;
   }
   document.getElementById("berth-camera").addEventListener("click", toggle);
   window.addEventListener("keydown", function (e) { if (e.key === "p") toggle(); });
-  var clock = document.getElementById("berth-clock");
-  (function tick() {
-    clock.textContent = "t = " + (viewer.animator.time * BERTH.speed).toFixed(1) + " s  (x" + BERTH.speed + ")";
+  var clock = document.getElementById("berth-clock"), ended = document.getElementById("berth-ended");
+  function tick() {                          // trajectory time, and the runs that ended early by then
+    var t = Math.min(viewer.animator.time * BERTH.speed, BERTH.duration);
+    clock.textContent = "t = " + t.toFixed(1) + " s of " + BERTH.duration.toFixed(1) + " s  (x" + BERTH.speed + ")";
+    var lines = [];
+    BERTH.ships.forEach(function (ship) {
+      if (ship.ended && t >= ship.end - 1e-9) lines.push((BERTH.ships.length > 1 ? ship.name + " " : "") +
+        "ended: " + ship.ended + " at t = " + ship.end.toFixed(1) + " s");
+    });
+    ended.textContent = lines.join("; ");
     requestAnimationFrame(tick);
-  })();
-  fit();
+  }
+  viewer.set_3d_pane_size();
+  tick();
   var query = {};
   location.hash.replace(/^#/, "").split("&").forEach(function (kv) {
     var p = kv.split("="); if (p[0]) query[p[0]] = decodeURIComponent(p[1] || "");
@@ -135,7 +159,8 @@ var BERTH = %(config)s;
     viewer.animator.display_progress(parseFloat(query.t) / BERTH.speed);
   }
   viewer.set_dirty();
-})();
+  document.body.setAttribute("data-berth-ready", "1");
+}
 """
 
 
@@ -149,24 +174,35 @@ def top_down_pixel(layout: HarborLayout, x: float, y: float, width: int, height:
     return width / 2 + (x - (xmin + xmax) / 2) * scale, height / 2 - (y - (ymin + ymax) / 2) * scale
 
 
-def _legend_html(legend: list[Legend]) -> str:
-    rows = [
-        f'<div><span class="swatch" style="background:#{item.colour:06x}"></span>{html.escape(item.label)}</div>'
-        for item in legend
-    ]
+MARKERS_ROW = "\u25cb start, \u25a1 end of each path (red \u25a1: the run ended early), red \u25cf contact"
+
+
+def _legend_html(legend: list[Legend], scene: list[Legend]) -> str:
+    """The legend's rows: one per ship, then what the scene draws (current, wind, grid, north, markers)."""
+    rows = [f'<div class="ship"><span class="swatch" style="background:#{item.colour:06x}"></span>'
+            f'{"ship %d: " % (i + 1) if len(legend) > 1 else ""}{html.escape(item.label)}</div>' for i, item in enumerate(legend)]
+    rows += [f'<div class="scene {item.kind}"><span class="swatch" style="background:#{item.colour:06x}"></span>'
+             f'{html.escape(item.label)}</div>' for item in scene]
+    rows.append(f'<div class="scene markers">{html.escape(MARKERS_ROW)}</div>')
     return "\n".join(rows)
 
 
-def static_html(rec: SceneRecorder, layout: HarborLayout, legend: list[Legend], speed: float, title: str = "usv-berthing") -> str:
-    """One self-contained HTML page: viewer, scene, animation, legend; loads nothing from the network."""
-    commands = [base64.b64encode(data).decode("ascii") for _, _, data in rec.commands]
-    config = {**scene_json(layout), "speed": speed}
+def viewer_page(rec: SceneRecorder, layout: HarborLayout, legend: list[Legend], speed: float, duration: float,
+                title: str = "usv-berthing", live: bool = False) -> str:
+    """The one viewer page, self-contained (loads nothing from the network): viewer, legend, clock,
+    camera switch, and the scene inlined (``live=False``: the offline file) or received over the
+    serving page's WebSocket (``live=True``: :func:`start_server`)."""
+    commands = [] if live else [base64.b64encode(data).decode("ascii") for _, _, data in rec.commands]
+    ships = [{"name": f"ship {i + 1}", "end": item.end, "ended": item.ended} for i, item in enumerate(legend)]
+    config = {**scene_json(layout), "speed": speed, "duration": duration, "commands": len(rec.commands),
+              "live": live, "ships": ships}
+    viewer_js = VIEWER_JS.read_text(encoding="utf-8") + "\n" + _SETUP
     return _PAGE.format(
         title=html.escape(title),
-        legend=_legend_html(legend),
-        viewer_js=VIEWER_JS.read_text(encoding="utf-8").replace("</script", "<\\/script"),
+        legend=_legend_html(legend, rec.legend),
+        viewer_js=viewer_js.replace("</script", "<\\/script"),
+        config=json.dumps(config).replace("</", "<\\/"),
         commands=json.dumps(commands),
-        extras=_EXTRAS % {"config": json.dumps(config)},
     )
 
 
@@ -213,53 +249,88 @@ def _scene_for(inputs: Iterable[str | os.PathLike], speed: float) -> tuple[list[
 
 def export_html(inputs: Iterable[str | os.PathLike], out_html: str | os.PathLike, speed: float = 1.0) -> Path:
     """Write the offline viewer of the trajectories (CSV files and/or run directories) to ``out_html``."""
-    trajectories, rec, layout, legend, _ = _scene_for(inputs, speed)
+    trajectories, rec, layout, legend, duration = _scene_for(inputs, speed)
     out = Path(out_html)
-    title = "usv-berthing: " + ", ".join(shown_stem(t.path) for t in trajectories)
-    page = static_html(rec, layout, legend, speed, title).encode("utf-8")
+    page = viewer_page(rec, layout, legend, speed, duration, page_title(trajectories)).encode("utf-8")
     write_files(out.parent, {out.name: page}, "HTML file")
     return out
 
 
-def _feed_bridge(bridge: Any, rec: SceneRecorder) -> None:
-    """Put the recorded commands into the meshcat server's scene tree (what its zmq handler would do),
-    so every browser that connects receives the whole scene and the animation."""
-    from meshcat.servers.tree import find_node
+def page_title(trajectories: list[Trajectory]) -> str:
+    return "usv-berthing: " + ", ".join(shown_stem(t.path) for t in trajectories)
 
-    for kind, path, data in rec.commands:
-        node = find_node(bridge.tree, [p for p in path.split("/") if p])
-        if kind == "set_object":
-            node.object = data
-            node.properties = []
-        elif kind == "set_transform":
-            node.transform = data
-        elif kind == "set_property":
-            node.properties.append(data)
-        elif kind == "set_animation":
-            node.animation = data
-        else:
-            raise AssertionError(f"unexpected meshcat command {kind}")
+
+def quiet_access_log(handler: Any) -> None:
+    """tornado's access log for the viewer's server: requests that failed in the server (5xx) only,
+    as a warning; the page's own requests (a browser's /favicon.ico 404, every 200) say nothing."""
+    import logging
+
+    if handler.get_status() >= 500:
+        logging.getLogger("tornado.access").warning("%d %s %.0f ms", handler.get_status(), handler._request_summary(),
+                                                    1000.0 * handler.request.request_time())
 
 
 def _bridge_class() -> type:
-    """meshcat's ZMQWebSocketBridge, listening on its ``host`` only: meshcat's own calls
-    ``app.listen(port)``, which tornado binds on every interface (0.0.0.0 and [::])."""
-    from meshcat.servers.zmqserver import ZMQWebSocketBridge
+    """meshcat's ZMQWebSocketBridge serving the one viewer page: at ``/static/`` the page of
+    :func:`viewer_page` (live), at ``/`` a WebSocket that sends each browser the scene's commands
+    in their recorded order, nothing said on stderr per connection or request (meshcat prints
+    "opened: <WebSocketHandler ...>"; tornado logs a browser's 404 for /favicon.ico), and listening
+    on its ``host`` only (meshcat's own ``app.listen(port)`` binds every interface, 0.0.0.0 and [::])."""
+    import tornado.web
+    import tornado.websocket
+    from meshcat.servers.zmqserver import StaticFileHandlerNoCache, VIEWER_ROOT, ZMQWebSocketBridge
+
+    class SceneSocket(tornado.websocket.WebSocketHandler):
+        def initialize(self, bridge: Any) -> None:
+            self.bridge = bridge
+
+        def open(self) -> None:
+            self.bridge.websocket_pool.add(self)
+            for data in self.bridge.scene_commands:
+                self.write_message(data, binary=True)
+
+        def on_message(self, message: Any) -> None:  # the page sends nothing; meshcat's image capture is not used
+            pass
+
+        def on_close(self) -> None:
+            self.bridge.websocket_pool.discard(self)
+
+    class Page(tornado.web.RequestHandler):
+        def initialize(self, bridge: Any) -> None:
+            self.bridge = bridge
+
+        def get(self) -> None:
+            self.set_header("Content-Type", "text/html; charset=utf-8")
+            self.set_header("Cache-Control", "no-store")
+            self.write(self.bridge.page)
+
+    class NoIcon(tornado.web.RequestHandler):
+        def get(self) -> None:
+            self.set_status(204)
 
     class HostBridge(ZMQWebSocketBridge):
+        scene_commands: list[bytes] = []
+        page = b""
+
         def make_app(self) -> Any:
-            app = super().make_app()
+            app = tornado.web.Application([
+                (r"/static/(?:index\.html)?", Page, {"bridge": self}),
+                (r"/static/(.*)", StaticFileHandlerNoCache, {"path": VIEWER_ROOT}),
+                (r"/favicon\.ico", NoIcon),
+                (r"/", SceneSocket, {"bridge": self}),
+            ], log_function=quiet_access_log)
             app.listen = functools.partial(app.listen, address=self.host)
             return app
 
     return HostBridge
 
 
-def start_server(rec: SceneRecorder, host: str = "127.0.0.1", port: int = 7000) -> Any:
-    """A meshcat bridge serving the scene at http://host:port/static/ (not yet running), bound to
-    ``host`` alone (docs/reliability.md). A port out of range or in use, and a host that is not
-    an address of this machine, are UserErrors naming it; the zmq side is an in-process socket,
-    so there is no second port and nothing else listens."""
+def start_server(rec: SceneRecorder, host: str = "127.0.0.1", port: int = 7000, page: str = "") -> Any:
+    """A meshcat bridge serving the viewer page ``page`` (:func:`viewer_page` with ``live=True``)
+    and the scene at http://host:port/static/ (not yet running), bound to ``host`` alone
+    (docs/reliability.md). A port out of range or in use, and a host that is not an address of
+    this machine, are UserErrors naming it; the zmq side is an in-process socket, so there is no
+    second port and nothing else listens."""
     check_listen_address(host, port)
     try:
         bridge = _bridge_class()(zmq_url=f"inproc://berth-view-{uuid.uuid4().hex}", host=host, port=port)
@@ -268,15 +339,17 @@ def start_server(rec: SceneRecorder, host: str = "127.0.0.1", port: int = 7000) 
             raise UserError(f"{host}:{port} is already in use; choose another port", field="port") from None
         raise UserError(f"cannot listen on {host}:{port} ({exc.strerror})", field="port") from None
     bridge.web_url = web_url(host, port)
-    _feed_bridge(bridge, rec)
+    bridge.scene_commands = [data for _, _, data in rec.commands]
+    bridge.page = page.encode("utf-8")
     return bridge
 
 
 def serve(inputs: Iterable[str | os.PathLike], host: str = "127.0.0.1", port: int = 7000, speed: float = 1.0) -> int:
     """Serve the scene with meshcat on ``host`` alone until interrupted; prints the URL on stdout."""
     check_listen_address(host, port)  # before the trajectories are read: a bad flag costs nothing
-    trajectories, rec, _, legend, duration = _scene_for(inputs, speed)
-    bridge = start_server(rec, host, port)
+    trajectories, rec, layout, legend, duration = _scene_for(inputs, speed)
+    page = viewer_page(rec, layout, legend, speed, duration, page_title(trajectories), live=True)
+    bridge = start_server(rec, host, port, page)
     print(bridge.web_url, flush=True)
     for item in legend:
         print(f"  #{item.colour:06x}  {item.label}", file=sys.stderr)

@@ -81,6 +81,7 @@ class SceneRecorder:
 
     def __init__(self) -> None:
         self.commands: list[tuple[str, str, bytes]] = []
+        self.legend: list[Legend] = []  # legend rows of what the scene draws besides the ships (build_scene)
 
     def _add(self, command: Any) -> None:
         data = command.lower()
@@ -101,8 +102,14 @@ class SceneRecorder:
 
 @dataclass(frozen=True)
 class Legend:
+    """One legend row: a ship (its trajectory's label, the time its run ended and why, if early) or a
+    scene item (``current``, ``wind``, ``grid``, ``north``)."""
+
     label: str
     colour: int
+    kind: str = "ship"
+    end: float | None = None
+    ended: str | None = None
 
 
 def mesh(vertices: np.ndarray, faces: np.ndarray) -> g.TriangularMeshGeometry:
@@ -145,25 +152,146 @@ def arrow_points(start: np.ndarray, direction: float, length: float, z: float) -
     return np.array([[p[0], p[1], z] for p in pairs])
 
 
-def _add_weather(rec: SceneRecorder, layout: HarborLayout, sidecar: dict[str, Any]) -> None:
-    """The current (blue arrows over the water, as long as 40 s of drift) and the wind (a grey arrow,
-    0.4 m per m/s) of a trajectory whose sidecar records its disturbance (``berth eval``)."""
-    weather = sidecar.get("disturbance")
-    if not isinstance(weather, dict):
-        return
+CURRENT_COLOUR = 0x111111  # near-black on the blue water: the current of the trajectories (one weather)
+WIND_COLOUR = 0xF2F2F2  # near-white: the wind
+ARROW_CLEARANCE = 0.2  # m: current and wind arrows keep this far from walls and obstacles (inside the water)
+CURRENT_DRIFT = 40.0  # s: a current arrow is as long as 40 s of drift ...
+WIND_SCALE = 0.4  # m per m/s: ... and a wind arrow 0.4 m per m/s, each at most ARROW_SPAN of the harbour
+ARROW_SPAN = 0.15
+
+
+@dataclass(frozen=True)
+class Weather:
+    """One disturbance record of a sidecar (``berth eval --disturbance``) and the trajectories that have it."""
+
+    current_speed: float
+    current_direction_deg: float
+    wind_speed: float
+    wind_direction_deg: float
+    trajectories: tuple[int, ...]
+
+
+def weathers(trajectories: list[Trajectory]) -> list[Weather]:
+    """The distinct current-and-wind records of all trajectories, in first-seen order, with who has each."""
+    found: dict[tuple[float, float, float, float], list[int]] = {}
+    for i, traj in enumerate(trajectories):
+        record = traj.sidecar.get("disturbance")
+        if not isinstance(record, dict):
+            continue
+        values = tuple(_finite(record.get(key)) for key in ("current_speed", "current_direction_deg", "wind_speed", "wind_direction_deg"))
+        if values[0] > 0 or values[2] > 0:
+            found.setdefault(values, []).append(i)
+    return [Weather(*values, trajectories=tuple(who)) for values, who in found.items()]
+
+
+def _finite(value: Any) -> float:
+    try:
+        number = float(value or 0.0)
+    except (TypeError, ValueError):
+        return 0.0
+    return number if np.isfinite(number) else 0.0
+
+
+def weather_text(speed: float, direction_deg: float, what: str) -> str:
+    """``current 0.025 m/s towards 135 deg (from 315 deg)``: the sidecar's directions are those it flows or
+    blows towards, counter-clockwise from +X (fmu.environment)."""
+    towards = direction_deg % 360.0
+    return f"{what} {speed:.3g} m/s towards {towards:.0f}\u00b0 (from {(towards + 180.0) % 360.0:.0f}\u00b0)"
+
+
+def arrows_inside(layout: HarborLayout, starts: np.ndarray, direction: float, length: float) -> np.ndarray:
+    """The starts (k, 2) whose arrow of ``length`` towards ``direction`` lies in the water, at least
+    :data:`ARROW_CLEARANCE` from walls and obstacles along its shaft and at its barbs."""
+    step = np.array([np.cos(direction), np.sin(direction)])
+    keep = np.ones(len(starts), dtype=bool)
+    for fraction in np.linspace(0.0, 1.0, 6):
+        keep &= layout.reference_clearance(starts + fraction * length * step) >= ARROW_CLEARANCE
+    return starts[keep]
+
+
+def _arrow_set(layout: HarborLayout, direction: float, length: float, rows: int, row: int) -> np.ndarray:
+    """Segment points (3, n) of arrows on a grid over the harbour (grid row ``row`` of ``rows``), kept inside."""
     xmin, ymin, xmax, ymax = bounds(layout)
-    current, wind = float(weather.get("current_speed") or 0.0), float(weather.get("wind_speed") or 0.0)
-    if current > 0:
-        direction = np.radians(float(weather.get("current_direction_deg", 0.0)))
-        starts = [np.array([xmin + (xmax - xmin) * fx, ymin + (ymax - ymin) * fy]) for fx in (0.25, 0.5, 0.75)
-                  for fy in (0.3, 0.7)]
-        points = np.vstack([arrow_points(s, direction, 40.0 * current, 0.02) for s in starts])
-        rec.set_object(f"{ROOT}/weather/current", g.LineSegments(g.PointsGeometry(points.T.astype(np.float32)), g.LineBasicMaterial(color=0x1E64C8)))
-    if wind > 0:
-        direction = np.radians(float(weather.get("wind_direction_deg", 0.0)))
-        start = np.array([xmin + 0.08 * (xmax - xmin), ymax - 0.12 * (ymax - ymin)])
-        points = arrow_points(start, direction, 0.4 * wind, 0.3)
-        rec.set_object(f"{ROOT}/weather/wind", g.LineSegments(g.PointsGeometry(points.T.astype(np.float32)), g.LineBasicMaterial(color=0x707070)))
+    fx = np.linspace(0.2, 0.8, 4)
+    fy = np.linspace(0.25, 0.75, 2 * rows)[row::rows]
+    starts = np.array([[xmin + (xmax - xmin) * a, ymin + (ymax - ymin) * b] for a in fx for b in fy])
+    centred = starts - 0.5 * length * np.array([np.cos(direction), np.sin(direction)])  # arrows centred on the grid
+    kept = arrows_inside(layout, centred, direction, length)
+    if not len(kept):
+        return np.zeros((3, 0), dtype=np.float32)
+    return np.vstack([arrow_points(start, direction, length, 0.02) for start in kept]).T.astype(np.float32)
+
+
+def _add_weather(rec: SceneRecorder, layout: HarborLayout, trajectories: list[Trajectory]) -> list[Legend]:
+    """The current (arrows over the water, as long as 40 s of drift) and the wind (a longer arrow,
+    0.4 m per m/s) of every trajectory whose sidecar records them, inside the water, in colours
+    that stand out on it; one legend entry each with speed, direction and the convention."""
+    found = weathers(trajectories)
+    xmin, ymin, xmax, ymax = bounds(layout)
+    span = ARROW_SPAN * min(xmax - xmin, ymax - ymin)
+    legend = []
+    for k, weather in enumerate(found):
+        alone = len(found) == 1
+        current_colour = CURRENT_COLOUR if alone else SHIP_COLOURS[weather.trajectories[0] % len(SHIP_COLOURS)]
+        wind_colour = WIND_COLOUR if alone else lighter(current_colour, 0.6)
+        whose = "" if alone and len(weather.trajectories) == len(trajectories) else \
+            f" (ship{'s' if len(weather.trajectories) > 1 else ''} {', '.join(str(i + 1) for i in weather.trajectories)})"
+        if weather.current_speed > 0:
+            direction = np.radians(weather.current_direction_deg)
+            points = _arrow_set(layout, direction, min(CURRENT_DRIFT * weather.current_speed, span), len(found), k)
+            rec.set_object(f"{ROOT}/weather/{k}/current", g.LineSegments(g.PointsGeometry(points), g.LineBasicMaterial(color=current_colour)))
+            legend.append(Legend(weather_text(weather.current_speed, weather.current_direction_deg, "current") + whose,
+                                 current_colour, "current"))
+        if weather.wind_speed > 0:
+            direction = np.radians(weather.wind_direction_deg)
+            length = min(WIND_SCALE * weather.wind_speed, 1.5 * span)
+            points = _arrow_set(layout, direction, length, len(found), k)[:, :6]  # one arrow
+            rec.set_object(f"{ROOT}/weather/{k}/wind", g.LineSegments(g.PointsGeometry(points), g.LineBasicMaterial(color=wind_colour)))
+            legend.append(Legend(weather_text(weather.wind_speed, weather.wind_direction_deg, "wind") + whose, wind_colour, "wind"))
+    return legend
+
+
+GRID_COLOUR = 0x7FB2E5  # the scale grid: a lighter blue than the water
+MARKER_COLOUR = 0xFFFFFF  # the north arrow
+
+
+def grid_step(layout: HarborLayout) -> float:
+    """The scale grid's spacing: 1, 2 or 5 times a power of ten, about a tenth of the harbour's longer side."""
+    xmin, ymin, xmax, ymax = bounds(layout)
+    raw = max(xmax - xmin, ymax - ymin) / 10.0
+    power = 10.0 ** np.floor(np.log10(raw))
+    return float(next(m * power for m in (1.0, 2.0, 5.0, 10.0) if m * power >= raw * 0.99))
+
+
+def _add_grid_and_north(rec: SceneRecorder, layout: HarborLayout) -> list[Legend]:
+    """A scale grid over the harbour (lines every :func:`grid_step` m, on whole multiples) and a north
+    arrow (+Y) in the frame's margin beside the harbour's top-right corner."""
+    xmin, ymin, xmax, ymax = bounds(layout)
+    step = grid_step(layout)
+    xs = np.arange(np.ceil(xmin / step) * step, xmax + 1e-9, step)
+    ys = np.arange(np.ceil(ymin / step) * step, ymax + 1e-9, step)
+    pairs = [((x, ymin), (x, ymax)) for x in xs] + [((xmin, y), (xmax, y)) for y in ys]
+    xyz = np.array([[px, py, 0.001] for pair in pairs for px, py in pair]).T.astype(np.float32)
+    rec.set_object(f"{ROOT}/scale/grid", g.LineSegments(g.PointsGeometry(xyz), g.LineBasicMaterial(color=GRID_COLOUR)))
+    length = 0.8 * FRAME_MARGIN
+    north = arrow_points(np.array([xmax + 0.5 * FRAME_MARGIN, ymax - length]), np.pi / 2, length, WALL_HEIGHT + 0.01)
+    rec.set_object(f"{ROOT}/scale/north", g.LineSegments(g.PointsGeometry(north.T.astype(np.float32)),
+                                                         g.LineBasicMaterial(color=MARKER_COLOUR)))
+    return [Legend(f"grid {step:g} m", GRID_COLOUR, "grid"), Legend("north arrow: +Y", MARKER_COLOUR, "north")]
+
+
+def _circle(centre: np.ndarray, radius: float, z: float, sides: int = 24) -> np.ndarray:
+    angles = np.linspace(0.0, 2 * np.pi, sides + 1)
+    return np.column_stack([centre[0] + radius * np.cos(angles), centre[1] + radius * np.sin(angles)])
+
+
+def _add_markers(rec: SceneRecorder, index: int, traj: Trajectory, colour: int) -> None:
+    """Start (a circle) and end (a square; red when the run ended early: :func:`run_end`) of a path."""
+    start = np.array([traj["X"][0], traj["Y"][0]])
+    end = np.array([traj["X"][-1], traj["Y"][-1]])
+    rec.set_object(f"{ROOT}/markers/{index}/start", _line(_circle(start, 0.12, 0.0), 0.015, colour))
+    square = end + 0.11 * np.array([[1, 1], [-1, 1], [-1, -1], [1, -1], [1, 1]])
+    rec.set_object(f"{ROOT}/markers/{index}/end", _line(square, 0.015, CONTACT_COLOUR if run_end(traj) else colour))
 
 
 def _add_target(rec: SceneRecorder, layout: HarborLayout, hull_polygon: np.ndarray) -> None:
@@ -295,17 +423,18 @@ def build_scene(trajectories: list[Trajectory], speed: float = 1.0) -> tuple[Sce
     _add_harbor(rec, layout)
     first_hull = as_polygon(hull_of(trajectories[0]).polygon())
     _add_target(rec, layout, first_hull)
-    _add_weather(rec, layout, trajectories[0].sidecar)
+    labels = trajectory_labels(trajectories)
+    scene_legend = _add_weather(rec, layout, trajectories) + _add_grid_and_north(rec, layout)
     animation = Animation(default_framerate=1)
     legend = []
     duration = 0.0
-    labels = trajectory_labels(trajectories)
     for i, traj in enumerate(trajectories):
         colour = SHIP_COLOURS[i % len(SHIP_COLOURS)]
         hull_polygon = as_polygon(hull_of(traj).polygon())
         _add_ship(rec, i, hull_polygon, colour)
         xy = np.column_stack([traj["X"], traj["Y"]])
         rec.set_object(f"{ROOT}/paths/{i}", _line(xy, 0.012 + 0.001 * i, lighter(colour)))
+        _add_markers(rec, i, traj, lighter(colour))
         for k, (cx, cy) in enumerate(contact_points(traj)):
             rec.set_object(f"{ROOT}/contacts/{i}/{k}", g.Sphere(0.06), g.MeshBasicMaterial(color=CONTACT_COLOUR))
             rec.set_transform(f"{ROOT}/contacts/{i}/{k}", translation(cx, cy, 0.05))
@@ -315,9 +444,10 @@ def build_scene(trajectories: list[Trajectory], speed: float = 1.0) -> tuple[Sce
             with animation.at_frame(_ShipPath(i), float(t) / speed) as frame:
                 frame.set_transform(yaw_pose(x, y, psi))
         duration = max(duration, float(time[-1]))
-        legend.append(Legend(labels[i], colour))
+        legend.append(Legend(labels[i], colour, "ship", end=float(time[-1]), ended=run_end(traj)))
     rec.set_animation(animation, play=True, repetitions=1)
     _add_camera(rec, layout)
+    rec.legend = scene_legend
     return rec, layout, legend, duration
 
 
