@@ -279,3 +279,40 @@ def test_the_server_says_nothing_per_connection_or_request(tmp_path):
     lines = err.strip().splitlines()
     assert len(lines) == 3 and lines[-1].startswith("playing 2 trajectories"), lines  # the legend and the playing line
     assert not any("opened" in line or "closed" in line or "404" in line or "favicon" in line for line in lines)
+
+
+# ---- the video -------------------------------------------------------------------------------------------
+
+
+def test_video_gif_is_written_and_its_frames_read_back(tmp_path, capsys):
+    from PIL import Image
+
+    still, current = weather_pair(tmp_path)
+    out = tmp_path / "new" / "berth.gif"
+    assert main(["view", str(still), str(current), "--video", str(out), "--speed", "20"]) == 0
+    assert capsys.readouterr().out.strip() == str(out)
+    with Image.open(out) as video:
+        assert video.n_frames == 61  # one per 1 s step of the longer run (60 s)
+        width, height = video.size
+        assert width == 960 and height % 2 == 0 and height > 400
+        video.seek(40)
+        frame = np.asarray(video.convert("RGB"))
+    assert len(np.unique(frame.reshape(-1, 3), axis=0)) > 10
+
+
+def test_video_mp4_is_written_and_its_frames_read_back(tmp_path, capsys):
+    imageio = pytest.importorskip("imageio.v3", reason="the video extra (imageio, imageio-ffmpeg) is not installed")
+    pytest.importorskip("imageio_ffmpeg")
+    still, _ = weather_pair(tmp_path)
+    out = tmp_path / "berth.mp4"
+    assert main(["view", str(still), "--video", str(out), "--speed", "30"]) == 0
+    frames = imageio.imread(out, plugin="FFMPEG", index=None)
+    assert frames.shape[0] == 61 and frames.shape[2] == 960 and frames.shape[3] == 3
+
+
+def test_video_of_an_unknown_format_is_one_line_and_writes_nothing(tmp_path, capsys):
+    still, _ = weather_pair(tmp_path)
+    assert main(["view", str(still), "--video", str(tmp_path / "out" / "berth.avi")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--video" in err and ".mp4 or .gif" in err
+    assert not (tmp_path / "out").exists()

@@ -5,6 +5,7 @@ The facade (imported lazily, so ``import visualization`` stays light):
 
     export_html(inputs, out_html, speed=1.0) -> Path      # offline viewer (berth view --html)
     serve(inputs, host="127.0.0.1", port=7000, speed=1.0)  # meshcat server (berth view --serve)
+    write_video(inputs, out, speed=1.0) -> Path           # berth view --video (.mp4 or .gif)
     write_figures(inputs, out_dir, hull_every=10) -> list[Path]   # berth plot
     write_synthetic_trajectory(path, case=1, steps=150) -> Path   # scripted demo trajectory (numpy twin)
 
@@ -20,6 +21,7 @@ _FACADE = {
     "export_html": "visualization.playback",
     "serve": "visualization.playback",
     "write_figures": "visualization.plots",
+    "write_video": "visualization.video",
     "write_synthetic_trajectory": "visualization.synthetic",
 }
 

@@ -209,10 +209,11 @@ def arrows_inside(layout: HarborLayout, starts: np.ndarray, direction: float, le
     return starts[keep]
 
 
-def _arrow_set(layout: HarborLayout, direction: float, length: float, rows: int, row: int) -> np.ndarray:
-    """Segment points (3, n) of arrows on a grid over the harbour (grid row ``row`` of ``rows``), kept inside."""
+def _arrow_set(layout: HarborLayout, direction: float, length: float, rows: int, row: int, shift: float = 0.0) -> np.ndarray:
+    """Segment points (3, n) of arrows on a grid over the harbour (grid row ``row`` of ``rows``, columns
+    moved by ``shift`` of the harbour's width: the wind's between the current's), kept inside."""
     xmin, ymin, xmax, ymax = bounds(layout)
-    fx = np.linspace(0.2, 0.8, 4)
+    fx = np.linspace(0.2, 0.8, 4) + shift
     fy = np.linspace(0.25, 0.75, 2 * rows)[row::rows]
     starts = np.array([[xmin + (xmax - xmin) * a, ymin + (ymax - ymin) * b] for a in fx for b in fy])
     centred = starts - 0.5 * length * np.array([np.cos(direction), np.sin(direction)])  # arrows centred on the grid
@@ -245,7 +246,7 @@ def _add_weather(rec: SceneRecorder, layout: HarborLayout, trajectories: list[Tr
         if weather.wind_speed > 0:
             direction = np.radians(weather.wind_direction_deg)
             length = min(WIND_SCALE * weather.wind_speed, 1.5 * span)
-            points = _arrow_set(layout, direction, length, len(found), k)[:, :6]  # one arrow
+            points = _arrow_set(layout, direction, length, len(found), k, shift=0.1)[:, :6]  # one arrow
             rec.set_object(f"{ROOT}/weather/{k}/wind", g.LineSegments(g.PointsGeometry(points), g.LineBasicMaterial(color=wind_colour)))
             legend.append(Legend(weather_text(weather.wind_speed, weather.wind_direction_deg, "wind") + whose, wind_colour, "wind"))
     return legend

@@ -1,4 +1,4 @@
-"""``berth view TRAJ.csv... | RUN_DIR [--html FILE | --serve [--host H] [--port P]] [--speed F]``."""
+"""``berth view TRAJ.csv... | RUN_DIR [--html FILE | --serve [--host H] [--port P] | --video FILE.mp4|.gif] [--speed F]``."""
 
 from __future__ import annotations
 
@@ -16,6 +16,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     mode = sub.add_mutually_exclusive_group(required=True)
     mode.add_argument("--html", metavar="FILE", help="write one self-contained HTML file that works offline")
     mode.add_argument("--serve", action="store_true", help="serve the scene with meshcat on --host (default localhost only) until Ctrl-C")
+    mode.add_argument("--video", metavar="FILE", help="write a video (.mp4: the video extra; .gif: Pillow) of the top view, "
+                      "one frame per step, --speed frames per second")
     sub.add_argument("--speed", type=float, default=1.0,
                      help="playback speed factor, 1e-6 to 1e6 (default 1: one 1 s step per second)")
     sub.add_argument("--host", default="127.0.0.1",
@@ -29,5 +31,10 @@ def run(args: argparse.Namespace) -> int:
 
     if args.serve:
         return serve(args.inputs, host=args.host, port=args.port, speed=args.speed)
+    if args.video:
+        from visualization.video import write_video
+
+        print(write_video(args.inputs, args.video, speed=args.speed))
+        return 0
     print(export_html(args.inputs, args.html, speed=args.speed))
     return 0
