@@ -109,6 +109,7 @@ def test_animation_keys_follow_the_trajectory_at_the_speed_factor(traj_dir):
 
 def test_scene_draws_harbor_obstacles_zone_and_contacts(tmp_path, traj_dir):
     harbor = paper_harbor().to_dict()
+    del harbor["approach"]  # the paper's region covers the water the pier takes
     harbor["obstacles"] = [
         {"name": "L pier", "kind": "pier", "polygon": [[4, 6], [4, 4], [6, 4], [6, 4.4], [4.4, 4.4], [4.4, 6]]},
         {"name": "tanker", "kind": "moored_ship", "polygon": [[7, 0], [9, 0], [9, 0.5], [7, 0.5]]},
