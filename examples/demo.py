@@ -1,6 +1,6 @@
 """The berthing demo: a controller this project trained, exported as an FMU, berths the vessel FMU.
 
-    python examples/demo.py [--out DIR] [--run RUN_DIR] [--case N]
+    python examples/demo.py [--out DIR] [--run RUN_DIR] [--case N | --start X,Y,PSI_DEG]
 
 1. builds the vessel FMU (C sources compiled here, cached),
 2. exports the trained actor of RUN_DIR (default: the shipped SGAC actor of the start case,
@@ -25,22 +25,29 @@ HERE = Path(__file__).resolve().parent
 PRETRAINED = HERE / "pretrained"
 
 
-def shipped_actor(case: int) -> Path:
+HARBOUR_WIDE = PRETRAINED / "sgac-harbour"  # one controller for every start pose of the approach region, once shipped
+
+
+def shipped_actor(case: int | None) -> Path:
     """The shipped per-case SGAC run of ``case`` (the 10-seed grid's best seed); case 1's when that
-    case ships none (docs/results.md says why)."""
+    case ships none (docs/results.md says why). For a start pose (``case`` None) the harbour-wide
+    controller when it is shipped, else case 1's (trained from case 1 only: it berths from poses near it)."""
+    if case is None:
+        return HARBOUR_WIDE if HARBOUR_WIDE.is_dir() else PRETRAINED / "sgac-governor-case1"
     own = PRETRAINED / f"sgac-governor-case{case}"
     return own if own.is_dir() else PRETRAINED / "sgac-governor-case1"
 
 
-def run(out: Path, run_dir: Path, case: int) -> int:
+def run(out: Path, run_dir: Path, case: int | None, start: str | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     vessel = build_vessel_fmu(out)
     print(vessel)
     controller = out / "BerthingController.fmu"
     if berth(["export", str(run_dir), "--out", str(controller)]) != 0:
         return 2
-    trajectory = out / f"berth_case{case}.csv"
-    if berth(["simulate", "--controller", str(controller), "--case", str(case), "--out", str(trajectory)]) != 0:
+    trajectory = out / (f"berth_case{case}.csv" if start is None else "berth_start.csv")
+    where = ["--case", str(case)] if start is None else ["--start", start]
+    if berth(["simulate", "--controller", str(controller), *where, "--out", str(trajectory)]) != 0:
         return 2
     outcome = json.loads(trajectory.with_suffix(".json").read_text())["outcome"]
     if berth(["view", str(trajectory), "--html", str(out / "berth.html")]) != 0:
@@ -52,7 +59,7 @@ def run(out: Path, run_dir: Path, case: int) -> int:
               f"but broke the operating limits at {outcome.get('limit_violations')} steps "
               f"(max yaw rate {outcome.get('max_yaw_rate'):.1f} deg/s, limit 5)")
     print(
-        f"case {case}: {verdict} after {outcome.get('steps')} steps; final position error "
+        f"{f'case {case}' if start is None else f'start {start}'}: {verdict} after {outcome.get('steps')} steps; final position error "
         f"{outcome.get('final_position_error'):.3f} m, heading error "
         f"{outcome.get('final_heading_error'):.3f} rad, speed {outcome.get('final_speed'):.3f} m/s"
         + (f"; {limits}" if outcome.get("berthed") else "")
@@ -66,9 +73,13 @@ def main() -> int:
     parser.add_argument("--out", type=Path, default=Path("demo-out"), help="output folder (default demo-out)")
     parser.add_argument("--run", type=Path, default=None,
                         help="trained run directory to export (default: the shipped actor of --case)")
-    parser.add_argument("--case", type=int, default=1, choices=(1, 2, 3), help="start case 1-3 (default 1)")
+    where = parser.add_mutually_exclusive_group()
+    where.add_argument("--case", type=int, default=None, choices=(1, 2, 3), help="start case 1-3 (default 1)")
+    where.add_argument("--start", metavar="X,Y,PSI_DEG", default=None,
+                       help="start from this pose of the paper harbour instead (m, m, deg; at rest)")
     args = parser.parse_args()
-    return run(args.out, args.run or shipped_actor(args.case), args.case)
+    case = None if args.start is not None else (args.case or 1)
+    return run(args.out, args.run or shipped_actor(case), case, args.start)
 
 
 if __name__ == "__main__":

@@ -228,6 +228,7 @@ def evaluate_run(run_dir: str | Path, case: int | None = None, episodes: int = 1
         results.append(ep)
         if traj_out is not None:
             controller = {"algo": cfg.algo, "case": cfg.case, "seed": cfg.seed, "episodes": trained_episodes,
+                          "limit_handling": cfg.limit_handling,
                           "run_dir": str(run_dir.resolve()), "backend": cfg.backend}
             sidecar = episode_sidecar(env, ep, controller)
             write_trajectory(Path(traj_out) / f"case{env.case}_episode{i:03d}.csv", ep.rows, sidecar)

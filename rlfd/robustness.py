@@ -57,6 +57,9 @@ class Cell:
     observes_drift: bool = False  # the controller observes the drift (config.json's observe_drift)
     expert_model: str = ""  # what MPBE planned with in training (config.json's model), "" for TD3
     governor_estimate: bool = False  # the test's rate governor added its one-step yaw-moment estimate
+    start_X: float = math.nan  # the start pose of a pose grid (``--starts``; case 0), m, m, deg; nan: the case's
+    start_Y: float = math.nan
+    start_psi_deg: float = math.nan
 
 
 def drift_bound(speed: float, direction: float, berth_heading: float) -> float:
@@ -148,12 +151,14 @@ def evaluate_cells(run_dirs: Sequence[str | Path], cases: Sequence[int] = (1, 2,
                    speeds_percent: Sequence[float] = SPEEDS_PERCENT, directions: int = DIRECTIONS,
                    progress: bool = True, own_case: bool = False, wind_speed: float = 0.0,
                    governor_estimate: bool | None = None, moor: bool | None = None,
-                   max_cells: int = MAX_CELLS) -> list[Cell]:
+                   max_cells: int = MAX_CELLS, starts: str | None = None) -> list[Cell]:
     """Every (run, case, speed, direction) cell: one deterministic test episode under a fixed current
     (plus a steady wind of ``wind_speed`` m/s towards the same direction). With ``own_case`` each
     run is tested from the case it was trained on only (per-case controllers); ``governor_estimate``
     and ``moor`` (the mooring task) replace the runs' own settings (``rlfd.evaluate.make_env``).
-    A grid of more than ``max_cells`` cells is refused before any runs, with its count and time."""
+    A grid of more than ``max_cells`` cells is refused before any runs, with its count and time. With
+    ``starts`` (``berth eval --starts``'s N or pose file) the cells are poses x speeds x directions
+    instead of cases: case 0, the pose in ``start_X``, ``start_Y``, ``start_psi_deg``."""
     import torch
     from tqdm import tqdm
 
@@ -166,29 +171,41 @@ def evaluate_cells(run_dirs: Sequence[str | Path], cases: Sequence[int] = (1, 2,
         raise UserError("speeds must be in [0, 800] % of the top speed (at most 2 m/s)", field="speeds")
     if not (math.isfinite(wind_speed) and 0 <= wind_speed <= 30):
         raise UserError(f"must be in [0, 30] m/s, got {wind_speed:g}", field="wind")
-    check_grid_size(len(run_dirs) * (1 if own_case else len(cases)) * len(speeds_percent) * directions, max_cells)
     runs = load_runs(run_dirs)
+    poses = None
+    if starts is not None:
+        from rlfd.pose_test import pose_set
+
+        env = make_env(runs[0][1])
+        poses, _ = pose_set(starts, env.harbor, env.hull)
+        env.close()
+    places = len(poses) if poses is not None else 1 if own_case else len(cases)
+    check_grid_size(len(run_dirs) * places * len(speeds_percent) * directions, max_cells)
     estimates = {run_dir: governor_estimate_of(cfg, governor_estimate, str(run_dir))  # checked before the first cell
                  for run_dir, cfg, _ in runs}
     torch.set_num_threads(1)
-    grid = [(r, c, s, k * 360.0 / directions) for r in runs for c in ((r[1].case,) if own_case else cases)
+    where = [(c, None) for c in cases] if poses is None else [(0, p) for p in poses]
+    grid = [(r, c, p, s, k * 360.0 / directions) for r in runs
+            for c, p in (((r[1].case, None),) if own_case and poses is None else where)
             for s in speeds_percent for k in range(directions)]
     cells = []
-    for (run_dir, cfg, actor), case, percent, direction in tqdm(grid, desc="robustness", disable=not progress):
+    for (run_dir, cfg, actor), case, pose, percent, direction in tqdm(grid, desc="robustness", disable=not progress):
         speed = TOP_SPEED * percent / 100.0
         spec = weather_spec(speed, direction, wind_speed)
-        env = make_env(cfg, case, spec, governor_estimate=estimates[run_dir], moor=moor)
+        env = make_env(cfg, case or cfg.case, spec, governor_estimate=estimates[run_dir], moor=moor)
         psi_f = env.task.target[5]
         feasible = drift_bound(speed, math.radians(direction), psi_f) <= SUCCESS_SPEED
-        episode = run_episode(env, actor, seed=cfg.seed + 1000)
+        episode = run_episode(env, actor, seed=cfg.seed + 1000, start_state=pose)
         env.close()
+        at = {} if pose is None else {"start_X": float(pose[3]), "start_Y": float(pose[4]),
+                                      "start_psi_deg": round(math.degrees(pose[5]), 6)}
         cells.append(Cell(str(run_dir), cfg.algo, cfg.disturbance is not None, cfg.seed, case, percent, direction,
                           feasible, episode.success, episode.berthed, episode.final_position_error,
                           float(episode.limits.get("max_yaw_rate", math.nan)), wind_speed,
                           trained_moored=cfg.moor_at_berth, moored_test=env.task.moor_at_berth,
                           moored_at=math.nan if episode.moored_at is None else float(episode.moored_at),
                           observes_drift=cfg.observe_drift, expert_model="" if cfg.algo == "td3" else cfg.model,
-                          governor_estimate=estimates[run_dir]))
+                          governor_estimate=estimates[run_dir], **at))
     return cells
 
 
@@ -196,7 +213,8 @@ def learner_label(cell: Cell) -> str:
     """``algo (how it was trained)``, then how it was tested: the mooring task, the governor's estimate."""
     trained = ("trained with disturbance" if cell.trained_disturbance else "still water") + (
         ", mooring" if cell.trained_moored else "") + (", drift observed" if cell.observes_drift else "") + (
-        ", known model" if cell.expert_model == "known" else "")
+        ", known model" if cell.expert_model == "known" else "") + (
+        ", grey-box model" if cell.expert_model == "greybox" else "")
     return f"{cell.algo} ({trained})" + (", moored test" if cell.moored_test else "") + (
         ", governor's estimate" if cell.governor_estimate else "")
 
@@ -258,7 +276,7 @@ def write_outputs(cells: Sequence[Cell], out: str | Path, draw: Callable[[Path],
     except OSError as exc:
         raise UserError(f"{out}: cannot create the folder ({exc.strerror})", field="out") from None
     try:
-        staged = [write_csv(staging / "cells.csv", [asdict(cell) for cell in cells], list(Cell.__dataclass_fields__)),
+        staged = [write_csv(staging / "cells.csv", *cell_rows(cells)),
                   atomic_write(staging / "summary.md", "\n".join(summary_table(cells)) + "\n")]
         staged += draw(staging) if draw is not None else []
         for path in staged:
@@ -295,6 +313,17 @@ def summary_table(cells: Sequence[Cell]) -> list[str]:
         table.append(f"| {row['learner']} | {row['speed_percent']:g} | {row['wind_speed']:g} | {row['cells']} | {row['infeasible']} | {row['seeds']} "
                      f"| {row['success_rate']:.2f} | {row['success_std_over_seeds']:.2f} | {interval} | {row['berthed_rate']:.2f} |")
     return table
+
+
+POSE_COLUMNS = ("start_X", "start_Y", "start_psi_deg")
+
+
+def cell_rows(cells: Sequence[Cell]) -> tuple[list[dict[str, Any]], list[str]]:
+    """(rows, header) of cells.csv: the pose columns only for a pose grid, so a case grid's file is as before."""
+    names = list(Cell.__dataclass_fields__)
+    if not any(math.isfinite(c.start_X) for c in cells):
+        names = [n for n in names if n not in POSE_COLUMNS]
+    return [{n: getattr(c, n) for n in names} for c in cells], names
 
 
 def read_cells(path: str | Path) -> list[Cell]:

@@ -160,3 +160,18 @@ def test_a_bad_map_request_is_one_line(argv: list[str], says: str, tmp_path: Pat
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and says in err[0]
     assert list(tmp_path.iterdir()) == []
+
+
+def test_robustness_takes_the_pose_set(tmp_path: Path) -> None:
+    from rlfd.robustness import read_cells
+
+    poses = tmp_path / "p.csv"
+    poses.write_text("X,Y,psi_deg\n9.0,5.0,270\n6.0,3.0,180\n")
+    out = tmp_path / "rob"
+    assert main(["robustness", str(GOVERNED), "--starts", str(poses), "--speeds", "0,10", "--directions", "2",
+                 "--out", str(out), "--quiet"]) == 0
+    cells = read_cells(out / "cells.csv")
+    assert len(cells) == 2 * 2 * 2 and {c.case for c in cells} == {0}
+    assert sorted({(c.start_X, c.start_Y, c.start_psi_deg) for c in cells}) == [(6.0, 3.0, 180.0), (9.0, 5.0, 270.0)]
+    still = [c for c in cells if c.speed_percent == 0 and c.start_X == 9.0]
+    assert all(c.success for c in still)  # case 1's own pose, in still water

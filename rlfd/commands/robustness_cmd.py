@@ -21,6 +21,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     sub.add_argument("--cases", default="1,2,3", metavar="N,N", help="start cases (default 1,2,3)")
     sub.add_argument("--speeds", default="0,5,10,20", metavar="P,P",
                      help="current speeds in %% of the top speed through the water, 0.25 m/s (default 0,5,10,20)")
+    sub.add_argument("--starts", metavar="N|FILE.csv", default=None,
+                     help="test from start poses instead of --cases: N held-out poses of the harbour's approach region, "
+                     "or a pose file with the header X,Y,psi_deg (as berth eval --starts); poses x speeds x directions")
     sub.add_argument("--directions", type=int, default=8, metavar="K", help="directions, equally spaced (default 8)")
     sub.add_argument("--wind", type=float, default=0.0, metavar="M/S",
                      help="also a steady wind of this speed, blowing the same way as each cell's current (default 0: "
@@ -59,7 +62,8 @@ def run(args: argparse.Namespace) -> int:
     cells = evaluate_cells(args.run_dirs, cases=_numbers(args.cases, "cases", int),
                            speeds_percent=_numbers(args.speeds, "speeds", float), directions=args.directions,
                            progress=not args.quiet, own_case=args.own_case, wind_speed=args.wind,
-                           governor_estimate=args.governor_estimate, moor=args.moor, max_cells=args.max_cells)
+                           governor_estimate=args.governor_estimate, moor=args.moor, max_cells=args.max_cells,
+                           starts=args.starts)
     def draw(folder: Path) -> list[Path]:
         wind = f", wind {args.wind:g} m/s the same way" if args.wind > 0 else ""
         return [write_polar_success(mine, folder / f"{stem}.png", title=label + wind)
