@@ -142,60 +142,31 @@ def summary(results: list[PoseResult], description: str) -> dict[str, Any]:
 
 def evaluate_run_on_poses(run_dir: str | Path, spec: str, disturbance: str | None = None,
                           governor_estimate: bool | None = None, moor: bool | None = None,
-                          progress: bool = True, map_path: str | Path | None = None,
-                          map_trajectories: int = 6) -> dict[str, Any]:
-    """``berth eval RUN --starts N|FILE [--map FILE.png]``: the run's actor tested from every pose of the
-    set; with ``map_path`` the success map, with up to ``map_trajectories`` trajectories (half the worst
-    failures, half successes) drawn over it."""
+                          progress: bool = True, paths: int = 0) -> tuple[dict[str, Any], Any, list]:
+    """``berth eval RUN --starts N|FILE``: the run's actor tested from every pose of the set. Returns
+    (the JSON, the harbour, the (X, Y, succeeded) trajectories of up to ``paths`` poses: half the worst
+    failures, the rest successes) for the success map."""
     import torch
 
     from rlfd.checkpoint import load_actor
     from rlfd.config import TrainConfig
-    from rlfd.evaluate import make_env
+    from rlfd.evaluate import make_env, run_episode
 
     run_dir = Path(run_dir)
     cfg = TrainConfig.load(run_dir / "config.json")
     env = make_env(cfg, None, disturbance, governor_estimate=governor_estimate, moor=moor)
     states, description = pose_set(spec, env.harbor, env.hull)
     actor, episodes = load_actor(run_dir, cfg)
-    if map_path is not None:
-        check_map_path(map_path)
     torch.set_num_threads(1)
     results = run_poses(env, actor, states, progress)
-    result = {"run_dir": str(run_dir), "trained_episodes": episodes, "harbor": env.harbor.name,
+    result = {"run_dir": str(run_dir), "algo": cfg.algo, "trained_episodes": episodes, "harbor": env.harbor.name,
               **summary(results, description)}
-    if map_path is not None:
-        write_map(map_path, env, actor, states, results, result, f"{cfg.algo} ({run_dir.name})", map_trajectories)
-    env.close()
-    return result
-
-
-def check_map_path(path: str | Path) -> None:
-    """A success map is a .png whose folder exists."""
-    path = Path(path)
-    if path.suffix.lower() != ".png":
-        raise UserError(f"{path}: the success map is a .png file", field="map")
-    if not path.parent.is_dir():
-        raise UserError(f"{path.parent}: no such folder for the success map", field="map")
-
-
-def write_map(path: str | Path, env: Any, policy: Any, states: np.ndarray, results: list[PoseResult],
-              result: dict[str, Any], label: str, count: int) -> None:
-    """Draw the success map (``visualization.success_map``) with trajectories of a few poses, atomically."""
-    from fmu.files import atomic_output
-    from rlfd.evaluate import run_episode
-    from visualization.success_map import map_title, plot_success_map
-
     failures = sorted((i for i, r in enumerate(results) if not r.success), key=lambda i: -results[i].final_position_error)
     successes = [i for i, r in enumerate(results) if r.success]
-    chosen = failures[:count // 2] + successes[:count - min(len(failures), count // 2)]
-    paths = []
-    for i in chosen[:count]:
-        ep = run_episode(env, policy, seed=0, record=True, start_state=states[i])
-        paths.append((np.asarray(ep.rows["X"]), np.asarray(ep.rows["Y"]), ep.success))
-    figure = plot_success_map(env.harbor, result["results"], map_title(result, label), paths)
-    try:
-        with atomic_output(path) as partial:
-            figure.savefig(partial, format="png", dpi=120)
-    except OSError as exc:
-        raise UserError(f"{path}: cannot write the success map ({exc.strerror})") from None
+    chosen = (failures[:paths // 2] + successes)[:paths] if paths else []
+    drawn = []
+    for i in chosen:
+        ep = run_episode(env, actor, seed=0, record=True, start_state=states[i])
+        drawn.append((np.asarray(ep.rows["X"]), np.asarray(ep.rows["Y"]), ep.success))
+    env.close()
+    return result, env.harbor, drawn

@@ -32,6 +32,35 @@ def register(subparsers) -> None:
     p.set_defaults(handler=run)
 
 
+def check_map_path(path: str) -> None:
+    """A success map is a .png whose folder exists."""
+    from pathlib import Path
+
+    from fmu.errors import UserError
+
+    if Path(path).suffix.lower() != ".png":
+        raise UserError(f"{path}: the success map is a .png file", field="map")
+    if not Path(path).resolve().parent.is_dir():
+        raise UserError(f"{Path(path).parent}: no such folder for the success map", field="map")
+
+
+def write_map(path: str, harbor, result: dict, paths: list) -> None:
+    """The success map (``visualization.success_map``) of a pose test, written atomically."""
+    from pathlib import Path
+
+    from fmu.errors import UserError
+    from fmu.files import atomic_output
+    from visualization.success_map import map_title, plot_success_map
+
+    figure = plot_success_map(harbor, result["results"], map_title(result, f"{result['algo']} ({Path(result['run_dir']).name})"),
+                              paths)
+    try:
+        with atomic_output(path) as partial:
+            figure.savefig(partial, format="png", dpi=120)
+    except OSError as exc:
+        raise UserError(f"{path}: cannot write the success map ({exc.strerror})") from None
+
+
 def run(args) -> int:
     import json
     from pathlib import Path
@@ -51,8 +80,12 @@ def run(args) -> int:
 
         if args.case is not None or args.traj_out is not None or args.episodes != 1:
             raise UserError("--starts tests one episode from each pose: not with --case, --episodes or --traj-out")
-        result = evaluate_run_on_poses(args.run_dir, args.starts, disturbance, args.governor_estimate, args.moor,
-                                       progress=not args.quiet, map_path=args.map)
+        if args.map is not None:
+            check_map_path(args.map)
+        result, harbor, paths = evaluate_run_on_poses(args.run_dir, args.starts, disturbance, args.governor_estimate,
+                                                      args.moor, progress=not args.quiet, paths=6 if args.map else 0)
+        if args.map is not None:
+            write_map(args.map, harbor, result, paths)
         print(json.dumps(result))
         return 0
     result = evaluate_run(args.run_dir, case=args.case, episodes=args.episodes, traj_out=args.traj_out,
