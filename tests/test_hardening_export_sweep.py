@@ -122,10 +122,10 @@ def test_a_full_disk_during_export_keeps_the_good_files(vessel_fmu: Path, tmp_pa
     if fmt == "ssp":
         real_write = zipfile.ZipFile.open
 
-        def full_in_the_archive(self: zipfile.ZipFile, name: object, mode: str = "r", **kwargs: object):
+        def full_in_the_archive(self: zipfile.ZipFile, name: object, mode: str = "r", *args: object, **kwargs: object):
             if mode == "w":
                 _no_space()
-            return real_write(self, name, mode, **kwargs)
+            return real_write(self, name, mode, *args, **kwargs)  # ZipFile.read passes pwd by position
 
         monkeypatch.setattr(zipfile.ZipFile, "open", full_in_the_archive)
         monkeypatch.setattr(zipfile.ZipFile, "write", _no_space)
