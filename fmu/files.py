@@ -89,6 +89,8 @@ def atomic_output(path: str | os.PathLike) -> Iterator[Path]:
     os.close(fd)
     try:
         yield tmp
+        with tmp.open("rb") as written:  # the writer has closed it: its bytes reach the disk before the rename
+            os.fsync(written.fileno())
         os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
     except BaseException:
