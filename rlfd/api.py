@@ -93,7 +93,7 @@ class Model:
         rule = harbor_rule(unwrapped.harbor) if needs_mpbe(self.algo) else None
         known = KnownModel(unwrapped.vessel) if needs_mpbe(self.algo) else None
         rng = seeded(seed)  # before the learner: its initial weights come from torch's generator
-        self.learner = make_learner(self.config, task, rule, known)
+        self.learner = make_learner(self.config, task, rule, known, getattr(unwrapped, "harbor", None))
         self.trainer = Trainer(self.learner, env, 0, seed, self.config.warmup_steps, rng)
 
     @property

@@ -22,7 +22,7 @@ from fmu.task import GOVERNOR_MARGIN, LIMIT_HANDLING, TERMINATION_PENALTY
 ALGOS = ("sgac", "mpddpg", "mpddpg-smbc", "td3")
 BACKENDS = ("fmu", "twin")
 MODELS = ("learned", "known", "greybox")
-MPBE_OPTIMIZERS = ("shooting", "cem", "mppi")  # MPBE's optimisers (rlfd.mpbe; here because this module imports no torch)
+MPBE_OPTIMIZERS = ("shooting", "cem", "mppi", "nmpc")  # MPBE's optimisers (rlfd.mpbe; here because this module imports no torch)
 # config.json of a run made before a field existed: the value it ran with (not today's default)
 LEGACY_DEFAULTS: dict[str, Any] = {"limit_handling": "none", "mpbe_warm_start": False}
 LAMBDA_MODES = ("dual", "fixed")
@@ -221,11 +221,13 @@ class MPBEConfig(TrainConfig):
     include_actor: bool = _hp(False, "make the noise-free actor sequence one of the M MPBE candidates")
     mpbe_optimizer: str = _hp("shooting", "MPBE's optimiser: random shooting (the paper's Algorithm 1), cem "
                               "(the cross-entropy method over the noise sequences) or mppi (model predictive path "
-                              "integral: the score-weighted mean)", choices=MPBE_OPTIMIZERS)
+                              "integral: the score-weighted mean) or nmpc (the NMPC baseline as the expert, docs/nmpc.md; needs "
+                              "model known and casadi)", choices=MPBE_OPTIMIZERS)
     cem_iterations: int = _hp(3, "cem and mppi: rounds of M sequences each (the first is random shooting's): "
                               "iterations x M model rollouts per label")
     cem_elites: int = _hp(3, "cem: the best sequences of a round that the next round's normal is fitted to")
     mppi_temperature: float = _hp(0.5, "mppi: the softmax temperature lambda, in units of the state's score spread (std)")
+    nmpc_horizon: int = _hp(30, "nmpc: the NMPC expert's horizon in steps (docs/nmpc.md)")
     mpbe_warm_start: bool = _hp(True, "cem and mppi: start each step's search from the previous step's plan, shifted "
                                 "by one (within an episode); random shooting is never warmed")
     model_updates: int = _hp(100, "f_hat gradient steps after every episode (open)")
@@ -244,6 +246,9 @@ class MPBEConfig(TrainConfig):
             (1 <= self.cem_iterations <= 20, "cem_iterations", "must be in [1, 20]"),
             (1 <= self.cem_elites <= self.sequences, "cem_elites", "must be in [1, sequences]"),
             (self.mppi_temperature > 0, "mppi_temperature", "must be > 0"),
+            (2 <= self.nmpc_horizon <= 500, "nmpc_horizon", "must be in [2, 500]"),
+            (self.mpbe_optimizer != "nmpc" or self.model == "known", "mpbe_optimizer",
+             "nmpc plans with the vessel's own model: it needs model = known"),
         ]
 
 

@@ -130,7 +130,7 @@ def load_learner(run_dir: str | Path, cfg: TrainConfig, env: Any) -> Any:
     path = Path(run_dir) / LAST
     if not has_checkpoint(path):
         raise UserError(f"{path}: no full checkpoint (a slim run keeps only its actor)")
-    learner = make_learner(cfg, env.task, harbor_rule(env.harbor), KnownModel(env.vessel))
+    learner = make_learner(cfg, env.task, harbor_rule(env.harbor), KnownModel(env.vessel), env.harbor)
     learner.load_state_dict(load_checkpoint(path)["learner"])
     return learner
 

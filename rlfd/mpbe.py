@@ -81,6 +81,7 @@ class MPBE:
         kernel: bool = True,
         temperature: float = 0.5,
         warm_start: bool = False,
+        nmpc: Any = None,
     ):
         self.task, self.gamma, self.sigma, self.M, self.H = task, gamma, sigma, sequences, horizon
         self.include_actor = include_actor
@@ -93,6 +94,9 @@ class MPBE:
         # actor as eq. (21) samples), within one episode; random shooting stays the paper's, unwarmed
         self.warm_start = warm_start and optimizer != "shooting"
         self.warm = None  # (H, N, 1, 2): the last plan's noise mean, or None (an episode's first step)
+        self.nmpc = nmpc  # the nmpc optimiser's controller (rlfd.nmpc.NMPC): act(state, prev_action), reset()
+        if (optimizer == "nmpc") != (nmpc is not None):
+            raise ValueError("the nmpc optimiser takes an NMPC controller, and only it does")
         self.terminates = terminates if terminates is not None else harbor_rule(paper_harbor())
         self.generator = torch.Generator().manual_seed(seed)  # torch path
         self.rng = np.random.default_rng(seed)  # numpy path
@@ -134,6 +138,12 @@ class MPBE:
     def plan(self, states, prev_actions, drift=None):
         """(expert actions (N, 2), the best score found (N,), the last round's scores (N, M))."""
         xp = array_module(states)
+        if self.nmpc is not None:  # the NMPC baseline as the expert: its first action, state by state
+            expert = np.stack([self.nmpc.act(np.asarray(s, dtype=float), np.asarray(p, dtype=float))
+                               for s, p in zip(states, prev_actions)])
+            self.queries += states.shape[0]
+            expert = expert if xp is np else torch.from_numpy(expert).to(states.dtype)
+            return expert, xp.zeros(states.shape[0]), xp.zeros((states.shape[0], self.M))
         if self._nets_key(states) is np.float64:  # the weights changed since the last plan
             (self.kernel or self.mirror).refresh()
         n, m, h = states.shape[0], self.M, self.H
@@ -170,6 +180,8 @@ class MPBE:
     def reset_plan(self) -> None:
         """Forget the warm start's plan (an episode ended: the next state is a new start)."""
         self.warm = None
+        if self.nmpc is not None:
+            self.nmpc.reset()
 
     def rollout(self, states, prev_actions, z, drift=None):
         """Advance the N * M sequences of noise ``z`` (H, N * M, 2) through the model: (first actions, scores)."""

@@ -128,12 +128,21 @@ class NMPC:
     def reset(self) -> None:
         self._warm: dict[str, np.ndarray] | None = None
 
+    def _coast(self, state: np.ndarray) -> np.ndarray:
+        """States (6 (N + 1),) of the plan with zero thrust from ``state``: a feasible first guess."""
+        from fmu.twin import euler_step
+
+        states = [state]
+        for _ in range(self.horizon):
+            states.append(euler_step(states[-1], np.zeros(2), self.vessel))
+        return np.concatenate(states)
+
     def act(self, state: np.ndarray, prev_action: np.ndarray) -> np.ndarray:
         """Solve from ``state`` (6,) with ``prev_action`` (2,) and return the first action of the plan."""
         ns, na, n = self._sizes
         state = np.asarray(state, dtype=float)
-        if self._warm is None:
-            x0 = np.concatenate([np.tile(state, n + 1), np.zeros(na), np.zeros(n)])
+        if self._warm is None:  # cold: the state rolled out with zero thrust (eq. 5), no slack
+            x0 = np.concatenate([self._coast(state), np.zeros(na), np.zeros(n)])
             extra: dict[str, np.ndarray] = {}
         else:  # the previous solution shifted by one step, its last step repeated
             w = self._warm["x"]
@@ -171,17 +180,26 @@ def off_model_hull(error: float, vessel: VesselParams = PAPER_VESSEL) -> VesselP
     return VesselParams(vessel.m11 * m, vessel.m22 * m, vessel.m33 * m, vessel.d11 * d, vessel.d22 * d, vessel.d33 * d)
 
 
-def run_nmpc(env: Any, horizon: int = DEFAULT_HORIZON, model: VesselParams = PAPER_VESSEL, seed: int | None = None,
-             record: bool = True) -> tuple[Any, NMPC]:
-    """One episode of NMPC (planning with ``model``) on ``env``: (``rlfd.evaluate.Episode``, the controller
-    with its solve record)."""
-    from rlfd.evaluate import run_episode
-
+def nmpc_policy(env: Any, horizon: int = DEFAULT_HORIZON, model: VesselParams = PAPER_VESSEL):
+    """(policy: observation -> action for ``rlfd.evaluate.run_episode`` on ``env``, the controller): NMPC
+    planning with ``model`` from the env's state, starting afresh at every episode's first step."""
     water, box = harbour_boxes(env.harbor)
     controller = NMPC(env.task, water, box, vessel=model, hull=env.hull, horizon=horizon)
 
     def act(observation: np.ndarray) -> np.ndarray:
+        if env.steps == 0:
+            controller.reset()  # no warm start from another episode's plan
         return controller.act(env.state, env.prev_action)
 
-    episode = run_episode(env, act, seed=seed, record=record)
+    return act, controller
+
+
+def run_nmpc(env: Any, horizon: int = DEFAULT_HORIZON, model: VesselParams = PAPER_VESSEL, seed: int | None = None,
+             record: bool = True, start_state: np.ndarray | None = None) -> tuple[Any, NMPC]:
+    """One episode of NMPC (planning with ``model``) on ``env``: (``rlfd.evaluate.Episode``, the controller
+    with its solve record)."""
+    from rlfd.evaluate import run_episode
+
+    act, controller = nmpc_policy(env, horizon, model)
+    episode = run_episode(env, act, seed=seed, record=record, start_state=start_state)
     return episode, controller

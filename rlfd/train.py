@@ -137,7 +137,7 @@ def train(cfg: TrainConfig, run_dir: str | os.PathLike, resume: bool = False, pr
             print(f"{run_dir}: no checkpoint yet (the run stopped before its first one); starting it again "
                   "from episode 0", file=sys.stderr)
         rng = seeded(cfg.seed)
-        learner = make_learner(cfg, env.task, harbor_rule(env.harbor), KnownModel(env.vessel))
+        learner = make_learner(cfg, env.task, harbor_rule(env.harbor), KnownModel(env.vessel), env.harbor)
         evaluation = Evaluation(eval_env, run_dir / "evaluations.csv", cfg.eval_every, cfg.eval_episodes, cfg.seed,
                                 snapshots=run_dir / "checkpoints")
         own = [MetricsCSV(run_dir / "metrics.csv"), evaluation, Checkpoint(run_dir / LAST, cfg.checkpoint_every, cfg.to_dict()),

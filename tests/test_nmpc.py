@@ -72,3 +72,31 @@ def test_what_it_cannot_plan_is_refused_in_one_line(argv: list[str], says: str, 
 def test_the_off_model_hull_moves_masses_and_damping_apart() -> None:
     hull = off_model_hull(0.1)
     assert math.isclose(hull.m11, 19.0 * 1.1) and math.isclose(hull.d33, 1.0 * 0.9)
+
+
+def test_the_nmpc_expert_labels_with_the_nmpc_baseline() -> None:
+    """MPBE's nmpc optimiser: its label is the NMPC's first action from the state (with the governor's cap)."""
+    from fmu.vessel import START_CASES
+    from rlfd.algos import make_learner
+    from rlfd.config import make_config
+    from rlfd.dynamics import KnownModel
+    from rlfd.mpbe import harbor_rule
+    from rlfd.task import BerthTask
+
+    harbor = paper_harbor()
+    cfg = make_config("sgac", model="known", mpbe_optimizer="nmpc", nmpc_horizon=20)
+    learner = make_learner(cfg, BerthTask(), harbor_rule(harbor), KnownModel(), harbor)
+    state = np.asarray(START_CASES[3], dtype=float)
+    label = learner.expert(state, np.zeros(2))
+    from dataclasses import replace
+
+    from rlfd.nmpc import NMPC, harbour_boxes
+
+    limits = replace(BerthTask().limits, yaw_rate=cfg.governor_margin * BerthTask().limits.yaw_rate + YAW_MARGIN)
+    reference = NMPC(BerthTask(), *harbour_boxes(harbor), horizon=20, limits=limits).act(state, np.zeros(2))
+    np.testing.assert_allclose(label, reference, atol=1e-9)
+    assert learner.mpbe.nmpc._warm is not None
+    learner.end_episode()
+    assert learner.mpbe.nmpc._warm is None  # an episode's end forgets the plan
+    with pytest.raises(Exception, match="model = known"):
+        make_config("sgac", mpbe_optimizer="nmpc")

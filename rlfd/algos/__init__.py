@@ -10,5 +10,6 @@ from rlfd.algos.td3 import TD3
 LEARNERS: dict[str, type[Learner]] = {cls.name: cls for cls in (SGAC, MPDDPG, MPDDPGSMBC, TD3)}
 
 
-def make_learner(cfg, task, terminates=None, known_model=None) -> Learner:
-    return LEARNERS[cfg.algo](cfg, task, terminates, known_model)
+def make_learner(cfg, task, terminates=None, known_model=None, harbor=None) -> Learner:
+    """The learner ``cfg.algo``; ``harbor`` (its geometry) only for MPBE's nmpc optimiser."""
+    return LEARNERS[cfg.algo](cfg, task, terminates, known_model, harbor)

@@ -63,6 +63,24 @@ def adam(params, lr: float) -> FusedAdam:
     return FusedAdam(params, lr=lr)
 
 
+def nmpc_expert(cfg: TrainConfig, task: BerthTask, harbor: Any, vessel: Any) -> Any:
+    """MPBE's nmpc optimiser: the NMPC baseline (rlfd.nmpc) with the vessel's own hull, its yaw-rate cap
+    the rate governor's (so that the vessel is given what it plans), over ``cfg.nmpc_horizon`` steps."""
+    from dataclasses import replace
+
+    from fmu.errors import UserError
+    from rlfd.nmpc import NMPC, YAW_MARGIN, harbour_boxes
+
+    if harbor is None:
+        raise UserError("MPBE's nmpc optimiser needs the harbour's geometry (train through berth train or rlfd.api)",
+                        field="mpbe_optimizer")
+    water, box = harbour_boxes(harbor)
+    limits = task.limits
+    if cfg.limit_handling == "governor":
+        limits = replace(limits, yaw_rate=cfg.governor_margin * limits.yaw_rate + YAW_MARGIN)
+    return NMPC(task, water, box, vessel=vessel, horizon=cfg.nmpc_horizon, limits=limits)
+
+
 class Learner:
     """Actor mu_theta, n critics Q_omega_j, their targets, optimisers, replay buffers and (optionally) MPBE."""
 
@@ -79,7 +97,8 @@ class Learner:
         """Every weight of the actor and the critics is finite (a diverged update makes them NaN)."""
         return all(bool(torch.isfinite(p).all()) for p in self._sources)
 
-    def __init__(self, cfg: TrainConfig, task: BerthTask, terminates: Rule | None = None, known_model: KnownModel | None = None):
+    def __init__(self, cfg: TrainConfig, task: BerthTask, terminates: Rule | None = None, known_model: KnownModel | None = None,
+                 harbor: Any = None):
         self.cfg, self.task = cfg, task
         torch.manual_seed(cfg.seed)
         self.actor = make_actor(task.obs_dim)  # 9 inputs, 12 with the drift (BerthTask.observe_drift)
@@ -112,7 +131,8 @@ class Learner:
             self.mpbe = MPBE(self.actor, self.critic_target, self.model, task, cfg.gamma, cfg.sigma, cfg.sequences,
                              cfg.horizon, cfg.include_actor, terminates, seed=cfg.seed + 2, governor=governor,
                              optimizer=cfg.mpbe_optimizer, iterations=cfg.cem_iterations, elites=cfg.cem_elites,
-                             temperature=cfg.mppi_temperature, warm_start=cfg.mpbe_warm_start)
+                             temperature=cfg.mppi_temperature, warm_start=cfg.mpbe_warm_start,
+                             nmpc=nmpc_expert(cfg, task, harbor, vessel) if cfg.mpbe_optimizer == "nmpc" else None)
         self._mu = numpy_mlp(self.actor)  # acting: numpy on live views of the actor's weights
 
     # ---- acting -------------------------------------------------------------------------------

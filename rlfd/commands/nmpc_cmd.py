@@ -16,7 +16,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "distance and action change as the cost, warm-started, receding horizon (docs/nmpc.md). Writes the trajectory "
         "CSV and its sidecar like berth simulate; the outcome holds the per-step solve times.",
     )
-    sub.add_argument("--case", type=int, required=True, metavar="N", help="start case of the harbour (paper: 1, 2, 3)")
+    where = sub.add_mutually_exclusive_group(required=True)
+    where.add_argument("--case", type=int, metavar="N", help="start case of the harbour (paper: 1, 2, 3)")
+    where.add_argument("--start", metavar="X,Y,PSI_DEG", help="start from this pose (m, m, deg; at rest)")
+    where.add_argument("--starts", metavar="N|FILE.csv",
+                       help="test from many poses, as berth eval --starts: N held-out poses of the harbour's approach "
+                       "region or a pose file (header X,Y,psi_deg); prints the JSON (with the solve times) on stdout")
+    sub.add_argument("--map", metavar="FILE.png", help="with --starts: the success map, as berth eval --map")
     sub.add_argument("--harbor", metavar="FILE", help="harbour file (default: the paper's; its water a rectangle without obstacles)")
     sub.add_argument("--disturbance", metavar="SPEC",
                      help="a current and wind as JSON text or a .json file (docs/cosimulation.md); NMPC does not model it")
@@ -26,7 +32,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     sub.add_argument("--hull-error", type=float, default=0.0, metavar="F",
                      help="the vessel off the model: its masses times (1 + F), its damping times (1 - F); NMPC keeps the "
                      "paper's hull (default 0)")
-    sub.add_argument("--out", required=True, metavar="FILE.csv", help="trajectory CSV; the sidecar FILE.json goes beside it")
+    sub.add_argument("--out", metavar="FILE.csv", help="trajectory CSV (with --case or --start); the sidecar FILE.json goes beside it")
     sub.set_defaults(handler=run)
 
 
@@ -35,15 +41,27 @@ def run(args: argparse.Namespace) -> int:
     import math
     import sys
 
+    from fmu.approach import parse_start, pose_problem
     from fmu.errors import UserError
     from fmu.harbor import resolve_harbor
     from fmu.trajectory import check_trajectory_path, write_trajectory
     from rlfd.config import disturbance_text
     from rlfd.envs.berthing import BerthingEnv
     from rlfd.evaluate import episode_sidecar
-    from rlfd.nmpc import casadi_module, harbour_boxes, off_model_hull, run_nmpc
+    from rlfd.nmpc import casadi_module, harbour_boxes, nmpc_policy, off_model_hull, run_nmpc
 
-    check_trajectory_path(args.out)
+    if args.starts is None and args.out is None:
+        raise UserError("the trajectory goes to --out FILE.csv (with --case or --start)")
+    if args.starts is not None and args.out is not None:
+        raise UserError("--starts prints the pose test's JSON: no --out (use --map for the figure)")
+    if args.map is not None and args.starts is None:
+        raise UserError("--map draws the poses of --starts: give --starts N or a pose file")
+    if args.out is not None:
+        check_trajectory_path(args.out)
+    if args.map is not None:
+        from rlfd.commands.eval_cmd import check_map_path
+
+        check_map_path(args.map)
     if not math.isfinite(args.hull_error):
         raise UserError(f"must be a finite number, got {args.hull_error}", field="hull_error")
     vessel = off_model_hull(args.hull_error)
@@ -53,17 +71,62 @@ def run(args: argparse.Namespace) -> int:
     environment = json.loads(disturbance_text(args.disturbance)) if args.disturbance is not None else None
     if args.seed < 0:
         raise UserError(f"must be >= 0, got {args.seed}", field="seed")
-    env = BerthingEnv(case=args.case, harbor=harbor, backend="fmu", environment=environment, vessel=vessel)
-    episode, controller = run_nmpc(env, horizon=args.horizon, seed=args.seed)
+    start = None
+    if args.start is not None:
+        x, y, psi = parse_start(args.start)
+        why = pose_problem(harbor, x, y, psi, _hull())
+        if why:
+            raise UserError(f"start pose ({args.start}) in harbour {harbor.name!r}: {why}", field="start")
+        start = [0.0, 0.0, 0.0, x, y, psi]
+    env = BerthingEnv(case=args.case or 1, harbor=harbor, backend="fmu", environment=environment, vessel=vessel)
     provenance = {"kind": "nmpc", "solver": "casadi/ipopt", "casadi": casadi_module().__version__,
                   "horizon": args.horizon, "model": "eq. (5), the paper's hull", "hull_error": args.hull_error}
+    if args.starts is not None:
+        return _pose_test(args, env, provenance)
+    episode, controller = run_nmpc(env, horizon=args.horizon, seed=args.seed, start_state=start)
     sidecar = episode_sidecar(env, episode, provenance)
     sidecar["outcome"].update(controller.record.summary())
     env.close()
     path = write_trajectory(args.out, episode.rows, sidecar)
     o = sidecar["outcome"]
     verdict = "succeeded" if o["success"] else "berthed, a limit broken" if o["berthed"] else f"failed ({o['terminated_reason']})"
-    print(f"berth nmpc: case {args.case}: {verdict}, final error {o['final_position_error']:.3f} m, solve "
+    where = f"case {args.case}" if start is None else f"start {args.start}"
+    print(f"berth nmpc: {where}: {verdict}, final error {o['final_position_error']:.3f} m, solve "
           f"{o['solve_ms_median']:.1f} ms median, {o['solve_ms_max']:.0f} ms max", file=sys.stderr)
     print(path)
+    return 0
+
+
+def _hull():
+    from fmu.vessel import PAPER_HULL
+
+    return PAPER_HULL
+
+
+def _pose_test(args: argparse.Namespace, env, provenance: dict) -> int:
+    """``berth nmpc --starts``: NMPC from every pose of the set, the pose test's JSON with the solve times."""
+    import json
+
+    import numpy as np
+
+    from rlfd.evaluate import run_episode
+    from rlfd.nmpc import nmpc_policy
+    from rlfd.pose_test import pose_set, run_poses, summary
+
+    states, description = pose_set(args.starts, env.harbor, env.hull)
+    act, controller = nmpc_policy(env, args.horizon)
+    results = run_poses(env, act, states, progress=True)
+    result = {"controller": provenance, "algo": "nmpc", "run_dir": "nmpc", "harbor": env.harbor.name,
+              **summary(results, description), **controller.record.summary()}
+    if args.map is not None:
+        from rlfd.commands.eval_cmd import write_map
+
+        chosen = [i for i, r in enumerate(results) if not r.success][:3] + [i for i, r in enumerate(results) if r.success][:3]
+        paths = []
+        for i in chosen:
+            ep = run_episode(env, act, seed=0, record=True, start_state=states[i])
+            paths.append((np.asarray(ep.rows["X"]), np.asarray(ep.rows["Y"]), ep.success))
+        write_map(args.map, env.harbor, result, paths)
+    env.close()
+    print(json.dumps(result))
     return 0
