@@ -21,7 +21,7 @@ from fmu.task import GOVERNOR_MARGIN, LIMIT_HANDLING, TERMINATION_PENALTY
 
 ALGOS = ("sgac", "mpddpg", "mpddpg-smbc", "td3")
 BACKENDS = ("fmu", "twin")
-MODELS = ("learned", "known", "greybox")
+MODELS = ("learned", "known", "greybox", "ensemble")
 MPBE_OPTIMIZERS = ("shooting", "cem", "mppi", "nmpc")  # MPBE's optimisers (rlfd.mpbe; here because this module imports no torch)
 # config.json of a run made before a field existed: the value it ran with (not today's default)
 LEGACY_DEFAULTS: dict[str, Any] = {"limit_handling": "none", "mpbe_warm_start": False}
@@ -217,7 +217,9 @@ class MPBEConfig(TrainConfig):
     sequences: int = _hp(10, "MPBE sequences M (paper 10)")
     horizon: int = _hp(10, "MPBE horizon H (paper 3; 10 chosen on the tuning seeds, docs/hp_levers.md)")
     model: str = _hp("learned", "MPBE dynamics: learned f_hat (eq. 22), the known twin (eq. 5 with the vessel's own "
-                     "hull), or greybox (eq. 5 with M and D fitted by least squares to the replay data)", choices=MODELS)
+                     "hull), greybox (eq. 5 with M and D fitted by least squares to the replay data) or ensemble (the mean of "
+                     "ensemble_size f_hat networks)", choices=MODELS)
+    ensemble_size: int = _hp(5, "ensemble: f_hat networks in the ensemble")
     include_actor: bool = _hp(False, "make the noise-free actor sequence one of the M MPBE candidates")
     mpbe_optimizer: str = _hp("shooting", "MPBE's optimiser: random shooting (the paper's Algorithm 1), cem "
                               "(the cross-entropy method over the noise sequences) or mppi (model predictive path "
@@ -247,6 +249,7 @@ class MPBEConfig(TrainConfig):
             (1 <= self.cem_elites <= self.sequences, "cem_elites", "must be in [1, sequences]"),
             (self.mppi_temperature > 0, "mppi_temperature", "must be > 0"),
             (2 <= self.nmpc_horizon <= 500, "nmpc_horizon", "must be in [2, 500]"),
+            (1 <= self.ensemble_size <= 50, "ensemble_size", "must be in [1, 50]"),
             (self.mpbe_optimizer != "nmpc" or self.model == "known", "mpbe_optimizer",
              "nmpc plans with the vessel's own model: it needs model = known"),
         ]

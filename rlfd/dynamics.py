@@ -210,9 +210,12 @@ class GreyBoxModel(KnownModel):
             self.params, self.fits = VesselParams(**state["params"]), int(state["fits"])
 
 
-def make_dynamics(name: str, task: BerthTask, known: KnownModel, lr: float, yaw_rate_cap: float | None):
+def make_dynamics(name: str, task: BerthTask, known: KnownModel, lr: float, yaw_rate_cap: float | None,
+                  ensemble_size: int = 5):
     """MPBE's model by its setting: ``learned`` f_hat (eq. 22), ``known`` eq. (5) with the vessel's own hull,
-    ``greybox`` eq. (5) with a hull fitted to the replay data."""
+    ``greybox`` eq. (5) with a hull fitted to the replay data, ``ensemble`` the mean of f_hat networks."""
+    if name == "ensemble":
+        return EnsembleModel(task, lr, ensemble_size)
     if name == "known":
         return known
     if name == "greybox":
@@ -220,3 +223,35 @@ def make_dynamics(name: str, task: BerthTask, known: KnownModel, lr: float, yaw_
     if name == "learned":
         return LearnedModel(task, lr)
     raise ValueError(f"no dynamics model {name!r}")
+
+
+class EnsembleModel(nn.Module):
+    """An ensemble of f_hat networks (PETS-style): ``size`` members of :class:`LearnedModel`, each with
+    its own initial weights, optimiser and minibatches; the prediction is the members' mean."""
+
+    def __init__(self, task: BerthTask, lr: float = 1e-3, size: int = 5):
+        super().__init__()
+        self.members = nn.ModuleList(LearnedModel(task, lr) for _ in range(size))
+
+    def forward(self, state: torch.Tensor, action: torch.Tensor, drift: torch.Tensor | None = None) -> torch.Tensor:
+        return torch.stack([m(state, action, drift) for m in self.members]).mean(0)
+
+    def numpy_forward(self, mirror: ParameterMirror | None = None) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+        members = [m.numpy_forward(mirror) for m in self.members]
+
+        def forward(state: np.ndarray, action: np.ndarray, drift: np.ndarray | None = None) -> np.ndarray:
+            return sum(f(state, action, drift) for f in members) / len(members)
+
+        return forward
+
+    def fit(self, buffers: Sequence[ReplayBuffer], steps: int, batch_size: int) -> float:
+        """Each member's ``steps`` MSE steps on its own minibatches; returns the members' mean last loss."""
+        losses = [m.fit(buffers, steps, batch_size) for m in self.members]
+        return float(np.mean(losses))
+
+    def full_state(self) -> dict:
+        return {"members": [m.full_state() for m in self.members]}
+
+    def load_full_state(self, state: dict) -> None:
+        for member, saved in zip(self.members, state["members"], strict=True):
+            member.load_full_state(saved)

@@ -67,3 +67,35 @@ def test_sgac_with_the_greybox_model_identifies_the_vessel_it_trains_on(hull: Ve
     assert model.learner.mpbe.kernel is not None and model.learner.mpbe.kernel.hull is fitted  # plans in C with it
     model.learner.mpbe.kernel.refresh()
     assert model.learner.mpbe.kernel.task.m33 == fitted.params.m33
+
+
+def test_the_ensemble_predicts_its_members_mean_and_learns_a_second_hull() -> None:
+    import torch
+
+    from rlfd.buffers import ReplayBuffer
+    from rlfd.dynamics import EnsembleModel
+    from rlfd.nets import ParameterMirror
+    from rlfd.task import BerthTask
+
+    torch.manual_seed(0)
+    ensemble = EnsembleModel(BerthTask(), size=3)
+    state, action, nxt = transitions(OTHER_HULL, n=2000)
+    buffer = ReplayBuffer(4000, 64, False, torch.Generator().manual_seed(0), 9)
+    for s, a, n in zip(state, action, nxt):
+        buffer.add(np.zeros(9), a, 0.0, np.zeros(9), False, s, np.zeros(2), n)
+    s_t, a_t = torch.from_numpy(state[:50]).float(), torch.from_numpy(action[:50]).float()
+
+    def error() -> float:
+        with torch.no_grad():
+            return float((ensemble(s_t, a_t) - torch.from_numpy(nxt[:50]).float()).abs().max())
+
+    before = error()
+    ensemble.fit([buffer], 400, 64)
+    assert error() < 0.25 * before  # it learns the second hull's steps (400 minibatches: about 9x better)
+    with torch.no_grad():
+        members = torch.stack([m(s_t, a_t) for m in ensemble.members]).mean(0)
+        np.testing.assert_allclose(ensemble(s_t, a_t).numpy(), members.numpy(), rtol=1e-6, atol=1e-7)
+    mirror = ParameterMirror()
+    fast = ensemble.numpy_forward(mirror)
+    mirror.refresh()
+    np.testing.assert_allclose(fast(state[:50], action[:50]), members.numpy(), rtol=1e-5, atol=1e-5)

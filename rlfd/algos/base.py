@@ -124,7 +124,7 @@ class Learner:
         self.mpbe: MPBE | None = None
         if self.uses_mpbe:
             cap = cfg.governor_margin * task.limits.yaw_rate if cfg.limit_handling == "governor" else None
-            self.model = make_dynamics(cfg.model, task, known_model or KnownModel(), cfg.lr, cap)
+            self.model = make_dynamics(cfg.model, task, known_model or KnownModel(), cfg.lr, cap, cfg.ensemble_size)
             vessel = known_model.params if known_model is not None else PAPER_VESSEL
             governor = (PlanGovernor(task.limits, vessel, cfg.governor_margin)
                         if cfg.limit_handling == "governor" else None)
