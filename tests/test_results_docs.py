@@ -376,3 +376,28 @@ def test_the_goal_is_met_on_the_unseen_seeds_and_over_ten() -> None:
     assert "the predictive FMU also succeeds in 114, at most 4.86 deg/s" in page
     readme = " ".join((ROOT / "README.md").read_text().split())
     assert f"(222 of 240: 3 cases x 8 directions; 95 % interval {interval_text(at_speed(ten, 10.0))})" in readme
+
+
+# ---- docs/results.md: the NMPC rows from their shipped cells -----------------------------------------
+
+def test_the_nmpc_table_and_its_sentences_are_the_shipped_cells(tmp_path: Path) -> None:
+    import json
+
+    notes = (ROOT / "docs" / "results" / "notes.md").read_text()
+    copy = tmp_path / "notes.md"
+    copy.write_text(notes.split("<!-- nmpc-table -->")[0] + "<!-- nmpc-table -->\n<!-- /nmpc-table -->\n")
+    subprocess.run([sys.executable, "scripts/nmpc_results.py", "--out", "docs/results/nmpc", "--notes", str(copy),
+                    "--table-only"], cwd=ROOT, check=True, capture_output=True)
+    assert table_rows(copy.read_text()) == table_rows(notes.split("<!-- /nmpc-table -->")[0])
+    cells = json.loads((ROOT / "docs" / "results" / "nmpc" / "cells.json").read_text())["cells"]
+
+    def count(controller: str, condition: str, key: str = "success") -> str:
+        group = [c for c in cells if c["controller"].startswith(controller) and condition in c["condition"]]
+        return f"{sum(c[key] for c in group)} of {len(group)}"
+
+    text = " ".join(notes.split())
+    assert f"succeeds in {count('NMPC', 'hull')}" in text.replace("so it succeeds in", "succeeds in")
+    assert f"berths in {count('NMPC', 'hull', 'berthed')} runs" in text
+    assert f"SGAC succeeds in {count('SGAC', 'hull')} runs" in text
+    assert f"NMPC succeeds in {count('NMPC', 'current')}" in text and f"SGAC in {count('SGAC', 'current')}" in text
+    assert f"({count('TD3', 'still')}, {count('TD3', 'hull')}, {count('TD3', 'current')})" in text
