@@ -39,17 +39,18 @@ from fmu.files import atomic_output
 from fmu.fmi3 import FMI3_DEFINE, FMI3_HEADERS, build_description_xml, model_description_xml3
 
 C_DIR = Path(__file__).parent / "c"
-COMMON_SOURCES = ("fmi2_wrapper.c", "model.h", "fmu_types.h", "vessel_dynamics.h")  # in fmu/c/common
+# in fmu/c/common: the Co-Simulation core and the model interface, under either face (docs/architecture.md)
+COMMON_SOURCES = ("cosim_core.c", "cosim_core.h", "model.h", "fmu_types.h", "vessel_dynamics.h")
 FMI_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")  # shipped by fmpy
 FMI_VERSIONS = (2, 3)
 # per FMI version: (files of fmu/c/common, fmpy's headers)
 FACES = {
-    2: (COMMON_SOURCES, FMI_HEADERS),
-    3: (("fmi3_wrapper.c", *COMMON_SOURCES[1:]), FMI3_HEADERS),
+    2: (("fmi2_wrapper.c", *COMMON_SOURCES), FMI_HEADERS),
+    3: (("fmi3_wrapper.c", *COMMON_SOURCES), FMI3_HEADERS),
 }
 CFLAGS = ("-O2", "-shared", "-fPIC", "-std=c99", "-ffp-contract=off", "-Wall", "-Wextra")
 LIBS = ("-lm",)
-LOG_CATEGORIES = ("logStatusError", "logModel")  # must match LOG_CATEGORIES in fmi2_wrapper.c
+LOG_CATEGORIES = ("logStatusError", "logModel")  # must match LOG_CATEGORIES in cosim_core.c
 GENERATION_TOOL = "usv-berthing"
 CACHE_ENV = "USV_BERTHING_CACHE"
 

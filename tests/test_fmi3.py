@@ -92,7 +92,7 @@ def test_fmi3_fmu_validates_and_keeps_the_fmi2_variables(fmus: dict[str, Path], 
         build = etree.fromstring(archive.read("sources/buildDescription.xml"))
     assert etree.XMLSchema(etree.parse(str(schema_dir / "fmi3BuildDescription.xsd"))).validate(build)
     listed = {e.get("name") for e in build.iter("SourceFile")}
-    assert listed == {"fmi3_wrapper.c", "model.c", "variables.c"} and all(f"sources/{n}" in names for n in listed)
+    assert listed == {"fmi3_wrapper.c", "cosim_core.c", "model.c", "variables.c"} and all(f"sources/{n}" in names for n in listed)
     assert f"binaries/{fmpy.platform_tuple}/{md3.coSimulation.modelIdentifier}{fmpy.sharedLibraryExtension}" in names
     if kind != "vessel":
         from fmu.annotations import read_provenance

@@ -55,7 +55,7 @@ def fmus3(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 
 @pytest.fixture(scope="module")
 def fuzzers3(sanitizers: None, fmus3: dict[str, Path], tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    """The FMI 3.0 face: each FMU's sources (fmi3_wrapper.c, model.c, variables.c) compiled with fuzz3_driver.c."""
+    """The FMI 3.0 face: each FMU's sources (fmi3_wrapper.c, cosim_core.c, model.c, variables.c) compiled with fuzz3_driver.c."""
     work = tmp_path_factory.mktemp("fuzzers3")
     return {kind: fuzz.build_fuzzer(fuzz.extract_sources(path, work / kind), work / f"fuzz3_{kind}", fmi_version=3)
             for kind, path in fmus3.items()}
@@ -102,10 +102,10 @@ def test_an_injected_out_of_bounds_write_in_the_fmi3_face_is_reported(sanitizers
     """As below, for fmi3GetFloat64: the FMI 3.0 fuzzer must catch a write past the caller's buffer."""
     path = fuzz.build_fmu("vessel", tmp_path / "fmu", fmi_version=3)
     sources = fuzz.extract_sources(path, tmp_path / "sources")
-    wrapper = sources / "fmi3_wrapper.c"
-    original = "values[i] = *(const C_TYPE *)"
-    assert original in wrapper.read_text()
-    wrapper.write_text(wrapper.read_text().replace(original, "values[i + (i + 1 == nValues)] = *(const C_TYPE *)"))
+    core = sources / "cosim_core.c"
+    original = "((double *)values)[i] = *(const double *)field"
+    assert original in core.read_text()
+    core.write_text(core.read_text().replace(original, "((double *)values)[i + (i + 1 == nValues)] = *(const double *)field"))
     result = fuzz.run_fuzzer(fuzz.build_fuzzer(sources, tmp_path / "fuzz3_injected"), "injected", 400, SEED, max_reports=1)
     assert result.count("sanitizer") == 1, describe(result) or "nothing reported"
     assert "heap-buffer-overflow" in result.reports[0].summary and "fmi3GetFloat64" in result.reports[0].excerpt
@@ -115,10 +115,10 @@ def test_an_injected_out_of_bounds_write_is_reported(sanitizers: None, fmus: dic
     """A scratch copy of the vessel's sources whose fmi2GetReal writes one value past the caller's
     buffer: the fuzzer must report it (so the test above would fail), naming the sequence."""
     sources = fuzz.extract_sources(fmus["vessel"], tmp_path / "sources")
-    wrapper = sources / "fmi2_wrapper.c"
-    original = "value[i] = *(const C_TYPE *)"
-    assert original in wrapper.read_text()
-    wrapper.write_text(wrapper.read_text().replace(original, "value[i + (i + 1 == nvr)] = *(const C_TYPE *)"))
+    core = sources / "cosim_core.c"  # the core that fmi2GetReal translates onto
+    original = "((double *)values)[i] = *(const double *)field"
+    assert original in core.read_text()
+    core.write_text(core.read_text().replace(original, "((double *)values)[i + (i + 1 == nvr)] = *(const double *)field"))
     exe = fuzz.build_fuzzer(sources, tmp_path / "fuzz_injected")
     result = fuzz.run_fuzzer(exe, "injected", 400, SEED, max_reports=1)
     assert result.count("sanitizer") == 1, describe(result) or "nothing reported"
