@@ -49,6 +49,7 @@ FACES = {
     3: (("fmi3_wrapper.c", *COMMON_SOURCES), FMI3_HEADERS),
 }
 CFLAGS = ("-O2", "-shared", "-fPIC", "-std=c99", "-ffp-contract=off", "-Wall", "-Wextra")
+WERROR_ENV = "USV_BERTHING_WERROR"  # "1": C warnings are errors (tests/conftest.py sets it; docs/architecture.md)
 LIBS = ("-lm",)
 LOG_CATEGORIES = ("logStatusError", "logModel")  # must match LOG_CATEGORIES in cosim_core.c
 GENERATION_TOOL = "usv-berthing"
@@ -359,19 +360,32 @@ def _build_key(spec: ModelSpec, files: Mapping[str, bytes], fmi_version: int = 2
     digest.update(variables_header(spec, "").encode() + variables_source(spec).encode())
     for name in sorted(files):
         digest.update(name.encode() + b"\0" + files[name] + b"\0")
-    digest.update(" ".join((os.environ.get("CC", ""), *CFLAGS, *_defines(fmi_version), *LIBS, fmpy.platform)).encode())
+    digest.update(" ".join((os.environ.get("CC", ""), *c_flags(), *_defines(fmi_version), *LIBS, fmpy.platform)).encode())
     return digest.hexdigest()
+
+
+def werror_flags() -> tuple[str, ...]:
+    """``("-Werror",)`` when ``$USV_BERTHING_WERROR`` is 1 (every build of the tests and CI), else ``()``:
+    a user's build keeps warnings as warnings, the package's own C must build without any."""
+    return ("-Werror",) if os.environ.get(WERROR_ENV) == "1" else ()
+
+
+def c_flags() -> tuple[str, ...]:
+    """The flags of every C build of the package: ``CFLAGS`` and :func:`werror_flags`."""
+    return (*CFLAGS, *werror_flags())
 
 
 def compile_library(compiler: str, source_dir: Path, c_files: Sequence[str], library: Path, identifier: str,
                     defines: Sequence[str] = ()) -> None:
     """Compile ``c_files`` of ``source_dir`` into the shared library ``library`` with the package's C flags
-    (``CFLAGS``, ``LIBS``) and ``defines`` (any extra flags); a failure is one UserError line naming
+    (:func:`c_flags`, ``LIBS``) and ``defines`` (any extra flags); a failure is one UserError line naming
     ``identifier`` and the compiler's first error. Used for the FMUs and for MPBE's C rollout."""
-    command = [compiler, *CFLAGS, *defines, "-I", str(source_dir), "-o", str(library), *(str(source_dir / f) for f in c_files), *LIBS]
+    command = [compiler, *c_flags(), *defines, "-I", str(source_dir), "-o", str(library), *(str(source_dir / f) for f in c_files), *LIBS]
     result = subprocess.run(command, capture_output=True, text=True)
     if result.returncode != 0:
-        first = next((line for line in result.stderr.splitlines() if "error" in line), result.stderr.strip()[:300])
+        lines = result.stderr.splitlines()
+        first = next((line for line in lines if "error:" in line), None)  # a -Werror warning is "error: ..." too
+        first = first or next((line for line in lines if "error" in line), result.stderr.strip()[:300])
         first = " ".join(first.split()) or f"exit status {result.returncode}, no message"
         raise UserError(f"C compiler {compiler} failed on {identifier}: {first}")
 

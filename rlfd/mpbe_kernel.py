@@ -23,7 +23,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from fmu.build import CFLAGS, LIBS, C_DIR as FMU_C_DIR, cache_root, compile_library, find_compiler
+from fmu.build import LIBS, C_DIR as FMU_C_DIR, c_flags, cache_root, compile_library, find_compiler
 from fmu.errors import UserError
 from fmu.files import atomic_output
 from fmu.task import (ACT_DIM, DISTANCE_LOG_OFFSET, DIVERGED_SPEED, DIVERGED_YAW_RATE, DRIFT_DIM, OBS_BOUND, OBS_DIM,
@@ -62,7 +62,7 @@ def library() -> Any:
         return _LIBRARY
     compiler = find_compiler()
     sources = SOURCE.read_bytes() + (INCLUDE / "governor.h").read_bytes()
-    key = hashlib.sha256(sources + " ".join((compiler, *CFLAGS, *KERNEL_FLAGS, *LIBS)).encode()).hexdigest()[:20]
+    key = hashlib.sha256(sources + " ".join((compiler, *c_flags(), *KERNEL_FLAGS, *LIBS)).encode()).hexdigest()[:20]
     path = cache_root() / "kernels" / f"mpbe_rollout-{key}.so"
     if not path.is_file():  # the FMUs' compile step (its flags, its one-line error), renamed into place when done
         path.parent.mkdir(parents=True, exist_ok=True)

@@ -165,7 +165,7 @@ def extract_sources(fmu_path: Path, target: Path) -> Path:
 def build_fuzzer(sources: Path, out: Path, cc: str | None = None, driver: Path = DRIVER, fmi_version: int | None = None) -> Path:
     """Compile the fuzz driver with the FMU's C sources and the sanitizers into the executable ``out``;
     ``fmi_version`` 3 takes the FMI 3.0 driver and definitions (None: from the sources' wrapper)."""
-    from fmu.build import _fmi_header_dir
+    from fmu.build import _fmi_header_dir, werror_flags
 
     cc = cc or compiler()
     if fmi_version is None:
@@ -174,7 +174,7 @@ def build_fuzzer(sources: Path, out: Path, cc: str | None = None, driver: Path =
     if fmi_version == 3:
         driver, defines = (DRIVER3 if driver == DRIVER else driver), FACES[3][1]
     c_files = sorted(str(p) for p in sources.glob("*.c"))
-    command = [cc, *SANITIZE, *CFLAGS, *defines, "-I", str(sources), "-I", str(_fmi_header_dir()), "-o", str(out),
+    command = [cc, *SANITIZE, *CFLAGS, *werror_flags(), *defines, "-I", str(sources), "-I", str(_fmi_header_dir()), "-o", str(out),
                *c_files, str(driver), "-lm"]
     result = subprocess.run(command, capture_output=True, text=True)
     if result.returncode != 0:

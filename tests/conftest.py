@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
+
+# every C build of the tests (FMUs, MPBE's rollout, the fuzz drivers) fails on a warning (docs/architecture.md)
+os.environ.setdefault("USV_BERTHING_WERROR", "1")
 
 
 @pytest.fixture(scope="session")
