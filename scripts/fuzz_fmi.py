@@ -3,8 +3,8 @@ under sanitizers, through both faces of the wrapper: FMI 2.0 (fuzz_driver.c) and
 
 The FMI promise under test: whatever a caller does that an FMU can detect, every fmi2 function
 returns a status code and never crashes. ``fmu/c/fuzz/fuzz_driver.c`` is compiled together with the
-FMU's own C sources (the ``sources/`` folder of the built ``.fmu``: fmi2_wrapper.c, model.c and the
-generated variables.c) into one executable with AddressSanitizer and UndefinedBehaviorSanitizer
+FMU's own C sources (the ``sources/`` folder of the built ``.fmu``: fmi2_wrapper.c, cosim_core.c, model.c
+and the generated variables.c) into one executable with AddressSanitizer and UndefinedBehaviorSanitizer
 (``-fsanitize=address,undefined -fno-sanitize-recover=undefined -g -O1``, plus float-cast-overflow), so
 no sanitizer runtime is preloaded into Python. The driver runs seeded random call sequences (see its
 header for what is in scope); any sanitizer report (AddressSanitizer, UndefinedBehaviorSanitizer, LeakSanitizer), crash,
@@ -13,9 +13,10 @@ run goes on with the next sequence. The driver's regression cases (one per bug t
 run first.
 
 The FMI 3.0 face (``--fmi-version 3``, or ``all``, the default) is fuzzed the same way: the FMU is
-built with ``fmi_version=3``, its sources (fmi3_wrapper.c, the same model.c, variables.c) compiled
-with ``-DFMI_VERSION=3`` and ``fmu/c/fuzz/fuzz3_driver.c``; its reports are named ``vessel-fmi3`` and
-``controller-fmi3``.
+built with ``fmi_version=3``, its sources (fmi3_wrapper.c, the same cosim_core.c and model.c, variables.c)
+compiled with ``-DFMI_VERSION=3`` and ``fmu/c/fuzz/fuzz3_driver.c``; its reports are named ``vessel-fmi3`` and
+``controller-fmi3``. The two drivers share one body, ``fmu/c/fuzz/fuzz_core.h``, and hold only the calls
+of their own face. With ``USV_BERTHING_WERROR=1`` (as in the tests) a compiler warning fails the build.
 
 A second mode checks the normal (unsanitized) FMU binary through ctypes: N instantiate/free cycles
 (initialize, step, FMU states, serialization, an error, reset) and the growth of this process's RSS.

@@ -1,4 +1,4 @@
-/* Types shared by the generic FMI 2.0 Co-Simulation wrapper and the generated variable tables. */
+/* Types shared by the Co-Simulation core (cosim_core.c), its faces and the generated variable tables. */
 #ifndef FMU_TYPES_H
 #define FMU_TYPES_H
 

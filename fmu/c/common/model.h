@@ -1,12 +1,14 @@
-/* The interface between the generic Co-Simulation wrappers and one model.
+/* The interface between the Co-Simulation core (cosim_core.c, under its two FMI faces) and one model.
  *
  * A model directory holds config.h (includes the generated variables.h and defines ModelInternal,
- * the model's non-FMI state) and model.c, which implements the four hooks below. Everything FMI
- * (state machine, argument checks, logging, FMU state, serialization) lives in the wrapper.
+ * the model's non-FMI state) and model.c, which implements the hooks below. Everything FMI
+ * (argument checks, logging, FMU state, serialization, the step) lives in the Co-Simulation core
+ * (cosim_core.c), the state machine of each version in its face.
  *
  * As in the Modelica Reference-FMUs, one model.c builds for either FMI version: compiled with
- * -DFMI_VERSION=3 (fmu/build.py does so for an FMI 3.0 FMU) it goes with fmi3_wrapper.c, otherwise
- * with fmi2_wrapper.c. The hooks keep the spelling fmi2Status / fmi2ValueReference in both builds;
+ * -DFMI_VERSION=3 (fmu/build.py does so for an FMI 3.0 FMU) it goes with cosim_core.c and
+ * fmi3_wrapper.c, otherwise with cosim_core.c and fmi2_wrapper.c. The hooks keep the spelling
+ * fmi2Status / fmi2ValueReference in both builds;
  * in the FMI 3.0 build these are defined below with the numeric values of fmi3Status (OK, Warning,
  * Discard, Error, Fatal are 0 .. 4 in both standards) and as fmi3ValueReference, so a model needs
  * no #if of its own. FMI_FUNCTION("DoStep") is the current face's function name for messages.
@@ -34,7 +36,7 @@ typedef fmi3ValueReference fmi2ValueReference;
 #endif
 #include "config.h" /* the model's: variables.h (ModelVariables, VARIABLES, ...) and ModelInternal */
 
-/* Everything fmi2GetFMUstate copies: wrapper state, all FMI variables, the model's internal state. */
+/* Everything fmi2GetFMUstate copies: core state, all FMI variables, the model's internal state. */
 typedef struct {
     ModelState state;
     double time;
@@ -43,7 +45,7 @@ typedef struct {
     ModelInternal internal;
 } InstanceData;
 
-typedef struct SavedState SavedState; /* an fmi2FMUstate / fmi3FMUState (the wrapper's) */
+typedef struct SavedState SavedState; /* an fmi2FMUstate / fmi3FMUState (the core's) */
 
 typedef struct {
     unsigned int magic; /* INSTANCE_MAGIC while alive */
@@ -79,10 +81,10 @@ void model_variables_set(ModelInstance *comp, const fmi2ValueReference vr[], siz
 fmi2Status model_calculate_outputs(ModelInstance *comp);
 
 /* Advance from t to t + dt (dt > 0, finite, t equal to the instance time) and leave the outputs
- * of t + dt: the wrapper does not recalculate them until a variable is set again. */
+ * of t + dt: the core does not recalculate them until a variable is set again. */
 fmi2Status model_do_step(ModelInstance *comp, double t, double dt);
 
-/* ---- services of the wrapper ---- */
+/* ---- services of the core (cosim_core.c) ---- */
 
 /* printf-style message through the environment's logger; errors are always logged, other
  * statuses only with logging on and the category enabled. */
