@@ -20,7 +20,7 @@ import torch
 from torch import nn
 
 from fmu import task as core
-from fmu.build import CFLAGS, find_compiler
+from fmu.build import c_flags, find_compiler
 from fmu.harbor import load_harbor, paper_harbor
 from fmu.twin import euler_step
 from rlfd.dynamics import KnownModel, LearnedModel
@@ -145,7 +145,7 @@ def c_observe(tmp_path_factory: pytest.TempPathFactory):
                 "void observe_many(const double *s, const double *prev, const double *drift, double *obs, long n) {\n"
                 "    for (long k = 0; k < n; k++) observe(s + 6 * k, prev + 2 * k, drift ? drift + 3 * k : 0, obs + OBS_DIM * k);\n}\n")
             library = build / "observation.so"
-            subprocess.run([find_compiler(), *CFLAGS, "-I", str(build), "-o", str(library), str(build / "snippet.c"), "-lm"],
+            subprocess.run([find_compiler(), *c_flags(), "-I", str(build), "-o", str(library), str(build / "snippet.c"), "-lm"],
                            check=True, capture_output=True)
             lib = ctypes.CDLL(str(library))
             lib.observe_many.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_long]
