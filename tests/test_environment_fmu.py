@@ -235,7 +235,7 @@ def _harbor_with(folder: Path, environment: dict) -> Path:
 
     from fmu.harbor import paper_harbor
 
-    data = {**paper_harbor().to_dict(), "version": 2, "environment": environment}
+    data = {**paper_harbor().to_dict(), "environment": environment}  # the current version (3: the approach region)
     path = folder / "harbor.json"
     path.write_text(json.dumps(data))
     return path
