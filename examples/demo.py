@@ -19,6 +19,7 @@ import sys
 from pathlib import Path
 
 from fmu.models import build_vessel_fmu
+from fmu.trajectory import outcome_line
 from rlfd.cli import main as berth
 
 HERE = Path(__file__).resolve().parent
@@ -47,16 +48,7 @@ def run(out: Path, run_dir: Path, case: int) -> int:
         return 2
     if berth(["plot", str(trajectory), str(run_dir), "--out", str(out / "figures")]) != 0:
         return 2
-    verdict = "berthed" if outcome.get("berthed", outcome.get("success")) else "did NOT berth"
-    limits = ("within the operating limits" if outcome.get("success") else
-              f"but broke the operating limits at {outcome.get('limit_violations')} steps "
-              f"(max yaw rate {outcome.get('max_yaw_rate'):.1f} deg/s, limit 5)")
-    print(
-        f"case {case}: {verdict} after {outcome.get('steps')} steps; final position error "
-        f"{outcome.get('final_position_error'):.3f} m, heading error "
-        f"{outcome.get('final_heading_error'):.3f} rad, speed {outcome.get('final_speed'):.3f} m/s"
-        + (f"; {limits}" if outcome.get("berthed") else "")
-    )
+    print(f"case {case}: {outcome_line(outcome)}")
     print(f"open {out / 'berth.html'} in a browser (works offline)")
     return 0
 

@@ -71,6 +71,29 @@ def _json_default(value: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(value).__name__}")
 
 
+def _measure(value: Any, unit: str) -> str:
+    return f"{value:.3f} {unit}" if isinstance(value, (int, float)) and math.isfinite(value) else "n/a"
+
+
+def outcome_line(outcome: Mapping[str, Any]) -> str:
+    """The one-line verdict of a run (a sidecar's ``outcome``), worded as examples/demo.py prints it:
+    berthed or not after how many steps, why a run stopped early, the final errors and the operating
+    limits (docs/conventions.md §2)."""
+    steps = outcome.get("steps")
+    reason = outcome.get("reason") or outcome.get("terminated_reason")
+    if "berthed" not in outcome:  # no harbour layer: no task to judge by
+        return f"ran {steps} steps" + (f" ({reason})" if reason else "") + "; no harbour layer, so no berthing verdict"
+    errors = (f"final position error {_measure(outcome.get('final_position_error'), 'm')}, heading error "
+              f"{_measure(outcome.get('final_heading_error'), 'rad')}, speed {_measure(outcome.get('final_speed'), 'm/s')}")
+    if not outcome["berthed"]:
+        why = f" ({reason})" if reason and reason != "truncated" else ""
+        return f"did NOT berth after {steps} steps{why}; {errors}"
+    if outcome.get("success"):
+        return f"berthed after {steps} steps; {errors}; within the operating limits"
+    return (f"berthed after {steps} steps; {errors}; but broke the operating limits at {outcome.get('limit_violations')} "
+            f"steps (max yaw rate {_measure(outcome.get('max_yaw_rate'), 'deg/s')})")
+
+
 def check_trajectory_path(path: str | os.PathLike) -> Path:
     """Refuse an output path whose CSV or sidecar could not be written as two files; returns the sidecar's path.
     Callers check before a long simulation, so that a bad ``--out`` costs nothing."""

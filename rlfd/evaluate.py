@@ -152,6 +152,15 @@ def summarise(episodes: list[Episode]) -> dict[str, Any]:
     }
 
 
+def result_line(result: dict[str, Any]) -> str:
+    """One line of an eval JSON or a final test's result (:func:`summarise`): the rates and the mean
+    final errors, the limits' record."""
+    return (f"{result['episodes']} episode(s): success rate {result['success_rate']:.2f} (berthed {result['berthed_rate']:.2f}); "
+            f"final position error {result['final_position_error']:.3f} m, heading error "
+            f"{result['final_heading_error']:.3f} rad, speed {result['final_speed']:.3f} m/s; "
+            f"max yaw rate {result['max_yaw_rate']:.1f} deg/s, {result['limit_violations']} limit violation(s)")
+
+
 def make_env(cfg: TrainConfig, case: int | None = None, disturbance: str | None = None, training: bool = False,
              governor_estimate: bool | None = None, moor: bool | None = None):
     """The berthing environment a run trains on (its harbor, backend, termination penalty,

@@ -50,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
     from fmu.simulate import read_actions, simulate_case, simulate_system
     import sys
 
-    from fmu.trajectory import check_trajectory_path, sidecar_path, write_trajectory
+    from fmu.trajectory import check_trajectory_path, outcome_line, sidecar_path, write_trajectory
 
     from fmu.approach import parse_start
 
@@ -88,6 +88,8 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"{sim.reason} (trajectory up to then written to {path})")
     if sim.diverged:  # a result, not a user error: the controller or the actions drove the model out of range
         print(f"berth simulate: warning: {sim.reason}; outcome 'diverged' in {sidecar_path(path).name}", file=sys.stderr)
+    case = f"case {sim.case}: " if sim.case is not None else ""
+    print(f"berth simulate: {case}{outcome_line(sidecar['outcome'])}", file=sys.stderr)  # the path alone on stdout
     print(path)
     return 0
 

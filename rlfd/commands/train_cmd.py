@@ -57,6 +57,9 @@ def run(args) -> int:
     import sys
     from pathlib import Path
 
+    from fmu.files import read_json
+    from rlfd.callbacks import FINAL_TEST
+    from rlfd.evaluate import result_line
     from rlfd.train import resume_config, train
 
     run_dir = Path(args.out)
@@ -66,5 +69,8 @@ def run(args) -> int:
         cfg = resume_config(run_dir, args.episodes, given)
     train(cfg, run_dir, resume=args.resume, progress=not args.quiet,
           tensorboard=Path(args.tensorboard) if args.tensorboard else None)
-    print(run_dir, file=sys.stderr)
+    final = run_dir / FINAL_TEST
+    if final.is_file():  # written when the last episode ends (rlfd.callbacks.FinalTest)
+        print(f"berth train: final test: {result_line(read_json(final, 'final test')['actor'])}", file=sys.stderr)
+    print(run_dir)  # alone on stdout: RUN=$(berth train ...)
     return 0

@@ -1,0 +1,72 @@
+"""What a new user meets at the command line and in the exported files (issue 32): outcomes said,
+stdout that a shell can capture, names for the shipped harbours, refused output paths, one-line
+errors named after their command, readable FMU descriptions, the eval JSON's units, the CLI page."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import pytest
+
+from rlfd.cli import main
+
+ROOT = Path(__file__).resolve().parent.parent
+TRAIN = ["train", "--algo", "td3", "--case", "1", "--episodes", "2", "--seed", "0", "--backend", "twin", "--quiet",
+         "--warmup-steps", "50", "--batch-size", "16"]
+
+
+def full_ahead(folder: Path, steps: int = 40) -> Path:
+    """An actions file that drives the ship straight ahead into the paper harbour's boundary."""
+    path = folder / "a.csv"
+    path.write_text("tau_u,tau_r\n" + "1,0\n" * steps)
+    return path
+
+
+def snapshot(folder: Path) -> dict[str, bytes | None]:
+    """Every entry below ``folder``: its bytes, None for a folder."""
+    return {str(p.relative_to(folder)): (p.read_bytes() if p.is_file() else None) for p in sorted(folder.rglob("*"))}
+
+
+def refused(capsys: pytest.CaptureFixture[str], argv: list[str], folder: Path, says: str = "") -> str:
+    """Run ``argv`` in ``folder``: exit 2, one line on stderr starting ``berth COMMAND:``, the folder unchanged."""
+    before = snapshot(folder)
+    cwd = os.getcwd()
+    os.chdir(folder)
+    try:
+        with pytest.raises(SystemExit) as exited:
+            raise SystemExit(main(argv))
+    finally:
+        os.chdir(cwd)
+    err = capsys.readouterr().err
+    assert exited.value.code == 2, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in err, err
+    assert lines[0].startswith(f"berth {argv[0]}: "), lines[0]
+    assert says in lines[0], lines[0]
+    assert snapshot(folder) == before
+    return lines[0]
+
+
+# ---- 8: the outcome is said; stdout holds the path alone -----------------------------------------
+
+def test_simulate_says_the_outcome_on_stderr_and_the_path_alone_on_stdout(tmp_path: Path, capsys) -> None:
+    out = tmp_path / "run.csv"
+    assert main(["simulate", "--case", "1", "--actions", str(full_ahead(tmp_path)), "--out", str(out)]) == 0
+    captured = capsys.readouterr()
+    assert captured.out == f"{out}\n"
+    assert captured.err.splitlines() == ["berth simulate: case 1: did NOT berth after 23 steps "
+                                         "(harbor.boundary_violation at t=23 s); final position error 8.369 m, "
+                                         "heading error 1.571 rad, speed 0.249 m/s"]
+
+
+def test_train_prints_its_run_directory_on_stdout_and_the_final_test_on_stderr(tmp_path: Path, capsys) -> None:
+    run = tmp_path / "run"
+    assert main([*TRAIN, "--out", str(run)]) == 0
+    captured = capsys.readouterr()
+    assert captured.out == f"{run}\n"
+    final = json.loads((run / "final_test.json").read_text())["actor"]
+    (line,) = captured.err.splitlines()
+    assert line.startswith("berth train: final test: 1 episode(s): success rate 0.00 (berthed 0.00); final position "
+                           f"error {final['final_position_error']:.3f} m"), line
