@@ -19,10 +19,60 @@ COMMANDS = ("fmu", "simulate", "train", "eval", "export", "export-system", "view
 
 
 class OneLineParser(argparse.ArgumentParser):
-    """argparse whose usage errors are one line naming the flag, exit status 2."""
+    """argparse whose usage errors are one line naming the flag, exit status 2, prefixed with the
+    command's own name (``berth simulate: error: ...``)."""
 
     def error(self, message: str) -> None:  # type: ignore[override]
         self.exit(2, f"{self.prog}: error: {message}\n")
+
+    def _is_command(self) -> bool:
+        """A parser of its own flags only (``berth simulate``, ``berth fmu build``), no subcommands."""
+        return not any(isinstance(a, argparse._SubParsersAction) for a in self._actions)
+
+    def unknown_options(self, args: list[str]) -> list[str]:
+        """The option strings of ``args`` (up to ``--``) that are none of this parser's flags nor an
+        abbreviation of one, as argparse itself reads them."""
+        unknown = []
+        for arg in args:
+            if arg == "--":
+                break
+            parsed = self._parse_optional(arg)  # None, (action, ...) or, from Python 3.12.7, [(action, ...), ...]
+            entries = parsed if isinstance(parsed, list) else [parsed] if parsed is not None else []
+            if entries and all(entry[0] is None for entry in entries):
+                unknown.append(arg.split("=", 1)[0])
+        return unknown
+
+    def parse_known_args(self, args=None, namespace=None):  # type: ignore[override]
+        # argparse checks the required flags before it reports unknown ones, and a subcommand leaves
+        # those to the top parser ("berth: error: ..."): a mistyped --outt would read "required: --out"
+        if args is not None and self._is_command():
+            unknown = self.unknown_options(list(args))
+            if unknown:
+                import difflib
+
+                known = [o for a in self._actions for o in a.option_strings]
+                close = difflib.get_close_matches(unknown[0], known, n=1)
+                self.error(f"unrecognized arguments: {' '.join(unknown)}" + (f" (did you mean {close[0]}?)" if close else ""))
+        return super().parse_known_args(args, namespace)
+
+
+def package_version() -> str:
+    """The installed package's version (importlib.metadata), ``unknown`` when it is not installed."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("usv-berthing")
+    except PackageNotFoundError:
+        return "unknown"
+
+
+def _name_commands(parser: argparse.ArgumentParser) -> None:
+    """Each command's parser leaves its own name (``berth fmu build``) in the namespace for main's error lines."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for sub in action.choices.values():
+                sub.set_defaults(command_name=sub.prog)
+                _name_commands(sub)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -31,9 +81,11 @@ def build_parser() -> argparse.ArgumentParser:
         description="usv-berthing: build the vessel FMU, simulate, train RLfD berthing controllers "
         "(SGAC, MP-DDPG, TD3), export them as FMUs, and watch them berth.",
     )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {package_version()}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=OneLineParser, metavar="COMMAND")
     for name in COMMANDS:
         importlib.import_module(f"rlfd.commands.{name.replace('-', '_')}_cmd").register(sub)
+    _name_commands(parser)
     return parser
 
 
@@ -68,10 +120,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args.handler(args) or 0)
     except UserError as exc:
-        print(f"berth {args.command}: error: {message(exc)}", file=sys.stderr)
+        print(f"{args.command_name}: error: {message(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"berth {args.command}: interrupted", file=sys.stderr)
+        print(f"{args.command_name}: interrupted", file=sys.stderr)
         return 130
     except BrokenPipeError:  # the reader left (``berth sweep ... --status DIR | head``): not an error of ours
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # so that the exit's flush stays quiet

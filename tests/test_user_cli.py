@@ -43,7 +43,7 @@ def refused(capsys: pytest.CaptureFixture[str], argv: list[str], folder: Path, s
     assert exited.value.code == 2, err
     lines = err.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in err, err
-    assert lines[0].startswith(f"berth {argv[0]}: "), lines[0]
+    assert lines[0].startswith(f"berth {argv[0]}"), lines[0]
     assert says in lines[0], lines[0]
     assert snapshot(folder) == before
     return lines[0]
@@ -70,3 +70,32 @@ def test_train_prints_its_run_directory_on_stdout_and_the_final_test_on_stderr(t
     (line,) = captured.err.splitlines()
     assert line.startswith("berth train: final test: 1 episode(s): success rate 0.00 (berthed 0.00); final position "
                            f"error {final['final_position_error']:.3f} m"), line
+
+
+# ---- 11: the command line's own errors ----------------------------------------------------------
+
+@pytest.mark.parametrize("argv, says", [
+    (["simulate", "--outt", "z.csv"], "unrecognized arguments: --outt (did you mean --out?)"),
+    (["simulate", "--case", "1", "--out", "z.csv", "--sped", "2"], "unrecognized arguments: --sped"),
+    (["train", "--algo", "td3", "--case", "1", "--episodes", "1", "--seed", "0", "--out", "r", "--bogus"],
+     "unrecognized arguments: --bogus"),
+    (["fmu", "build", "--oot", "x"], "unrecognized arguments: --oot"),
+])
+def test_an_unknown_flag_is_named_by_its_command(tmp_path: Path, capsys, argv: list[str], says: str) -> None:
+    line = refused(capsys, argv, tmp_path, says)
+    assert line.startswith(f"berth {' '.join(argv[:2]) if argv[0] == 'fmu' else argv[0]}: error: "), line
+    assert "required" not in line
+
+
+def test_a_user_error_of_a_nested_command_is_prefixed_with_its_whole_name(tmp_path: Path, capsys) -> None:
+    (tmp_path / "f").write_text("")
+    line = refused(capsys, ["fmu", "build", "--out", "f"], tmp_path)
+    assert line.startswith("berth fmu build: error: "), line
+
+
+def test_version(capsys) -> None:
+    from importlib.metadata import version
+
+    with pytest.raises(SystemExit) as exited:
+        main(["--version"])
+    assert exited.value.code == 0 and capsys.readouterr().out == f"berth {version('usv-berthing')}\n"
