@@ -292,6 +292,10 @@ def parse_disturbance(spec: object, source: str = "disturbance") -> DisturbanceS
             if top is not None and high > top:
                 fail(f"{group}.{key}", f"{high:g} is beyond {top:g}")
             values.append((group, key, low, high))
+        if part and "direction_deg" not in part:  # no silent 0 deg (docs/cosimulation.md, "The disturbance spec")
+            towards = "flows" if group == "current" else "blows"
+            fail(f"{group}.direction_deg", f"is required: the direction the {group} {towards} towards, "
+                                           "deg counter-clockwise from +X")
     return DisturbanceSpec(tuple(values))
 
 

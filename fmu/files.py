@@ -96,6 +96,19 @@ def atomic_output(path: str | os.PathLike) -> Iterator[Path]:
         raise
 
 
+def check_output_file(path: str | os.PathLike, field: str = "out") -> Path:
+    """Refuse an output file (a command's ``--out FILE``) whose folder does not exist or is not a
+    folder, before any work: a mistyped folder is not made silently (fmpy's and stable-baselines3's
+    habit; docs/reliability.md). Returns the path."""
+    path = Path(path)
+    folder = path.parent
+    if not folder.exists():
+        raise UserError(f"{path}: the folder {folder} does not exist (make it first)", field=field)
+    if not folder.is_dir():
+        raise UserError(f"{path}: {folder} is not a folder", field=field)
+    return path
+
+
 @contextlib.contextmanager
 def new_folder(path: str | os.PathLike) -> Iterator[Path]:
     """``path``, made with its missing parents; when the block raises, the folders made here are removed

@@ -99,8 +99,9 @@ def check_trajectory_path(path: str | os.PathLike) -> Path:
     Callers check before a long simulation, so that a bad ``--out`` costs nothing."""
     path = Path(path)
     sidecar_file = sidecar_path(path)
-    if path.suffix.lower() == ".json":
-        raise UserError(f"{path}: a trajectory is a CSV file; its sidecar NAME.json is written beside it (use {path.stem}.csv)")
+    if path.suffix.lower() != ".csv":  # the sidecar is NAME.json: z.txt would write z.json, another run's sidecar
+        raise UserError(f"{path}: a trajectory file ends in .csv (its sidecar NAME.json is written beside it; "
+                        f"use {path.stem}.csv)")
     for target in (path, sidecar_file):
         if target.is_dir():
             raise UserError(f"{target}: is a directory (the trajectory needs {path.name} and {sidecar_file.name})")

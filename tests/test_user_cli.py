@@ -99,3 +99,38 @@ def test_version(capsys) -> None:
     with pytest.raises(SystemExit) as exited:
         main(["--version"])
     assert exited.value.code == 0 and capsys.readouterr().out == f"berth {version('usv-berthing')}\n"
+
+
+# ---- 11: output paths and the disturbance spec ---------------------------------------------------
+
+def test_a_trajectory_out_must_end_in_csv_so_it_cannot_overwrite_another_sidecar(tmp_path: Path, capsys) -> None:
+    (tmp_path / "z.json").write_text('{"another": "trajectory sidecar"}')
+    refused(capsys, ["simulate", "--case", "1", "--out", "z.txt"], tmp_path, "ends in .csv")
+
+
+@pytest.mark.parametrize("argv", [
+    ["simulate", "--case", "1", "--out", "missing/dir/z.csv"],
+    ["export", str(ROOT / "examples" / "pretrained" / "sgac-case1"), "--out", "missing/dir/c.fmu"],
+])
+def test_an_out_file_in_a_missing_folder_is_refused(tmp_path: Path, capsys, argv: list[str]) -> None:
+    line = refused(capsys, argv, tmp_path, "missing/dir does not exist")
+    assert "--out" in line
+
+
+def test_every_shipped_disturbance_names_its_direction() -> None:
+    """A current or wind without direction_deg is refused now: no spec the package ships lacks it."""
+    import re
+
+    files = [p for folder in ("examples", "docs", "rlfd", "fmu", "scripts", "benchmarks") for p in (ROOT / folder).rglob("*")
+             if p.suffix in (".json", ".toml", ".md", ".py", ".ssd")]
+    lacking = []
+    for path in files:
+        text = path.read_text(errors="replace")
+        lacking += [(str(path), m.group(0)) for m in re.finditer(r'\\?"(current|wind)\\?"\s*:\s*\{([^{}]*)\}', text)
+                    if "speed" in m.group(2) and "direction_deg" not in m.group(2)]
+    assert lacking == []
+
+
+@pytest.mark.parametrize("spec", ['{"current": {"speed": 0.02}}', '{"wind": {"speed": 1.0, "gust_std": 0.1}}'])
+def test_a_current_or_wind_without_its_direction_is_refused(tmp_path: Path, capsys, spec: str) -> None:
+    refused(capsys, ["simulate", "--case", "1", "--disturbance", spec, "--out", "o.csv"], tmp_path, "direction_deg: is required")

@@ -15,7 +15,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "the same in any FMI master (ours, libcosim, fmpy's simulate_ssp; docs/export.md).",
     )
     sub.add_argument("run_dir", metavar="RUN_DIR", help="a training run directory (config.json, checkpoints/last.pt or actor_epNNNNN.pt)")
-    sub.add_argument("--out", required=True, metavar="FILE", help="the .fmu or .onnx file to write")
+    sub.add_argument("--out", required=True, metavar="FILE", help="the .fmu or .onnx file to write (its folder must exist)")
     sub.add_argument("--format", choices=("fmu", "onnx"), default=None,
                      help="output format (default: from the extension of --out)")
     sub.add_argument("--feedthrough", action="store_true",
@@ -31,8 +31,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from fmu.files import check_output_file
     from rlfd.export import export
 
+    check_output_file(args.out)
     print(export(args.run_dir, args.out, args.format, feedthrough=args.feedthrough, fmi_version=int(args.fmi_version),
                  governor_estimate=args.governor_estimate))
     return 0

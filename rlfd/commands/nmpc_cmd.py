@@ -26,7 +26,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     sub.add_argument("--hull-error", type=float, default=0.0, metavar="F",
                      help="the vessel off the model: its masses times (1 + F), its damping times (1 - F); NMPC keeps the "
                      "paper's hull (default 0)")
-    sub.add_argument("--out", required=True, metavar="FILE.csv", help="trajectory CSV; the sidecar FILE.json goes beside it")
+    sub.add_argument("--out", required=True, metavar="FILE.csv", help="trajectory CSV (ends in .csv; its folder must exist); the sidecar FILE.json goes beside it")
     sub.set_defaults(handler=run)
 
 
@@ -37,6 +37,7 @@ def run(args: argparse.Namespace) -> int:
 
     from fmu.errors import UserError
     from fmu.harbor import resolve_harbor
+    from fmu.files import check_output_file
     from fmu.trajectory import check_trajectory_path, write_trajectory
     from rlfd.config import disturbance_text
     from rlfd.envs.berthing import BerthingEnv
@@ -44,6 +45,7 @@ def run(args: argparse.Namespace) -> int:
     from rlfd.nmpc import casadi_module, harbour_boxes, off_model_hull, run_nmpc
 
     check_trajectory_path(args.out)
+    check_output_file(args.out)
     if not math.isfinite(args.hull_error):
         raise UserError(f"must be a finite number, got {args.hull_error}", field="hull_error")
     vessel = off_model_hull(args.hull_error)

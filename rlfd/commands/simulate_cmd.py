@@ -41,7 +41,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                      "gives at T (docs/robustness.md, \"Mooring\")")
     sub.add_argument("--steps", type=int, metavar="K",
                      help="communication steps of 1 s (default 150; with --system its DefaultExperiment if it has one)")
-    sub.add_argument("--out", required=True, metavar="FILE.csv", help="trajectory CSV; the sidecar FILE.json goes beside it")
+    sub.add_argument("--out", required=True, metavar="FILE.csv", help="trajectory CSV (ends in .csv; its folder must exist); the sidecar FILE.json goes beside it")
     sub.set_defaults(handler=run)
 
 
@@ -50,6 +50,7 @@ def run(args: argparse.Namespace) -> int:
     from fmu.simulate import read_actions, simulate_case, simulate_system
     import sys
 
+    from fmu.files import check_output_file
     from fmu.trajectory import check_trajectory_path, outcome_line, sidecar_path, write_trajectory
 
     from fmu.approach import parse_start
@@ -66,6 +67,7 @@ def run(args: argparse.Namespace) -> int:
     if args.steps is not None and args.steps < 0:
         raise UserError(f"--steps must be >= 0, got {args.steps}")
     check_trajectory_path(args.out)
+    check_output_file(args.out)
     actions = read_actions(args.actions) if args.actions else None
     environment = None
     if args.disturbance is not None:
