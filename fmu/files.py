@@ -105,7 +105,7 @@ def check_output_file(path: str | os.PathLike, field: str = "out") -> Path:
     if not folder.exists():
         raise UserError(f"{path}: the folder {folder} does not exist (make it first)", field=field)
     if not folder.is_dir():
-        raise UserError(f"{path}: {folder} is not a folder", field=field)
+        raise UserError(f"{path}: cannot write: {folder} is not a folder", field=field)
     return path
 
 

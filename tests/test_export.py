@@ -455,6 +455,7 @@ def test_bad_output_path_is_one_line_error(trained_run: Path, tmp_path: Path, ca
 
 def test_cli_exports_fmu_and_prints_its_path(trained_run: Path, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     out = tmp_path / "sub" / "ctrl.fmu"
+    out.parent.mkdir()  # the folder of --out is the user's to make (tests/test_user_cli.py)
     assert main(["export", str(trained_run), "--out", str(out)]) == 0
     captured = capsys.readouterr()
     assert captured.out.strip() == str(out)

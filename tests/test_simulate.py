@@ -119,6 +119,7 @@ def test_berth_simulate_writes_trajectory_and_sidecar(tmp_path, capsys):
     actions = tmp_path / "a.csv"
     actions.write_text("tau_u,tau_r\n" + "1,0\n" * 150)
     out = tmp_path / "run" / "case1.csv"
+    out.parent.mkdir()  # the folder of --out is the user's to make (tests/test_user_cli.py)
     assert main(["simulate", "--case", "1", "--actions", str(actions), "--out", str(out)]) == 0
     assert capsys.readouterr().out.strip() == str(out)
     traj = read_trajectory(out)
