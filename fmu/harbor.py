@@ -21,6 +21,7 @@ from fmu.approach import ApproachRegion, check_region, parse_region
 from fmu.environment_fmu import Environment, parse_environment
 from fmu.errors import UserError
 from fmu.files import parse_json, read_text
+from fmu.harbors import FOLDER as SHIPPED, shipped_harbors
 from fmu.task import OperatingLimits, violates_redundancy
 from fmu.vessel import PAPER_HULL, START_CASES, Hull
 
@@ -423,13 +424,26 @@ def paper_harbor() -> Harbor:
     return Harbor.from_dict(built.to_dict(), source=built.source)
 
 
-def resolve_harbor(harbor: str | Path | Harbor | None) -> Harbor:
-    """``--harbor FILE`` (a path), an existing Harbor, or the paper's harbor for None."""
+def harbor_path(harbor: str | Path, base: Path | None = None) -> Path:
+    """A harbour argument as a file: an existing path (relative to ``base`` when given) keeps
+    priority, else the bare name of a shipped harbour (``slip``) is its file in the package, from any
+    folder; anything else is one line that lists the shipped names."""
+    path = Path(harbor) if base is None else Path(base) / harbor
+    if path.exists():
+        return path
+    if str(harbor) in shipped_harbors():
+        return SHIPPED / f"{harbor}.json"
+    raise UserError(f"{path}: no such harbour file, nor a shipped harbour ({', '.join(shipped_harbors())})")
+
+
+def resolve_harbor(harbor: str | Path | Harbor | None, hull: Hull = PAPER_HULL) -> Harbor:
+    """The one harbour resolver: a Harbor as it is; a file path or a shipped harbour's name
+    (:func:`harbor_path`), validated for ``hull``; the paper's harbor for None."""
     if harbor is None:
         return paper_harbor()
     if isinstance(harbor, Harbor):
         return harbor
-    return load_harbor(harbor)
+    return load_harbor(harbor_path(harbor), hull=hull)
 
 
 def resolve_start(harbor: str | Path | Harbor | None, case: int) -> tuple[Harbor, np.ndarray]:

@@ -143,14 +143,14 @@ def simulate_case(
     from fmu.environment import DisturbanceSpec
     from fmu.environment_fmu import EnvironmentFMU, disturbance_record, environment_component, parse_environment
     from fmu.environment_fmu import connections as environment_connections
-    from fmu.harbor import load_harbor, paper_harbor
+    from fmu.harbor import resolve_harbor
     from fmu.runtime import FMUComponent
     from fmu.vessel import PAPER_HULL
 
     if controller_fmu is not None and actions is not None:
         raise UserError("actions and a controller FMU exclude each other: the controller FMU sets the thrust", field="actions")
     hull = hull or PAPER_HULL
-    harbor = paper_harbor() if harbor_path is None else load_harbor(harbor_path, hull=hull)
+    harbor = resolve_harbor(harbor_path, hull=hull)
     if start is not None:
         from fmu.approach import pose_problem
 

@@ -70,7 +70,7 @@ def register_python_component(kind: str, factory: PythonFactory) -> None:
 def _harbor_layer(name: str, attrs: Mapping[str, str], folder: Path, where: str) -> Component:
     """``kind="harbor-layer"``: ``harbor`` ("paper" or a harbor file relative to the .ssd), hull ``length``/``beam``/``bow_offset``."""
     from fmu.collision import HarborLayer
-    from fmu.harbor import load_harbor, paper_harbor
+    from fmu.harbor import harbor_path, load_harbor, paper_harbor
     from fmu.vessel import PAPER_HULL, Hull
 
     unknown = sorted(set(attrs) - {"name", "kind", "harbor", "length", "beam", "bow_offset"})
@@ -87,7 +87,10 @@ def _harbor_layer(name: str, attrs: Mapping[str, str], folder: Path, where: str)
     harbor = attrs.get("harbor", "paper")
     if harbor == "paper":
         return HarborLayer(paper_harbor(), hull=hull, name=name)
-    path = (folder / harbor).resolve()
+    try:  # a file relative to the .ssd, else a shipped harbour's name
+        path = harbor_path(harbor, folder).resolve()
+    except UserError as exc:
+        raise UserError(f"{where}: harbor file {harbor!r} not found ({exc})") from None
     if not path.is_file():
         raise UserError(f"{where}: harbor file {harbor!r} not found (looked for {path})")
     return HarborLayer(load_harbor(path, hull=hull), hull=hull, name=name)

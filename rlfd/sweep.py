@@ -304,10 +304,14 @@ def parse_sweep(text: str, source: str = "sweep", base: str | os.PathLike = ".",
             if name == "paper":
                 resolved.append((None, "paper"))
                 continue
-            path = (base / name).resolve()
-            if str(path) not in harbors_cache:
-                from fmu.harbor import load_harbor
+            from fmu.harbor import harbor_path, load_harbor
 
+            try:  # a file relative to the sweep file, else a shipped harbour's name
+                path = harbor_path(name, base).resolve()
+            except UserError:
+                raise check.fail(f"{hkey}[{i}]", f"{name}: no such harbour file (paths are relative to the sweep file), "
+                                                 "nor a shipped harbour") from None
+            if str(path) not in harbors_cache:
                 if not path.is_file():
                     raise check.fail(f"{hkey}[{i}]", f"{name}: no such harbour file (paths are relative to the sweep file)")
                 try:

@@ -134,3 +134,50 @@ def test_every_shipped_disturbance_names_its_direction() -> None:
 @pytest.mark.parametrize("spec", ['{"current": {"speed": 0.02}}', '{"wind": {"speed": 1.0, "gust_std": 0.1}}'])
 def test_a_current_or_wind_without_its_direction_is_refused(tmp_path: Path, capsys, spec: str) -> None:
     refused(capsys, ["simulate", "--case", "1", "--disturbance", spec, "--out", "o.csv"], tmp_path, "direction_deg: is required")
+
+
+# ---- 11: the shipped harbours by name, from any folder -----------------------------------------
+
+def test_the_packaged_harbours_are_the_examples_byte_for_byte() -> None:
+    from fmu.harbors import FOLDER, shipped_harbors
+
+    examples = ROOT / "examples" / "harbors"
+    assert shipped_harbors() == sorted(p.stem for p in examples.glob("*.json")) == ["paper", "quay_moored", "slip"]
+    for name in shipped_harbors():
+        assert (FOLDER / f"{name}.json").read_bytes() == (examples / f"{name}.json").read_bytes(), name
+
+
+def test_simulate_takes_a_shipped_harbour_by_name_from_any_folder(tmp_path: Path, capsys, monkeypatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    assert main(["simulate", "--case", "3", "--harbor", "slip", "--steps", "2", "--out", "s.csv"]) == 0
+    sidecar = json.loads((tmp_path / "s.json").read_text())
+    assert sidecar["harbor"]["name"] == json.loads((ROOT / "examples" / "harbors" / "slip.json").read_text())["name"]
+
+
+def test_an_existing_file_keeps_priority_over_a_shipped_name(tmp_path: Path, monkeypatch) -> None:
+    from fmu.harbor import resolve_harbor
+
+    mine = json.loads((ROOT / "examples" / "harbors" / "paper.json").read_text())
+    mine["name"] = "my own"
+    (tmp_path / "slip").write_text(json.dumps(mine))
+    monkeypatch.chdir(tmp_path)
+    assert resolve_harbor("slip").name == "my own"
+
+
+def test_an_unknown_harbour_lists_the_shipped_ones_in_one_line(tmp_path: Path, capsys) -> None:
+    refused(capsys, ["simulate", "--case", "1", "--harbor", "nope", "--out", "o.csv"], tmp_path,
+            "nope: no such harbour file, nor a shipped harbour (paper, quay_moored, slip)")
+
+
+def test_the_python_api_and_a_trained_run_take_the_name(tmp_path: Path, capsys, monkeypatch) -> None:
+    from rlfd.envs import BerthingEnv
+
+    monkeypatch.chdir(tmp_path)
+    env = BerthingEnv(case=3, harbor="slip", backend="twin")
+    assert env.harbor.name == json.loads((ROOT / "examples" / "harbors" / "slip.json").read_text())["name"]
+    env.close()
+    assert main([*TRAIN, "--harbor", "quay_moored", "--out", "run"]) == 0
+    assert json.loads((tmp_path / "run" / "config.json").read_text())["harbor"] == "quay_moored"
+    capsys.readouterr()
+    monkeypatch.chdir(ROOT)  # evaluable from elsewhere
+    assert main(["eval", str(tmp_path / "run"), "--quiet"]) == 0

@@ -6,6 +6,8 @@ import argparse
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
+    from fmu.harbors import shipped_harbors
+
     from rlfd.nmpc import DEFAULT_HORIZON
 
     sub = subparsers.add_parser(
@@ -17,7 +19,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "CSV and its sidecar like berth simulate; the outcome holds the per-step solve times.",
     )
     sub.add_argument("--case", type=int, required=True, metavar="N", help="start case of the harbour (paper: 1, 2, 3)")
-    sub.add_argument("--harbor", metavar="FILE", help="harbour file (default: the paper's; its water a rectangle without obstacles)")
+    sub.add_argument("--harbor", metavar="FILE|NAME",
+                     help=f"harbour file, or the name of a shipped one ({', '.join(shipped_harbors())}); default: paper"
+                     + (" (with --case or --start)" if sub.prog.endswith("simulate") else ""))
     sub.add_argument("--disturbance", metavar="SPEC",
                      help="a current and wind as JSON text or a .json file (docs/cosimulation.md); NMPC does not model it")
     sub.add_argument("--seed", type=int, default=0, metavar="N", help="draws the disturbance spec's ranges (default 0)")

@@ -6,6 +6,8 @@ import argparse
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
+    from fmu.harbors import shipped_harbors
+
     sub = subparsers.add_parser(
         "simulate",
         help="simulate the vessel in a harbor and write a trajectory",
@@ -22,7 +24,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     what.add_argument("--start", metavar="X,Y,PSI_DEG",
                       help="start from this pose (m, m, deg; at rest) instead of a case; it must be free in the harbour "
                       "(the bow outside the redundancy distance, the hull in the water)")
-    sub.add_argument("--harbor", metavar="FILE", help="harbor file (with --case or --start; default: the paper's harbor)")
+    sub.add_argument("--harbor", metavar="FILE|NAME",
+                     help=f"harbour file, or the name of a shipped one ({', '.join(shipped_harbors())}); default: paper"
+                     + (" (with --case or --start)" if sub.prog.endswith("simulate") else ""))
     sub.add_argument("--actions", metavar="FILE.csv",
                      help="header tau_u,tau_r, one row per step, values in [-1, 1]; after the last row the thrust is zero "
                      "(default: zero thrust throughout)")

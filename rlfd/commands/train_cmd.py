@@ -6,13 +6,15 @@ import argparse
 
 
 def register(subparsers) -> None:
+    from fmu.harbors import shipped_harbors
     from rlfd.config import ALGOS, BACKENDS, override_fields
 
     p = subparsers.add_parser("train", help="train a berthing controller (sgac, mpddpg, mpddpg-smbc, td3)",
                               description="Train a learner; progress on stderr, results in RUN_DIR.")
     p.add_argument("--algo", required=True, choices=ALGOS)
     p.add_argument("--case", type=int, required=True, help="start case of the harbor (paper: 1, 2, 3)")
-    p.add_argument("--harbor", default=None, metavar="FILE", help="harbor file (default: the paper harbor)")
+    p.add_argument("--harbor", default=None, metavar="FILE|NAME",
+                   help=f"harbor file, or the name of a shipped one ({', '.join(shipped_harbors())}; default: paper)")
     p.add_argument("--episodes", type=int, required=True)
     p.add_argument("--seed", type=int, required=True)
     p.add_argument("--out", required=True, metavar="RUN_DIR")
@@ -42,7 +44,12 @@ def config_from_args(args):
 
     from rlfd.config import make_config, override_fields
 
-    harbor = str(Path(args.harbor).resolve()) if args.harbor else None  # runs stay evaluable from anywhere
+    harbor = None
+    if args.harbor:  # a file by its absolute path, so that runs stay evaluable from anywhere; a shipped harbour by name
+        from fmu.harbor import harbor_path
+
+        found = harbor_path(args.harbor)
+        harbor = str(found.resolve()) if Path(args.harbor).exists() else args.harbor
     values = {"case": args.case, "harbor": harbor, "episodes": args.episodes, "seed": args.seed,
               "backend": args.backend or "fmu"}
     if args.disturbance is not None:
