@@ -13,6 +13,7 @@ directory is created or its ``config.json`` rewritten.
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import sys
 from pathlib import Path
@@ -145,7 +146,7 @@ def train(cfg: TrainConfig, run_dir: str | os.PathLike, resume: bool = False, pr
         if progress:
             own.append(ProgressBar(cfg.algo))
         if tensorboard is not None:
-            own.append(TensorBoard(Path(tensorboard), evaluation))
+            own.append(TensorBoard(tensorboard_run(Path(tensorboard), run_dir, resume), evaluation))
         trainer = Trainer(learner, env, cfg.episodes, cfg.seed, cfg.warmup_steps, rng, own + list(callbacks))
         kept = {}
         if not from_scratch:
@@ -174,6 +175,18 @@ def train(cfg: TrainConfig, run_dir: str | os.PathLike, resume: bool = False, pr
         eval_env.close()
         lock.release()
     return run_dir
+
+
+def tensorboard_run(log_root: Path, run_dir: Path, resume: bool) -> Path:
+    """The run's own subfolder of a TensorBoard folder, as stable-baselines3 names them (``TD3_1``):
+    ``RUNNAME_N`` with N one more than the highest of that run name already there, so that runs
+    logged to one folder stay apart in TensorBoard; a resumed run continues its latest one."""
+    name = run_dir.resolve().name
+    pattern = re.compile(re.escape(name) + r"_(\d+)")
+    taken = [int(m.group(1)) for entry in (log_root.iterdir() if log_root.is_dir() else ())
+             if (m := pattern.fullmatch(entry.name))]
+    latest = max(taken, default=0)
+    return log_root / f"{name}_{latest if resume and latest else latest + 1}"
 
 
 def check_log_dir(log_dir: Path) -> None:

@@ -181,3 +181,19 @@ def test_the_python_api_and_a_trained_run_take_the_name(tmp_path: Path, capsys, 
     capsys.readouterr()
     monkeypatch.chdir(ROOT)  # evaluable from elsewhere
     assert main(["eval", str(tmp_path / "run"), "--quiet"]) == 0
+
+
+# ---- 9: TensorBoard keeps runs apart ------------------------------------------------------------
+
+def test_two_runs_logged_to_one_tensorboard_folder_get_a_subfolder_each(tmp_path: Path, capsys) -> None:
+    pytest.importorskip("tensorboard")
+    logs = tmp_path / "tb"
+    (tmp_path / "a").mkdir()
+    assert main([*TRAIN, "--out", str(tmp_path / "a" / "run"), "--tensorboard", str(logs)]) == 0
+    assert main([*TRAIN, "--out", str(tmp_path / "b"), "--tensorboard", str(logs)]) == 0
+    assert main([*TRAIN, "--out", str(tmp_path / "run"), "--tensorboard", str(logs)]) == 0  # the same name as a/run
+    assert sorted(p.name for p in logs.iterdir()) == ["b_1", "run_1", "run_2"]
+    assert all(any(p.glob("events.out.tfevents.*")) for p in logs.iterdir())
+    assert main([*TRAIN[:6], "3", *TRAIN[7:], "--out", str(tmp_path / "run"), "--tensorboard", str(logs), "--resume"]) == 0
+    assert sorted(p.name for p in logs.iterdir()) == ["b_1", "run_1", "run_2"]  # the resumed run continues its own
+    capsys.readouterr()

@@ -25,7 +25,9 @@ def register(subparsers) -> None:
                    help="train under a current and wind, fixed or drawn per episode from ranges: JSON text or a "
                    ".json file (docs/cosimulation.md, the disturbance spec); default: the harbor's, else still water")
     p.add_argument("--tensorboard", metavar="DIR", default=None,
-                   help="also log episodes and evaluations to DIR for TensorBoard (needs the tensorboard package)")
+                   help="also log episodes and evaluations for TensorBoard into DIR/RUNNAME_N, one subfolder per run as "
+                   "stable-baselines3 makes them (N one more than the highest there; --resume continues the latest), "
+                   "so runs sharing DIR stay apart (needs the tensorboard package)")
     group = p.add_argument_group("hyper-parameters (defaults: docs/hyperparameters.md; each learner takes its own)")
     for f in override_fields():
         flag = "--" + f.name.replace("_", "-")
