@@ -36,16 +36,16 @@ def hull_parameters(params: VesselParams = PAPER_VESSEL) -> tuple[VariableSpec, 
     """The model parameters of eq. (3)-(5): hull, internal step and integrator (vessel and predictor)."""
     p = params
     return (
-        VariableSpec("m11", "parameter", start=p.m11, unit="kg", description="surge inertia, eq. (3)"),
-        VariableSpec("m22", "parameter", start=p.m22, unit="kg", description="sway inertia"),
-        VariableSpec("m33", "parameter", start=p.m33, unit="kg.m2", description="yaw inertia"),
-        VariableSpec("d11", "parameter", start=p.d11, unit="kg/s", description="surge damping"),
-        VariableSpec("d22", "parameter", start=p.d22, unit="kg/s", description="sway damping"),
-        VariableSpec("d33", "parameter", start=p.d33, unit="kg.m2/s", description="yaw damping"),
-        VariableSpec("h", "parameter", start=1.0, unit="s", description="largest internal integration step"),
+        VariableSpec("m11", "parameter", start=p.m11, unit="kg", description="surge inertia of the hull, eq. (3), in kg"),
+        VariableSpec("m22", "parameter", start=p.m22, unit="kg", description="sway inertia of the hull, in kg"),
+        VariableSpec("m33", "parameter", start=p.m33, unit="kg.m2", description="yaw inertia of the hull, in kg m2"),
+        VariableSpec("d11", "parameter", start=p.d11, unit="kg/s", description="surge damping of the hull, in kg/s"),
+        VariableSpec("d22", "parameter", start=p.d22, unit="kg/s", description="sway damping of the hull, in kg/s"),
+        VariableSpec("d33", "parameter", start=p.d33, unit="kg.m2/s", description="yaw damping of the hull, in kg m2/s"),
+        VariableSpec("h", "parameter", start=1.0, unit="s", description="largest internal integration step, in s"),
         VariableSpec(
             "integrator", "parameter", type="Integer", start=EULER, min=EULER, max=RK4,
-            description="0: forward Euler (eq. (5) with h = 1), 1: classical RK4",
+            description="integration method: 0 forward Euler (eq. (5) with h = 1 s), 1 classical Runge-Kutta of order 4",
         ),
     )
 

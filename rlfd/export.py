@@ -329,8 +329,11 @@ def controller_spec(provenance: Mapping[str, Any]) -> Any:
 
     feedthrough = provenance.get("variant") == "feedthrough"
     cap = provenance.get("yaw_rate_cap")
-    state_text = ("surge speed", "sway speed", "yaw rate", "x of the reference point (bow), earth frame",
-                  "y of the reference point (bow), earth frame", "heading, not wrapped")
+    drift = bool(provenance.get("observe_drift"))
+    state_text = ("the vessel's surge speed, in m/s", "the vessel's sway speed, in m/s", "the vessel's yaw rate, in rad/s",
+                  "x of the vessel's reference point (the bow), earth frame, in m",
+                  "y of the vessel's reference point (the bow), earth frame, in m",
+                  "the vessel's heading, not wrapped, in rad")
     inputs = tuple(VariableSpec(n, "input", start=0.0, unit=u, description=d)
                    for n, u, d in zip(STATE_NAMES, state_units, state_text))
     p = provenance
@@ -339,41 +342,50 @@ def controller_spec(provenance: Mapping[str, Any]) -> Any:
              if p.get(key) is not None]
     summary = f"{p.get('algorithm')} actor of usv-berthing ({', '.join([*facts, 'weights sha256 ' + p['weights_sha256'][:16]])})"
     if feedthrough:
-        variant = "direct feedthrough: outputs mu(s) of the current inputs"
-        when, depends = "mu(s)", STATE_NAMES
+        variant = "direct feedthrough: it outputs the actor's action for its current inputs"
+        basis, depends = "its current inputs (direct feedthrough)", STATE_NAMES
         model: tuple = ()
     else:
-        variant = "no feedthrough: predicts s_k from s_(k-1) and its output with eq. (5), outputs mu(s_hat_k)"
-        when, depends = "mu(s_hat_k), set in doStep (no feedthrough)", ()
-        model = tuple(replace(v, description=f"predictor: {v.description}") for v in hull_parameters())
-    drift = bool(provenance.get("observe_drift"))
+        variant = ("no feedthrough: in each doStep it predicts the vessel's state at the next communication point "
+                   "from the last one and its own output with eq. (5), and outputs the actor's action for it")
+        basis, depends = "the vessel state it predicts in doStep (no direct feedthrough)", ()
+        model = tuple(replace(v, description=f"{v.description}, for the predictor") for v in hull_parameters())
     if drift:
-        when = when.replace("mu(s", "mu(s, drift")
+        basis += " and the drift it estimates from the last step"
     if feedthrough and (cap is not None or drift):  # the governor's prediction and the drift's estimate use the hull
-        users = " and ".join(name for name, used in (("governor", cap is not None), ("drift estimate", drift)) if used)
-        model = tuple(replace(v, description=f"{users}: {v.description}") for v in hull_parameters())
+        users = " and the ".join(name for name, used in (("rate governor", cap is not None), ("drift estimate", drift)) if used)
+        model = tuple(replace(v, description=f"{v.description}, for the {users}") for v in hull_parameters())
+    governed = ""
     if cap is not None:
-        when = f"governed {when}" if not provenance.get("governor_estimate") else f"governed (with the estimate) {when}"
+        governed = ", after the rate governor" + (" with its estimate of the yaw moment" if provenance.get("governor_estimate") else "")
         model += (
             VariableSpec("yaw_rate_cap", "parameter", start=float(cap), unit="rad/s", min=0.0,
-                         description="rate governor: tau_r keeps the next |r| (eq. (5)) within this"),
+                         description="rate governor: the yaw rate the next step may reach at most (eq. (5)), in rad/s"),
             VariableSpec("governor_step", "parameter", start=1.0, unit="s", min=0.0,
-                         description="rate governor: the step ahead it predicts (the communication step)"),
+                         description="rate governor: how far ahead it predicts (the communication step), in s"),
         )
     variables = inputs + (
-        VariableSpec("tau_u", "output", unit="N", depends_on=depends, description=f"surge force clip({when}[0], +-tau_u_max)"),
-        VariableSpec("tau_r", "output", unit="N.m", depends_on=depends, description=f"yaw moment clip({when}[1], +-tau_r_max)"),
-        VariableSpec("tau_u_max", "parameter", start=1.0, unit="N", min=0.0, max=1.0, description="saturation of tau_u"),
-        VariableSpec("tau_r_max", "parameter", start=1.0, unit="N.m", min=0.0, max=1.0, description="saturation of tau_r"),
+        VariableSpec("tau_u", "output", unit="N", depends_on=depends,
+                     description=f"surge force command: the actor's action for {basis}{governed}, "
+                     "at most tau_u_max in magnitude, in N"),
+        VariableSpec("tau_r", "output", unit="N.m", depends_on=depends,
+                     description=f"yaw moment command: the actor's action for {basis}{governed}, "
+                     "at most tau_r_max in magnitude, in N m"),
+        VariableSpec("tau_u_max", "parameter", start=1.0, unit="N", min=0.0, max=1.0,
+                     description="largest magnitude of the surge force command, in N"),
+        VariableSpec("tau_r_max", "parameter", start=1.0, unit="N.m", min=0.0, max=1.0,
+                     description="largest magnitude of the yaw moment command, in N m"),
         VariableSpec("prev_tau_u", "local", start=0.0, unit="N", variability="discrete", initial="exact", min=-1.0, max=1.0,
-                 description="previous tau_u in the observation (a_{-1}; the tau_u output, at each doStep)"),
+                     description="the surge force command of the previous step, which the observation holds "
+                     "(updated in each doStep), in N"),
         VariableSpec("prev_tau_r", "local", start=0.0, unit="N.m", variability="discrete", initial="exact", min=-1.0, max=1.0,
-                 description="previous tau_r in the observation (a_{-1}; the tau_r output, at each doStep)"),
+                     description="the yaw moment command of the previous step, which the observation holds "
+                     "(updated in each doStep), in N m"),
     ) + model
     units = {u: VESSEL_UNITS[u] for v in variables if (u := v.unit)}
     return ModelSpec(
         model_identifier=MODEL_IDENTIFIER,
-        description=f"Berthing controller ({variant}): the {summary}",
+        description=f"Berthing controller, {variant}. The {summary}",
         variables=variables,
         units=units,
         attributes={

@@ -197,3 +197,51 @@ def test_two_runs_logged_to_one_tensorboard_folder_get_a_subfolder_each(tmp_path
     assert main([*TRAIN[:6], "3", *TRAIN[7:], "--out", str(tmp_path / "run"), "--tensorboard", str(logs), "--resume"]) == 0
     assert sorted(p.name for p in logs.iterdir()) == ["b_1", "run_1", "run_2"]  # the resumed run continues its own
     capsys.readouterr()
+
+
+# ---- 12: the exported FMU's descriptions are readable English with units -----------------------
+
+def description_problem(text: str, unit: str) -> str | None:
+    """What is wrong with a variable's description: empty, unbalanced parentheses, code fragments
+    (``[0]``, ``mu(``, ``clip(``, ``_hat``, ``+-``, braces), or no ``in UNIT`` for a variable with a unit."""
+    import re
+
+    if not text or not text[0].isalpha():
+        return "empty or not a sentence"
+    depth = 0
+    for ch in text:
+        depth += {"(": 1, ")": -1}.get(ch, 0)
+        if depth < 0:
+            return "unbalanced parentheses"
+    if depth:
+        return "unbalanced parentheses"
+    fragment = re.search(r"[\[\]{}|]|\b(mu|clip)\(|_hat|\+-|_\(|\w\[\d", text)
+    if fragment:
+        return f"code fragment {fragment.group(0)!r}"
+    if unit and f"in {unit.replace('.', ' ')}" not in text:
+        return f"no unit (in {unit.replace('.', ' ')})"
+    return None
+
+
+@pytest.mark.parametrize("fmi_version, feedthrough, governor, estimate", [
+    (2, False, 0.0873, False), (3, False, None, False), (2, True, None, False), (3, True, 0.0873, True),
+])
+def test_every_variable_of_an_exported_controller_has_a_readable_description(
+        tmp_path: Path, fmi_version: int, feedthrough: bool, governor: float | None, estimate: bool) -> None:
+    import torch
+    from fmpy import read_model_description
+
+    from fmu.task import BerthTask
+    from rlfd.export import actor_to_fmu
+    from rlfd.nets import make_actor
+
+    torch.manual_seed(0)
+    path = actor_to_fmu(make_actor().eval(), BerthTask(), tmp_path / "c.fmu", {"algorithm": "random"},
+                        feedthrough=feedthrough, fmi_version=fmi_version, governor=governor, governor_estimate=estimate)
+    md = read_model_description(str(path))
+    variables = [v for v in md.modelVariables if v.name != "time"]  # FMI 3's independent variable
+    assert {"tau_u", "tau_r", "tau_u_max", "prev_tau_u"} <= {v.name for v in variables}
+    problems = {v.name: (why, v.description) for v in variables
+                if (why := description_problem(v.description or "", getattr(v, "unit", None) or ""))}
+    assert problems == {}
+    assert description_problem(md.description, "") is None
