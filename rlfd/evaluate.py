@@ -21,8 +21,18 @@ from fmu.errors import UserError
 from fmu.trajectory import write_trajectory
 from rlfd.config import TrainConfig
 
-RESULT_KEYS = ("episodes", "mean_return", "success_rate", "final_position_error", "final_heading_error", "final_speed",
-               "berthed_rate", "max_yaw_rate", "max_speed", "limit_violations", "heading_change")
+RESULT_FORMAT_VERSION = 2  # 2: the unit-suffixed names beside the old ones (docs/conventions.md §6)
+UNIT_NAMES = {  # eval JSON name with its unit -> (the old name it repeats, factor from the old name's unit)
+    "final_position_error_m": ("final_position_error", 1.0),
+    "final_heading_error_deg": ("final_heading_error", math.degrees(1.0)),  # the old name is in rad
+    "final_speed_m_s": ("final_speed", 1.0),
+    "max_yaw_rate_deg_s": ("max_yaw_rate", 1.0),
+    "max_speed_m_s": ("max_speed", 1.0),
+    "heading_change_deg": ("heading_change", 1.0),
+}
+RESULT_KEYS = ("format_version", "episodes", "mean_return", "success_rate", "berthed_rate", "limit_violations",
+               *UNIT_NAMES, "final_position_error", "final_heading_error", "final_speed", "max_yaw_rate", "max_speed",
+               "heading_change")  # the last six: the old names, kept for format version 2
 LIMIT_KEYS = ("max_yaw_rate", "max_speed", "limit_violations", "heading_change")  # per episode (fmu.task.LimitMonitor)
 
 
@@ -136,7 +146,15 @@ def load_learner(run_dir: str | Path, cfg: TrainConfig, env: Any) -> Any:
 
 
 def summarise(episodes: list[Episode]) -> dict[str, Any]:
-    """The eval JSON (docs/conventions.md §6): means over the test episodes."""
+    """The eval JSON (docs/conventions.md §6): means over the test episodes, under the names with
+    their unit (``final_heading_error_deg``) and, for format version 2, the old ones (``final_heading_error``, rad)."""
+    old = _summary(episodes)
+    units = {name: old[source] * factor for name, (source, factor) in UNIT_NAMES.items()}
+    result = {"format_version": RESULT_FORMAT_VERSION, **old, **units}
+    return {key: result[key] for key in RESULT_KEYS}
+
+
+def _summary(episodes: list[Episode]) -> dict[str, Any]:
     return {
         "episodes": len(episodes),
         "mean_return": float(np.mean([e.ret for e in episodes])),

@@ -209,8 +209,9 @@ def test_cli_train_then_eval_prints_one_json_object(tmp_path):
     ev = cli("eval", str(run), "--episodes", "2", "--traj-out", str(tmp_path / "traj"), "--case", "2")
     assert ev.returncode == 0, ev.stderr
     result = json.loads(ev.stdout)  # stdout holds the JSON object alone
-    assert set(result) == {"episodes", "mean_return", "success_rate", "final_position_error", "final_heading_error",
+    assert set(result) >= {"episodes", "mean_return", "success_rate", "final_position_error", "final_heading_error",
                            "final_speed", "berthed_rate", "max_yaw_rate", "max_speed", "limit_violations", "heading_change"}
+    assert result["format_version"] == 2  # with the unit-suffixed names (tests/test_user_cli.py)
     assert result["episodes"] == 2
     from fmu.trajectory import read_trajectory
 

@@ -245,3 +245,30 @@ def test_every_variable_of_an_exported_controller_has_a_readable_description(
                 if (why := description_problem(v.description or "", getattr(v, "unit", None) or ""))}
     assert problems == {}
     assert description_problem(md.description, "") is None
+
+
+# ---- the eval JSON's names carry their units ----------------------------------------------------
+
+def test_the_eval_json_has_unit_suffixed_names_beside_the_old_ones(capsys) -> None:
+    import math
+
+    from rlfd.evaluate import RESULT_KEYS, UNIT_NAMES
+
+    assert main(["eval", str(ROOT / "examples" / "pretrained" / "sgac-case1"), "--quiet"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert list(result) == list(RESULT_KEYS) and result["format_version"] == 2
+    assert {"final_heading_error_deg", "max_yaw_rate_deg_s", "final_position_error_m", "final_speed_m_s",
+            "max_speed_m_s", "heading_change_deg"} == set(UNIT_NAMES)
+    assert result["final_heading_error_deg"] == pytest.approx(math.degrees(result["final_heading_error"]), rel=1e-12)
+    for name in ("final_position_error", "final_speed", "max_yaw_rate", "max_speed", "heading_change"):
+        assert result[name] == result[next(k for k, (old, _) in UNIT_NAMES.items() if old == name)]
+
+
+def test_final_test_json_keeps_the_old_names_and_its_readers_work(tmp_path: Path, capsys) -> None:
+    from rlfd.sweep_report import final_test
+
+    assert main([*TRAIN, "--out", str(tmp_path / "run")]) == 0
+    capsys.readouterr()
+    actor = json.loads((tmp_path / "run" / "final_test.json").read_text())["actor"]
+    assert actor["format_version"] == 2 and {"max_yaw_rate", "max_yaw_rate_deg_s", "final_heading_error"} <= set(actor)
+    assert final_test(tmp_path / "run")["final"]["max_yaw_rate"] == actor["max_yaw_rate"]
