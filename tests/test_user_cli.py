@@ -272,3 +272,14 @@ def test_final_test_json_keeps_the_old_names_and_its_readers_work(tmp_path: Path
     actor = json.loads((tmp_path / "run" / "final_test.json").read_text())["actor"]
     assert actor["format_version"] == 2 and {"max_yaw_rate", "max_yaw_rate_deg_s", "final_heading_error"} <= set(actor)
     assert final_test(tmp_path / "run")["final"]["max_yaw_rate"] == actor["max_yaw_rate"]
+
+
+# ---- docs/cli.md is generated from the parsers ---------------------------------------------------
+
+def test_the_shipped_cli_page_equals_a_fresh_generation() -> None:
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("cli_reference", ROOT / "scripts" / "cli_reference.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    assert (ROOT / "docs" / "cli.md").read_text() == module.reference(), "run: python scripts/cli_reference.py"

@@ -16,7 +16,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "The thrust comes from --actions, from an exported controller FMU (--controller: the closed loop with FMUs "
         "only, no torch), or from what the system connects to the vessel. "
         "The run stops at the first contact or boundary violation (that row is written), and with --moor at the "
-        "first berthed state.",
+        "first berthed state. Prints the trajectory's path on stdout and the outcome in one line on stderr (berthed or "
+        "not, why it stopped, the final errors).",
     )
     what = sub.add_mutually_exclusive_group(required=True)
     what.add_argument("--system", metavar="FILE.ssd", help="an SSP 1.0 system (see docs/cosimulation.md)")

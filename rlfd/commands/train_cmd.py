@@ -10,7 +10,8 @@ def register(subparsers) -> None:
     from rlfd.config import ALGOS, BACKENDS, override_fields
 
     p = subparsers.add_parser("train", help="train a berthing controller (sgac, mpddpg, mpddpg-smbc, td3)",
-                              description="Train a learner; progress on stderr, results in RUN_DIR.")
+                              description="Train a learner into RUN_DIR; prints RUN_DIR alone on stdout (RUN=$(berth train ...)), the progress "
+                              "and the final test's one-line result on stderr.")
     p.add_argument("--algo", required=True, choices=ALGOS)
     p.add_argument("--case", type=int, required=True, help="start case of the harbor (paper: 1, 2, 3)")
     p.add_argument("--harbor", default=None, metavar="FILE|NAME",
