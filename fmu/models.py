@@ -5,6 +5,8 @@ machinery (model descriptions, generated C tables, compiling, the cache) every m
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from dataclasses import replace
 from pathlib import Path
 
 from fmu.build import C_DIR, ModelSpec, VariableSpec, build_fmu, cache_root, check_fmi_version
@@ -82,17 +84,36 @@ def _vessel_spec() -> ModelSpec:
 
 
 VESSEL_SPEC = _vessel_spec()
+
+
+def with_starts(spec: ModelSpec, values: Mapping[str, object] | None) -> ModelSpec:
+    """``spec`` whose variables named in ``values`` start at those values (the FMU's own start values,
+    in its model description and its compiled table); a start-pose parameter ``X0`` moves its
+    output ``X``'s start too, as setting it does. For masters that apply no parameters (fmpy's
+    ``simulate_ssp``; docs/cosimulation.md). None or empty: ``spec`` itself."""
+    if not values:
+        return spec
+    starts = dict(values)
+    names = {v.name for v in spec.variables}
+    starts.update({n: values[f"{n}0"] for n in STATE_NAMES if f"{n}0" in values and n in names})
+    assert set(starts) <= names, f"{spec.model_identifier} has no variable {sorted(set(starts) - names)}"
+    return replace(spec, variables=tuple(
+        replace(v, start=int(starts[v.name]) if v.type == "Integer" else float(starts[v.name]))  # type: ignore[arg-type]
+        if v.name in starts else v for v in spec.variables))
 VESSEL_SOURCES = (C_DIR / "vessel" / "model.c", C_DIR / "vessel" / "config.h")
 
 
-def build_vessel_fmu(out_dir: Path | None = None, *, use_cache: bool = True, fmi_version: int = 2) -> Path:
+def build_vessel_fmu(out_dir: Path | None = None, *, use_cache: bool = True, fmi_version: int = 2,
+                     starts: Mapping[str, object] | None = None) -> Path:
     """Build (or take from the cache) ``out_dir/vessel.fmu`` and return its path; without
     ``out_dir`` the FMU stays in the cache directory (``cache_root()/fmu/vessel.fmu``, the FMI 3.0
-    one in ``cache_root()/fmu3/vessel.fmu``). ``fmi_version``: 2 (default) or 3."""
+    one in ``cache_root()/fmu3/vessel.fmu``). ``fmi_version``: 2 (default) or 3. ``starts``: its own
+    start values (:func:`with_starts`; give an ``out_dir``)."""
     fmi_version = check_fmi_version(fmi_version)
+    assert not starts or out_dir is not None, "a vessel with other start values is not the cache's vessel.fmu"
     cache_dir = cache_root() / ("fmu3" if fmi_version == 3 else "fmu")
     target = (cache_dir if out_dir is None else Path(out_dir)) / "vessel.fmu"
-    return build_fmu(VESSEL_SPEC, VESSEL_SOURCES, target, use_cache=use_cache, fmi_version=fmi_version)
+    return build_fmu(with_starts(VESSEL_SPEC, starts), VESSEL_SOURCES, target, use_cache=use_cache, fmi_version=fmi_version)
 
 
 def _environment_spec(params: VesselParams = PAPER_VESSEL, field: bool = False) -> ModelSpec:
@@ -144,17 +165,19 @@ ENVIRONMENT_SOURCES = (C_DIR / "environment" / "model.c", C_DIR / "environment" 
 
 
 def build_environment_fmu(out_dir: Path | None = None, *, use_cache: bool = True, fmi_version: int = 2,
-                          current_field: CurrentField | None = None) -> Path:
+                          current_field: CurrentField | None = None, starts: Mapping[str, object] | None = None) -> Path:
     """Build (or take from the cache) ``out_dir/environment.fmu``, the harbor environment (current
     and wind as tau_d), and return its path; without ``out_dir`` it stays in the cache directory.
-    ``fmi_version``: 2 (default) or 3; ``current_field`` compiles a spatial current into it."""
+    ``fmi_version``: 2 (default) or 3; ``current_field`` compiles a spatial current into it; ``starts``:
+    its own start values (:func:`with_starts`; give an ``out_dir``)."""
     import tempfile
 
     fmi_version = check_fmi_version(fmi_version)
+    assert not starts or out_dir is not None, "an environment with other start values is not the cache's"
     cache_dir = cache_root() / ("fmu3" if fmi_version == 3 else "fmu")
     name = "environment.fmu" if current_field is None else "environment-field.fmu"
     target = (cache_dir if out_dir is None else Path(out_dir)) / name
-    spec = ENVIRONMENT_SPEC if current_field is None else _environment_spec(field=True)
+    spec = with_starts(ENVIRONMENT_SPEC if current_field is None else _environment_spec(field=True), starts)
     header = empty_field_header() if current_field is None else current_field.c_header()
     with tempfile.TemporaryDirectory(prefix="berthing-environment-") as scratch:
         generated = Path(scratch) / "current_field.h"

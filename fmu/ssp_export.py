@@ -24,9 +24,10 @@ from __future__ import annotations
 import contextlib
 import shutil
 import stat
+import tempfile
 import xml.etree.ElementTree as ET
 import zipfile
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from fmu.errors import UserError
@@ -181,6 +182,27 @@ def _archive(zf: zipfile.ZipFile, path: Path, name: str) -> None:
         shutil.copyfileobj(source, entry)
 
 
+def with_own_starts(system: PlainSystem, scratch: Path) -> PlainSystem:
+    """The system with the package's own FMUs (the vessel, the environment) rebuilt into ``scratch``
+    with their parameter values as the FMUs' own start values. fmpy's ``simulate_ssp`` applies none
+    of an .ssd's parameter values, only its ``parameter_set`` argument (fmpy 0.3.32,
+    ``fmpy/ssp/simulation.py``: ``instantiate_fmu``), so without this the archive's vessel started at
+    the origin; other FMUs keep theirs (docs/cosimulation.md, "Other tools")."""
+    from fmu.models import build_environment_fmu, build_vessel_fmu
+
+    components = []
+    for comp in system.components:
+        build = None
+        if comp.parameters:
+            build = next((b for b in (build_vessel_fmu, build_environment_fmu) if Path(b()).resolve() == comp.fmu.resolve()), None)
+        if build is None:
+            components.append(comp)
+            continue
+        starts = {name: value for name, (_, value) in comp.parameters.items()}
+        components.append(replace(comp, fmu=build(scratch / comp.name, starts=starts)))
+    return replace(system, components=tuple(components))
+
+
 def export_system(ssd_path: str | Path, out_dir: str | Path, fmt: str = "osp") -> list[Path]:
     """Write the plain system of ``ssd_path`` into ``out_dir`` (see the module docstring); returns the files written.
 
@@ -195,25 +217,28 @@ def export_system(ssd_path: str | Path, out_dir: str | Path, fmt: str = "osp") -
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise UserError(f"{out}: exists and is not a directory", field="out")
-    files, archive = _targets(system, Path(ssd_path).name, out, fmt)
-    texts = {SSD_NAME: ssd_xml, OSP_NAME: osp_xml}
-    try:
-        with new_folder(out), contextlib.ExitStack() as renames:
-            staged: list[tuple[Path, Path]] = []  # (target, its complete temporary or the target itself)
-            for target, fmu in files:
-                if fmu is not None and fmu.resolve() == target.resolve():  # the .ssd's FMU is already there
-                    staged.append((target, target))
-                    continue
-                partial = renames.enter_context(atomic_output(target))
-                if fmu is not None:
-                    shutil.copyfile(fmu, partial)
-                else:
-                    partial.write_text(texts[target.name](system))
-                staged.append((target, partial))
-            if archive is not None:
-                with zipfile.ZipFile(renames.enter_context(atomic_output(archive)), "w", zipfile.ZIP_DEFLATED) as zf:
-                    for target, partial in staged:
-                        _archive(zf, partial, target.name)
-    except OSError as exc:
-        raise UserError(f"{out}: cannot write ({exc.strerror or exc})", field="out") from None
+    with contextlib.ExitStack() as scratch:
+        if fmt == "ssp":  # the archive runs as the system says in fmpy's simulate_ssp, with no parameter_set
+            system = with_own_starts(system, Path(scratch.enter_context(tempfile.TemporaryDirectory(prefix="berth-ssp-"))))
+        files, archive = _targets(system, Path(ssd_path).name, out, fmt)
+        texts = {SSD_NAME: ssd_xml, OSP_NAME: osp_xml}
+        try:
+            with new_folder(out), contextlib.ExitStack() as renames:
+                staged: list[tuple[Path, Path]] = []  # (target, its complete temporary or the target itself)
+                for target, fmu in files:
+                    if fmu is not None and fmu.resolve() == target.resolve():  # the .ssd's FMU is already there
+                        staged.append((target, target))
+                        continue
+                    partial = renames.enter_context(atomic_output(target))
+                    if fmu is not None:
+                        shutil.copyfile(fmu, partial)
+                    else:
+                        partial.write_text(texts[target.name](system))
+                    staged.append((target, partial))
+                if archive is not None:
+                    with zipfile.ZipFile(renames.enter_context(atomic_output(archive)), "w", zipfile.ZIP_DEFLATED) as zf:
+                        for target, partial in staged:
+                            _archive(zf, partial, target.name)
+        except OSError as exc:
+            raise UserError(f"{out}: cannot write ({exc.strerror or exc})", field="out") from None
     return [target for target, _ in files] + ([archive] if archive is not None else [])

@@ -283,3 +283,30 @@ def test_the_shipped_cli_page_equals_a_fresh_generation() -> None:
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     assert (ROOT / "docs" / "cli.md").read_text() == module.reference(), "run: python scripts/cli_reference.py"
+
+
+# ---- 10: an exported .ssp runs as the system says in plain fmpy ----------------------------------
+
+def test_the_fmpy_lines_of_docs_export_berth_from_the_exported_ssp(tmp_path: Path, capsys, monkeypatch) -> None:
+    import contextlib
+    import io
+    import re
+    import shutil
+
+    pytest.importorskip("fmpy")
+    shutil.copy(ROOT / "examples" / "systems" / "closed_loop.ssd", tmp_path / "closed_loop.ssd")
+    monkeypatch.chdir(tmp_path)
+    assert main(["export", str(ROOT / "examples" / "pretrained" / "sgac-governor-case1"), "--out", "controller.fmu"]) == 0
+    assert main(["export-system", "closed_loop.ssd", "--format", "ssp", "--out", "ssp"]) == 0
+    capsys.readouterr()
+    from fmpy.ssp.simulation import simulate_ssp
+
+    result = simulate_ssp("ssp/closed_loop.ssp", stop_time=150, step_size=1.0)  # no parameter_set
+    assert abs(result["vessel.X"][-1] - 0.65) < 0.05 and abs(result["vessel.Y"][-1] - 1.0) < 0.05  # it ended at X = -11.5 m
+    page = (ROOT / "docs" / "export.md").read_text()
+    (snippet,) = re.findall(r"<!-- fmpy-example -->\n```python\n(.*?)```\n<!-- /fmpy-example -->", page, re.S)
+    assert len(snippet.strip().splitlines()) == 3
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        exec(compile(snippet, "docs/export.md", "exec"), {})
+    assert printed.getvalue() == "X = 0.65 m, Y = 1.01 m\n"
