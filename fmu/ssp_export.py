@@ -16,7 +16,9 @@ because libcosim sets parameters and inputs only. Into ``DIR`` go:
 - ``--format osp``: ``OspSystemStructure.xml`` (``fixedStep``, step size, initial values, connections),
   what libcosim's ``from_osp_config_file`` and the OSP tools load;
 - ``--format ssp``: ``NAME.ssp``, the zipped archive (``SystemStructure.ssd`` and the FMUs) that
-  fmpy's ``simulate_ssp`` and OMSimulator open.
+  fmpy's ``simulate_ssp`` and OMSimulator open; the package's own FMUs in it (and beside it) are
+  built with the system's parameter values as their own start values (:func:`with_own_starts`),
+  because ``simulate_ssp`` applies none of the ``.ssd``'s.
 """
 
 from __future__ import annotations

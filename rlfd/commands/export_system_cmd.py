@@ -13,7 +13,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "parameter values and step size into DIR as a plain SystemStructure.ssd without the Python components "
         "(the harbor layer), with the vessel's start pose as its parameters X0 ... psi0. --format osp adds "
         "OspSystemStructure.xml (fixedStep; libcosim's from_osp_config_file, the OSP tools), --format ssp the zipped "
-        "NAME.ssp (fmpy's simulate_ssp, OMSimulator). Prints the written files (docs/cosimulation.md).",
+        "NAME.ssp (fmpy's simulate_ssp, OMSimulator), whose vessel FMU starts at the system's start pose by itself (fmpy "
+        "applies no parameters of an .ssd). Prints the written files (docs/cosimulation.md).",
     )
     sub.add_argument("system", metavar="SYSTEM.ssd", help="an SSP 1.0 system of berth (see docs/cosimulation.md)")
     sub.add_argument("--out", required=True, metavar="DIR", help="folder for the files (created)")
