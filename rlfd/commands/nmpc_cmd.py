@@ -6,6 +6,8 @@ import argparse
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
+    from fmu.harbors import shipped_harbors
+
     from rlfd.nmpc import DEFAULT_HORIZON
 
     sub = subparsers.add_parser(
@@ -23,7 +25,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                        help="test from many poses, as berth eval --starts: N held-out poses of the harbour's approach "
                        "region or a pose file (header X,Y,psi_deg); prints the JSON (with the solve times) on stdout")
     sub.add_argument("--map", metavar="FILE.png", help="with --starts: the success map, as berth eval --map")
-    sub.add_argument("--harbor", metavar="FILE", help="harbour file (default: the paper's; its water a rectangle without obstacles)")
+    sub.add_argument("--harbor", metavar="FILE|NAME",
+                     help=f"harbour file, or the name of a shipped one ({', '.join(shipped_harbors())}); default: paper; "
+                     "its water a rectangle without obstacles")
     sub.add_argument("--disturbance", metavar="SPEC",
                      help="a current and wind as JSON text or a .json file (docs/cosimulation.md); NMPC does not model it")
     sub.add_argument("--seed", type=int, default=0, metavar="N", help="draws the disturbance spec's ranges (default 0)")
@@ -32,7 +36,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     sub.add_argument("--hull-error", type=float, default=0.0, metavar="F",
                      help="the vessel off the model: its masses times (1 + F), its damping times (1 - F); NMPC keeps the "
                      "paper's hull (default 0)")
-    sub.add_argument("--out", metavar="FILE.csv", help="trajectory CSV (with --case or --start); the sidecar FILE.json goes beside it")
+    sub.add_argument("--out", metavar="FILE.csv",
+                     help="trajectory CSV (with --case or --start; ends in .csv, its folder must exist); the sidecar "
+                     "FILE.json goes beside it")
     sub.set_defaults(handler=run)
 
 
@@ -44,6 +50,7 @@ def run(args: argparse.Namespace) -> int:
     from fmu.approach import parse_start, pose_problem
     from fmu.errors import UserError
     from fmu.harbor import resolve_harbor
+    from fmu.files import check_output_file
     from fmu.trajectory import check_trajectory_path, write_trajectory
     from rlfd.config import disturbance_text
     from rlfd.envs.berthing import BerthingEnv
@@ -58,6 +65,7 @@ def run(args: argparse.Namespace) -> int:
         raise UserError("--map draws the poses of --starts: give --starts N or a pose file")
     if args.out is not None:
         check_trajectory_path(args.out)
+        check_output_file(args.out)
     if args.map is not None:
         from rlfd.commands.eval_cmd import check_map_path
 

@@ -6,6 +6,8 @@ import argparse
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
+    from fmu.harbors import shipped_harbors
+
     sub = subparsers.add_parser(
         "simulate",
         help="simulate the vessel in a harbor and write a trajectory",
@@ -14,7 +16,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "The thrust comes from --actions, from an exported controller FMU (--controller: the closed loop with FMUs "
         "only, no torch), or from what the system connects to the vessel. "
         "The run stops at the first contact or boundary violation (that row is written), and with --moor at the "
-        "first berthed state.",
+        "first berthed state. Prints the trajectory's path on stdout and the outcome in one line on stderr (berthed or "
+        "not, why it stopped, the final errors).",
     )
     what = sub.add_mutually_exclusive_group(required=True)
     what.add_argument("--system", metavar="FILE.ssd", help="an SSP 1.0 system (see docs/cosimulation.md)")
@@ -22,7 +25,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     what.add_argument("--start", metavar="X,Y,PSI_DEG",
                       help="start from this pose (m, m, deg; at rest) instead of a case; it must be free in the harbour "
                       "(the bow outside the redundancy distance, the hull in the water)")
-    sub.add_argument("--harbor", metavar="FILE", help="harbor file (with --case or --start; default: the paper's harbor)")
+    sub.add_argument("--harbor", metavar="FILE|NAME",
+                     help=f"harbour file, or the name of a shipped one ({', '.join(shipped_harbors())}); default: paper"
+                     + (" (with --case or --start)" if sub.prog.endswith("simulate") else ""))
     sub.add_argument("--actions", metavar="FILE.csv",
                      help="header tau_u,tau_r, one row per step, values in [-1, 1]; after the last row the thrust is zero "
                      "(default: zero thrust throughout)")
@@ -41,7 +46,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                      "gives at T (docs/robustness.md, \"Mooring\")")
     sub.add_argument("--steps", type=int, metavar="K",
                      help="communication steps of 1 s (default 150; with --system its DefaultExperiment if it has one)")
-    sub.add_argument("--out", required=True, metavar="FILE.csv", help="trajectory CSV; the sidecar FILE.json goes beside it")
+    sub.add_argument("--out", required=True, metavar="FILE.csv", help="trajectory CSV (ends in .csv; its folder must exist); the sidecar FILE.json goes beside it")
     sub.set_defaults(handler=run)
 
 
@@ -50,7 +55,8 @@ def run(args: argparse.Namespace) -> int:
     from fmu.simulate import read_actions, simulate_case, simulate_system
     import sys
 
-    from fmu.trajectory import check_trajectory_path, sidecar_path, write_trajectory
+    from fmu.files import check_output_file
+    from fmu.trajectory import check_trajectory_path, outcome_line, sidecar_path, write_trajectory
 
     from fmu.approach import parse_start
 
@@ -66,6 +72,7 @@ def run(args: argparse.Namespace) -> int:
     if args.steps is not None and args.steps < 0:
         raise UserError(f"--steps must be >= 0, got {args.steps}")
     check_trajectory_path(args.out)
+    check_output_file(args.out)
     actions = read_actions(args.actions) if args.actions else None
     environment = None
     if args.disturbance is not None:
@@ -88,6 +95,8 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"{sim.reason} (trajectory up to then written to {path})")
     if sim.diverged:  # a result, not a user error: the controller or the actions drove the model out of range
         print(f"berth simulate: warning: {sim.reason}; outcome 'diverged' in {sidecar_path(path).name}", file=sys.stderr)
+    case = f"case {sim.case}: " if sim.case is not None else ""
+    print(f"berth simulate: {case}{outcome_line(sidecar['outcome'])}", file=sys.stderr)  # the path alone on stdout
     print(path)
     return 0
 

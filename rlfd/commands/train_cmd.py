@@ -6,13 +6,16 @@ import argparse
 
 
 def register(subparsers) -> None:
+    from fmu.harbors import shipped_harbors
     from rlfd.config import ALGOS, BACKENDS, override_fields
 
     p = subparsers.add_parser("train", help="train a berthing controller (sgac, mpddpg, mpddpg-smbc, td3)",
-                              description="Train a learner; progress on stderr, results in RUN_DIR.")
+                              description="Train a learner into RUN_DIR; prints RUN_DIR alone on stdout (RUN=$(berth train ...)), the progress "
+                              "and the final test's one-line result on stderr.")
     p.add_argument("--algo", required=True, choices=ALGOS)
     p.add_argument("--case", type=int, required=True, help="start case of the harbor (paper: 1, 2, 3)")
-    p.add_argument("--harbor", default=None, metavar="FILE", help="harbor file (default: the paper harbor)")
+    p.add_argument("--harbor", default=None, metavar="FILE|NAME",
+                   help=f"harbor file, or the name of a shipped one ({', '.join(shipped_harbors())}; default: paper)")
     p.add_argument("--episodes", type=int, required=True)
     p.add_argument("--seed", type=int, required=True)
     p.add_argument("--out", required=True, metavar="RUN_DIR")
@@ -23,7 +26,9 @@ def register(subparsers) -> None:
                    help="train under a current and wind, fixed or drawn per episode from ranges: JSON text or a "
                    ".json file (docs/cosimulation.md, the disturbance spec); default: the harbor's, else still water")
     p.add_argument("--tensorboard", metavar="DIR", default=None,
-                   help="also log episodes and evaluations to DIR for TensorBoard (needs the tensorboard package)")
+                   help="also log episodes and evaluations for TensorBoard into DIR/RUNNAME_N, one subfolder per run as "
+                   "stable-baselines3 makes them (N one more than the highest there; --resume continues the latest), "
+                   "so runs sharing DIR stay apart (needs the tensorboard package)")
     group = p.add_argument_group("hyper-parameters (defaults: docs/hyperparameters.md; each learner takes its own)")
     for f in override_fields():
         flag = "--" + f.name.replace("_", "-")
@@ -42,7 +47,12 @@ def config_from_args(args):
 
     from rlfd.config import make_config, override_fields
 
-    harbor = str(Path(args.harbor).resolve()) if args.harbor else None  # runs stay evaluable from anywhere
+    harbor = None
+    if args.harbor:  # a file by its absolute path, so that runs stay evaluable from anywhere; a shipped harbour by name
+        from fmu.harbor import harbor_path
+
+        found = harbor_path(args.harbor)
+        harbor = str(found.resolve()) if Path(args.harbor).exists() else args.harbor
     values = {"case": args.case, "harbor": harbor, "episodes": args.episodes, "seed": args.seed,
               "backend": args.backend or "fmu"}
     if args.disturbance is not None:
@@ -57,6 +67,9 @@ def run(args) -> int:
     import sys
     from pathlib import Path
 
+    from fmu.files import read_json
+    from rlfd.callbacks import FINAL_TEST
+    from rlfd.evaluate import result_line
     from rlfd.train import resume_config, train
 
     run_dir = Path(args.out)
@@ -66,5 +79,8 @@ def run(args) -> int:
         cfg = resume_config(run_dir, args.episodes, given)
     train(cfg, run_dir, resume=args.resume, progress=not args.quiet,
           tensorboard=Path(args.tensorboard) if args.tensorboard else None)
-    print(run_dir, file=sys.stderr)
+    final = run_dir / FINAL_TEST
+    if final.is_file():  # written when the last episode ends (rlfd.callbacks.FinalTest)
+        print(f"berth train: final test: {result_line(read_json(final, 'final test')['actor'])}", file=sys.stderr)
+    print(run_dir)  # alone on stdout: RUN=$(berth train ...)
     return 0
