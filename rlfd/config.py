@@ -24,7 +24,7 @@ BACKENDS = ("fmu", "twin")
 MODELS = ("learned", "known", "greybox", "ensemble")
 MPBE_OPTIMIZERS = ("shooting", "cem", "mppi", "nmpc")  # MPBE's optimisers (rlfd.mpbe; here because this module imports no torch)
 # config.json of a run made before a field existed: the value it ran with (not today's default)
-LEGACY_DEFAULTS: dict[str, Any] = {"limit_handling": "none", "mpbe_warm_start": False}
+LEGACY_DEFAULTS: dict[str, Any] = {"limit_handling": "none"}  # (no run trained with cem before mpbe_warm_start)
 LAMBDA_MODES = ("dual", "fixed")
 STARTS = ("case", "approach")  # rlfd.envs.berthing.STARTS (here because this module imports no torch)
 MAX_BUFFER = 20_000_000  # transitions: about 2 GB with the expert labels

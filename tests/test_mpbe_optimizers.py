@@ -109,10 +109,10 @@ def test_the_settings_reach_mpbe_and_an_episode_end_resets_its_plan() -> None:
     assert learner.mpbe.warm is None
 
 
-def test_an_older_config_ran_cem_cold() -> None:
+def test_an_older_config_reads_and_a_zero_temperature_is_refused() -> None:
     from rlfd.config import TrainConfig
 
-    old = TrainConfig.from_dict({"algo": "sgac", "mpbe_optimizer": "cem", "limit_handling": "governor"})
-    assert old.mpbe_warm_start is False
+    old = TrainConfig.from_dict({"algo": "sgac", "limit_handling": "governor"})  # before the new settings
+    assert old.mpbe_optimizer == "shooting" and old.mpbe_warm_start  # warm starts do not touch random shooting
     with pytest.raises(Exception, match="mppi_temperature"):
         make_config("sgac", mppi_temperature=0.0)
