@@ -101,7 +101,7 @@ def test_the_shipped_robustness_cells_are_what_the_shipped_actors_do() -> None:
                                                       ("robustness-h10", ROBUSTNESS_CELLS[2], 30)])
 def test_the_first_berth_rows_agree_with_the_robustness_cells_and_the_page(folder: str, cells_file: str,
                                                                            runs: int) -> None:
-    """first_berth.csv (scripts/first_berth_probe.py) judges success at T as `berth robustness` does,
+    """first_berth.csv (experiments/first_berth_probe.py) judges success at T as `berth robustness` does,
     every success at T was berthed at some step, and docs/robustness.md prints its totals."""
     import csv
 
@@ -302,7 +302,7 @@ def test_the_known_model_findings_are_the_shipped_cells() -> None:
 
 def test_the_drift_runs_exported_fmus_fly_their_robustness_cells() -> None:
     """docs/robustness.md, "The exported FMUs in closed loop": the eval rows of
-    scripts/controller_variants_under_current.py are the shipped robustness cells at 10 %, the feedthrough
+    experiments/controller_variants_under_current.py are the shipped robustness cells at 10 %, the feedthrough
     FMU's rows equal them, and the predictive FMU's counts are the page's."""
     import csv
     import math

@@ -9,7 +9,7 @@ shows that a better expert at training time could teach the actor what the defau
 Prints and writes one CSV row per (run, planner): success (operating limits included), the final
 position error and Y (the berth zone is 0.75 <= Y <= 1.25 m in the paper harbour).
 
-    python scripts/mpbe_planner_probe.py runs/levers/defaults/sgac-case1-seed10 ... --out probe.csv
+    python experiments/mpbe_planner_probe.py runs/levers/defaults/sgac-case1-seed10 ... --out probe.csv
 """
 
 from __future__ import annotations

@@ -11,7 +11,7 @@ The env (and its rate governor) is the run's own; only MPBE's planning differs. 
 one CSV row per (run, direction, variant): success (operating limits included), berthed, the final
 position error and the largest yaw rate.
 
-    python scripts/mpbe_drift_estimate.py runs/robustness/randomised/sgac_case1_seed0_ep700 ... \\
+    python experiments/mpbe_drift_estimate.py runs/robustness/randomised/sgac_case1_seed0_ep700 ... \\
         --speed 10 --out docs/results/robustness/mpbe_drift.csv
 """
 

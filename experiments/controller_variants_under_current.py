@@ -11,7 +11,7 @@ All three with the run's own governor estimate and task unless ``--governor-esti
 one CSV row per (run, direction, way): success, limit violations, largest yaw rate, final position
 error.
 
-    python scripts/controller_variants_under_current.py docs/results/robustness/runs/randomised/td3_case1_seed0_ep700 \\
+    python experiments/controller_variants_under_current.py docs/results/robustness/runs/randomised/td3_case1_seed0_ep700 \\
         docs/results/robustness/runs/randomised/sgac_case2_seed1_ep700 --governor-estimate \\
         --out docs/results/robustness/controller_variants.csv
 """

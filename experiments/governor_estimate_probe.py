@@ -12,7 +12,7 @@ The actor, the env and the current are the same for both; only the governor diff
 per-variant totals (cells above the 5 deg/s limit, the largest yaw rate, successes) and writes one
 CSV row per (run, direction, variant).
 
-    python scripts/governor_estimate_probe.py docs/results/robustness/runs/randomised/td3_* \\
+    python experiments/governor_estimate_probe.py docs/results/robustness/runs/randomised/td3_* \\
         --speed 10 --out docs/results/robustness/governor_estimate.csv
 """
 

@@ -13,7 +13,7 @@ Each direction is also marked by whether a steady ship can keep station in the b
 (``rlfd.robustness.drift_bound`` zero: the current within the heading tolerance of the berth axis).
 Prints the totals per learner and per kind of direction, and writes one CSV row per (run, direction).
 
-    python scripts/first_berth_probe.py docs/results/robustness/runs/still-water/sgac_* \\
+    python experiments/first_berth_probe.py docs/results/robustness/runs/still-water/sgac_* \\
         --speed 10 --out docs/results/robustness/first_berth.csv
 """
 

@@ -1,0 +1,35 @@
+"""docs/README.md is the map of the docs: it links every page, and every link it has leads somewhere."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+DOCS = ROOT / "docs"
+LINK = re.compile(r"\]\(([^)#]+)(#[^)]*)?\)")
+
+
+def slug(heading: str) -> str:
+    """GitHub's anchor of a heading: lower case, punctuation but - and _ dropped, spaces as -."""
+    text = heading.strip().lower().replace("`", "")
+    text = re.sub(r"[^\w\- ]", "", text)
+    return text.replace(" ", "-")
+
+
+def anchors(page: Path) -> set[str]:
+    return {slug(line.lstrip("#")) for line in page.read_text().splitlines() if line.startswith("#")}
+
+
+def test_the_map_links_every_page_of_the_docs() -> None:
+    linked = {target for target, _ in LINK.findall((DOCS / "README.md").read_text())}
+    pages = {p.name for p in DOCS.glob("*.md")} - {"README.md"}
+    assert pages <= linked, f"not on the map: {sorted(pages - linked)}"
+
+
+def test_every_link_of_the_map_leads_to_a_page_and_a_heading() -> None:
+    for target, anchor in LINK.findall((DOCS / "README.md").read_text()):
+        page = (DOCS / target).resolve()
+        assert page.is_file(), target
+        if anchor:
+            assert anchor[1:] in anchors(page), f"{target}{anchor}: no such heading"
