@@ -65,6 +65,11 @@ def _type_problem(value: Any, annotation: str) -> str | None:
     raise AssertionError(f"no type check for {annotation!r}")
 
 
+def _arg(default: Any, help: str) -> Any:
+    """A run field that ``berth train`` sets from its own arguments (not a --flag override)."""
+    return field(default=default, metadata={"help": help})
+
+
 def _hp(default: Any, help: str, **kw: Any) -> Any:
     """A hyper-parameter field exposed as a CLI override."""
     return field(default=default, metadata={"flag": True, "help": help, **kw})
@@ -76,13 +81,14 @@ class TrainConfig:
     (networks, replay, exploration, bookkeeping). Each learner has its own subclass (``CONFIGS``);
     build one with :func:`make_config` or the subclass itself. ``config.json`` is its flat dict."""
 
-    algo: str = "sgac"
-    case: int = 1
-    harbor: str | None = None  # harbor file; None = the paper harbor
-    episodes: int = 700  # paper
-    seed: int = 0
-    backend: str = "fmu"
-    disturbance: str | None = None  # a current and wind spec as JSON text (docs/cosimulation.md); None: the harbor's
+    algo: str = _arg("sgac", "the learner: sgac, mpddpg, mpddpg-smbc or td3 (--algo)")
+    case: int = _arg(1, "the start case of the harbour (--case)")
+    harbor: str | None = _arg(None, "the harbour file or a shipped harbour's name (--harbor); null: the paper's")
+    episodes: int = _arg(700, "training episodes (--episodes; the paper's 700)")
+    seed: int = _arg(0, "seeds every generator of the run (--seed)")
+    backend: str = _arg("fmu", "the vessel: fmu (the vessel FMU through the master) or twin (its numpy twin) (--backend)")
+    disturbance: str | None = _arg(None, "a current and wind spec as JSON text (--disturbance, docs/cosimulation.md); "
+                                   "null: the harbour's own")
     starts: str = _hp("case", "where episodes start: case (every episode from --case, the paper's) or approach (a pose drawn "
                       "per episode from the harbour's approach region, docs/harbor-format.md)", choices=STARTS)
 

@@ -33,3 +33,17 @@ def test_every_link_of_the_map_leads_to_a_page_and_a_heading() -> None:
         assert page.is_file(), target
         if anchor:
             assert anchor[1:] in anchors(page), f"{target}{anchor}: no such heading"
+
+
+def test_the_settings_page_is_the_typed_configs() -> None:
+    import subprocess
+    import sys
+
+    done = subprocess.run([sys.executable, "scripts/settings_reference.py", "--check"], cwd=ROOT)
+    assert done.returncode == 0, "docs/settings.md differs from rlfd/config.py: run python scripts/settings_reference.py"
+    from dataclasses import fields
+
+    from rlfd.config import CONFIGS
+
+    text = (DOCS / "settings.md").read_text()
+    assert all(f"| `{f.name}` |" in text for c in CONFIGS.values() for f in fields(c))
