@@ -6,7 +6,8 @@ table the generic wrapper in ``fmu/c/common`` uses for value references, types, 
 bounds, and the start values). :func:`build_fmu` compiles the wrapper, the generated files and the
 model's own sources with the system C compiler, zips a standard ``.fmu`` (``binaries/<platform>/``,
 ``sources/`` with every C file and header, the file list in ``<SourceFiles>``) and keeps it in a
-cache keyed by a hash of all inputs, so an unchanged model is not compiled twice.
+cache keyed by a hash of all inputs, so an unchanged model is not compiled twice. ``platforms``
+adds a win64 DLL cross-compiled with MinGW-w64 beside this machine's library (:mod:`fmu.platforms`).
 
 ``fmi_version`` (2, the default, or 3) chooses the face: the same model sources are compiled with
 ``fmu/c/common/fmi2_wrapper.c`` or, with ``-DFMI_VERSION=3``, with ``fmi3_wrapper.c``; the FMI 3.0
@@ -37,6 +38,7 @@ from fmu.annotations import add_annotations
 from fmu.errors import UserError
 from fmu.files import atomic_output
 from fmu.fmi3 import FMI3_DEFINE, FMI3_HEADERS, build_description_xml, model_description_xml3
+from fmu.platforms import CROSS_CC_ENV, NATIVE, WIN64, Platform, dll_problem, find_cross_compiler, note_skipped, resolve_platforms
 
 C_DIR = Path(__file__).parent / "c"
 COMMON_SOURCES = ("fmi2_wrapper.c", "model.h", "fmu_types.h", "vessel_dynamics.h")  # in fmu/c/common
@@ -349,7 +351,16 @@ def _defines(fmi_version: int) -> tuple[str, ...]:
     return (f"-D{FMI3_DEFINE[0]}={FMI3_DEFINE[1]}",) if fmi_version == 3 else ()
 
 
-def _build_key(spec: ModelSpec, files: Mapping[str, bytes], fmi_version: int = 2) -> str:
+def platform_flags(platform: Platform) -> tuple[str, ...]:
+    """The compiler flags for ``platform``: ``CFLAGS`` (the same arithmetic everywhere, no ``-march``),
+    without ``-fPIC`` for Windows (its DLLs are relocatable anyway), plus the platform's link flags."""
+    if platform.native:
+        return CFLAGS
+    return (*(f for f in CFLAGS if f != "-fPIC"), *platform.link_flags)
+
+
+def _build_key(spec: ModelSpec, files: Mapping[str, bytes], fmi_version: int = 2,
+               platforms: Sequence[Platform] = (NATIVE,)) -> str:
     digest = hashlib.sha256()
     if fmi_version == 3:
         digest.update(model_description_xml3(spec, "", GENERATION_TOOL, LOG_CATEGORIES).encode())
@@ -359,7 +370,24 @@ def _build_key(spec: ModelSpec, files: Mapping[str, bytes], fmi_version: int = 2
     for name in sorted(files):
         digest.update(name.encode() + b"\0" + files[name] + b"\0")
     digest.update(" ".join((os.environ.get("CC", ""), *CFLAGS, *_defines(fmi_version), *LIBS, fmpy.platform)).encode())
+    if tuple(platforms) != (NATIVE,):  # the key (and GUID) of a build for this machine only is what it always was
+        for platform in platforms:
+            compiler = "" if platform.native else os.environ.get(CROSS_CC_ENV, "")
+            digest.update(" ".join(("platform", platform.name, compiler, *platform_flags(platform))).encode())
     return digest.hexdigest()
+
+
+def _compile_command(compiler: str, source_dir: Path, c_files: Sequence[str], library: Path,
+                     defines: Sequence[str] = (), flags: Sequence[str] = CFLAGS) -> list[str]:
+    return [compiler, *flags, *defines, "-I", str(source_dir), "-o", str(library), *(str(source_dir / f) for f in c_files), *LIBS]
+
+
+def _check_compiled(returncode: int, stderr: str, compiler: str, identifier: str) -> None:
+    """A failed compile is one UserError line naming ``identifier`` and the compiler's first error."""
+    if returncode != 0:
+        first = next((line for line in stderr.splitlines() if "error" in line), stderr.strip()[:300])
+        first = " ".join(first.split()) or f"exit status {returncode}, no message"
+        raise UserError(f"C compiler {compiler} failed on {identifier}: {first}")
 
 
 def compile_library(compiler: str, source_dir: Path, c_files: Sequence[str], library: Path, identifier: str,
@@ -367,24 +395,39 @@ def compile_library(compiler: str, source_dir: Path, c_files: Sequence[str], lib
     """Compile ``c_files`` of ``source_dir`` into the shared library ``library`` with the package's C flags
     (``CFLAGS``, ``LIBS``) and ``defines`` (any extra flags); a failure is one UserError line naming
     ``identifier`` and the compiler's first error. Used for the FMUs and for MPBE's C rollout."""
-    command = [compiler, *CFLAGS, *defines, "-I", str(source_dir), "-o", str(library), *(str(source_dir / f) for f in c_files), *LIBS]
-    result = subprocess.run(command, capture_output=True, text=True)
-    if result.returncode != 0:
-        first = next((line for line in result.stderr.splitlines() if "error" in line), result.stderr.strip()[:300])
-        first = " ".join(first.split()) or f"exit status {result.returncode}, no message"
-        raise UserError(f"C compiler {compiler} failed on {identifier}: {first}")
+    result = subprocess.run(_compile_command(compiler, source_dir, c_files, library, defines), capture_output=True, text=True)
+    _check_compiled(result.returncode, result.stderr, compiler, identifier)
 
 
-def _write_fmu(spec: ModelSpec, files: Mapping[str, bytes], guid: str, target: Path, fmi_version: int = 2) -> None:
-    """Compile and zip into ``target`` (in a scratch directory next to nothing else)."""
+@contextlib.contextmanager
+def _cross_compiles(jobs: Sequence[tuple[str, list[str], str]]) -> Iterator[None]:
+    """Run the cross compiles ``jobs`` (compiler, command, identifier) while the block runs (the native
+    compile, on another core) and check them after it; if the block fails they are stopped."""
+    running = [(compiler, subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True), name)
+               for compiler, command, name in jobs]
+    try:
+        yield
+    except BaseException:
+        for _, process, _ in running:
+            process.kill()
+            process.communicate()
+        raise
+    for compiler, process, name in running:
+        stderr = process.communicate()[1]
+        _check_compiled(process.returncode, stderr, compiler, name)
+
+
+def _write_fmu(spec: ModelSpec, files: Mapping[str, bytes], guid: str, target: Path, fmi_version: int = 2,
+               platforms: Sequence[Platform] = (NATIVE,)) -> None:
+    """Compile for each of ``platforms`` and zip into ``target`` (in a scratch directory next to nothing else)."""
     c_files = sorted(n for n in files if n.endswith(".c")) + ["variables.c"]
-    compiler = find_compiler()
+    compiler = find_compiler() if NATIVE in platforms else ""
     with tempfile.TemporaryDirectory(prefix=f"fmu-{spec.model_identifier}-") as scratch:
         root = Path(scratch) / "fmu"
         source_dir = root / "sources"
-        binary_dir = root / "binaries" / (fmpy.platform_tuple if fmi_version == 3 else fmpy.platform)
         source_dir.mkdir(parents=True)
-        binary_dir.mkdir(parents=True)
+        for platform in platforms:
+            (root / "binaries" / platform.folder(fmi_version)).mkdir(parents=True)
         for name, content in files.items():
             (source_dir / name).write_bytes(content)
         (source_dir / "variables.h").write_text(variables_header(spec, guid))
@@ -395,12 +438,18 @@ def _write_fmu(spec: ModelSpec, files: Mapping[str, bytes], guid: str, target: P
             (source_dir / "buildDescription.xml").write_text(build_description_xml(spec.model_identifier, c_files))
         else:
             (root / "modelDescription.xml").write_text(model_description_xml(spec, guid, c_files))
-        library = binary_dir / (spec.model_identifier + fmpy.sharedLibraryExtension)
         defines = _defines(fmi_version)
-        if defines:
-            compile_library(compiler, source_dir, c_files, library, spec.model_identifier, defines)
-        else:  # the FMI 2.0 call as before (its five arguments)
-            compile_library(compiler, source_dir, c_files, library, spec.model_identifier)
+        cross = [(p, find_cross_compiler()) for p in platforms if not p.native]
+        assert all(c for _, c in cross), "resolve_platforms checked the cross compiler"
+        jobs = [(c, _compile_command(c, source_dir, c_files, root / p.member(spec.model_identifier, fmi_version),
+                                     defines, platform_flags(p)), f"{spec.model_identifier} ({p.name})") for p, c in cross]
+        with _cross_compiles(jobs):
+            if NATIVE in platforms:
+                library = root / NATIVE.member(spec.model_identifier, fmi_version)
+                if defines:
+                    compile_library(compiler, source_dir, c_files, library, spec.model_identifier, defines)
+                else:  # the FMI 2.0 call as before (its five arguments)
+                    compile_library(compiler, source_dir, c_files, library, spec.model_identifier)
         create_zip_archive(str(target), str(root))
 
 
@@ -411,39 +460,54 @@ class Build:
     model_identifier: str
     guid: str  # FMI 3.0: the instantiationToken
     fmi_version: int
+    platforms: tuple[Platform, ...] = (NATIVE,)
 
     @property
     def binary(self) -> str:
-        """The shared library's member name in the archive."""
-        folder = fmpy.platform_tuple if self.fmi_version == 3 else fmpy.platform
-        return f"binaries/{folder}/{self.model_identifier}{fmpy.sharedLibraryExtension}"
+        """This machine's shared library's member name in the archive."""
+        return NATIVE.member(self.model_identifier, self.fmi_version)
+
+    @property
+    def binaries(self) -> tuple[str, ...]:
+        """The member names of all its binaries."""
+        return tuple(p.member(self.model_identifier, self.fmi_version) for p in self.platforms)
+
+    @property
+    def instantiate(self) -> str:
+        return "fmi3InstantiateCoSimulation" if self.fmi_version == 3 else "fmi2Instantiate"
 
 
 def fmu_problem(path: Path, build: Build) -> str | None:
     """What is wrong with the FMU file ``path`` as the result of ``build`` (None: nothing): it must be a
     zip whose every member passes its CRC, whose ``modelDescription.xml`` has the version and the
-    GUID (instantiationToken) of the build, and whose binary loads and has the instantiate function.
+    GUID (instantiationToken) of the build, and whose binaries load and have the instantiate function.
 
-    The binary is loaded here with ctypes (``RTLD_LOCAL``, unloaded again): a damaged cached copy
+    This machine's binary is loaded here with ctypes (``RTLD_LOCAL``, unloaded again): a damaged cached copy
     never gets that far (the CRC check), so what is loaded is what the compiler wrote, and a garbage
     file fails ``dlopen`` cleanly. About 3.5 ms for the vessel FMU, a subprocess would cost tens of
-    milliseconds (docs/reliability.md)."""
+    milliseconds (docs/reliability.md). A win64 DLL, which cannot be loaded here, is read with MinGW's
+    objdump (:func:`fmu.platforms.dll_problem`: a PE DLL with the function, needing only Windows' own DLLs)."""
     try:
         with zipfile.ZipFile(path) as archive:
             damaged = archive.testzip()
             if damaged is not None:
                 return f"member {damaged} is damaged"
-            missing = [m for m in ("modelDescription.xml", build.binary) if m not in archive.namelist()]
+            missing = [m for m in ("modelDescription.xml", *build.binaries) if m not in archive.namelist()]
             if missing:
                 return f"no member {missing[0]}"
             root = ET.fromstring(archive.read("modelDescription.xml"))
-            binary = archive.read(build.binary)
+            binaries = [(p, archive.read(m)) for p, m in zip(build.platforms, build.binaries)]
     except (zipfile.BadZipFile, ET.ParseError, zlib.error, EOFError, NotImplementedError, ValueError) as exc:
         return f"not a readable FMU archive ({type(exc).__name__}: {' '.join(str(exc).split())})"
     version, token = ("3.0", "instantiationToken") if build.fmi_version == 3 else ("2.0", "guid")
     if root.get("fmiVersion") != version or root.get(token) != build.guid:
         return f"modelDescription.xml is not that of this build (fmiVersion {root.get('fmiVersion')}, {token} {root.get(token)})"
-    return _library_problem(binary, build)
+    for platform, binary in binaries:
+        name = f"{build.model_identifier}{platform.extension}"
+        problem = _library_problem(binary, build) if platform.native else dll_problem(binary, name, build.instantiate)
+        if problem is not None:
+            return problem
+    return None
 
 
 def _library_problem(binary: bytes, build: Build) -> str | None:
@@ -451,7 +515,7 @@ def _library_problem(binary: bytes, build: Build) -> str | None:
     import _ctypes
     import ctypes
 
-    instantiate = "fmi3InstantiateCoSimulation" if build.fmi_version == 3 else "fmi2Instantiate"
+    instantiate = build.instantiate
     name = build.binary.rsplit("/", 1)[-1]
     with tempfile.TemporaryDirectory(prefix="fmu-check-") as scratch:
         library = Path(scratch) / name
@@ -506,17 +570,21 @@ def _fresh_build(spec: ModelSpec, files: Mapping[str, bytes], build: Build, targ
     """Compile and zip into ``target`` and check the result: a compiler that wrote garbage is one
     UserError line, and ``target`` is not written (it is written atomically)."""
     with atomic_output(target) as partial:
-        _write_fmu(spec, files, build.guid, partial, build.fmi_version)
+        _write_fmu(spec, files, build.guid, partial, build.fmi_version, build.platforms)
         problem = fmu_problem(partial, build)
         if problem is not None:
-            raise UserError(f"C compiler {find_compiler()} built a broken FMU of {spec.model_identifier}: {problem}")
+            dll = f"{spec.model_identifier}{WIN64.extension}" in problem and not WIN64.native
+            compiler = find_cross_compiler() if dll else find_compiler()
+            raise UserError(f"C compiler {compiler} built a broken FMU of {spec.model_identifier}: {problem}")
 
 
 def build_fmu(spec: ModelSpec, sources: Sequence[Path], out_path: Path, *, use_cache: bool = True,
-              fmi_version: int = 2) -> Path:
+              fmi_version: int = 2, platforms: str | Sequence[str] | None = None) -> Path:
     """Build the FMU of ``spec`` from the model's own ``sources`` (its model.c, config.h and any extra
     .c/.h files; the generic wrapper and the generated variable files are added) into ``out_path``,
-    as an FMI 2.0 (``fmi_version=2``, the default) or FMI 3.0 (``3``) Co-Simulation FMU.
+    as an FMI 2.0 (``fmi_version=2``, the default) or FMI 3.0 (``3``) Co-Simulation FMU, with binaries
+    for ``platforms`` (:func:`fmu.platforms.resolve_platforms`: None, this machine's only; ``"auto"``,
+    also win64 when MinGW-w64 is installed, else one line on stderr says the FMU has none).
 
     A cached build is reused while sources, spec, version and flags are unchanged. Every FMU is
     checked (:func:`fmu_problem`) before it enters the cache and again as it is copied out: a broken
@@ -524,9 +592,19 @@ def build_fmu(spec: ModelSpec, sources: Sequence[Path], out_path: Path, *, use_c
     ``out_path``'s folder is made only once the FMU exists. Returns ``out_path``."""
     out_path = Path(out_path)
     fmi_version = check_fmi_version(fmi_version)
+    selection = resolve_platforms(platforms)
     files = _collect_files(spec, sources, fmi_version)
-    key = _build_key(spec, files, fmi_version)
-    build = Build(spec.model_identifier, "{" + str(uuid.UUID(hex=key[:32])) + "}", fmi_version)
+    key = _build_key(spec, files, fmi_version, selection.platforms)
+    build = Build(spec.model_identifier, "{" + str(uuid.UUID(hex=key[:32])) + "}", fmi_version, selection.platforms)
+    written = _build_cached(spec, files, build, key, out_path, use_cache)
+    note_skipped(selection, spec.model_identifier)  # only once the FMU exists (docs/reliability.md: one line for an error)
+    return written
+
+
+def _build_cached(spec: ModelSpec, files: Mapping[str, bytes], build: Build, key: str, out_path: Path,
+                  use_cache: bool) -> Path:
+    """:func:`build_fmu` once the build is known: from the cache (filled first if need be) or afresh."""
+    fmi_version = build.fmi_version
     suffix = "-fmi3" if fmi_version == 3 else ""
     cached = cache_root() / "fmu" / f"{spec.model_identifier}{suffix}-{key[:20]}.fmu"
     try:

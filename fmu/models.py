@@ -5,6 +5,7 @@ machinery (model descriptions, generated C tables, compiling, the cache) every m
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 
 from fmu.build import C_DIR, ModelSpec, VariableSpec, build_fmu, cache_root, check_fmi_version
@@ -85,14 +86,17 @@ VESSEL_SPEC = _vessel_spec()
 VESSEL_SOURCES = (C_DIR / "vessel" / "model.c", C_DIR / "vessel" / "config.h")
 
 
-def build_vessel_fmu(out_dir: Path | None = None, *, use_cache: bool = True, fmi_version: int = 2) -> Path:
+def build_vessel_fmu(out_dir: Path | None = None, *, use_cache: bool = True, fmi_version: int = 2,
+                     platforms: str | Sequence[str] | None = None) -> Path:
     """Build (or take from the cache) ``out_dir/vessel.fmu`` and return its path; without
     ``out_dir`` the FMU stays in the cache directory (``cache_root()/fmu/vessel.fmu``, the FMI 3.0
-    one in ``cache_root()/fmu3/vessel.fmu``). ``fmi_version``: 2 (default) or 3."""
+    one in ``cache_root()/fmu3/vessel.fmu``). ``fmi_version``: 2 (default) or 3; ``platforms``: the
+    binaries it carries (:func:`fmu.platforms.resolve_platforms`; default this machine's)."""
     fmi_version = check_fmi_version(fmi_version)
     cache_dir = cache_root() / ("fmu3" if fmi_version == 3 else "fmu")
     target = (cache_dir if out_dir is None else Path(out_dir)) / "vessel.fmu"
-    return build_fmu(VESSEL_SPEC, VESSEL_SOURCES, target, use_cache=use_cache, fmi_version=fmi_version)
+    return build_fmu(VESSEL_SPEC, VESSEL_SOURCES, target, use_cache=use_cache, fmi_version=fmi_version,
+                     platforms=platforms)
 
 
 def _environment_spec(params: VesselParams = PAPER_VESSEL, field: bool = False) -> ModelSpec:
@@ -144,10 +148,11 @@ ENVIRONMENT_SOURCES = (C_DIR / "environment" / "model.c", C_DIR / "environment" 
 
 
 def build_environment_fmu(out_dir: Path | None = None, *, use_cache: bool = True, fmi_version: int = 2,
-                          current_field: CurrentField | None = None) -> Path:
+                          current_field: CurrentField | None = None, platforms: str | Sequence[str] | None = None) -> Path:
     """Build (or take from the cache) ``out_dir/environment.fmu``, the harbor environment (current
     and wind as tau_d), and return its path; without ``out_dir`` it stays in the cache directory.
-    ``fmi_version``: 2 (default) or 3; ``current_field`` compiles a spatial current into it."""
+    ``fmi_version``: 2 (default) or 3; ``current_field`` compiles a spatial current into it;
+    ``platforms`` as for :func:`build_vessel_fmu`."""
     import tempfile
 
     fmi_version = check_fmi_version(fmi_version)
@@ -159,4 +164,5 @@ def build_environment_fmu(out_dir: Path | None = None, *, use_cache: bool = True
     with tempfile.TemporaryDirectory(prefix="berthing-environment-") as scratch:
         generated = Path(scratch) / "current_field.h"
         generated.write_text(header)
-        return build_fmu(spec, (*ENVIRONMENT_SOURCES, generated), target, use_cache=use_cache, fmi_version=fmi_version)
+        return build_fmu(spec, (*ENVIRONMENT_SOURCES, generated), target, use_cache=use_cache, fmi_version=fmi_version,
+                         platforms=platforms)

@@ -46,7 +46,7 @@ import json
 import os
 import tempfile
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -58,6 +58,7 @@ from fmu.build import C_DIR, build_fmu, created_folder
 from fmu.annotations import PROVENANCE
 from fmu.errors import UserError
 from fmu.files import atomic_output
+from fmu.platforms import note_skipped, resolve_platforms
 from fmu.task import (
     ACT_DIM,
     DRIFT_DIM,
@@ -390,14 +391,16 @@ def controller_spec(provenance: Mapping[str, Any]) -> Any:
 def actor_to_fmu(actor: Any, task: BerthTask, out_path: str | os.PathLike,
                  provenance: Mapping[str, Any] | None = None, *, feedthrough: bool = False,
                  use_cache: bool = False, fmi_version: int = 2, governor: float | None = None,
-                 governor_estimate: bool = False) -> Path:
+                 governor_estimate: bool = False, platforms: str | Sequence[str] | None = None) -> Path:
     """Build ``BerthingController`` from an actor (``nn.Module``, state_dict or PolicyWeights) and its task:
     the predictive variant, or with ``feedthrough`` the direct-feedthrough one; with ``governor``
     (a yaw-rate cap, rad/s) the rate governor in its action path, with ``governor_estimate`` adding
-    its one-step estimate of the yaw moment.
+    its one-step estimate of the yaw moment; ``platforms``: the binaries it carries
+    (:func:`fmu.platforms.resolve_platforms`: default this machine's, ``"auto"`` also win64 if possible).
 
     Compiled afresh by default: every export has its own generation date, so a cached build would
     only fill the cache."""
+    selection = resolve_platforms(platforms)
     policy = as_policy(actor, task)
     if governor_estimate and governor is None:
         raise UserError("the governor's estimate needs the governor (a yaw-rate cap)", field="governor_estimate")
@@ -408,7 +411,9 @@ def actor_to_fmu(actor: Any, task: BerthTask, out_path: str | os.PathLike,
         header.write_text(weights_header(policy, task, info["weights_sha256"], feedthrough, governor is not None,
                                          governor_estimate))
         with _atomic_output(out_path, ".fmu") as partial:
-            build_fmu(spec, (*CONTROLLER_SOURCES, header), partial, use_cache=use_cache, fmi_version=fmi_version)
+            build_fmu(spec, (*CONTROLLER_SOURCES, header), partial, use_cache=use_cache, fmi_version=fmi_version,
+                      platforms=selection.names)
+    note_skipped(selection, spec.model_identifier)  # once the FMU is written (an error is the only line)
     return Path(out_path)
 
 
@@ -549,14 +554,15 @@ def actor_to_onnx(actor: Any, task: BerthTask, out_path: str | os.PathLike,
 
 
 def export_fmu(run_dir: str | os.PathLike, out_path: str | os.PathLike, *, feedthrough: bool = False,
-               use_cache: bool = False, fmi_version: int = 2, governor_estimate: bool | None = None) -> Path:
+               use_cache: bool = False, fmi_version: int = 2, governor_estimate: bool | None = None,
+               platforms: str | Sequence[str] | None = None) -> Path:
     """``berth export RUN_DIR --out FILE.fmu [--feedthrough]``: the run's actor as ``BerthingController``
-    (``governor_estimate``: see :func:`run_estimate`)."""
+    (``governor_estimate``: see :func:`run_estimate`; ``platforms``: see :func:`actor_to_fmu`)."""
     _check_output(out_path, "fmu")
     run = load_run(run_dir)
     return actor_to_fmu(run.policy, run.task, out_path, run.provenance, feedthrough=feedthrough, use_cache=use_cache,
                         fmi_version=fmi_version, governor=run.governor,
-                        governor_estimate=run_estimate(run, governor_estimate))
+                        governor_estimate=run_estimate(run, governor_estimate), platforms=platforms)
 
 
 def export_onnx(run_dir: str | os.PathLike, out_path: str | os.PathLike, governor_estimate: bool | None = None) -> Path:
@@ -575,25 +581,24 @@ def run_estimate(run: RunPolicy, governor_estimate: bool | None) -> bool:
     return governor_estimate
 
 
-EXPORTERS: dict[str, Callable[..., Path]] = {"fmu": export_fmu, "onnx": export_onnx}
-
-
 def export(run_dir: str | os.PathLike, out_path: str | os.PathLike, fmt: str | None = None,
-           feedthrough: bool = False, fmi_version: int = 2, governor_estimate: bool | None = None) -> Path:
+           feedthrough: bool = False, fmi_version: int = 2, governor_estimate: bool | None = None,
+           platforms: str | Sequence[str] | None = None) -> Path:
     """Export in ``fmt``, or in the format of the extension of ``out_path`` when ``fmt`` is None;
     ``feedthrough`` (FMU only) chooses the direct-feedthrough controller; ``governor_estimate``
-    replaces the run's own setting of the governor's estimate."""
+    replaces the run's own setting of the governor's estimate; ``platforms`` (FMU only) as for
+    :func:`actor_to_fmu`, except that ``"auto"``, the CLI's default, is left alone for an ONNX export."""
     fmt = output_format(out_path, fmt)
-    if int(fmi_version) != 2:  # --fmi-version 3 (FMI 3.0, docs/export.md)
-        if fmt != "fmu":
-            raise UserError("--fmi-version goes with an FMU export")
+    if fmt == "fmu":
         return export_fmu(run_dir, out_path, feedthrough=feedthrough, fmi_version=fmi_version,
-                          governor_estimate=governor_estimate)
+                          governor_estimate=governor_estimate, platforms=platforms)
+    if int(fmi_version) != 2:  # --fmi-version 3 (FMI 3.0, docs/export.md)
+        raise UserError("--fmi-version goes with an FMU export")
     if feedthrough:
-        if fmt != "fmu":
-            raise UserError("goes with an FMU export (the ONNX graph is the bare policy)", field="feedthrough")
-        return export_fmu(run_dir, out_path, feedthrough=True, governor_estimate=governor_estimate)
-    return EXPORTERS[fmt](run_dir, out_path, governor_estimate=governor_estimate)
+        raise UserError("goes with an FMU export (the ONNX graph is the bare policy)", field="feedthrough")
+    if platforms not in (None, "auto"):
+        raise UserError("goes with an FMU export (the ONNX graph has no binaries)", field="platforms")
+    return export_onnx(run_dir, out_path, governor_estimate=governor_estimate)
 
 
 def output_format(out_path: str | os.PathLike, fmt: str | None) -> str:

@@ -240,7 +240,7 @@ def test_a_damaged_cache_entry_is_refused_dropped_and_rebuilt_next_time(damage: 
     from fmu.models import build_vessel_fmu
     from fmu.runtime import FMUComponent
 
-    build_vessel_fmu(fmi_version=version)
+    build_vessel_fmu(fmi_version=version, platforms="auto")  # the entry `berth fmu build` uses (docs/export.md, "Platforms")
     [entry] = [cache / "fmu" / n for n in cache_entries(cache) if n.startswith("Vessel-")]
     change, says = DAMAGES[damage]
     change(entry)

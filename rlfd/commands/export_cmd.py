@@ -4,6 +4,10 @@ from __future__ import annotations
 
 import argparse
 
+PLATFORMS_HELP = ("binaries the FMU carries, from linux64 (this machine's) and win64 (cross-compiled with MinGW-w64, "
+                  "x86_64-w64-mingw32-gcc or $CC_WIN64), e.g. linux64,win64; default: win64 too when MinGW-w64 is installed, "
+                  "else a note on stderr (docs/export.md, 'Platforms')")
+
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     sub = subparsers.add_parser(
@@ -27,6 +31,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                      help="the rate governor adds its one-step estimate of the yaw moment (a current's or wind's tau_d_r; "
                      "for a run trained with the governor without it); default: the run's own setting. Under a disturbance use it with "
                      "--feedthrough: the predictive variant's estimate is a step older (docs/robustness.md)")
+    sub.add_argument("--platforms", metavar="LIST", default="auto", help="FMU only: " + PLATFORMS_HELP)
     sub.set_defaults(handler=run)
 
 
@@ -34,5 +39,5 @@ def run(args: argparse.Namespace) -> int:
     from rlfd.export import export
 
     print(export(args.run_dir, args.out, args.format, feedthrough=args.feedthrough, fmi_version=int(args.fmi_version),
-                 governor_estimate=args.governor_estimate))
+                 governor_estimate=args.governor_estimate, platforms=args.platforms))
     return 0

@@ -6,6 +6,8 @@ import argparse
 import os
 from pathlib import Path
 
+from rlfd.commands.export_cmd import PLATFORMS_HELP
+
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     sub = subparsers.add_parser(
@@ -31,6 +33,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     build.add_argument("--current-field", metavar="FILE.json", default=None,
                        help="with --model environment: compile this spatial current field into DIR/environment-field.fmu "
                        "(format: docs/cosimulation.md, 'A current field')")
+    build.add_argument("--platforms", metavar="LIST", default="auto", help=PLATFORMS_HELP)
     build.set_defaults(handler=run_build)
 
 
@@ -38,7 +41,9 @@ def run_build(args: argparse.Namespace) -> int:
     from fmu.environment import read_current_field
     from fmu.errors import UserError
     from fmu.models import build_environment_fmu, build_vessel_fmu
+    from fmu.platforms import resolve_platforms
 
+    resolve_platforms(args.platforms)  # a bad --platforms is refused before anything is read or written
     field = None
     if args.current_field is not None:
         if args.model != "environment":
@@ -55,7 +60,8 @@ def run_build(args: argparse.Namespace) -> int:
     if not os.access(existing, os.W_OK | os.X_OK):
         raise UserError(f"--out {out}: directory {existing} is not writable")
     if args.model == "environment":
-        print(build_environment_fmu(out, use_cache=not args.no_cache, fmi_version=int(args.fmi_version), current_field=field))
+        print(build_environment_fmu(out, use_cache=not args.no_cache, fmi_version=int(args.fmi_version), current_field=field,
+                                    platforms=args.platforms))
     else:
-        print(build_vessel_fmu(out, use_cache=not args.no_cache, fmi_version=int(args.fmi_version)))
+        print(build_vessel_fmu(out, use_cache=not args.no_cache, fmi_version=int(args.fmi_version), platforms=args.platforms))
     return 0
