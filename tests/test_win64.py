@@ -443,3 +443,50 @@ def test_the_built_fmu_check_reads_the_dll(work: Path, tmp_path: Path) -> None:
     assert "has no function fmi3InstantiateCoSimulation" in platforms.dll_problem(needy.read_bytes(), "X.dll",
                                                                                   "fmi3InstantiateCoSimulation")
     assert "is not a win64 DLL" in platforms.dll_problem(b"MZ" + bytes(200), "X.dll", "fmi2Instantiate")
+
+
+FAILING_CC = "#!/bin/sh\necho 'model.c:1:1: error: the cross compiler refuses' >&2\nexit 1\n"
+
+
+@pytest.mark.parametrize("compiler", ["garbage", "failing"])
+def test_a_cross_compiler_that_writes_garbage_or_fails_is_one_line_and_no_fmu(
+        compiler: str, work: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    """The DLL is checked like the Linux library: nothing broken is written or cached."""
+    from tests.test_hardening_fmu import GARBAGE_CC, refused
+
+    if compiler == "garbage":
+        need(OBJDUMP)  # the check reads the DLL with it
+    script = tmp_path.parent / f"{tmp_path.name}-{compiler}-mingw-gcc"
+    script.write_text(GARBAGE_CC if compiler == "garbage" else FAILING_CC)
+    script.chmod(0o755)
+    monkeypatch.setenv(platforms.CROSS_CC_ENV, str(script))
+    monkeypatch.setenv(build.CACHE_ENV, str(tmp_path.parent / f"{tmp_path.name}-cache"))
+    says = "built a broken FMU of Vessel: its binary Vessel.dll is not a win64 DLL" if compiler == "garbage" else \
+        "failed on Vessel (win64): model.c:1:1: error: the cross compiler refuses"
+    for extra in ([], ["--no-cache"]):
+        line = refused(["fmu", "build", "--out", "d", "--platforms", "linux64,win64", *extra], tmp_path, capsys, says)
+        assert str(script) in line
+        assert not list((tmp_path.parent / f"{tmp_path.name}-cache").rglob("*.fmu"))
+
+
+def test_a_cached_build_with_a_garbage_dll_is_refused_dropped_and_rebuilt(work: Path, tmp_path: Path,
+                                                                         monkeypatch: pytest.MonkeyPatch,
+                                                                         capsys: pytest.CaptureFixture[str]) -> None:
+    """A cache entry whose DLL is no DLL (its zip intact, so the CRC holds) is found by the check."""
+    need(MINGW, OBJDUMP)
+    from fmu.models import build_vessel_fmu
+    from tests.test_hardening_fmu import refused
+
+    monkeypatch.setenv(build.CACHE_ENV, str(tmp_path.parent / f"{tmp_path.name}-cache"))
+    build_vessel_fmu(platforms="linux64,win64")
+    [entry] = (tmp_path.parent / f"{tmp_path.name}-cache" / "fmu").glob("Vessel-*.fmu")
+    with zipfile.ZipFile(entry) as archive:
+        members = {i.filename: archive.read(i) for i in archive.infolist()}
+    members["binaries/win64/Vessel.dll"] = b"MZ" + bytes(1000)
+    with zipfile.ZipFile(entry, "w") as archive:
+        for name, data in members.items():
+            archive.writestr(name, data)
+    argv = ["fmu", "build", "--out", str(tmp_path / "d"), "--platforms", "linux64,win64"]
+    line = refused(argv, tmp_path, capsys, "is damaged (its binary Vessel.dll is not a win64 DLL)")
+    assert str(entry) in line and not entry.exists()
+    assert main(argv) == 0 and "binaries/win64/Vessel.dll" in zipfile.ZipFile(tmp_path / "d" / "vessel.fmu").namelist()
