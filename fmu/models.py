@@ -5,7 +5,7 @@ machinery (model descriptions, generated C tables, compiling, the cache) every m
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import replace
 from pathlib import Path
 
@@ -104,16 +104,18 @@ VESSEL_SOURCES = (C_DIR / "vessel" / "model.c", C_DIR / "vessel" / "config.h")
 
 
 def build_vessel_fmu(out_dir: Path | None = None, *, use_cache: bool = True, fmi_version: int = 2,
-                     starts: Mapping[str, object] | None = None) -> Path:
+                     starts: Mapping[str, object] | None = None, platforms: str | Sequence[str] | None = None) -> Path:
     """Build (or take from the cache) ``out_dir/vessel.fmu`` and return its path; without
     ``out_dir`` the FMU stays in the cache directory (``cache_root()/fmu/vessel.fmu``, the FMI 3.0
     one in ``cache_root()/fmu3/vessel.fmu``). ``fmi_version``: 2 (default) or 3. ``starts``: its own
-    start values (:func:`with_starts`; give an ``out_dir``)."""
+    start values (:func:`with_starts`; give an ``out_dir``); ``platforms``: the binaries it carries
+    (:func:`fmu.platforms.resolve_platforms`; default this machine's)."""
     fmi_version = check_fmi_version(fmi_version)
     assert not starts or out_dir is not None, "a vessel with other start values is not the cache's vessel.fmu"
     cache_dir = cache_root() / ("fmu3" if fmi_version == 3 else "fmu")
     target = (cache_dir if out_dir is None else Path(out_dir)) / "vessel.fmu"
-    return build_fmu(with_starts(VESSEL_SPEC, starts), VESSEL_SOURCES, target, use_cache=use_cache, fmi_version=fmi_version)
+    return build_fmu(with_starts(VESSEL_SPEC, starts), VESSEL_SOURCES, target, use_cache=use_cache, fmi_version=fmi_version,
+                     platforms=platforms)
 
 
 def _environment_spec(params: VesselParams = PAPER_VESSEL, field: bool = False) -> ModelSpec:
@@ -165,11 +167,13 @@ ENVIRONMENT_SOURCES = (C_DIR / "environment" / "model.c", C_DIR / "environment" 
 
 
 def build_environment_fmu(out_dir: Path | None = None, *, use_cache: bool = True, fmi_version: int = 2,
-                          current_field: CurrentField | None = None, starts: Mapping[str, object] | None = None) -> Path:
+                          current_field: CurrentField | None = None, starts: Mapping[str, object] | None = None,
+                          platforms: str | Sequence[str] | None = None) -> Path:
     """Build (or take from the cache) ``out_dir/environment.fmu``, the harbor environment (current
     and wind as tau_d), and return its path; without ``out_dir`` it stays in the cache directory.
     ``fmi_version``: 2 (default) or 3; ``current_field`` compiles a spatial current into it; ``starts``:
-    its own start values (:func:`with_starts`; give an ``out_dir``)."""
+    its own start values (:func:`with_starts`; give an ``out_dir``); ``platforms`` as for
+    :func:`build_vessel_fmu`."""
     import tempfile
 
     fmi_version = check_fmi_version(fmi_version)
@@ -182,4 +186,5 @@ def build_environment_fmu(out_dir: Path | None = None, *, use_cache: bool = True
     with tempfile.TemporaryDirectory(prefix="berthing-environment-") as scratch:
         generated = Path(scratch) / "current_field.h"
         generated.write_text(header)
-        return build_fmu(spec, (*ENVIRONMENT_SOURCES, generated), target, use_cache=use_cache, fmi_version=fmi_version)
+        return build_fmu(spec, (*ENVIRONMENT_SOURCES, generated), target, use_cache=use_cache, fmi_version=fmi_version,
+                         platforms=platforms)
