@@ -182,7 +182,8 @@ def test_a_compiler_that_writes_garbage_is_one_line_and_no_fmu(model: str, versi
 @pytest.mark.parametrize("version", ["2", "3"])
 def test_berth_export_with_a_compiler_that_writes_garbage_is_one_line(version: str, garbage_cc: Path, tmp_path: Path,
                                                                       capsys: pytest.CaptureFixture[str]) -> None:
-    for out in ("c.fmu", "new/sub/c.fmu"):  # and no folder is left behind
+    (tmp_path / "sub").mkdir()
+    for out in ("c.fmu", "sub/c.fmu"):  # and nothing is left in the folder (a missing one is refused first: test_user_cli)
         argv = ["export", str(PRETRAINED), "--out", out, "--fmi-version", version]
         refused(argv, tmp_path, capsys, "built a broken FMU of BerthingController")
 

@@ -395,7 +395,7 @@ def test_platforms_asked_and_missing_is_one_line_and_nothing_written(work: Path,
     monkeypatch.setenv(platforms.CROSS_CC_ENV, str(tmp_path / "no-mingw-gcc"))
     monkeypatch.chdir(tmp_path)
     line = one_line(capsys, ["fmu", "build", "--out", "d", "--platforms", "linux64,win64"], 2)
-    assert line.startswith("berth fmu: error: --platforms: win64:") and "no-mingw-gcc" in line
+    assert line.startswith("berth fmu build: error: --platforms: win64:") and "no-mingw-gcc" in line
     line = one_line(capsys, ["export", str(RUN), "--out", "c.fmu", "--platforms", "win64"], 2)
     assert "--platforms: win64:" in line
     line = one_line(capsys, ["fmu", "build", "--out", "d", "--platforms", "linux64,macos"], 2)
