@@ -204,6 +204,7 @@ def test_closed_loop_runs_without_torch(controller_fmu: Path, system_dir: Path, 
     else:
         args = ("--system", "closed_loop_environment.ssd", "--steps", "40")
     out = system_dir / "out" / f"{variant}.csv"
+    out.parent.mkdir(exist_ok=True)  # berth simulate refuses an --out in a missing folder
     result = run_without_torch("simulate", *args, "--out", str(out), cwd=system_dir)
     assert result.returncode == 0, result.stderr
     assert result.stdout.strip() == str(out)

@@ -16,6 +16,8 @@ import gymnasium
 import numpy as np
 import pytest
 
+from refusals import assert_one_line
+
 import rlfd  # noqa: F401 (registers USVBerthing-v0)
 from fmu.errors import UserError
 from rlfd.cli import main
@@ -47,12 +49,7 @@ def _refused(argv: list[str], folder: Path, capsys: pytest.CaptureFixture[str], 
     """``berth argv`` ends with exit 2, one line naming ``says``, and ``folder`` as it was."""
     before = _snapshot(folder)
     status, err = _berth(argv, capsys)
-    lines = err.strip().splitlines()
-    assert status == 2, err
-    assert len(lines) == 1 and "Traceback" not in err, err
-    assert says.lower() in lines[0].lower(), lines[0]
-    assert _snapshot(folder) == before, "the folder changed"
-    return lines[0]
+    return assert_one_line(status, err, says, _snapshot(folder) == before)
 
 
 @pytest.fixture(scope="module")

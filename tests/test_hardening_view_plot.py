@@ -20,6 +20,8 @@ from pathlib import Path
 
 import pytest
 
+from refusals import assert_one_line
+
 from rlfd.cli import main
 from test_bad_input import _snapshot
 from viz_helpers import METRICS_HEADER, make_run, rewrite
@@ -40,12 +42,7 @@ def _refused(argv: list[str], folder: Path, capsys: pytest.CaptureFixture[str], 
     except SystemExit as exit_:
         status = exit_.code
     err = capsys.readouterr().err
-    lines = err.strip().splitlines()
-    assert status == 2, err
-    assert len(lines) == 1 and "Traceback" not in err, err
-    assert says.lower() in lines[0].lower(), lines[0]
-    assert _snapshot(folder) == before, "the folder changed"
-    return lines[0]
+    return assert_one_line(status, err, says, _snapshot(folder) == before)
 
 
 # ---- berth view --serve: one address only ----------------------------------------------------------

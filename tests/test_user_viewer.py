@@ -11,6 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from refusals import fetch_when_served
+
 from fmu.trajectory import read_trajectory, write_trajectory
 from rlfd.cli import main
 from visualization.plots import plot_harbor_plane, plot_learning_curves, plot_time_histories, render_figures
@@ -248,15 +250,7 @@ def test_the_server_says_nothing_per_connection_or_request(tmp_path):
     try:
         url = proc.stdout.readline().strip()
         assert url == f"http://127.0.0.1:{port}/static/"
-        deadline = time.monotonic() + 10
-        while True:
-            try:
-                with urllib.request.urlopen(url, timeout=2) as response:
-                    page = response.read().decode()
-                break
-            except OSError:
-                assert time.monotonic() < deadline
-                time.sleep(0.1)
+        page = fetch_when_served(url)
         assert 'id="berth-legend"' in page and '"live": true' in page and "ended: contact at t = 28.0 s" in page
         urllib.request.urlopen(f"http://127.0.0.1:{port}/favicon.ico", timeout=2).close()
         with pytest.raises(urllib.error.HTTPError):

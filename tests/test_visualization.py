@@ -8,12 +8,12 @@ import shutil
 import socket
 import subprocess
 import sys
-import time
-import urllib.request
 from pathlib import Path
 
 import numpy as np
 import pytest
+
+from refusals import fetch_when_served
 import umsgpack
 
 from fmu.trajectory import read_trajectory
@@ -228,15 +228,7 @@ def test_serve_prints_the_url_and_serves_the_viewer(traj_dir):
     try:
         url = proc.stdout.readline().strip()
         assert url == f"http://127.0.0.1:{port}/static/"
-        deadline = time.monotonic() + 10
-        while True:
-            try:
-                with urllib.request.urlopen(url, timeout=2) as response:
-                    body = response.read().decode()
-                break
-            except OSError:
-                assert time.monotonic() < deadline, "the meshcat server did not answer"
-                time.sleep(0.1)
+        body = fetch_when_served(url)
         assert "MeshCat.Viewer" in body and "viewer.connect" in body
     finally:
         proc.terminate()
