@@ -3,6 +3,7 @@ each the JSON of ``berth eval RUN --starts 200`` or ``berth nmpc --starts 200``)
 page's harbour-table markers.
 
     python scripts/harbour_results.py            # rewrites the table of docs/harbour-wide.md
+    python scripts/harbour_results.py --check    # exit 1 if the page's table differs
 """
 
 from __future__ import annotations
@@ -53,7 +54,10 @@ def main() -> int:
     text = PAGE.read_text()
     head, rest = text.split(BEGIN, 1)
     _, tail = rest.split(END, 1)
-    atomic_write(PAGE, f"{head}{BEGIN}\n{table()}\n{END}{tail}")
+    new = f"{head}{BEGIN}\n{table()}\n{END}{tail}"
+    if "--check" in sys.argv[1:]:  # exit 1 if the page's table is not what the shipped tests give
+        return 0 if new == text else 1
+    atomic_write(PAGE, new)
     print(table())
     return 0
 

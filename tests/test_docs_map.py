@@ -47,3 +47,21 @@ def test_the_settings_page_is_the_typed_configs() -> None:
 
     text = (DOCS / "settings.md").read_text()
     assert all(f"| `{f.name}` |" in text for c in CONFIGS.values() for f in fields(c))
+
+
+def test_the_harbour_table_is_its_shipped_tests() -> None:
+    import json
+    import subprocess
+    import sys
+
+    page = (DOCS / "harbour-wide.md").read_text()
+    done = subprocess.run([sys.executable, "scripts/harbour_results.py", "--check"], cwd=ROOT, capture_output=True)
+    assert done.returncode == 0, "docs/harbour-wide.md's table is not its shipped tests: run scripts/harbour_results.py"
+    tests = {p.stem: json.loads(p.read_text()) for p in (ROOT / "docs" / "results" / "harbour" / "tests").glob("*.json")}
+    text = " ".join(page.split())
+    for stem, share in (("learned-seed10", "31 %"), ("known-seed10", "46 %"), ("greybox-seed10", "48 %")):
+        assert f"{100 * tests[stem]['success_rate']:.0f} %" == share and share in text
+    nmpc = tests["nmpc"]
+    assert f"{round(nmpc['success_rate'] * 200)} of 200 ({100 * nmpc['success_rate']:.0f} %)" in text
+    specialist = tests["specialist-sgac-governor-case1"]
+    assert f"succeeds from {round(specialist['success_rate'] * 200)} of the 200 poses" in text
