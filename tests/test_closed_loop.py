@@ -257,6 +257,7 @@ def test_bad_controller_is_one_line_error_naming_the_file(controller_fmu: Path, 
                                                           capsys: pytest.CaptureFixture, which: str) -> None:
     path, needle = bad_controllers(controller_fmu, tmp_path, vessel_fmu_path)[which]
     out = tmp_path / "out" / "t.csv"
+    out.parent.mkdir()  # a missing --out folder is refused first (tests/test_user_cli.py)
     assert main(["simulate", "--case", "1", "--controller", str(path), "--out", str(out)]) == 2
     err = capsys.readouterr().err
     assert len(err.strip().splitlines()) == 1 and "Traceback" not in err, err

@@ -119,7 +119,7 @@ def test_eval_sidecars_record_the_current_and_the_viewer_draws_it(tmp_path: Path
     assert weather["current_speed"] == 0.02 and weather["current_direction_deg"] == pytest.approx(90.0)
     rec, *_ = build_scene([traj])
     paths = {command[1] for command in rec.commands}
-    assert any(p.endswith("/weather/current") for p in paths) and any(p.endswith("/weather/wind") for p in paths)
+    assert any(p.endswith("/weather/0/current") for p in paths) and any(p.endswith("/weather/0/wind") for p in paths)
     still = tmp_path / "still"
     assert main(["eval", str(run), "--quiet", "--traj-out", str(still)]) == 0
     rec, *_ = build_scene([read_trajectory(still / "case1_episode000.csv")])
