@@ -23,8 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
-from fmu.collision import HarborLayer
-from fmu.harbor import Harbor, load_harbor
+from fmu.harbor.collision import HarborLayer
+from fmu.harbor.harbor import Harbor, load_harbor
 
 EXAMPLES_DIR = Path(__file__).resolve().parents[1] / "examples" / "harbors"  # the repository's example harbours (not in the wheel)
 

@@ -1,7 +1,7 @@
 """Would ``torch.compile`` (inductor's CPU backend) speed up the critic update? One TD3 critic
 gradient (eq. 38-39: target with smoothing noise, twin critics, MSE, gradients) at batch 256 timed
 three ways in one process, alternated: autograd, the shipped hand-derived gradients
-(``rlfd.nets.td_grads``) and autograd compiled by ``torch.compile(dynamic=False)``.
+(``rlfd.networks.nets.td_grads``) and autograd compiled by ``torch.compile(dynamic=False)``.
 
     OMP_NUM_THREADS=1 python benchmarks/bench_compile.py
 
@@ -20,7 +20,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from rlfd.nets import EnsembleCritic, make_actor, td_grads  # noqa: E402
+from rlfd.networks.nets import EnsembleCritic, make_actor, td_grads  # noqa: E402
 
 BATCH = 256
 

@@ -20,8 +20,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).parent))
 from bench_fmu import raw_fmi2  # noqa: E402
 
-from fmu.models import build_vessel_fmu  # noqa: E402
-from fmu.runtime import FMU  # noqa: E402
+from fmu.fmi.models import build_vessel_fmu  # noqa: E402
+from fmu.fmi.instance import FMU  # noqa: E402
 from rlfd.envs.berthing import BerthingEnv  # noqa: E402
 from rlfd.envs.batched import BatchedBerthingEnv  # noqa: E402
 

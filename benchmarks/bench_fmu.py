@@ -16,8 +16,9 @@ from ctypes import c_double, c_uint
 import numpy as np
 from fmpy.fmi2 import FMU2Slave
 
-from fmu.models import build_vessel_fmu
-from fmu.runtime import FMU, FMUInstance
+from fmu.fmi.models import build_vessel_fmu
+from fmu.fmi.runtime import FMUInstance
+from fmu.fmi.instance import FMU
 from fmu.twin import euler_step
 from fmu.vessel import DISTURBANCE_NAMES, STATE_NAMES
 

@@ -26,7 +26,7 @@ import torch
 
 from fmu.task import ACT_DIM, OBS_DIM
 from rlfd.config import field_default, make_config
-from rlfd.nets import ACTOR_HIDDEN, CRITIC_HIDDEN
+from rlfd.networks.nets import ACTOR_HIDDEN, CRITIC_HIDDEN
 
 Matmul = tuple[int, int, int, float]  # (m, k, n, times per update): an (m, k) @ (k, n) product
 
@@ -42,12 +42,12 @@ class Keep:
 
 def ours(algo: str, episodes: int, backend: str, model: str, batch: int, warmup: int = 256,
          min_steps: int = 1000, keep: Keep | None = None) -> tuple[float, int]:
-    """Steady-state steps/s of ``rlfd.train.train`` for ``algo``: from metrics.csv's steps and wall_time,
+    """Steady-state steps/s of ``rlfd.training.train.train`` for ``algo``: from metrics.csv's steps and wall_time,
     counted after twice the warm-up so start-up and warm-up do not count. When early episodes crash and
     ``episodes`` gives fewer than ``min_steps`` such steps, the run is resumed with twice the episodes
     until it has them (the first episode after each resume is not counted: it carries the final test).
     ``keep`` (a :class:`Keep`) receives the trainer, whose learner is then timed on its own."""
-    from rlfd.train import train
+    from rlfd.training.train import train
 
     cfg = make_config(algo, drop_foreign=True, backend=backend, episodes=episodes, seed=0, warmup_steps=warmup, model=model,
                       batch_size=batch, eval_every=10**6, checkpoint_every=10**6)
@@ -161,9 +161,9 @@ def label_time(learner, calls: int = 300, repeats: int = 5) -> float:
 
 
 def env_step_time(backend: str, steps: int = 200, repeats: int = 5) -> float:
-    """Seconds per environment step of the training env (``rlfd.evaluate.make_env``, SGAC's defaults),
+    """Seconds per environment step of the training env (``rlfd.evaluation.evaluate.make_env``, SGAC's defaults),
     best of ``repeats`` blocks; an episode that ends is reset outside the timed calls' count."""
-    from rlfd.evaluate import make_env
+    from rlfd.evaluation.evaluate import make_env
 
     env = make_env(make_config("sgac", backend=backend))
     rng = np.random.default_rng(0)
@@ -187,7 +187,7 @@ def sb3_td3(steps: int, backend: str, batch: int) -> tuple[float, str]:
     from stable_baselines3 import TD3
     from stable_baselines3.common.noise import NormalActionNoise
 
-    from rlfd.evaluate import make_env
+    from rlfd.evaluation.evaluate import make_env
 
     cfg = make_config("td3", backend=backend, batch_size=batch)
     env = make_env(cfg)
@@ -205,7 +205,7 @@ def sb3_td3(steps: int, backend: str, batch: int) -> tuple[float, str]:
 def real_run() -> float:
     """Wall time (s) of the shipped pretrained run's own command (examples/pretrained/sgac-case1/COMMAND)."""
     from rlfd.config import TrainConfig
-    from rlfd.train import train
+    from rlfd.training.train import train
 
     cfg = TrainConfig.load(Path(__file__).resolve().parents[1] / "examples" / "pretrained" / "sgac-case1" / "config.json")
     with tempfile.TemporaryDirectory() as tmp:
@@ -250,7 +250,7 @@ def main() -> int:
         learner = keep.trainer.learner
         rates[algo] = rate
         matmuls = update_matmuls(algo, b, learner.cfg.actor_delay)
-        torch.set_flush_denormal(True)  # as rlfd.trainer.Trainer.run trains (subnormals flushed)
+        torch.set_flush_denormal(True)  # as rlfd.training.trainer.Trainer.run trains (subnormals flushed)
         macs = multiply_adds(matmuls)
         t_update, t_limit = update_and_limit(learner, matmuls)
         ratio = t_update / t_limit

@@ -17,11 +17,11 @@ import time
 
 import numpy as np
 
-from fmu.models import build_vessel_fmu
-from fmu.collision import HarborLayer
-from fmu.harbor import paper_harbor
-from fmu.master import Connection, ExternalHandle, Master, Stepper
-from fmu.runtime import FMUComponent
+from fmu.fmi.models import build_vessel_fmu
+from fmu.harbor.collision import HarborLayer
+from fmu.harbor.harbor import paper_harbor
+from fmu.cosim.master import Connection, ExternalHandle, Master, Stepper
+from fmu.fmi.fmu_component import FMUComponent
 from fmu.vessel import START_CASES, STATE_NAMES
 
 ACTIONS = ("tau_u", "tau_r")

@@ -23,10 +23,10 @@ sys.path.insert(0, str(ROOT / "tests"))  # the masters' wrappers live with the t
 
 import cross_master as cm  # noqa: E402
 
-from fmu.models import build_vessel_fmu  # noqa: E402
-from fmu.ssp_export import export_system  # noqa: E402
+from fmu.fmi.models import build_vessel_fmu  # noqa: E402
+from fmu.cosim.ssp_export import export_system  # noqa: E402
 from fmu.vessel import PAPER_VESSEL  # noqa: E402
-from rlfd.export import export_fmu  # noqa: E402
+from rlfd.export.export import export_fmu  # noqa: E402
 
 
 DISTURBANCE = (0.02, 0.02, 0.005)  # tau_d_u N, tau_d_v N, tau_d_r N m: 2 % of full thrust, 0.5 % of full moment

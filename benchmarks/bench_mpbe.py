@@ -1,4 +1,4 @@
-"""MPBE's per-step label (one visited state) three ways: the C rollout (rlfd.mpbe_kernel, the default),
+"""MPBE's per-step label (one visited state) three ways: the C rollout (rlfd.mpbe.mpbe_kernel, the default),
 numpy on float64 copies of the weights, numpy on the live float32 views (the same labels bit for bit).
 
     OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 python benchmarks/bench_mpbe.py --horizon 10
@@ -24,7 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from benchmarks.bench_learners import Keep  # noqa: E402
 from rlfd.config import make_config  # noqa: E402
-from rlfd.train import train  # noqa: E402
+from rlfd.training.train import train  # noqa: E402
 
 
 def main() -> int:

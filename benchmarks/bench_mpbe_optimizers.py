@@ -27,7 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from benchmarks.bench_learners import Keep  # noqa: E402
 from rlfd.config import make_config  # noqa: E402
-from rlfd.train import train  # noqa: E402
+from rlfd.training.train import train  # noqa: E402
 
 SETUPS = (  # label, optimizer, model, sequences, iterations
     ("shooting, M = 10", "shooting", "learned", 10, 1),
@@ -48,8 +48,8 @@ def main() -> int:
     torch.set_num_threads(1)
     print("command: OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 python benchmarks/bench_mpbe_optimizers.py "
           f"--episodes {args.episodes} --rounds {args.rounds}")
-    from rlfd.dynamics import EnsembleModel, GreyBoxModel, KnownModel
-    from rlfd.mpbe import MPBE
+    from rlfd.mpbe.dynamics import EnsembleModel, GreyBoxModel, KnownModel
+    from rlfd.mpbe.mpbe import MPBE
 
     cfg = make_config("sgac", drop_foreign=True, backend="twin", episodes=args.episodes, seed=0, warmup_steps=256,
                       limit_handling="governor", eval_every=10**6, checkpoint_every=10**6)

@@ -47,9 +47,9 @@ def rows(path: Path) -> list[dict[str, str]]:
 
 
 def start_up_seconds() -> float:
-    """What a fresh worker process costs before it trains: the interpreter, torch and rlfd.train."""
+    """What a fresh worker process costs before it trains: the interpreter, torch and rlfd.training.train."""
     start = time.perf_counter()
-    subprocess.run([sys.executable, "-c", "import torch, rlfd.train; torch.set_num_threads(1)"], check=True)
+    subprocess.run([sys.executable, "-c", "import torch, rlfd.training.train; torch.set_num_threads(1)"], check=True)
     return time.perf_counter() - start
 
 
@@ -66,7 +66,7 @@ def main() -> int:
         sweep.write_text(SWEEP.format(runs=args.runs, episodes=args.episodes, backend=args.backend))
         subprocess.run([berth(), "fmu", "build", "--out", str(Path(tmp) / "fmu")], check=True, capture_output=True)
         print(f"machine: {os.cpu_count()} cores, load average before {os.getloadavg()[0]:.2f}; "
-              f"worker start-up (python + torch + rlfd.train) {start_up_seconds():.1f} s")
+              f"worker start-up (python + torch + rlfd.training.train) {start_up_seconds():.1f} s")
         print(f"sweep: {args.runs} SGAC runs x {args.episodes} episodes, case 1, backend {args.backend}, warmup 300")
         results = {}
         for workers in args.workers:

@@ -18,7 +18,7 @@ import json
 import sys
 from pathlib import Path
 
-from fmu.models import build_vessel_fmu
+from fmu.fmi.models import build_vessel_fmu
 from fmu.trajectory import outcome_line
 from rlfd.cli import main as berth
 

@@ -29,7 +29,7 @@ sys.path.insert(0, str(ROOT))  # run from a checkout without installing
 
 from fmu.errors import UserError  # noqa: E402
 from fmu.files import write_csv  # noqa: E402
-from rlfd.robustness import TOP_SPEED, cell_probe_parser, weather_spec  # noqa: E402
+from rlfd.evaluation.robustness import TOP_SPEED, cell_probe_parser, weather_spec  # noqa: E402
 
 
 def main() -> int:
@@ -39,11 +39,11 @@ def main() -> int:
     parser.add_argument("--moor", action=argparse.BooleanOptionalAction, default=None,
                         help="test on the mooring task (default: the task the run was trained on)")
     args = parser.parse_args()
-    from fmu.environment_fmu import read_environment
-    from fmu.simulate import simulate_case
+    from fmu.environment.environment_fmu import read_environment
+    from fmu.cosim.simulate import simulate_case
     from rlfd.config import TrainConfig
-    from rlfd.evaluate import evaluate_run, governor_estimate_of
-    from rlfd.export import export_fmu
+    from rlfd.evaluation.evaluate import evaluate_run, governor_estimate_of
+    from rlfd.export.export import export_fmu
 
     rows = []
     try:

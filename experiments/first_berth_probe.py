@@ -10,7 +10,7 @@ directions: the trajectory's states are checked step by step with the task's own
   state); ``first_berthed_s`` is that step's time.
 
 Each direction is also marked by whether a steady ship can keep station in the berth zone at all
-(``rlfd.robustness.drift_bound`` zero: the current within the heading tolerance of the berth axis).
+(``rlfd.evaluation.robustness.drift_bound`` zero: the current within the heading tolerance of the berth axis).
 Prints the totals per learner and per kind of direction, and writes one CSV row per (run, direction).
 
     python experiments/first_berth_probe.py docs/results/robustness/runs/still-water/sgac_* \\
@@ -29,7 +29,7 @@ sys.path.insert(0, str(ROOT))  # run from a checkout without installing
 
 from fmu.errors import UserError  # noqa: E402
 from fmu.files import write_csv  # noqa: E402
-from rlfd.robustness import TOP_SPEED, cell_probe_parser, drift_bound, load_runs, weather_spec  # noqa: E402
+from rlfd.evaluation.robustness import TOP_SPEED, cell_probe_parser, drift_bound, load_runs, weather_spec  # noqa: E402
 
 STATE = ("u", "v", "r", "X", "Y", "psi")
 
@@ -40,7 +40,8 @@ def first_berthed(rows: dict[str, list[float]], task, terminated_early: bool) ->
     last is free of them, and the last one only if the episode ran to T."""
     import numpy as np
 
-    from fmu.task import exceeds_limits, is_berthed
+    from fmu.task import is_berthed
+    from fmu.limits import exceeds_limits
 
     states = np.column_stack([rows[name] for name in STATE])
     clean = np.cumsum(exceeds_limits(states, task.limits)) == 0
@@ -55,7 +56,8 @@ def main() -> int:
     args = cell_probe_parser(__doc__.split("\n\n")[0], "run directories with an actor snapshot").parse_args()
     import torch
 
-    from rlfd.evaluate import make_env, run_episode
+    from rlfd.evaluation.evaluate import make_env
+    from rlfd.envs.episode import run_episode
 
     torch.set_num_threads(1)
     rows = []

@@ -2,9 +2,9 @@
 current? Each run's shipped actor from its own start case under a fixed current from 8 directions,
 with the run's governor two ways:
 
-- as trained: the one-step prediction of eq. (5) in still water (``fmu.task.govern``);
+- as trained: the one-step prediction of eq. (5) in still water (``fmu.limits.govern``);
 - with a one-step estimate (``governor_estimate``, as ``berth eval --governor-estimate`` runs it): the
-  yaw moment that explains the last step (``fmu.task.yaw_disturbance_estimate``, the residual of
+  yaw moment that explains the last step (``fmu.limits.yaw_disturbance_estimate``, the residual of
   eq. (5) from the previous state and the applied tau_r) is added to the prediction
   (``govern(..., yaw_disturbance=...)``); none on the first step.
 
@@ -28,14 +28,15 @@ sys.path.insert(0, str(ROOT))  # run from a checkout without installing
 
 from fmu.errors import UserError  # noqa: E402
 from fmu.files import write_csv  # noqa: E402
-from rlfd.robustness import TOP_SPEED, cell_probe_parser, load_runs, weather_spec  # noqa: E402
+from rlfd.evaluation.robustness import TOP_SPEED, cell_probe_parser, load_runs, weather_spec  # noqa: E402
 
 
 def main() -> int:
     args = cell_probe_parser(__doc__.split("\n\n")[0], "governed run directories with an actor snapshot").parse_args()
     import torch
 
-    from rlfd.evaluate import make_env, run_episode
+    from rlfd.evaluation.evaluate import make_env
+    from rlfd.envs.episode import run_episode
 
     torch.set_num_threads(1)
     rows = []

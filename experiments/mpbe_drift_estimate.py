@@ -29,7 +29,7 @@ sys.path.insert(0, str(ROOT))  # run from a checkout without installing
 
 from fmu.errors import UserError  # noqa: E402
 from fmu.files import write_csv  # noqa: E402
-from rlfd.robustness import TOP_SPEED, cell_probe_parser, weather_spec  # noqa: E402
+from rlfd.evaluation.robustness import TOP_SPEED, cell_probe_parser, weather_spec  # noqa: E402
 
 SMOOTHING = 0.5  # weight of the newest one-step error in the estimate
 
@@ -66,7 +66,8 @@ def main() -> int:
     import torch
 
     from rlfd.config import TrainConfig
-    from rlfd.evaluate import load_learner, make_env, run_episode
+    from rlfd.evaluation.evaluate import load_learner, make_env
+    from rlfd.envs.episode import run_episode
 
     torch.set_num_threads(1)
     rows = []

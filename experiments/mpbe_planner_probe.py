@@ -40,7 +40,7 @@ PLANNERS = {
 
 def planner_policy(learner, env, horizon: int, sequences: int, optimizer: str, seed: int):
     """A fresh MPBE on the learner's actor, target critic and model, acting alone on ``env``."""
-    from rlfd.mpbe import MPBE
+    from rlfd.mpbe.mpbe import MPBE
 
     own = learner.mpbe
     cfg = learner.cfg
@@ -63,7 +63,8 @@ def main() -> int:
     import torch
 
     from rlfd.config import TrainConfig
-    from rlfd.evaluate import load_learner, make_env, run_episode
+    from rlfd.evaluation.evaluate import load_learner, make_env
+    from rlfd.envs.episode import run_episode
 
     torch.set_num_threads(1)
     rows = []

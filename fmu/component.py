@@ -4,7 +4,7 @@ Values cross the interface as float64 numpy arrays in the order of ``inputs`` an
 (Integer and Boolean values too, as 0.0/1.0 or whole numbers), so the master's hot loop does no
 name lookups and no allocation.
 
-Contract the master relies on (``fmu.master``):
+Contract the master relies on (``fmu.cosim.master``):
 
 - ``set_inputs(values)`` copies ``values``: the array belongs to the master (it may be a view of
   the master's signal vector) and changes after the call.

@@ -1,7 +1,7 @@
 """usv-berthing learning: the gymnasium berthing environment, MPBE and the RLfD learners.
 
 ``import rlfd`` registers ``USVBerthing-v0`` with gymnasium and imports no torch; the learning
-modules (``rlfd.nets``, ``rlfd.algos`` ...) import it when used.
+modules (``rlfd.networks.nets``, ``rlfd.algos`` ...) import it when used.
 """
 
 import gymnasium

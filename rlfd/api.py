@@ -15,8 +15,8 @@ of a :class:`~rlfd.envs.BerthingEnv` (also wrapped) the env fixes those that des
 (``ENV_FIELDS``: its case, harbour file, backend, disturbance, limit handling, task), so the saved
 ``config.json`` is the env the model trained on, and what the config cannot record (a constant
 disturbance, a custom hull, another T ...) makes :meth:`Model.save` refuse. ``learn`` runs
-:class:`rlfd.trainer.Trainer` with the given callbacks and nothing else: no files are written
-unless a callback writes them (``rlfd.callbacks``) or you call :meth:`Model.save`.
+:class:`rlfd.training.trainer.Trainer` with the given callbacks and nothing else: no files are written
+unless a callback writes them (``rlfd.training.callbacks``) or you call :meth:`Model.save`.
 """
 
 from __future__ import annotations
@@ -38,15 +38,15 @@ import torch
 
 from fmu.errors import UserError
 from fmu.files import atomic_output
-from fmu.harbor import paper_harbor
+from fmu.harbor.harbor import paper_harbor
 from fmu.vessel import PAPER_HULL, PAPER_VESSEL
 from rlfd.algos import make_learner
-from rlfd.callbacks import BaseCallback, ProgressBar
-from rlfd.checkpoint import LAST, final_actor_state, fit_actor, load_checkpoint, save_actor, save_checkpoint
+from rlfd.training.callbacks import BaseCallback, ProgressBar
+from rlfd.runs.checkpoint import LAST, final_actor_state, fit_actor, load_checkpoint, save_actor, save_checkpoint
 from rlfd.config import TrainConfig, make_config
-from rlfd.dynamics import KnownModel
+from rlfd.mpbe.dynamics import KnownModel
 from rlfd.protocol import check_env, needs_mpbe
-from rlfd.trainer import EpisodeResult, Trainer, seeded
+from rlfd.training.trainer import EpisodeResult, Trainer, seeded
 
 
 # the run config's fields that a BerthingEnv fixes (the env it was built as: make_env rebuilds it)
@@ -67,7 +67,7 @@ class Model:
                  **settings: Any) -> None:
         """``learning_rate`` is the config's ``lr`` (stable-baselines3's name); ``verbose`` 1 prints one
         line per episode on stdout, 0 nothing."""
-        from rlfd.mpbe import harbor_rule
+        from rlfd.mpbe.mpbe import harbor_rule
         from rlfd.task import task_from_harbor
 
         if type(self) is Model:
@@ -109,7 +109,7 @@ class Model:
               total_timesteps: int | None = None, progress_bar: bool = False) -> Model:
         """Train ``episodes`` more episodes (the positional argument counts episodes, not steps), or
         ``total_timesteps`` more environment steps, to the end of the episode that reaches them.
-        ``callback`` is one callback or a list (``rlfd.callbacks``); ``progress``/``progress_bar``
+        ``callback`` is one callback or a list (``rlfd.training.callbacks``); ``progress``/``progress_bar``
         shows a tqdm bar on stderr."""
         if self.slim is not None:
             raise UserError(f"{self.slim}: a slim run (its actor only, no checkpoints/last.pt): it predicts and "
@@ -150,7 +150,8 @@ class Model:
     def evaluate(self, episodes: int = 1, env: Any = None) -> dict[str, Any]:
         """``berth eval``'s JSON for ``episodes`` deterministic test episodes on ``env`` (default the
         model's), seeded as ``berth eval`` seeds them."""
-        from rlfd.evaluate import run_episode, summarise
+        from rlfd.evaluation.evaluate import summarise
+        from rlfd.envs.episode import run_episode
 
         if not isinstance(episodes, int) or isinstance(episodes, bool) or episodes < 1:
             raise UserError(f"must be a whole number >= 1, got {episodes!r}", field="episodes")
@@ -195,7 +196,7 @@ class Model:
         of :meth:`save`) on ``env``; without ``env``, the env the run's config describes (its case,
         harbor, backend ...). A run with ``checkpoints/last.pt`` continues bit for bit; a slim run
         (its newest actor snapshot only, as the shipped ``examples/pretrained``) predicts and evaluates."""
-        from rlfd.evaluate import make_env
+        from rlfd.evaluation.evaluate import make_env
 
         path = Path(path)
         with _run_folder(path) as run:
@@ -260,7 +261,7 @@ def _unrecorded(env: Any) -> str | None:
 def _disturbance_text(env: Any) -> str | None:
     """The env's current and wind (or disturbance FMU, by its absolute path) as a run config's
     ``disturbance``; None when it is its harbour's own (or none)."""
-    from fmu.environment_fmu import EnvironmentFMU
+    from fmu.environment.environment_fmu import EnvironmentFMU
 
     spec = env.environment
     if spec is None or spec is env.harbor.environment:
@@ -281,7 +282,7 @@ def _check_agrees(fixed: dict[str, Any], settings: dict[str, Any], source: str) 
 
 def _same(name: str, ours: Any, theirs: Any) -> bool:
     """Equal settings; harbours by their content (the paper's file is the paper harbour), disturbances as JSON."""
-    from fmu.harbor import resolve_harbor
+    from fmu.harbor.harbor import resolve_harbor
 
     if ours == theirs:
         return True
@@ -379,7 +380,6 @@ class _StepLimit(ProgressBar):
             self.bar.update(result.steps)
             self.bar.set_postfix(ret=f"{result.ret:.1f}", succ=f"{np.mean(trainer.recent):.2f}")
         return trainer.total_steps < self.target
-
 
 
 class SGAC(Model):

@@ -17,12 +17,13 @@ from typing import Any, ClassVar
 
 from fmu.errors import UserError
 from fmu.files import atomic_write, read_json
-from fmu.task import GOVERNOR_MARGIN, LIMIT_HANDLING, TERMINATION_PENALTY
+from fmu.task import TERMINATION_PENALTY
+from fmu.limits import GOVERNOR_MARGIN, LIMIT_HANDLING
 
 ALGOS = ("sgac", "mpddpg", "mpddpg-smbc", "td3")
 BACKENDS = ("fmu", "twin")
 MODELS = ("learned", "known", "greybox", "ensemble")
-MPBE_OPTIMIZERS = ("shooting", "cem", "mppi", "nmpc")  # MPBE's optimisers (rlfd.mpbe; here because this module imports no torch)
+MPBE_OPTIMIZERS = ("shooting", "cem", "mppi", "nmpc")  # MPBE's optimisers (rlfd.mpbe.mpbe; here because this module imports no torch)
 # config.json of a run made before a field existed: the value it ran with (not today's default)
 LEGACY_DEFAULTS: dict[str, Any] = {"limit_handling": "none"}  # (no run trained with cem before mpbe_warm_start)
 LAMBDA_MODES = ("dual", "fixed")
@@ -310,7 +311,7 @@ ALL_FIELDS = frozenset(f.name for c in CONFIGS.values() for f in fields(c))
 def disturbance_spec(text: str) -> object:
     """The parsed spec of a ``disturbance`` setting (JSON text: a current and wind, or a disturbance
     FMU by path), or ConfigError naming the field."""
-    from fmu.environment_fmu import parse_environment
+    from fmu.environment.environment_fmu import parse_environment
     from fmu.files import parse_json
 
     try:
@@ -323,7 +324,7 @@ def disturbance_spec(text: str) -> object:
 
 def disturbance_text(value: str) -> str:
     """``--disturbance SPEC``: JSON text, or the path of a .json file holding it -> canonical JSON text."""
-    from fmu.environment_fmu import read_environment
+    from fmu.environment.environment_fmu import read_environment
 
     if value.endswith(".json"):  # a disturbance FMU's relative path starts from the file's folder
         try:

@@ -7,7 +7,7 @@ Every learner: the gymnasium API (``reset(seed=...)`` -> ``(obs, info)``, ``step
 
 The MPBE learners (SGAC, MP-DDPG plain and with SM & BC) also need what MPBE plans with: on the
 unwrapped env a ``task`` (:class:`rlfd.task.BerthTask`: the target, reward and berth zone), a
-``harbor`` (:class:`fmu.harbor.Harbor`: the redundancy rule) and a ``vessel``
+``harbor`` (:class:`fmu.harbor.harbor.Harbor`: the redundancy rule) and a ``vessel``
 (:class:`fmu.vessel.VesselParams`: the known model), and in ``info`` the raw SI state
 ``info["state"]`` (6 numbers) after reset and step and the previous action ``info["prev_action"]``
 after step. TD3 needs only the gymnasium API.

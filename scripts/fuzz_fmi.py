@@ -80,7 +80,7 @@ CHUNK = 10_000  # sequences per driver process (a process that dies is restarted
 
 
 def compiler() -> str:
-    from fmu.build import find_compiler
+    from fmu.fmi.build import find_compiler
 
     return find_compiler()
 
@@ -108,10 +108,10 @@ def sanitizer_env() -> dict[str, str]:
 
 
 def random_policy(seed: int = 0, hidden: tuple[int, ...] = (16,), inputs: int | None = None):
-    """A tiny randomly initialised actor (9 or ``inputs`` -> hidden -> 2, ReLU then tanh) as rlfd.export.PolicyWeights."""
+    """A tiny randomly initialised actor (9 or ``inputs`` -> hidden -> 2, ReLU then tanh) as rlfd.export.export.PolicyWeights."""
     import numpy as np
 
-    from rlfd.export import PolicyWeights
+    from rlfd.export.policy import PolicyWeights
     from rlfd.task import ACT_DIM, OBS_DIM
 
     rng = np.random.default_rng(seed)
@@ -129,23 +129,23 @@ def build_fmu(kind: str, work: Path, controller_run: str | Path = PRETRAINED_RUN
     for ``"random"``, from a tiny random actor."""
     work.mkdir(parents=True, exist_ok=True)
     if kind == "vessel":
-        from fmu.models import build_vessel_fmu
+        from fmu.fmi.models import build_vessel_fmu
 
         return build_vessel_fmu(work, use_cache=False, fmi_version=fmi_version)
     if kind == "environment":  # with a small current field: its code is the uniform one's plus the field's
-        from fmu.environment import CurrentField
-        from fmu.models import build_environment_fmu
+        from fmu.environment.environment import CurrentField
+        from fmu.environment.model import build_environment_fmu
 
         field = CurrentField(0.0, 0.0, 5.0, 3.0, ((0.0, 0.01, 0.02), (0.01, 0.0, -0.01)), ((0.0, 0.0, 0.0), (0.02, 0.01, 0.0)))
         return build_environment_fmu(work, use_cache=False, fmi_version=fmi_version, current_field=field)
     if kind != "controller":
         raise ValueError(kind)
-    from rlfd.export import actor_to_fmu, export_fmu
+    from rlfd.export.export import actor_to_fmu, export_fmu
     from rlfd.task import BerthTask
 
     out = work / "controller.fmu"
     if str(controller_run) == "random":  # the plain controller's code plus governor.h, estimate.h and the drift entries
-        from fmu.task import GOVERNOR_MARGIN, OperatingLimits
+        from fmu.limits import GOVERNOR_MARGIN, OperatingLimits
 
         task = BerthTask(observe_drift=True)
         return actor_to_fmu(random_policy(inputs=task.obs_dim), task, out, {"algorithm": "random"}, fmi_version=fmi_version,
@@ -166,7 +166,7 @@ def extract_sources(fmu_path: Path, target: Path) -> Path:
 def build_fuzzer(sources: Path, out: Path, cc: str | None = None, driver: Path = DRIVER, fmi_version: int | None = None) -> Path:
     """Compile the fuzz driver with the FMU's C sources and the sanitizers into the executable ``out``;
     ``fmi_version`` 3 takes the FMI 3.0 driver and definitions (None: from the sources' wrapper)."""
-    from fmu.build import _fmi_header_dir, werror_flags
+    from fmu.fmi.build import _fmi_header_dir, werror_flags
 
     cc = cc or compiler()
     if fmi_version is None:

@@ -3,7 +3,7 @@
 For each paper case and each condition (still water; the hull 10 % off the model in either
 direction; a 10 % current from 8 directions) it runs
 
-- NMPC (``rlfd.nmpc``, CasADi/IPOPT, the paper's hull as its model) on the FMU backend, and
+- NMPC (``rlfd.mpbe.nmpc``, CasADi/IPOPT, the paper's hull as its model) on the FMU backend, and
 - the exported controller FMUs of the shipped grid runs (SGAC and TD3, seeds 0-9, 700 episodes;
   feedthrough, so they act as ``berth eval`` does) in ``berth simulate``'s master, FMUs only,
 
@@ -68,7 +68,7 @@ def metrics(columns: dict, task: BerthTask) -> dict:
 
 def nmpc_cell(case: int, settings: dict) -> dict:
     from rlfd.envs.berthing import BerthingEnv
-    from rlfd.nmpc import off_model_hull, run_nmpc
+    from rlfd.mpbe.nmpc import off_model_hull, run_nmpc
 
     environment = {"current": settings["current"]} if "current" in settings else None
     env = BerthingEnv(case=case, backend="fmu", environment=environment, vessel=off_model_hull(settings.get("hull_error", 0.0)))
@@ -83,10 +83,10 @@ def nmpc_cell(case: int, settings: dict) -> dict:
 
 
 def fmu_cell(controller: Path, case: int, settings: dict, task: BerthTask) -> dict:
-    from fmu.environment import DisturbanceSpec  # noqa: F401  (the spec's parser)
-    from fmu.environment_fmu import parse_environment
-    from fmu.simulate import simulate_case
-    from rlfd.nmpc import off_model_hull
+    from fmu.environment.environment import DisturbanceSpec  # noqa: F401  (the spec's parser)
+    from fmu.environment.environment_fmu import parse_environment
+    from fmu.cosim.simulate import simulate_case
+    from rlfd.mpbe.nmpc import off_model_hull
 
     environment = parse_environment({"current": settings["current"]}, "spec") if "current" in settings else None
     hull = off_model_hull(settings.get("hull_error", 0.0))
@@ -100,7 +100,8 @@ def fmu_cell(controller: Path, case: int, settings: dict, task: BerthTask) -> di
 
 def policy_step_us(controller: Path, steps: int = 20000) -> float:
     """Microseconds per doStep of an exported controller FMU (inputs set, step, outputs read; best of 3)."""
-    from fmu.runtime import FMU, FMUInstance
+    from fmu.fmi.runtime import FMUInstance
+    from fmu.fmi.instance import FMU
     from fmu.vessel import START_CASES, STATE_NAMES
 
     fmu = FMU(controller)
@@ -150,8 +151,8 @@ def main() -> int:
     parser.add_argument("--seeds", type=int, nargs="*", default=list(range(10)))
     parser.add_argument("--table-only", action="store_true", help="rebuild the table from OUT/cells.json")
     args = parser.parse_args()
-    from fmu.harbor import paper_harbor
-    from rlfd.export import export_fmu
+    from fmu.harbor.harbor import paper_harbor
+    from rlfd.export.export import export_fmu
 
     task = task_from_harbor(paper_harbor())
     cells_path = args.out / "cells.json"

@@ -1,7 +1,7 @@
 """Run the results grid (or a hyper-parameter comparison) as a sweep and write a markdown report
 from the measured metrics. The grid is the sweep file ``examples/sweeps/results.toml``; running it
-is ``berth sweep`` (rlfd.sweep_run: resumable, finished runs skipped, ``--jobs`` local processes
-with one torch thread each); the page is rlfd.sweep_report.
+is ``berth sweep`` (rlfd.sweep.sweep_run: resumable, finished runs skipped, ``--jobs`` local processes
+with one torch thread each); the page is rlfd.sweep.sweep_report.
 
     # the grid of docs/results.md (examples/sweeps/results.toml: 10 seeds, within the operating limits)
     python scripts/run_results.py grid --runs runs/results --out docs/results.md
@@ -26,8 +26,8 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))  # run from a checkout without installing
 
 from fmu.errors import UserError  # noqa: E402
-from rlfd.sweep import Run, Sweep, load_sweep, parse_override  # noqa: E402
-from rlfd.sweep_report import entries, report  # noqa: E402
+from rlfd.sweep.sweep import Run, Sweep, load_sweep, parse_override  # noqa: E402
+from rlfd.sweep.sweep_report import entries, report  # noqa: E402
 
 ALGOS = ("td3", "mpddpg", "mpddpg-smbc", "sgac")
 RESULTS_SWEEP = ROOT / "examples" / "sweeps" / "results.toml"
@@ -110,7 +110,7 @@ def main() -> int:
     try:
         sweep = grid_sweep(args) if args.mode == "grid" else compare_sweep(args)
         if not args.report_only:
-            from rlfd.sweep_run import run_sweep
+            from rlfd.sweep.sweep_run import run_sweep
 
             outcomes = run_sweep(sweep, args.runs, workers=args.jobs)
             failed = [o for o in outcomes if o.status == "failed"]

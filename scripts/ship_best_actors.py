@@ -23,10 +23,10 @@ sys.path.insert(0, str(ROOT))  # run from a checkout without installing
 sys.path.insert(0, str(ROOT / "scripts"))
 
 from fmu.errors import UserError  # noqa: E402
-from rlfd.checkpoint import newest_snapshot  # noqa: E402
-from rlfd.sweep import load_sweep  # noqa: E402
-from rlfd.sweep_report import LAST_EVALS, summarise  # noqa: E402
-from rlfd.sweep_state import finished  # noqa: E402
+from rlfd.runs.checkpoint import newest_snapshot  # noqa: E402
+from rlfd.sweep.sweep import load_sweep  # noqa: E402
+from rlfd.sweep.sweep_report import LAST_EVALS, summarise  # noqa: E402
+from rlfd.sweep.sweep_state import finished  # noqa: E402
 from ship_runs import copy_slim  # noqa: E402
 
 README = """# {learner}, case {case}, within the operating limits

@@ -1,7 +1,7 @@
 """Copy the finished runs of a sweep, slim, next to the page they make: config.json, metrics.csv,
 evaluations.csv, final_test.json, provenance.json and the final actor snapshot (``checkpoints/actor_epNNNNN.pt``,
 4 kB; no replay buffer), so ``berth eval``, ``robustness``, ``plot`` and ``export`` work on the
-copies. A slim run counts as finished for ``berth sweep`` (rlfd.sweep_state.finished), so a sweep
+copies. A slim run counts as finished for ``berth sweep`` (rlfd.sweep.sweep_state.finished), so a sweep
 resumed on the copies trains only what is missing.
 
     python scripts/ship_runs.py examples/sweeps/limits.toml runs/limits docs/results/limits
@@ -18,10 +18,10 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))  # run from a checkout without installing
 
 from fmu.errors import UserError  # noqa: E402
-from rlfd.checkpoint import newest_snapshot  # noqa: E402
-from rlfd.provenance import PROVENANCE  # noqa: E402
-from rlfd.sweep import load_sweep  # noqa: E402
-from rlfd.sweep_state import finished  # noqa: E402
+from rlfd.runs.checkpoint import newest_snapshot  # noqa: E402
+from rlfd.runs.provenance import PROVENANCE  # noqa: E402
+from rlfd.sweep.sweep import load_sweep  # noqa: E402
+from rlfd.sweep.sweep_state import finished  # noqa: E402
 
 SLIM = ("config.json", "metrics.csv", "evaluations.csv", "final_test.json", PROVENANCE)
 

@@ -14,6 +14,6 @@ os.environ.setdefault("USV_BERTHING_WERROR", "1")
 @pytest.fixture(scope="session")
 def vessel_fmu_path(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """``vessel.fmu`` built without the cache (so the sources under test are the ones compiled)."""
-    from fmu.models import build_vessel_fmu
+    from fmu.fmi.models import build_vessel_fmu
 
     return build_vessel_fmu(tmp_path_factory.mktemp("vessel_fmu"), use_cache=False)

@@ -11,8 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
-from fmu.collision import HarborLayer
-from fmu.harbor import Harbor, paper_harbor
+from fmu.harbor.collision import HarborLayer
+from fmu.harbor.harbor import Harbor, paper_harbor
 from fmu.vessel import ACTION_NAMES, DISTURBANCE_NAMES, PAPER_HULL, STATE_NAMES
 
 CONNECTIONS = ([("vessel", n, "controller", n) for n in STATE_NAMES]
@@ -55,8 +55,8 @@ def disturbance_values(disturbance: Sequence[float] | None) -> dict[str, float]:
 
 def ours(controller: Path, case: int, steps: int = STEPS, controller_parameters: Mapping[str, float] | None = None,
          disturbance: Sequence[float] | None = None) -> Loop:
-    """``berth simulate --controller`` (fmu.simulate.simulate_case: it stops at a wall)."""
-    from fmu.simulate import simulate_case
+    """``berth simulate --controller`` (fmu.cosim.simulate.simulate_case: it stops at a wall)."""
+    from fmu.cosim.simulate import simulate_case
 
     sim = simulate_case(case, controller_fmu=controller, steps=steps, controller_parameters=controller_parameters,
                         disturbance=None if disturbance is None else np.asarray(disturbance, float))
@@ -90,7 +90,7 @@ def fmpy_ssp(ssp: Path, case: int, steps: int = STEPS, controller_parameters: Ma
     from fmpy.ssp.ssd import Parameter, ParameterSet
     from lxml import etree
 
-    from fmu.ssp import NS
+    from fmu.cosim.ssp import NS
 
     # the .ssd's bindings, read here: fmpy's read_ssd shares one list of bindings between components
     root = etree.fromstring(zipfile.ZipFile(ssp).read("SystemStructure.ssd"))

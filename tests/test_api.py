@@ -15,7 +15,7 @@ from fmu.errors import UserError
 from rlfd.api import SGAC, TD3, Model
 from rlfd.config import make_config
 from rlfd.envs import BerthingEnv
-from rlfd.train import train
+from rlfd.training.train import train
 
 ROOT = Path(__file__).resolve().parent.parent
 TINY = dict(warmup_steps=100, batch_size=32, model_updates=5)

@@ -10,9 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fmu.approach import held_out_poses, pose_problem
+from fmu.harbor.approach import held_out_poses, pose_problem
 from fmu.errors import UserError
-from fmu.harbor import Harbor, load_harbor, paper_harbor
+from fmu.harbor.harbor import Harbor, load_harbor, paper_harbor
 from fmu.vessel import PAPER_HULL
 from rlfd.cli import main
 
@@ -40,7 +40,7 @@ def test_the_held_out_poses_are_the_same_every_time_and_not_a_training_draw() ->
 
 def test_training_episodes_start_from_poses_of_the_region_drawn_reproducibly() -> None:
     from rlfd.config import make_config
-    from rlfd.evaluate import make_env
+    from rlfd.evaluation.evaluate import make_env
 
     env = make_env(make_config("sgac", starts="approach", backend="twin"))
     env.reset(seed=7)
@@ -163,7 +163,7 @@ def test_a_bad_map_request_is_one_line(argv: list[str], says: str, tmp_path: Pat
 
 
 def test_robustness_takes_the_pose_set(tmp_path: Path) -> None:
-    from rlfd.robustness import read_cells
+    from rlfd.evaluation.robustness import read_cells
 
     poses = tmp_path / "p.csv"
     poses.write_text("X,Y,psi_deg\n9.0,5.0,270\n6.0,3.0,180\n")

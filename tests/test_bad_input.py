@@ -134,7 +134,7 @@ def _pickle_bytes() -> bytes:
 def _fmu_case(name: str, make: Callable[[Path, Path], None], says: str = "") -> Case:
     """A damaged copy of the vessel FMU as the vessel of a system (or, as it is, given as a controller)."""
     def prepare(folder: Path) -> list[str]:
-        from fmu.models import build_vessel_fmu
+        from fmu.fmi.models import build_vessel_fmu
 
         make(Path(build_vessel_fmu()), folder / "c.fmu")
         if name == "vessel-as-controller":

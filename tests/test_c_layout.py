@@ -18,7 +18,7 @@ import fmpy
 import numpy as np
 import pytest
 
-from fmu import build
+from fmu.fmi import build
 from fmu.errors import UserError
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -108,7 +108,7 @@ def test_c_warnings_are_errors_in_the_tests_and_warnings_for_users(tmp_path: Pat
 
 
 def test_the_build_key_follows_werror_and_the_core(monkeypatch: pytest.MonkeyPatch) -> None:
-    from fmu.models import VESSEL_SOURCES, VESSEL_SPEC
+    from fmu.fmi.models import VESSEL_SOURCES, VESSEL_SPEC
 
     for version in build.FMI_VERSIONS:
         files = build._collect_files(VESSEL_SPEC, VESSEL_SOURCES, version)
@@ -128,7 +128,7 @@ def test_the_build_key_follows_werror_and_the_core(monkeypatch: pytest.MonkeyPat
 def fmus(tmp_path_factory: pytest.TempPathFactory) -> dict[tuple[str, int], Path]:
     """Vessel, controller (a small random actor with governor and drift estimate), environment with a
     current field and the uniform one, FMI 2.0 and 3.0, built from the current sources (no cache)."""
-    from fmu.models import build_environment_fmu
+    from fmu.environment.model import build_environment_fmu
 
     work = tmp_path_factory.mktemp("layout_fmus")
     built = {}

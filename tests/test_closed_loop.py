@@ -16,8 +16,8 @@ import pytest
 import torch
 from fmu_files import corrupt_member, rewrite_fmu
 
-from fmu.annotations import read_provenance
-from fmu.simulate import simulate_case
+from fmu.fmi.annotations import read_provenance
+from fmu.cosim.simulate import simulate_case
 from fmu.trajectory import TRAJECTORY_COLUMNS, read_trajectory
 from fmu.vessel import ACTION_NAMES, STATE_NAMES
 from rlfd.cli import main
@@ -51,7 +51,7 @@ def trained_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     if shipped:
         return shipped[0]
     from rlfd.config import make_config
-    from rlfd.train import train
+    from rlfd.training.train import train
 
     cfg = make_config(algo="td3", backend="twin", episodes=3, seed=1, warmup_steps=100, batch_size=32,
                       eval_every=3, checkpoint_every=3)
@@ -60,14 +60,14 @@ def trained_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.fixture(scope="module")
 def controller_fmu(trained_run: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    from rlfd.export import export_fmu
+    from rlfd.export.export import export_fmu
 
     return export_fmu(trained_run, tmp_path_factory.mktemp("closed_loop") / "ctrl.fmu")
 
 
 @pytest.fixture(scope="module")
 def feedthrough_fmu(trained_run: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    from rlfd.export import export_fmu
+    from rlfd.export.export import export_fmu
 
     return export_fmu(trained_run, tmp_path_factory.mktemp("closed_loop") / "ctrl_ft.fmu", feedthrough=True)
 
@@ -82,7 +82,7 @@ def system_dir(controller_fmu: Path, tmp_path: Path) -> Path:
 
 
 def torch_actor(run_dir: Path) -> torch.nn.Module:
-    from rlfd.nets import make_actor
+    from rlfd.networks.nets import make_actor
 
     actor = make_actor()
     actor.load_state_dict(torch.load(run_dir / "checkpoints" / "last.pt", weights_only=True)["learner"]["actor"])
@@ -107,8 +107,8 @@ def test_controller_fmu_trajectory_equals_python_loop(request: pytest.FixtureReq
     the --feedthrough one alike in our Gauss-Seidel master."""
     controller_fmu = request.getfixturevalue("controller_fmu" if variant == "predictive" else "feedthrough_fmu")
     from rlfd.envs.berthing import BerthingEnv
-    from rlfd.evaluate import run_episode
-    from rlfd.export import load_run
+    from rlfd.envs.episode import run_episode
+    from rlfd.export.policy import load_run
 
     out = simulate("--controller", str(controller_fmu), "--case", str(case), "--out", str(tmp_path / "fmu.csv"))
     traj = read_trajectory(out)
@@ -161,8 +161,8 @@ def test_system_gives_the_same_trajectory_as_controller(controller_fmu: Path, sy
 def test_constant_controller_equals_its_actions_and_stops_at_the_violation(tmp_path: Path) -> None:
     """A network that outputs full ahead whatever the state: the closed loop must give the open-loop
     trajectory of those actions exactly, stop at the boundary violation and keep that row."""
-    from rlfd.export import actor_to_fmu
-    from rlfd.nets import make_actor
+    from rlfd.export.export import actor_to_fmu
+    from rlfd.networks.nets import make_actor
     from rlfd.task import BerthTask
 
     actor = make_actor()

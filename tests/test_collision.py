@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fmu.collision import OUTPUT_NAMES, HarborLayer
-from fmu.harbor import Harbor, load_harbor, paper_harbor
+from fmu.harbor.collision import OUTPUT_NAMES, HarborLayer
+from fmu.harbor.harbor import Harbor, load_harbor, paper_harbor
 from fmu.vessel import PAPER_HULL
 
 EXAMPLES_DIR = Path(__file__).resolve().parents[1] / "examples" / "harbors"  # the repository's example harbours (not in the wheel)

@@ -13,11 +13,12 @@ import torch
 from fmpy import read_model_description
 from fmpy.fmi2 import FMU2Slave
 
-from fmu.annotations import read_provenance
+from fmu.fmi.annotations import read_provenance
 from fmu.twin import integrate
 from fmu.vessel import PAPER_VESSEL, STATE_NAMES, VesselParams
-from rlfd.export import actor_to_fmu, as_policy, policy_numpy
-from rlfd.nets import make_actor
+from rlfd.export.export import actor_to_fmu
+from rlfd.export.policy import as_policy, policy_numpy
+from rlfd.networks.nets import make_actor
 from rlfd.task import BerthTask
 
 TASK = BerthTask()

@@ -11,10 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fmu.environment import CurrentField, Environment, current_force, disturbance, hull_centre, read_current_field
+from fmu.environment.environment import CurrentField, Environment, current_force, disturbance, hull_centre, read_current_field
 from fmu.errors import UserError
-from fmu.models import build_environment_fmu
-from fmu.runtime import FMUInstance
+from fmu.environment.model import build_environment_fmu
+from fmu.fmi.runtime import FMUInstance
 from fmu.vessel import DISTURBANCE_NAMES, PAPER_VESSEL
 from rlfd.cli import main
 

@@ -10,10 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fmu.environment import parse_disturbance
+from fmu.environment.environment import parse_disturbance
 from fmu.errors import UserError
-from fmu.master import Connection, Master
-from fmu.runtime import FMUComponent
+from fmu.cosim.master import Connection, Master
+from fmu.fmi.fmu_component import FMUComponent
 from fmu.vessel import DISTURBANCE_NAMES, STATE_NAMES
 from rlfd.cli import main
 from rlfd.envs import BerthingEnv
@@ -23,7 +23,7 @@ CURRENT = {"current": {"speed": 0.03, "direction_deg": 135}, "wind": {"speed": 1
 
 
 def test_the_env_under_a_current_and_wind_equals_the_environment_fmu_in_the_master(vessel_fmu_path: Path) -> None:
-    from fmu.models import build_environment_fmu
+    from fmu.environment.model import build_environment_fmu
 
     env = BerthingEnv(case=1, backend="fmu", environment=CURRENT)
     env.reset(seed=0)

@@ -1,6 +1,6 @@
 """A controller that observes the drift, exported (docs/robustness.md, "The drift"; docs/export.md): the
 controller FMU computes the disturbance that explains its last step (fmu/c/controller/estimate.h,
-``fmu.task.disturbance_estimate``) and observes it like the env; the ONNX graph takes it as an input."""
+``fmu.limits.disturbance_estimate``) and observes it like the env; the ONNX graph takes it as an input."""
 
 from __future__ import annotations
 
@@ -11,13 +11,15 @@ import numpy as np
 import pytest
 import torch
 
-from fmu.annotations import read_provenance
+from fmu.fmi.annotations import read_provenance
 from fmu.errors import UserError
-from fmu.task import GOVERNOR_MARGIN, OperatingLimits, disturbance_estimate
+from fmu.limits import GOVERNOR_MARGIN, OperatingLimits, disturbance_estimate
 from fmu.twin import euler_step
 from rlfd.cli import main
-from rlfd.export import actor_to_fmu, actor_to_onnx, as_policy, policy_numpy
-from rlfd.nets import make_actor
+from rlfd.export.export import actor_to_fmu
+from rlfd.export.onnx_graph import actor_to_onnx
+from rlfd.export.policy import as_policy, policy_numpy
+from rlfd.networks.nets import make_actor
 from rlfd.task import BerthTask
 from tests.test_controller_variants import jacobi_run, slow_states
 
@@ -32,7 +34,7 @@ def drift_actor(seed: int) -> torch.nn.Module:
 
 
 def last_step_drifts(states: np.ndarray, applied: np.ndarray) -> np.ndarray:
-    """fmu.task.disturbance_estimate over each step into states[k], with the action applied over it (0 for the first)."""
+    """fmu.limits.disturbance_estimate over each step into states[k], with the action applied over it (0 for the first)."""
     drifts = np.zeros((len(states), 3))
     drifts[1:] = disturbance_estimate(states[:-1], applied[:-1], states[1:])
     return drifts
@@ -55,7 +57,7 @@ def drift_fmus(tmp_path_factory: pytest.TempPathFactory) -> tuple[torch.nn.Modul
 @pytest.mark.parametrize("variant", ["feedthrough", "predictive"])
 def test_the_fmu_observes_the_documented_drift(drift_fmus, variant: str, estimate: bool) -> None:
     """Driven in the Jacobi order, the FMU's action is the task core's policy on the observation that ends in
-    fmu.task.disturbance_estimate: the feedthrough variant's over the step into its inputs s_k (as the env
+    fmu.limits.disturbance_estimate: the feedthrough variant's over the step into its inputs s_k (as the env
     observes it); the predictive one's over the step into s_k too, added in full to its eq. (5) prediction
     of s_k+1. With the governor's estimate, the governor adds the drift's yaw entry."""
     actor, fmus = drift_fmus
@@ -117,7 +119,7 @@ def test_a_shipped_drift_run_exports_and_its_feedthrough_fmu_flies_as_berth_eval
     exported feedthrough controller (FMUs only, either FMI face) follows berth eval's trajectory (torch actor,
     the env's drift), on the paper's task (no mooring: the harbour's act, not the controller's)."""
     from fmu.trajectory import read_trajectory
-    from rlfd.robustness import TOP_SPEED, weather_spec
+    from rlfd.evaluation.robustness import TOP_SPEED, weather_spec
 
     spec = weather_spec(0.1 * TOP_SPEED, 135.0)
     fmu = tmp_path / "c.fmu"
@@ -143,10 +145,10 @@ def test_the_exported_drift_controller_moors_in_co_simulation_as_in_the_robustne
     harbour making the lines fast at the first berthed state (simulate --moor): each of the 8 directions at
     10 % current gives the success, the mooring step and the final error of the shipped robustness cells of
     the same run (docs/results/robustness-drift/cells.csv: 6 successes, 2 failures off the quay)."""
-    from fmu.environment_fmu import read_environment
-    from fmu.simulate import simulate_case
-    from rlfd.export import export
-    from rlfd.robustness import TOP_SPEED, read_cells, weather_spec
+    from fmu.environment.environment_fmu import read_environment
+    from fmu.cosim.simulate import simulate_case
+    from rlfd.export.export import export
+    from rlfd.evaluation.robustness import TOP_SPEED, read_cells, weather_spec
 
     cells = [c for c in read_cells(Path(__file__).resolve().parents[1] / "docs/results/robustness-drift/cells.csv")
              if c.run.endswith(SHIPPED_DRIFT.name) and c.speed_percent == 10.0]
@@ -170,10 +172,10 @@ def test_simulate_moor_on_the_command_line_and_in_a_system(tmp_path: Path, capsy
     import shutil
 
     from fmu.task import is_berthed, task_from_harbor
-    from fmu.harbor import paper_harbor
+    from fmu.harbor.harbor import paper_harbor
     from fmu.trajectory import read_trajectory
     from fmu.vessel import STATE_NAMES
-    from rlfd.robustness import TOP_SPEED, weather_spec
+    from rlfd.evaluation.robustness import TOP_SPEED, weather_spec
 
     fmu = tmp_path / "c.fmu"
     assert main(["export", str(SHIPPED_DRIFT), "--out", str(fmu), "--feedthrough"]) == 0

@@ -208,7 +208,7 @@ def test_batched_twin_agrees_with_env_per_step(limit_handling: str):
         BatchedBerthingEnv(2, limit_handling="terminate")
 
 
-# --- a scripted run into a wall, predicted with geometry written here (not fmu/geometry.py) -------
+# --- a scripted run into a wall, predicted with geometry written here (not fmu/harbor/geometry.py) -------
 HULL = [(0.0, 0.0), (-0.15, 0.1), (-0.6, 0.1), (-0.6, -0.1), (-0.15, -0.1)]  # docs/conventions.md §1: bow first, aft
 HARBOR_FILES = sorted((Path(__file__).resolve().parents[1] / "examples" / "harbors").glob("*.json"))
 

@@ -10,11 +10,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fmu.build import ModelSpec, VariableSpec, build_fmu
-from fmu.environment import Environment, current_force, disturbance, to_body, wind_force
-from fmu.master import Connection, Master
-from fmu.models import VESSEL_UNITS, build_environment_fmu
-from fmu.runtime import FMUComponent, FMUInstance
+from fmu.fmi.build import build_fmu
+from fmu.fmi.description import ModelSpec, VariableSpec
+from fmu.environment.environment import Environment, current_force, disturbance, to_body, wind_force
+from fmu.cosim.master import Connection, Master
+from fmu.fmi.models import VESSEL_UNITS
+from fmu.environment.model import build_environment_fmu
+from fmu.fmi.runtime import FMUInstance
+from fmu.fmi.fmu_component import FMUComponent
 from fmu.vessel import DISTURBANCE_NAMES, PAPER_VESSEL, STATE_NAMES
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -233,7 +236,7 @@ def test_the_numpy_model_equals_the_fmu_on_random_states(environment_fmu: Path) 
 def _harbor_with(folder: Path, environment: dict) -> Path:
     import json
 
-    from fmu.harbor import paper_harbor
+    from fmu.harbor.harbor import paper_harbor
 
     data = {**paper_harbor().to_dict(), "environment": environment}  # the current version (3: the approach region)
     path = folder / "harbor.json"
@@ -310,7 +313,7 @@ def test_the_env_steps_a_disturbance_fmu_named_by_the_harbour(tmp_path: Path) ->
 ])
 def test_a_bad_environment_fmu_is_one_line_naming_the_key(tmp_path: Path, environment: dict, says: str) -> None:
     from fmu.errors import UserError
-    from fmu.harbor import load_harbor
+    from fmu.harbor.harbor import load_harbor
 
     _third_party_fmu(tmp_path)
     with pytest.raises(UserError) as err:

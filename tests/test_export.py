@@ -17,21 +17,15 @@ import numpy as np
 import pytest
 import torch
 
-from fmu.annotations import read_provenance
-from fmu.runtime import FMUInstance
+from fmu.fmi.annotations import read_provenance
+from fmu.fmi.runtime import FMUInstance
 from fmu.vessel import PAPER_VESSEL, STATE_NAMES
 from rlfd.cli import main
 from fmu.task import DIVERGED_SPEED, DIVERGED_YAW_RATE, OBS_BOUND, BerthTask, observation
-from rlfd.export import (
-    PolicyWeights,
-    actor_to_fmu,
-    actor_to_onnx,
-    as_policy,
-    export_fmu,
-    load_run,
-    policy_numpy,
-)
-from rlfd.nets import make_actor
+from rlfd.export.export import actor_to_fmu, export_fmu
+from rlfd.export.onnx_graph import actor_to_onnx
+from rlfd.export.policy import PolicyWeights, as_policy, load_run, policy_numpy
+from rlfd.networks.nets import make_actor
 
 TOL = 1e-5
 N_STATES = 10_000
@@ -103,7 +97,7 @@ def trained_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A tiny TD3 run on the twin backend (3 episodes, about 100 gradient updates): a run directory
     with a real checkpoint and evaluation row, not a good controller."""
     from rlfd.config import make_config
-    from rlfd.train import train
+    from rlfd.training.train import train
 
     run_dir = tmp_path_factory.mktemp("export") / "run"
     cfg = make_config(algo="td3", backend="twin", episodes=3, seed=3, warmup_steps=100, batch_size=32,
@@ -232,10 +226,10 @@ def test_fmu_state_restores_the_previous_action(trained_fmu: Path) -> None:
 
 def closed_loop_fmus(vessel_fmu: Path, controller_fmu: Path, case: int):
     """vessel.fmu + controller FMU + harbor layer through the master (docs/export.md), until contact."""
-    from fmu.collision import HarborLayer
-    from fmu.harbor import paper_harbor
-    from fmu.master import Connection, Master
-    from fmu.runtime import FMUComponent
+    from fmu.harbor.collision import HarborLayer
+    from fmu.harbor.harbor import paper_harbor
+    from fmu.cosim.master import Connection, Master
+    from fmu.fmi.fmu_component import FMUComponent
     from fmu.vessel import ACTION_NAMES, PAPER_HULL
 
     harbor = paper_harbor()
@@ -263,7 +257,7 @@ def test_closed_loop_fmu_trajectory_equals_python_loop(request: pytest.FixtureRe
     """FMU controller + vessel FMU through the master vs the torch actor in the Python env (fmu
     backend), over all 150 steps or until the first contact/boundary violation."""
     from rlfd.envs.berthing import BerthingEnv
-    from rlfd.evaluate import run_episode
+    from rlfd.envs.episode import run_episode
 
     actor, task, path = actor_and_fmu(request, which)
     if which == "random":
@@ -324,7 +318,7 @@ def test_export_is_reproducible(trained_run: Path, trained_fmu: Path, tmp_path: 
 
 
 def test_provenance_reader_imports_no_torch(trained_fmu: Path) -> None:
-    code = ("import sys; from fmu.annotations import read_provenance; "
+    code = ("import sys; from fmu.fmi.annotations import read_provenance; "
             f"print(read_provenance({str(trained_fmu)!r})['algorithm']); assert 'torch' not in sys.modules")
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert result.returncode == 0, result.stderr

@@ -19,14 +19,14 @@ import numpy as np
 import pytest
 import torch
 
-from fmu.models import build_vessel_fmu
-from fmu.runtime import FMUInstance
-from fmu.runtime3 import FMU3Instance
+from fmu.fmi.models import build_vessel_fmu
+from fmu.fmi.runtime import FMUInstance
+from fmu.fmi.runtime3 import FMU3Instance
 from fmu.trajectory import TRAJECTORY_COLUMNS, read_trajectory
 from fmu.vessel import STATE_NAMES
 from rlfd.cli import main
-from rlfd.export import actor_to_fmu
-from rlfd.nets import make_actor
+from rlfd.export.export import actor_to_fmu
+from rlfd.networks.nets import make_actor
 from rlfd.task import BerthTask
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -95,7 +95,7 @@ def test_fmi3_fmu_validates_and_keeps_the_fmi2_variables(fmus: dict[str, Path], 
     assert listed == {"fmi3_wrapper.c", "cosim_core.c", "model.c", "variables.c"} and all(f"sources/{n}" in names for n in listed)
     assert f"binaries/{fmpy.platform_tuple}/{md3.coSimulation.modelIdentifier}{fmpy.sharedLibraryExtension}" in names
     if kind != "vessel":
-        from fmu.annotations import read_provenance
+        from fmu.fmi.annotations import read_provenance
 
         same = lambda p: {k: v for k, v in read_provenance(p).items() if k != "generation_date"}  # noqa: E731
         assert same(path) == same(fmus[f"{kind}2"]) and read_provenance(path)["variant"] == kind
@@ -108,7 +108,7 @@ def test_sources_rebuild_from_the_build_description(fmus: dict[str, Path], tmp_p
 
     import fmpy
     import lxml.etree as etree
-    from fmu.build import find_compiler
+    from fmu.fmi.build import find_compiler
 
     unzip = tmp_path / "fmu"
     with zipfile.ZipFile(fmus["vessel3"]) as archive:
@@ -343,9 +343,9 @@ def test_berth_export_fmi_version_3_from_a_run(tmp_path: Path) -> None:
     """berth export RUN --out FILE.fmu --fmi-version 3 on a tiny run; the same file name, the version inside."""
     from fmpy.validation import validate_fmu
 
-    from fmu.annotations import read_provenance
+    from fmu.fmi.annotations import read_provenance
     from rlfd.config import make_config
-    from rlfd.train import train
+    from rlfd.training.train import train
 
     cfg = make_config(algo="td3", backend="twin", episodes=2, seed=3, warmup_steps=50, batch_size=16, eval_every=2,
                       checkpoint_every=2)
@@ -387,7 +387,7 @@ def test_fmpys_own_fmu3slave_sees_the_feedthrough(fmus: dict[str, Path]) -> None
 
 @pytest.fixture(scope="module")
 def environments(tmp_path_factory: pytest.TempPathFactory) -> dict[int, Path]:
-    from fmu.models import build_environment_fmu
+    from fmu.environment.model import build_environment_fmu
 
     folder = tmp_path_factory.mktemp("environment3")
     return {v: build_environment_fmu(folder / f"v{v}", use_cache=False, fmi_version=v) for v in (2, 3)}

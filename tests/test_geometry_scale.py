@@ -11,9 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fmu import geometry as geo
-from fmu.collision import MAX_POSE, HarborLayer
-from fmu.harbor import Harbor, load_harbor, paper_harbor
+from fmu.harbor import geometry as geo
+from fmu.harbor.collision import MAX_POSE, HarborLayer
+from fmu.harbor.harbor import Harbor, load_harbor, paper_harbor
 from fmu.vessel import PAPER_HULL, Hull
 
 EXAMPLES_DIR = Path(__file__).resolve().parents[1] / "examples" / "harbors"  # the repository's example harbours (not in the wheel)

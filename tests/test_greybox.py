@@ -8,7 +8,7 @@ import pytest
 
 from fmu import twin
 from fmu.vessel import PAPER_VESSEL, VesselParams
-from rlfd.dynamics import GREYBOX_PRIOR, GreyBoxModel, fit_hull, hull_regression
+from rlfd.mpbe.dynamics import GREYBOX_PRIOR, GreyBoxModel, fit_hull, hull_regression
 
 OTHER_HULL = VesselParams(m11=31.0, m22=52.0, m33=7.5, d11=6.5, d22=17.0, d33=2.2)  # a heavier, stiffer hull
 
@@ -72,9 +72,9 @@ def test_sgac_with_the_greybox_model_identifies_the_vessel_it_trains_on(hull: Ve
 def test_the_ensemble_predicts_its_members_mean_and_learns_a_second_hull() -> None:
     import torch
 
-    from rlfd.buffers import ReplayBuffer
-    from rlfd.dynamics import EnsembleModel
-    from rlfd.nets import ParameterMirror
+    from rlfd.networks.buffers import ReplayBuffer
+    from rlfd.mpbe.dynamics import EnsembleModel
+    from rlfd.networks.nets import ParameterMirror
     from rlfd.task import BerthTask
 
     torch.manual_seed(0)

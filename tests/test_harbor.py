@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from fmu.errors import UserError
-from fmu.harbor import Harbor, load_harbor, paper_harbor, resolve_harbor, resolve_start
+from fmu.harbor.harbor import Harbor, load_harbor, paper_harbor, resolve_harbor, resolve_start
 from fmu.vessel import START_CASES, TARGET_STATE
 
 EXAMPLES_DIR = Path(__file__).resolve().parents[1] / "examples" / "harbors"  # the repository's, not in the wheel

@@ -59,7 +59,7 @@ def no_temporaries(folder: Path) -> bool:
 
 @pytest.fixture(scope="module")
 def vessel_fmu() -> Path:
-    from fmu.models import build_vessel_fmu
+    from fmu.fmi.models import build_vessel_fmu
 
     return Path(build_vessel_fmu())
 
@@ -185,7 +185,7 @@ def test_a_bad_run_dir_template_is_one_line_before_anything_is_created(
 
 
 def test_a_gigabyte_template_is_refused_without_filling_it_in() -> None:
-    from rlfd.sweep import parse_sweep
+    from rlfd.sweep.sweep import parse_sweep
 
     start = time.perf_counter()
     for spec in ("{seed:01000000000d}", "{variant:>1000000000}", "{seed:.1000000000}"):
@@ -197,11 +197,11 @@ def test_a_gigabyte_template_is_refused_without_filling_it_in() -> None:
 
 
 def test_good_templates_still_give_their_run_directories() -> None:
-    from rlfd.sweep import parse_sweep
+    from rlfd.sweep.sweep import parse_sweep
 
     one = parse_sweep(GRID + 'run_dir = "x/{algo}-{seed:02d}/{case:>3}"\n', "o.toml")
     assert [r.run_dir for r in one.runs] == ["x/td3-00/  1"]
-    from rlfd.sweep import load_sweep
+    from rlfd.sweep.sweep import load_sweep
 
     for toml in sorted((ROOT / "examples" / "sweeps").glob("*.toml")):
         assert load_sweep(toml).runs
@@ -210,14 +210,14 @@ def test_good_templates_still_give_their_run_directories() -> None:
 @pytest.mark.parametrize("existing", [False, True])
 def test_a_full_disk_at_the_start_of_a_sweep_is_one_line_and_leaves_no_state(
         existing: bool, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
-    import rlfd.sweep_run
+    import rlfd.sweep.sweep_run
 
     path = sweep_file(tmp_path)
     if existing:
         (tmp_path / "out").mkdir()
         (tmp_path / "out" / "notes.txt").write_text("mine")
     before = _snapshot(tmp_path)
-    monkeypatch.setattr(rlfd.sweep_run, "atomic_write", _no_space)  # OUT/.sweep/sweep.toml
+    monkeypatch.setattr(rlfd.sweep.sweep_run, "atomic_write", _no_space)  # OUT/.sweep/sweep.toml
     line = assert_one_line(*berth(["sweep", str(path), "--out", str(tmp_path / "out"), "--workers", "1", "--quiet"],
                                   capsys), "no space left")
     assert "--out" in line
@@ -226,10 +226,10 @@ def test_a_full_disk_at_the_start_of_a_sweep_is_one_line_and_leaves_no_state(
 
 def test_a_failing_driver_write_during_a_sweep_is_one_line(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
                                                            capsys: pytest.CaptureFixture[str]) -> None:
-    import rlfd.sweep_run
+    import rlfd.sweep.sweep_run
 
     path = sweep_file(tmp_path)
-    monkeypatch.setattr(rlfd.sweep_run, "clear_failure", _no_space)  # the driver's state, before a run starts
+    monkeypatch.setattr(rlfd.sweep.sweep_run, "clear_failure", _no_space)  # the driver's state, before a run starts
     line = assert_one_line(*berth(["sweep", str(path), "--out", str(tmp_path / "out"), "--workers", "1", "--quiet"],
                                   capsys), "no space left")
     assert "start the sweep again" in line
@@ -261,7 +261,7 @@ def silent_port():
 
 
 def test_a_ray_address_without_an_answer_is_refused_in_bounded_time(silent_port: int) -> None:
-    from rlfd.sweep_run import RAY_CONNECT_TIMEOUT, probe_ray_address
+    from rlfd.sweep.sweep_run import RAY_CONNECT_TIMEOUT, probe_ray_address
 
     assert 10 <= RAY_CONNECT_TIMEOUT <= 30
     start = time.perf_counter()
@@ -277,9 +277,9 @@ def test_berth_sweep_on_a_ray_address_that_does_not_answer_is_one_line(
         which: str, silent_port: int, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
         capsys: pytest.CaptureFixture[str]) -> None:
     pytest.importorskip("ray")
-    import rlfd.sweep_run
+    import rlfd.sweep.sweep_run
 
-    monkeypatch.setattr(rlfd.sweep_run, "RAY_CONNECT_TIMEOUT", 0.5)
+    monkeypatch.setattr(rlfd.sweep.sweep_run, "RAY_CONNECT_TIMEOUT", 0.5)
     address = "127.0.0.1:1" if which == "refused" else f"127.0.0.1:{silent_port}"
     path = sweep_file(tmp_path)
     before = _snapshot(tmp_path)
@@ -492,7 +492,7 @@ def test_fuzzed_sweep_files_are_a_sweep_or_one_line(tmp_path: Path) -> None:
     """Seeded damage of the shipped sweep files and random run_dir templates: parse_sweep gives a sweep
     whose every run directory is made of names, or one UserError; never another exception."""
     from fmu.files import name_problem
-    from rlfd.sweep import MAX_RUN_DIR_BYTES, parse_sweep
+    from rlfd.sweep.sweep import MAX_RUN_DIR_BYTES, parse_sweep
 
     rng = random.Random(31)
     texts = [p.read_bytes() for p in sorted((ROOT / "examples" / "sweeps").glob("*.toml"))]

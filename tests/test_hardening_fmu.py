@@ -30,9 +30,9 @@ def _python(code: str, timeout: float = 120) -> subprocess.CompletedProcess:
 
 FREED = """
     from fmu.errors import FMUError
-    from fmu.models import build_vessel_fmu
-    from fmu.runtime import FMU, FMUInstance
-    from fmu.runtime3 import FMU3Instance
+    from fmu.fmi.models import build_vessel_fmu
+    from fmu.fmi.runtime import FMU, FMUInstance
+    from fmu.fmi.runtime3 import FMU3Instance
     import numpy as np
 
     fmu = FMU(build_vessel_fmu(fmi_version={version}))
@@ -105,7 +105,7 @@ def refused(argv: list[str], folder: Path, capsys: pytest.CaptureFixture[str], s
 def test_an_environment_fmus_seed_beyond_int32_is_refused_in_the_spec(seed: int, tmp_path: Path,
                                                                       capsys: pytest.CaptureFixture[str]) -> None:
     """The seed of the disturbance spec's FMU wrapped (4294967296 ran as seed 0, the sidecar said 4294967296)."""
-    from fmu.models import build_environment_fmu
+    from fmu.environment.model import build_environment_fmu
 
     spec = '{"fmu": "%s", "parameters": {"seed": %d, "gust_std": 1}}' % (build_environment_fmu(), seed)
     line = refused(["simulate", "--case", "1", "--steps", "3", "--disturbance", spec, "--out", "o.csv"], tmp_path,
@@ -116,8 +116,8 @@ def test_an_environment_fmus_seed_beyond_int32_is_refused_in_the_spec(seed: int,
 @pytest.mark.parametrize("version", [2, 3])
 def test_integer_parameters_are_range_checked_where_values_are_set(version: int) -> None:
     from fmu.errors import UserError
-    from fmu.models import build_environment_fmu
-    from fmu.runtime import FMUComponent
+    from fmu.environment.model import build_environment_fmu
+    from fmu.fmi.fmu_component import FMUComponent
 
     component = FMUComponent(build_environment_fmu(fmi_version=version))
     try:
@@ -238,8 +238,8 @@ def test_a_damaged_cache_entry_is_refused_dropped_and_rebuilt_next_time(damage: 
                                                                         tmp_path: Path,
                                                                         capsys: pytest.CaptureFixture[str]) -> None:
     """Before: the 8-byte entry was copied out as DIR/vessel.fmu, exit 0."""
-    from fmu.models import build_vessel_fmu
-    from fmu.runtime import FMUComponent
+    from fmu.fmi.models import build_vessel_fmu
+    from fmu.fmi.fmu_component import FMUComponent
 
     build_vessel_fmu(fmi_version=version, platforms="auto")  # the entry `berth fmu build` uses (docs/export.md, "Platforms")
     [entry] = [cache / "fmu" / n for n in cache_entries(cache) if n.startswith("Vessel-")]
@@ -260,7 +260,7 @@ def test_the_check_of_a_cached_build_is_cheap(cache: Path, tmp_path: Path) -> No
     """The check runs on every cached build: it stays a few milliseconds (measured about 3.5 ms)."""
     import time
 
-    from fmu.models import build_vessel_fmu
+    from fmu.fmi.models import build_vessel_fmu
 
     build_vessel_fmu(tmp_path)
     start = time.perf_counter()
@@ -288,7 +288,7 @@ def test_an_out_folder_that_cannot_be_written_is_removed_again(cache: Path, tmp_
     import errno
     import shutil
 
-    from fmu.models import build_vessel_fmu
+    from fmu.fmi.models import build_vessel_fmu
 
     build_vessel_fmu()  # in the cache: only the copy into DIR is left to fail
     real_copy = shutil.copyfile
@@ -315,7 +315,8 @@ STEPS = "4"
 def fmus(tmp_path_factory: pytest.TempPathFactory) -> dict[tuple[str, int], Path]:
     """Every FMU the package builds, in FMI 2.0 and 3.0: the vessel and the environment (cached builds)
     and the controller from ``berth export`` of the shipped run."""
-    from fmu.models import build_environment_fmu, build_vessel_fmu
+    from fmu.fmi.models import build_vessel_fmu
+    from fmu.environment.model import build_environment_fmu
 
     folder = tmp_path_factory.mktemp("matrix")
     found: dict[tuple[str, int], Path] = {}
@@ -408,7 +409,7 @@ def test_the_environment_fmu_steps_beside_the_gym_env(version: int, fmus: dict[t
     """The env's role of a disturbance FMU (FMUDisturbance): reset, forces, advance, in both versions."""
     import numpy as np
 
-    from fmu.environment_fmu import FMUDisturbance, parse_environment
+    from fmu.environment.environment_fmu import FMUDisturbance, parse_environment
 
     spec = parse_environment({"fmu": str(fmus["environment", version]), "parameters": WEATHER})
     disturbance = FMUDisturbance(spec)

@@ -58,7 +58,7 @@ def _refused(argv: list[str], folder: Path, capsys: pytest.CaptureFixture[str], 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A tiny td3 run and a tiny sgac run (twin backend, 2 episodes), trained once for the module."""
-    from rlfd.train import train
+    from rlfd.training.train import train
 
     folder = tmp_path_factory.mktemp("runs")
     train(make_config(**TINY), folder / "td3", progress=False)
@@ -197,7 +197,7 @@ def test_a_huge_robustness_grid_is_refused_at_once_with_its_count(runs: Path, tm
                                                                   capsys: pytest.CaptureFixture[str]) -> None:
     import time
 
-    import rlfd.evaluate
+    import rlfd.evaluation.evaluate
 
     def no_cell(*args: object, **kwargs: object) -> None:
         raise AssertionError("a cell ran")
@@ -206,7 +206,7 @@ def test_a_huge_robustness_grid_is_refused_at_once_with_its_count(runs: Path, tm
     _copy_run(runs, "td3", tmp_path)
     start = time.perf_counter()
     with monkeypatch.context() as patched:
-        patched.setattr(rlfd.evaluate, "run_episode", no_cell)  # refused before the first cell
+        patched.setattr(rlfd.evaluation.evaluate, "run_episode", no_cell)  # refused before the first cell
         line = _refused(READERS["robustness"][:-3] + ["--directions", "1000000", "--quiet"], tmp_path, capsys, "--max-cells")
     assert "1,000,000 cells" in line and " h " in line and time.perf_counter() - start < 5
     _refused(READERS["robustness"][:-3] + ["--directions", "2", "--max-cells", "1", "--quiet"], tmp_path, capsys, "2 cells")
@@ -222,7 +222,7 @@ def test_robustness_on_a_full_disk_is_one_line_and_keeps_the_folder(before: str,
                                                                      capsys: pytest.CaptureFixture[str]) -> None:
     import matplotlib.figure
 
-    import rlfd.robustness
+    import rlfd.evaluation.robustness
 
     monkeypatch.chdir(tmp_path)
     _copy_run(runs, "td3", tmp_path)
@@ -232,7 +232,7 @@ def test_robustness_on_a_full_disk_is_one_line_and_keeps_the_folder(before: str,
         assert _berth(READERS["robustness"][:-2] + ["2", "--quiet"], capsys)[0] == 0
         assert len(list((tmp_path / "rob").iterdir())) == 3
     if full_at == "summary":
-        monkeypatch.setattr(rlfd.robustness, "atomic_write", _no_space)
+        monkeypatch.setattr(rlfd.evaluation.robustness, "atomic_write", _no_space)
     else:
         monkeypatch.setattr(matplotlib.figure.Figure, "savefig", _no_space)
     _refused(READERS["robustness"], tmp_path, capsys, "rob")
@@ -247,7 +247,7 @@ RESUME = ["train", "--algo", "td3", "--case", "1", "--episodes", "2", "--seed", 
 
 def test_export_skips_a_short_row_of_evaluations_csv(runs: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
                                                      capsys: pytest.CaptureFixture[str]) -> None:
-    from rlfd.export import load_run
+    from rlfd.export.policy import load_run
 
     monkeypatch.chdir(tmp_path)
     run = _copy_run(runs, "td3", tmp_path)
@@ -304,10 +304,10 @@ class _FullDisk(io.RawIOBase):
 def test_a_full_disk_in_torchs_checkpoint_writer_is_the_one_resume_line(tmp_path: Path,
                                                                         monkeypatch: pytest.MonkeyPatch,
                                                                         capsys: pytest.CaptureFixture[str]) -> None:
-    import rlfd.checkpoint
-    from rlfd.train import train
+    import rlfd.runs.checkpoint
+    from rlfd.training.train import train
 
-    real, calls = rlfd.checkpoint.atomic_write, []
+    real, calls = rlfd.runs.checkpoint.atomic_write, []
 
     def full_at_the_second(path, content):  # the second checkpoint's bytes run out inside torch.save
         calls.append(path)
@@ -316,13 +316,13 @@ def test_a_full_disk_in_torchs_checkpoint_writer_is_the_one_resume_line(tmp_path
         return real(path, content)
 
     monkeypatch.chdir(tmp_path)
-    monkeypatch.setattr(rlfd.checkpoint, "atomic_write", full_at_the_second)
+    monkeypatch.setattr(rlfd.runs.checkpoint, "atomic_write", full_at_the_second)
     argv = ["train", "--algo", "td3", "--case", "1", "--episodes", "3", "--seed", "0", "--backend", "twin", "--quiet",
             "--warmup-steps", "50", "--batch-size", "16", "--checkpoint-every", "1", "--eval-every", "3", "--out", "run"]
     status, err = _berth(argv, capsys)
     assert status == 2 and len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
     assert "No space left" in err and "resume it" in err
-    monkeypatch.setattr(rlfd.checkpoint, "atomic_write", real)
+    monkeypatch.setattr(rlfd.runs.checkpoint, "atomic_write", real)
     assert _berth(argv + ["--resume"], capsys)[0] == 0
     reference = train(make_config(**{**TINY, "episodes": 3, "eval_every": 3}), tmp_path / "reference", progress=False)
     strip = lambda p: [line.rsplit(",", 1)[0] for line in p.read_text().splitlines()]  # noqa: E731 (drop wall_time)
@@ -333,14 +333,14 @@ def test_other_errors_of_torchs_writer_are_not_taken_for_a_full_disk(tmp_path: P
                                                                      monkeypatch: pytest.MonkeyPatch) -> None:
     import torch
 
-    import rlfd.checkpoint
+    import rlfd.runs.checkpoint
 
     def broken(*args: object, **kwargs: object) -> None:
         raise RuntimeError("something else")
 
     monkeypatch.setattr(torch, "save", broken)
     with pytest.raises(RuntimeError, match="something else"):
-        rlfd.checkpoint.save_checkpoint(tmp_path / "last.pt", {})
+        rlfd.runs.checkpoint.save_checkpoint(tmp_path / "last.pt", {})
     assert list(tmp_path.iterdir()) == []
 
 
@@ -371,13 +371,13 @@ def test_a_read_only_tensorboard_folder_is_refused_before_the_run_directory(tmp_
 def test_a_run_that_fails_before_its_first_checkpoint_leaves_nothing(lock_only: bool, tmp_path: Path,
                                                                      monkeypatch: pytest.MonkeyPatch,
                                                                      capsys: pytest.CaptureFixture[str]) -> None:
-    import rlfd.checkpoint
+    import rlfd.runs.checkpoint
     from fmu.files import DirectoryLock
 
     monkeypatch.chdir(tmp_path)
     if lock_only:
         (tmp_path / "run").mkdir()
         DirectoryLock(tmp_path / "run").acquire().release()
-    monkeypatch.setattr(rlfd.checkpoint, "save_checkpoint", _no_space)  # the first checkpoint finds the disk full
+    monkeypatch.setattr(rlfd.runs.checkpoint, "save_checkpoint", _no_space)  # the first checkpoint finds the disk full
     line = _refused(TRAIN, tmp_path, capsys, "No space left")
     assert "nothing is kept" in line and "last checkpoint" not in line

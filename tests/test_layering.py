@@ -4,7 +4,10 @@ imports the packages really make at run time.
 - fmu (simulation) imports neither torch nor rlfd nor visualization;
 - visualization imports neither torch nor rlfd;
 - rlfd imports visualization only from its CLI commands (rlfd.commands), inside their handlers;
-- the task core fmu.task imports only numpy, the standard library and other fmu modules.
+- the task core fmu.task imports only numpy, the standard library and other fmu modules;
+- each package's subpackages, and each subpackage's modules, import only downwards along the data
+  flow (the ``layers`` contracts; docs/architecture.md, "The layout");
+- no module imports itself through others (no import circle).
 
 import-linter reads the source (every import statement, those inside functions and under
 ``if TYPE_CHECKING:`` too); it does not see imports made by a string (importlib, gymnasium entry
@@ -20,6 +23,11 @@ import subprocess
 import sys
 from pathlib import Path
 
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10 (pyproject: tomli>=2; python_version < "3.11")
+    import tomli as tomllib
+
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -31,6 +39,10 @@ CONTRACTS = {
     "rlfd": "rlfd imports visualization only from its CLI commands",
     "task": "the task core fmu.task imports only numpy, the standard library and fmu",
 }
+# the layers contracts of pyproject.toml: (name, container, layers from the top, each "a | b" split)
+LAYERS = [(c["name"], c["containers"][0], [[m.strip() for m in layer.split("|")] for layer in c["layers"]])
+          for c in tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["importlinter"]["contracts"]
+          if c["type"] == "layers"]
 
 
 def lint_imports(cwd: Path) -> subprocess.CompletedProcess:
@@ -51,9 +63,9 @@ def outcome(output: str, contract: str) -> str:
 def test_the_layering_contracts_are_kept() -> None:
     result = lint_imports(ROOT)
     assert result.returncode == 0, result.stdout + result.stderr
-    for contract in CONTRACTS.values():
+    for contract in [*CONTRACTS.values(), *(name for name, _, _ in LAYERS)]:
         assert outcome(result.stdout, contract) == "KEPT", result.stdout
-    assert f"Contracts: {len(CONTRACTS)} kept, 0 broken." in result.stdout
+    assert f"Contracts: {len(CONTRACTS) + len(LAYERS)} kept, 0 broken." in result.stdout
 
 
 def scratch_copy(folder: Path) -> Path:
@@ -74,17 +86,98 @@ def test_a_stray_import_breaks_each_contract(tmp_path: Path) -> None:
     src = scratch_copy(tmp_path)
     append(src / "fmu" / "task.py", "def _stray():\n    import torch  # lazy, still forbidden\n    return torch")
     append(src / "visualization" / "plots.py", "def _stray():\n    from rlfd import config\n    return config")
-    append(src / "rlfd" / "trainer.py", "import visualization.plots")
+    append(src / "rlfd" / "training" / "trainer.py", "import visualization.plots")
     append(src / "fmu" / "vessel.py", "import pymunk")  # fmu may, fmu.task may not directly ...
     append(src / "fmu" / "task.py", "import pymunk")   # ... so only this one breaks the task contract
     result = lint_imports(src)
     out = result.stdout
     assert result.returncode == 1, out + result.stderr
-    assert "Contracts: 0 kept, 4 broken." in out, out
+    assert f"Contracts: {len(LAYERS)} kept, 4 broken." in out, out
     assert "fmu.task -> torch (l." in out, out
     assert "visualization.plots -> rlfd" in out, out
-    assert "rlfd.trainer -> visualization.plots" in out, out
+    assert "rlfd.training.trainer -> visualization.plots" in out, out
     assert "fmu.task -> pymunk" in out and "fmu.vessel -> pymunk" not in out, out
+
+
+def module_file(src: Path, module: str) -> Path:
+    path = src.joinpath(*module.split("."))
+    return path / "__init__.py" if path.is_dir() else path.with_suffix(".py")
+
+
+def test_an_upward_import_breaks_each_layers_contract(tmp_path: Path) -> None:
+    """The layers contracts are not vacuous: in a scratch copy, the first module of each contract's
+    bottom layer imports (lazily, inside a function) the first of its top layer, and each contract
+    reports that import."""
+    assert len(LAYERS) >= 2 + 10, "the fmu and rlfd layers, and the subpackages' own"
+    src = scratch_copy(tmp_path)
+    strays = {}
+    for name, container, layers in LAYERS:
+        low, high = f"{container}.{layers[-1][0]}", f"{container}.{layers[0][0]}"
+        append(module_file(src, low), f"def _stray_{len(strays)}():\n    import {high}  # upwards\n    return {high}")
+        strays[name] = f"{low} -> {high}"
+    out = lint_imports(src).stdout
+    for name, stray in strays.items():
+        assert outcome(out, name) == "BROKEN", out
+        assert stray in " ".join(out.split()), (stray, out)
+
+
+def cycles(graph) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan, over direct imports)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    found: list[list[str]] = []
+
+    def visit(module: str) -> None:
+        index[module] = low[module] = len(index)
+        stack.append(module)
+        for imported in sorted(graph.find_modules_directly_imported_by(module)):
+            if imported not in index:
+                visit(imported)
+                low[module] = min(low[module], low[imported])
+            elif imported in stack:
+                low[module] = min(low[module], index[imported])
+        if low[module] == index[module]:
+            component = []
+            while True:
+                top = stack.pop()
+                component.append(top)
+                if top == module:
+                    break
+            if len(component) > 1:
+                found.append(sorted(component))
+
+    sys.setrecursionlimit(max(sys.getrecursionlimit(), 10_000))
+    for module in sorted(graph.modules):
+        if module not in index:
+            visit(module)
+    return found
+
+
+def test_no_module_imports_itself_through_others() -> None:
+    """No import circle in the three packages: grimp's graph has every import statement, at module
+    level, inside functions (lazy) and under ``if TYPE_CHECKING:``, so all three count; a package's
+    ``__init__`` counts as a module (it imports its children, which must not import it back)."""
+    import grimp
+
+    graph = grimp.build_graph(*PACKAGES, cache_dir=None)
+    assert cycles(graph) == []
+
+
+def test_the_cycle_finder_finds_a_circle(tmp_path: Path) -> None:
+    """The check above is not vacuous: a lazy import back from the bottom of the task core closes a circle."""
+    import grimp
+
+    src = scratch_copy(tmp_path)
+    append(src / "fmu" / "vessel.py", "def _stray():\n    import fmu.task\n    return fmu.task")
+    code = ("import grimp, sys\n"
+            f"sys.path.insert(0, {str(src)!r})\n"
+            f"sys.path.insert(0, {str(Path(__file__).parent)!r})\n"
+            "from test_layering import cycles\n"
+            "print(cycles(grimp.build_graph('fmu', cache_dir=None)))\n")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, cwd=src)
+    assert result.returncode == 0, result.stderr
+    assert "'fmu.task'" in result.stdout and "'fmu.vessel'" in result.stdout, result.stdout
 
 
 def test_the_task_core_imports_only_numpy_the_standard_library_and_fmu() -> None:

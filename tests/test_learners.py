@@ -10,14 +10,14 @@ import pytest
 import torch
 from torch import nn
 
-from fmu.harbor import paper_harbor
+from fmu.harbor.harbor import paper_harbor
 from fmu.task import BerthTask, observation, reward
 from rlfd.algos import make_learner
-from rlfd.buffers import ReplayBuffer
+from rlfd.networks.buffers import ReplayBuffer
 from rlfd.config import make_config
-from rlfd.dynamics import KnownModel, LearnedModel
-from rlfd.mpbe import MPBE, harbor_rule
-from rlfd.nets import EnsembleCritic, make_actor, numpy_critic, numpy_mlp
+from rlfd.mpbe.dynamics import KnownModel, LearnedModel
+from rlfd.mpbe.mpbe import MPBE, harbor_rule
+from rlfd.networks.nets import EnsembleCritic, make_actor, numpy_critic, numpy_mlp
 
 TASK = BerthTask()
 START = np.array([0.0, 0.0, 0.0, 9.0, 5.0, 1.5 * math.pi])
@@ -345,7 +345,7 @@ def test_mpbe_batched_label_matches_per_state_labels_under_the_same_noise(xp):
     """One query of N states gives, state by state, the labels and scores of N single-state queries that see
     the same noise (a stub hands each query its slice), here with the harbor rule, the actor candidate and
     one state whose every sequence crosses the redundancy line."""
-    from fmu.harbor import paper_harbor
+    from fmu.harbor.harbor import paper_harbor
 
     torch.manual_seed(0)
     expert = MPBE(make_actor(), EnsembleCritic(2), KnownModel(), TASK, 0.9, 0.3, include_actor=True,
@@ -386,7 +386,7 @@ def test_mpddpg_plain_executes_the_expert():
 
 
 def test_sm_alternates_expert_and_agent_into_two_buffers():
-    from rlfd.evaluate import make_env
+    from rlfd.evaluation.evaluate import make_env
 
     lrn = learner("mpddpg-smbc")
     env = make_env(lrn.cfg)
@@ -471,12 +471,12 @@ def test_learned_model_fits_twin_transitions():
 
 
 def test_mpbe_float64_plans_run_on_refreshed_copies_of_the_weights_bit_for_bit() -> None:
-    """The per-step query (float64 states) runs on float64 copies of the float32 weights (rlfd.nets.ParameterMirror).
+    """The per-step query (float64 states) runs on float64 copies of the float32 weights (rlfd.networks.nets.ParameterMirror).
     Its labels and scores equal, bit for bit, those computed on the live float32 views, also after every
     network changed in place (an optimiser step): stale copies would be a silent wrong label."""
     torch.manual_seed(0)
     actor, critic, model = make_actor(), EnsembleCritic(2), LearnedModel(TASK)
-    # the numpy path (the C rollout, rlfd.mpbe_kernel, plans set-ups like this one: tests/test_mpbe_kernel.py)
+    # the numpy path (the C rollout, rlfd.mpbe.mpbe_kernel, plans set-ups like this one: tests/test_mpbe_kernel.py)
     expert = MPBE(actor, critic, model, TASK, 0.9, 0.3, horizon=4, seed=3, kernel=False)
     rng = np.random.default_rng(0)
     states = np.stack([START + rng.normal(0, 0.3, 6) for _ in range(3)])
@@ -546,7 +546,7 @@ def test_sgac_ablations_update(options):
 
 @pytest.mark.parametrize("algo", ["td3", "sgac", "mpddpg", "mpddpg-smbc"])
 def test_hand_derived_gradients_are_autograds_bit_for_bit(algo):
-    """The default update (rlfd.nets' hand-derived gradients, docs/benchmarks.md) and autograd's loss.backward()
+    """The default update (rlfd.networks.nets' hand-derived gradients, docs/benchmarks.md) and autograd's loss.backward()
     give the same weights, targets and lambda, bit for bit, here at a batch of 24 (1/24 is inexact in float32)."""
     def build(fused: bool):
         cfg = make_config(algo, drop_foreign=True, backend="twin", batch_size=24, buffer_size=64, model="known", zeta=0.1)
@@ -595,7 +595,7 @@ def test_learned_model_fit_is_autograds_bit_for_bit():
 
 
 def test_fused_adam_matches_torch_adam():
-    from rlfd.optim import FusedAdam
+    from rlfd.networks.optim import FusedAdam
 
     torch.manual_seed(0)
     ours_net, ref_net = make_actor(), make_actor()

@@ -1,5 +1,5 @@
 """How training keeps the operating limits (docs/conventions.md §2, ``limit_handling``): the rate
-governor of the task core (``fmu.task.govern``), in the env, in MPBE, in the exported FMU and ONNX
+governor of the task core (``fmu.limits.govern``), in the env, in MPBE, in the exported FMU and ONNX
 graph; and termination at a limit in training episodes."""
 
 from __future__ import annotations
@@ -13,15 +13,17 @@ import pytest
 import torch
 
 from fmu.errors import UserError
-from fmu.task import GOVERNOR_MARGIN, OperatingLimits, govern, yaw_disturbance_estimate
+from fmu.limits import GOVERNOR_MARGIN, OperatingLimits, govern, yaw_disturbance_estimate
 from fmu.twin import euler_step
 from fmu.vessel import PAPER_VESSEL
 from rlfd.cli import main
 from rlfd.config import TrainConfig, make_config
 from rlfd.envs import BerthingEnv
-from rlfd.evaluate import make_env
-from rlfd.export import actor_to_fmu, actor_to_onnx, as_policy, governed, policy_numpy
-from rlfd.nets import make_actor
+from rlfd.evaluation.evaluate import make_env
+from rlfd.export.export import actor_to_fmu
+from rlfd.export.onnx_graph import actor_to_onnx
+from rlfd.export.policy import as_policy, governed, policy_numpy
+from rlfd.networks.nets import make_actor
 from rlfd.task import BerthTask
 
 LIMITS = OperatingLimits()
@@ -70,7 +72,7 @@ def test_the_governed_yaw_rate_of_the_next_state_stays_within_the_cap() -> None:
 
 
 def test_the_yaw_moment_estimate_recovers_a_constant_disturbance_and_lets_the_governor_hold_the_cap() -> None:
-    """fmu.task.yaw_disturbance_estimate is the residual of eq. (5): 0 in still water, the true tau_d_r
+    """fmu.limits.yaw_disturbance_estimate is the residual of eq. (5): 0 in still water, the true tau_d_r
     under a constant one; given to govern it holds the cap under that disturbance, which the
     still-water governor does not."""
     states = random_states(4000, 3)
@@ -160,10 +162,10 @@ def test_an_unknown_limit_handling_is_refused(capsys) -> None:
 
 
 def test_mpbe_plans_with_governed_actions() -> None:
-    from fmu.harbor import paper_harbor
+    from fmu.harbor.harbor import paper_harbor
     from rlfd.algos import make_learner
-    from rlfd.dynamics import KnownModel
-    from rlfd.mpbe import harbor_rule
+    from rlfd.mpbe.dynamics import KnownModel
+    from rlfd.mpbe.mpbe import harbor_rule
 
     cfg = make_config("sgac", model="known", limit_handling="governor", sigma=1.0)
     learner = make_learner(cfg, BerthTask(), harbor_rule(paper_harbor()), KnownModel())
@@ -240,7 +242,7 @@ def test_a_governed_run_exports_its_governor_and_its_fmu_flies_as_berth_eval(tmp
     assert model.config.limit_handling == "governor"
     spinning_actor(model.learner.actor, thrust=0.0)
     run = model.save(tmp_path / "run")
-    from fmu.annotations import read_provenance
+    from fmu.fmi.annotations import read_provenance
     from fmu.trajectory import read_trajectory
 
     fmu = tmp_path / "c.fmu"
@@ -305,7 +307,7 @@ def test_the_estimate_on_a_run_without_the_governor_is_one_line(tmp_path: Path, 
     run.mkdir()
     make_config("td3", limit_handling="none").save(run / "config.json")
     extra = {"eval": [], "robustness": ["--out", str(tmp_path / "rob")], "export": ["--out", str(tmp_path / "c.fmu")]}
-    from rlfd.checkpoint import save_actor
+    from rlfd.runs.checkpoint import save_actor
 
     (run / "checkpoints").mkdir()
     save_actor(run / "checkpoints" / "actor_ep00001.pt", make_actor())  # each command reads the actor too
@@ -315,10 +317,10 @@ def test_the_estimate_on_a_run_without_the_governor_is_one_line(tmp_path: Path, 
 
 
 def test_mpbe_plans_with_the_envs_estimate() -> None:
-    from fmu.harbor import paper_harbor
+    from fmu.harbor.harbor import paper_harbor
     from rlfd.algos import make_learner
-    from rlfd.dynamics import KnownModel
-    from rlfd.mpbe import harbor_rule
+    from rlfd.mpbe.dynamics import KnownModel
+    from rlfd.mpbe.mpbe import harbor_rule
 
     cfg = make_config("sgac", model="known", limit_handling="governor", governor_estimate=True, sigma=1.0)
     learner = make_learner(cfg, BerthTask(), harbor_rule(paper_harbor()), KnownModel())
@@ -363,7 +365,7 @@ def estimating_fmus(tmp_path_factory: pytest.TempPathFactory) -> tuple[torch.nn.
 
 
 def last_step_estimates(states: np.ndarray, applied_tau_r: np.ndarray) -> np.ndarray:
-    """fmu.task.yaw_disturbance_estimate over each step into states[k] (0 for the first: none to explain)."""
+    """fmu.limits.yaw_disturbance_estimate over each step into states[k] (0 for the first: none to explain)."""
     estimates = np.zeros(len(states))
     estimates[1:] = yaw_disturbance_estimate(states[:-1], applied_tau_r[:-1], states[1:])
     return estimates
@@ -372,9 +374,9 @@ def last_step_estimates(states: np.ndarray, applied_tau_r: np.ndarray) -> np.nda
 @pytest.mark.parametrize("variant", ["feedthrough", "predictive"])
 def test_the_fmus_governor_estimate_computes_the_documented_arithmetic(estimating_fmus, variant: str) -> None:
     """Driven in the Jacobi order with states whose steps no still-water model explains, the FMU's action is the
-    task core's governor with fmu.task.yaw_disturbance_estimate: the feedthrough variant's over the step into
+    task core's governor with fmu.limits.yaw_disturbance_estimate: the feedthrough variant's over the step into
     its inputs s_k; the predictive variant's over the step into s_k too, added to its eq. (5) prediction of s_k+1."""
-    from fmu.annotations import read_provenance
+    from fmu.fmi.annotations import read_provenance
 
     from tests.test_controller_variants import jacobi_run
 
@@ -473,8 +475,8 @@ SHIPPED_TD3 = Path(__file__).resolve().parents[1] / "docs/results/robustness/run
 def test_berth_eval_and_export_turn_the_estimate_on_for_a_run_trained_without_it(tmp_path: Path, capsys) -> None:
     """A shipped randomised TD3 run (trained with the still-water governor) under a 10 % current from 45 deg:
     5 steps beyond the yaw-rate limit as trained, none with the estimate (docs/robustness.md)."""
-    from fmu.annotations import read_provenance
-    from rlfd.robustness import TOP_SPEED, weather_spec
+    from fmu.fmi.annotations import read_provenance
+    from rlfd.evaluation.robustness import TOP_SPEED, weather_spec
 
     spec = weather_spec(0.1 * TOP_SPEED, 45.0)
     results = {}
@@ -496,7 +498,7 @@ def test_the_estimating_feedthrough_fmu_flies_as_berth_eval_under_a_current(tmp_
     """The same run and current: berth simulate with the exported feedthrough controller (FMUs only, either
     FMI face) follows berth eval's trajectory (torch actor, governed env with the estimate) and keeps the limits."""
     from fmu.trajectory import read_trajectory
-    from rlfd.robustness import TOP_SPEED, weather_spec
+    from rlfd.evaluation.robustness import TOP_SPEED, weather_spec
 
     spec = weather_spec(0.1 * TOP_SPEED, 45.0)
     fmu = tmp_path / "c.fmu"
@@ -520,10 +522,10 @@ def test_the_estimating_feedthrough_fmu_flies_as_berth_eval_under_a_current(tmp_
 
 
 def test_a_bounded_dual_variable_stops_at_its_bound() -> None:
-    from fmu.harbor import paper_harbor
+    from fmu.harbor.harbor import paper_harbor
     from rlfd.algos import make_learner
-    from rlfd.dynamics import KnownModel
-    from rlfd.mpbe import harbor_rule
+    from rlfd.mpbe.dynamics import KnownModel
+    from rlfd.mpbe.mpbe import harbor_rule
 
     cfg = make_config("sgac", lambda_max=1.002, zeta=1.0, batch_size=8, model="known")
     learner = make_learner(cfg, BerthTask(), harbor_rule(paper_harbor()), KnownModel())
@@ -539,10 +541,10 @@ def test_a_bounded_dual_variable_stops_at_its_bound() -> None:
 
 @pytest.mark.parametrize("torch_path", [False, True])
 def test_cem_finds_sequences_at_least_as_good_as_random_shooting(torch_path: bool) -> None:
-    from fmu.harbor import paper_harbor
-    from rlfd.dynamics import KnownModel
-    from rlfd.mpbe import MPBE, harbor_rule
-    from rlfd.nets import EnsembleCritic
+    from fmu.harbor.harbor import paper_harbor
+    from rlfd.mpbe.dynamics import KnownModel
+    from rlfd.mpbe.mpbe import MPBE, harbor_rule
+    from rlfd.networks.nets import EnsembleCritic
 
     torch.manual_seed(0)
     actor, critic = make_actor(), EnsembleCritic(2)

@@ -7,8 +7,8 @@ import pytest
 
 from cosim_components import Failing, Gain, Integrator
 from fmu.errors import UserError
-from fmu.master import Connection, Master, Recorder, SimulationError, Stepper
-from fmu.plan import Plan
+from fmu.cosim.master import Connection, Master, Recorder, SimulationError, Stepper
+from fmu.cosim.plan import Plan
 
 LOOP = ["plant.x -> controller.x", "controller.y -> plant.u"]
 
@@ -210,7 +210,7 @@ def test_the_plan_refuses_an_algebraic_loop_before_anything_is_set_up():
 
 
 def test_the_plan_refuses_an_algebraic_loop_without_instantiating_the_fmu(vessel_fmu):
-    from fmu.runtime import FMUComponent
+    from fmu.fmi.fmu_component import FMUComponent
 
     vessel = FMUComponent(vessel_fmu, name="vessel")
     with pytest.raises(UserError, match=r"algebraic loop.*a\.y"):
@@ -281,19 +281,19 @@ def test_skips_setting_inputs_that_cannot_have_changed():
 
 @pytest.fixture(scope="module")
 def vessel_fmu():
-    from fmu.models import build_vessel_fmu
+    from fmu.fmi.models import build_vessel_fmu
 
     return build_vessel_fmu()
 
 
 def vessel_master(path, **kwargs) -> Master:
-    from fmu.runtime import FMUComponent
+    from fmu.fmi.fmu_component import FMUComponent
 
     return Master([FMUComponent(path, name="vessel")], [], external_inputs=["vessel.tau_u", "vessel.tau_r"], **kwargs)
 
 
 def test_recording_matches_a_hand_loop_over_the_fmu(vessel_fmu):
-    from fmu.runtime import FMUInstance
+    from fmu.fmi.runtime import FMUInstance
 
     rng = np.random.default_rng(0)
     actions = rng.uniform(-1, 1, size=(20, 2))

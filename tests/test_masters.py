@@ -13,7 +13,7 @@ import pytest
 from lxml import etree
 
 import cross_master as cm
-from fmu.ssp import NS, load_system
+from fmu.cosim.ssp import NS, load_system
 from libcosim_run import LibcosimRun
 from rlfd.cli import main
 

@@ -1,4 +1,4 @@
-"""MPBE's C rollout (rlfd.mpbe_kernel): where it applies, and that it plans what the numpy rollout plans."""
+"""MPBE's C rollout (rlfd.mpbe.mpbe_kernel): where it applies, and that it plans what the numpy rollout plans."""
 
 from __future__ import annotations
 
@@ -9,13 +9,13 @@ import numpy as np
 import pytest
 import torch
 
-from fmu.harbor import Obstacle, paper_harbor
-from fmu.task import OperatingLimits
+from fmu.harbor.harbor import Obstacle, paper_harbor
+from fmu.limits import OperatingLimits
 from fmu.vessel import PAPER_VESSEL
-from rlfd.algos.base import PlanGovernor
-from rlfd.dynamics import KnownModel, LearnedModel
-from rlfd.mpbe import MPBE, harbor_rule
-from rlfd.nets import EnsembleCritic, make_actor
+from rlfd.mpbe.governor import PlanGovernor
+from rlfd.mpbe.dynamics import KnownModel, LearnedModel
+from rlfd.mpbe.mpbe import MPBE, harbor_rule
+from rlfd.networks.nets import EnsembleCritic, make_actor
 from rlfd.task import BerthTask
 
 TASK = BerthTask()
@@ -147,7 +147,7 @@ def test_c_rollout_applies_to_the_stock_setups_only():
 
 
 def test_without_a_compiler_mpbe_plans_in_numpy_and_says_so(monkeypatch):
-    import rlfd.mpbe_kernel as kernel_module
+    import rlfd.mpbe.mpbe_kernel as kernel_module
 
     monkeypatch.setattr(kernel_module, "_LIBRARY", None)
     monkeypatch.setenv("CC", "/nonexistent/cc")

@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 import torch
 
-from fmu.harbor import paper_harbor
+from fmu.harbor.harbor import paper_harbor
 from rlfd.config import make_config
-from rlfd.dynamics import KnownModel
-from rlfd.mpbe import MPBE, harbor_rule
-from rlfd.nets import EnsembleCritic, make_actor
+from rlfd.mpbe.dynamics import KnownModel
+from rlfd.mpbe.mpbe import MPBE, harbor_rule
+from rlfd.networks.nets import EnsembleCritic, make_actor
 from rlfd.task import BerthTask
 
 

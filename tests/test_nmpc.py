@@ -11,11 +11,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fmu.harbor import paper_harbor
+from fmu.harbor.harbor import paper_harbor
 from fmu.task import redundancy_bounds
 from fmu.trajectory import read_trajectory
 from rlfd.cli import main
-from rlfd.nmpc import YAW_MARGIN, off_model_hull
+from rlfd.mpbe.nmpc import YAW_MARGIN, off_model_hull
 
 
 @pytest.fixture(scope="module")
@@ -79,8 +79,8 @@ def test_the_nmpc_expert_labels_with_the_nmpc_baseline() -> None:
     from fmu.vessel import START_CASES
     from rlfd.algos import make_learner
     from rlfd.config import make_config
-    from rlfd.dynamics import KnownModel
-    from rlfd.mpbe import harbor_rule
+    from rlfd.mpbe.dynamics import KnownModel
+    from rlfd.mpbe.mpbe import harbor_rule
     from rlfd.task import BerthTask
 
     harbor = paper_harbor()
@@ -90,7 +90,7 @@ def test_the_nmpc_expert_labels_with_the_nmpc_baseline() -> None:
     label = learner.expert(state, np.zeros(2))
     from dataclasses import replace
 
-    from rlfd.nmpc import NMPC, harbour_boxes
+    from rlfd.mpbe.nmpc import NMPC, harbour_boxes
 
     limits = replace(BerthTask().limits, yaw_rate=cfg.governor_margin * BerthTask().limits.yaw_rate + YAW_MARGIN)
     reference = NMPC(BerthTask(), *harbour_boxes(harbor), horizon=20, limits=limits).act(state, np.zeros(2))

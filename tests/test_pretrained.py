@@ -32,7 +32,7 @@ def test_pretrained_run_is_what_its_command_says():
 
 
 def test_pretrained_actor_berths_in_eval(tmp_path):
-    from rlfd.evaluate import evaluate_run
+    from rlfd.evaluation.evaluate import evaluate_run
 
     result = evaluate_run(PRETRAINED, case=1, episodes=1, traj_out=tmp_path, progress=False)
     assert result["berthed_rate"] == 1.0, result
@@ -68,7 +68,7 @@ def test_the_pretrained_command_reproduces_its_first_episodes(tmp_path):
     that changes a formula moves these numbers by far more."""
     import csv
 
-    from rlfd.train import train
+    from rlfd.training.train import train
 
     cfg = TrainConfig.load(PRETRAINED / "config.json")
     shipped = list(csv.DictReader((PRETRAINED / "metrics.csv").open()))

@@ -9,8 +9,8 @@ import numpy as np
 import torch
 
 from rlfd.config import make_config
-from rlfd.provenance import PROVENANCE
-from rlfd.train import train
+from rlfd.runs.provenance import PROVENANCE
+from rlfd.training.train import train
 
 TINY = dict(algo="td3", case=1, seed=0, backend="twin", warmup_steps=50, batch_size=16, checkpoint_every=2)
 

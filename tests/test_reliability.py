@@ -19,7 +19,7 @@ from fmu.errors import UserError
 from fmu.files import DirectoryLock, atomic_output, atomic_write
 from fmu.task import DIVERGED_SPEED, DIVERGED_YAW_RATE, diverged_mask
 from rlfd.config import make_config
-from rlfd.train import train
+from rlfd.training.train import train
 
 ROOT = Path(__file__).resolve().parent.parent
 TINY = dict(algo="td3", case=1, episodes=3, seed=0, backend="twin", warmup_steps=50, batch_size=16,
@@ -71,24 +71,24 @@ def test_a_trajectory_is_written_whole_or_not_at_all(tmp_path: Path, monkeypatch
 
 
 def test_a_full_disk_during_export_leaves_nothing(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    import rlfd.export
+    import rlfd.export.export
 
     def write_half(spec, sources, out_path, **kwargs) -> None:
         Path(out_path).write_bytes(b"PK half an archive")
         _no_space()
 
-    monkeypatch.setattr(rlfd.export, "build_fmu", write_half)  # where the export calls it
+    monkeypatch.setattr(rlfd.export.export, "build_fmu", write_half)  # where the export calls it
     with pytest.raises(UserError, match="No space left"):
-        rlfd.export.export_fmu(ROOT / "examples" / "pretrained" / "sgac-case1", tmp_path / "c.fmu")
+        rlfd.export.export.export_fmu(ROOT / "examples" / "pretrained" / "sgac-case1", tmp_path / "c.fmu")
     assert list(tmp_path.iterdir()) == []
 
 
 # ---- training runs --------------------------------------------------------------------------------
 
 def test_a_full_disk_during_training_is_one_error_and_the_run_resumes(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    import rlfd.checkpoint
+    import rlfd.runs.checkpoint
 
-    real = rlfd.checkpoint.save_checkpoint
+    real = rlfd.runs.checkpoint.save_checkpoint
     calls = []
 
     def full_on_second(path, payload) -> None:
@@ -97,11 +97,11 @@ def test_a_full_disk_during_training_is_one_error_and_the_run_resumes(tmp_path: 
             _no_space()
         real(path, payload)
 
-    monkeypatch.setattr(rlfd.checkpoint, "save_checkpoint", full_on_second)
+    monkeypatch.setattr(rlfd.runs.checkpoint, "save_checkpoint", full_on_second)
     with pytest.raises(UserError, match="resume it"):
         train(make_config(**TINY), tmp_path / "run", progress=False)
     assert json.loads((tmp_path / "run" / "config.json").read_text())["episodes"] == 3
-    monkeypatch.setattr(rlfd.checkpoint, "save_checkpoint", real)
+    monkeypatch.setattr(rlfd.runs.checkpoint, "save_checkpoint", real)
     train(make_config(**TINY), tmp_path / "run", resume=True, progress=False)
     reference = train(make_config(**TINY), tmp_path / "reference", progress=False)
     strip = lambda p: [line.rsplit(",", 1)[0] for line in p.read_text().splitlines()]  # noqa: E731 (drop wall_time)
@@ -146,7 +146,7 @@ def test_non_finite_training_stops_with_one_error(tmp_path: Path) -> None:
 # ---- divergence ----------------------------------------------------------------------------------
 
 def test_a_diverging_simulation_is_reported_as_diverged_not_as_contact(tmp_path: Path) -> None:
-    from fmu.simulate import simulate_case
+    from fmu.cosim.simulate import simulate_case
     from fmu.trajectory import read_trajectory
     from rlfd.cli import main
 
@@ -166,7 +166,7 @@ def test_a_diverging_simulation_is_reported_as_diverged_not_as_contact(tmp_path:
 
 
 def test_mpbe_and_the_batched_env_use_the_task_cores_divergence_rule() -> None:
-    from rlfd.mpbe import diverged
+    from rlfd.mpbe.mpbe import diverged
 
     rng = np.random.default_rng(0)
     scale = np.array([DIVERGED_SPEED, DIVERGED_SPEED, DIVERGED_YAW_RATE, 10, 10, 10]) * 1.5

@@ -1,4 +1,4 @@
-"""The results page's arithmetic (rlfd.sweep_report): Wilson intervals, the claims' rules, and the
+"""The results page's arithmetic (rlfd.sweep.sweep_report): Wilson intervals, the claims' rules, and the
 full table of runs with a final test (success with the limits, berthed, MPBE alone)."""
 
 from __future__ import annotations
@@ -10,16 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rlfd.sweep_report import (
-    RunSummary,
-    claims,
-    convergence_episode,
-    flips_after,
-    limits_table,
-    summarise,
-    wilson,
-    worst_drawdown,
-)
+from rlfd.sweep.sweep_report import RunSummary, claims, limits_table, summarise
+from rlfd.evaluation.stats import convergence_episode, flips_after, wilson, worst_drawdown
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -119,7 +111,7 @@ def test_a_partly_finished_grid_says_how_far_it_is_and_lists_learners_without_ru
     import subprocess
     import sys
 
-    from rlfd.sweep import load_sweep
+    from rlfd.sweep.sweep import load_sweep
 
     grid = ROOT / "docs" / "results" / "grid"
     out = tmp_path / "results.md"

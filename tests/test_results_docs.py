@@ -61,8 +61,8 @@ ROBUSTNESS_CELLS = ("docs/results/robustness/cells.csv", "docs/results/robustnes
 
 
 def interval_text(cells) -> str:
-    """How docs/robustness.md prints a success rate's 95 % interval (rlfd.robustness.success_interval)."""
-    from rlfd.robustness import success_interval
+    """How docs/robustness.md prints a success rate's 95 % interval (rlfd.evaluation.robustness.success_interval)."""
+    from rlfd.evaluation.robustness import success_interval
 
     _, low, high = success_interval(cells)
     return f"{low:.2f}-{high:.2f}"
@@ -75,7 +75,7 @@ def at_speed(cells, percent: float) -> list:
 
 @pytest.mark.parametrize("cells", ROBUSTNESS_CELLS)
 def test_the_robustness_tables_rebuild_from_the_shipped_cells(cells: str) -> None:
-    from rlfd.robustness import read_cells, summary_table
+    from rlfd.evaluation.robustness import read_cells, summary_table
 
     page = table_rows((ROOT / "docs" / "robustness.md").read_text())
     rows = summary_table(read_cells(ROOT / cells))[2:]
@@ -85,7 +85,7 @@ def test_the_robustness_tables_rebuild_from_the_shipped_cells(cells: str) -> Non
 def test_the_shipped_robustness_cells_are_what_the_shipped_actors_do() -> None:
     """Two shipped controllers (one trained with the disturbance, one in still water) tested again at
     10 % from all 8 directions: the cells of docs/results/robustness/cells.csv."""
-    from rlfd.robustness import evaluate_cells, read_cells
+    from rlfd.evaluation.robustness import evaluate_cells, read_cells
 
     shipped = read_cells(ROOT / ROBUSTNESS_CELLS[0])
     picks = [next(c.run for c in shipped if c.trained_disturbance == trained and c.algo == algo)
@@ -105,7 +105,7 @@ def test_the_first_berth_rows_agree_with_the_robustness_cells_and_the_page(folde
     every success at T was berthed at some step, and docs/robustness.md prints its totals."""
     import csv
 
-    from rlfd.robustness import read_cells
+    from rlfd.evaluation.robustness import read_cells
 
     rows = list(csv.DictReader((ROOT / "docs" / "results" / folder / "first_berth.csv").open()))
     cells = {(c.run, c.direction_deg): c for c in read_cells(ROOT / cells_file) if c.speed_percent == 10.0}
@@ -167,7 +167,7 @@ def test_the_mooring_findings_are_the_shipped_cells() -> None:
     and the runs that berth in still water, counted from the shipped cells."""
     from collections import Counter
 
-    from rlfd.robustness import read_cells
+    from rlfd.evaluation.robustness import read_cells
 
     cells = [c for c in read_cells(ROOT / ROBUSTNESS_CELLS[3]) if c.trained_moored and c.algo == "sgac"]
     assert len(cells) == 15 * 4 * 8 and all(c.moored_test and c.trained_disturbance for c in cells)
@@ -183,7 +183,7 @@ def test_the_mooring_findings_are_the_shipped_cells() -> None:
 def test_the_td3_mooring_findings_are_the_shipped_cells() -> None:
     """docs/robustness.md, "Mooring": TD3 trained on the mooring task at 10 %, as tested and with the
     governor's estimate at test (docs/results/robustness-mooring/governor-estimate/cells.csv)."""
-    from rlfd.robustness import read_cells
+    from rlfd.evaluation.robustness import read_cells
 
     def at10(path: Path, algo: str) -> list:
         return [c for c in read_cells(path) if c.trained_moored and c.algo == algo and c.speed_percent == 10.0]
@@ -209,7 +209,7 @@ def test_the_drift_findings_are_the_shipped_cells() -> None:
     at 10 %, run by run and by direction, and the runs that berth in still water."""
     from collections import Counter
 
-    from rlfd.robustness import read_cells
+    from rlfd.evaluation.robustness import read_cells
 
     cells = read_cells(ROOT / ROBUSTNESS_CELLS[4])
     drift = at_speed(cells, 10.0)
@@ -238,7 +238,7 @@ def test_the_goal_range_findings_are_the_shipped_cells() -> None:
     against the same seeds trained under the wider range, by run, direction and speed, and with the wind."""
     from collections import Counter
 
-    from rlfd.robustness import read_cells
+    from rlfd.evaluation.robustness import read_cells
 
     cells = read_cells(ROOT / ROBUSTNESS_CELLS[5])
     wide = read_cells(ROOT / ROBUSTNESS_CELLS[4])
@@ -273,7 +273,7 @@ def test_the_known_model_findings_are_the_shipped_cells() -> None:
     range, the limit failures, still water, the wind, and the exploratory test with the governor's estimate."""
     from collections import Counter
 
-    from rlfd.robustness import read_cells
+    from rlfd.evaluation.robustness import read_cells
 
     cells, learned = read_cells(ROOT / ROBUSTNESS_CELLS[7]), read_cells(ROOT / ROBUSTNESS_CELLS[5])
     wins = lambda group, p: Counter((c.case, c.seed) for c in at_speed(group, p) if c.success)  # noqa: E731
@@ -307,7 +307,7 @@ def test_the_drift_runs_exported_fmus_fly_their_robustness_cells() -> None:
     import csv
     import math
 
-    from rlfd.robustness import read_cells
+    from rlfd.evaluation.robustness import read_cells
 
     page = " ".join((ROOT / "docs/robustness.md").read_text().split())
     expected = {"docs/results/robustness-drift-current10": (ROBUSTNESS_CELLS[5], 104, 1, 5.10),
@@ -342,7 +342,7 @@ def test_the_goal_is_met_on_the_unseen_seeds_and_over_ten() -> None:
     still-water controllers beside them, and one shipped actor flying its cells again."""
     from collections import Counter
 
-    from rlfd.robustness import evaluate_cells, read_cells
+    from rlfd.evaluation.robustness import evaluate_cells, read_cells
 
     confirm, ten, windy, still = (read_cells(ROOT / ROBUSTNESS_CELLS[k]) for k in (9, 10, 11, 12))
     assert {c.seed for c in confirm} == set(range(5, 10)) and {c.seed for c in ten} == set(range(10))

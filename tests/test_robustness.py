@@ -12,7 +12,7 @@ import pytest
 
 from fmu.errors import UserError
 from rlfd.cli import main
-from rlfd.robustness import Cell, drift_bound, dwell_bound, summary
+from rlfd.evaluation.robustness import Cell, drift_bound, dwell_bound, summary
 
 ROOT = Path(__file__).resolve().parent.parent
 PRETRAINED = ROOT / "examples" / "pretrained" / "sgac-case1"
@@ -33,7 +33,7 @@ def test_a_steady_ship_drifts_across_its_heading_at_the_currents_cross_component
     """The vessel's kinetics under the current (eq. 1-5 with the environment's tau_d): heading held by
     the yaw moment (the one that keeps r at zero one step ahead), any thrust; after the transient the ground velocity across the heading is the
     current's component across it, whatever the thrust, so no thrust keeps station in a cross current."""
-    from fmu.environment import Environment, current_force
+    from fmu.environment.environment import Environment, current_force
     from fmu.twin import derivatives, euler_step
     from fmu.vessel import PAPER_VESSEL
 
@@ -94,7 +94,7 @@ def test_berth_robustness_writes_cells_table_and_polar_plot(tmp_path: Path, caps
 
 
 def test_own_case_tests_each_run_from_its_training_case_only(tmp_path: Path) -> None:
-    from rlfd.robustness import evaluate_cells
+    from rlfd.evaluation.robustness import evaluate_cells
 
     cells = evaluate_cells([PRETRAINED], cases=(1, 2, 3), speeds_percent=(0.0,), directions=2, progress=False,
                            own_case=True)
@@ -102,7 +102,7 @@ def test_own_case_tests_each_run_from_its_training_case_only(tmp_path: Path) -> 
 
 
 def test_a_wind_blows_the_same_way_as_each_cells_current_and_is_reported_apart(tmp_path: Path) -> None:
-    from rlfd.robustness import evaluate_cells
+    from rlfd.evaluation.robustness import evaluate_cells
 
     calm, windy = (evaluate_cells([PRETRAINED], speeds_percent=(10.0,), directions=2, progress=False, own_case=True,
                                   wind_speed=w) for w in (0.0, 2.0))
@@ -145,7 +145,7 @@ def test_the_dwell_table_of_the_robustness_page_is_dwell_bound() -> None:
 def test_the_mooring_test_is_its_own_learner_row_and_old_cells_files_still_read(tmp_path: Path) -> None:
     """``--moor`` tests a still-water run on the mooring task: its cells say so, record when the lines
     were made fast, and are summarised apart; a cells.csv from before these columns reads as not moored."""
-    from rlfd.robustness import evaluate_cells, learner_label, read_cells, write_outputs
+    from rlfd.evaluation.robustness import evaluate_cells, learner_label, read_cells, write_outputs
 
     plain, moored = (evaluate_cells([PRETRAINED], speeds_percent=(0.0,), directions=1, progress=False, own_case=True,
                                     moor=m) for m in (None, True))
@@ -172,7 +172,7 @@ def test_the_experts_model_is_recorded_and_a_known_model_is_its_own_learner_row(
     own model is its own learner row; cells files from before the column read as the learned model's."""
     from dataclasses import replace
 
-    from rlfd.robustness import evaluate_cells, learner_label, read_cells, write_outputs
+    from rlfd.evaluation.robustness import evaluate_cells, learner_label, read_cells, write_outputs
 
     (cell,) = evaluate_cells([PRETRAINED], speeds_percent=(0.0,), directions=1, progress=False, own_case=True)
     assert cell.expert_model == "learned" and learner_label(cell) == "sgac (still water)"
@@ -191,7 +191,7 @@ def test_the_experts_model_is_recorded_and_a_known_model_is_its_own_learner_row(
 def test_the_governors_estimate_at_test_is_recorded_and_is_its_own_learner_row(tmp_path: Path) -> None:
     """``--governor-estimate`` on a governed run trained without it: its cells say so and are summarised
     apart (and their polar plot's file name stays plain); cells files from before the column read as without."""
-    from rlfd.robustness import by_learner, evaluate_cells, learner_label, read_cells, write_outputs
+    from rlfd.evaluation.robustness import by_learner, evaluate_cells, learner_label, read_cells, write_outputs
 
     governed = ROOT / "docs/results/robustness/runs/mooring-drift-known/sgac_case1_seed0_ep700"
     plain, estimating = (evaluate_cells([governed], speeds_percent=(10.0,), directions=1, progress=False,
@@ -211,7 +211,7 @@ def test_the_governors_estimate_at_test_is_recorded_and_is_its_own_learner_row(t
 def test_the_success_interval_resamples_whole_runs() -> None:
     """The bootstrap interval is the rate's where every run succeeds alike, widens when the runs differ
     (cells of one run are not independent), leaves out infeasible cells, and is seeded."""
-    from rlfd.robustness import success_interval
+    from rlfd.evaluation.robustness import success_interval
 
     def cells(wins_per_run: list[int], per_run: int = 8) -> list[Cell]:
         return [Cell(f"run{r}", "sgac", True, r, 1, 10.0, 45.0 * k, True, k < wins, k < wins, 0.1, 1.0)

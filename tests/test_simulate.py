@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from fmu.errors import UserError
-from fmu.simulate import read_actions, simulate_case, simulate_system
+from fmu.cosim.simulate import read_actions, simulate_case, simulate_system
 from fmu.trajectory import TRAJECTORY_COLUMNS, read_trajectory
-from fmu.ssp import read_system
+from fmu.cosim.ssp import read_system
 from rlfd.cli import main
 from pathlib import Path
 

@@ -9,7 +9,7 @@ import pytest
 
 from cosim_components import Gain, Integrator
 from fmu.errors import UserError
-from fmu.ssp import PYTHON_COMPONENTS, load_system, read_system, register_python_component
+from fmu.cosim.ssp import PYTHON_COMPONENTS, load_system, read_system, register_python_component
 
 HEAD = """<?xml version="1.0" encoding="UTF-8"?>
 <ssd:SystemStructureDescription version="1.0" name="loop"

@@ -19,8 +19,8 @@ import pytest
 
 from fmu.errors import UserError
 from rlfd.cli import main
-from rlfd.sweep import load_sweep, parse_override, parse_sweep
-from rlfd.sweep_state import finished, run_state, status_table
+from rlfd.sweep.sweep import load_sweep, parse_override, parse_sweep
+from rlfd.sweep.sweep_state import finished, run_state, status_table
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "examples" / "sweeps" / "results.toml"  # the grid of docs/results.md
@@ -71,7 +71,7 @@ def test_the_results_sweep_is_the_ten_seed_grid_within_the_limits() -> None:
                      ("TD3, 2000 episodes", 2000): 5, (h3, 700): 25}
     assert {r.settings["limit_handling"] for r in sweep.runs} == {"governor"} and {r.backend for r in sweep.runs} == {"fmu"}
     assert {r.seed for r in sweep.runs} == set(range(10))  # the report seeds; tuning used 10-19
-    from rlfd.sweep_report import CLAIM_VARIANTS
+    from rlfd.sweep.sweep_report import CLAIM_VARIANTS
 
     # every run counts for the claims but the H = 3 comparison rows (SGAC before the horizon became 10)
     assert {r.variant for r in sweep.runs} == set(CLAIM_VARIANTS) | {"h3", "h3-case3"}
@@ -193,7 +193,7 @@ def test_the_command_line_reports_a_bad_file_in_one_line(tmp_path: Path, capsys)
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory) -> Path:
     """The CI sweep, uninterrupted, on the local pool with 2 workers."""
-    from rlfd.sweep_run import run_sweep
+    from rlfd.sweep.sweep_run import run_sweep
 
     out = tmp_path_factory.mktemp("reference")
     outcomes = run_sweep(ci_sweep(), out, workers=2, progress=False)
@@ -212,7 +212,7 @@ def ray_cluster():
 
 @pytest.mark.parametrize("storage", [True, False], ids=["storage", "shared-disk"])
 def test_ray_gives_the_runs_of_the_local_pool(ray_cluster, reference: Path, tmp_path: Path, storage: bool) -> None:
-    from rlfd.sweep_run import run_sweep
+    from rlfd.sweep.sweep_run import run_sweep
 
     sweep = ci_sweep()
     out = tmp_path / "ray"
@@ -325,8 +325,8 @@ def test_shipped_slim_runs_are_finished_and_keep_their_actor(reference: Path, tm
 
     import torch
 
-    from rlfd.checkpoint import final_actor_state
-    from rlfd.sweep_run import run_sweep
+    from rlfd.runs.checkpoint import final_actor_state
+    from rlfd.sweep.sweep_run import run_sweep
 
     spec = importlib.util.spec_from_file_location("ship_runs", ROOT / "scripts" / "ship_runs.py")
     ship_runs = importlib.util.module_from_spec(spec)

@@ -1,7 +1,7 @@
 """The task core (fmu/task.py) is the one home of every berthing rule: every runtime equals it.
 
 On 10,000 random states each: the observation in C (the controller's observation.h, compiled with
-the header rlfd.export generates), in the ONNX graph (onnxruntime) and in torch equals
+the header rlfd.export.export generates), in the ONNX graph (onnxruntime) and in torch equals
 ``fmu.task.observe``; the divergence guard and the redundancy rule of MPBE's torch mirror equal
 the home; the reward of the batched env and of MPBE equals the home. And the home imports no torch.
 """
@@ -19,15 +19,18 @@ import pytest
 import torch
 from torch import nn
 
+from fmu import limits as lim
 from fmu import task as core
-from fmu.build import c_flags, find_compiler
-from fmu.harbor import load_harbor, paper_harbor
+from fmu.fmi.build import c_flags, find_compiler
+from fmu.harbor.harbor import load_harbor, paper_harbor
 from fmu.twin import euler_step
-from rlfd.dynamics import KnownModel, LearnedModel
+from rlfd.mpbe.dynamics import KnownModel, LearnedModel
 from rlfd.envs.batched import BatchedBerthingEnv
-from rlfd.export import CONTROLLER_DIR, CONTROLLER_SOURCES, actor_to_onnx, as_policy, onnx_graph_module, weights_header
-from rlfd.mpbe import MPBE, diverged, harbor_rule
-from rlfd.nets import make_actor
+from rlfd.export.export import CONTROLLER_DIR, CONTROLLER_SOURCES, weights_header
+from rlfd.export.onnx_graph import actor_to_onnx, onnx_graph_module
+from rlfd.export.policy import as_policy
+from rlfd.mpbe.mpbe import MPBE, diverged, harbor_rule
+from rlfd.networks.nets import make_actor
 from rlfd import task as mirror
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -71,7 +74,7 @@ def test_importing_the_task_core_imports_only_numpy_and_fmu() -> None:
 
 
 def test_rlfd_task_and_the_export_code_generation_import_no_torch() -> None:
-    code = "import sys, rlfd.task, rlfd.export, visualization.layout; print('torch' in sys.modules)"
+    code = "import sys, rlfd.task, rlfd.export.export, visualization.layout; print('torch' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT).stdout
     assert out.strip() == "False"
 
@@ -108,14 +111,14 @@ def test_the_operating_limits_per_state_and_over_an_episode() -> None:
     states[2, 2] = -np.radians(5.1)  # beyond, by yaw rate (either sign)
     states[3, 1] = 1.2  # beyond, by sway
     states[4, 0], states[4, 5] = float("nan"), 0.0
-    np.testing.assert_array_equal(core.exceeds_limits(states, limits), [False, False, True, True, True])
+    np.testing.assert_array_equal(lim.exceeds_limits(states, limits), [False, False, True, True, True])
     track = np.zeros((4, 6))
     track[:, 5] = [0.0, 0.5, 0.2, 1.0]  # heading change 0.5 + 0.3 + 0.8 rad
     track[:, 0], track[:, 1], track[:, 2] = [0.0, 0.3, 0.4, 0.0], [0.0, 0.4, 0.0, 0.0], [0.0, 0.1, -0.2, 0.0]
-    summary = core.limit_summary(track, limits)
+    summary = lim.limit_summary(track, limits)
     assert summary["max_yaw_rate"] == pytest.approx(np.degrees(0.2)) and summary["max_speed"] == pytest.approx(0.5)
     assert summary["limit_violations"] == 2 and summary["heading_change"] == pytest.approx(np.degrees(1.6))
-    monitor = core.LimitMonitor(limits)
+    monitor = lim.LimitMonitor(limits)
     monitor.reset(track[0])
     for state in track[1:]:
         monitor.update(state)
@@ -127,7 +130,7 @@ def test_the_operating_limits_per_state_and_over_an_episode() -> None:
 
 @pytest.fixture(scope="module")
 def c_observe(tmp_path_factory: pytest.TempPathFactory):
-    """fmu/c/controller/observation.h compiled with the policy_weights.h that rlfd.export generates for a task."""
+    """fmu/c/controller/observation.h compiled with the policy_weights.h that rlfd.export.export generates for a task."""
     actor = make_actor()
     policy = as_policy(actor)
     compiled = {}
@@ -263,14 +266,14 @@ def test_redundancy_rule_of_the_torch_mirror_equals_the_home(name: str) -> None:
     home = home_rule(states)
     exact = core.boundary_violation(harbor, states[:, 3:5])
     np.testing.assert_array_equal(home, exact)  # the box fast path (paper) is the exact rule
-    np.testing.assert_array_equal(harbor.boundary_violation(states[:, 3:5]), exact)  # Harbor's copy (fmu/harbor.py), until it delegates
+    np.testing.assert_array_equal(harbor.boundary_violation(states[:, 3:5]), exact)  # Harbor's copy (fmu/harbor/harbor.py), until it delegates
     assert 0.05 < home.mean() < 0.95
     rule = harbor_rule(harbor)  # MPBE's
     np.testing.assert_array_equal(rule(torch.from_numpy(states)).numpy(), home)
     np.testing.assert_array_equal(rule(states), home)
     as32 = states.astype(np.float32)
     np.testing.assert_array_equal(rule(torch.from_numpy(as32)).numpy(), home_rule(as32.astype(np.float64)))
-    np.testing.assert_array_equal(core.violates_redundancy(harbor.reference_clearance(states[:, 3:5]), harbor.redundancy_distance), exact)
+    np.testing.assert_array_equal(lim.violates_redundancy(harbor.reference_clearance(states[:, 3:5]), harbor.redundancy_distance), exact)
 
 
 # ---------------------------------------------------------------- the reward in the batched env and in MPBE

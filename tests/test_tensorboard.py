@@ -15,7 +15,7 @@ def test_tensorboard_logs_every_episode_and_every_evaluation(tmp_path: Path) -> 
                    "--quiet", "--warmup-steps", "50", "--batch-size", "16", "--eval-every", "2",
                    "--out", str(tmp_path / "run"), "--tensorboard", str(logs)])
     assert status == 0
-    assert [p.name for p in logs.iterdir()] == ["run_1"]  # one subfolder per run (rlfd.train.tensorboard_run)
+    assert [p.name for p in logs.iterdir()] == ["run_1"]  # one subfolder per run (rlfd.training.train.tensorboard_run)
     events = EventAccumulator(str(logs / "run_1"))
     events.Reload()
     tags = set(events.Tags()["scalars"])

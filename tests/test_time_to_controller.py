@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from rlfd.time_to_controller import Milestone, Trial, first_success, holds_from, read_trials
+from rlfd.evaluation.time_to_controller import Milestone, Trial, first_success, holds_from, read_trials
 
 
 def run(outcomes: str, every: int = 10) -> list[Trial]:

@@ -15,11 +15,11 @@ import pytest
 import torch
 
 from rlfd.algos.base import Learner
-from rlfd.checkpoint import LAST, load_checkpoint
+from rlfd.runs.checkpoint import LAST, load_checkpoint
 from fmu.errors import UserError
 from rlfd.config import MAX_SEED, TrainConfig, make_config
-from rlfd.callbacks import BaseCallback
-from rlfd.train import METRICS_HEADER, train
+from rlfd.training.callbacks import BaseCallback
+from rlfd.training.train import METRICS_HEADER, train
 
 BERTH = [sys.executable, "-m", "rlfd.cli"]
 
@@ -270,9 +270,9 @@ def test_a_run_that_observes_the_drift_trains_resumes_and_evaluates(algo, tmp_pa
     """observe_drift end to end: 12 observations in the actor, the critics, the buffers and (SGAC) f_hat
     and MPBE's C rollout; a killed-and-resumed run gives the same metrics; eval reads the 12-input
     actor; it exports with the 12 inputs (tests/test_drift_export.py flies the FMU)."""
-    from rlfd.checkpoint import load_actor
-    from rlfd.evaluate import evaluate_run
-    from rlfd.export import export
+    from rlfd.runs.checkpoint import load_actor
+    from rlfd.evaluation.evaluate import evaluate_run
+    from rlfd.export.export import export
 
     current = '{"current": {"speed": [0.0, 0.025], "direction_deg": [0.0, 360.0]}}'
     cfg = tiny(algo, observe_drift=True, disturbance=current, episodes=4)
@@ -296,7 +296,7 @@ def test_a_run_that_observes_the_drift_trains_resumes_and_evaluates(algo, tmp_pa
     assert actor[0].in_features == 12
     assert evaluate_run(whole, episodes=1)["episodes"] == 1
     export(whole, tmp_path / "c.onnx")
-    from fmu.annotations import read_provenance
+    from fmu.fmi.annotations import read_provenance
 
     provenance = read_provenance(export(whole, tmp_path / "c.fmu"))
     assert provenance["observe_drift"] is True and provenance["network"].startswith("12-")

@@ -1,7 +1,7 @@
 """kill -9 during training, at 20 seeded points, resumes to the unbroken run (docs/reliability.md).
 
 One run is killed 20 times in a row through the documented hook ``USV_BERTHING_FAULT``
-(rlfd.faults): after a seeded number of environment steps, or in the middle of writing
+(rlfd.runs.faults): after a seeded number of environment steps, or in the middle of writing
 ``checkpoints/last.pt``; each kill is followed by ``berth train --resume``. Several kills fall
 before the run's first checkpoint, where ``--resume`` starts the run again from episode 0. The
 finished run's metrics.csv (every column but wall_time), evaluations.csv and final checkpoint equal
@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 import torch
 
-from rlfd.faults import ENV_VAR
+from rlfd.runs.faults import ENV_VAR
 
 ARGS = ["--algo", "sgac", "--case", "1", "--episodes", "16", "--seed", "3", "--backend", "twin", "--quiet",
         "--warmup-steps", "100", "--batch-size", "32", "--checkpoint-every", "2", "--eval-every", "3",

@@ -8,7 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fmu.runtime import FMU, FMUInstance
+from fmu.fmi.runtime import FMUInstance
+from fmu.fmi.instance import FMU
 from fmu.twin import euler_step, integrate
 from fmu.vessel import DISTURBANCE_NAMES, RK4, START_CASES, STATE_NAMES
 

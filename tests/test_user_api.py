@@ -214,7 +214,7 @@ def _shipped_sidecars() -> list[Path]:
 
 
 def test_every_shipped_trajectory_sidecar_has_the_current_format():
-    from fmu.task import LimitMonitor
+    from fmu.limits import LimitMonitor
 
     sidecars = _shipped_sidecars()
     assert len(sidecars) >= 3
@@ -228,7 +228,7 @@ def test_every_shipped_trajectory_sidecar_has_the_current_format():
 
 @pytest.mark.parametrize("case", [2, 3])
 def test_the_shipped_flags_are_those_of_a_fresh_berth_eval(tmp_path, case):
-    from rlfd.evaluate import evaluate_run
+    from rlfd.evaluation.evaluate import evaluate_run
 
     run = PRETRAINED / "sgac-case1"
     stored = json.loads((run / "eval" / f"case{case}_episode000.json").read_text())["outcome"]

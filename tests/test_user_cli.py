@@ -139,7 +139,7 @@ def test_a_current_or_wind_without_its_direction_is_refused(tmp_path: Path, caps
 # ---- 11: the shipped harbours by name, from any folder -----------------------------------------
 
 def test_the_packaged_harbours_are_the_examples_byte_for_byte() -> None:
-    from fmu.harbors import FOLDER, shipped_harbors
+    from fmu.harbor.harbors import FOLDER, shipped_harbors
 
     examples = ROOT / "examples" / "harbors"
     assert shipped_harbors() == sorted(p.stem for p in examples.glob("*.json")) == ["paper", "quay_moored", "slip"]
@@ -155,7 +155,7 @@ def test_simulate_takes_a_shipped_harbour_by_name_from_any_folder(tmp_path: Path
 
 
 def test_an_existing_file_keeps_priority_over_a_shipped_name(tmp_path: Path, monkeypatch) -> None:
-    from fmu.harbor import resolve_harbor
+    from fmu.harbor.harbor import resolve_harbor
 
     mine = json.loads((ROOT / "examples" / "harbors" / "paper.json").read_text())
     mine["name"] = "my own"
@@ -232,8 +232,8 @@ def test_every_variable_of_an_exported_controller_has_a_readable_description(
     from fmpy import read_model_description
 
     from fmu.task import BerthTask
-    from rlfd.export import actor_to_fmu
-    from rlfd.nets import make_actor
+    from rlfd.export.export import actor_to_fmu
+    from rlfd.networks.nets import make_actor
 
     torch.manual_seed(0)
     path = actor_to_fmu(make_actor().eval(), BerthTask(), tmp_path / "c.fmu", {"algorithm": "random"},
@@ -252,7 +252,7 @@ def test_every_variable_of_an_exported_controller_has_a_readable_description(
 def test_the_eval_json_has_unit_suffixed_names_beside_the_old_ones(capsys) -> None:
     import math
 
-    from rlfd.evaluate import RESULT_KEYS, UNIT_NAMES
+    from rlfd.evaluation.evaluate import RESULT_KEYS, UNIT_NAMES
 
     assert main(["eval", str(ROOT / "examples" / "pretrained" / "sgac-case1"), "--quiet"]) == 0
     result = json.loads(capsys.readouterr().out)
@@ -265,7 +265,7 @@ def test_the_eval_json_has_unit_suffixed_names_beside_the_old_ones(capsys) -> No
 
 
 def test_final_test_json_keeps_the_old_names_and_its_readers_work(tmp_path: Path, capsys) -> None:
-    from rlfd.sweep_report import final_test
+    from rlfd.sweep.sweep_report import final_test
 
     assert main([*TRAIN, "--out", str(tmp_path / "run")]) == 0
     capsys.readouterr()

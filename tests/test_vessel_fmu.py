@@ -19,11 +19,13 @@ import pytest
 from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.validation import validate_fmu
 
-from fmu import build, models
-from fmu.annotations import read_annotations, read_provenance
+from fmu.fmi import build, description, models
+from fmu.fmi.annotations import read_annotations, read_provenance
 from fmu_files import corrupt_member, rewrite_fmu
 from fmu.errors import FMUError, UserError
-from fmu.runtime import FMU, FMUComponent, FMUInstance
+from fmu.fmi.runtime import FMUInstance
+from fmu.fmi.fmu_component import FMUComponent
+from fmu.fmi.instance import FMU
 from fmu.twin import integrate
 from fmu.vessel import DISTURBANCE_NAMES, EULER, PAPER_VESSEL, RK4, STATE_NAMES
 
@@ -109,23 +111,23 @@ def test_model_description_variables(vessel_fmu_path: Path) -> None:
 
 def test_spec_generates_feedthrough_initial_unknowns_and_annotations() -> None:
     """What a second model (the controller) needs from the same generator."""
-    spec = build.ModelSpec(
+    spec = description.ModelSpec(
         "Ctrl",
         "test",
         (
-            build.VariableSpec("x", "input", start=0.0),
-            build.VariableSpec("y", "output", initial="calculated", depends_on=("x",)),
-            build.VariableSpec("limit", "parameter", start=1.0),
+            description.VariableSpec("x", "input", start=0.0),
+            description.VariableSpec("y", "output", initial="calculated", depends_on=("x",)),
+            description.VariableSpec("limit", "parameter", start=1.0),
         ),
         annotations={"checkpoint": "run/last.pt"},
         attributes={"author": "me"},
     )
-    xml = build.model_description_xml(spec, "{g}", ["model.c"])
+    xml = description.model_description_xml(spec, "{g}", ["model.c"])
     assert '<Unknown index="2" dependencies="1" />' in xml and "<InitialUnknowns>" in xml
     tool = ET.fromstring(xml.encode()).find("./VendorAnnotations/Tool")
     assert [child.tag for child in tool] == ["Annotations"] and 'author="me"' in xml  # FMI: one element in Tool
     assert tool.find("./Annotations/Property").attrib == {"name": "checkpoint", "value": "run/last.pt"}
-    assert "offsetof(ModelVariables, y), 0," in build.variables_source(spec)  # a calculated output is never settable
+    assert "offsetof(ModelVariables, y), 0," in description.variables_source(spec)  # a calculated output is never settable
 
 
 # ---------------------------------------------------------------- building and the cache
@@ -694,7 +696,7 @@ int main(int argc, char **argv) {
 @pytest.mark.skipif(shutil.which("valgrind") is None or shutil.which("gcc") is None, reason="needs valgrind and gcc")
 def test_valgrind_finds_no_leaks_or_bad_accesses(vessel: FMU, tmp_path: Path) -> None:
     (tmp_path / "driver.c").write_text(DRIVER)
-    headers = Path(build.__file__).parent / "c"  # any dir: the FMI headers come from the FMU's sources/
+    headers = Path(build.__file__).parent.parent / "c"  # any dir: the FMI headers come from the FMU's sources/
     sources = vessel.unzip_dir / "sources"
     subprocess.run(["gcc", "-g", "-I", str(sources), "-o", str(tmp_path / "driver"), str(tmp_path / "driver.c"), "-ldl"], check=True, cwd=headers)
     library = vessel.unzip_dir / "binaries" / "linux64" / "Vessel.so"
@@ -735,16 +737,16 @@ def test_wrapper_serves_a_feedthrough_model(tmp_path: Path) -> None:
     in doStep, Real and Integer parameters, extra sources, provenance annotations."""
     (tmp_path / "config.h").write_text(FEEDTHROUGH_CONFIG)
     (tmp_path / "model.c").write_text(FEEDTHROUGH_MODEL)
-    spec = build.ModelSpec(
+    spec = description.ModelSpec(
         "Gain",
         "y = clip(gain x + w y_prev)",
         (
-            build.VariableSpec("x", "input", start=0.0),
-            build.VariableSpec("y", "output", initial="calculated", depends_on=("x",)),
-            build.VariableSpec("gain", "parameter", start=2.0),
-            build.VariableSpec("previous_weight", "parameter", start=0.5),
-            build.VariableSpec("limit", "parameter", start=10.0),
-            build.VariableSpec("calls", "local", type="Integer", variability="discrete", initial="exact", start=0),
+            description.VariableSpec("x", "input", start=0.0),
+            description.VariableSpec("y", "output", initial="calculated", depends_on=("x",)),
+            description.VariableSpec("gain", "parameter", start=2.0),
+            description.VariableSpec("previous_weight", "parameter", start=0.5),
+            description.VariableSpec("limit", "parameter", start=10.0),
+            description.VariableSpec("calls", "local", type="Integer", variability="discrete", initial="exact", start=0),
         ),
         annotations={"checkpoint": "runs/x/last.pt", "seed": "3"},
     )

@@ -19,9 +19,9 @@ import umsgpack
 from fmu.trajectory import read_trajectory
 from rlfd.cli import main
 from visualization.synthetic import write_synthetic_trajectory
-from fmu.geometry import signed_area
+from fmu.harbor.geometry import signed_area
 from visualization.meshes import centroid, extrude, flat_mesh, wall_segments
-from fmu.harbor import paper_harbor
+from fmu.harbor.harbor import paper_harbor
 from visualization.layout import layout_of
 from visualization.playback import export_html
 from visualization.scene import ROOT, SHIP_COLOURS, build_scene, lighter

@@ -27,8 +27,8 @@ import numpy as np
 import pytest
 from fmpy import read_model_description
 
-from fmu import build, platforms
-from fmu.harbor import paper_harbor
+from fmu.fmi import build, platforms
+from fmu.harbor.harbor import paper_harbor
 from fmu.task import in_berth_zone, is_berthed, task_from_harbor
 from fmu.vessel import ACTION_NAMES, STATE_NAMES
 from rlfd.cli import main
@@ -420,7 +420,7 @@ def test_not_asked_and_missing_is_a_note_and_the_linux_binary(work: Path, tmp_pa
 def test_the_cache_key_holds_the_platforms_and_a_linux_only_build_is_unchanged(work: Path, tmp_path: Path) -> None:
     """A linux64-only build keeps the GUID (and cache entry) it always had; adding win64 is another build."""
     need(MINGW)
-    from fmu.models import build_vessel_fmu
+    from fmu.fmi.models import build_vessel_fmu
 
     default = read_model_description(str(build_vessel_fmu(tmp_path / "a"))).guid
     linux = read_model_description(str(build_vessel_fmu(tmp_path / "b", platforms="linux64"))).guid
@@ -474,7 +474,7 @@ def test_a_cached_build_with_a_garbage_dll_is_refused_dropped_and_rebuilt(work: 
                                                                          capsys: pytest.CaptureFixture[str]) -> None:
     """A cache entry whose DLL is no DLL (its zip intact, so the CRC holds) is found by the check."""
     need(MINGW, OBJDUMP)
-    from fmu.models import build_vessel_fmu
+    from fmu.fmi.models import build_vessel_fmu
     from tests.test_hardening_fmu import refused
 
     monkeypatch.setenv(build.CACHE_ENV, str(tmp_path.parent / f"{tmp_path.name}-cache"))

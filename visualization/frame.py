@@ -14,7 +14,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Polygon as PolygonPatch
 
-from fmu.harbor import Harbor
+from fmu.harbor.harbor import Harbor
 from fmu.vessel import PAPER_HULL, Hull
 from visualization.layout import bounds, redundancy_box, zone_polygon
 from visualization.meshes import as_polygon, pose_polygon

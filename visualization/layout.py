@@ -1,6 +1,6 @@
 """What the viewer and the plots draw of a harbor and a hull, read from a trajectory sidecar.
 
-The sidecar's inline harbor dict is parsed and validated by ``fmu.harbor.Harbor.from_dict`` (one parser
+The sidecar's inline harbor dict is parsed and validated by ``fmu.harbor.harbor.Harbor.from_dict`` (one parser
 for the whole project); a sidecar without a harbor means the paper's harbor, one without a hull the paper
 hull. Here only the drawing helpers: bounds, the berth-zone polygon, and the outline of the region the
 reference point must stay in, drawn from the task core's redundancy rule (``fmu.task``,
@@ -18,7 +18,7 @@ import numpy as np
 
 from fmu.errors import UserError
 from fmu import task
-from fmu.harbor import Harbor, paper_harbor
+from fmu.harbor.harbor import Harbor, paper_harbor
 from fmu.trajectory import Trajectory, sidecar_path
 from fmu.vessel import PAPER_HULL, Hull
 from visualization.meshes import Polygon

@@ -1,8 +1,8 @@
-"""Plane polygons to 3D triangle meshes for meshcat, on top of ``fmu.geometry`` (ear clipping, posing).
+"""Plane polygons to 3D triangle meshes for meshcat, on top of ``fmu.harbor.geometry`` (ear clipping, posing).
 
 meshcat 0.3.2 has no polygon-extrusion primitive, so harbor outlines and the hull become triangle meshes
 built here (``TriangularMeshGeometry`` takes the vertex and face arrays). Non-convex outlines are
-triangulated by ``fmu.geometry.triangulate`` (ear clipping).
+triangulated by ``fmu.harbor.geometry.triangulate`` (ear clipping).
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from fmu.geometry import posed, signed_area, triangulate
+from fmu.harbor.geometry import posed, signed_area, triangulate
 
 Polygon = np.ndarray  # (n, 2) float, vertices in order, not closed
 

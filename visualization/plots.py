@@ -102,7 +102,7 @@ def plot_time_histories(trajectories: Trajectory | Sequence[Trajectory]) -> Figu
                     gid=f"{name}:{traj.path.stem}", label=labels[i])
         if name in targets:
             ax.axhline(targets[name], color="tab:green", ls="--", lw=0.9)
-        if name == "r":  # the harbor's yaw-rate operating limit (fmu.task.OperatingLimits)
+        if name == "r":  # the harbor's yaw-rate operating limit (fmu.limits.OperatingLimits)
             limit = math.degrees(layout.limits.yaw_rate)
             stem = trajs[0].path.stem
             for sign in (1.0, -1.0):
@@ -165,14 +165,14 @@ def plot_learning_curves(runs: Sequence[Run]) -> Figure:
     return fig
 
 
-POLAR_SPEED_BASE = 0.25  # m/s: the hull's top speed through the water, tau_u / d11 (rlfd.robustness.TOP_SPEED)
+POLAR_SPEED_BASE = 0.25  # m/s: the hull's top speed through the water, tau_u / d11 (rlfd.evaluation.robustness.TOP_SPEED)
 
 
 def plot_polar_success(cells: Sequence[dict], title: str = "") -> Figure:
     """Success against the current's direction (the direction it flows towards, counter-clockwise from
     +X like psi), one line per current speed in % of :data:`POLAR_SPEED_BASE` (dotted: berthed, the
     limits left out): the mean over seeds (each seed's rate over its start cases) with the spread
-    over seeds as error bars; infeasible cells left out (``rlfd.robustness``). ``cells`` are dicts
+    over seeds as error bars; infeasible cells left out (``rlfd.evaluation.robustness``). ``cells`` are dicts
     with speed_percent, direction_deg, seed, feasible and success."""
     fig = _figure(9.0, 6.0)
     ax = fig.add_subplot(projection="polar")

@@ -194,7 +194,7 @@ def _finite(value: Any) -> float:
 
 def weather_text(speed: float, direction_deg: float, what: str) -> str:
     """``current 0.025 m/s towards 135 deg (from 315 deg)``: the sidecar's directions are those it flows or
-    blows towards, counter-clockwise from +X (fmu.environment)."""
+    blows towards, counter-clockwise from +X (fmu.environment.environment)."""
     towards = direction_deg % 360.0
     return f"{what} {speed:.3g} m/s towards {towards:.0f}\u00b0 (from {(towards + 180.0) % 360.0:.0f}\u00b0)"
 

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 from matplotlib.figure import Figure
 
-from fmu.harbor import Harbor
+from fmu.harbor.harbor import Harbor
 from visualization.frame import draw_harbor
 from visualization.plots import _figure
 

@@ -18,7 +18,7 @@ from fmu.trajectory import write_trajectory
 from fmu.twin import euler_step
 from fmu.vessel import ACTION_HIGH, ACTION_LOW, PAPER_HULL, START_CASES, TARGET_STATE
 from visualization.meshes import as_polygon, pose_polygon
-from fmu.harbor import paper_harbor
+from fmu.harbor.harbor import paper_harbor
 
 # Waypoints per start case (m): swing round to the west along Y = 1 and stop in the berth zone.
 WAYPOINTS: dict[int, tuple[tuple[float, float], ...]] = {

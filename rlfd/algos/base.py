@@ -16,14 +16,15 @@ import numpy as np
 import torch
 from torch import nn
 
-from fmu.task import DRIFT_SCALE, OBS_DIM, govern
+from fmu.task import DRIFT_SCALE, OBS_DIM
 from fmu.vessel import PAPER_VESSEL
-from rlfd.buffers import ReplayBuffer
 from rlfd.config import TrainConfig
-from rlfd.dynamics import KnownModel, LearnedModel, make_dynamics
-from rlfd.mpbe import MPBE, Rule
-from rlfd.nets import EnsembleCritic, actor_forward, actor_grads, make_actor, mean_grad, numpy_mlp, q1_action_grad, td_grads
-from rlfd.optim import FusedAdam
+from rlfd.mpbe.dynamics import KnownModel, LearnedModel, make_dynamics
+from rlfd.mpbe.governor import PlanGovernor
+from rlfd.mpbe.mpbe import MPBE, Rule
+from rlfd.networks.buffers import ReplayBuffer
+from rlfd.networks.nets import EnsembleCritic, actor_forward, actor_grads, make_actor, mean_grad, numpy_mlp, q1_action_grad, td_grads
+from rlfd.networks.optim import FusedAdam
 from rlfd.task import BerthTask
 
 MAIN = "main"
@@ -38,21 +39,6 @@ class Decision:
     buffer: str = MAIN
 
 
-class PlanGovernor:
-    """The rate governor (``fmu.task.govern``) as MPBE's planned actions pass it. With the governor's
-    estimate (``governor_estimate``) it adds the env's latest one-step estimate of tau_d_r
-    (``yaw_disturbance``, set by the train loop at every step), held over the whole plan: f_hat and
-    the twin see no disturbance, and the estimate is the one the vessel's governor applies to the
-    planned first action."""
-
-    def __init__(self, limits, params, margin: float) -> None:
-        self.limits, self.params, self.margin = limits, params, margin
-        self.yaw_disturbance: float | None = None
-
-    def __call__(self, state, action):
-        return govern(state, action, self.limits, self.params, self.margin, yaw_disturbance=self.yaw_disturbance)
-
-
 @torch.no_grad()
 def soft_update(target: list[torch.Tensor], source: list[torch.Tensor], tau: float) -> None:
     """theta_bar <- tau theta + (1 - tau) theta_bar, eq. (20) / (40); outside autograd (no history kept)."""
@@ -64,12 +50,12 @@ def adam(params, lr: float) -> FusedAdam:
 
 
 def nmpc_expert(cfg: TrainConfig, task: BerthTask, harbor: Any, vessel: Any) -> Any:
-    """MPBE's nmpc optimiser: the NMPC baseline (rlfd.nmpc) with the vessel's own hull, its yaw-rate cap
+    """MPBE's nmpc optimiser: the NMPC baseline (rlfd.mpbe.nmpc) with the vessel's own hull, its yaw-rate cap
     the rate governor's (so that the vessel is given what it plans), over ``cfg.nmpc_horizon`` steps."""
     from dataclasses import replace
 
     from fmu.errors import UserError
-    from rlfd.nmpc import NMPC, YAW_MARGIN, harbour_boxes
+    from rlfd.mpbe.nmpc import NMPC, YAW_MARGIN, harbour_boxes
 
     if harbor is None:
         raise UserError("MPBE's nmpc optimiser needs the harbour's geometry (train through berth train or rlfd.api)",
@@ -89,7 +75,7 @@ class Learner:
     uses_mpbe = False
     expert_column = False  # store a^E with every transition
     buffer_names: tuple[str, ...] = (MAIN,)
-    # the hand-derived gradients of rlfd.nets (bit-identical to autograd's, 1.2-1.6x faster per update,
+    # the hand-derived gradients of rlfd.networks.nets (bit-identical to autograd's, 1.2-1.6x faster per update,
     # docs/benchmarks.md); False, or a critic_step/actor_step/critic.q1 replaced on the instance, runs autograd
     fused = True
 
@@ -217,7 +203,7 @@ class Learner:
             and "q1" not in vars(self.critic) and type(self.critic) is EnsembleCritic and type(self.actor) is nn.Sequential
 
     def fused_critic_step(self, obs: torch.Tensor, act: torch.Tensor, y: torch.Tensor, count: int | None = None) -> None:
-        """``critic_step(q_loss(critic(obs, act), y))`` with the gradients of ``rlfd.nets.td_grads``: eq. (19) / (25) / (38)."""
+        """``critic_step(q_loss(critic(obs, act), y))`` with the gradients of ``rlfd.networks.nets.td_grads``: eq. (19) / (25) / (38)."""
         with torch.no_grad():
             self.critic_opt.step_grads(td_grads(self.critic, obs, act, y, count))
 

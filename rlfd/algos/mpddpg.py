@@ -22,7 +22,7 @@ class MPDDPG(Learner):
     def update(self) -> None:
         b = self.buffers["main"].sample()
         y = self.ddpg_target(b.rew, b.next_obs, b.terminated)
-        if self.stock():  # the same update with hand-derived gradients (rlfd.nets, bit-identical)
+        if self.stock():  # the same update with hand-derived gradients (rlfd.networks.nets, bit-identical)
             self.fused_critic_step(b.obs, b.act, y)  # eq. (25)
             if self.actor_due():
                 self.fused_actor_step(b.obs)  # eq. (18)
@@ -56,7 +56,7 @@ class MPDDPGSMBC(MPDDPG):
         y = self.ddpg_target(torch.cat([e.rew, g.rew]), torch.cat([e.next_obs, g.next_obs]),
                              torch.cat([e.terminated, g.terminated]))
         n = e.obs.shape[0]
-        if self.stock() and n == g.obs.shape[0]:  # by hand (rlfd.nets): each half's mean over its own n samples
+        if self.stock() and n == g.obs.shape[0]:  # by hand (rlfd.networks.nets): each half's mean over its own n samples
             self.fused_critic_step(obs, act, y, count=n)  # eq. (30)
         else:
             q = self.critic(obs, act)

@@ -7,7 +7,7 @@ import torch
 from torch import nn
 
 from rlfd.algos.base import Decision, Learner, q_loss
-from rlfd.nets import actor_forward, actor_grads, mean_grad, q1_action_grad
+from rlfd.networks.nets import actor_forward, actor_grads, mean_grad, q1_action_grad
 
 
 class SGAC(Learner):
@@ -53,7 +53,7 @@ class SGAC(Learner):
         cfg = self.cfg
         b = self.buffers["main"].sample()
         y = self.smoothed_target(b.rew, b.next_obs, b.terminated)  # eq. (39)
-        if self.stock() and not cfg.q_filter and cfg.lambda_mode == "dual":  # hand-derived gradients (rlfd.nets)
+        if self.stock() and not cfg.q_filter and cfg.lambda_mode == "dual":  # hand-derived gradients (rlfd.networks.nets)
             self.fused_critic_step(b.obs, b.act, y)  # eq. (38), j = 1, 2
             if self.actor_due():
                 self.fused_actor_step_kl(b.obs, b.act_expert)  # eq. (34)-(35)

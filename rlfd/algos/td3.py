@@ -11,7 +11,7 @@ class TD3(Learner):
     def update(self) -> None:
         b = self.buffers["main"].sample()
         y = self.smoothed_target(b.rew, b.next_obs, b.terminated)  # eq. (39): clipped double Q with smoothing noise
-        if self.stock():  # the same update with hand-derived gradients (rlfd.nets, bit-identical)
+        if self.stock():  # the same update with hand-derived gradients (rlfd.networks.nets, bit-identical)
             self.fused_critic_step(b.obs, b.act, y)  # eq. (38)
             if self.actor_due():
                 self.fused_actor_step(b.obs)  # eq. (18)

@@ -66,7 +66,7 @@ def run(args) -> int:
     from pathlib import Path
 
     from fmu.errors import UserError
-    from rlfd.evaluate import evaluate_run
+    from rlfd.evaluation.evaluate import evaluate_run
 
     if not Path(args.run_dir).is_dir():
         raise UserError(f"{args.run_dir}: no such run directory")
@@ -76,7 +76,7 @@ def run(args) -> int:
     if args.map is not None and args.starts is None:
         raise UserError("--map draws the poses of --starts: give --starts N or a pose file")
     if args.starts is not None:
-        from rlfd.pose_test import evaluate_run_on_poses
+        from rlfd.evaluation.pose_test import evaluate_run_on_poses
 
         if args.case is not None or args.traj_out is not None or args.episodes != 1:
             raise UserError("--starts tests one episode from each pose: not with --case, --episodes or --traj-out")

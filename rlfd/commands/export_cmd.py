@@ -37,7 +37,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from fmu.files import check_output_file
-    from rlfd.export import export
+    from rlfd.export.export import export
 
     check_output_file(args.out)
     print(export(args.run_dir, args.out, args.format, feedthrough=args.feedthrough, fmi_version=int(args.fmi_version),

@@ -24,7 +24,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from fmu.ssp_export import export_system
+    from fmu.cosim.ssp_export import export_system
 
     for path in export_system(args.system, args.out, args.format):
         print(path)

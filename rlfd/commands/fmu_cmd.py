@@ -38,10 +38,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run_build(args: argparse.Namespace) -> int:
-    from fmu.environment import read_current_field
+    from fmu.environment.environment import read_current_field
     from fmu.errors import UserError
-    from fmu.models import build_environment_fmu, build_vessel_fmu
-    from fmu.platforms import resolve_platforms
+    from fmu.fmi.models import build_vessel_fmu
+    from fmu.environment.model import build_environment_fmu
+    from fmu.fmi.platforms import resolve_platforms
 
     resolve_platforms(args.platforms)  # a bad --platforms is refused before anything is read or written
     field = None
@@ -52,7 +53,7 @@ def run_build(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise UserError(f"--out {out}: exists and is not a directory")
-    # DIR is made only once the FMU exists, and removed again if writing into it fails (fmu.build.created_folder);
+    # DIR is made only once the FMU exists, and removed again if writing into it fails (fmu.fmi.build.created_folder);
     # what can be seen now is refused now, before compiling
     existing = next(p for p in (out.absolute(), *out.absolute().parents) if p.exists())
     if not existing.is_dir():

@@ -6,9 +6,9 @@ import argparse
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    from fmu.harbors import shipped_harbors
+    from fmu.harbor.harbors import shipped_harbors
 
-    from rlfd.nmpc import DEFAULT_HORIZON
+    from rlfd.mpbe.nmpc import DEFAULT_HORIZON
 
     sub = subparsers.add_parser(
         "nmpc",
@@ -47,15 +47,15 @@ def run(args: argparse.Namespace) -> int:
     import math
     import sys
 
-    from fmu.approach import parse_start, pose_problem
+    from fmu.harbor.approach import parse_start, pose_problem
     from fmu.errors import UserError
-    from fmu.harbor import resolve_harbor
+    from fmu.harbor.harbor import resolve_harbor
     from fmu.files import check_output_file
     from fmu.trajectory import check_trajectory_path, write_trajectory
     from rlfd.config import disturbance_text
     from rlfd.envs.berthing import BerthingEnv
-    from rlfd.evaluate import episode_sidecar
-    from rlfd.nmpc import casadi_module, harbour_boxes, nmpc_policy, off_model_hull, run_nmpc
+    from rlfd.evaluation.evaluate import episode_sidecar
+    from rlfd.mpbe.nmpc import casadi_module, harbour_boxes, nmpc_policy, off_model_hull, run_nmpc
 
     if args.starts is None and args.out is None:
         raise UserError("the trajectory goes to --out FILE.csv (with --case or --start)")
@@ -117,9 +117,9 @@ def _pose_test(args: argparse.Namespace, env, provenance: dict) -> int:
 
     import numpy as np
 
-    from rlfd.evaluate import run_episode
-    from rlfd.nmpc import nmpc_policy
-    from rlfd.pose_test import pose_set, run_poses, summary
+    from rlfd.envs.episode import run_episode
+    from rlfd.mpbe.nmpc import nmpc_policy
+    from rlfd.evaluation.pose_test import pose_set, run_poses, summary
 
     states, description = pose_set(args.starts, env.harbor, env.hull)
     act, controller = nmpc_policy(env, args.horizon)

@@ -6,7 +6,7 @@ import argparse
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    from rlfd.robustness import MAX_CELLS
+    from rlfd.evaluation.robustness import MAX_CELLS
 
     sub = subparsers.add_parser(
         "robustness",
@@ -56,7 +56,7 @@ def _numbers(text: str, field: str, kind: type) -> list:
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from rlfd.robustness import by_learner, evaluate_cells, write_outputs
+    from rlfd.evaluation.robustness import by_learner, evaluate_cells, write_outputs
     from visualization.plots import write_polar_success
 
     cells = evaluate_cells(args.run_dirs, cases=_numbers(args.cases, "cases", int),

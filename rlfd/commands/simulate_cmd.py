@@ -6,7 +6,7 @@ import argparse
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    from fmu.harbors import shipped_harbors
+    from fmu.harbor.harbors import shipped_harbors
 
     sub = subparsers.add_parser(
         "simulate",
@@ -52,13 +52,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from fmu.errors import UserError
-    from fmu.simulate import read_actions, simulate_case, simulate_system
+    from fmu.cosim.simulate import read_actions, simulate_case, simulate_system
     import sys
 
     from fmu.files import check_output_file
     from fmu.trajectory import check_trajectory_path, outcome_line, sidecar_path, write_trajectory
 
-    from fmu.approach import parse_start
+    from fmu.harbor.approach import parse_start
 
     start = parse_start(args.start) if args.start is not None else None
     if args.system is not None and args.harbor is not None:
@@ -76,7 +76,7 @@ def run(args: argparse.Namespace) -> int:
     actions = read_actions(args.actions) if args.actions else None
     environment = None
     if args.disturbance is not None:
-        from fmu.environment_fmu import read_environment
+        from fmu.environment.environment_fmu import read_environment
 
         environment = read_environment(args.disturbance)
     if args.system is not None:

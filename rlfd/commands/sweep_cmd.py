@@ -32,8 +32,8 @@ def run(args) -> int:
     from pathlib import Path
 
     from fmu.errors import UserError
-    from rlfd.sweep import load_sweep, parse_override
-    from rlfd.sweep_state import status_table
+    from rlfd.sweep.sweep import load_sweep, parse_override
+    from rlfd.sweep.sweep_state import status_table
 
     if args.status is not None and args.report is not None:
         raise UserError("give one of --status and --report", field="status")
@@ -54,7 +54,7 @@ def run(args) -> int:
         print(status_table(sweep, args.status))
         return 0
     if args.report is not None:
-        from rlfd.sweep_report import entries, report
+        from rlfd.sweep.sweep_report import entries, report
 
         if not Path(args.report).is_dir():
             raise UserError(f"{args.report}: no such folder", field="report")
@@ -65,7 +65,7 @@ def run(args) -> int:
                       notes=notes, generator=f"`berth sweep {args.file} --report`")
         print(page)
         return 0
-    from rlfd.sweep_run import run_sweep
+    from rlfd.sweep.sweep_run import run_sweep
 
     outcomes = run_sweep(sweep, args.out, workers=args.workers, ray_address=args.ray, storage=args.storage,
                          progress=not args.quiet)

@@ -6,7 +6,7 @@ import argparse
 
 
 def register(subparsers) -> None:
-    from fmu.harbors import shipped_harbors
+    from fmu.harbor.harbors import shipped_harbors
     from rlfd.config import ALGOS, BACKENDS, override_fields
 
     p = subparsers.add_parser("train", help="train a berthing controller (sgac, mpddpg, mpddpg-smbc, td3)",
@@ -49,7 +49,7 @@ def config_from_args(args):
 
     harbor = None
     if args.harbor:  # a file by its absolute path, so that runs stay evaluable from anywhere; a shipped harbour by name
-        from fmu.harbor import harbor_path
+        from fmu.harbor.harbor import harbor_path
 
         found = harbor_path(args.harbor)
         harbor = str(found.resolve()) if Path(args.harbor).exists() else args.harbor
@@ -68,9 +68,9 @@ def run(args) -> int:
     from pathlib import Path
 
     from fmu.files import read_json
-    from rlfd.callbacks import FINAL_TEST
-    from rlfd.evaluate import result_line
-    from rlfd.train import resume_config, train
+    from rlfd.training.callbacks import FINAL_TEST
+    from rlfd.evaluation.evaluate import result_line
+    from rlfd.training.train import resume_config, train
 
     run_dir = Path(args.out)
     cfg = config_from_args(args)
@@ -80,7 +80,7 @@ def run(args) -> int:
     train(cfg, run_dir, resume=args.resume, progress=not args.quiet,
           tensorboard=Path(args.tensorboard) if args.tensorboard else None)
     final = run_dir / FINAL_TEST
-    if final.is_file():  # written when the last episode ends (rlfd.callbacks.FinalTest)
+    if final.is_file():  # written when the last episode ends (rlfd.training.callbacks.FinalTest)
         print(f"berth train: final test: {result_line(read_json(final, 'final test')['actor'])}", file=sys.stderr)
     print(run_dir)  # alone on stdout: RUN=$(berth train ...)
     return 0

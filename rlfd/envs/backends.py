@@ -10,9 +10,9 @@ from typing import Protocol
 
 import numpy as np
 
-from fmu.collision import CheckResult, HarborLayer
+from fmu.harbor.collision import CheckResult, HarborLayer
 from fmu.errors import UserError
-from fmu.harbor import Harbor
+from fmu.harbor.harbor import Harbor
 from fmu.twin import integrate
 from fmu.vessel import ACTION_NAMES, DISTURBANCE_NAMES, EULER, STATE_NAMES, Hull, VesselParams
 
@@ -61,9 +61,9 @@ class FMUBackend:
     """The vessel FMU and the harbor layer connected in the co-simulation master (docs/conventions.md §5)."""
 
     def __init__(self, harbor: Harbor, hull: Hull, vessel: VesselParams, step_size: float = 1.0) -> None:
-        from fmu.models import build_vessel_fmu
-        from fmu.master import Connection, Master
-        from fmu.runtime import FMUComponent
+        from fmu.fmi.models import build_vessel_fmu
+        from fmu.cosim.master import Connection, Master
+        from fmu.fmi.fmu_component import FMUComponent
 
         self.vessel_params = vessel
         self.layer = HarborLayer(harbor, hull=hull)

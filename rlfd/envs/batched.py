@@ -4,7 +4,7 @@ Same dynamics (eq. 5), reward (eq. 45), termination penalty, boundary rule, dive
 success test as :class:`rlfd.envs.berthing.BerthingEnv`, all from the task core ``fmu/task.py``;
 hull-polygon contact is left to the FMU environment (the redundancy rule on the reference point
 still applies). Finished ships stay frozen (reward 0) until :meth:`reset`. With
-``limit_handling="governor"`` every action passes the rate governor (``fmu.task.govern``) first, as
+``limit_handling="governor"`` every action passes the rate governor (``fmu.limits.govern``) first, as
 in a governed run's env, but without the governor's one-step estimate (``governor_estimate`` of
 BerthingEnv: these ships see a constant disturbance at most); ``terminate`` is for training envs
 only and is not offered here. With the task's ``moor_at_berth`` a ship's first berthed state moors it,
@@ -20,28 +20,11 @@ from typing import Any
 
 import numpy as np
 
-from fmu.harbor import Harbor, resolve_harbor
+from fmu.harbor.harbor import Harbor, resolve_harbor
 from rlfd.config import ConfigError
 from rlfd.envs.berthing import check_settings
-from fmu.task import (
-    DRIFT_DIM,
-    GOVERNOR_MARGIN,
-    BerthTask,
-    diverged_mask,
-    distance,
-    disturbance_estimate,
-    exceeds_limits,
-    final_errors,
-    govern,
-    in_berth_zone,
-    is_berthed,
-    is_success,
-    moored,
-    observe,
-    reward,
-    task_from_harbor,
-    violates_redundancy,
-)
+from fmu.task import DRIFT_DIM, BerthTask, diverged_mask, distance, final_errors, in_berth_zone, is_berthed, is_success, moored, observe, reward, task_from_harbor
+from fmu.limits import GOVERNOR_MARGIN, disturbance_estimate, exceeds_limits, govern, violates_redundancy
 from fmu.twin import integrate
 from fmu.vessel import ACTION_HIGH, ACTION_LOW, EULER, PAPER_VESSEL, VesselParams
 

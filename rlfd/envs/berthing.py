@@ -7,12 +7,12 @@ penalty when the step ends in a contact, a boundary violation or a diverged stat
 truncates (bootstrap through it).
 
 ``limit_handling`` (docs/conventions.md §2): ``"governor"`` passes the clipped action through the
-rate governor (``fmu.task.govern``) before the vessel; the governed action is the one applied,
+rate governor (``fmu.limits.govern``) before the vessel; the governed action is the one applied,
 rewarded and observed as the previous action, and ``info["governed_actions"]`` counts the steps it
 changed. ``"terminate"`` ends the episode with the termination penalty at the first state beyond an
 operating limit (``info["limit_violation"]``), as a boundary violation is handled. With
 ``governor_estimate`` the governor also adds the yaw moment that explains the last step
-(``fmu.task.yaw_disturbance_estimate``: a one-step estimate of a current's or wind's tau_d_r;
+(``fmu.limits.yaw_disturbance_estimate``: a one-step estimate of a current's or wind's tau_d_r;
 none at the first step), as the exported controller does. With the task's ``moor_at_berth`` the
 first berthed state moors the ship: it is held there at rest (``fmu.task.moored``) and the vessel
 is not stepped again until T (``info["moored"]``; ``info["moored_at"]`` on the last step). Every
@@ -25,7 +25,7 @@ task core, ``fmu/task.py``; the redundancy rule is applied by the harbor layer o
 (stable-baselines3's name); ``gymnasium.make`` wraps the env in TimeLimit at T = 150, where it
 truncates on its own (give ``max_episode_steps`` with another ``max_steps``).
 
-Backends: ``fmu`` steps the vessel FMU and the pymunk harbor layer through :class:`fmu.master.Master`;
+Backends: ``fmu`` steps the vessel FMU and the pymunk harbor layer through :class:`fmu.cosim.master.Master`;
 ``twin`` steps the numpy twin and the same harbor layer in-process (faster, same semantics; runs
 agree step by step, see tests).
 """
@@ -40,35 +40,15 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from fmu.approach import draw_pose
-from fmu.collision import CheckResult
-from fmu.environment import DisturbanceProcess, DisturbanceSpec
-from fmu.environment_fmu import EnvironmentFMU, FMUDisturbance, parse_environment
+from fmu.harbor.approach import draw_pose
+from fmu.harbor.collision import CheckResult
+from fmu.environment.environment import DisturbanceProcess, DisturbanceSpec
+from fmu.environment.environment_fmu import EnvironmentFMU, FMUDisturbance, parse_environment
 from fmu.errors import UserError
-from fmu.harbor import Harbor, resolve_harbor
-from fmu.task import (
-    DRIFT_DIM,
-    OBS_BOUND,
-    OBS_DTYPE,
-    BerthTask,
-    GOVERNOR_MARGIN,
-    LimitMonitor,
-    distance,
-    disturbance_estimate,
-    exceeds_limits,
-    final_errors,
-    govern,
-    in_berth_zone,
-    is_berthed,
-    is_sane,
-    is_success,
-    moored,
-    observe,
-    reward_from_distance,
-    task_from_harbor,
-    yaw_disturbance_estimate,
-)
-from fmu.simulate import MAX_STEPS as MAX_EPISODE_STEPS  # a simulation's bound on its steps (docs/reliability.md)
+from fmu.harbor.harbor import Harbor, resolve_harbor
+from fmu.task import DRIFT_DIM, OBS_BOUND, OBS_DTYPE, BerthTask, distance, final_errors, in_berth_zone, is_berthed, is_sane, is_success, moored, observe, reward_from_distance, task_from_harbor
+from fmu.limits import GOVERNOR_MARGIN, LimitMonitor, disturbance_estimate, exceeds_limits, govern, yaw_disturbance_estimate
+from fmu.cosim.simulate import MAX_STEPS as MAX_EPISODE_STEPS  # a simulation's bound on its steps (docs/reliability.md)
 from fmu.vessel import ACTION_HIGH, ACTION_LOW, PAPER_HULL, PAPER_VESSEL, Hull, VesselParams
 from rlfd.envs.backends import Backend, make_backend
 
@@ -115,8 +95,8 @@ class BerthingEnv(gym.Env):
             self.task = replace(self.task, max_steps=int(max_steps))
         self._start = self._start_state(case, start_state)
         self.disturbance = _vector(disturbance, 3, "disturbance") if disturbance is not None else np.zeros(3)
-        # a current and a wind (fmu.environment's spec, drawn per episode) or a disturbance FMU
-        # (fmu.environment_fmu); the harbor's own by default
+        # a current and a wind (fmu.environment.environment's spec, drawn per episode) or a disturbance FMU
+        # (fmu.environment.environment_fmu); the harbor's own by default
         spec = environment if environment is not None else self.harbor.environment
         if spec is not None and not isinstance(spec, (DisturbanceSpec, EnvironmentFMU)):
             spec = parse_environment(spec, "environment")
@@ -214,7 +194,7 @@ class BerthingEnv(gym.Env):
             self.clipped_actions += 1
             tau_u, tau_r = min(max(tau_u, ACTION_LOW), ACTION_HIGH), min(max(tau_r, ACTION_LOW), ACTION_HIGH)
         clipped = np.array((tau_u, tau_r))
-        governed = self._govern(clipped)  # the controller's rate governor (fmu.task.govern), if any
+        governed = self._govern(clipped)  # the controller's rate governor (fmu.limits.govern), if any
         if governed[1] != tau_r:
             self.governed_actions += 1
             clipped, tau_r = governed, float(governed[1])
@@ -360,7 +340,7 @@ def check_settings(**settings: Any) -> None:
 
 
 def check_max_steps(max_steps: Any) -> None:
-    """``max_steps`` (T) must be an integer in [1, ``fmu.simulate.MAX_STEPS``]; ConfigError naming it."""
+    """``max_steps`` (T) must be an integer in [1, ``fmu.cosim.simulate.MAX_STEPS``]; ConfigError naming it."""
     from rlfd.config import ConfigError
 
     if not (isinstance(max_steps, (int, np.integer)) and not isinstance(max_steps, (bool, np.bool_))

@@ -1,0 +1,1 @@
+"""The environment: current and wind (the disturbance process) and the environment FMU."""

@@ -1,0 +1,189 @@
+"""Deterministic test episodes of a trained actor (mu_theta without noise), the eval JSON and trajectories.
+
+``run_episode`` is shared by the training loop's periodic evaluation and ``berth eval``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from collections.abc import Callable
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from fmu.errors import UserError
+from fmu.trajectory import write_trajectory
+from rlfd.config import TrainConfig
+from rlfd.envs.episode import Episode, run_episode
+
+RESULT_FORMAT_VERSION = 2  # 2: the unit-suffixed names beside the old ones (docs/conventions.md §6)
+UNIT_NAMES = {  # eval JSON name with its unit -> (the old name it repeats, factor from the old name's unit)
+    "final_position_error_m": ("final_position_error", 1.0),
+    "final_heading_error_deg": ("final_heading_error", math.degrees(1.0)),  # the old name is in rad
+    "final_speed_m_s": ("final_speed", 1.0),
+    "max_yaw_rate_deg_s": ("max_yaw_rate", 1.0),
+    "max_speed_m_s": ("max_speed", 1.0),
+    "heading_change_deg": ("heading_change", 1.0),
+}
+RESULT_KEYS = ("format_version", "episodes", "mean_return", "success_rate", "berthed_rate", "limit_violations",
+               *UNIT_NAMES, "final_position_error", "final_heading_error", "final_speed", "max_yaw_rate", "max_speed",
+               "heading_change")  # the last six: the old names, kept for format version 2
+
+
+def expert_policy(learner: Any, env: Any, seed: int) -> Callable[[np.ndarray], np.ndarray]:
+    """MPBE acting alone on ``env`` (observation -> action, reading the env's state and previous
+    action): a fresh expert on the learner's actor, target critic and model, seeded ``seed``."""
+    import copy
+
+    from rlfd.algos.base import drift_of
+
+    expert = copy.copy(learner.mpbe)
+    expert.generator = torch.Generator().manual_seed(seed)
+    expert.rng = np.random.default_rng(seed)
+
+    def act(observation: np.ndarray) -> np.ndarray:
+        if getattr(env, "steps", None) == 0:
+            expert.reset_plan()  # a new episode: no warm start from the last one's plan
+        return expert.label(np.asarray(env.state, dtype=float)[None], np.asarray(env.prev_action, dtype=float)[None],
+                            drift=drift_of(observation, expert.task))[0]
+
+    return act
+
+
+def load_learner(run_dir: str | Path, cfg: TrainConfig, env: Any) -> Any:
+    """``run_dir``'s whole learner at its last checkpoint (actor, critics, model, MPBE), for
+    experiments on a trained run beyond its actor; one line when the run keeps no ``last.pt``."""
+    from rlfd.algos import make_learner
+    from rlfd.runs.checkpoint import LAST, has_checkpoint, load_checkpoint
+    from rlfd.mpbe.dynamics import KnownModel
+    from rlfd.mpbe.mpbe import harbor_rule
+
+    path = Path(run_dir) / LAST
+    if not has_checkpoint(path):
+        raise UserError(f"{path}: no full checkpoint (a slim run keeps only its actor)")
+    learner = make_learner(cfg, env.task, harbor_rule(env.harbor), KnownModel(env.vessel), env.harbor)
+    learner.load_state_dict(load_checkpoint(path)["learner"])
+    return learner
+
+
+def summarise(episodes: list[Episode]) -> dict[str, Any]:
+    """The eval JSON (docs/conventions.md §6): means over the test episodes, under the names with
+    their unit (``final_heading_error_deg``) and, for format version 2, the old ones (``final_heading_error``, rad)."""
+    old = _summary(episodes)
+    units = {name: old[source] * factor for name, (source, factor) in UNIT_NAMES.items()}
+    result = {"format_version": RESULT_FORMAT_VERSION, **old, **units}
+    return {key: result[key] for key in RESULT_KEYS}
+
+
+def _summary(episodes: list[Episode]) -> dict[str, Any]:
+    return {
+        "episodes": len(episodes),
+        "mean_return": float(np.mean([e.ret for e in episodes])),
+        "success_rate": float(np.mean([e.success for e in episodes])),
+        "final_position_error": float(np.mean([e.final_position_error for e in episodes])),
+        "final_heading_error": float(np.mean([e.final_heading_error for e in episodes])),
+        "final_speed": float(np.mean([e.final_speed for e in episodes])),
+        "berthed_rate": float(np.mean([e.berthed for e in episodes])),
+        "max_yaw_rate": float(max(e.limits.get("max_yaw_rate", np.nan) for e in episodes)),
+        "max_speed": float(max(e.limits.get("max_speed", np.nan) for e in episodes)),
+        "limit_violations": int(sum(e.limits.get("limit_violations", 0) for e in episodes)),
+        "heading_change": float(np.mean([e.limits.get("heading_change", np.nan) for e in episodes])),
+    }
+
+
+def result_line(result: dict[str, Any]) -> str:
+    """One line of an eval JSON or a final test's result (:func:`summarise`): the rates and the mean
+    final errors, the limits' record."""
+    return (f"{result['episodes']} episode(s): success rate {result['success_rate']:.2f} (berthed {result['berthed_rate']:.2f}); "
+            f"final position error {result['final_position_error']:.3f} m, heading error "
+            f"{result['final_heading_error']:.3f} rad, speed {result['final_speed']:.3f} m/s; "
+            f"max yaw rate {result['max_yaw_rate']:.1f} deg/s, {result['limit_violations']} limit violation(s)")
+
+
+def make_env(cfg: TrainConfig, case: int | None = None, disturbance: str | None = None, training: bool = False,
+             governor_estimate: bool | None = None, moor: bool | None = None):
+    """The berthing environment a run trains on (its harbor, backend, termination penalty,
+    disturbance and limit handling; ``disturbance``, a spec as JSON text, replaces the run's). The
+    rate governor is part of the controller, so every env of a governed run has it; ``terminate``
+    ends only ``training`` episodes at a limit (tests run to the end and count the violations).
+    ``governor_estimate`` replaces the run's own setting (the governor's one-step yaw-moment estimate;
+    only for a governed run); ``moor`` replaces its ``moor_at_berth`` (test a run under the mooring task)."""
+    from dataclasses import replace
+
+    from fmu.harbor.harbor import resolve_harbor
+    from rlfd.envs.berthing import BerthingEnv
+    from rlfd.task import task_from_harbor
+
+    harbor = resolve_harbor(cfg.harbor)  # the env reads the file again: it keeps its path (rlfd.api records it)
+    task = replace(task_from_harbor(harbor), termination_penalty=cfg.termination_penalty,
+                   moor_at_berth=cfg.moor_at_berth if moor is None else bool(moor), observe_drift=cfg.observe_drift)
+    spec = disturbance if disturbance is not None else cfg.disturbance
+    environment = json.loads(spec) if spec is not None else None
+    handling = cfg.limit_handling if training or cfg.limit_handling == "governor" else "none"
+    estimate = governor_estimate_of(cfg, governor_estimate)
+    return BerthingEnv(case=cfg.case if case is None else case, harbor=cfg.harbor or harbor, backend=cfg.backend, task=task,
+                       environment=environment, limit_handling=handling, governor_margin=cfg.governor_margin,
+                       governor_estimate=estimate, starts=cfg.starts)
+
+
+def governor_estimate_of(cfg: TrainConfig, governor_estimate: bool | None, run: str = "") -> bool:
+    """The run's own governor estimate setting, or ``governor_estimate`` when given: a one-line error
+    (naming ``run``, if given) when it asks for the estimate of a run trained without the governor."""
+    estimate = cfg.governor_estimate if governor_estimate is None else governor_estimate
+    if estimate and cfg.limit_handling != "governor":
+        raise UserError(f"{run + ': ' if run else ''}the governor's estimate needs a run trained with the rate "
+                        f"governor; this run keeps the limits by {cfg.limit_handling!r}", field="governor_estimate")
+    return estimate
+
+
+def episode_sidecar(env: Any, ep: Episode, controller: dict[str, Any]) -> dict[str, Any]:
+    """The trajectory sidecar of a recorded test episode on ``env`` (harbour, hull, case, the
+    ``controller``'s provenance, the weather if any, the outcome)."""
+    return {
+        "harbor": env.harbor.to_dict(),
+        "hull": asdict(env.hull),
+        "step_size": float(getattr(env, "step_size", 1.0)),
+        "case": env.case,
+        "controller": controller,
+        **({"disturbance": env.weather_record()} if env.environment is not None else {}),
+        "outcome": {"success": ep.success, "berthed": ep.berthed, **ep.limits,
+                    "final_position_error": ep.final_position_error,
+                    "final_heading_error": ep.final_heading_error, "final_speed": ep.final_speed,
+                    "terminated_reason": ep.reason, "steps": ep.steps, "return": ep.ret,
+                    **({"moored_at": ep.moored_at} if env.task.moor_at_berth else {})},
+    }
+
+
+def evaluate_run(run_dir: str | Path, case: int | None = None, episodes: int = 1, traj_out: str | Path | None = None,
+                 progress: bool = True, disturbance: str | None = None,
+                 governor_estimate: bool | None = None, moor: bool | None = None) -> dict[str, Any]:
+    """Load ``run_dir``'s actor, run ``episodes`` deterministic test episodes, optionally write trajectories
+    (``governor_estimate``, ``moor``: see :func:`make_env`)."""
+    from tqdm import tqdm
+
+    from rlfd.runs.checkpoint import load_actor
+
+    run_dir = Path(run_dir)
+    if episodes < 1:
+        raise UserError("must be >= 1", field="episodes")
+    cfg = TrainConfig.load(run_dir / "config.json")
+    actor, trained_episodes = load_actor(run_dir, cfg)
+    env = make_env(cfg, case, disturbance, governor_estimate=governor_estimate, moor=moor)
+    torch.set_num_threads(1)
+    results = []
+    for i in tqdm(range(episodes), desc="eval", file=sys.stderr, disable=not progress):
+        ep = run_episode(env, actor, seed=cfg.seed + 1000 + i, record=traj_out is not None)
+        results.append(ep)
+        if traj_out is not None:
+            controller = {"algo": cfg.algo, "case": cfg.case, "seed": cfg.seed, "episodes": trained_episodes,
+                          "limit_handling": cfg.limit_handling,
+                          "run_dir": str(run_dir.resolve()), "backend": cfg.backend}
+            sidecar = episode_sidecar(env, ep, controller)
+            write_trajectory(Path(traj_out) / f"case{env.case}_episode{i:03d}.csv", ep.rows, sidecar)
+    env.close()
+    return summarise(results)

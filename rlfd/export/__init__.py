@@ -1,0 +1,1 @@
+"""Export: a trained actor as a controller FMU or an ONNX graph."""

@@ -1,0 +1,206 @@
+"""A nonlinear MPC baseline (docs/nmpc.md): CasADi with IPOPT, the known model, receding horizon.
+
+At every step it solves, from the current state and the previous action,
+
+    min  sum_k [ d_k + log(d_k + 0.001) ] + 0.1 sum_k ||a_k - a_(k-1)||  + rho sum_k e_k      eq. (45)'s cost
+    s.t. s_(k+1) = s_k + f(s_k, a_k)                                       eq. (5), the model's own hull
+         -1 <= a_k <= 1,  |r_k| <= r_max - margin,  |u_k|, |v_k| <= 1      the operating limits (hard)
+         bow inside the redundancy box, stern inside the water, up to slack e_k >= 0  (the harbour)
+
+over ``horizon`` steps by multiple shooting, warm-started from the previous solution shifted by one,
+and applies the first action. The heading error enters d_k as its chord 2 sin(e/2) (smooth and
+periodic; equal to the wrapped error to third order) and the norms are smoothed by 1e-8 so that
+IPOPT sees a twice-differentiable problem. It needs the harbour's water to be a rectangle without
+obstacles (the paper harbour's kind, whose redundancy rule is a box); casadi is the ``nmpc`` extra.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from fmu.errors import UserError
+from fmu.task import DISTANCE_LOG_OFFSET, BerthTask, redundancy_bounds
+from fmu.limits import OperatingLimits
+from fmu.vessel import PAPER_HULL, PAPER_VESSEL, Hull, VesselParams
+
+DEFAULT_HORIZON = 30  # steps of 1 s: long enough to see the berth from every paper case (docs/nmpc.md)
+YAW_MARGIN = math.radians(0.2)  # kept below the 5 deg/s limit: the plan is exact, the vessel may not be
+WALL_PENALTY = 1e3  # per metre of slack beyond the redundancy box or with the stern out of the water
+STERN_MARGIN = 0.05  # m: the stern corner kept this far inside the water
+SMOOTH = 1e-8
+
+
+def casadi_module() -> Any:
+    """casadi, or a one-line UserError saying how to install it."""
+    try:
+        import casadi
+    except ImportError:
+        raise UserError("the NMPC baseline needs casadi: pip install 'usv-berthing[nmpc]' (or pip install casadi)") from None
+    return casadi
+
+
+@dataclass
+class SolveRecord:
+    """Per-step solve times (s) and how many solves IPOPT did not call successful."""
+
+    times: list[float] = field(default_factory=list)
+    failures: int = 0
+
+    def summary(self) -> dict[str, float | int]:
+        t = np.asarray(self.times) * 1e3
+        return {"solve_ms_median": float(np.median(t)) if len(t) else math.nan,
+                "solve_ms_max": float(t.max()) if len(t) else math.nan,
+                "solves": len(t), "solve_failures": self.failures}
+
+
+class NMPC:
+    """The receding-horizon controller: ``act(state, prev_action) -> action``; ``reset()`` between episodes."""
+
+    def __init__(self, task: BerthTask, water: tuple[float, float, float, float], box: tuple[float, float, float, float],
+                 vessel: VesselParams = PAPER_VESSEL, hull: Hull = PAPER_HULL, horizon: int = DEFAULT_HORIZON,
+                 limits: OperatingLimits | None = None, max_iter: int = 200) -> None:
+        if not 2 <= horizon <= 500:
+            raise UserError(f"must be in [2, 500], got {horizon}", field="horizon")
+        ca = casadi_module()
+        self.task, self.horizon, self.vessel = task, horizon, vessel
+        limits = limits or task.limits
+        n = horizon
+        s_sym, a_sym = ca.SX.sym("s", 6), ca.SX.sym("a", 2)
+        p = vessel
+        u, v, r, psi = s_sym[0], s_sym[1], s_sym[2], s_sym[5]
+        f = ca.vertcat((p.m22 * v * r - p.d11 * u + a_sym[0]) / p.m11,  # eq. (3), (4)
+                       (-p.m11 * u * r - p.d22 * v) / p.m22,
+                       ((p.m11 - p.m22) * u * v - p.d33 * r + a_sym[1]) / p.m33,
+                       ca.cos(psi) * u - ca.sin(psi) * v,  # eq. (1), (2)
+                       ca.sin(psi) * u + ca.cos(psi) * v,
+                       r)
+        step = ca.Function("step", [s_sym, a_sym], [s_sym + f])  # eq. (5): Euler, 1 s
+        target, weights = np.asarray(task.target, dtype=float), np.asarray(task.weights, dtype=float)
+
+        S, A, E = ca.SX.sym("S", 6, n + 1), ca.SX.sym("A", 2, n), ca.SX.sym("E", n)
+        P = ca.SX.sym("P", 8)  # the current state and the previous action
+        cost, g, walls = 0, [], []  # g: the model's equalities; walls: >= 0
+        g.append(S[:, 0] - P[:6])
+        prev = P[6:8]
+        x_min, x_max, y_min, y_max = box
+        wx_min, wx_max, wy_min, wy_max = water
+        for k in range(n):
+            g.append(S[:, k + 1] - step(S[:, k], A[:, k]))
+            s_next = S[:, k + 1]
+            err = s_next - target
+            heading = 2 * ca.sin(0.5 * err[5])  # the chord of the heading error
+            d = ca.sqrt(ca.sumsqr(ca.vertcat(err[:5], heading) * weights) + SMOOTH)
+            change = A[:, k] - prev
+            cost += d + ca.log(d + DISTANCE_LOG_OFFSET) + task.action_change_weight * ca.sqrt(ca.sumsqr(change) + SMOOTH)
+            cost += WALL_PENALTY * E[k]
+            prev = A[:, k]
+            bx, by = s_next[3], s_next[4]
+            sx, sy = bx - hull.length * ca.cos(s_next[5]), by - hull.length * ca.sin(s_next[5])
+            walls += [bx - x_min + E[k], x_max - bx + E[k], by - y_min + E[k], y_max - by + E[k],  # >= 0
+                  sx - wx_min - STERN_MARGIN + E[k], wx_max - STERN_MARGIN - sx + E[k],
+                  sy - wy_min - STERN_MARGIN + E[k], wy_max - STERN_MARGIN - sy + E[k]]
+        w = ca.vertcat(ca.vec(S), ca.vec(A), E)
+        self._nlp = ca.nlpsol("nmpc", "ipopt", {"x": w, "f": cost, "g": ca.vertcat(*g, *walls), "p": P}, {
+            "ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.max_iter": max_iter,
+            "ipopt.tol": 1e-6, "ipopt.acceptable_tol": 1e-4, "ipopt.warm_start_init_point": "yes",
+            "ipopt.mu_strategy": "adaptive"})
+        ns, na = 6 * (n + 1), 2 * n
+        lbw, ubw = np.full(ns + na + n, -np.inf), np.full(ns + na + n, np.inf)
+        states = np.arange(ns).reshape(n + 1, 6)  # ca.vec is column-major: S[:, k] is rows 6k .. 6k + 5
+        yaw_cap = limits.yaw_rate - YAW_MARGIN
+        for i, cap in ((0, limits.surge), (1, limits.sway), (2, yaw_cap)):
+            lbw[states[1:, i]], ubw[states[1:, i]] = -cap, cap  # the limits from the first predicted state on
+        lbw[ns:ns + na], ubw[ns:ns + na] = -1.0, 1.0
+        lbw[ns + na:] = 0.0
+        self._lbw, self._ubw = lbw, ubw
+        n_eq, n_wall = 6 * (n + 1), 8 * n
+        g_walls = np.arange(n_eq, n_eq + n_wall)
+        self._lbg, self._ubg = np.zeros(n_eq + n_wall), np.zeros(n_eq + n_wall)
+        self._ubg[g_walls] = np.inf
+        self._sizes = (ns, na, n)
+        self.record = SolveRecord()
+        self.reset()
+
+    def reset(self) -> None:
+        self._warm: dict[str, np.ndarray] | None = None
+
+    def _coast(self, state: np.ndarray) -> np.ndarray:
+        """States (6 (N + 1),) of the plan with zero thrust from ``state``: a feasible first guess."""
+        from fmu.twin import euler_step
+
+        states = [state]
+        for _ in range(self.horizon):
+            states.append(euler_step(states[-1], np.zeros(2), self.vessel))
+        return np.concatenate(states)
+
+    def act(self, state: np.ndarray, prev_action: np.ndarray) -> np.ndarray:
+        """Solve from ``state`` (6,) with ``prev_action`` (2,) and return the first action of the plan."""
+        ns, na, n = self._sizes
+        state = np.asarray(state, dtype=float)
+        if self._warm is None:  # cold: the state rolled out with zero thrust (eq. 5), no slack
+            x0 = np.concatenate([self._coast(state), np.zeros(na), np.zeros(n)])
+            extra: dict[str, np.ndarray] = {}
+        else:  # the previous solution shifted by one step, its last step repeated
+            w = self._warm["x"]
+            S, A, E = w[:ns].reshape(n + 1, 6), w[ns:ns + na].reshape(n, 2), w[ns + na:]
+            S = np.vstack([S[1:], S[-1:]])
+            S[0] = state
+            x0 = np.concatenate([S.ravel(), np.vstack([A[1:], A[-1:]]).ravel(), np.append(E[1:], E[-1])])
+            extra = {"lam_x0": self._warm["lam_x"], "lam_g0": self._warm["lam_g"]}
+        start = time.perf_counter()
+        sol = self._nlp(x0=x0, p=np.concatenate([state, prev_action]), lbx=self._lbw, ubx=self._ubw,
+                        lbg=self._lbg, ubg=self._ubg, **extra)
+        self.record.times.append(time.perf_counter() - start)
+        if not self._nlp.stats()["success"]:
+            self.record.failures += 1
+        x = np.asarray(sol["x"]).ravel()
+        self._warm = {"x": x, "lam_x": np.asarray(sol["lam_x"]).ravel(), "lam_g": np.asarray(sol["lam_g"]).ravel()}
+        return np.clip(x[ns:ns + 2], -1.0, 1.0)
+
+
+def harbour_boxes(harbor: Any) -> tuple[tuple[float, float, float, float], tuple[float, float, float, float]]:
+    """(water rectangle, redundancy box) of a harbour NMPC can plan in, else one line saying why not."""
+    box = redundancy_bounds(harbor)
+    if box is None:
+        raise UserError(f"harbour {harbor.name!r}: the NMPC baseline plans in a rectangular harbour without obstacles "
+                        "(its redundancy rule a box, as the paper harbour's)")
+    d = harbor.redundancy_distance
+    return (box[0] - d, box[1] + d, box[2] - d, box[3] + d), box
+
+
+def off_model_hull(error: float, vessel: VesselParams = PAPER_VESSEL) -> VesselParams:
+    """The vessel ``error`` off its model (docs/nmpc.md): masses times (1 + error), damping times (1 - error)."""
+    if not -0.5 <= error <= 0.5:
+        raise UserError(f"must be in [-0.5, 0.5] (a fraction), got {error}", field="hull_error")
+    m, d = 1.0 + error, 1.0 - error
+    return VesselParams(vessel.m11 * m, vessel.m22 * m, vessel.m33 * m, vessel.d11 * d, vessel.d22 * d, vessel.d33 * d)
+
+
+def nmpc_policy(env: Any, horizon: int = DEFAULT_HORIZON, model: VesselParams = PAPER_VESSEL):
+    """(policy: observation -> action for ``rlfd.envs.episode.run_episode`` on ``env``, the controller): NMPC
+    planning with ``model`` from the env's state, starting afresh at every episode's first step."""
+    water, box = harbour_boxes(env.harbor)
+    controller = NMPC(env.task, water, box, vessel=model, hull=env.hull, horizon=horizon)
+
+    def act(observation: np.ndarray) -> np.ndarray:
+        if env.steps == 0:
+            controller.reset()  # no warm start from another episode's plan
+        return controller.act(env.state, env.prev_action)
+
+    return act, controller
+
+
+def run_nmpc(env: Any, horizon: int = DEFAULT_HORIZON, model: VesselParams = PAPER_VESSEL, seed: int | None = None,
+             record: bool = True, start_state: np.ndarray | None = None) -> tuple[Any, NMPC]:
+    """One episode of NMPC (planning with ``model``) on ``env``: (``rlfd.envs.episode.Episode``, the controller
+    with its solve record)."""
+    from rlfd.envs.episode import run_episode
+
+    act, controller = nmpc_policy(env, horizon, model)
+    episode = run_episode(env, act, seed=seed, record=record, start_state=start_state)
+    return episode, controller

@@ -1,0 +1,1 @@
+"""Sweeps: the grid, its runs and their state, and the report."""

@@ -1,0 +1,1 @@
+"""Training: the trainer loop, its callbacks (metrics, tests) and ``berth train``."""

@@ -1,0 +1,268 @@
+"""Callbacks of :class:`rlfd.training.trainer.Trainer`: what a run does after each episode besides learning.
+
+``berth train`` runs, in this order: :class:`MetricsCSV` (``metrics.csv``), :class:`Evaluation`
+(``evaluations.csv`` and actor snapshots), :class:`Checkpoint` (``checkpoints/last.pt``),
+:class:`FinalTest` (``final_test.json``), :class:`ProgressBar`, and :class:`TensorBoard` with
+``--tensorboard``. A user's own callback is any
+object with some of ``on_train_start(trainer)``, ``on_episode_end(trainer, result)`` (return False to
+stop) and ``on_train_end(trainer)``; subclass :class:`BaseCallback` for the empty defaults.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fmu.errors import UserError
+from fmu.files import atomic_write, read_text
+from rlfd.training.trainer import EpisodeResult, Trainer
+
+METRICS_HEADER = ("episode", "steps", "return", "success", "final_distance", "lambda", "wall_time")
+FINAL_TEST = "final_test.json"  # FinalTest's file in the run directory
+
+
+class BaseCallback:
+    """No-op hooks to override."""
+
+    def on_train_start(self, trainer: Trainer) -> None:
+        pass
+
+    def on_episode_end(self, trainer: Trainer, result: EpisodeResult) -> bool | None:
+        return None
+
+    def on_train_end(self, trainer: Trainer) -> None:
+        pass
+
+
+def due(result: EpisodeResult, trainer: Trainer, every: int) -> bool:
+    """Every ``every`` episodes, and after the last one."""
+    return result.episode % every == 0 or result.episode == trainer.episodes
+
+
+class CSVLog(BaseCallback):
+    """Appends rows with METRICS_HEADER to ``path`` (header written when the file is new)."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = Path(path)
+        self._handle: Any = None
+        self._writer: Any = None
+
+    def _open(self) -> None:
+        new = not self.path.is_file()
+        self._handle = self.path.open("a", newline="")
+        self._writer = csv.writer(self._handle)
+        if new:
+            self._writer.writerow(METRICS_HEADER)
+
+    def write(self, row: list[Any]) -> None:
+        if self._handle is None:
+            self._open()
+        self._writer.writerow(row)
+        self._handle.flush()
+
+    def on_train_end(self, trainer: Trainer) -> None:
+        if self._handle is not None:
+            try:
+                self._handle.close()
+            except OSError:  # a full disk: the train loop reports it
+                pass
+            self._handle = None
+
+
+class MetricsCSV(CSVLog):
+    """One row per training episode: ``metrics.csv``."""
+
+    def on_train_start(self, trainer: Trainer) -> None:
+        self._open()
+
+    def on_episode_end(self, trainer: Trainer, result: EpisodeResult) -> None:
+        self.write([result.episode, result.total_steps, result.ret, int(result.success), result.final_distance,
+                    result.imitation_weight, round(trainer.wall(), 3)])
+
+
+class Evaluation(CSVLog):
+    """Every ``every`` episodes (and after the last), ``episodes`` deterministic test episodes of the
+    actor on ``env`` (seeds ``seed + 1000 + i``): a row of means in ``evaluations.csv`` (same header as
+    metrics.csv) and, with ``snapshots``, the actor as ``snapshots/actor_epNNNNN.pt``. The last
+    result is kept in :attr:`last` for the callbacks after it."""
+
+    def __init__(self, env: Any, path: Path, every: int, episodes: int, seed: int, snapshots: Path | None = None) -> None:
+        super().__init__(path)
+        self.env, self.every, self.episodes, self.seed, self.snapshots = env, every, episodes, seed, snapshots
+        self.last: dict[str, float] | None = None
+
+    def on_episode_end(self, trainer: Trainer, result: EpisodeResult) -> None:
+        from rlfd.runs.checkpoint import save_actor
+        from rlfd.envs.episode import run_episode
+
+        if not due(result, trainer, self.every):
+            return
+        eps = [run_episode(self.env, trainer.learner.actor, seed=self.seed + 1000 + i) for i in range(self.episodes)]
+        self.last = {"return": float(np.mean([e.ret for e in eps])), "success": float(np.mean([e.success for e in eps])),
+                     "final_distance": float(np.mean([e.final_position_error for e in eps]))}
+        self.write([result.episode, result.total_steps, self.last["return"], self.last["success"],
+                    self.last["final_distance"], trainer.learner.imitation_weight, round(trainer.wall(), 3)])
+        if self.snapshots is not None:
+            save_actor(self.snapshots / f"actor_ep{result.episode:05d}.pt", trainer.learner.actor)
+
+
+class FinalTest(BaseCallback):
+    """After the last episode, ``final_test.json``: the final test episodes in full (success and
+    berthed, errors, the operating limits' record) and, for the learners that consult MPBE, the same
+    for MPBE acting alone with the critic, the model and the actor of the end of training ("MPBE
+    alone": a fresh expert seeded ``seed + 3``, so the learner's own state is untouched). Slim runs
+    keep no checkpoint, so this is stored when training ends; a run killed after its last checkpoint
+    writes it when resumed."""
+
+    def __init__(self, env: Any, path: Path, episodes: int, seed: int) -> None:
+        self.env, self.path, self.episodes, self.seed = env, Path(path), episodes, seed
+
+    def on_train_start(self, trainer: Trainer) -> None:
+        if trainer.episode >= trainer.episodes and not self.path.is_file():
+            self.write(trainer)
+
+    def on_episode_end(self, trainer: Trainer, result: EpisodeResult) -> None:
+        if result.episode == trainer.episodes:
+            self.write(trainer)
+
+    def write(self, trainer: Trainer) -> None:
+        import json
+
+        from rlfd.evaluation.evaluate import expert_policy, summarise
+        from rlfd.envs.episode import run_episode
+
+        learner = trainer.learner
+        seeds = [self.seed + 1000 + i for i in range(self.episodes)]
+        report: dict[str, Any] = {"episode": trainer.episode, "seeds": seeds,
+                                  "actor": summarise([run_episode(self.env, learner.actor, seed=s) for s in seeds])}
+        if learner.mpbe is not None:
+            act = expert_policy(learner, self.env, self.seed + 3)
+            report["mpbe"] = summarise([run_episode(self.env, act, seed=s) for s in seeds])
+        atomic_write(self.path, json.dumps(report, indent=2) + "\n")
+
+
+class Checkpoint(BaseCallback):
+    """``path`` (``checkpoints/last.pt``) every ``every`` episodes and after the last, atomically."""
+
+    def __init__(self, path: Path, every: int, config: dict[str, Any]) -> None:
+        self.path, self.every, self.config = Path(path), every, config
+
+    def on_episode_end(self, trainer: Trainer, result: EpisodeResult) -> None:
+        from rlfd.runs.checkpoint import save_checkpoint
+
+        if due(result, trainer, self.every):
+            save_checkpoint(self.path, {"config": self.config, **trainer.state()})
+
+
+class ProgressBar(BaseCallback):
+    """A tqdm bar over episodes on stderr: return, recent success rate, steps/s, lambda."""
+
+    def __init__(self, desc: str) -> None:
+        self.desc = desc
+        self.bar: Any = None
+
+    def on_train_start(self, trainer: Trainer) -> None:
+        from tqdm import tqdm
+
+        self.bar = tqdm(total=trainer.episodes, initial=trainer.episode, desc=self.desc, unit="ep", file=sys.stderr,
+                        dynamic_ncols=True)
+
+    def on_episode_end(self, trainer: Trainer, result: EpisodeResult) -> None:
+        elapsed = max(1e-9, trainer.wall() - trainer.wall_offset)
+        rate = (trainer.total_steps - trainer.steps_at_start) / elapsed
+        self.bar.update(1)
+        self.bar.set_postfix(ret=f"{result.ret:.1f}", succ=f"{np.mean(trainer.recent):.2f}", sps=f"{rate:.0f}",
+                             lam=f"{result.imitation_weight:.2f}")
+
+    def on_train_end(self, trainer: Trainer) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+class TensorBoard(BaseCallback):
+    """Scalars for TensorBoard in ``log_dir``: per episode ``train/return``, ``train/success``,
+    ``train/final_distance``, ``train/lambda``; per evaluation (of an :class:`Evaluation` before it in
+    the list) ``eval/return``, ``eval/success``, ``eval/final_distance``. Needs the ``tensorboard`` package."""
+
+    def __init__(self, log_dir: Path, evaluation: Evaluation | None = None) -> None:
+        self.log_dir, self.evaluation = Path(log_dir), evaluation
+        self.writer: Any = None
+        self._seen: dict[str, float] | None = None
+
+    def on_train_start(self, trainer: Trainer) -> None:
+        try:
+            from torch.utils.tensorboard import SummaryWriter
+        except ImportError:
+            raise UserError("TensorBoard logging needs the tensorboard package: pip install tensorboard") from None
+        self.writer = SummaryWriter(log_dir=str(self.log_dir), purge_step=trainer.episode + 1)
+
+    def on_episode_end(self, trainer: Trainer, result: EpisodeResult) -> None:
+        n = result.episode
+        for name, value in (("return", result.ret), ("success", float(result.success)),
+                            ("final_distance", result.final_distance), ("lambda", result.imitation_weight)):
+            self.writer.add_scalar(f"train/{name}", value, n)
+        last = self.evaluation.last if self.evaluation is not None else None
+        if last is not None and last is not self._seen:
+            for name, value in last.items():
+                self.writer.add_scalar(f"eval/{name}", value, n)
+            self._seen = last
+        self.writer.flush()
+
+    def on_train_end(self, trainer: Trainer) -> None:
+        if self.writer is not None:
+            self.writer.close()
+
+
+def read_rows(path: Path) -> list[list[str]]:
+    """The complete rows of a run's table (``metrics.csv``, ``evaluations.csv``: METRICS_HEADER)
+    after its header, none for a missing or empty file. A row cut short by a kill or a full disk, or
+    otherwise not whole, is left out; a file that is not such a table (not UTF-8 text, another header,
+    not a file) is a UserError naming it (docs/reliability.md)."""
+    if not path.exists():
+        return []
+    text = read_text(path, "run table (METRICS_HEADER rows)")
+    try:
+        rows = list(csv.reader(io.StringIO(text, newline="")))
+    except csv.Error as exc:
+        raise UserError(f"{path}: not a CSV table ({exc})") from None
+    if rows and rows[0] != list(METRICS_HEADER):
+        raise UserError(f"{path}: not a table of this run (its header is not {','.join(METRICS_HEADER)}); "
+                        "move it out of the way")
+    return [r for r in rows[1:] if _complete_row(r)]
+
+
+def rows_up_to(path: Path, episodes: int) -> list[list[str]] | None:
+    """The complete rows of ``path`` up to ``episodes`` (later ones were written after the
+    checkpoint a run resumes from), None when there is no file; a damaged file is a UserError."""
+    if not path.exists():
+        return None
+    return [r for r in read_rows(path) if int(r[0]) <= episodes]
+
+
+def write_rows(path: Path, rows: list[list[str]] | None) -> None:
+    """``rows`` under METRICS_HEADER as ``path``, atomically (nothing for None: no file to cut back)."""
+    if rows is None:
+        return
+    lines = io.StringIO()
+    csv.writer(lines).writerows([list(METRICS_HEADER)] + rows)
+    atomic_write(path, lines.getvalue())
+
+
+def keep_rows(path: Path, episodes: int) -> None:
+    """Keep the complete rows of ``path`` up to ``episodes`` (:func:`rows_up_to`); atomic."""
+    write_rows(path, rows_up_to(path, episodes))
+
+
+def _complete_row(row: list[str]) -> bool:
+    if len(row) != len(METRICS_HEADER) or not row[0].isdigit():
+        return False
+    try:
+        [float(x) for x in row]
+    except ValueError:
+        return False
+    return True

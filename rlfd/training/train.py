@@ -1,0 +1,218 @@
+"""``berth train`` as a function: a learner trained into a run directory, resumable.
+
+The loop itself is :class:`rlfd.training.trainer.Trainer`; this module owns the run directory around it
+(docs/reliability.md): ``config.json``, ``metrics.csv`` (one row per training episode),
+``evaluations.csv`` (one row per evaluation, same header: return/success/final_distance are the
+test episodes' means), ``checkpoints/last.pt`` and ``checkpoints/actor_epNNNNN.pt`` at evaluations,
+written by the callbacks of ``rlfd.training.callbacks``; ``provenance.json`` (``rlfd.runs.provenance``: the machine
+and versions of each start and resume); the directory's lock; and resume. Every mistake
+(config, harbor, case, the run directory, a resume that does not fit) is refused before the run
+directory is created or its ``config.json`` rewritten.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import sys
+from pathlib import Path
+from typing import Any
+
+from fmu.errors import UserError
+from fmu.files import DirectoryLock, remove_stale_temporaries
+from rlfd.algos import make_learner
+from rlfd.training.callbacks import (
+    FINAL_TEST,
+    METRICS_HEADER,
+    Checkpoint,
+    Evaluation,
+    FinalTest,
+    MetricsCSV,
+    ProgressBar,
+    TensorBoard,
+    rows_up_to,
+    write_rows,
+)
+from rlfd.runs.checkpoint import LAST, has_checkpoint, load_checkpoint
+from rlfd.config import TrainConfig
+from rlfd.mpbe.dynamics import KnownModel
+from rlfd.evaluation.evaluate import make_env
+from rlfd.mpbe.mpbe import harbor_rule
+from rlfd.runs.provenance import record_start
+from rlfd.training.trainer import Trainer, seeded
+
+__all__ = ["METRICS_HEADER", "check_run_dir", "resume_config", "train"]
+
+RUN_FILES = ("metrics.csv", "evaluations.csv")
+
+
+def _is_empty_dir(run_dir: Path) -> bool:
+    """No entries but the lock file (fmu.files.DirectoryLock), which a dead run may leave behind."""
+    return all(entry.name == DirectoryLock.NAME for entry in run_dir.iterdir())
+
+
+def check_run_dir(run_dir: Path, cfg: TrainConfig, resume: bool) -> tuple[TrainConfig, bool]:
+    """Refuse a bad run directory or resume without writing anything.
+
+    Returns the config to run and whether the run starts from episode 0: a fresh run, or a resumed
+    one that died before its first checkpoint (it has its ``config.json`` but no ``last.pt``).
+    """
+    if run_dir.exists() and not run_dir.is_dir():
+        raise UserError(f"{run_dir}: exists and is not a directory", field="out")
+    if not resume:
+        if run_dir.exists() and not _is_empty_dir(run_dir):
+            raise UserError(f"{run_dir}: exists and is not empty (resume it, or train into a new run directory)", field="out")
+        return cfg, True
+    config_path = run_dir / "config.json"
+    if not config_path.is_file():
+        raise UserError(f"{config_path} does not exist (nothing to resume; start the run afresh)", field="resume")
+    saved = TrainConfig.load(config_path)
+    mine, theirs = cfg.to_dict(), saved.to_dict()
+    differ = [k for k in mine if k != "episodes" and mine[k] != theirs[k]]
+    if differ:
+        raise UserError(f"{config_path} differs in {', '.join(differ)}; resume with the run's own settings", field="resume")
+    saved.episodes = cfg.episodes  # resuming may extend a run (never shorten it: checked against the checkpoint)
+    return saved, not has_checkpoint(run_dir / LAST)
+
+
+def resume_config(run_dir: Path, episodes: int, overrides: dict[str, Any]) -> TrainConfig:
+    """The config saved in ``run_dir`` for a resume: ``episodes`` may extend the run; every setting in
+    ``overrides`` must agree with the saved one (``check_run_dir`` names those that do not)."""
+    saved = TrainConfig.load(Path(run_dir) / "config.json").to_dict()
+    return TrainConfig.from_dict({**saved, **overrides, "episodes": episodes}, str(Path(run_dir) / "config.json"))
+
+
+def write_run_dir(run_dir: Path, cfg: TrainConfig, from_scratch: bool) -> None:
+    """Write ``config.json`` and, for a run starting at episode 0, clear what a run that died before
+    its first checkpoint left (its rows and snapshots would otherwise be doubled)."""
+    try:
+        (run_dir / "checkpoints").mkdir(parents=True, exist_ok=True)
+        for folder in (run_dir, run_dir / "checkpoints"):  # temporaries of a process killed mid-write
+            remove_stale_temporaries(folder)
+        if from_scratch:
+            for name in (*RUN_FILES, FINAL_TEST):
+                (run_dir / name).unlink(missing_ok=True)
+            for snapshot in (run_dir / "checkpoints").glob("actor_ep*.pt"):
+                snapshot.unlink()
+        cfg.save(run_dir / "config.json")
+    except OSError as exc:
+        raise UserError(f"{run_dir}: cannot write ({exc.strerror})") from None
+
+
+def restore(trainer: Trainer, path: Path, episodes: int) -> None:
+    """Load ``last.pt`` into the trainer (learner, generators, counters)."""
+    ckpt = load_checkpoint(path)
+    try:
+        done = int(ckpt["episode"])
+        if episodes < done:
+            raise UserError(f"{episodes}: {path} already holds {done} episodes; resume with at least {done}", field="episodes")
+        trainer.load_state(ckpt)
+    except (KeyError, RuntimeError, ValueError, TypeError, AssertionError) as exc:
+        raise UserError(f"{path}: checkpoint does not match this run ({type(exc).__name__}: {exc})") from None
+
+
+def train(cfg: TrainConfig, run_dir: str | os.PathLike, resume: bool = False, progress: bool = True,
+          tensorboard: str | os.PathLike | None = None, callbacks: list[Any] | tuple[Any, ...] = ()) -> Path:
+    """Train ``cfg`` into ``run_dir`` (or continue it with ``resume``); returns the run directory.
+
+    The run's own callbacks (metrics, evaluation, checkpoints, progress, TensorBoard with
+    ``tensorboard``) come first, then ``callbacks``."""
+    run_dir = Path(run_dir)
+    cfg.validate()  # a config edited after construction (every UserError comes before run_dir is touched)
+    if tensorboard is not None:
+        check_log_dir(Path(tensorboard))
+    env, eval_env = make_env(cfg, training=True), make_env(cfg)  # bad harbor or case
+    lock = DirectoryLock(run_dir)
+    before = set(run_dir.iterdir()) if run_dir.is_dir() else None  # what the run directory held before this call
+    try:
+        cfg, from_scratch = check_run_dir(run_dir, cfg, resume)
+        if not run_dir.exists():  # every check has passed: only now is anything created
+            try:
+                run_dir.mkdir(parents=True)
+            except OSError as exc:
+                raise UserError(f"{run_dir}: cannot create the run directory ({exc.strerror})") from None
+        lock.acquire()  # released by the OS however this process ends, kill -9 included
+        cfg, from_scratch = check_run_dir(run_dir, cfg, resume)  # again: another run may have finished meanwhile
+        if resume and from_scratch:
+            print(f"{run_dir}: no checkpoint yet (the run stopped before its first one); starting it again "
+                  "from episode 0", file=sys.stderr)
+        rng = seeded(cfg.seed)
+        learner = make_learner(cfg, env.task, harbor_rule(env.harbor), KnownModel(env.vessel), env.harbor)
+        evaluation = Evaluation(eval_env, run_dir / "evaluations.csv", cfg.eval_every, cfg.eval_episodes, cfg.seed,
+                                snapshots=run_dir / "checkpoints")
+        own = [MetricsCSV(run_dir / "metrics.csv"), evaluation, Checkpoint(run_dir / LAST, cfg.checkpoint_every, cfg.to_dict()),
+               FinalTest(eval_env, run_dir / FINAL_TEST, cfg.eval_episodes, cfg.seed)]
+        if progress:
+            own.append(ProgressBar(cfg.algo))
+        if tensorboard is not None:
+            own.append(TensorBoard(tensorboard_run(Path(tensorboard), run_dir, resume), evaluation))
+        trainer = Trainer(learner, env, cfg.episodes, cfg.seed, cfg.warmup_steps, rng, own + list(callbacks))
+        kept = {}
+        if not from_scratch:
+            restore(trainer, run_dir / LAST, cfg.episodes)
+            kept = {name: rows_up_to(run_dir / name, trainer.episode) for name in RUN_FILES}  # damaged: refused here
+        write_run_dir(run_dir, cfg, from_scratch)
+        try:
+            for name, rows in kept.items():
+                write_rows(run_dir / name, rows)
+            record_start(run_dir, trainer.episode)  # where the numbers were made (rlfd.runs.provenance)
+        except OSError as exc:
+            raise UserError(f"{run_dir}: cannot write ({exc.strerror})") from None
+    except BaseException:
+        env.close()
+        eval_env.close()
+        lock.release()
+        raise
+    try:
+        trainer.run()
+    except OSError as exc:  # a full disk, a removed folder
+        raise UserError(f"{run_dir}: cannot write ({exc.strerror or exc}); {_kept(run_dir, before, lock)}") from None
+    except UserError as exc:  # training diverged, no tensorboard package
+        raise UserError(f"{exc}; {_kept(run_dir, before, lock)}", field=exc.field) from None
+    finally:
+        env.close()
+        eval_env.close()
+        lock.release()
+    return run_dir
+
+
+def tensorboard_run(log_root: Path, run_dir: Path, resume: bool) -> Path:
+    """The run's own subfolder of a TensorBoard folder, as stable-baselines3 names them (``TD3_1``):
+    ``RUNNAME_N`` with N one more than the highest of that run name already there, so that runs
+    logged to one folder stay apart in TensorBoard; a resumed run continues its latest one."""
+    name = run_dir.resolve().name
+    pattern = re.compile(re.escape(name) + r"_(\d+)")
+    taken = [int(m.group(1)) for entry in (log_root.iterdir() if log_root.is_dir() else ())
+             if (m := pattern.fullmatch(entry.name))]
+    latest = max(taken, default=0)
+    return log_root / f"{name}_{latest if resume and latest else latest + 1}"
+
+
+def check_log_dir(log_dir: Path) -> None:
+    """A TensorBoard folder that exists as a writable folder or can be made in one; refused (naming
+    ``tensorboard``) before the run directory is created."""
+    existing = log_dir
+    while not existing.exists() and existing.parent != existing:
+        existing = existing.parent
+    if not existing.is_dir():
+        raise UserError(f"{existing}: is not a directory (a TensorBoard folder is made in one)", field="tensorboard")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise UserError(f"{existing}: is not writable", field="tensorboard")
+
+
+def _kept(run_dir: Path, before: set[Path] | None, lock: DirectoryLock) -> str:
+    """What a failed run leaves: itself up to its last checkpoint, which ``--resume`` continues; or,
+    without one, nothing: what this call created in ``run_dir`` (``before``: what it held) is removed."""
+    if has_checkpoint(run_dir / LAST):
+        return "the run is kept up to its last checkpoint: free the space and resume it"
+    lock.release()
+    if before is None:
+        shutil.rmtree(run_dir, ignore_errors=True)
+    else:
+        for entry in set(run_dir.iterdir()) - before:
+            if entry.is_dir():
+                shutil.rmtree(entry, ignore_errors=True)
+            else:
+                entry.unlink(missing_ok=True)
+    return "nothing was checkpointed, so nothing is kept"
