@@ -161,9 +161,9 @@ def label_time(learner, calls: int = 300, repeats: int = 5) -> float:
 
 
 def env_step_time(backend: str, steps: int = 200, repeats: int = 5) -> float:
-    """Seconds per environment step of the training env (``rlfd.evaluation.evaluate.make_env``, SGAC's defaults),
+    """Seconds per environment step of the training env (``rlfd.envs.factory.make_env``, SGAC's defaults),
     best of ``repeats`` blocks; an episode that ends is reset outside the timed calls' count."""
-    from rlfd.evaluation.evaluate import make_env
+    from rlfd.envs.factory import make_env
 
     env = make_env(make_config("sgac", backend=backend))
     rng = np.random.default_rng(0)
@@ -187,7 +187,7 @@ def sb3_td3(steps: int, backend: str, batch: int) -> tuple[float, str]:
     from stable_baselines3 import TD3
     from stable_baselines3.common.noise import NormalActionNoise
 
-    from rlfd.evaluation.evaluate import make_env
+    from rlfd.envs.factory import make_env
 
     cfg = make_config("td3", backend=backend, batch_size=batch)
     env = make_env(cfg)

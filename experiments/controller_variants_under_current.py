@@ -42,7 +42,8 @@ def main() -> int:
     from fmu.environment.environment_fmu import read_environment
     from fmu.cosim.simulate import simulate_case
     from rlfd.config import TrainConfig
-    from rlfd.evaluation.evaluate import evaluate_run, governor_estimate_of
+    from rlfd.evaluation.evaluate import evaluate_run
+    from rlfd.envs.factory import governor_estimate_of
     from rlfd.export.export import export_fmu
 
     rows = []

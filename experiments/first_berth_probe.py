@@ -56,7 +56,7 @@ def main() -> int:
     args = cell_probe_parser(__doc__.split("\n\n")[0], "run directories with an actor snapshot").parse_args()
     import torch
 
-    from rlfd.evaluation.evaluate import make_env
+    from rlfd.envs.factory import make_env
     from rlfd.envs.episode import run_episode
 
     torch.set_num_threads(1)

@@ -63,7 +63,8 @@ def main() -> int:
     import torch
 
     from rlfd.config import TrainConfig
-    from rlfd.evaluation.evaluate import load_learner, make_env
+    from rlfd.evaluation.evaluate import load_learner
+    from rlfd.envs.factory import make_env
     from rlfd.envs.episode import run_episode
 
     torch.set_num_threads(1)

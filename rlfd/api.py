@@ -196,7 +196,7 @@ class Model:
         of :meth:`save`) on ``env``; without ``env``, the env the run's config describes (its case,
         harbor, backend ...). A run with ``checkpoints/last.pt`` continues bit for bit; a slim run
         (its newest actor snapshot only, as the shipped ``examples/pretrained``) predicts and evaluates."""
-        from rlfd.evaluation.evaluate import make_env
+        from rlfd.envs.factory import make_env
 
         path = Path(path)
         with _run_folder(path) as run:

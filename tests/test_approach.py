@@ -40,7 +40,7 @@ def test_the_held_out_poses_are_the_same_every_time_and_not_a_training_draw() ->
 
 def test_training_episodes_start_from_poses_of_the_region_drawn_reproducibly() -> None:
     from rlfd.config import make_config
-    from rlfd.evaluation.evaluate import make_env
+    from rlfd.envs.factory import make_env
 
     env = make_env(make_config("sgac", starts="approach", backend="twin"))
     env.reset(seed=7)

@@ -386,7 +386,7 @@ def test_mpddpg_plain_executes_the_expert():
 
 
 def test_sm_alternates_expert_and_agent_into_two_buffers():
-    from rlfd.evaluation.evaluate import make_env
+    from rlfd.envs.factory import make_env
 
     lrn = learner("mpddpg-smbc")
     env = make_env(lrn.cfg)

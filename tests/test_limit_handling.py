@@ -19,7 +19,7 @@ from fmu.vessel import PAPER_VESSEL
 from rlfd.cli import main
 from rlfd.config import TrainConfig, make_config
 from rlfd.envs import BerthingEnv
-from rlfd.evaluation.evaluate import make_env
+from rlfd.envs.factory import make_env
 from rlfd.export.export import actor_to_fmu
 from rlfd.export.onnx_graph import actor_to_onnx
 from rlfd.export.policy import as_policy, governed, policy_numpy

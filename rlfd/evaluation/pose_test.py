@@ -150,7 +150,7 @@ def evaluate_run_on_poses(run_dir: str | Path, spec: str, disturbance: str | Non
 
     from rlfd.runs.checkpoint import load_actor
     from rlfd.config import TrainConfig
-    from rlfd.evaluation.evaluate import make_env
+    from rlfd.envs.factory import make_env
     from rlfd.envs.episode import run_episode
 
     run_dir = Path(run_dir)

@@ -155,7 +155,7 @@ def evaluate_cells(run_dirs: Sequence[str | Path], cases: Sequence[int] = (1, 2,
     """Every (run, case, speed, direction) cell: one deterministic test episode under a fixed current
     (plus a steady wind of ``wind_speed`` m/s towards the same direction). With ``own_case`` each
     run is tested from the case it was trained on only (per-case controllers); ``governor_estimate``
-    and ``moor`` (the mooring task) replace the runs' own settings (``rlfd.evaluation.evaluate.make_env``).
+    and ``moor`` (the mooring task) replace the runs' own settings (``rlfd.envs.factory.make_env``).
     A grid of more than ``max_cells`` cells is refused before any runs, with its count and time. With
     ``starts`` (``berth eval --starts``'s N or pose file) the cells are poses x speeds x directions
     instead of cases: case 0, the pose in ``start_X``, ``start_Y``, ``start_psi_deg``."""
@@ -163,7 +163,7 @@ def evaluate_cells(run_dirs: Sequence[str | Path], cases: Sequence[int] = (1, 2,
     from tqdm import tqdm
 
     from fmu.task import SUCCESS_SPEED
-    from rlfd.evaluation.evaluate import governor_estimate_of, make_env
+    from rlfd.envs.factory import governor_estimate_of, make_env
     from rlfd.envs.episode import run_episode
 
     if directions < 1:

@@ -37,7 +37,7 @@ from rlfd.training.callbacks import (
 from rlfd.runs.checkpoint import LAST, has_checkpoint, load_checkpoint
 from rlfd.config import TrainConfig
 from rlfd.mpbe.dynamics import KnownModel
-from rlfd.evaluation.evaluate import make_env
+from rlfd.envs.factory import make_env
 from rlfd.mpbe.mpbe import harbor_rule
 from rlfd.runs.provenance import record_start
 from rlfd.training.trainer import Trainer, seeded
