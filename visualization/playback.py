@@ -227,12 +227,30 @@ def check_listen_address(host: str, port: int) -> None:
     except ValueError:
         raise UserError(f"{host!r} is not an IP address (give one of this machine's, e.g. 127.0.0.1, ::1 or localhost)",
                         field="host") from None
-    with socket.socket(socket.AF_INET6 if address.version == 6 else socket.AF_INET) as probe:
+    family = socket.AF_INET6 if address.version == 6 else socket.AF_INET
+    with socket.socket(family) as probe:
         try:
             probe.bind((host, 0))
         except OSError as exc:
             reason = "is not an address of this machine" if exc.errno == errno.EADDRNOTAVAIL else f"cannot be used ({exc.strerror})"
             raise UserError(f"{host} {reason}", field="host") from None
+        probe.listen(1)
+        _check_reachable(probe, family, host)
+
+
+def _check_reachable(probe: socket.socket, family: int, host: str) -> None:
+    """Refuse a ``host`` that Linux lets a server bind to but no browser can reach, a broadcast or
+    multicast address (224.0.0.1, 255.255.255.255): a connection to the listening ``probe`` fails at
+    once for those (ENETUNREACH), and for an address of this machine goes through the loopback."""
+    with socket.socket(family) as client:
+        client.settimeout(2.0)
+        try:
+            client.connect(probe.getsockname())
+        except TimeoutError:
+            return  # a firewall that drops it says nothing about the address
+        except OSError as exc:
+            raise UserError(f"{host} is not an address a browser can reach ({exc.strerror}): give one of this "
+                            "machine's, e.g. 127.0.0.1, ::1 or localhost", field="host") from None
 
 
 def web_url(host: str, port: int) -> str:

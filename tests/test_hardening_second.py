@@ -1,0 +1,90 @@
+"""The second hostile pass over the surfaces of the first (issue 31, docs/reliability.md): each test
+is a case that broke a promise on the code after the first pass (one line on stderr and exit status 2
+for a user mistake, nothing written outside --out, nothing good destroyed, no hang, no silent wrong
+result), fixed at its root."""
+
+from __future__ import annotations
+
+import csv
+import errno
+import json
+import os
+import shutil
+from pathlib import Path
+
+import pytest
+
+from fmu.errors import UserError
+from rlfd.cli import main
+from test_bad_input import _snapshot
+from visualization.synthetic import write_synthetic_trajectory
+
+
+@pytest.fixture(scope="module")
+def traj_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return write_synthetic_trajectory(tmp_path_factory.mktemp("traj") / "case1.csv", case=1, steps=40)
+
+
+def _berth(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, str]:
+    """``berth argv`` in-process: (exit status, stderr)."""
+    capsys.readouterr()
+    try:
+        status = main(argv)
+    except SystemExit as exit_:
+        status = exit_.code
+    return status, capsys.readouterr().err
+
+
+def _refused(argv: list[str], folder: Path, capsys: pytest.CaptureFixture[str], says: str = "") -> str:
+    """``berth argv`` ends with exit 2, one line containing ``says``, no traceback, ``folder`` as it was."""
+    before = _snapshot(folder)
+    status, err = _berth(argv, capsys)
+    lines = err.strip().splitlines()
+    assert status == 2, err
+    assert len(lines) == 1 and "Traceback" not in err, err
+    assert says.lower() in lines[0].lower(), lines[0]
+    assert _snapshot(folder) == before, "the folder changed"
+    return lines[0]
+
+
+def _copy_trajectory(traj_file: Path, folder: Path, name: str = "t") -> Path:
+    target = folder / f"{name}.csv"
+    shutil.copy(traj_file, target)
+    shutil.copy(traj_file.with_suffix(".json"), target.with_suffix(".json"))
+    return target
+
+
+def _rewrite_column(path: Path, column: str, change) -> None:
+    """Replace ``column`` of the trajectory CSV ``path`` with ``change(values)``."""
+    rows = list(csv.reader(path.read_text().splitlines()))
+    i = rows[0].index(column)
+    values = change([float(r[i]) for r in rows[1:]])
+    for row, value in zip(rows[1:], values):
+        row[i] = repr(float(value))
+    path.write_text("\n".join(",".join(r) for r in rows) + "\n")
+
+
+def _rewrite_sidecar(path: Path, **changes: object) -> None:
+    sidecar = path.with_suffix(".json")
+    data = json.loads(sidecar.read_text())
+    data.update(changes)
+    sidecar.write_text(json.dumps(data))
+
+
+# ---- berth view --serve: the address must be one a browser can reach -------------------------------
+
+@pytest.mark.parametrize("host", ["224.0.0.1", "255.255.255.255"])
+def test_serve_refuses_a_multicast_or_broadcast_address(host: str) -> None:
+    """Linux lets a TCP server bind to a multicast or broadcast address; nothing can connect to it, so
+    `berth view --serve --host 224.0.0.1` printed a URL and served no one, forever."""
+    from visualization.playback import check_listen_address
+
+    with pytest.raises(UserError, match="not an address a browser can reach"):
+        check_listen_address(host, 7000)
+
+
+@pytest.mark.parametrize("host", ["127.0.0.1", "::1", "localhost", "0.0.0.0"])
+def test_serve_still_takes_the_addresses_of_this_machine(host: str) -> None:
+    from visualization.playback import check_listen_address
+
+    check_listen_address(host, 7000)
