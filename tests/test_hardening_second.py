@@ -88,3 +88,29 @@ def test_serve_still_takes_the_addresses_of_this_machine(host: str) -> None:
     from visualization.playback import check_listen_address
 
     check_listen_address(host, 7000)
+
+
+# ---- berth view: what the plots refuse, the viewer and the video refuse too ------------------------
+
+@pytest.mark.parametrize("column, value, says", [
+    ("X", 1e300, "column X at row 3"),  # the page's float32 meshes held inf (a numpy warning, exit 0)
+    ("time", 1e300, "column time at row 3"),  # the animation's clock at 1e300 s
+    ("psi", -1e13, "column psi at row 3"),
+])
+@pytest.mark.parametrize("mode", ["--html", "--video"])
+def test_view_refuses_a_number_beyond_the_plotting_limit(column: str, value: float, says: str, mode: str, traj_file: Path,
+                                                         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    traj = _copy_trajectory(traj_file, tmp_path)
+    _rewrite_column(traj, column, lambda v: v[:2] + [value] + v[3:])
+    out = "v.html" if mode == "--html" else "v.gif"
+    _refused(["view", str(traj), mode, str(tmp_path / out)], tmp_path, capsys, says)
+
+
+@pytest.mark.parametrize("command", [["view", "--video", "v.gif"], ["view", "--html", "v.html"], ["plot", "--out", "o"]])
+def test_a_time_that_goes_back_is_one_line(command: list[str], traj_file: Path, tmp_path: Path,
+                                          monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    """A video of a trajectory whose time decreases had no frames: IndexError, a traceback."""
+    monkeypatch.chdir(tmp_path)
+    traj = _copy_trajectory(traj_file, tmp_path)
+    _rewrite_column(traj, "time", lambda v: v[::-1])
+    _refused([command[0], str(traj), *command[1:]], tmp_path, capsys, "column time at row 2")

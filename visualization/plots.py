@@ -26,7 +26,7 @@ from visualization.frame import draw_harbor
 from visualization.meshes import as_polygon, pose_polygon
 from visualization.layout import bounds, hull_of, layout_of
 from visualization.output import write_files
-from visualization.runs import Run, check_plottable, group_labels, group_runs, read_drawable, resolve_inputs
+from visualization.runs import Run, group_labels, group_runs, read_drawable, resolve_inputs
 from visualization.scene import trajectory_labels
 
 # (column, axis label) of the time histories; r and psi are drawn in degrees (:func:`shown_signal`).
@@ -223,21 +223,13 @@ def _save(fig: Figure, path: Path) -> Path:
     return write_files(path.parent, {path.name: _image(fig, path.suffix.lstrip(".") or "png")}, "figure")[0]
 
 
-def _read_plottable(path: Path) -> Trajectory:
-    """A trajectory whose drawn signals are within ``visualization.runs.PLOT_LIMIT``."""
-    traj = read_drawable(path)
-    for name in ("time",) + tuple(name for name, _ in SIGNALS):
-        check_plottable(traj[name], str(traj.path), name)
-    return traj
-
-
 def render_figures(inputs: Iterable[str | os.PathLike], hull_every: int = 10) -> tuple[dict[str, bytes], list[str]]:
     """The figures of :func:`write_figures` as PNG bytes by file name, and the notes on what was
     skipped: every input read, checked and drawn, nothing written."""
     if hull_every < 1:
         raise UserError(f"must be at least 1, got {hull_every}", field="hull_every")
     runs, traj_paths = resolve_inputs(inputs, with_runs=True)
-    trajectories = [_read_plottable(p) for p in traj_paths]
+    trajectories = [read_drawable(p) for p in traj_paths]
     figures: dict[str, bytes] = {}
     notes: list[str] = []
     if trajectories:

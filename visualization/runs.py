@@ -23,6 +23,7 @@ from fmu.trajectory import Trajectory, read_trajectory, sidecar_path
 
 METRICS_COLUMNS: tuple[str, ...] = ("episode", "steps", "return", "success", "final_distance", "lambda", "wall_time")
 PLOT_LIMIT = 1e12  # largest magnitude of a number drawn (docs/reliability.md); NaN and infinity are gaps
+DRAWN_COLUMNS: tuple[str, ...] = ("time", "u", "v", "r", "X", "Y", "psi", "tau_u", "tau_r")  # what the viewer and plots draw
 
 
 def invalid_text(value: Any, where: str) -> str | None:
@@ -64,9 +65,19 @@ def check_plottable(values: np.ndarray, source: str, column: str) -> None:
 
 
 def read_drawable(path: str | os.PathLike) -> Trajectory:
-    """``read_trajectory`` for the viewer and the plots, which draw the sidecar's texts too."""
+    """``read_trajectory`` for the viewer, the video and the plots alike: the sidecar's texts (drawn
+    too) valid Unicode, every drawn number (:data:`DRAWN_COLUMNS`) within :data:`PLOT_LIMIT`, and the
+    time increasing from row to row (one row per communication point: a video of a time that jumps
+    back had no frames, docs/reliability.md)."""
     traj = read_trajectory(path)
     check_text(traj.sidecar, str(sidecar_path(traj.path)))
+    for name in DRAWN_COLUMNS:
+        check_plottable(traj[name], str(traj.path), name)
+    back = np.flatnonzero(np.diff(traj["time"]) <= 0)
+    if back.size:
+        row = int(back[0]) + 2
+        raise UserError(f"{traj.path}: column time at row {row}: {float(traj['time'][row - 1])!r} does not come after "
+                        f"{float(traj['time'][row - 2])!r} (the time must increase from row to row)")
     return traj
 
 
