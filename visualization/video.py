@@ -37,6 +37,8 @@ FORMATS = (".mp4", ".gif")
 MAX_FPS = 50.0  # frames per second at most: a faster --speed skips steps
 VIDEO_WIND_COLOUR = 0x666666  # the wind on the figure's white (the viewer's near-white is for its blue water)
 WIDTH_PX = 960  # frame width (even, as H.264 wants); the height follows the harbour's aspect
+HEIGHT_PX = (120, 4 * WIDTH_PX)  # ... within these (a 10 km x 6 m harbour was 0 px high, 6 m x 10 km 1.4 million)
+MAX_FRAMES = 20_000  # about 10 minutes of drawing; a longer video is refused (raise --speed to skip steps)
 
 
 def _hex(colour: int) -> str:
@@ -48,6 +50,10 @@ def frame_rows(trajectories: list[Trajectory], speed: float) -> tuple[np.ndarray
     ``speed`` times as fast (so ``speed`` frames per second), steps skipped beyond :data:`MAX_FPS`."""
     duration = max(float(t["time"][-1] - t["time"][0]) for t in trajectories)
     step = max(1, math.ceil(speed / MAX_FPS))
+    frames = math.floor(duration / step + 1e-9) + 1
+    if frames > MAX_FRAMES:
+        raise UserError(f"the video would have {frames:,} frames ({duration:g} s played at x{speed:g}, more than "
+                        f"{MAX_FRAMES:,}): raise --speed (beyond {MAX_FPS:g} steps are skipped)", field="speed")
     times = np.arange(0.0, duration + 1e-9, float(step))
     return times, max(speed / step, 1e-3)
 
@@ -61,7 +67,7 @@ class _Frames:
         self.trajectories = trajectories
         layout = layout_of(trajectories[0].sidecar, trajectories[0].path)
         xmin, ymin, xmax, ymax = bounds(layout)
-        height = 2 * round(WIDTH_PX * (ymax - ymin + 2.0) / (xmax - xmin + 1.0) / 2)
+        height = min(max(2 * round(WIDTH_PX * (ymax - ymin + 2.0) / (xmax - xmin + 1.0) / 2), HEIGHT_PX[0]), HEIGHT_PX[1])
         self.fig = Figure(figsize=(WIDTH_PX / 100, height / 100), dpi=100)
         self.canvas = FigureCanvasAgg(self.fig)
         ax = self.fig.add_axes((0.06, 0.06, 0.92, 0.78))
