@@ -219,6 +219,8 @@ def parse_sweep(text: str, source: str = "sweep", base: str | os.PathLike = ".",
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise UserError(f"{source}: not a valid TOML file ({exc})") from None
+    except RecursionError:  # tomllib parses arrays and inline tables recursively
+        raise UserError(f"{source}: not a valid TOML file (nested too deeply)") from None
     for key, value in (overrides or {}).items():
         _set_dotted(doc, key, value, check)
     check.table(doc, "", TOP_KEYS)
@@ -340,7 +342,10 @@ def parse_sweep(text: str, source: str = "sweep", base: str | os.PathLike = ".",
                         runs.append(run)
                         if len(runs) > MAX_RUNS:
                             raise check.fail("variants", f"the grid has more than {MAX_RUNS:,} runs")
-        labels = {a: label.format(learner=NAMES[a], algo=a, variant=vname) for a in algos}
+        try:
+            labels = {a: label.format(learner=NAMES[a], algo=a, variant=vname) for a in algos}
+        except (ValueError, TypeError) as exc:  # a conversion or format spec of another type: {learner!x}, {learner:d}
+            raise check.fail(lkey, f"cannot be filled in ({exc})") from None
         runs = [r if r.variant != vname else _replace(r, label=labels[r.algo]) for r in runs]
     for name in top_settings:
         if not set(owners(name)) & all_algos:
@@ -409,6 +414,8 @@ def parse_override(text: str) -> tuple[str, Any]:
         return key, tomllib.loads(f"v = {value.strip()}")["v"]
     except tomllib.TOMLDecodeError:
         return key, value.strip()
+    except RecursionError:
+        raise UserError(f"{key}: the value is nested too deeply", field="set") from None
 
 
 def load_sweep(path: str | os.PathLike, overrides: dict[str, Any] | None = None) -> Sweep:

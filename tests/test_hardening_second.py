@@ -114,3 +114,60 @@ def test_a_time_that_goes_back_is_one_line(command: list[str], traj_file: Path, 
     traj = _copy_trajectory(traj_file, tmp_path)
     _rewrite_column(traj, "time", lambda v: v[::-1])
     _refused([command[0], str(traj), *command[1:]], tmp_path, capsys, "column time at row 2")
+
+
+def test_a_video_of_too_many_frames_is_refused_at_once(traj_file: Path, tmp_path: Path,
+                                                       capsys: pytest.CaptureFixture[str]) -> None:
+    """A trajectory whose last time is 1e9 s asked for a billion frames: it drew until killed."""
+    traj = _copy_trajectory(traj_file, tmp_path)
+    _rewrite_column(traj, "time", lambda v: v[:-1] + [1e9])
+    _refused(["view", str(traj), "--video", str(tmp_path / "v.gif")], tmp_path, capsys,
+             "--speed: the video would have 1,000,000,001 frames")
+
+
+@pytest.mark.parametrize("water", [[[0, 0], [10000, 0], [10000, 6], [0, 6]],  # 0 px high: ValueError, a traceback
+                                   [[0, 0], [10, 0], [10, 3000], [0, 3000]]])  # 288,000 px high: minutes per frame
+def test_a_video_of_a_long_thin_harbour_has_a_bounded_frame(water: list, traj_file: Path, tmp_path: Path) -> None:
+    from PIL import Image
+
+    from visualization.video import HEIGHT_PX, write_video
+
+    traj = _copy_trajectory(traj_file, tmp_path)
+    sidecar = json.loads(traj.with_suffix(".json").read_text())
+    _rewrite_sidecar(traj, harbor={**sidecar["harbor"], "water": water})
+    rows = traj.read_text().splitlines()[:4]
+    traj.write_text("\n".join(rows) + "\n")
+    out = write_video([traj], tmp_path / "v.gif")
+    with Image.open(out) as image:
+        assert image.width == 960 and HEIGHT_PX[0] <= image.height <= HEIGHT_PX[1]
+
+
+# ---- berth sweep: a label, a file or an override that cannot be read is one line -------------------
+
+TINY_SWEEP = ('title = "t"\nalgos = ["td3"]\ncases = [1]\nseeds = [0]\nepisodes = 2\nbackend = "twin"\n'
+              '[settings]\nwarmup_steps = 50\nbatch_size = 16\ncheckpoint_every = 1\neval_every = 2\n')
+
+
+@pytest.mark.parametrize("label, says", [("{learner!x}", "Unknown conversion"), ("{learner:d}", "Unknown format code"),
+                                         ("{learner:%}", "Unknown format code")])
+def test_a_label_that_cannot_be_filled_in_is_one_line(label: str, says: str, tmp_path: Path,
+                                                      capsys: pytest.CaptureFixture[str]) -> None:
+    sweep = tmp_path / "s.toml"
+    sweep.write_text(TINY_SWEEP + f"[variants.a]\nlabel = {json.dumps(label)}\n")
+    line = _refused(["sweep", str(sweep), "--status", str(tmp_path)], tmp_path, capsys, "s.toml: variants.a.label: cannot be filled in")
+    assert says in line
+
+
+@pytest.mark.parametrize("text", ["x = " + "[" * 100_000 + "]" * 100_000, "x = " + "{a=" * 5000 + "1" + "}" * 5000])
+def test_a_sweep_file_nested_too_deeply_is_one_line(text: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """tomllib parses recursively: RecursionError, a traceback of 3,000 lines."""
+    sweep = tmp_path / "s.toml"
+    sweep.write_text(text)
+    _refused(["sweep", str(sweep), "--status", str(tmp_path)], tmp_path, capsys, "s.toml: not a valid TOML file (nested too deeply)")
+
+
+def test_an_override_nested_too_deeply_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    sweep = tmp_path / "s.toml"
+    sweep.write_text(TINY_SWEEP)
+    _refused(["sweep", str(sweep), "--status", str(tmp_path), "--set", "seeds=" + "[" * 100_000 + "]" * 100_000],
+             tmp_path, capsys, "--set: seeds: the value is nested too deeply")
