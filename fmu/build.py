@@ -368,7 +368,7 @@ def compile_library(compiler: str, source_dir: Path, c_files: Sequence[str], lib
     (``CFLAGS``, ``LIBS``) and ``defines`` (any extra flags); a failure is one UserError line naming
     ``identifier`` and the compiler's first error. Used for the FMUs and for MPBE's C rollout."""
     command = [compiler, *CFLAGS, *defines, "-I", str(source_dir), "-o", str(library), *(str(source_dir / f) for f in c_files), *LIBS]
-    result = subprocess.run(command, capture_output=True, text=True)
+    result = subprocess.run(command, capture_output=True, text=True, errors="replace")  # any bytes a compiler says
     if result.returncode != 0:
         first = next((line for line in result.stderr.splitlines() if "error" in line), result.stderr.strip()[:300])
         first = " ".join(first.split()) or f"exit status {result.returncode}, no message"

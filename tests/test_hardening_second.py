@@ -171,3 +171,19 @@ def test_an_override_nested_too_deeply_is_one_line(tmp_path: Path, capsys: pytes
     sweep.write_text(TINY_SWEEP)
     _refused(["sweep", str(sweep), "--status", str(tmp_path), "--set", "seeds=" + "[" * 100_000 + "]" * 100_000],
              tmp_path, capsys, "--set: seeds: the value is nested too deeply")
+
+
+# ---- berth fmu build: whatever a compiler says is one line ------------------------------------------
+
+def test_a_compiler_that_says_bytes_that_are_not_utf8_is_one_line(tmp_path_factory: pytest.TempPathFactory, tmp_path: Path,
+                                                                  monkeypatch: pytest.MonkeyPatch,
+                                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    """A compiler in a Latin-1 locale (or one that prints binary): UnicodeDecodeError, a traceback."""
+    script = tmp_path_factory.mktemp("cc") / "latin1-cc"
+    script.write_text("#!/bin/sh\nprintf 'x.c:1: error: caract\\350re inconnu \\377\\n' >&2\nexit 1\n")
+    script.chmod(0o755)
+    monkeypatch.setenv("CC", str(script))
+    monkeypatch.setenv("USV_BERTHING_CACHE", str(tmp_path_factory.mktemp("cache")))
+    monkeypatch.chdir(tmp_path)
+    line = _refused(["fmu", "build", "--out", "d", "--no-cache"], tmp_path, capsys, "failed on Vessel")
+    assert "error: caract\ufffdre inconnu" in line
