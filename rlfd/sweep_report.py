@@ -97,10 +97,16 @@ def read_csv(path: Path, columns: tuple[str, ...] = ()) -> list[dict[str, float]
 
 
 def _number(text: str, path: Path, line: int, column: str) -> float:
+    """A finite number: training writes nothing else, and the page's means, moving means and axis
+    limits have no answer for NaN or infinity (an ``inf`` return failed matplotlib's ylim, a
+    ``nan`` test episode its int())."""
     try:
-        return float(text)
+        value = float(text)
     except ValueError:
         raise UserError(f"{path}: line {line}: {column}: {text[:20]!r} is not a number") from None
+    if not math.isfinite(value):
+        raise UserError(f"{path}: line {line}: {column}: {text[:20]!r} is not a finite number")
+    return value
 
 
 @dataclass

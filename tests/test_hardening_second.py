@@ -187,3 +187,30 @@ def test_a_compiler_that_says_bytes_that_are_not_utf8_is_one_line(tmp_path_facto
     monkeypatch.chdir(tmp_path)
     line = _refused(["fmu", "build", "--out", "d", "--no-cache"], tmp_path, capsys, "failed on Vessel")
     assert "error: caract\ufffdre inconnu" in line
+
+
+# ---- berth sweep --report: numbers the page cannot compute with, and outputs over inputs --------------
+
+def _report_folder(folder: Path, capsys: pytest.CaptureFixture[str]) -> Path:
+    """A finished one-run sweep (tests/test_hardening_export_sweep.py's) with a good page written once."""
+    from test_hardening_export_sweep import _good_page, report_folder
+
+    _, run = report_folder(folder)
+    _good_page(folder, capsys)
+    return run
+
+
+@pytest.mark.parametrize("file, row", [
+    ("metrics.csv", "3,450,inf,0,1.0,1.0,3.0"),  # matplotlib: Axis limits cannot be NaN or Inf (a traceback)
+    ("metrics.csv", "3,450,-inf,0,1.0,1.0,3.0"),
+    ("evaluations.csv", "nan,300,-200,1,0.1,1.0,2.0"),  # int(nan) in the time-to-a-controller table (a traceback)
+    ("evaluations.csv", "4,300,-200,1,0.1,1.0,inf"),
+])
+def test_a_run_file_with_a_number_that_is_not_finite_is_one_line(file: str, row: str, tmp_path: Path,
+                                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    from test_hardening_export_sweep import report_argv
+
+    run = _report_folder(tmp_path, capsys)
+    with (run / file).open("a") as handle:
+        handle.write(row + "\n")
+    _refused(report_argv(tmp_path), tmp_path, capsys, f"{run / file}: line")
