@@ -22,7 +22,7 @@ import math
 import os
 import shutil
 import tempfile
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import IO, Any
 
@@ -115,6 +115,25 @@ def new_folder(path: str | os.PathLike) -> Iterator[Path]:
         if outermost is not None:
             shutil.rmtree(outermost, ignore_errors=True)
         raise
+
+
+def check_not_an_input(target: str | os.PathLike, inputs: Iterable[str | os.PathLike], field: str | None = None) -> None:
+    """UserError when the output ``target`` is one of the command's own ``inputs`` (the same file,
+    under any name): renaming the output over it would destroy what the run read (docs/reliability.md,
+    "nothing good destroyed"). A ``target`` that is a symbolic link is not its file: the rename
+    replaces the link."""
+    try:
+        mine = os.lstat(target)
+    except OSError:
+        return
+    for source in inputs:
+        try:
+            theirs = os.stat(source)
+        except OSError:
+            continue
+        if (mine.st_dev, mine.st_ino) == (theirs.st_dev, theirs.st_ino):
+            raise UserError(f"{target}: would replace {source}, an input of this command: write the output elsewhere",
+                            field=field)
 
 
 def remove_stale_temporaries(folder: str | os.PathLike, name: str = "*") -> int:

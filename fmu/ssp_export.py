@@ -30,7 +30,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from fmu.errors import UserError
-from fmu.files import atomic_output, child_path, new_folder
+from fmu.files import atomic_output, check_not_an_input, child_path, new_folder
 from fmu.ssp import MASTER_ANNOTATION, NS, OSP_ANNOTATION, SystemSpec, read_system
 
 FORMATS = ("osp", "ssp")
@@ -196,6 +196,10 @@ def export_system(ssd_path: str | Path, out_dir: str | Path, fmt: str = "osp") -
     if out.exists() and not out.is_dir():
         raise UserError(f"{out}: exists and is not a directory", field="out")
     files, archive = _targets(system, Path(ssd_path).name, out, fmt)
+    inputs = [Path(ssd_path), *(c.fmu for c in system.components)]
+    for target, fmu in [*files, *([(archive, None)] if archive is not None else [])]:
+        if fmu is None or fmu.resolve() != target.resolve():  # a component's own FMU stays as it is
+            check_not_an_input(target, inputs, field="out")
     texts = {SSD_NAME: ssd_xml, OSP_NAME: osp_xml}
     try:
         with new_folder(out), contextlib.ExitStack() as renames:

@@ -22,11 +22,12 @@ import math
 import os
 import shlex
 import statistics
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from fmu.errors import UserError
-from fmu.files import atomic_output, new_folder, read_json, read_text
+from fmu.files import atomic_output, check_not_an_input, new_folder, read_json, read_text
 from rlfd.time_to_controller import Milestone, first_success, holds_from, read_trials
 
 LAST_EVALS = 4  # success and distance are also reported over the last few evaluation checkpoints
@@ -489,15 +490,21 @@ def _page_target(out: Path) -> None:
         raise UserError(f"{out}: is read-only", field="out")
 
 
+RUN_FILES = ("metrics.csv", "evaluations.csv", "final_test.json", "config.json")  # what the page reads of a run
+
+
 def report(jobs: list[Entry], out: Path, title: str, per_case: bool, notes: Path | None = None,
-           generator: str = "`scripts/run_results.py`") -> Path:
+           generator: str = "`scripts/run_results.py`", sources: Sequence[Path] = ()) -> Path:
     """Write the results page ``out`` and its figures (``out.parent/figures``); returns ``out``.
 
     All or nothing (docs/reliability.md): every run's files are read and every figure and the page
     are complete in temporaries before any is renamed over its file; a damaged file or a full disk
-    is one UserError and leaves the old page and figures."""
+    is one UserError and leaves the old page and figures. A page that would replace a file it is
+    made from (``sources``: the sweep file; the notes, a run's files) is refused first."""
     out = Path(out)
     _page_target(out)
+    check_not_an_input(out, [*sources, *([notes] if notes is not None else []),
+                             *(job.run_dir / name for job in jobs for name in RUN_FILES)], field="out")
     notes_text = read_text(notes, "notes file").strip() if notes is not None else None
     try:
         with new_folder(out.parent), contextlib.ExitStack() as staged:

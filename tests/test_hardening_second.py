@@ -214,3 +214,68 @@ def test_a_run_file_with_a_number_that_is_not_finite_is_one_line(file: str, row:
     with (run / file).open("a") as handle:
         handle.write(row + "\n")
     _refused(report_argv(tmp_path), tmp_path, capsys, f"{run / file}: line")
+
+
+# ---- an output never replaces one of the command's own inputs -----------------------------------------
+
+@pytest.mark.parametrize("target", ["t.csv", "t.json"])
+def test_view_html_does_not_write_over_its_trajectory(target: str, traj_file: Path, tmp_path: Path,
+                                                      monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    """`berth view t.csv --html t.csv` replaced the trajectory with the page."""
+    monkeypatch.chdir(tmp_path)
+    _copy_trajectory(traj_file, tmp_path)
+    _refused(["view", "t.csv", "--html", target], tmp_path, capsys, f"{target}: would replace")
+
+
+def test_view_html_may_replace_a_symbolic_link(traj_file: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                               capsys: pytest.CaptureFixture[str]) -> None:
+    """The rename replaces the link, not the file it names: nothing read is lost."""
+    monkeypatch.chdir(tmp_path)
+    _copy_trajectory(traj_file, tmp_path)
+    (tmp_path / "page.html").symlink_to("t.csv")
+    status, err = _berth(["view", "t.csv", "--html", "page.html"], capsys)
+    assert status == 0, err
+    assert not (tmp_path / "page.html").is_symlink() and (tmp_path / "t.csv").read_bytes() == traj_file.read_bytes()
+
+
+@pytest.mark.parametrize("target", ["s.toml", "notes.md", "runs/r/config.json", "runs/r/metrics.csv"])
+def test_a_report_does_not_write_its_page_over_a_file_it_reads(target: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                               capsys: pytest.CaptureFixture[str]) -> None:
+    """`--out s.toml` replaced the sweep file, `--out runs/r/config.json` a run's configuration, and
+    `--notes notes.md --out notes.md` the notes, each with the page."""
+    from test_hardening_export_sweep import report_folder
+
+    monkeypatch.chdir(tmp_path)
+    report_folder(tmp_path)
+    (tmp_path / "notes.md").write_text("hand-written findings\n")
+    argv = ["sweep", "s.toml", "--report", "runs", "--out", target, "--notes", "notes.md"]
+    _refused(argv, tmp_path, capsys, f"--out: {target}: would replace")
+
+
+def test_export_system_does_not_write_over_its_system_or_another_components_fmu(
+        vessel_fmu_path: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    """Exporting SystemStructure.ssd into its own folder replaced it with the plain system; a component
+    named after another's FMU file replaced that FMU."""
+    monkeypatch.chdir(tmp_path)
+    ssd = (Path(__file__).parent.parent / "examples" / "systems" / "vessel_harbor.ssd").read_text()
+    shutil.copy(vessel_fmu_path, tmp_path / "boat.fmu")
+    (tmp_path / "SystemStructure.ssd").write_text(ssd.replace('source="usv-berthing:vessel"', 'source="boat.fmu"'))
+    _refused(["export-system", "SystemStructure.ssd", "--out", "."], tmp_path, capsys, "--out: SystemStructure.ssd: would replace")
+    renamed = ssd.replace('source="usv-berthing:vessel"', 'source="vessel.fmu"').replace('"vessel"', '"boat"')
+    (tmp_path / "SystemStructure.ssd").unlink()
+    shutil.copy(vessel_fmu_path, tmp_path / "vessel.fmu")
+    (tmp_path / "s.ssd").write_text(renamed.replace("<ssd:Elements>", '<ssd:Elements><ssd:Component name="vessel" '
+                                                    'source="boat.fmu" type="application/x-fmu-sharedlibrary"/>'))
+    _refused(["export-system", "s.ssd", "--out", "."], tmp_path, capsys, "would replace")
+
+
+def test_export_system_into_the_folder_of_its_fmu_still_works(vessel_fmu_path: Path, tmp_path: Path,
+                                                              monkeypatch: pytest.MonkeyPatch,
+                                                              capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.chdir(tmp_path)
+    ssd = (Path(__file__).parent.parent / "examples" / "systems" / "vessel_harbor.ssd").read_text()
+    shutil.copy(vessel_fmu_path, tmp_path / "vessel.fmu")
+    (tmp_path / "s.ssd").write_text(ssd.replace('source="usv-berthing:vessel"', 'source="vessel.fmu"'))
+    status, err = _berth(["export-system", "s.ssd", "--out", ".", "--format", "ssp"], capsys)
+    assert status == 0, err
+    assert (tmp_path / "vessel.fmu").read_bytes() == vessel_fmu_path.read_bytes()

@@ -8,11 +8,11 @@ from __future__ import annotations
 
 import contextlib
 import os
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 
 from fmu.errors import UserError
-from fmu.files import atomic_output
+from fmu.files import atomic_output, check_not_an_input
 
 
 def _make_folder(folder: Path) -> list[Path]:
@@ -34,13 +34,18 @@ def _write_synced(path: Path, data: bytes) -> None:
         os.fsync(handle.fileno())
 
 
-def write_files(folder: str | os.PathLike, files: Mapping[str, bytes], what: str, field: str | None = None) -> list[Path]:
+def write_files(folder: str | os.PathLike, files: Mapping[str, bytes], what: str, field: str | None = None,
+                inputs: Iterable[str | os.PathLike] = ()) -> list[Path]:
     """Write ``files`` (name -> bytes) into ``folder``, creating it if missing, as a group: every
     temporary is complete before the first rename (``fmu.files.atomic_output``). On a failure
     (a full disk, Ctrl-C) the temporaries and the folders made here are removed; an OSError
-    becomes a UserError naming the file (``what``: "figure", "HTML file"). Returns the paths."""
+    becomes a UserError naming the file (``what``: "figure", "HTML file"). A file that would
+    replace one of the command's ``inputs`` is refused first. Returns the paths."""
     folder = Path(folder)
     paths = [folder / name for name in files]
+    inputs = list(inputs)
+    for path in paths:
+        check_not_an_input(path, inputs, field)
     try:
         made = _make_folder(folder)
     except OSError as exc:

@@ -32,7 +32,7 @@ from fmu.errors import UserError
 from fmu.trajectory import Trajectory
 from visualization.layout import HarborLayout
 from visualization.output import write_files
-from visualization.runs import load_trajectories
+from visualization.runs import input_files, load_trajectories
 from visualization.scene import Legend, SceneRecorder, build_scene, scene_json, shown_stem
 
 VIEWER_JS = Path(__import__("meshcat").__file__).parent / "viewer" / "dist" / "main.min.js"
@@ -270,7 +270,7 @@ def export_html(inputs: Iterable[str | os.PathLike], out_html: str | os.PathLike
     trajectories, rec, layout, legend, duration = _scene_for(inputs, speed)
     out = Path(out_html)
     page = viewer_page(rec, layout, legend, speed, duration, page_title(trajectories)).encode("utf-8")
-    write_files(out.parent, {out.name: page}, "HTML file")
+    write_files(out.parent, {out.name: page}, "HTML file", inputs=input_files(trajectories))
     return out
 
 

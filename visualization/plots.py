@@ -262,8 +262,10 @@ def write_figures(inputs: Iterable[str | os.PathLike], out_dir: str | os.PathLik
     input is checked and every figure drawn before ``out_dir`` is created; the figures are written
     as a group (``visualization.output.write_files``), so a refusal or a failure leaves it as it was.
     """
+    inputs = list(inputs)
     figures, notes = render_figures(inputs, hull_every)
-    written = write_files(out_dir, figures, "figure", field="out")
+    given = [p for item in inputs for p in (Path(item), sidecar_path(item))]  # a run directory's files are never PNGs
+    written = write_files(out_dir, figures, "figure", field="out", inputs=given)
     for note in notes:
         print(f"berth plot: {note}", file=sys.stderr)
     return written

@@ -81,6 +81,13 @@ def read_drawable(path: str | os.PathLike) -> Trajectory:
     return traj
 
 
+def input_files(trajectories: Iterable[Trajectory], runs: Iterable["Run"] = ()) -> list[Path]:
+    """The files a drawing command read: each trajectory's CSV and sidecar, each run's metrics.csv
+    and config.json (its outputs must not replace them: ``visualization.output.write_files``)."""
+    files = [p for t in trajectories for p in (t.path, sidecar_path(t.path))]
+    return files + [r.path / name for r in runs for name in ("metrics.csv", "config.json")]
+
+
 def trajectories_in(directory: Path) -> list[Path]:
     """Trajectory CSVs (those with a sidecar) in a run directory's eval/ folder, or in the folder itself."""
     for folder in (directory / "eval", directory):

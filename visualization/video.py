@@ -29,7 +29,7 @@ from fmu.trajectory import Trajectory
 from visualization.layout import bounds, hull_of, layout_of
 from visualization.meshes import as_polygon, pose_polygon
 from visualization.output import write_files
-from visualization.runs import load_trajectories
+from visualization.runs import input_files, load_trajectories
 from visualization.scene import (CONTACT_COLOUR, CURRENT_COLOUR, CURRENT_DRIFT, SHIP_COLOURS, WIND_SCALE,
                                  ARROW_SPAN, arrows_inside, grid_step, run_end, trajectory_labels, weather_text, weathers)
 
@@ -170,5 +170,5 @@ def write_video(inputs: Iterable[str | os.PathLike], out: str | os.PathLike, spe
     check_speed(speed)
     trajectories = load_trajectories(inputs)
     data = video_bytes(trajectories, suffix, speed)
-    write_files(out.parent, {out.name: data}, "video")
+    write_files(out.parent, {out.name: data}, "video", inputs=input_files(trajectories))
     return out

@@ -62,7 +62,7 @@ def run(args) -> int:
         if notes is not None and not notes.is_file():
             raise UserError(f"{notes}: no such file", field="notes")
         page = report(entries(sweep, args.report), Path(args.out), sweep.title, per_case=len(sweep.cases) > 1,
-                      notes=notes, generator=f"`berth sweep {args.file} --report`")
+                      notes=notes, generator=f"`berth sweep {args.file} --report`", sources=[Path(args.file)])
         print(page)
         return 0
     from rlfd.sweep_run import run_sweep
