@@ -180,6 +180,23 @@ class DirectoryLock:
         self._handle = handle
         return self
 
+    def held(self) -> bool:
+        """Whether a live process holds the lock, asked without writing anything (the lock file is
+        opened read-only: a folder on read-only media, or one a reader may not write, can be asked)."""
+        import fcntl
+
+        try:
+            handle = (self.folder / self.NAME).open("rb")
+        except OSError:
+            return False  # no lock file: nobody holds it
+        with handle:
+            try:
+                fcntl.flock(handle.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                return True
+            fcntl.flock(handle.fileno(), fcntl.LOCK_UN)
+        return False
+
     def release(self) -> None:
         if self._handle is not None:
             self._handle.close()  # closing the descriptor drops the flock

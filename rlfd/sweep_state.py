@@ -96,16 +96,8 @@ def failure_reason(out: str | os.PathLike, run: Run) -> str | None:
 
 
 def is_locked(run_dir: Path) -> bool:
-    """A run whose directory lock is held by a live process (no lock file is created to ask)."""
-    if not (run_dir / DirectoryLock.NAME).is_file():
-        return False
-    lock = DirectoryLock(run_dir)
-    try:
-        lock.acquire()
-    except UserError:
-        return True
-    lock.release()
-    return False
+    """A run whose directory lock is held by a live process (nothing is written to ask)."""
+    return DirectoryLock(run_dir).held()
 
 
 def run_state(out: str | os.PathLike, run: Run) -> tuple[str, str]:

@@ -279,3 +279,23 @@ def test_export_system_into_the_folder_of_its_fmu_still_works(vessel_fmu_path: P
     status, err = _berth(["export-system", "s.ssd", "--out", ".", "--format", "ssp"], capsys)
     assert status == 0, err
     assert (tmp_path / "vessel.fmu").read_bytes() == vessel_fmu_path.read_bytes()
+
+
+# ---- berth sweep --status only reads ----------------------------------------------------------------
+
+def test_status_writes_nothing_into_the_run_directories(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Asking whether a run is running took its lock: the .lock of every run was rewritten with the
+    asking process's pid (and on a folder that cannot be written every run read as running)."""
+    from fmu.files import DirectoryLock
+    from test_hardening_export_sweep import report_folder
+
+    sweep, run = report_folder(tmp_path)
+    (run / DirectoryLock.NAME).write_text("12345\n")
+    before = _snapshot(tmp_path)
+    status, err = _berth(["sweep", str(sweep), "--status", str(tmp_path / "runs")], capsys)
+    assert status == 0, err
+    assert _snapshot(tmp_path) == before
+    with DirectoryLock(run):
+        assert DirectoryLock(run).held()
+        _berth(["sweep", str(sweep), "--status", str(tmp_path / "runs")], capsys)
+    assert not DirectoryLock(run).held()
