@@ -424,10 +424,13 @@ class _Reader:
             if vtype == "Real":
                 return _number(text, None, where), vtype, child.get("unit", "")
             if vtype in ("Integer", "Enumeration"):
+                from fmu.runtime import integer_value  # FMI integers are 32 bits (docs/reliability.md)
+
                 try:
-                    return int(text), vtype, ""
+                    whole = int(text)
                 except ValueError:
                     raise UserError(f"{where}: {text!r} is not an integer") from None
+                return integer_value(whole, where, vtype), vtype, ""
             if vtype == "Boolean":
                 if text not in ("true", "false", "1", "0"):
                     raise UserError(f"{where}: {text!r} is not a Boolean (true or false)")

@@ -299,3 +299,17 @@ def test_status_writes_nothing_into_the_run_directories(tmp_path: Path, capsys: 
         assert DirectoryLock(run).held()
         _berth(["sweep", str(sweep), "--status", str(tmp_path / "runs")], capsys)
     assert not DirectoryLock(run).held()
+
+
+# ---- an .ssd's Integer parameter is checked when the file is read ----------------------------------
+
+@pytest.mark.parametrize("value", ["99999999999999999999", "2147483648", "-2147483649"])
+def test_an_integer_parameter_beyond_32_bits_in_an_ssd_is_one_line(value: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                                   capsys: pytest.CaptureFixture[str]) -> None:
+    """export-system wrote 99999999999999999999 into SystemStructure.ssd and OspSystemStructure.xml for
+    other tools (exit 0); berth refuses it where the FMU is set, other tools wrap it."""
+    monkeypatch.chdir(tmp_path)
+    ssd = (Path(__file__).parent.parent / "examples" / "systems" / "vessel_harbor.ssd").read_text()
+    assert '<ssv:Integer value="0"/>' in ssd
+    (tmp_path / "s.ssd").write_text(ssd.replace('<ssv:Integer value="0"/>', f'<ssv:Integer value="{value}"/>'))
+    _refused(["export-system", "s.ssd", "--out", "o"], tmp_path, capsys, f"parameter 'integrator' is Integer (32 bits): {int(value)}")
