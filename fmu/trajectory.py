@@ -12,7 +12,7 @@ import csv
 import json
 import math
 import os
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from fmu.errors import UserError
-from fmu.files import atomic_output, read_json, read_text
+from fmu.files import atomic_output, check_not_an_input, read_json, read_text
 
 TRAJECTORY_COLUMNS: tuple[str, ...] = (
     "time", "u", "v", "r", "X", "Y", "psi", "tau_u", "tau_r", "contact", "clearance",
@@ -71,11 +71,15 @@ def _json_default(value: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(value).__name__}")
 
 
-def check_trajectory_path(path: str | os.PathLike) -> Path:
-    """Refuse an output path whose CSV or sidecar could not be written as two files; returns the sidecar's path.
-    Callers check before a long simulation, so that a bad ``--out`` costs nothing."""
+def check_trajectory_path(path: str | os.PathLike, inputs: Iterable[str | os.PathLike | None] = ()) -> Path:
+    """Refuse an output path whose CSV or sidecar could not be written as two files, or would replace one of
+    the command's ``inputs`` (its actions, harbour ...); returns the sidecar's path. Callers check before a
+    long simulation, so that a bad ``--out`` costs nothing."""
     path = Path(path)
     sidecar_file = sidecar_path(path)
+    sources = [source for source in inputs if source is not None]
+    for target in (path, sidecar_file):
+        check_not_an_input(target, sources, field="out")
     if path.suffix.lower() == ".json":
         raise UserError(f"{path}: a trajectory is a CSV file; its sidecar NAME.json is written beside it (use {path.stem}.csv)")
     for target in (path, sidecar_file):

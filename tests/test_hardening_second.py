@@ -313,3 +313,20 @@ def test_an_integer_parameter_beyond_32_bits_in_an_ssd_is_one_line(value: str, t
     assert '<ssv:Integer value="0"/>' in ssd
     (tmp_path / "s.ssd").write_text(ssd.replace('<ssv:Integer value="0"/>', f'<ssv:Integer value="{value}"/>'))
     _refused(["export-system", "s.ssd", "--out", "o"], tmp_path, capsys, f"parameter 'integrator' is Integer (32 bits): {int(value)}")
+
+
+@pytest.mark.parametrize("argv, target", [
+    (["simulate", "--case", "1", "--actions", "a.csv", "--out", "a.csv", "--steps", "2"], "a.csv"),
+    (["simulate", "--case", "1", "--harbor", "o.json", "--out", "o.csv", "--steps", "2"], "o.json"),  # the sidecar
+    (["simulate", "--case", "1", "--disturbance", "d.json", "--out", "d.csv", "--steps", "2"], "d.json"),
+])
+def test_simulate_does_not_write_its_trajectory_over_an_input(argv: list[str], target: str, tmp_path: Path,
+                                                               monkeypatch: pytest.MonkeyPatch,
+                                                               capsys: pytest.CaptureFixture[str]) -> None:
+    """`--actions a.csv --out a.csv` replaced the actions with the trajectory; a harbour or disturbance
+    file named like the sidecar (o.json beside o.csv) with the sidecar."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "a.csv").write_text("tau_u,tau_r\n0.1,0.1\n")
+    shutil.copy(Path(__file__).parent.parent / "examples" / "harbors" / "paper.json", tmp_path / "o.json")
+    (tmp_path / "d.json").write_text('{"current": {"speed": 0.02, "direction_deg": 30}}')
+    _refused(argv, tmp_path, capsys, f"--out: {target}: would replace")

@@ -43,7 +43,7 @@ def run(args: argparse.Namespace) -> int:
     from rlfd.evaluate import episode_sidecar
     from rlfd.nmpc import casadi_module, harbour_boxes, off_model_hull, run_nmpc
 
-    check_trajectory_path(args.out)
+    check_trajectory_path(args.out, [args.harbor, args.disturbance])
     if not math.isfinite(args.hull_error):
         raise UserError(f"must be a finite number, got {args.hull_error}", field="hull_error")
     vessel = off_model_hull(args.hull_error)

@@ -65,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
         raise UserError("--disturbance goes with --case; a system connects its environment as a component")
     if args.steps is not None and args.steps < 0:
         raise UserError(f"--steps must be >= 0, got {args.steps}")
-    check_trajectory_path(args.out)
+    check_trajectory_path(args.out, [args.actions, args.harbor, args.controller, args.disturbance, args.system])
     actions = read_actions(args.actions) if args.actions else None
     environment = None
     if args.disturbance is not None:
