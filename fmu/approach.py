@@ -23,6 +23,8 @@ from fmu import geometry as geo
 from fmu.errors import UserError
 
 MAX_REDRAWS = 1000  # draws of one pose before the region is called too tight for the hull
+MIN_FILL = 1e-3  # the polygon's share of its bounding box at least: a bow position is drawn in the box until
+# it falls inside, about 1 / fill draws (a 4e-6 m^2 sliver across the paper's basin drew for ever)
 # a pose set drawn with this entropy word beside the index is disjoint from every training draw: a
 # run's env draws from its own seed (one word, at most 2**32 - 1), this from two words
 HELD_OUT_ENTROPY = 0x5EED_B127
@@ -67,6 +69,11 @@ def parse_region(value: object, reader, element: str = "approach") -> ApproachRe
     """The ``approach`` object through the harbour file's reader (``fmu.harbor._Reader``)."""
     d = reader.mapping(value, element, required={"polygon", "heading_deg"}, optional={"surge_speed"})
     polygon = reader.ring(d["polygon"], f"{element}.polygon")
+    box = np.prod(polygon.max(0) - polygon.min(0))
+    fill = abs(geo.signed_area(polygon)) / box if box > 0 else 0.0
+    if fill < MIN_FILL:
+        reader.fail(f"{element}.polygon", f"fills {fill:.2g} of its bounding box, less than {MIN_FILL:g}: too thin "
+                                          "to draw start poses from")
     heading = _interval(reader, d["heading_deg"], f"{element}.heading_deg")
     if heading[1] - heading[0] > 360.0:
         reader.fail(f"{element}.heading_deg", f"spans {heading[1] - heading[0]:g} deg, more than a full turn")

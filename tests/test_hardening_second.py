@@ -330,3 +330,17 @@ def test_simulate_does_not_write_its_trajectory_over_an_input(argv: list[str], t
     shutil.copy(Path(__file__).parent.parent / "examples" / "harbors" / "paper.json", tmp_path / "o.json")
     (tmp_path / "d.json").write_text('{"current": {"speed": 0.02, "direction_deg": 30}}')
     _refused(argv, tmp_path, capsys, f"--out: {target}: would replace")
+
+
+# ---- a harbour's approach region (version 3) must be one that poses can be drawn from -----------------
+
+@pytest.mark.parametrize("polygon", [[[1, 1], [9, 5], [9, 5.000001]],  # a sliver: eval --starts 3 drew for ever
+                                     [[1, 1], [5, 3], [9, 5]]])  # no area at all
+def test_an_approach_region_too_thin_to_draw_from_is_one_line(polygon: list, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                             capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.chdir(tmp_path)
+    harbour = json.loads((Path(__file__).parent.parent / "examples" / "harbors" / "paper.json").read_text())
+    harbour["approach"]["polygon"] = polygon
+    (tmp_path / "h.json").write_text(json.dumps(harbour))
+    _refused(["simulate", "--start", "5,3,180", "--harbor", "h.json", "--out", "o.csv", "--steps", "2"], tmp_path, capsys,
+             "approach.polygon")
