@@ -48,7 +48,10 @@ class PoseResult:
 def read_poses(path: str | Path, harbor: Any, hull: Any) -> np.ndarray:
     """The poses of a ``X,Y,psi_deg`` CSV as start states (N, 6), each checked against ``harbor``."""
     text = read_text(path, "pose file", max_bytes=16 * 1024 * 1024)
-    rows = list(csv.reader(io.StringIO(text)))
+    try:
+        rows = list(csv.reader(io.StringIO(text)))
+    except csv.Error as exc:  # a field beyond csv's limit, a NUL in a quoted field
+        raise UserError(f"{path}: not a CSV file of poses ({exc})") from None
     if not rows or [c.strip() for c in rows[0]] != POSE_HEADER:
         raise UserError(f"{path}: the header must be {','.join(POSE_HEADER)}")
     states = []

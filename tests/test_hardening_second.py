@@ -344,3 +344,33 @@ def test_an_approach_region_too_thin_to_draw_from_is_one_line(polygon: list, tmp
     (tmp_path / "h.json").write_text(json.dumps(harbour))
     _refused(["simulate", "--start", "5,3,180", "--harbor", "h.json", "--out", "o.csv", "--steps", "2"], tmp_path, capsys,
              "approach.polygon")
+
+
+# ---- berth eval --starts FILE --map ------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A tiny td3 run (twin backend, 2 episodes), trained once for the module."""
+    from rlfd.config import make_config
+    from rlfd.train import train
+
+    folder = tmp_path_factory.mktemp("runs") / "td3"
+    train(make_config(algo="td3", case=1, episodes=2, seed=0, backend="twin", warmup_steps=50, batch_size=16,
+                      checkpoint_every=1, eval_every=2), folder, progress=False)
+    return folder
+
+
+def test_a_pose_file_with_a_field_beyond_csvs_limit_is_one_line(tiny_run: Path, tmp_path: Path,
+                                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    """csv.Error (field larger than field limit) escaped read_poses: a traceback."""
+    poses = tmp_path / "p.csv"
+    poses.write_text("X,Y,psi_deg\n" + "5" * 200_000 + ",3,0\n")
+    _refused(["eval", str(tiny_run), "--starts", str(poses), "--quiet"], tmp_path, capsys, "p.csv: not a CSV file of poses")
+
+
+def test_the_success_map_is_not_written_over_its_pose_file(tiny_run: Path, tmp_path: Path,
+                                                           capsys: pytest.CaptureFixture[str]) -> None:
+    poses = tmp_path / "p.png"
+    poses.write_text("X,Y,psi_deg\n5,3,180\n")
+    _refused(["eval", str(tiny_run), "--starts", str(poses), "--map", str(poses), "--quiet"], tmp_path, capsys,
+             "--map: ")
