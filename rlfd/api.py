@@ -27,6 +27,7 @@ import re
 import sys
 import tempfile
 import zipfile
+import zlib
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import fields, replace
@@ -37,7 +38,7 @@ import numpy as np
 import torch
 
 from fmu.errors import UserError
-from fmu.files import atomic_output
+from fmu.files import TEMP_SUFFIX, atomic_output, new_folder
 from fmu.harbor import paper_harbor
 from fmu.vessel import PAPER_HULL, PAPER_VESSEL
 from rlfd.algos import make_learner
@@ -167,13 +168,18 @@ class Model:
             raise UserError(f"{path}: cannot save: the env's {self._unrecorded} is not in a run's config.json, "
                             "so berth eval would test another env; build the env without it")
         try:
-            if path.suffix != ".zip":
-                return self._write_run(path)
-            path.parent.mkdir(parents=True, exist_ok=True)
-            with tempfile.TemporaryDirectory() as scratch:
-                run = self._write_run(Path(scratch))
+            with new_folder(path if path.suffix != ".zip" else path.parent), \
+                    tempfile.TemporaryDirectory(dir=path.parent, prefix=f".{path.name}.", suffix=TEMP_SUFFIX) as scratch:
+                run = self._write_run(Path(scratch))  # whole, beside its target, before anything is renamed
+                members = sorted(p for p in run.rglob("*") if p.is_file())
+                if path.suffix != ".zip":
+                    for member in members:  # config.json and the checkpoint renamed over their files together
+                        target = path / member.relative_to(run)
+                        target.parent.mkdir(exist_ok=True)
+                        os.replace(member, target)
+                    return path
                 with atomic_output(path) as tmp, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as archive:
-                    for member in sorted(p for p in run.rglob("*") if p.is_file()):
+                    for member in members:
                         archive.write(member, member.relative_to(run).as_posix())
         except OSError as exc:
             raise UserError(f"{path}: cannot write the model ({exc.strerror})") from None
@@ -344,7 +350,7 @@ def _run_folder(path: Path) -> Iterator[Path]:
                 if sum(info.file_size for info in members) > MAX_ZIP_BYTES:
                     raise UserError(f"{path}: unpacks to more than {MAX_ZIP_BYTES >> 30} GiB: not a saved model")
                 archive.extractall(scratch)
-        except (zipfile.BadZipFile, zipfile.LargeZipFile, EOFError) as exc:
+        except (zipfile.BadZipFile, zipfile.LargeZipFile, EOFError, zlib.error) as exc:  # zlib: a damaged deflate stream
             raise UserError(f"{path}: not a zip file of a saved model ({exc})") from None
         except OSError as exc:
             raise UserError(f"{path}: cannot read the model ({exc.strerror})") from None

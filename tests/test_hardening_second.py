@@ -374,3 +374,48 @@ def test_the_success_map_is_not_written_over_its_pose_file(tiny_run: Path, tmp_p
     poses.write_text("X,Y,psi_deg\n5,3,180\n")
     _refused(["eval", str(tiny_run), "--starts", str(poses), "--map", str(poses), "--quiet"], tmp_path, capsys,
              "--map: ")
+
+
+# ---- the Python API: a saved model is written whole, a damaged .zip is one error ----------------------
+
+def _no_space(*args: object, **kwargs: object) -> None:
+    raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+
+@pytest.mark.parametrize("target", ["good", "new/run", "new.zip"])
+def test_a_full_disk_while_saving_a_model_keeps_the_old_save_and_leaves_nothing_new(
+        target: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Model.save of a run directory wrote config.json, then failed on checkpoints/last.pt: the old
+    save held the new config beside the old checkpoint, and a new folder was left half written."""
+    import torch
+
+    from rlfd.api import TD3
+    from rlfd.envs import BerthingEnv
+
+    model = TD3(BerthingEnv(case=1, backend="twin"), warmup_steps=50, batch_size=16).learn(1)
+    model.save(tmp_path / "good")
+    model.learn(1)
+    before = _snapshot(tmp_path)
+    monkeypatch.setattr(torch, "save", _no_space)
+    with pytest.raises(UserError, match="cannot write the model"):
+        model.save(tmp_path / target)
+    assert _snapshot(tmp_path) == before
+
+
+def test_a_zip_with_a_damaged_deflate_stream_is_one_error(tmp_path: Path) -> None:
+    """zlib.error (invalid literal/lengths set) escaped Model.load."""
+    import zipfile
+
+    from rlfd.api import Model, TD3
+    from rlfd.envs import BerthingEnv
+
+    TD3(BerthingEnv(case=1, backend="twin"), warmup_steps=50, batch_size=16).save(tmp_path / "m.zip")
+    with zipfile.ZipFile(tmp_path / "m.zip") as archive:
+        info = archive.getinfo("checkpoints/last.pt")
+    data = bytearray((tmp_path / "m.zip").read_bytes())
+    start = info.header_offset + 30 + len(info.filename) + len(info.extra)
+    for k in range(start + 10, start + 60):
+        data[k] ^= 0xFF
+    (tmp_path / "bad.zip").write_bytes(bytes(data))
+    with pytest.raises(UserError, match="bad.zip: not a zip file of a saved model"):
+        Model.load(tmp_path / "bad.zip")
