@@ -419,3 +419,16 @@ def test_a_zip_with_a_damaged_deflate_stream_is_one_error(tmp_path: Path) -> Non
     (tmp_path / "bad.zip").write_bytes(bytes(data))
     with pytest.raises(UserError, match="bad.zip: not a zip file of a saved model"):
         Model.load(tmp_path / "bad.zip")
+
+
+@pytest.mark.parametrize("settings", [dict(disturbance="windy"), dict(disturbance=[[0, 1], 2]),
+                                      dict(start_state="here"), dict(start_state=[None] * 6)])
+def test_gym_vector_settings_that_are_not_numbers_are_a_user_error(settings: dict) -> None:
+    """np.asarray("windy", dtype=float): ValueError, not the settings' one-line error."""
+    import gymnasium
+
+    import rlfd  # noqa: F401 (registers USVBerthing-v0)
+
+    name = next(iter(settings))
+    with pytest.raises(UserError, match=f"{name} must be"):
+        gymnasium.make("USVBerthing-v0", backend="twin", **settings).reset(seed=0)

@@ -369,7 +369,10 @@ def check_max_steps(max_steps: Any) -> None:
 
 
 def _vector(value: Any, n: int, name: str) -> np.ndarray:
-    arr = np.asarray(value, dtype=float).reshape(-1)
+    try:
+        arr = np.asarray(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError):  # "windy", a ragged list: not numbers at all
+        arr = np.full(0, np.nan)
     if arr.shape != (n,) or not np.all(np.isfinite(arr)):
         raise UserError(f"{name} must be {n} finite numbers, got {value!r}")
     return arr
