@@ -192,7 +192,7 @@ def evaluate_cells(run_dirs: Sequence[str | Path], cases: Sequence[int] = (1, 2,
     for (run_dir, cfg, actor), case, pose, percent, direction in tqdm(grid, desc="robustness", disable=not progress):
         speed = TOP_SPEED * percent / 100.0
         spec = weather_spec(speed, direction, wind_speed)
-        env = make_env(cfg, case or cfg.case, spec, governor_estimate=estimates[run_dir], moor=moor)
+        env = make_env(cfg, cfg.case if pose is not None else case, spec, governor_estimate=estimates[run_dir], moor=moor)
         psi_f = env.task.target[5]
         feasible = drift_bound(speed, math.radians(direction), psi_f) <= SUCCESS_SPEED
         episode = run_episode(env, actor, seed=cfg.seed + 1000, start_state=pose)

@@ -432,3 +432,12 @@ def test_gym_vector_settings_that_are_not_numbers_are_a_user_error(settings: dic
     name = next(iter(settings))
     with pytest.raises(UserError, match=f"{name} must be"):
         gymnasium.make("USVBerthing-v0", backend="twin", **settings).reset(seed=0)
+
+
+# ---- berth robustness --cases 0 ------------------------------------------------------------------------
+
+def test_robustness_from_case_0_is_one_line(tiny_run: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Case 0 (a pose cell's mark) tested the run's own case and recorded case 0 in cells.csv, exit 0."""
+    argv = ["robustness", str(tiny_run), "--out", str(tmp_path / "rob"), "--cases", "0", "--speeds", "0",
+            "--directions", "1", "--quiet"]
+    _refused(argv, tmp_path, capsys, "case")
