@@ -77,10 +77,15 @@ def read_poses(path: str | Path, harbor: Any, hull: Any) -> np.ndarray:
     return np.asarray(states)
 
 
+def pose_count(spec: str) -> int | None:
+    """The N of ``--starts N`` (known before any pose is drawn), or None for a pose file."""
+    return int(spec) if re.fullmatch(r"[0-9]+", spec) else None
+
+
 def pose_set(spec: str, harbor: Any, hull: Any) -> tuple[np.ndarray, str]:
     """``--starts N`` (held-out poses of the approach region) or ``--starts FILE.csv``: (states, description)."""
-    if re.fullmatch(r"[0-9]+", spec):
-        count = int(spec)
+    count = pose_count(spec)
+    if count is not None:
         if not 1 <= count <= MAX_POSES:
             raise UserError(f"must be a pose count in [1, {MAX_POSES:,}] or a CSV file, got {spec}", field="starts")
         if harbor.approach is None:

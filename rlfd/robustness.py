@@ -174,8 +174,11 @@ def evaluate_cells(run_dirs: Sequence[str | Path], cases: Sequence[int] = (1, 2,
     runs = load_runs(run_dirs)
     poses = None
     if starts is not None:
-        from rlfd.pose_test import pose_set
+        from rlfd.pose_test import pose_count, pose_set
 
+        count = pose_count(starts)
+        if count is not None:  # refused at once, before 100,000 poses are drawn (about 2 minutes)
+            check_grid_size(len(run_dirs) * count * len(speeds_percent) * directions, max_cells)
         env = make_env(runs[0][1])
         poses, _ = pose_set(starts, env.harbor, env.hull)
         env.close()

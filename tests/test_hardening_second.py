@@ -441,3 +441,17 @@ def test_robustness_from_case_0_is_one_line(tiny_run: Path, tmp_path: Path, caps
     argv = ["robustness", str(tiny_run), "--out", str(tmp_path / "rob"), "--cases", "0", "--speeds", "0",
             "--directions", "1", "--quiet"]
     _refused(argv, tmp_path, capsys, "case")
+
+
+def test_a_pose_grid_beyond_max_cells_is_refused_before_the_poses_are_drawn(tiny_run: Path, tmp_path: Path,
+                                                                           monkeypatch: pytest.MonkeyPatch,
+                                                                           capsys: pytest.CaptureFixture[str]) -> None:
+    """--starts 100000 drew all 100,000 poses (about 2 minutes) before saying the grid was too big."""
+    import fmu.approach
+
+    def no_drawing(*args: object, **kwargs: object) -> None:
+        raise AssertionError("poses drawn before the grid was checked")
+
+    monkeypatch.setattr(fmu.approach, "draw_pose", no_drawing)
+    argv = ["robustness", str(tiny_run), "--out", str(tmp_path / "rob"), "--starts", "100000", "--quiet"]
+    _refused(argv, tmp_path, capsys, "--max-cells: 3,200,000 cells")
