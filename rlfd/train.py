@@ -68,7 +68,8 @@ def check_run_dir(run_dir: Path, cfg: TrainConfig, resume: bool) -> tuple[TrainC
         raise UserError(f"{config_path} does not exist (nothing to resume; start the run afresh)", field="resume")
     saved = TrainConfig.load(config_path)
     mine, theirs = cfg.to_dict(), saved.to_dict()
-    differ = [k for k in mine if k != "episodes" and mine[k] != theirs[k]]
+    missing = object()  # a setting of another learner (resuming a td3 run with --algo sgac)
+    differ = [k for k in mine if k != "episodes" and mine[k] != theirs.get(k, missing)]
     if differ:
         raise UserError(f"{config_path} differs in {', '.join(differ)}; resume with the run's own settings", field="resume")
     saved.episodes = cfg.episodes  # resuming may extend a run (never shorten it: checked against the checkpoint)

@@ -455,3 +455,15 @@ def test_a_pose_grid_beyond_max_cells_is_refused_before_the_poses_are_drawn(tiny
     monkeypatch.setattr(fmu.approach, "draw_pose", no_drawing)
     argv = ["robustness", str(tiny_run), "--out", str(tmp_path / "rob"), "--starts", "100000", "--quiet"]
     _refused(argv, tmp_path, capsys, "--max-cells: 3,200,000 cells")
+
+
+# ---- berth train --resume with another learner ---------------------------------------------------------
+
+def test_resuming_a_run_as_another_learner_is_one_line(tiny_run: Path, tmp_path: Path,
+                                                      capsys: pytest.CaptureFixture[str]) -> None:
+    """--algo sgac --resume on a td3 run: KeyError 'sequences' (a setting td3 has not), a traceback."""
+    run = Path(shutil.copytree(tiny_run, tmp_path / "run"))
+    argv = ["train", "--algo", "sgac", "--case", "1", "--episodes", "3", "--seed", "0", "--backend", "twin", "--quiet",
+            "--out", str(run), "--resume"]
+    line = _refused(argv, tmp_path, capsys, "config.json differs in algo")
+    assert "--resume" in line
