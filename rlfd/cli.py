@@ -62,8 +62,36 @@ def _interrupt_on_sigterm() -> None:
         signal.signal(signal.SIGTERM, interrupt)
 
 
+def _actions(parser: argparse.ArgumentParser, args: argparse.Namespace) -> list[argparse.Action]:
+    """The actions of the (sub)command ``args`` ran, nested subcommands (``fmu build``) included."""
+    found = []
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            chosen = getattr(args, action.dest, None)
+            if chosen in action.choices:
+                found += _actions(action.choices[chosen], args)
+        else:
+            found.append(action)
+    return found
+
+
+def empty_argument(parser: argparse.ArgumentParser, args: argparse.Namespace) -> str | None:
+    """The flag (or positional argument) given as an empty string: never a path or a value of ours, and
+    ``Path("")`` is the current folder (``--out "$RUN"`` with RUN unset trained into it)."""
+    for action in _actions(parser, args):
+        value = getattr(args, action.dest, None)
+        if value == "" or (isinstance(value, list) and "" in value):
+            return max(action.option_strings, key=len) if action.option_strings else str(action.metavar or action.dest)
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    empty = empty_argument(parser, args)
+    if empty is not None:
+        print(f"berth {args.command}: error: {empty}: is empty (give a path or a value)", file=sys.stderr)
+        return 2
     _interrupt_on_sigterm()
     try:
         return int(args.handler(args) or 0)

@@ -467,3 +467,23 @@ def test_resuming_a_run_as_another_learner_is_one_line(tiny_run: Path, tmp_path:
             "--out", str(run), "--resume"]
     line = _refused(argv, tmp_path, capsys, "config.json differs in algo")
     assert "--resume" in line
+
+
+# ---- an empty argument is never the current folder --------------------------------------------------------
+
+@pytest.mark.parametrize("argv, says", [
+    (["plot", "t.csv", "--out", ""], "--out: is empty"),  # wrote the figures into the current folder
+    (["view", "t.csv", "--html", ""], "--html: is empty"),
+    (["view", "", "--html", "v.html"], "TRAJ.csv|RUN_DIR: is empty"),
+    (["simulate", "--case", "1", "--harbor", "", "--out", "o.csv"], "--harbor: is empty"),
+    (["train", "--algo", "td3", "--case", "1", "--episodes", "1", "--seed", "0", "--backend", "twin", "--quiet",
+      "--out", ""], "--out: is empty"),  # trained into the current folder ("$RUN" unset)
+    (["train", "--algo", "td3", "--case", "1", "--episodes", "1", "--seed", "0", "--backend", "twin", "--quiet",
+      "--out", "r", "--tensorboard", ""], "--tensorboard: is empty"),
+    (["fmu", "build", "--out", ""], "--out: is empty"),
+])
+def test_an_empty_argument_is_one_line(argv: list[str], says: str, traj_file: Path, tmp_path: Path,
+                                       monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.chdir(tmp_path)
+    _copy_trajectory(traj_file, tmp_path)
+    _refused(argv, tmp_path, capsys, says)
