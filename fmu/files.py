@@ -22,7 +22,7 @@ import math
 import os
 import shutil
 import tempfile
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import IO, Any
 
@@ -130,6 +130,25 @@ def new_folder(path: str | os.PathLike) -> Iterator[Path]:
         raise
 
 
+def check_not_an_input(target: str | os.PathLike, inputs: Iterable[str | os.PathLike], field: str | None = None) -> None:
+    """UserError when the output ``target`` is one of the command's own ``inputs`` (the same file,
+    under any name): renaming the output over it would destroy what the run read (docs/reliability.md,
+    "nothing good destroyed"). A ``target`` that is a symbolic link is not its file: the rename
+    replaces the link."""
+    try:
+        mine = os.lstat(target)
+    except OSError:
+        return
+    for source in inputs:
+        try:
+            theirs = os.stat(source)
+        except OSError:
+            continue
+        if (mine.st_dev, mine.st_ino) == (theirs.st_dev, theirs.st_ino):
+            raise UserError(f"{target}: would replace {source}, an input of this command: write the output elsewhere",
+                            field=field)
+
+
 def remove_stale_temporaries(folder: str | os.PathLike, name: str = "*") -> int:
     """Remove ``.NAME.*.tmp`` (every temporary by default) left in ``folder`` by a process killed
     mid-write; returns how many. Call it only while holding the folder's lock (:class:`DirectoryLock`)."""
@@ -173,6 +192,23 @@ class DirectoryLock:
         handle.flush()
         self._handle = handle
         return self
+
+    def held(self) -> bool:
+        """Whether a live process holds the lock, asked without writing anything (the lock file is
+        opened read-only: a folder on read-only media, or one a reader may not write, can be asked)."""
+        import fcntl
+
+        try:
+            handle = (self.folder / self.NAME).open("rb")
+        except OSError:
+            return False  # no lock file: nobody holds it
+        with handle:
+            try:
+                fcntl.flock(handle.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                return True
+            fcntl.flock(handle.fileno(), fcntl.LOCK_UN)
+        return False
 
     def release(self) -> None:
         if self._handle is not None:

@@ -12,7 +12,7 @@ import csv
 import json
 import math
 import os
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from fmu.errors import UserError
-from fmu.files import atomic_output, read_json, read_text
+from fmu.files import atomic_output, check_not_an_input, read_json, read_text
 
 TRAJECTORY_COLUMNS: tuple[str, ...] = (
     "time", "u", "v", "r", "X", "Y", "psi", "tau_u", "tau_r", "contact", "clearance",
@@ -94,11 +94,15 @@ def outcome_line(outcome: Mapping[str, Any]) -> str:
             f"steps (max yaw rate {_measure(outcome.get('max_yaw_rate'), 'deg/s')})")
 
 
-def check_trajectory_path(path: str | os.PathLike) -> Path:
-    """Refuse an output path whose CSV or sidecar could not be written as two files; returns the sidecar's path.
-    Callers check before a long simulation, so that a bad ``--out`` costs nothing."""
+def check_trajectory_path(path: str | os.PathLike, inputs: Iterable[str | os.PathLike | None] = ()) -> Path:
+    """Refuse an output path whose CSV or sidecar could not be written as two files, or would replace one of
+    the command's ``inputs`` (its actions, harbour ...); returns the sidecar's path. Callers check before a
+    long simulation, so that a bad ``--out`` costs nothing."""
     path = Path(path)
     sidecar_file = sidecar_path(path)
+    sources = [source for source in inputs if source is not None]
+    for target in (path, sidecar_file):
+        check_not_an_input(target, sources, field="out")
     if path.suffix.lower() != ".csv":  # the sidecar is NAME.json: z.txt would write z.json, another run's sidecar
         raise UserError(f"{path}: a trajectory file ends in .csv (its sidecar NAME.json is written beside it; "
                         f"use {path.stem}.csv)")

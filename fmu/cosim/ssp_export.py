@@ -33,7 +33,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 from fmu.errors import UserError
-from fmu.files import atomic_output, child_path, new_folder
+from fmu.files import atomic_output, check_not_an_input, child_path, new_folder
 from fmu.cosim.ssp import MASTER_ANNOTATION, NS, OSP_ANNOTATION, SystemSpec, read_system
 
 FORMATS = ("osp", "ssp")
@@ -220,10 +220,14 @@ def export_system(ssd_path: str | Path, out_dir: str | Path, fmt: str = "osp") -
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise UserError(f"{out}: exists and is not a directory", field="out")
+    inputs = [Path(ssd_path), *(c.fmu for c in system.components)]  # the files it reads: none may be replaced
     with contextlib.ExitStack() as scratch:
         if fmt == "ssp":  # the archive runs as the system says in fmpy's simulate_ssp, with no parameter_set
             system = with_own_starts(system, Path(scratch.enter_context(tempfile.TemporaryDirectory(prefix="berth-ssp-"))))
         files, archive = _targets(system, Path(ssd_path).name, out, fmt)
+        for target, fmu in [*files, *([(archive, None)] if archive is not None else [])]:
+            if fmu is None or fmu.resolve() != target.resolve():  # a component's own FMU stays as it is
+                check_not_an_input(target, inputs, field="out")
         texts = {SSD_NAME: ssd_xml, OSP_NAME: osp_xml}
         try:
             with new_folder(out), contextlib.ExitStack() as renames:

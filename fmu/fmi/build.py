@@ -175,7 +175,8 @@ def compile_library(compiler: str, source_dir: Path, c_files: Sequence[str], lib
     """Compile ``c_files`` of ``source_dir`` into the shared library ``library`` with the package's C flags
     (:func:`c_flags`, ``LIBS``) and ``defines`` (any extra flags); a failure is one UserError line naming
     ``identifier`` and the compiler's first error. Used for the FMUs and for MPBE's C rollout."""
-    result = subprocess.run(_compile_command(compiler, source_dir, c_files, library, defines), capture_output=True, text=True)
+    result = subprocess.run(_compile_command(compiler, source_dir, c_files, library, defines), capture_output=True, text=True,
+                            errors="replace")  # any bytes a compiler says
     _check_compiled(result.returncode, result.stderr, compiler, identifier)
 
 
@@ -183,7 +184,8 @@ def compile_library(compiler: str, source_dir: Path, c_files: Sequence[str], lib
 def _cross_compiles(jobs: Sequence[tuple[str, list[str], str]]) -> Iterator[None]:
     """Run the cross compiles ``jobs`` (compiler, command, identifier) while the block runs (the native
     compile, on another core) and check them after it; if the block fails they are stopped."""
-    running = [(compiler, subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True), name)
+    running = [(compiler, subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                                                 errors="replace"), name)
                for compiler, command, name in jobs]
     try:
         yield

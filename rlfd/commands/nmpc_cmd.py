@@ -64,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
     if args.map is not None and args.starts is None:
         raise UserError("--map draws the poses of --starts: give --starts N or a pose file")
     if args.out is not None:
-        check_trajectory_path(args.out)
+        check_trajectory_path(args.out, [args.harbor, args.disturbance])
         check_output_file(args.out)
     if args.map is not None:
         from rlfd.commands.eval_cmd import check_map_path

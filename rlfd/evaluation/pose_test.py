@@ -48,7 +48,10 @@ class PoseResult:
 def read_poses(path: str | Path, harbor: Any, hull: Any) -> np.ndarray:
     """The poses of a ``X,Y,psi_deg`` CSV as start states (N, 6), each checked against ``harbor``."""
     text = read_text(path, "pose file", max_bytes=16 * 1024 * 1024)
-    rows = list(csv.reader(io.StringIO(text)))
+    try:
+        rows = list(csv.reader(io.StringIO(text)))
+    except csv.Error as exc:  # a field beyond csv's limit, a NUL in a quoted field
+        raise UserError(f"{path}: not a CSV file of poses ({exc})") from None
     if not rows or [c.strip() for c in rows[0]] != POSE_HEADER:
         raise UserError(f"{path}: the header must be {','.join(POSE_HEADER)}")
     states = []
@@ -74,10 +77,15 @@ def read_poses(path: str | Path, harbor: Any, hull: Any) -> np.ndarray:
     return np.asarray(states)
 
 
+def pose_count(spec: str) -> int | None:
+    """The N of ``--starts N`` (known before any pose is drawn), or None for a pose file."""
+    return int(spec) if re.fullmatch(r"[0-9]+", spec) else None
+
+
 def pose_set(spec: str, harbor: Any, hull: Any) -> tuple[np.ndarray, str]:
     """``--starts N`` (held-out poses of the approach region) or ``--starts FILE.csv``: (states, description)."""
-    if re.fullmatch(r"[0-9]+", spec):
-        count = int(spec)
+    count = pose_count(spec)
+    if count is not None:
         if not 1 <= count <= MAX_POSES:
             raise UserError(f"must be a pose count in [1, {MAX_POSES:,}] or a CSV file, got {spec}", field="starts")
         if harbor.approach is None:

@@ -175,8 +175,11 @@ def evaluate_cells(run_dirs: Sequence[str | Path], cases: Sequence[int] = (1, 2,
     runs = load_runs(run_dirs)
     poses = None
     if starts is not None:
-        from rlfd.evaluation.pose_test import pose_set
+        from rlfd.evaluation.pose_test import pose_count, pose_set
 
+        count = pose_count(starts)
+        if count is not None:  # refused at once, before 100,000 poses are drawn (about 2 minutes)
+            check_grid_size(len(run_dirs) * count * len(speeds_percent) * directions, max_cells)
         env = make_env(runs[0][1])
         poses, _ = pose_set(starts, env.harbor, env.hull)
         env.close()
@@ -193,7 +196,7 @@ def evaluate_cells(run_dirs: Sequence[str | Path], cases: Sequence[int] = (1, 2,
     for (run_dir, cfg, actor), case, pose, percent, direction in tqdm(grid, desc="robustness", disable=not progress):
         speed = TOP_SPEED * percent / 100.0
         spec = weather_spec(speed, direction, wind_speed)
-        env = make_env(cfg, case or cfg.case, spec, governor_estimate=estimates[run_dir], moor=moor)
+        env = make_env(cfg, cfg.case if pose is not None else case, spec, governor_estimate=estimates[run_dir], moor=moor)
         psi_f = env.task.target[5]
         feasible = drift_bound(speed, math.radians(direction), psi_f) <= SUCCESS_SPEED
         episode = run_episode(env, actor, seed=cfg.seed + 1000, start_state=pose)

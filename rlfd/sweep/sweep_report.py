@@ -22,11 +22,12 @@ import math
 import os
 import shlex
 import statistics
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from fmu.errors import UserError
-from fmu.files import atomic_output, new_folder, read_json, read_text
+from fmu.files import atomic_output, check_not_an_input, new_folder, read_json, read_text
 from rlfd.evaluation.stats import TOLERANCE, WINDOW, convergence_episode, flips_after, mean_sd, moving_mean, proportion, worst_drawdown
 from rlfd.evaluation.time_to_controller import Milestone, first_success, holds_from, read_trials
 
@@ -96,10 +97,16 @@ def read_csv(path: Path, columns: tuple[str, ...] = ()) -> list[dict[str, float]
 
 
 def _number(text: str, path: Path, line: int, column: str) -> float:
+    """A finite number: training writes nothing else, and the page's means, moving means and axis
+    limits have no answer for NaN or infinity (an ``inf`` return failed matplotlib's ylim, a
+    ``nan`` test episode its int())."""
     try:
-        return float(text)
+        value = float(text)
     except ValueError:
         raise UserError(f"{path}: line {line}: {column}: {text[:20]!r} is not a number") from None
+    if not math.isfinite(value):
+        raise UserError(f"{path}: line {line}: {column}: {text[:20]!r} is not a finite number")
+    return value
 
 
 @dataclass
@@ -418,15 +425,21 @@ def _page_target(out: Path) -> None:
         raise UserError(f"{out}: is read-only", field="out")
 
 
+RUN_FILES = ("metrics.csv", "evaluations.csv", "final_test.json", "config.json")  # what the page reads of a run
+
+
 def report(jobs: list[Entry], out: Path, title: str, per_case: bool, notes: Path | None = None,
-           generator: str = "`scripts/run_results.py`") -> Path:
+           generator: str = "`scripts/run_results.py`", sources: Sequence[Path] = ()) -> Path:
     """Write the results page ``out`` and its figures (``out.parent/figures``); returns ``out``.
 
     All or nothing (docs/reliability.md): every run's files are read and every figure and the page
     are complete in temporaries before any is renamed over its file; a damaged file or a full disk
-    is one UserError and leaves the old page and figures."""
+    is one UserError and leaves the old page and figures. A page that would replace a file it is
+    made from (``sources``: the sweep file; the notes, a run's files) is refused first."""
     out = Path(out)
     _page_target(out)
+    check_not_an_input(out, [*sources, *([notes] if notes is not None else []),
+                             *(job.run_dir / name for job in jobs for name in RUN_FILES)], field="out")
     notes_text = read_text(notes, "notes file").strip() if notes is not None else None
     try:
         with new_folder(out.parent), contextlib.ExitStack() as staged:
