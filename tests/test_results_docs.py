@@ -19,6 +19,8 @@ PAGES = {  # page -> the notes file whose rebuild command makes it (results.md: 
     "docs/hp_limits.md": "docs/results/hp_limits_notes.md",
     "docs/hp_levers.md": "docs/results/hp_levers_notes.md",
     "docs/hp_sigma.md": "docs/results/hp_sigma_notes.md",
+    "docs/results/faster-tuning.md": "docs/results/faster_notes.md",
+    "docs/results/harbour-tuning.md": "docs/results/harbour_notes.md",
 }
 
 
