@@ -59,8 +59,11 @@ def test_the_harbour_table_is_its_shipped_tests() -> None:
     assert done.returncode == 0, "docs/harbour-wide.md's table is not its shipped tests: run scripts/harbour_results.py"
     tests = {p.stem: json.loads(p.read_text()) for p in (ROOT / "docs" / "results" / "harbour" / "tests").glob("*.json")}
     text = " ".join(page.split())
-    for stem, share in (("learned-seed10", "31 %"), ("known-seed10", "46 %"), ("greybox-seed10", "48 %")):
-        assert f"{100 * tests[stem]['success_rate']:.0f} %" == share and share in text
+    shares = {variant: [f"{100 * tests[f'{variant}-seed{s}']['success_rate']:.0f}" for s in seeds]
+              for variant, seeds in (("learned", (10, 11, 12)), ("known", (10, 11)), ("greybox", (10, 11)))}
+    assert f"gives {shares['learned'][0]}, {shares['learned'][1]} and {shares['learned'][2]} % (seeds 10, 11, 12)" in text
+    assert f"own model {shares['known'][0]} and {shares['known'][1]} % (seeds 10, 11)" in text
+    assert f"grey-box model {shares['greybox'][0]} and {shares['greybox'][1]} %" in text
     nmpc = tests["nmpc"]
     assert f"{round(nmpc['success_rate'] * 200)} of 200 ({100 * nmpc['success_rate']:.0f} %)" in text
     specialist = tests["specialist-sgac-governor-case1"]
