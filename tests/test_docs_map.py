@@ -68,3 +68,17 @@ def test_the_harbour_table_is_its_shipped_tests() -> None:
     assert f"{round(nmpc['success_rate'] * 200)} of 200 ({100 * nmpc['success_rate']:.0f} %)" in text
     specialist = tests["specialist-sgac-governor-case1"]
     assert f"succeeds from {round(specialist['success_rate'] * 200)} of the 200 poses" in text
+
+
+def test_every_relative_link_of_the_docs_resolves() -> None:
+    """Pages link files that exist (the notes files are fragments of the pages they are inserted into,
+    and resolve from there: they are checked through those pages)."""
+    pages = [*DOCS.glob("*.md"), *(DOCS / "results").glob("*.md"), ROOT / "README.md", ROOT / "experiments" / "README.md"]
+    broken = []
+    for page in pages:
+        if page.name.endswith("notes.md") or page.name.startswith("notes") or page.name.endswith("_notes.md"):
+            continue
+        for target in re.findall(r"\]\(([^)#\s]+)(?:#[^)]*)?\)", page.read_text()):
+            if not target.startswith(("http:", "https:", "mailto:")) and not (page.parent / target).exists():
+                broken.append(f"{page.relative_to(ROOT)} -> {target}")
+    assert not broken, broken
