@@ -53,6 +53,12 @@ def test_page_tables_rebuild_from_the_shipped_runs(page: str, tmp_path: Path) ->
 
 # ---- docs/robustness.md: its tables from the shipped cells, the cells from the shipped actors -------
 
+
+def robustness_text() -> str:
+    """docs/robustness.md (the how-to and the result in short) and its evidence page, where the
+    measurements are (docs/results/robustness-evidence.md)."""
+    return "\n".join((ROOT / "docs" / name).read_text() for name in ("robustness.md", "results/robustness-evidence.md"))
+
 ROBUSTNESS_CELLS = ("docs/results/robustness/cells.csv", "docs/results/robustness-wind/cells.csv",
                     "docs/results/robustness-h10/cells.csv", "docs/results/robustness-mooring/cells.csv",
                     "docs/results/robustness-drift/cells.csv", "docs/results/robustness-drift-current10/cells.csv",
@@ -79,7 +85,7 @@ def at_speed(cells, percent: float) -> list:
 def test_the_robustness_tables_rebuild_from_the_shipped_cells(cells: str) -> None:
     from rlfd.evaluation.robustness import read_cells, summary_table
 
-    page = table_rows((ROOT / "docs" / "robustness.md").read_text())
+    page = table_rows(robustness_text())
     rows = summary_table(read_cells(ROOT / cells))[2:]
     assert rows and all(row in page for row in rows), f"{cells}: a row of its summary is not on the page"
 
@@ -115,7 +121,7 @@ def test_the_first_berth_rows_agree_with_the_robustness_cells_and_the_page(folde
     for row in rows:
         assert (row["success"] == "True") == cells[(row["run"], float(row["direction_deg"]))].success
         assert row["success"] == "False" or row["berthed_some_step"] == "True"
-    page = (ROOT / "docs" / "robustness.md").read_text()
+    page = robustness_text()
     groups = {(r["algo"], r["trained_disturbance"], r["station_keeping_possible"]) for r in rows}
     for algo, trained, keeps in groups:
         mine = [r for r in rows if (r["algo"], r["trained_disturbance"], r["station_keeping_possible"])
@@ -177,7 +183,7 @@ def test_the_mooring_findings_are_the_shipped_cells() -> None:
     assert [at10[d] for d in (225.0, 270.0, 315.0, 0.0, 180.0, 45.0, 90.0, 135.0)] == [13, 10, 12, 6, 9, 1, 1, 1]
     still = {(c.case, c.seed) for c in cells if c.speed_percent == 0.0 and c.success}
     assert len(still) == 8 and [sum(k[0] == case for k in still) for case in (1, 2, 3)] == [3, 2, 3]
-    page = " ".join((ROOT / "docs/robustness.md").read_text().split())
+    page = " ".join(robustness_text().split())
     assert "mooring-trained runs succeed in 13, 10 and 12 of 15 cells" in page and "in 1 of 15 each" in page
     assert "only 8 of the 15 mooring-trained runs berth (3, 2 and 3 of 5" in page
 
@@ -200,7 +206,7 @@ def test_the_td3_mooring_findings_are_the_shipped_cells() -> None:
     still = {(c.case, c.seed) for c in read_cells(ROOT / ROBUSTNESS_CELLS[3])
              if c.trained_moored and c.algo == "td3" and c.speed_percent == 0.0 and c.success}
     assert len(still) == 6
-    page = " ".join((ROOT / "docs/robustness.md").read_text().split())
+    page = " ".join(robustness_text().split())
     assert "runs berth in 40 of the 120 cells at 10 % but succeed in 11: in the other 29" in page
     assert "succeed in 43 of 120 (0.36, no cell above 5 deg/s), and SGAC's in 53 of 120 (0.44, unchanged)" in page
     assert "In still water 6 of its 15 runs berth" in page
@@ -228,7 +234,7 @@ def test_the_drift_findings_are_the_shipped_cells() -> None:
     assert max(c.max_yaw_rate for p in (0.0, 5.0, 10.0) for c in at_speed(cells, p)) <= 5.0
     fast = [c for c in at_speed(cells, 20.0) if c.max_yaw_rate > 5.0]
     assert len(fast) == 5 and sum(c.berthed for c in fast) == 3 and round(max(c.max_yaw_rate for c in fast), 1) == 5.9
-    page = " ".join((ROOT / "docs/robustness.md").read_text().split())
+    page = " ".join(robustness_text().split())
     assert "12 of the 15 do better, 1 worse, 2 the same: on average 2.1 more of its 8 directions" in page
     assert "15, 14 and 14 onto the quay side (225, 270, 315 deg), 12 and 11 along the berth axis (0, 180 deg), and 7, 5 and 7 off the quay" in page
     assert "In still water 12 of the 15 runs berth (2, 5 and 5 of 5 on cases 1-3), against 8 without the drift" in page
@@ -247,7 +253,7 @@ def test_the_goal_range_findings_are_the_shipped_cells() -> None:
     wins = lambda group, p: Counter((c.case, c.seed) for c in at_speed(group, p) if c.success)  # noqa: E731
     assert len(at_speed(cells, 10.0)) == 120 and all(c.observes_drift and c.trained_moored and c.moored_test for c in cells)
     assert sum(wins(cells, 10.0).values()) == 106
-    page = " ".join((ROOT / "docs/robustness.md").read_text().split())
+    page = " ".join(robustness_text().split())
     assert f"(106 of 120, spread over seeds 0.09; 95 % interval {interval_text(at_speed(cells, 10.0))})" in page
     diff = [wins(cells, 10.0)[k] - wins(wide, 10.0)[k] for k in {(c.case, c.seed) for c in wide}]
     assert (sum(d > 0 for d in diff), sum(d < 0 for d in diff), sum(d == 0 for d in diff)) == (9, 2, 4)
@@ -294,7 +300,7 @@ def test_the_known_model_findings_are_the_shipped_cells() -> None:
     estimate = at_speed(read_cells(ROOT / "docs/results/robustness-drift-known/governor-estimate/cells.csv"), 10.0)
     assert len(estimate) == 120 and sum(c.success for c in estimate) == 108
     assert round(max(c.max_yaw_rate for c in estimate), 2) == 4.65
-    page = " ".join((ROOT / "docs/robustness.md").read_text().split())
+    page = " ".join(robustness_text().split())
     assert f"At 10 % current **0.88** again (105 of 120, spread over seeds 0.07; 95 % interval {interval_text(ten)})" in page
     assert "4 better, 6 worse, 5 the same" in page and "15, 14, 10, 9, 13, 14, 15, 15" in page
     assert "108 of the 120 cells berth, but 3 of them pass the yaw-rate limit on the way (5.02-5.33 deg/s)" in page
@@ -311,7 +317,7 @@ def test_the_drift_runs_exported_fmus_fly_their_robustness_cells() -> None:
 
     from rlfd.evaluation.robustness import read_cells
 
-    page = " ".join((ROOT / "docs/robustness.md").read_text().split())
+    page = " ".join(robustness_text().split())
     expected = {"docs/results/robustness-drift-current10": (ROBUSTNESS_CELLS[5], 104, 1, 5.10),
                 "docs/results/robustness-drift-known/governor-estimate": (
                     "docs/results/robustness-drift-known/governor-estimate/cells.csv", 108, 0, 4.86),
@@ -368,7 +374,7 @@ def test_the_goal_is_met_on_the_unseen_seeds_and_over_ten() -> None:
     again = evaluate_cells([ROOT / run], speeds_percent=(10.0,), progress=False, own_case=True, moor=True, governor_estimate=True)
     assert [(c.direction_deg, c.success, c.berthed) for c in again] == [(c.direction_deg, c.success, c.berthed) for c in at_speed(confirm, 10.0) if c.run == run]
     assert [c.final_position_error for c in again] == pytest.approx([c.final_position_error for c in at_speed(confirm, 10.0) if c.run == run], abs=1e-9)
-    page = " ".join((ROOT / "docs/robustness.md").read_text().split())
+    page = " ".join(robustness_text().split())
     assert f"**114 of 120 cells at 10 % current (0.95; 95 % interval {interval_text(at_speed(confirm, 10.0))})**" in page
     assert f"in **222 of 240 (0.93; 95 % interval {interval_text(at_speed(ten, 10.0))})**" in page
     assert f"(95 % interval {interval_text(at_speed(still, 10.0))})" in page and sum(not c.success for c in at_speed(ten, 0.0)) == 16
