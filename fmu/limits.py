@@ -86,7 +86,7 @@ def limit_summary(states: np.ndarray, limits: OperatingLimits) -> dict[str, floa
 
 # ---------------------------------------------------------------- keeping the limits in training
 # How a run keeps the operating limits (docs/conventions.md §2, chosen by measurement in
-# docs/hp_limits.md): "none" only reports them; "terminate" ends a training episode at the first
+# docs/results/hp_limits.md): "none" only reports them; "terminate" ends a training episode at the first
 # state beyond a limit with the termination penalty, as a boundary violation is handled; "governor"
 # puts the rate governor below in the controller's action path, in training, in evaluation and in
 # the exported controller (FMU and ONNX).

@@ -98,7 +98,7 @@ class TrainConfig:
     lr: float = _hp(1e-3, "learning rate of actor, critics and model (paper 1e-3)")
     batch_size: int = _hp(256, "minibatch size N (open)")
     tau: float = _hp(0.005, "soft target update rate, eq. (20)/(40) (open; TD3's 0.005)")
-    sigma: float = _hp(0.3, "exploration and MPBE noise std, Z ~ N(0, sigma^2 I) (the paper's 1.0 did worse: docs/hp_sigma.md)")
+    sigma: float = _hp(0.3, "exploration and MPBE noise std, Z ~ N(0, sigma^2 I) (the paper's 1.0 did worse: docs/results/hp_sigma.md)")
     warmup_steps: int = _hp(1000, "environment steps with uniform random agent actions and no updates (open)")
     buffer_size: int = _hp(300_000, "replay capacity in transitions")
     termination_penalty: float = _hp(TERMINATION_PENALTY, "reward of a transition that ends in contact/violation/divergence")
@@ -222,7 +222,7 @@ class MPBEConfig(TrainConfig):
     """The learners that consult MPBE (Algorithm 1) and its dynamics model (eq. 22)."""
 
     sequences: int = _hp(10, "MPBE sequences M (paper 10)")
-    horizon: int = _hp(10, "MPBE horizon H (paper 3; 10 chosen on the tuning seeds, docs/hp_levers.md)")
+    horizon: int = _hp(10, "MPBE horizon H (paper 3; 10 chosen on the tuning seeds, docs/results/hp_levers.md)")
     model: str = _hp("learned", "MPBE dynamics: learned f_hat (eq. 22), the known twin (eq. 5 with the vessel's own "
                      "hull), greybox (eq. 5 with M and D fitted by least squares to the replay data) or ensemble (the mean of "
                      "ensemble_size f_hat networks)", choices=MODELS)

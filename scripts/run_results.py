@@ -8,7 +8,7 @@ with one torch thread each); the page is rlfd.sweep.sweep_report.
     # the same: berth sweep examples/sweeps/results.toml --out runs/results
     #           berth sweep examples/sweeps/results.toml --report runs/results --out docs/results.md
     # a short comparison of settings (docs/hyperparameters.md): NAME=FLAGS ...
-    python scripts/run_results.py compare --runs runs/hp --out docs/hp_sigma.md --algo sgac --episodes 200 \\
+    python scripts/run_results.py compare --runs runs/hp --out docs/results/hp_sigma.md --algo sgac --episodes 200 \\
         --seeds 0 1 --backend twin --variant "sigma 0.3=--sigma 0.3" --variant "sigma 1.0=--sigma 1.0"
     # (a variant's own --episodes N trains that variant longer, e.g. --variant "longer=--episodes 1500")
     # only rebuild a report from existing runs (docs/results-3seeds.md: --sweep examples/sweeps/results-3seeds.toml)

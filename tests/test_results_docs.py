@@ -14,11 +14,11 @@ ROOT = Path(__file__).resolve().parent.parent
 PAGES = {  # page -> the notes file whose rebuild command makes it (results.md: the notes of the grid)
     "docs/results.md": "docs/results/notes.md",
     "docs/results-3seeds.md": "docs/results/notes-3seeds.md",
-    "docs/hp_sgac_case2.md": "docs/results/hp_case2_notes.md",
-    "docs/hp_sgac_horizon.md": "docs/results/hp_horizon_notes.md",
-    "docs/hp_limits.md": "docs/results/hp_limits_notes.md",
-    "docs/hp_levers.md": "docs/results/hp_levers_notes.md",
-    "docs/hp_sigma.md": "docs/results/hp_sigma_notes.md",
+    "docs/results/hp_sgac_case2.md": "docs/results/hp_case2_notes.md",
+    "docs/results/hp_sgac_horizon.md": "docs/results/hp_horizon_notes.md",
+    "docs/results/hp_limits.md": "docs/results/hp_limits_notes.md",
+    "docs/results/hp_levers.md": "docs/results/hp_levers_notes.md",
+    "docs/results/hp_sigma.md": "docs/results/hp_sigma_notes.md",
     "docs/results/faster-tuning.md": "docs/results/faster_notes.md",
     "docs/results/harbour-tuning.md": "docs/results/harbour_notes.md",
 }

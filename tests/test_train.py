@@ -99,7 +99,7 @@ def test_interrupted_then_resumed_equals_unbroken(tmp_path, algo):
 
 
 def test_a_finished_run_extended_by_resume_equals_a_longer_run(tmp_path):
-    """``--resume --episodes N`` on a finished run (how docs/hp_sgac_case2.md got its 1500 episodes)."""
+    """``--resume --episodes N`` on a finished run (how docs/results/hp_sgac_case2.md got its 1500 episodes)."""
     train(tiny("sgac", episodes=6), tmp_path / "long", progress=False)
     train(tiny("sgac", episodes=4), tmp_path / "extended", progress=False)
     train(tiny("sgac", episodes=6), tmp_path / "extended", resume=True, progress=False)
