@@ -32,8 +32,9 @@ def register(subparsers) -> None:
     p.set_defaults(handler=run)
 
 
-def check_map_path(path: str, starts: str) -> None:
-    """A success map is a .png whose folder exists, not the pose file ``starts`` it is drawn from."""
+def check_map_path(path: str, inputs: list) -> None:
+    """A success map is a .png whose folder exists, not one of the command's ``inputs`` (its pose file,
+    harbour, disturbance file; ``None`` for one not given)."""
     from pathlib import Path
 
     from fmu.errors import UserError
@@ -41,9 +42,11 @@ def check_map_path(path: str, starts: str) -> None:
 
     if Path(path).suffix.lower() != ".png":
         raise UserError(f"{path}: the success map is a .png file", field="map")
+    if Path(path).is_dir():
+        raise UserError(f"{path}: is a directory, not a file for the success map", field="map")
     if not Path(path).resolve().parent.is_dir():
         raise UserError(f"{Path(path).parent}: no such folder for the success map", field="map")
-    check_not_an_input(path, [starts], field="map")
+    check_not_an_input(path, [source for source in inputs if source is not None], field="map")
 
 
 def write_map(path: str, harbor, result: dict, paths: list) -> None:
@@ -83,7 +86,7 @@ def run(args) -> int:
         if args.case is not None or args.traj_out is not None or args.episodes != 1:
             raise UserError("--starts tests one episode from each pose: not with --case, --episodes or --traj-out")
         if args.map is not None:
-            check_map_path(args.map, args.starts)
+            check_map_path(args.map, [args.starts, args.disturbance])
         result, harbor, paths = evaluate_run_on_poses(args.run_dir, args.starts, disturbance, args.governor_estimate,
                                                       args.moor, progress=not args.quiet, paths=6 if args.map else 0)
         if args.map is not None:

@@ -69,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
     if args.map is not None:
         from rlfd.commands.eval_cmd import check_map_path
 
-        check_map_path(args.map)
+        check_map_path(args.map, [args.starts, args.harbor, args.disturbance])
     if not math.isfinite(args.hull_error):
         raise UserError(f"must be a finite number, got {args.hull_error}", field="hull_error")
     vessel = off_model_hull(args.hull_error)

@@ -1,0 +1,41 @@
+"""The third hostile pass (issue 31, docs/reliability.md): outputs that are inputs under other names,
+degenerate geometry and degenerate arguments on the newest surfaces. Each test is a case that broke a
+promise (one line on stderr and exit status 2 for a user mistake, nothing written outside --out,
+nothing good destroyed, no hang, no silent wrong result) on the code after the second pass."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+from test_hardening_second import _refused
+
+
+# ---- berth nmpc --map / berth eval --map: the success map is checked against every input ------------
+
+@pytest.fixture
+def pose_file(tmp_path: Path) -> Path:
+    path = tmp_path / "p.csv"
+    path.write_text("X,Y,psi_deg\n10,5,180\n")
+    return path
+
+
+def test_nmpc_map_is_not_written_over_its_pose_file(pose_file: Path, tmp_path: Path,
+                                                    capsys: pytest.CaptureFixture[str]) -> None:
+    """`berth nmpc --starts p.csv --map m.png` called check_map_path without the pose file: every
+    `--map` ended in a TypeError traceback, a hard link m.png of the pose file included."""
+    pytest.importorskip("casadi")
+    os.link(pose_file, tmp_path / "m.png")
+    _refused(["nmpc", "--starts", str(pose_file), "--map", str(tmp_path / "m.png"), "--horizon", "2"], tmp_path,
+             capsys, "would replace")
+
+
+def test_a_success_map_that_is_a_directory_is_refused_before_the_test(pose_file: Path, tmp_path: Path,
+                                                                      capsys: pytest.CaptureFixture[str]) -> None:
+    """`--map m.png` naming a directory ran the whole pose test and then failed in four lines."""
+    pytest.importorskip("casadi")
+    (tmp_path / "m.png").mkdir()
+    _refused(["nmpc", "--starts", str(pose_file), "--map", str(tmp_path / "m.png"), "--horizon", "2"], tmp_path,
+             capsys, "is a directory")
