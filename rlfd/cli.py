@@ -8,6 +8,7 @@ A :class:`fmu.errors.UserError` becomes one line on stderr and exit status 2 (RE
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
 import os
 import sys
@@ -156,6 +157,12 @@ def main(argv: list[str] | None = None) -> int:
     except BrokenPipeError:  # the reader left (``berth sweep ... --status DIR | head``): not an error of ours
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # so that the exit's flush stays quiet
         return 141  # 128 + SIGPIPE, what a shell reports for a command whose reader left
+    except OSError as exc:
+        if exc.errno != errno.ENAMETOOLONG:  # only a name the user gave can be too long for the system
+            raise
+        print(f"{args.command_name}: error: {exc.filename}: {os.strerror(exc.errno)} (a name is at most 255 bytes)",
+              file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

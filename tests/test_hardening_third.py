@@ -39,3 +39,14 @@ def test_a_success_map_that_is_a_directory_is_refused_before_the_test(pose_file:
     (tmp_path / "m.png").mkdir()
     _refused(["nmpc", "--starts", str(pose_file), "--map", str(tmp_path / "m.png"), "--horizon", "2"], tmp_path,
              capsys, "is a directory")
+
+
+# ---- names too long for the file system ----------------------------------------------------------
+
+def test_a_name_too_long_for_the_file_system_is_one_line(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                        capsys: pytest.CaptureFixture[str]) -> None:
+    """`--out xxx...x.csv` with a name over 255 bytes: Path.is_dir raises ENAMETOOLONG (Python 3.11
+    ignores only a missing file), a traceback."""
+    monkeypatch.chdir(tmp_path)
+    _refused(["simulate", "--case", "1", "--steps", "3", "--out", "x" * 300 + ".csv"], tmp_path, capsys,
+             "file name too long")
