@@ -94,15 +94,16 @@ def outcome_line(outcome: Mapping[str, Any]) -> str:
             f"steps (max yaw rate {_measure(outcome.get('max_yaw_rate'), 'deg/s')})")
 
 
-def check_trajectory_path(path: str | os.PathLike, inputs: Iterable[str | os.PathLike | None] = ()) -> Path:
+def check_trajectory_path(path: str | os.PathLike, inputs: Iterable[str | os.PathLike | None] = (),
+                          field: str = "out") -> Path:
     """Refuse an output path whose CSV or sidecar could not be written as two files, or would replace one of
     the command's ``inputs`` (its actions, harbour ...); returns the sidecar's path. Callers check before a
-    long simulation, so that a bad ``--out`` costs nothing."""
+    long simulation, so that a bad ``--out`` costs nothing; ``field`` is the flag the message names."""
     path = Path(path)
     sidecar_file = sidecar_path(path)
     sources = [source for source in inputs if source is not None]
     for target in (path, sidecar_file):
-        check_not_an_input(target, sources, field="out")
+        check_not_an_input(target, sources, field=field)
     if path.suffix.lower() != ".csv":  # the sidecar is NAME.json: z.txt would write z.json, another run's sidecar
         raise UserError(f"{path}: a trajectory file ends in .csv (its sidecar NAME.json is written beside it; "
                         f"use {path.stem}.csv)")

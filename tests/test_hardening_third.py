@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from test_hardening_second import _refused
+from test_hardening_second import _refused, tiny_run  # noqa: F401 (a fixture)
 
 
 # ---- berth nmpc --map / berth eval --map: the success map is checked against every input ------------
@@ -50,3 +50,22 @@ def test_a_name_too_long_for_the_file_system_is_one_line(tmp_path: Path, monkeyp
     monkeypatch.chdir(tmp_path)
     _refused(["simulate", "--case", "1", "--steps", "3", "--out", "x" * 300 + ".csv"], tmp_path, capsys,
              "file name too long")
+
+
+# ---- berth eval --traj-out and berth robustness --out: an output never replaces an input -----------
+
+CURRENT = '{"current": {"speed": 0.01, "direction_deg": 90}}'
+
+
+@pytest.mark.parametrize("traj_out", ["o", "o/../o", "link"])
+def test_eval_does_not_write_a_sidecar_over_its_disturbance_file(traj_out: str, tiny_run: Path, tmp_path: Path,
+                                                                 monkeypatch: pytest.MonkeyPatch,
+                                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    """`berth eval RUN --traj-out o --disturbance o/case1_episode000.json` replaced the disturbance spec
+    with the first episode's sidecar (also through `o/../o` or a link to o)."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "o").mkdir()
+    (tmp_path / "link").symlink_to("o")
+    (tmp_path / "o" / "case1_episode000.json").write_text(CURRENT)
+    _refused(["eval", str(tiny_run), "--quiet", "--traj-out", traj_out, "--disturbance", "o/case1_episode000.json"],
+             tmp_path, capsys, "--traj-out: ")

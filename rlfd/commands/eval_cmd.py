@@ -94,6 +94,7 @@ def run(args) -> int:
         print(json.dumps(result))
         return 0
     result = evaluate_run(args.run_dir, case=args.case, episodes=args.episodes, traj_out=args.traj_out,
-                          progress=not args.quiet, disturbance=disturbance, governor_estimate=args.governor_estimate, moor=args.moor)
+                          progress=not args.quiet, disturbance=disturbance, governor_estimate=args.governor_estimate, moor=args.moor,
+                          inputs=[args.disturbance] if args.disturbance is not None else [])
     print(json.dumps(result))
     return 0

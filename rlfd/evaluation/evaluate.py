@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import math
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -16,7 +16,7 @@ import numpy as np
 import torch
 
 from fmu.errors import UserError
-from fmu.trajectory import write_trajectory
+from fmu.trajectory import check_trajectory_path, write_trajectory
 from rlfd.config import TrainConfig
 from rlfd.envs.episode import Episode, run_episode
 from rlfd.envs.factory import make_env
@@ -123,10 +123,17 @@ def episode_sidecar(env: Any, ep: Episode, controller: dict[str, Any]) -> dict[s
     }
 
 
+def _trajectory_file(traj_out: str | Path, case: int, episode: int) -> Path:
+    """The trajectory CSV of test ``episode`` from ``case`` in ``traj_out``."""
+    return Path(traj_out) / f"case{case}_episode{episode:03d}.csv"
+
+
 def evaluate_run(run_dir: str | Path, case: int | None = None, episodes: int = 1, traj_out: str | Path | None = None,
                  progress: bool = True, disturbance: str | None = None,
-                 governor_estimate: bool | None = None, moor: bool | None = None) -> dict[str, Any]:
-    """Load ``run_dir``'s actor, run ``episodes`` deterministic test episodes, optionally write trajectories
+                 governor_estimate: bool | None = None, moor: bool | None = None,
+                 inputs: Sequence[str | Path] = ()) -> dict[str, Any]:
+    """Load ``run_dir``'s actor, run ``episodes`` deterministic test episodes, optionally write trajectories,
+    none over one of the command's ``inputs`` (its disturbance file; checked before the first episode)
     (``governor_estimate``, ``moor``: see :func:`make_env`)."""
     from tqdm import tqdm
 
@@ -138,6 +145,8 @@ def evaluate_run(run_dir: str | Path, case: int | None = None, episodes: int = 1
     cfg = TrainConfig.load(run_dir / "config.json")
     actor, trained_episodes = load_actor(run_dir, cfg)
     env = make_env(cfg, case, disturbance, governor_estimate=governor_estimate, moor=moor)
+    for i in range(episodes if traj_out is not None else 0):
+        check_trajectory_path(_trajectory_file(traj_out, env.case, i), inputs, field="traj_out")
     torch.set_num_threads(1)
     results = []
     for i in tqdm(range(episodes), desc="eval", file=sys.stderr, disable=not progress):
@@ -148,6 +157,6 @@ def evaluate_run(run_dir: str | Path, case: int | None = None, episodes: int = 1
                           "limit_handling": cfg.limit_handling,
                           "run_dir": str(run_dir.resolve()), "backend": cfg.backend}
             sidecar = episode_sidecar(env, ep, controller)
-            write_trajectory(Path(traj_out) / f"case{env.case}_episode{i:03d}.csv", ep.rows, sidecar)
+            write_trajectory(_trajectory_file(traj_out, env.case, i), ep.rows, sidecar)
     env.close()
     return summarise(results)
