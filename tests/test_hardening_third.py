@@ -69,3 +69,16 @@ def test_eval_does_not_write_a_sidecar_over_its_disturbance_file(traj_out: str, 
     (tmp_path / "o" / "case1_episode000.json").write_text(CURRENT)
     _refused(["eval", str(tiny_run), "--quiet", "--traj-out", traj_out, "--disturbance", "o/case1_episode000.json"],
              tmp_path, capsys, "--traj-out: ")
+
+
+@pytest.mark.parametrize("out", [".", "sub"])
+def test_robustness_does_not_write_its_cells_over_its_pose_file(out: str, tiny_run: Path, tmp_path: Path,
+                                                                monkeypatch: pytest.MonkeyPatch,
+                                                                capsys: pytest.CaptureFixture[str]) -> None:
+    """`berth robustness RUN --starts cells.csv --out .` replaced the pose file with the table of cells."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "sub").mkdir()
+    poses = tmp_path / out / "cells.csv"
+    poses.write_text("X,Y,psi_deg\n5,3,180\n")
+    _refused(["robustness", str(tiny_run), "--out", out, "--starts", str(poses), "--speeds", "0", "--directions", "1",
+              "--quiet"], tmp_path, capsys, "would replace")

@@ -69,6 +69,6 @@ def run(args: argparse.Namespace) -> int:
         return [write_polar_success(mine, folder / f"{stem}.png", title=label + wind)
                 for label, (stem, mine) in by_learner(cells).items()]
 
-    for path in write_outputs(cells, args.out, draw):
+    for path in write_outputs(cells, args.out, draw, inputs=[args.starts] if args.starts is not None else []):
         print(path)
     return 0

@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from fmu.errors import UserError
-from fmu.files import TEMP_SUFFIX, atomic_write, write_csv
+from fmu.files import TEMP_SUFFIX, atomic_write, check_not_an_input, write_csv
 
 TOP_SPEED = 0.25  # m/s: tau_u / d11 at full thrust, the hull's speed through the water
 SPEEDS_PERCENT = (0.0, 5.0, 10.0, 20.0)  # of TOP_SPEED
@@ -266,12 +266,14 @@ def success_interval(cells: Sequence[Cell], level: float = 0.95, draws: int = 10
     return float(wins.sum() / sizes.sum()), float(low), float(high)
 
 
-def write_outputs(cells: Sequence[Cell], out: str | Path, draw: Callable[[Path], list[Path]] | None = None) -> list[Path]:
+def write_outputs(cells: Sequence[Cell], out: str | Path, draw: Callable[[Path], list[Path]] | None = None,
+                  inputs: Sequence[str | Path] = ()) -> list[Path]:
     """cells.csv (every cell), summary.md (the table) and what ``draw(folder)`` writes into ``folder``
     (the CLI's polar plots, ``visualization.plots.write_polar_success`` on :func:`by_learner`: rlfd
     does not draw), all or none (docs/reliability.md): each is written whole into a staging folder
-    inside ``out``, then renamed into it. On a failure (a full disk) ``out`` is as it was: earlier
-    results kept, a folder this call created removed."""
+    inside ``out``, then renamed into it, none over one of the command's ``inputs`` (its pose file).
+    On a failure (a full disk) ``out`` is as it was: earlier results kept, a folder this call created
+    removed."""
     out = Path(out)
     created = _first_missing(out)
     try:
@@ -283,6 +285,8 @@ def write_outputs(cells: Sequence[Cell], out: str | Path, draw: Callable[[Path],
         staged = [write_csv(staging / "cells.csv", *cell_rows(cells)),
                   atomic_write(staging / "summary.md", "\n".join(summary_table(cells)) + "\n")]
         staged += draw(staging) if draw is not None else []
+        for path in staged:
+            check_not_an_input(out / path.name, inputs, field="out")
         for path in staged:
             os.replace(path, out / path.name)
         return [out / path.name for path in staged]
