@@ -128,22 +128,27 @@ def _actions(parser: argparse.ArgumentParser, args: argparse.Namespace) -> list[
     return found
 
 
-def empty_argument(parser: argparse.ArgumentParser, args: argparse.Namespace) -> str | None:
-    """The flag (or positional argument) given as an empty string: never a path or a value of ours, and
-    ``Path("")`` is the current folder (``--out "$RUN"`` with RUN unset trained into it)."""
+def argument_problem(parser: argparse.ArgumentParser, args: argparse.Namespace) -> str | None:
+    """``FLAG: why`` for the first flag (or positional argument) that is no path or value of ours: an
+    empty string (``Path("")`` is the current folder: ``--out "$RUN"`` with RUN unset trained into it)
+    or one holding NUL (no file name can; ``main([...])`` in-process can pass it)."""
     for action in _actions(parser, args):
         value = getattr(args, action.dest, None)
-        if value == "" or (isinstance(value, list) and "" in value):
-            return max(action.option_strings, key=len) if action.option_strings else str(action.metavar or action.dest)
+        values = value if isinstance(value, list) else [value]
+        name = max(action.option_strings, key=len) if action.option_strings else str(action.metavar or action.dest)
+        if "" in values:
+            return f"{name}: is empty (give a path or a value)"
+        if any(isinstance(v, str) and "\0" in v for v in values):
+            return f"{name}: holds a NUL character (no path or value can)"
     return None
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    empty = empty_argument(parser, args)
-    if empty is not None:
-        print(f"berth {args.command}: error: {empty}: is empty (give a path or a value)", file=sys.stderr)
+    problem = argument_problem(parser, args)
+    if problem is not None:
+        print(f"berth {args.command}: error: {problem}", file=sys.stderr)
         return 2
     _interrupt_on_sigterm()
     try:

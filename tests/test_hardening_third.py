@@ -82,3 +82,19 @@ def test_robustness_does_not_write_its_cells_over_its_pose_file(out: str, tiny_r
     poses.write_text("X,Y,psi_deg\n5,3,180\n")
     _refused(["robustness", str(tiny_run), "--out", out, "--starts", str(poses), "--speeds", "0", "--directions", "1",
               "--quiet"], tmp_path, capsys, "would replace")
+
+
+# ---- arguments no path can hold -------------------------------------------------------------------
+
+@pytest.mark.parametrize("argv, says", [
+    (["simulate", "--case", "1", "--steps", "2", "--out", "a\0.csv"], "--out: holds a NUL"),
+    (["simulate", "--case", "1", "--steps", "2", "--disturbance", "d\0.json", "--out", "a.csv"], "--disturbance: holds a NUL"),
+    (["plot", "t.csv", "--out", "p\0"], "--out: holds a NUL"),
+    (["train", "--algo", "sgac", "--case", "1", "--episodes", "1", "--seed", "0", "--out", "n\0"], "--out: holds a NUL"),
+])
+def test_an_argument_holding_nul_is_one_line(argv: list[str], says: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                             capsys: pytest.CaptureFixture[str]) -> None:
+    """`main([..., "--out", "a\\0.csv"])` (in-process; a shell cannot pass NUL) ended in `ValueError:
+    embedded null byte` from the first os call on it."""
+    monkeypatch.chdir(tmp_path)
+    _refused(argv, tmp_path, capsys, says)
