@@ -164,6 +164,8 @@ class Model:
     def save(self, path: str | os.PathLike) -> Path:
         """Write a run directory (``config.json`` and ``checkpoints/last.pt``, everything to continue;
         a slim model its actor snapshot), or, for a path ending in ``.zip``, one zip file of it."""
+        if os.fspath(path) == "":  # Path("") is the current folder (docs/reliability.md, empty arguments)
+            raise UserError("the path to save the model to is empty (give a run directory or a .zip)")
         path = Path(path)
         if self._unrecorded is not None:
             raise UserError(f"{path}: cannot save: the env's {self._unrecorded} is not in a run's config.json, "

@@ -98,3 +98,20 @@ def test_an_argument_holding_nul_is_one_line(argv: list[str], says: str, tmp_pat
     embedded null byte` from the first os call on it."""
     monkeypatch.chdir(tmp_path)
     _refused(argv, tmp_path, capsys, says)
+
+
+# ---- the Python API ---------------------------------------------------------------------------------
+
+def test_saving_a_model_to_an_empty_path_is_refused(tiny_run: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """`Model.load(run).save("")` wrote config.json and checkpoints/ into the current folder: Path("")
+    is "." (the empty --out of the second pass, in the API)."""
+    from fmu.errors import UserError
+    from rlfd.api import Model
+    from test_bad_input import _snapshot
+
+    model = Model.load(tiny_run)
+    monkeypatch.chdir(tmp_path)
+    before = _snapshot(tmp_path)
+    with pytest.raises(UserError, match="empty"):
+        model.save("")
+    assert _snapshot(tmp_path) == before
