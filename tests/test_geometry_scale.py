@@ -40,7 +40,7 @@ def big_harbor_dict(n: int = N, diameter: float = 1000.0) -> dict:
         "obstacles": [{"name": "pier", "kind": "pier", "polygon": [[-100, -5], [-20, -5], [-20, 5], [-100, 5]]},
                       {"name": "star", "kind": "breakwater", "polygon": star.tolist()}],
         "redundancy_distance": 0.5,
-        "berth": {"target": {"X": -19.0, "Y": 0.0, "psi_deg": 180.0},
+        "berth": {"target": {"X": -18.0, "Y": 0.0, "psi_deg": 180.0},
                   "zone": {"center": [-18.0, 0.0], "length": 1.0, "width": 0.5, "angle_deg": 0.0}},
         "starts": {"1": {"X": 0.0, "Y": 100.0, "psi_deg": 270.0}},
     }

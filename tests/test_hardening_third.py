@@ -115,3 +115,17 @@ def test_saving_a_model_to_an_empty_path_is_refused(tiny_run: Path, tmp_path: Pa
     with pytest.raises(UserError, match="empty"):
         model.save("")
     assert _snapshot(tmp_path) == before
+
+
+# ---- harbour files: a berth no run can reach ----------------------------------------------------------
+
+def test_a_berth_target_outside_its_zone_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A harbour whose berth.target lies outside berth.zone was accepted: the reward drives the ship to
+    a pose that never counts as berthed, so every run of it fails, silently."""
+    import json
+
+    harbour = json.loads((Path(__file__).parents[1] / "examples" / "harbors" / "paper.json").read_text())
+    harbour["berth"]["target"]["X"] = 5.0
+    (tmp_path / "h.json").write_text(json.dumps(harbour))
+    _refused(["simulate", "--case", "1", "--harbor", str(tmp_path / "h.json"), "--steps", "2", "--out",
+              str(tmp_path / "o.csv")], tmp_path, capsys, "berth.target: reference point (5, 1) is outside berth.zone")

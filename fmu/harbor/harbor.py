@@ -290,6 +290,10 @@ def _check_layout(h: Harbor, r: _Reader, hull: Hull) -> None:
         if geo.interiors_overlap(zone, o.polygon):
             r.fail("berth.zone", f"overlaps obstacles[{i}] {o.name!r}")
     _check_pose(h, r, h.target, "berth.target", hull)
+    target = np.array([h.target[:2]])
+    if not (geo.inside(target, zone) | geo.near_boundary(target, zone))[0]:  # a berth no run could reach
+        r.fail("berth.target", f"reference point ({h.target[0]:g}, {h.target[1]:g}) is outside berth.zone: "
+               "holding the target would never count as berthed")
     for case, pose in sorted(h.starts.items()):
         _check_pose(h, r, pose, f"starts['{case}']", hull)
 
