@@ -8,6 +8,7 @@ A :class:`fmu.errors.UserError` becomes one line on stderr and exit status 2 (RE
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
 import os
 import sys
@@ -127,22 +128,27 @@ def _actions(parser: argparse.ArgumentParser, args: argparse.Namespace) -> list[
     return found
 
 
-def empty_argument(parser: argparse.ArgumentParser, args: argparse.Namespace) -> str | None:
-    """The flag (or positional argument) given as an empty string: never a path or a value of ours, and
-    ``Path("")`` is the current folder (``--out "$RUN"`` with RUN unset trained into it)."""
+def argument_problem(parser: argparse.ArgumentParser, args: argparse.Namespace) -> str | None:
+    """``FLAG: why`` for the first flag (or positional argument) that is no path or value of ours: an
+    empty string (``Path("")`` is the current folder: ``--out "$RUN"`` with RUN unset trained into it)
+    or one holding NUL (no file name can; ``main([...])`` in-process can pass it)."""
     for action in _actions(parser, args):
         value = getattr(args, action.dest, None)
-        if value == "" or (isinstance(value, list) and "" in value):
-            return max(action.option_strings, key=len) if action.option_strings else str(action.metavar or action.dest)
+        values = value if isinstance(value, list) else [value]
+        name = max(action.option_strings, key=len) if action.option_strings else str(action.metavar or action.dest)
+        if "" in values:
+            return f"{name}: is empty (give a path or a value)"
+        if any(isinstance(v, str) and "\0" in v for v in values):
+            return f"{name}: holds a NUL character (no path or value can)"
     return None
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    empty = empty_argument(parser, args)
-    if empty is not None:
-        print(f"berth {args.command}: error: {empty}: is empty (give a path or a value)", file=sys.stderr)
+    problem = argument_problem(parser, args)
+    if problem is not None:
+        print(f"berth {args.command}: error: {problem}", file=sys.stderr)
         return 2
     _interrupt_on_sigterm()
     try:
@@ -156,6 +162,12 @@ def main(argv: list[str] | None = None) -> int:
     except BrokenPipeError:  # the reader left (``berth sweep ... --status DIR | head``): not an error of ours
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # so that the exit's flush stays quiet
         return 141  # 128 + SIGPIPE, what a shell reports for a command whose reader left
+    except OSError as exc:
+        if exc.errno != errno.ENAMETOOLONG:  # only a name the user gave can be too long for the system
+            raise
+        print(f"{args.command_name}: error: {exc.filename}: {os.strerror(exc.errno)} (a name is at most 255 bytes)",
+              file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":
