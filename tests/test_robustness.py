@@ -130,10 +130,10 @@ def test_success_and_berthed_are_averaged_alike_over_seeds() -> None:
 
 
 def test_the_dwell_table_of_the_robustness_page_is_dwell_bound() -> None:
-    """docs/robustness.md's table of crossing times: its rows are dwell_bound of the paper's zone."""
+    """docs/results/robustness-evidence.md's table of crossing times: its rows are dwell_bound of the paper's zone."""
     import re
 
-    page = (ROOT / "docs" / "robustness.md").read_text()
+    page = (ROOT / "docs" / "results" / "robustness-evidence.md").read_text()
     rows = re.findall(r"^  \| (\d+) \| (\d+) s \| (\d+) s \|$", page, flags=re.M)
     assert [int(r[0]) for r in rows] == [5, 10, 20]
     for percent, oblique, across in rows:
