@@ -60,10 +60,14 @@ def test_the_harbour_table_is_its_shipped_tests() -> None:
     tests = {p.stem: json.loads(p.read_text()) for p in (ROOT / "docs" / "results" / "harbour" / "tests").glob("*.json")}
     text = " ".join(page.split())
     shares = {variant: [f"{100 * tests[f'{variant}-seed{s}']['success_rate']:.0f}" for s in seeds]
-              for variant, seeds in (("learned", (10, 11, 12)), ("known", (10, 11)), ("greybox", (10, 11)))}
-    assert f"gives {shares['learned'][0]}, {shares['learned'][1]} and {shares['learned'][2]} % (seeds 10, 11, 12)" in text
-    assert f"own model {shares['known'][0]} and {shares['known'][1]} % (seeds 10, 11)" in text
-    assert f"grey-box model {shares['greybox'][0]} and {shares['greybox'][1]} %" in text
+              for variant, seeds in (("learned", (10, 11, 12, 13)), ("known", (10, 11, 12, 13)), ("greybox", (10, 11, 12)))}
+
+    def listed(values: list[str]) -> str:
+        return ", ".join(values[:-1]) + " and " + values[-1]
+
+    assert f"gives {listed(shares['learned'])} % (seeds 10-13)" in text
+    assert f"own model {listed(shares['known'])} % (seeds 10-13)" in text
+    assert f"grey-box model {listed(shares['greybox'])} % (seeds 10-12)" in text
     nmpc = tests["nmpc"]
     assert f"{round(nmpc['success_rate'] * 200)} of 200 ({100 * nmpc['success_rate']:.0f} %)" in text
     specialist = tests["specialist-sgac-governor-case1"]
