@@ -115,11 +115,8 @@ def _pose_test(args: argparse.Namespace, env, provenance: dict) -> int:
     """``berth nmpc --starts``: NMPC from every pose of the set, the pose test's JSON with the solve times."""
     import json
 
-    import numpy as np
-
-    from rlfd.envs.episode import run_episode
     from rlfd.mpbe.nmpc import nmpc_policy
-    from rlfd.evaluation.pose_test import pose_set, run_poses, summary
+    from rlfd.evaluation.pose_test import pose_set, record_paths, run_poses, summary
 
     states, description = pose_set(args.starts, env.harbor, env.hull)
     act, controller = nmpc_policy(env, args.horizon)
@@ -130,11 +127,7 @@ def _pose_test(args: argparse.Namespace, env, provenance: dict) -> int:
         from rlfd.commands.eval_cmd import write_map
 
         chosen = [i for i, r in enumerate(results) if not r.success][:3] + [i for i, r in enumerate(results) if r.success][:3]
-        paths = []
-        for i in chosen:
-            ep = run_episode(env, act, seed=0, record=True, start_state=states[i])
-            paths.append((np.asarray(ep.rows["X"]), np.asarray(ep.rows["Y"]), ep.success))
-        write_map(args.map, env.harbor, result, paths)
+        write_map(args.map, env.harbor, result, record_paths(env, act, states, chosen))
     env.close()
     print(json.dumps(result))
     return 0

@@ -159,7 +159,6 @@ def evaluate_run_on_poses(run_dir: str | Path, spec: str, disturbance: str | Non
     from rlfd.runs.checkpoint import load_actor
     from rlfd.config import TrainConfig
     from rlfd.envs.factory import make_env
-    from rlfd.envs.episode import run_episode
 
     run_dir = Path(run_dir)
     cfg = TrainConfig.load(run_dir / "config.json")
@@ -173,9 +172,17 @@ def evaluate_run_on_poses(run_dir: str | Path, spec: str, disturbance: str | Non
     failures = sorted((i for i, r in enumerate(results) if not r.success), key=lambda i: -results[i].final_position_error)
     successes = [i for i, r in enumerate(results) if r.success]
     chosen = (failures[:paths // 2] + successes)[:paths] if paths else []
-    drawn = []
-    for i in chosen:
-        ep = run_episode(env, actor, seed=0, record=True, start_state=states[i])
-        drawn.append((np.asarray(ep.rows["X"]), np.asarray(ep.rows["Y"]), ep.success))
+    drawn = record_paths(env, actor, states, chosen)
     env.close()
     return result, env.harbor, drawn
+
+
+def record_paths(env: Any, policy: Any, states: np.ndarray, chosen: list[int]) -> list[tuple[np.ndarray, np.ndarray, bool]]:
+    """(X, Y, succeeded) of the test episodes from ``states[i]`` for each ``i`` of ``chosen``: the success map's paths."""
+    from rlfd.envs.episode import run_episode
+
+    paths = []
+    for i in chosen:
+        ep = run_episode(env, policy, seed=0, record=True, start_state=states[i])
+        paths.append((np.asarray(ep.rows["X"]), np.asarray(ep.rows["Y"]), ep.success))
+    return paths
