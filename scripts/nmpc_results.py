@@ -132,15 +132,11 @@ def table(cells: list[dict], policy_us: float) -> list[str]:
         wins = sum(c["success"] for c in group)
         times = [c["time_to_berth"] for c in group if c["success"]]
         compute = statistics.median(c["compute_us"] for c in group) if controller.startswith("NMPC") else policy_us
+        berth = f"{statistics.median(times):.0f}" if times else "-"
         lines.append(f"| {controller} | {cond} | {len(group)} | {wins}/{len(group)} "
                      f"| {statistics.median(c['final_position_error'] for c in group):.3f} "
                      f"| {statistics.median(c['final_heading_error_deg'] for c in group):.2f} "
-                     f"| {statistics.median(times):.0f} | {statistics.median(c['effort'] for c in group):.2f} "
-                     f"| {compute:,.1f} |" if times else
-                     f"| {controller} | {cond} | {len(group)} | {wins}/{len(group)} "
-                     f"| {statistics.median(c['final_position_error'] for c in group):.3f} "
-                     f"| {statistics.median(c['final_heading_error_deg'] for c in group):.2f} | - "
-                     f"| {statistics.median(c['effort'] for c in group):.2f} | {compute:,.1f} |")
+                     f"| {berth} | {statistics.median(c['effort'] for c in group):.2f} | {compute:,.1f} |")
     return lines
 
 

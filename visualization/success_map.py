@@ -7,7 +7,6 @@ limit broken, or failed; the approach region outlined; a handful of trajectories
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -70,6 +69,3 @@ def map_title(summary: dict[str, Any], label: str) -> str:
             f"({100 * summary['success_rate']:.0f} %, 95 % interval {100 * low:.0f}-{100 * high:.0f} %)\n"
             "arrow: the bow and the heading at the start; colour: the outcome")
 
-
-def angle_deg(psi: float) -> float:
-    return math.degrees(psi)

@@ -48,6 +48,7 @@ def run(args: argparse.Namespace) -> int:
     import sys
 
     from fmu.harbor.approach import parse_start, pose_problem
+    from fmu.vessel import PAPER_HULL
     from fmu.errors import UserError
     from fmu.harbor.harbor import resolve_harbor
     from fmu.files import check_output_file
@@ -82,7 +83,7 @@ def run(args: argparse.Namespace) -> int:
     start = None
     if args.start is not None:
         x, y, psi = parse_start(args.start)
-        why = pose_problem(harbor, x, y, psi, _hull())
+        why = pose_problem(harbor, x, y, psi, PAPER_HULL)
         if why:
             raise UserError(f"start pose ({args.start}) in harbour {harbor.name!r}: {why}", field="start")
         start = [0.0, 0.0, 0.0, x, y, psi]
@@ -103,12 +104,6 @@ def run(args: argparse.Namespace) -> int:
           f"{o['solve_ms_median']:.1f} ms median, {o['solve_ms_max']:.0f} ms max", file=sys.stderr)
     print(path)
     return 0
-
-
-def _hull():
-    from fmu.vessel import PAPER_HULL
-
-    return PAPER_HULL
 
 
 def _pose_test(args: argparse.Namespace, env, provenance: dict) -> int:
