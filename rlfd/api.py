@@ -95,7 +95,8 @@ class Model:
         known = KnownModel(unwrapped.vessel) if needs_mpbe(self.algo) else None
         rng = seeded(seed)  # before the learner: its initial weights come from torch's generator
         self.learner = make_learner(self.config, task, rule, known, getattr(unwrapped, "harbor", None))
-        self.trainer = Trainer(self.learner, env, 0, seed, self.config.warmup_steps, rng)
+        self.trainer = Trainer(self.learner, env, 0, seed, self.config.warmup_steps, rng,
+                               curriculum=self.config.curriculum)
 
     @property
     def episodes_done(self) -> int:

@@ -92,6 +92,9 @@ class TrainConfig:
                                    "null: the harbour's own")
     starts: str = _hp("case", "where episodes start: case (every episode from --case, the paper's) or approach (a pose drawn "
                       "per episode from the harbour's approach region, docs/harbor-format.md)", choices=STARTS)
+    curriculum: int = _hp(0, "with starts = approach: the training episodes over which start poses widen from near the "
+                          "berth (1 m, 30 deg) to the whole region (docs/harbor-format.md, \"A curriculum\"); 0: the "
+                          "whole region from the first episode")
 
     # shared learner settings
     gamma: float = _hp(0.9, "discount factor (paper 0.9)")
@@ -145,6 +148,8 @@ class TrainConfig:
             (self.algo == type(self).ALGO, "algo", f"must be {type(self).ALGO!r} for {type(self).__name__}"),
             (self.backend in BACKENDS, "backend", f"must be one of {', '.join(BACKENDS)}"),
             (self.starts in STARTS, "starts", f"must be one of {', '.join(STARTS)}"),
+            (self.curriculum >= 0, "curriculum", "must be >= 0 (0: no curriculum)"),
+            (self.curriculum == 0 or self.starts == "approach", "curriculum", "needs starts = approach"),
             (0 <= self.seed <= MAX_SEED, "seed", f"must be an integer in [0, {MAX_SEED}] (numpy's seed range)"),
             (self.episodes >= 1, "episodes", "must be >= 1"),
             (0.0 <= self.gamma < 1.0, "gamma", "must be in [0, 1)"),

@@ -23,6 +23,11 @@ from fmu.harbor import geometry as geo
 from fmu.errors import UserError
 
 MAX_REDRAWS = 1000  # draws of one pose before the region is called too tight for the hull
+# a curriculum's nearest starts (reach 0, docs/harbor-format.md "A curriculum"): the bow within this
+# distance of the berth target and the heading within this angle of the target's; at reach 1 the whole region
+NEAR_DISTANCE, NEAR_HEADING = 1.0, math.radians(30.0)
+MAX_NEAR_DRAWS, NEAR_BATCH = 1_048_576, 1024  # candidates of one pose near the berth (drawn a batch at a time)
+# before the region is called too far from the berth
 MIN_FILL = 1e-3  # the polygon's share of its bounding box at least: a bow position is drawn in the box until
 # it falls inside, about 1 / fill draws (a 4e-6 m^2 sliver across the paper's basin drew for ever)
 # a pose set drawn with this entropy word beside the index is disjoint from every training draw: a
@@ -146,14 +151,48 @@ def parse_start(text: str) -> tuple[float, float, float]:
     return x, y, math.radians(psi)
 
 
-def draw_pose(harbor, region: ApproachRegion, rng: np.random.Generator, hull) -> np.ndarray:
-    """A start state from the region whose hull fits the harbour (redrawn until it does)."""
+def draw_pose(harbor, region: ApproachRegion, rng: np.random.Generator, hull, reach: float = 1.0) -> np.ndarray:
+    """A start state from the region whose hull fits the harbour (redrawn until it does). With
+    ``reach`` < 1 (a curriculum), only poses within :func:`reach_bounds` of the berth target count;
+    at 1 the whole region, drawn exactly as without a curriculum."""
+    bounds = reach_bounds(harbor, region, reach) if reach < 1.0 else None
     for _ in range(MAX_REDRAWS):
-        state = region.draw_raw(rng)
+        state = region.draw_raw(rng) if bounds is None else _draw_near(harbor, region, rng, *bounds)
         if harbor.hull_obstruction(state[3], state[4], state[5], hull) is None:
             return state
     raise UserError(f"harbour {harbor.name!r}: approach: no pose in {MAX_REDRAWS} draws fits the hull "
                     "(the region is too tight for it)")
+
+
+def reach_bounds(harbor, region: ApproachRegion, reach: float) -> tuple[float, float]:
+    """(distance, heading error) bounds of a curriculum's starts at ``reach`` in [0, 1]: from
+    (:data:`NEAR_DISTANCE`, :data:`NEAR_HEADING`) at 0 linearly to the region's farthest corner and
+    pi at 1."""
+    reach = min(max(float(reach), 0.0), 1.0)
+    far = float(np.hypot(*(region.polygon - np.asarray(harbor.target[:2])).T).max())
+    return (NEAR_DISTANCE + reach * max(far - NEAR_DISTANCE, 0.0),
+            NEAR_HEADING + reach * (math.pi - NEAR_HEADING))
+
+
+def _draw_near(harbor, region: ApproachRegion, rng: np.random.Generator, distance: float, heading: float) -> np.ndarray:
+    """A candidate of the region whose bow is within ``distance`` of the berth target and whose heading
+    is within ``heading`` of the target's: candidates are drawn in the region's bounding box, a batch
+    at a time, and the first that lies near enough and inside the polygon is taken."""
+    x_f, y_f, psi_f = harbor.target
+    lo, hi = region.polygon.min(0), region.polygon.max(0)
+    for _ in range(MAX_NEAR_DRAWS // NEAR_BATCH):
+        points = rng.uniform(lo, hi, size=(NEAR_BATCH, 2))
+        psi = rng.uniform(*region.heading, size=NEAR_BATCH)
+        u = rng.uniform(*region.surge, size=NEAR_BATCH)
+        error = (psi - psi_f + math.pi) % (2 * math.pi) - math.pi
+        near = (np.hypot(points[:, 0] - x_f, points[:, 1] - y_f) <= distance) & (np.abs(error) <= heading)
+        near[near] = region.contains(points[near])
+        if near.any():
+            i = int(np.argmax(near))
+            return np.array([u[i], 0.0, 0.0, points[i, 0], points[i, 1], psi[i]])
+    raise UserError(f"harbour {harbor.name!r}: approach: no pose in {MAX_NEAR_DRAWS:,} draws lies within "
+                    f"{distance:.3g} m and {math.degrees(heading):.3g} deg of the berth target (the curriculum's "
+                    "nearest starts; the region is too far from the berth for a curriculum)")
 
 
 def held_out_poses(harbor, region: ApproachRegion, count: int, hull, salt: int = 0) -> np.ndarray:

@@ -129,7 +129,9 @@ class BerthingEnv(gym.Env):
         if "case" in options or "start_state" in options:
             start = self._start_state(options.get("case", self.case), options.get("start_state"))
         elif self.starts == "approach":  # a pose of the harbour's approach region, from the env's seeded generator
-            start = draw_pose(self.harbor, self.harbor.approach, self.np_random, self.hull)
+            # (options "reach" < 1: a curriculum's nearer poses, docs/harbor-format.md "A curriculum")
+            start = draw_pose(self.harbor, self.harbor.approach, self.np_random, self.hull,
+                              reach=float(options.get("reach", 1.0)))
         tau_d = self.disturbance
         if self._weather is not None:  # this episode's current and wind, from the env's seeded generator
             self._weather.reset(self.np_random)

@@ -148,7 +148,8 @@ def train(cfg: TrainConfig, run_dir: str | os.PathLike, resume: bool = False, pr
             own.append(ProgressBar(cfg.algo))
         if tensorboard is not None:
             own.append(TensorBoard(tensorboard_run(Path(tensorboard), run_dir, resume), evaluation))
-        trainer = Trainer(learner, env, cfg.episodes, cfg.seed, cfg.warmup_steps, rng, own + list(callbacks))
+        trainer = Trainer(learner, env, cfg.episodes, cfg.seed, cfg.warmup_steps, rng, own + list(callbacks),
+                          curriculum=cfg.curriculum)
         kept = {}
         if not from_scratch:
             restore(trainer, run_dir / LAST, cfg.episodes)

@@ -63,9 +63,11 @@ class Trainer:
     """A learner on an env for ``episodes`` episodes, seeded; ``run`` drives it with callbacks."""
 
     def __init__(self, learner: Learner, env: Any, episodes: int, seed: int, warmup_steps: int,
-                 rng: np.random.Generator, callbacks: list[Any] | tuple[Any, ...] = ()) -> None:
-        """``rng`` is :func:`seeded`'s generator, made before the learner (the order fixes the numbers)."""
+                 rng: np.random.Generator, callbacks: list[Any] | tuple[Any, ...] = (), curriculum: int = 0) -> None:
+        """``rng`` is :func:`seeded`'s generator, made before the learner (the order fixes the numbers);
+        ``curriculum`` > 0 widens the env's start poses over that many episodes (:meth:`reset_options`)."""
         self.learner, self.env = learner, env
+        self.curriculum = curriculum
         self.episodes, self.seed, self.warmup_steps = episodes, seed, warmup_steps
         self.callbacks = list(callbacks)
         self.episode, self.total_steps, self.wall_offset = 0, 0, 0.0
@@ -126,7 +128,7 @@ class Trainer:
 
     def _episode(self) -> EpisodeResult:
         learner, env = self.learner, self.env
-        obs, info = env.reset()
+        obs, info = env.reset(options=self.reset_options())
         state = _state_of(info, env)
         prev = np.zeros(2)
         ret, k = 0.0, 0
@@ -159,6 +161,11 @@ class Trainer:
         self.recent.append(success)
         return EpisodeResult(self.episode, self.total_steps, ret, k, success,
                              float(info.get("final_position_error", np.nan)), learner.imitation_weight, info)
+
+    def reset_options(self) -> dict[str, float] | None:
+        """The next episode's reset options: a curriculum's reach, episodes done / ``curriculum``
+        (docs/harbor-format.md, "A curriculum"); None without one (the env's own starts)."""
+        return {"reach": min(self.episode / self.curriculum, 1.0)} if self.curriculum else None
 
     def _diverged(self, what: str) -> UserError:
         return UserError(f"training diverged in episode {self.episode + 1}: {what} is not finite "
