@@ -59,15 +59,14 @@ def test_the_harbour_table_is_its_shipped_tests() -> None:
     assert done.returncode == 0, "docs/harbour-wide.md's table is not its shipped tests: run scripts/harbour_results.py"
     tests = {p.stem: json.loads(p.read_text()) for p in (ROOT / "docs" / "results" / "harbour" / "tests").glob("*.json")}
     text = " ".join(page.split())
-    shares = {variant: [f"{100 * tests[f'{variant}-seed{s}']['success_rate']:.0f}" for s in seeds]
-              for variant, seeds in (("learned", (10, 11, 12, 13)), ("known", (10, 11, 12, 13)), ("greybox", (10, 11, 12)))}
+    def quoted(variant: str) -> str:  # "48, 41 and 54 % (seeds 10-12)": every shipped test of the variant
+        seeds = sorted(int(name.rsplit("seed", 1)[1]) for name in tests if name.startswith(f"{variant}-seed"))
+        values = [f"{100 * tests[f'{variant}-seed{s}']['success_rate']:.0f}" for s in seeds]
+        return ", ".join(values[:-1]) + " and " + values[-1] + f" % (seeds {seeds[0]}-{seeds[-1]})"
 
-    def listed(values: list[str]) -> str:
-        return ", ".join(values[:-1]) + " and " + values[-1]
-
-    assert f"gives {listed(shares['learned'])} % (seeds 10-13)" in text
-    assert f"own model {listed(shares['known'])} % (seeds 10-13)" in text
-    assert f"grey-box model {listed(shares['greybox'])} % (seeds 10-12)" in text
+    assert f"gives {quoted('learned')}" in text
+    assert f"own model {quoted('known')}" in text
+    assert f"grey-box model {quoted('greybox')}" in text
     nmpc = tests["nmpc"]
     assert f"{round(nmpc['success_rate'] * 200)} of 200 ({100 * nmpc['success_rate']:.0f} %)" in text
     specialist = tests["specialist-sgac-governor-case1"]
