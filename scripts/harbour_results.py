@@ -20,34 +20,89 @@ from fmu.files import atomic_write  # noqa: E402
 TESTS = ROOT / "docs" / "results" / "harbour" / "tests"
 PAGE = ROOT / "docs" / "harbour-wide.md"
 BEGIN, END = "<!-- harbour-table -->", "<!-- /harbour-table -->"
-ORDER = ("specialist", "learned", "known", "greybox", "nmpc")  # the rows' order by file-name prefix
+LEVERS = ROOT / "examples" / "sweeps" / "harbour-levers.toml"
+
+
+def labels() -> dict[str, str]:
+    """Each test kind (the file name without ``-seedN``) and its row's name, in the rows' order."""
+    from rlfd.sweep.sweep import load_sweep
+
+    levers = {run.variant: f"SGAC from the region, grey-box model, {run.label}" for run in load_sweep(LEVERS).runs}
+    return {"specialist": "SGAC, the shipped case-1 specialist (trained from case 1 only)",
+            "learned": "SGAC from the region, learned f_hat", "known": "SGAC from the region, the vessel's own model",
+            "greybox": "SGAC from the region, grey-box model", **levers, "td3": "TD3 from the region",
+            "nmpc": "NMPC (CasADi/IPOPT, known model)"}
+
+
+def kind_of(stem: str) -> tuple[str, str | None]:
+    """(kind, seed or None) of a test file's stem, e.g. ("mppi-h20", "10") of ``mppi-h20-seed10``."""
+    kind, _, seed = stem.rpartition("-seed")
+    return (kind, seed) if kind else (stem.split("-")[0], None)
+
+
+def tests() -> list[tuple[str, str | None, dict]]:
+    """Every shipped test as (kind, seed, JSON), in the rows' order."""
+    order = list(labels())
+    found = [(*kind_of(p.stem), json.loads(p.read_text())) for p in TESTS.glob("*.json")]
+    return sorted(found, key=lambda t: (order.index(t[0]), int(t[1] or 0)))
+
+
+def compute(d: dict) -> str:
+    return f"{d['solve_ms_median'] * 1e3:,.0f}" if "solve_ms_median" in d else "3.5 (the exported FMU)"
+
+
+def failures(reasons: dict) -> str:
+    kept = {k: v for k, v in reasons.items() if k != "success" and v}
+    return ", ".join(f"{k} {v}" for k, v in sorted(kept.items(), key=lambda kv: -kv[1])) or "-"
 
 
 def row(name: str, d: dict) -> str:
     low, high = d["success_interval_95"]
     wins = round(d["success_rate"] * d["poses"])
-    failures = {k: v for k, v in d["reasons"].items() if k != "success" and v}
-    reasons = ", ".join(f"{k} {v}" for k, v in sorted(failures.items(), key=lambda kv: -kv[1])) or "-"
-    compute = f"{d['solve_ms_median'] * 1e3:,.0f}" if "solve_ms_median" in d else "3.5 (the exported FMU)"
     episodes = d.get("trained_episodes", "-")
     return (f"| {name} | {episodes} | {wins}/{d['poses']} ({100 * d['success_rate']:.0f} %) "
             f"| {100 * low:.0f}-{100 * high:.0f} % | {d['berthed_rate'] * d['poses']:.0f} "
-            f"| {d['median_final_position_error']:.3f} | {d['max_yaw_rate_deg_s']:.2f} | {reasons} | {compute} |")
+            f"| {d['median_final_position_error']:.3f} | {d['max_yaw_rate_deg_s']:.2f} | {failures(d['reasons'])} "
+            f"| {compute(d)} |")
+
+
+def summary() -> str:
+    """One row per controller: its seeds' success rates, their mean, and the pooled count with
+    Wilson's 95 % interval."""
+    from statistics import mean, median
+
+    from rlfd.evaluation.stats import wilson
+
+    names = labels()
+    lines = ["| controller | seeds | success per seed (%) | mean | pooled [95 % interval] "
+             "| median final position error (m) | failures (pooled) |", "|---|---|---|---|---|---|---|"]
+    for kind in names:
+        group = [(seed, d) for k, seed, d in tests() if k == kind]
+        if not group:
+            continue
+        rates = [d["success_rate"] for _, d in group]
+        wins = sum(round(d["success_rate"] * d["poses"]) for _, d in group)
+        poses = sum(d["poses"] for _, d in group)
+        low, high = wilson(wins, poses)
+        pooled: dict[str, int] = {}
+        for _, d in group:
+            for reason, count in d["reasons"].items():
+                pooled[reason] = pooled.get(reason, 0) + count
+        seeds = ", ".join(seed for seed, _ in group if seed) or "-"
+        lines.append(f"| {names[kind]} | {seeds} | {', '.join(f'{100 * r:.0f}' for r in rates)} | {100 * mean(rates):.0f} % "
+                     f"| {wins}/{poses} [{100 * low:.0f}-{100 * high:.0f} %] "
+                     f"| {median(d['median_final_position_error'] for _, d in group):.3f} | {failures(pooled)} |")
+    return "\n".join(lines)
 
 
 def table() -> str:
-    labels = {"specialist": "SGAC, the shipped case-1 specialist (trained from case 1 only)",
-              "learned": "SGAC from the region, learned f_hat", "known": "SGAC from the region, the vessel's own model",
-              "greybox": "SGAC from the region, grey-box model", "nmpc": "NMPC (CasADi/IPOPT, known model)"}
-    files = sorted(TESTS.glob("*.json"), key=lambda p: (ORDER.index(p.stem.split("-")[0]), p.stem))
+    names = labels()
     lines = ["| controller | episodes | success | 95 % interval | berthed | median final position error (m) "
              "| max yaw rate (deg/s) | failures | compute per step (us) |", "|---|---|---|---|---|---|---|---|---|"]
-    for path in files:
-        kind = path.stem.split("-")[0]
-        seed = path.stem.rsplit("-seed", 1)[-1] if "-seed" in path.stem else None
-        name = labels[kind] + (f", seed {seed}" if seed else "")
-        lines.append(row(name, json.loads(path.read_text())))
-    return "\n".join(lines)
+    for kind, seed, d in tests():
+        lines.append(row(names[kind] + (f", seed {seed}" if seed else ""), d))
+    return (f"By controller (each seed's 200 poses pooled):\n\n{summary()}\n\n"
+            f"Every held-out test:\n\n" + "\n".join(lines))
 
 
 def main() -> int:
