@@ -20,6 +20,7 @@ import io
 import json
 import math
 import os
+import re
 import shutil
 import tempfile
 from collections.abc import Callable, Iterable, Iterator
@@ -282,6 +283,23 @@ def parse_json(text: str, source: str) -> Any:
         raise UserError(f"{source}: {exc}") from None
     except RecursionError:
         raise UserError(f"{source}: JSON nested too deeply") from None
+
+
+_DECIMAL = {float: re.compile(r"\s*[+-]?([0-9]+\.?[0-9]*|\.[0-9]+)([eE][+-]?[0-9]+)?\s*", re.ASCII),
+            int: re.compile(r"\s*[+-]?[0-9]+\s*", re.ASCII)}
+
+
+def parse_number(text: str, kind: type = float) -> float | int:
+    """A finite decimal number as a person writes it (``-1.5``, ``.5``, ``2e3``; for ``kind=int`` digits
+    only), blanks around it ignored: a ValueError for what only Python's ``float()``/``int()`` read
+    (``1_0`` as 10, ``inf``, ``nan``, ``infinity``, non-ASCII digits) and for a float beyond range
+    (``1e400``). The one parser of numbers from command lines and CSV files (docs/reliability.md)."""
+    if not _DECIMAL[kind].fullmatch(text):
+        raise ValueError(f"{text[:24]!r} is not a decimal number")
+    value = kind(text)
+    if kind is float and not math.isfinite(value):
+        raise ValueError(f"the number {text.strip()[:24]} overflows a float")
+    return value
 
 
 def read_json(path: str | os.PathLike, what: str, max_bytes: int = MAX_TEXT_BYTES) -> Any:

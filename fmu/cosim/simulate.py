@@ -25,6 +25,7 @@ import numpy as np
 from fmu.fmi.annotations import read_provenance
 from fmu.component import Component
 from fmu.errors import UserError
+from fmu.files import parse_number
 from fmu.cosim.master import Connection, Master, Recording, SimulationError
 from fmu.cosim.stepper import Stepper
 from fmu.task import DIVERGED_SPEED, DIVERGED_YAW_RATE, is_berthed, is_sane
@@ -430,9 +431,10 @@ def read_actions(path: str | os.PathLike) -> np.ndarray:
         if len(row) != 2:
             raise UserError(f"{path}: line {i}: expected 2 values (tau_u,tau_r), got {len(row)}")
         try:
-            values.append([float(c) for c in row])
+            values.append([parse_number(c) for c in row])
         except ValueError:
-            raise UserError(f"{path}: line {i}: {','.join(row)!r} is not two numbers") from None
+            raise UserError(f"{path}: line {i}: {','.join(row)!r} is not two decimal numbers within "
+                          f"[{ACTION_LOW:g}, {ACTION_HIGH:g}]") from None
     if not values:
         raise UserError(f"{path}: no action rows after the header")
     array = np.array(values)

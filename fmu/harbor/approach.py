@@ -21,6 +21,7 @@ import numpy as np
 
 from fmu.harbor import geometry as geo
 from fmu.errors import UserError
+from fmu.files import parse_number
 
 MAX_REDRAWS = 1000  # draws of one pose before the region is called too tight for the hull
 MIN_FILL = 1e-3  # the polygon's share of its bounding box at least: a bow position is drawn in the box until
@@ -138,9 +139,9 @@ def parse_start(text: str) -> tuple[float, float, float]:
     """``X,Y,PSI_DEG`` (m, m, deg) -> (X, Y, psi rad), or a one-line error."""
     parts = text.split(",")
     try:
-        x, y, psi = (float(v) for v in parts)
+        x, y, psi = (parse_number(v) for v in parts)
     except ValueError:
-        raise UserError(f"must be X,Y,PSI_DEG (three numbers: m, m, deg), got {text[:60]!r}", field="start") from None
+        raise UserError(f"must be X,Y,PSI_DEG (three finite decimal numbers: m, m, deg), got {text[:60]!r}", field="start") from None
     if not all(math.isfinite(v) and abs(v) <= 1e5 for v in (x, y, psi)):
         raise UserError(f"numbers must be finite and within 1e5, got {text[:60]!r}", field="start")
     return x, y, math.radians(psi)

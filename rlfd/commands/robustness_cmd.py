@@ -43,9 +43,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def _numbers(text: str, field: str, kind: type) -> list:
     from fmu.errors import UserError
+    from fmu.files import parse_number
 
     try:
-        values = [kind(x) for x in text.split(",") if x.strip()]
+        values = [parse_number(x, kind) for x in text.split(",") if x.strip()]
     except ValueError:
         raise UserError(f"{text!r}: expected comma-separated numbers", field=field) from None
     if not values:
