@@ -30,6 +30,7 @@ LAMBDA_MODES = ("dual", "fixed")
 STARTS = ("case", "approach")  # rlfd.envs.berthing.STARTS (here because this module imports no torch)
 MAX_BUFFER = 20_000_000  # transitions: about 2 GB with the expert labels
 MAX_ROLLOUT = 1_000_000  # MPBE's M x H predicted states per environment step
+MAX_TEST_EPISODES = 100_000  # of one call (berth eval --episodes, --starts N, robustness cells): about 3 h on one core
 MAX_SEED = 2**32 - 1  # np.random.seed's limit; torch and the derived seeds (seed + 1000 ...) accept more
 
 
@@ -161,7 +162,7 @@ class TrainConfig:
             (not self.governor_estimate or self.limit_handling == "governor", "governor_estimate",
              "needs limit_handling = governor"),
             (self.eval_every >= 1, "eval_every", "must be >= 1"),
-            (self.eval_episodes >= 1, "eval_episodes", "must be >= 1"),
+            (1 <= self.eval_episodes <= MAX_TEST_EPISODES, "eval_episodes", f"must be in [1, {MAX_TEST_EPISODES:,}]"),
             (self.checkpoint_every >= 1, "checkpoint_every", "must be >= 1"),
         ]
 

@@ -17,7 +17,7 @@ import torch
 
 from fmu.errors import UserError
 from fmu.trajectory import check_trajectory_path, write_trajectory
-from rlfd.config import TrainConfig
+from rlfd.config import MAX_TEST_EPISODES, TrainConfig
 from rlfd.envs.episode import Episode, run_episode
 from rlfd.envs.factory import make_env
 
@@ -128,6 +128,14 @@ def _trajectory_file(traj_out: str | Path, case: int, episode: int) -> Path:
     return Path(traj_out) / f"case{case}_episode{episode:03d}.csv"
 
 
+def check_episodes(episodes: object) -> None:
+    """Refuse a count of test episodes that is not a whole number in [1, MAX_TEST_EPISODES], before
+    any work (``berth eval --episodes 100000000000`` would run for ever)."""
+    if not isinstance(episodes, int) or isinstance(episodes, bool) or not 1 <= episodes <= MAX_TEST_EPISODES:
+        raise UserError(f"must be a whole number from 1 to {MAX_TEST_EPISODES:,} (about 3 h on one core), "
+                        f"got {episodes!r}", field="episodes")
+
+
 def evaluate_run(run_dir: str | Path, case: int | None = None, episodes: int = 1, traj_out: str | Path | None = None,
                  progress: bool = True, disturbance: str | None = None,
                  governor_estimate: bool | None = None, moor: bool | None = None,
@@ -140,8 +148,7 @@ def evaluate_run(run_dir: str | Path, case: int | None = None, episodes: int = 1
     from rlfd.runs.checkpoint import load_actor
 
     run_dir = Path(run_dir)
-    if episodes < 1:
-        raise UserError("must be >= 1", field="episodes")
+    check_episodes(episodes)
     cfg = TrainConfig.load(run_dir / "config.json")
     actor, trained_episodes = load_actor(run_dir, cfg)
     env = make_env(cfg, case, disturbance, governor_estimate=governor_estimate, moor=moor)

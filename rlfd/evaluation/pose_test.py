@@ -23,9 +23,10 @@ from fmu.harbor.approach import held_out_poses, pose_problem
 from fmu.errors import UserError
 from fmu.files import parse_number, read_text
 from fmu.task import in_berth_zone
+from rlfd.config import MAX_TEST_EPISODES
 
 POSE_HEADER = ["X", "Y", "psi_deg"]
-MAX_POSES = 100_000
+MAX_POSES = MAX_TEST_EPISODES
 WORST = 10  # poses listed in the summary
 REASONS = ("success", "limits", "contact", "boundary", "diverged", "not in the zone", "heading", "speed")
 

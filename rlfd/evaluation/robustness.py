@@ -27,12 +27,13 @@ from typing import Any
 
 from fmu.errors import UserError
 from fmu.files import TEMP_SUFFIX, atomic_write, check_not_an_input, write_csv
+from rlfd.config import MAX_TEST_EPISODES
 
 TOP_SPEED = 0.25  # m/s: tau_u / d11 at full thrust, the hull's speed through the water
 SPEEDS_PERCENT = (0.0, 5.0, 10.0, 20.0)  # of TOP_SPEED
 DIRECTIONS = 8  # equally spaced from 0 deg
 HEADING_TOLERANCE = math.radians(15.0)  # success's heading error
-MAX_CELLS = 100_000  # test episodes of one call: about 3 h on one core (SECONDS_PER_CELL)
+MAX_CELLS = MAX_TEST_EPISODES  # test episodes of one call: about 3 h on one core (SECONDS_PER_CELL)
 SECONDS_PER_CELL = 0.1  # a 150-step episode on the fmu backend, measured on one core (the twin's is ~0.04 s)
 
 
