@@ -43,7 +43,8 @@ from fmu.harbor.harbor import paper_harbor
 from fmu.vessel import PAPER_HULL, PAPER_VESSEL
 from rlfd.algos import make_learner
 from rlfd.training.callbacks import BaseCallback, ProgressBar
-from rlfd.runs.checkpoint import LAST, final_actor_state, fit_actor, load_checkpoint, save_actor, save_checkpoint
+from rlfd.runs.checkpoint import (LAST, check_not_inside_a_run, final_actor_state, fit_actor, load_checkpoint, save_actor,
+                                  save_checkpoint)
 from rlfd.config import TrainConfig, make_config
 from rlfd.mpbe.dynamics import KnownModel
 from rlfd.protocol import check_env, needs_mpbe
@@ -151,11 +152,10 @@ class Model:
     def evaluate(self, episodes: int = 1, env: Any = None) -> dict[str, Any]:
         """``berth eval``'s JSON for ``episodes`` deterministic test episodes on ``env`` (default the
         model's), seeded as ``berth eval`` seeds them."""
-        from rlfd.evaluation.evaluate import summarise
+        from rlfd.evaluation.evaluate import check_episodes, summarise
         from rlfd.envs.episode import run_episode
 
-        if not isinstance(episodes, int) or isinstance(episodes, bool) or episodes < 1:
-            raise UserError(f"must be a whole number >= 1, got {episodes!r}", field="episodes")
+        check_episodes(episodes)
         env = self.env if env is None else env
         with torch.no_grad():
             return summarise([run_episode(env, self.learner.actor, seed=self.config.seed + 1000 + i)
@@ -170,6 +170,7 @@ class Model:
         if self._unrecorded is not None:
             raise UserError(f"{path}: cannot save: the env's {self._unrecorded} is not in a run's config.json, "
                             "so berth eval would test another env; build the env without it")
+        _check_save_target(path)
         try:
             with new_folder(path if path.suffix != ".zip" else path.parent), \
                     tempfile.TemporaryDirectory(dir=path.parent, prefix=f".{path.name}.", suffix=TEMP_SUFFIX) as scratch:
@@ -227,6 +228,19 @@ class Model:
                 fit_actor(model.learner.actor, state, path / snapshot.relative_to(run))
                 model.trainer.episode, model.slim = episode, str(path)
         return model
+
+
+def _check_save_target(path: Path) -> None:
+    """A save neither lands inside a run directory nor mixes into a folder holding anything but an earlier
+    save (a berth train run's metrics.csv, evaluations.csv ...): UserError naming the path."""
+    check_not_inside_a_run(path, "save the model")
+    if path.suffix == ".zip" or not path.is_dir():
+        return
+    for member in path.rglob("*"):
+        name = member.relative_to(path).as_posix()
+        if member.is_file() and not ZIP_MEMBERS.fullmatch(name) and not member.name.endswith(TEMP_SUFFIX):
+            raise UserError(f"{path}: holds {name}, which a saved model does not: save into a new folder "
+                            "(or over an earlier save)")
 
 
 def env_fields(env: Any) -> tuple[dict[str, Any] | None, str | None]:

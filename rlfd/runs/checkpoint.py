@@ -31,6 +31,21 @@ LAST = Path("checkpoints") / "last.pt"
 SNAPSHOT = re.compile(r"actor_ep(\d+)\.pt")  # checkpoints/actor_epNNNNN.pt, written at each evaluation
 
 
+def is_run_dir(folder: str | os.PathLike) -> bool:
+    """Whether ``folder`` is a run directory: ``config.json`` and ``checkpoints/`` (berth train, Model.save)."""
+    folder = Path(folder)
+    return (folder / "config.json").is_file() and (folder / "checkpoints").is_dir()
+
+
+def check_not_inside_a_run(path: str | os.PathLike, what: str, field: str | None = None) -> None:
+    """Refuse an output ``path`` below an existing run directory (any folder above it, through links and
+    ``..``): a run written into another one mixes their files, and ``berth eval``, ``view`` and the
+    sweeps would read one for the other (docs/reliability.md). ``what`` names the output ("train")."""
+    for folder in Path(path).resolve().parents:
+        if is_run_dir(folder):
+            raise UserError(f"{path}: is inside the run directory {folder}: {what} into a folder of its own", field=field)
+
+
 def save_checkpoint(path: str | os.PathLike, payload: dict[str, Any]) -> None:
     """torch.save to a temporary file beside ``path``, fsync, then rename over it (fmu.files.atomic_write)."""
     path = Path(path)

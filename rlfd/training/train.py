@@ -34,7 +34,7 @@ from rlfd.training.callbacks import (
     rows_up_to,
     write_rows,
 )
-from rlfd.runs.checkpoint import LAST, has_checkpoint, load_checkpoint
+from rlfd.runs.checkpoint import LAST, check_not_inside_a_run, has_checkpoint, load_checkpoint
 from rlfd.config import TrainConfig
 from rlfd.mpbe.dynamics import KnownModel
 from rlfd.envs.factory import make_env
@@ -61,6 +61,7 @@ def check_run_dir(run_dir: Path, cfg: TrainConfig, resume: bool) -> tuple[TrainC
     if run_dir.exists() and not run_dir.is_dir():
         raise UserError(f"{run_dir}: exists and is not a directory", field="out")
     if not resume:
+        check_not_inside_a_run(run_dir, "train", field="out")
         if run_dir.exists() and not _is_empty_dir(run_dir):
             raise UserError(f"{run_dir}: exists and is not empty (resume it, or train into a new run directory)", field="out")
         return cfg, True
