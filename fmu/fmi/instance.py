@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from fmpy import extract, platform, platform_tuple, read_model_description, sharedLibraryExtension
 
 from fmu.errors import FMUError, UserError
@@ -146,6 +147,7 @@ class FMUInstanceBase:
     log: deque
     name: str
     time: float
+    input_names: tuple[str, ...]
 
     def _bind(self, dll: Any) -> None:
         """Call the functions of ``dll`` from now on (the library, or :class:`_FreedLibrary`)."""
@@ -166,6 +168,13 @@ class FMUInstanceBase:
         names = self.STATUS_NAMES
         label = names[status] if 0 <= status < len(names) else str(status)
         raise FMUError(self.name, self.time if time is None else time, f"{function} returned {label}: {detail}")
+
+    def _check_inputs(self, values: Any) -> None:
+        """Refuse ``values`` for ``set_inputs`` that are not one number per input: numpy would broadcast
+        one value to every input (or ``np.take`` drop the extra ones) without a word."""
+        if np.shape(values) != (len(self.input_names),):
+            raise UserError(f"{self.name}: set_inputs takes {len(self.input_names)} values, one per input "
+                            f"({', '.join(self.input_names)}), got an array of shape {np.shape(values)}")
 
     def _call(self, function: str, *args: Any) -> None:
         status = getattr(self._dll, function)(self._c, *args)

@@ -192,7 +192,8 @@ class FMU3Instance(FMUInstanceBase):
     # ---- the fast path
 
     def set_inputs(self, values: np.ndarray) -> None:
-        """All inputs at once, in the order of ``input_names`` (copied)."""
+        """All inputs at once, in the order of ``input_names`` (copied; one value per input)."""
+        self._check_inputs(values)
         g = self._in_real
         if g is not None:
             np.copyto(g.values, values)
