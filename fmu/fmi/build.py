@@ -20,8 +20,10 @@ import contextlib
 import hashlib
 import os
 import shutil
+import signal
 import subprocess
 import tempfile
+import time
 import uuid
 import xml.etree.ElementTree as ET
 import zipfile
@@ -34,7 +36,7 @@ import fmpy
 from fmpy.util import create_zip_archive
 
 from fmu.errors import UserError
-from fmu.files import atomic_output
+from fmu.files import atomic_output, parse_number
 from fmu.fmi.description import GENERATION_TOOL, LOG_CATEGORIES, ModelSpec, model_description_xml, variables_header, variables_source
 from fmu.fmi.fmi3 import FMI3_DEFINE, FMI3_HEADERS, build_description_xml, model_description_xml3
 from fmu.fmi.platforms import CROSS_CC_ENV, NATIVE, WIN64, Platform, dll_problem, find_cross_compiler, note_skipped, resolve_platforms
@@ -53,6 +55,8 @@ CFLAGS = ("-O2", "-shared", "-fPIC", "-std=c99", "-ffp-contract=off", "-Wall", "
 WERROR_ENV = "USV_BERTHING_WERROR"  # "1": C warnings are errors (tests/conftest.py sets it; docs/architecture.md)
 LIBS = ("-lm",)
 CACHE_ENV = "USV_BERTHING_CACHE"
+COMPILE_TIMEOUT = 300.0  # s: one compile (an FMU, MPBE's rollout) takes about a second; a hung compiler ends here
+COMPILE_TIMEOUT_ENV = "USV_BERTHING_CC_TIMEOUT"  # seconds, instead of COMPILE_TIMEOUT
 
 
 # ---------------------------------------------------------------- generated text
@@ -170,33 +174,82 @@ def _check_compiled(returncode: int, stderr: str, compiler: str, identifier: str
         raise UserError(f"C compiler {compiler} failed on {identifier}: {first}")
 
 
+def compile_timeout() -> float:
+    """Seconds a compile may take: ``$USV_BERTHING_CC_TIMEOUT``, else :data:`COMPILE_TIMEOUT`."""
+    text = os.environ.get(COMPILE_TIMEOUT_ENV)
+    if not text:
+        return COMPILE_TIMEOUT
+    try:
+        seconds = float(parse_number(text))
+    except ValueError:
+        seconds = 0.0
+    if seconds <= 0:
+        raise UserError(f"${COMPILE_TIMEOUT_ENV}: must be a number of seconds > 0, got {text!r}")
+    return seconds
+
+
+def _start_compile(command: Sequence[str]) -> subprocess.Popen:
+    """The compiler running ``command`` in a process group of its own (its cc1 and as stop with it)."""
+    return subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, errors="replace",
+                            start_new_session=True)  # any bytes a compiler says
+
+
+def _stop_compile(process: subprocess.Popen) -> None:
+    """Kill a compile's whole process group and reap it."""
+    try:
+        os.killpg(process.pid, signal.SIGKILL)
+    except (AttributeError, OSError):  # no process groups (Windows), or it has just ended
+        process.kill()
+    process.wait()
+    if process.stderr is not None:
+        process.stderr.close()
+
+
+def _finish_compile(process: subprocess.Popen, compiler: str, identifier: str, deadline: float) -> None:
+    """Wait for a compile until ``deadline`` (time.monotonic()) and check it (:func:`_check_compiled`); a
+    compiler still running then is stopped and one UserError line naming it; Ctrl-C stops it too."""
+    try:
+        stderr = process.communicate(timeout=max(0.0, deadline - time.monotonic()))[1]
+    except subprocess.TimeoutExpired:
+        _stop_compile(process)
+        raise UserError(f"C compiler {compiler} did not finish {identifier} within {compile_timeout():g} s "
+                        f"(stopped; ${COMPILE_TIMEOUT_ENV} sets the limit)") from None
+    except BaseException:
+        _stop_compile(process)
+        raise
+    _check_compiled(process.returncode, stderr, compiler, identifier)
+
+
 def compile_library(compiler: str, source_dir: Path, c_files: Sequence[str], library: Path, identifier: str,
                     defines: Sequence[str] = ()) -> None:
     """Compile ``c_files`` of ``source_dir`` into the shared library ``library`` with the package's C flags
-    (:func:`c_flags`, ``LIBS``) and ``defines`` (any extra flags); a failure is one UserError line naming
-    ``identifier`` and the compiler's first error. Used for the FMUs and for MPBE's C rollout."""
-    result = subprocess.run(_compile_command(compiler, source_dir, c_files, library, defines), capture_output=True, text=True,
-                            errors="replace")  # any bytes a compiler says
-    _check_compiled(result.returncode, result.stderr, compiler, identifier)
+    (:func:`c_flags`, ``LIBS``) and ``defines`` (any extra flags); a failure, or a compile beyond
+    :func:`compile_timeout`, is one UserError line naming ``identifier`` and the compiler's first error
+    (or the compiler). Used for the FMUs and for MPBE's C rollout."""
+    deadline = time.monotonic() + compile_timeout()
+    _finish_compile(_start_compile(_compile_command(compiler, source_dir, c_files, library, defines)), compiler,
+                    identifier, deadline)
 
 
 @contextlib.contextmanager
 def _cross_compiles(jobs: Sequence[tuple[str, list[str], str]]) -> Iterator[None]:
     """Run the cross compiles ``jobs`` (compiler, command, identifier) while the block runs (the native
     compile, on another core) and check them after it; if the block fails they are stopped."""
-    running = [(compiler, subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                                                 errors="replace"), name)
-               for compiler, command, name in jobs]
+    deadline = time.monotonic() + compile_timeout()
+    running = [(compiler, _start_compile(command), name) for compiler, command, name in jobs]
     try:
         yield
     except BaseException:
         for _, process, _ in running:
-            process.kill()
-            process.communicate()
+            _stop_compile(process)
         raise
-    for compiler, process, name in running:
-        stderr = process.communicate()[1]
-        _check_compiled(process.returncode, stderr, compiler, name)
+    for i, (compiler, process, name) in enumerate(running):
+        try:
+            _finish_compile(process, compiler, name, deadline)
+        except BaseException:
+            for _, later, _ in running[i + 1:]:
+                _stop_compile(later)
+            raise
 
 
 def _write_fmu(spec: ModelSpec, files: Mapping[str, bytes], guid: str, target: Path, fmi_version: int = 2,
