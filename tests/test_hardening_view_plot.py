@@ -299,10 +299,12 @@ def test_plot_on_a_full_disk_leaves_the_folder_as_before(out_exists: bool, traj_
     assert "No space left on device" in line
 
 
-def test_view_html_on_a_full_disk_creates_no_folder(traj_file: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
-                                                    capsys: pytest.CaptureFixture[str]) -> None:
+def test_view_html_on_a_full_disk_leaves_the_folder_as_it_was(traj_file: Path, tmp_path: Path,
+                                                              monkeypatch: pytest.MonkeyPatch,
+                                                              capsys: pytest.CaptureFixture[str]) -> None:
+    """(The folder of --html must exist since the fourth pass: tests/test_hardening_fourth.py.)"""
     _full_disk_at(1, monkeypatch)
-    _refused(["view", str(traj_file), "--html", str(tmp_path / "new" / "v.html")], tmp_path, capsys, "cannot write the HTML file")
+    _refused(["view", str(traj_file), "--html", str(tmp_path / "v.html")], tmp_path, capsys, "cannot write the HTML file")
 
 
 def test_view_refuses_a_sidecar_text_that_is_not_unicode(traj_file: Path, tmp_path: Path,

@@ -145,7 +145,7 @@ def test_malformed_harbor_is_a_user_error():
 
 
 def test_static_html_is_self_contained(traj_dir, tmp_path):
-    out = export_html([traj_dir / "case1.csv", traj_dir / "case2.csv"], tmp_path / "sub" / "berth.html", speed=2)
+    out = export_html([traj_dir / "case1.csv", traj_dir / "case2.csv"], tmp_path / "berth.html", speed=2)
     page = out.read_text()
     assert "MeshCat.Viewer" in page and "handle_command_bytearray" in page
     assert not re.search(r"<script[^>]+src\s*=", page, re.I)

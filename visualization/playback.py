@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from fmu.errors import UserError
+from fmu.files import check_output_file
 from fmu.trajectory import Trajectory
 from visualization.layout import HarborLayout
 from visualization.output import write_files
@@ -266,9 +267,10 @@ def _scene_for(inputs: Iterable[str | os.PathLike], speed: float) -> tuple[list[
 
 
 def export_html(inputs: Iterable[str | os.PathLike], out_html: str | os.PathLike, speed: float = 1.0) -> Path:
-    """Write the offline viewer of the trajectories (CSV files and/or run directories) to ``out_html``."""
+    """Write the offline viewer of the trajectories (CSV files and/or run directories) to ``out_html``,
+    whose folder must exist (docs/reliability.md: the folder of an output file is never made)."""
+    out = check_output_file(out_html, field="html")
     trajectories, rec, layout, legend, duration = _scene_for(inputs, speed)
-    out = Path(out_html)
     page = viewer_page(rec, layout, legend, speed, duration, page_title(trajectories)).encode("utf-8")
     write_files(out.parent, {out.name: page}, "HTML file", inputs=input_files(trajectories))
     return out
