@@ -282,7 +282,7 @@ def test_video_gif_is_written_and_its_frames_read_back(tmp_path, capsys):
     from PIL import Image
 
     still, current = weather_pair(tmp_path)
-    out = tmp_path / "new" / "berth.gif"
+    out = tmp_path / "berth.gif"  # (its folder must exist: tests/test_hardening_fourth.py)
     assert main(["view", str(still), str(current), "--video", str(out), "--speed", "20"]) == 0
     assert capsys.readouterr().out.strip() == str(out)
     with Image.open(out) as video:
