@@ -14,6 +14,7 @@ refusal is a one-line :class:`~fmu.errors.UserError` naming the file.
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import csv
 import io
@@ -300,6 +301,26 @@ def parse_number(text: str, kind: type = float) -> float | int:
     if kind is float and not math.isfinite(value):
         raise ValueError(f"the number {text.strip()[:24]} overflows a float")
     return value
+
+
+def int_flag(text: str) -> int:
+    """The argparse type of an integer flag: :func:`parse_number`'s digits (``--episodes 1_0`` is
+    refused, not read as 10); argparse makes the error one line naming the flag."""
+    try:
+        return int(parse_number(text, int))
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"must be an integer, {exc}") from None
+
+
+def float_flag(text: str) -> float:
+    """The argparse type of a real flag: :func:`parse_number`'s finite decimal (``-1.5``, ``.5``, ``2e3``)."""
+    try:
+        return float(parse_number(text, float))
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"must be a number, {exc}") from None
+
+
+FLAG_TYPES = {int: int_flag, float: float_flag}  # a setting's default's type -> its flag's type
 
 
 def read_json(path: str | os.PathLike, what: str, max_bytes: int = MAX_TEXT_BYTES) -> Any:

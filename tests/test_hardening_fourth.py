@@ -17,6 +17,7 @@ import pytest
 
 from fmu.errors import UserError
 from refusals import assert_one_line
+from rlfd.cli import main
 from test_bad_input import _snapshot
 from test_hardening_second import _berth, _refused, tiny_run, traj_file  # noqa: F401 (fixtures)
 
@@ -243,3 +244,22 @@ def test_serve_refuses_the_broadcast_address_of_an_interface() -> None:
     for address in addresses:
         with pytest.raises(UserError, match="not an address"):
             check_listen_address(address, 7000)
+
+
+@pytest.mark.parametrize("argv, flag", [
+    (["train", "--algo", "sgac", "--case", "1", "--seed", "0", "--episodes", "1_0"], "--episodes"),
+    (["train", "--algo", "sgac", "--case", "1", "--seed", "0", "--episodes", "2", "--horizon", "1_0"], "--horizon"),
+    (["train", "--algo", "sgac", "--case", "1", "--seed", "0", "--episodes", "2", "--gamma", "0_9"], "--gamma"),
+    (["train", "--algo", "sgac", "--case", "1", "--seed", "0", "--episodes", "2", "--lr", "nan"], "--lr"),
+    (["eval", "RUN", "--episodes", "1_0"], "--episodes"),
+    (["view", "t.csv", "--speed", "1_0"], "--speed"),
+    (["sweep", "s.toml", "--workers", "\u0661"], "--workers"),
+    (["simulate", "--case", "1_0"], "--case"),
+])
+def test_every_numeric_flag_reads_a_decimal_only(argv: list[str], flag: str, tmp_path, capsys) -> None:
+    """argparse's int()/float() read '1_0' as 10 and '١' as 1: each flag goes through fmu.files.parse_number."""
+    out = tmp_path / "out"
+    with pytest.raises(SystemExit) as stop:  # argparse's own refusal: exit status 2, one line
+        main([*argv, "--out", str(out)] if argv[0] == "train" else argv)
+    line = assert_one_line(stop.value.code, capsys.readouterr().err, flag, unchanged=not out.exists())
+    assert "not a decimal number" in line

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from fmu.files import float_flag, int_flag
+
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     from rlfd.evaluation.robustness import MAX_CELLS
@@ -24,8 +26,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     sub.add_argument("--starts", metavar="N|FILE.csv", default=None,
                      help="test from start poses instead of --cases: N held-out poses of the harbour's approach region, "
                      "or a pose file with the header X,Y,psi_deg (as berth eval --starts); poses x speeds x directions")
-    sub.add_argument("--directions", type=int, default=8, metavar="K", help="directions, equally spaced (default 8)")
-    sub.add_argument("--wind", type=float, default=0.0, metavar="M/S",
+    sub.add_argument("--directions", type=int_flag, default=8, metavar="K", help="directions, equally spaced (default 8)")
+    sub.add_argument("--wind", type=float_flag, default=0.0, metavar="M/S",
                      help="also a steady wind of this speed, blowing the same way as each cell's current (default 0: "
                      "none; the goal of docs/robustness.md is judged without)")
     sub.add_argument("--own-case", action="store_true",
@@ -35,7 +37,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     sub.add_argument("--moor", action=argparse.BooleanOptionalAction, default=None,
                      help="test under the mooring task (the lines hold the ship at its first berthed state until T; "
                      "docs/robustness.md, \"Mooring\"); default: each run's own setting (moor_at_berth)")
-    sub.add_argument("--max-cells", type=int, default=MAX_CELLS, metavar="N",
+    sub.add_argument("--max-cells", type=int_flag, default=MAX_CELLS, metavar="N",
                      help=f"refuse a grid of more than N cells, one test episode each (default {MAX_CELLS:,}, about 3 h)")
     sub.add_argument("--quiet", action="store_true", help="no progress bar")
     sub.set_defaults(handler=run)

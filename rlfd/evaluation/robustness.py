@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from fmu.errors import UserError
-from fmu.files import TEMP_SUFFIX, atomic_write, check_not_an_input, write_csv
+from fmu.files import TEMP_SUFFIX, atomic_write, check_not_an_input, float_flag, int_flag, write_csv
 from rlfd.config import MAX_TEST_EPISODES
 
 TOP_SPEED = 0.25  # m/s: tau_u / d11 at full thrust, the hull's speed through the water
@@ -117,8 +117,8 @@ def cell_probe_parser(description: str, runs_help: str, out_required: bool = Fal
     the top speed) from ``--directions`` equally spaced directions, and a CSV of the rows."""
     parser = argparse.ArgumentParser(description=description)
     parser.add_argument("runs", type=Path, nargs="+", help=runs_help)
-    parser.add_argument("--speed", type=float, default=10.0, help="current speed, %% of the top speed (default 10)")
-    parser.add_argument("--directions", type=int, default=DIRECTIONS, help=f"directions (default {DIRECTIONS})")
+    parser.add_argument("--speed", type=float_flag, default=10.0, help="current speed, %% of the top speed (default 10)")
+    parser.add_argument("--directions", type=int_flag, default=DIRECTIONS, help=f"directions (default {DIRECTIONS})")
     parser.add_argument("--out", type=Path, required=out_required, default=None, help="CSV of the rows")
     return parser
 
@@ -260,7 +260,7 @@ def success_interval(cells: Sequence[Cell], level: float = 0.95, draws: int = 10
         return math.nan, math.nan, math.nan
     per_run, won = Counter((c.run, c.case) for c in feasible), Counter((c.run, c.case) for c in feasible if c.success)
     runs = sorted(per_run)
-    wins, sizes = (np.array([count[r] for r in runs], dtype=float) for count in (won, per_run))
+    wins, sizes = (np.array([count[r] for r in runs], dtype=float_flag) for count in (won, per_run))
     picks = np.random.default_rng(seed).integers(0, len(runs), size=(draws, len(runs)))
     rates = wins[picks].sum(axis=1) / sizes[picks].sum(axis=1)
     low, high = np.quantile(rates, [(1 - level) / 2, (1 + level) / 2])
