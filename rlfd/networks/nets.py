@@ -229,11 +229,23 @@ def td_grads(critic: EnsembleCritic, obs: torch.Tensor, act: torch.Tensor, y: to
     gw: list[torch.Tensor] = [None] * len(ws)  # type: ignore[list-item]
     gb: list[torch.Tensor] = [None] * len(ws)  # type: ignore[list-item]
     for i in range(last, -1, -1):
-        gw[i] = torch.bmm(acts[i].transpose(1, 2), g)  # baddbmm backward, batch2
+        gw[i] = _bmm(acts[i].transpose(1, 2), g)  # baddbmm backward, batch2
         gb[i] = g.sum(1, keepdim=True)  # the bias's broadcast, summed back (autograd's sum_to)
         if i > 0:
-            g = _threshold_backward(torch.bmm(g, ws[i].transpose(1, 2)), acts[i], 0)  # batch1, then relu
+            g = _threshold_backward(_bmm(g, ws[i].transpose(1, 2)), acts[i], 0)  # batch1, then relu
     return gw + gb
+
+
+def _bmm(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """``torch.bmm(a, b)``; a product with a single output column or a single inner term (the output
+    layer's, eq. 38) head by head with ``torch.mm``: MKL's batched gemm takes 3-7x the plain products'
+    time on those shapes and per-head ``mm`` gives the same bits (tests/test_learners.py, docs/benchmarks.md)."""
+    if b.shape[2] != 1 and b.shape[1] != 1:
+        return torch.bmm(a, b)
+    out = torch.empty(a.shape[0], a.shape[1], b.shape[2])
+    for j in range(a.shape[0]):
+        torch.mm(a[j], b[j], out=out[j])
+    return out
 
 
 def actor_forward(actor: nn.Sequential, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
