@@ -2,7 +2,8 @@
 achieved GFLOP/s against a same-run sgemm measurement of the same matrix shapes, and our TD3 against
 stable-baselines3's TD3 on the same environment with matched sizes, batch, gamma and one update per step.
 
-    python benchmarks/bench_learners.py [--episodes 100] [--min-steps 1000] [--backend twin|fmu] [--no-sb3] [--real-run]
+    python benchmarks/bench_learners.py [--episodes 100] [--min-steps 1000] [--backend twin|fmu] [--model known|learned|...]
+        [--mpbe-optimizer shooting|cem|mppi] [--no-sb3] [--real-run]
 
 Single torch thread, like training. Numbers depend on the machine and its load: run it on an idle machine.
 ``--real-run`` also times the shipped 700-episode SGAC run (examples/pretrained/sgac-case1/COMMAND: case 1,
@@ -25,7 +26,7 @@ import numpy as np
 import torch
 
 from fmu.task import ACT_DIM, OBS_DIM
-from rlfd.config import field_default, make_config
+from rlfd.config import MODELS, MPBE_OPTIMIZERS, field_default, make_config
 from rlfd.networks.nets import ACTOR_HIDDEN, CRITIC_HIDDEN
 
 Matmul = tuple[int, int, int, float]  # (m, k, n, times per update): an (m, k) @ (k, n) product
@@ -41,16 +42,18 @@ class Keep:
 
 
 def ours(algo: str, episodes: int, backend: str, model: str, batch: int, warmup: int = 256,
-         min_steps: int = 1000, keep: Keep | None = None) -> tuple[float, int]:
+         min_steps: int = 1000, keep: Keep | None = None, optimizer: str | None = None) -> tuple[float, int]:
     """Steady-state steps/s of ``rlfd.training.train.train`` for ``algo``: from metrics.csv's steps and wall_time,
     counted after twice the warm-up so start-up and warm-up do not count. When early episodes crash and
     ``episodes`` gives fewer than ``min_steps`` such steps, the run is resumed with twice the episodes
     until it has them (the first episode after each resume is not counted: it carries the final test).
-    ``keep`` (a :class:`Keep`) receives the trainer, whose learner is then timed on its own."""
+    ``keep`` (a :class:`Keep`) receives the trainer, whose learner is then timed on its own; ``optimizer`` is
+    MPBE's (the config's default when None; the learners without MPBE ignore it)."""
     from rlfd.training.train import train
 
+    chosen = {} if optimizer is None else {"mpbe_optimizer": optimizer}
     cfg = make_config(algo, drop_foreign=True, backend=backend, episodes=episodes, seed=0, warmup_steps=warmup, model=model,
-                      batch_size=batch, eval_every=10**6, checkpoint_every=10**6)
+                      batch_size=batch, eval_every=10**6, checkpoint_every=10**6, **chosen)
     keep = keep if keep is not None else Keep()
     with tempfile.TemporaryDirectory() as tmp:
         run, resumed = Path(tmp) / "run", set()
@@ -222,7 +225,9 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=100, help="training episodes per learner")
     parser.add_argument("--backend", default="twin", choices=("twin", "fmu"))
-    parser.add_argument("--model", default="known", choices=("known", "learned"), help="MPBE dynamics")
+    parser.add_argument("--model", default="known", choices=[m for m in MODELS], help="MPBE dynamics")
+    parser.add_argument("--mpbe-optimizer", default=field_default("mpbe_optimizer"),
+                        choices=[o for o in MPBE_OPTIMIZERS if o != "nmpc"], help="MPBE's optimiser")
     parser.add_argument("--batch-size", type=int, default=field_default("batch_size"))
     parser.add_argument("--algos", default="td3,sgac,mpddpg,mpddpg-smbc")
     parser.add_argument("--min-steps", type=int, default=1000,
@@ -233,20 +238,22 @@ def main() -> int:
     torch.set_num_threads(1)
     b = args.batch_size
     print("command: OMP_NUM_THREADS=" + os.environ.get("OMP_NUM_THREADS", "(unset)") + " python " + " ".join(sys.argv))
-    print(f"torch {torch.__version__}, 1 thread, backend {args.backend}, MPBE model {args.model}, "
-          f"{args.episodes} episodes each, batch {b}", flush=True)
+    print(f"torch {torch.__version__}, 1 thread, backend {args.backend}, MPBE model {args.model}, MPBE optimiser "
+          f"{args.mpbe_optimizer}, {args.episodes} episodes each, batch {b}", flush=True)
     print("steps/s: environment + update steps per second of the training loop (MPBE labels included);\n"
           "update: one learner.update() on its trained buffers; limit: the same matrix products as single\n"
           "torch.mm calls; both best of 9 alternated blocks; ratio = update / limit (1.0 = nothing but sgemm);\n"
           "MMAC: multiply-adds of one update (the actor's share / policy delay); GFLOP/s = 2 MAC / time", flush=True)
     rates: dict[str, float] = {}
     td3_steps, td3_update_ratio = 0, float("nan")
-    floors: dict[str, float] = {}  # seconds per step that the training loop cannot go below (sgemm limit + label)
+    limits: dict[str, float] = {}  # seconds of one update's matrix products as plain sgemm
+    labels: dict[str, float] = {}  # seconds of one MPBE label (0 without MPBE)
     header = f"{'learner':12s} {'steps/s':>8s} {'update':>9s} {'MMAC':>6s} {'GFLOP/s':>8s} {'limit':>9s} {'lim GF/s':>8s} {'ratio':>6s}"
     lines = []
     for algo in args.algos.split(","):
         keep = Keep()
-        rate, steps = ours(algo, args.episodes, args.backend, args.model, b, min_steps=args.min_steps, keep=keep)
+        rate, steps = ours(algo, args.episodes, args.backend, args.model, b, min_steps=args.min_steps, keep=keep,
+                           optimizer=args.mpbe_optimizer)
         learner = keep.trainer.learner
         rates[algo] = rate
         matmuls = update_matmuls(algo, b, learner.cfg.actor_delay)
@@ -257,10 +264,9 @@ def main() -> int:
         if algo == "td3":
             td3_steps, td3_update_ratio = steps, ratio
         extra = ""
-        floors[algo] = t_limit
+        limits[algo], labels[algo] = t_limit, 0.0
         if learner.mpbe is not None:
-            t_label = label_time(learner)
-            floors[algo] += t_label
+            t_label = labels[algo] = label_time(learner)
             extra = f"  (MPBE label {t_label * 1e6:.0f} us/step"
             if learner.cfg.model == "learned":
                 extra += f", f_hat fit {fit_time(learner) * 1e3:.1f} ms/episode"
@@ -271,14 +277,18 @@ def main() -> int:
         if len(lines) == 1:
             print(header)
         print(lines[-1], flush=True)
-    print(f"\ntargets (issue 12; judged on an idle machine):")
-    print(f"  our TD3 update / same-run matmul limit: {td3_update_ratio:.2f}x (target <= 2x): {verdict(td3_update_ratio <= 2)}")
+    print("\ntargets (issue 29: ratios of this one run; judged on an idle machine):")
+    print(f"  our TD3 update / same-run matmul limit: {td3_update_ratio:.2f}x (target <= 1.3x): "
+          f"{verdict(td3_update_ratio <= 1.3)}")
     if "sgac" in rates:
-        print(f"  SGAC env+update steps/s: {rates['sgac']:.0f} (target >= 800): {verdict(rates['sgac'] >= 800)}")
         t_env = env_step_time(args.backend)
-        ceiling = 1.0 / (floors["sgac"] + t_env)
-        print(f"    ceiling on this machine: {ceiling:.0f} steps/s with the update at the sgemm limit (limit + MPBE label "
-              f"{floors['sgac'] * 1e3:.3f} ms + env step {t_env * 1e3:.3f} ms per step)")
+        t_limit, t_label = limits["sgac"], labels["sgac"]
+        ceiling = 1.0 / (t_limit + t_label + t_env)
+        share = rates["sgac"] / ceiling
+        print(f"  SGAC env+update steps/s / same-run ceiling: {rates['sgac']:.0f} / {ceiling:.0f} = {share:.2f} "
+              f"(target >= 0.85): {verdict(share >= 0.85)}")
+        print(f"    ceiling: the update at its matmul limit {t_limit * 1e3:.3f} ms + MPBE label {t_label * 1e3:.3f} ms "
+              f"(optimiser {args.mpbe_optimizer}, model {args.model}) + env step {t_env * 1e3:.3f} ms per step")
     if not args.no_sb3 and "td3" in rates:
         sb3_rate, version = sb3_td3(td3_steps, args.backend, b)
         print(f"  SB3 TD3 {version}: {sb3_rate:.1f} env+update steps/s ({td3_steps} steps); our TD3 / SB3 TD3: "
@@ -286,9 +296,9 @@ def main() -> int:
     if args.real_run:
         seconds = real_run()
         print(f"  700-episode SGAC run (case 1, FMU backend, learned model; the pretrained run's COMMAND): "
-              f"{seconds / 60:.2f} min (target < 2.5 min): {verdict(seconds < 150)}")
+              f"{seconds / 60:.2f} min (issue 12's target < 2.5 min): {verdict(seconds < 150)}")
     else:
-        print("  700-episode SGAC run (case 1, FMU, learned model, target < 2.5 min): not run; add --real-run")
+        print("  700-episode SGAC run (case 1, FMU, learned model, issue 12's target < 2.5 min): not run; add --real-run")
     return 0
 
 
