@@ -111,7 +111,8 @@ def update_matmuls(algo: str, b: int, actor_delay: int) -> list[Matmul]:
     heads = 1 if algo.startswith("mpddpg") else 2
     n = 2 * b if algo == "mpddpg-smbc" else b  # SM & BC: a batch from each buffer
     critic = actor_forward(n) + critic_forward(n, heads) + critic_forward(n, heads) + critic_backward(n, heads)  # target, step
-    actor = actor_forward(b) + critic_forward(b, 1) + q1_input_backward(b) + actor_backward(b)  # eq. (18) / (35)
+    q1_hidden = critic_forward(b, 1)[:2]  # Q_1's hidden layers: its gradient needs their ReLU masks, not Q_1 itself
+    actor = actor_forward(b) + q1_hidden + q1_input_backward(b) + actor_backward(b)  # eq. (18) / (35)
     if algo == "sgac":
         actor += actor_forward(b)  # D under the updated actor, eq. (37)
     if algo == "mpddpg-smbc":

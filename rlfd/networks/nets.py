@@ -51,15 +51,8 @@ class EnsembleCritic(nn.Module):
         return x.squeeze(-1)
 
     def values(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
-        """``forward`` under torch.no_grad(), ReLU in place (the same numbers): the targets' evaluation."""
-        params = layers(self)
-        x = torch.cat([obs, act], -1).expand(self.n, -1, -1)
-        last = len(params) // 2 - 1
-        for i, (w, b) in enumerate(zip(params[:last + 1], params[last + 1:])):
-            x = torch.baddbmm(b, x, w)
-            if i < last:
-                x = torch.relu_(x)
-        return x.squeeze(-1)
+        """``forward`` under torch.no_grad() (:func:`ensemble_layers`, the same numbers): the targets' evaluation."""
+        return ensemble_layers(self, obs, act)[-1].squeeze(-1)
 
     def q1(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
         """The first head alone, (B,): what the actor ascends (eq. 18, 35). Its weights are detached, so a
@@ -189,8 +182,14 @@ def make_model(in_dim: int, out_dim: int, hidden: int = MODEL_HIDDEN) -> nn.Sequ
 # threshold_backward, tanh_backward, sum_to as sum(dim, keepdim)), in the same order of accumulation,
 # so the gradients are bit-identical to loss.backward()'s; tests/test_learners.py checks it. Call them under
 # torch.no_grad() (one context per step: entering one costs as much as a small kernel).
-_threshold_backward = torch.ops.aten.threshold_backward
+_threshold_backward = torch.ops.aten.threshold_backward.grad_input
 _tanh_backward = torch.ops.aten.tanh_backward
+
+
+def _relu_backward_(g: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
+    """ReLU's ``threshold_backward(g, act, 0)`` written into ``g`` itself (a product made for it): the same
+    kernel and numbers without a new tensor."""
+    return _threshold_backward(g, act, 0, grad_input=g)
 
 
 def layers(net: nn.Module) -> list[torch.Tensor]:
@@ -215,15 +214,9 @@ def td_grads(critic: EnsembleCritic, obs: torch.Tensor, act: torch.Tensor, y: to
     ``count`` is the number of samples each mean runs over (default: the batch; MP-DDPG SM & BC's two
     halves, eq. 30, each their own half)."""
     params = layers(critic)
-    ws, bs = params[:len(params) // 2], params[len(params) // 2:]
-    x = torch.cat([obs, act], -1).expand(critic.n, -1, -1)
-    acts = [x]
+    ws = params[:len(params) // 2]
+    *acts, x = ensemble_layers(critic, obs, act)
     last = len(ws) - 1
-    for i, (w, b) in enumerate(zip(ws, bs)):
-        x = torch.baddbmm(b, x, w)
-        if i < last:
-            x = torch.relu_(x)  # in place: baddbmm's backward needs its operands, not its result
-            acts.append(x)
     # d/dq of mean((q - y)^2) = (1/count) * (2 (q - y)), pow and mean backward; times 2 is exact
     g = torch.sub(x.squeeze(-1), y).mul_(2.0 * mean_grad(count or y.shape[0])).unsqueeze(-1)
     gw: list[torch.Tensor] = [None] * len(ws)  # type: ignore[list-item]
@@ -232,8 +225,24 @@ def td_grads(critic: EnsembleCritic, obs: torch.Tensor, act: torch.Tensor, y: to
         gw[i] = _bmm(acts[i].transpose(1, 2), g)  # baddbmm backward, batch2
         gb[i] = g.sum(1, keepdim=True)  # the bias's broadcast, summed back (autograd's sum_to)
         if i > 0:
-            g = _threshold_backward(_bmm(g, ws[i].transpose(1, 2)), acts[i], 0)  # batch1, then relu
+            g = _relu_backward_(_bmm(g, ws[i].transpose(1, 2)), acts[i])  # batch1, then relu
     return gw + gb
+
+
+def ensemble_layers(critic: EnsembleCritic, obs: torch.Tensor, act: torch.Tensor) -> list[torch.Tensor]:
+    """``critic.forward`` under no_grad, layer by layer: [the input (n, B, in), the hidden activations, the
+    output (n, B, 1)], ReLU in place (the same kernels and numbers as ``forward``)."""
+    params = layers(critic)
+    ws, bs = params[:len(params) // 2], params[len(params) // 2:]
+    x = torch.cat([obs, act], -1).expand(critic.n, -1, -1)
+    outs = [x]
+    last = len(ws) - 1
+    for i, (w, b) in enumerate(zip(ws, bs)):
+        x = torch.baddbmm(b, x, w)
+        if i < last:
+            x = torch.relu_(x)  # in place: baddbmm's backward needs its operands, not its result
+        outs.append(x)
+    return outs
 
 
 def _bmm(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
@@ -262,16 +271,14 @@ def q1_action_grad(critic: EnsembleCritic, obs: torch.Tensor, mu: torch.Tensor, 
     x = torch.cat([obs, mu], -1)
     acts = [x]
     last = len(ws) - 1
-    for i, (w, b) in enumerate(zip(ws, bs)):
-        x = torch.addmm(b, x, w)
-        if i < last:
-            x = torch.relu_(x)
-            acts.append(x)
+    for i, (w, b) in enumerate(zip(ws[:last], bs[:last])):  # the hidden layers (Q_1 itself is not needed)
+        x = torch.relu_(torch.addmm(b, x, w))
+        acts.append(x)
     g = g.unsqueeze(-1)
     for i in range(last, -1, -1):
         g = torch.mm(g, ws[i].t())  # addmm backward, mat1 (mm_mat1_backward, row-major input)
         if i > 0:
-            g = _threshold_backward(g, acts[i], 0)
+            g = _relu_backward_(g, acts[i])
     return g.narrow(-1, obs.shape[-1], mu.shape[-1])  # cat backward
 
 
@@ -281,7 +288,7 @@ def actor_grads(actor: nn.Sequential, obs: torch.Tensor, hidden: torch.Tensor, m
     g2 = _tanh_backward(g_mu, mu)
     g_w2 = torch.mm(g2.t(), hidden)  # mm_mat2_backward of the column-major W^T, transposed back
     g_b2 = g2.sum(0, keepdim=True).view(-1)
-    g1 = _threshold_backward(torch.mm(g2, layers(actor)[2]), hidden, 0)
+    g1 = _relu_backward_(torch.mm(g2, layers(actor)[2]), hidden)
     g_w0 = torch.mm(g1.t(), obs)
     g_b0 = g1.sum(0, keepdim=True).view(-1)
     return [g_w0, g_b0, g_w2, g_b2]
@@ -304,5 +311,5 @@ def mlp_mse_grads(seq: nn.Sequential, x: torch.Tensor, target: torch.Tensor) -> 
     for i in range(len(linears) - 1, -1, -1):
         grads[:0] = [torch.mm(g.t(), acts[i]), g.sum(0, keepdim=True).view(-1)]  # W, b (as in actor_grads)
         if i > 0:
-            g = _threshold_backward(torch.mm(g, linears[i].weight), acts[i], 0)
+            g = _relu_backward_(torch.mm(g, linears[i].weight), acts[i])
     return grads, err
