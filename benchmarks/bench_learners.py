@@ -181,6 +181,36 @@ def env_step_time(backend: str, steps: int = 200, repeats: int = 5) -> float:
     return best_time(step, steps, repeats)
 
 
+def interleaved_times(learner, backend: str, steps: int = 100, repeats: int = 5) -> tuple[float, float, float]:
+    """Seconds per MPBE label, environment step and update when they alternate as in the training loop
+    (label, env step, update; best of ``repeats`` blocks of ``steps``): each runs after the others have
+    used the caches, unlike :func:`label_time`, :func:`env_step_time` and :func:`update_and_limit`."""
+    from rlfd.envs.factory import make_env
+
+    env = make_env(make_config("sgac", backend=backend))
+    rng = np.random.default_rng(0)
+    env.reset(seed=0)
+    rows = next(iter(learner.buffers.values())).all()
+    state, prev = rows.state[-1].double().numpy(), rows.prev_act[-1].double().numpy()
+    best = [float("inf")] * 3
+    for _ in range(repeats):
+        spent = [0.0] * 3
+        for _ in range(steps):
+            t0 = time.perf_counter()
+            learner.expert(state, prev)
+            t1 = time.perf_counter()
+            *_, terminated, truncated, _ = env.step(rng.uniform(-1.0, 1.0, 2))
+            t2 = time.perf_counter()
+            if terminated or truncated:
+                env.reset()
+            t3 = time.perf_counter()
+            learner.update()
+            t4 = time.perf_counter()
+            spent = [spent[0] + t1 - t0, spent[1] + t2 - t1, spent[2] + t4 - t3]
+        best = [min(b, t / steps) for b, t in zip(best, spent)]
+    return best[0], best[1], best[2]
+
+
 def fit_time(learner, repeats: int = 3) -> float:
     """Seconds of f_hat's fit after one episode (``model_updates`` gradient steps)."""
     return best_time(learner.end_episode, 1, repeats)
@@ -249,6 +279,7 @@ def main() -> int:
     td3_steps, td3_update_ratio = 0, float("nan")
     limits: dict[str, float] = {}  # seconds of one update's matrix products as plain sgemm
     labels: dict[str, float] = {}  # seconds of one MPBE label (0 without MPBE)
+    sgac_learner = None  # SGAC's trained learner, timed in the loop's order for the ceiling
     header = f"{'learner':12s} {'steps/s':>8s} {'update':>9s} {'MMAC':>6s} {'GFLOP/s':>8s} {'limit':>9s} {'lim GF/s':>8s} {'ratio':>6s}"
     lines = []
     for algo in args.algos.split(","):
@@ -256,6 +287,8 @@ def main() -> int:
         rate, steps = ours(algo, args.episodes, args.backend, args.model, b, min_steps=args.min_steps, keep=keep,
                            optimizer=args.mpbe_optimizer)
         learner = keep.trainer.learner
+        if algo == "sgac":
+            sgac_learner = learner
         rates[algo] = rate
         matmuls = update_matmuls(algo, b, learner.cfg.actor_delay)
         torch.set_flush_denormal(True)  # as rlfd.training.trainer.Trainer.run trains (subnormals flushed)
@@ -290,6 +323,11 @@ def main() -> int:
               f"(target >= 0.85): {verdict(share >= 0.85)}")
         print(f"    ceiling: the update at its matmul limit {t_limit * 1e3:.3f} ms + MPBE label {t_label * 1e3:.3f} ms "
               f"(optimiser {args.mpbe_optimizer}, model {args.model}) + env step {t_env * 1e3:.3f} ms per step")
+        torch.set_flush_denormal(True)
+        i_label, i_env, i_update = interleaved_times(sgac_learner, args.backend)
+        torch.set_flush_denormal(False)
+        print(f"    interleaved as in the training loop: MPBE label {i_label * 1e3:.3f} ms + env step {i_env * 1e3:.3f} ms "
+              f"+ update {i_update * 1e3:.3f} ms per step = {1.0 / (i_label + i_env + i_update):.0f} steps/s")
     if not args.no_sb3 and "td3" in rates:
         sb3_rate, version = sb3_td3(td3_steps, args.backend, b)
         print(f"  SB3 TD3 {version}: {sb3_rate:.1f} env+update steps/s ({td3_steps} steps); our TD3 / SB3 TD3: "

@@ -175,6 +175,19 @@ def test_learner_benchmark_times_the_training_env_step_alone():
     assert 1e-6 < seconds < 0.05
 
 
+def test_learner_benchmark_times_label_env_step_and_update_in_the_loops_order():
+    """The ceiling's pieces again, alternating as in training (label, env step, update), on a trained SGAC
+    learner, with MPBE's optimiser as chosen."""
+    bench = load_learner_benchmark()
+    keep = bench.Keep()
+    bench.ours("sgac", 1, "twin", "known", 16, warmup=20, min_steps=40, keep=keep, optimizer="mppi")
+    learner = keep.trainer.learner
+    assert learner.cfg.mpbe_optimizer == "mppi"
+    updates = learner.updates
+    label, env, update = bench.interleaved_times(learner, "twin", steps=20, repeats=2)
+    assert all(1e-7 < t < 0.5 for t in (label, env, update)) and learner.updates == updates + 40
+
+
 def cli(*args: str, **kw) -> subprocess.CompletedProcess:
     return subprocess.run(BERTH + list(args), capture_output=True, text=True, timeout=300, **kw)
 
