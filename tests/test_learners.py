@@ -566,6 +566,33 @@ def test_hand_derived_gradients_are_autograds_bit_for_bit(algo):
     assert fused.imitation_weight == reference.imitation_weight
 
 
+def bits(t: torch.Tensor) -> torch.Tensor:
+    """The float32 bit patterns (torch.equal holds -0.0 and +0.0 equal)."""
+    return t.contiguous().view(-1).view(torch.int32)
+
+
+@pytest.mark.parametrize("heads", [1, 2, 3])
+@pytest.mark.parametrize("batch", [24, 256])
+@pytest.mark.parametrize("flush", [False, True])
+def test_output_layer_products_are_bmms_bit_for_bit(heads, batch, flush):
+    """The critics' output-layer gradients (rlfd.networks.nets._bmm: head by head, or an outer product as a * b + 0)
+    equal torch.bmm's bit for bit, the signs of exact zeros included, with and without subnormals flushed."""
+    from rlfd.networks.nets import _bmm
+
+    gen = torch.Generator().manual_seed(heads * batch)
+    before = torch.set_flush_denormal(flush)
+    try:
+        for scale in (1.0, 1e-3, 1e-30, 1e-42):
+            acts = torch.relu(torch.randn(heads, batch, 100, generator=gen))
+            g = torch.randn(heads, batch, 1, generator=gen) * scale
+            w = torch.randn(heads, 100, 1, generator=gen)
+            g[0, 0, 0], g[-1, -1, 0], w[0, 3, 0], w[-1, 4, 0] = 0.0, -0.0, -0.0, 0.0  # exact zeros of both signs
+            for a, b in ((acts.transpose(1, 2), g), (g, w.transpose(1, 2))):  # the weights' gradient, the input's
+                assert torch.equal(bits(_bmm(a, b)), bits(torch.bmm(a, b)))
+    finally:
+        torch.set_flush_denormal(before)
+
+
 def test_learned_model_fit_is_autograds_bit_for_bit():
     """f_hat's fit with hand-derived gradients equals the autograd loop it replaces (eq. 22, MSE), bit for bit."""
     from fmu.twin import euler_step

@@ -246,11 +246,15 @@ def ensemble_layers(critic: EnsembleCritic, obs: torch.Tensor, act: torch.Tensor
 
 
 def _bmm(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """``torch.bmm(a, b)``; a product with a single output column or a single inner term (the output
-    layer's, eq. 38) head by head with ``torch.mm``: MKL's batched gemm takes 3-7x the plain products'
-    time on those shapes and per-head ``mm`` gives the same bits (tests/test_learners.py, docs/benchmarks.md)."""
-    if b.shape[2] != 1 and b.shape[1] != 1:
+    """``torch.bmm(a, b)`` bit for bit, faster on the output layer's shapes (eq. 38): MKL's batched gemm takes
+    3-7x the plain products' time when the inner or the output dimension is 1 (docs/benchmarks.md). Two or
+    more heads with a single output column run head by head through ``torch.mm`` (the same bits); with a
+    single inner term (an outer product per head) as ``a * b + 0``: each entry is one rounded product, and
+    the batched gemm forms it as 0 + a_i b_j, so that a zero product is +0 (tests/test_learners.py)."""
+    if a.shape[0] == 1 or (a.shape[2] != 1 and b.shape[2] != 1):
         return torch.bmm(a, b)
+    if a.shape[2] == 1:
+        return torch.mul(a, b).add_(0.0)
     out = torch.empty(a.shape[0], a.shape[1], b.shape[2])
     for j in range(a.shape[0]):
         torch.mm(a[j], b[j], out=out[j])
