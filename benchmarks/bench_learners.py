@@ -269,8 +269,11 @@ def main() -> int:
     torch.set_num_threads(1)
     b = args.batch_size
     print("command: OMP_NUM_THREADS=" + os.environ.get("OMP_NUM_THREADS", "(unset)") + " python " + " ".join(sys.argv))
+    from rlfd.networks.output_layer import in_use
+
+    kernel = "C kernel" if in_use(2, b, CRITIC_HIDDEN) else "torch.baddbmm (the C kernel does not match it here)"
     print(f"torch {torch.__version__}, 1 thread, backend {args.backend}, MPBE model {args.model}, MPBE optimiser "
-          f"{args.mpbe_optimizer}, {args.episodes} episodes each, batch {b}", flush=True)
+          f"{args.mpbe_optimizer}, {args.episodes} episodes each, batch {b}; the critics' output layer: {kernel}", flush=True)
     print("steps/s: environment + update steps per second of the training loop (MPBE labels included);\n"
           "update: one learner.update() on its trained buffers; limit: the same matrix products as single\n"
           "torch.mm calls; both best of 9 alternated blocks; ratio = update / limit (1.0 = nothing but sgemm);\n"

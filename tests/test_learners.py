@@ -593,6 +593,27 @@ def test_output_layer_products_are_bmms_bit_for_bit(heads, batch, flush):
         torch.set_flush_denormal(before)
 
 
+@pytest.mark.parametrize("shape", [(2, 256, 100), (2, 512, 100), (3, 24, 100), (1, 256, 100), (2, 1, 100)])
+def test_output_layer_is_baddbmms_bit_for_bit(shape):
+    """The critics' output layer (rlfd.networks.output_layer: the C kernel where it checked out for the shape,
+    else torch.baddbmm) equals torch.baddbmm in every bit, exact zeros and subnormals flushed or not."""
+    from rlfd.networks import output_layer as ol
+
+    gen = torch.Generator().manual_seed(sum(shape))
+    for flush in (False, True):
+        before = torch.set_flush_denormal(flush)
+        try:
+            for scale in (1.0, 1e-20, 1e-40):
+                h = torch.relu(torch.randn(*shape, generator=gen))
+                h[0, 0, :10] = 0.0
+                w = torch.randn(shape[0], shape[2], 1, generator=gen) * scale
+                b = torch.randn(shape[0], 1, 1, generator=gen)
+                with torch.no_grad():
+                    assert torch.equal(bits(ol.output_layer(b, h, w)), bits(torch.baddbmm(b, h, w)))
+        finally:
+            torch.set_flush_denormal(before)
+
+
 def test_learned_model_fit_is_autograds_bit_for_bit():
     """f_hat's fit with hand-derived gradients equals the autograd loop it replaces (eq. 22, MSE), bit for bit."""
     from fmu.twin import euler_step

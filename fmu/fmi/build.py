@@ -180,6 +180,22 @@ def compile_library(compiler: str, source_dir: Path, c_files: Sequence[str], lib
     _check_compiled(result.returncode, result.stderr, compiler, identifier)
 
 
+def cached_library(name: str, source: Path, identifier: str, flags: Sequence[str] = (), headers: Sequence[Path] = ()) -> Path:
+    """The shared library of the one C file ``source`` (:func:`compile_library` with the extra ``flags``), built
+    on first use and cached as ``cache_root()/kernels/<name>-<hash>.so`` by a hash of the source, its
+    ``headers``, the compiler and every flag; written atomically. Used for MPBE's C rollout and the critics'
+    output layer (rlfd.networks.output_layer)."""
+    compiler = find_compiler()
+    sources = source.read_bytes() + b"".join(h.read_bytes() for h in headers)
+    key = hashlib.sha256(sources + " ".join((compiler, *c_flags(), *flags, *LIBS)).encode()).hexdigest()[:20]
+    path = cache_root() / "kernels" / f"{name}-{key}.so"
+    if not path.is_file():  # the FMUs' compile step (its flags, its one-line error), renamed into place when done
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_output(path) as partial:
+            compile_library(compiler, source.parent, [source.name], partial, identifier, flags)
+    return path
+
+
 @contextlib.contextmanager
 def _cross_compiles(jobs: Sequence[tuple[str, list[str], str]]) -> Iterator[None]:
     """Run the cross compiles ``jobs`` (compiler, command, identifier) while the block runs (the native

@@ -13,7 +13,6 @@ contraction into FMAs) and cached.
 from __future__ import annotations
 
 import ctypes
-import hashlib
 import warnings
 from collections.abc import Callable
 from pathlib import Path
@@ -23,9 +22,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from fmu.fmi.build import LIBS, C_DIR as FMU_C_DIR, c_flags, cache_root, compile_library, find_compiler
+from fmu.fmi.build import C_DIR as FMU_C_DIR, cached_library
 from fmu.errors import UserError
-from fmu.files import atomic_output
 from fmu.task import (ACT_DIM, DISTANCE_LOG_OFFSET, DIVERGED_SPEED, DIVERGED_YAW_RATE, DRIFT_DIM, OBS_BOUND, OBS_DIM,
                       STATE_DIM, BerthTask, box_rule, drift_features, observation_constants)
 from fmu.vessel import ACTION_HIGH, EULER
@@ -61,14 +59,7 @@ def library() -> Any:
     global _LIBRARY
     if _LIBRARY is not None:
         return _LIBRARY
-    compiler = find_compiler()
-    sources = SOURCE.read_bytes() + (INCLUDE / "governor.h").read_bytes()
-    key = hashlib.sha256(sources + " ".join((compiler, *c_flags(), *KERNEL_FLAGS, *LIBS)).encode()).hexdigest()[:20]
-    path = cache_root() / "kernels" / f"mpbe_rollout-{key}.so"
-    if not path.is_file():  # the FMUs' compile step (its flags, its one-line error), renamed into place when done
-        path.parent.mkdir(parents=True, exist_ok=True)
-        with atomic_output(path) as partial:
-            compile_library(compiler, SOURCE.parent, [SOURCE.name], partial, "MPBE's rollout", (*KERNEL_FLAGS, "-I", str(INCLUDE)))
+    path = cached_library("mpbe_rollout", SOURCE, "MPBE's rollout", (*KERNEL_FLAGS, "-I", str(INCLUDE)), [INCLUDE / "governor.h"])
     lib = ctypes.CDLL(str(path))
     # arrays go in as addresses (ctypes' ndpointer checks cost more than the call): RolloutKernel owns
     # them, C-contiguous float64 and int32

@@ -16,6 +16,7 @@ import torch
 from torch import nn
 
 from fmu.task import ACT_DIM, OBS_DIM
+from rlfd.networks.output_layer import output_layer
 
 ACTOR_HIDDEN = 30
 CRITIC_HIDDEN = 100
@@ -238,9 +239,10 @@ def ensemble_layers(critic: EnsembleCritic, obs: torch.Tensor, act: torch.Tensor
     outs = [x]
     last = len(ws) - 1
     for i, (w, b) in enumerate(zip(ws, bs)):
-        x = torch.baddbmm(b, x, w)
         if i < last:
-            x = torch.relu_(x)  # in place: baddbmm's backward needs its operands, not its result
+            x = torch.relu_(torch.baddbmm(b, x, w))  # in place: baddbmm's backward needs its operands, not its result
+        else:
+            x = output_layer(b, x, w)  # baddbmm's bits, faster (rlfd.networks.output_layer)
         outs.append(x)
     return outs
 
