@@ -30,8 +30,9 @@ from fmu.vessel import PAPER_HULL, PAPER_VESSEL, Hull, VesselParams
 
 DEFAULT_HORIZON = 30  # steps of 1 s: long enough to see the berth from every paper case (docs/nmpc.md)
 YAW_MARGIN = math.radians(0.2)  # kept below the 5 deg/s limit: the plan is exact, the vessel may not be
-WALL_PENALTY = 1e3  # per metre of slack beyond the redundancy box or with the stern out of the water
-STERN_MARGIN = 0.05  # m: the stern corner kept this far inside the water
+WALL_PENALTY = 1e5  # per metre of slack: an exact L1 penalty, so the walls are hard whenever a plan can keep them
+BOX_MARGIN = 0.01  # m: the reference point kept this far inside the redundancy box
+HULL_MARGIN = 0.05  # m: every corner of the hull polygon kept this far inside the water
 SMOOTH = 1e-8
 
 
@@ -87,8 +88,6 @@ class NMPC:
         cost, g, walls = 0, [], []  # g: the model's equalities; walls: >= 0
         g.append(S[:, 0] - P[:6])
         prev = P[6:8]
-        x_min, x_max, y_min, y_max = box
-        wx_min, wx_max, wy_min, wy_max = water
         for k in range(n):
             g.append(S[:, k + 1] - step(S[:, k], A[:, k]))
             s_next = S[:, k + 1]
@@ -99,11 +98,7 @@ class NMPC:
             cost += d + ca.log(d + DISTANCE_LOG_OFFSET) + task.action_change_weight * ca.sqrt(ca.sumsqr(change) + SMOOTH)
             cost += WALL_PENALTY * E[k]
             prev = A[:, k]
-            bx, by = s_next[3], s_next[4]
-            sx, sy = bx - hull.length * ca.cos(s_next[5]), by - hull.length * ca.sin(s_next[5])
-            walls += [bx - x_min + E[k], x_max - bx + E[k], by - y_min + E[k], y_max - by + E[k],  # >= 0
-                  sx - wx_min - STERN_MARGIN + E[k], wx_max - STERN_MARGIN - sx + E[k],
-                  sy - wy_min - STERN_MARGIN + E[k], wy_max - STERN_MARGIN - sy + E[k]]
+            walls += [c + E[k] for c in wall_clearances(ca, s_next, hull, water, box)]  # >= 0
         w = ca.vertcat(ca.vec(S), ca.vec(A), E)
         self._nlp = ca.nlpsol("nmpc", "ipopt", {"x": w, "f": cost, "g": ca.vertcat(*g, *walls), "p": P}, {
             "ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.max_iter": max_iter,
@@ -118,7 +113,7 @@ class NMPC:
         lbw[ns:ns + na], ubw[ns:ns + na] = -1.0, 1.0
         lbw[ns + na:] = 0.0
         self._lbw, self._ubw = lbw, ubw
-        n_eq, n_wall = 6 * (n + 1), 8 * n
+        n_eq, n_wall = 6 * (n + 1), len(walls)
         g_walls = np.arange(n_eq, n_eq + n_wall)
         self._lbg, self._ubg = np.zeros(n_eq + n_wall), np.zeros(n_eq + n_wall)
         self._ubg[g_walls] = np.inf
@@ -161,6 +156,25 @@ class NMPC:
         x = np.asarray(sol["x"]).ravel()
         self._warm = {"x": x, "lam_x": np.asarray(sol["lam_x"]).ravel(), "lam_g": np.asarray(sol["lam_g"]).ravel()}
         return np.clip(x[ns:ns + 2], -1.0, 1.0)
+
+
+def wall_clearances(ca: Any, state: Any, hull: Hull, water: tuple[float, float, float, float],
+                     box: tuple[float, float, float, float]) -> list[Any]:
+    """The harbour constraints of one predicted ``state`` as expressions that are >= 0 when held: the reference
+    point (the bow) ``BOX_MARGIN`` inside the redundancy box, every corner of ``hull.polygon()`` (the contact
+    hull of fmu.harbor.collision) ``HULL_MARGIN`` inside the water."""
+    x, y, psi = state[3], state[4], state[5]
+    c, s = ca.cos(psi), ca.sin(psi)
+    out = _inside(x, y, box, BOX_MARGIN)
+    for px, py in hull.polygon():  # body frame, reference point at the origin, eq. (1)'s rotation
+        out += _inside(x + c * px - s * py, y + s * px + c * py, water, HULL_MARGIN)
+    return out
+
+
+def _inside(x: Any, y: Any, rect: tuple[float, float, float, float], margin: float) -> list[Any]:
+    """(x, y) at least ``margin`` inside ``rect`` = (x_min, x_max, y_min, y_max): four expressions >= 0."""
+    x_min, x_max, y_min, y_max = rect
+    return [x - x_min - margin, x_max - margin - x, y - y_min - margin, y_max - margin - y]
 
 
 def harbour_boxes(harbor: Any) -> tuple[tuple[float, float, float, float], tuple[float, float, float, float]]:
