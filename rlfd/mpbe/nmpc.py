@@ -102,7 +102,7 @@ class NMPC:
         w = ca.vertcat(ca.vec(S), ca.vec(A), E)
         self._nlp = ca.nlpsol("nmpc", "ipopt", {"x": w, "f": cost, "g": ca.vertcat(*g, *walls), "p": P}, {
             "ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.max_iter": max_iter,
-            "ipopt.tol": 1e-6, "ipopt.acceptable_tol": 1e-4, "ipopt.warm_start_init_point": "yes",
+            "ipopt.tol": 1e-6, "ipopt.acceptable_tol": 1e-3, "ipopt.acceptable_iter": 5, "ipopt.warm_start_init_point": "yes",
             "ipopt.mu_strategy": "adaptive"})
         ns, na = 6 * (n + 1), 2 * n
         lbw, ubw = np.full(ns + na + n, -np.inf), np.full(ns + na + n, np.inf)
@@ -162,12 +162,15 @@ def wall_clearances(ca: Any, state: Any, hull: Hull, water: tuple[float, float, 
                      box: tuple[float, float, float, float]) -> list[Any]:
     """The harbour constraints of one predicted ``state`` as expressions that are >= 0 when held: the reference
     point (the bow) ``BOX_MARGIN`` inside the redundancy box, every corner of ``hull.polygon()`` (the contact
-    hull of fmu.harbor.collision) ``HULL_MARGIN`` inside the water."""
+    hull of fmu.harbor.collision) ``HULL_MARGIN`` inside the water. A corner nearer the reference point than
+    the box's distance from the water, less the margins, is inside whenever the reference point is: left out."""
     x, y, psi = state[3], state[4], state[5]
     c, s = ca.cos(psi), ca.sin(psi)
     out = _inside(x, y, box, BOX_MARGIN)
+    implied = min(box[0] - water[0], water[1] - box[1], box[2] - water[2], water[3] - box[3]) + BOX_MARGIN - HULL_MARGIN
     for px, py in hull.polygon():  # body frame, reference point at the origin, eq. (1)'s rotation
-        out += _inside(x + c * px - s * py, y + s * px + c * py, water, HULL_MARGIN)
+        if math.hypot(px, py) > implied:
+            out += _inside(x + c * px - s * py, y + s * px + c * py, water, HULL_MARGIN)
     return out
 
 
