@@ -100,3 +100,47 @@ def test_the_nmpc_expert_labels_with_the_nmpc_baseline() -> None:
     assert learner.mpbe.nmpc._warm is None  # an episode's end forgets the plan
     with pytest.raises(Exception, match="model = known"):
         make_config("sgac", mpbe_optimizer="nmpc")
+
+
+@pytest.mark.parametrize("start", [
+    "2.810,0.963,97.51",  # the stern's corner swung into the south wall (contact) under the soft stern constraint
+    "1.506,1.642,281.71",  # the bow dipped over the redundancy line beside the berth (boundary)
+])
+def test_the_whole_hull_stays_in_the_water_from_near_the_walls(start: str, tmp_path: Path) -> None:
+    """Poses of the held-out harbour-wide set (docs/harbour-wide.md) that failed with soft walls: every corner
+    of the contact hull in the water and the bow in the redundancy box at every step, and it berths."""
+    from fmu.vessel import PAPER_HULL
+
+    out = tmp_path / "pose.csv"
+    assert main(["nmpc", "--start", start, "--out", str(out)]) == 0
+    assert json.loads(out.with_suffix(".json").read_text())["outcome"]["success"]
+    rows = read_trajectory(out).columns
+    x, y, psi = (np.asarray(rows[n]) for n in ("X", "Y", "psi"))
+    x_min, x_max, y_min, y_max = redundancy_bounds(paper_harbor())
+    assert np.all((x >= x_min) & (x <= x_max) & (y >= y_min) & (y <= y_max)) and not np.asarray(rows["contact"]).any()
+    for px, py in PAPER_HULL.polygon():
+        cx, cy = x + np.cos(psi) * px - np.sin(psi) * py, y + np.sin(psi) * px + np.cos(psi) * py
+        assert np.all((cx > 0.0) & (cx < 10.0) & (cy > 0.0) & (cy < 6.0))  # the paper harbour's water
+
+
+def test_held_wall_constraints_keep_the_hull_clear_of_the_water_edge() -> None:
+    """rlfd.mpbe.nmpc.wall_clearances all >= 0 at a pose means the harbour layer sees the hull at least
+    HULL_MARGIN from every wall and the bow inside the redundancy box (the pruned corners are implied)."""
+    import casadi as ca
+
+    from fmu.harbor.collision import HarborLayer
+    from fmu.vessel import PAPER_HULL
+    from rlfd.mpbe.nmpc import HULL_MARGIN, harbour_boxes, wall_clearances
+
+    harbor = paper_harbor()
+    water, box = harbour_boxes(harbor)
+    layer = HarborLayer(harbor, PAPER_HULL)
+    rng = np.random.default_rng(0)
+    held = 0
+    for x, y, psi in zip(rng.uniform(0.4, 9.6, 400), rng.uniform(0.4, 5.6, 400), rng.uniform(0, 2 * math.pi, 400)):
+        state = ca.DM([0.0, 0.0, 0.0, x, y, psi])
+        if float(ca.mmin(ca.vertcat(*wall_clearances(ca, state, PAPER_HULL, water, box)))) >= 0.0:
+            held += 1
+            check = layer.check(x, y, psi)
+            assert not check.contact and not check.boundary_violation and check.clearance >= HULL_MARGIN - 1e-9
+    assert held > 100

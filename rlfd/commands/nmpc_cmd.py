@@ -25,6 +25,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                        help="test from many poses, as berth eval --starts: N held-out poses of the harbour's approach "
                        "region or a pose file (header X,Y,psi_deg); prints the JSON (with the solve times) on stdout")
     sub.add_argument("--map", metavar="FILE.png", help="with --starts: the success map, as berth eval --map")
+    sub.add_argument("--quiet", action="store_true", help="with --starts: no progress bar")
     sub.add_argument("--harbor", metavar="FILE|NAME",
                      help=f"harbour file, or the name of a shipped one ({', '.join(shipped_harbors())}); default: paper; "
                      "its water a rectangle without obstacles")
@@ -115,7 +116,7 @@ def _pose_test(args: argparse.Namespace, env, provenance: dict) -> int:
 
     states, description = pose_set(args.starts, env.harbor, env.hull)
     act, controller = nmpc_policy(env, args.horizon)
-    results = run_poses(env, act, states, progress=True)
+    results = run_poses(env, act, states, progress=not args.quiet)
     result = {"controller": provenance, "algo": "nmpc", "run_dir": "nmpc", "harbor": env.harbor.name,
               **summary(results, description), **controller.record.summary()}
     if args.map is not None:

@@ -5,10 +5,12 @@ At every step it solves, from the current state and the previous action,
     min  sum_k [ d_k + log(d_k + 0.001) ] + 0.1 sum_k ||a_k - a_(k-1)||  + rho sum_k e_k      eq. (45)'s cost
     s.t. s_(k+1) = s_k + f(s_k, a_k)                                       eq. (5), the model's own hull
          -1 <= a_k <= 1,  |r_k| <= r_max - margin,  |u_k|, |v_k| <= 1      the operating limits (hard)
-         bow inside the redundancy box, stern inside the water, up to slack e_k >= 0  (the harbour)
+         bow inside the redundancy box, every hull corner inside the water, up to e_k >= 0  (the harbour)
 
 over ``horizon`` steps by multiple shooting, warm-started from the previous solution shifted by one,
-and applies the first action. The heading error enters d_k as its chord 2 sin(e/2) (smooth and
+and applies the first action. rho = 1e5 per metre is an exact L1 penalty (far above the walls'
+multipliers): the walls hold whenever some plan keeps them, and a state no plan can save still gets a
+plan (IPOPT is never infeasible). The heading error enters d_k as its chord 2 sin(e/2) (smooth and
 periodic; equal to the wrapped error to third order) and the norms are smoothed by 1e-8 so that
 IPOPT sees a twice-differentiable problem. It needs the harbour's water to be a rectangle without
 obstacles (the paper harbour's kind, whose redundancy rule is a box); casadi is the ``nmpc`` extra.
@@ -100,10 +102,12 @@ class NMPC:
             prev = A[:, k]
             walls += [c + E[k] for c in wall_clearances(ca, s_next, hull, water, box)]  # >= 0
         w = ca.vertcat(ca.vec(S), ca.vec(A), E)
+        # IPOPT's optimality error often stalls near 1e-4 on these plans (docs/nmpc.md): a plan within 1e-3 for
+        # 5 iterates in a row is taken, rather than iterating to the cap
         self._nlp = ca.nlpsol("nmpc", "ipopt", {"x": w, "f": cost, "g": ca.vertcat(*g, *walls), "p": P}, {
             "ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.max_iter": max_iter,
-            "ipopt.tol": 1e-6, "ipopt.acceptable_tol": 1e-3, "ipopt.acceptable_iter": 5, "ipopt.warm_start_init_point": "yes",
-            "ipopt.mu_strategy": "adaptive"})
+            "ipopt.tol": 1e-6, "ipopt.acceptable_tol": 1e-3, "ipopt.acceptable_iter": 5,
+            "ipopt.warm_start_init_point": "yes", "ipopt.mu_strategy": "adaptive"})
         ns, na = 6 * (n + 1), 2 * n
         lbw, ubw = np.full(ns + na + n, -np.inf), np.full(ns + na + n, np.inf)
         states = np.arange(ns).reshape(n + 1, 6)  # ca.vec is column-major: S[:, k] is rows 6k .. 6k + 5
