@@ -14,6 +14,7 @@ policy: its FMU doStep, measured once on this machine). Cells go to docs/results
 the table is printed and, with --notes, written between the markers of docs/results/notes.md.
 
     python scripts/nmpc_results.py --out docs/results/nmpc --notes docs/results/notes.md
+    python scripts/nmpc_results.py --nmpc-only --notes docs/results/notes.md  # NMPC changed: its cells only
     berth sweep examples/sweeps/results.toml --report docs/results/grid --out docs/results.md --notes docs/results/notes.md
 """
 
@@ -40,6 +41,7 @@ GRID = ROOT / "docs" / "results" / "grid" / "paper"
 CURRENT = 0.025  # m/s: 10 % of the hull's top speed through the water (docs/robustness.md)
 DIRECTIONS = 8
 HULL_ERROR = 0.10
+NMPC_LABEL = "NMPC (CasADi/IPOPT, known model)"
 BEGIN, END = "<!-- nmpc-table -->", "<!-- /nmpc-table -->"
 
 
@@ -80,6 +82,13 @@ def nmpc_cell(case: int, settings: dict) -> dict:
             "max_yaw_rate_deg_s": episode.limits.get("max_yaw_rate", math.nan),
             **metrics(episode.rows, env.task), "compute_us": record["solve_ms_median"] * 1e3,
             "compute_us_max": record["solve_ms_max"] * 1e3, "solve_failures": record["solve_failures"]}
+
+
+def nmpc_row(case: int, name: str, settings: dict) -> dict:
+    """The NMPC cell of ``case`` under the condition ``name`` (its ``settings``), labelled as in cells.json."""
+    cell = nmpc_cell(case, settings)
+    print(f"NMPC case {case} {name}: {cell['success']}", file=sys.stderr, flush=True)
+    return {"controller": NMPC_LABEL, "case": case, "seed": None, "condition": name, **cell}
 
 
 def fmu_cell(controller: Path, case: int, settings: dict, task: BerthTask) -> dict:
@@ -146,6 +155,8 @@ def main() -> int:
     parser.add_argument("--notes", type=Path, help="write the table between the nmpc-table markers of this file")
     parser.add_argument("--seeds", type=int, nargs="*", default=list(range(10)))
     parser.add_argument("--table-only", action="store_true", help="rebuild the table from OUT/cells.json")
+    parser.add_argument("--nmpc-only", action="store_true",
+                        help="run NMPC's cells again and keep the exported controllers' cells of OUT/cells.json")
     args = parser.parse_args()
     from fmu.harbor.harbor import paper_harbor
     from rlfd.export.export import export_fmu
@@ -154,6 +165,12 @@ def main() -> int:
     cells_path = args.out / "cells.json"
     if args.table_only:
         data = json.loads(cells_path.read_text())
+    elif args.nmpc_only:
+        data = json.loads(cells_path.read_text())
+        settings = dict(conditions())
+        data["cells"] = [nmpc_row(c["case"], c["condition"], settings[c["condition"]]) if c["controller"] == NMPC_LABEL
+                         else c for c in data["cells"]]
+        atomic_write(cells_path, json.dumps(data, indent=1) + "\n")
     else:
         cells = []
         with tempfile.TemporaryDirectory() as tmp:
@@ -166,10 +183,7 @@ def main() -> int:
             policy_us = policy_step_us(exported["sgac", 1, args.seeds[0]])
             for case in (1, 2, 3):
                 for name, settings in conditions():
-                    cell = nmpc_cell(case, settings)
-                    cells.append({"controller": "NMPC (CasADi/IPOPT, known model)", "case": case, "seed": None,
-                                  "condition": name, **cell})
-                    print(f"NMPC case {case} {name}: {cell['success']}", file=sys.stderr, flush=True)
+                    cells.append(nmpc_row(case, name, settings))
                     for algo, label in (("sgac", "SGAC (exported FMU)"), ("td3", "TD3 (exported FMU)")):
                         for seed in args.seeds:
                             cells.append({"controller": label, "case": case, "seed": seed, "condition": name,
