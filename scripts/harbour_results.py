@@ -20,14 +20,16 @@ from fmu.files import atomic_write  # noqa: E402
 TESTS = ROOT / "docs" / "results" / "harbour" / "tests"
 PAGE = ROOT / "docs" / "harbour-wide.md"
 BEGIN, END = "<!-- harbour-table -->", "<!-- /harbour-table -->"
-LEVERS = ROOT / "examples" / "sweeps" / "harbour-levers.toml"
+SWEEPS = ROOT / "examples" / "sweeps"
+LEVERS = {SWEEPS / "harbour-levers.toml": "grey-box model, ", SWEEPS / "harbour-nmpc-expert.toml": ""}  # file: label prefix
 
 
 def labels() -> dict[str, str]:
     """Each test kind (the file name without ``-seedN``) and its row's name, in the rows' order."""
     from rlfd.sweep.sweep import load_sweep
 
-    levers = {run.variant: f"SGAC from the region, grey-box model, {run.label}" for run in load_sweep(LEVERS).runs}
+    levers = {run.variant: f"SGAC from the region, {prefix}{run.label}"
+              for path, prefix in LEVERS.items() for run in load_sweep(path).runs}
     return {"specialist": "SGAC, the shipped case-1 specialist (trained from case 1 only)",
             "learned": "SGAC from the region, learned f_hat", "known": "SGAC from the region, the vessel's own model",
             "greybox": "SGAC from the region, grey-box model", **levers, "td3": "TD3 from the region",
