@@ -55,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
     from fmu.errors import UserError
     from fmu.harbor.harbor import resolve_harbor
     from fmu.files import check_output_file
-    from fmu.trajectory import check_trajectory_path, write_trajectory
+    from fmu.trajectory import check_trajectory_path, outcome_line, write_trajectory
     from rlfd.config import disturbance_text
     from rlfd.envs.berthing import BerthingEnv
     from rlfd.evaluation.evaluate import episode_sidecar
@@ -101,10 +101,10 @@ def run(args: argparse.Namespace) -> int:
     env.close()
     path = write_trajectory(args.out, episode.rows, sidecar)
     o = sidecar["outcome"]
-    verdict = "succeeded" if o["success"] else "berthed, a limit broken" if o["berthed"] else f"failed ({o['terminated_reason']})"
     where = f"case {args.case}" if start is None else f"start {args.start}"
-    print(f"berth nmpc: {where}: {verdict}, final error {o['final_position_error']:.3f} m, solve "
-          f"{o['solve_ms_median']:.1f} ms median, {o['solve_ms_max']:.0f} ms max", file=sys.stderr)
+    # the verdict in berth simulate's words (fmu.trajectory.outcome_line), then the solver's compute
+    print(f"berth nmpc: {where}: {outcome_line(o)}; solve {o['solve_ms_median']:.1f} ms median, "
+          f"{o['solve_ms_max']:.0f} ms max", file=sys.stderr)
     print(path)
     return 0
 
