@@ -7,6 +7,8 @@ import argparse
 from fmu.files import int_flag
 
 
+MAP_PATHS = 6  # trajectories drawn over a success map: half the worst failures, the rest successes
+
 def register(subparsers) -> None:
     p = subparsers.add_parser("eval", help="test a trained run with its deterministic actor",
                               description="Print one JSON object (episodes, mean_return, success_rate, final errors).")
@@ -90,7 +92,7 @@ def run(args) -> int:
         if args.map is not None:
             check_map_path(args.map, [args.starts, args.disturbance])
         result, harbor, paths = evaluate_run_on_poses(args.run_dir, args.starts, disturbance, args.governor_estimate,
-                                                      args.moor, progress=not args.quiet, paths=6 if args.map else 0)
+                                                      args.moor, progress=not args.quiet, paths=MAP_PATHS if args.map else 0)
         if args.map is not None:
             write_map(args.map, harbor, result, paths)
         print(json.dumps(result))

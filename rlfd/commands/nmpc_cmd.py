@@ -113,8 +113,9 @@ def _pose_test(args: argparse.Namespace, env, provenance: dict) -> int:
     """``berth nmpc --starts``: NMPC from every pose of the set, the pose test's JSON with the solve times."""
     import json
 
+    from rlfd.commands.eval_cmd import MAP_PATHS, write_map
+    from rlfd.evaluation.pose_test import map_choice, pose_set, record_paths, run_poses, summary
     from rlfd.mpbe.nmpc import nmpc_policy
-    from rlfd.evaluation.pose_test import pose_set, record_paths, run_poses, summary
 
     states, description = pose_set(args.starts, env.harbor, env.hull)
     act, controller = nmpc_policy(env, args.horizon)
@@ -122,10 +123,7 @@ def _pose_test(args: argparse.Namespace, env, provenance: dict) -> int:
     result = {"controller": provenance, "algo": "nmpc", "run_dir": "nmpc", "harbor": env.harbor.name,
               **summary(results, description), **controller.record.summary()}
     if args.map is not None:
-        from rlfd.commands.eval_cmd import write_map
-
-        chosen = [i for i, r in enumerate(results) if not r.success][:3] + [i for i, r in enumerate(results) if r.success][:3]
-        write_map(args.map, env.harbor, result, record_paths(env, act, states, chosen))
+        write_map(args.map, env.harbor, result, record_paths(env, act, states, map_choice(results, MAP_PATHS)))
     env.close()
     print(json.dumps(result))
     return 0

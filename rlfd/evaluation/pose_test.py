@@ -170,12 +170,17 @@ def evaluate_run_on_poses(run_dir: str | Path, spec: str, disturbance: str | Non
     results = run_poses(env, actor, states, progress)
     result = {"run_dir": str(run_dir), "algo": cfg.algo, "trained_episodes": episodes, "harbor": env.harbor.name,
               **summary(results, description)}
-    failures = sorted((i for i, r in enumerate(results) if not r.success), key=lambda i: -results[i].final_position_error)
-    successes = [i for i, r in enumerate(results) if r.success]
-    chosen = (failures[:paths // 2] + successes)[:paths] if paths else []
-    drawn = record_paths(env, actor, states, chosen)
+    drawn = record_paths(env, actor, states, map_choice(results, paths))
     env.close()
     return result, env.harbor, drawn
+
+
+def map_choice(results: list, paths: int) -> list[int]:
+    """The poses whose trajectories the success map draws: up to ``paths``, half of them the worst
+    failures (the largest final position error first), the rest successes."""
+    failures = sorted((i for i, r in enumerate(results) if not r.success), key=lambda i: -results[i].final_position_error)
+    successes = [i for i, r in enumerate(results) if r.success]
+    return (failures[:paths // 2] + successes)[:paths] if paths else []
 
 
 def record_paths(env: Any, policy: Any, states: np.ndarray, chosen: list[int]) -> list[tuple[np.ndarray, np.ndarray, bool]]:

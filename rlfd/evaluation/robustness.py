@@ -260,7 +260,7 @@ def success_interval(cells: Sequence[Cell], level: float = 0.95, draws: int = 10
         return math.nan, math.nan, math.nan
     per_run, won = Counter((c.run, c.case) for c in feasible), Counter((c.run, c.case) for c in feasible if c.success)
     runs = sorted(per_run)
-    wins, sizes = (np.array([count[r] for r in runs], dtype=float_flag) for count in (won, per_run))
+    wins, sizes = (np.array([count[r] for r in runs], dtype=float) for count in (won, per_run))
     picks = np.random.default_rng(seed).integers(0, len(runs), size=(draws, len(runs)))
     rates = wins[picks].sum(axis=1) / sizes[picks].sum(axis=1)
     low, high = np.quantile(rates, [(1 - level) / 2, (1 + level) / 2])
