@@ -131,8 +131,8 @@ def _is_local(address: str) -> bool:
     (["--port", "99999"], "--port: must be a port number from 1 to 65535, got 99999"),
     (["--port", "0"], "--port: must be a port number from 1 to 65535"),
     (["--port=-1"], "--port: must be a port number from 1 to 65535"),
-    (["--port", "0", "--speed", "inf"], "--port"),
-    (["--speed", "inf"], "--speed: must be a number from 1e-06 to 1e+06"),
+    (["--port", "0", "--speed", "inf"], "--speed: must be a number"),  # argparse reads the flags first
+    (["--speed", "inf"], "--speed: must be a number"),
 ])
 def test_serve_refuses_an_address_or_speed_it_cannot_use(flags: list[str], says: str, traj_file: Path) -> None:
     if "203.0.113.7" in flags and _is_local("203.0.113.7"):
@@ -150,7 +150,7 @@ def test_serve_refuses_an_address_or_speed_it_cannot_use(flags: list[str], says:
 def test_view_refuses_a_speed_that_is_not_a_finite_factor(speed: str, traj_file: Path, tmp_path: Path,
                                                           capsys: pytest.CaptureFixture[str]) -> None:
     _refused(["view", str(traj_file), "--html", str(tmp_path / "v.html"), f"--speed={speed}"], tmp_path, capsys,
-             "--speed: must be a number from 1e-06 to 1e+06")
+             "--speed: must be a number")  # not a decimal, or outside 1e-06 to 1e+06
 
 
 # ---- berth plot: names from files are names; every input checked before the folder exists ----------

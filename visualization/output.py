@@ -12,19 +12,7 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 
 from fmu.errors import UserError
-from fmu.files import atomic_output, check_not_an_input
-
-
-def _make_folder(folder: Path) -> list[Path]:
-    """Create ``folder`` and its missing parents; returns those created, innermost first."""
-    missing = []
-    for path in (folder, *folder.parents):
-        if path.exists() or path == path.parent:
-            break
-        missing.append(path)
-    for path in reversed(missing):
-        path.mkdir()
-    return missing
+from fmu.files import atomic_output, check_not_an_input, new_folder
 
 
 def _write_synced(path: Path, data: bytes) -> None:
@@ -38,7 +26,7 @@ def write_files(folder: str | os.PathLike, files: Mapping[str, bytes], what: str
                 inputs: Iterable[str | os.PathLike] = ()) -> list[Path]:
     """Write ``files`` (name -> bytes) into ``folder``, creating it if missing, as a group: every
     temporary is complete before the first rename (``fmu.files.atomic_output``). On a failure
-    (a full disk, Ctrl-C) the temporaries and the folders made here are removed; an OSError
+    (a full disk, Ctrl-C) the temporaries and the folders made here are removed (``fmu.files.new_folder``); an OSError
     becomes a UserError naming the file (``what``: "figure", "HTML file"). A file that would
     replace one of the command's ``inputs`` is refused first. Returns the paths."""
     folder = Path(folder)
@@ -46,21 +34,14 @@ def write_files(folder: str | os.PathLike, files: Mapping[str, bytes], what: str
     inputs = list(inputs)
     for path in paths:
         check_not_an_input(path, inputs, field)
-    try:
-        made = _make_folder(folder)
-    except OSError as exc:
-        raise UserError(f"{folder}: cannot create the folder ({exc.strerror})", field=field) from None
     current = folder
     try:
-        with contextlib.ExitStack() as stack:
+        with new_folder(folder), contextlib.ExitStack() as stack:  # a folder made here goes again on a failure
             for path, data in zip(paths, files.values()):
                 current = path
                 _write_synced(stack.enter_context(atomic_output(path)), data)
-    except BaseException as exc:
-        for path in made:
-            with contextlib.suppress(OSError):
-                path.rmdir()
-        if isinstance(exc, OSError):
-            raise UserError(f"{current}: cannot write the {what} ({exc.strerror})") from None
-        raise
+    except OSError as exc:
+        if current == folder:  # the folder itself could not be made
+            raise UserError(f"{folder}: cannot create the folder ({exc.strerror})", field=field) from None
+        raise UserError(f"{current}: cannot write the {what} ({exc.strerror})") from None
     return paths

@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import Any
 
 from fmu.errors import UserError
-from fmu.files import TEMP_SUFFIX, atomic_write, check_not_an_input, float_flag, int_flag, write_csv
+from fmu.files import TEMP_SUFFIX, atomic_write, check_not_an_input, float_flag, int_flag, new_folder, write_csv
 from rlfd.config import MAX_TEST_EPISODES
 
 TOP_SPEED = 0.25  # m/s: tau_u / d11 at full thrust, the hull's speed through the water
@@ -276,39 +276,23 @@ def write_outputs(cells: Sequence[Cell], out: str | Path, draw: Callable[[Path],
     On a failure (a full disk) ``out`` is as it was: earlier results kept, a folder this call created
     removed."""
     out = Path(out)
-    created = _first_missing(out)
     try:
-        out.mkdir(parents=True, exist_ok=True)
-        staging = Path(tempfile.mkdtemp(dir=out, prefix=".robustness.", suffix=TEMP_SUFFIX))
+        with new_folder(out):  # a folder made here goes again on a failure (fmu.files.new_folder)
+            staging = Path(tempfile.mkdtemp(dir=out, prefix=".robustness.", suffix=TEMP_SUFFIX))
+            try:
+                staged = [write_csv(staging / "cells.csv", *cell_rows(cells)),
+                          atomic_write(staging / "summary.md", "\n".join(summary_table(cells)) + "\n")]
+                staged += draw(staging) if draw is not None else []
+                for path in staged:
+                    check_not_an_input(out / path.name, inputs, field="out")
+                for path in staged:
+                    os.replace(path, out / path.name)
+                return [out / path.name for path in staged]
+            finally:
+                shutil.rmtree(staging, ignore_errors=True)
     except OSError as exc:
-        raise UserError(f"{out}: cannot create the folder ({exc.strerror})", field="out") from None
-    try:
-        staged = [write_csv(staging / "cells.csv", *cell_rows(cells)),
-                  atomic_write(staging / "summary.md", "\n".join(summary_table(cells)) + "\n")]
-        staged += draw(staging) if draw is not None else []
-        for path in staged:
-            check_not_an_input(out / path.name, inputs, field="out")
-        for path in staged:
-            os.replace(path, out / path.name)
-        return [out / path.name for path in staged]
-    except BaseException as exc:
-        if created is not None:
-            shutil.rmtree(created, ignore_errors=True)
-        if isinstance(exc, OSError):
-            raise UserError(f"{out}: cannot write the results ({exc.strerror or exc}); the folder is as it was",
-                            field="out") from None
-        raise
-    finally:
-        shutil.rmtree(staging, ignore_errors=True)
-
-
-def _first_missing(path: Path) -> Path | None:
-    """The outermost folder of ``path`` that does not exist yet (``path`` itself, or an ancestor), or None."""
-    if path.exists():
-        return None
-    while not path.parent.exists():
-        path = path.parent
-    return path
+        raise UserError(f"{out}: cannot write the results ({exc.strerror or exc}); the folder is as it was",
+                        field="out") from None
 
 
 def summary_table(cells: Sequence[Cell]) -> list[str]:
