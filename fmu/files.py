@@ -80,22 +80,42 @@ def write_csv(path: str | os.PathLike, rows: list[dict[str, Any]], fieldnames: l
 
 
 @contextlib.contextmanager
+def atomic_outputs() -> Iterator[Callable[[str | os.PathLike], Path]]:
+    """A group of outputs written all or none: yields ``stage(path)``, which gives a temporary path
+    beside ``path`` for a writer to fill. When the block ends without an exception every temporary
+    is synced (and made an ordinary file) before the first is renamed over its target, so a full
+    disk at any sync leaves every target as it was; on any exception (disk full, Ctrl-C) the
+    temporaries are removed and no target is touched (docs/reliability.md, "Files are written whole")."""
+    staged: list[tuple[Path, Path]] = []  # (temporary, target)
+
+    def stage(path: str | os.PathLike) -> Path:
+        fd, tmp = _temporary_beside(Path(path))
+        os.close(fd)
+        staged.append((tmp, Path(path)))
+        return tmp
+
+    try:
+        yield stage
+        for tmp, _ in staged:
+            with tmp.open("rb") as written:  # the writer has closed it: its bytes reach the disk before any rename
+                os.fsync(written.fileno())
+            os.chmod(tmp, 0o666 & ~_umask())
+        for tmp, path in staged:
+            os.replace(tmp, path)
+    except BaseException:
+        for tmp, _ in staged:
+            tmp.unlink(missing_ok=True)
+        raise
+
+
+@contextlib.contextmanager
 def atomic_output(path: str | os.PathLike) -> Iterator[Path]:
     """For writers that take a path (a zip builder, ``onnx.save``): yields a temporary path beside
     ``path`` and renames it over ``path`` when the block ends without an exception; on any
-    exception (disk full, Ctrl-C) the temporary is removed and ``path`` is untouched."""
-    path = Path(path)
-    fd, tmp = _temporary_beside(path)
-    os.close(fd)
-    try:
-        yield tmp
-        with tmp.open("rb") as written:  # the writer has closed it: its bytes reach the disk before the rename
-            os.fsync(written.fileno())
-        os.chmod(tmp, 0o666 & ~_umask())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    exception (disk full, Ctrl-C) the temporary is removed and ``path`` is untouched. Several
+    outputs that belong together: :func:`atomic_outputs`."""
+    with atomic_outputs() as stage:
+        yield stage(path)
 
 
 def check_output_file(path: str | os.PathLike, field: str = "out") -> Path:

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from fmu.errors import UserError
-from fmu.files import atomic_output, check_not_an_input, read_json, read_text
+from fmu.files import atomic_outputs, check_not_an_input, read_json, read_text
 
 TRAJECTORY_COLUMNS: tuple[str, ...] = (
     "time", "u", "v", "r", "X", "Y", "psi", "tau_u", "tau_r", "contact", "clearance",
@@ -138,10 +138,10 @@ def write_trajectory(path: str | os.PathLike, columns: Mapping[str, Any], sideca
     lines += [",".join(repr(float(x)) for x in row) for row in zip(*data)]
     meta = {"format": SIDECAR_FORMAT, "version": SIDECAR_VERSION, "csv": path.name, **dict(sidecar)}
     meta_text = json.dumps(_nulls_for_nonfinite(meta), indent=2, default=_json_default, allow_nan=False) + "\n"
-    try:  # both files or neither: the renames come after both temporaries are complete
-        with atomic_output(path) as csv_tmp, atomic_output(sidecar_file) as meta_tmp:
-            csv_tmp.write_text("\n".join(lines) + "\n", encoding="utf-8")
-            meta_tmp.write_text(meta_text, encoding="utf-8")
+    try:  # both files or neither: the renames come after both temporaries are complete and synced
+        with atomic_outputs() as stage:
+            stage(path).write_text("\n".join(lines) + "\n", encoding="utf-8")
+            stage(sidecar_file).write_text(meta_text, encoding="utf-8")
     except OSError as exc:
         raise UserError(f"{path}: cannot write the trajectory ({exc.strerror})") from None
     return path

@@ -12,7 +12,7 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 
 from fmu.errors import UserError
-from fmu.files import atomic_output, check_not_an_input
+from fmu.files import atomic_outputs, check_not_an_input
 
 
 def _make_folder(folder: Path) -> list[Path]:
@@ -27,17 +27,10 @@ def _make_folder(folder: Path) -> list[Path]:
     return missing
 
 
-def _write_synced(path: Path, data: bytes) -> None:
-    with path.open("wb") as handle:
-        handle.write(data)
-        handle.flush()
-        os.fsync(handle.fileno())
-
-
 def write_files(folder: str | os.PathLike, files: Mapping[str, bytes], what: str, field: str | None = None,
                 inputs: Iterable[str | os.PathLike] = ()) -> list[Path]:
     """Write ``files`` (name -> bytes) into ``folder``, creating it if missing, as a group: every
-    temporary is complete before the first rename (``fmu.files.atomic_output``). On a failure
+    temporary is complete and synced before the first rename (``fmu.files.atomic_outputs``). On a failure
     (a full disk, Ctrl-C) the temporaries and the folders made here are removed; an OSError
     becomes a UserError naming the file (``what``: "figure", "HTML file"). A file that would
     replace one of the command's ``inputs`` is refused first. Returns the paths."""
@@ -52,10 +45,10 @@ def write_files(folder: str | os.PathLike, files: Mapping[str, bytes], what: str
         raise UserError(f"{folder}: cannot create the folder ({exc.strerror})", field=field) from None
     current = folder
     try:
-        with contextlib.ExitStack() as stack:
+        with atomic_outputs() as stage:
             for path, data in zip(paths, files.values()):
                 current = path
-                _write_synced(stack.enter_context(atomic_output(path)), data)
+                stage(path).write_bytes(data)
     except BaseException as exc:
         for path in made:
             with contextlib.suppress(OSError):

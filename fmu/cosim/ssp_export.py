@@ -33,7 +33,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 from fmu.errors import UserError
-from fmu.files import atomic_output, check_not_an_input, child_path, new_folder
+from fmu.files import atomic_outputs, check_not_an_input, child_path, new_folder
 from fmu.cosim.ssp import MASTER_ANNOTATION, NS, OSP_ANNOTATION, SystemSpec, read_system
 
 FORMATS = ("osp", "ssp")
@@ -230,20 +230,20 @@ def export_system(ssd_path: str | Path, out_dir: str | Path, fmt: str = "osp") -
                 check_not_an_input(target, inputs, field="out")
         texts = {SSD_NAME: ssd_xml, OSP_NAME: osp_xml}
         try:
-            with new_folder(out), contextlib.ExitStack() as renames:
+            with new_folder(out), atomic_outputs() as stage:
                 staged: list[tuple[Path, Path]] = []  # (target, its complete temporary or the target itself)
                 for target, fmu in files:
                     if fmu is not None and fmu.resolve() == target.resolve():  # the .ssd's FMU is already there
                         staged.append((target, target))
                         continue
-                    partial = renames.enter_context(atomic_output(target))
+                    partial = stage(target)
                     if fmu is not None:
                         shutil.copyfile(fmu, partial)
                     else:
                         partial.write_text(texts[target.name](system))
                     staged.append((target, partial))
                 if archive is not None:
-                    with zipfile.ZipFile(renames.enter_context(atomic_output(archive)), "w", zipfile.ZIP_DEFLATED) as zf:
+                    with zipfile.ZipFile(stage(archive), "w", zipfile.ZIP_DEFLATED) as zf:
                         for target, partial in staged:
                             _archive(zf, partial, target.name)
         except OSError as exc:
