@@ -57,6 +57,7 @@ OBS_BOUND = 100.0  # every observation entry is clipped to [-OBS_BOUND, OBS_BOUN
 OBS_DTYPE = np.float32  # the env's observations (and so the actor's inputs) are float32
 
 MAX_STEPS = 150  # T: reaching it truncates the episode (bootstrap through it)
+MAX_SEED = 2**32 - 1  # a seed of a run or a simulation: np.random.seed's range, and one a sidecar's JSON can hold
 
 # Reward, eq. (45): R = -(d + log(d + DISTANCE_LOG_OFFSET)) - ACTION_CHANGE_WEIGHT ||a_k - a_{k-1}||
 REWARD_WEIGHTS = (1.0, 1.0, 1.0, 1.0, 1.0, 1.0)  # diagonal of W, SI units

@@ -67,3 +67,63 @@ def test_a_full_disk_at_any_sync_leaves_the_whole_group_as_it_was(argv_of, tmp_p
         with monkeypatch.context() as m:
             _failing_fsync(m, nth)
             _refused(argv, tmp_path, capsys, "no space left on device")
+
+
+# ---- numbers on the command line -----------------------------------------------------------------
+
+@pytest.mark.parametrize("argv", [
+    ["simulate", "--case", "1", "--steps", "\u0661", "--out", "o.csv"],  # Arabic-Indic one: int() reads 1
+    ["simulate", "--case", "\uff11", "--steps", "2", "--out", "o.csv"],  # full-width one
+    ["simulate", "--case", "1", "--steps", "1_0", "--out", "o.csv"],  # int() reads 10
+    ["view", "t.csv", "--html", "o.html", "--speed", "1_0"],
+    ["plot", "t.csv", "--out", "o", "--hull-every", "\u0663"],
+    ["train", "--algo", "td3", "--case", "1", "--episodes", "2", "--seed", "0", "--out", "r", "--lr", "1_0e-3"],
+    ["train", "--algo", "td3", "--case", "1", "--episodes", "\u0662", "--seed", "0", "--out", "r"],
+    ["robustness", "run", "--out", "o", "--speeds", "0,1_0"],
+    ["robustness", "run", "--out", "o", "--cases", "\u0661"],
+], ids=lambda argv: f"{argv[0]}-{argv[-1].encode('unicode_escape').decode()}")
+def test_a_number_flag_takes_ascii_digits_only(argv: list[str], tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                               capsys: pytest.CaptureFixture[str]) -> None:
+    """argparse's type=int and type=float are Python's int() and float(): `--steps ١` ran 1 step,
+    `--case １` case 1, `--lr 1_0e-3` a learning rate of 0.01, silently (rlfd.commands.integer, number)."""
+    monkeypatch.chdir(tmp_path)
+    _refused(argv, tmp_path, capsys, "comma-separated numbers" if argv[0] == "robustness" else "invalid")
+
+
+def test_a_simulation_seed_is_one_its_sidecar_can_hold(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                      capsys: pytest.CaptureFixture[str]) -> None:
+    """`berth simulate --seed 99...9` (40 digits) wrote a sidecar that berth plot and view then refused
+    (integers of over 19 digits); the seed has a run's range, [0, 2**32 - 1] (fmu.task.MAX_SEED)."""
+    monkeypatch.chdir(tmp_path)
+    _refused(["simulate", "--case", "1", "--steps", "2", "--seed", "9" * 40, "--out", "o.csv"], tmp_path, capsys,
+             "--seed: must be a whole number in [0, 4294967295]")
+    assert _berth(["simulate", "--case", "1", "--steps", "2", "--seed", str(2**32 - 1), "--out", "o.csv"], capsys)[0] == 0
+
+
+# ---- settings a run's files can hold -------------------------------------------------------------
+
+TINY = ["--episodes", "2", "--seed", "0", "--backend", "twin", "--warmup-steps", "50", "--batch-size", "16", "--quiet"]
+
+
+@pytest.mark.parametrize("flags, says", [
+    (["--noise-clip", "1e308"], "--noise-clip: must be within"),  # a RuntimeError traceback from torch (float overflow)
+    (["--termination-penalty=-1e39"], "--termination-penalty: must be within"),  # -inf in the float32 replay buffer
+    (["--episodes", str(2**63)], "--episodes: must be within"),  # config.json that no reader of ours takes back
+])
+def test_a_setting_must_fit_the_run_that_holds_it(flags: list[str], says: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    """rlfd.config checked numbers for finiteness only: 1e308 overflowed torch's float32, and an
+    integer of 20 digits was written into config.json, which fmu.files.read_json (at most 19 digits)
+    then refused in berth eval, --resume and the sweep's --status."""
+    monkeypatch.chdir(tmp_path)
+    _refused(["train", "--algo", "td3", "--case", "1", "--out", "r", *TINY, *flags], tmp_path, capsys, says)
+
+
+def test_a_sweep_of_more_episodes_than_config_json_holds_is_refused(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                                    capsys: pytest.CaptureFixture[str]) -> None:
+    """`berth sweep s.toml --set episodes=9223372036854775808` started a run that would never end, with
+    a config.json its own --status could not read."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "s.toml").write_text('algos = ["td3"]\ncases = [1]\nseeds = [0]\nepisodes = 2\nbackend = "twin"\n')
+    _refused(["sweep", "s.toml", "--out", "o", "--quiet", "--set", f"episodes={2**63}"], tmp_path, capsys,
+             "episodes: must be within")

@@ -27,7 +27,7 @@ from fmu.component import Component
 from fmu.errors import UserError
 from fmu.cosim.master import Connection, Master, Recording, SimulationError
 from fmu.cosim.stepper import Stepper
-from fmu.task import DIVERGED_SPEED, DIVERGED_YAW_RATE, is_berthed, is_sane
+from fmu.task import DIVERGED_SPEED, DIVERGED_YAW_RATE, MAX_SEED, is_berthed, is_sane
 from fmu.trajectory import TRAJECTORY_COLUMNS
 from fmu.vessel import ACTION_HIGH, ACTION_LOW, ACTION_NAMES, DISTURBANCE_NAMES, STATE_NAMES, Hull
 
@@ -388,9 +388,10 @@ def _check_steps(steps: int) -> None:
 
 
 def _check_seed(seed: int) -> None:
-    """The seed of the spec's draws: a whole number >= 0 (numpy's generators take no other)."""
-    if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or seed < 0:
-        raise UserError(f"must be a whole number >= 0, got {seed!r}", field="seed")
+    """The seed of the spec's draws: a whole number in [0, MAX_SEED], as a run's (numpy's generators take
+    no negative one; a larger one went into the sidecar, whose JSON reader refuses integers of over 19 digits)."""
+    if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or not 0 <= seed <= MAX_SEED:
+        raise UserError(f"must be a whole number in [0, {MAX_SEED}], got {seed!r}", field="seed")
 
 
 def _check_actions(actions: np.ndarray | None, where: str) -> np.ndarray | None:

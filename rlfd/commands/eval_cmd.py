@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import argparse
 
+from rlfd.commands import integer
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser("eval", help="test a trained run with its deterministic actor",
                               description="Print one JSON object (episodes, mean_return, success_rate, final errors).")
     p.add_argument("run_dir", metavar="RUN_DIR")
-    p.add_argument("--case", type=int, default=None, help="start case (default: the case it trained on)")
+    p.add_argument("--case", type=integer, default=None, help="start case (default: the case it trained on)")
     p.add_argument("--starts", metavar="N|FILE.csv", default=None,
                    help="test from many start poses instead of a case: N poses drawn from the harbour's approach region "
                    "with the held-out seed (the same set on every machine, disjoint from every training draw), or the "
@@ -18,7 +20,7 @@ def register(subparsers) -> None:
     p.add_argument("--map", metavar="FILE.png", default=None,
                    help="with --starts: draw the success map (each start pose as an arrow coloured by its outcome, "
                    "the approach region, a few trajectories) into FILE.png")
-    p.add_argument("--episodes", type=int, default=1, help="test episodes (default 1: the task is deterministic)")
+    p.add_argument("--episodes", type=integer, default=1, help="test episodes (default 1: the task is deterministic)")
     p.add_argument("--traj-out", default=None, metavar="DIR", help="write each episode's trajectory CSV + sidecar here")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--disturbance", metavar="SPEC", default=None,

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from rlfd.commands import integer, number
+
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     from fmu.harbor.harbors import shipped_harbors
@@ -19,7 +21,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "CSV and its sidecar like berth simulate; the outcome holds the per-step solve times.",
     )
     where = sub.add_mutually_exclusive_group(required=True)
-    where.add_argument("--case", type=int, metavar="N", help="start case of the harbour (paper: 1, 2, 3)")
+    where.add_argument("--case", type=integer, metavar="N", help="start case of the harbour (paper: 1, 2, 3)")
     where.add_argument("--start", metavar="X,Y,PSI_DEG", help="start from this pose (m, m, deg; at rest)")
     where.add_argument("--starts", metavar="N|FILE.csv",
                        help="test from many poses, as berth eval --starts: N held-out poses of the harbour's approach "
@@ -30,10 +32,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                      "its water a rectangle without obstacles")
     sub.add_argument("--disturbance", metavar="SPEC",
                      help="a current and wind as JSON text or a .json file (docs/cosimulation.md); NMPC does not model it")
-    sub.add_argument("--seed", type=int, default=0, metavar="N", help="draws the disturbance spec's ranges (default 0)")
-    sub.add_argument("--horizon", type=int, default=DEFAULT_HORIZON, metavar="N",
+    sub.add_argument("--seed", type=integer, default=0, metavar="N", help="draws the disturbance spec's ranges (default 0)")
+    sub.add_argument("--horizon", type=integer, default=DEFAULT_HORIZON, metavar="N",
                      help=f"prediction horizon in steps of 1 s (default {DEFAULT_HORIZON})")
-    sub.add_argument("--hull-error", type=float, default=0.0, metavar="F",
+    sub.add_argument("--hull-error", type=number, default=0.0, metavar="F",
                      help="the vessel off the model: its masses times (1 + F), its damping times (1 - F); NMPC keeps the "
                      "paper's hull (default 0)")
     sub.add_argument("--out", metavar="FILE.csv",

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from rlfd.commands import integer
+
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     sub = subparsers.add_parser(
@@ -15,7 +17,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     sub.add_argument("inputs", nargs="+", metavar="RUN_DIR|TRAJ.csv", help="run directories and/or trajectory files")
     sub.add_argument("--out", required=True, metavar="DIR", help="folder for the PNG files (created)")
-    sub.add_argument("--hull-every", type=int, default=10, metavar="N", help="draw the hull outline every N steps (default 10)")
+    sub.add_argument("--hull-every", type=integer, default=10, metavar="N", help="draw the hull outline every N steps (default 10)")
     sub.set_defaults(handler=run)
 
 

@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
+from typing import Any
+
+from rlfd.commands import integer, number
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -24,8 +28,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     sub.add_argument("--starts", metavar="N|FILE.csv", default=None,
                      help="test from start poses instead of --cases: N held-out poses of the harbour's approach region, "
                      "or a pose file with the header X,Y,psi_deg (as berth eval --starts); poses x speeds x directions")
-    sub.add_argument("--directions", type=int, default=8, metavar="K", help="directions, equally spaced (default 8)")
-    sub.add_argument("--wind", type=float, default=0.0, metavar="M/S",
+    sub.add_argument("--directions", type=integer, default=8, metavar="K", help="directions, equally spaced (default 8)")
+    sub.add_argument("--wind", type=number, default=0.0, metavar="M/S",
                      help="also a steady wind of this speed, blowing the same way as each cell's current (default 0: "
                      "none; the goal of docs/robustness.md is judged without)")
     sub.add_argument("--own-case", action="store_true",
@@ -35,13 +39,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     sub.add_argument("--moor", action=argparse.BooleanOptionalAction, default=None,
                      help="test under the mooring task (the lines hold the ship at its first berthed state until T; "
                      "docs/robustness.md, \"Mooring\"); default: each run's own setting (moor_at_berth)")
-    sub.add_argument("--max-cells", type=int, default=MAX_CELLS, metavar="N",
+    sub.add_argument("--max-cells", type=integer, default=MAX_CELLS, metavar="N",
                      help=f"refuse a grid of more than N cells, one test episode each (default {MAX_CELLS:,}, about 3 h)")
     sub.add_argument("--quiet", action="store_true", help="no progress bar")
     sub.set_defaults(handler=run)
 
 
-def _numbers(text: str, field: str, kind: type) -> list:
+def _numbers(text: str, field: str, kind: Callable[[str], Any]) -> list:
     from fmu.errors import UserError
 
     try:
@@ -59,8 +63,8 @@ def run(args: argparse.Namespace) -> int:
     from rlfd.evaluation.robustness import by_learner, evaluate_cells, write_outputs
     from visualization.plots import write_polar_success
 
-    cells = evaluate_cells(args.run_dirs, cases=_numbers(args.cases, "cases", int),
-                           speeds_percent=_numbers(args.speeds, "speeds", float), directions=args.directions,
+    cells = evaluate_cells(args.run_dirs, cases=_numbers(args.cases, "cases", integer),
+                           speeds_percent=_numbers(args.speeds, "speeds", number), directions=args.directions,
                            progress=not args.quiet, own_case=args.own_case, wind_speed=args.wind,
                            governor_estimate=args.governor_estimate, moor=args.moor, max_cells=args.max_cells,
                            starts=args.starts)

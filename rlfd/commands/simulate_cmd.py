@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from rlfd.commands import integer
+
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     from fmu.harbor.harbors import shipped_harbors
@@ -21,7 +23,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     what = sub.add_mutually_exclusive_group(required=True)
     what.add_argument("--system", metavar="FILE.ssd", help="an SSP 1.0 system (see docs/cosimulation.md)")
-    what.add_argument("--case", type=int, metavar="N", help="start case of the harbor (paper: 1, 2, 3)")
+    what.add_argument("--case", type=integer, metavar="N", help="start case of the harbor (paper: 1, 2, 3)")
     what.add_argument("--start", metavar="X,Y,PSI_DEG",
                       help="start from this pose (m, m, deg; at rest) instead of a case; it must be free in the harbour "
                       "(the bow outside the redundancy distance, the hull in the water)")
@@ -38,13 +40,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     sub.add_argument("--disturbance", metavar="SPEC",
                      help="with --case or --start: a current and wind, or a disturbance FMU by path, as JSON text or a .json file "
                      "(docs/cosimulation.md, \"The disturbance spec\"); default: the harbor's own environment, if any")
-    sub.add_argument("--seed", type=int, default=0, metavar="N",
+    sub.add_argument("--seed", type=integer, default=0, metavar="N",
                      help="draws the spec's ranges and the environment FMU's gust seed (default 0)")
     sub.add_argument("--moor", action="store_true",
                      help="the harbour makes the lines fast at the first berthed state (in the zone, slower than 0.05 m/s, "
                      "heading within 15 deg, nothing hit): the run ends there, moored, with the outcome the mooring task "
                      "gives at T (docs/robustness.md, \"Mooring\")")
-    sub.add_argument("--steps", type=int, metavar="K",
+    sub.add_argument("--steps", type=integer, metavar="K",
                      help="communication steps of 1 s (default 150; with --system its DefaultExperiment if it has one)")
     sub.add_argument("--out", required=True, metavar="FILE.csv", help="trajectory CSV (ends in .csv; its folder must exist); the sidecar FILE.json goes beside it")
     sub.set_defaults(handler=run)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from rlfd.commands import integer
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
@@ -14,7 +16,7 @@ def register(subparsers) -> None:
     p.add_argument("--status", metavar="DIR", default=None, help="print the table of runs in DIR and exit")
     p.add_argument("--report", metavar="DIR", default=None, help="write the results page of the runs in DIR to --out")
     p.add_argument("--notes", metavar="FILE", default=None, help="with --report: markdown inserted under the title")
-    p.add_argument("--workers", type=int, default=None, help="parallel runs (default: one per core)")
+    p.add_argument("--workers", type=integer, default=None, help="parallel runs (default: one per core)")
     p.add_argument("--ray", metavar="ADDRESS", default=None,
                    help="run on a Ray cluster: auto, a head's HOST:PORT, or local (a one-machine Ray on 127.0.0.1)")
     p.add_argument("--storage", metavar="PATH", default=None,

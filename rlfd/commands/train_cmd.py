@@ -4,6 +4,10 @@ from __future__ import annotations
 
 import argparse
 
+from rlfd.commands import integer, number
+
+_FLAG_TYPES = {int: integer, float: number}  # a setting's flag reads its default's type
+
 
 def register(subparsers) -> None:
     from fmu.harbor.harbors import shipped_harbors
@@ -13,11 +17,11 @@ def register(subparsers) -> None:
                               description="Train a learner into RUN_DIR; prints RUN_DIR alone on stdout (RUN=$(berth train ...)), the progress "
                               "and the final test's one-line result on stderr.")
     p.add_argument("--algo", required=True, choices=ALGOS)
-    p.add_argument("--case", type=int, required=True, help="start case of the harbor (paper: 1, 2, 3)")
+    p.add_argument("--case", type=integer, required=True, help="start case of the harbor (paper: 1, 2, 3)")
     p.add_argument("--harbor", default=None, metavar="FILE|NAME",
                    help=f"harbor file, or the name of a shipped one ({', '.join(shipped_harbors())}; default: paper)")
-    p.add_argument("--episodes", type=int, required=True)
-    p.add_argument("--seed", type=int, required=True)
+    p.add_argument("--episodes", type=integer, required=True)
+    p.add_argument("--seed", type=integer, required=True)
     p.add_argument("--out", required=True, metavar="RUN_DIR")
     p.add_argument("--resume", action="store_true", help="continue RUN_DIR from checkpoints/last.pt")
     p.add_argument("--backend", default=None, choices=BACKENDS, help="fmu (default) or twin; --resume keeps the run's")
@@ -37,7 +41,7 @@ def register(subparsers) -> None:
             group.add_argument(flag, dest=f.name, action=argparse.BooleanOptionalAction, default=None,
                                help=f"{f.metadata['help']} (default {default})")
         else:
-            group.add_argument(flag, dest=f.name, type=type(default), default=None, choices=f.metadata.get("choices"),
+            group.add_argument(flag, dest=f.name, type=_FLAG_TYPES.get(type(default), type(default)), default=None, choices=f.metadata.get("choices"),
                                help=f"{f.metadata['help']} (default {default})")
     p.set_defaults(handler=run)
 

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from rlfd.commands import integer, number
+
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     sub = subparsers.add_parser(
@@ -18,11 +20,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     mode.add_argument("--serve", action="store_true", help="serve the scene with meshcat on --host (default localhost only) until Ctrl-C")
     mode.add_argument("--video", metavar="FILE", help="write a video (.mp4: the video extra; .gif: Pillow) of the top view, "
                       "one frame per step, --speed frames per second")
-    sub.add_argument("--speed", type=float, default=1.0,
+    sub.add_argument("--speed", type=number, default=1.0,
                      help="playback speed factor, 1e-6 to 1e6 (default 1: one 1 s step per second)")
     sub.add_argument("--host", default="127.0.0.1",
                      help="the one address --serve listens on: an IP address of this machine or localhost (default 127.0.0.1)")
-    sub.add_argument("--port", type=int, default=7000, help="port --serve listens on, 1 to 65535 (default 7000)")
+    sub.add_argument("--port", type=integer, default=7000, help="port --serve listens on, 1 to 65535 (default 7000)")
     sub.set_defaults(handler=run)
 
 
