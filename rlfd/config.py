@@ -17,7 +17,7 @@ from typing import Any, ClassVar
 
 from fmu.errors import UserError
 from fmu.files import atomic_write, read_json
-from fmu.task import TERMINATION_PENALTY
+from fmu.task import MAX_SEED, TERMINATION_PENALTY
 from fmu.limits import GOVERNOR_MARGIN, LIMIT_HANDLING
 
 ALGOS = ("sgac", "mpddpg", "mpddpg-smbc", "td3")
@@ -30,7 +30,10 @@ LAMBDA_MODES = ("dual", "fixed")
 STARTS = ("case", "approach")  # rlfd.envs.berthing.STARTS (here because this module imports no torch)
 MAX_BUFFER = 20_000_000  # transitions: about 2 GB with the expert labels
 MAX_ROLLOUT = 1_000_000  # MPBE's M x H predicted states per environment step
-MAX_SEED = 2**32 - 1  # np.random.seed's limit; torch and the derived seeds (seed + 1000 ...) accept more
+
+
+MAX_INT = 2**63 - 1  # an integer setting: what config.json's reader takes back (fmu.files.MAX_JSON_INT_DIGITS)
+MAX_FLOAT = 3.4028234663852886e38  # a number setting: np.finfo(np.float32).max, the buffers and networks hold float32
 
 
 def _is_int(value: Any) -> bool:
@@ -54,11 +57,15 @@ def _type_problem(value: Any, annotation: str) -> str | None:
     if annotation == "bool":
         return None if isinstance(value, bool) else f"must be true or false, got {value!r}"
     if annotation == "int":
-        return None if _is_int(value) else f"must be an integer, got {value!r}"
+        if not _is_int(value):
+            return f"must be an integer, got {value!r}"
+        return None if abs(value) <= MAX_INT else f"must be within +-{MAX_INT} (config.json's integers), got {value}"
     if annotation == "float":
         if not (isinstance(value, (int, float)) and not isinstance(value, bool)):
             return f"must be a number, got {value!r}"
-        return None if math.isfinite(value) else f"must be a finite number, got {value!r}"
+        if not math.isfinite(value):
+            return f"must be a finite number, got {value!r}"
+        return None if abs(value) <= MAX_FLOAT else f"must be within +-{MAX_FLOAT:.4g} (the networks' float32), got {value!r}"
     if annotation == "str":
         return None if isinstance(value, str) else f"must be a string, got {value!r}"
     if annotation == "str | None":
