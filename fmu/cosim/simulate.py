@@ -25,6 +25,7 @@ import numpy as np
 from fmu.fmi.annotations import read_provenance
 from fmu.component import Component
 from fmu.errors import UserError
+from fmu.files import read_text
 from fmu.cosim.master import Connection, Master, Recording, SimulationError
 from fmu.cosim.stepper import Stepper
 from fmu.task import DIVERGED_SPEED, DIVERGED_YAW_RATE, MAX_SEED, is_berthed, is_sane
@@ -416,12 +417,10 @@ def read_actions(path: str | os.PathLike) -> np.ndarray:
     import csv
 
     path = Path(path)
+    text = read_text(path, "actions file")  # its size limit and strict UTF-8: /dev/zero was read for ever
     try:
-        with path.open(newline="") as handle:
-            rows = [row for row in csv.reader(handle) if row and any(cell.strip() for cell in row)]
-    except OSError as exc:
-        raise UserError(f"{path}: cannot read the actions file ({exc.strerror})") from None
-    except (UnicodeDecodeError, csv.Error) as exc:
+        rows = [row for row in csv.reader(text.splitlines()) if row and any(cell.strip() for cell in row)]
+    except csv.Error as exc:
         raise UserError(f"{path}: not a CSV file ({exc})") from None
     if not rows or [c.strip() for c in rows[0]] != list(ACTION_NAMES):
         got = ",".join(rows[0]) if rows else "an empty file"
