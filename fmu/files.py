@@ -335,6 +335,12 @@ def name_problem(name: object) -> str | None:
     return None
 
 
+def shown_text(text: str) -> str:
+    """``text`` as it can be drawn and written as UTF-8: a byte of a file name that is not UTF-8 (which
+    Python holds as a lone surrogate) shows as U+FFFD."""
+    return "".join("\ufffd" if 0xD800 <= ord(c) <= 0xDFFF else c for c in text)
+
+
 def safe_name(name: object, what: str) -> str:
     """``name`` if it can be one path component, else UserError ``what: reason`` (:func:`name_problem`)."""
     problem = name_problem(name)

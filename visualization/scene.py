@@ -24,6 +24,7 @@ from meshcat.animation import Animation
 from meshcat.commands import SetAnimation, SetObject, SetProperty, SetTransform
 from meshcat.path import Path as MeshcatPath
 
+from fmu.files import shown_text
 from fmu.trajectory import Trajectory
 from visualization.meshes import as_polygon, centroid, extrude, flat_mesh, pose_polygon, wall_segments
 from visualization.layout import HarborLayout, bounds, hull_of, layout_of, redundancy_outlines, zone_polygon
@@ -329,7 +330,7 @@ def contact_points(traj: Trajectory) -> np.ndarray:
 def shown_stem(path: Path) -> str:
     """A file's stem as text that can be drawn and written: a byte of a name that is not UTF-8
     (which Python holds as a lone surrogate) shows as U+FFFD."""
-    return "".join("\ufffd" if 0xD800 <= ord(c) <= 0xDFFF else c for c in path.stem)
+    return shown_text(path.stem)
 
 
 LIMIT_HANDLING_SHOWN = {"governor": "governed", "none": "ungoverned"}  # rlfd.config's limit_handling

@@ -36,7 +36,7 @@ from lxml import etree
 
 from fmu.component import Component
 from fmu.errors import UserError
-from fmu.files import read_bytes
+from fmu.files import read_bytes, shown_text
 from fmu.cosim.master import Connection, Master
 from fmu.cosim.plan import Plan
 
@@ -458,7 +458,7 @@ def _parse_xml(path: Path, what: str) -> etree._Element:
     data = read_bytes(path, what, max_bytes=MAX_SSD_BYTES)
     parser = etree.XMLParser(resolve_entities=False, no_network=True, huge_tree=False)
     try:
-        return etree.fromstring(data, parser, base_url=str(path))
+        return etree.fromstring(data, parser, base_url=shown_text(str(path)))  # lxml takes UTF-8 only; a label here
     except (etree.XMLSyntaxError, ValueError) as exc:  # malformed, or bytes invalid in its encoding
         lines = str(exc).splitlines() or [type(exc).__name__]
         raise UserError(f"{path.name}: not well-formed XML ({lines[0]})") from None

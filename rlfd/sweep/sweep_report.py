@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from fmu.errors import UserError
-from fmu.files import atomic_outputs, check_not_an_input, new_folder, read_json, read_text
+from fmu.files import atomic_outputs, check_not_an_input, new_folder, read_json, read_text, shown_text
 from rlfd.evaluation.stats import TOLERANCE, WINDOW, convergence_episode, flips_after, mean_sd, moving_mean, proportion, worst_drawdown
 from rlfd.evaluation.time_to_controller import Milestone, first_success, holds_from, read_trials
 
@@ -444,7 +444,7 @@ def report(jobs: list[Entry], out: Path, title: str, per_case: bool, notes: Path
     try:
         with new_folder(out.parent), contextlib.ExitStack() as folders, atomic_outputs() as stage:
             lines = _page(jobs, out, title, per_case, notes_text, generator, folders, stage)
-            stage(out).write_text("\n".join(lines) + "\n")
+            stage(out).write_text(shown_text("\n".join(lines) + "\n"))  # a folder name that is not UTF-8 shows as U+FFFD
     except OSError as exc:
         raise UserError(f"{out}: cannot write the results page ({exc.strerror or exc})", field="out") from None
     return out
