@@ -16,6 +16,12 @@ import sys
 from fmu.errors import UserError
 from rlfd.config import ConfigError
 
+# OSErrors that are the user's system, not a bug of ours, wherever they come from (a scratch folder in $TMPDIR
+# too): one line (docs/reliability.md). Only a name the user gave can be too long for the system.
+DISK_ERRORS = {errno.ENAMETOOLONG: f"{os.strerror(errno.ENAMETOOLONG)} (a name is at most 255 bytes)",
+               errno.ENOSPC: f"{os.strerror(errno.ENOSPC)} (free some space and run again)",
+               errno.EDQUOT: f"{os.strerror(errno.EDQUOT)} (free some space and run again)"}
+
 COMMANDS = ("fmu", "simulate", "train", "eval", "export", "export-system", "view", "plot", "sweep", "robustness", "nmpc")
 
 
@@ -163,10 +169,9 @@ def main(argv: list[str] | None = None) -> int:
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # so that the exit's flush stays quiet
         return 141  # 128 + SIGPIPE, what a shell reports for a command whose reader left
     except OSError as exc:
-        if exc.errno != errno.ENAMETOOLONG:  # only a name the user gave can be too long for the system
+        if exc.errno not in DISK_ERRORS:
             raise
-        print(f"{args.command_name}: error: {exc.filename}: {os.strerror(exc.errno)} (a name is at most 255 bytes)",
-              file=sys.stderr)
+        print(f"{args.command_name}: error: {exc.filename or 'a scratch file'}: {DISK_ERRORS[exc.errno]}", file=sys.stderr)
         return 2
 
 
