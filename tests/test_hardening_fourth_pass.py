@@ -127,3 +127,73 @@ def test_a_sweep_of_more_episodes_than_config_json_holds_is_refused(tmp_path: Pa
     (tmp_path / "s.toml").write_text('algos = ["td3"]\ncases = [1]\nseeds = [0]\nepisodes = 2\nbackend = "twin"\n')
     _refused(["sweep", "s.toml", "--out", "o", "--quiet", "--set", f"episodes={2**63}"], tmp_path, capsys,
              "episodes: must be within")
+
+
+# ---- files that cannot end, and names that are not UTF-8 -----------------------------------------
+
+def test_an_actions_file_that_never_ends_is_refused_at_the_size_limit(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                                    capsys: pytest.CaptureFixture[str]) -> None:
+    """read_actions read its file with csv.reader alone: `--actions /dev/zero` (or any endless stream)
+    was read into memory for ever. It reads through fmu.files.read_text now, with its size limit."""
+    (tmp_path / "a.csv").symlink_to("/dev/zero")  # beside the folder compared (_snapshot would read it)
+    (tmp_path / "w").mkdir()
+    monkeypatch.chdir(tmp_path / "w")
+    _refused(["simulate", "--case", "1", "--steps", "3", "--actions", "../a.csv", "--out", "o.csv"], tmp_path / "w",
+             capsys, "more than the limit")
+
+
+NOT_UTF8 = os.fsdecode(b"caf\xe9")  # a Latin-1 folder name, as Python holds it (a lone surrogate)
+
+
+def test_a_sweep_report_in_a_folder_whose_name_is_not_utf8(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                          capsys: pytest.CaptureFixture[str]) -> None:
+    """The page quotes the runs' folders: a name that is not UTF-8 ended `berth sweep --report` in a
+    UnicodeEncodeError traceback; it shows as U+FFFD (fmu.files.shown_text), as on the figures."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "s.toml").write_text('algos = ["td3"]\ncases = [1]\nseeds = [0]\nepisodes = 2\nbackend = "twin"\n'
+                                     "[settings]\nwarmup_steps = 50\nbatch_size = 16\n")
+    assert _berth(["sweep", "s.toml", "--out", NOT_UTF8, "--quiet", "--workers", "1"], capsys)[0] == 0
+    status, err = _berth(["sweep", "s.toml", "--report", NOT_UTF8, "--out", "page.md"], capsys)
+    assert status == 0 and "Traceback" not in err, err
+    assert "caf\ufffd" in (tmp_path / "page.md").read_text(encoding="utf-8")
+
+
+def test_a_system_in_a_folder_whose_name_is_not_utf8_is_exported(vessel_fmu_path: Path, tmp_path: Path,
+                                                                 monkeypatch: pytest.MonkeyPatch,
+                                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    """lxml takes a base URL of UTF-8 only: every .ssd below a folder named in Latin-1 was refused as
+    'not well-formed XML (utf-8 codec can't encode ...)'."""
+    import shutil
+
+    monkeypatch.chdir(tmp_path)
+    folder = tmp_path / NOT_UTF8
+    folder.mkdir()
+    ssd = (Path(__file__).parent.parent / "examples" / "systems" / "vessel_harbor.ssd").read_text()
+    shutil.copy(vessel_fmu_path, folder / "vessel.fmu")
+    (folder / "s.ssd").write_text(ssd.replace('source="usv-berthing:vessel"', 'source="vessel.fmu"'))
+    status, err = _berth(["export-system", f"{NOT_UTF8}/s.ssd", "--out", "o"], capsys)
+    assert status == 0, err
+    assert (tmp_path / "o" / "SystemStructure.ssd").is_file()
+
+
+# ---- a full disk outside --out ---------------------------------------------------------------------
+
+def test_a_full_disk_in_a_scratch_folder_is_one_line(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                   capsys: pytest.CaptureFixture[str]) -> None:
+    """`berth export` compiles in a scratch folder of $TMPDIR: ENOSPC when making it (os.mkdir) was
+    not any writer's error and ended in a traceback. rlfd.cli.main takes a full disk (ENOSPC, EDQUOT)
+    from anywhere as one line, as it did a name too long for the system."""
+    import tempfile
+
+    from test_hardening_second import tiny_run  # noqa: F401
+
+    monkeypatch.chdir(tmp_path)
+
+    def full(*args, **kwargs):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+    assert _berth(["train", "--algo", "td3", "--case", "1", "--out", "run", *TINY], capsys)[0] == 0
+    before = _snapshot(tmp_path)
+    monkeypatch.setattr(tempfile, "mkdtemp", full)
+    status, err = _berth(["export", "run", "--out", "c.fmu"], capsys)
+    assert status == 2 and len(err.strip().splitlines()) == 1 and "No space left on device" in err, err
+    assert _snapshot(tmp_path) == before
