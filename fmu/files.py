@@ -20,6 +20,7 @@ import io
 import json
 import math
 import os
+import re
 import shutil
 import tempfile
 from collections.abc import Callable, Iterable, Iterator
@@ -273,6 +274,18 @@ def read_text(path: str | os.PathLike, what: str, max_bytes: int = MAX_TEXT_BYTE
     """The file as strict UTF-8 text (a leading BOM is dropped)."""
     text = decode_utf8(read_bytes(path, what, max_bytes), path, what)
     return text[1:] if text.startswith("\ufeff") else text
+
+
+_NUMBER = re.compile(r"[+-]?(?:(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?|inf|infinity|nan)", re.IGNORECASE)
+
+
+def parse_number(text: str) -> float:
+    """A number a user wrote (a flag, a cell of a CSV): a decimal in ASCII, ``inf`` and ``nan`` left to
+    the caller's range check. ``float`` alone also reads ``1_0`` as 10 and Arabic-Indic or full-width
+    digits (``١``, ``３``) as digits; a ValueError here."""
+    if not _NUMBER.fullmatch(text.strip()):
+        raise ValueError(f"could not convert string to float: {text!r}")
+    return float(text)
 
 
 def _parse_int(text: str) -> int:

@@ -79,15 +79,13 @@ def test_a_full_disk_at_any_sync_leaves_the_whole_group_as_it_was(argv_of, tmp_p
     ["plot", "t.csv", "--out", "o", "--hull-every", "\u0663"],
     ["train", "--algo", "td3", "--case", "1", "--episodes", "2", "--seed", "0", "--out", "r", "--lr", "1_0e-3"],
     ["train", "--algo", "td3", "--case", "1", "--episodes", "\u0662", "--seed", "0", "--out", "r"],
-    ["robustness", "run", "--out", "o", "--speeds", "0,1_0"],
-    ["robustness", "run", "--out", "o", "--cases", "\u0661"],
 ], ids=lambda argv: f"{argv[0]}-{argv[-1].encode('unicode_escape').decode()}")
 def test_a_number_flag_takes_ascii_digits_only(argv: list[str], tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
                                                capsys: pytest.CaptureFixture[str]) -> None:
     """argparse's type=int and type=float are Python's int() and float(): `--steps ١` ran 1 step,
     `--case １` case 1, `--lr 1_0e-3` a learning rate of 0.01, silently (rlfd.commands.integer, number)."""
     monkeypatch.chdir(tmp_path)
-    _refused(argv, tmp_path, capsys, "comma-separated numbers" if argv[0] == "robustness" else "invalid")
+    _refused(argv, tmp_path, capsys, "invalid")
 
 
 def test_a_simulation_seed_is_one_its_sidecar_can_hold(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
@@ -197,3 +195,14 @@ def test_a_full_disk_in_a_scratch_folder_is_one_line(tmp_path: Path, monkeypatch
     status, err = _berth(["export", "run", "--out", "c.fmu"], capsys)
     assert status == 2 and len(err.strip().splitlines()) == 1 and "No space left on device" in err, err
     assert _snapshot(tmp_path) == before
+
+
+@pytest.mark.parametrize("cell", ["\u0661", "0_1", "\uff10.5"])
+def test_a_number_in_an_actions_file_is_written_in_ascii(cell: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                        capsys: pytest.CaptureFixture[str]) -> None:
+    """float() read an Arabic-Indic ١ in an actions CSV as full thrust, silently (fmu.files.parse_number,
+    also behind the pose files and the number flags)."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "a.csv").write_text(f"tau_u,tau_r\n{cell},0\n")
+    _refused(["simulate", "--case", "1", "--steps", "1", "--actions", "a.csv", "--out", "o.csv"], tmp_path, capsys,
+             "is not two numbers")

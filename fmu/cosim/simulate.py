@@ -25,7 +25,7 @@ import numpy as np
 from fmu.fmi.annotations import read_provenance
 from fmu.component import Component
 from fmu.errors import UserError
-from fmu.files import read_text
+from fmu.files import parse_number, read_text
 from fmu.cosim.master import Connection, Master, Recording, SimulationError
 from fmu.cosim.stepper import Stepper
 from fmu.task import DIVERGED_SPEED, DIVERGED_YAW_RATE, MAX_SEED, is_berthed, is_sane
@@ -430,7 +430,7 @@ def read_actions(path: str | os.PathLike) -> np.ndarray:
         if len(row) != 2:
             raise UserError(f"{path}: line {i}: expected 2 values (tau_u,tau_r), got {len(row)}")
         try:
-            values.append([float(c) for c in row])
+            values.append([parse_number(c) for c in row])
         except ValueError:
             raise UserError(f"{path}: line {i}: {','.join(row)!r} is not two numbers") from None
     if not values:

@@ -6,7 +6,6 @@ from __future__ import annotations
 import re
 
 _INTEGER = re.compile(r"[+-]?[0-9]+")
-_NUMBER = re.compile(r"[+-]?(?:(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?|inf|infinity|nan)", re.IGNORECASE)
 
 
 def integer(text: str) -> int:
@@ -19,11 +18,11 @@ def integer(text: str) -> int:
 
 
 def number(text: str) -> float:
-    """The ``type`` of a number flag: a decimal written in ASCII (``inf`` and ``nan`` are left to each
-    flag's range check), without ``float``'s underscores and non-ASCII digits."""
-    if not _NUMBER.fullmatch(text.strip()):
-        raise ValueError(text)
-    return float(text)
+    """The ``type`` of a number flag: :func:`fmu.files.parse_number` (ASCII; ``inf`` and ``nan`` are left
+    to each flag's range check)."""
+    from fmu.files import parse_number
+
+    return parse_number(text)
 
 
 integer.__name__, number.__name__ = "int", "float"  # argparse names the type: "invalid int value: '1_0'"

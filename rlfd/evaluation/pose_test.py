@@ -21,7 +21,7 @@ import numpy as np
 
 from fmu.harbor.approach import held_out_poses, pose_problem
 from fmu.errors import UserError
-from fmu.files import read_text
+from fmu.files import parse_number, read_text
 from fmu.task import in_berth_zone
 
 POSE_HEADER = ["X", "Y", "psi_deg"]
@@ -61,7 +61,7 @@ def read_poses(path: str | Path, harbor: Any, hull: Any) -> np.ndarray:
         if len(row) != 3:
             raise UserError(f"{path}: line {line}: expected 3 numbers, got {len(row)}")
         try:
-            x, y, psi = (float(v) for v in row)
+            x, y, psi = (parse_number(v) for v in row)
         except ValueError:
             raise UserError(f"{path}: line {line}: not a number in {','.join(row)[:60]!r}") from None
         if not all(math.isfinite(v) and abs(v) <= 1e5 for v in (x, y, psi)):
