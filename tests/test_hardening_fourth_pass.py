@@ -206,3 +206,14 @@ def test_a_number_in_an_actions_file_is_written_in_ascii(cell: str, tmp_path: Pa
     (tmp_path / "a.csv").write_text(f"tau_u,tau_r\n{cell},0\n")
     _refused(["simulate", "--case", "1", "--steps", "1", "--actions", "a.csv", "--out", "o.csv"], tmp_path, capsys,
              "is not two numbers")
+
+
+@pytest.mark.parametrize("direction", ["1e308", "[0, 1e308]", "-1e6"])
+def test_a_disturbance_direction_is_an_angle(direction: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                             capsys: pytest.CaptureFixture[str]) -> None:
+    """`direction_deg: 1e308` ran: radians(1e308) keeps no fraction of a turn, so the current came from
+    a direction no one chose, silently. It is bounded as a start pose's angle is (1e5 deg)."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "w.json").write_text(f'{{"current": {{"speed": 0.05, "direction_deg": {direction}}}}}')
+    _refused(["simulate", "--case", "1", "--steps", "2", "--disturbance", "w.json", "--out", "o.csv"], tmp_path, capsys,
+             "current.direction_deg: must be within")

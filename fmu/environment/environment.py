@@ -222,6 +222,7 @@ def disturbance(state: np.ndarray, env: Environment, vessel: VesselParams = PAPE
 # a range [low, high], drawn uniformly at each episode's reset from the env's seeded generator.
 
 SPEC_KEYS = {"current": ("speed", "direction_deg"), "wind": ("speed", "direction_deg", "gust_std", "gust_time")}
+MAX_DIRECTION_DEG = 1e5  # a direction, deg: as a start pose's angle (fmu.harbor.approach.parse_start); 1e308 deg is no direction
 SPEC_DEFAULTS = {"speed": 0.0, "direction_deg": 0.0, "gust_std": 0.0, "gust_time": 10.0}
 SPEC_MAXIMA = {("current", "speed"): 2.0, ("wind", "speed"): 30.0, ("wind", "gust_std"): 10.0,
                ("wind", "gust_time"): 1e6}  # beyond, the paper's hull is not a model of anything
@@ -286,6 +287,8 @@ def parse_disturbance(spec: object, source: str = "disturbance") -> DisturbanceS
                 fail(f"{group}.{key}", f"range [{low:g}, {high:g}] is empty")
             if key != "direction_deg" and low < 0:
                 fail(f"{group}.{key}", f"must be >= 0, got {low:g}")
+            if key == "direction_deg" and max(-low, high) > MAX_DIRECTION_DEG:
+                fail(f"{group}.{key}", f"must be within +-{MAX_DIRECTION_DEG:g} deg, got {raw!r}")
             if key == "gust_time" and low <= 0:
                 fail(f"{group}.{key}", f"must be > 0, got {low:g}")
             top = SPEC_MAXIMA.get((group, key))
