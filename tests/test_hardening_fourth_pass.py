@@ -217,3 +217,21 @@ def test_a_disturbance_direction_is_an_angle(direction: str, tmp_path: Path, mon
     (tmp_path / "w.json").write_text(f'{{"current": {{"speed": 0.05, "direction_deg": {direction}}}}}')
     _refused(["simulate", "--case", "1", "--steps", "2", "--disturbance", "w.json", "--out", "o.csv"], tmp_path, capsys,
              "current.direction_deg: must be within")
+
+
+@pytest.mark.parametrize("spelling", ["o/environment-field.fmu", "./o/environment-field.fmu", "o/../o/environment-field.fmu"])
+def test_fmu_build_does_not_write_the_fmu_over_its_current_field(spelling: str, tmp_path: Path,
+                                                                 monkeypatch: pytest.MonkeyPatch,
+                                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    """`berth fmu build --model environment --current-field o/environment-field.fmu --out o` replaced
+    the field file with the FMU compiled from it."""
+    import json
+
+    from fmu.environment.environment import CurrentField
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "o").mkdir()
+    field = CurrentField(0.0, 0.0, 1.0, 1.0, ((0.01, 0.02), (0.0, 0.01)), ((0.0, 0.0), (0.01, 0.0)))
+    (tmp_path / "o" / "environment-field.fmu").write_text(json.dumps(field.to_dict()))
+    _refused(["fmu", "build", "--model", "environment", "--current-field", spelling, "--out", "o"], tmp_path, capsys,
+             "would replace")

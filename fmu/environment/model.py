@@ -64,6 +64,11 @@ ENVIRONMENT_SPEC = _environment_spec()
 ENVIRONMENT_SOURCES = (C_DIR / "environment" / "model.c", C_DIR / "environment" / "config.h")
 
 
+def environment_fmu_name(current_field: CurrentField | None) -> str:
+    """The file name of the environment FMU, with or without a compiled current field."""
+    return "environment.fmu" if current_field is None else "environment-field.fmu"
+
+
 def build_environment_fmu(out_dir: Path | None = None, *, use_cache: bool = True, fmi_version: int = 2,
                           current_field: CurrentField | None = None, starts: Mapping[str, object] | None = None,
                           platforms: str | Sequence[str] | None = None) -> Path:
@@ -77,7 +82,7 @@ def build_environment_fmu(out_dir: Path | None = None, *, use_cache: bool = True
     fmi_version = check_fmi_version(fmi_version)
     assert not starts or out_dir is not None, "an environment with other start values is not the cache's"
     cache_dir = cache_root() / ("fmu3" if fmi_version == 3 else "fmu")
-    name = "environment.fmu" if current_field is None else "environment-field.fmu"
+    name = environment_fmu_name(current_field)
     target = (cache_dir if out_dir is None else Path(out_dir)) / name
     spec = with_starts(ENVIRONMENT_SPEC if current_field is None else _environment_spec(field=True), starts)
     header = empty_field_header() if current_field is None else current_field.c_header()

@@ -41,7 +41,8 @@ def run_build(args: argparse.Namespace) -> int:
     from fmu.environment.environment import read_current_field
     from fmu.errors import UserError
     from fmu.fmi.models import build_vessel_fmu
-    from fmu.environment.model import build_environment_fmu
+    from fmu.environment.model import build_environment_fmu, environment_fmu_name
+    from fmu.files import check_not_an_input
     from fmu.fmi.platforms import resolve_platforms
 
     resolve_platforms(args.platforms)  # a bad --platforms is refused before anything is read or written
@@ -61,6 +62,7 @@ def run_build(args: argparse.Namespace) -> int:
     if not os.access(existing, os.W_OK | os.X_OK):
         raise UserError(f"--out {out}: directory {existing} is not writable")
     if args.model == "environment":
+        check_not_an_input(out / environment_fmu_name(field), [args.current_field] if field else [], field="out")
         print(build_environment_fmu(out, use_cache=not args.no_cache, fmi_version=int(args.fmi_version), current_field=field,
                                     platforms=args.platforms))
     else:
