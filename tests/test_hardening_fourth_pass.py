@@ -235,3 +235,14 @@ def test_fmu_build_does_not_write_the_fmu_over_its_current_field(spelling: str, 
     (tmp_path / "o" / "environment-field.fmu").write_text(json.dumps(field.to_dict()))
     _refused(["fmu", "build", "--model", "environment", "--current-field", spelling, "--out", "o"], tmp_path, capsys,
              "would replace")
+
+
+@pytest.mark.parametrize("nth", [1, 2])
+def test_a_run_that_fails_before_training_leaves_no_run_directory(nth: int, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    """A full disk while `berth train` wrote config.json (before the first episode) left r/ with its
+    .lock, an empty checkpoints/ and maybe config.json: the folder a fresh run then refused to use.
+    What the call created is removed, as after a failure before the first checkpoint."""
+    monkeypatch.chdir(tmp_path)
+    _failing_fsync(monkeypatch, nth)
+    _refused(["train", "--algo", "td3", "--case", "1", "--out", "r", *TINY], tmp_path, capsys, "no space left on device")

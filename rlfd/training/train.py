@@ -126,6 +126,7 @@ def train(cfg: TrainConfig, run_dir: str | os.PathLike, resume: bool = False, pr
     env, eval_env = make_env(cfg, training=True), make_env(cfg)  # bad harbor or case
     lock = DirectoryLock(run_dir)
     before = set(run_dir.iterdir()) if run_dir.is_dir() else None  # what the run directory held before this call
+    locked = False
     try:
         cfg, from_scratch = check_run_dir(run_dir, cfg, resume)
         if not run_dir.exists():  # every check has passed: only now is anything created
@@ -134,6 +135,7 @@ def train(cfg: TrainConfig, run_dir: str | os.PathLike, resume: bool = False, pr
             except OSError as exc:
                 raise UserError(f"{run_dir}: cannot create the run directory ({exc.strerror})") from None
         lock.acquire()  # released by the OS however this process ends, kill -9 included
+        locked = True
         cfg, from_scratch = check_run_dir(run_dir, cfg, resume)  # again: another run may have finished meanwhile
         if resume and from_scratch:
             print(f"{run_dir}: no checkpoint yet (the run stopped before its first one); starting it again "
@@ -163,6 +165,8 @@ def train(cfg: TrainConfig, run_dir: str | os.PathLike, resume: bool = False, pr
     except BaseException:
         env.close()
         eval_env.close()
+        if locked and not has_checkpoint(run_dir / LAST):  # failed before training (a full disk, Ctrl-C): nothing to keep
+            _remove_created(run_dir, before, lock)
         lock.release()
         raise
     try:
@@ -207,6 +211,12 @@ def _kept(run_dir: Path, before: set[Path] | None, lock: DirectoryLock) -> str:
     without one, nothing: what this call created in ``run_dir`` (``before``: what it held) is removed."""
     if has_checkpoint(run_dir / LAST):
         return "the run is kept up to its last checkpoint: free the space and resume it"
+    _remove_created(run_dir, before, lock)
+    return "nothing was checkpointed, so nothing is kept"
+
+
+def _remove_created(run_dir: Path, before: set[Path] | None, lock: DirectoryLock) -> None:
+    """Remove what this call created in ``run_dir`` (``before``: what it held; None: the call made it)."""
     lock.release()
     if before is None:
         shutil.rmtree(run_dir, ignore_errors=True)
@@ -216,4 +226,3 @@ def _kept(run_dir: Path, before: set[Path] | None, lock: DirectoryLock) -> str:
                 shutil.rmtree(entry, ignore_errors=True)
             else:
                 entry.unlink(missing_ok=True)
-    return "nothing was checkpointed, so nothing is kept"
