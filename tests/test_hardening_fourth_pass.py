@@ -246,3 +246,16 @@ def test_a_run_that_fails_before_training_leaves_no_run_directory(nth: int, tmp_
     monkeypatch.chdir(tmp_path)
     _failing_fsync(monkeypatch, nth)
     _refused(["train", "--algo", "td3", "--case", "1", "--out", "r", *TINY], tmp_path, capsys, "no space left on device")
+
+
+@pytest.mark.parametrize("harbor", [5, 2.5, ["paper"]])
+def test_a_gym_harbor_that_is_no_file_or_name_is_a_user_error(harbor: object) -> None:
+    """`gymnasium.make("USVBerthing-v0", harbor=5)` ended in Path's TypeError: the one resolver
+    (fmu.harbor.harbor.resolve_harbor) now checks the type as the settings' checks do."""
+    import gymnasium
+
+    import rlfd  # noqa: F401 (registers the env)
+    from fmu.errors import UserError
+
+    with pytest.raises(UserError, match="harbor: must be"):
+        gymnasium.make("USVBerthing-v0", harbor=harbor, backend="twin")

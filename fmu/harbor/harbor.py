@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import functools
 import math
+import os
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -447,6 +448,8 @@ def resolve_harbor(harbor: str | Path | Harbor | None, hull: Hull = PAPER_HULL) 
         return paper_harbor()
     if isinstance(harbor, Harbor):
         return harbor
+    if not isinstance(harbor, (str, os.PathLike)):  # a gym kwarg, say: checked like a flag (docs/reliability.md)
+        raise UserError(f"harbor: must be a harbour file, a shipped harbour's name or a Harbor, got {type(harbor).__name__}")
     return load_harbor(harbor_path(harbor), hull=hull)
 
 
