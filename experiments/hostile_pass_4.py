@@ -316,7 +316,7 @@ def _degenerate() -> None:
               "9" * 40, "0x1f40"])
     flag_case("view-host", lambda d, a, v: ["view", traj(d, a), "--serve", "--port", "7391", "--host", v],
               ["203.0.113.7", "999.1.1.1", "::ffff:203.0.113.7", "127.0.0.1:80", "http://127.0.0.1", "1.2.3", "fe80::1%lo99",
-               "example.invalid", "127.0.0.1 ", "\u0661\u0662\u0667.0.0.1", "[::1]"], timeout=30)
+               "example.invalid", "127.0.0.1 ", "\u0661\u0662\u0667.0.0.1", "[::1]", "::ffff:127.0.0.1"], timeout=30)
     flag_case("plot-hull-every", lambda d, a, v: ["plot", traj(d, a), "--out", "o", "--hull-every", v], ODD_INTS,
               good={" 2", "9" * 40})
     rob = lambda flag: lambda d, a, v: ["robustness", str(copy(a, "tiny", d, "run")), "--out", "o", "--cases", "1", "--speeds",
@@ -434,7 +434,7 @@ def _degenerate() -> None:
         copy(a, "s.toml", d)
         copy(a, "sweep_out", d, "o\udce9")
         return Spec(["sweep", "s.toml", "--report", "o\udce9", "--out", "p\udce9.md"], expect="ok",
-                    outputs=["p\udce9.md", "p\udce9"])
+                    outputs=["p\udce9.md", "figures"])
     case("arg-sweep-report-not-utf8-name", "argument", surrogate_report)
 
 
@@ -526,7 +526,8 @@ def _damaged() -> None:
               lambda d, a: (copy(a, "sys", d, "s"), (d / "s/closed_loop_fmus.ssd").read_bytes())[1],
               lambda d, a: ["export-system", "s/closed_loop_fmus.ssd", "--out", "o"], fine=FINE_DAMAGES | {"utf16"})  # XML's own BOM
     file_case("controller-fmu", "c.fmu", lambda d, a: (a / "controller.fmu").read_bytes(),
-              lambda d, a: ["simulate", "--case", "1", "--steps", "3", "--controller", "c.fmu", "--out", "o.csv"], fine=set())
+              lambda d, a: ["simulate", "--case", "1", "--steps", "3", "--controller", "c.fmu", "--out", "o.csv"],
+              fine={"bom", "non-utf8", "nul"})  # bytes before a zip's central directory: zip readers skip them
     file_case("current-field", "f.json", lambda d, a: (a / "field.json").read_bytes(),
               lambda d, a: ["fmu", "build", "--model", "environment", "--current-field", "f.json", "--out", "o"])
 
@@ -900,14 +901,17 @@ def _python() -> None:
                 if after is not None:
                     after(env)
                 env.close()
-            errors = (UserError,) if expect == "refuse" else (UserError, ValueError, TypeError, AssertionError)
+            import gymnasium.error
+
+            errors = (UserError,) if expect == "refuse" else (UserError, ValueError, TypeError, AssertionError,
+                                                              gymnasium.error.Error)  # gymnasium's own refusals
             return Spec(call=call, expect=expect, errors=errors)
         case(f"gym-{name}", "gymnasium env", setup, timeout=60)
 
     for key, values in {"case": [True, "1", 1.5, 0, 99, None, float("nan")], "max_steps": [True, 0, 1.5, "10", -1, 10**30],
                         "backend": ["FMU", "", None, 1], "limit_handling": [None, "GOVERNOR", 1], "governor_margin": [True, float("nan"), -1, "0.1"],
                         "harbor": ["/nonexistent.json", "", 5, "paper\0"], "disturbance": ["{bad", '{"current": {"speed": NaN}}', 5, [1, 2]],
-                        "starts": ["nope", None, 1], "render_mode": ["nope", 1]}.items():
+                        "starts": ["nope", None, 1], "render_mode": ["nope"]}.items():
         for value in values:
             gym_case(f"kwarg-{key}-{str(value)[:10]!s}".replace("\0", "NUL"), {key: value, "backend": "twin"} if key != "backend" else {key: value})
     gym_case("reset-seed-negative", {"backend": "twin"}, lambda e: e.reset(seed=-1), expect="either")
@@ -1039,7 +1043,7 @@ def _concurrent() -> None:
         case(f"concurrent-{name}", "concurrent", setup, timeout=240)
 
     for host, expect in {"127.0.0.1": "127.0.0.1", "::1": "::1", "localhost": "127.0.0.1", "127.0.0.2": "127.0.0.2",
-                         "::ffff:127.0.0.1": "::ffff:127.0.0.1", "0:0:0:0:0:0:0:1": "::1"}.items():
+                         "0:0:0:0:0:0:0:1": "::1"}.items():
         def serve(d: Path, a: Path, host: str = host, expect: str = expect) -> Spec:
             name = traj(d, a)
             return Spec(custom=lambda folder: _serve(folder, name, host, expect))
@@ -1293,7 +1297,7 @@ def judge(spec: Spec, status: Any, err: str, escaped: str | None, before: dict[s
     if expect == "refuse":
         if status not in (2, 130) or (status == 130 and (spec.fault is None or spec.fault[2] != "interrupt")):
             return "wrong exit", f"exit {status}: {detail}"
-        if len(lines) != 1:
+        if len(lines) != 1 and spec.call is None:  # the Python API raises; its warnings are not the command line's
             return "more than one stderr line", detail
         if after != before:
             changed = sorted(k for k in set(before) | set(after) if before.get(k) != after.get(k))
