@@ -12,20 +12,13 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 
 from fmu.errors import UserError
-from fmu.files import atomic_output, check_not_an_input, new_folder
-
-
-def _write_synced(path: Path, data: bytes) -> None:
-    with path.open("wb") as handle:
-        handle.write(data)
-        handle.flush()
-        os.fsync(handle.fileno())
+from fmu.files import atomic_outputs, check_not_an_input, new_folder
 
 
 def write_files(folder: str | os.PathLike, files: Mapping[str, bytes], what: str, field: str | None = None,
                 inputs: Iterable[str | os.PathLike] = ()) -> list[Path]:
     """Write ``files`` (name -> bytes) into ``folder``, creating it if missing, as a group: every
-    temporary is complete before the first rename (``fmu.files.atomic_output``). On a failure
+    temporary is complete and synced before the first rename (``fmu.files.atomic_outputs``). On a failure
     (a full disk, Ctrl-C) the temporaries and the folders made here are removed (``fmu.files.new_folder``); an OSError
     becomes a UserError naming the file (``what``: "figure", "HTML file"). A file that would
     replace one of the command's ``inputs`` is refused first. Returns the paths."""
@@ -36,10 +29,10 @@ def write_files(folder: str | os.PathLike, files: Mapping[str, bytes], what: str
         check_not_an_input(path, inputs, field)
     current = folder
     try:
-        with new_folder(folder), contextlib.ExitStack() as stack:  # a folder made here goes again on a failure
+        with new_folder(folder), atomic_outputs() as stage:  # a folder made here goes again on a failure
             for path, data in zip(paths, files.values()):
                 current = path
-                _write_synced(stack.enter_context(atomic_output(path)), data)
+                stage(path).write_bytes(data)
     except OSError as exc:
         if current == folder:  # the folder itself could not be made
             raise UserError(f"{folder}: cannot create the folder ({exc.strerror})", field=field) from None

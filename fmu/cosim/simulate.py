@@ -25,10 +25,10 @@ import numpy as np
 from fmu.fmi.annotations import read_provenance
 from fmu.component import Component
 from fmu.errors import UserError
-from fmu.files import parse_number
+from fmu.files import parse_number, read_text
 from fmu.cosim.master import Connection, Master, Recording, SimulationError
 from fmu.cosim.stepper import Stepper
-from fmu.task import DIVERGED_SPEED, DIVERGED_YAW_RATE, is_berthed, is_sane
+from fmu.task import DIVERGED_SPEED, DIVERGED_YAW_RATE, MAX_SEED, is_berthed, is_sane
 from fmu.trajectory import TRAJECTORY_COLUMNS
 from fmu.vessel import ACTION_HIGH, ACTION_LOW, ACTION_NAMES, DISTURBANCE_NAMES, STATE_NAMES, Hull
 
@@ -389,9 +389,10 @@ def _check_steps(steps: int) -> None:
 
 
 def _check_seed(seed: int) -> None:
-    """The seed of the spec's draws: a whole number >= 0 (numpy's generators take no other)."""
-    if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or seed < 0:
-        raise UserError(f"must be a whole number >= 0, got {seed!r}", field="seed")
+    """The seed of the spec's draws: a whole number in [0, MAX_SEED], as a run's (numpy's generators take
+    no negative one; a larger one went into the sidecar, whose JSON reader refuses integers of over 19 digits)."""
+    if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or not 0 <= seed <= MAX_SEED:
+        raise UserError(f"must be a whole number in [0, {MAX_SEED}], got {seed!r}", field="seed")
 
 
 def _check_actions(actions: np.ndarray | None, where: str) -> np.ndarray | None:
@@ -416,12 +417,10 @@ def read_actions(path: str | os.PathLike) -> np.ndarray:
     import csv
 
     path = Path(path)
+    text = read_text(path, "actions file")  # its size limit and strict UTF-8: /dev/zero was read for ever
     try:
-        with path.open(newline="") as handle:
-            rows = [row for row in csv.reader(handle) if row and any(cell.strip() for cell in row)]
-    except OSError as exc:
-        raise UserError(f"{path}: cannot read the actions file ({exc.strerror})") from None
-    except (UnicodeDecodeError, csv.Error) as exc:
+        rows = [row for row in csv.reader(text.splitlines()) if row and any(cell.strip() for cell in row)]
+    except csv.Error as exc:
         raise UserError(f"{path}: not a CSV file ({exc})") from None
     if not rows or [c.strip() for c in rows[0]] != list(ACTION_NAMES):
         got = ",".join(rows[0]) if rows else "an empty file"

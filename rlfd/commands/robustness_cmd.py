@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
+from typing import Any
 
 from fmu.files import float_flag, int_flag
 
@@ -43,7 +45,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     sub.set_defaults(handler=run)
 
 
-def _numbers(text: str, field: str, kind: type) -> list:
+def _numbers(text: str, field: str, kind: Callable[[str], Any]) -> list:
     from fmu.errors import UserError
     from fmu.files import parse_number
 
