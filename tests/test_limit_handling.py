@@ -147,8 +147,11 @@ def test_a_run_written_before_the_setting_existed_ran_without_handling(tmp_path:
 
 @pytest.mark.parametrize("value", ["0", "1.5", "nan"])
 def test_a_bad_governor_margin_is_one_line(tmp_path: Path, capsys, value: str) -> None:
-    code = main(["train", "--algo", "sgac", "--case", "1", "--seed", "0", "--episodes", "1", "--backend", "twin",
-                 "--out", str(tmp_path / "run"), "--governor-margin", value])
+    try:
+        code = main(["train", "--algo", "sgac", "--case", "1", "--seed", "0", "--episodes", "1", "--backend", "twin",
+                     "--out", str(tmp_path / "run"), "--governor-margin", value])
+    except SystemExit as stop:  # nan is no decimal number: the flag's type refuses it (fmu.files.float_flag)
+        code = stop.code
     err = capsys.readouterr().err
     assert code == 2 and "--governor-margin" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
 
