@@ -244,6 +244,18 @@ class DirectoryLock:
         self.release()
 
 
+def _open_for_reading(path: Path) -> IO[bytes]:
+    """``path`` opened for reading without waiting for a writer: a FIFO nobody writes to reads as
+    empty at once (a blocking open waited for ever), a pipe with a writer (``<(...)``) as its data."""
+    fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
+    try:
+        os.set_blocking(fd, True)
+        return os.fdopen(fd, "rb")
+    except BaseException:
+        os.close(fd)
+        raise
+
+
 def read_bytes(path: str | os.PathLike, what: str, max_bytes: int = MAX_TEXT_BYTES) -> bytes:
     """The file's bytes, refusing a missing or unreadable file and one over ``max_bytes``."""
     path = Path(path)
@@ -251,7 +263,7 @@ def read_bytes(path: str | os.PathLike, what: str, max_bytes: int = MAX_TEXT_BYT
         size = path.stat().st_size
         if size > max_bytes:
             raise UserError(f"{path}: {what} is {size:,} bytes, more than the limit of {max_bytes:,}")
-        with path.open("rb") as handle:
+        with _open_for_reading(path) as handle:
             data = handle.read(max_bytes + 1)
     except FileNotFoundError:
         raise UserError(f"{path}: no such {what}") from None
@@ -294,10 +306,22 @@ def _parse_constant(text: str) -> float:
     raise ValueError(f"{text} is not allowed (JSON numbers must be finite)")
 
 
+def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    """A JSON object whose keys are all different: a key given twice (which ``json`` reads as the last
+    one, silently) is refused."""
+    data = dict(pairs)
+    if len(data) != len(pairs):
+        seen: set[str] = set()
+        twice = next(k for k, _ in pairs if k in seen or seen.add(k))
+        raise ValueError(f"the key {shown_text(twice)[:60]!r} is given twice in one object")
+    return data
+
+
 def parse_json(text: str, source: str) -> Any:
     """``json.loads`` with the refusals of this module; UserError ``source: reason``."""
     try:
-        return json.loads(text, parse_int=_parse_int, parse_float=_parse_float, parse_constant=_parse_constant)
+        return json.loads(text, parse_int=_parse_int, parse_float=_parse_float, parse_constant=_parse_constant,
+                          object_pairs_hook=_unique_keys)
     except json.JSONDecodeError as exc:
         raise UserError(f"{source}: not JSON (line {exc.lineno} column {exc.colno}: {exc.msg})") from None
     except ValueError as exc:  # from the hooks above

@@ -1,0 +1,77 @@
+"""The fifth hostile pass (issue 31, docs/reliability.md; the harness is experiments/hostile_pass_5.py):
+each test is a case that broke a promise (one line on stderr and exit status 2 for a user mistake,
+nothing written outside --out, nothing good destroyed by a failed run, no hang, no silent wrong
+result) on the code after the fourth pass, fixed at its root."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from test_hardening_second import _berth, _refused
+
+PAPER = Path(__file__).resolve().parents[1] / "examples" / "harbors" / "paper.json"
+
+
+@pytest.fixture
+def deadline() -> Iterator[None]:
+    """The test fails (instead of hanging the suite) when it outlives 20 s."""
+    def expired(signum: int, frame: object) -> None:
+        raise TimeoutError("hung for 20 s")
+    previous = signal.signal(signal.SIGALRM, expired)
+    signal.alarm(20)
+    yield
+    signal.alarm(0)
+    signal.signal(signal.SIGALRM, previous)
+
+
+# ---- a FIFO as an input is read without waiting for a writer ----------------------------------------
+
+@pytest.mark.parametrize("flag", ["--harbor", "--actions"])
+def test_a_fifo_nobody_writes_to_is_an_empty_input(flag: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                   capsys: pytest.CaptureFixture[str], deadline: None) -> None:
+    monkeypatch.chdir(tmp_path)
+    os.mkfifo(tmp_path / "in.json")  # the open waited for ever for a writer
+    status, err = _berth(["simulate", "--case", "1", "--steps", "3", flag, "in.json", "--out", "o.csv"], capsys)
+    assert status == 2 and len(err.strip().splitlines()) == 1 and "in.json" in err, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["in.json"]
+
+
+def test_a_pipe_with_a_writer_is_still_read(tmp_path: Path) -> None:
+    from fmu.files import read_text
+
+    read, written = os.pipe()
+    os.write(written, b"hello\n")
+    os.close(written)
+    assert read_text(f"/dev/fd/{read}", "test file") == "hello\n"
+    os.close(read)
+
+
+# ---- a JSON key given twice is refused, not read as its last value -------------------------------------
+
+def test_a_harbour_key_given_twice_is_refused(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                              capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.chdir(tmp_path)
+    text = PAPER.read_text().rstrip().rstrip("}") + ', "redundancy_distance": 0.1}\n'  # silently 0.1
+    (tmp_path / "h.json").write_text(text)
+    line = _refused(["simulate", "--case", "1", "--steps", "3", "--harbor", "h.json", "--out", "o.csv"], tmp_path, capsys)
+    assert "redundancy_distance" in line and "twice" in line
+
+
+def test_a_disturbance_key_given_twice_is_refused(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.chdir(tmp_path)
+    spec = '{"current": {"speed": 0.01, "direction_deg": 0, "direction_deg": 180}}'
+    line = _refused(["simulate", "--case", "1", "--steps", "3", "--disturbance", spec, "--out", "o.csv"], tmp_path, capsys)
+    assert "direction_deg" in line
+
+
+def test_json_without_twins_reads_as_before() -> None:
+    from fmu.files import parse_json
+
+    assert parse_json('{"a": {"b": [1, {"c": 2}]}, "d": 1.5}', "x") == json.loads('{"a": {"b": [1, {"c": 2}]}, "d": 1.5}')
