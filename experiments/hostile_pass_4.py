@@ -1450,13 +1450,15 @@ def _field() -> dict:
                         tuple(tuple(-0.01 * j for i in range(9)) for j in range(6))).to_dict()
 
 
-def drive(names: list[str], base: Path, env: dict[str, str], log: Any) -> list[dict[str, Any]]:
+def drive(names: list[str], base: Path, env: dict[str, str], log: Any, script: str = __file__) -> list[dict[str, Any]]:
+    """Run the cases ``names`` in worker processes (``script --worker BASE``, one at a time, restarted
+    after a case that kills its worker); one result per case, printed to ``log`` as it comes."""
     results: list[dict[str, Any]] = []
     queue = list(names)
     proc = None
     while queue:
         if proc is None or proc.poll() is not None:
-            proc = subprocess.Popen([sys.executable, __file__, "--worker", str(base)], stdin=subprocess.PIPE,
+            proc = subprocess.Popen([sys.executable, script, "--worker", str(base)], stdin=subprocess.PIPE,
                                     stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, env=env, cwd=base, text=True,
                                     start_new_session=True)
         name = queue.pop(0)
@@ -1485,9 +1487,11 @@ def drive(names: list[str], base: Path, env: dict[str, str], log: Any) -> list[d
     return results
 
 
-def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", default="hostile_pass_4.failures.json", help="the failing cases (JSON)")
+def main(script: str = __file__, name: str = "hostile_pass_4", description: str = __doc__) -> int:
+    """The command line of a pass whose cases are in :data:`CASES`: ``script`` is the file the workers
+    run (a later pass imports this module, registers its own cases and calls ``main`` with its file)."""
+    parser = argparse.ArgumentParser(description=description.splitlines()[0])
+    parser.add_argument("--out", default=f"{name}.failures.json", help="the failing cases (JSON)")
     parser.add_argument("--only", action="append", default=[], help="cases whose name holds this (repeatable)")
     parser.add_argument("--list", action="store_true", help="list the cases and exit")
     parser.add_argument("--keep", action="store_true", help="keep the scratch folder")
@@ -1506,14 +1510,14 @@ def main() -> int:
         print("\n".join(names))
         print(f"{len(names)} cases", file=sys.stderr)
         return 0
-    base = Path(tempfile.mkdtemp(prefix="hostile4-"))
+    base = Path(tempfile.mkdtemp(prefix=f"{name}-"))
     env = {**os.environ, "PYTHONPATH": str(Path(args.code).resolve()),
            "USV_BERTHING_CACHE": str(base / "cache"), "MPLBACKEND": "Agg", "PYTHONHASHSEED": "0"}
     env.pop("DISPLAY", None)
     started = time.time()
-    subprocess.run([sys.executable, __file__, "--assets", str(base)], env=env, cwd=base, check=True,
+    subprocess.run([sys.executable, script, "--assets", str(base)], env=env, cwd=base, check=True,
                    stdout=subprocess.DEVNULL)
-    results = drive(names, base, env, sys.stdout)
+    results = drive(names, base, env, sys.stdout, script)
     counts: dict[str, int] = {}
     for r in results:
         counts[r["verdict"]] = counts.get(r["verdict"], 0) + 1
