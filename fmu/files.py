@@ -23,6 +23,7 @@ import math
 import os
 import re
 import shutil
+import stat
 import tempfile
 from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
@@ -41,7 +42,25 @@ def _umask() -> int:
     return mask
 
 
+_SPECIAL = {stat.S_IFCHR: "a character device", stat.S_IFBLK: "a block device", stat.S_IFIFO: "a FIFO",
+            stat.S_IFSOCK: "a socket"}
+
+
+def check_replaceable(path: str | os.PathLike, field: str | None = None) -> None:
+    """Refuse an output that is a device, FIFO or socket: a writer renames its file over the target,
+    which would put a regular file in place of ``/dev/null`` or of a pipe another program reads
+    (a symbolic link is replaced itself, whatever it points to)."""
+    try:
+        kind = _SPECIAL.get(stat.S_IFMT(os.lstat(path).st_mode))
+    except OSError:
+        return  # missing (to be made) or unreadable: the writer reports it
+    if kind is not None:
+        raise UserError(f"{path}: is {kind}, not a regular file: an output is written whole and renamed "
+                        "over its target, so it is not replaced", field=field)
+
+
 def _temporary_beside(path: Path) -> tuple[int, Path]:
+    check_replaceable(path)
     fd, name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=TEMP_SUFFIX)
     return fd, Path(name)
 
@@ -130,6 +149,7 @@ def check_output_file(path: str | os.PathLike, field: str = "out") -> Path:
         raise UserError(f"{path}: the folder {folder} does not exist (make it first)", field=field)
     if not folder.is_dir():
         raise UserError(f"{path}: cannot write: {folder} is not a folder", field=field)
+    check_replaceable(path, field)
     return path
 
 

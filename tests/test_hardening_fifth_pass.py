@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from test_hardening_second import _berth, _refused
+from test_hardening_second import _berth, _refused, traj_file  # noqa: F401 (a fixture)
 
 PAPER = Path(__file__).resolve().parents[1] / "examples" / "harbors" / "paper.json"
 
@@ -75,3 +75,42 @@ def test_json_without_twins_reads_as_before() -> None:
     from fmu.files import parse_json
 
     assert parse_json('{"a": {"b": [1, {"c": 2}]}, "d": 1.5}', "x") == json.loads('{"a": {"b": [1, {"c": 2}]}, "d": 1.5}')
+
+
+# ---- an output that is a device, FIFO or socket is refused, never replaced -------------------------------
+
+@pytest.mark.parametrize("kind", ["device", "fifo"])
+def test_an_output_that_is_a_device_or_fifo_is_not_replaced(kind: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                            capsys: pytest.CaptureFixture[str]) -> None:
+    import stat
+
+    monkeypatch.chdir(tmp_path)
+    target = tmp_path / "o.csv"
+    if kind == "device":
+        if os.geteuid() != 0:
+            pytest.skip("mknod of a device needs root")
+        os.mknod(target, 0o666 | stat.S_IFCHR, os.makedev(1, 3))  # /dev/null's device: replaced by a regular file
+    else:
+        os.mkfifo(target)
+    status, err = _berth(["simulate", "--case", "1", "--steps", "3", "--out", "o.csv"], capsys)
+    assert status == 2 and len(err.strip().splitlines()) == 1 and "not a regular file" in err, err
+    mode = os.lstat(target).st_mode
+    assert stat.S_ISCHR(mode) if kind == "device" else stat.S_ISFIFO(mode)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["o.csv"]
+
+
+# ---- a loop of symbolic links is one line ------------------------------------------------------------------
+
+@pytest.mark.parametrize("argv", [["train", "--algo", "td3", "--case", "1", "--out", "loop", "--episodes", "2", "--seed", "0",
+                                   "--backend", "twin", "--quiet"]])
+def test_an_output_through_a_symlink_loop_is_one_line(argv: list[str], tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                      capsys: pytest.CaptureFixture[str], traj_file: Path) -> None:
+    import shutil
+
+    monkeypatch.chdir(tmp_path)
+    shutil.copy(traj_file, tmp_path / "t.csv")
+    shutil.copy(traj_file.with_suffix(".json"), tmp_path / "t.json")
+    (tmp_path / "loop").symlink_to("loop")  # Path.resolve() raised RuntimeError: a traceback
+    status, err = _berth(argv, capsys)
+    assert status == 2 and len(err.strip().splitlines()) == 1 and "symbolic links" in err, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["loop", "t.csv", "t.json"]
