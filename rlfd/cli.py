@@ -20,7 +20,15 @@ from rlfd.config import ConfigError
 # too): one line (docs/reliability.md). Only a name the user gave can be too long for the system.
 DISK_ERRORS = {errno.ENAMETOOLONG: f"{os.strerror(errno.ENAMETOOLONG)} (a name is at most 255 bytes)",
                errno.ENOSPC: f"{os.strerror(errno.ENOSPC)} (free some space and run again)",
-               errno.EDQUOT: f"{os.strerror(errno.EDQUOT)} (free some space and run again)"}
+               errno.EDQUOT: f"{os.strerror(errno.EDQUOT)} (free some space and run again)",
+               errno.ELOOP: f"{os.strerror(errno.ELOOP)} (a loop of symbolic links)"}
+SYMLINK_LOOP = "Symlink loop from "  # how Path.resolve() (Python 3.11, 3.12) reports ELOOP: a RuntimeError
+
+
+def symlink_loop(exc: RuntimeError) -> str | None:
+    """The path of Path.resolve()'s symbolic-link loop error, else None (another RuntimeError: a bug)."""
+    text = str(exc)
+    return text[len(SYMLINK_LOOP):].strip("'\"") if text.startswith(SYMLINK_LOOP) else None
 
 COMMANDS = ("fmu", "simulate", "train", "eval", "export", "export-system", "view", "plot", "sweep", "robustness", "nmpc")
 
@@ -172,6 +180,12 @@ def main(argv: list[str] | None = None) -> int:
         if exc.errno not in DISK_ERRORS:
             raise
         print(f"{args.command_name}: error: {exc.filename or 'a scratch file'}: {DISK_ERRORS[exc.errno]}", file=sys.stderr)
+        return 2
+    except RuntimeError as exc:
+        path = symlink_loop(exc)
+        if path is None:
+            raise
+        print(f"{args.command_name}: error: {path}: {DISK_ERRORS[errno.ELOOP]}", file=sys.stderr)
         return 2
 
 
