@@ -223,7 +223,8 @@ class Model:
                 settings = {k: v for k, v in settings.items() if k not in ENV_FIELDS}
             model = model_class(env, seed=config.seed, **settings)
             if (run / LAST).is_file():
-                model.trainer.load_state(load_checkpoint(run / LAST))
+                from rlfd.training.train import load_trainer_state
+                load_trainer_state(model.trainer, load_checkpoint(run / LAST), path / LAST)
             else:
                 snapshot, state, episode = final_actor_state(run)
                 fit_actor(model.learner.actor, state, path / snapshot.relative_to(run))

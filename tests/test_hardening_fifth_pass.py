@@ -114,3 +114,51 @@ def test_an_output_through_a_symlink_loop_is_one_line(argv: list[str], tmp_path:
     status, err = _berth(argv, capsys)
     assert status == 2 and len(err.strip().splitlines()) == 1 and "symbolic links" in err, err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["loop", "t.csv", "t.json"]
+
+
+# ---- a checkpoint of another shape is one line, from train --resume and Model.load ---------------------------
+
+@pytest.fixture(scope="module")
+def two_runs(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    """Two tiny td3 runs whose actors differ in shape (one observes the drift)."""
+    import contextlib
+    import io
+
+    from rlfd.cli import main
+
+    folder = tmp_path_factory.mktemp("runs")
+    tiny = ["--episodes", "2", "--seed", "0", "--backend", "twin", "--warmup-steps", "50", "--batch-size", "16",
+            "--checkpoint-every", "1", "--eval-every", "2", "--quiet"]
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+        assert main(["train", "--algo", "td3", "--case", "1", "--out", str(folder / "plain"), *tiny]) == 0
+        assert main(["train", "--algo", "td3", "--case", "1", "--out", str(folder / "drift"), *tiny, "--observe-drift"]) == 0
+    return folder / "plain", folder / "drift"
+
+
+def _with_other_checkpoint(two_runs: tuple[Path, Path], tmp_path: Path) -> Path:
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(two_runs[0], run)
+    shutil.copy(two_runs[1] / "checkpoints/last.pt", run / "checkpoints/last.pt")
+    return run
+
+
+def test_resume_from_a_checkpoint_of_another_shape_is_one_line(two_runs: tuple[Path, Path], tmp_path: Path,
+                                                               monkeypatch: pytest.MonkeyPatch,
+                                                               capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.chdir(tmp_path)
+    _with_other_checkpoint(two_runs, tmp_path)
+    status, err = _berth(["train", "--algo", "td3", "--case", "1", "--out", "run", "--episodes", "3", "--seed", "0",
+                          "--backend", "twin", "--quiet", "--resume"], capsys)
+    assert status == 2 and len(err.strip().splitlines()) == 1, err  # torch's size mismatches were several lines
+    assert "does not match this run" in err and "size mismatch" in err
+
+
+def test_model_load_of_a_checkpoint_of_another_shape_is_a_user_error(two_runs: tuple[Path, Path], tmp_path: Path) -> None:
+    from fmu.errors import UserError
+    from rlfd.api import Model
+
+    run = _with_other_checkpoint(two_runs, tmp_path)
+    with pytest.raises(UserError, match="does not match this run"):  # was torch's RuntimeError
+        Model.load(run)

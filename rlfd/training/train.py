@@ -102,16 +102,33 @@ def write_run_dir(run_dir: Path, cfg: TrainConfig, from_scratch: bool) -> None:
         raise UserError(f"{run_dir}: cannot write ({exc.strerror})") from None
 
 
+_MISMATCH = (KeyError, RuntimeError, ValueError, TypeError, AssertionError)  # what a checkpoint of another run raises
+
+
+def _mismatch(path: Path, exc: BaseException) -> UserError:
+    """The one line of a checkpoint that is not this run's (torch's size mismatches span lines)."""
+    reason = " ".join(f"{type(exc).__name__}: {exc}".split())
+    return UserError(f"{path}: checkpoint does not match this run ({reason[:400]})")
+
+
+def load_trainer_state(trainer: Trainer, ckpt: dict, path: Path) -> None:
+    """``ckpt`` (read from ``path``) into the trainer; one of another run is one UserError naming ``path``."""
+    try:
+        trainer.load_state(ckpt)
+    except _MISMATCH as exc:
+        raise _mismatch(path, exc) from None
+
+
 def restore(trainer: Trainer, path: Path, episodes: int) -> None:
     """Load ``last.pt`` into the trainer (learner, generators, counters)."""
     ckpt = load_checkpoint(path)
     try:
         done = int(ckpt["episode"])
-        if episodes < done:
-            raise UserError(f"{episodes}: {path} already holds {done} episodes; resume with at least {done}", field="episodes")
-        trainer.load_state(ckpt)
-    except (KeyError, RuntimeError, ValueError, TypeError, AssertionError) as exc:
-        raise UserError(f"{path}: checkpoint does not match this run ({type(exc).__name__}: {exc})") from None
+    except _MISMATCH as exc:
+        raise _mismatch(path, exc) from None
+    if episodes < done:
+        raise UserError(f"{episodes}: {path} already holds {done} episodes; resume with at least {done}", field="episodes")
+    load_trainer_state(trainer, ckpt, path)
 
 
 def train(cfg: TrainConfig, run_dir: str | os.PathLike, resume: bool = False, progress: bool = True,
