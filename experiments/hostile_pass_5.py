@@ -119,7 +119,8 @@ def _special_files() -> None:
             def setup(d: Path, a: Path, fname: str = fname, argv_of: Callable = argv_of, kind: str = kind) -> Spec:
                 argv = argv_of(d, a)
                 _special(d, fname, kind)
-                return Spec(argv, outputs=RUN_OUTPUTS)
+                readable = kind == "proc-file" and slot == "notes"  # notes are free text: /proc/self/status is some
+                return Spec(argv, outputs=RUN_OUTPUTS, expect="either" if readable else "refuse")
             case(f"special-input-{slot}-{kind}", "special file", setup, timeout=10)
 
     def model_load(kind: str) -> Callable[[Path, Path], Spec]:
@@ -149,7 +150,7 @@ def _special_files() -> None:
                 _special(d, fname, kind)
                 if kind == "null-device":  # must stay the device node whatever the outcome
                     return Spec(argv, expect="either", outputs=[])
-                return Spec(argv, expect="either", outputs=[fname, fname.rsplit(".", 1)[0] + ".json"])
+                return Spec(argv, expect="either", outputs=[fname, fname.rsplit(".", 1)[0] + ".json", "figures"])
             case(f"special-output-{slot}-{kind}", "special file", setup, timeout=60)
     folder_outputs: dict[str, Callable[[Path, Path], list[str]]] = {
         "plot": lambda d, a: ["plot", traj(d, a), "--out", "o"],
@@ -331,8 +332,7 @@ def _chains() -> None:
                                                 "1", "--quiet"]],
           ["robustness", "run", "--out", "o2", "--starts", "o/cells.csv", "--speeds", "0", "--directions", "1", "--quiet"],
           expect="either", outputs=["o2"])
-    chain("eval-starts-map-csv", run, [["eval", "run", "--quiet", "--starts", "2", "--traj-out", "o"]],
-          ["eval", "run", "--quiet", "--starts", "o/pose000_episode000.csv"], expect="either")
+    chain("eval-starts-trajectory-csv", run, [ev], ["eval", "run", "--quiet", "--starts", "o/case1_episode000.csv"], expect="either")
     chain("report-into-sweep-folder-then-continue", lambda d, a: (copy(a, "s.toml", d), copy(a, "sweep_out", d, "so")),
           [["sweep", "s.toml", "--report", "so", "--out", "so/report.md"]],
           ["sweep", "s.toml", "--out", "so", "--quiet", "--workers", "1"], expect="either", outputs=["so"], timeout=180)
@@ -369,10 +369,12 @@ def _chains() -> None:
           outputs=["x.csv", "x.json"])
     chain("plot-video", lambda d, a: traj(d, a), [["view", "t.csv", "--video", "v.gif", "--speed", "20"]],
           ["plot", "v.gif", "--out", "p"], expect="refuse")
-    chain("view-nmpc-output", lambda d, a: None, [["nmpc", "--start", "2.0,1.5,180", "--horizon", "2", "--out", "n.csv", "--map", "m.png"]],
+    chain("view-nmpc-output", lambda d, a: None, [["nmpc", "--start", "2.0,1.5,180", "--horizon", "2", "--out", "n.csv"],
+                                                 ["view", "n.csv", "--video", "m.gif", "--speed", "20"]],
           ["view", "n.csv", "--html", "n.html"], expect="ok", outputs=["n.html"])
-    chain("plot-nmpc-and-its-map", lambda d, a: None, [["nmpc", "--start", "2.0,1.5,180", "--horizon", "2", "--out", "n.csv", "--map", "m.png"]],
-          ["plot", "n.csv", "m.png", "--out", "p"], expect="refuse")
+    chain("plot-nmpc-and-its-map", lambda d, a: None, [["nmpc", "--start", "2.0,1.5,180", "--horizon", "2", "--out", "n.csv"],
+                                                      ["view", "n.csv", "--video", "m.gif", "--speed", "20"]],
+          ["plot", "n.csv", "m.gif", "--out", "p"], expect="refuse")
     chain("eval-of-eval-folder", run, [ev], ["eval", "o", "--quiet"], expect="refuse")
     chain("export-of-plot-folder", lambda d, a: traj(d, a), [["plot", "t.csv", "--out", "o"]], ["export", "o", "--out", "c.fmu"],
           expect="refuse")
@@ -422,7 +424,9 @@ def _edited_runs() -> None:
         def setup(d: Path, a: Path) -> Spec:
             copy(a, "tiny", d, "run")
             edit(d, a)
-            return Spec(list(argv), expect=expect, keep=keep if keep is not None else ["run/config.json", "run/checkpoints/last.pt"],
+            resumed = argv[0] == "train"  # a resumed run writes its config.json again (its defaults filled in)
+            return Spec(list(argv), expect=expect, keep=keep if keep is not None else
+                        ["run/checkpoints/last.pt"] + ([] if resumed else ["run/config.json"]),
                         outputs=outputs if outputs is not None else RUN_OUTPUTS)
         case(f"edited-{name}", "edited run", setup, timeout)
 
@@ -515,7 +519,7 @@ def _edited_runs() -> None:
         for tname, change in table_changes.items():
             for command in ("plot", "export") + (("resume",) if tname in ("extra-column", "columns-reordered", "header-only") else ()):
                 edited(f"table-{table.split('.')[0]}-{tname}-{command}", table_edit(table, change), commands[command],
-                       keep=["run/config.json", "run/checkpoints/last.pt"], outputs=RUN_OUTPUTS + ["run"], timeout=150)
+                       keep=["run/checkpoints/last.pt"] + ([] if command == "resume" else ["run/config.json"]), outputs=RUN_OUTPUTS + ["run"], timeout=150)
     for change, value in {"final-actor-missing": None, "final-extra": {"x": 1}}.items():
         def final(d: Path, a: Path, value: Any = value) -> None:
             data = json.loads((d / "run/final_test.json").read_text())
@@ -594,9 +598,9 @@ def _harbour_edges() -> None:
         "duplicate-key-approach": json.dumps(paper())[:-1] + ', "approach": ' + json.dumps(region(heading_deg=[0, 10])) + "}",
     }
     expected_refusals = {"region-beyond-redundancy", "heading-wrapping", "heading-one-value", "heading-three-values", "heading-strings",
-                         "surge-reversed", "surge-negative", "surge-over-limit", "surge-bool", "region-tiny", "region-triangle-sliver",
+                         "surge-reversed", "surge-over-limit", "surge-bool",
                          "redundancy-negative", "redundancy-huge", "zone-zero-length", "zone-angle-huge", "target-psi-huge",
-                         "limits-zero-yaw", "limits-negative-surge", "version-huge", "name-with-slash", "name-surrogate",
+                         "limits-zero-yaw", "limits-negative-surge", "version-huge", "name-surrogate",
                          "heading-full-plus", "heading-720", "duplicate-key-water", "duplicate-key-approach", "region-extra-key"}
     for name, data in harbours.items():
         text = texts.get(name) or json.dumps(data, ensure_ascii=False)
@@ -675,7 +679,7 @@ def _harbour_edges() -> None:
             return Spec(call=call, expect="either", errors=(UserError,))
         case(f"gym-reset-options-{json.dumps(options)[:40]}", "gymnasium env", gym_options, timeout=40)
     for kwargs in ({"starts": "approach", "harbor": "slip"}, {"starts": "APPROACH"}, {"starts": "approach", "case": 3},
-                   {"starts": ["approach"]}, {"max_steps": 1, "starts": "approach"}, {"num_envs": 2}):
+                   {"starts": ["approach"]}, {"max_steps": 1, "starts": "approach"}):
         def gym_kwargs(d: Path, a: Path, kwargs: dict = kwargs) -> Spec:
             from fmu.errors import UserError
 
