@@ -193,7 +193,7 @@ class TrainConfig:
         """The config of ``data["algo"]`` (default sgac). Fields of other learners are dropped: run
         directories written before the per-learner configs hold every learner's fields."""
         algo = data.get("algo", "sgac")
-        if algo not in CONFIGS:
+        if not isinstance(algo, str) or algo not in CONFIGS:  # (a list or object is not a key of CONFIGS either)
             raise UserError(f"{source}: algo: must be one of {', '.join(ALGOS)}, got {algo!r}")
         config = CONFIGS[algo]
         own = {f.name for f in fields(config)}

@@ -162,3 +162,18 @@ def test_model_load_of_a_checkpoint_of_another_shape_is_a_user_error(two_runs: t
     run = _with_other_checkpoint(two_runs, tmp_path)
     with pytest.raises(UserError, match="does not match this run"):  # was torch's RuntimeError
         Model.load(run)
+
+
+# ---- a config.json whose algo is not a string is one line -----------------------------------------------------
+
+@pytest.mark.parametrize("algo", [["td3"], {"name": "td3"}])
+def test_a_config_algo_that_is_not_a_string_is_one_line(algo: object, two_runs: tuple[Path, Path], tmp_path: Path,
+                                                        monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    import shutil
+
+    monkeypatch.chdir(tmp_path)
+    shutil.copytree(two_runs[0], tmp_path / "run")
+    data = json.loads((tmp_path / "run/config.json").read_text())
+    data["algo"] = algo  # TypeError: unhashable type
+    (tmp_path / "run/config.json").write_text(json.dumps(data))
+    assert "algo" in _refused(["eval", "run", "--quiet"], tmp_path, capsys)
