@@ -177,3 +177,19 @@ def test_a_config_algo_that_is_not_a_string_is_one_line(algo: object, two_runs: 
     data["algo"] = algo  # TypeError: unhashable type
     (tmp_path / "run/config.json").write_text(json.dumps(data))
     assert "algo" in _refused(["eval", "run", "--quiet"], tmp_path, capsys)
+
+
+# ---- the gym env's reset option reach is a number in [0, 1] -------------------------------------------------
+
+@pytest.mark.parametrize("reach", [None, "0.5", float("nan"), -0.5, 2.0])
+def test_a_reset_reach_that_is_not_a_number_in_0_1_is_a_user_error(reach: object) -> None:
+    import gymnasium
+
+    import rlfd  # noqa: F401 (registers the env)
+    from fmu.errors import UserError
+
+    env = gymnasium.make("USVBerthing-v0", backend="twin", starts="approach")
+    with pytest.raises(UserError, match="reach"):  # None was float()'s TypeError; nan, -0.5 and 2 were taken silently
+        env.reset(seed=0, options={"reach": reach})
+    env.reset(seed=0, options={"reach": 0.5})
+    env.close()

@@ -131,7 +131,7 @@ class BerthingEnv(gym.Env):
         elif self.starts == "approach":  # a pose of the harbour's approach region, from the env's seeded generator
             # (options "reach" < 1: a curriculum's nearer poses, docs/harbor-format.md "A curriculum")
             start = draw_pose(self.harbor, self.harbor.approach, self.np_random, self.hull,
-                              reach=float(options.get("reach", 1.0)))
+                              reach=_reach(options.get("reach", 1.0)))
         tau_d = self.disturbance
         if self._weather is not None:  # this episode's current and wind, from the env's seeded generator
             self._weather.reset(self.np_random)
@@ -370,3 +370,12 @@ def _starts(starts: Any, harbor: Harbor) -> str:
     if starts == "approach" and harbor.approach is None:
         raise UserError(f"harbour {harbor.name!r} has no approach region (docs/harbor-format.md, \"approach\")")
     return starts
+
+
+def _reach(value: Any) -> float:
+    """The reset option ``reach`` (a curriculum's, docs/harbor-format.md "A curriculum"): a number in [0, 1]."""
+    import numbers
+
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not 0.0 <= float(value) <= 1.0:
+        raise UserError(f"reset option reach: must be a number in [0, 1], got {value!r}")
+    return float(value)
