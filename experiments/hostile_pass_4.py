@@ -1165,6 +1165,8 @@ def snapshot(folder: Path) -> dict[str, str]:
         rel = os.fsdecode(os.fsencode(path.relative_to(folder)))
         if path.is_symlink():
             state[rel] = "link:" + os.readlink(path)
+        elif path.name == ".lock" and path.is_file():  # a folder's lock (fmu.files.DirectoryLock): its holder's pid
+            state[rel] = "lock"
         elif path.is_dir():
             state[rel] = "dir"
         elif path.is_file():

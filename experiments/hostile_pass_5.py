@@ -116,7 +116,7 @@ def _special_files() -> None:
     }
     for slot, (fname, argv_of) in inputs.items():
         for kind in SPECIAL_INPUTS:
-            def setup(d: Path, a: Path, fname: str = fname, argv_of: Callable = argv_of, kind: str = kind) -> Spec:
+            def setup(d: Path, a: Path, fname: str = fname, argv_of: Callable = argv_of, kind: str = kind, slot: str = slot) -> Spec:
                 argv = argv_of(d, a)
                 _special(d, fname, kind)
                 readable = kind == "proc-file" and slot == "notes"  # notes are free text: /proc/self/status is some
@@ -424,9 +424,9 @@ def _edited_runs() -> None:
         def setup(d: Path, a: Path) -> Spec:
             copy(a, "tiny", d, "run")
             edit(d, a)
-            resumed = argv[0] == "train"  # a resumed run writes its config.json again (its defaults filled in)
+            resumed = argv[0] == "train"  # a resumed run writes its config.json (its defaults filled in) and last.pt again
             return Spec(list(argv), expect=expect, keep=keep if keep is not None else
-                        ["run/checkpoints/last.pt"] + ([] if resumed else ["run/config.json"]),
+                        ([] if resumed else ["run/config.json", "run/checkpoints/last.pt"]),
                         outputs=outputs if outputs is not None else RUN_OUTPUTS)
         case(f"edited-{name}", "edited run", setup, timeout)
 
@@ -519,7 +519,7 @@ def _edited_runs() -> None:
         for tname, change in table_changes.items():
             for command in ("plot", "export") + (("resume",) if tname in ("extra-column", "columns-reordered", "header-only") else ()):
                 edited(f"table-{table.split('.')[0]}-{tname}-{command}", table_edit(table, change), commands[command],
-                       keep=["run/checkpoints/last.pt"] + ([] if command == "resume" else ["run/config.json"]), outputs=RUN_OUTPUTS + ["run"], timeout=150)
+                       keep=[] if command == "resume" else ["run/config.json", "run/checkpoints/last.pt"], outputs=RUN_OUTPUTS + ["run"], timeout=150)
     for change, value in {"final-actor-missing": None, "final-extra": {"x": 1}}.items():
         def final(d: Path, a: Path, value: Any = value) -> None:
             data = json.loads((d / "run/final_test.json").read_text())
@@ -662,7 +662,7 @@ def _harbour_edges() -> None:
                 env = gymnasium.make("USVBerthing-v0", backend="twin", starts="approach")
                 env.reset(seed=0, options={"reach": reach})
                 env.close()
-            return Spec(call=call, expect="either", errors=(UserError,))
+            return Spec(call=call, expect="refuse", errors=(UserError,))  # a curriculum's reach is a number in [0, 1]
         case(f"gym-reset-reach-{reach!r}"[:40], "gymnasium env", gym_reach, timeout=40)
     for options in ({"case": 99}, {"case": "1"}, {"start_state": [0, 0, 0, float("nan"), 1, 0]}, {"start_state": "x"},
                     {"case": 1, "reach": 0.5}, {"start_state": [0, 0, 0, 5, 3]}):
@@ -881,9 +881,9 @@ def _duplicate_keys() -> None:
         lambda d, a: ["plot", "t.csv", "--out", "o"])
     dup("config-seed", "run/config.json", lambda d, a: (copy(a, "tiny", d, "run"), doubled((d / "run/config.json").read_text(), "seed", "7"))[1],
         lambda d, a: ["eval", "run", "--quiet"])
-    dup("final-test", "run/final_test.json",
-        lambda d, a: (copy(a, "tiny", d, "run"), doubled((d / "run/final_test.json").read_text(), "actor", "{}"))[1],
-        lambda d, a: ["export", "run", "--out", "o.fmu"])
+    dup("final-test", "so/td3-case1-seed0/final_test.json",  # the report reads it (export does not)
+        lambda d, a: doubled((a / "sweep_out/td3-case1-seed0/final_test.json").read_text(), "actor", "{}"),
+        lambda d, a: ["sweep", str(copy(a, "s.toml", d)), "--report", str(copy(a, "sweep_out", d, "so")), "--out", "o.md"])
     dup("current-field", "f.json", lambda d, a: doubled((a / "field.json").read_text(), "x0", "1.0"),
         lambda d, a: ["fmu", "build", "--model", "environment", "--current-field", "f.json", "--out", "o"])
 
@@ -956,13 +956,13 @@ def _long_inputs() -> None:
                 "--out", "t.csv"])
     long_case("plot-20k-row-trajectory", lambda d, a: (long_traj(d, a), ["plot", "t.csv", "--out", "o"])[1], ["o"], 120)
     long_case("view-html-20k-row-trajectory", lambda d, a: (long_traj(d, a), ["view", "t.csv", "--html", "o.html"])[1], ["o.html"], 120)
-    long_case("view-video-20k-rows-fast", lambda d, a: (long_traj(d, a), ["view", "t.csv", "--video", "o.gif", "--speed", "200"])[1],
-              ["o.gif"], 180)
+    long_case("view-video-20k-rows-fast", lambda d, a: (long_traj(d, a), ["view", "t.csv", "--video", "o.gif", "--speed", "2000"])[1],
+              ["o.gif"], 120)
 
     def big_water(d: Path, a: Path) -> list[str]:
         import math
         n = 4000
-        water = [[5 + 5 * math.cos(2 * math.pi * i / n) * 1.2, 3 + 3 * math.sin(2 * math.pi * i / n) * 1.2] for i in range(n)]
+        water = [[5 + 7 * math.cos(2 * math.pi * i / n), 3 + 4.5 * math.sin(2 * math.pi * i / n)] for i in range(n)]  # holds the berth
         data = paper(water=water)
         data.pop("approach")
         data["version"] = 2
@@ -1023,9 +1023,11 @@ def _signalled(folder: Path, argv: list[str], signum: int, delay: float) -> list
     lines = [line for line in text.splitlines() if line.strip()]
     if "Traceback" in text:
         return ["traceback: " + " | ".join(lines[-2:])]
-    if p.returncode not in (0, 2, 130):
+    # -SIGNUM: the signal came before main() installed its handler or after it returned (the interpreter's
+    # start or shutdown, where Python restores the default action): the checks below still hold
+    if p.returncode not in (0, 2, 130, -signum):
         return [f"wrong exit: {p.returncode}: {' | '.join(lines[-2:])}"]
-    if p.returncode != 0 and len(lines) != 1:
+    if p.returncode in (2, 130) and len(lines) != 1:
         return ["more than one stderr line: " + " | ".join(lines[:3])]
     after = h4.snapshot(folder)
     left = [k for k in after if (".tmp" in Path(k).name or Path(k).name.startswith(".")) and k not in before
