@@ -8,11 +8,12 @@ One format serves ``berth simulate``, ``berth eval``, ``berth view`` and ``berth
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import math
 import os
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -115,8 +116,11 @@ def check_trajectory_path(path: str | os.PathLike, inputs: Iterable[str | os.Pat
     return sidecar_file
 
 
-def write_trajectory(path: str | os.PathLike, columns: Mapping[str, Any], sidecar: Mapping[str, Any]) -> Path:
-    """Write ``path`` (CSV) and its sidecar; returns the CSV path. Both writes are atomic.
+def write_trajectory(path: str | os.PathLike, columns: Mapping[str, Any], sidecar: Mapping[str, Any],
+                     stage: Callable[[str | os.PathLike], Path] | None = None) -> Path:
+    """Write ``path`` (CSV) and its sidecar; returns the CSV path. Both writes are atomic; with
+    ``stage`` (an enclosing ``fmu.files.atomic_outputs`` group's) they join that group instead, and
+    reach their names with the rest of it.
 
     ``columns`` must hold every name of TRAJECTORY_COLUMNS (in any order; they are written first,
     in the contract's order) and may hold more, all of one length.
@@ -139,9 +143,9 @@ def write_trajectory(path: str | os.PathLike, columns: Mapping[str, Any], sideca
     meta = {"format": SIDECAR_FORMAT, "version": SIDECAR_VERSION, "csv": path.name, **dict(sidecar)}
     meta_text = json.dumps(_nulls_for_nonfinite(meta), indent=2, default=_json_default, allow_nan=False) + "\n"
     try:  # both files or neither: the renames come after both temporaries are complete and synced
-        with atomic_outputs() as stage:
-            stage(path).write_text("\n".join(lines) + "\n", encoding="utf-8")
-            stage(sidecar_file).write_text(meta_text, encoding="utf-8")
+        with atomic_outputs() if stage is None else contextlib.nullcontext(stage) as staged:
+            staged(path).write_text("\n".join(lines) + "\n", encoding="utf-8")
+            staged(sidecar_file).write_text(meta_text, encoding="utf-8")
     except OSError as exc:
         raise UserError(f"{path}: cannot write the trajectory ({exc.strerror})") from None
     return path

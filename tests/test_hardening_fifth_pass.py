@@ -193,3 +193,33 @@ def test_a_reset_reach_that_is_not_a_number_in_0_1_is_a_user_error(reach: object
         env.reset(seed=0, options={"reach": reach})
     env.reset(seed=0, options={"reach": 0.5})
     env.close()
+
+
+@pytest.mark.parametrize("existing", [False, True])
+def test_an_interrupted_eval_traj_out_leaves_the_folder_as_it_was(existing: bool, tmp_path, monkeypatch) -> None:
+    """The episodes of one `berth eval --traj-out DIR` are one group (docs/reliability.md): stopped at
+    its second episode, DIR is as before, an older run's episodes kept and no new one beside them."""
+    import rlfd.evaluation.evaluate as evaluate
+    from rlfd.cli import main as berth
+
+    run = Path(__file__).resolve().parent.parent / "examples" / "pretrained" / "sgac-governor-case1"
+    out = tmp_path / "traj"
+    if existing:
+        out.mkdir()
+        (out / "case1_episode001.csv").write_text("older\n")
+        (out / "case1_episode001.json").write_text("{}\n")
+    before = sorted((p.name, p.read_bytes()) for p in out.iterdir()) if existing else None
+    real, calls = evaluate.run_episode, []
+
+    def stopped(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(evaluate, "run_episode", stopped)
+    assert berth(["eval", str(run), "--episodes", "3", "--traj-out", str(out), "--quiet"]) != 0  # Ctrl-C: 130
+    if existing:
+        assert sorted((p.name, p.read_bytes()) for p in out.iterdir()) == before
+    else:
+        assert not out.exists()

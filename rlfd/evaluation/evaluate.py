@@ -5,9 +5,10 @@
 
 from __future__ import annotations
 
+import contextlib
 import math
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -16,6 +17,7 @@ import numpy as np
 import torch
 
 from fmu.errors import UserError
+from fmu.files import atomic_outputs, new_folder
 from fmu.trajectory import check_trajectory_path, write_trajectory
 from rlfd.config import MAX_TEST_EPISODES, TrainConfig
 from rlfd.envs.episode import Episode, run_episode
@@ -156,14 +158,31 @@ def evaluate_run(run_dir: str | Path, case: int | None = None, episodes: int = 1
         check_trajectory_path(_trajectory_file(traj_out, env.case, i), inputs, field="traj_out")
     torch.set_num_threads(1)
     results = []
-    for i in tqdm(range(episodes), desc="eval", file=sys.stderr, disable=not progress):
-        ep = run_episode(env, actor, seed=cfg.seed + 1000 + i, record=traj_out is not None)
-        results.append(ep)
-        if traj_out is not None:
-            controller = {"algo": cfg.algo, "case": cfg.case, "seed": cfg.seed, "episodes": trained_episodes,
-                          "limit_handling": cfg.limit_handling,
-                          "run_dir": str(run_dir.resolve()), "backend": cfg.backend}
-            sidecar = episode_sidecar(env, ep, controller)
-            write_trajectory(_trajectory_file(traj_out, env.case, i), ep.rows, sidecar)
+    controller = {"algo": cfg.algo, "case": cfg.case, "seed": cfg.seed, "episodes": trained_episodes,
+                  "limit_handling": cfg.limit_handling, "run_dir": str(run_dir.resolve()), "backend": cfg.backend}
+    # every episode's trajectory and sidecar are one group: an interrupted or failed eval leaves
+    # --traj-out as it was, never a mix of new and older episodes (docs/reliability.md)
+    with _trajectory_group(traj_out) as stage:
+        for i in tqdm(range(episodes), desc="eval", file=sys.stderr, disable=not progress):
+            ep = run_episode(env, actor, seed=cfg.seed + 1000 + i, record=traj_out is not None)
+            results.append(ep)
+            if traj_out is not None:
+                write_trajectory(_trajectory_file(traj_out, env.case, i), ep.rows, episode_sidecar(env, ep, controller),
+                                 stage=stage)
     env.close()
     return summarise(results)
+
+
+@contextlib.contextmanager
+def _trajectory_group(traj_out: str | Path | None) -> Iterator[Callable[[str | Path], Path] | None]:
+    """The staging of ``--traj-out``'s files as one ``fmu.files.atomic_outputs`` group in a folder made
+    for it (``fmu.files.new_folder``: removed again on a failure); None without ``traj_out``."""
+    if traj_out is None:
+        yield None
+        return
+    try:
+        with new_folder(traj_out), atomic_outputs() as stage:
+            yield stage
+    except OSError as exc:
+        raise UserError(f"{traj_out}: cannot write the trajectories ({exc.strerror}); the folder is as it was",
+                        field="traj_out") from None
