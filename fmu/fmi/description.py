@@ -113,6 +113,13 @@ def _number(value: float | int, type_: str) -> str:
     return str(int(value)) if type_ == "Integer" else repr(float(value))
 
 
+def value_attributes(v: VariableSpec) -> dict[str, str]:
+    """A variable's ``min``, ``max`` and ``start`` as model-description attributes (those it has), the
+    same in FMI 2.0 and 3.0."""
+    values = {key: getattr(v, key) for key in ("min", "max", "start")}
+    return {key: _number(value, v.type) for key, value in values.items() if value is not None}
+
+
 def add_common_elements(root: ET.Element, spec: ModelSpec, log_categories: Sequence[str]) -> None:
     """UnitDefinitions, LogCategories and DefaultExperiment: the same in FMI 2.0 and 3.0 model descriptions."""
     if spec.units:
@@ -177,11 +184,7 @@ def model_description_xml(spec: ModelSpec, guid: str, source_files: Sequence[str
         typed: dict[str, str] = {}
         if v.unit:
             typed["unit"] = v.unit
-        for key in ("min", "max"):
-            if getattr(v, key) is not None:
-                typed[key] = _number(getattr(v, key), v.type)
-        if v.start is not None:
-            typed["start"] = _number(v.start, v.type)
+        typed.update(value_attributes(v))
         ET.SubElement(scalar, v.type, typed)
     structure = ET.SubElement(root, "ModelStructure")
     outputs = ET.SubElement(structure, "Outputs")

@@ -35,10 +35,6 @@ FMI3_DEFINE = ("FMI_VERSION", "3")
 TIME_NAME, TIME_VR = "time", 0  # the independent variable FMI 3.0 requires; the model's own start at 1  # the sources' face (fmu/c/common/model.h)
 
 
-def _number(value: float | int, type_: str) -> str:
-    return str(int(value)) if type_ == "Integer" else repr(float(value))
-
-
 def model_description_xml3(spec: ModelSpec, token: str, generation_tool: str, log_categories: Sequence[str]) -> str:
     """The FMI 3.0 ``modelDescription.xml`` of ``spec`` with instantiation token ``token``."""
     attributes = {
@@ -72,7 +68,7 @@ def model_description_xml3(spec: ModelSpec, token: str, generation_tool: str, lo
             "providesEvaluateDiscreteStates": "false",
         },
     )
-    from fmu.fmi.description import add_common_elements
+    from fmu.fmi.description import add_common_elements, value_attributes
 
     add_common_elements(root, spec, log_categories)
     variables = ET.SubElement(root, "ModelVariables")
@@ -89,11 +85,7 @@ def model_description_xml3(spec: ModelSpec, token: str, generation_tool: str, lo
             attrs["initial"] = v.initial
         if v.unit and v.type == "Real":
             attrs["unit"] = v.unit
-        for key in ("min", "max"):
-            if getattr(v, key) is not None:
-                attrs[key] = _number(getattr(v, key), v.type)
-        if v.start is not None:
-            attrs["start"] = _number(v.start, v.type)
+        attrs.update(value_attributes(v))
         ET.SubElement(variables, FMI3_TYPES[v.type], attrs)
     structure = ET.SubElement(root, "ModelStructure")
     for v in spec.variables:
