@@ -367,6 +367,20 @@ def parse_number(text: str, kind: type = float) -> float | int:
     return value
 
 
+def finite_float(text: str, where: str, shown: int | None = None) -> float:
+    """``text`` read by ``float()`` as a finite number, or a UserError ``where: 'text' is not a (finite)
+    number`` (the text cut to ``shown`` characters in the message): the reader of numbers in files
+    written by programs (.ssd attributes, a run's CSV tables), where ``float()``'s spellings are kept."""
+    quoted = repr(text if shown is None else text[:shown])
+    try:
+        value = float(text)
+    except ValueError:
+        raise UserError(f"{where}: {quoted} is not a number") from None
+    if not math.isfinite(value):
+        raise UserError(f"{where}: {quoted} is not a finite number")
+    return value
+
+
 def int_flag(text: str) -> int:
     """The argparse type of an integer flag: :func:`parse_number`'s digits (``--episodes 1_0`` is
     refused, not read as 10); argparse makes the error one line naming the flag."""

@@ -27,7 +27,6 @@ unmatched parameter names: a typo must not go silently unapplied).
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -36,7 +35,7 @@ from lxml import etree
 
 from fmu.component import Component
 from fmu.errors import UserError
-from fmu.files import read_bytes, shown_text
+from fmu.files import finite_float, read_bytes, shown_text
 from fmu.cosim.master import Connection, Master
 from fmu.cosim.plan import Plan
 
@@ -143,13 +142,7 @@ def _number(text: str | None, default: float | None, where: str) -> float:
     if text is None:
         assert default is not None
         return default
-    try:
-        value = float(text)
-    except ValueError:
-        raise UserError(f"{where}: {text!r} is not a number") from None
-    if not math.isfinite(value):
-        raise UserError(f"{where}: {text!r} is not a finite number")
-    return value
+    return finite_float(text, where)
 
 
 class _Reader:

@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from fmu.errors import UserError
-from fmu.files import atomic_outputs, check_not_an_input, new_folder, read_json, read_text, shown_text
+from fmu.files import atomic_outputs, finite_float, check_not_an_input, new_folder, read_json, read_text, shown_text
 from rlfd.evaluation.stats import TOLERANCE, WINDOW, convergence_episode, flips_after, mean_sd, moving_mean, proportion, worst_drawdown
 from rlfd.evaluation.time_to_controller import Milestone, first_success, holds_from, read_trials
 
@@ -100,13 +100,7 @@ def _number(text: str, path: Path, line: int, column: str) -> float:
     """A finite number: training writes nothing else, and the page's means, moving means and axis
     limits have no answer for NaN or infinity (an ``inf`` return failed matplotlib's ylim, a
     ``nan`` test episode its int())."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise UserError(f"{path}: line {line}: {column}: {text[:20]!r} is not a number") from None
-    if not math.isfinite(value):
-        raise UserError(f"{path}: line {line}: {column}: {text[:20]!r} is not a finite number")
-    return value
+    return finite_float(text, f"{path}: line {line}: {column}", shown=20)
 
 
 @dataclass
