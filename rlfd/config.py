@@ -249,6 +249,7 @@ class MPBEConfig(TrainConfig):
     cem_elites: int = _hp(3, "cem: the best sequences of a round that the next round's normal is fitted to")
     mppi_temperature: float = _hp(0.5, "mppi: the softmax temperature lambda, in units of the state's score spread (std)")
     nmpc_horizon: int = _hp(30, "nmpc: the NMPC expert's horizon in steps (docs/nmpc.md)")
+    nmpc_max_iter: int = _hp(200, "nmpc: IPOPT's iteration cap per label (a capped solve returns its last iterate, docs/nmpc.md)")
     mpbe_warm_start: bool = _hp(True, "cem and mppi: start each step's search from the previous step's plan, shifted "
                                 "by one (within an episode); random shooting is never warmed")
     model_updates: int = _hp(100, "f_hat gradient steps after every episode (open)")
@@ -268,6 +269,7 @@ class MPBEConfig(TrainConfig):
             (1 <= self.cem_elites <= self.sequences, "cem_elites", "must be in [1, sequences]"),
             (self.mppi_temperature > 0, "mppi_temperature", "must be > 0"),
             (2 <= self.nmpc_horizon <= 500, "nmpc_horizon", "must be in [2, 500]"),
+            (1 <= self.nmpc_max_iter <= 10_000, "nmpc_max_iter", "must be in [1, 10000]"),
             (1 <= self.ensemble_size <= 50, "ensemble_size", "must be in [1, 50]"),
             (self.mpbe_optimizer != "nmpc" or self.model == "known", "mpbe_optimizer",
              "nmpc plans with the vessel's own model: it needs model = known"),

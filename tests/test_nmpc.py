@@ -58,6 +58,7 @@ def test_without_casadi_it_is_one_line(tmp_path: Path, monkeypatch: pytest.Monke
     (["--hull-error", "nan"], "--hull-error"),
     (["--hull-error", "0.9"], "--hull-error"),
     (["--horizon", "1"], "--horizon"),
+    (["--max-iter", "0"], "--max-iter"),
 ])
 def test_what_it_cannot_plan_is_refused_in_one_line(argv: list[str], says: str, tmp_path: Path,
                                                     capsys: pytest.CaptureFixture) -> None:
@@ -104,6 +105,29 @@ def test_the_nmpc_expert_labels_with_the_nmpc_baseline() -> None:
     assert learner.mpbe.nmpc._warm is None  # an episode's end forgets the plan
     with pytest.raises(Exception, match="model = known"):
         make_config("sgac", mpbe_optimizer="nmpc")
+
+
+def test_the_iteration_cap_reaches_ipopt() -> None:
+    """``nmpc_max_iter`` (berth nmpc --max-iter) caps IPOPT: one iteration from a cold start cannot converge,
+    and the label is that capped solve's first action, not the converged one."""
+    from fmu.vessel import START_CASES
+    from rlfd.algos import make_learner
+    from rlfd.config import make_config
+    from rlfd.mpbe.dynamics import KnownModel
+    from rlfd.mpbe.mpbe import harbor_rule
+    from rlfd.task import BerthTask
+
+    harbor = paper_harbor()
+    state = np.asarray(START_CASES[1], dtype=float)
+    labels = {}
+    for cap in (1, 200):
+        cfg = make_config("sgac", model="known", mpbe_optimizer="nmpc", nmpc_horizon=20, nmpc_max_iter=cap)
+        learner = make_learner(cfg, BerthTask(), harbor_rule(harbor), KnownModel(), harbor)
+        labels[cap] = learner.expert(state, np.zeros(2))
+        assert (learner.mpbe.nmpc.record.failures == 1) == (cap == 1)
+    assert not np.allclose(labels[1], labels[200], atol=1e-3)
+    with pytest.raises(Exception, match="nmpc_max_iter"):
+        make_config("sgac", model="known", mpbe_optimizer="nmpc", nmpc_max_iter=0)
 
 
 @pytest.mark.parametrize("start", [

@@ -10,7 +10,7 @@ from fmu.files import float_flag, int_flag
 def register(subparsers: argparse._SubParsersAction) -> None:
     from fmu.harbor.harbors import shipped_harbors
 
-    from rlfd.mpbe.nmpc import DEFAULT_HORIZON
+    from rlfd.mpbe.nmpc import DEFAULT_HORIZON, MAX_ITER
 
     sub = subparsers.add_parser(
         "nmpc",
@@ -36,6 +36,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     sub.add_argument("--seed", type=int_flag, default=0, metavar="N", help="draws the disturbance spec's ranges (default 0)")
     sub.add_argument("--horizon", type=int_flag, default=DEFAULT_HORIZON, metavar="N",
                      help=f"prediction horizon in steps of 1 s (default {DEFAULT_HORIZON})")
+    sub.add_argument("--max-iter", type=int_flag, default=MAX_ITER, metavar="N",
+                     help=f"IPOPT's iteration cap per solve, 1-10000; a capped solve acts on its last iterate (default {MAX_ITER})")
     sub.add_argument("--hull-error", type=float_flag, default=0.0, metavar="F",
                      help="the vessel off the model: its masses times (1 + F), its damping times (1 - F); NMPC keeps the "
                      "paper's hull (default 0)")
@@ -76,6 +78,8 @@ def run(args: argparse.Namespace) -> int:
         check_map_path(args.map, [args.starts, args.harbor, args.disturbance])
     if not math.isfinite(args.hull_error):
         raise UserError(f"must be a finite number, got {args.hull_error}", field="hull_error")
+    if not 1 <= args.max_iter <= 10_000:
+        raise UserError(f"must be in [1, 10000], got {args.max_iter}", field="max_iter")
     vessel = off_model_hull(args.hull_error)
     casadi_module()
     harbor = resolve_harbor(args.harbor)
@@ -92,10 +96,11 @@ def run(args: argparse.Namespace) -> int:
         start = [0.0, 0.0, 0.0, x, y, psi]
     env = BerthingEnv(case=args.case or 1, harbor=harbor, backend="fmu", environment=environment, vessel=vessel)
     provenance = {"kind": "nmpc", "solver": "casadi/ipopt", "casadi": casadi_module().__version__,
-                  "horizon": args.horizon, "model": "eq. (5), the paper's hull", "hull_error": args.hull_error}
+                  "horizon": args.horizon, "model": "eq. (5), the paper's hull", "hull_error": args.hull_error,
+                  "max_iter": args.max_iter}
     if args.starts is not None:
         return _pose_test(args, env, provenance)
-    episode, controller = run_nmpc(env, horizon=args.horizon, seed=args.seed, start_state=start)
+    episode, controller = run_nmpc(env, horizon=args.horizon, seed=args.seed, start_state=start, max_iter=args.max_iter)
     sidecar = episode_sidecar(env, episode, provenance)
     sidecar["outcome"].update(controller.record.summary())
     env.close()
@@ -118,7 +123,7 @@ def _pose_test(args: argparse.Namespace, env, provenance: dict) -> int:
     from rlfd.mpbe.nmpc import nmpc_policy
 
     states, description = pose_set(args.starts, env.harbor, env.hull)
-    act, controller = nmpc_policy(env, args.horizon)
+    act, controller = nmpc_policy(env, args.horizon, max_iter=args.max_iter)
     results = run_poses(env, act, states, progress=not args.quiet)
     result = {"controller": provenance, "algo": "nmpc", "run_dir": "nmpc", "harbor": env.harbor.name,
               **summary(results, description), **controller.record.summary()}

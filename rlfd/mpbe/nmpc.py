@@ -36,6 +36,7 @@ WALL_PENALTY = 1e5  # per metre of slack: an exact L1 penalty, so the walls are 
 BOX_MARGIN = 0.01  # m: the reference point kept this far inside the redundancy box
 HULL_MARGIN = 0.05  # m: every corner of the hull polygon kept this far inside the water
 SMOOTH = 1e-8
+MAX_ITER = 200  # IPOPT's iteration cap per solve; converged plans take far fewer (docs/nmpc.md)
 
 
 def casadi_module() -> Any:
@@ -66,7 +67,7 @@ class NMPC:
 
     def __init__(self, task: BerthTask, water: tuple[float, float, float, float], box: tuple[float, float, float, float],
                  vessel: VesselParams = PAPER_VESSEL, hull: Hull = PAPER_HULL, horizon: int = DEFAULT_HORIZON,
-                 limits: OperatingLimits | None = None, max_iter: int = 200) -> None:
+                 limits: OperatingLimits | None = None, max_iter: int = MAX_ITER) -> None:
         if not 2 <= horizon <= 500:
             raise UserError(f"must be in [2, 500], got {horizon}", field="horizon")
         ca = casadi_module()
@@ -202,11 +203,11 @@ def off_model_hull(error: float, vessel: VesselParams = PAPER_VESSEL) -> VesselP
     return VesselParams(vessel.m11 * m, vessel.m22 * m, vessel.m33 * m, vessel.d11 * d, vessel.d22 * d, vessel.d33 * d)
 
 
-def nmpc_policy(env: Any, horizon: int = DEFAULT_HORIZON, model: VesselParams = PAPER_VESSEL):
+def nmpc_policy(env: Any, horizon: int = DEFAULT_HORIZON, model: VesselParams = PAPER_VESSEL, max_iter: int = MAX_ITER):
     """(policy: observation -> action for ``rlfd.envs.episode.run_episode`` on ``env``, the controller): NMPC
     planning with ``model`` from the env's state, starting afresh at every episode's first step."""
     water, box = harbour_boxes(env.harbor)
-    controller = NMPC(env.task, water, box, vessel=model, hull=env.hull, horizon=horizon)
+    controller = NMPC(env.task, water, box, vessel=model, hull=env.hull, horizon=horizon, max_iter=max_iter)
 
     def act(observation: np.ndarray) -> np.ndarray:
         if env.steps == 0:
@@ -217,11 +218,11 @@ def nmpc_policy(env: Any, horizon: int = DEFAULT_HORIZON, model: VesselParams = 
 
 
 def run_nmpc(env: Any, horizon: int = DEFAULT_HORIZON, model: VesselParams = PAPER_VESSEL, seed: int | None = None,
-             record: bool = True, start_state: np.ndarray | None = None) -> tuple[Any, NMPC]:
+             record: bool = True, start_state: np.ndarray | None = None, max_iter: int = MAX_ITER) -> tuple[Any, NMPC]:
     """One episode of NMPC (planning with ``model``) on ``env``: (``rlfd.envs.episode.Episode``, the controller
     with its solve record)."""
     from rlfd.envs.episode import run_episode
 
-    act, controller = nmpc_policy(env, horizon, model)
+    act, controller = nmpc_policy(env, horizon, model, max_iter)
     episode = run_episode(env, act, seed=seed, record=record, start_state=start_state)
     return episode, controller
