@@ -2,6 +2,19 @@
 
 from __future__ import annotations
 
+import re
+
+# what would break a message's one line or redraw it: C0 and C1 controls and DEL (newline, carriage
+# return, tab, escape), the Unicode line and paragraph separators, and the bidirectional controls
+_UNPRINTABLE = re.compile("[\x00-\x1f\x7f-\x9f\u2028\u2029\u061c\u200e\u200f\u202a-\u202e\u2066-\u2069]")
+
+
+def one_line(text: str) -> str:
+    """``text`` with every character that would break its line or redraw it written as Python writes it
+    in a string literal (``a\\nb.json``, ``\\x1b[31m``, ``\\u2028``), the rest as it is: a file name
+    holding a newline still makes ONE line (docs/reliability.md, "A user mistake is one line")."""
+    return _UNPRINTABLE.sub(lambda match: match.group().encode("unicode_escape").decode("ascii"), text)
+
 
 class UserError(Exception):
     """A user's mistake: the CLI prints it as one line on stderr and exits with status 2.
@@ -9,10 +22,11 @@ class UserError(Exception):
     The message names the file or element at fault, e.g. ``harbor.json: obstacle 'pier': polygon
     intersects itself``. ``field`` names the setting or argument at fault (``episodes``, ``out``); the
     library never speaks of command-line flags, the CLI prefixes the field's flag (``--episodes: ...``).
+    The message is kept on one line (:func:`one_line`): names in it come from users and from files.
     """
 
     def __init__(self, message: str, *, field: str | None = None) -> None:
-        super().__init__(message)
+        super().__init__(one_line(message))
         self.field = field
 
 

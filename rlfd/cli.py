@@ -13,7 +13,7 @@ import importlib
 import os
 import sys
 
-from fmu.errors import UserError
+from fmu.errors import UserError, one_line
 from rlfd.config import ConfigError
 
 # OSErrors that are the user's system, not a bug of ours, wherever they come from (a scratch folder in $TMPDIR
@@ -38,7 +38,7 @@ class OneLineParser(argparse.ArgumentParser):
     command's own name (``berth simulate: error: ...``)."""
 
     def error(self, message: str) -> None:  # type: ignore[override]
-        self.exit(2, f"{self.prog}: error: {message}\n")
+        self.exit(2, f"{self.prog}: error: {one_line(message)}\n")
 
     def _is_command(self) -> bool:
         """A parser of its own flags only (``berth simulate``, ``berth fmu build``), no subcommands."""
@@ -157,19 +157,23 @@ def argument_problem(parser: argparse.ArgumentParser, args: argparse.Namespace) 
     return None
 
 
+def _failed(command: str, text: str, status: int = 2) -> int:
+    """Print ``command: error: text`` as one line on stderr (:func:`fmu.errors.one_line`); returns ``status``."""
+    print(f"{command}: error: {one_line(text)}", file=sys.stderr)
+    return status
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     problem = argument_problem(parser, args)
     if problem is not None:
-        print(f"berth {args.command}: error: {problem}", file=sys.stderr)
-        return 2
+        return _failed(f"berth {args.command}", problem)
     _interrupt_on_sigterm()
     try:
         return int(args.handler(args) or 0)
     except UserError as exc:
-        print(f"{args.command_name}: error: {message(exc)}", file=sys.stderr)
-        return 2
+        return _failed(args.command_name, message(exc))
     except KeyboardInterrupt:
         print(f"{args.command_name}: interrupted", file=sys.stderr)
         return 130
@@ -179,15 +183,12 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as exc:
         if exc.errno not in DISK_ERRORS:
             raise
-        print(f"{args.command_name}: error: {exc.filename or 'a scratch file'}: {DISK_ERRORS[exc.errno]}", file=sys.stderr)
-        return 2
+        return _failed(args.command_name, f"{exc.filename or 'a scratch file'}: {DISK_ERRORS[exc.errno]}")
     except RuntimeError as exc:
         path = symlink_loop(exc)
         if path is None:
             raise
-        print(f"{args.command_name}: error: {path}: {DISK_ERRORS[errno.ELOOP]}", file=sys.stderr)
-        return 2
-
+        return _failed(args.command_name, f"{path}: {DISK_ERRORS[errno.ELOOP]}")
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -46,7 +46,7 @@ class ConfigError(UserError):
 
     def __init__(self, field_name: str, reason: str) -> None:
         super().__init__(reason, field=field_name)
-        self.reason = reason
+        self.reason = str(self.args[0])  # on one line (fmu.errors.one_line)
 
     def __str__(self) -> str:
         return f"{self.field}: {self.reason}"
