@@ -17,6 +17,8 @@ from __future__ import annotations
 import argparse
 import contextlib
 import csv
+import errno
+import hashlib
 import io
 import json
 import math
@@ -33,7 +35,8 @@ from fmu.errors import UserError
 
 MAX_TEXT_BYTES = 64 * 1024 * 1024  # 64 MiB: a 100,000-vertex harbour file is about 4 MB
 MAX_JSON_INT_DIGITS = 19  # integers beyond 9.2e18 (int64) are refused: no field of ours needs more
-TEMP_SUFFIX = ".tmp"  # temporaries are ".NAME.<random>.tmp" beside NAME
+TEMP_SUFFIX = ".tmp"  # temporaries are ".NAME.<random>.tmp" beside NAME, NAME cut to TEMP_NAME_CHARS characters
+TEMP_NAME_CHARS = 32  # so that a temporary's name stays far below 255 bytes (of UTF-8) whatever its target's
 
 
 def _umask() -> int:
@@ -59,9 +62,16 @@ def check_replaceable(path: str | os.PathLike, field: str | None = None) -> None
                         "over its target, so it is not replaced", field=field)
 
 
+def temporary_prefix(path: str | os.PathLike) -> str:
+    """The start of the name of a temporary beside ``path`` (for ``tempfile``'s ``prefix``, with
+    ``suffix=TEMP_SUFFIX``): hidden, and bounded, so that an output of a name of up to 255 bytes has
+    one (the whole name and a suffix would not fit)."""
+    return f".{Path(path).name[:TEMP_NAME_CHARS]}."
+
+
 def _temporary_beside(path: Path) -> tuple[int, Path]:
     check_replaceable(path)
-    fd, name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=TEMP_SUFFIX)
+    fd, name = tempfile.mkstemp(dir=path.parent, prefix=temporary_prefix(path), suffix=TEMP_SUFFIX)
     return fd, Path(name)
 
 
@@ -139,6 +149,15 @@ def atomic_output(path: str | os.PathLike) -> Iterator[Path]:
         yield stage(path)
 
 
+def check_suffix(path: str | os.PathLike, suffixes: tuple[str, ...], what: str, field: str | None = None) -> Path:
+    """Refuse an output file whose name does not end in one of ``suffixes`` (in any case): a flag writes
+    one kind of file (``--html README.md`` replaced a README with a page). Returns the path."""
+    path = Path(path)
+    if path.suffix.lower() not in suffixes:
+        raise UserError(f"{path}: {what}'s name must end in {' or '.join(suffixes)}", field=field)
+    return path
+
+
 def check_output_file(path: str | os.PathLike, field: str = "out") -> Path:
     """Refuse an output file (a command's ``--out FILE``) whose folder does not exist or is not a
     folder, before any work: a mistyped folder is not made silently (fmpy's and stable-baselines3's
@@ -153,18 +172,54 @@ def check_output_file(path: str | os.PathLike, field: str = "out") -> Path:
     return path
 
 
-@contextlib.contextmanager
-def new_folder(path: str | os.PathLike) -> Iterator[Path]:
-    """``path``, made with its missing parents; when the block raises, the folders made here are removed
-    again with what the block wrote into them, so a failed command leaves no folder it created
-    (docs/reliability.md, "A user mistake is one line": the output folder as it was)."""
-    path = Path(path)
-    outermost = None  # the first missing folder on the way down to path
+def _missing_folders(path: Path, field: str | None) -> list[Path]:
+    """The folders on the way down to ``path`` that do not exist, outermost first; a ``..`` among them
+    (``sub/..`` with no ``sub``) is refused: it would make ``sub`` only to leave it again."""
+    missing: list[Path] = []
     probe = path
     while not os.path.lexists(probe) and probe != probe.parent:
-        outermost, probe = probe, probe.parent
+        if probe.name == "..":
+            raise UserError(f"{path}: goes up ('..') out of {probe.parent}, which does not exist", field=field)
+        missing.insert(0, probe)
+        probe = probe.parent
+    return missing
+
+
+def make_folder(path: str | os.PathLike, exist_ok: bool = True, field: str | None = None) -> Path | None:
+    """Make the folder ``path`` with its missing parents; returns the outermost folder made here (None:
+    none was), for the caller to remove on a later failure. When a ``mkdir`` fails the folders made
+    here are removed again (only those: one another process made meanwhile is not). FileExistsError
+    when ``path`` is a file, or exists at all with ``exist_ok=False``, as ``mkdir`` says; ``field`` names the
+    flag of a refusal (``sub/..`` without ``sub``)."""
+    path = Path(path)
+    missing = _missing_folders(path, field)
+    if not missing and not (exist_ok and path.is_dir()):  # as mkdir says
+        raise FileExistsError(errno.EEXIST, os.strerror(errno.EEXIST), str(path))
+    made: list[Path] = []
     try:
-        path.mkdir(parents=True, exist_ok=True)
+        for folder in missing:
+            try:
+                os.mkdir(folder)
+            except FileExistsError:
+                if (folder == path and not exist_ok) or not folder.is_dir():
+                    raise
+                continue  # another process made it: not ours to remove
+            made.append(folder)
+    except BaseException:
+        if made:
+            shutil.rmtree(made[0], ignore_errors=True)
+        raise
+    return made[0] if made else None
+
+
+@contextlib.contextmanager
+def new_folder(path: str | os.PathLike) -> Iterator[Path]:
+    """``path``, made with its missing parents (:func:`make_folder`); when the block raises, the folders
+    made here are removed again with what the block wrote into them, so a failed command leaves no
+    folder it created (docs/reliability.md, "A user mistake is one line": the output folder as it was)."""
+    path = Path(path)
+    outermost = make_folder(path)
+    try:
         yield path
     except BaseException:
         if outermost is not None:
@@ -191,11 +246,11 @@ def check_not_an_input(target: str | os.PathLike, inputs: Iterable[str | os.Path
                             field=field)
 
 
-def remove_stale_temporaries(folder: str | os.PathLike, name: str = "*") -> int:
-    """Remove ``.NAME.*.tmp`` (every temporary by default) left in ``folder`` by a process killed
-    mid-write; returns how many. Call it only while holding the folder's lock (:class:`DirectoryLock`)."""
+def remove_stale_temporaries(folder: str | os.PathLike) -> int:
+    """Remove the temporaries (``.NAME.*.tmp``, :func:`temporary_prefix`) left in ``folder`` by a process
+    killed mid-write; returns how many. Call it only while holding the folder's lock (:class:`DirectoryLock`)."""
     removed = 0
-    for stale in Path(folder).glob(f".{name}.*{TEMP_SUFFIX}"):
+    for stale in Path(folder).glob(f".*.*{TEMP_SUFFIX}"):
         stale.unlink(missing_ok=True)
         removed += 1
     return removed
@@ -407,6 +462,7 @@ def read_json(path: str | os.PathLike, what: str, max_bytes: int = MAX_TEXT_BYTE
 
 
 MAX_NAME_BYTES = 200  # a file name's part that comes from a name; file systems allow 255 bytes in all
+MAX_FILE_NAME_BYTES = 255  # one path component, on the file systems of Linux, macOS and Windows
 _NAME_FORBIDDEN = ("/", "\\", "\x00")
 
 
@@ -430,6 +486,20 @@ def name_problem(name: object) -> str | None:
     if size > MAX_NAME_BYTES:
         return f"{name[:40]!r}... is {size} bytes, more than {MAX_NAME_BYTES}"
     return None
+
+
+def bounded_name(stem: str, tail: str) -> str:
+    """``stem + tail``, the name of a file named after another (a page's figure ``PAGE_curves.png``); where
+    that is longer than :data:`MAX_FILE_NAME_BYTES`, ``stem`` cut and told apart from others cut alike by
+    a hash of it (``STEM-1a2b3c4d_curves.png``), so that a name the system takes gives one it takes too."""
+    name = stem + tail
+    if len(os.fsencode(name)) <= MAX_FILE_NAME_BYTES:
+        return name
+    tag = "-" + hashlib.sha256(os.fsencode(stem)).hexdigest()[:8]
+    room = MAX_FILE_NAME_BYTES - len(os.fsencode(tag + tail))
+    while len(os.fsencode(stem)) > room:
+        stem = stem[:-1]
+    return stem + tag + tail
 
 
 def shown_text(text: str) -> str:

@@ -38,7 +38,7 @@ import numpy as np
 import torch
 
 from fmu.errors import UserError
-from fmu.files import TEMP_SUFFIX, atomic_output, new_folder
+from fmu.files import TEMP_SUFFIX, atomic_output, new_folder, temporary_prefix
 from fmu.harbor.harbor import paper_harbor
 from fmu.vessel import PAPER_HULL, PAPER_VESSEL
 from rlfd.algos import make_learner
@@ -174,7 +174,7 @@ class Model:
         _check_save_target(path)
         try:
             with new_folder(path if path.suffix != ".zip" else path.parent), \
-                    tempfile.TemporaryDirectory(dir=path.parent, prefix=f".{path.name}.", suffix=TEMP_SUFFIX) as scratch:
+                    tempfile.TemporaryDirectory(dir=path.parent, prefix=temporary_prefix(path), suffix=TEMP_SUFFIX) as scratch:
                 run = self._write_run(Path(scratch))  # whole, beside its target, before anything is renamed
                 members = sorted(p for p in run.rglob("*") if p.is_file())
                 if path.suffix != ".zip":

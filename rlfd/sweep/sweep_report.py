@@ -27,7 +27,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from fmu.errors import UserError
-from fmu.files import atomic_outputs, finite_float, check_not_an_input, new_folder, read_json, read_text, shown_text
+from fmu.files import (atomic_outputs, bounded_name, check_not_an_input, finite_float, new_folder, read_json, read_text,
+                        shown_text)
 from rlfd.evaluation.stats import TOLERANCE, WINDOW, convergence_episode, flips_after, mean_sd, moving_mean, proportion, worst_drawdown
 from rlfd.evaluation.time_to_controller import Milestone, first_success, holds_from, read_trials
 
@@ -474,7 +475,7 @@ def _page(jobs: list[Entry], out: Path, title: str, per_case: bool, notes: str |
         lines += table(groups, f"{name} ({'/'.join(map(str, episodes))} episodes, backend {chosen[0].backend})")
         if any(groups.values()):
             lines += time_table(groups, name)
-        figure = figures / f"{out.stem}_{'case' + str(case) if case is not None else 'curves'}.png"
+        figure = figures / bounded_name(out.stem, f"_{'case' + str(case) if case is not None else 'curves'}.png")
         if any(groups.values()):  # plot_curves draws nothing without a finished run
             if not figures.is_dir():
                 folders.enter_context(new_folder(figures))

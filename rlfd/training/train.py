@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from fmu.errors import UserError
-from fmu.files import DirectoryLock, remove_stale_temporaries
+from fmu.files import DirectoryLock, make_folder, remove_stale_temporaries
 from rlfd.algos import make_learner
 from rlfd.training.callbacks import (
     FINAL_TEST,
@@ -144,12 +144,13 @@ def train(cfg: TrainConfig, run_dir: str | os.PathLike, resume: bool = False, pr
     env, eval_env = make_env(cfg, training=True), make_env(cfg)  # bad harbor or case
     lock = DirectoryLock(run_dir)
     before = set(run_dir.iterdir()) if run_dir.is_dir() else None  # what the run directory held before this call
+    made = None  # the outermost folder this call made (the run directory or a parent of it)
     locked = False
     try:
         cfg, from_scratch = check_run_dir(run_dir, cfg, resume)
         if not run_dir.exists():  # every check has passed: only now is anything created
             try:
-                run_dir.mkdir(parents=True)
+                made = make_folder(run_dir, exist_ok=False, field="out")  # what it made is removed again if that fails
             except OSError as exc:
                 raise UserError(f"{run_dir}: cannot create the run directory ({exc.strerror})") from None
         lock.acquire()  # released by the OS however this process ends, kill -9 included
@@ -184,16 +185,16 @@ def train(cfg: TrainConfig, run_dir: str | os.PathLike, resume: bool = False, pr
     except BaseException:
         env.close()
         eval_env.close()
-        if locked and not has_checkpoint(run_dir / LAST):  # failed before training (a full disk, Ctrl-C): nothing to keep
-            _remove_created(run_dir, before, lock)
+        if (locked or made is not None) and not has_checkpoint(run_dir / LAST):  # failed before training (a full
+            _remove_created(run_dir, before, lock, made)  # disk, Ctrl-C, a refusal): nothing to keep
         lock.release()
         raise
     try:
         trainer.run()
     except OSError as exc:  # a full disk, a removed folder
-        raise UserError(f"{run_dir}: cannot write ({exc.strerror or exc}); {_kept(run_dir, before, lock)}") from None
+        raise UserError(f"{run_dir}: cannot write ({exc.strerror or exc}); {_kept(run_dir, before, lock, made)}") from None
     except UserError as exc:  # training diverged, no tensorboard package
-        raise UserError(f"{exc}; {_kept(run_dir, before, lock)}", field=exc.field) from None
+        raise UserError(f"{exc}; {_kept(run_dir, before, lock, made)}", field=exc.field) from None
     finally:
         env.close()
         eval_env.close()
@@ -225,20 +226,21 @@ def check_log_dir(log_dir: Path) -> None:
         raise UserError(f"{existing}: is not writable", field="tensorboard")
 
 
-def _kept(run_dir: Path, before: set[Path] | None, lock: DirectoryLock) -> str:
+def _kept(run_dir: Path, before: set[Path] | None, lock: DirectoryLock, made: Path | None) -> str:
     """What a failed run leaves: itself up to its last checkpoint, which ``--resume`` continues; or,
     without one, nothing: what this call created in ``run_dir`` (``before``: what it held) is removed."""
     if has_checkpoint(run_dir / LAST):
         return "the run is kept up to its last checkpoint: free the space and resume it"
-    _remove_created(run_dir, before, lock)
+    _remove_created(run_dir, before, lock, made)
     return "nothing was checkpointed, so nothing is kept"
 
 
-def _remove_created(run_dir: Path, before: set[Path] | None, lock: DirectoryLock) -> None:
-    """Remove what this call created in ``run_dir`` (``before``: what it held; None: the call made it)."""
+def _remove_created(run_dir: Path, before: set[Path] | None, lock: DirectoryLock, made: Path | None) -> None:
+    """Remove what this call created in ``run_dir`` (``before``: what it held; None: the call made it, and
+    ``made``, the outermost folder it made with it, goes too)."""
     lock.release()
     if before is None:
-        shutil.rmtree(run_dir, ignore_errors=True)
+        shutil.rmtree(made or run_dir, ignore_errors=True)
     else:
         for entry in set(run_dir.iterdir()) - before:
             if entry.is_dir():
