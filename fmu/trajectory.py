@@ -95,12 +95,35 @@ def outcome_line(outcome: Mapping[str, Any]) -> str:
             f"steps (max yaw rate {_measure(outcome.get('max_yaw_rate'), 'deg/s')})")
 
 
+def is_sidecar(data: Any) -> bool:
+    """Whether ``data`` (a JSON file read) is a trajectory sidecar: an object of this format."""
+    return isinstance(data, dict) and data.get("format") == SIDECAR_FORMAT
+
+
+def _check_replaceable_sidecar(sidecar_file: Path, path: Path, field: str) -> None:
+    """Refuse a ``sidecar_file`` that exists and is not a trajectory sidecar: the trajectory ``path`` is
+    the user's to replace, its sidecar beside it is only ours (``--out slip.csv`` replaced the harbour
+    ``slip.json``); an earlier trajectory's sidecar is replaced."""
+    if not os.path.lexists(sidecar_file):
+        return
+    try:
+        ours = is_sidecar(read_json(sidecar_file, "trajectory sidecar"))
+    except UserError:  # not JSON, not UTF-8, too big, unreadable: not one of ours either
+        ours = False
+    if not ours:
+        raise UserError(f"{path}: its sidecar {sidecar_file} would replace a file that is not a trajectory sidecar: "
+                        "choose another name", field=field)
+
+
 def check_trajectory_path(path: str | os.PathLike, inputs: Iterable[str | os.PathLike | None] = (),
                           field: str = "out") -> Path:
-    """Refuse an output path whose CSV or sidecar could not be written as two files, or would replace one of
-    the command's ``inputs`` (its actions, harbour ...); returns the sidecar's path. Callers check before a
-    long simulation, so that a bad ``--out`` costs nothing; ``field`` is the flag the message names."""
+    """Refuse an output path whose CSV or sidecar could not be written as two files, would replace one of
+    the command's ``inputs`` (its actions, harbour ...) or a file that is not a trajectory's sidecar; returns
+    the sidecar's path. Callers check before a long simulation, so that a bad ``--out`` costs nothing;
+    ``field`` is the flag the message names."""
     path = Path(path)
+    if path.name in ("", ".."):  # ".", "/", "..": a folder, and no name for a sidecar
+        raise UserError(f"{path}: is a directory, expected a trajectory file (NAME.csv)", field=field)
     sidecar_file = sidecar_path(path)
     sources = [source for source in inputs if source is not None]
     for target in (path, sidecar_file):
@@ -113,6 +136,7 @@ def check_trajectory_path(path: str | os.PathLike, inputs: Iterable[str | os.Pat
             raise UserError(f"{target}: is a directory (the trajectory needs {path.name} and {sidecar_file.name})")
     if path.parent.exists() and not path.parent.is_dir():
         raise UserError(f"{path}: {path.parent} is not a directory")
+    _check_replaceable_sidecar(sidecar_file, path, field)
     return sidecar_file
 
 
@@ -184,7 +208,7 @@ def read_trajectory(path: str | os.PathLike, require_sidecar: bool = True) -> Tr
     meta_path = sidecar_path(path)
     if meta_path.is_file():
         sidecar = read_json(meta_path, "trajectory sidecar")
-        if not isinstance(sidecar, dict) or sidecar.get("format") != SIDECAR_FORMAT:
+        if not is_sidecar(sidecar):
             raise UserError(f"{meta_path}: not a usv-berthing trajectory sidecar (format must be {SIDECAR_FORMAT!r})")
     elif require_sidecar:
         raise UserError(f"{path}: its sidecar {meta_path.name} is missing")

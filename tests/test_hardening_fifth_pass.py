@@ -207,7 +207,7 @@ def test_an_interrupted_eval_traj_out_leaves_the_folder_as_it_was(existing: bool
     if existing:
         out.mkdir()
         (out / "case1_episode001.csv").write_text("older\n")
-        (out / "case1_episode001.json").write_text("{}\n")
+        (out / "case1_episode001.json").write_text('{"format": "usv-berthing-trajectory"}\n')  # a sidecar's
     before = sorted((p.name, p.read_bytes()) for p in out.iterdir()) if existing else None
     real, calls = evaluate.run_episode, []
 

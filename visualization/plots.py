@@ -264,7 +264,8 @@ def write_figures(inputs: Iterable[str | os.PathLike], out_dir: str | os.PathLik
     """
     inputs = list(inputs)
     figures, notes = render_figures(inputs, hull_every)
-    given = [p for item in inputs for p in (Path(item), sidecar_path(item))]  # a run directory's files are never PNGs
+    given = [p for item in inputs  # a run directory's files are never PNGs ("." has no sidecar's name)
+             for p in ((Path(item),) if Path(item).is_dir() else (Path(item), sidecar_path(item)))]
     written = write_files(out_dir, figures, "figure", field="out", inputs=given)
     for note in notes:
         print(f"berth plot: {note}", file=sys.stderr)
