@@ -218,13 +218,17 @@ def test_a_run_file_with_a_number_that_is_not_finite_is_one_line(file: str, row:
 
 # ---- an output never replaces one of the command's own inputs -----------------------------------------
 
-@pytest.mark.parametrize("target", ["t.csv", "t.json"])
-def test_view_html_does_not_write_over_its_trajectory(target: str, traj_file: Path, tmp_path: Path,
+@pytest.mark.parametrize("target, says", [("t.csv", "t.csv: the viewer page's name must end in .html"),
+                                          ("t.json", "t.json: the viewer page's name must end in .html"),
+                                          ("link.html", "link.html: would replace")])
+def test_view_html_does_not_write_over_its_trajectory(target: str, says: str, traj_file: Path, tmp_path: Path,
                                                       monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
-    """`berth view t.csv --html t.csv` replaced the trajectory with the page."""
+    """`berth view t.csv --html t.csv` replaced the trajectory with the page (now an --html must end in
+    .html: a page of that name that is the trajectory itself, by a hard link, is still refused)."""
     monkeypatch.chdir(tmp_path)
     _copy_trajectory(traj_file, tmp_path)
-    _refused(["view", "t.csv", "--html", target], tmp_path, capsys, f"{target}: would replace")
+    os.link(tmp_path / "t.csv", tmp_path / "link.html")
+    _refused(["view", "t.csv", "--html", target], tmp_path, capsys, says)
 
 
 def test_view_html_may_replace_a_symbolic_link(traj_file: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,

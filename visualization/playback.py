@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from fmu.errors import UserError
-from fmu.files import check_output_file
+from fmu.files import check_output_file, check_suffix
 from fmu.trajectory import Trajectory
 from visualization.layout import HarborLayout
 from visualization.output import write_files
@@ -39,6 +39,7 @@ from visualization.scene import Legend, SceneRecorder, build_scene, scene_json, 
 VIEWER_JS = Path(__import__("meshcat").__file__).parent / "viewer" / "dist" / "main.min.js"
 SPEED_RANGE = (1e-6, 1e6)  # playback speed factor: beyond it the animation's times round to 0 or overflow
 PORT_RANGE = (1, 65535)
+HTML_SUFFIXES = (".html", ".htm")  # what --html writes (a trajectory --out ends in .csv, a --video in .mp4 or .gif)
 
 _PAGE = """<!DOCTYPE html>
 <html>
@@ -269,7 +270,7 @@ def _scene_for(inputs: Iterable[str | os.PathLike], speed: float) -> tuple[list[
 def export_html(inputs: Iterable[str | os.PathLike], out_html: str | os.PathLike, speed: float = 1.0) -> Path:
     """Write the offline viewer of the trajectories (CSV files and/or run directories) to ``out_html``,
     whose folder must exist (docs/reliability.md: the folder of an output file is never made)."""
-    out = check_output_file(out_html, field="html")
+    out = check_output_file(check_suffix(out_html, HTML_SUFFIXES, "the viewer page", field="html"), field="html")
     trajectories, rec, layout, legend, duration = _scene_for(inputs, speed)
     page = viewer_page(rec, layout, legend, speed, duration, page_title(trajectories)).encode("utf-8")
     write_files(out.parent, {out.name: page}, "HTML file", inputs=input_files(trajectories))

@@ -25,7 +25,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Polygon as PolygonPatch
 
 from fmu.errors import UserError
-from fmu.files import check_output_file
+from fmu.files import check_output_file, check_suffix
 from fmu.trajectory import Trajectory
 from visualization.layout import bounds, hull_of, layout_of
 from visualization.meshes import as_polygon, pose_polygon
@@ -165,9 +165,7 @@ def write_video(inputs: Iterable[str | os.PathLike], out: str | os.PathLike, spe
     from visualization.playback import check_speed
 
     out = Path(out)
-    suffix = out.suffix.lower()
-    if suffix not in FORMATS:
-        raise UserError(f"{out}: the video's name must end in {' or '.join(FORMATS)}", field="video")
+    suffix = check_suffix(out, FORMATS, "the video", field="video").suffix.lower()
     check_output_file(out, field="video")  # its folder must exist (docs/reliability.md)
     check_speed(speed)
     trajectories = load_trajectories(inputs)

@@ -23,7 +23,8 @@ def register(subparsers) -> None:
                    help="with --starts: draw the success map (each start pose as an arrow coloured by its outcome, "
                    "the approach region, a few trajectories) into FILE.png")
     p.add_argument("--episodes", type=int_flag, default=1, help="test episodes (default 1: the task is deterministic)")
-    p.add_argument("--traj-out", default=None, metavar="DIR", help="write each episode's trajectory CSV + sidecar here")
+    p.add_argument("--traj-out", default=None, metavar="DIR", help="write each episode's trajectory CSV + sidecar here: a new or empty folder, or one an earlier --traj-out wrote "
+                   "(its episodes of these numbers are replaced)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--disturbance", metavar="SPEC", default=None,
                    help="evaluate under this current and wind instead of the run's: JSON text or a .json file "
@@ -42,10 +43,9 @@ def check_map_path(path: str, inputs: list) -> None:
     from pathlib import Path
 
     from fmu.errors import UserError
-    from fmu.files import check_not_an_input
+    from fmu.files import check_not_an_input, check_suffix
 
-    if Path(path).suffix.lower() != ".png":
-        raise UserError(f"{path}: the success map is a .png file", field="map")
+    check_suffix(path, (".png",), "the success map", field="map")
     if Path(path).is_dir():
         raise UserError(f"{path}: is a directory, not a file for the success map", field="map")
     if not Path(path).resolve().parent.is_dir():

@@ -1,4 +1,4 @@
-"""``berth view TRAJ.csv... | RUN_DIR [--html FILE | --serve [--host H] [--port P] | --video FILE.mp4|.gif] [--speed F]``."""
+"""``berth view TRAJ.csv... | RUN_DIR [--html FILE.html | --serve [--host H] [--port P] | --video FILE.mp4|.gif] [--speed F]``."""
 
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     sub.add_argument("inputs", nargs="+", metavar="TRAJ.csv|RUN_DIR", help="trajectory files and/or run directories")
     mode = sub.add_mutually_exclusive_group(required=True)
-    mode.add_argument("--html", metavar="FILE", help="write one self-contained HTML file that works offline")
+    mode.add_argument("--html", metavar="FILE.html", help="write one self-contained HTML file (.html or .htm) that works offline")
     mode.add_argument("--serve", action="store_true", help="serve the scene with meshcat on --host (default localhost only) until Ctrl-C")
     mode.add_argument("--video", metavar="FILE", help="write a video (.mp4: the video extra; .gif: Pillow) of the top view, "
                       "one frame per step, --speed frames per second")

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import re
 import sys
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict
@@ -17,7 +18,7 @@ import numpy as np
 import torch
 
 from fmu.errors import UserError
-from fmu.files import atomic_outputs, new_folder
+from fmu.files import TEMP_SUFFIX, atomic_outputs, new_folder
 from fmu.trajectory import check_trajectory_path, write_trajectory
 from rlfd.config import MAX_TEST_EPISODES, TrainConfig
 from rlfd.envs.episode import Episode, run_episode
@@ -126,8 +127,30 @@ def episode_sidecar(env: Any, ep: Episode, controller: dict[str, Any]) -> dict[s
 
 
 def _trajectory_file(traj_out: str | Path, case: int, episode: int) -> Path:
-    """The trajectory CSV of test ``episode`` from ``case`` in ``traj_out``."""
+    """The trajectory CSV of test ``episode`` from ``case`` in ``traj_out`` (:data:`TRAJ_OUT_FILE`)."""
     return Path(traj_out) / f"case{case}_episode{episode:03d}.csv"
+
+
+# what a traj_out folder holds: the episodes' trajectories and sidecars, and a killed writer's temporaries
+_EPISODE_FILE = r"case\d+_episode\d{3,}\.(?:csv|json)"
+TRAJ_OUT_FILE = re.compile(rf"{_EPISODE_FILE}|\.{_EPISODE_FILE}\.\w+{re.escape(TEMP_SUFFIX)}")
+
+
+def check_traj_out(folder: str | Path) -> None:
+    """Refuse a ``traj_out`` folder that holds anything but the files of an earlier evaluation's trajectories
+    (:data:`TRAJ_OUT_FILE`), before any work: a new, empty or earlier one is written into (its episodes
+    replaced); a run directory, its checkpoints or a folder of runs would be filled with episode files."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        return  # made for the trajectories; a file there is refused by check_trajectory_path
+    try:
+        foreign = next((entry.name for entry in folder.iterdir() if entry.is_symlink() or not entry.is_file()
+                        or not TRAJ_OUT_FILE.fullmatch(entry.name)), None)
+    except OSError as exc:
+        raise UserError(f"{folder}: cannot read the folder for the trajectories ({exc.strerror})", field="traj_out") from None
+    if foreign is not None:
+        raise UserError(f"{folder}: holds {foreign}, which is not an evaluation's trajectory: write the trajectories "
+                        "into a new or empty folder", field="traj_out")
 
 
 def check_episodes(episodes: object) -> None:
@@ -151,6 +174,8 @@ def evaluate_run(run_dir: str | Path, case: int | None = None, episodes: int = 1
 
     run_dir = Path(run_dir)
     check_episodes(episodes)
+    if traj_out is not None:
+        check_traj_out(traj_out)
     cfg = TrainConfig.load(run_dir / "config.json")
     actor, trained_episodes = load_actor(run_dir, cfg)
     env = make_env(cfg, case, disturbance, governor_estimate=governor_estimate, moor=moor)
