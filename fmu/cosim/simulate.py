@@ -24,17 +24,17 @@ import numpy as np
 
 from fmu.fmi.annotations import read_provenance
 from fmu.component import Component
+from fmu.arrays import real_array
 from fmu.errors import UserError
 from fmu.files import parse_number, read_text
 from fmu.cosim.master import Connection, Master, Recording, SimulationError
-from fmu.cosim.stepper import Stepper
+from fmu.cosim.stepper import MAX_STEPS, Stepper, check_steps
 from fmu.task import DIVERGED_SPEED, DIVERGED_YAW_RATE, MAX_SEED, is_berthed, is_sane
 from fmu.trajectory import TRAJECTORY_COLUMNS
 from fmu.vessel import ACTION_HIGH, ACTION_LOW, ACTION_NAMES, DISTURBANCE_NAMES, STATE_NAMES, Hull
 
 HARBOR_OUTPUTS = ("contact", "clearance", "boundary_violation", "depth", "contact_x", "contact_y", "obstacle", "reference_clearance")
 STOP_SIGNALS = ("contact", "boundary_violation")
-MAX_STEPS = 1_000_000  # about 20 recorded columns of float64: 160 MB at the limit
 
 if TYPE_CHECKING:
     from fmu.fmi.fmu_component import FMUComponent
@@ -163,7 +163,7 @@ def simulate_case(
         start = np.array([0.0, 0.0, 0.0, *start])
     else:
         start = harbor.start_state(case)
-    _check_steps(steps)
+    check_steps(steps)
     _check_seed(seed)
     actions = _check_actions(actions, "actions")
     controller = None if controller_fmu is None else load_controller(controller_fmu)
@@ -261,7 +261,7 @@ def simulate_system(ssd_path: str | os.PathLike, steps: int | None = None, actio
         if steps > MAX_STEPS:
             raise UserError(f"{spec.path.name}: DefaultExperiment stopTime {spec.stop_time:g} is {exact:,.0f} steps, more than "
                             f"{MAX_STEPS:,} (the whole trajectory is recorded in memory); give fewer steps", field="steps")
-    _check_steps(steps)
+    check_steps(steps)
     actions = _check_actions(actions, "actions")
     fmus = _fmu_components(spec.components)  # read_system has checked each for a binary of this platform
     drivers = {c.source_component for c in spec.connections if c.target_component == vessel.name and c.target_variable in ACTION_NAMES}
@@ -381,13 +381,6 @@ def _find(components: list[Component], outputs: tuple[str, ...], inputs: tuple[s
     return found[0]
 
 
-def _check_steps(steps: int) -> None:
-    if not isinstance(steps, (int, np.integer)) or steps < 0:
-        raise UserError(f"steps must be a whole number >= 0, got {steps!r}", field="steps")
-    if steps > MAX_STEPS:
-        raise UserError(f"steps {steps} is more than {MAX_STEPS:,} (the whole trajectory is recorded in memory)", field="steps")
-
-
 def _check_seed(seed: int) -> None:
     """The seed of the spec's draws: a whole number in [0, MAX_SEED], as a run's (numpy's generators take
     no negative one; a larger one went into the sidecar, whose JSON reader refuses integers of over 19 digits)."""
@@ -398,7 +391,7 @@ def _check_seed(seed: int) -> None:
 def _check_actions(actions: np.ndarray | None, where: str) -> np.ndarray | None:
     if actions is None:
         return None
-    actions = np.asarray(actions, dtype=float)
+    actions = real_array(actions, where)
     if actions.ndim != 2 or actions.shape[1] != 2:
         raise UserError(f"{where}: expected K rows of [tau_u, tau_r], got shape {actions.shape}")
     _check_range(actions, f"{where}: row", first=1)

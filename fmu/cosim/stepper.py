@@ -18,6 +18,7 @@ message and the recording up to the last complete communication point.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
@@ -29,6 +30,16 @@ from fmu.cosim.plan import IN, OUT, Connection, ExternalHandle, Plan, Ref, Setti
 from fmu.cosim.recorder import Recorder, Recording
 
 StepHook = Callable[["Stepper"], object]  # after each step; a truthy result stops the run (a str: the reason)
+MAX_STEPS = 1_000_000  # of one run: about 20 recorded columns of float64, 160 MB at the limit (docs/reliability.md)
+
+
+def check_steps(steps: object) -> None:
+    """``steps`` of one run: a whole number in [0, MAX_STEPS], else a UserError naming it (10**12 steps
+    asked for a 7 TiB recording, or ran for ever unrecorded)."""
+    if not isinstance(steps, (int, np.integer)) or isinstance(steps, (bool, np.bool_)) or steps < 0:
+        raise UserError(f"steps must be a whole number >= 0, got {steps!r}", field="steps")
+    if steps > MAX_STEPS:
+        raise UserError(f"steps {steps} is more than {MAX_STEPS:,} (the whole trajectory is recorded in memory)", field="steps")
 
 
 class SimulationError(UserError):
@@ -263,13 +274,12 @@ class Stepper:
         row is recorded and the recording's status is ``"stopped"``. Raises
         :class:`SimulationError` (with the partial recording) on a model error.
         """
+        if steps is not None:
+            check_steps(steps)
         if self._state == "new":
             self.initialize()
-        if steps is None:
-            stop = self.plan.stop_time if stop_time is None else stop_time
-            if stop is None:
-                raise self.plan.error("run", "no stop time: pass stop_time or steps (or set DefaultExperiment stopTime)")
-            steps = max(0, int(round((stop - self.time) / self.step_size)))
+        if steps is None:  # (from the start time: after initialize)
+            steps = self._steps_to(self.plan.stop_time if stop_time is None else stop_time)
         stops = [self.plan.slot(ref, "stop_on") for ref in stop_on]
         names = [self.plan.slot_names[s] for s in stops]
         self.reserve(steps)
@@ -285,6 +295,19 @@ class Stepper:
                 return self.recording
         self._status = "completed"
         return self.recording
+
+    def _steps_to(self, stop: float | None) -> int:
+        """The steps from the current point to ``stop`` (at least 0); a UserError for no stop time, or one that
+        is not a finite number or lies more than MAX_STEPS steps ahead."""
+        if stop is None:
+            raise self.plan.error("run", "no stop time: pass stop_time or steps (or set DefaultExperiment stopTime)")
+        if not (isinstance(stop, (int, float, np.integer, np.floating)) and math.isfinite(stop)):
+            raise UserError(f"stop_time must be a finite number, got {stop!r}", field="stop_time")
+        exact = (stop - self.time) / self.step_size
+        if exact > MAX_STEPS:
+            raise UserError(f"stop_time {stop:g} is {exact:,.0f} steps ahead, more than {MAX_STEPS:,} (the whole trajectory "
+                            "is recorded in memory)", field="stop_time")
+        return max(0, int(round(exact)))
 
     def _raise_failure(self, exc: FMUError, comp: Component | None) -> None:
         self._state = "failed"

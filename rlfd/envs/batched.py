@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from fmu.arrays import finite_array, real_array
 from fmu.harbor.harbor import Harbor, resolve_harbor
 from rlfd.config import ConfigError
 from rlfd.envs.berthing import check_settings
@@ -56,7 +57,8 @@ class BatchedBerthingEnv:
         self.harbor = resolve_harbor(harbor)
         self.task = task if task is not None else task_from_harbor(self.harbor)
         self.vessel = vessel
-        self.disturbance = None if disturbance is None else np.broadcast_to(np.asarray(disturbance, float), (self.num_envs, 3))
+        self.disturbance = None if disturbance is None else finite_array(disturbance, "disturbance", (self.num_envs, 3),
+                                                                         broadcast=True)  # BerthingEnv's check, per ship
         self.state = np.zeros((self.num_envs, 6))
         self.prev_action = np.zeros((self.num_envs, 2))
         self.done = np.zeros(self.num_envs, dtype=bool)
@@ -84,7 +86,7 @@ class BatchedBerthingEnv:
         return observe(self.state, self.prev_action, self.task, self.drift)
 
     def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
-        a = np.clip(np.asarray(actions, dtype=float).reshape(self.num_envs, 2), ACTION_LOW, ACTION_HIGH)
+        a = np.clip(real_array(actions, "actions").reshape(self.num_envs, 2), ACTION_LOW, ACTION_HIGH)
         if not np.all(np.isfinite(a)):
             raise ValueError("actions must be finite")
         if self.limit_handling == "governor":  # the controller's rate governor, as BerthingEnv applies it

@@ -33,6 +33,7 @@ agree step by step, see tests).
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -40,6 +41,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from fmu.arrays import finite_array, real_array, shown
 from fmu.harbor.approach import draw_pose
 from fmu.harbor.collision import CheckResult
 from fmu.environment.environment import DisturbanceProcess, DisturbanceSpec
@@ -48,7 +50,7 @@ from fmu.errors import UserError
 from fmu.harbor.harbor import Harbor, resolve_harbor
 from fmu.task import DRIFT_DIM, OBS_BOUND, OBS_DTYPE, BerthTask, distance, final_errors, in_berth_zone, is_berthed, is_sane, is_success, moored, observe, reward_from_distance, task_from_harbor
 from fmu.limits import GOVERNOR_MARGIN, LimitMonitor, disturbance_estimate, exceeds_limits, govern, yaw_disturbance_estimate
-from fmu.cosim.simulate import MAX_STEPS as MAX_EPISODE_STEPS  # a simulation's bound on its steps (docs/reliability.md)
+from fmu.cosim.stepper import MAX_STEPS as MAX_EPISODE_STEPS  # a simulation's bound on its steps (docs/reliability.md)
 from fmu.vessel import ACTION_HIGH, ACTION_LOW, PAPER_HULL, PAPER_VESSEL, Hull, VesselParams
 from rlfd.envs.backends import Backend, make_backend
 
@@ -94,7 +96,7 @@ class BerthingEnv(gym.Env):
         if max_steps is not None:
             self.task = replace(self.task, max_steps=int(max_steps))
         self._start = self._start_state(case, start_state)
-        self.disturbance = _vector(disturbance, 3, "disturbance") if disturbance is not None else np.zeros(3)
+        self.disturbance = finite_array(disturbance, "disturbance", (3,)) if disturbance is not None else np.zeros(3)
         # a current and a wind (fmu.environment.environment's spec, drawn per episode) or a disturbance FMU
         # (fmu.environment.environment_fmu); the harbor's own by default
         spec = environment if environment is not None else self.harbor.environment
@@ -124,7 +126,7 @@ class BerthingEnv(gym.Env):
     # -- gymnasium API -------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
         super().reset(seed=seed)
-        options = options or {}
+        options = check_reset_options(options)
         start = self._start
         if "case" in options or "start_state" in options:
             start = self._start_state(options.get("case", self.case), options.get("start_state"))
@@ -167,7 +169,7 @@ class BerthingEnv(gym.Env):
     def applied_action(self, action: Any) -> np.ndarray:
         """The action the vessel would be given at the current state: clipped to [-1, 1] and, with
         the rate governor, governed (``step`` applies exactly this)."""
-        return self._govern(np.clip(np.asarray(action, dtype=float).reshape(2), ACTION_LOW, ACTION_HIGH))
+        return self._govern(np.clip(real_array(action, "action").reshape(2), ACTION_LOW, ACTION_HIGH))
 
     def _govern(self, action: np.ndarray) -> np.ndarray:
         """``action`` (within [-1, 1]) through the rate governor at the current state, if the env has it."""
@@ -186,7 +188,7 @@ class BerthingEnv(gym.Env):
         return float(yaw_disturbance_estimate(before, applied[1], self.state, self.vessel))
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict]:
-        a = np.asarray(action, dtype=float).reshape(-1)
+        a = real_array(action, "action").reshape(-1)  # complex, strings, None: refused (fmu.arrays)
         if a.shape != (2,):
             raise ValueError(f"action must have 2 numbers (tau_u, tau_r), got shape {np.shape(action)}")
         tau_u, tau_r = a.tolist()
@@ -328,7 +330,7 @@ class BerthingEnv(gym.Env):
 
     def _start_state(self, case: int, start_state: Any) -> np.ndarray:
         if start_state is not None:
-            return _vector(start_state, 6, "start_state")
+            return finite_array(start_state, "start_state", (6,))
         return np.asarray(self.harbor.start_state(case), dtype=float)
 
 
@@ -342,7 +344,7 @@ def check_settings(**settings: Any) -> None:
 
 
 def check_max_steps(max_steps: Any) -> None:
-    """``max_steps`` (T) must be an integer in [1, ``fmu.cosim.simulate.MAX_STEPS``]; ConfigError naming it."""
+    """``max_steps`` (T) must be an integer in [1, ``fmu.cosim.stepper.MAX_STEPS``]; ConfigError naming it."""
     from rlfd.config import ConfigError
 
     if not (isinstance(max_steps, (int, np.integer)) and not isinstance(max_steps, (bool, np.bool_))
@@ -350,14 +352,25 @@ def check_max_steps(max_steps: Any) -> None:
         raise ConfigError("max_steps", f"must be an integer in [1, {MAX_EPISODE_STEPS:,}], got {max_steps!r}")
 
 
-def _vector(value: Any, n: int, name: str) -> np.ndarray:
-    try:
-        arr = np.asarray(value, dtype=float).reshape(-1)
-    except (TypeError, ValueError):  # "windy", a ragged list: not numbers at all
-        arr = np.full(0, np.nan)
-    if arr.shape != (n,) or not np.all(np.isfinite(arr)):
-        raise UserError(f"{name} must be {n} finite numbers, got {value!r}")
-    return arr
+RESET_OPTIONS = ("case", "start_state", "reach")  # what reset(options=...) reads; other keys are ignored
+
+
+def check_reset_options(options: Any) -> Mapping[str, Any]:
+    """``reset``'s ``options``: None or a dict; its ``case`` checked as the constructor checks it
+    (:func:`check_settings`), ``start_state`` and ``reach`` where they are read. A UserError names the option."""
+    from rlfd.config import ConfigError
+
+    if options is None:
+        return {}
+    if not isinstance(options, Mapping):
+        raise UserError(f"reset options: must be a dict ({', '.join(RESET_OPTIONS)}) or None, got {shown(options)}",
+                        field="options")
+    if "case" in options:
+        try:
+            check_settings(case=options["case"])
+        except ConfigError as exc:
+            raise UserError(f"reset option {exc}", field="case") from None
+    return options
 
 
 STARTS = ("case", "approach")

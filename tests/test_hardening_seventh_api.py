@@ -1,0 +1,158 @@
+"""The seventh hostile pass, its Python surfaces (issue 31, docs/reliability.md; the harness is
+experiments/hostile_pass_7.py, group ``api`` and a few others): each test is a case that broke a promise on
+the code after the sixth pass, fixed at its root. A bad argument is refused with one error naming it (a
+UserError), never accepted silently, never run for ever; ``berth`` says it in one line with exit status 2."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from fmu.errors import UserError
+from test_hardening_second import traj_file  # noqa: F401 (a fixture)
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = dict(warmup_steps=100, batch_size=32)
+COMPLEX = np.array([0.5 + 1j, -0.25])  # numpy's float conversion dropped the imaginary part
+
+
+@pytest.fixture
+def deadline() -> Iterator[None]:
+    """The test fails (instead of hanging the suite) when it outlives 20 s."""
+    def expired(signum: int, frame: object) -> None:
+        raise TimeoutError("ran for 20 s: accepted and running for ever")
+    previous = signal.signal(signal.SIGALRM, expired)
+    signal.alarm(20)
+    yield
+    signal.alarm(0)
+    signal.signal(signal.SIGALRM, previous)
+
+
+def _env(**kwargs: Any) -> Any:
+    from rlfd.envs.berthing import BerthingEnv
+
+    return BerthingEnv(**{"case": 1, "backend": "twin", **kwargs})
+
+
+# ---- 1. reset's options are checked as the constructor checks its settings -------------------------------
+
+@pytest.mark.parametrize("case", [True, 1.0, "1"])
+def test_a_reset_case_is_checked_as_the_constructor_checks_it(case: Any) -> None:
+    with pytest.raises(UserError, match="case: must be an integer"):
+        _env(case=case)
+    with pytest.raises(UserError, match="reset option case: must be an integer"):
+        _env().reset(options={"case": case})  # True and 1.0 ran case 1
+
+
+@pytest.mark.parametrize("options", ["case", [1], 5])
+def test_reset_options_that_are_not_a_dict_are_refused(options: Any) -> None:
+    with pytest.raises(UserError, match="reset options: must be a dict"):
+        _env().reset(options=options)  # "case": an AttributeError; [1] was taken as no options
+
+
+def test_good_reset_options_start_where_they_did() -> None:
+    env = _env()
+    case2, _ = env.reset(seed=0, options={"case": 2})
+    assert np.array_equal(case2, _env(case=2).reset(seed=0)[0])
+    assert np.array_equal(env.reset(seed=0, options=None)[0], _env().reset(seed=0)[0])
+
+
+# ---- 2. the batched env's disturbance is BerthingEnv's check --------------------------------------------
+
+@pytest.mark.parametrize("disturbance", [[float("nan")] * 3, [0.0, float("inf"), 0.0], np.full((2, 3), np.nan), [0, 1],
+                                         "x", [0.5 + 1j, 0.0, 0.0]])
+def test_a_batched_disturbance_that_is_not_finite_numbers_is_refused(disturbance: Any) -> None:
+    from rlfd.envs.batched import BatchedBerthingEnv
+
+    with pytest.raises(UserError, match="^disturbance: must be"):
+        BatchedBerthingEnv(2, disturbance=disturbance)  # NaN made every episode diverge
+    if np.size(disturbance) == 3:
+        with pytest.raises(UserError, match="^disturbance: must be"):  # the gym env's check
+            _env(disturbance=disturbance)
+
+
+def test_a_batched_disturbance_is_still_one_row_for_all_or_one_per_ship() -> None:
+    from rlfd.envs.batched import BatchedBerthingEnv
+
+    one, each = BatchedBerthingEnv(2, disturbance=[0.1, 0.0, 0.01]), BatchedBerthingEnv(2, disturbance=[[0.1, 0.0, 0.01]] * 2)
+    for env in (one, each):
+        env.reset()
+    assert np.array_equal(one.step(np.zeros((2, 2)))[0], each.step(np.zeros((2, 2)))[0])
+
+
+# ---- 5. a system's run has simulate_case's bound on its steps ----------------------------------------------
+
+@pytest.fixture(scope="module")
+def system() -> Iterator[Any]:
+    from fmu.cosim.ssp import load_system
+
+    master = load_system(ROOT / "examples" / "systems" / "vessel_harbor.ssd")
+    yield master
+    master.close()
+
+
+@pytest.mark.parametrize("run, says", [({"steps": 10 ** 12}, "steps 1000000000000 is more than 1,000,000"),
+                                       ({"steps": -1}, "steps must be a whole number >= 0"),
+                                       ({"steps": 2.5}, "steps must be a whole number >= 0"),
+                                       ({"stop_time": 1e13}, "more than 1,000,000"),
+                                       ({"stop_time": float("inf")}, "stop_time must be a finite number"),
+                                       ({"stop_time": float("nan")}, "stop_time must be a finite number")])
+def test_a_master_run_beyond_the_steps_cap_is_refused(system: Any, run: dict, says: str, deadline: None) -> None:
+    from fmu.cosim.stepper import MAX_STEPS
+    from fmu.cosim.simulate import MAX_STEPS as SIMULATE_MAX_STEPS
+
+    assert MAX_STEPS is SIMULATE_MAX_STEPS  # one constant
+    with pytest.raises(UserError, match=says):
+        system.run(**run)  # 10**12 steps asked for a 7.28 TiB recording
+
+
+def test_a_master_run_within_the_cap_still_runs(system: Any) -> None:
+    system.reset()
+    assert len(system.run(steps=3)) == 4
+
+
+# ---- 6. complex (and other non-real) actions are refused where actions are checked -----------------------
+
+@pytest.mark.parametrize("backend", ["twin", "fmu"])
+def test_a_complex_action_is_refused(backend: str) -> None:
+    env = _env(backend=backend)
+    env.reset(seed=0)
+    for action in (COMPLEX, np.array(["0.5", "-0.25"]), np.array([0.5, None], dtype=object)):
+        with pytest.raises(UserError, match="action: must be real numbers"):
+            env.step(action)  # 0.5 + 1j was stepped as 0.5
+    env.close()
+
+
+def test_complex_actions_are_refused_by_the_batched_env_and_simulate() -> None:
+    from fmu.cosim.simulate import simulate_case
+    from rlfd.envs.batched import BatchedBerthingEnv
+
+    batched = BatchedBerthingEnv(2)
+    batched.reset()
+    with pytest.raises(UserError, match="actions: must be real numbers"):
+        batched.step(np.stack([COMPLEX, COMPLEX]))
+    with pytest.raises(UserError, match="actions: must be real numbers"):
+        simulate_case(1, steps=2, actions=np.stack([COMPLEX, COMPLEX]))  # (refused before the FMU is stepped)
+
+
+@pytest.mark.parametrize("action", [np.array([0.5, -0.25], dtype=np.float16), [0.5, -0.25], (0.5, -0.25),
+                                    np.array([0.5, -0.25], dtype=object), np.array([0.5, -0.25], dtype=np.longdouble)])
+def test_real_actions_of_every_kind_step_as_before(action: Any) -> None:
+    def first(a: Any) -> tuple[np.ndarray, float]:
+        env = _env()
+        env.reset(seed=0)
+        obs, reward, *_ = env.step(a)
+        return obs, reward
+    obs, reward = first(action)
+    want_obs, want_reward = first(np.array([0.5, -0.25], dtype=np.float32))
+    assert np.array_equal(obs, want_obs) and reward == want_reward
