@@ -37,6 +37,7 @@ from typing import Any, ClassVar
 import numpy as np
 import torch
 
+from fmu.arrays import real_array
 from fmu.errors import UserError
 from fmu.files import TEMP_SUFFIX, atomic_output, new_folder
 from fmu.harbor.harbor import paper_harbor
@@ -45,7 +46,7 @@ from rlfd.algos import make_learner
 from rlfd.training.callbacks import BaseCallback, ProgressBar
 from rlfd.runs.checkpoint import (LAST, check_not_inside_a_run, final_actor_state, fit_actor, load_checkpoint, save_actor,
                                   save_checkpoint)
-from rlfd.config import TrainConfig, make_config
+from rlfd.config import TrainConfig, check_type, make_config
 from rlfd.mpbe.dynamics import KnownModel
 from rlfd.protocol import check_env, needs_mpbe
 from rlfd.training.trainer import EpisodeResult, Trainer, seeded
@@ -122,6 +123,7 @@ class Model:
         name, count = ("episodes", episodes) if total_timesteps is None else ("total_timesteps", total_timesteps)
         if not isinstance(count, int) or isinstance(count, bool) or count < 0:
             raise UserError(f"must be a whole number >= 0, got {count!r}", field=name)
+        check_type(name, count, "int")  # within config.json's integers, as berth train --episodes (2**64 ran for ever)
         callbacks = [] if callback is None else list(callback) if isinstance(callback, (list, tuple)) else [callback]
         if self.verbose:
             callbacks.append(_EpisodeLine())
@@ -143,7 +145,11 @@ class Model:
         ``(action, None)``, in the action space's dtype (float32 for the berthing env); ``state`` and
         ``episode_start`` are stable-baselines3's (no recurrent policy: ignored). ``deterministic=False``
         adds the exploration noise N(0, sigma^2 I), clipped."""
-        obs = np.asarray(observation, dtype=np.float32)
+        obs = real_array(observation, "observation", np.float32)
+        size = self.learner.task.obs_dim
+        if obs.ndim == 0 or obs.shape[-1] != size:
+            raise UserError(f"observation: must be {size} numbers (one observation) or of shape (N, {size}) (a batch), "
+                            f"got shape {obs.shape}", field="observation")
         with torch.no_grad():
             action = self.learner.actor(torch.from_numpy(obs)).numpy().astype(np.float64)
         if not deterministic:

@@ -73,6 +73,15 @@ def _type_problem(value: Any, annotation: str) -> str | None:
     raise AssertionError(f"no type check for {annotation!r}")
 
 
+def check_type(name: str, value: Any, annotation: str) -> None:
+    """ConfigError naming ``name`` when ``value`` does not fit a setting's ``annotation`` by the settings' own
+    rules (``int``: within +-MAX_INT, what config.json's reader takes back): what ``berth train --episodes``
+    is checked by, for arguments that are not settings (``Model.learn``'s counts)."""
+    problem = _type_problem(value, annotation)
+    if problem:
+        raise ConfigError(name, problem)
+
+
 def _arg(default: Any, help: str) -> Any:
     """A run field that ``berth train`` sets from its own arguments (not a --flag override)."""
     return field(default=default, metadata={"help": help})
@@ -140,9 +149,7 @@ class TrainConfig:
         """Raise :class:`ConfigError` (field and reason) for the first bad value: types first, then
         finiteness, then ranges."""
         for f in fields(self):
-            problem = _type_problem(getattr(self, f.name), f.type)
-            if problem:
-                raise ConfigError(f.name, problem)
+            check_type(f.name, getattr(self, f.name), f.type)
         for ok, name, message in self.checks():
             if not ok:
                 raise ConfigError(name, message)

@@ -90,6 +90,41 @@ def test_a_batched_disturbance_is_still_one_row_for_all_or_one_per_ship() -> Non
     assert np.array_equal(one.step(np.zeros((2, 2)))[0], each.step(np.zeros((2, 2)))[0])
 
 
+# ---- 3. Model.learn has berth train --episodes' bound ------------------------------------------------------
+
+@pytest.mark.parametrize("call", [lambda m: m.learn(2 ** 64), lambda m: m.learn(total_timesteps=10 ** 30)])
+def test_learn_beyond_the_integers_of_config_json_is_refused(call: Any, deadline: None) -> None:
+    from rlfd.api import TD3
+
+    model = TD3(_env(), **TINY)
+    with pytest.raises(UserError, match=r"must be within \+-9223372036854775807"):
+        call(model)  # trained for ever
+    assert model.episodes_done == 0
+
+
+# ---- 4. Model.predict names the observation's size ---------------------------------------------------------
+
+@pytest.mark.parametrize("observation, says", [(np.zeros(5, dtype=np.float32), "9 numbers"), (np.float32(0), "9 numbers"),
+                                               (np.zeros((3, 5)), "9 numbers"), (None, "real numbers"),
+                                               (np.zeros(9, dtype=complex), "real numbers"), (["a"] * 9, "real numbers")])
+def test_predict_refuses_what_is_not_an_observation(observation: Any, says: str) -> None:
+    from rlfd.api import TD3
+
+    with pytest.raises(UserError, match=f"^observation: must be {says}"):
+        TD3(_env(), **TINY).predict(observation)  # torch's "mat1 and mat2 shapes cannot be multiplied"
+
+
+def test_predict_still_takes_one_observation_or_a_batch() -> None:
+    from rlfd.api import TD3
+
+    model = TD3(_env(), **TINY)
+    obs = _env().reset(seed=0)[0]
+    one = model.predict(obs)[0]
+    assert one.shape == (2,) and one.dtype == np.float32
+    assert np.allclose(model.predict(np.stack([obs, obs]))[0], np.stack([one, one]), atol=1e-6)  # (torch's batched matmul)
+    assert np.array_equal(model.predict(obs.tolist())[0], one)
+
+
 # ---- 5. a system's run has simulate_case's bound on its steps ----------------------------------------------
 
 @pytest.fixture(scope="module")
