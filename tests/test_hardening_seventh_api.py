@@ -191,3 +191,27 @@ def test_real_actions_of_every_kind_step_as_before(action: Any) -> None:
     obs, reward = first(action)
     want_obs, want_reward = first(np.array([0.5, -0.25], dtype=np.float32))
     assert np.array_equal(obs, want_obs) and reward == want_reward
+
+
+# ---- 7. a bad MPLBACKEND is one line naming it --------------------------------------------------------------
+
+def _berth_process(argv: list[str], cwd: Path, **env: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "rlfd.cli", *argv], cwd=cwd, capture_output=True, text=True, timeout=120,
+                          env={**os.environ, **env})
+
+
+@pytest.mark.parametrize("command", ["plot", "sweep --report"])
+def test_a_bad_mplbackend_is_one_line(command: str, traj_file: Path, tmp_path: Path) -> None:  # noqa: F811 (the fixture)
+    (tmp_path / "runs").mkdir()
+    argv = (["plot", str(traj_file), "--out", "o"] if command == "plot" else
+            ["sweep", str(ROOT / "examples" / "sweeps" / "results.toml"), "--report", "runs", "--out", "page.md"])
+    done = _berth_process(argv, tmp_path, MPLBACKEND="nope", HOME=str(tmp_path / "home"))
+    assert done.returncode == 2, done.stderr  # plot: matplotlib's ValueError, a traceback
+    assert done.stderr.splitlines() == [f"berth {command.split()[0]}: error: MPLBACKEND='nope': not a matplotlib backend "
+                                        "(unset it, or give one such as Agg)"]
+    assert [p.name for p in tmp_path.iterdir()] == ["runs"]  # no output, and not even matplotlib's folder in HOME
+
+
+def test_a_good_mplbackend_still_plots(traj_file: Path, tmp_path: Path) -> None:  # noqa: F811 (the fixture)
+    done = _berth_process(["plot", str(traj_file), "--out", "o"], tmp_path, MPLBACKEND="svg", HOME=str(tmp_path / "home"))
+    assert done.returncode == 0 and any((tmp_path / "o").iterdir()), done.stderr

@@ -17,6 +17,8 @@ from __future__ import annotations
 from importlib import import_module
 from typing import Any
 
+from visualization.mplbackend import check_matplotlib_backend
+
 _FACADE = {
     "export_html": "visualization.playback",
     "serve": "visualization.playback",
@@ -32,3 +34,6 @@ def __getattr__(name: str) -> Any:
     if name in _FACADE:
         return getattr(import_module(_FACADE[name]), name)
     raise AttributeError(f"module 'visualization' has no attribute {name!r}")
+
+
+check_matplotlib_backend()  # before any module of this package imports matplotlib

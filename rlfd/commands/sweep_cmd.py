@@ -56,6 +56,9 @@ def run(args) -> int:
         print(status_table(sweep, args.status))
         return 0
     if args.report is not None:
+        from visualization.mplbackend import check_matplotlib_backend
+
+        check_matplotlib_backend()  # before the report's figures import matplotlib
         from rlfd.sweep.sweep_report import entries, report
 
         if not Path(args.report).is_dir():
