@@ -215,3 +215,33 @@ def test_a_bad_mplbackend_is_one_line(command: str, traj_file: Path, tmp_path: P
 def test_a_good_mplbackend_still_plots(traj_file: Path, tmp_path: Path) -> None:  # noqa: F811 (the fixture)
     done = _berth_process(["plot", str(traj_file), "--out", "o"], tmp_path, MPLBACKEND="svg", HOME=str(tmp_path / "home"))
     assert done.returncode == 0 and any((tmp_path / "o").iterdir()), done.stderr
+
+
+# ---- 8. berth view --serve says nothing on stderr per refused request ----------------------------------------
+
+def _get(port: int, path: str) -> bytes:
+    """The status line of a raw GET of ``path`` (no client normalises its ``..``)."""
+    with socket.create_connection(("127.0.0.1", port), timeout=5) as conn:
+        conn.sendall(f"GET {path} HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n".encode())
+        return conn.recv(200).split(b"\r\n", 1)[0]
+
+
+def test_refused_requests_say_nothing_on_stderr(traj_file: Path, tmp_path: Path) -> None:  # noqa: F811 (the fixture)
+    from refusals import fetch_when_served
+
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    proc = subprocess.Popen([sys.executable, "-m", "rlfd.cli", "view", str(traj_file), "--serve", "--port", str(port)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+    try:
+        fetch_when_served(proc.stdout.readline().strip())
+        for path in ("/static/../../../../etc/passwd", "/static/..%2f..%2f..%2f..%2fetc%2fpasswd",
+                     "/static/%2e%2e/%2e%2e/%2e%2e/%2e%2e/etc/passwd", "/static/no-such-file.js"):
+            assert _get(port, path).split()[1] in (b"403", b"404"), path
+        time.sleep(0.3)
+    finally:
+        proc.terminate()
+        _, err = proc.communicate(timeout=10)
+    lines = err.strip().splitlines()  # tornado logged each 403's reason: "... is not in root static directory"
+    assert len(lines) == 2 and lines[-1].startswith("playing 1 trajectories"), lines  # the legend and the playing line

@@ -294,13 +294,26 @@ def _bridge_class() -> type:
     """meshcat's ZMQWebSocketBridge serving the one viewer page: at ``/static/`` the page of
     :func:`viewer_page` (live), at ``/`` a WebSocket that sends each browser the scene's commands
     in their recorded order, nothing said on stderr per connection or request (meshcat prints
-    "opened: <WebSocketHandler ...>"; tornado logs a browser's 404 for /favicon.ico), and listening
+    "opened: <WebSocketHandler ...>"; tornado logs a browser's 404 for /favicon.ico and every refused
+    request's reason, "... is not in root static directory"; a 5xx is still logged), and listening
     on its ``host`` only (meshcat's own ``app.listen(port)`` binds every interface, 0.0.0.0 and [::])."""
     import tornado.web
     import tornado.websocket
     from meshcat.servers.zmqserver import StaticFileHandlerNoCache, VIEWER_ROOT, ZMQWebSocketBridge
 
-    class SceneSocket(tornado.websocket.WebSocketHandler):
+    class Quiet:
+        """A request refused (4xx: a path outside the viewer's folder is 403, a missing file 404) is said to the
+        browser, not on stderr; a failure inside the server (5xx, any other exception) is still logged."""
+
+        def log_exception(self, typ: Any, value: Any, tb: Any) -> None:
+            if isinstance(value, tornado.web.HTTPError) and value.status_code < 500:
+                return
+            super().log_exception(typ, value, tb)  # type: ignore[misc]
+
+    class Static(Quiet, StaticFileHandlerNoCache):
+        pass
+
+    class SceneSocket(Quiet, tornado.websocket.WebSocketHandler):
         def initialize(self, bridge: Any) -> None:
             self.bridge = bridge
 
@@ -315,7 +328,7 @@ def _bridge_class() -> type:
         def on_close(self) -> None:
             self.bridge.websocket_pool.discard(self)
 
-    class Page(tornado.web.RequestHandler):
+    class Page(Quiet, tornado.web.RequestHandler):
         def initialize(self, bridge: Any) -> None:
             self.bridge = bridge
 
@@ -324,7 +337,7 @@ def _bridge_class() -> type:
             self.set_header("Cache-Control", "no-store")
             self.write(self.bridge.page)
 
-    class NoIcon(tornado.web.RequestHandler):
+    class NoIcon(Quiet, tornado.web.RequestHandler):
         def get(self) -> None:
             self.set_status(204)
 
@@ -335,7 +348,7 @@ def _bridge_class() -> type:
         def make_app(self) -> Any:
             app = tornado.web.Application([
                 (r"/static/(?:index\.html)?", Page, {"bridge": self}),
-                (r"/static/(.*)", StaticFileHandlerNoCache, {"path": VIEWER_ROOT}),
+                (r"/static/(.*)", Static, {"path": VIEWER_ROOT}),
                 (r"/favicon\.ico", NoIcon),
                 (r"/", SceneSocket, {"bridge": self}),
             ], log_function=quiet_access_log)
