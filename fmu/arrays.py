@@ -1,6 +1,6 @@
 """Numbers handed in from Python (actions, observations, states, disturbances) checked once: real numbers,
-of the expected shape, finite; anything else is one :class:`fmu.errors.UserError` naming the argument
-(docs/reliability.md, "The Python API and the gymnasium env").
+of the expected shape, finite; anything else is one :class:`fmu.errors.UserError` whose message starts with
+the argument's name (docs/reliability.md, "The Python API and the gymnasium env").
 
 ``np.asarray(value, dtype=float)`` alone takes too much: it drops the imaginary part of a complex array
 (a ``ComplexWarning`` at most), reads strings as numbers and turns ``None`` into NaN.
@@ -35,7 +35,7 @@ def real_array(value: Any, name: str, dtype: Any = float) -> np.ndarray:
         arr = None
     if arr is None or arr.dtype.kind not in REAL_KINDS:
         kind = "not numbers" if arr is None else f"{arr.dtype} values"
-        raise UserError(f"{name}: must be real numbers, got {kind}: {shown(value)}", field=name)
+        raise UserError(f"{name} must be real numbers, got {kind}: {shown(value)}")
     return arr.astype(dtype, copy=False)
 
 
@@ -52,5 +52,5 @@ def finite_array(value: Any, name: str, shape: tuple[int, ...], broadcast: bool 
         want = f"{shape[0]} finite numbers" if len(shape) == 1 else f"finite numbers of shape {shape}"
         if broadcast:
             want += f" (or {shape[-1]} for every row)"
-        raise UserError(f"{name}: must be {want}, got {shown(value)}", field=name)
+        raise UserError(f"{name} must be {want}, got {shown(value)}")
     return arr

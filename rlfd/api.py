@@ -148,8 +148,8 @@ class Model:
         obs = real_array(observation, "observation", np.float32)
         size = self.learner.task.obs_dim
         if obs.ndim == 0 or obs.shape[-1] != size:
-            raise UserError(f"observation: must be {size} numbers (one observation) or of shape (N, {size}) (a batch), "
-                            f"got shape {obs.shape}", field="observation")
+            raise UserError(f"observation must be {size} numbers (one observation) or of shape (N, {size}) (a batch), "
+                            f"got shape {obs.shape}")
         with torch.no_grad():
             action = self.learner.actor(torch.from_numpy(obs)).numpy().astype(np.float64)
         if not deterministic:

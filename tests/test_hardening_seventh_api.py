@@ -74,10 +74,10 @@ def test_good_reset_options_start_where_they_did() -> None:
 def test_a_batched_disturbance_that_is_not_finite_numbers_is_refused(disturbance: Any) -> None:
     from rlfd.envs.batched import BatchedBerthingEnv
 
-    with pytest.raises(UserError, match="^disturbance: must be"):
+    with pytest.raises(UserError, match="^disturbance must be"):
         BatchedBerthingEnv(2, disturbance=disturbance)  # NaN made every episode diverge
     if np.size(disturbance) == 3:
-        with pytest.raises(UserError, match="^disturbance: must be"):  # the gym env's check
+        with pytest.raises(UserError, match="^disturbance must be"):  # the gym env's check
             _env(disturbance=disturbance)
 
 
@@ -110,7 +110,7 @@ def test_learn_beyond_the_integers_of_config_json_is_refused(call: Any, deadline
 def test_predict_refuses_what_is_not_an_observation(observation: Any, says: str) -> None:
     from rlfd.api import TD3
 
-    with pytest.raises(UserError, match=f"^observation: must be {says}"):
+    with pytest.raises(UserError, match=f"^observation must be {says}"):
         TD3(_env(), **TINY).predict(observation)  # torch's "mat1 and mat2 shapes cannot be multiplied"
 
 
@@ -163,7 +163,7 @@ def test_a_complex_action_is_refused(backend: str) -> None:
     env = _env(backend=backend)
     env.reset(seed=0)
     for action in (COMPLEX, np.array(["0.5", "-0.25"]), np.array([0.5, None], dtype=object)):
-        with pytest.raises(UserError, match="action: must be real numbers"):
+        with pytest.raises(UserError, match="^action must be real numbers"):
             env.step(action)  # 0.5 + 1j was stepped as 0.5
     env.close()
 
@@ -174,9 +174,9 @@ def test_complex_actions_are_refused_by_the_batched_env_and_simulate() -> None:
 
     batched = BatchedBerthingEnv(2)
     batched.reset()
-    with pytest.raises(UserError, match="actions: must be real numbers"):
+    with pytest.raises(UserError, match="actions must be real numbers"):
         batched.step(np.stack([COMPLEX, COMPLEX]))
-    with pytest.raises(UserError, match="actions: must be real numbers"):
+    with pytest.raises(UserError, match="actions must be real numbers"):
         simulate_case(1, steps=2, actions=np.stack([COMPLEX, COMPLEX]))  # (refused before the FMU is stepped)
 
 

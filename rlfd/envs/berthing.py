@@ -363,13 +363,12 @@ def check_reset_options(options: Any) -> Mapping[str, Any]:
     if options is None:
         return {}
     if not isinstance(options, Mapping):
-        raise UserError(f"reset options: must be a dict ({', '.join(RESET_OPTIONS)}) or None, got {shown(options)}",
-                        field="options")
+        raise UserError(f"reset options: must be a dict ({', '.join(RESET_OPTIONS)}) or None, got {shown(options)}")
     if "case" in options:
         try:
             check_settings(case=options["case"])
         except ConfigError as exc:
-            raise UserError(f"reset option {exc}", field="case") from None
+            raise UserError(f"reset option {exc}") from None
     return options
 
 
