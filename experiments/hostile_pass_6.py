@@ -518,6 +518,11 @@ def _shipped_state() -> dict[str, str]:
     return state
 
 
+# Allowed by choice (docs/reliability.md, "The sixth hostile pass"): evaluating into a shipped run's own eval folder
+# replaces its episodes; their trajectories come out byte for byte the same, their sidecars name the run's path
+REWRITES_SIDECARS = {"eval-traj-out-run-eval": "examples/pretrained/sgac-case1/eval/"}
+
+
 def _shipped() -> None:
     pre = ROOT / "examples" / "pretrained" / "sgac-case1"
     gov = ROOT / "examples" / "pretrained" / "sgac-governor-case1"
@@ -553,7 +558,7 @@ def _shipped() -> None:
         "nmpc-out-harbor": ["nmpc", "--case", "1", "--out", str(harbors / "paper.json")],
     }
     for name, argv in attacks.items():
-        def setup(d: Path, a: Path, argv: list[str] = argv) -> Spec:
+        def setup(d: Path, a: Path, argv: list[str] = argv, name: str = name) -> Spec:
             copy(a, "sweep_out", d, "so")
 
             def run(folder: Path) -> list[str]:
@@ -562,6 +567,10 @@ def _shipped() -> None:
                 status, err = _berth(folder, argv, timeout=100)
                 now = _shipped_state()
                 changed = sorted(k for k in shipped if now.get(k) != shipped[k])
+                if changed and name in REWRITES_SIDECARS:  # the sidecars name the run as given; every CSV must be the same
+                    rewritten = [k for k in changed if k.startswith(REWRITES_SIDECARS[name]) and k.endswith(".json")]
+                    subprocess.run(["git", "checkout", "--", *rewritten], cwd=ROOT, check=False, capture_output=True)
+                    changed = [k for k in changed if k not in rewritten]
                 added = sorted(set(now) - set(shipped))
                 for rel in sorted(added, key=len, reverse=True):  # leave the checkout clean; an addition is not a defect
                     p = ROOT / rel
@@ -626,12 +635,19 @@ def _twice() -> None:
         "plot-out-is-sidecar": lambda d, a: ["plot", traj(d, a), "--out", "t.json"],
     }
     for name, argv_of in pairs.items():
-        def setup(d: Path, a: Path, argv_of: Callable = argv_of) -> Spec:
+        def setup(d: Path, a: Path, argv_of: Callable = argv_of, name: str = name) -> Spec:
             argv = argv_of(d, a)
             keep = [p.name for p in d.iterdir() if p.is_file()] + ["run/config.json", "run/checkpoints/last.pt", "run/metrics.csv",
                                                                   "s/closed_loop_fmus.ssd", "so/index.md"]
-            return Spec(argv, expect="either", outputs=["o", "o.md", "figures", "x", "x.gif", "x.html", "w.csv", "h.csv"], keep=keep)
+            return Spec(argv, expect="either", outputs=["o", "o.md", "figures", "x", "x.gif", "x.html", "w.csv", "h.csv",
+                                                        *ADDED_BESIDE.get(name, [])], keep=keep)
         case(f"twice-{name}", "same output twice", setup, 90)
+
+
+# Allowed by choice (docs/reliability.md, "The sixth hostile pass"): these add their files beside an input's and
+# replace none of them (the kept files above are checked unchanged)
+ADDED_BESIDE = {"robustness-out-is-run": ["run/cells.csv", "run/summary.md", "run/polar_td3_still_water.png"],
+                "report-out-in-report": ["so/o.md", "so/figures"]}
 
 
 # -- 6. SIGINT during fmu build and export -------------------------------------------------------------------------
