@@ -15,6 +15,7 @@ import sys
 
 from fmu.errors import UserError, one_line
 from rlfd.config import ConfigError
+from rlfd.stdio import StdoutError, interrupt_on_signals, standard_streams
 
 # OSErrors that are the user's system, not a bug of ours, wherever they come from (a scratch folder in $TMPDIR
 # too): one line (docs/reliability.md). Only a name the user gave can be too long for the system.
@@ -116,19 +117,6 @@ def message(exc: UserError) -> str:
     return f"{flag(exc.field)}: {exc}" if exc.field else str(exc)
 
 
-def _interrupt_on_sigterm() -> None:
-    """SIGTERM (``kill``, a batch system's stop) ends a command like Ctrl-C does: through
-    KeyboardInterrupt, so a sweep stops its workers and a training run keeps its last checkpoint."""
-    import signal
-    import threading
-
-    def interrupt(signum: int, frame: object) -> None:
-        raise KeyboardInterrupt
-
-    if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGTERM, interrupt)
-
-
 def _actions(parser: argparse.ArgumentParser, args: argparse.Namespace) -> list[argparse.Action]:
     """The actions of the (sub)command ``args`` ran, nested subcommands (``fmu build``) included."""
     found = []
@@ -164,14 +152,23 @@ def _failed(command: str, text: str, status: int = 2) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    with standard_streams():  # closed or failing stdin, stdout, stderr; SIGTERM, SIGHUP (rlfd.stdio)
+        return _main(argv)
+
+
+def _main(argv: list[str] | None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     problem = argument_problem(parser, args)
     if problem is not None:
         return _failed(f"berth {args.command}", problem)
-    _interrupt_on_sigterm()
+    interrupt_on_signals()
     try:
-        return int(args.handler(args) or 0)
+        status = int(args.handler(args) or 0)
+        sys.stdout.flush()  # the result reaches stdout here, where its failure is reported, not at the exit
+        return status
+    except StdoutError as exc:  # the outputs are written; their path or result could not be printed
+        return _failed(args.command_name, f"cannot write to stdout: {exc.strerror}", 1)
     except UserError as exc:
         return _failed(args.command_name, message(exc))
     except KeyboardInterrupt:
