@@ -92,6 +92,7 @@ TWO_SEEDS = ('title = "two"\nalgos = ["td3"]\ncases = [1]\nseeds = [0, 1]\nepiso
              'run_dir = "{algo}-case{case}-seed{seed}"\n'
              '[settings]\nwarmup_steps = 50\nbatch_size = 16\ncheckpoint_every = 1\neval_every = 2\n')
 SIGPIPE_EXIT = 141  # rlfd.cli.main's status when the reader of stdout left (128 + SIGPIPE)
+STDOUT_FAILED = ": error: cannot write to stdout: "  # exit 1, the outputs kept whole (docs/reliability.md)
 BIG = 64 << 20  # files beyond this are snapshotted by size, not read (sparse 2 GiB inputs)
 
 
@@ -285,6 +286,8 @@ def _run_with(folder: Path, argv: list[str], mode: str, timeout: float) -> tuple
 def _fd_judge(folder: Path, mode: str, kind: str, status: int | str, out: bytes | None, err: bytes | None,
               before: dict[str, str], after: dict[str, str], outputs: list[str], check: Callable[[Path], list[str]] | None,
               stdout_ok: Callable[[str, Path], bool], resume: list[str] | None) -> list[str]:
+    if mode == "full-stdout" and kind == "ok" and status == 1 and STDOUT_FAILED in "".join(_lines(err)[-1:]):
+        status = 0  # the result made, only its printing failed: judged as an accepted run whose stdout is unseen
     problem = _status_problem(status, err)
     if problem:
         return [problem]
