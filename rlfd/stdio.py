@@ -95,9 +95,9 @@ class Result(_Stream):
     """stdout: a failing write is a :class:`StdoutError` (a reader that left, ``BrokenPipeError``)."""
 
     def failed(self, exc: OSError) -> None:
+        _to_devnull(self._stream)
         if isinstance(exc, BrokenPipeError):
             raise exc
-        _to_devnull(self._stream)
         raise StdoutError(exc.errno, exc.strerror) from None
 
 
@@ -120,6 +120,8 @@ def standard_streams() -> Iterator[None]:
         yield
     finally:
         _restore(handlers)
+        with contextlib.suppress(OSError):  # argparse's --help, or a traceback: no exit status 120 from the exit's flush
+            sys.stdout.flush()
         sys.stdin, sys.stdout, sys.stderr = saved
     _forget_handled_interrupt()
 

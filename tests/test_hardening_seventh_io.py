@@ -139,6 +139,17 @@ def test_a_reader_that_left_is_still_141(tmp_path: Path) -> None:
     assert (done.returncode, done.stderr.decode().count("\n")) == (141, 1), done.stderr  # the outcome line alone
 
 
+@pytest.mark.parametrize("how", ["full", "deadpipe"])
+def test_help_into_a_failing_stdout_ends_without_the_interpreters_complaint(how: str, tmp_path: Path) -> None:
+    """argparse's help left in stdout's buffer failed at the interpreter's exit: "Exception ignored", status 120."""
+    stdout = open("/dev/full", "wb") if how == "full" else _dead_pipe()
+    try:
+        done = _berth(tmp_path, ["simulate", "--help"], stdout=stdout, buffered=True)
+    finally:
+        stdout.close() if how == "full" else os.close(stdout)  # type: ignore[union-attr,arg-type]
+    assert (done.returncode, done.stderr) == (0, b"")
+
+
 # ---- SIGHUP (a closed terminal) ends a command like Ctrl-C; signals after main are the process's own ----------
 
 def _long_simulation(folder: Path, **popen: object) -> subprocess.Popen:
