@@ -44,6 +44,12 @@ RUN_FIELDS = ("algo", "case", "harbor", "episodes", "seed", "backend")  # config
 STATE_DIR = ".sweep"  # inside the sweep's output folder: the sweep lock, failure records, run logs
 MAX_RUNS = 100_000
 MAX_RUN_DIR_BYTES = 1000  # a run directory below --out; each of its names at most fmu.files.MAX_NAME_BYTES
+MAX_SWEEP_BYTES = 1024 * 1024  # a sweep file (a big grid is a few kB)
+MAX_KEY_PARTS = 32  # of a dotted key (the deepest a sweep has is variants.NAME.settings.FIELD): tomllib's time
+# and memory grow with the square of a key's parts, and 100,000 of them in one key exhaust the memory
+_STRING_OR_COMMENT = re.compile(r'''"""(?:[^"\\]|\\[\s\S]|"{1,2}(?!"))*(?:"{3,5})?|\'\'\'(?:[^']|'{1,2}(?!'))*(?:'{3,5})?'''
+                                r'''|"(?:[^"\\\n]|\\.)*"?|'[^'\n]*'?|#[^\n]*''')  # TOML's, each to its end (or the line's)
+_DOTTED_KEY = re.compile(r"[A-Za-z0-9_-]+(?:[ \t]*\.[ \t]*[A-Za-z0-9_-]+)*")  # bare parts, a string already one part
 
 
 @dataclass(frozen=True)
@@ -205,6 +211,16 @@ def _relative_run_dir(text: str, check: _Checker) -> str:
     return str(path)
 
 
+def _long_key_line(text: str) -> int | None:
+    """The line of the first dotted key of TOML ``text`` with more than :data:`MAX_KEY_PARTS` parts, or
+    None; read before tomllib (strings are one part, comments nothing), in time linear in the text."""
+    plain = _STRING_OR_COMMENT.sub(lambda m: "" if m.group().startswith("#") else "s" + "\n" * m.group().count("\n"), text)
+    for key in _DOTTED_KEY.finditer(plain):
+        if key.group().count(".") >= MAX_KEY_PARTS:
+            return plain.count("\n", 0, key.start()) + 1
+    return None
+
+
 def parse_sweep(text: str, source: str = "sweep", base: str | os.PathLike = ".",
                 overrides: dict[str, Any] | None = None) -> Sweep:
     """Check and expand a sweep from its TOML ``text``; harbour files are relative to ``base``.
@@ -215,6 +231,9 @@ def parse_sweep(text: str, source: str = "sweep", base: str | os.PathLike = ".",
     from rlfd.config import ALGOS, ALL_FIELDS, BACKENDS, CONFIGS, ConfigError
 
     check = _Checker(source)
+    line = _long_key_line(text)
+    if line is not None:
+        raise UserError(f"{source}: line {line}: a dotted key of more than {MAX_KEY_PARTS} parts (not a sweep file)")
     try:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -414,6 +433,8 @@ def parse_override(text: str) -> tuple[str, Any]:
     key = key.strip()
     if not sep or not key:
         raise UserError(f"{text!r}: expected KEY=VALUE, e.g. episodes=5 or settings.warmup_steps=50", field="set")
+    if _long_key_line(value) is not None:
+        raise UserError(f"{key}: the value holds a dotted key of more than {MAX_KEY_PARTS} parts", field="set")
     try:
         return key, tomllib.loads(f"v = {value.strip()}")["v"]
     except tomllib.TOMLDecodeError:
@@ -425,7 +446,7 @@ def parse_override(text: str) -> tuple[str, Any]:
 def load_sweep(path: str | os.PathLike, overrides: dict[str, Any] | None = None) -> Sweep:
     """Read, check and expand the sweep file ``path`` (see :func:`parse_sweep`)."""
     path = Path(path)
-    text = read_text(path, "sweep file", max_bytes=1024 * 1024)
+    text = read_text(path, "sweep file", max_bytes=MAX_SWEEP_BYTES)
     return parse_sweep(text, source=path.name, base=path.resolve().parent, overrides=overrides)
 
 
