@@ -7,13 +7,18 @@ the N-th time (counted from 1, in this process) that it passes ``POINT``:
 - ``checkpoint``: in the middle of writing ``checkpoints/last.pt``, after the temporary file holds
   the checkpoint and before it is synced and renamed over the old one.
 
-Unset (the normal case), :func:`fault_point` costs one dictionary lookup.
+Unset (the normal case), :func:`fault_point` costs one dictionary lookup. Set to anything but
+``POINT=N`` it is a UserError naming the variable, which ``berth train`` reports before it writes anything
+(:func:`check_fault_hook`).
 """
 
 from __future__ import annotations
 
 import os
+import re
 import signal
+
+from fmu.errors import UserError
 
 ENV_VAR = "USV_BERTHING_FAULT"
 POINTS = ("step", "checkpoint")
@@ -25,9 +30,15 @@ def _armed() -> tuple[str, int] | None:
     if not spec:
         return None
     point, _, count = spec.partition("=")
-    if point not in POINTS or not count.isdigit() or int(count) < 1:
-        raise ValueError(f"{ENV_VAR}={spec!r}: expected POINT=N with POINT one of {', '.join(POINTS)} and N >= 1")
+    if point not in POINTS or not re.fullmatch(r"[1-9][0-9]{0,17}", count):
+        raise UserError(f"{ENV_VAR}={spec[:40]!r}: expected POINT=N with POINT one of {', '.join(POINTS)} and N "
+                        "a whole number >= 1 (a test hook of docs/reliability.md; unset it)")
     return point, int(count)
+
+
+def check_fault_hook() -> None:
+    """UserError when ``USV_BERTHING_FAULT`` is set to anything but ``POINT=N`` (called before a run writes)."""
+    _armed()
 
 
 def fault_point(point: str) -> None:

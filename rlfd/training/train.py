@@ -39,6 +39,7 @@ from rlfd.config import TrainConfig
 from rlfd.mpbe.dynamics import KnownModel
 from rlfd.envs.factory import make_env
 from rlfd.mpbe.mpbe import harbor_rule
+from rlfd.runs.faults import check_fault_hook
 from rlfd.runs.provenance import record_start
 from rlfd.training.trainer import Trainer, seeded
 
@@ -139,6 +140,7 @@ def train(cfg: TrainConfig, run_dir: str | os.PathLike, resume: bool = False, pr
     ``tensorboard``) come first, then ``callbacks``."""
     run_dir = Path(run_dir)
     cfg.validate()  # a config edited after construction (every UserError comes before run_dir is touched)
+    check_fault_hook()
     if tensorboard is not None:
         check_log_dir(Path(tensorboard))
     env, eval_env = make_env(cfg, training=True), make_env(cfg)  # bad harbor or case
