@@ -10,6 +10,7 @@ numpy, python and env generator states) and ``recent_success``.
 from __future__ import annotations
 
 import os
+import pickle
 import re
 import warnings
 from pathlib import Path
@@ -168,11 +169,20 @@ def _load_dict(path: Path, what: str) -> dict[str, Any]:
         with warnings.catch_warnings():  # torch warns about some foreign files before it fails: one line is ours
             warnings.simplefilter("ignore")
             data = torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as exc:  # torch's refusal: its text (terminal escapes, how to load unsafely) is not ours
+        if "GLOBAL" in str(exc):  # a global a safe load does not allow: a class, a function, code
+            raise UserError(f"{path}: not {_article(what)} {what} this package wrote "
+                            "(it holds code or objects a safe load refuses)") from None
+        raise UserError(f"{path}: corrupt or unreadable {what} (not in the format torch.save writes)") from None
     except Exception as exc:  # torch raises many types for a damaged file
         raise UserError(f"{path}: corrupt or unreadable {what} ({_first_line(exc)})") from None
     if not isinstance(data, dict):
         raise UserError(f"{path}: not a usv-berthing {what} (a {type(data).__name__}, expected a dict)")
     return data
+
+
+def _article(noun: str) -> str:
+    return "an" if noun[:1] in "aeiou" else "a"
 
 
 def _first_line(exc: BaseException) -> str:
