@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import csv
 import io
+import os
+import re
 import sys
 from pathlib import Path
 from typing import Any
@@ -19,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from fmu.errors import UserError
-from fmu.files import atomic_write, read_text
+from fmu.files import atomic_write, read_text, shown_text
 from rlfd.training.trainer import EpisodeResult, Trainer
 
 METRICS_HEADER = ("episode", "steps", "return", "success", "final_distance", "lambda", "wall_time")
@@ -219,27 +221,81 @@ class TensorBoard(BaseCallback):
 
 
 def read_rows(path: Path) -> list[list[str]]:
-    """The complete rows of a run's table (``metrics.csv``, ``evaluations.csv``: METRICS_HEADER)
-    after its header, none for a missing or empty file. A row cut short by a kill or a full disk, or
-    otherwise not whole, is left out; a file that is not such a table (not UTF-8 text, another header,
-    not a file) is a UserError naming it (docs/reliability.md)."""
-    if not path.exists():
+    """The rows of a run's table (``metrics.csv``, ``evaluations.csv``: METRICS_HEADER) after its
+    header, none for a missing or empty file (docs/reliability.md, "One reader for a run's tables").
+
+    The table is read as the run writes it (``csv.writer``: ASCII numbers, one line end throughout):
+    every line holds seven numbers, the episodes of ``metrics.csv`` are 1, 2, 3, ... and those of
+    ``evaluations.csv`` rise. A last line without its line end is a row cut short by a kill or a full
+    disk and is left out unless it is whole. Anything else (not UTF-8, another header, a NUL, a BOM or a
+    carriage return inside a line, mixed line ends, a blank line, a value that is not a number, an
+    episode twice or out of order) is a UserError naming the file and the line."""
+    if not os.path.lexists(path):
         return []
+    if not path.exists():  # a link to nothing: the run would append through it, outside the run
+        raise UserError(f"{path}: is a symbolic link to nothing (a run's table is a file of its own; remove the link)")
     text = read_text(path, "run table (METRICS_HEADER rows)")
-    try:
-        rows = list(csv.reader(io.StringIO(text, newline="")))
-    except csv.Error as exc:
-        raise UserError(f"{path}: not a CSV table ({exc})") from None
-    if rows and rows[0] != list(METRICS_HEADER):
+    if not text:
+        return []
+    end = "\r\n" if "\r\n" in text[:text.find("\n") + 1] else "\n"  # the header's line end, csv.writer's is \r\n
+    *lines, rest = text.split(end)
+    header = ",".join(METRICS_HEADER)
+    if not lines and header.startswith(rest.removesuffix("\r")):  # a header cut short: no rows yet
+        return []
+    if not lines or lines[0] != header:
         raise UserError(f"{path}: not a table of this run (its header is not {','.join(METRICS_HEADER)}); "
                         "move it out of the way")
-    return [r for r in rows[1:] if _complete_row(r)]
+    consecutive = path.name == "metrics.csv"
+    rows: list[list[str]] = []
+    for number, line in enumerate(lines[1:], start=2):
+        problem = _row_problem(line, rows, consecutive)
+        if problem:
+            raise _damaged(path, number, problem)
+        rows.append(line.split(","))
+    tail = rest.removesuffix("\r") if end == "\r\n" else rest  # cut between the \r and the \n
+    if tail and _row_problem(tail, rows, consecutive) is None:
+        rows.append(tail.split(","))  # whole, only its line end is missing
+    elif not _ROW_START.fullmatch(tail):  # a kill cuts a row short, it writes no other bytes
+        raise _damaged(path, len(lines) + 1, _row_problem(tail, rows, consecutive) or "not a row")
+    return rows
+
+
+_EPISODE = re.compile(r"[1-9][0-9]{0,9}")
+_NUMBER = re.compile(r"-?(?:[0-9]+(?:\.[0-9]+)?(?:e[-+][0-9]+)?|inf)|nan")  # what str() gives of an int or float
+_ROW_START = re.compile(r"[0-9a-z.+-]*(?:,[0-9a-z.+-]*){0,6}")  # the start of a row (the text a kill leaves)
+_STRAY = {"\0": "a NUL byte", "\ufeff": "a byte order mark", "\r": "a carriage return",
+          "\n": "a line end of another kind (mixed line ends)"}
+
+
+def _row_problem(line: str, rows: list[list[str]], consecutive: bool) -> str | None:
+    """Why ``line`` is not the row after ``rows`` (episodes 1, 2, 3, ... when ``consecutive``, else rising), or None."""
+    stray = next((what for char, what in _STRAY.items() if char in line), None)
+    if stray:
+        return f"{stray} in the row"
+    if not line:
+        return "a blank line"
+    values = line.split(",")
+    if len(values) != len(METRICS_HEADER):
+        return f"{len(values)} values, the header names {len(METRICS_HEADER)}"
+    if not _EPISODE.fullmatch(values[0]) or not values[1].isascii() or not values[1].isdigit():
+        return f"the episode and the steps must be whole numbers, got {shown_text(values[0])[:20]!r}, {shown_text(values[1])[:20]!r}"
+    bad = next((v for v in values[2:] if not _NUMBER.fullmatch(v)), None)
+    if bad is not None:
+        return f"{shown_text(bad)[:20]!r} is not a number"
+    episode, last = int(values[0]), int(rows[-1][0]) if rows else 0
+    if (episode != last + 1) if consecutive else (episode <= last):
+        return f"episode {episode} after episode {last} (the episodes must {'follow one another' if consecutive else 'rise'})"
+    return None
+
+
+def _damaged(path: Path, line: int, problem: str) -> UserError:
+    return UserError(f"{path}: line {line}: {problem} (a damaged table: repair or remove that line, or move the file away)")
 
 
 def rows_up_to(path: Path, episodes: int) -> list[list[str]] | None:
     """The complete rows of ``path`` up to ``episodes`` (later ones were written after the
     checkpoint a run resumes from), None when there is no file; a damaged file is a UserError."""
-    if not path.exists():
+    if not os.path.lexists(path):
         return None
     return [r for r in read_rows(path) if int(r[0]) <= episodes]
 
@@ -256,13 +312,3 @@ def write_rows(path: Path, rows: list[list[str]] | None) -> None:
 def keep_rows(path: Path, episodes: int) -> None:
     """Keep the complete rows of ``path`` up to ``episodes`` (:func:`rows_up_to`); atomic."""
     write_rows(path, rows_up_to(path, episodes))
-
-
-def _complete_row(row: list[str]) -> bool:
-    if len(row) != len(METRICS_HEADER) or not row[0].isdigit():
-        return False
-    try:
-        [float(x) for x in row]
-    except ValueError:
-        return False
-    return True
