@@ -256,6 +256,29 @@ def remove_stale_temporaries(folder: str | os.PathLike) -> int:
     return removed
 
 
+def open_in_place(path: str | os.PathLike, flags: int, mode: int = 0o666) -> int:
+    """A descriptor of ``path`` opened with ``flags`` (``O_CREAT`` makes it) for a write in place: a lock,
+    an appended table or log. Never through a link: a symbolic link (``O_NOFOLLOW``), a FIFO or a device,
+    or a file with another hard link would carry the write to a file outside the folder, so each is a
+    UserError naming ``path`` (docs/reliability.md); other OSErrors pass."""
+    path = Path(path)
+    try:
+        fd = os.open(path, flags | os.O_NOFOLLOW | os.O_NONBLOCK, mode)  # NONBLOCK: a FIFO must not hang the open
+    except OSError as exc:
+        if exc.errno not in (errno.ELOOP, errno.ENXIO):
+            raise
+        fd = None
+    info = os.fstat(fd) if fd is not None else None
+    if info is not None and stat.S_ISREG(info.st_mode) and info.st_nlink == 1:
+        os.set_blocking(fd, True)
+        return fd
+    if fd is not None:
+        os.close(fd)
+    what = ("a symbolic link" if fd is None and path.is_symlink() else "not a regular file" if info is None
+            or not stat.S_ISREG(info.st_mode) else f"a file with {info.st_nlink} hard links")
+    raise UserError(f"{path}: is {what}, and a file written in place must be one of its own (remove it)")
+
+
 class DirectoryLock:
     """An exclusive ``flock`` on ``FOLDER/.lock`` for as long as the lock is held.
 
@@ -274,7 +297,7 @@ class DirectoryLock:
 
         path = self.folder / self.NAME
         try:
-            handle = path.open("a+b")
+            handle = os.fdopen(open_in_place(path, os.O_RDWR | os.O_CREAT), "r+b")
         except OSError as exc:
             raise UserError(f"{self.folder}: cannot lock the {self.what} ({exc.strerror})") from None
         try:
@@ -283,8 +306,7 @@ class DirectoryLock:
             handle.close()
             raise UserError(f"{self.folder}: another process is using this {self.what} (it holds {path}); "
                             f"wait for it to finish or use another folder") from None
-        handle.seek(0)
-        handle.truncate()
+        handle.truncate(0)
         handle.write(f"{os.getpid()}\n".encode())
         handle.flush()
         self._handle = handle
@@ -296,9 +318,9 @@ class DirectoryLock:
         import fcntl
 
         try:
-            handle = (self.folder / self.NAME).open("rb")
+            handle = os.fdopen(os.open(self.folder / self.NAME, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK), "rb")
         except OSError:
-            return False  # no lock file: nobody holds it
+            return False  # no lock file (or a link, which acquire refuses): nobody holds it
         with handle:
             try:
                 fcntl.flock(handle.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)

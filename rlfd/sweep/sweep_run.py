@@ -32,7 +32,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from fmu.errors import UserError
-from fmu.files import TEMP_SUFFIX, DirectoryLock, atomic_write, new_folder
+from fmu.files import TEMP_SUFFIX, DirectoryLock, atomic_write, new_folder, open_in_place
 from rlfd.sweep.sweep import STATE_DIR, Run, Sweep
 from rlfd.sweep.sweep_state import (clear_failure, config_conflict, episodes_done, failure_reason, finished, log_path,
                               record_failure)
@@ -120,12 +120,16 @@ def _child_main(run_data: dict[str, Any], out: str, log: str) -> None:
     """Entry point of a local worker process (spawn context)."""
     _die_with_parent()
     Path(log).parent.mkdir(parents=True, exist_ok=True)
-    fd = os.open(log, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
+    run = Run.from_dict(run_data)
+    try:
+        fd = open_in_place(log, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)  # never through a link out of OUT
+    except UserError as exc:
+        record_failure(out, run, str(exc))
+        os._exit(1)
     os.dup2(fd, 1)
     os.dup2(fd, 2)
     os.close(fd)
     one_thread()
-    run = Run.from_dict(run_data)
     ok, reason, details = train_one(run, Path(out))
     if not ok:
         record_failure(out, run, reason, details)

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from fmu.errors import UserError
-from fmu.files import atomic_write, read_text, shown_text
+from fmu.files import atomic_write, open_in_place, read_text, shown_text
 from rlfd.training.trainer import EpisodeResult, Trainer
 
 METRICS_HEADER = ("episode", "steps", "return", "success", "final_distance", "lambda", "wall_time")
@@ -56,7 +56,8 @@ class CSVLog(BaseCallback):
 
     def _open(self) -> None:
         new = not self.path.is_file()
-        self._handle = self.path.open("a", newline="")
+        fd = open_in_place(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT)  # never through a link out of the run
+        self._handle = os.fdopen(fd, "a", newline="")
         self._writer = csv.writer(self._handle)
         if new:
             self._writer.writerow(METRICS_HEADER)
