@@ -400,7 +400,7 @@ def bad_checkpoints(run_dir: Path) -> dict[str, tuple[bytes | None, str]]:
         "critic": (checkpoint_with_actor(run_dir, {"weights.0": torch.zeros(2, 11, 100)}), "not a Linear/ReLU"),
         "corrupt": (b"this is not a checkpoint" * 10, "corrupt or unreadable"),
         "truncated": (real[: len(real) // 2], "corrupt or unreadable"),
-        "unsafe_pickle": (foreign.getvalue(), "corrupt or unreadable"),
+        "unsafe_pickle": (foreign.getvalue(), "not a checkpoint this package wrote"),
         "empty": (b"", "corrupt or unreadable"),
         "no_actor": (checkpoint_with_actor(run_dir, None), "learner.actor missing"),
     }
