@@ -249,7 +249,7 @@ def test_export_skips_a_short_row_of_evaluations_csv(runs: Path, tmp_path: Path,
     monkeypatch.chdir(tmp_path)
     run = _copy_run(runs, "td3", tmp_path)
     whole = "1," + (run / "evaluations.csv").read_text().splitlines()[1].split(",", 1)[1]
-    (run / "evaluations.csv").write_text(HEADER + whole + "\n2,163\n")  # the last row cut short (a kill)
+    (run / "evaluations.csv").write_text(HEADER + whole + "\n2,163")  # the last row cut short (a kill: no line end)
     for argv in (["export", "run", "--out", "c.onnx"], ["eval", "run", "--quiet"]):
         status, err = _berth(argv, capsys)
         assert status == 0 and err == "", err
