@@ -175,6 +175,14 @@ def test_a_garbage_fault_hook_is_one_line_before_anything_is_written(tmp_path: P
     assert not (tmp_path / "r").exists(), line
 
 
+def test_a_fault_hook_that_never_fires_is_taken(monkeypatch) -> None:
+    from rlfd.runs.faults import check_fault_hook
+
+    for value in ("step=99999999999999999999999", "checkpoint=1", ""):  # a huge N is never reached; empty is unset
+        monkeypatch.setenv("USV_BERTHING_FAULT", value)
+        check_fault_hook()
+
+
 @pytest.mark.parametrize("value", ["99999999999999999999", "garbage", "-1", "1.5", " 5", "253402300800", "\u0661\u0662"])
 def test_a_bad_source_date_epoch_is_one_line(tiny_run: Path, tmp_path: Path, capsys, monkeypatch, value: str) -> None:
     """99999999999999999999 was an OverflowError traceback from time.gmtime; garbage silently meant now."""

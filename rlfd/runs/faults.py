@@ -30,7 +30,7 @@ def _armed() -> tuple[str, int] | None:
     if not spec:
         return None
     point, _, count = spec.partition("=")
-    if point not in POINTS or not re.fullmatch(r"[1-9][0-9]{0,17}", count):
+    if point not in POINTS or not re.fullmatch(r"[1-9][0-9]{0,999}", count):  # (a huge N is never reached)
         raise UserError(f"{ENV_VAR}={spec[:40]!r}: expected POINT=N with POINT one of {', '.join(POINTS)} and N "
                         "a whole number >= 1 (a test hook of docs/reliability.md; unset it)")
     return point, int(count)
