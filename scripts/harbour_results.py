@@ -21,7 +21,8 @@ TESTS = ROOT / "docs" / "results" / "harbour" / "tests"
 PAGE = ROOT / "docs" / "harbour-wide.md"
 BEGIN, END = "<!-- harbour-table -->", "<!-- /harbour-table -->"
 SWEEPS = ROOT / "examples" / "sweeps"
-LEVERS = {SWEEPS / "harbour-levers.toml": "grey-box model, ", SWEEPS / "harbour-nmpc-expert.toml": ""}  # file: label prefix
+LEVERS = {SWEEPS / "harbour-levers.toml": "grey-box model, ", SWEEPS / "harbour-nmpc-expert.toml": "",
+          SWEEPS / "harbour-nmpc-cap.toml": ""}  # file: label prefix
 
 
 def labels() -> dict[str, str]:
