@@ -1159,6 +1159,18 @@ class Hang(BaseException):
     """The case outlived its timeout (raised by SIGALRM)."""
 
 
+def summarise(results: list[dict], out: str, started: float) -> list[dict]:
+    """Print the verdicts' counts, write the failing cases to ``out`` (JSON) and return them."""
+    counts: dict[str, int] = {}
+    for r in results:
+        counts[r["verdict"]] = counts.get(r["verdict"], 0) + 1
+    failing = [r for r in results if r["verdict"] != "ok"]
+    Path(out).write_text(json.dumps(failing, indent=1, ensure_ascii=False) + "\n", encoding="utf-8", errors="backslashreplace")
+    print(f"\n{len(results)} cases in {time.time() - started:.0f} s: " + ", ".join(f"{v} {counts[v]}" for v in sorted(counts)))
+    print(f"{len(failing)} failing, written to {out}")
+    return failing
+
+
 def snapshot(folder: Path) -> dict[str, str]:
     state = {}
     for path in sorted(folder.rglob("*")):
@@ -1520,13 +1532,7 @@ def main(script: str = __file__, name: str = "hostile_pass_4", description: str 
     subprocess.run([sys.executable, script, "--assets", str(base)], env=env, cwd=base, check=True,
                    stdout=subprocess.DEVNULL)
     results = drive(names, base, env, sys.stdout, script)
-    counts: dict[str, int] = {}
-    for r in results:
-        counts[r["verdict"]] = counts.get(r["verdict"], 0) + 1
-    failing = [r for r in results if r["verdict"] != "ok"]
-    Path(args.out).write_text(json.dumps(failing, indent=1, ensure_ascii=False) + "\n", encoding="utf-8", errors="backslashreplace")
-    print(f"\n{len(results)} cases in {time.time() - started:.0f} s: " + ", ".join(f"{v} {counts[v]}" for v in sorted(counts)))
-    print(f"{len(failing)} failing, written to {args.out}")
+    failing = summarise(results, args.out, started)
     if not args.keep:
         shutil.rmtree(base, ignore_errors=True)
     return 1 if failing else 0

@@ -2004,13 +2004,7 @@ def main() -> int:
         shutil.rmtree(base / "assets", ignore_errors=True)
         subprocess.run([sys.executable, __file__, "--assets", str(base)], env=env, cwd=base, check=True, stdout=subprocess.DEVNULL)
     results = h4.drive(names, base, env, sys.stdout, __file__)
-    counts: dict[str, int] = {}
-    for r in results:
-        counts[r["verdict"]] = counts.get(r["verdict"], 0) + 1
-    failing = [r for r in results if r["verdict"] != "ok"]
-    Path(args.out).write_text(json.dumps(failing, indent=1, ensure_ascii=False) + "\n", encoding="utf-8", errors="backslashreplace")
-    print(f"\n{len(results)} cases in {time.time() - started:.0f} s: " + ", ".join(f"{v} {counts[v]}" for v in sorted(counts)))
-    print(f"{len(failing)} failing, written to {args.out}")
+    failing = h4.summarise(results, args.out, started)
     if not args.base:
         shutil.rmtree(base, ignore_errors=True)
     else:

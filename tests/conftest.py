@@ -17,3 +17,15 @@ def vessel_fmu_path(tmp_path_factory: pytest.TempPathFactory) -> Path:
     from fmu.fmi.models import build_vessel_fmu
 
     return build_vessel_fmu(tmp_path_factory.mktemp("vessel_fmu"), use_cache=False)
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A tiny td3 run (twin backend, 2 episodes, a checkpoint after each), trained once for each module that asks."""
+    from rlfd.config import make_config
+    from rlfd.training.train import train
+
+    folder = tmp_path_factory.mktemp("runs") / "td3"
+    train(make_config(algo="td3", case=1, episodes=2, seed=0, backend="twin", warmup_steps=50, batch_size=16,
+                      checkpoint_every=1, eval_every=2), folder, progress=False)
+    return folder

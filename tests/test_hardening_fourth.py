@@ -19,7 +19,7 @@ from fmu.errors import UserError
 from refusals import assert_one_line
 from rlfd.cli import main
 from test_bad_input import _snapshot
-from test_hardening_second import _berth, _refused, tiny_run, traj_file  # noqa: F401 (fixtures)
+from test_hardening_second import _berth, _refused, traj_file  # noqa: F401 (fixtures)
 
 
 # ---- 1. a count of test episodes is bounded (rlfd.config.MAX_TEST_EPISODES) -------------------------

@@ -183,8 +183,6 @@ def test_a_full_disk_in_a_scratch_folder_is_one_line(tmp_path: Path, monkeypatch
     from anywhere as one line, as it did a name too long for the system."""
     import tempfile
 
-    from test_hardening_second import tiny_run  # noqa: F401
-
     monkeypatch.chdir(tmp_path)
 
     def full(*args, **kwargs):

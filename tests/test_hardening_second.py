@@ -352,17 +352,6 @@ def test_an_approach_region_too_thin_to_draw_from_is_one_line(polygon: list, tmp
 
 # ---- berth eval --starts FILE --map ------------------------------------------------------------------
 
-@pytest.fixture(scope="module")
-def tiny_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A tiny td3 run (twin backend, 2 episodes), trained once for the module."""
-    from rlfd.config import make_config
-    from rlfd.training.train import train
-
-    folder = tmp_path_factory.mktemp("runs") / "td3"
-    train(make_config(algo="td3", case=1, episodes=2, seed=0, backend="twin", warmup_steps=50, batch_size=16,
-                      checkpoint_every=1, eval_every=2), folder, progress=False)
-    return folder
-
 
 def test_a_pose_file_with_a_field_beyond_csvs_limit_is_one_line(tiny_run: Path, tmp_path: Path,
                                                                  capsys: pytest.CaptureFixture[str]) -> None:

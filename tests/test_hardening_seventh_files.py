@@ -27,17 +27,6 @@ SWEEP = ('algos = ["td3"]\ncases = [1]\nseeds = [0]\nepisodes = 2\nbackend = "tw
          "[settings]\nwarmup_steps = 50\nbatch_size = 16\ncheckpoint_every = 1\neval_every = 2\n")
 
 
-@pytest.fixture(scope="module")
-def tiny_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A tiny td3 run (twin backend, 2 episodes, a checkpoint after each), trained once for the module."""
-    from rlfd.config import make_config
-    from rlfd.training.train import train
-
-    folder = tmp_path_factory.mktemp("runs") / "td3"
-    train(make_config(algo="td3", case=1, episodes=2, seed=0, backend="twin", warmup_steps=50, batch_size=16,
-                      checkpoint_every=1, eval_every=2), folder, progress=False)
-    return folder
-
 
 def _copy(run: Path, tmp_path: Path) -> Path:
     target = tmp_path / "run"

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from test_hardening_second import _refused, tiny_run  # noqa: F401 (a fixture)
+from test_hardening_second import _refused
 
 
 # ---- berth nmpc --map / berth eval --map: the success map is checked against every input ------------
