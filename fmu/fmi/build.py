@@ -57,6 +57,7 @@ LIBS = ("-lm",)
 CACHE_ENV = "USV_BERTHING_CACHE"
 COMPILE_TIMEOUT = 300.0  # s: one compile (an FMU, MPBE's rollout) takes about a second; a hung compiler ends here
 COMPILE_TIMEOUT_ENV = "USV_BERTHING_CC_TIMEOUT"  # seconds, instead of COMPILE_TIMEOUT
+CLEAN_ATTEMPTS = 20  # tries (50 ms apart) to remove a stopped compiler's temporary folder
 
 
 # ---------------------------------------------------------------- generated text
@@ -188,36 +189,58 @@ def compile_timeout() -> float:
     return seconds
 
 
-def _start_compile(command: Sequence[str]) -> subprocess.Popen:
-    """The compiler running ``command`` in a process group of its own (its cc1 and as stop with it)."""
-    return subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, errors="replace",
-                            start_new_session=True)  # any bytes a compiler says
+class _Compile:
+    """One compiler run in a process group of its own (its cc1 and as stop with it) and with a temporary
+    folder of its own as its ``$TMPDIR``, removed when the run ends however it ends: a compiler stopped
+    by a timeout or Ctrl-C (SIGKILL, it cannot clean up) leaves none of its temporaries behind."""
 
+    def __init__(self, command: Sequence[str]) -> None:
+        self.scratch = Path(tempfile.mkdtemp(prefix="usv-berthing-cc-"))
+        try:
+            self.process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                                            errors="replace",  # any bytes a compiler says
+                                            start_new_session=True, env={**os.environ, "TMPDIR": str(self.scratch)})
+        except BaseException:
+            shutil.rmtree(self.scratch, ignore_errors=True)
+            raise
 
-def _stop_compile(process: subprocess.Popen) -> None:
-    """Kill a compile's whole process group and reap it."""
-    try:
-        os.killpg(process.pid, signal.SIGKILL)
-    except (AttributeError, OSError):  # no process groups (Windows), or it has just ended
-        process.kill()
-    process.wait()
-    if process.stderr is not None:
-        process.stderr.close()
+    def stop(self) -> None:
+        """Kill the compile's whole process group, reap it and remove its temporaries."""
+        try:
+            os.killpg(self.process.pid, signal.SIGKILL)
+        except (AttributeError, OSError):  # no process groups (Windows), or it has just ended
+            self.process.kill()
+        self.process.wait()
+        if self.process.stderr is not None:
+            self.process.stderr.close()
+        self._clean()
 
+    def finish(self, compiler: str, identifier: str, deadline: float) -> None:
+        """Wait for the compile until ``deadline`` (time.monotonic()) and check it (:func:`_check_compiled`); a
+        compiler still running then is stopped and one UserError line naming it; Ctrl-C stops it too."""
+        try:
+            stderr = self.process.communicate(timeout=max(0.0, deadline - time.monotonic()))[1]
+        except subprocess.TimeoutExpired:
+            self.stop()
+            raise UserError(f"C compiler {compiler} did not finish {identifier} within {compile_timeout():g} s "
+                            f"(stopped; ${COMPILE_TIMEOUT_ENV} sets the limit)") from None
+        except BaseException:
+            self.stop()
+            raise
+        self._clean()
+        _check_compiled(self.process.returncode, stderr, compiler, identifier)
 
-def _finish_compile(process: subprocess.Popen, compiler: str, identifier: str, deadline: float) -> None:
-    """Wait for a compile until ``deadline`` (time.monotonic()) and check it (:func:`_check_compiled`); a
-    compiler still running then is stopped and one UserError line naming it; Ctrl-C stops it too."""
-    try:
-        stderr = process.communicate(timeout=max(0.0, deadline - time.monotonic()))[1]
-    except subprocess.TimeoutExpired:
-        _stop_compile(process)
-        raise UserError(f"C compiler {compiler} did not finish {identifier} within {compile_timeout():g} s "
-                        f"(stopped; ${COMPILE_TIMEOUT_ENV} sets the limit)") from None
-    except BaseException:
-        _stop_compile(process)
-        raise
-    _check_compiled(process.returncode, stderr, compiler, identifier)
+    def _clean(self) -> None:
+        """Remove the temporary folder; again while a killed child of the group still ends (and writes)."""
+        for _ in range(CLEAN_ATTEMPTS):
+            try:
+                shutil.rmtree(self.scratch)
+                return
+            except FileNotFoundError:
+                return
+            except OSError:  # a file made while the folder was emptied
+                time.sleep(0.05)
+        shutil.rmtree(self.scratch, ignore_errors=True)
 
 
 def compile_library(compiler: str, source_dir: Path, c_files: Sequence[str], library: Path, identifier: str,
@@ -227,8 +250,7 @@ def compile_library(compiler: str, source_dir: Path, c_files: Sequence[str], lib
     :func:`compile_timeout`, is one UserError line naming ``identifier`` and the compiler's first error
     (or the compiler). Used for the FMUs and for MPBE's C rollout."""
     deadline = time.monotonic() + compile_timeout()
-    _finish_compile(_start_compile(_compile_command(compiler, source_dir, c_files, library, defines)), compiler,
-                    identifier, deadline)
+    _Compile(_compile_command(compiler, source_dir, c_files, library, defines)).finish(compiler, identifier, deadline)
 
 
 def cached_library(name: str, source: Path, identifier: str, flags: Sequence[str] = (), headers: Sequence[Path] = ()) -> Path:
@@ -252,19 +274,21 @@ def _cross_compiles(jobs: Sequence[tuple[str, list[str], str]]) -> Iterator[None
     """Run the cross compiles ``jobs`` (compiler, command, identifier) while the block runs (the native
     compile, on another core) and check them after it; if the block fails they are stopped."""
     deadline = time.monotonic() + compile_timeout()
-    running = [(compiler, _start_compile(command), name) for compiler, command, name in jobs]
+    running: list[tuple[str, _Compile, str]] = []
     try:
+        for compiler, command, name in jobs:
+            running.append((compiler, _Compile(command), name))
         yield
     except BaseException:
-        for _, process, _ in running:
-            _stop_compile(process)
+        for _, compile_, _ in running:
+            compile_.stop()
         raise
-    for i, (compiler, process, name) in enumerate(running):
+    for i, (compiler, compile_, name) in enumerate(running):
         try:
-            _finish_compile(process, compiler, name, deadline)
+            compile_.finish(compiler, name, deadline)
         except BaseException:
             for _, later, _ in running[i + 1:]:
-                _stop_compile(later)
+                later.stop()
             raise
 
 

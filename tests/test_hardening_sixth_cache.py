@@ -1,0 +1,86 @@
+"""The sixth hostile pass (issue 31, docs/reliability.md; the harness is experiments/hostile_pass_6.py): the
+build caches, the compiler's temporaries, Ctrl-C through torch, and the advice a failed run gives. Each
+test is a case that broke a promise on the code after the fifth pass, fixed at its root."""
+
+from __future__ import annotations
+
+import _thread
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import threading
+from pathlib import Path
+
+import pytest
+
+from fmu.errors import UserError
+from fmu.fmi import build
+from test_hardening_second import _berth
+
+ROOT = Path(__file__).resolve().parents[1]
+PRETRAINED = ROOT / "examples" / "pretrained" / "sgac-case1"
+LOAD_ROLLOUT = "from rlfd.mpbe.mpbe_kernel import library; library().mpbe_rollout; print('loaded')"
+
+
+def _python(code: str, env: dict[str, str], cwd: Path) -> subprocess.CompletedProcess[str]:
+    """``code`` in a fresh interpreter (a SIGBUS there does not end the tests)."""
+    return subprocess.run([sys.executable, "-c", code], env={**os.environ, **env}, cwd=cwd, capture_output=True,
+                          text=True, timeout=300)
+
+
+@pytest.fixture(scope="module")
+def built_cache(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A cache holding MPBE's rollout, built once for the tests below (each damages a copy)."""
+    cache = tmp_path_factory.mktemp("kernel-cache")
+    done = _python(LOAD_ROLLOUT, {build.CACHE_ENV: str(cache)}, cache)
+    assert done.returncode == 0, done.stderr
+    return cache
+
+
+def _rollouts(cache: Path) -> list[Path]:
+    return sorted((cache / "kernels").glob("mpbe_rollout-*.so"))
+
+
+# ---- 2. a stopped compile leaves none of the compiler's temporaries ----------------------------------------
+
+SLOW_CC = """#!/bin/sh
+: > "${TMPDIR:-/tmp}/ccLEFT.s"
+sleep 30
+"""
+
+
+@pytest.fixture
+def slow_compiler(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    """A compiler that writes a temporary into $TMPDIR, as gcc does, then takes its time; $TMPDIR is tmp_path/tmp."""
+    script = tmp_path / "slow-cc"
+    script.write_text(SLOW_CC)
+    script.chmod(0o755)
+    scratch = tmp_path / "tmp"
+    scratch.mkdir()
+    monkeypatch.setenv("TMPDIR", str(scratch))
+    monkeypatch.setattr(tempfile, "tempdir", None)  # gettempdir() reads $TMPDIR again
+    (tmp_path / "k.c").write_text("int k(void) { return 1; }\n")
+    return script
+
+
+def test_a_compile_past_its_time_leaves_no_temporary(slow_compiler: Path, tmp_path: Path,
+                                                     monkeypatch: pytest.MonkeyPatch) -> None:
+    """Before: the compiler's process group was killed (SIGKILL) and its ccLEFT.s stayed in $TMPDIR."""
+    monkeypatch.setenv(build.COMPILE_TIMEOUT_ENV, "1")
+    with pytest.raises(UserError, match="did not finish k within 1 s"):
+        build.compile_library(str(slow_compiler), tmp_path, ["k.c"], tmp_path / "k.so", "k")
+    assert list((tmp_path / "tmp").iterdir()) == []
+
+
+def test_ctrl_c_during_a_compile_leaves_no_temporary(slow_compiler: Path, tmp_path: Path) -> None:
+    """Before: Ctrl-C during ``berth fmu build`` left gcc's ccXXXXXX.s (and .o) files in $TMPDIR."""
+    timer = threading.Timer(1.0, _thread.interrupt_main)
+    timer.start()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            build.compile_library(str(slow_compiler), tmp_path, ["k.c"], tmp_path / "k.so", "k")
+    finally:
+        timer.cancel()
+    assert list((tmp_path / "tmp").iterdir()) == []
