@@ -43,6 +43,69 @@ def _rollouts(cache: Path) -> list[Path]:
     return sorted((cache / "kernels").glob("mpbe_rollout-*.so"))
 
 
+# ---- 1. a damaged cached kernel is built again, never loaded ------------------------------------------
+
+@pytest.mark.parametrize("damage", ["truncated", "empty", "header-only", "garbage", "not-elf", "a-folder"])
+def test_a_damaged_cached_kernel_is_built_again(damage: str, built_cache: Path, tmp_path: Path) -> None:
+    """Before: SIGBUS (a truncated library mapped by dlopen) or an OSError traceback from ctypes."""
+    cache = tmp_path / "cache"
+    shutil.copytree(built_cache, cache)
+    [library] = _rollouts(cache)
+    data = library.read_bytes()
+    if damage == "a-folder":
+        library.unlink()
+        library.mkdir()
+    else:
+        library.write_bytes({"truncated": data[:len(data) // 3], "empty": b"", "header-only": data[:64],
+                             "garbage": b"\x7fELF" + b"\0" * 500, "not-elf": b"hello\n" * 100}[damage])
+    done = _python(LOAD_ROLLOUT, {build.CACHE_ENV: str(cache), "TMPDIR": str(tmp_path)}, tmp_path)
+    assert done.returncode == 0 and done.stdout.strip() == "loaded", (done.returncode, done.stderr[-600:])
+    if damage != "a-folder":  # rebuilt in place, whole; a folder in the way is left alone
+        assert library.read_bytes() == data
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cache"]  # nothing left in $TMPDIR
+
+
+def test_an_intact_entry_is_loaded_without_compiling(built_cache: Path, tmp_path: Path,
+                                                     monkeypatch: pytest.MonkeyPatch) -> None:
+    import rlfd.mpbe.mpbe_kernel as kernel
+
+    cache = tmp_path / "cache"
+    shutil.copytree(built_cache, cache)
+    monkeypatch.setenv(build.CACHE_ENV, str(cache))
+    monkeypatch.setattr(kernel, "_LIBRARY", None)
+    monkeypatch.setattr(build, "compile_library", lambda *a, **k: pytest.fail("compiled an intact entry"))
+    assert kernel.library().mpbe_rollout
+
+
+@pytest.mark.parametrize("where", ["a-file", "in-proc", "kernels-a-file"])
+def test_a_cache_that_cannot_be_made_builds_in_a_temporary_folder(where: str, tmp_path: Path,
+                                                                  monkeypatch: pytest.MonkeyPatch) -> None:
+    """Before: a NotADirectoryError or FileNotFoundError traceback (``berth train --algo sgac``)."""
+    import rlfd.mpbe.mpbe_kernel as kernel
+
+    (tmp_path / "file").write_text("not a folder")
+    (tmp_path / "cache").mkdir()
+    (tmp_path / "cache" / "kernels").write_text("not a folder")
+    root = {"a-file": tmp_path / "file", "in-proc": Path("/proc/self/usv"), "kernels-a-file": tmp_path / "cache"}[where]
+    scratch = tmp_path / "tmp"
+    scratch.mkdir()
+    monkeypatch.setenv(build.CACHE_ENV, str(root))
+    monkeypatch.setattr(tempfile, "tempdir", str(scratch))
+    monkeypatch.setattr(kernel, "_LIBRARY", None)
+    assert kernel.library().mpbe_rollout
+    assert list(scratch.iterdir()) == []  # the temporary build is gone once loaded
+    assert (tmp_path / "file").read_text() == "not a folder"
+
+
+def test_an_unusable_cache_still_builds_the_fmu(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Before: ``DIR/vessel.fmu: cannot write the FMU: Not a directory``, naming the output, not the cache."""
+    from fmu.fmi.models import build_vessel_fmu
+
+    (tmp_path / "file").write_text("not a folder")
+    monkeypatch.setenv(build.CACHE_ENV, str(tmp_path / "file"))
+    assert build_vessel_fmu(tmp_path / "out").is_file()
+
+
 # ---- 2. a stopped compile leaves none of the compiler's temporaries ----------------------------------------
 
 SLOW_CC = """#!/bin/sh

@@ -28,15 +28,16 @@ import uuid
 import xml.etree.ElementTree as ET
 import zipfile
 import zlib
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import fmpy
 from fmpy.util import create_zip_archive
 
 from fmu.errors import UserError
-from fmu.files import atomic_output, parse_number
+from fmu.files import atomic_output, atomic_outputs, parse_number
 from fmu.fmi.description import GENERATION_TOOL, LOG_CATEGORIES, ModelSpec, model_description_xml, variables_header, variables_source
 from fmu.fmi.fmi3 import FMI3_DEFINE, FMI3_HEADERS, build_description_xml, model_description_xml3
 from fmu.fmi.platforms import CROSS_CC_ENV, NATIVE, WIN64, Platform, dll_problem, find_cross_compiler, note_skipped, resolve_platforms
@@ -72,6 +73,17 @@ def cache_root() -> Path:
         return Path(os.environ[CACHE_ENV])
     base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
     return Path(base) / "usv-berthing"
+
+
+def cache_folder(kind: str) -> Path | None:
+    """``cache_root()/kind``, made if missing; None when it cannot be (a file in its way, a read-only or
+    missing parent such as ``/proc``): the caller builds without the cache (docs/reliability.md)."""
+    folder = cache_root() / kind
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError:
+        return None
+    return folder
 
 
 def find_compiler() -> str:
@@ -253,20 +265,67 @@ def compile_library(compiler: str, source_dir: Path, c_files: Sequence[str], lib
     _Compile(_compile_command(compiler, source_dir, c_files, library, defines)).finish(compiler, identifier, deadline)
 
 
-def cached_library(name: str, source: Path, identifier: str, flags: Sequence[str] = (), headers: Sequence[Path] = ()) -> Path:
-    """The shared library of the one C file ``source`` (:func:`compile_library` with the extra ``flags``), built
-    on first use and cached as ``cache_root()/kernels/<name>-<hash>.so`` by a hash of the source, its
-    ``headers``, the compiler and every flag; written atomically. Used for MPBE's C rollout and the critics'
+def cached_library(name: str, source: Path, identifier: str, flags: Sequence[str] = (), headers: Sequence[Path] = ()) -> Any:
+    """The shared library of the one C file ``source`` (:func:`compile_library` with the extra ``flags``), loaded
+    with ctypes: built on first use and cached as ``cache_root()/kernels/<name>-<hash>.so`` by a hash of the
+    source, its ``headers``, the compiler and every flag, its SHA-256 beside it (``<name>-<hash>.so.sha256``),
+    both written atomically and never in place. An entry is loaded only when its bytes have that digest (a
+    truncated library ends a process in ``dlopen`` with SIGBUS): a damaged or missing one is built again. A
+    cache that cannot be used (a file in its way, read-only) is left as it is: the library is built in a
+    temporary folder and loaded from there (docs/reliability.md). Used for MPBE's C rollout and the critics'
     output layer (rlfd.networks.output_layer)."""
+    import ctypes
+
     compiler = find_compiler()
     sources = source.read_bytes() + b"".join(h.read_bytes() for h in headers)
     key = hashlib.sha256(sources + " ".join((compiler, *c_flags(), *flags, *LIBS)).encode()).hexdigest()[:20]
-    path = cache_root() / "kernels" / f"{name}-{key}.so"
-    if not path.is_file():  # the FMUs' compile step (its flags, its one-line error), renamed into place when done
-        path.parent.mkdir(parents=True, exist_ok=True)
-        with atomic_output(path) as partial:
-            compile_library(compiler, source.parent, [source.name], partial, identifier, flags)
-    return path
+    file_name = f"{name}-{key}.so"
+
+    def build(library: Path) -> None:
+        compile_library(compiler, source.parent, [source.name], library, identifier, flags)
+
+    folder = cache_folder("kernels")
+    if folder is not None:
+        try:
+            return ctypes.CDLL(str(_cached_entry(folder / file_name, build)))
+        except OSError:  # an entry that cannot be written or does not load: built as without a cache
+            pass
+    try:
+        with tempfile.TemporaryDirectory(prefix=f"usv-berthing-{name}-") as scratch:
+            library = Path(scratch) / file_name
+            build(library)
+            return ctypes.CDLL(str(library))  # loaded, it outlives its file
+    except OSError as exc:
+        raise UserError(f"{identifier}: cannot be built and loaded in the cache {cache_root()} nor in a temporary "
+                        f"folder ({' '.join(str(exc).split())})") from None
+
+
+def _digest_path(library: Path) -> Path:
+    return library.with_name(library.name + ".sha256")
+
+
+def _file_digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()  # a kernel is some 20 KB
+
+
+def _intact(library: Path) -> bool:
+    """The cached ``library`` is a file whose bytes have the digest recorded beside it when it was built."""
+    try:
+        return library.is_file() and _digest_path(library).read_text(encoding="ascii").strip() == _file_digest(library)
+    except (OSError, UnicodeDecodeError):
+        return False
+
+
+def _cached_entry(library: Path, build: Callable[[Path], None]) -> Path:
+    """``library`` in the cache, built by ``build(path)`` with its digest beside it unless it is intact
+    (:func:`_intact`); both are written whole (fsynced, renamed over what was there). OSError: the cache
+    cannot be written."""
+    if not _intact(library):
+        with atomic_outputs() as stage:
+            partial, digest = stage(library), stage(_digest_path(library))
+            build(partial)
+            digest.write_text(_file_digest(partial) + "\n", encoding="ascii")
+    return library
 
 
 @contextlib.contextmanager
@@ -481,15 +540,15 @@ def _build_cached(spec: ModelSpec, files: Mapping[str, bytes], build: Build, key
     """:func:`build_fmu` once the build is known: from the cache (filled first if need be) or afresh."""
     fmi_version = build.fmi_version
     suffix = "-fmi3" if fmi_version == 3 else ""
-    cached = cache_root() / "fmu" / f"{spec.model_identifier}{suffix}-{key[:20]}.fmu"
+    folder = cache_folder("fmu") if use_cache else None
     try:
-        if use_cache:
+        if folder is not None:
+            cached = folder / f"{spec.model_identifier}{suffix}-{key[:20]}.fmu"
             try:
                 if not cached.is_file():
-                    cached.parent.mkdir(parents=True, exist_ok=True)
                     _fresh_build(spec, files, build, cached)
-            except PermissionError:
-                pass  # unwritable cache: build without it
+            except OSError:
+                pass  # a cache that cannot be written (read-only, full, a folder in the way): build without it
             else:
                 try:
                     return _hand_out(cached, out_path, build)

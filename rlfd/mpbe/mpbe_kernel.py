@@ -59,8 +59,7 @@ def library() -> Any:
     global _LIBRARY
     if _LIBRARY is not None:
         return _LIBRARY
-    path = cached_library("mpbe_rollout", SOURCE, "MPBE's rollout", (*KERNEL_FLAGS, "-I", str(INCLUDE)), [INCLUDE / "governor.h"])
-    lib = ctypes.CDLL(str(path))
+    lib = cached_library("mpbe_rollout", SOURCE, "MPBE's rollout", (*KERNEL_FLAGS, "-I", str(INCLUDE)), [INCLUDE / "governor.h"])
     # arrays go in as addresses (ctypes' ndpointer checks cost more than the call): RolloutKernel owns
     # them, C-contiguous float64 and int32
     p, i = ctypes.c_void_p, ctypes.c_int

@@ -33,7 +33,7 @@ def _lib() -> Any:
         try:
             from fmu.fmi.build import cached_library
 
-            lib = ctypes.CDLL(str(cached_library("output_layer", SOURCE, "the critics' output layer", KERNEL_FLAGS)))
+            lib = cached_library("output_layer", SOURCE, "the critics' output layer", KERNEL_FLAGS)
             p, i = ctypes.c_void_p, ctypes.c_int
             lib.output_layer.argtypes = [i, i, i, p, p, p, p]
             lib.output_layer.restype = None
