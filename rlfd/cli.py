@@ -170,23 +170,43 @@ def main(argv: list[str] | None = None) -> int:
     except UserError as exc:
         print(f"{args.command_name}: error: {message(exc)}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print(f"{args.command_name}: interrupted", file=sys.stderr)
-        return 130
     except BrokenPipeError:  # the reader left (``berth sweep ... --status DIR | head``): not an error of ours
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # so that the exit's flush stays quiet
         return 141  # 128 + SIGPIPE, what a shell reports for a command whose reader left
-    except OSError as exc:
-        if exc.errno not in DISK_ERRORS:
+    except (KeyboardInterrupt, Exception) as exc:
+        if interrupted(exc):
+            print(f"{args.command_name}: interrupted", file=sys.stderr)
+            return 130
+        problem = system_problem(exc)
+        if problem is None:
             raise
-        print(f"{args.command_name}: error: {exc.filename or 'a scratch file'}: {DISK_ERRORS[exc.errno]}", file=sys.stderr)
+        print(f"{args.command_name}: error: {problem}", file=sys.stderr)
         return 2
-    except RuntimeError as exc:
-        path = symlink_loop(exc)
-        if path is None:
-            raise
-        print(f"{args.command_name}: error: {path}: {DISK_ERRORS[errno.ELOOP]}", file=sys.stderr)
-        return 2
+
+
+def interrupted(exc: BaseException) -> bool:
+    """Ctrl-C (or SIGTERM) is where ``exc`` comes from: a KeyboardInterrupt among its causes and contexts. A
+    library may raise another exception while the interrupt passes through it (torch's ONNX exporter, whose
+    ``except torch._dynamo.exc.UserError`` fails on the module whose import the interrupt stopped: an
+    AttributeError, wrapped in its TorchExportError)."""
+    pending, seen = [exc], set()
+    while pending:
+        current = pending.pop()
+        if isinstance(current, KeyboardInterrupt):
+            return True
+        if id(current) not in seen:
+            seen.add(id(current))
+            pending += [e for e in (current.__cause__, current.__context__) if e is not None]
+    return False
+
+
+def system_problem(exc: Exception) -> str | None:
+    """``FILE: why`` for an error that is the user's system, not a bug of ours (:data:`DISK_ERRORS`,
+    Path.resolve()'s symbolic-link loop); None for any other."""
+    if isinstance(exc, OSError) and exc.errno in DISK_ERRORS:
+        return f"{exc.filename or 'a scratch file'}: {DISK_ERRORS[exc.errno]}"
+    path = symlink_loop(exc) if isinstance(exc, RuntimeError) else None
+    return None if path is None else f"{path}: {DISK_ERRORS[errno.ELOOP]}"
 
 
 if __name__ == "__main__":

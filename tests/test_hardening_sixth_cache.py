@@ -147,3 +147,39 @@ def test_ctrl_c_during_a_compile_leaves_no_temporary(slow_compiler: Path, tmp_pa
     finally:
         timer.cancel()
     assert list((tmp_path / "tmp").iterdir()) == []
+
+
+# ---- 3. Ctrl-C that a library turns into another exception is still Ctrl-C ----------------------------------
+
+def test_an_interrupt_torch_turns_into_its_export_error_is_one_interrupted_line(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    """Before: a traceback ending in TorchExportError (AttributeError: module 'torch._dynamo' has no attribute
+    'exc'): torch's exporter evaluates ``except torch._dynamo.exc.UserError`` while the interrupt stops that import."""
+    import torch
+
+    def interrupted_import(*args: object, **kwargs: object) -> None:
+        try:
+            raise KeyboardInterrupt  # Ctrl-C in the middle of ``import torch._dynamo``
+        except BaseException:
+            try:
+                raise AttributeError("module 'torch._dynamo' has no attribute 'exc'")
+            except AttributeError as exc:
+                raise RuntimeError("Failed to export the model with torch.export.") from exc
+
+    monkeypatch.setattr(torch.onnx, "export", interrupted_import)
+    monkeypatch.chdir(tmp_path)
+    status, err = _berth(["export", str(PRETRAINED), "--out", "o.onnx"], capsys)
+    assert (status, err) == (130, "berth export: interrupted\n")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_an_onnx_export_leaves_nothing_in_tmpdir(tmp_path: Path) -> None:
+    """Before: torch's ``$TMPDIR/torchinductor_USER``, made on importing torch._dynamo, stayed after every export."""
+    scratch = tmp_path / "tmp"
+    scratch.mkdir()
+    env = {**os.environ, "TMPDIR": str(scratch)}
+    env.pop("TORCHINDUCTOR_CACHE_DIR", None)
+    done = subprocess.run([sys.executable, "-m", "rlfd.cli", "export", str(PRETRAINED), "--out", "o.onnx"], cwd=tmp_path,
+                          env=env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert (tmp_path / "o.onnx").is_file() and list(scratch.iterdir()) == []

@@ -4,9 +4,11 @@ governed run, the rate governor, as one torch module exported to ONNX with its p
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
-from collections.abc import Mapping
+import tempfile
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -15,6 +17,9 @@ from fmu.task import DRIFT_DIM, OBS_BOUND, BerthTask, observation_constants
 from fmu.vessel import ACTION_NAMES, STATE_NAMES
 from rlfd.export.output import _atomic_output
 from rlfd.export.policy import PolicyWeights, as_policy, full_provenance, governed
+
+TORCH_CACHE_ENV = "TORCHINDUCTOR_CACHE_DIR"  # where torch._dynamo, on import, makes its compile cache
+
 
 
 def make_torch_actor(policy: PolicyWeights) -> Any:
@@ -93,6 +98,22 @@ def onnx_input_names(task: BerthTask, governor_estimate: bool = False) -> list[s
     return [*names, "yaw_disturbance"] if governor_estimate else names
 
 
+@contextlib.contextmanager
+def _torch_cache_of_its_own() -> Iterator[None]:
+    """torch's ONNX exporter imports torch._dynamo, which makes its compile cache ``$TMPDIR/torchinductor_USER``
+    and leaves it there; an export compiles nothing into it, so unless ``$TORCHINDUCTOR_CACHE_DIR`` is set the
+    export gets a temporary one, removed after it (docs/reliability.md: a command leaves nothing in $TMPDIR)."""
+    if TORCH_CACHE_ENV in os.environ:
+        yield
+        return
+    with tempfile.TemporaryDirectory(prefix="usv-berthing-torch-") as folder:
+        os.environ[TORCH_CACHE_ENV] = folder
+        try:
+            yield
+        finally:
+            os.environ.pop(TORCH_CACHE_ENV, None)
+
+
 def actor_to_onnx(actor: Any, task: BerthTask, out_path: str | os.PathLike,
                   provenance: Mapping[str, Any] | None = None, governor: float | None = None,
                   governor_estimate: bool = False) -> Path:
@@ -114,7 +135,7 @@ def actor_to_onnx(actor: Any, task: BerthTask, out_path: str | os.PathLike,
     batch = torch.export.Dim("batch")
     onnx_logger = logging.getLogger("torch.onnx")
     level = onnx_logger.level
-    with _atomic_output(out_path, ".onnx") as partial, warnings.catch_warnings():
+    with _atomic_output(out_path, ".onnx") as partial, warnings.catch_warnings(), _torch_cache_of_its_own():
         warnings.simplefilter("ignore")
         onnx_logger.setLevel(logging.ERROR)
         try:
