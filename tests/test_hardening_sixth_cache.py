@@ -183,3 +183,41 @@ def test_an_onnx_export_leaves_nothing_in_tmpdir(tmp_path: Path) -> None:
                           env=env, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     assert (tmp_path / "o.onnx").is_file() and list(scratch.iterdir()) == []
+
+
+# ---- 4. a failed run's advice: "free the space" only for a full disk; one FMU file read once -----------------
+
+@pytest.mark.parametrize("error", ["fmu", "disk"])
+def test_a_failed_run_advises_freeing_space_only_for_a_full_disk(error: str, tmp_path: Path,
+                                                                 monkeypatch: pytest.MonkeyPatch) -> None:
+    """Before: "vessel at t=0 s: fmi2Instantiate returned fmi2Error: ...; the run is kept up to its last
+    checkpoint: free the space and resume it"."""
+    import errno
+
+    import rlfd.runs.checkpoint
+    from fmu.errors import FMUError
+    from rlfd.config import make_config
+    from rlfd.training.train import train
+
+    real = rlfd.runs.checkpoint.save_checkpoint
+    calls = []
+
+    def fail_on_second(path: Path, payload: object) -> None:
+        calls.append(path)
+        if len(calls) == 2:
+            if error == "disk":
+                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+            raise FMUError("vessel", 0.0, "fmi2Instantiate returned fmi2Error")
+        real(path, payload)
+
+    monkeypatch.setattr(rlfd.runs.checkpoint, "save_checkpoint", fail_on_second)
+    config = make_config(algo="td3", case=1, episodes=3, seed=0, backend="twin", warmup_steps=50, batch_size=16,
+                         checkpoint_every=1, eval_every=3)
+    with pytest.raises(UserError) as raised:
+        train(config, tmp_path / "run", progress=False)
+    text = str(raised.value)
+    if error == "disk":
+        assert text.endswith("the run is kept up to its last checkpoint: free the space and resume it"), text
+    else:
+        assert "free the space" not in text and text.endswith(
+            "the run is kept up to its last checkpoint: resume it (berth train --resume, or run the sweep again)"), text

@@ -12,6 +12,7 @@ directory is created or its ``config.json`` rewritten.
 
 from __future__ import annotations
 
+import errno
 import os
 import re
 import shutil
@@ -191,9 +192,10 @@ def train(cfg: TrainConfig, run_dir: str | os.PathLike, resume: bool = False, pr
     try:
         trainer.run()
     except OSError as exc:  # a full disk, a removed folder
-        raise UserError(f"{run_dir}: cannot write ({exc.strerror or exc}); {_kept(run_dir, before, lock)}") from None
-    except UserError as exc:  # training diverged, no tensorboard package
-        raise UserError(f"{exc}; {_kept(run_dir, before, lock)}", field=exc.field) from None
+        kept = _kept(run_dir, before, lock, disk_full=exc.errno in DISK_FULL)
+        raise UserError(f"{run_dir}: cannot write ({exc.strerror or exc}); {kept}") from None
+    except UserError as exc:  # training diverged, no tensorboard package, an FMU that fails
+        raise UserError(f"{exc}; {_kept(run_dir, before, lock, disk_full=False)}", field=exc.field) from None
     finally:
         env.close()
         eval_env.close()
@@ -225,11 +227,16 @@ def check_log_dir(log_dir: Path) -> None:
         raise UserError(f"{existing}: is not writable", field="tensorboard")
 
 
-def _kept(run_dir: Path, before: set[Path] | None, lock: DirectoryLock) -> str:
-    """What a failed run leaves: itself up to its last checkpoint, which ``--resume`` continues; or,
-    without one, nothing: what this call created in ``run_dir`` (``before``: what it held) is removed."""
+DISK_FULL = (errno.ENOSPC, errno.EDQUOT)  # the errors whose cure is free space
+
+
+def _kept(run_dir: Path, before: set[Path] | None, lock: DirectoryLock, disk_full: bool) -> str:
+    """What a failed run leaves: itself up to its last checkpoint, which ``--resume`` continues (after
+    freeing space if ``disk_full``, the advice for that alone); or, without one, nothing: what this call
+    created in ``run_dir`` (``before``: what it held) is removed."""
     if has_checkpoint(run_dir / LAST):
-        return "the run is kept up to its last checkpoint: free the space and resume it"
+        advice = "free the space and resume it" if disk_full else "resume it (berth train --resume, or run the sweep again)"
+        return f"the run is kept up to its last checkpoint: {advice}"
     _remove_created(run_dir, before, lock)
     return "nothing was checkpointed, so nothing is kept"
 
