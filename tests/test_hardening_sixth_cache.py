@@ -221,3 +221,31 @@ def test_a_failed_run_advises_freeing_space_only_for_a_full_disk(error: str, tmp
     else:
         assert "free the space" not in text and text.endswith(
             "the run is kept up to its last checkpoint: resume it (berth train --resume, or run the sweep again)"), text
+
+
+def test_an_fmu_replaced_while_it_is_read_is_read_as_one_build(vessel_fmu_path: Path, tmp_path: Path,
+                                                               monkeypatch: pytest.MonkeyPatch) -> None:
+    """Before: the model description was read from the file, then the file extracted again: another process
+    handing another build out to the same path (``cache/fmu/vessel.fmu``, a sweep's workers after the sources
+    changed) in between gave the GUID of one build and the binary of the other, "fmi2Instantiate: GUID {...}
+    does not match {...}"."""
+    import fmu.fmi.instance as instance
+    from fmpy import read_model_description
+    from fmu.fmi.models import build_vessel_fmu
+    from fmu.fmi.runtime import FMUInstance
+
+    monkeypatch.setenv(build.CACHE_ENV, str(tmp_path / "cache"))
+    other = build_vessel_fmu(tmp_path / "other", starts={"m11": 1234.0})  # another build: another GUID
+    guid = read_model_description(str(other)).guid
+    shared = tmp_path / "vessel.fmu"
+    shutil.copyfile(vessel_fmu_path, shared)
+    real = instance.extract
+
+    def replaced_first(filename: str, unzipdir: str) -> str:
+        os.replace(other, shared)  # the other process's hand-out lands now
+        return real(filename, unzipdir=unzipdir)
+
+    monkeypatch.setattr(instance, "extract", replaced_first)
+    loaded = instance.FMU(shared)
+    assert loaded.model_description.guid == guid
+    FMUInstance(loaded).free()  # instantiates: the binary's GUID is the description's

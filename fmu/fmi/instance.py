@@ -34,23 +34,31 @@ class FMU:
         self.path = Path(path)
         if not self.path.is_file():
             raise UserError(f"{self.path}: no such FMU file")
-        try:
-            self.model_description = read_model_description(str(self.path))
-        except Exception as exc:  # fmpy raises plain Exceptions for bad archives and XML
+        unzip_dir = tempfile.mkdtemp(prefix="usv-berthing-fmu-")
+        self._cleanup = weakref.finalize(self, shutil.rmtree, unzip_dir, True)  # at exit too (Ctrl-C)
+        try:  # the archive is read once: the model description is that of the binaries extracted with it, even
+            # when the file is replaced meanwhile (another process handing out another build to the same path)
+            self.unzip_dir = Path(extract(str(self.path), unzipdir=unzip_dir))
+            self.model_description = self._read_description()
+        except UserError:
+            self._cleanup()
+            raise
+        except Exception as exc:  # a damaged member, an illegal path (fmpy: plain Exception), a compression zipfile lacks
+            self._cleanup()
             raise UserError(f"{self.path}: not a valid FMU: {_one_line(exc)}") from exc
         md = self.model_description
-        if md.fmiVersion not in ("2.0", "3.0") or md.coSimulation is None:
-            raise UserError(f"{self.path}: not an FMI 2.0 Co-Simulation FMU nor an FMI 3.0 one (fmiVersion {md.fmiVersion})")
         self.fmi_version: int = 3 if md.fmiVersion == "3.0" else 2
         self.model_identifier: str = md.coSimulation.modelIdentifier
-        unzip_dir = tempfile.mkdtemp(prefix="usv-berthing-fmu-")
-        try:
-            self.unzip_dir = Path(extract(str(self.path), unzipdir=unzip_dir))
-        except Exception as exc:  # a damaged member, an illegal path (fmpy: plain Exception), a compression zipfile lacks
-            shutil.rmtree(unzip_dir, ignore_errors=True)
-            raise UserError(f"{self.path}: not a valid FMU: {_one_line(exc)}") from exc
-        self._cleanup = weakref.finalize(self, shutil.rmtree, str(self.unzip_dir), True)
         self.variables = {v.name: v for v in md.modelVariables}
+
+    def _read_description(self) -> Any:
+        """The extracted model description (fmpy's), of FMI 2.0 or 3.0 Co-Simulation (else a UserError)."""
+        if not (self.unzip_dir / "modelDescription.xml").is_file():
+            raise UserError(f"{self.path}: not a valid FMU: it has no modelDescription.xml")
+        md = read_model_description(str(self.unzip_dir))
+        if md.fmiVersion not in ("2.0", "3.0") or md.coSimulation is None:
+            raise UserError(f"{self.path}: not an FMI 2.0 Co-Simulation FMU nor an FMI 3.0 one (fmiVersion {md.fmiVersion})")
+        return md
 
     def variable(self, name: str, what: str = "variable") -> Any:
         """The model variable ``name`` (fmpy ScalarVariable); a UserError naming the FMU if absent."""
