@@ -7,14 +7,17 @@ A :class:`fmu.errors.UserError` becomes one line on stderr and exit status 2 (RE
 
 from __future__ import annotations
 
-import argparse
-import errno
-import importlib
-import os
-import sys
+from rlfd import interrupt_in_one_line
 
-from fmu.errors import UserError
-from rlfd.config import ConfigError
+with interrupt_in_one_line("berth"):  # Ctrl-C while berth starts: one line too
+    import argparse
+    import errno
+    import importlib
+    import os
+    import sys
+
+    from fmu.errors import UserError
+    from rlfd.config import ConfigError
 
 # OSErrors that are the user's system, not a bug of ours, wherever they come from (a scratch folder in $TMPDIR
 # too): one line (docs/reliability.md). Only a name the user gave can be too long for the system.
@@ -158,8 +161,11 @@ def argument_problem(parser: argparse.ArgumentParser, args: argparse.Namespace) 
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        parser = build_parser()  # imports every command's module
+        args = parser.parse_args(argv)
+    except KeyboardInterrupt:
+        return _interrupted("berth")
     problem = argument_problem(parser, args)
     if problem is not None:
         print(f"berth {args.command}: error: {problem}", file=sys.stderr)
@@ -175,13 +181,17 @@ def main(argv: list[str] | None = None) -> int:
         return 141  # 128 + SIGPIPE, what a shell reports for a command whose reader left
     except (KeyboardInterrupt, Exception) as exc:
         if interrupted(exc):
-            print(f"{args.command_name}: interrupted", file=sys.stderr)
-            return 130
+            return _interrupted(args.command_name)
         problem = system_problem(exc)
         if problem is None:
             raise
         print(f"{args.command_name}: error: {problem}", file=sys.stderr)
         return 2
+
+
+def _interrupted(name: str) -> int:
+    print(f"{name}: interrupted", file=sys.stderr)
+    return 130  # 128 + SIGINT, as a shell reports a command Ctrl-C ended
 
 
 def interrupted(exc: BaseException) -> bool:

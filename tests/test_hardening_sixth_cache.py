@@ -173,6 +173,38 @@ def test_an_interrupt_torch_turns_into_its_export_error_is_one_interrupted_line(
     assert list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.parametrize("module", ["gymnasium", "rlfd.config"])
+def test_ctrl_c_while_berth_imports_is_one_line(module: str, tmp_path: Path) -> None:
+    """Before: a traceback ending in KeyboardInterrupt when Ctrl-C came in the half second berth takes to start
+    (the imports of ``import rlfd``, then of rlfd.cli)."""
+    code = ("import runpy, sys\n"
+            "class Interrupt:  # Ctrl-C as MODULE is imported\n"
+            "    def find_spec(self, name, path=None, target=None):\n"
+            f"        if name == {module!r}:\n"
+            "            raise KeyboardInterrupt\n"
+            "sys.meta_path.insert(0, Interrupt())\n"
+            "sys.argv = ['berth', 'simulate', '--help']\n"
+            "runpy.run_module('rlfd.cli', run_name='__main__', alter_sys=True)\n")
+    done = _python(code, {}, tmp_path)
+    assert done.stderr == f"{'import rlfd' if module == 'gymnasium' else 'berth'}: interrupted\n", done.stderr[-600:]
+    assert done.returncode == -2  # the interpreter ends as Ctrl-C does (a shell shows 130)
+
+
+def test_ctrl_c_while_the_parser_is_built_is_one_line(monkeypatch: pytest.MonkeyPatch,
+                                                      capsys: pytest.CaptureFixture[str]) -> None:
+    """Before: KeyboardInterrupt out of rlfd.cli.main (its commands' modules are imported before its handlers)."""
+    import rlfd.cli
+
+    def interrupted() -> None:
+        raise KeyboardInterrupt  # as a command's module is imported
+
+    monkeypatch.setattr(rlfd.cli, "build_parser", interrupted)
+    try:
+        assert _berth(["simulate", "--help"], capsys) == (130, "berth: interrupted\n")
+    except KeyboardInterrupt:
+        pytest.fail("KeyboardInterrupt came out of main")
+
+
 def test_an_onnx_export_leaves_nothing_in_tmpdir(tmp_path: Path) -> None:
     """Before: torch's ``$TMPDIR/torchinductor_USER``, made on importing torch._dynamo, stayed after every export."""
     scratch = tmp_path / "tmp"
