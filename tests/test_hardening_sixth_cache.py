@@ -11,6 +11,7 @@ import subprocess
 import sys
 import tempfile
 import threading
+import time
 from pathlib import Path
 
 import pytest
@@ -203,6 +204,35 @@ def test_ctrl_c_while_the_parser_is_built_is_one_line(monkeypatch: pytest.Monkey
         assert _berth(["simulate", "--help"], capsys) == (130, "berth: interrupted\n")
     except KeyboardInterrupt:
         pytest.fail("KeyboardInterrupt came out of main")
+
+
+def test_ctrl_c_in_the_finalizer_of_an_fmu_is_not_lost(vessel_fmu_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Before: Ctrl-C while the garbage collector removed an FMU's extracted files (berth export-system at about
+    1.2 s) was printed as "Exception ignored in: <finalize object ...>" with its traceback, the command went on
+    to exit 0, and the folder stayed half removed in $TMPDIR."""
+    import gc
+
+    import fmu.fmi.instance as instance
+
+    real = shutil.rmtree
+    calls = []
+
+    def interrupted_once(path: str, *args: object, **kwargs: object) -> None:
+        calls.append(path)
+        if len(calls) == 1:
+            raise KeyboardInterrupt  # Ctrl-C in the middle of the removal
+        real(path, *args, **kwargs)
+
+    monkeypatch.setattr(shutil, "rmtree", interrupted_once)
+    loaded = instance.FMU(vessel_fmu_path)
+    folder = loaded.unzip_dir
+    with pytest.raises(KeyboardInterrupt):
+        del loaded
+        gc.collect()
+        deadline = time.monotonic() + 5
+        while time.monotonic() < deadline:  # the interrupt comes again, in the main thread, once the finalizer is done
+            pass
+    assert not folder.exists()
 
 
 def test_an_onnx_export_leaves_nothing_in_tmpdir(tmp_path: Path) -> None:

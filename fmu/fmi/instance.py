@@ -4,9 +4,12 @@ and extracted once, and :class:`FMUInstanceBase`, the instance life cycle over e
 
 from __future__ import annotations
 
+import _thread
+import contextlib
 import numbers
 import shutil
 import tempfile
+import threading
 import weakref
 from collections import deque
 from collections.abc import Mapping
@@ -25,6 +28,7 @@ STATUS_NAMES = ("fmi2OK", "fmi2Warning", "fmi2Discard", "fmi2Error", "fmi2Fatal"
 
 
 _WARNING = 1
+INTERRUPT_AGAIN_AFTER = 0.01  # s: Ctrl-C that came during a finalizer is raised again this long after it
 
 
 class FMU:
@@ -35,7 +39,7 @@ class FMU:
         if not self.path.is_file():
             raise UserError(f"{self.path}: no such FMU file")
         unzip_dir = tempfile.mkdtemp(prefix="usv-berthing-fmu-")
-        self._cleanup = weakref.finalize(self, shutil.rmtree, unzip_dir, True)  # at exit too (Ctrl-C)
+        self._cleanup = weakref.finalize(self, _remove_extraction, unzip_dir)  # at exit too (Ctrl-C)
         try:  # the archive is read once: the model description is that of the binaries extracted with it, even
             # when the file is replaced meanwhile (another process handing out another build to the same path)
             self.unzip_dir = Path(extract(str(self.path), unzipdir=unzip_dir))
@@ -108,6 +112,22 @@ def integer_value(value: Any, label: str, type_name: str = "Integer") -> int:
     if not low <= whole <= high:
         raise UserError(f"{label} is {type_name} (32 bits): {whole} is outside [{low}, {high}]")
     return whole
+
+
+def _remove_extraction(folder: str) -> None:
+    """Remove an FMU's extracted files (its finalizer). Ctrl-C during it does not stop it: an exception in a
+    finalizer the garbage collector runs is only printed (a traceback, the command went on) and it left the
+    folder half removed in $TMPDIR. The folder is removed first, then the interrupt raised again in the main
+    thread, just after the finalizer has returned (from a timer thread: raised at once, it would be raised in
+    the finalizer again)."""
+    try:
+        shutil.rmtree(folder, ignore_errors=True)
+    except KeyboardInterrupt:
+        shutil.rmtree(folder, ignore_errors=True)
+        timer = threading.Timer(INTERRUPT_AGAIN_AFTER, _thread.interrupt_main)
+        timer.daemon = True
+        with contextlib.suppress(RuntimeError):  # no new thread while the interpreter shuts down: it is ending anyway
+            timer.start()
 
 
 def _one_line(exc: BaseException) -> str:
