@@ -5,17 +5,44 @@ modules (``rlfd.networks.nets``, ``rlfd.algos`` ...) import it when used.
 """
 
 import contextlib
+import signal
 import sys
+import threading
 from collections.abc import Iterator
 
 
 @contextlib.contextmanager
-def interrupt_in_one_line(name: str) -> Iterator[None]:
-    """Ctrl-C that ends the block (imports, before any handler of ``berth`` runs: the half second it takes to
-    start) is reported by the interpreter as the one line ``NAME: interrupted``, not a traceback
-    (docs/reliability.md); nothing changes unless that happens."""
+def interrupts_held() -> Iterator[None]:
+    """SIGINT and SIGTERM that come during the block are held and raised as KeyboardInterrupt when it ends
+    (a signal Python does not handle, ignored or default, is left alone; so is a thread but the main one)."""
+    handled = [s for s in (signal.SIGINT, signal.SIGTERM) if callable(signal.getsignal(s))]
+    if threading.current_thread() is not threading.main_thread() or not handled:
+        yield
+        return
+    came: list[int] = []
+    previous = {signum: signal.signal(signum, lambda number, frame: came.append(number)) for signum in handled}
     try:
         yield
+    except BaseException as exc:
+        if came:
+            raise KeyboardInterrupt from exc
+        raise
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+    if came:
+        raise KeyboardInterrupt
+
+
+@contextlib.contextmanager
+def started_in_one_line(name: str) -> Iterator[None]:
+    """Imports while ``berth`` starts (the half second before any handler of it runs): Ctrl-C is held until they
+    are done (:func:`interrupts_held`: numpy or torch stopped half way swallow it, turn it into an ImportError or
+    abort), then raised and reported by the interpreter as the one line ``NAME: interrupted``, not a traceback
+    (docs/reliability.md); nothing changes unless that happens."""
+    try:
+        with interrupts_held():
+            yield
     except KeyboardInterrupt:
         previous = sys.excepthook
 
@@ -29,7 +56,7 @@ def interrupt_in_one_line(name: str) -> Iterator[None]:
         raise
 
 
-with interrupt_in_one_line("import rlfd"):
+with started_in_one_line("import rlfd"):
     import gymnasium
 
     from fmu.task import MAX_STEPS

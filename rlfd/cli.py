@@ -7,14 +7,19 @@ A :class:`fmu.errors.UserError` becomes one line on stderr and exit status 2 (RE
 
 from __future__ import annotations
 
-from rlfd import interrupt_in_one_line
+from rlfd import interrupts_held, started_in_one_line
 
-with interrupt_in_one_line("berth"):  # Ctrl-C while berth starts: one line too
+with started_in_one_line("berth"):  # Ctrl-C while berth starts: held, then one line
     import argparse
+    import contextlib
     import errno
     import importlib
+    import importlib.abc
+    import importlib.machinery
     import os
     import sys
+    from collections.abc import Iterator
+    from typing import Any
 
     from fmu.errors import UserError
     from rlfd.config import ConfigError
@@ -132,6 +137,42 @@ def _interrupt_on_sigterm() -> None:
         signal.signal(signal.SIGTERM, interrupt)
 
 
+# imports that Ctrl-C must not stop half way: torch's aborts the process (a KeyboardInterrupt inside pybind11,
+# 'terminate called after throwing ... error_already_set'), goes on as if nothing happened, or fails later
+# ('cannot load module more than once per process'); torch._dynamo's ends in torch's TorchExportError
+HELD_IMPORTS = ("torch", "torch._dynamo")
+
+
+class _HeldLoader(importlib.abc.Loader):
+    """A module's own loader, its code run with :func:`interrupts_held`; the module keeps its own loader."""
+
+    def __init__(self, loader: Any) -> None:
+        self.loader = loader
+
+    def create_module(self, spec: importlib.machinery.ModuleSpec) -> Any:
+        return self.loader.create_module(spec)
+
+    def exec_module(self, module: Any) -> None:
+        module.__loader__ = module.__spec__.loader = self.loader
+        with interrupts_held():
+            self.loader.exec_module(module)
+
+
+class HeldImports(importlib.abc.MetaPathFinder):
+    """Finds the modules of :data:`HELD_IMPORTS` as the other finders do and loads them with Ctrl-C held
+    (:class:`_HeldLoader`): ``berth`` installs it (docs/reliability.md)."""
+
+    def find_spec(self, name: str, path: Any = None, target: Any = None) -> importlib.machinery.ModuleSpec | None:
+        if name not in HELD_IMPORTS:
+            return None
+        for finder in sys.meta_path:
+            spec = None if finder is self or not hasattr(finder, "find_spec") else finder.find_spec(name, path, target)
+            if spec is not None and spec.loader is not None:
+                spec.loader = _HeldLoader(spec.loader)
+                return spec
+        return None
+
+
 def _actions(parser: argparse.ArgumentParser, args: argparse.Namespace) -> list[argparse.Action]:
     """The actions of the (sub)command ``args`` ran, nested subcommands (``fmu build``) included."""
     found = []
@@ -162,7 +203,8 @@ def argument_problem(parser: argparse.ArgumentParser, args: argparse.Namespace) 
 
 def main(argv: list[str] | None = None) -> int:
     try:
-        parser = build_parser()  # imports every command's module
+        with interrupts_held():
+            parser = build_parser()  # imports every command's module
         args = parser.parse_args(argv)
     except KeyboardInterrupt:
         return _interrupted("berth")
@@ -171,6 +213,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"berth {args.command}: error: {problem}", file=sys.stderr)
         return 2
     _interrupt_on_sigterm()
+    held = HeldImports()
+    sys.meta_path.insert(0, held)
     try:
         return int(args.handler(args) or 0)
     except UserError as exc:
@@ -187,6 +231,9 @@ def main(argv: list[str] | None = None) -> int:
             raise
         print(f"{args.command_name}: error: {problem}", file=sys.stderr)
         return 2
+    finally:
+        with contextlib.suppress(ValueError):  # the command has replaced sys.meta_path
+            sys.meta_path.remove(held)
 
 
 def _interrupted(name: str) -> int:

@@ -174,20 +174,21 @@ def test_an_interrupt_torch_turns_into_its_export_error_is_one_interrupted_line(
     assert list(tmp_path.iterdir()) == []
 
 
-@pytest.mark.parametrize("module", ["gymnasium", "rlfd.config"])
+@pytest.mark.parametrize("module", ["gymnasium", "numpy", "rlfd.config"])
 def test_ctrl_c_while_berth_imports_is_one_line(module: str, tmp_path: Path) -> None:
-    """Before: a traceback ending in KeyboardInterrupt when Ctrl-C came in the half second berth takes to start
-    (the imports of ``import rlfd``, then of rlfd.cli)."""
-    code = ("import runpy, sys\n"
-            "class Interrupt:  # Ctrl-C as MODULE is imported\n"
+    """Before: a traceback ending in KeyboardInterrupt, or numpy's ImportError ('PyCapsule_Import could not import
+    module "datetime"'), when Ctrl-C came in the half second berth takes to start (the imports of import rlfd,
+    then of rlfd.cli). Now Ctrl-C is held until they are done, then one line."""
+    code = ("import os, runpy, signal, sys\n"
+            "class Interrupt:  # Ctrl-C as MODULE starts to import\n"
             "    def find_spec(self, name, path=None, target=None):\n"
             f"        if name == {module!r}:\n"
-            "            raise KeyboardInterrupt\n"
+            "            os.kill(os.getpid(), signal.SIGINT)\n"
             "sys.meta_path.insert(0, Interrupt())\n"
             "sys.argv = ['berth', 'simulate', '--help']\n"
             "runpy.run_module('rlfd.cli', run_name='__main__', alter_sys=True)\n")
     done = _python(code, {}, tmp_path)
-    assert done.stderr == f"{'import rlfd' if module == 'gymnasium' else 'berth'}: interrupted\n", done.stderr[-600:]
+    assert done.stderr == f"{'berth' if module == 'rlfd.config' else 'import rlfd'}: interrupted\n", done.stderr[-600:]
     assert done.returncode == -2  # the interpreter ends as Ctrl-C does (a shell shows 130)
 
 
@@ -233,6 +234,36 @@ def test_ctrl_c_in_the_finalizer_of_an_fmu_is_not_lost(vessel_fmu_path: Path, mo
         while time.monotonic() < deadline:  # the interrupt comes again, in the main thread, once the finalizer is done
             pass
     assert not folder.exists()
+
+
+def test_ctrl_c_during_the_import_of_torch_comes_when_it_is_imported(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                                    capsys: pytest.CaptureFixture[str]) -> None:
+    """Before: Ctrl-C during ``import torch`` (the first seconds of berth train, eval, export) aborted the process
+    with SIGABRT ('terminate called after throwing an instance of pybind11::error_already_set'), was swallowed
+    (the command went on, exit 0) or came back as 'ImportError: cannot load module more than once per process'.
+    berth now holds Ctrl-C while torch imports and raises it after: here a module that is Ctrl-C'd half way."""
+    import rlfd.cli
+
+    (tmp_path / "held_module.py").write_text("import os, signal, sys\n"
+                                             "os.kill(os.getpid(), signal.SIGINT)  # Ctrl-C half way\n"
+                                             "sys.held_module_done = True\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setattr(rlfd.cli, "HELD_IMPORTS", ("held_module",), raising=False)
+
+    import rlfd.commands.plot_cmd
+
+    def command(args: object) -> int:
+        import held_module  # noqa: F401
+        return 0
+
+    monkeypatch.setattr(rlfd.commands.plot_cmd, "run", command)  # what berth plot runs
+    try:
+        assert _berth(["plot", "t.csv", "--out", str(tmp_path / "p")], capsys) == (130, "berth plot: interrupted\n")
+    except KeyboardInterrupt:
+        pytest.fail("Ctrl-C came in the middle of the import, not after it")
+    assert getattr(sys, "held_module_done", False)  # the import ran to its end
+    del sys.held_module_done
+    sys.modules.pop("held_module", None)
 
 
 def test_an_onnx_export_leaves_nothing_in_tmpdir(tmp_path: Path) -> None:
