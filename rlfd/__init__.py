@@ -13,8 +13,9 @@ from collections.abc import Iterator
 
 @contextlib.contextmanager
 def interrupts_held() -> Iterator[None]:
-    """SIGINT and SIGTERM that come during the block are held and raised as KeyboardInterrupt when it ends
-    (a signal Python does not handle, ignored or default, is left alone; so is a thread but the main one)."""
+    """SIGINT and SIGTERM that come during the block are held and delivered to their own handlers (Ctrl-C's
+    raises KeyboardInterrupt) when it ends; a signal Python does not handle (ignored, default) is left alone,
+    and so is every signal in a thread but the main one."""
     handled = [s for s in (signal.SIGINT, signal.SIGTERM) if callable(signal.getsignal(s))]
     if threading.current_thread() is not threading.main_thread() or not handled:
         yield
@@ -23,15 +24,11 @@ def interrupts_held() -> Iterator[None]:
     previous = {signum: signal.signal(signum, lambda number, frame: came.append(number)) for signum in handled}
     try:
         yield
-    except BaseException as exc:
-        if came:
-            raise KeyboardInterrupt from exc
-        raise
     finally:
         for signum, handler in previous.items():
             signal.signal(signum, handler)
-    if came:
-        raise KeyboardInterrupt
+        for signum in dict.fromkeys(came):  # each once
+            signal.raise_signal(signum)
 
 
 @contextlib.contextmanager
