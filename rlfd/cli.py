@@ -173,6 +173,39 @@ class HeldImports(importlib.abc.MetaPathFinder):
         return None
 
 
+INTERRUPT_AGAIN_AFTER = 0.01  # s: Ctrl-C that came in a finalizer is raised again this long after it
+
+
+@contextlib.contextmanager
+def _command_interrupts() -> Iterator[None]:
+    """Ctrl-C while a command runs: the imports of :data:`HELD_IMPORTS` hold it (:class:`HeldImports`), and one
+    that comes in a ``__del__`` or a finalizer the garbage collector runs (Python prints it, 'Exception ignored
+    in ...' with a traceback, and the command went on as if nothing happened) is raised again in the main
+    thread just after, from a timer thread (raised at once, it would land in the finalizer again)."""
+    import _thread
+    import threading
+
+    previous = sys.unraisablehook
+
+    def again(unraisable: Any) -> None:
+        if unraisable.exc_type is None or not issubclass(unraisable.exc_type, KeyboardInterrupt):
+            previous(unraisable)
+            return
+        timer = threading.Timer(INTERRUPT_AGAIN_AFTER, _thread.interrupt_main)
+        timer.daemon = True
+        timer.start()
+
+    held = HeldImports()
+    sys.meta_path.insert(0, held)
+    sys.unraisablehook = again
+    try:
+        yield
+    finally:
+        sys.unraisablehook = previous
+        with contextlib.suppress(ValueError):  # the command has replaced sys.meta_path
+            sys.meta_path.remove(held)
+
+
 def _actions(parser: argparse.ArgumentParser, args: argparse.Namespace) -> list[argparse.Action]:
     """The actions of the (sub)command ``args`` ran, nested subcommands (``fmu build``) included."""
     found = []
@@ -213,10 +246,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"berth {args.command}: error: {problem}", file=sys.stderr)
         return 2
     _interrupt_on_sigterm()
-    held = HeldImports()
-    sys.meta_path.insert(0, held)
     try:
-        return int(args.handler(args) or 0)
+        with _command_interrupts():
+            return int(args.handler(args) or 0)
     except UserError as exc:
         print(f"{args.command_name}: error: {message(exc)}", file=sys.stderr)
         return 2
@@ -231,9 +263,6 @@ def main(argv: list[str] | None = None) -> int:
             raise
         print(f"{args.command_name}: error: {problem}", file=sys.stderr)
         return 2
-    finally:
-        with contextlib.suppress(ValueError):  # the command has replaced sys.meta_path
-            sys.meta_path.remove(held)
 
 
 def _interrupted(name: str) -> int:

@@ -207,16 +207,18 @@ def test_ctrl_c_while_the_parser_is_built_is_one_line(monkeypatch: pytest.Monkey
         pytest.fail("KeyboardInterrupt came out of main")
 
 
-def test_ctrl_c_in_the_finalizer_of_an_fmu_is_not_lost(vessel_fmu_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_ctrl_c_in_the_finalizer_of_an_fmu_is_not_lost(vessel_fmu_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                       capsys: pytest.CaptureFixture[str]) -> None:
     """Before: Ctrl-C while the garbage collector removed an FMU's extracted files (berth export-system at about
     1.2 s) was printed as "Exception ignored in: <finalize object ...>" with its traceback, the command went on
-    to exit 0, and the folder stayed half removed in $TMPDIR."""
+    to exit 0, and the folder stayed half removed in $TMPDIR. The same for any ``__del__``."""
     import gc
 
     import fmu.fmi.instance as instance
+    import rlfd.commands.plot_cmd
 
     real = shutil.rmtree
-    calls = []
+    calls, folders = [], []
 
     def interrupted_once(path: str, *args: object, **kwargs: object) -> None:
         calls.append(path)
@@ -224,16 +226,23 @@ def test_ctrl_c_in_the_finalizer_of_an_fmu_is_not_lost(vessel_fmu_path: Path, mo
             raise KeyboardInterrupt  # Ctrl-C in the middle of the removal
         real(path, *args, **kwargs)
 
-    monkeypatch.setattr(shutil, "rmtree", interrupted_once)
-    loaded = instance.FMU(vessel_fmu_path)
-    folder = loaded.unzip_dir
-    with pytest.raises(KeyboardInterrupt):
-        del loaded
+    def command(args: object) -> int:
+        loaded = instance.FMU(vessel_fmu_path)
+        folders.append(loaded.unzip_dir)
+        del loaded  # its finalizer runs here, and Ctrl-C comes in it
         gc.collect()
         deadline = time.monotonic() + 5
-        while time.monotonic() < deadline:  # the interrupt comes again, in the main thread, once the finalizer is done
+        while time.monotonic() < deadline:  # the command goes on until the interrupt comes again
             pass
-    assert not folder.exists()
+        return 0
+
+    monkeypatch.setattr(shutil, "rmtree", interrupted_once)
+    monkeypatch.setattr(rlfd.commands.plot_cmd, "run", command)
+    try:
+        assert _berth(["plot", "t.csv", "--out", "p"], capsys) == (130, "berth plot: interrupted\n")
+    except KeyboardInterrupt:
+        pytest.fail("the interrupt came after main")
+    assert not folders[0].exists()
 
 
 def test_ctrl_c_during_the_import_of_torch_comes_when_it_is_imported(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,

@@ -4,12 +4,9 @@ and extracted once, and :class:`FMUInstanceBase`, the instance life cycle over e
 
 from __future__ import annotations
 
-import _thread
-import contextlib
 import numbers
 import shutil
 import tempfile
-import threading
 import weakref
 from collections import deque
 from collections.abc import Mapping
@@ -28,7 +25,6 @@ STATUS_NAMES = ("fmi2OK", "fmi2Warning", "fmi2Discard", "fmi2Error", "fmi2Fatal"
 
 
 _WARNING = 1
-INTERRUPT_AGAIN_AFTER = 0.01  # s: Ctrl-C that came during a finalizer is raised again this long after it
 
 
 class FMU:
@@ -115,19 +111,13 @@ def integer_value(value: Any, label: str, type_name: str = "Integer") -> int:
 
 
 def _remove_extraction(folder: str) -> None:
-    """Remove an FMU's extracted files (its finalizer). Ctrl-C during it does not stop it: an exception in a
-    finalizer the garbage collector runs is only printed (a traceback, the command went on) and it left the
-    folder half removed in $TMPDIR. The folder is removed first, then the interrupt raised again in the main
-    thread, just after the finalizer has returned (from a timer thread: raised at once, it would be raised in
-    the finalizer again)."""
+    """Remove an FMU's extracted files (its finalizer), also when Ctrl-C comes during it (it left the folder
+    half removed in $TMPDIR); the interrupt goes on after (berth raises it again: rlfd.cli)."""
     try:
         shutil.rmtree(folder, ignore_errors=True)
     except KeyboardInterrupt:
         shutil.rmtree(folder, ignore_errors=True)
-        timer = threading.Timer(INTERRUPT_AGAIN_AFTER, _thread.interrupt_main)
-        timer.daemon = True
-        with contextlib.suppress(RuntimeError):  # no new thread while the interpreter shuts down: it is ending anyway
-            timer.start()
+        raise
 
 
 def _one_line(exc: BaseException) -> str:
