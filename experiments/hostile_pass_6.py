@@ -677,11 +677,14 @@ def _fmu_whole(path: Path) -> str | None:
 
 def _interrupted(folder: Path, argv: list[str], delay: float) -> list[str]:
     """``berth argv`` interrupted (SIGINT to its group) after ``delay`` s, with TMPDIR in the case folder: one
-    line or done; no temporary in the folder or in $TMPDIR; any FMU there is whole; what was there before is as it was."""
+    line or done; no temporary in the folder or in $TMPDIR; any FMU there is whole; what was there before is as it was.
+    berth starts with SIGINT at its default: a pass run as a background job of a shell (``... &``) has SIGINT
+    ignored, which its processes inherit, and then Python never raises KeyboardInterrupt (every case held)."""
     before = h4.snapshot(folder)
     env = {**os.environ, "TMPDIR": str(folder / "tmp")}
     p = subprocess.Popen([sys.executable, "-m", "rlfd.cli", *argv], cwd=folder, stdout=subprocess.DEVNULL,
-                         stderr=subprocess.PIPE, env=env, start_new_session=True)
+                         stderr=subprocess.PIPE, env=env, start_new_session=True,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))  # see below
     time.sleep(delay)
     if p.poll() is None:
         os.killpg(p.pid, signal.SIGINT)
