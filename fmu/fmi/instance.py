@@ -112,7 +112,7 @@ def integer_value(value: Any, label: str, type_name: str = "Integer") -> int:
 
 def _remove_extraction(folder: str) -> None:
     """Remove an FMU's extracted files (its finalizer), also when Ctrl-C comes during it (it left the folder
-    half removed in $TMPDIR); the interrupt goes on after (berth raises it again: rlfd.cli)."""
+    half removed in $TMPDIR); the interrupt goes on once they are gone."""
     try:
         shutil.rmtree(folder, ignore_errors=True)
     except KeyboardInterrupt:

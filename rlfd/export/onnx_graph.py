@@ -21,7 +21,6 @@ from rlfd.export.policy import PolicyWeights, as_policy, full_provenance, govern
 TORCH_CACHE_ENV = "TORCHINDUCTOR_CACHE_DIR"  # where torch._dynamo, on import, makes its compile cache
 
 
-
 def make_torch_actor(policy: PolicyWeights) -> Any:
     """The torch ``nn.Sequential`` of a PolicyWeights (float32, eval mode)."""
     import torch
