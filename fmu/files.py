@@ -201,6 +201,28 @@ def remove_stale_temporaries(folder: str | os.PathLike, name: str = "*") -> int:
     return removed
 
 
+def remove_folder(path: str | os.PathLike) -> None:
+    """Remove the folder ``path`` and what it holds (what cannot be removed stays), also when Ctrl-C comes
+    during it: the removal is finished first, then the KeyboardInterrupt goes on (an interrupted
+    ``shutil.rmtree`` left a temporary folder half removed in $TMPDIR; docs/reliability.md)."""
+    try:
+        shutil.rmtree(path, ignore_errors=True)
+    except KeyboardInterrupt:
+        shutil.rmtree(path, ignore_errors=True)
+        raise
+
+
+@contextlib.contextmanager
+def scratch_folder(prefix: str) -> Iterator[Path]:
+    """A new temporary folder (``tempfile.mkdtemp``) for the block, removed when it ends however it ends
+    (:func:`remove_folder`; ``tempfile.TemporaryDirectory`` stops removing it at Ctrl-C)."""
+    folder = Path(tempfile.mkdtemp(prefix=prefix))
+    try:
+        yield folder
+    finally:
+        remove_folder(folder)
+
+
 class DirectoryLock:
     """An exclusive ``flock`` on ``FOLDER/.lock`` for as long as the lock is held.
 

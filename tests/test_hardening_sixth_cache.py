@@ -150,6 +150,30 @@ def test_ctrl_c_during_a_compile_leaves_no_temporary(slow_compiler: Path, tmp_pa
     assert list((tmp_path / "tmp").iterdir()) == []
 
 
+def test_ctrl_c_while_a_build_removes_its_scratch_folder_leaves_none(tmp_path: Path,
+                                                                    monkeypatch: pytest.MonkeyPatch) -> None:
+    """Before: Ctrl-C while tempfile.TemporaryDirectory removed a build's scratch folder (fmu-Vessel-XXXX, the
+    sixth pass's sigint-fmu-build-fmi3-1.8s) stopped the removal and left the folder half removed in $TMPDIR."""
+    from fmu.fmi.models import build_vessel_fmu
+
+    scratch = tmp_path / "tmp"
+    scratch.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(scratch))
+    real = shutil.rmtree
+    interrupted = []
+
+    def interrupted_once(path: object, *args: object, **kwargs: object) -> None:
+        if "fmu-Vessel-" in str(path) and not interrupted:
+            interrupted.append(path)
+            raise KeyboardInterrupt  # Ctrl-C as the removal starts
+        real(path, *args, **kwargs)
+
+    monkeypatch.setattr(shutil, "rmtree", interrupted_once)
+    with pytest.raises(KeyboardInterrupt):
+        build_vessel_fmu(tmp_path / "out", use_cache=False)
+    assert interrupted and list(scratch.iterdir()) == []
+
+
 # ---- 3. Ctrl-C that a library turns into another exception is still Ctrl-C ----------------------------------
 
 def test_an_interrupt_torch_turns_into_its_export_error_is_one_interrupted_line(

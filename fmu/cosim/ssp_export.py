@@ -26,14 +26,13 @@ from __future__ import annotations
 import contextlib
 import shutil
 import stat
-import tempfile
 import xml.etree.ElementTree as ET
 import zipfile
 from dataclasses import dataclass, replace
 from pathlib import Path
 
 from fmu.errors import UserError
-from fmu.files import atomic_outputs, check_not_an_input, child_path, new_folder
+from fmu.files import atomic_outputs, check_not_an_input, child_path, new_folder, scratch_folder
 from fmu.cosim.ssp import MASTER_ANNOTATION, NS, OSP_ANNOTATION, SystemSpec, read_system
 
 FORMATS = ("osp", "ssp")
@@ -223,7 +222,7 @@ def export_system(ssd_path: str | Path, out_dir: str | Path, fmt: str = "osp") -
     inputs = [Path(ssd_path), *(c.fmu for c in system.components)]  # the files it reads: none may be replaced
     with contextlib.ExitStack() as scratch:
         if fmt == "ssp":  # the archive runs as the system says in fmpy's simulate_ssp, with no parameter_set
-            system = with_own_starts(system, Path(scratch.enter_context(tempfile.TemporaryDirectory(prefix="berth-ssp-"))))
+            system = with_own_starts(system, Path(scratch.enter_context(scratch_folder("berth-ssp-"))))
         files, archive = _targets(system, Path(ssd_path).name, out, fmt)
         for target, fmu in [*files, *([(archive, None)] if archive is not None else [])]:
             if fmu is None or fmu.resolve() != target.resolve():  # a component's own FMU stays as it is

@@ -8,6 +8,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from fmu.environment.environment import CurrentField, empty_field_header
+from fmu.files import scratch_folder
 from fmu.fmi.build import C_DIR, build_fmu, cache_root, check_fmi_version
 from fmu.fmi.description import ModelSpec, VariableSpec
 from fmu.fmi.models import STATE_UNITS, VESSEL_UNITS, with_starts
@@ -77,8 +78,6 @@ def build_environment_fmu(out_dir: Path | None = None, *, use_cache: bool = True
     ``fmi_version``: 2 (default) or 3; ``current_field`` compiles a spatial current into it; ``starts``:
     its own start values (:func:`with_starts`; give an ``out_dir``); ``platforms`` as for
     :func:`build_vessel_fmu`."""
-    import tempfile
-
     fmi_version = check_fmi_version(fmi_version)
     assert not starts or out_dir is not None, "an environment with other start values is not the cache's"
     cache_dir = cache_root() / ("fmu3" if fmi_version == 3 else "fmu")
@@ -86,8 +85,8 @@ def build_environment_fmu(out_dir: Path | None = None, *, use_cache: bool = True
     target = (cache_dir if out_dir is None else Path(out_dir)) / name
     spec = with_starts(ENVIRONMENT_SPEC if current_field is None else _environment_spec(field=True), starts)
     header = empty_field_header() if current_field is None else current_field.c_header()
-    with tempfile.TemporaryDirectory(prefix="berthing-environment-") as scratch:
-        generated = Path(scratch) / "current_field.h"
+    with scratch_folder("berthing-environment-") as scratch:
+        generated = scratch / "current_field.h"
         generated.write_text(header)
         return build_fmu(spec, (*ENVIRONMENT_SOURCES, generated), target, use_cache=use_cache, fmi_version=fmi_version,
                          platforms=platforms)

@@ -37,7 +37,7 @@ import fmpy
 from fmpy.util import create_zip_archive
 
 from fmu.errors import UserError
-from fmu.files import atomic_output, atomic_outputs, parse_number
+from fmu.files import atomic_output, atomic_outputs, parse_number, remove_folder, scratch_folder
 from fmu.fmi.description import GENERATION_TOOL, LOG_CATEGORIES, ModelSpec, model_description_xml, variables_header, variables_source
 from fmu.fmi.fmi3 import FMI3_DEFINE, FMI3_HEADERS, build_description_xml, model_description_xml3
 from fmu.fmi.platforms import CROSS_CC_ENV, NATIVE, WIN64, Platform, dll_problem, find_cross_compiler, note_skipped, resolve_platforms
@@ -213,7 +213,7 @@ class _Compile:
                                             errors="replace",  # any bytes a compiler says
                                             start_new_session=True, env={**os.environ, "TMPDIR": str(self.scratch)})
         except BaseException:
-            shutil.rmtree(self.scratch, ignore_errors=True)
+            remove_folder(self.scratch)
             raise
 
     def stop(self) -> None:
@@ -245,14 +245,10 @@ class _Compile:
     def _clean(self) -> None:
         """Remove the temporary folder; again while a killed child of the group still ends (and writes)."""
         for _ in range(CLEAN_ATTEMPTS):
-            try:
-                shutil.rmtree(self.scratch)
+            remove_folder(self.scratch)
+            if not self.scratch.exists():
                 return
-            except FileNotFoundError:
-                return
-            except OSError:  # a file made while the folder was emptied
-                time.sleep(0.05)
-        shutil.rmtree(self.scratch, ignore_errors=True)
+            time.sleep(0.05)  # a file made while the folder was emptied
 
 
 def compile_library(compiler: str, source_dir: Path, c_files: Sequence[str], library: Path, identifier: str,
@@ -291,8 +287,8 @@ def cached_library(name: str, source: Path, identifier: str, flags: Sequence[str
         except OSError:  # an entry that cannot be written or does not load: built as without a cache
             pass
     try:
-        with tempfile.TemporaryDirectory(prefix=f"usv-berthing-{name}-") as scratch:
-            library = Path(scratch) / file_name
+        with scratch_folder(f"usv-berthing-{name}-") as scratch:
+            library = scratch / file_name
             build(library)
             return ctypes.CDLL(str(library))  # loaded, it outlives its file
     except OSError as exc:
@@ -356,8 +352,8 @@ def _write_fmu(spec: ModelSpec, files: Mapping[str, bytes], guid: str, target: P
     """Compile for each of ``platforms`` and zip into ``target`` (in a scratch directory next to nothing else)."""
     c_files = sorted(n for n in files if n.endswith(".c")) + ["variables.c"]
     compiler = find_compiler() if NATIVE in platforms else ""
-    with tempfile.TemporaryDirectory(prefix=f"fmu-{spec.model_identifier}-") as scratch:
-        root = Path(scratch) / "fmu"
+    with scratch_folder(f"fmu-{spec.model_identifier}-") as scratch:
+        root = scratch / "fmu"
         source_dir = root / "sources"
         source_dir.mkdir(parents=True)
         for platform in platforms:
@@ -451,8 +447,8 @@ def _library_problem(binary: bytes, build: Build) -> str | None:
 
     instantiate = build.instantiate
     name = build.binary.rsplit("/", 1)[-1]
-    with tempfile.TemporaryDirectory(prefix="fmu-check-") as scratch:
-        library = Path(scratch) / name
+    with scratch_folder("fmu-check-") as scratch:
+        library = scratch / name
         library.write_bytes(binary)
         try:
             loaded = ctypes.CDLL(str(library), mode=os.RTLD_LOCAL | os.RTLD_NOW)
@@ -556,8 +552,8 @@ def _build_cached(spec: ModelSpec, files: Mapping[str, bytes], build: Build, key
                     cached.unlink(missing_ok=True)
                     raise UserError(f"{cached}: the cached build of {spec.model_identifier} is damaged ({exc}): "
                                     "removed it, run again to rebuild") from None
-        with tempfile.TemporaryDirectory(prefix=f"fmu-{spec.model_identifier}-") as scratch:
-            fresh = Path(scratch) / out_path.name
+        with scratch_folder(f"fmu-{spec.model_identifier}-") as scratch:
+            fresh = scratch / out_path.name
             _fresh_build(spec, files, build, fresh)
             return _hand_out(fresh, out_path, build)
     except _BrokenFMU as exc:  # a checked build changed on its way out: not expected

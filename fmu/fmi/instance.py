@@ -5,7 +5,6 @@ and extracted once, and :class:`FMUInstanceBase`, the instance life cycle over e
 from __future__ import annotations
 
 import numbers
-import shutil
 import tempfile
 import weakref
 from collections import deque
@@ -19,6 +18,7 @@ import numpy as np
 from fmpy import extract, platform, platform_tuple, read_model_description, sharedLibraryExtension
 
 from fmu.errors import FMUError, UserError
+from fmu.files import remove_folder
 
 
 STATUS_NAMES = ("fmi2OK", "fmi2Warning", "fmi2Discard", "fmi2Error", "fmi2Fatal", "fmi2Pending")
@@ -35,7 +35,7 @@ class FMU:
         if not self.path.is_file():
             raise UserError(f"{self.path}: no such FMU file")
         unzip_dir = tempfile.mkdtemp(prefix="usv-berthing-fmu-")
-        self._cleanup = weakref.finalize(self, _remove_extraction, unzip_dir)  # at exit too (Ctrl-C)
+        self._cleanup = weakref.finalize(self, remove_folder, unzip_dir)  # at exit too, and Ctrl-C does not stop it
         try:  # the archive is read once: the model description is that of the binaries extracted with it, even
             # when the file is replaced meanwhile (another process handing out another build to the same path)
             self.unzip_dir = Path(extract(str(self.path), unzipdir=unzip_dir))
@@ -108,16 +108,6 @@ def integer_value(value: Any, label: str, type_name: str = "Integer") -> int:
     if not low <= whole <= high:
         raise UserError(f"{label} is {type_name} (32 bits): {whole} is outside [{low}, {high}]")
     return whole
-
-
-def _remove_extraction(folder: str) -> None:
-    """Remove an FMU's extracted files (its finalizer), also when Ctrl-C comes during it (it left the folder
-    half removed in $TMPDIR); the interrupt goes on once they are gone."""
-    try:
-        shutil.rmtree(folder, ignore_errors=True)
-    except KeyboardInterrupt:
-        shutil.rmtree(folder, ignore_errors=True)
-        raise
 
 
 def _one_line(exc: BaseException) -> str:

@@ -19,7 +19,6 @@ import re
 import shutil
 import subprocess
 import sys
-import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,6 +26,7 @@ from pathlib import Path
 import fmpy
 
 from fmu.errors import UserError
+from fmu.files import scratch_folder
 
 CROSS_CC_ENV = "CC_WIN64"
 MINGW_PREFIX = "x86_64-w64-mingw32-"
@@ -130,8 +130,8 @@ def dll_problem(binary: bytes, name: str, function: str) -> str | None:
     objdump = _objdump()
     if objdump is None:
         return f"its binary {name} cannot be checked: {MINGW_PREFIX}objdump not found"
-    with tempfile.TemporaryDirectory(prefix="fmu-check-") as scratch:
-        library = Path(scratch) / name
+    with scratch_folder("fmu-check-") as scratch:
+        library = scratch / name
         library.write_bytes(binary)
         result = subprocess.run([objdump, "-p", str(library)], capture_output=True, text=True)
     dump = result.stdout

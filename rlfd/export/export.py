@@ -43,7 +43,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from collections.abc import Mapping, Sequence
 from dataclasses import replace
 from pathlib import Path
@@ -52,6 +51,7 @@ from typing import Any
 import numpy as np
 
 from fmu.errors import UserError
+from fmu.files import scratch_folder
 from fmu.fmi.annotations import PROVENANCE
 from fmu.fmi.build import C_DIR, build_fmu
 from fmu.fmi.platforms import note_skipped, resolve_platforms
@@ -231,8 +231,8 @@ def actor_to_fmu(actor: Any, task: BerthTask, out_path: str | os.PathLike,
         raise UserError("the governor's estimate needs the governor (a yaw-rate cap)", field="governor_estimate")
     info = full_provenance(policy, provenance, feedthrough, governor, governor_estimate, task.observe_drift)
     spec = controller_spec(info)
-    with tempfile.TemporaryDirectory(prefix="berthing-controller-") as scratch:
-        header = Path(scratch) / WEIGHTS_HEADER
+    with scratch_folder("berthing-controller-") as scratch:
+        header = scratch / WEIGHTS_HEADER
         header.write_text(weights_header(policy, task, info["weights_sha256"], feedthrough, governor is not None,
                                          governor_estimate))
         with _atomic_output(out_path, ".fmu") as partial:

@@ -7,12 +7,12 @@ from __future__ import annotations
 import contextlib
 import json
 import os
-import tempfile
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
 from fmu.errors import UserError
+from fmu.files import scratch_folder
 from fmu.task import DRIFT_DIM, OBS_BOUND, BerthTask, observation_constants
 from fmu.vessel import ACTION_NAMES, STATE_NAMES
 from rlfd.export.output import _atomic_output
@@ -105,8 +105,8 @@ def _torch_cache_of_its_own() -> Iterator[None]:
     if TORCH_CACHE_ENV in os.environ:
         yield
         return
-    with tempfile.TemporaryDirectory(prefix="usv-berthing-torch-") as folder:
-        os.environ[TORCH_CACHE_ENV] = folder
+    with scratch_folder("usv-berthing-torch-") as folder:
+        os.environ[TORCH_CACHE_ENV] = str(folder)
         try:
             yield
         finally:
