@@ -245,6 +245,7 @@ def export_system(ssd_path: str | Path, out_dir: str | Path, fmt: str = "osp") -
                     with zipfile.ZipFile(stage(archive), "w", zipfile.ZIP_DEFLATED) as zf:
                         for target, partial in staged:
                             _archive(zf, partial, target.name)
+                scratch.close()  # the scratch goes before the renames: Ctrl-C in its removal leaves DIR as it was
         except OSError as exc:
             raise UserError(f"{out}: cannot write ({exc.strerror or exc})", field="out") from None
     return [target for target, _ in files] + ([archive] if archive is not None else [])

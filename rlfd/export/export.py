@@ -231,13 +231,13 @@ def actor_to_fmu(actor: Any, task: BerthTask, out_path: str | os.PathLike,
         raise UserError("the governor's estimate needs the governor (a yaw-rate cap)", field="governor_estimate")
     info = full_provenance(policy, provenance, feedthrough, governor, governor_estimate, task.observe_drift)
     spec = controller_spec(info)
-    with scratch_folder("berthing-controller-") as scratch:
+    # the scratch goes before the rename: Ctrl-C in its removal leaves the output as it was
+    with _atomic_output(out_path, ".fmu") as partial, scratch_folder("berthing-controller-") as scratch:
         header = scratch / WEIGHTS_HEADER
         header.write_text(weights_header(policy, task, info["weights_sha256"], feedthrough, governor is not None,
                                          governor_estimate))
-        with _atomic_output(out_path, ".fmu") as partial:
-            build_fmu(spec, (*CONTROLLER_SOURCES, header), partial, use_cache=use_cache, fmi_version=fmi_version,
-                      platforms=selection.names)
+        build_fmu(spec, (*CONTROLLER_SOURCES, header), partial, use_cache=use_cache, fmi_version=fmi_version,
+                  platforms=selection.names)
     note_skipped(selection, spec.model_identifier)  # once the FMU is written (an error is the only line)
     return Path(out_path)
 
