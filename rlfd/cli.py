@@ -7,15 +7,23 @@ A :class:`fmu.errors.UserError` becomes one line on stderr and exit status 2 (RE
 
 from __future__ import annotations
 
-import argparse
-import errno
-import importlib
-import os
-import sys
+from rlfd import interrupts_held, started_in_one_line
 
-from fmu.errors import UserError, one_line
-from rlfd.config import ConfigError
-from rlfd.stdio import StdoutError, interrupt_on_signals, standard_streams
+with started_in_one_line("berth"):  # Ctrl-C while berth starts: held, then one line
+    import argparse
+    import contextlib
+    import errno
+    import importlib
+    import importlib.abc
+    import importlib.machinery
+    import os
+    import sys
+    from collections.abc import Iterator
+    from typing import Any
+
+    from fmu.errors import UserError, one_line
+    from rlfd.config import ConfigError
+    from rlfd.stdio import StdoutError, interrupt_on_signals, standard_streams
 
 # OSErrors that are the user's system, not a bug of ours, wherever they come from (a scratch folder in $TMPDIR
 # too): one line (docs/reliability.md). Only a name the user gave can be too long for the system.
@@ -117,6 +125,75 @@ def message(exc: UserError) -> str:
     return f"{flag(exc.field)}: {exc}" if exc.field else str(exc)
 
 
+# imports that Ctrl-C must not stop half way: torch's aborts the process (a KeyboardInterrupt inside pybind11,
+# 'terminate called after throwing ... error_already_set'), goes on as if nothing happened, or fails later
+# ('cannot load module more than once per process'); torch._dynamo's ends in torch's TorchExportError
+HELD_IMPORTS = ("torch", "torch._dynamo")
+
+
+class _HeldLoader(importlib.abc.Loader):
+    """A module's own loader, its code run with :func:`interrupts_held`; the module keeps its own loader."""
+
+    def __init__(self, loader: Any) -> None:
+        self.loader = loader
+
+    def create_module(self, spec: importlib.machinery.ModuleSpec) -> Any:
+        return self.loader.create_module(spec)
+
+    def exec_module(self, module: Any) -> None:
+        module.__loader__ = module.__spec__.loader = self.loader
+        with interrupts_held():
+            self.loader.exec_module(module)
+
+
+class HeldImports(importlib.abc.MetaPathFinder):
+    """Finds the modules of :data:`HELD_IMPORTS` as the other finders do and loads them with Ctrl-C held
+    (:class:`_HeldLoader`): ``berth`` installs it (docs/reliability.md)."""
+
+    def find_spec(self, name: str, path: Any = None, target: Any = None) -> importlib.machinery.ModuleSpec | None:
+        if name not in HELD_IMPORTS:
+            return None
+        for finder in sys.meta_path:
+            spec = None if finder is self or not hasattr(finder, "find_spec") else finder.find_spec(name, path, target)
+            if spec is not None and spec.loader is not None:
+                spec.loader = _HeldLoader(spec.loader)
+                return spec
+        return None
+
+
+INTERRUPT_AGAIN_AFTER = 0.01  # s: Ctrl-C that came in a finalizer is raised again this long after it
+
+
+@contextlib.contextmanager
+def _command_interrupts() -> Iterator[None]:
+    """Ctrl-C while a command runs: the imports of :data:`HELD_IMPORTS` hold it (:class:`HeldImports`), and one
+    that comes in a ``__del__`` or a finalizer the garbage collector runs (Python prints it, 'Exception ignored
+    in ...' with a traceback, and the command went on as if nothing happened) is raised again in the main
+    thread just after, from a timer thread (raised at once, it would land in the finalizer again)."""
+    import _thread
+    import threading
+
+    previous = sys.unraisablehook
+
+    def again(unraisable: Any) -> None:
+        if unraisable.exc_type is None or not issubclass(unraisable.exc_type, KeyboardInterrupt):
+            previous(unraisable)
+            return
+        timer = threading.Timer(INTERRUPT_AGAIN_AFTER, _thread.interrupt_main)
+        timer.daemon = True
+        timer.start()
+
+    held = HeldImports()
+    sys.meta_path.insert(0, held)
+    sys.unraisablehook = again
+    try:
+        yield
+    finally:
+        sys.unraisablehook = previous
+        with contextlib.suppress(ValueError):  # the command has replaced sys.meta_path
+            sys.meta_path.remove(held)
+
+
 def _actions(parser: argparse.ArgumentParser, args: argparse.Namespace) -> list[argparse.Action]:
     """The actions of the (sub)command ``args`` ran, nested subcommands (``fmu build``) included."""
     found = []
@@ -157,35 +234,66 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _main(argv: list[str] | None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        with interrupts_held():
+            parser = build_parser()  # imports every command's module
+        args = parser.parse_args(argv)
+    except KeyboardInterrupt:
+        return _interrupted("berth")
     problem = argument_problem(parser, args)
     if problem is not None:
         return _failed(f"berth {args.command}", problem)
     interrupt_on_signals()
     try:
-        status = int(args.handler(args) or 0)
-        sys.stdout.flush()  # the result reaches stdout here, where its failure is reported, not at the exit
+        with _command_interrupts():
+            status = int(args.handler(args) or 0)
+            sys.stdout.flush()  # the result reaches stdout here, where its failure is reported, not at the exit
         return status
     except StdoutError as exc:  # the outputs are written; their path or result could not be printed
         return _failed(args.command_name, f"cannot write to stdout: {exc.strerror}", 1)
     except UserError as exc:
         return _failed(args.command_name, message(exc))
-    except KeyboardInterrupt:
-        print(f"{args.command_name}: interrupted", file=sys.stderr)
-        return 130
     except BrokenPipeError:  # the reader left (``berth sweep ... --status DIR | head``): not an error of ours
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # so that the exit's flush stays quiet
         return 141  # 128 + SIGPIPE, what a shell reports for a command whose reader left
-    except OSError as exc:
-        if exc.errno not in DISK_ERRORS:
+    except (KeyboardInterrupt, Exception) as exc:
+        if interrupted(exc):
+            return _interrupted(args.command_name)
+        problem = system_problem(exc)
+        if problem is None:
             raise
-        return _failed(args.command_name, f"{exc.filename or 'a scratch file'}: {DISK_ERRORS[exc.errno]}")
-    except RuntimeError as exc:
-        path = symlink_loop(exc)
-        if path is None:
-            raise
-        return _failed(args.command_name, f"{path}: {DISK_ERRORS[errno.ELOOP]}")
+        return _failed(args.command_name, problem)
+
+
+def _interrupted(name: str) -> int:
+    print(f"{name}: interrupted", file=sys.stderr)
+    return 130  # 128 + SIGINT, as a shell reports a command Ctrl-C ended
+
+
+def interrupted(exc: BaseException) -> bool:
+    """Ctrl-C (or SIGTERM) is where ``exc`` comes from: a KeyboardInterrupt among its causes and contexts. A
+    library may raise another exception while the interrupt passes through it (torch's ONNX exporter, whose
+    ``except torch._dynamo.exc.UserError`` fails on the module whose import the interrupt stopped: an
+    AttributeError, wrapped in its TorchExportError)."""
+    pending, seen = [exc], set()
+    while pending:
+        current = pending.pop()
+        if isinstance(current, KeyboardInterrupt):
+            return True
+        if id(current) not in seen:
+            seen.add(id(current))
+            pending += [e for e in (current.__cause__, current.__context__) if e is not None]
+    return False
+
+
+def system_problem(exc: Exception) -> str | None:
+    """``FILE: why`` for an error that is the user's system, not a bug of ours (:data:`DISK_ERRORS`,
+    Path.resolve()'s symbolic-link loop); None for any other."""
+    if isinstance(exc, OSError) and exc.errno in DISK_ERRORS:
+        return f"{exc.filename or 'a scratch file'}: {DISK_ERRORS[exc.errno]}"
+    path = symlink_loop(exc) if isinstance(exc, RuntimeError) else None
+    return None if path is None else f"{path}: {DISK_ERRORS[errno.ELOOP]}"
+
 
 if __name__ == "__main__":
     sys.exit(main())

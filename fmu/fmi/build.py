@@ -28,15 +28,16 @@ import uuid
 import xml.etree.ElementTree as ET
 import zipfile
 import zlib
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import fmpy
 from fmpy.util import create_zip_archive
 
 from fmu.errors import UserError
-from fmu.files import atomic_output, parse_number
+from fmu.files import atomic_output, atomic_outputs, parse_number, remove_folder, scratch_folder
 from fmu.fmi.description import GENERATION_TOOL, LOG_CATEGORIES, ModelSpec, model_description_xml, variables_header, variables_source
 from fmu.fmi.fmi3 import FMI3_DEFINE, FMI3_HEADERS, build_description_xml, model_description_xml3
 from fmu.fmi.platforms import CROSS_CC_ENV, NATIVE, WIN64, Platform, dll_problem, find_cross_compiler, note_skipped, resolve_platforms
@@ -57,6 +58,7 @@ LIBS = ("-lm",)
 CACHE_ENV = "USV_BERTHING_CACHE"
 COMPILE_TIMEOUT = 300.0  # s: one compile (an FMU, MPBE's rollout) takes about a second; a hung compiler ends here
 COMPILE_TIMEOUT_ENV = "USV_BERTHING_CC_TIMEOUT"  # seconds, instead of COMPILE_TIMEOUT
+CLEAN_ATTEMPTS = 20  # tries (50 ms apart) to remove a stopped compiler's temporary folder
 
 
 # ---------------------------------------------------------------- generated text
@@ -71,6 +73,17 @@ def cache_root() -> Path:
         return Path(os.environ[CACHE_ENV])
     base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
     return Path(base) / "usv-berthing"
+
+
+def cache_folder(kind: str) -> Path | None:
+    """``cache_root()/kind``, made if missing; None when it cannot be (a file in its way, a read-only or
+    missing parent such as ``/proc``): the caller builds without the cache (docs/reliability.md)."""
+    folder = cache_root() / kind
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError:
+        return None
+    return folder
 
 
 def find_compiler() -> str:
@@ -188,36 +201,54 @@ def compile_timeout() -> float:
     return seconds
 
 
-def _start_compile(command: Sequence[str]) -> subprocess.Popen:
-    """The compiler running ``command`` in a process group of its own (its cc1 and as stop with it)."""
-    return subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, errors="replace",
-                            start_new_session=True)  # any bytes a compiler says
+class _Compile:
+    """One compiler run in a process group of its own (its cc1 and as stop with it) and with a temporary
+    folder of its own as its ``$TMPDIR``, removed when the run ends however it ends: a compiler stopped
+    by a timeout or Ctrl-C (SIGKILL, it cannot clean up) leaves none of its temporaries behind."""
 
+    def __init__(self, command: Sequence[str]) -> None:
+        self.scratch = Path(tempfile.mkdtemp(prefix="usv-berthing-cc-"))
+        try:
+            self.process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                                            errors="replace",  # any bytes a compiler says
+                                            start_new_session=True, env={**os.environ, "TMPDIR": str(self.scratch)})
+        except BaseException:
+            remove_folder(self.scratch)
+            raise
 
-def _stop_compile(process: subprocess.Popen) -> None:
-    """Kill a compile's whole process group and reap it."""
-    try:
-        os.killpg(process.pid, signal.SIGKILL)
-    except (AttributeError, OSError):  # no process groups (Windows), or it has just ended
-        process.kill()
-    process.wait()
-    if process.stderr is not None:
-        process.stderr.close()
+    def stop(self) -> None:
+        """Kill the compile's whole process group, reap it and remove its temporaries."""
+        try:
+            os.killpg(self.process.pid, signal.SIGKILL)
+        except (AttributeError, OSError):  # no process groups (Windows), or it has just ended
+            self.process.kill()
+        self.process.wait()
+        if self.process.stderr is not None:
+            self.process.stderr.close()
+        self._clean()
 
+    def finish(self, compiler: str, identifier: str, deadline: float) -> None:
+        """Wait for the compile until ``deadline`` (time.monotonic()) and check it (:func:`_check_compiled`); a
+        compiler still running then is stopped and one UserError line naming it; Ctrl-C stops it too."""
+        try:
+            stderr = self.process.communicate(timeout=max(0.0, deadline - time.monotonic()))[1]
+        except subprocess.TimeoutExpired:
+            self.stop()
+            raise UserError(f"C compiler {compiler} did not finish {identifier} within {compile_timeout():g} s "
+                            f"(stopped; ${COMPILE_TIMEOUT_ENV} sets the limit)") from None
+        except BaseException:
+            self.stop()
+            raise
+        self._clean()
+        _check_compiled(self.process.returncode, stderr, compiler, identifier)
 
-def _finish_compile(process: subprocess.Popen, compiler: str, identifier: str, deadline: float) -> None:
-    """Wait for a compile until ``deadline`` (time.monotonic()) and check it (:func:`_check_compiled`); a
-    compiler still running then is stopped and one UserError line naming it; Ctrl-C stops it too."""
-    try:
-        stderr = process.communicate(timeout=max(0.0, deadline - time.monotonic()))[1]
-    except subprocess.TimeoutExpired:
-        _stop_compile(process)
-        raise UserError(f"C compiler {compiler} did not finish {identifier} within {compile_timeout():g} s "
-                        f"(stopped; ${COMPILE_TIMEOUT_ENV} sets the limit)") from None
-    except BaseException:
-        _stop_compile(process)
-        raise
-    _check_compiled(process.returncode, stderr, compiler, identifier)
+    def _clean(self) -> None:
+        """Remove the temporary folder; again while a killed child of the group still ends (and writes)."""
+        for _ in range(CLEAN_ATTEMPTS):
+            remove_folder(self.scratch)
+            if not self.scratch.exists():
+                return
+            time.sleep(0.05)  # a file made while the folder was emptied
 
 
 def compile_library(compiler: str, source_dir: Path, c_files: Sequence[str], library: Path, identifier: str,
@@ -227,24 +258,70 @@ def compile_library(compiler: str, source_dir: Path, c_files: Sequence[str], lib
     :func:`compile_timeout`, is one UserError line naming ``identifier`` and the compiler's first error
     (or the compiler). Used for the FMUs and for MPBE's C rollout."""
     deadline = time.monotonic() + compile_timeout()
-    _finish_compile(_start_compile(_compile_command(compiler, source_dir, c_files, library, defines)), compiler,
-                    identifier, deadline)
+    _Compile(_compile_command(compiler, source_dir, c_files, library, defines)).finish(compiler, identifier, deadline)
 
 
-def cached_library(name: str, source: Path, identifier: str, flags: Sequence[str] = (), headers: Sequence[Path] = ()) -> Path:
-    """The shared library of the one C file ``source`` (:func:`compile_library` with the extra ``flags``), built
-    on first use and cached as ``cache_root()/kernels/<name>-<hash>.so`` by a hash of the source, its
-    ``headers``, the compiler and every flag; written atomically. Used for MPBE's C rollout and the critics'
+def cached_library(name: str, source: Path, identifier: str, flags: Sequence[str] = (), headers: Sequence[Path] = ()) -> Any:
+    """The shared library of the one C file ``source`` (:func:`compile_library` with the extra ``flags``), loaded
+    with ctypes: built on first use and cached as ``cache_root()/kernels/<name>-<hash>.so`` by a hash of the
+    source, its ``headers``, the compiler and every flag, its SHA-256 beside it (``<name>-<hash>.so.sha256``),
+    both written atomically and never in place. An entry is loaded only when its bytes have that digest (a
+    truncated library ends a process in ``dlopen`` with SIGBUS): a damaged or missing one is built again. A
+    cache that cannot be used (a file in its way, read-only) is left as it is: the library is built in a
+    temporary folder and loaded from there (docs/reliability.md). Used for MPBE's C rollout and the critics'
     output layer (rlfd.networks.output_layer)."""
+    import ctypes
+
     compiler = find_compiler()
     sources = source.read_bytes() + b"".join(h.read_bytes() for h in headers)
     key = hashlib.sha256(sources + " ".join((compiler, *c_flags(), *flags, *LIBS)).encode()).hexdigest()[:20]
-    path = cache_root() / "kernels" / f"{name}-{key}.so"
-    if not path.is_file():  # the FMUs' compile step (its flags, its one-line error), renamed into place when done
-        path.parent.mkdir(parents=True, exist_ok=True)
-        with atomic_output(path) as partial:
-            compile_library(compiler, source.parent, [source.name], partial, identifier, flags)
-    return path
+    file_name = f"{name}-{key}.so"
+
+    def build(library: Path) -> None:
+        compile_library(compiler, source.parent, [source.name], library, identifier, flags)
+
+    folder = cache_folder("kernels")
+    if folder is not None:
+        try:
+            return ctypes.CDLL(str(_cached_entry(folder / file_name, build)))
+        except OSError:  # an entry that cannot be written or does not load: built as without a cache
+            pass
+    try:
+        with scratch_folder(f"usv-berthing-{name}-") as scratch:
+            library = scratch / file_name
+            build(library)
+            return ctypes.CDLL(str(library))  # loaded, it outlives its file
+    except OSError as exc:
+        raise UserError(f"{identifier}: cannot be built and loaded in the cache {cache_root()} nor in a temporary "
+                        f"folder ({' '.join(str(exc).split())})") from None
+
+
+def _digest_path(library: Path) -> Path:
+    return library.with_name(library.name + ".sha256")
+
+
+def _file_digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()  # a kernel is some 20 KB
+
+
+def _intact(library: Path) -> bool:
+    """The cached ``library`` is a file whose bytes have the digest recorded beside it when it was built."""
+    try:
+        return library.is_file() and _digest_path(library).read_text(encoding="ascii").strip() == _file_digest(library)
+    except (OSError, UnicodeDecodeError):
+        return False
+
+
+def _cached_entry(library: Path, build: Callable[[Path], None]) -> Path:
+    """``library`` in the cache, built by ``build(path)`` with its digest beside it unless it is intact
+    (:func:`_intact`); both are written whole (fsynced, renamed over what was there). OSError: the cache
+    cannot be written."""
+    if not _intact(library):
+        with atomic_outputs() as stage:
+            partial, digest = stage(library), stage(_digest_path(library))
+            build(partial)
+            digest.write_text(_file_digest(partial) + "\n", encoding="ascii")
+    return library
 
 
 @contextlib.contextmanager
@@ -252,19 +329,21 @@ def _cross_compiles(jobs: Sequence[tuple[str, list[str], str]]) -> Iterator[None
     """Run the cross compiles ``jobs`` (compiler, command, identifier) while the block runs (the native
     compile, on another core) and check them after it; if the block fails they are stopped."""
     deadline = time.monotonic() + compile_timeout()
-    running = [(compiler, _start_compile(command), name) for compiler, command, name in jobs]
+    running: list[tuple[str, _Compile, str]] = []
     try:
+        for compiler, command, name in jobs:
+            running.append((compiler, _Compile(command), name))
         yield
     except BaseException:
-        for _, process, _ in running:
-            _stop_compile(process)
+        for _, compile_, _ in running:
+            compile_.stop()
         raise
-    for i, (compiler, process, name) in enumerate(running):
+    for i, (compiler, compile_, name) in enumerate(running):
         try:
-            _finish_compile(process, compiler, name, deadline)
+            compile_.finish(compiler, name, deadline)
         except BaseException:
             for _, later, _ in running[i + 1:]:
-                _stop_compile(later)
+                later.stop()
             raise
 
 
@@ -273,8 +352,8 @@ def _write_fmu(spec: ModelSpec, files: Mapping[str, bytes], guid: str, target: P
     """Compile for each of ``platforms`` and zip into ``target`` (in a scratch directory next to nothing else)."""
     c_files = sorted(n for n in files if n.endswith(".c")) + ["variables.c"]
     compiler = find_compiler() if NATIVE in platforms else ""
-    with tempfile.TemporaryDirectory(prefix=f"fmu-{spec.model_identifier}-") as scratch:
-        root = Path(scratch) / "fmu"
+    with scratch_folder(f"fmu-{spec.model_identifier}-") as scratch:
+        root = scratch / "fmu"
         source_dir = root / "sources"
         source_dir.mkdir(parents=True)
         for platform in platforms:
@@ -368,8 +447,8 @@ def _library_problem(binary: bytes, build: Build) -> str | None:
 
     instantiate = build.instantiate
     name = build.binary.rsplit("/", 1)[-1]
-    with tempfile.TemporaryDirectory(prefix="fmu-check-") as scratch:
-        library = Path(scratch) / name
+    with scratch_folder("fmu-check-") as scratch:
+        library = scratch / name
         library.write_bytes(binary)
         try:
             loaded = ctypes.CDLL(str(library), mode=os.RTLD_LOCAL | os.RTLD_NOW)
@@ -457,15 +536,15 @@ def _build_cached(spec: ModelSpec, files: Mapping[str, bytes], build: Build, key
     """:func:`build_fmu` once the build is known: from the cache (filled first if need be) or afresh."""
     fmi_version = build.fmi_version
     suffix = "-fmi3" if fmi_version == 3 else ""
-    cached = cache_root() / "fmu" / f"{spec.model_identifier}{suffix}-{key[:20]}.fmu"
+    folder = cache_folder("fmu") if use_cache else None
     try:
-        if use_cache:
+        if folder is not None:
+            cached = folder / f"{spec.model_identifier}{suffix}-{key[:20]}.fmu"
             try:
                 if not cached.is_file():
-                    cached.parent.mkdir(parents=True, exist_ok=True)
                     _fresh_build(spec, files, build, cached)
-            except PermissionError:
-                pass  # unwritable cache: build without it
+            except OSError:
+                pass  # a cache that cannot be written (read-only, full, a folder in the way): build without it
             else:
                 try:
                     return _hand_out(cached, out_path, build)
@@ -473,8 +552,8 @@ def _build_cached(spec: ModelSpec, files: Mapping[str, bytes], build: Build, key
                     cached.unlink(missing_ok=True)
                     raise UserError(f"{cached}: the cached build of {spec.model_identifier} is damaged ({exc}): "
                                     "removed it, run again to rebuild") from None
-        with tempfile.TemporaryDirectory(prefix=f"fmu-{spec.model_identifier}-") as scratch:
-            fresh = Path(scratch) / out_path.name
+        with scratch_folder(f"fmu-{spec.model_identifier}-") as scratch:
+            fresh = scratch / out_path.name
             _fresh_build(spec, files, build, fresh)
             return _hand_out(fresh, out_path, build)
     except _BrokenFMU as exc:  # a checked build changed on its way out: not expected
