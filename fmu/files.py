@@ -291,10 +291,10 @@ def remove_folder(path: str | os.PathLike) -> None:
 
 
 @contextlib.contextmanager
-def scratch_folder(prefix: str) -> Iterator[Path]:
-    """A new temporary folder (``tempfile.mkdtemp``) for the block, removed when it ends however it ends
-    (:func:`remove_folder`; ``tempfile.TemporaryDirectory`` stops removing it at Ctrl-C)."""
-    folder = Path(tempfile.mkdtemp(prefix=prefix))
+def scratch_folder(prefix: str = "berth-", dir: str | os.PathLike | None = None, suffix: str = "") -> Iterator[Path]:
+    """A new temporary folder (``tempfile.mkdtemp``: in ``dir``, default $TMPDIR) for the block, removed when
+    it ends however it ends (:func:`remove_folder`; ``tempfile.TemporaryDirectory`` stops removing it at Ctrl-C)."""
+    folder = Path(tempfile.mkdtemp(prefix=prefix, dir=dir, suffix=suffix))
     try:
         yield folder
     finally:

@@ -25,7 +25,6 @@ import json
 import os
 import re
 import sys
-import tempfile
 import zipfile
 import zlib
 from collections.abc import Iterator
@@ -39,7 +38,7 @@ import torch
 
 from fmu.arrays import real_array
 from fmu.errors import UserError
-from fmu.files import TEMP_SUFFIX, atomic_output, new_folder, temporary_prefix
+from fmu.files import TEMP_SUFFIX, atomic_output, new_folder, scratch_folder, temporary_prefix
 from fmu.harbor.harbor import paper_harbor
 from fmu.vessel import PAPER_HULL, PAPER_VESSEL
 from rlfd.algos import make_learner
@@ -180,7 +179,7 @@ class Model:
         _check_save_target(path)
         try:
             with new_folder(path if path.suffix != ".zip" else path.parent), \
-                    tempfile.TemporaryDirectory(dir=path.parent, prefix=temporary_prefix(path), suffix=TEMP_SUFFIX) as scratch:
+                    scratch_folder(temporary_prefix(path), dir=path.parent, suffix=TEMP_SUFFIX) as scratch:
                 run = self._write_run(Path(scratch))  # whole, beside its target, before anything is renamed
                 members = sorted(p for p in run.rglob("*") if p.is_file())
                 if path.suffix != ".zip":
@@ -362,7 +361,7 @@ def _run_folder(path: Path) -> Iterator[Path]:
         return
     if not path.is_file():
         raise UserError(f"{path}: no such file")
-    with tempfile.TemporaryDirectory() as scratch:
+    with scratch_folder("berth-model-") as scratch:
         try:
             with zipfile.ZipFile(path) as archive:
                 members = archive.infolist()

@@ -15,7 +15,6 @@ from __future__ import annotations
 import io
 import math
 import os
-import tempfile
 from collections.abc import Iterable
 from pathlib import Path
 
@@ -25,7 +24,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Polygon as PolygonPatch
 
 from fmu.errors import UserError
-from fmu.files import check_output_file, check_suffix
+from fmu.files import check_output_file, check_suffix, scratch_folder
 from fmu.trajectory import Trajectory
 from visualization.layout import bounds, hull_of, layout_of
 from visualization.meshes import as_polygon, pose_polygon
@@ -151,8 +150,8 @@ def video_bytes(trajectories: list[Trajectory], suffix: str, speed: float) -> by
     except ImportError:
         raise UserError("writing MP4 needs imageio and imageio-ffmpeg (pip install 'usv-berthing[video]'); "
                         "a .gif needs only Pillow", field="video") from None
-    with tempfile.TemporaryDirectory() as folder:
-        path = Path(folder) / "video.mp4"
+    with scratch_folder("berth-video-") as folder:
+        path = folder / "video.mp4"
         with imageio.get_writer(path, fps=fps, codec="libx264", quality=7, macro_block_size=2,
                                 ffmpeg_log_level="error") as writer:
             for image in images:

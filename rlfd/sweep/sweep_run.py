@@ -22,7 +22,6 @@ from __future__ import annotations
 import contextlib
 import os
 import sys
-import tempfile
 import threading
 import time
 import traceback
@@ -32,7 +31,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from fmu.errors import UserError
-from fmu.files import TEMP_SUFFIX, DirectoryLock, atomic_write, new_folder, open_in_place
+from fmu.files import TEMP_SUFFIX, DirectoryLock, atomic_write, new_folder, open_in_place, scratch_folder
 from rlfd.sweep.sweep import STATE_DIR, Run, Sweep
 from rlfd.sweep.sweep_state import (clear_failure, config_conflict, episodes_done, failure_reason, finished, log_path,
                               record_failure)
@@ -261,7 +260,7 @@ def _ray_task(run_data: dict[str, Any], out: str, storage: str | None) -> tuple[
     if storage is None:
         return train_one(run, Path(out))
     remote = Path(storage) / run.run_dir
-    with tempfile.TemporaryDirectory(prefix="berth-sweep-") as tmp:
+    with scratch_folder("berth-sweep-") as tmp:
         local = Path(tmp) / run.run_dir
         if remote.is_dir():
             mirror(remote, local)
