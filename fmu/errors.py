@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import re
+import sys
+from collections.abc import Callable
 
 # what would break a message's one line or redraw it: C0 and C1 controls and DEL (newline, carriage
 # return, tab, escape), the Unicode line and paragraph separators, and the bidirectional controls
@@ -14,6 +16,18 @@ def one_line(text: str) -> str:
     in a string literal (``a\\nb.json``, ``\\x1b[31m``, ``\\u2028``), the rest as it is: a file name
     holding a newline still makes ONE line (docs/reliability.md, "A user mistake is one line")."""
     return _UNPRINTABLE.sub(lambda match: match.group().encode("unicode_escape").decode("ascii"), text)
+
+
+def note(text: str, write: Callable[[str], object] | None = None) -> None:
+    """Say ``text`` (a note, a warning, an outcome, an error) as ONE line on stderr (:func:`one_line`), or
+    hand that line to ``write`` (a progress bar's ``write``, which keeps the bar below it): the one way
+    ``berth`` writes a line holding a user's name on stderr, so a file or folder name with a newline, a
+    carriage return or an escape never breaks it in two or redraws the terminal (docs/reliability.md)."""
+    line = one_line(text)
+    if write is not None:
+        write(line)
+    else:
+        print(line, file=sys.stderr, flush=True)
 
 
 class UserError(Exception):

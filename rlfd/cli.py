@@ -21,7 +21,7 @@ with started_in_one_line("berth"):  # Ctrl-C while berth starts: held, then one 
     from collections.abc import Iterator
     from typing import Any
 
-    from fmu.errors import UserError, one_line
+    from fmu.errors import UserError, note, one_line
     from rlfd.config import ConfigError
     from rlfd.stdio import StdoutError, interrupt_on_signals, standard_streams
 
@@ -223,8 +223,8 @@ def argument_problem(parser: argparse.ArgumentParser, args: argparse.Namespace) 
 
 
 def _failed(command: str, text: str, status: int = 2) -> int:
-    """Print ``command: error: text`` as one line on stderr (:func:`fmu.errors.one_line`); returns ``status``."""
-    print(f"{command}: error: {one_line(text)}", file=sys.stderr)
+    """Print ``command: error: text`` as one line on stderr (:func:`fmu.errors.note`); returns ``status``."""
+    note(f"{command}: error: {text}")
     return status
 
 
@@ -266,7 +266,7 @@ def _main(argv: list[str] | None) -> int:
 
 
 def _interrupted(name: str) -> int:
-    print(f"{name}: interrupted", file=sys.stderr)
+    note(f"{name}: interrupted")
     return 130  # 128 + SIGINT, as a shell reports a command Ctrl-C ended
 
 

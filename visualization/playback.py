@@ -22,13 +22,12 @@ import json
 import math
 import os
 import socket
-import sys
 import uuid
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
-from fmu.errors import UserError
+from fmu.errors import UserError, note
 from fmu.files import check_output_file, check_suffix
 from fmu.trajectory import Trajectory
 from visualization.layout import HarborLayout
@@ -386,12 +385,8 @@ def serve(inputs: Iterable[str | os.PathLike], host: str = "127.0.0.1", port: in
     bridge = start_server(rec, host, port, page)
     print(bridge.web_url, flush=True)
     for item in legend:
-        print(f"  #{item.colour:06x}  {item.label}", file=sys.stderr)
-    print(
-        f"playing {len(trajectories)} trajectories, {duration:g} s at x{speed:g} (replay: Open Controls > Animations > play); Ctrl-C stops",
-        file=sys.stderr,
-        flush=True,
-    )
+        note(f"  #{item.colour:06x}  {item.label}")
+    note(f"playing {len(trajectories)} trajectories, {duration:g} s at x{speed:g} (replay: Open Controls > Animations > play); Ctrl-C stops")
     try:
         bridge.run()
     except KeyboardInterrupt:

@@ -8,7 +8,6 @@ from __future__ import annotations
 import io
 import math
 import os
-import sys
 import textwrap
 import warnings
 from collections.abc import Iterable, Sequence
@@ -19,7 +18,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.patches import Polygon as PolygonPatch
 
-from fmu.errors import UserError
+from fmu.errors import UserError, note
 from fmu.files import safe_name
 from fmu.trajectory import Trajectory, sidecar_path
 from visualization.frame import draw_harbor
@@ -267,6 +266,6 @@ def write_figures(inputs: Iterable[str | os.PathLike], out_dir: str | os.PathLik
     given = [p for item in inputs  # a run directory's files are never PNGs ("." has no sidecar's name)
              for p in ((Path(item),) if Path(item).is_dir() else (Path(item), sidecar_path(item)))]
     written = write_files(out_dir, figures, "figure", field="out", inputs=given)
-    for note in notes:
-        print(f"berth plot: {note}", file=sys.stderr)
+    for text in notes:
+        note(f"berth plot: {text}")
     return written

@@ -18,14 +18,13 @@ import os
 import re
 import shutil
 import subprocess
-import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import fmpy
 
-from fmu.errors import UserError
+from fmu.errors import UserError, note
 from fmu.files import scratch_folder
 
 CROSS_CC_ENV = "CC_WIN64"
@@ -110,7 +109,7 @@ def resolve_platforms(platforms: str | Sequence[str] | None) -> Selection:
 def note_skipped(selection: Selection, model_identifier: str) -> None:
     """The one line on stderr for an ``"auto"`` build that left win64 out (nothing otherwise)."""
     if selection.skipped:
-        print(f"note: the FMU of {model_identifier} has no win64 binary: {selection.skipped}", file=sys.stderr)
+        note(f"note: the FMU of {model_identifier} has no win64 binary: {selection.skipped}")
 
 
 def _objdump() -> str | None:

@@ -50,11 +50,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     import json
     import math
-    import sys
 
     from fmu.harbor.approach import parse_start, pose_problem
     from fmu.vessel import PAPER_HULL
-    from fmu.errors import UserError
+    from fmu.errors import UserError, note
     from fmu.harbor.harbor import resolve_harbor
     from fmu.files import check_output_file
     from fmu.trajectory import check_trajectory_path, outcome_line, write_trajectory
@@ -108,8 +107,8 @@ def run(args: argparse.Namespace) -> int:
     o = sidecar["outcome"]
     where = f"case {args.case}" if start is None else f"start {args.start}"
     # the verdict in berth simulate's words (fmu.trajectory.outcome_line), then the solver's compute
-    print(f"berth nmpc: {where}: {outcome_line(o)}; solve {o['solve_ms_median']:.1f} ms median, "
-          f"{o['solve_ms_max']:.0f} ms max", file=sys.stderr)
+    note(f"berth nmpc: {where}: {outcome_line(o)}; solve {o['solve_ms_median']:.1f} ms median, "
+         f"{o['solve_ms_max']:.0f} ms max")
     print(path)
     return 0
 

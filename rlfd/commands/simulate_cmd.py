@@ -53,9 +53,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from fmu.errors import UserError
+    from fmu.errors import UserError, note
     from fmu.cosim.simulate import read_actions, simulate_case, simulate_system
-    import sys
 
     from fmu.files import check_output_file
     from fmu.trajectory import check_trajectory_path, outcome_line, sidecar_path, write_trajectory
@@ -96,9 +95,9 @@ def run(args: argparse.Namespace) -> int:
     if sim.status == "error":
         raise UserError(f"{sim.reason} (trajectory up to then written to {path})")
     if sim.diverged:  # a result, not a user error: the controller or the actions drove the model out of range
-        print(f"berth simulate: warning: {sim.reason}; outcome 'diverged' in {sidecar_path(path).name}", file=sys.stderr)
+        note(f"berth simulate: warning: {sim.reason}; outcome 'diverged' in {sidecar_path(path).name}")
     case = f"case {sim.case}: " if sim.case is not None else ""
-    print(f"berth simulate: {case}{outcome_line(sidecar['outcome'])}", file=sys.stderr)  # the path alone on stdout
+    note(f"berth simulate: {case}{outcome_line(sidecar['outcome'])}")  # the path alone on stdout
     print(path)
     return 0
 

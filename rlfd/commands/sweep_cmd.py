@@ -30,10 +30,9 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    import sys
     from pathlib import Path
 
-    from fmu.errors import UserError
+    from fmu.errors import UserError, note
     from rlfd.sweep.sweep import load_sweep, parse_override
     from rlfd.sweep.sweep_state import status_table
 
@@ -77,8 +76,7 @@ def run(args) -> int:
     failed = [o for o in outcomes if o.status == "failed"]
     trained = sum(o.status == "done" for o in outcomes)
     skipped = sum(o.status == "skipped" for o in outcomes)
-    print(f"berth sweep: {len(outcomes)} runs: {trained} trained, {skipped} already done, {len(failed)} failed",
-          file=sys.stderr)
+    note(f"berth sweep: {len(outcomes)} runs: {trained} trained, {skipped} already done, {len(failed)} failed")
     for o in failed:
-        print(f"berth sweep: failed: {o.run.run_dir}: {o.reason}", file=sys.stderr)
+        note(f"berth sweep: failed: {o.run.run_dir}: {o.reason}")
     return 1 if failed else 0

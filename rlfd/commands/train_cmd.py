@@ -66,9 +66,9 @@ def config_from_args(args):
 
 
 def run(args) -> int:
-    import sys
     from pathlib import Path
 
+    from fmu.errors import note
     from fmu.files import read_json
     from rlfd.training.callbacks import FINAL_TEST
     from rlfd.evaluation.evaluate import result_line
@@ -83,6 +83,6 @@ def run(args) -> int:
           tensorboard=Path(args.tensorboard) if args.tensorboard else None)
     final = run_dir / FINAL_TEST
     if final.is_file():  # written when the last episode ends (rlfd.training.callbacks.FinalTest)
-        print(f"berth train: final test: {result_line(read_json(final, 'final test')['actor'])}", file=sys.stderr)
+        note(f"berth train: final test: {result_line(read_json(final, 'final test')['actor'])}")
     print(run_dir)  # alone on stdout: RUN=$(berth train ...)
     return 0

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
-from fmu.errors import UserError
+from fmu.errors import UserError, note
 from fmu.files import TEMP_SUFFIX, DirectoryLock, atomic_write, new_folder, open_in_place
 from rlfd.sweep.sweep import STATE_DIR, Run, Sweep
 from rlfd.sweep.sweep_state import (clear_failure, config_conflict, episodes_done, failure_reason, finished, log_path,
@@ -450,7 +450,7 @@ def _run(sweep: Sweep, out: Path, workers: int | None, ray_pool: _RayPool | None
             if outcome.status == "failed":
                 line += f": {outcome.reason}"
             if progress:
-                bar.write(line, file=sys.stderr)
+                note(line, lambda text: bar.write(text, file=sys.stderr))
             bar.update(1)
             bar.set_postfix_str(f"done {counts['done']}, failed {counts['failed']}, "
                                 f"running {min(left, workers_used)}, waiting {max(0, left - workers_used)}")

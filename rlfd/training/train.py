@@ -16,11 +16,10 @@ import errno
 import os
 import re
 import shutil
-import sys
 from pathlib import Path
 from typing import Any
 
-from fmu.errors import UserError
+from fmu.errors import UserError, note
 from fmu.files import DirectoryLock, make_folder, remove_stale_temporaries
 from rlfd.algos import make_learner
 from rlfd.training.callbacks import (
@@ -160,8 +159,7 @@ def train(cfg: TrainConfig, run_dir: str | os.PathLike, resume: bool = False, pr
         locked = True
         cfg, from_scratch = check_run_dir(run_dir, cfg, resume)  # again: another run may have finished meanwhile
         if resume and from_scratch:
-            print(f"{run_dir}: no checkpoint yet (the run stopped before its first one); starting it again "
-                  "from episode 0", file=sys.stderr)
+            note(f"{run_dir}: no checkpoint yet (the run stopped before its first one); starting it again from episode 0")
         rng = seeded(cfg.seed)
         learner = make_learner(cfg, env.task, harbor_rule(env.harbor), KnownModel(env.vessel), env.harbor)
         evaluation = Evaluation(eval_env, run_dir / "evaluations.csv", cfg.eval_every, cfg.eval_episodes, cfg.seed,
