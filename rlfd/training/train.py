@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from fmu.errors import UserError, note
-from fmu.files import DirectoryLock, make_folder, remove_stale_temporaries
+from fmu.files import DirectoryLock, bounded_name, make_folder, remove_stale_temporaries
 from rlfd.algos import make_learner
 from rlfd.training.callbacks import (
     FINAL_TEST,
@@ -204,16 +204,19 @@ def train(cfg: TrainConfig, run_dir: str | os.PathLike, resume: bool = False, pr
     return run_dir
 
 
+_NUMBERED = re.compile(r".*_(\d+)", re.DOTALL)  # a TensorBoard subfolder: a run name, then _N
+
+
 def tensorboard_run(log_root: Path, run_dir: Path, resume: bool) -> Path:
     """The run's own subfolder of a TensorBoard folder, as stable-baselines3 names them (``TD3_1``):
     ``RUNNAME_N`` with N one more than the highest of that run name already there, so that runs
-    logged to one folder stay apart in TensorBoard; a resumed run continues its latest one."""
+    logged to one folder stay apart in TensorBoard; a resumed run continues its latest one. A run name
+    too long for the ``_N`` is cut (:func:`fmu.files.bounded_name`), so the subfolder is at most 255 bytes."""
     name = run_dir.resolve().name
-    pattern = re.compile(re.escape(name) + r"_(\d+)")
     taken = [int(m.group(1)) for entry in (log_root.iterdir() if log_root.is_dir() else ())
-             if (m := pattern.fullmatch(entry.name))]
+             if (m := _NUMBERED.fullmatch(entry.name)) and entry.name == bounded_name(name, f"_{m.group(1)}")]
     latest = max(taken, default=0)
-    return log_root / f"{name}_{latest if resume and latest else latest + 1}"
+    return log_root / bounded_name(name, f"_{latest if resume and latest else latest + 1}")
 
 
 def check_log_dir(log_dir: Path) -> None:
