@@ -37,7 +37,7 @@ import fmpy
 from fmpy.util import create_zip_archive
 
 from fmu.errors import UserError
-from fmu.files import atomic_output, atomic_outputs, parse_number, remove_folder, scratch_folder
+from fmu.files import atomic_output, atomic_outputs, new_folder, parse_number, remove_folder, scratch_folder
 from fmu.fmi.description import GENERATION_TOOL, LOG_CATEGORIES, ModelSpec, model_description_xml, variables_header, variables_source
 from fmu.fmi.fmi3 import FMI3_DEFINE, FMI3_HEADERS, build_description_xml, model_description_xml3
 from fmu.fmi.platforms import CROSS_CC_ENV, NATIVE, WIN64, Platform, dll_problem, find_cross_compiler, note_skipped, resolve_platforms
@@ -462,29 +462,11 @@ def _library_problem(binary: bytes, build: Build) -> str | None:
     return None
 
 
-@contextlib.contextmanager
-def created_folder(folder: Path) -> Iterator[None]:
-    """``folder`` and its missing parents, made for the block and removed again (the ones made here,
-    if empty) when it fails: a failed run leaves no folder behind (docs/reliability.md)."""
-    folder = Path(folder)
-    missing = [p for p in (folder, *folder.parents) if not p.exists()]
-    folder.mkdir(parents=True, exist_ok=True)
-    try:
-        yield
-    except BaseException:
-        for made in missing:  # deepest first
-            try:
-                made.rmdir()
-            except OSError:
-                break  # not empty (someone else's file) or gone: leave it and its parents
-        raise
-
-
 def _hand_out(source: Path, target: Path, build: Build) -> Path:
     """Copy ``source`` to ``target`` atomically, the copy checked (:func:`fmu_problem`) before it is
     renamed over ``target`` (:class:`_BrokenFMU` if it fails); ``target``'s folder is made only now,
     when the FMU exists, and removed again if the copy fails."""
-    with created_folder(target.parent), atomic_output(target) as partial:
+    with new_folder(target.parent), atomic_output(target) as partial:
         shutil.copyfile(source, partial)
         problem = fmu_problem(partial, build)
         if problem is not None:

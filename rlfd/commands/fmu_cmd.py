@@ -54,7 +54,7 @@ def run_build(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise UserError(f"--out {out}: exists and is not a directory")
-    # DIR is made only once the FMU exists, and removed again if writing into it fails (fmu.fmi.build.created_folder);
+    # DIR is made only once the FMU exists, and removed again if writing into it fails (fmu.files.new_folder);
     # what can be seen now is refused now, before compiling
     existing = next(p for p in (out.absolute(), *out.absolute().parents) if p.exists())
     if not existing.is_dir():

@@ -9,8 +9,7 @@ from pathlib import Path
 from typing import Iterator
 
 from fmu.errors import UserError
-from fmu.files import atomic_output
-from fmu.fmi.build import created_folder
+from fmu.files import atomic_output, new_folder
 
 
 FORMATS = {".fmu": "fmu", ".onnx": "onnx"}
@@ -43,7 +42,7 @@ def _atomic_output(out_path: str | os.PathLike, suffix: str) -> Iterator[Path]:
     if out_path.is_dir():
         raise UserError(f"{out_path}: is a directory", field="out")
     try:
-        with created_folder(out_path.parent), atomic_output(out_path) as partial:  # no folder left by a failed export
+        with new_folder(out_path.parent), atomic_output(out_path) as partial:  # no folder left by a failed export
             named = partial.with_name(partial.name + suffix)
             try:
                 yield named
