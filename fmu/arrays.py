@@ -41,8 +41,8 @@ def real_array(value: Any, name: str, dtype: Any = float) -> np.ndarray:
 
 def finite_array(value: Any, name: str, shape: tuple[int, ...], broadcast: bool = False) -> np.ndarray:
     """``value`` as float64 numbers of ``shape``, every one finite: its numbers in order (any nesting), or
-    with ``broadcast`` numpy's broadcast of it to ``shape`` (one row for every row: a read-only view); else
-    a UserError naming ``name``."""
+    with ``broadcast`` numpy's broadcast of it to ``shape`` (one row for every row, one number for all of a
+    single row: a read-only view); else a UserError naming ``name``."""
     arr = real_array(value, name)
     try:
         arr = np.broadcast_to(arr, shape) if broadcast else arr.reshape(shape)
@@ -51,6 +51,6 @@ def finite_array(value: Any, name: str, shape: tuple[int, ...], broadcast: bool 
     if arr is None or not np.all(np.isfinite(arr)):
         want = f"{shape[0]} finite numbers" if len(shape) == 1 else f"finite numbers of shape {shape}"
         if broadcast:
-            want += f" (or {shape[-1]} for every row)"
+            want += f" (or {shape[-1]} for every row)" if len(shape) > 1 else " (or one for all)"
         raise UserError(f"{name} must be {want}, got {shown(value)}")
     return arr

@@ -327,7 +327,7 @@ def test_fmu_error_stops_the_run_with_component_time_and_the_recording(vessel_fm
     master.initialize()
     handle = master.external_handle(["vessel.tau_u", "vessel.tau_r"])
     for value in (1.0, 1.0, 1.0, float("nan")):
-        master.set_external(handle, [value, 0.0])
+        master.signals[handle.index] = [value, 0.0]  # past set_external, which refuses NaN: the FMU's own check
         if np.isnan(value):
             with pytest.raises(SimulationError) as info:
                 master.step()

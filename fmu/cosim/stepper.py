@@ -24,6 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fmu.arrays import finite_array
 from fmu.component import Component
 from fmu.errors import FMUError, UserError
 from fmu.cosim.plan import IN, OUT, Connection, ExternalHandle, Plan, Ref, Settings, SignalHandle, index_of, merge
@@ -131,8 +132,11 @@ class Stepper:
         return self.plan.output_handle(refs)
 
     def set_external(self, handle: ExternalHandle, values: np.ndarray | Sequence[float] | float) -> None:
-        """Set external inputs; they apply from the current communication point on."""
-        self.signals[handle.index] = values
+        """Set external inputs; they apply from the current communication point on. ``values``: one finite real
+        number per input, or one for all; anything else (complex, strings, None, NaN, another count) is a
+        UserError naming the inputs (:func:`fmu.arrays.finite_array`, as the gym env checks its actions)."""
+        self.signals[handle.index] = finite_array(values, f"external input {', '.join(handle.names)}",
+                                                  (len(handle.names),), broadcast=True)
 
     def output(self, handle: SignalHandle) -> np.ndarray:
         """Current values (a view of the signal vector for contiguous handles: copy to keep)."""
