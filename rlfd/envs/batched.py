@@ -69,10 +69,11 @@ class BatchedBerthingEnv:
         self.steps = 0
 
     def reset(self, states: Any = None, case: int = 1) -> np.ndarray:
-        """Start every ship at ``states`` (N, 6) or, by default, at the harbor's start ``case``."""
+        """Start every ship at ``states`` (N, 6; or one state (6,) for all) or, by default, at the harbor's start
+        ``case``; states that are not finite real numbers of that shape are a UserError naming ``states``."""
         if states is None:
             states = np.asarray(self.harbor.start_state(case), dtype=float)
-        self.state = np.array(np.broadcast_to(np.asarray(states, dtype=float), (self.num_envs, 6)))
+        self.state = np.array(finite_array(states, "states", (self.num_envs, 6), broadcast=True))  # NaN ran NaN episodes
         self.prev_action = np.zeros((self.num_envs, 2))
         self.done[:] = False
         self.crashed[:] = False
