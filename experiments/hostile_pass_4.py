@@ -56,7 +56,7 @@ class Spec:
 
     argv: list[str] | None = None  # berth ARGV in-process
     call: Callable[[], Any] | None = None  # or a Python call
-    expect: str = "refuse"  # refuse | ok | either
+    expect: str = "refuse"  # refuse | ok | either | run-failed (a sweep whose run failed: exit 1)
     outputs: list[str] = field(default_factory=list)  # paths (relative to the case folder) an ok run may change
     keep: list[str] = field(default_factory=list)  # paths that must stay byte for byte, whatever the outcome
     fault: tuple[str, int, str] | None = None  # (os function, n-th call, "ENOSPC" | "interrupt")
@@ -1306,6 +1306,10 @@ def judge(spec: Spec, status: Any, err: str, escaped: str | None, before: dict[s
         if status == 0:
             return ("output folder changed", f"temporaries left: {temporaries[:3]}") if temporaries else ("ok", "")
         expect = "refuse"
+    if expect == "run-failed":  # docs/scaling.md, "Progress": exit status 1 if any run failed, listing them
+        if status != 1 or not any(line.startswith("berth sweep: failed: ") for line in lines):
+            return "wrong exit", f"exit {status} (expected 1 and the failed run listed): {detail}"
+        status, expect = 0, "ok"  # then judged as a finished sweep: its outputs inside --out, whole
     if expect == "either":
         expect = "ok" if status == 0 else "refuse"
     if expect == "refuse":

@@ -1356,12 +1356,13 @@ def _checkpoints() -> None:
         "eval-map": (lambda d, a: copy(a, "tiny", d, "run"), linked("m.png"), ["eval", "run", "--quiet", "--starts", "2", "--map", "m.png"],
                      ["m.png"]),
     }
+    failing_run = {"sweep-run-lock"}  # the sweep goes on and ends with exit 1 listing the run (docs/scaling.md)
     for name, (prepare, make, argv, outputs) in links.items():
         def setup(d: Path, a: Path, prepare: Callable = prepare, make: Callable = make, argv: list[str] = argv,
-                  outputs: list[str] = outputs) -> Spec:
+                  outputs: list[str] = outputs, expect: str = "run-failed" if name in failing_run else "either") -> Spec:
             prepare(d, a)
             make(d)
-            return Spec(argv, expect="either", keep=[victim], outputs=outputs)
+            return Spec(argv, expect=expect, keep=[victim], outputs=outputs)
         case(f"link-{name}-to-outside", "checkpoints", setup, 120)
 
     def config_passwd(d: Path, a: Path) -> Spec:  # a config.json that is a link to a system file: read, refused, untouched
