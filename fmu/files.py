@@ -246,6 +246,30 @@ def check_not_an_input(target: str | os.PathLike, inputs: Iterable[str | os.Path
                             field=field)
 
 
+def check_no_link_inside(target: str | os.PathLike, folders: Iterable[str | os.PathLike], field: str | None = None) -> None:
+    """UserError naming the first symbolic link on the way to the output folder ``target`` that lies inside
+    one of ``folders`` (the run directories a command reads or resumes): ``RUN/checkpoints -> /elsewhere``
+    or ``RUN/eval -> /tmp/x`` would carry the writes out of the run, so it is refused as a linked file is
+    (:func:`open_in_place`; docs/reliability.md). Links above ``folders`` and outputs outside them pass:
+    those are the user's own choice. For an output file, ``target`` is its folder (a rename replaces a link)."""
+    roots = {}
+    for folder in folders:
+        with contextlib.suppress(OSError):
+            roots[Path(folder).resolve(strict=True)] = folder
+    given = Path(target)
+    shown, real = (Path(given.anchor), Path(given.anchor)) if given.is_absolute() else (Path(), Path.cwd().resolve())
+    for part in given.parts[1 if given.is_absolute() else 0:]:
+        shown, step = shown / part, real / part
+        inside = next((roots[root] for root in roots if real == root or root in real.parents), None)
+        if inside is not None and step.is_symlink():
+            raise UserError(f"{shown}: is a symbolic link inside {inside}, and what is written there would leave it "
+                            "(replace the link by a folder)", field=field)
+        try:
+            real = step.resolve()
+        except (OSError, RuntimeError):  # a link loop (RuntimeError before Python 3.13): the writer reports it
+            return
+
+
 def remove_stale_temporaries(folder: str | os.PathLike) -> int:
     """Remove the temporaries (``.NAME.*.tmp``, :func:`temporary_prefix`) left in ``folder`` by a process
     killed mid-write; returns how many. Call it only while holding the folder's lock (:class:`DirectoryLock`)."""

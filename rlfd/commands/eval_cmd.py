@@ -37,13 +37,14 @@ def register(subparsers) -> None:
     p.set_defaults(handler=run)
 
 
-def check_map_path(path: str, inputs: list) -> None:
+def check_map_path(path: str, inputs: list, runs: tuple[str, ...] = ()) -> None:
     """A success map is a .png whose folder exists, not one of the command's ``inputs`` (its pose file,
-    harbour, disturbance file; ``None`` for one not given)."""
+    harbour, disturbance file; ``None`` for one not given), nor reached through a link inside one of the
+    ``runs`` it tests (fmu.files.check_no_link_inside)."""
     from pathlib import Path
 
     from fmu.errors import UserError
-    from fmu.files import check_not_an_input, check_suffix
+    from fmu.files import check_no_link_inside, check_not_an_input, check_suffix
 
     check_suffix(path, (".png",), "the success map", field="map")
     if Path(path).is_dir():
@@ -51,6 +52,7 @@ def check_map_path(path: str, inputs: list) -> None:
     if not Path(path).resolve().parent.is_dir():
         raise UserError(f"{Path(path).parent}: no such folder for the success map", field="map")
     check_not_an_input(path, [source for source in inputs if source is not None], field="map")
+    check_no_link_inside(Path(path).parent, runs, field="map")
 
 
 def write_map(path: str, harbor, result: dict, paths: list) -> None:
@@ -90,7 +92,7 @@ def run(args) -> int:
         if args.case is not None or args.traj_out is not None or args.episodes != 1:
             raise UserError("--starts tests one episode from each pose: not with --case, --episodes or --traj-out")
         if args.map is not None:
-            check_map_path(args.map, [args.starts, args.disturbance])
+            check_map_path(args.map, [args.starts, args.disturbance], (args.run_dir,))
         result, harbor, paths = evaluate_run_on_poses(args.run_dir, args.starts, disturbance, args.governor_estimate,
                                                       args.moor, progress=not args.quiet, paths=MAP_PATHS if args.map else 0)
         if args.map is not None:

@@ -61,7 +61,10 @@ def _numbers(text: str, field: str, kind: Callable[[str], Any]) -> list:
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
+    from fmu.files import check_no_link_inside
     from rlfd.evaluation.robustness import by_learner, evaluate_cells, write_outputs
+
+    check_no_link_inside(args.out, args.run_dirs, field="out")  # before the cells run; write_outputs checks again
     from visualization.plots import write_polar_success
 
     cells = evaluate_cells(args.run_dirs, cases=_numbers(args.cases, "cases", int),

@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from fmu.errors import UserError
-from fmu.files import TEMP_SUFFIX, atomic_outputs, new_folder
+from fmu.files import TEMP_SUFFIX, atomic_outputs, check_no_link_inside, new_folder
 from fmu.trajectory import check_trajectory_path, write_trajectory
 from rlfd.config import MAX_TEST_EPISODES, TrainConfig
 from rlfd.envs.episode import Episode, run_episode
@@ -175,6 +175,7 @@ def evaluate_run(run_dir: str | Path, case: int | None = None, episodes: int = 1
     run_dir = Path(run_dir)
     check_episodes(episodes)
     if traj_out is not None:
+        check_no_link_inside(traj_out, [run_dir], field="traj_out")  # RUN/eval -> /tmp/x: not written through
         check_traj_out(traj_out)
     cfg = TrainConfig.load(run_dir / "config.json")
     actor, trained_episodes = load_actor(run_dir, cfg)

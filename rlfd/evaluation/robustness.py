@@ -26,7 +26,8 @@ from pathlib import Path
 from typing import Any
 
 from fmu.errors import UserError
-from fmu.files import TEMP_SUFFIX, atomic_write, check_not_an_input, float_flag, int_flag, new_folder, write_csv
+from fmu.files import (TEMP_SUFFIX, atomic_write, check_no_link_inside, check_not_an_input, float_flag, int_flag, new_folder,
+                        write_csv)
 from rlfd.config import MAX_TEST_EPISODES
 
 TOP_SPEED = 0.25  # m/s: tau_u / d11 at full thrust, the hull's speed through the water
@@ -276,6 +277,7 @@ def write_outputs(cells: Sequence[Cell], out: str | Path, draw: Callable[[Path],
     On a failure (a full disk) ``out`` is as it was: earlier results kept, a folder this call created
     removed."""
     out = Path(out)
+    check_no_link_inside(out, {cell.run for cell in cells}, field="out")  # RUN/x -> /elsewhere: not written through
     try:
         with new_folder(out):  # a folder made here goes again on a failure (fmu.files.new_folder)
             staging = Path(tempfile.mkdtemp(dir=out, prefix=".robustness.", suffix=TEMP_SUFFIX))

@@ -51,7 +51,7 @@ from typing import Any
 import numpy as np
 
 from fmu.errors import UserError
-from fmu.files import scratch_folder
+from fmu.files import check_no_link_inside, scratch_folder
 from fmu.fmi.annotations import PROVENANCE
 from fmu.fmi.build import C_DIR, build_fmu
 from fmu.fmi.platforms import note_skipped, resolve_platforms
@@ -284,6 +284,7 @@ def export(run_dir: str | os.PathLike, out_path: str | os.PathLike, fmt: str | N
     replaces the run's own setting of the governor's estimate; ``platforms`` (FMU only) as for
     :func:`actor_to_fmu`, except that ``"auto"``, the CLI's default, is left alone for an ONNX export."""
     fmt = output_format(out_path, fmt)
+    check_no_link_inside(Path(out_path).parent, [run_dir], field="out")  # RUN/x -> /elsewhere: not written through
     if fmt == "fmu":
         return export_fmu(run_dir, out_path, feedthrough=feedthrough, fmi_version=fmi_version,
                           governor_estimate=governor_estimate, platforms=platforms)

@@ -32,7 +32,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from fmu.errors import UserError, note
-from fmu.files import TEMP_SUFFIX, DirectoryLock, atomic_write, new_folder, open_in_place
+from fmu.files import TEMP_SUFFIX, DirectoryLock, atomic_write, check_no_link_inside, new_folder, open_in_place
 from rlfd.sweep.sweep import STATE_DIR, Run, Sweep
 from rlfd.sweep.sweep_state import (clear_failure, config_conflict, episodes_done, failure_reason, finished, log_path,
                               record_failure)
@@ -87,6 +87,7 @@ def train_one(run: Run, out: Path, callbacks: tuple[Any, ...] = ()) -> tuple[boo
         if finished(run_dir, run.episodes):
             conflict = config_conflict(run_dir, run)
             return (False, conflict, "") if conflict else (True, "", "")
+        check_no_link_inside(run_dir / "checkpoints", [out])  # OUT/RUN or RUN/checkpoints: a link out of the sweep folder
         _tidy_fresh(run_dir)
         train(run.config(), run_dir, resume=(run_dir / "config.json").is_file(), progress=False,
               callbacks=list(callbacks))

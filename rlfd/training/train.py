@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from fmu.errors import UserError, note
-from fmu.files import DirectoryLock, bounded_name, make_folder, remove_stale_temporaries
+from fmu.files import DirectoryLock, bounded_name, check_no_link_inside, make_folder, remove_stale_temporaries
 from rlfd.algos import make_learner
 from rlfd.training.callbacks import (
     FINAL_TEST,
@@ -66,6 +66,7 @@ def check_run_dir(run_dir: Path, cfg: TrainConfig, resume: bool) -> tuple[TrainC
         if run_dir.exists() and not _is_empty_dir(run_dir):
             raise UserError(f"{run_dir}: exists and is not empty (resume it, or train into a new run directory)", field="out")
         return cfg, True
+    check_no_link_inside(run_dir / "checkpoints", [run_dir], field="resume")  # its snapshots would go where it points
     config_path = run_dir / "config.json"
     if not config_path.is_file():
         raise UserError(f"{config_path} does not exist (nothing to resume; start the run afresh)", field="resume")
