@@ -30,8 +30,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
-from fmu.errors import UserError
-from fmu.files import TEMP_SUFFIX, DirectoryLock, atomic_write, new_folder, open_in_place, scratch_folder
+from fmu.errors import UserError, note
+from fmu.files import (TEMP_SUFFIX, DirectoryLock, atomic_write, check_no_link_inside, new_folder, open_in_place,
+                       scratch_folder)
 from rlfd.sweep.sweep import STATE_DIR, Run, Sweep
 from rlfd.sweep.sweep_state import (clear_failure, config_conflict, episodes_done, failure_reason, finished, log_path,
                               record_failure)
@@ -86,6 +87,7 @@ def train_one(run: Run, out: Path, callbacks: tuple[Any, ...] = ()) -> tuple[boo
         if finished(run_dir, run.episodes):
             conflict = config_conflict(run_dir, run)
             return (False, conflict, "") if conflict else (True, "", "")
+        check_no_link_inside(run_dir / "checkpoints", [out])  # OUT/RUN or RUN/checkpoints: a link out of the sweep folder
         _tidy_fresh(run_dir)
         train(run.config(), run_dir, resume=(run_dir / "config.json").is_file(), progress=False,
               callbacks=list(callbacks))
@@ -449,7 +451,7 @@ def _run(sweep: Sweep, out: Path, workers: int | None, ray_pool: _RayPool | None
             if outcome.status == "failed":
                 line += f": {outcome.reason}"
             if progress:
-                bar.write(line, file=sys.stderr)
+                note(line, lambda text: bar.write(text, file=sys.stderr))
             bar.update(1)
             bar.set_postfix_str(f"done {counts['done']}, failed {counts['failed']}, "
                                 f"running {min(left, workers_used)}, waiting {max(0, left - workers_used)}")

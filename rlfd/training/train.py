@@ -16,12 +16,11 @@ import errno
 import os
 import re
 import shutil
-import sys
 from pathlib import Path
 from typing import Any
 
-from fmu.errors import UserError
-from fmu.files import DirectoryLock, make_folder, remove_stale_temporaries
+from fmu.errors import UserError, note
+from fmu.files import DirectoryLock, bounded_name, check_no_link_inside, make_folder, remove_stale_temporaries
 from rlfd.algos import make_learner
 from rlfd.training.callbacks import (
     FINAL_TEST,
@@ -67,6 +66,7 @@ def check_run_dir(run_dir: Path, cfg: TrainConfig, resume: bool) -> tuple[TrainC
         if run_dir.exists() and not _is_empty_dir(run_dir):
             raise UserError(f"{run_dir}: exists and is not empty (resume it, or train into a new run directory)", field="out")
         return cfg, True
+    check_no_link_inside(run_dir / "checkpoints", [run_dir], field="resume")  # its snapshots would go where it points
     config_path = run_dir / "config.json"
     if not config_path.is_file():
         raise UserError(f"{config_path} does not exist (nothing to resume; start the run afresh)", field="resume")
@@ -160,8 +160,7 @@ def train(cfg: TrainConfig, run_dir: str | os.PathLike, resume: bool = False, pr
         locked = True
         cfg, from_scratch = check_run_dir(run_dir, cfg, resume)  # again: another run may have finished meanwhile
         if resume and from_scratch:
-            print(f"{run_dir}: no checkpoint yet (the run stopped before its first one); starting it again "
-                  "from episode 0", file=sys.stderr)
+            note(f"{run_dir}: no checkpoint yet (the run stopped before its first one); starting it again from episode 0")
         rng = seeded(cfg.seed)
         learner = make_learner(cfg, env.task, harbor_rule(env.harbor), KnownModel(env.vessel), env.harbor)
         evaluation = Evaluation(eval_env, run_dir / "evaluations.csv", cfg.eval_every, cfg.eval_episodes, cfg.seed,
@@ -206,16 +205,19 @@ def train(cfg: TrainConfig, run_dir: str | os.PathLike, resume: bool = False, pr
     return run_dir
 
 
+_NUMBERED = re.compile(r".*_(\d+)", re.DOTALL)  # a TensorBoard subfolder: a run name, then _N
+
+
 def tensorboard_run(log_root: Path, run_dir: Path, resume: bool) -> Path:
     """The run's own subfolder of a TensorBoard folder, as stable-baselines3 names them (``TD3_1``):
     ``RUNNAME_N`` with N one more than the highest of that run name already there, so that runs
-    logged to one folder stay apart in TensorBoard; a resumed run continues its latest one."""
+    logged to one folder stay apart in TensorBoard; a resumed run continues its latest one. A run name
+    too long for the ``_N`` is cut (:func:`fmu.files.bounded_name`), so the subfolder is at most 255 bytes."""
     name = run_dir.resolve().name
-    pattern = re.compile(re.escape(name) + r"_(\d+)")
     taken = [int(m.group(1)) for entry in (log_root.iterdir() if log_root.is_dir() else ())
-             if (m := pattern.fullmatch(entry.name))]
+             if (m := _NUMBERED.fullmatch(entry.name)) and entry.name == bounded_name(name, f"_{m.group(1)}")]
     latest = max(taken, default=0)
-    return log_root / f"{name}_{latest if resume and latest else latest + 1}"
+    return log_root / bounded_name(name, f"_{latest if resume and latest else latest + 1}")
 
 
 def check_log_dir(log_dir: Path) -> None:
