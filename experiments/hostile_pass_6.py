@@ -18,6 +18,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -266,8 +267,11 @@ def _limits() -> None:
         }
     for n in (255, 250, 240):
         for slot, (argv_of, outs) in at(n).items():
-            def setup(d: Path, a: Path, argv_of: Callable = argv_of, outs: list[str] = outs) -> Spec:
-                return Spec(argv_of(d, a), expect="ok", outputs=[*outs, "figures"], keep=["run/config.json"])
+            # a 255-byte trajectory's sidecar would be 256 bytes: refused in one line (docs/reliability.md)
+            expect = "refuse" if (n, slot) == (255, "simulate") else "ok"
+
+            def setup(d: Path, a: Path, argv_of: Callable = argv_of, outs: list[str] = outs, expect: str = expect) -> Spec:
+                return Spec(argv_of(d, a), expect=expect, outputs=[*outs, "figures"], keep=["run/config.json"])
             case(f"limit-name-{n}-bytes-{slot}", "limits", setup, 90)
 
     def deep(d: Path, total: int) -> str:
@@ -691,6 +695,16 @@ def _fmu_whole(path: Path) -> str | None:
     return None
 
 
+PACKAGE_FRAME = re.compile(r'File "[^"]*/(rlfd|fmu|visualization)/[^"]*\.py"')
+
+
+def _in_python_start_up(text: str) -> bool:
+    """A traceback none of whose frames is the package's: SIGINT came while Python itself started (its site
+    module and the .pth files of the environment), before any code of the package ran, and Python's own
+    default handler reported it (docs/reliability.md, "The standard streams and signals")."""
+    return "Traceback" in text and not PACKAGE_FRAME.search(text)
+
+
 def _interrupted(folder: Path, argv: list[str], delay: float) -> list[str]:
     """``berth argv`` interrupted (SIGINT to its group) after ``delay`` s, with TMPDIR in the case folder: one
     line or done; no temporary in the folder or in $TMPDIR; any FMU there is whole; what was there before is as it was.
@@ -713,9 +727,9 @@ def _interrupted(folder: Path, argv: list[str], delay: float) -> list[str]:
     time.sleep(0.3)  # a compiler child of the group ends on its own SIGINT
     text = err.decode("utf-8", "replace").strip()
     lines = _lines(text)
-    if "Traceback" in text:
+    if "Traceback" in text and not _in_python_start_up(text):
         return ["traceback: " + " | ".join(lines[-2:])]
-    if p.returncode not in (0, 2, 130, -signal.SIGINT):
+    if p.returncode not in (0, 1, 2, 130, -signal.SIGINT) or (p.returncode == 1 and "Traceback" not in text):
         return [f"wrong exit: {p.returncode}: {' | '.join(lines[-2:])}"]
     if p.returncode in (2, 130) and len(lines) != 1:
         return ["more than one stderr line: " + " | ".join(lines[:3])]
