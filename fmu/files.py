@@ -521,7 +521,16 @@ def float_flag(text: str) -> float:
         raise argparse.ArgumentTypeError(f"must be a number, {exc}") from None
 
 
-FLAG_TYPES = {int: int_flag, float: float_flag}  # a setting's default's type -> its flag's type
+def int_list_flag(text: str) -> tuple[int, ...]:
+    """The argparse type of a flag of several integers, comma-separated (``--actor-hidden 256,256``): each
+    one :func:`int_flag`'s digits; the setting checks their ranges."""
+    try:
+        return tuple(int(parse_number(part, int)) for part in text.split(","))
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"must be comma-separated integers (256,256), {exc}") from None
+
+
+FLAG_TYPES = {int: int_flag, float: float_flag, tuple: int_list_flag}  # a setting's default's type -> its flag's type
 
 
 def read_json(path: str | os.PathLike, what: str, max_bytes: int = MAX_TEXT_BYTES) -> Any:

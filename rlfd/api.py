@@ -43,8 +43,8 @@ from fmu.harbor.harbor import paper_harbor
 from fmu.vessel import PAPER_HULL, PAPER_VESSEL
 from rlfd.algos import make_learner
 from rlfd.training.callbacks import BaseCallback, ProgressBar
-from rlfd.runs.checkpoint import (LAST, check_not_inside_a_run, final_actor_state, fit_actor, load_checkpoint, save_actor,
-                                  save_checkpoint)
+from rlfd.runs.checkpoint import (LAST, check_actor_widths, check_not_inside_a_run, final_actor_state, fit_actor,
+                                  load_checkpoint, save_actor, save_checkpoint)
 from rlfd.config import TrainConfig, check_type, make_config
 from rlfd.mpbe.dynamics import KnownModel
 from rlfd.protocol import check_env, needs_mpbe
@@ -232,6 +232,7 @@ class Model:
                 load_trainer_state(model.trainer, load_checkpoint(run / LAST), path / LAST)
             else:
                 snapshot, state, episode = final_actor_state(run)
+                check_actor_widths(state, config, path / snapshot.relative_to(run), path / "config.json")
                 fit_actor(model.learner.actor, state, path / snapshot.relative_to(run))
                 model.trainer.episode, model.slim = episode, str(path)
         return model

@@ -34,6 +34,9 @@ MAX_TEST_EPISODES = 100_000  # of one call (berth eval --episodes, --starts N, r
 MAX_SEED = 2**32 - 1  # np.random.seed's limit; torch and the derived seeds (seed + 1000 ...) accept more
 MAX_INT = 2**63 - 1  # an integer setting: what config.json's reader takes back (fmu.files.MAX_JSON_INT_DIGITS)
 MAX_FLOAT = 3.4028234663852886e38  # a number setting: np.finfo(np.float32).max, the buffers and networks hold float32
+ACTOR_HIDDEN = (30,)  # the actor's hidden widths, the paper's 1 x 30 (section 5; rlfd.networks.nets.make_actor)
+MAX_ACTOR_WIDTH = 4096  # units of one hidden layer of the actor
+MAX_ACTOR_LAYERS = 4  # hidden layers of the actor
 
 
 def _is_int(value: Any) -> bool:
@@ -70,6 +73,10 @@ def _type_problem(value: Any, annotation: str) -> str | None:
         return None if isinstance(value, str) else f"must be a string, got {value!r}"
     if annotation == "str | None":
         return None if value is None or isinstance(value, str) else f"must be a string or null, got {value!r}"
+    if annotation == "tuple[int, ...]":
+        if not isinstance(value, (list, tuple)) or not all(_is_int(v) and abs(v) <= MAX_INT for v in value):
+            return f"must be a list of integers, got {value!r}"
+        return None
     raise AssertionError(f"no type check for {annotation!r}")
 
 
@@ -134,6 +141,10 @@ class TrainConfig:
     policy_delay: int = _hp(0, "actor and target update every k critic updates; 0 = the algorithm's own (TD3 2, others 1)")
     target_noise: float = _hp(0.2, "TD3/SGAC target policy smoothing std, eq. (39)")
     noise_clip: float = _hp(0.5, "clip c of the target noise Z_c, eq. (39)")
+    actor_hidden: tuple[int, ...] = _hp(ACTOR_HIDDEN, "the actor's hidden layers, their widths (berth train "
+                                        "--actor-hidden 256,256; a sweep's [256, 256]): ReLU layers before its tanh "
+                                        "output (paper 1 x 30, section 5; docs/training.md, \"The actor's width\")",
+                                        metavar="W[,W...]")
 
     # bookkeeping
     eval_every: int = _hp(50, "evaluate the deterministic actor every k episodes")
@@ -143,6 +154,8 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if type(self) is TrainConfig:
             raise TypeError("TrainConfig is the learners' common base: use make_config(algo, ...) or a learner's config")
+        if isinstance(self.actor_hidden, list):  # config.json's and a sweep file's lists: one value, one spelling
+            self.actor_hidden = tuple(self.actor_hidden)
         self.validate()
 
     def validate(self) -> None:
@@ -175,6 +188,10 @@ class TrainConfig:
             (self.buffer_size >= self.batch_size, "buffer_size", "must be >= batch_size"),
             (self.buffer_size <= MAX_BUFFER, "buffer_size", f"must be <= {MAX_BUFFER:,} (the buffer is allocated up front)"),
             (self.policy_delay >= 0, "policy_delay", "must be >= 0"),
+            (1 <= len(self.actor_hidden) <= MAX_ACTOR_LAYERS, "actor_hidden",
+             f"must be 1 to {MAX_ACTOR_LAYERS} layer widths, got {len(self.actor_hidden)}"),
+            (all(1 <= w <= MAX_ACTOR_WIDTH for w in self.actor_hidden), "actor_hidden",
+             f"each width must be in [1, {MAX_ACTOR_WIDTH}], got {','.join(map(str, self.actor_hidden))}"),
             (self.limit_handling in LIMIT_HANDLING, "limit_handling", f"must be one of {', '.join(LIMIT_HANDLING)}"),
             (0.0 < self.governor_margin <= 1.0, "governor_margin", "must be in (0, 1]"),
             (not self.governor_estimate or self.limit_handling == "governor", "governor_estimate",

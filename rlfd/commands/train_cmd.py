@@ -39,8 +39,10 @@ def register(subparsers) -> None:
             group.add_argument(flag, dest=f.name, action=argparse.BooleanOptionalAction, default=None,
                                help=f"{f.metadata['help']} (default {default})")
         else:
-            group.add_argument(flag, dest=f.name, type=FLAG_TYPES.get(type(default), type(default)), default=None, choices=f.metadata.get("choices"),
-                               help=f"{f.metadata['help']} (default {default})")
+            shown = ",".join(map(str, default)) if isinstance(default, tuple) else default
+            group.add_argument(flag, dest=f.name, type=FLAG_TYPES.get(type(default), type(default)), default=None,
+                               choices=f.metadata.get("choices"), metavar=f.metadata.get("metavar"),
+                               help=f"{f.metadata['help']} (default {shown})")
     p.set_defaults(handler=run)
 
 

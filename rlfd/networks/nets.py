@@ -1,7 +1,8 @@
 """The networks of section 5: actor 1x30 ReLU + tanh, fused twin critics 2x100 ReLU, dynamics model 2x100 ReLU.
 
 The actor is a plain ``nn.Sequential`` (state_dict keys ``0.weight`` (30, 9), ``0.bias`` (30,),
-``2.weight`` (2, 30), ``2.bias`` (2,)) over the 9-number observation of ``fmu.task.observation`` (the task core);
+``2.weight`` (2, 30), ``2.bias`` (2,); wider or deeper with the ``actor_hidden`` setting, keys ``0.``, ``2.``,
+``4.`` ... one Linear per layer) over the 9-number observation of ``fmu.task.observation`` (the task core);
 the observation scaling lives there, not in the network. The critics hold all heads in stacked
 weight tensors and evaluate them in one ``torch.baddbmm`` per layer.
 """
@@ -10,22 +11,35 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
 import torch
 from torch import nn
 
 from fmu.task import ACT_DIM, OBS_DIM
+from rlfd.config import ACTOR_HIDDEN
 from rlfd.networks.output_layer import output_layer
 
-ACTOR_HIDDEN = 30
 CRITIC_HIDDEN = 100
 MODEL_HIDDEN = 100
 
 
-def make_actor(obs_dim: int = OBS_DIM, act_dim: int = ACT_DIM, hidden: int = ACTOR_HIDDEN) -> nn.Sequential:
-    """mu_theta(s): Linear -> ReLU -> Linear -> tanh (paper section 5)."""
-    return nn.Sequential(nn.Linear(obs_dim, hidden), nn.ReLU(), nn.Linear(hidden, act_dim), nn.Tanh())
+def make_actor(obs_dim: int = OBS_DIM, act_dim: int = ACT_DIM, hidden: Sequence[int] = ACTOR_HIDDEN) -> nn.Sequential:
+    """mu_theta(s): (Linear -> ReLU) per width of ``hidden``, then Linear -> tanh (paper section 5: one layer of 30).
+    The layers are made, and their weights drawn, first to last."""
+    sizes = [obs_dim, *hidden]
+    body = [m for fan_in, fan_out in zip(sizes[:-1], sizes[1:]) for m in (nn.Linear(fan_in, fan_out), nn.ReLU())]
+    return nn.Sequential(*body, nn.Linear(sizes[-1], act_dim), nn.Tanh())
+
+
+def actor_widths(state_dict: Any) -> tuple[int, ...] | None:
+    """The hidden widths of a :func:`make_actor` state_dict (``0.weight`` (30, 9), ``2.weight`` (2, 30): (30,)),
+    or None where its keys are not that stack's."""
+    shapes = []
+    while hasattr(weight := state_dict.get(f"{2 * len(shapes)}.weight"), "shape") and len(weight.shape) == 2:
+        shapes.append(tuple(weight.shape))
+    return tuple(out for out, _ in shapes[:-1]) if len(shapes) >= 2 else None
 
 
 class EnsembleCritic(nn.Module):
@@ -196,7 +210,7 @@ def _relu_backward_(g: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
 def layers(net: nn.Module) -> list[torch.Tensor]:
     """``list(net.parameters())``, kept on the module (ParameterList and Sequential indexing cost microseconds a
     call; the parameter objects themselves never change: optimiser steps, soft updates and
-    ``load_state_dict`` write them in place). Actor: W0, b0, W2, b2; critic: W1, W2, W3, b1, b2, b3."""
+    ``load_state_dict`` write them in place). Actor: W0, b0, W2, b2 (more with ``actor_hidden``); critic: W1, W2, W3, b1, b2, b3."""
     cached = net.__dict__.get("_layers")
     if cached is None:
         cached = net.__dict__["_layers"] = list(net.parameters())
@@ -263,11 +277,16 @@ def _bmm(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     return out
 
 
-def actor_forward(actor: nn.Sequential, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """mu(s) as ``actor(obs)`` computes it (F.linear = addmm(b, x, W^T)); returns (hidden, mu) for :func:`actor_grads`."""
-    w0, b0, w2, b2 = layers(actor)
-    hidden = torch.relu_(torch.addmm(b0, obs, w0.t()))
-    return hidden, torch.tanh(torch.addmm(b2, hidden, w2.t()))
+def actor_forward(actor: nn.Sequential, obs: torch.Tensor) -> tuple[list[torch.Tensor], torch.Tensor]:
+    """mu(s) as ``actor(obs)`` computes it (F.linear = addmm(b, x, W^T)); returns (the hidden layers' outputs, mu)
+    for :func:`actor_grads`."""
+    params = layers(actor)
+    hidden = []
+    x = obs
+    for w, b in zip(params[:-2:2], params[1:-2:2]):
+        x = torch.relu_(torch.addmm(b, x, w.t()))
+        hidden.append(x)
+    return hidden, torch.tanh(torch.addmm(params[-1], x, params[-2].t()))
 
 
 def q1_action_grad(critic: EnsembleCritic, obs: torch.Tensor, mu: torch.Tensor, g: torch.Tensor) -> torch.Tensor:
@@ -288,16 +307,20 @@ def q1_action_grad(critic: EnsembleCritic, obs: torch.Tensor, mu: torch.Tensor, 
     return g.narrow(-1, obs.shape[-1], mu.shape[-1])  # cat backward
 
 
-def actor_grads(actor: nn.Sequential, obs: torch.Tensor, hidden: torch.Tensor, mu: torch.Tensor,
+def actor_grads(actor: nn.Sequential, obs: torch.Tensor, hidden: list[torch.Tensor], mu: torch.Tensor,
                 g_mu: torch.Tensor) -> list[torch.Tensor]:
-    """Gradients w.r.t. ``actor.parameters()`` (W0, b0, W2, b2) of a loss with dL/dmu = ``g_mu`` (B, 2)."""
-    g2 = _tanh_backward(g_mu, mu)
-    g_w2 = torch.mm(g2.t(), hidden)  # mm_mat2_backward of the column-major W^T, transposed back
-    g_b2 = g2.sum(0, keepdim=True).view(-1)
-    g1 = _relu_backward_(torch.mm(g2, layers(actor)[2]), hidden)
-    g_w0 = torch.mm(g1.t(), obs)
-    g_b0 = g1.sum(0, keepdim=True).view(-1)
-    return [g_w0, g_b0, g_w2, g_b2]
+    """Gradients w.r.t. ``actor.parameters()`` (W0, b0, W2, b2, ...) of a loss with dL/dmu = ``g_mu`` (B, 2),
+    ``hidden`` the outputs :func:`actor_forward` returned, from the output layer back."""
+    ws = layers(actor)[::2]
+    inputs = [obs, *hidden]
+    g = _tanh_backward(g_mu, mu)
+    grads: list[torch.Tensor] = []
+    for i in range(len(ws) - 1, -1, -1):
+        # W: mm_mat2_backward of the column-major W^T, transposed back; b: sum_to
+        grads[:0] = [torch.mm(g.t(), inputs[i]), g.sum(0, keepdim=True).view(-1)]
+        if i > 0:
+            g = _relu_backward_(torch.mm(g, ws[i]), inputs[i])
+    return grads
 
 
 def mlp_mse_grads(seq: nn.Sequential, x: torch.Tensor, target: torch.Tensor) -> tuple[list[torch.Tensor], torch.Tensor]:

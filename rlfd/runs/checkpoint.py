@@ -22,9 +22,9 @@ from torch import nn
 from fmu.errors import UserError
 from fmu.files import atomic_write
 from fmu.task import OBS_DIM, BerthTask
-from rlfd.config import TrainConfig
+from rlfd.config import ACTOR_HIDDEN, TrainConfig
 from rlfd.runs.faults import fault_point
-from rlfd.networks.nets import make_actor
+from rlfd.networks.nets import actor_widths, make_actor
 
 FORMAT = "usv-berthing-checkpoint"
 VERSION = 1
@@ -97,7 +97,8 @@ def final_actor_state(run_dir: str | os.PathLike, cfg: TrainConfig | None = None
 
     From ``checkpoints/last.pt``; a run kept without it (e.g. the shipped example, whose replay
     buffer would weigh 15 MB) falls back to its newest ``checkpoints/actor_epNNNNN.pt`` snapshot.
-    With ``cfg`` (the run's ``config.json``), a ``last.pt`` of another learner is refused.
+    With ``cfg`` (the run's ``config.json``), a ``last.pt`` of another learner, and an actor whose hidden
+    layers are not the config's ``actor_hidden``, are refused.
     """
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
@@ -119,7 +120,22 @@ def final_actor_state(run_dir: str | os.PathLike, cfg: TrainConfig | None = None
         episode, path = newest
         state = _load_dict(path, "actor snapshot")
     _check_finite(path, state)
+    if cfg is not None:
+        check_actor_widths(state, cfg, path, run_dir / "config.json")
     return path, state, episode
+
+
+def check_actor_widths(state: dict[str, Any], cfg: TrainConfig, path: str | os.PathLike, config: str | os.PathLike) -> None:
+    """UserError naming ``path`` when the actor weights ``state`` have other hidden layers than ``cfg.actor_hidden``
+    (of the file ``config``); weights of no actor's layout are left to :func:`fit_actor`'s refusal."""
+    widths = actor_widths(state)
+    if widths is not None and widths != cfg.actor_hidden:
+        raise UserError(f"{path}: the actor's hidden layers are {_widths(widths)} wide, but {config} gives "
+                        f"actor_hidden {_widths(cfg.actor_hidden)}")
+
+
+def _widths(widths: tuple[int, ...]) -> str:
+    return ",".join(map(str, widths))
 
 
 def _check_finite(path: Path, state: dict[str, Any]) -> None:
@@ -144,7 +160,7 @@ def load_actor(run_dir: str | os.PathLike, cfg: TrainConfig | None = None) -> tu
     if cfg is not None and inputs != BerthTask(observe_drift=cfg.observe_drift).obs_dim:
         raise UserError(f"{path}: the actor takes {inputs} observations, but {Path(run_dir) / 'config.json'} "
                         f"gives {BerthTask(observe_drift=cfg.observe_drift).obs_dim} (observe_drift {cfg.observe_drift})")
-    actor = make_actor(inputs)
+    actor = make_actor(inputs, hidden=cfg.actor_hidden if cfg is not None else actor_widths(state) or ACTOR_HIDDEN)
     fit_actor(actor, state, path)
     return actor.eval(), episode
 

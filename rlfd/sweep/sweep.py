@@ -85,6 +85,8 @@ class Run:
             flag = "--" + name.replace("_", "-")
             if isinstance(value, bool):
                 cmd.append(flag if value else "--no-" + name.replace("_", "-"))
+            elif isinstance(value, (list, tuple)):  # actor_hidden [256, 256]: --actor-hidden 256,256
+                cmd += [flag, ",".join(map(str, value))]
             else:
                 cmd += [flag, str(value)]
         return cmd

@@ -34,7 +34,7 @@ from rlfd.training.callbacks import (
     rows_up_to,
     write_rows,
 )
-from rlfd.runs.checkpoint import LAST, check_not_inside_a_run, has_checkpoint, load_checkpoint
+from rlfd.runs.checkpoint import LAST, check_actor_widths, check_not_inside_a_run, has_checkpoint, load_checkpoint
 from rlfd.config import TrainConfig
 from rlfd.mpbe.dynamics import KnownModel
 from rlfd.envs.factory import make_env
@@ -114,7 +114,11 @@ def _mismatch(path: Path, exc: BaseException) -> UserError:
 
 
 def load_trainer_state(trainer: Trainer, ckpt: dict, path: Path) -> None:
-    """``ckpt`` (read from ``path``) into the trainer; one of another run is one UserError naming ``path``."""
+    """``ckpt`` (read from ``path``) into the trainer; one of another run is one UserError naming ``path``
+    (an actor of other widths than the run's ``actor_hidden``: :func:`rlfd.runs.checkpoint.check_actor_widths`)."""
+    learner = ckpt.get("learner")
+    if isinstance(learner, dict) and isinstance(learner.get("actor"), dict):
+        check_actor_widths(learner["actor"], trainer.learner.cfg, path, Path(path).parent.parent / "config.json")
     try:
         trainer.load_state(ckpt)
     except _MISMATCH as exc:
