@@ -249,3 +249,22 @@ def test_mpbes_c_rollout_plans_with_a_deeper_actor_as_numpy_does() -> None:
         s = np.array([*rng.uniform(-0.3, 0.3, 3), rng.uniform(0.5, 9.5), rng.uniform(0.5, 5.5), rng.uniform(-7, 7)])
         prev = rng.uniform(-1, 1, 2)
         np.testing.assert_allclose(fast.label(s[None], prev[None]), slow.label(s[None], prev[None]), rtol=0, atol=1e-12)
+
+
+def test_a_sweep_over_widths_trains_skips_when_done_and_reports(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """Two variants, the paper's actor and a wider one: each run's config.json records its widths, a second
+    sweep finds both done (a config.json's list is the sweep's setting), and the results page is written."""
+    file = tmp_path / "widths.toml"
+    file.write_text('algos = ["td3"]\ncases = [1]\nseeds = [0]\nepisodes = 2\nbackend = "twin"\n'
+                    "[settings]\nwarmup_steps = 50\nbatch_size = 16\neval_every = 2\n"
+                    "[variants.paper]\n[variants.wide]\nsettings = {actor_hidden = [32, 16]}\n")
+    out = tmp_path / "out"
+    assert main(["sweep", str(file), "--out", str(out), "--workers", "1", "--quiet"]) == 0
+    widths = {p.parent.parent.name: json.loads(p.read_text())["actor_hidden"] for p in out.glob("*/*/config.json")}
+    assert widths == {"paper": [30], "wide": [32, 16]}
+    capsys.readouterr()
+    assert main(["sweep", str(file), "--out", str(out), "--workers", "1", "--quiet"]) == 0
+    assert "0 trained, 2 already done" in capsys.readouterr().err
+    page = tmp_path / "page.md"
+    assert main(["sweep", str(file), "--report", str(out), "--out", str(page)]) == 0
+    assert page.is_file() and "wide" in page.read_text()

@@ -88,7 +88,8 @@ class Learner:
                  harbor: Any = None):
         self.cfg, self.task = cfg, task
         torch.manual_seed(cfg.seed)
-        self.actor = make_actor(task.obs_dim, hidden=cfg.actor_hidden)  # 9 inputs, 12 with the drift (BerthTask.observe_drift)
+        # 9 inputs, 12 with the drift (BerthTask.observe_drift); the hidden widths of actor_hidden (the paper's 30)
+        self.actor = make_actor(task.obs_dim, hidden=cfg.actor_hidden)
         self.critic = EnsembleCritic(self.critics, obs_dim=task.obs_dim)
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)

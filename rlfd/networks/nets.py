@@ -210,7 +210,8 @@ def _relu_backward_(g: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
 def layers(net: nn.Module) -> list[torch.Tensor]:
     """``list(net.parameters())``, kept on the module (ParameterList and Sequential indexing cost microseconds a
     call; the parameter objects themselves never change: optimiser steps, soft updates and
-    ``load_state_dict`` write them in place). Actor: W0, b0, W2, b2 (more with ``actor_hidden``); critic: W1, W2, W3, b1, b2, b3."""
+    ``load_state_dict`` write them in place). Actor: W0, b0, W2, b2 (more with ``actor_hidden``); critic: W1, W2, W3,
+    b1, b2, b3."""
     cached = net.__dict__.get("_layers")
     if cached is None:
         cached = net.__dict__["_layers"] = list(net.parameters())

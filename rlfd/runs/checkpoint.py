@@ -125,7 +125,8 @@ def final_actor_state(run_dir: str | os.PathLike, cfg: TrainConfig | None = None
     return path, state, episode
 
 
-def check_actor_widths(state: dict[str, Any], cfg: TrainConfig, path: str | os.PathLike, config: str | os.PathLike) -> None:
+def check_actor_widths(state: dict[str, Any], cfg: TrainConfig, path: str | os.PathLike,
+                       config: str | os.PathLike) -> None:
     """UserError naming ``path`` when the actor weights ``state`` have other hidden layers than ``cfg.actor_hidden``
     (of the file ``config``); weights of no actor's layout are left to :func:`fit_actor`'s refusal."""
     widths = actor_widths(state)
