@@ -22,7 +22,7 @@ PAGE = ROOT / "docs" / "harbour-wide.md"
 BEGIN, END = "<!-- harbour-table -->", "<!-- /harbour-table -->"
 SWEEPS = ROOT / "examples" / "sweeps"
 LEVERS = {SWEEPS / "harbour-levers.toml": "grey-box model, ", SWEEPS / "harbour-nmpc-expert.toml": "",
-          SWEEPS / "harbour-nmpc-cap.toml": ""}  # file: label prefix
+          SWEEPS / "harbour-nmpc-cap.toml": "", SWEEPS / "harbour-width.toml": ""}  # file: label prefix
 
 
 def labels() -> dict[str, str]:
