@@ -306,9 +306,12 @@ def _chains() -> None:
     run = lambda d, a: copy(a, "tiny", d, "run")
     ev = ["eval", "run", "--quiet", "--traj-out", "o"]
     chain("plot-into-eval-traj-out", run, [ev], ["plot", "o/case1_episode000.csv", "--out", "o"], expect="ok", outputs=["o"])
-    chain("eval-traj-out-into-plot-out", lambda d, a: (run(d, a), traj(d, a)), [["plot", "t.csv", "--out", "o"]], ev, expect="ok",
-          outputs=["o"])
-    chain("eval-again-over-plot-of-eval", run, [ev, ["plot", "o/case1_episode000.csv", "--out", "o"]], ev, expect="ok", outputs=["o"])
+    # --traj-out writes into a new or empty folder, or an earlier --traj-out's (the sixth pass's choice,
+    # docs/reliability.md): a folder holding a plot is refused before any work
+    chain("eval-traj-out-into-plot-out", lambda d, a: (run(d, a), traj(d, a)), [["plot", "t.csv", "--out", "o"]], ev,
+          expect="refuse", keep=["o/harbor_plane.png"])
+    chain("eval-again-over-plot-of-eval", run, [ev, ["plot", "o/case1_episode000.csv", "--out", "o"]], ev, expect="refuse",
+          keep=["o/case1_episode000.csv", "o/harbor_plane.png"])
     chain("view-html-into-traj-out", run, [ev], ["view", "o/case1_episode000.csv", "--html", "o/case1_episode000.json"],
           expect="refuse", keep=["o/case1_episode000.json"])
     chain("view-html-over-traj-csv", run, [ev], ["view", "o/case1_episode000.csv", "--html", "o/case1_episode001.csv"],
@@ -342,9 +345,8 @@ def _chains() -> None:
     chain("report-over-report-figures", lambda d, a: (copy(a, "s.toml", d), copy(a, "sweep_out", d, "so")),
           [["sweep", "s.toml", "--report", "so", "--out", "r.md"]], ["sweep", "s.toml", "--report", "so", "--out", "figures/r.md"],
           expect="either", outputs=["figures", "r.md"])
-    chain("resume-after-eval-into-run", run, [["eval", "run", "--quiet", "--traj-out", "run"]],
-          ["train", "--algo", "td3", "--case", "1", "--out", "run", "--episodes", "3", *TINY[2:], "--resume"], expect="ok",
-          outputs=["run"], timeout=180)
+    chain("eval-traj-out-into-run", run, [], ["eval", "run", "--quiet", "--traj-out", "run"], expect="refuse",
+          keep=["run/config.json"])  # a run directory is not a --traj-out folder (the sixth pass's choice)
     chain("resume-after-plot-into-run", run, [["plot", "run", "--out", "run"]],
           ["train", "--algo", "td3", "--case", "1", "--out", "run", "--episodes", "3", *TINY[2:], "--resume"], expect="ok",
           outputs=["run"], timeout=180)
