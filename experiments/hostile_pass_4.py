@@ -245,7 +245,8 @@ def _aliases() -> None:
 
     def traj_out_run(d: Path, a: Path) -> Spec:
         copy(a, "tiny", d, "run")
-        return Spec(["eval", "run", "--quiet", "--traj-out", "run/checkpoints"], expect="ok", outputs=["run/checkpoints"],
+        # refused: --traj-out is a new or empty folder, or an earlier --traj-out's (the sixth pass's rule, docs/reliability.md)
+        return Spec(["eval", "run", "--quiet", "--traj-out", "run/checkpoints"], expect="refuse",
                     keep=["run/checkpoints/last.pt", "run/config.json", "run/metrics.csv"])
     case("alias-eval-traj-out-into-checkpoints", "alias", traj_out_run)
 
