@@ -38,7 +38,7 @@ import torch
 
 from fmu.arrays import real_array
 from fmu.errors import UserError
-from fmu.files import TEMP_SUFFIX, atomic_output, new_folder, scratch_folder, temporary_prefix
+from fmu.files import TEMP_SUFFIX, atomic_output, new_folder, scratch_folder, temporary_prefix, write_zip
 from fmu.harbor.harbor import paper_harbor
 from fmu.vessel import PAPER_HULL, PAPER_VESSEL
 from rlfd.algos import make_learner
@@ -188,9 +188,8 @@ class Model:
                         target.parent.mkdir(exist_ok=True)
                         os.replace(member, target)
                     return path
-                with atomic_output(path) as tmp, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as archive:
-                    for member in members:
-                        archive.write(member, member.relative_to(run).as_posix())
+                with atomic_output(path) as tmp:
+                    write_zip(tmp, [(member.relative_to(run).as_posix(), member) for member in members])
         except OSError as exc:
             raise UserError(f"{path}: cannot write the model ({exc.strerror})") from None
         return path

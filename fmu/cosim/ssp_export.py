@@ -25,14 +25,12 @@ from __future__ import annotations
 
 import contextlib
 import shutil
-import stat
 import xml.etree.ElementTree as ET
-import zipfile
 from dataclasses import dataclass, replace
 from pathlib import Path
 
 from fmu.errors import UserError
-from fmu.files import atomic_outputs, check_not_an_input, child_path, new_folder, scratch_folder
+from fmu.files import atomic_outputs, check_not_an_input, child_path, new_folder, scratch_folder, write_zip
 from fmu.cosim.ssp import MASTER_ANNOTATION, NS, OSP_ANNOTATION, SystemSpec, read_system
 
 FORMATS = ("osp", "ssp")
@@ -174,15 +172,6 @@ def _targets(system: PlainSystem, source: str, out: Path, fmt: str) -> tuple[lis
     return files, child_path(out, system.name, f"{source}: system name", ".ssp")
 
 
-def _archive(zf: zipfile.ZipFile, path: Path, name: str) -> None:
-    """``path`` into ``zf`` as ``name``, an ordinary file (rw-r--r--) whatever the temporary's mode."""
-    info = zipfile.ZipInfo.from_file(path, name)
-    info.external_attr = (stat.S_IFREG | 0o644) << 16
-    info.compress_type = zipfile.ZIP_DEFLATED
-    with path.open("rb") as source, zf.open(info, "w") as entry:
-        shutil.copyfileobj(source, entry)
-
-
 def with_own_starts(system: PlainSystem, scratch: Path) -> PlainSystem:
     """The system with the package's own FMUs (the vessel, the environment) rebuilt into ``scratch``
     with their parameter values as the FMUs' own start values. fmpy's ``simulate_ssp`` applies none
@@ -242,9 +231,7 @@ def export_system(ssd_path: str | Path, out_dir: str | Path, fmt: str = "osp") -
                         partial.write_text(texts[target.name](system))
                     staged.append((target, partial))
                 if archive is not None:
-                    with zipfile.ZipFile(stage(archive), "w", zipfile.ZIP_DEFLATED) as zf:
-                        for target, partial in staged:
-                            _archive(zf, partial, target.name)
+                    write_zip(stage(archive), [(target.name, partial) for target, partial in staged])
                 scratch.close()  # the scratch goes before the renames: Ctrl-C in its removal leaves DIR as it was
         except OSError as exc:
             raise UserError(f"{out}: cannot write ({exc.strerror or exc})", field="out") from None

@@ -34,10 +34,10 @@ from pathlib import Path
 from typing import Any
 
 import fmpy
-from fmpy.util import create_zip_archive
 
 from fmu.errors import UserError
-from fmu.files import atomic_output, atomic_outputs, new_folder, parse_number, remove_folder, scratch_folder
+from fmu.files import (atomic_output, atomic_outputs, folder_members, new_folder, parse_number, remove_folder, scratch_folder,
+                       write_zip)
 from fmu.fmi.description import GENERATION_TOOL, LOG_CATEGORIES, ModelSpec, model_description_xml, variables_header, variables_source
 from fmu.fmi.fmi3 import FMI3_DEFINE, FMI3_HEADERS, build_description_xml, model_description_xml3
 from fmu.fmi.platforms import CROSS_CC_ENV, NATIVE, WIN64, Platform, dll_problem, find_cross_compiler, note_skipped, resolve_platforms
@@ -380,7 +380,7 @@ def _write_fmu(spec: ModelSpec, files: Mapping[str, bytes], guid: str, target: P
                     compile_library(compiler, source_dir, c_files, library, spec.model_identifier, defines)
                 else:  # the FMI 2.0 call as before (its five arguments)
                     compile_library(compiler, source_dir, c_files, library, spec.model_identifier)
-        create_zip_archive(str(target), str(root))
+        write_zip(target, folder_members(root))  # the same sources give the same bytes (docs/export.md)
 
 
 @dataclass(frozen=True)

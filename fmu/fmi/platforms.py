@@ -57,8 +57,11 @@ class Platform:
 
 
 NATIVE = Platform(fmpy.platform, fmpy.platform_tuple, fmpy.sharedLibraryExtension)
-# -static -static-libgcc: no MinGW DLL needed on the target; --no-insert-timestamp: the same sources give the same DLL
-WIN64 = Platform("win64", "x86_64-windows", ".dll", ("-static", "-static-libgcc", "-Wl,--no-insert-timestamp"))
+# -static -static-libgcc: no MinGW DLL needed on the target; --no-insert-timestamp and --disable-auto-image-base
+# (ld's automatic base is a hash of the output's path, a random scratch folder: the default 0x180000000 instead,
+# relocated by Windows' ASLR anyway): the same sources give the same DLL (docs/export.md, "Provenance")
+WIN64 = Platform("win64", "x86_64-windows", ".dll", ("-static", "-static-libgcc", "-Wl,--no-insert-timestamp",
+                                                    "-Wl,--disable-auto-image-base"))
 PLATFORMS = {p.name: p for p in (NATIVE, WIN64)}  # on Windows itself the native one is win64
 
 

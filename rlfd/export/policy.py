@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from fmu.errors import UserError
+from fmu.files import source_date_epoch
 from fmu.limits import OperatingLimits, govern
 from fmu.task import ACT_DIM, OBS_DIM, BerthTask, observe
 
@@ -193,18 +194,8 @@ def full_provenance(policy: PolicyWeights, provenance: Mapping[str, Any] | None,
     }
 
 
-MAX_SOURCE_DATE = 253_402_300_799  # 9999-12-31T23:59:59Z: the last second xs:dateTime writes with a four-digit year
-
-
 def generation_date() -> str:
-    """UTC now, or ``$SOURCE_DATE_EPOCH`` for reproducible builds, as xs:dateTime (docs/export.md). The
-    variable holds whole seconds since 1970-01-01 UTC as ``date +%s`` prints them (the reproducible-builds
-    convention, which asks a tool to stop on a malformed value): anything else, or a date after the year
-    9999, is a UserError naming it. Set but empty counts as unset."""
-    epoch = os.environ.get("SOURCE_DATE_EPOCH")
-    if not epoch:
-        return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
-    if not (epoch.isascii() and epoch.isdigit() and len(epoch) <= 12 and int(epoch) <= MAX_SOURCE_DATE):
-        raise UserError(f"SOURCE_DATE_EPOCH={epoch[:30]!r}: expected whole seconds since 1970-01-01 UTC, 0 to "
-                        f"{MAX_SOURCE_DATE} (as date +%s prints them), or leave it unset")
-    return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(int(epoch)))
+    """UTC now, or ``$SOURCE_DATE_EPOCH`` for reproducible builds (:func:`fmu.files.source_date_epoch`, which
+    refuses a malformed value in one line), as xs:dateTime (docs/export.md)."""
+    epoch = source_date_epoch()
+    return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime() if epoch is None else time.gmtime(epoch))
