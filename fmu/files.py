@@ -371,15 +371,25 @@ def remove_folder(path: str | os.PathLike) -> None:
         raise
 
 
+def remove_own_folder(path: str | os.PathLike, owner: int) -> None:
+    """:func:`remove_folder` in the process ``owner`` (the pid of the one that made ``path``) only: a child of
+    ``os.fork`` that ends normally runs the finalizers and ``finally`` blocks it inherited, and would remove
+    its parent's folder from under it (docs/reliability.md)."""
+    if os.getpid() == owner:
+        remove_folder(path)
+
+
 @contextlib.contextmanager
 def scratch_folder(prefix: str = "berth-", dir: str | os.PathLike | None = None, suffix: str = "") -> Iterator[Path]:
     """A new temporary folder (``tempfile.mkdtemp``: in ``dir``, default $TMPDIR) for the block, removed when
-    it ends however it ends (:func:`remove_folder`; ``tempfile.TemporaryDirectory`` stops removing it at Ctrl-C)."""
+    it ends however it ends (:func:`remove_folder`; ``tempfile.TemporaryDirectory`` stops removing it at Ctrl-C),
+    by the process that made it (:func:`remove_own_folder`: not by a forked child leaving the block)."""
+    owner = os.getpid()
     folder = Path(tempfile.mkdtemp(prefix=prefix, dir=dir, suffix=suffix))
     try:
         yield folder
     finally:
-        remove_folder(folder)
+        remove_own_folder(folder, owner)
 
 
 class DirectoryLock:

@@ -5,6 +5,7 @@ and extracted once, and :class:`FMUInstanceBase`, the instance life cycle over e
 from __future__ import annotations
 
 import numbers
+import os
 import tempfile
 import weakref
 from collections import deque
@@ -18,7 +19,7 @@ import numpy as np
 from fmpy import extract, platform, platform_tuple, read_model_description, sharedLibraryExtension
 
 from fmu.errors import FMUError, UserError
-from fmu.files import remove_folder
+from fmu.files import remove_own_folder
 
 
 STATUS_NAMES = ("fmi2OK", "fmi2Warning", "fmi2Discard", "fmi2Error", "fmi2Fatal", "fmi2Pending")
@@ -35,7 +36,8 @@ class FMU:
         if not self.path.is_file():
             raise UserError(f"{self.path}: no such FMU file")
         unzip_dir = tempfile.mkdtemp(prefix="usv-berthing-fmu-")
-        self._cleanup = weakref.finalize(self, remove_folder, unzip_dir)  # at exit too, and Ctrl-C does not stop it
+        # at exit too, and Ctrl-C does not stop it; by this process only (a forked child's exit leaves it)
+        self._cleanup = weakref.finalize(self, remove_own_folder, unzip_dir, os.getpid())
         try:  # the archive is read once: the model description is that of the binaries extracted with it, even
             # when the file is replaced meanwhile (another process handing out another build to the same path)
             self.unzip_dir = Path(extract(str(self.path), unzipdir=unzip_dir))
