@@ -469,21 +469,23 @@ def _limits() -> None:
         return _custom(run_it)
     case("limit-cpu-2s-simulate-long", "limits", cpu_simulate, 240)
 
-    removed: dict[str, tuple[Callable[[Path, Path], list[str]], str, bool]] = {
-        # name: (argv from the kept folder, expect, by the console script); the working folder is gone (undocumented)
-        "help": (lambda k, a: ["--help"], "ok", False),
-        "simulate-absolute": (lambda k, a: ["simulate", "--case", "1", "--steps", "3", "--out", str(k / "o.csv")], "ok", False),
-        "simulate-absolute-script": (lambda k, a: ["simulate", "--case", "1", "--steps", "3", "--out", str(k / "o.csv")], "ok", True),
-        "simulate-relative": (lambda k, a: ["simulate", "--case", "1", "--steps", "3", "--out", "o.csv"], "refuse", False),
-        "simulate-relative-script": (lambda k, a: ["simulate", "--case", "1", "--steps", "3", "--out", "o.csv"], "refuse", True),
-        "train-absolute": (lambda k, a: _train(str(k / "o")), "ok", False),
-        "eval-absolute": (lambda k, a: ["eval", str(copy(a, "tiny", k, "run")), "--quiet"], "ok", False),
-        "plot-absolute": (lambda k, a: ["plot", str(k / traj(k, a)), "--out", str(k / "o")], "ok", False),
+    removed: dict[str, tuple[Callable[[Path, Path], list[str]], bool]] = {
+        # name: (argv from the kept folder, by the console script); the working folder is gone: every command is
+        # the one line "the current folder no longer exists" (docs/reliability.md; the pass first expected the
+        # commands with absolute paths to run, the fix of its finding refuses them all alike)
+        "help": (lambda k, a: ["--help"], False),
+        "simulate-absolute": (lambda k, a: ["simulate", "--case", "1", "--steps", "3", "--out", str(k / "o.csv")], False),
+        "simulate-absolute-script": (lambda k, a: ["simulate", "--case", "1", "--steps", "3", "--out", str(k / "o.csv")], True),
+        "simulate-relative": (lambda k, a: ["simulate", "--case", "1", "--steps", "3", "--out", "o.csv"], False),
+        "simulate-relative-script": (lambda k, a: ["simulate", "--case", "1", "--steps", "3", "--out", "o.csv"], True),
+        "train-absolute": (lambda k, a: _train(str(k / "o")), False),
+        "eval-absolute": (lambda k, a: ["eval", str(copy(a, "tiny", k, "run")), "--quiet"], False),
+        "plot-absolute": (lambda k, a: ["plot", str(k / traj(k, a)), "--out", str(k / "o")], False),
         "harbor-by-name": (lambda k, a: ["simulate", "--harbor", "slip", "--case", "1", "--steps", "3", "--out", str(k / "o.csv")],
-                           "ok", True),
+                           True),
     }
-    for name, (argv_of, expect, script) in removed.items():
-        def setup(d: Path, a: Path, argv_of: Callable = argv_of, expect: str = expect, script: bool = script) -> Spec:
+    for name, (argv_of, script) in removed.items():
+        def setup(d: Path, a: Path, argv_of: Callable = argv_of, script: bool = script) -> Spec:
             keep = d / "k"
             keep.mkdir()
             argv = argv_of(keep, a)
@@ -496,7 +498,9 @@ def _limits() -> None:
                     status, _, err = _python(gone, [str(Path(sys.executable).parent / "berth"), *argv], remove_cwd=True)
                 else:
                     status, _, err = _berth(gone, argv, remove_cwd=True)
-                return _judged(status, err, expect, before, h7._snap(keep), OUTS)
+                problems = _judged(status, err, "refuse", before, h7._snap(keep), OUTS)
+                return problems or ([] if "the current folder no longer exists" in err else
+                                    [f"wrong result: the refusal does not say the folder is gone: {h7._lines(err)[:1]}"])
             return _custom(run_it)
         case(f"limit-cwd-removed-{name}", "limits", setup, 150)
 

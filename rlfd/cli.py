@@ -230,7 +230,20 @@ def _failed(command: str, text: str, status: int = 2) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     with standard_streams():  # closed or failing stdin, stdout, stderr; SIGTERM, SIGHUP (rlfd.stdio)
+        problem = working_folder_problem()
+        if problem is not None:  # before any command's import: torch's MKL aborts, fmpy calls os.getcwd()
+            return _failed("berth", problem)
         return _main(argv)
+
+
+def working_folder_problem() -> str | None:
+    """Why ``berth`` cannot run in its working folder (None: it can): removed before it started, every relative
+    path and several libraries' own look-ups fail, so one line asks for another (docs/reliability.md)."""
+    try:
+        os.getcwd()
+    except FileNotFoundError:
+        return "the current folder no longer exists: cd into one that does"
+    return None
 
 
 def _main(argv: list[str] | None) -> int:
