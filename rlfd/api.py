@@ -45,7 +45,7 @@ from rlfd.algos import make_learner
 from rlfd.training.callbacks import BaseCallback, ProgressBar
 from rlfd.runs.checkpoint import (LAST, check_not_inside_a_run, final_actor_state, fit_actor, load_checkpoint, save_actor,
                                   save_checkpoint)
-from rlfd.config import TrainConfig, check_type, make_config
+from rlfd.config import TrainConfig, check_type, load_run_config, make_config
 from rlfd.mpbe.dynamics import KnownModel
 from rlfd.protocol import check_env, needs_mpbe
 from rlfd.training.trainer import EpisodeResult, Trainer, seeded
@@ -214,7 +214,7 @@ class Model:
 
         path = Path(path)
         with _run_folder(path) as run:
-            config = TrainConfig.load(run / "config.json")
+            config = load_run_config(run)
             model_class = MODELS[config.algo]
             if cls is not Model and model_class is not cls:
                 raise UserError(f"{path}: holds a {config.algo} run, not {cls.algo}; load it with {model_class.__name__}.load")

@@ -26,6 +26,9 @@ MODELS = ("learned", "known", "greybox", "ensemble")
 MPBE_OPTIMIZERS = ("shooting", "cem", "mppi", "nmpc")  # MPBE's optimisers (rlfd.mpbe.mpbe; here because this module imports no torch)
 # config.json of a run made before a field existed: the value it ran with (not today's default)
 LEGACY_DEFAULTS: dict[str, Any] = {"limit_handling": "none"}  # (no run trained with cem before mpbe_warm_start)
+# config.json beside the settings: the SHA-256 of the harbour's content when the run started (docs/training.md,
+# "Resuming"); a run written before it has none, and nothing is checked
+HARBOR_DIGEST = "harbor_sha256"
 LAMBDA_MODES = ("dual", "fixed")
 STARTS = ("case", "approach")  # rlfd.envs.berthing.STARTS (here because this module imports no torch)
 MAX_BUFFER = 20_000_000  # transitions: about 2 GB with the expert labels
@@ -204,7 +207,7 @@ class TrainConfig:
             raise UserError(f"{source}: algo: must be one of {', '.join(ALGOS)}, got {algo!r}")
         config = CONFIGS[algo]
         own = {f.name for f in fields(config)}
-        unknown = sorted(set(data) - own - ALL_FIELDS)
+        unknown = sorted(set(data) - own - ALL_FIELDS - {HARBOR_DIGEST})
         if unknown:
             raise UserError(f"{source}: unknown field(s) {', '.join(unknown)}")
         data = {**LEGACY_DEFAULTS, **data}  # a run written before a field existed ran without it
@@ -213,8 +216,10 @@ class TrainConfig:
         except ConfigError as exc:
             raise UserError(f"{source}: {exc}") from None
 
-    def save(self, path: str | os.PathLike) -> None:
-        atomic_write(path, json.dumps(self.to_dict(), indent=2) + "\n")
+    def save(self, path: str | os.PathLike, harbor_sha256: str | None = None) -> None:
+        """``config.json``: the settings and, when given, the harbour's digest (:data:`HARBOR_DIGEST`)."""
+        record = {HARBOR_DIGEST: harbor_sha256} if harbor_sha256 is not None else {}
+        atomic_write(path, json.dumps({**self.to_dict(), **record}, indent=2) + "\n")
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> TrainConfig:
@@ -327,6 +332,45 @@ class MPDDPGSMBCConfig(MPBEConfig):
 
 CONFIGS: dict[str, type[TrainConfig]] = {c.ALGO: c for c in (SGACConfig, MPDDPGConfig, MPDDPGSMBCConfig, TD3Config)}
 ALL_FIELDS = frozenset(f.name for c in CONFIGS.values() for f in fields(c))
+
+
+def harbor_digest(harbor: str | None) -> str:
+    """The SHA-256 of the content of the harbour ``harbor`` (a file, a shipped harbour's name, None: the
+    paper's): :meth:`fmu.harbor.harbor.Harbor.sha256`, of what it describes, not of the file's bytes."""
+    from fmu.harbor.harbor import resolve_harbor
+
+    return resolve_harbor(harbor).sha256()
+
+
+def recorded_harbor_digest(path: str | os.PathLike) -> str | None:
+    """The harbour digest the run's ``config.json`` at ``path`` records (None: a run from before it had one)."""
+    data = read_json(path, "run configuration", max_bytes=1024 * 1024)
+    digest = data.get(HARBOR_DIGEST) if isinstance(data, dict) else None
+    if digest is not None and not (isinstance(digest, str) and len(digest) == 64
+                                   and all(c in "0123456789abcdef" for c in digest)):
+        raise UserError(f"{path}: {HARBOR_DIGEST}: must be 64 lower-case hex digits, got {str(digest)[:70]!r}")
+    return digest
+
+
+def check_harbor(path: str | os.PathLike, cfg: TrainConfig, field: str | None = None) -> None:
+    """A UserError (naming ``field``, else ``path``) when the run's ``config.json`` at ``path`` records its
+    harbour's digest and ``cfg.harbor``'s content no longer has it: the file was edited since the run started,
+    and going on (resuming, evaluating, exporting) would mix two tasks silently (docs/training.md, "Resuming")."""
+    recorded = recorded_harbor_digest(path)
+    if recorded is None or harbor_digest(cfg.harbor) == recorded:
+        return
+    name = cfg.harbor if cfg.harbor is not None else "the paper's harbour"
+    text = (f"{name} changed since the run started (its content differs from the run's): restore it, or train a new "
+            f"run in it")
+    raise UserError(text if field else f"{path}: {text}", field=field)
+
+
+def load_run_config(run_dir: str | os.PathLike) -> TrainConfig:
+    """``RUN_DIR/config.json``, its harbour checked (:func:`check_harbor`): how a run is read to be used."""
+    path = Path(run_dir) / "config.json"
+    cfg = TrainConfig.load(path)
+    check_harbor(path, cfg)
+    return cfg
 
 
 def disturbance_spec(text: str) -> object:

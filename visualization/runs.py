@@ -204,7 +204,7 @@ def read_config(directory: Path) -> dict[str, Any]:
 
 # What a run's settings are for grouping and labels: config.json less its bookkeeping. A config.json
 # written before limit handling existed means "none" (rlfd.config.LEGACY_DEFAULTS, docs/training.md).
-BOOKKEEPING = frozenset({"seed", "eval_every", "eval_episodes", "checkpoint_every"})
+BOOKKEEPING = frozenset({"seed", "eval_every", "eval_episodes", "checkpoint_every", "harbor_sha256"})  # (the last: rlfd.config.HARBOR_DIGEST, a record)
 LEGACY_SETTINGS: dict[str, Any] = {"limit_handling": "none"}
 
 

@@ -9,6 +9,8 @@ reachable berth and start poses where the hull (fmu.vessel.PAPER_HULL) is free. 
 from __future__ import annotations
 
 import functools
+import hashlib
+import json
 import math
 import os
 import re
@@ -97,6 +99,11 @@ class Harbor:
 
     def __eq__(self, other: object) -> bool:
         return isinstance(other, Harbor) and self.to_dict() == other.to_dict()
+
+    def sha256(self) -> str:
+        """The SHA-256 of what the harbour describes: :meth:`to_dict` as JSON with sorted keys, so that a file
+        indented or ordered otherwise gives the same digest, and any other value another one."""
+        return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True).encode()).hexdigest()
 
     __hash__ = None  # type: ignore[assignment]
 

@@ -20,7 +20,7 @@ import torch
 from fmu.errors import UserError
 from fmu.files import TEMP_SUFFIX, atomic_outputs, check_no_link_inside, new_folder
 from fmu.trajectory import check_trajectory_path, write_trajectory
-from rlfd.config import MAX_TEST_EPISODES, TrainConfig
+from rlfd.config import MAX_TEST_EPISODES, TrainConfig, load_run_config
 from rlfd.envs.episode import Episode, run_episode
 from rlfd.envs.factory import make_env
 
@@ -177,7 +177,7 @@ def evaluate_run(run_dir: str | Path, case: int | None = None, episodes: int = 1
     if traj_out is not None:
         check_no_link_inside(traj_out, [run_dir], field="traj_out")  # RUN/eval -> /tmp/x: not written through
         check_traj_out(traj_out)
-    cfg = TrainConfig.load(run_dir / "config.json")
+    cfg = load_run_config(run_dir)
     actor, trained_episodes = load_actor(run_dir, cfg)
     env = make_env(cfg, case, disturbance, governor_estimate=governor_estimate, moor=moor)
     for i in range(episodes if traj_out is not None else 0):

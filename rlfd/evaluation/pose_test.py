@@ -158,11 +158,11 @@ def evaluate_run_on_poses(run_dir: str | Path, spec: str, disturbance: str | Non
     import torch
 
     from rlfd.runs.checkpoint import load_actor
-    from rlfd.config import TrainConfig
+    from rlfd.config import load_run_config
     from rlfd.envs.factory import make_env
 
     run_dir = Path(run_dir)
-    cfg = TrainConfig.load(run_dir / "config.json")
+    cfg = load_run_config(run_dir)
     env = make_env(cfg, None, disturbance, governor_estimate=governor_estimate, moor=moor)
     states, description = pose_set(spec, env.harbor, env.hull)
     actor, episodes = load_actor(run_dir, cfg)

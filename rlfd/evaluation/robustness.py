@@ -138,13 +138,13 @@ def load_runs(run_dirs: Sequence[str | Path]) -> list[tuple[Path, Any, Any]]:
     """(run directory, its TrainConfig, its final actor) of each run, all loaded before any cell runs;
     a UserError for a folder that is not a run directory."""
     from rlfd.runs.checkpoint import load_actor
-    from rlfd.config import TrainConfig
+    from rlfd.config import load_run_config
 
     runs = []
     for run_dir in map(Path, run_dirs):
         if not run_dir.is_dir():
             raise UserError(f"{run_dir}: no such run directory")
-        cfg = TrainConfig.load(run_dir / "config.json")
+        cfg = load_run_config(run_dir)
         runs.append((run_dir, cfg, load_actor(run_dir, cfg)[0]))
     return runs
 

@@ -139,10 +139,10 @@ def load_run(run_dir: str | os.PathLike) -> RunPolicy:
     from fmu.harbor.harbor import resolve_harbor
     from rlfd.runs.checkpoint import final_actor_state
     from fmu.task import task_from_harbor
-    from rlfd.config import TrainConfig
+    from rlfd.config import load_run_config
 
     run_dir = Path(run_dir)
-    cfg = TrainConfig.load(run_dir / "config.json")
+    cfg = load_run_config(run_dir)
     path, actor_state, episodes = final_actor_state(run_dir, cfg)
     harbor = resolve_harbor(cfg.harbor)
     task = task_from_harbor(harbor, observe_drift=cfg.observe_drift)

@@ -52,19 +52,20 @@ def finished(run_dir: str | os.PathLike, episodes: int) -> bool:
 
 def config_conflict(run_dir: Path, run: Run) -> str | None:
     """Why ``run_dir/config.json`` is not this run's (the sweep file changed since), or None."""
-    from rlfd.config import TrainConfig
+    from rlfd.config import TrainConfig, check_harbor
 
     path = run_dir / "config.json"
     if not path.is_file():
         return None
     try:
-        saved = TrainConfig.load(path).to_dict()
+        config = TrainConfig.load(path)
+        saved, mine = config.to_dict(), run.config().to_dict()
+        differ = [k for k in mine if k != "episodes" and saved.get(k) != mine[k]]
+        if differ:
+            return f"{path}: differs from the sweep in {', '.join(differ)} (the sweep file changed? move the run away)"
+        check_harbor(path, config)  # the same harbour file, edited since the run started
     except UserError as exc:
         return str(exc)
-    mine = run.config().to_dict()
-    differ = [k for k in mine if k != "episodes" and saved.get(k) != mine[k]]
-    if differ:
-        return f"{path}: differs from the sweep in {', '.join(differ)} (the sweep file changed? move the run away)"
     return None
 
 

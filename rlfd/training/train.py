@@ -35,7 +35,7 @@ from rlfd.training.callbacks import (
     write_rows,
 )
 from rlfd.runs.checkpoint import LAST, check_not_inside_a_run, has_checkpoint, load_checkpoint
-from rlfd.config import TrainConfig
+from rlfd.config import TrainConfig, check_harbor, harbor_digest, recorded_harbor_digest
 from rlfd.mpbe.dynamics import KnownModel
 from rlfd.envs.factory import make_env
 from rlfd.mpbe.mpbe import harbor_rule
@@ -76,6 +76,7 @@ def check_run_dir(run_dir: Path, cfg: TrainConfig, resume: bool) -> tuple[TrainC
     differ = [k for k in mine if k != "episodes" and mine[k] != theirs.get(k, missing)]
     if differ:
         raise UserError(f"{config_path} differs in {', '.join(differ)}; resume with the run's own settings", field="resume")
+    check_harbor(config_path, saved, field="harbor")  # the same path, another harbour: refused, never mixed
     saved.episodes = cfg.episodes  # resuming may extend a run (never shorten it: checked against the checkpoint)
     return saved, not has_checkpoint(run_dir / LAST)
 
@@ -88,8 +89,11 @@ def resume_config(run_dir: Path, episodes: int, overrides: dict[str, Any]) -> Tr
 
 
 def write_run_dir(run_dir: Path, cfg: TrainConfig, from_scratch: bool) -> None:
-    """Write ``config.json`` and, for a run starting at episode 0, clear what a run that died before
-    its first checkpoint left (its rows and snapshots would otherwise be doubled)."""
+    """Write ``config.json`` (with the digest of the harbour a run starting at episode 0 starts in; a resumed
+    run keeps what it records, none for a run from before the digest) and, for a run starting at episode 0,
+    clear what a run that died before its first checkpoint left (its rows and snapshots would otherwise be doubled)."""
+    config_path = run_dir / "config.json"
+    digest = harbor_digest(cfg.harbor) if from_scratch else recorded_harbor_digest(config_path)
     try:
         (run_dir / "checkpoints").mkdir(parents=True, exist_ok=True)
         for folder in (run_dir, run_dir / "checkpoints"):  # temporaries of a process killed mid-write
@@ -99,7 +103,7 @@ def write_run_dir(run_dir: Path, cfg: TrainConfig, from_scratch: bool) -> None:
                 (run_dir / name).unlink(missing_ok=True)
             for snapshot in (run_dir / "checkpoints").glob("actor_ep*.pt"):
                 snapshot.unlink()
-        cfg.save(run_dir / "config.json")
+        cfg.save(config_path, harbor_sha256=digest)
     except OSError as exc:
         raise UserError(f"{run_dir}: cannot write ({exc.strerror})") from None
 
