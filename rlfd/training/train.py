@@ -108,6 +108,18 @@ def write_run_dir(run_dir: Path, cfg: TrainConfig, from_scratch: bool) -> None:
         raise UserError(f"{run_dir}: cannot write ({exc.strerror})") from None
 
 
+def resumed_rows(run_dir: Path, cfg: TrainConfig, episode: int) -> dict[str, list[list[str]] | None]:
+    """The rows of the run's tables a resume from ``episode`` keeps: those up to it (later ones were written after
+    the checkpoint), less the evaluation at ``episode`` when that was an earlier end off the ``eval_every`` grid
+    and ``cfg`` extends the run beyond it. The extended run then has the rows of one trained that long from the
+    start (docs/training.md, "Resuming"); its earlier end's actor stays as ``checkpoints/actor_epNNNNN.pt``."""
+    kept = {name: rows_up_to(run_dir / name, episode) for name in RUN_FILES}
+    evaluations = kept["evaluations.csv"]
+    if evaluations and episode < cfg.episodes and episode % cfg.eval_every:
+        kept["evaluations.csv"] = [row for row in evaluations if int(row[0]) != episode]
+    return kept
+
+
 _MISMATCH = (KeyError, RuntimeError, ValueError, TypeError, AssertionError)  # what a checkpoint of another run raises
 
 
@@ -180,7 +192,7 @@ def train(cfg: TrainConfig, run_dir: str | os.PathLike, resume: bool = False, pr
         kept = {}
         if not from_scratch:
             restore(trainer, run_dir / LAST, cfg.episodes)
-            kept = {name: rows_up_to(run_dir / name, trainer.episode) for name in RUN_FILES}  # damaged: refused here
+            kept = resumed_rows(run_dir, cfg, trainer.episode)  # damaged: refused here
         write_run_dir(run_dir, cfg, from_scratch)
         try:
             for name, rows in kept.items():
