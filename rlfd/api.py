@@ -38,14 +38,14 @@ import torch
 
 from fmu.arrays import real_array
 from fmu.errors import UserError
-from fmu.files import TEMP_SUFFIX, atomic_output, new_folder, scratch_folder, temporary_prefix
+from fmu.files import TEMP_SUFFIX, atomic_output, new_folder, scratch_folder, temporary_prefix, write_zip
 from fmu.harbor.harbor import paper_harbor
 from fmu.vessel import PAPER_HULL, PAPER_VESSEL
 from rlfd.algos import make_learner
 from rlfd.training.callbacks import BaseCallback, ProgressBar
 from rlfd.runs.checkpoint import (LAST, check_actor_widths, check_not_inside_a_run, final_actor_state, fit_actor,
                                   load_checkpoint, save_actor, save_checkpoint)
-from rlfd.config import TrainConfig, check_type, make_config
+from rlfd.config import TrainConfig, check_type, load_run_config, make_config
 from rlfd.mpbe.dynamics import KnownModel
 from rlfd.protocol import check_env, needs_mpbe
 from rlfd.training.trainer import EpisodeResult, Trainer, seeded
@@ -188,9 +188,8 @@ class Model:
                         target.parent.mkdir(exist_ok=True)
                         os.replace(member, target)
                     return path
-                with atomic_output(path) as tmp, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as archive:
-                    for member in members:
-                        archive.write(member, member.relative_to(run).as_posix())
+                with atomic_output(path) as tmp:
+                    write_zip(tmp, [(member.relative_to(run).as_posix(), member) for member in members])
         except OSError as exc:
             raise UserError(f"{path}: cannot write the model ({exc.strerror})") from None
         return path
@@ -215,7 +214,7 @@ class Model:
 
         path = Path(path)
         with _run_folder(path) as run:
-            config = TrainConfig.load(run / "config.json")
+            config = load_run_config(run)
             model_class = MODELS[config.algo]
             if cls is not Model and model_class is not cls:
                 raise UserError(f"{path}: holds a {config.algo} run, not {cls.algo}; load it with {model_class.__name__}.load")
