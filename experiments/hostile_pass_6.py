@@ -47,15 +47,21 @@ def _lines(text: str) -> list[str]:
     return [line for line in text.splitlines() if line.strip()]
 
 
-def _berth(folder: Path, argv: list[str], env: dict[str, str | None] | None = None, timeout: float = 150,
-           umask: int | None = None) -> tuple[int | str, str]:
-    """``berth argv`` as a process in ``folder`` with ``env`` changes (None removes a variable): (exit, stderr)."""
+def changed_environment(changes: dict[str, str | None] | None) -> dict[str, str]:
+    """This process's environment with ``changes`` made (a value None removes its variable)."""
     full = os.environ.copy()
-    for key, value in (env or {}).items():
+    for key, value in (changes or {}).items():
         if value is None:
             full.pop(key, None)
         else:
             full[key] = value
+    return full
+
+
+def _berth(folder: Path, argv: list[str], env: dict[str, str | None] | None = None, timeout: float = 150,
+           umask: int | None = None) -> tuple[int | str, str]:
+    """``berth argv`` as a process in ``folder`` with ``env`` changes (None removes a variable): (exit, stderr)."""
+    full = changed_environment(env)
     pre = (lambda: os.umask(umask)) if umask is not None else None
     p = subprocess.Popen([sys.executable, "-m", "rlfd.cli", *argv], cwd=folder, stdout=subprocess.DEVNULL,
                          stderr=subprocess.PIPE, env=full, start_new_session=True, preexec_fn=pre)

@@ -1969,9 +1969,11 @@ _serve_cases()
 
 # ---- the driver: the fourth pass's runner, with groups and reusable assets ----------------------------------------
 
-def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", default="hostile_pass_7.failures.json", help="the failing cases (JSON)")
+def run_pass(name: str, script: str, description: str) -> int:
+    """The command line of a pass on the fourth pass's runner (this pass's and the later ones'): ``name`` names its
+    scratch folders and its default output, ``script`` is its file (run again as the workers and for the assets)."""
+    parser = argparse.ArgumentParser(description=description)
+    parser.add_argument("--out", default=f"{name}.failures.json", help="the failing cases (JSON)")
     parser.add_argument("--group", action="append", default=[], help="run this group only (repeatable; --list shows them)")
     parser.add_argument("--only", action="append", default=[], help="cases whose name holds this (repeatable)")
     parser.add_argument("--list", action="store_true", help="list the cases (and the groups) and exit")
@@ -1995,7 +1997,7 @@ def main() -> int:
             groups[h4.CASES[n].group] = groups.get(h4.CASES[n].group, 0) + 1
         print(f"{len(names)} cases: " + ", ".join(f"{g} {k}" for g, k in groups.items()), file=sys.stderr)
         return 0
-    base = Path(args.base).resolve() if args.base else Path(tempfile.mkdtemp(prefix="hostile_pass_7-"))
+    base = Path(args.base).resolve() if args.base else Path(tempfile.mkdtemp(prefix=f"{name}-"))
     base.mkdir(parents=True, exist_ok=True)
     env = {**os.environ, "PYTHONPATH": str(Path(args.code).resolve()), "USV_BERTHING_CACHE": str(base / "cache"),
            "MPLBACKEND": "Agg", "PYTHONHASHSEED": "0"}
@@ -2003,8 +2005,8 @@ def main() -> int:
     started = time.time()
     if not (base / "assets" / "sweep_out").is_dir():
         shutil.rmtree(base / "assets", ignore_errors=True)
-        subprocess.run([sys.executable, __file__, "--assets", str(base)], env=env, cwd=base, check=True, stdout=subprocess.DEVNULL)
-    results = h4.drive(names, base, env, sys.stdout, __file__)
+        subprocess.run([sys.executable, script, "--assets", str(base)], env=env, cwd=base, check=True, stdout=subprocess.DEVNULL)
+    results = h4.drive(names, base, env, sys.stdout, script)
     failing = h4.summarise(results, args.out, started)
     if not args.base:
         shutil.rmtree(base, ignore_errors=True)
@@ -2012,6 +2014,10 @@ def main() -> int:
         shutil.rmtree(base / "cases", ignore_errors=True)
     return 1 if failing else 0
 
+
+
+def main() -> int:
+    return run_pass("hostile_pass_7", __file__, __doc__.splitlines()[0])
 
 if __name__ == "__main__":
     sys.exit(main())

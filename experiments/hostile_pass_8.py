@@ -51,7 +51,6 @@ wrong result).
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import resource
@@ -102,12 +101,7 @@ def _python(folder: Path, args: list[str], *, env: dict[str, str | None] | None 
             stdin: Any = subprocess.DEVNULL) -> tuple[int | str, str, str]:
     """``python ARGS`` in ``folder`` with ``env`` changes, resource ``limits`` ((RLIMIT, value), soft = hard) and
     optionally its working folder removed before Python starts: (status or "hang", stdout, stderr)."""
-    full = os.environ.copy()
-    for key, value in (env or {}).items():
-        if value is None:
-            full.pop(key, None)
-        else:
-            full[key] = value
+    full = h6.changed_environment(env)
     where = str(folder)
 
     def prepare() -> None:
@@ -1591,48 +1585,7 @@ _gym()
 # ---- the driver: the fourth pass's runner, with the seventh pass's groups and reusable assets -----------------------
 
 def main() -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", default="hostile_pass_8.failures.json", help="the failing cases (JSON)")
-    parser.add_argument("--group", action="append", default=[], help="run this group only (repeatable; --list shows them)")
-    parser.add_argument("--only", action="append", default=[], help="cases whose name holds this (repeatable)")
-    parser.add_argument("--list", action="store_true", help="list the cases (and the groups) and exit")
-    parser.add_argument("--base", help="the scratch folder: its assets are made once and reused (kept afterwards)")
-    parser.add_argument("--code", default=str(ROOT), help="the checkout of the package to test (default: this one)")
-    parser.add_argument("--worker", help=argparse.SUPPRESS)
-    parser.add_argument("--assets", help=argparse.SUPPRESS)
-    args = parser.parse_args()
-    if args.worker:
-        h4.worker(Path(args.worker))
-        return 0
-    if args.assets:
-        h4.make_assets(Path(args.assets))
-        return 0
-    names = [n for n, c in h4.CASES.items() if (not args.group or c.group in args.group)
-             and (not args.only or any(o in n for o in args.only))]
-    if args.list:
-        print("\n".join(names))
-        groups: dict[str, int] = {}
-        for n in names:
-            groups[h4.CASES[n].group] = groups.get(h4.CASES[n].group, 0) + 1
-        print(f"{len(names)} cases: " + ", ".join(f"{g} {k}" for g, k in groups.items()), file=sys.stderr)
-        return 0
-    base = Path(args.base).resolve() if args.base else Path(tempfile.mkdtemp(prefix="hostile_pass_8-"))
-    base.mkdir(parents=True, exist_ok=True)
-    env = {**os.environ, "PYTHONPATH": str(Path(args.code).resolve()), "USV_BERTHING_CACHE": str(base / "cache"),
-           "MPLBACKEND": "Agg", "PYTHONHASHSEED": "0"}
-    env.pop("DISPLAY", None)
-    started = time.time()
-    if not (base / "assets" / "sweep_out").is_dir():
-        shutil.rmtree(base / "assets", ignore_errors=True)
-        subprocess.run([sys.executable, __file__, "--assets", str(base)], env=env, cwd=base, check=True, stdout=subprocess.DEVNULL)
-    results = h4.drive(names, base, env, sys.stdout, __file__)
-    failing = h4.summarise(results, args.out, started)
-    if not args.base:
-        shutil.rmtree(base, ignore_errors=True)
-    else:
-        shutil.rmtree(base / "cases", ignore_errors=True)
-    return 1 if failing else 0
-
+    return h7.run_pass("hostile_pass_8", __file__, __doc__.splitlines()[0])
 
 if __name__ == "__main__":
     sys.exit(main())
