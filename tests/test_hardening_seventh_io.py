@@ -23,9 +23,17 @@ REFUSED = ["simulate", "--case", "1", "--harbor", "nope.json", "--out", "o.csv"]
 
 def _closing(*fds: int) -> Callable[[], None]:
     def close() -> None:  # in the child, after its 0, 1, 2 are set up: as a shell's ``2>&-``
+        _signals_at_their_defaults()
         for fd in fds:
             os.close(fd)
     return close
+
+
+def _signals_at_their_defaults() -> None:
+    """In the child: the stop signals as a terminal's process has them, whatever this test run inherited
+    (``nohup pytest`` ignores SIGHUP, a shell's background job SIGINT; an ignored signal stays ignored)."""
+    for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(signum, signal.SIG_DFL)
 
 
 def _berth(folder: Path, argv: list[str], *, close: tuple[int, ...] = (), python: list[str] | None = None,
@@ -35,7 +43,8 @@ def _berth(folder: Path, argv: list[str], *, close: tuple[int, ...] = (), python
     env = {**os.environ, "PYTHONUNBUFFERED": "" if buffered else "1"}
     streams = {"stdin": subprocess.DEVNULL, "stdout": subprocess.PIPE, "stderr": subprocess.PIPE, **streams}
     return subprocess.run([sys.executable, *(python or ["-m", "rlfd.cli", *argv])], cwd=folder, env=env, timeout=300,
-                          preexec_fn=_closing(*close) if close else None, **streams)  # type: ignore[arg-type]
+                          preexec_fn=_closing(*close) if close else _signals_at_their_defaults,
+                          **streams)  # type: ignore[arg-type]
 
 
 def _finished(run: Path) -> bool:
@@ -158,7 +167,7 @@ def _long_simulation(folder: Path, **popen: object) -> subprocess.Popen:
     argv = ["simulate", "--case", "1", "--steps", "100000", "--actions", "act.csv", "--out", "o.csv"]
     return subprocess.Popen([sys.executable, "-m", "rlfd.cli", *argv], cwd=folder, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, env={**os.environ, "TMPDIR": str(folder / "tmp")},
-                            start_new_session=True, **popen)  # type: ignore[call-overload]
+                            start_new_session=True, **{"preexec_fn": _signals_at_their_defaults, **popen})  # type: ignore[call-overload]
 
 
 def _wait_for_scratch(folder: Path) -> None:
@@ -182,7 +191,7 @@ def test_sighup_removes_the_scratch_folders_as_ctrl_c_does(tmp_path: Path) -> No
 
 def test_an_ignored_sighup_stays_ignored(tmp_path: Path) -> None:
     """``nohup berth ...``: a closed terminal does not stop the command."""
-    p = _long_simulation(tmp_path, preexec_fn=lambda: signal.signal(signal.SIGHUP, signal.SIG_IGN))
+    p = _long_simulation(tmp_path, preexec_fn=lambda: (_signals_at_their_defaults(), signal.signal(signal.SIGHUP, signal.SIG_IGN)))
     _wait_for_scratch(tmp_path)
     os.killpg(p.pid, signal.SIGHUP)
     time.sleep(1)
