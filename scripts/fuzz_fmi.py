@@ -80,7 +80,7 @@ CHUNK = 10_000  # sequences per driver process (a process that dies is restarted
 
 
 def compiler() -> str:
-    from fmu.fmi.build import find_compiler
+    from fmu.fmi.compiler import find_compiler
 
     return find_compiler()
 
@@ -166,7 +166,8 @@ def extract_sources(fmu_path: Path, target: Path) -> Path:
 def build_fuzzer(sources: Path, out: Path, cc: str | None = None, driver: Path = DRIVER, fmi_version: int | None = None) -> Path:
     """Compile the fuzz driver with the FMU's C sources and the sanitizers into the executable ``out``;
     ``fmi_version`` 3 takes the FMI 3.0 driver and definitions (None: from the sources' wrapper)."""
-    from fmu.fmi.build import _fmi_header_dir, werror_flags
+    from fmu.fmi.build import _fmi_header_dir
+    from fmu.fmi.compiler import werror_flags
 
     cc = cc or compiler()
     if fmi_version is None:

@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 
 from fmu.fmi import build
+from fmu.fmi import compiler as cc
 from fmu.errors import UserError
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -98,11 +99,11 @@ def test_the_own_check_sees_a_copied_run(tmp_path: Path) -> None:
 
 def test_c_warnings_are_errors_in_the_tests_and_warnings_for_users(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     (tmp_path / "warns.c").write_text("int f(int x) { int unused; return x; }\n")
-    compiler = build.find_compiler()
-    monkeypatch.setenv(build.WERROR_ENV, "1")  # what tests/conftest.py sets for every build of the tests
+    compiler = cc.find_compiler()
+    monkeypatch.setenv(cc.WERROR_ENV, "1")  # what tests/conftest.py sets for every build of the tests
     with pytest.raises(UserError, match="unused"):
         build.compile_library(compiler, tmp_path, ["warns.c"], tmp_path / "warns.so", "warns")
-    monkeypatch.delenv(build.WERROR_ENV)  # a user's build: a warning is a warning
+    monkeypatch.delenv(cc.WERROR_ENV)  # a user's build: a warning is a warning
     build.compile_library(compiler, tmp_path, ["warns.c"], tmp_path / "warns.so", "warns")
     assert (tmp_path / "warns.so").is_file()
 
@@ -116,9 +117,9 @@ def test_the_build_key_follows_werror_and_the_core(monkeypatch: pytest.MonkeyPat
         key = build._build_key(VESSEL_SPEC, files, version)
         changed = {**files, "cosim_core.c": files["cosim_core.c"] + b"\n"}
         assert build._build_key(VESSEL_SPEC, changed, version) != key
-        monkeypatch.setenv(build.WERROR_ENV, "0")
+        monkeypatch.setenv(cc.WERROR_ENV, "0")
         assert build._build_key(VESSEL_SPEC, files, version) != key
-        monkeypatch.setenv(build.WERROR_ENV, "1")
+        monkeypatch.setenv(cc.WERROR_ENV, "1")
 
 
 # ---------------------------------------------------------------- every FMU: its sources/ compile alone, its outputs
@@ -157,8 +158,8 @@ def test_every_fmu_lists_the_core_and_its_sources_compile_alone(fmus: dict[tuple
         assert {"cosim_core.c", f"fmi{version}_wrapper.c", "model.c", "variables.c"} <= set(listed), (kind, listed)
         sources = fuzz.extract_sources(path, tmp_path / f"{kind}{version}")
         defines = build._defines(version)
-        command = [build.find_compiler(), *build.CFLAGS, "-Werror", *defines, "-I", str(sources),
-                   "-o", str(tmp_path / f"{kind}{version}.so"), *(str(sources / n) for n in listed), *build.LIBS]
+        command = [cc.find_compiler(), *cc.CFLAGS, "-Werror", *defines, "-I", str(sources),
+                   "-o", str(tmp_path / f"{kind}{version}.so"), *(str(sources / n) for n in listed), *cc.LIBS]
         result = subprocess.run(command, capture_output=True, text=True)
         assert result.returncode == 0, (kind, version, result.stderr[-2000:])
 

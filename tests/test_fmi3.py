@@ -108,7 +108,7 @@ def test_sources_rebuild_from_the_build_description(fmus: dict[str, Path], tmp_p
 
     import fmpy
     import lxml.etree as etree
-    from fmu.fmi.build import find_compiler
+    from fmu.fmi.compiler import find_compiler
 
     unzip = tmp_path / "fmu"
     with zipfile.ZipFile(fmus["vessel3"]) as archive:

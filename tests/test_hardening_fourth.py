@@ -217,7 +217,7 @@ def test_a_hanging_compiler_is_stopped_in_one_line(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("value", ["0", "-5", "soon", "1_0"])
 def test_a_bad_compile_timeout_is_one_line(value: str, monkeypatch: pytest.MonkeyPatch) -> None:
-    from fmu.fmi.build import compile_timeout
+    from fmu.fmi.compiler import compile_timeout
 
     monkeypatch.setenv("USV_BERTHING_CC_TIMEOUT", value)
     with pytest.raises(UserError, match="USV_BERTHING_CC_TIMEOUT: must be a number of seconds"):

@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 
 from fmu.errors import UserError
-from fmu.fmi import build
+from fmu.fmi import build, compiler
 from test_hardening_second import _berth
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -132,7 +132,7 @@ def slow_compiler(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
 def test_a_compile_past_its_time_leaves_no_temporary(slow_compiler: Path, tmp_path: Path,
                                                      monkeypatch: pytest.MonkeyPatch) -> None:
     """Before: the compiler's process group was killed (SIGKILL) and its ccLEFT.s stayed in $TMPDIR."""
-    monkeypatch.setenv(build.COMPILE_TIMEOUT_ENV, "1")
+    monkeypatch.setenv(compiler.COMPILE_TIMEOUT_ENV, "1")
     with pytest.raises(UserError, match="did not finish k within 1 s"):
         build.compile_library(str(slow_compiler), tmp_path, ["k.c"], tmp_path / "k.so", "k")
     assert list((tmp_path / "tmp").iterdir()) == []

@@ -21,7 +21,7 @@ from torch import nn
 
 from fmu import limits as lim
 from fmu import task as core
-from fmu.fmi.build import c_flags, find_compiler
+from fmu.fmi.compiler import c_flags, find_compiler
 from fmu.harbor.harbor import load_harbor, paper_harbor
 from fmu.twin import euler_step
 from rlfd.mpbe.dynamics import KnownModel, LearnedModel

@@ -3,7 +3,7 @@
 Every platform compiles the same ``sources/`` with the same arithmetic flags (``-O2 -std=c99
 -ffp-contract=off``, no ``-march``), so the binaries compute the same numbers (docs/export.md,
 "Platforms"). The native platform is fmpy's (``linux64`` here, ``binaries/x86_64-linux`` in FMI 3.0)
-and is compiled with the system C compiler (:func:`fmu.fmi.build.find_compiler`); ``win64``
+and is compiled with the system C compiler (:func:`fmu.fmi.compiler.find_compiler`); ``win64``
 (``binaries/x86_64-windows`` in FMI 3.0) with ``$CC_WIN64``, else ``x86_64-w64-mingw32-gcc``, the
 MinGW runtime linked statically so the DLL needs nothing beyond KERNEL32 and the C runtime.
 
