@@ -754,7 +754,7 @@ def _numbers() -> None:
                                  ("underscore", "1_000", "refuse"), ("hex", "0x10", "refuse"), ("1e309", "1e309", "refuse"),
                                  ("minus-zero", "-0", "either"), ("subnormal", "5e-324", "either"), ("plus", "+9", "either"),
                                  ("thin-space", "9\u2009", "refuse"), ("nbsp", "\u00a09", "refuse"), ("long-decimal", "9." + "0" * 400, "either")):
-        for slot in (0, 2):  # X and PSI_DEG of --start (docs/reliability.md: fmu.files.parse_number)
+        for slot in (0, 2):  # X and PSI_DEG of --start (docs/reliability.md: fmu.parsing.parse_number)
             start = ["9", "5", "270"]
             start[slot] = value
             inproc(f"start-{'X' if slot == 0 else 'psi'}-{label}",

@@ -6,37 +6,31 @@ one, and a failed write (disk full, a kill) leaves no temporary file behind exce
 which :func:`remove_stale_temporaries` clears.
 
 Reading: :func:`read_text` and :func:`read_json` enforce a size limit and strict UTF-8, and the
-JSON reader refuses what Python's ``json`` would turn into silent trouble later: ``NaN`` and
-``Infinity``, numbers that overflow a float (``1e400``), integers written out in full beyond
-:data:`MAX_JSON_INT_DIGITS` digits, and nesting deeper than the interpreter can parse. Every
-refusal is a one-line :class:`~fmu.errors.UserError` naming the file.
+JSON reader has :func:`fmu.parsing.parse_json`'s refusals. Every refusal is a one-line
+:class:`~fmu.errors.UserError` naming the file.
+
+Beside it: names that become path components (:mod:`fmu.names`), numbers and JSON (:mod:`fmu.parsing`)
+and the package's archives (:mod:`fmu.archives`).
 """
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import csv
 import errno
-import hashlib
 import io
-import json
-import math
 import os
-import re
 import shutil
 import stat
 import tempfile
-import time
-import zipfile
 from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import IO, Any
 
 from fmu.errors import UserError
+from fmu.parsing import parse_json
 
 MAX_TEXT_BYTES = 64 * 1024 * 1024  # 64 MiB: a 100,000-vertex harbour file is about 4 MB
-MAX_JSON_INT_DIGITS = 19  # integers beyond 9.2e18 (int64) are refused: no field of ours needs more
 TEMP_SUFFIX = ".tmp"  # temporaries are ".NAME.<random>.tmp" beside NAME, NAME cut to TEMP_NAME_CHARS characters
 TEMP_NAME_CHARS = 32  # so that a temporary's name stays far below 255 bytes (of UTF-8) whatever its target's
 
@@ -139,61 +133,6 @@ def atomic_outputs() -> Iterator[Callable[[str | os.PathLike], Path]]:
         for tmp, _ in staged:
             tmp.unlink(missing_ok=True)
         raise
-
-
-SOURCE_DATE_ENV = "SOURCE_DATE_EPOCH"  # the reproducible-builds convention's date of a build (docs/export.md)
-MAX_SOURCE_DATE = 253_402_300_799  # 9999-12-31T23:59:59Z: the last second xs:dateTime writes with a four-digit year
-ZIP_DATES = ((1980, 1, 1, 0, 0, 0), (2107, 12, 31, 23, 59, 58))  # the first and the last date a zip member can carry
-
-
-def source_date_epoch() -> int | None:
-    """``$SOURCE_DATE_EPOCH``: whole seconds since 1970-01-01 UTC as ``date +%s`` prints them, 0 to
-    :data:`MAX_SOURCE_DATE` (the reproducible-builds convention, which asks a tool to stop on a malformed
-    value: anything else is a UserError naming it); None when unset or empty (docs/export.md, "Provenance")."""
-    epoch = os.environ.get(SOURCE_DATE_ENV)
-    if not epoch:
-        return None
-    if not (epoch.isascii() and epoch.isdigit() and len(epoch) <= 12 and int(epoch) <= MAX_SOURCE_DATE):
-        raise UserError(f"{SOURCE_DATE_ENV}={epoch[:30]!r}: expected whole seconds since 1970-01-01 UTC, 0 to "
-                        f"{MAX_SOURCE_DATE} (as date +%s prints them), or leave it unset")
-    return int(epoch)
-
-
-def zip_date() -> tuple[int, int, int, int, int, int]:
-    """The date of every member of an archive the package writes: ``$SOURCE_DATE_EPOCH``'s (UTC, within the
-    dates a zip can carry), else the first of them, 1980-01-01 00:00: never the files' own times."""
-    epoch = source_date_epoch()
-    if epoch is None:
-        return ZIP_DATES[0]
-    return max(ZIP_DATES[0], min(ZIP_DATES[1], tuple(time.gmtime(epoch)[:6])))  # type: ignore[return-value]
-
-
-def folder_members(root: str | os.PathLike) -> list[tuple[str, Path]]:
-    """Every folder and file below ``root`` as (its name in an archive, its path): ``/``-separated names
-    relative to ``root``, a folder's ending in ``/``."""
-    root = Path(root)
-    return [(p.relative_to(root).as_posix() + ("/" if p.is_dir() else ""), p) for p in root.rglob("*")]
-
-
-def write_zip(target: str | os.PathLike, members: Iterable[tuple[str, Path]]) -> None:
-    """The zip file ``target`` of ``members`` ((name, path): a file, or a folder whose name ends in ``/``), in
-    the order of their names, each dated :func:`zip_date`, a file deflated as an ordinary file (rw-r--r--),
-    a folder stored (rwxr-xr-x): the same files give the same bytes, wherever and whenever they were made
-    (docs/export.md, "Provenance"). The one writer of the package's archives (FMUs, .ssp, saved models)."""
-    date = zip_date()
-    with zipfile.ZipFile(target, "w") as archive:
-        for name, path in sorted(members):
-            info = zipfile.ZipInfo(name, date)
-            info.create_system = 3  # Unix: the permission bits below are read as such on every system
-            if name.endswith("/"):
-                info.external_attr = (stat.S_IFDIR | 0o755) << 16 | 0x10  # 0x10: MS-DOS's directory flag
-                archive.writestr(info, b"")
-                continue
-            info.external_attr = (stat.S_IFREG | 0o644) << 16
-            info.compress_type = zipfile.ZIP_DEFLATED
-            info.file_size = path.stat().st_size  # so that a member beyond 2 GiB gets its ZIP64 header up front
-            with path.open("rb") as source, archive.open(info, "w") as entry:
-                shutil.copyfileobj(source, entry)
 
 
 @contextlib.contextmanager
@@ -499,168 +438,6 @@ def read_text(path: str | os.PathLike, what: str, max_bytes: int = MAX_TEXT_BYTE
     return text[1:] if text.startswith("\ufeff") else text
 
 
-def _parse_int(text: str) -> int:
-    if len(text.lstrip("-")) > MAX_JSON_INT_DIGITS:
-        raise ValueError(f"the integer {text[:12]}... has more than {MAX_JSON_INT_DIGITS} digits")
-    return int(text)
-
-
-def _parse_float(text: str) -> float:
-    value = float(text)
-    if not math.isfinite(value):
-        raise ValueError(f"the number {text[:24]} overflows a float")
-    return value
-
-
-def _parse_constant(text: str) -> float:
-    raise ValueError(f"{text} is not allowed (JSON numbers must be finite)")
-
-
-def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
-    """A JSON object whose keys are all different: a key given twice (which ``json`` reads as the last
-    one, silently) is refused."""
-    data = dict(pairs)
-    if len(data) != len(pairs):
-        seen: set[str] = set()
-        twice = next(k for k, _ in pairs if k in seen or seen.add(k))
-        raise ValueError(f"the key {shown_text(twice)[:60]!r} is given twice in one object")
-    return data
-
-
-def parse_json(text: str, source: str) -> Any:
-    """``json.loads`` with the refusals of this module; UserError ``source: reason``."""
-    try:
-        return json.loads(text, parse_int=_parse_int, parse_float=_parse_float, parse_constant=_parse_constant,
-                          object_pairs_hook=_unique_keys)
-    except json.JSONDecodeError as exc:
-        raise UserError(f"{source}: not JSON (line {exc.lineno} column {exc.colno}: {exc.msg})") from None
-    except ValueError as exc:  # from the hooks above
-        raise UserError(f"{source}: {exc}") from None
-    except RecursionError:
-        raise UserError(f"{source}: JSON nested too deeply") from None
-
-
-_DECIMAL = {float: re.compile(r"\s*[+-]?([0-9]+\.?[0-9]*|\.[0-9]+)([eE][+-]?[0-9]+)?\s*", re.ASCII),
-            int: re.compile(r"\s*[+-]?[0-9]+\s*", re.ASCII)}
-
-
-def parse_number(text: str, kind: type = float) -> float | int:
-    """A finite decimal number as a person writes it (``-1.5``, ``.5``, ``2e3``; for ``kind=int`` digits
-    only), blanks around it ignored: a ValueError for what only Python's ``float()``/``int()`` read
-    (``1_0`` as 10, ``inf``, ``nan``, ``infinity``, non-ASCII digits) and for a float beyond range
-    (``1e400``). The one parser of numbers from command lines and CSV files (docs/reliability.md)."""
-    if not _DECIMAL[kind].fullmatch(text):
-        raise ValueError(f"{text[:24]!r} is not a decimal number")
-    value = kind(text)
-    if kind is float and not math.isfinite(value):
-        raise ValueError(f"the number {text.strip()[:24]} overflows a float")
-    return value
-
-
-def finite_float(text: str, where: str, shown: int | None = None) -> float:
-    """``text`` read by ``float()`` as a finite number, or a UserError ``where: 'text' is not a (finite)
-    number`` (the text cut to ``shown`` characters in the message): the reader of numbers in files
-    written by programs (.ssd attributes, a run's CSV tables), where ``float()``'s spellings are kept."""
-    quoted = repr(text if shown is None else text[:shown])
-    try:
-        value = float(text)
-    except ValueError:
-        raise UserError(f"{where}: {quoted} is not a number") from None
-    if not math.isfinite(value):
-        raise UserError(f"{where}: {quoted} is not a finite number")
-    return value
-
-
-def int_flag(text: str) -> int:
-    """The argparse type of an integer flag: :func:`parse_number`'s digits (``--episodes 1_0`` is
-    refused, not read as 10); argparse makes the error one line naming the flag."""
-    try:
-        return int(parse_number(text, int))
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(f"must be an integer, {exc}") from None
-
-
-def float_flag(text: str) -> float:
-    """The argparse type of a real flag: :func:`parse_number`'s finite decimal (``-1.5``, ``.5``, ``2e3``)."""
-    try:
-        return float(parse_number(text, float))
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(f"must be a number, {exc}") from None
-
-
-def int_list_flag(text: str) -> tuple[int, ...]:
-    """The argparse type of a flag of several integers, comma-separated (``--actor-hidden 256,256``): each
-    one :func:`int_flag`'s digits; the setting checks their ranges."""
-    try:
-        return tuple(int(parse_number(part, int)) for part in text.split(","))
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(f"must be comma-separated integers (256,256), {exc}") from None
-
-
-FLAG_TYPES = {int: int_flag, float: float_flag, tuple: int_list_flag}  # a setting's default's type -> its flag's type
-
-
 def read_json(path: str | os.PathLike, what: str, max_bytes: int = MAX_TEXT_BYTES) -> Any:
     """Read, decode and parse a JSON file with every limit of this module."""
     return parse_json(read_text(path, what, max_bytes), str(path))
-
-
-MAX_NAME_BYTES = 200  # a file name's part that comes from a name; file systems allow 255 bytes in all
-MAX_FILE_NAME_BYTES = 255  # one path component, on the file systems of Linux, macOS and Windows
-_NAME_FORBIDDEN = ("/", "\\", "\x00")
-
-
-def name_problem(name: object) -> str | None:
-    """Why ``name`` cannot become one path component, or None. A name that comes from inside a file
-    or a template (a component, a system, a case, a run) is a name, never a path: no separator, no
-    ``.`` or ``..``, no NUL or other control character, no lone surrogate, at most
-    :data:`MAX_NAME_BYTES` bytes of UTF-8 (docs/reliability.md, "Names are never paths")."""
-    if not isinstance(name, str):
-        return f"must be a string, got {type(name).__name__}"
-    if name in ("", ".", ".."):
-        return f"{name!r} is not a name"
-    if any(c in name for c in _NAME_FORBIDDEN):
-        return f"{name[:40]!r} holds a path separator or NUL: a name, not a path"
-    if any(ord(c) < 32 or ord(c) == 127 for c in name):
-        return f"{name[:40]!r} holds a control character"
-    try:
-        size = len(name.encode("utf-8"))
-    except UnicodeEncodeError:
-        return f"{name[:40]!r} is not valid Unicode (a lone surrogate)"
-    if size > MAX_NAME_BYTES:
-        return f"{name[:40]!r}... is {size} bytes, more than {MAX_NAME_BYTES}"
-    return None
-
-
-def bounded_name(stem: str, tail: str) -> str:
-    """``stem + tail``, the name of a file named after another (a page's figure ``PAGE_curves.png``); where
-    that is longer than :data:`MAX_FILE_NAME_BYTES`, ``stem`` cut and told apart from others cut alike by
-    a hash of it (``STEM-1a2b3c4d_curves.png``), so that a name the system takes gives one it takes too."""
-    name = stem + tail
-    if len(os.fsencode(name)) <= MAX_FILE_NAME_BYTES:
-        return name
-    tag = "-" + hashlib.sha256(os.fsencode(stem)).hexdigest()[:8]
-    room = MAX_FILE_NAME_BYTES - len(os.fsencode(tag + tail))
-    while len(os.fsencode(stem)) > room:
-        stem = stem[:-1]
-    return stem + tag + tail
-
-
-def shown_text(text: str) -> str:
-    """``text`` as it can be drawn and written as UTF-8: a byte of a file name that is not UTF-8 (which
-    Python holds as a lone surrogate) shows as U+FFFD."""
-    return "".join("\ufffd" if 0xD800 <= ord(c) <= 0xDFFF else c for c in text)
-
-
-def safe_name(name: object, what: str) -> str:
-    """``name`` if it can be one path component, else UserError ``what: reason`` (:func:`name_problem`)."""
-    problem = name_problem(name)
-    if problem:
-        raise UserError(f"{what}: {problem}")
-    return name  # type: ignore[return-value]
-
-
-def child_path(folder: str | os.PathLike, name: object, what: str, suffix: str = "") -> Path:
-    """``folder / (name + suffix)`` for a ``name`` that passes :func:`safe_name`: the one way a
-    writer turns a name from inside a file into a path under its output folder."""
-    return Path(folder) / (safe_name(name, what) + suffix)

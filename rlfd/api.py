@@ -38,7 +38,8 @@ import torch
 
 from fmu.arrays import real_array
 from fmu.errors import UserError
-from fmu.files import TEMP_SUFFIX, atomic_output, new_folder, scratch_folder, temporary_prefix, write_zip
+from fmu.archives import write_zip
+from fmu.files import TEMP_SUFFIX, atomic_output, new_folder, scratch_folder, temporary_prefix
 from fmu.harbor.harbor import paper_harbor
 from fmu.vessel import PAPER_HULL, PAPER_VESSEL
 from rlfd.algos import make_learner

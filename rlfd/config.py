@@ -35,7 +35,7 @@ MAX_BUFFER = 20_000_000  # transitions: about 2 GB with the expert labels
 MAX_ROLLOUT = 1_000_000  # MPBE's M x H predicted states per environment step
 MAX_TEST_EPISODES = 100_000  # of one call (berth eval --episodes, --starts N, robustness cells): about 3 h on one core
 MAX_SEED = 2**32 - 1  # np.random.seed's limit; torch and the derived seeds (seed + 1000 ...) accept more
-MAX_INT = 2**63 - 1  # an integer setting: what config.json's reader takes back (fmu.files.MAX_JSON_INT_DIGITS)
+MAX_INT = 2**63 - 1  # an integer setting: what config.json's reader takes back (fmu.parsing.MAX_JSON_INT_DIGITS)
 MAX_FLOAT = 3.4028234663852886e38  # a number setting: np.finfo(np.float32).max, the buffers and networks hold float32
 ACTOR_HIDDEN = (30,)  # the actor's hidden widths, the paper's 1 x 30 (section 5; rlfd.networks.nets.make_actor)
 MAX_ACTOR_WIDTH = 4096  # units of one hidden layer of the actor
@@ -394,7 +394,7 @@ def disturbance_spec(text: str) -> object:
     """The parsed spec of a ``disturbance`` setting (JSON text: a current and wind, or a disturbance
     FMU by path), or ConfigError naming the field."""
     from fmu.environment.environment_fmu import parse_environment
-    from fmu.files import parse_json
+    from fmu.parsing import parse_json
 
     try:
         return parse_environment(parse_json(text, "disturbance"), "spec")

@@ -71,7 +71,7 @@ def test_a_controller_export_twice_gives_the_same_bytes(tiny_run: Path, tmp_path
 
 def test_write_zip_takes_nothing_from_the_files_but_their_bytes(tmp_path: Path) -> None:
     """Names in order, one date, fixed modes: files made at other times with other modes zip alike."""
-    from fmu.files import write_zip
+    from fmu.archives import write_zip
 
     archives = []
     for k, (mode, mtime) in enumerate([(0o600, 1e9), (0o755, 2e9)]):

@@ -491,7 +491,7 @@ SWEEP_FUZZ = 300
 def test_fuzzed_sweep_files_are_a_sweep_or_one_line(tmp_path: Path) -> None:
     """Seeded damage of the shipped sweep files and random run_dir templates: parse_sweep gives a sweep
     whose every run directory is made of names, or one UserError; never another exception."""
-    from fmu.files import name_problem
+    from fmu.names import name_problem
     from rlfd.sweep.sweep import MAX_RUN_DIR_BYTES, parse_sweep
 
     rng = random.Random(31)

@@ -72,7 +72,7 @@ def test_a_disturbance_key_given_twice_is_refused(tmp_path: Path, monkeypatch: p
 
 
 def test_json_without_twins_reads_as_before() -> None:
-    from fmu.files import parse_json
+    from fmu.parsing import parse_json
 
     assert parse_json('{"a": {"b": [1, {"c": 2}]}, "d": 1.5}', "x") == json.loads('{"a": {"b": [1, {"c": 2}]}, "d": 1.5}')
 

@@ -110,7 +110,7 @@ def test_model_save_still_replaces_an_earlier_save(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("text", ["1_0", "inf", "-Infinity", "nan", "1e400", "\u0661", "0x10", ""])
 def test_parse_number_refuses_what_only_python_reads(text: str) -> None:
-    from fmu.files import parse_number
+    from fmu.parsing import parse_number
 
     with pytest.raises(ValueError):
         parse_number(text)
@@ -118,13 +118,13 @@ def test_parse_number_refuses_what_only_python_reads(text: str) -> None:
 
 @pytest.mark.parametrize("text, value", [("10", 10.0), (" -1.5 ", -1.5), (".5", 0.5), ("5.", 5.0), ("2E3", 2000.0)])
 def test_parse_number_reads_decimals_as_before(text: str, value: float) -> None:
-    from fmu.files import parse_number
+    from fmu.parsing import parse_number
 
     assert parse_number(text) == float(text) == value
 
 
 def test_parse_number_of_integers() -> None:
-    from fmu.files import parse_number
+    from fmu.parsing import parse_number
 
     assert parse_number(" 3", int) == 3
     for text in ("1_0", "1.0", "1e1"):
@@ -257,7 +257,7 @@ def test_serve_refuses_the_broadcast_address_of_an_interface() -> None:
     (["simulate", "--case", "1_0"], "--case"),
 ])
 def test_every_numeric_flag_reads_a_decimal_only(argv: list[str], flag: str, tmp_path, capsys) -> None:
-    """argparse's int()/float() read '1_0' as 10 and '١' as 1: each flag goes through fmu.files.parse_number."""
+    """argparse's int()/float() read '1_0' as 10 and '١' as 1: each flag goes through fmu.parsing.parse_number."""
     out = tmp_path / "out"
     with pytest.raises(SystemExit) as stop:  # argparse's own refusal: exit status 2, one line
         main([*argv, "--out", str(out)] if argv[0] == "train" else argv)

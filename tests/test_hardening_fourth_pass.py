@@ -83,7 +83,7 @@ def test_a_full_disk_at_any_sync_leaves_the_whole_group_as_it_was(argv_of, tmp_p
 def test_a_number_flag_takes_ascii_digits_only(argv: list[str], tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
                                                capsys: pytest.CaptureFixture[str]) -> None:
     """argparse's type=int and type=float are Python's int() and float(): `--steps ١` ran 1 step,
-    `--case １` case 1, `--lr 1_0e-3` a learning rate of 0.01, silently (fmu.files.int_flag, float_flag)."""
+    `--case １` case 1, `--lr 1_0e-3` a learning rate of 0.01, silently (fmu.parsing.int_flag, float_flag)."""
     monkeypatch.chdir(tmp_path)
     _refused(argv, tmp_path, capsys, "not a decimal number")
 
@@ -146,7 +146,7 @@ NOT_UTF8 = os.fsdecode(b"caf\xe9")  # a Latin-1 folder name, as Python holds it 
 def test_a_sweep_report_in_a_folder_whose_name_is_not_utf8(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
                                                           capsys: pytest.CaptureFixture[str]) -> None:
     """The page quotes the runs' folders: a name that is not UTF-8 ended `berth sweep --report` in a
-    UnicodeEncodeError traceback; it shows as U+FFFD (fmu.files.shown_text), as on the figures."""
+    UnicodeEncodeError traceback; it shows as U+FFFD (fmu.names.shown_text), as on the figures."""
     monkeypatch.chdir(tmp_path)
     (tmp_path / "s.toml").write_text('algos = ["td3"]\ncases = [1]\nseeds = [0]\nepisodes = 2\nbackend = "twin"\n'
                                      "[settings]\nwarmup_steps = 50\nbatch_size = 16\n")
@@ -198,7 +198,7 @@ def test_a_full_disk_in_a_scratch_folder_is_one_line(tmp_path: Path, monkeypatch
 @pytest.mark.parametrize("cell", ["\u0661", "0_1", "\uff10.5"])
 def test_a_number_in_an_actions_file_is_written_in_ascii(cell: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
                                                         capsys: pytest.CaptureFixture[str]) -> None:
-    """float() read an Arabic-Indic ١ in an actions CSV as full thrust, silently (fmu.files.parse_number,
+    """float() read an Arabic-Indic ١ in an actions CSV as full thrust, silently (fmu.parsing.parse_number,
     also behind the pose files and the number flags)."""
     monkeypatch.chdir(tmp_path)
     (tmp_path / "a.csv").write_text(f"tau_u,tau_r\n{cell},0\n")

@@ -104,7 +104,7 @@ def test_a_report_page_of_a_long_name_has_its_figures(size: int, tmp_path: Path,
 
 
 def test_a_bounded_name_is_the_name_where_it_fits() -> None:
-    from fmu.files import bounded_name
+    from fmu.names import bounded_name
 
     assert bounded_name("page", "_curves.png") == "page_curves.png"
     long_a, long_b = bounded_name("a" * 250 + "x", "_case1.png"), bounded_name("a" * 250 + "y", "_case1.png")

@@ -150,7 +150,7 @@ def test_a_bad_governor_margin_is_one_line(tmp_path: Path, capsys, value: str) -
     try:
         code = main(["train", "--algo", "sgac", "--case", "1", "--seed", "0", "--episodes", "1", "--backend", "twin",
                      "--out", str(tmp_path / "run"), "--governor-margin", value])
-    except SystemExit as stop:  # nan is no decimal number: the flag's type refuses it (fmu.files.float_flag)
+    except SystemExit as stop:  # nan is no decimal number: the flag's type refuses it (fmu.parsing.float_flag)
         code = stop.code
     err = capsys.readouterr().err
     assert code == 2 and "--governor-margin" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1

@@ -66,7 +66,7 @@ def test_what_it_cannot_plan_is_refused_in_one_line(argv: list[str], says: str, 
     argv = [str(root / a) if a.endswith(".json") else a for a in argv]
     try:
         status = main(["nmpc", "--case", "1", *argv, "--out", str(tmp_path / "o.csv")])
-    except SystemExit as stop:  # a flag's type refuses it (fmu.files.float_flag): argparse's one line
+    except SystemExit as stop:  # a flag's type refuses it (fmu.parsing.float_flag): argparse's one line
         status = stop.code
     assert status == 2
     err = capsys.readouterr().err.strip().splitlines()

@@ -19,7 +19,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Polygon as PolygonPatch
 
 from fmu.errors import UserError, note
-from fmu.files import safe_name
+from fmu.names import safe_name
 from fmu.trajectory import Trajectory, sidecar_path
 from visualization.frame import draw_harbor
 from visualization.meshes import as_polygon, pose_polygon

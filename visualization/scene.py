@@ -24,7 +24,7 @@ from meshcat.animation import Animation
 from meshcat.commands import SetAnimation, SetObject, SetProperty, SetTransform
 from meshcat.path import Path as MeshcatPath
 
-from fmu.files import shown_text
+from fmu.names import shown_text
 from fmu.trajectory import Trajectory
 from visualization.meshes import as_polygon, centroid, extrude, flat_mesh, pose_polygon, wall_segments
 from visualization.layout import HarborLayout, bounds, hull_of, layout_of, redundancy_outlines, zone_polygon

@@ -26,7 +26,8 @@ from fmu.fmi.annotations import read_provenance
 from fmu.component import Component
 from fmu.arrays import real_array
 from fmu.errors import UserError
-from fmu.files import parse_number, read_text
+from fmu.files import read_text
+from fmu.parsing import parse_number
 from fmu.cosim.master import Connection, Master, Recording, SimulationError
 from fmu.cosim.stepper import MAX_STEPS, Stepper, check_steps
 from fmu.task import DIVERGED_SPEED, DIVERGED_YAW_RATE, MAX_SEED, is_berthed, is_sane

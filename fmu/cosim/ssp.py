@@ -35,7 +35,9 @@ from lxml import etree
 
 from fmu.component import Component
 from fmu.errors import UserError
-from fmu.files import finite_float, read_bytes, shown_text
+from fmu.files import read_bytes
+from fmu.names import shown_text
+from fmu.parsing import finite_float
 from fmu.cosim.master import Connection, Master
 from fmu.cosim.plan import Plan
 

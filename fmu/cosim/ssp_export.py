@@ -30,7 +30,9 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 from fmu.errors import UserError
-from fmu.files import atomic_outputs, check_not_an_input, child_path, new_folder, scratch_folder, write_zip
+from fmu.archives import write_zip
+from fmu.files import atomic_outputs, check_not_an_input, new_folder, scratch_folder
+from fmu.names import child_path
 from fmu.cosim.ssp import MASTER_ANNOTATION, NS, OSP_ANNOTATION, SystemSpec, read_system
 
 FORMATS = ("osp", "ssp")

@@ -84,7 +84,8 @@ def parse_environment(spec: object, source: str = "environment", base: Path | No
 def read_environment(value: str, source: str = "--disturbance") -> Environment:
     """A spec on the command line: JSON text, or the path of a ``.json`` file holding it (an FMU path
     in it is then relative to that file's folder)."""
-    from fmu.files import parse_json, read_text
+    from fmu.files import read_text
+    from fmu.parsing import parse_json
 
     if value.endswith(".json"):
         path = Path(value)

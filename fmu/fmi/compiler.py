@@ -14,7 +14,8 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from fmu.errors import UserError
-from fmu.files import parse_number, remove_folder
+from fmu.files import remove_folder
+from fmu.parsing import parse_number
 
 CFLAGS = ("-O2", "-shared", "-fPIC", "-std=c99", "-ffp-contract=off", "-Wall", "-Wextra")
 WERROR_ENV = "USV_BERTHING_WERROR"  # "1": C warnings are errors (tests/conftest.py sets it; docs/architecture.md)

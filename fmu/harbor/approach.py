@@ -21,7 +21,7 @@ import numpy as np
 
 from fmu.harbor import geometry as geo
 from fmu.errors import UserError
-from fmu.files import parse_number
+from fmu.parsing import parse_number
 
 MAX_REDRAWS = 1000  # draws of one pose before the region is called too tight for the hull
 # a curriculum's nearest starts (reach 0, docs/harbor-format.md "A curriculum"): the bow within this

@@ -23,7 +23,8 @@ from fmu.harbor import geometry as geo
 from fmu.harbor.approach import ApproachRegion, check_region, parse_region
 from fmu.environment.environment_fmu import Environment, parse_environment
 from fmu.errors import UserError
-from fmu.files import parse_json, read_text
+from fmu.files import read_text
+from fmu.parsing import parse_json
 from fmu.harbor.harbors import FOLDER as SHIPPED, shipped_harbors
 from fmu.limits import OperatingLimits, violates_redundancy
 from fmu.vessel import PAPER_HULL, START_CASES, Hull

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from fmu.files import int_flag
+from fmu.parsing import int_flag
 
 
 MAP_PATHS = 6  # trajectories drawn over a success map: half the worst failures, the rest successes

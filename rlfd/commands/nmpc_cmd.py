@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from fmu.files import float_flag, int_flag
+from fmu.parsing import float_flag, int_flag
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

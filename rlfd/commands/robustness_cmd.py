@@ -6,7 +6,7 @@ import argparse
 from collections.abc import Callable
 from typing import Any
 
-from fmu.files import float_flag, int_flag
+from fmu.parsing import float_flag, int_flag
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -47,7 +47,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def _numbers(text: str, field: str, kind: Callable[[str], Any]) -> list:
     from fmu.errors import UserError
-    from fmu.files import parse_number
+    from fmu.parsing import parse_number
 
     try:
         values = [parse_number(x, kind) for x in text.split(",") if x.strip()]

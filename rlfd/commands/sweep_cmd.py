@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from fmu.files import int_flag
+from fmu.parsing import int_flag
 
 
 def register(subparsers) -> None:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from fmu.files import FLAG_TYPES, int_flag
+from fmu.parsing import FLAG_TYPES, int_flag
 
 
 def register(subparsers) -> None:

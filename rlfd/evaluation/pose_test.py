@@ -21,7 +21,8 @@ import numpy as np
 
 from fmu.harbor.approach import held_out_poses, pose_problem
 from fmu.errors import UserError
-from fmu.files import parse_number, read_text
+from fmu.files import read_text
+from fmu.parsing import parse_number
 from fmu.task import in_berth_zone
 from rlfd.config import MAX_TEST_EPISODES
 

@@ -26,8 +26,8 @@ from pathlib import Path
 from typing import Any
 
 from fmu.errors import UserError
-from fmu.files import (TEMP_SUFFIX, atomic_write, check_no_link_inside, check_not_an_input, float_flag, int_flag, new_folder,
-                        write_csv)
+from fmu.files import TEMP_SUFFIX, atomic_write, check_no_link_inside, check_not_an_input, new_folder, write_csv
+from fmu.parsing import float_flag, int_flag
 from rlfd.config import MAX_TEST_EPISODES
 
 TOP_SPEED = 0.25  # m/s: tau_u / d11 at full thrust, the hull's speed through the water

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from fmu.errors import UserError
-from fmu.files import source_date_epoch
+from fmu.archives import source_date_epoch
 from fmu.limits import OperatingLimits, govern
 from fmu.task import ACT_DIM, OBS_DIM, BerthTask, observe
 
@@ -195,7 +195,7 @@ def full_provenance(policy: PolicyWeights, provenance: Mapping[str, Any] | None,
 
 
 def generation_date() -> str:
-    """UTC now, or ``$SOURCE_DATE_EPOCH`` for reproducible builds (:func:`fmu.files.source_date_epoch`, which
+    """UTC now, or ``$SOURCE_DATE_EPOCH`` for reproducible builds (:func:`fmu.archives.source_date_epoch`, which
     refuses a malformed value in one line), as xs:dateTime (docs/export.md)."""
     epoch = source_date_epoch()
     return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime() if epoch is None else time.gmtime(epoch))

@@ -23,7 +23,8 @@ from pathlib import Path, PurePosixPath
 from typing import Any
 
 from fmu.errors import UserError
-from fmu.files import name_problem, read_text
+from fmu.files import read_text
+from fmu.names import name_problem
 
 try:
     import tomllib
@@ -43,7 +44,7 @@ VARIANT_KEYS = ("label",) + GRID_KEYS
 RUN_FIELDS = ("algo", "case", "harbor", "episodes", "seed", "backend")  # config fields the grid sets itself
 STATE_DIR = ".sweep"  # inside the sweep's output folder: the sweep lock, failure records, run logs
 MAX_RUNS = 100_000
-MAX_RUN_DIR_BYTES = 1000  # a run directory below --out; each of its names at most fmu.files.MAX_NAME_BYTES
+MAX_RUN_DIR_BYTES = 1000  # a run directory below --out; each of its names at most fmu.names.MAX_NAME_BYTES
 MAX_SWEEP_BYTES = 1024 * 1024  # a sweep file (a big grid is a few kB)
 MAX_KEY_PARTS = 32  # of a dotted key (the deepest a sweep has is variants.NAME.settings.FIELD): tomllib's time
 # and memory grow with the square of a key's parts, and 100,000 of them in one key exhaust the memory
@@ -197,7 +198,7 @@ def _template_fields(template: str, allowed: tuple[str, ...], check: _Checker, k
 
 
 def _relative_run_dir(text: str, check: _Checker) -> str:
-    """``text`` if it is a relative run directory: names (fmu.files.name_problem) joined by ``/``, at
+    """``text`` if it is a relative run directory: names (fmu.names.name_problem) joined by ``/``, at
     most :data:`MAX_RUN_DIR_BYTES` bytes, not in the sweep's own folder."""
     path = PurePosixPath(text)
     if not text or path.is_absolute() or "\\" in text or any(part in ("", ".", "..") for part in text.split("/")):

@@ -27,8 +27,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from fmu.errors import UserError
-from fmu.files import (atomic_outputs, bounded_name, check_not_an_input, finite_float, new_folder, read_json, read_text,
-                        shown_text)
+from fmu.files import atomic_outputs, check_not_an_input, new_folder, read_json, read_text
+from fmu.names import bounded_name, shown_text
+from fmu.parsing import finite_float
 from rlfd.evaluation.stats import TOLERANCE, WINDOW, convergence_episode, flips_after, mean_sd, moving_mean, proportion, worst_drawdown
 from rlfd.evaluation.time_to_controller import Milestone, first_success, holds_from, read_trials
 

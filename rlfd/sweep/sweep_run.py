@@ -31,8 +31,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from fmu.errors import UserError, note
-from fmu.files import (TEMP_SUFFIX, DirectoryLock, atomic_write, check_no_link_inside, new_folder, open_in_place,
-                       scratch_folder)
+from fmu.files import (TEMP_SUFFIX, DirectoryLock, atomic_write, check_no_link_inside, new_folder, open_in_place, scratch_folder)
 from rlfd.sweep.sweep import STATE_DIR, Run, Sweep
 from rlfd.sweep.sweep_state import (clear_failure, config_conflict, episodes_done, failure_reason, finished, log_path,
                               record_failure)

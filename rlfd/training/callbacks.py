@@ -21,7 +21,8 @@ from typing import Any
 import numpy as np
 
 from fmu.errors import UserError
-from fmu.files import atomic_write, open_in_place, read_text, shown_text
+from fmu.files import atomic_write, open_in_place, read_text
+from fmu.names import shown_text
 from rlfd.training.trainer import EpisodeResult, Trainer
 
 METRICS_HEADER = ("episode", "steps", "return", "success", "final_distance", "lambda", "wall_time")

@@ -20,7 +20,8 @@ from pathlib import Path
 from typing import Any
 
 from fmu.errors import UserError, note
-from fmu.files import DirectoryLock, bounded_name, check_no_link_inside, make_folder, remove_stale_temporaries
+from fmu.files import DirectoryLock, check_no_link_inside, make_folder, remove_stale_temporaries
+from fmu.names import bounded_name
 from rlfd.algos import make_learner
 from rlfd.training.callbacks import (
     FINAL_TEST,
@@ -232,7 +233,7 @@ def tensorboard_run(log_root: Path, run_dir: Path, resume: bool) -> Path:
     """The run's own subfolder of a TensorBoard folder, as stable-baselines3 names them (``TD3_1``):
     ``RUNNAME_N`` with N one more than the highest of that run name already there, so that runs
     logged to one folder stay apart in TensorBoard; a resumed run continues its latest one. A run name
-    too long for the ``_N`` is cut (:func:`fmu.files.bounded_name`), so the subfolder is at most 255 bytes."""
+    too long for the ``_N`` is cut (:func:`fmu.names.bounded_name`), so the subfolder is at most 255 bytes."""
     name = run_dir.resolve().name
     taken = [int(m.group(1)) for entry in (log_root.iterdir() if log_root.is_dir() else ())
              if (m := _NUMBERED.fullmatch(entry.name)) and entry.name == bounded_name(name, f"_{m.group(1)}")]
