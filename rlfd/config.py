@@ -279,6 +279,8 @@ class MPBEConfig(TrainConfig):
     mppi_temperature: float = _hp(0.5, "mppi: the softmax temperature lambda, in units of the state's score spread (std)")
     nmpc_horizon: int = _hp(30, "nmpc: the NMPC expert's horizon in steps (docs/nmpc.md)")
     nmpc_max_iter: int = _hp(200, "nmpc: IPOPT's iteration cap per label (a capped solve returns its last iterate, docs/nmpc.md)")
+    nmpc_drift: bool = _hp(False, "nmpc: the NMPC expert plans with the observed drift, read as a uniform current held "
+                           "over its plan (docs/nmpc.md, \"A drift estimate\"); needs observe_drift")
     mpbe_warm_start: bool = _hp(True, "cem and mppi: start each step's search from the previous step's plan, shifted "
                                 "by one (within an episode); random shooting is never warmed")
     model_updates: int = _hp(100, "f_hat gradient steps after every episode (open)")
@@ -302,6 +304,9 @@ class MPBEConfig(TrainConfig):
             (1 <= self.ensemble_size <= 50, "ensemble_size", "must be in [1, 50]"),
             (self.mpbe_optimizer != "nmpc" or self.model == "known", "mpbe_optimizer",
              "nmpc plans with the vessel's own model: it needs model = known"),
+            (not self.nmpc_drift or self.mpbe_optimizer == "nmpc", "nmpc_drift", "is the nmpc optimiser's: it needs "
+             "mpbe_optimizer = nmpc"),
+            (not self.nmpc_drift or self.observe_drift, "nmpc_drift", "plans with the observed drift: it needs observe_drift"),
         ]
 
 

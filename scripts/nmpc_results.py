@@ -3,7 +3,8 @@
 For each paper case and each condition (still water; the hull 10 % off the model in either
 direction; a 10 % current from 8 directions) it runs
 
-- NMPC (``rlfd.mpbe.nmpc``, CasADi/IPOPT, the paper's hull as its model) on the FMU backend, and
+- NMPC (``rlfd.mpbe.nmpc``, CasADi/IPOPT, the paper's hull as its model) on the FMU backend, plain and
+  with its drift estimate (``--estimate-drift``: the last step's disturbance read as a current), and
 - the exported controller FMUs of the shipped grid runs (SGAC and TD3, seeds 0-9, 700 episodes;
   feedthrough, so they act as ``berth eval`` does) in ``berth simulate``'s master, FMUs only,
 
@@ -42,6 +43,7 @@ CURRENT = 0.025  # m/s: 10 % of the hull's top speed through the water (docs/rob
 DIRECTIONS = 8
 HULL_ERROR = 0.10
 NMPC_LABEL = "NMPC (CasADi/IPOPT, known model)"
+NMPC_DRIFT_LABEL = "NMPC with a drift estimate (CasADi/IPOPT, known model)"
 BEGIN, END = "<!-- nmpc-table -->", "<!-- /nmpc-table -->"
 
 
@@ -68,13 +70,13 @@ def metrics(columns: dict, task: BerthTask) -> dict:
     return {"time_to_berth": berth_time, "effort": float(np.linalg.norm(change, axis=1).sum())}
 
 
-def nmpc_cell(case: int, settings: dict) -> dict:
+def nmpc_cell(case: int, settings: dict, estimate_drift: bool = False) -> dict:
     from rlfd.envs.berthing import BerthingEnv
     from rlfd.mpbe.nmpc import off_model_hull, run_nmpc
 
     environment = {"current": settings["current"]} if "current" in settings else None
     env = BerthingEnv(case=case, backend="fmu", environment=environment, vessel=off_model_hull(settings.get("hull_error", 0.0)))
-    episode, controller = run_nmpc(env, seed=0)
+    episode, controller = run_nmpc(env, seed=0, estimate_drift=estimate_drift)
     record = controller.record.summary()
     env.close()
     return {"success": episode.success, "berthed": episode.berthed, "final_position_error": episode.final_position_error,
@@ -84,11 +86,17 @@ def nmpc_cell(case: int, settings: dict) -> dict:
             "compute_us_max": record["solve_ms_max"] * 1e3, "solve_failures": record["solve_failures"]}
 
 
-def nmpc_row(case: int, name: str, settings: dict) -> dict:
+def nmpc_row(case: int, name: str, settings: dict, estimate_drift: bool = False) -> dict:
     """The NMPC cell of ``case`` under the condition ``name`` (its ``settings``), labelled as in cells.json."""
-    cell = nmpc_cell(case, settings)
-    print(f"NMPC case {case} {name}: {cell['success']}", file=sys.stderr, flush=True)
-    return {"controller": NMPC_LABEL, "case": case, "seed": None, "condition": name, **cell}
+    cell = nmpc_cell(case, settings, estimate_drift)
+    label = NMPC_DRIFT_LABEL if estimate_drift else NMPC_LABEL
+    print(f"{label} case {case} {name}: {cell['success']}", file=sys.stderr, flush=True)
+    return {"controller": label, "case": case, "seed": None, "condition": name, **cell}
+
+
+def nmpc_rows(case: int, name: str, settings: dict) -> list[dict]:
+    """Both NMPC cells of ``case`` under ``name``: plain, then with the drift estimate."""
+    return [nmpc_row(case, name, settings), nmpc_row(case, name, settings, estimate_drift=True)]
 
 
 def fmu_cell(controller: Path, case: int, settings: dict, task: BerthTask) -> dict:
@@ -168,8 +176,13 @@ def main() -> int:
     elif args.nmpc_only:
         data = json.loads(cells_path.read_text())
         settings = dict(conditions())
-        data["cells"] = [nmpc_row(c["case"], c["condition"], settings[c["condition"]]) if c["controller"] == NMPC_LABEL
-                         else c for c in data["cells"]]
+        cells = []
+        for c in data["cells"]:
+            if c["controller"] == NMPC_LABEL:
+                cells += nmpc_rows(c["case"], c["condition"], settings[c["condition"]])
+            elif c["controller"] != NMPC_DRIFT_LABEL:
+                cells.append(c)
+        data["cells"] = cells
         atomic_write(cells_path, json.dumps(data, indent=1) + "\n")
     else:
         cells = []
@@ -183,7 +196,7 @@ def main() -> int:
             policy_us = policy_step_us(exported["sgac", 1, args.seeds[0]])
             for case in (1, 2, 3):
                 for name, settings in conditions():
-                    cells.append(nmpc_row(case, name, settings))
+                    cells += nmpc_rows(case, name, settings)
                     for algo, label in (("sgac", "SGAC (exported FMU)"), ("td3", "TD3 (exported FMU)")):
                         for seed in args.seeds:
                             cells.append({"controller": label, "case": case, "seed": seed, "condition": name,

@@ -400,7 +400,10 @@ def test_the_nmpc_table_and_its_sentences_are_the_shipped_cells(tmp_path: Path) 
     cells = json.loads((ROOT / "docs" / "results" / "nmpc" / "cells.json").read_text())["cells"]
 
     def count(controller: str, condition: str, key: str = "success") -> str:
-        group = [c for c in cells if c["controller"].startswith(controller) and condition in c["condition"]]
+        label = {"NMPC": "NMPC (CasADi/IPOPT, known model)",
+                 "NMPC-drift": "NMPC with a drift estimate (CasADi/IPOPT, known model)"}.get(controller)
+        group = [c for c in cells if (c["controller"] == label if label else c["controller"].startswith(controller))
+                 and condition in c["condition"]]
         return f"{sum(c[key] for c in group)} of {len(group)}"
 
     text = " ".join(notes.split())

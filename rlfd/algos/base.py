@@ -52,7 +52,7 @@ def adam(params, lr: float) -> FusedAdam:
 def nmpc_expert(cfg: TrainConfig, task: BerthTask, harbor: Any, vessel: Any) -> Any:
     """MPBE's nmpc optimiser: the NMPC baseline (rlfd.mpbe.nmpc) with the vessel's own hull, its yaw-rate cap
     the rate governor's (so that the vessel is given what it plans), over ``cfg.nmpc_horizon`` steps, at most
-    ``cfg.nmpc_max_iter`` IPOPT iterations a label."""
+    ``cfg.nmpc_max_iter`` IPOPT iterations a label; with ``cfg.nmpc_drift`` it plans with the observed drift."""
     from dataclasses import replace
 
     from fmu.errors import UserError
@@ -65,7 +65,8 @@ def nmpc_expert(cfg: TrainConfig, task: BerthTask, harbor: Any, vessel: Any) -> 
     limits = task.limits
     if cfg.limit_handling == "governor":
         limits = replace(limits, yaw_rate=cfg.governor_margin * limits.yaw_rate + YAW_MARGIN)
-    return NMPC(task, water, box, vessel=vessel, horizon=cfg.nmpc_horizon, limits=limits, max_iter=cfg.nmpc_max_iter)
+    return NMPC(task, water, box, vessel=vessel, horizon=cfg.nmpc_horizon, limits=limits, max_iter=cfg.nmpc_max_iter,
+                estimate_drift=cfg.nmpc_drift)
 
 
 class Learner:

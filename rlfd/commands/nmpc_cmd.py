@@ -32,7 +32,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                      help=f"harbour file, or the name of a shipped one ({', '.join(shipped_harbors())}); default: paper; "
                      "its water a rectangle without obstacles")
     sub.add_argument("--disturbance", metavar="SPEC",
-                     help="a current and wind as JSON text or a .json file (docs/cosimulation.md); NMPC does not model it")
+                     help="a current and wind as JSON text or a .json file (docs/cosimulation.md); NMPC does not model it "
+                     "unless --estimate-drift")
+    sub.add_argument("--estimate-drift", action="store_true",
+                     help="plan with the disturbance that explains the last step, read as a uniform current held over the "
+                     "plan (offset-free against a current; docs/nmpc.md, \"A drift estimate\")")
+    sub.add_argument("--moor", action="store_true",
+                     help="the mooring task: the lines are made fast at the first berthed state (docs/robustness.md, "
+                     "\"Mooring\"); default: the paper's task")
     sub.add_argument("--seed", type=int_flag, default=0, metavar="N", help="draws the disturbance spec's ranges (default 0)")
     sub.add_argument("--horizon", type=int_flag, default=DEFAULT_HORIZON, metavar="N",
                      help=f"prediction horizon in steps of 1 s (default {DEFAULT_HORIZON})")
@@ -50,6 +57,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     import json
     import math
+    from dataclasses import replace
 
     from fmu.harbor.approach import parse_start, pose_problem
     from fmu.vessel import PAPER_HULL
@@ -60,7 +68,8 @@ def run(args: argparse.Namespace) -> int:
     from rlfd.config import disturbance_text
     from rlfd.envs.berthing import BerthingEnv
     from rlfd.evaluation.evaluate import episode_sidecar
-    from rlfd.mpbe.nmpc import casadi_module, harbour_boxes, nmpc_policy, off_model_hull, run_nmpc
+    from rlfd.mpbe.nmpc import casadi_module, harbour_boxes, off_model_hull, run_nmpc
+    from rlfd.task import task_from_harbor
 
     if args.starts is None and args.out is None:
         raise UserError("the trajectory goes to --out FILE.csv (with --case or --start)")
@@ -93,13 +102,19 @@ def run(args: argparse.Namespace) -> int:
         if why:
             raise UserError(f"start pose ({args.start}) in harbour {harbor.name!r}: {why}", field="start")
         start = [0.0, 0.0, 0.0, x, y, psi]
-    env = BerthingEnv(case=args.case or 1, harbor=harbor, backend="fmu", environment=environment, vessel=vessel)
+    task = replace(task_from_harbor(harbor), moor_at_berth=args.moor)
+    env = BerthingEnv(case=args.case or 1, harbor=harbor, backend="fmu", environment=environment, vessel=vessel, task=task)
     provenance = {"kind": "nmpc", "solver": "casadi/ipopt", "casadi": casadi_module().__version__,
                   "horizon": args.horizon, "model": "eq. (5), the paper's hull", "hull_error": args.hull_error,
                   "max_iter": args.max_iter}
+    if args.estimate_drift:
+        provenance["estimate_drift"] = True
+    if args.moor:
+        provenance["moor_at_berth"] = True
     if args.starts is not None:
         return _pose_test(args, env, provenance)
-    episode, controller = run_nmpc(env, horizon=args.horizon, seed=args.seed, start_state=start, max_iter=args.max_iter)
+    episode, controller = run_nmpc(env, horizon=args.horizon, seed=args.seed, start_state=start, max_iter=args.max_iter,
+                                   estimate_drift=args.estimate_drift)
     sidecar = episode_sidecar(env, episode, provenance)
     sidecar["outcome"].update(controller.record.summary())
     env.close()
@@ -122,7 +137,7 @@ def _pose_test(args: argparse.Namespace, env, provenance: dict) -> int:
     from rlfd.mpbe.nmpc import nmpc_policy
 
     states, description = pose_set(args.starts, env.harbor, env.hull)
-    act, controller = nmpc_policy(env, args.horizon, max_iter=args.max_iter)
+    act, controller = nmpc_policy(env, args.horizon, max_iter=args.max_iter, estimate_drift=args.estimate_drift)
     results = run_poses(env, act, states, progress=not args.quiet)
     result = {"controller": provenance, "algo": "nmpc", "run_dir": "nmpc", "harbor": env.harbor.name,
               **summary(results, description), **controller.record.summary()}

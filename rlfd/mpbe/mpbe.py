@@ -139,8 +139,10 @@ class MPBE:
         """(expert actions (N, 2), the best score found (N,), the last round's scores (N, M))."""
         xp = array_module(states)
         if self.nmpc is not None:  # the NMPC baseline as the expert: its first action, state by state
-            expert = np.stack([self.nmpc.act(np.asarray(s, dtype=float), np.asarray(p, dtype=float))
-                               for s, p in zip(states, prev_actions)])
+            drifts = drift if self.task.observe_drift and drift is not None else [None] * len(states)
+            expert = np.stack([self.nmpc.act(np.asarray(s, dtype=float), np.asarray(p, dtype=float),
+                                             None if d is None else np.asarray(d, dtype=float))
+                               for s, p, d in zip(states, prev_actions, drifts)])
             self.queries += states.shape[0]
             expert = expert if xp is np else torch.from_numpy(expert).to(states.dtype)
             return expert, xp.zeros(states.shape[0]), xp.zeros((states.shape[0], self.M))

@@ -14,6 +14,12 @@ plan (IPOPT is never infeasible). The heading error enters d_k as its chord 2 si
 periodic; equal to the wrapped error to third order) and the norms are smoothed by 1e-8 so that
 IPOPT sees a twice-differentiable problem. It needs the harbour's water to be a rectangle without
 obstacles (the paper harbour's kind, whose redundancy rule is a box); casadi is the ``nmpc`` extra.
+
+With ``estimate_drift`` it is offset-free against a current: the disturbance that explains the last step
+(``fmu.limits.disturbance_estimate``) is read as the uniform current that would exert it (the current's
+own force law, ``fmu.environment.environment.current_force``) plus a yaw moment, and the plan carries
+that current, held in the earth frame, and that moment, held, over its horizon (docs/nmpc.md, "A drift
+estimate"). Exact for a uniform current; a wind is planned as the current that pushes alike.
 """
 
 from __future__ import annotations
@@ -27,7 +33,7 @@ import numpy as np
 
 from fmu.errors import UserError
 from fmu.task import DISTANCE_LOG_OFFSET, BerthTask, redundancy_bounds
-from fmu.limits import OperatingLimits
+from fmu.limits import OperatingLimits, disturbance_estimate
 from fmu.vessel import PAPER_HULL, PAPER_VESSEL, Hull, VesselParams
 
 DEFAULT_HORIZON = 30  # steps of 1 s: long enough to see the berth from every paper case (docs/nmpc.md)
@@ -67,32 +73,35 @@ class NMPC:
 
     def __init__(self, task: BerthTask, water: tuple[float, float, float, float], box: tuple[float, float, float, float],
                  vessel: VesselParams = PAPER_VESSEL, hull: Hull = PAPER_HULL, horizon: int = DEFAULT_HORIZON,
-                 limits: OperatingLimits | None = None, max_iter: int = MAX_ITER) -> None:
+                 limits: OperatingLimits | None = None, max_iter: int = MAX_ITER, estimate_drift: bool = False) -> None:
         if not 2 <= horizon <= 500:
             raise UserError(f"must be in [2, 500], got {horizon}", field="horizon")
         ca = casadi_module()
-        self.task, self.horizon, self.vessel = task, horizon, vessel
+        self.task, self.horizon, self.vessel, self.estimate_drift = task, horizon, vessel, bool(estimate_drift)
         limits = limits or task.limits
         n = horizon
         s_sym, a_sym = ca.SX.sym("s", 6), ca.SX.sym("a", 2)
         p = vessel
         u, v, r, psi = s_sym[0], s_sym[1], s_sym[2], s_sym[5]
-        f = ca.vertcat((p.m22 * v * r - p.d11 * u + a_sym[0]) / p.m11,  # eq. (3), (4)
-                       (-p.m11 * u * r - p.d22 * v) / p.m22,
-                       ((p.m11 - p.m22) * u * v - p.d33 * r + a_sym[1]) / p.m33,
+        P = ca.SX.sym("P", 8 + (DRIFT_PARAMS if estimate_drift else 0))  # the state, the previous action[, the drift]
+        surge, sway, yaw = (p.m22 * v * r - p.d11 * u + a_sym[0], -p.m11 * u * r - p.d22 * v,  # eq. (3), (4)
+                            (p.m11 - p.m22) * u * v - p.d33 * r + a_sym[1])
+        if estimate_drift:  # the estimated current's force and the yaw moment it leaves, held over the plan
+            tau = current_tau(ca, s_sym, P[8], P[9], P[10], p)
+            surge, sway, yaw = surge + tau[0], sway + tau[1], yaw + tau[2]
+        f = ca.vertcat(surge / p.m11, sway / p.m22, yaw / p.m33,
                        ca.cos(psi) * u - ca.sin(psi) * v,  # eq. (1), (2)
                        ca.sin(psi) * u + ca.cos(psi) * v,
                        r)
-        step = ca.Function("step", [s_sym, a_sym], [s_sym + f])  # eq. (5): Euler, 1 s
+        step = ca.Function("step", [s_sym, a_sym, P], [s_sym + f])  # eq. (5): Euler, 1 s
         target, weights = np.asarray(task.target, dtype=float), np.asarray(task.weights, dtype=float)
 
         S, A, E = ca.SX.sym("S", 6, n + 1), ca.SX.sym("A", 2, n), ca.SX.sym("E", n)
-        P = ca.SX.sym("P", 8)  # the current state and the previous action
         cost, g, walls = 0, [], []  # g: the model's equalities; walls: >= 0
         g.append(S[:, 0] - P[:6])
         prev = P[6:8]
         for k in range(n):
-            g.append(S[:, k + 1] - step(S[:, k], A[:, k]))
+            g.append(S[:, k + 1] - step(S[:, k], A[:, k], P))
             s_next = S[:, k + 1]
             err = s_next - target
             heading = 2 * ca.sin(0.5 * err[5])  # the chord of the heading error
@@ -128,6 +137,8 @@ class NMPC:
 
     def reset(self) -> None:
         self._warm: dict[str, np.ndarray] | None = None
+        self._last: np.ndarray | None = None  # the state of the last solve, for the drift estimate
+        self.drift = np.zeros(3)  # the disturbance estimate the last plan carried (N, N, N m, body frame)
 
     def _coast(self, state: np.ndarray) -> np.ndarray:
         """States (6 (N + 1),) of the plan with zero thrust from ``state``: a feasible first guess."""
@@ -138,10 +149,21 @@ class NMPC:
             states.append(euler_step(states[-1], np.zeros(2), self.vessel))
         return np.concatenate(states)
 
-    def act(self, state: np.ndarray, prev_action: np.ndarray) -> np.ndarray:
-        """Solve from ``state`` (6,) with ``prev_action`` (2,) and return the first action of the plan."""
+    def act(self, state: np.ndarray, prev_action: np.ndarray, drift: np.ndarray | None = None) -> np.ndarray:
+        """Solve from ``state`` (6,) with ``prev_action`` (2,) and return the first action of the plan. With
+        ``estimate_drift``, ``drift`` (3,) is the disturbance that explains the step into ``state`` (an env's
+        observed drift); without it the controller estimates it from its own last state and ``prev_action``."""
         ns, na, n = self._sizes
         state = np.asarray(state, dtype=float)
+        params = np.concatenate([state, prev_action])
+        if self.estimate_drift:
+            reference = state
+            if drift is None and self._last is not None:
+                drift, reference = disturbance_estimate(self._last, np.asarray(prev_action, dtype=float), state,
+                                                        self.vessel), self._last
+            self.drift = np.zeros(3) if drift is None else np.asarray(drift, dtype=float)
+            self._last = state.copy()
+            params = np.concatenate([params, current_from_drift(self.drift, reference, self.vessel)])
         if self._warm is None:  # cold: the state rolled out with zero thrust (eq. 5), no slack
             x0 = np.concatenate([self._coast(state), np.zeros(na), np.zeros(n)])
             extra: dict[str, np.ndarray] = {}
@@ -153,7 +175,7 @@ class NMPC:
             x0 = np.concatenate([S.ravel(), np.vstack([A[1:], A[-1:]]).ravel(), np.append(E[1:], E[-1])])
             extra = {"lam_x0": self._warm["lam_x"], "lam_g0": self._warm["lam_g"]}
         start = time.perf_counter()
-        sol = self._nlp(x0=x0, p=np.concatenate([state, prev_action]), lbx=self._lbw, ubx=self._ubw,
+        sol = self._nlp(x0=x0, p=params, lbx=self._lbw, ubx=self._ubw,
                         lbg=self._lbg, ubg=self._ubg, **extra)
         self.record.times.append(time.perf_counter() - start)
         if not self._nlp.stats()["success"]:
@@ -161,6 +183,33 @@ class NMPC:
         x = np.asarray(sol["x"]).ravel()
         self._warm = {"x": x, "lam_x": np.asarray(sol["lam_x"]).ravel(), "lam_g": np.asarray(sol["lam_g"]).ravel()}
         return np.clip(x[ns:ns + 2], -1.0, 1.0)
+
+
+DRIFT_PARAMS = 3  # the plan's disturbance: the current's earth-frame velocity (m/s, 2) and a yaw moment (N m)
+
+
+def current_tau(ca: Any, state: Any, vx: Any, vy: Any, yaw: Any, p: VesselParams) -> tuple[Any, Any, Any]:
+    """tau_d of a uniform current of earth-frame velocity (vx, vy) on ``state`` (fmu.environment.environment's
+    current_force, in CasADi), with ``yaw`` N m added to its moment."""
+    u, v, r, psi = state[0], state[1], state[2], state[5]
+    u_c, v_c = ca.cos(psi) * vx + ca.sin(psi) * vy, -ca.sin(psi) * vx + ca.cos(psi) * vy  # R(psi)^T V
+    dm = p.m11 - p.m22
+    return (p.d11 * u_c + dm * r * v_c, p.d22 * v_c + dm * r * u_c, dm * ((u - u_c) * (v - v_c) - u * v) + yaw)
+
+
+def current_from_drift(drift: np.ndarray, state: np.ndarray, p: VesselParams) -> np.ndarray:
+    """(vx, vy, yaw): the uniform current that exerts the surge and sway of ``drift`` (tau_d, body frame) on
+    ``state`` under the current's force law (:func:`current_tau`), and the yaw moment it leaves unexplained."""
+    u, v, r, psi = (float(state[i]) for i in (0, 1, 2, 5))
+    dm = p.m11 - p.m22
+    det = p.d11 * p.d22 - (dm * r) ** 2
+    if abs(det) < 1e-9 * p.d11 * p.d22:  # a yaw rate no hull of ours reaches: no current is read from it
+        return np.array([0.0, 0.0, float(drift[2])])
+    u_c = (p.d22 * drift[0] - dm * r * drift[1]) / det
+    v_c = (p.d11 * drift[1] - dm * r * drift[0]) / det
+    c, s = math.cos(psi), math.sin(psi)
+    yaw = float(drift[2]) - dm * ((u - u_c) * (v - v_c) - u * v)
+    return np.array([c * u_c - s * v_c, s * u_c + c * v_c, yaw])  # R(psi) (u_c, v_c)
 
 
 def wall_clearances(ca: Any, state: Any, hull: Hull, water: tuple[float, float, float, float],
@@ -203,11 +252,13 @@ def off_model_hull(error: float, vessel: VesselParams = PAPER_VESSEL) -> VesselP
     return VesselParams(vessel.m11 * m, vessel.m22 * m, vessel.m33 * m, vessel.d11 * d, vessel.d22 * d, vessel.d33 * d)
 
 
-def nmpc_policy(env: Any, horizon: int = DEFAULT_HORIZON, model: VesselParams = PAPER_VESSEL, max_iter: int = MAX_ITER):
+def nmpc_policy(env: Any, horizon: int = DEFAULT_HORIZON, model: VesselParams = PAPER_VESSEL, max_iter: int = MAX_ITER,
+                estimate_drift: bool = False):
     """(policy: observation -> action for ``rlfd.envs.episode.run_episode`` on ``env``, the controller): NMPC
     planning with ``model`` from the env's state, starting afresh at every episode's first step."""
     water, box = harbour_boxes(env.harbor)
-    controller = NMPC(env.task, water, box, vessel=model, hull=env.hull, horizon=horizon, max_iter=max_iter)
+    controller = NMPC(env.task, water, box, vessel=model, hull=env.hull, horizon=horizon, max_iter=max_iter,
+                      estimate_drift=estimate_drift)
 
     def act(observation: np.ndarray) -> np.ndarray:
         if env.steps == 0:
@@ -218,11 +269,12 @@ def nmpc_policy(env: Any, horizon: int = DEFAULT_HORIZON, model: VesselParams = 
 
 
 def run_nmpc(env: Any, horizon: int = DEFAULT_HORIZON, model: VesselParams = PAPER_VESSEL, seed: int | None = None,
-             record: bool = True, start_state: np.ndarray | None = None, max_iter: int = MAX_ITER) -> tuple[Any, NMPC]:
+             record: bool = True, start_state: np.ndarray | None = None, max_iter: int = MAX_ITER,
+             estimate_drift: bool = False) -> tuple[Any, NMPC]:
     """One episode of NMPC (planning with ``model``) on ``env``: (``rlfd.envs.episode.Episode``, the controller
     with its solve record)."""
     from rlfd.envs.episode import run_episode
 
-    act, controller = nmpc_policy(env, horizon, model, max_iter)
+    act, controller = nmpc_policy(env, horizon, model, max_iter, estimate_drift)
     episode = run_episode(env, act, seed=seed, record=record, start_state=start_state)
     return episode, controller
