@@ -54,7 +54,7 @@ def test_without_casadi_it_is_one_line(tmp_path: Path, monkeypatch: pytest.Monke
 
 
 @pytest.mark.parametrize("argv, says", [
-    (["--harbor", "examples/harbors/slip.json"], "rectangular harbour"),
+    (["--harbor", "examples/harbors/quay_moored.json"], "axis-aligned rectangle"),
     (["--hull-error", "nan"], "--hull-error"),
     (["--hull-error", "0.9"], "--hull-error"),
     (["--horizon", "1"], "--horizon"),

@@ -30,7 +30,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     sub.add_argument("--quiet", action="store_true", help="with --starts: no progress bar")
     sub.add_argument("--harbor", metavar="FILE|NAME",
                      help=f"harbour file, or the name of a shipped one ({', '.join(shipped_harbors())}); default: paper; "
-                     "its water a rectangle without obstacles")
+                     "its water an axis-aligned rectangle, its obstacles convex (docs/nmpc.md, \"Obstacles\")")
     sub.add_argument("--disturbance", metavar="SPEC",
                      help="a current and wind as JSON text or a .json file (docs/cosimulation.md); NMPC does not model it "
                      "unless --estimate-drift")

@@ -12,8 +12,10 @@ and applies the first action. rho = 1e5 per metre is an exact L1 penalty (far ab
 multipliers): the walls hold whenever some plan keeps them, and a state no plan can save still gets a
 plan (IPOPT is never infeasible). The heading error enters d_k as its chord 2 sin(e/2) (smooth and
 periodic; equal to the wrapped error to third order) and the norms are smoothed by 1e-8 so that
-IPOPT sees a twice-differentiable problem. It needs the harbour's water to be a rectangle without
-obstacles (the paper harbour's kind, whose redundancy rule is a box); casadi is the ``nmpc`` extra.
+IPOPT sees a twice-differentiable problem. It needs the harbour's water to be an axis-aligned rectangle;
+its obstacles, convex, are constraints too (``harbor``: the bow the redundancy distance beyond each, the
+hull's corners outside each and their vertices outside the hull; ``rlfd.mpbe.nmpc_harbour``). casadi is
+the ``nmpc`` extra.
 
 With ``estimate_drift`` it is offset-free against a current: the disturbance that explains the last step
 (``fmu.limits.disturbance_estimate``) is read as the uniform current that would exert it (the current's
@@ -32,15 +34,15 @@ from typing import Any
 import numpy as np
 
 from fmu.errors import UserError
-from fmu.task import DISTANCE_LOG_OFFSET, BerthTask, redundancy_bounds
+from fmu.task import DISTANCE_LOG_OFFSET, BerthTask
 from fmu.limits import OperatingLimits, disturbance_estimate
 from fmu.vessel import PAPER_HULL, PAPER_VESSEL, Hull, VesselParams
+from rlfd.mpbe.nmpc_harbour import (BOX_MARGIN, HULL_MARGIN, Route, harbour_boxes, harbour_obstacles,  # noqa: F401
+                                    wall_clearances)
 
 DEFAULT_HORIZON = 30  # steps of 1 s: long enough to see the berth from every paper case (docs/nmpc.md)
 YAW_MARGIN = math.radians(0.2)  # kept below the 5 deg/s limit: the plan is exact, the vessel may not be
 WALL_PENALTY = 1e5  # per metre of slack: an exact L1 penalty, so the walls are hard whenever a plan can keep them
-BOX_MARGIN = 0.01  # m: the reference point kept this far inside the redundancy box
-HULL_MARGIN = 0.05  # m: every corner of the hull polygon kept this far inside the water
 SMOOTH = 1e-8
 MAX_ITER = 200  # IPOPT's iteration cap per solve; converged plans take far fewer (docs/nmpc.md)
 
@@ -73,7 +75,8 @@ class NMPC:
 
     def __init__(self, task: BerthTask, water: tuple[float, float, float, float], box: tuple[float, float, float, float],
                  vessel: VesselParams = PAPER_VESSEL, hull: Hull = PAPER_HULL, horizon: int = DEFAULT_HORIZON,
-                 limits: OperatingLimits | None = None, max_iter: int = MAX_ITER, estimate_drift: bool = False) -> None:
+                 limits: OperatingLimits | None = None, max_iter: int = MAX_ITER, estimate_drift: bool = False,
+                 harbor: Any = None) -> None:
         if not 2 <= horizon <= 500:
             raise UserError(f"must be in [2, 500], got {horizon}", field="horizon")
         ca = casadi_module()
@@ -83,7 +86,9 @@ class NMPC:
         s_sym, a_sym = ca.SX.sym("s", 6), ca.SX.sym("a", 2)
         p = vessel
         u, v, r, psi = s_sym[0], s_sym[1], s_sym[2], s_sym[5]
-        P = ca.SX.sym("P", 8 + (DRIFT_PARAMS if estimate_drift else 0))  # the state, the previous action[, the drift]
+        routed = harbor is not None and bool(harbor.obstacles)  # the cost aims at the route's next waypoint
+        # the state, the previous action[, the drift][, the waypoint]
+        P = ca.SX.sym("P", 8 + (DRIFT_PARAMS if estimate_drift else 0) + (2 if routed else 0))
         surge, sway, yaw = (p.m22 * v * r - p.d11 * u + a_sym[0], -p.m11 * u * r - p.d22 * v,  # eq. (3), (4)
                             (p.m11 - p.m22) * u * v - p.d33 * r + a_sym[1])
         if estimate_drift:  # the estimated current's force and the yaw moment it leaves, held over the plan
@@ -95,9 +100,18 @@ class NMPC:
                        r)
         step = ca.Function("step", [s_sym, a_sym, P], [s_sym + f])  # eq. (5): Euler, 1 s
         target, weights = np.asarray(task.target, dtype=float), np.asarray(task.weights, dtype=float)
+        self.route = None
+        if routed:  # the position part of the distance cost measured to the waypoint, a parameter of each solve
+            water_box = harbour_boxes(harbor)[1]
+            self.route = Route(harbor, target[3:5], water_box)
+            target = ca.vertcat(*target[:3], P[-2], P[-1], target[5])
 
         S, A, E = ca.SX.sym("S", 6, n + 1), ca.SX.sym("A", 2, n), ca.SX.sym("E", n)
         cost, g, walls = 0, [], []  # g: the model's equalities; walls: >= 0
+        obstacles: tuple = ()  # a harbour's obstacles (rlfd.mpbe.nmpc_harbour): its half-planes, redundancy, vertices
+        if harbor is not None and harbor.obstacles:
+            planes, vertices = harbour_obstacles(harbor)
+            obstacles = (planes, harbor.redundancy_distance, vertices)
         g.append(S[:, 0] - P[:6])
         prev = P[6:8]
         for k in range(n):
@@ -110,7 +124,7 @@ class NMPC:
             cost += d + ca.log(d + DISTANCE_LOG_OFFSET) + task.action_change_weight * ca.sqrt(ca.sumsqr(change) + SMOOTH)
             cost += WALL_PENALTY * E[k]
             prev = A[:, k]
-            walls += [c + E[k] for c in wall_clearances(ca, s_next, hull, water, box)]  # >= 0
+            walls += [c + E[k] for c in wall_clearances(ca, s_next, hull, water, box, *obstacles)]  # >= 0
         w = ca.vertcat(ca.vec(S), ca.vec(A), E)
         # IPOPT's optimality error often stalls near 1e-4 on these plans (docs/nmpc.md): a plan within 1e-3 for
         # 5 iterates in a row is taken, rather than iterating to the cap
@@ -174,6 +188,8 @@ class NMPC:
             S[0] = state
             x0 = np.concatenate([S.ravel(), np.vstack([A[1:], A[-1:]]).ravel(), np.append(E[1:], E[-1])])
             extra = {"lam_x0": self._warm["lam_x"], "lam_g0": self._warm["lam_g"]}
+        if self.route is not None:
+            params = np.concatenate([params, self.route.waypoint(state[3:5])])
         start = time.perf_counter()
         sol = self._nlp(x0=x0, p=params, lbx=self._lbw, ubx=self._ubw,
                         lbg=self._lbg, ubg=self._ubg, **extra)
@@ -212,38 +228,6 @@ def current_from_drift(drift: np.ndarray, state: np.ndarray, p: VesselParams) ->
     return np.array([c * u_c - s * v_c, s * u_c + c * v_c, yaw])  # R(psi) (u_c, v_c)
 
 
-def wall_clearances(ca: Any, state: Any, hull: Hull, water: tuple[float, float, float, float],
-                     box: tuple[float, float, float, float]) -> list[Any]:
-    """The harbour constraints of one predicted ``state`` as expressions that are >= 0 when held: the reference
-    point (the bow) ``BOX_MARGIN`` inside the redundancy box, every corner of ``hull.polygon()`` (the contact
-    hull of fmu.harbor.collision) ``HULL_MARGIN`` inside the water. A corner nearer the reference point than
-    the box's distance from the water, less the margins, is inside whenever the reference point is: left out."""
-    x, y, psi = state[3], state[4], state[5]
-    c, s = ca.cos(psi), ca.sin(psi)
-    out = _inside(x, y, box, BOX_MARGIN)
-    implied = min(box[0] - water[0], water[1] - box[1], box[2] - water[2], water[3] - box[3]) + BOX_MARGIN - HULL_MARGIN
-    for px, py in hull.polygon():  # body frame, reference point at the origin, eq. (1)'s rotation
-        if math.hypot(px, py) > implied:
-            out += _inside(x + c * px - s * py, y + s * px + c * py, water, HULL_MARGIN)
-    return out
-
-
-def _inside(x: Any, y: Any, rect: tuple[float, float, float, float], margin: float) -> list[Any]:
-    """(x, y) at least ``margin`` inside ``rect`` = (x_min, x_max, y_min, y_max): four expressions >= 0."""
-    x_min, x_max, y_min, y_max = rect
-    return [x - x_min - margin, x_max - margin - x, y - y_min - margin, y_max - margin - y]
-
-
-def harbour_boxes(harbor: Any) -> tuple[tuple[float, float, float, float], tuple[float, float, float, float]]:
-    """(water rectangle, redundancy box) of a harbour NMPC can plan in, else one line saying why not."""
-    box = redundancy_bounds(harbor)
-    if box is None:
-        raise UserError(f"harbour {harbor.name!r}: the NMPC baseline plans in a rectangular harbour without obstacles "
-                        "(its redundancy rule a box, as the paper harbour's)")
-    d = harbor.redundancy_distance
-    return (box[0] - d, box[1] + d, box[2] - d, box[3] + d), box
-
-
 def off_model_hull(error: float, vessel: VesselParams = PAPER_VESSEL) -> VesselParams:
     """The vessel ``error`` off its model (docs/nmpc.md): masses times (1 + error), damping times (1 - error)."""
     if not -0.5 <= error <= 0.5:
@@ -258,7 +242,7 @@ def nmpc_policy(env: Any, horizon: int = DEFAULT_HORIZON, model: VesselParams = 
     planning with ``model`` from the env's state, starting afresh at every episode's first step."""
     water, box = harbour_boxes(env.harbor)
     controller = NMPC(env.task, water, box, vessel=model, hull=env.hull, horizon=horizon, max_iter=max_iter,
-                      estimate_drift=estimate_drift)
+                      estimate_drift=estimate_drift, harbor=env.harbor)
 
     def act(observation: np.ndarray) -> np.ndarray:
         if env.steps == 0:
