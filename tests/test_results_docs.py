@@ -412,3 +412,6 @@ def test_the_nmpc_table_and_its_sentences_are_the_shipped_cells(tmp_path: Path) 
     assert f"SGAC succeeds in {count('SGAC', 'hull')} runs" in text
     assert f"NMPC succeeds in {count('NMPC', 'current')}" in text and f"SGAC in {count('SGAC', 'current')}" in text
     assert f"({count('TD3', 'still')}, {count('TD3', 'hull')}, {count('TD3', 'current')})" in text
+    assert f"NMPC succeeds under the current in {count('NMPC-drift', 'current')}" in text  # the drift estimate's row
+    assert f"NMPC then berths in {count('NMPC-drift', 'hull', 'berthed')}" in text
+    assert f"{count('NMPC-drift', 'hull').split(' of ')[0]} of 6 succeed" in text
