@@ -66,7 +66,7 @@ def nmpc_expert(cfg: TrainConfig, task: BerthTask, harbor: Any, vessel: Any) -> 
     if cfg.limit_handling == "governor":
         limits = replace(limits, yaw_rate=cfg.governor_margin * limits.yaw_rate + YAW_MARGIN)
     return NMPC(task, water, box, vessel=vessel, horizon=cfg.nmpc_horizon, limits=limits, max_iter=cfg.nmpc_max_iter,
-                estimate_drift=cfg.nmpc_drift)
+                estimate_drift=cfg.nmpc_drift, harbor=harbor)
 
 
 class Learner:
