@@ -4,6 +4,7 @@ page's harbour-table markers.
 
     python scripts/harbour_results.py            # rewrites the table of docs/harbour-wide.md
     python scripts/harbour_results.py --check    # exit 1 if the page's table differs
+    python scripts/harbour_results.py --time     # measure the exported FMU's doStep per actor width first
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from fmu.files import atomic_write  # noqa: E402
 
 TESTS = ROOT / "docs" / "results" / "harbour" / "tests"
 PAGE = ROOT / "docs" / "harbour-wide.md"
+COMPUTE = ROOT / "docs" / "results" / "harbour" / "compute.json"  # the exported FMU's doStep per actor width (--time)
 BEGIN, END = "<!-- harbour-table -->", "<!-- /harbour-table -->"
 SWEEPS = ROOT / "examples" / "sweeps"
 LEVERS = {SWEEPS / "harbour-levers.toml": "grey-box model, ", SWEEPS / "harbour-nmpc-expert.toml": "",
@@ -50,8 +52,43 @@ def tests() -> list[tuple[str, str | None, dict]]:
     return sorted(found, key=lambda t: (order.index(t[0]), int(t[1] or 0)))
 
 
-def compute(d: dict) -> str:
-    return f"{d['solve_ms_median'] * 1e3:,.0f}" if "solve_ms_median" in d else "3.5 (the exported FMU)"
+def actor_width(d: dict) -> str:
+    """The tested run's actor widths as ``30`` or ``256,256``: its config.json's ``actor_hidden``, the paper's 30
+    for a run whose folder is not in this checkout (every such run trained before the setting existed)."""
+    config = ROOT / d["run_dir"] / "config.json"
+    hidden = json.loads(config.read_text()).get("actor_hidden", [30]) if config.is_file() else [30]
+    return ",".join(str(w) for w in hidden)
+
+
+def compute(d: dict, timings: dict) -> str:
+    """NMPC's median solve, or the exported FMU's doStep for the run's actor as ``--time`` measured it."""
+    if "solve_ms_median" in d:
+        return f"{d['solve_ms_median'] * 1e3:,.0f}"
+    us = timings.get(actor_width(d))
+    return "-" if us is None else f"{us:.1f} (the exported FMU)"
+
+
+def measure(found: list[tuple[str, str | None, dict]]) -> dict:
+    """``--time``: the exported controller FMU's doStep (rlfd.export.timing) for each actor width among the
+    tests, one run of each exported, all in this one run; written to COMPUTE."""
+    import platform
+    import tempfile
+
+    from rlfd.export.export import export_fmu
+    from rlfd.export.timing import fmu_step_us
+
+    runs: dict[str, Path] = {}
+    for _, _, d in found:
+        if "solve_ms_median" not in d and (ROOT / d["run_dir"] / "config.json").is_file():
+            runs.setdefault(actor_width(d), ROOT / d["run_dir"])
+    timings = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for width, run in sorted(runs.items()):
+            timings[width] = fmu_step_us(export_fmu(run, Path(tmp) / "controller.fmu", feedthrough=True))
+    data = {"us_per_step": timings, "runs": {w: str(r.relative_to(ROOT)) for w, r in sorted(runs.items())},
+            "machine": platform.processor() or platform.machine(), "command": "python scripts/harbour_results.py --time"}
+    atomic_write(COMPUTE, json.dumps(data, indent=1) + "\n")
+    return timings
 
 
 def failures(reasons: dict) -> str:
@@ -59,14 +96,14 @@ def failures(reasons: dict) -> str:
     return ", ".join(f"{k} {v}" for k, v in sorted(kept.items(), key=lambda kv: -kv[1])) or "-"
 
 
-def row(name: str, d: dict) -> str:
+def row(name: str, d: dict, timings: dict) -> str:
     low, high = d["success_interval_95"]
     wins = round(d["success_rate"] * d["poses"])
     episodes = d.get("trained_episodes", "-")
     return (f"| {name} | {episodes} | {wins}/{d['poses']} ({100 * d['success_rate']:.0f} %) "
             f"| {100 * low:.0f}-{100 * high:.0f} % | {d['berthed_rate'] * d['poses']:.0f} "
             f"| {d['median_final_position_error']:.3f} | {d['max_yaw_rate_deg_s']:.2f} | {failures(d['reasons'])} "
-            f"| {compute(d)} |")
+            f"| {compute(d, timings)} |")
 
 
 def summary() -> str:
@@ -100,15 +137,18 @@ def summary() -> str:
 
 def table() -> str:
     names = labels()
+    timings = json.loads(COMPUTE.read_text())["us_per_step"] if COMPUTE.is_file() else {}
     lines = ["| controller | episodes | success | 95 % interval | berthed | median final position error (m) "
              "| max yaw rate (deg/s) | failures | compute per step (us) |", "|---|---|---|---|---|---|---|---|---|"]
     for kind, seed, d in tests():
-        lines.append(row(names[kind] + (f", seed {seed}" if seed else ""), d))
+        lines.append(row(names[kind] + (f", seed {seed}" if seed else ""), d, timings))
     return (f"By controller (each seed's 200 poses pooled):\n\n{summary()}\n\n"
             f"Every held-out test:\n\n" + "\n".join(lines))
 
 
 def main() -> int:
+    if "--time" in sys.argv[1:]:
+        measure(tests())
     text = PAGE.read_text()
     head, rest = text.split(BEGIN, 1)
     _, tail = rest.split(END, 1)

@@ -27,7 +27,6 @@ import math
 import statistics
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 import numpy as np
@@ -37,6 +36,7 @@ sys.path.insert(0, str(ROOT))  # run from a checkout without installing
 
 from fmu.files import atomic_write  # noqa: E402
 from fmu.task import BerthTask, in_berth_zone, task_from_harbor  # noqa: E402
+from rlfd.export.timing import fmu_step_us  # noqa: E402
 
 GRID = ROOT / "docs" / "results" / "grid" / "paper"
 CURRENT = 0.025  # m/s: 10 % of the hull's top speed through the water (docs/robustness.md)
@@ -115,29 +115,6 @@ def fmu_cell(controller: Path, case: int, settings: dict, task: BerthTask) -> di
             "max_yaw_rate_deg_s": outcome["max_yaw_rate"], **metrics(sim.columns, task)}
 
 
-def policy_step_us(controller: Path, steps: int = 20000) -> float:
-    """Microseconds per doStep of an exported controller FMU (inputs set, step, outputs read; best of 3)."""
-    from fmu.fmi.runtime import FMUInstance
-    from fmu.fmi.instance import FMU
-    from fmu.vessel import START_CASES, STATE_NAMES
-
-    fmu = FMU(controller)
-    inst = FMUInstance(fmu, "timing", inputs=STATE_NAMES, outputs=("tau_u", "tau_r"))
-    inst.setup(0.0)
-    state = np.asarray(START_CASES[1], dtype=float)
-    best, t = math.inf, 0.0
-    for _ in range(3):
-        start = time.perf_counter()
-        for _ in range(steps):
-            inst.set_inputs(state)
-            inst.do_step(t, 1.0)
-            inst.get_outputs()
-            t += 1.0
-        best = min(best, (time.perf_counter() - start) / steps * 1e6)
-    inst.free()
-    return best
-
-
 def table(cells: list[dict], policy_us: float) -> list[str]:
     lines = ["| controller | condition | runs | success | final position error (m) | final heading error (deg) "
              "| time to berth (s) | control effort | compute per step (us) |", "|---|---|---|---|---|---|---|---|---|"]
@@ -193,7 +170,7 @@ def main() -> int:
                     for seed in args.seeds:
                         run = GRID / f"{algo}_case{case}_seed{seed}_ep700"
                         exported[algo, case, seed] = export_fmu(run, Path(tmp) / f"{algo}{case}{seed}.fmu", feedthrough=True)
-            policy_us = policy_step_us(exported["sgac", 1, args.seeds[0]])
+            policy_us = fmu_step_us(exported["sgac", 1, args.seeds[0]])
             for case in (1, 2, 3):
                 for name, settings in conditions():
                     cells += nmpc_rows(case, name, settings)
