@@ -108,3 +108,18 @@ def test_the_expert_plans_with_the_observed_drift() -> None:
         make_config("sgac", nmpc_drift=True, observe_drift=True)
     with pytest.raises(Exception, match="observe_drift"):
         make_config("sgac", model="known", mpbe_optimizer="nmpc", nmpc_drift=True)
+
+
+def test_the_current_grid_script_counts_every_cell(tmp_path: Path) -> None:
+    """scripts/nmpc_current_grid.py: poses x directions cells, each direction's pose test, the pooled count."""
+    import subprocess
+    import sys
+
+    out = tmp_path / "grid.json"
+    root = Path(__file__).resolve().parent.parent
+    subprocess.run([sys.executable, "scripts/nmpc_current_grid.py", "--starts", "1", "--directions", "2", "--quiet",
+                    "--estimate-drift", "--out", str(out)], cwd=root, check=True, capture_output=True)
+    data = json.loads(out.read_text())
+    assert data["cells"] == 2 and [c["direction_deg"] for c in data["per_direction"]] == [0.0, 180.0]
+    assert data["success"] == round(sum(c["success_rate"] for c in data["per_direction"]))
+    assert data["controller"]["estimate_drift"] and data["controller"]["moor_at_berth"]
