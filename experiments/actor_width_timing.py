@@ -18,7 +18,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from fmu.files import int_list_flag  # noqa: E402
+from fmu.parsing import int_list_flag  # noqa: E402
 from fmu.task import BerthTask, observation  # noqa: E402
 from rlfd.algos import make_learner  # noqa: E402
 from rlfd.config import ACTOR_HIDDEN, make_config  # noqa: E402

@@ -58,6 +58,12 @@ def test_the_plan_predicts_a_current_step_exactly() -> None:
     s2 = euler_step(s1, action, PAPER_VESSEL, current_force(s1, env, PAPER_VESSEL))
     np.testing.assert_allclose(planned[1], s2, atol=1e-7)
 
+    # an env's observed drift (float32 in the observation) for the same step: read where it acted, at s0
+    given = NMPC(BerthTask(), *harbour_boxes(paper_harbor()), horizon=5, estimate_drift=True)
+    given.act(s0, np.zeros(2))
+    given.act(s1, a0, drift.astype(np.float32))
+    np.testing.assert_allclose(given._warm["x"][:ns].reshape(6, 6)[1], s2, atol=1e-7)
+
 
 def _nmpc(tmp_path: Path, *flags: str) -> dict:
     out = tmp_path / f"run{len(flags)}.csv"

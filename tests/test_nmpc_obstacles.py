@@ -14,7 +14,7 @@ import pytest
 from fmu.harbor.harbor import resolve_harbor
 from fmu.trajectory import read_trajectory
 from rlfd.cli import main
-from rlfd.mpbe.nmpc_harbour import Route, harbour_boxes, is_convex
+from rlfd.mpbe.nmpc_harbour import BOX_MARGIN, Route, harbour_boxes, harbour_obstacles, is_convex, wall_clearances
 from rlfd.task import task_from_harbor
 
 pytest.importorskip("casadi")
@@ -67,3 +67,61 @@ def test_a_harbour_nmpc_cannot_plan_in_is_refused_in_one_line(tmp_path: Path, ca
     assert main(["nmpc", "--harbor", str(harbour), "--case", "1", "--out", str(tmp_path / "o.csv")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "not convex" in err[0] and "moored_north" in err[0]
+
+
+def _bow_clearances(harbor, points: np.ndarray) -> np.ndarray:
+    """NMPC's bow constraints beyond the obstacles (>= 0 held) at bow positions ``points`` (N, 2)."""
+    import casadi as ca
+
+    planes, vertices = harbour_obstacles(harbor)
+    s = ca.SX.sym("s", 6)
+    from rlfd.mpbe.nmpc_harbour import _outside
+
+    f = ca.Function("f", [s], [ca.vertcat(*[_outside(ca, s[3], s[4], p) - harbor.redundancy_distance - BOX_MARGIN
+                                            for p in planes])])
+    return np.array([np.asarray(f([0, 0, 0, x, y, 0])).ravel() for x, y in points])
+
+
+def test_the_bow_constraint_never_allows_less_than_the_rule() -> None:
+    """Wherever NMPC's bow constraints hold, the redundancy rule holds (the smoothing's excess is taken off):
+    on a grid round the slip's obstacles, and at the corner where it once did not (1.6122, 4.3753: the
+    constraint held at a clearance of 0.488 m)."""
+    harbor = resolve_harbor("slip")
+    xs, ys = np.meshgrid(np.linspace(0.52, 5.0, 97), np.linspace(0.52, 6.48, 127))  # inside the box (the water's rule)
+    points = np.column_stack([xs.ravel(), ys.ravel()])
+    held = (_bow_clearances(harbor, points) >= 0).all(1)
+    assert held.sum() > 1000
+    clearance = harbor.reference_clearance(points[held])
+    assert clearance.min() >= harbor.redundancy_distance
+    assert not (_bow_clearances(harbor, np.array([[1.6122, 4.3753]])) >= 0).all()
+
+
+def test_the_constraint_stays_finite_far_from_an_obstacle() -> None:
+    harbor = resolve_harbor("slip")
+    far = _bow_clearances(harbor, np.array([[100.0, 100.0], [-60.0, 3.0]]))
+    assert np.isfinite(far).all() and (far > 50).all()
+
+
+def test_from_beside_a_pier_head_the_route_still_leads_round_it() -> None:
+    """A bow the plan holds legally beside the north pier's head (3.98, 4.08) once got the berth behind the pier
+    as its waypoint: the sight lines are blocked by obstacles grown by less than the rule now."""
+    route = _route()
+    assert not np.allclose(route.waypoint(np.array([3.98, 4.08])), route.nodes[0])
+
+
+def test_the_hull_corners_keep_out_of_the_obstacles_too() -> None:
+    """The hull's constraints (every corner outside every obstacle, every obstacle corner outside the hull)
+    are in the plan: a pose with the stern on the pier breaks one."""
+    import casadi as ca
+
+    from fmu.vessel import PAPER_HULL
+
+    harbor = resolve_harbor("slip")
+    water, box = harbour_boxes(harbor)
+    planes, vertices = harbour_obstacles(harbor)
+    s = ca.SX.sym("s", 6)
+    f = ca.Function("f", [s], [ca.vertcat(*wall_clearances(ca, s, PAPER_HULL, water, box, planes,
+                                                            harbor.redundancy_distance, vertices))])
+    clear = np.asarray(f([0, 0, 0, 6.0, 2.5, np.pi])).ravel()
+    on_pier = np.asarray(f([0, 0, 0, 3.2, 2.68, -np.pi / 2])).ravel()  # bow south in the slip, stern 0.08 m into pier_north
+    assert (clear >= 0).all() and (on_pier < 0).sum() >= 2  # the stern's two corners (and the bow's margin)

@@ -35,7 +35,6 @@ import fmpy
 from fmu.errors import UserError
 from fmu.archives import folder_members, write_zip
 from fmu.files import atomic_output, atomic_outputs, new_folder, scratch_folder
-from fmu.parsing import parse_number
 from fmu.fmi.description import GENERATION_TOOL, LOG_CATEGORIES, ModelSpec, model_description_xml, variables_header, variables_source
 from fmu.fmi.compiler import LIBS, Compile, c_flags, compile_command, compile_library, compile_timeout, find_compiler
 from fmu.fmi.fmi3 import FMI3_DEFINE, FMI3_HEADERS, build_description_xml, model_description_xml3

@@ -140,6 +140,7 @@ class MPBE:
         xp = array_module(states)
         if self.nmpc is not None:  # the NMPC baseline as the expert: its first action, state by state
             drifts = drift if self.task.observe_drift and drift is not None else [None] * len(states)
+            assert len(drifts) == len(states), "one drift per state"
             expert = np.stack([self.nmpc.act(np.asarray(s, dtype=float), np.asarray(p, dtype=float),
                                              None if d is None else np.asarray(d, dtype=float))
                                for s, p, d in zip(states, prev_actions, drifts)])

@@ -171,11 +171,7 @@ class NMPC:
         state = np.asarray(state, dtype=float)
         params = np.concatenate([state, prev_action])
         if self.estimate_drift:
-            reference = state
-            if drift is None and self._last is not None:
-                drift, reference = disturbance_estimate(self._last, np.asarray(prev_action, dtype=float), state,
-                                                        self.vessel), self._last
-            self.drift = np.zeros(3) if drift is None else np.asarray(drift, dtype=float)
+            self.drift, reference = self._drift(state, np.asarray(prev_action, dtype=float), drift)
             self._last = state.copy()
             params = np.concatenate([params, current_from_drift(self.drift, reference, self.vessel)])
         if self._warm is None:  # cold: the state rolled out with zero thrust (eq. 5), no slack
@@ -199,6 +195,18 @@ class NMPC:
         x = np.asarray(sol["x"]).ravel()
         self._warm = {"x": x, "lam_x": np.asarray(sol["lam_x"]).ravel(), "lam_g": np.asarray(sol["lam_g"]).ravel()}
         return np.clip(x[ns:ns + 2], -1.0, 1.0)
+
+    def _drift(self, state: np.ndarray, prev_action: np.ndarray, given: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """(the drift, the state it acted at). The drift that explains the step into ``state`` acted at the state
+        before it: the last solve's, when this solve follows it (its own estimate from there; a ``given`` drift,
+        an env's observed one, agrees with it then, up to the observation's float32). A given drift that does
+        not (a solve out of sequence) is read at ``state``, the nearest state known. The first solve: none."""
+        own = None if self._last is None else disturbance_estimate(self._last, prev_action, state, self.vessel)
+        if own is not None and (given is None or np.allclose(own, given, rtol=1e-4, atol=1e-6)):
+            return own, self._last
+        if given is not None:
+            return np.asarray(given, dtype=float), state
+        return np.zeros(3), state
 
 
 DRIFT_PARAMS = 3  # the plan's disturbance: the current's earth-frame velocity (m/s, 2) and a yaw moment (N m)

@@ -3,9 +3,9 @@ and convex obstacles (piers, moored ships), each as expressions of one predicted
 
 "Outside a convex polygon" is the largest of its edges' signed distances, smoothed by a log-sum-exp of
 sharpness :data:`SHARPNESS` so that IPOPT sees a twice-differentiable constraint. The smoothing is above the
-largest distance by at most log(edges) / SHARPNESS, and the largest edge distance is below the Euclidean
-distance beside a corner (where the smoothing is largest): near a corner the constraint asks for more
-clearance than the rule, never less.
+largest distance by at most log(edges) / SHARPNESS, and that bound is taken off (:func:`_outside`), so the
+constraint holds only where the largest edge distance is at least its clearance; the largest edge distance
+is at most the Euclidean one, so the constraint never asks for less than the rule.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from fmu.vessel import Hull
 
 BOX_MARGIN = 0.01  # m: the reference point kept this far inside the redundancy box (and beyond an obstacle's)
 HULL_MARGIN = 0.05  # m: every corner of the hull polygon kept this far inside the water and outside obstacles
-SHARPNESS = 20.0  # 1/m: the log-sum-exp's; at most log(5) / 20 = 0.08 m above the largest edge distance
+SHARPNESS = 40.0  # 1/m: the log-sum-exp's; it is at most log(5) / 40 = 0.04 m above the largest edge distance
 
 Rect = tuple[float, float, float, float]  # (x_min, x_max, y_min, y_max)
 HalfPlanes = tuple[np.ndarray, np.ndarray]  # (outward unit normals (E, 2), offsets (E,)): n . p - c > 0 outside an edge
@@ -64,10 +64,13 @@ def _inside(x: Any, y: Any, rect: Rect, margin: float) -> list[Any]:
 
 
 def _outside(ca: Any, x: Any, y: Any, planes: HalfPlanes) -> Any:
-    """The smoothed largest signed distance of (x, y) beyond the edges of a convex polygon (> 0 outside)."""
+    """A smooth lower bound of the largest signed distance of (x, y) beyond the edges of a convex polygon (> 0
+    outside): the log-sum-exp less its largest excess, log(edges) / SHARPNESS, shifted by the largest distance so
+    that no exponential overflows far from the polygon (the shift cancels in the value and its derivatives)."""
     normals, offsets = planes
-    distances = [n[0] * x + n[1] * y - o for n, o in zip(normals, offsets)]
-    return ca.log(sum(ca.exp(SHARPNESS * d) for d in distances)) / SHARPNESS
+    distances = ca.vertcat(*[n[0] * x + n[1] * y - o for n, o in zip(normals, offsets)])
+    top = ca.mmax(distances)
+    return top + (ca.log(ca.sum1(ca.exp(SHARPNESS * (distances - top)))) - math.log(len(offsets))) / SHARPNESS
 
 
 def half_planes(polygon: np.ndarray) -> HalfPlanes:
@@ -118,7 +121,8 @@ def harbour_obstacles(harbor: Any) -> tuple[list[HalfPlanes], list[np.ndarray]]:
 
 
 ROUTE_CLEARANCE = 0.1  # m: a route's corners this far beyond the redundancy distance from an obstacle's corner
-
+ROUTE_SLACK = 0.05  # m: sight lines are blocked by the obstacles grown by the redundancy distance less this, so
+# that a bow the plan holds legally (and the route's own corners) is never inside a blocking polygon
 
 class Route:
     """The next waypoint of the shortest route for the bow to the berth around a harbour's obstacles: a
@@ -132,7 +136,8 @@ class Route:
 
         d = harbor.redundancy_distance + ROUTE_CLEARANCE
         self.box = box
-        self.polygons = [_pushed(np.asarray(o.polygon, dtype=float), harbor.redundancy_distance) for o in harbor.obstacles]
+        self.polygons = [_pushed(np.asarray(o.polygon, dtype=float), harbor.redundancy_distance - ROUTE_SLACK)
+                         for o in harbor.obstacles]
         nodes = [np.asarray(target[:2], dtype=float)]
         for o in harbor.obstacles:
             for q in _pushed(np.asarray(o.polygon, dtype=float), d):
@@ -159,7 +164,7 @@ class Route:
         return x_min <= q[0] <= x_max and y_min <= q[1] <= y_max and not any(_crosses(q, q, p) for p in self.polygons)
 
     def visible(self, a: np.ndarray, b: np.ndarray) -> bool:
-        """Whether the segment a-b stays clear of every obstacle grown by the redundancy distance."""
+        """Whether the segment a-b stays clear of every obstacle grown by the redundancy distance (less ROUTE_SLACK)."""
         return not any(_crosses(a, b, p) for p in self.polygons)
 
     def waypoint(self, position: np.ndarray) -> np.ndarray:
