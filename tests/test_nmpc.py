@@ -172,3 +172,26 @@ def test_held_wall_constraints_keep_the_hull_clear_of_the_water_edge() -> None:
             check = layer.check(x, y, psi)
             assert not check.contact and not check.boundary_violation and check.clearance >= HULL_MARGIN - 1e-9
     assert held > 100
+
+
+def test_ctrl_c_during_a_solve_stops_it() -> None:
+    """CasADi catches a KeyboardInterrupt inside IPOPT, warns and returns the iterate, so `berth nmpc` went on
+    through Ctrl-C and SIGTERM (a kill ended it): a solve that a stop interrupted raises KeyboardInterrupt."""
+    import os
+    import signal
+    import threading
+    import time
+
+    from fmu.vessel import START_CASES
+    from rlfd.mpbe.nmpc import NMPC, harbour_boxes
+    from rlfd.task import task_from_harbor
+
+    harbor = paper_harbor()
+    nmpc = NMPC(task_from_harbor(harbor), *harbour_boxes(harbor), horizon=60, max_iter=500)
+    state = np.asarray(START_CASES[1], dtype=float)
+    threading.Timer(0.05, lambda: os.kill(os.getpid(), signal.SIGINT)).start()
+    end = time.monotonic() + 5.0
+    with pytest.raises(KeyboardInterrupt):
+        while time.monotonic() < end:  # the solves fill the time: the signal lands in one of them
+            nmpc.reset()
+            nmpc.act(state, np.zeros(2))

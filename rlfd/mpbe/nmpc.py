@@ -190,6 +190,10 @@ class NMPC:
         sol = self._nlp(x0=x0, p=params, lbx=self._lbw, ubx=self._ubw,
                         lbg=self._lbg, ubg=self._ubg, **extra)
         self.record.times.append(time.perf_counter() - start)
+        if self._nlp.stats()["return_status"] == "NonIpopt_Exception_Thrown":
+            # CasADi turns a Ctrl-C (or berth's SIGTERM) during a solve into a warning and returns the iterate: the
+            # stop is the user's, so it goes on (our SX functions raise nothing else inside IPOPT)
+            raise KeyboardInterrupt
         if not self._nlp.stats()["success"]:
             self.record.failures += 1
         x = np.asarray(sol["x"]).ravel()
