@@ -72,8 +72,8 @@ def measure(found: list[tuple[str, str | None, dict]]) -> dict:
     """``--time``: the exported controller FMU's doStep (rlfd.export.timing) for each actor width among the
     tests, one run of each exported, all in this one run; written to COMPUTE."""
     import platform
-    import tempfile
 
+    from fmu.files import scratch_folder
     from rlfd.export.export import export_fmu
     from rlfd.export.timing import fmu_step_us
 
@@ -82,9 +82,9 @@ def measure(found: list[tuple[str, str | None, dict]]) -> dict:
         if "solve_ms_median" not in d and (ROOT / d["run_dir"] / "config.json").is_file():
             runs.setdefault(actor_width(d), ROOT / d["run_dir"])
     timings = {}
-    with tempfile.TemporaryDirectory() as tmp:
+    with scratch_folder("berth-timing-") as tmp:
         for width, run in sorted(runs.items()):
-            timings[width] = fmu_step_us(export_fmu(run, Path(tmp) / "controller.fmu", feedthrough=True))
+            timings[width] = fmu_step_us(export_fmu(run, tmp / f"controller-{width.replace(',', 'x')}.fmu", feedthrough=True))
     data = {"us_per_step": timings, "runs": {w: str(r.relative_to(ROOT)) for w, r in sorted(runs.items())},
             "machine": platform.processor() or platform.machine(), "command": "python scripts/harbour_results.py --time"}
     atomic_write(COMPUTE, json.dumps(data, indent=1) + "\n")

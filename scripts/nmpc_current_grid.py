@@ -27,6 +27,7 @@ def grid(starts: str, directions: int, speed: float, wind: float, moor: bool, es
          progress: bool) -> dict:
     """Every cell's pose test (rlfd.evaluation.pose_test) per direction, and the pooled success with its interval."""
     from fmu.harbor.harbor import paper_harbor
+    from fmu.vessel import PAPER_HULL
     from rlfd.envs.berthing import BerthingEnv
     from rlfd.evaluation.pose_test import pose_set, run_poses, summary
     from rlfd.evaluation.stats import wilson
@@ -37,13 +38,13 @@ def grid(starts: str, directions: int, speed: float, wind: float, moor: bool, es
     harbor = paper_harbor()
     task = replace(task_from_harbor(harbor), moor_at_berth=moor)
     cells, wins, total, solves = [], 0, 0, []
+    states, description = pose_set(starts, harbor, PAPER_HULL)  # the same held-out poses in every direction
     for k in range(directions):
         direction = k * 360.0 / directions
         environment = {"current": {"speed": TOP_SPEED * speed / 100.0, "direction_deg": direction}}
         if wind > 0:
             environment["wind"] = {"speed": wind, "direction_deg": direction}
         env = BerthingEnv(harbor=harbor, backend="fmu", environment=environment, task=task)
-        states, description = pose_set(starts, harbor, env.hull)
         act, controller = nmpc_policy(env, max_iter=max_iter, estimate_drift=estimate_drift)
         result = summary(run_poses(env, act, states, progress=progress), description)
         env.close()

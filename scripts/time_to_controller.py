@@ -14,7 +14,6 @@ It prints the load average first: on a machine that is not idle the times are no
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import os
 import sys
@@ -27,38 +26,34 @@ from fmu.errors import UserError  # noqa: E402
 from fmu.files import atomic_write, scratch_folder  # noqa: E402
 from rlfd.config import TrainConfig, load_run_config  # noqa: E402
 from rlfd.evaluation.time_to_controller import holds_from, read_trials  # noqa: E402
+from rlfd.sweep.sweep_report import EVALUATIONS_COLUMNS, read_csv  # noqa: E402  (a damaged CSV: one line)
 
 IDLE_LOAD = 0.5  # a one-minute load average above this: the machine is not idle
 
 
-def _rows(path: Path) -> list[dict[str, str]]:
-    with path.open(newline="") as f:
-        return list(csv.DictReader(f))
-
-
-def _same_metrics(a: list[dict[str, str]], b: list[dict[str, str]]) -> bool:
+def _same_metrics(a: list[dict[str, float]], b: list[dict[str, float]]) -> bool:
     """Whether two metrics.csv tables agree in every column but the clock."""
-    strip = [{k: v for k, v in r.items() if k != "wall_time"} for r in a]
-    return len(a) == len(b) and strip == [{k: v for k, v in r.items() if k != "wall_time"} for r in b]
+    def strip(rows: list[dict[str, float]]) -> list[dict[str, float]]:
+        return [{k: v for k, v in r.items() if k != "wall_time"} for r in rows]
+
+    return len(a) == len(b) and strip(a) == strip(b)
 
 
 def retime(run: Path, scratch: Path) -> dict:
     """The run's "holds from" test, its own clock there, and the clock of the run trained again alone to it."""
     from rlfd.training.train import train
 
-    trials = read_trials([{k: float(v) for k, v in r.items()} for r in _rows(run / "evaluations.csv")])
-    milestone = holds_from(trials)
+    cfg = load_run_config(run)  # a folder that is not a run: one line
+    milestone = holds_from(read_trials(read_csv(run / "evaluations.csv", EVALUATIONS_COLUMNS)))
     out: dict = {"run": str(run), "holds_from_episode": None if milestone is None else milestone.episode}
     if milestone is None:
         return {**out, "note": "never holds: nothing to time"}
-    cfg = load_run_config(run)
     again = TrainConfig.from_dict({**cfg.to_dict(), "episodes": milestone.episode}, str(run / "config.json"))
     target = scratch / "run"
     train(again, target, progress=False)
-    timed = {t.episode: t.wall_time for t in read_trials([{k: float(v) for k, v in r.items()}
-                                                         for r in _rows(target / "evaluations.csv")])}
+    timed = {t.episode: t.wall_time for t in read_trials(read_csv(target / "evaluations.csv", EVALUATIONS_COLUMNS))}
     return {**out, "own_clock_s": milestone.wall_time, "alone_s": timed.get(milestone.episode),
-            "same_metrics": _same_metrics(_rows(run / "metrics.csv")[:milestone.episode], _rows(target / "metrics.csv"))}
+            "same_metrics": _same_metrics(read_csv(run / "metrics.csv")[:milestone.episode], read_csv(target / "metrics.csv"))}
 
 
 def main() -> int:

@@ -14,7 +14,8 @@ import pytest
 from fmu.harbor.harbor import resolve_harbor
 from fmu.trajectory import read_trajectory
 from rlfd.cli import main
-from rlfd.mpbe.nmpc_harbour import BOX_MARGIN, Route, harbour_boxes, harbour_obstacles, is_convex, wall_clearances
+from fmu.harbor.geometry import is_convex
+from rlfd.mpbe.nmpc_harbour import BOX_MARGIN, Route, harbour_boxes, harbour_obstacles, wall_clearances
 from rlfd.task import task_from_harbor
 
 pytest.importorskip("casadi")

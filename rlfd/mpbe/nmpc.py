@@ -102,8 +102,7 @@ class NMPC:
         target, weights = np.asarray(task.target, dtype=float), np.asarray(task.weights, dtype=float)
         self.route = None
         if routed:  # the position part of the distance cost measured to the waypoint, a parameter of each solve
-            water_box = harbour_boxes(harbor)[1]
-            self.route = Route(harbor, target[3:5], water_box)
+            self.route = Route(harbor, target[3:5], box)
             target = ca.vertcat(*target[:3], P[-2], P[-1], target[5])
 
         S, A, E = ca.SX.sym("S", 6, n + 1), ca.SX.sym("A", 2, n), ca.SX.sym("E", n)

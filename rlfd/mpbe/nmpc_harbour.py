@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from fmu.errors import UserError
+from fmu.harbor import geometry as geo
 from fmu.vessel import Hull
 
 BOX_MARGIN = 0.01  # m: the reference point kept this far inside the redundancy box (and beyond an obstacle's)
@@ -73,24 +74,19 @@ def _outside(ca: Any, x: Any, y: Any, planes: HalfPlanes) -> Any:
     return top + (ca.log(ca.sum1(ca.exp(SHARPNESS * (distances - top)))) - math.log(len(offsets))) / SHARPNESS
 
 
-def half_planes(polygon: np.ndarray) -> HalfPlanes:
-    """The outward unit normals and offsets of a convex polygon's edges (either orientation)."""
+def _counter_clockwise(polygon: np.ndarray) -> np.ndarray:
     polygon = np.asarray(polygon, dtype=float)
-    edges = np.roll(polygon, -1, axis=0) - polygon
-    area = 0.5 * float(np.sum(polygon[:, 0] * np.roll(polygon[:, 1], -1) - np.roll(polygon[:, 0], -1) * polygon[:, 1]))
-    normals = np.column_stack([edges[:, 1], -edges[:, 0]]) * (1.0 if area > 0 else -1.0)  # right of a CCW edge
-    lengths = np.linalg.norm(normals, axis=1)
-    keep = lengths > 0
-    normals = normals[keep] / lengths[keep, None]
-    return normals, np.einsum("ij,ij->i", normals, polygon[keep])
+    return polygon if geo.signed_area(polygon) > 0 else polygon[::-1]
 
 
-def is_convex(polygon: np.ndarray) -> bool:
-    """Whether the polygon's turns all go one way (collinear vertices allowed)."""
-    p = np.asarray(polygon, dtype=float)
-    a, b = np.roll(p, -1, axis=0) - p, np.roll(p, -2, axis=0) - np.roll(p, -1, axis=0)
-    cross = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
-    return bool(np.all(cross >= -1e-12) or np.all(cross <= 1e-12))
+def half_planes(polygon: np.ndarray) -> HalfPlanes:
+    """The outward unit normals and offsets of a convex polygon's edges (either orientation; a harbour's
+    polygons and the hull's have no repeated vertex, fmu.harbor.geometry.as_ring)."""
+    polygon = _counter_clockwise(polygon)
+    _, vectors = geo.edges(polygon)
+    normals = np.column_stack([vectors[:, 1], -vectors[:, 0]])  # right of a counter-clockwise edge: outward
+    normals /= np.linalg.norm(normals, axis=1)[:, None]
+    return normals, np.einsum("ij,ij->i", normals, polygon)
 
 
 def harbour_boxes(harbor: Any) -> tuple[Rect, Rect]:
@@ -112,7 +108,7 @@ def harbour_obstacles(harbor: Any) -> tuple[list[HalfPlanes], list[np.ndarray]]:
     planes, vertices = [], []
     for obstacle in harbor.obstacles:
         polygon = np.asarray(obstacle.polygon, dtype=float)
-        if not is_convex(polygon):
+        if not geo.is_convex(polygon):
             raise UserError(f"harbour {harbor.name!r}: obstacle {obstacle.name!r} is not convex; the NMPC baseline "
                             "plans around convex obstacles (split it into convex parts in the harbour file)")
         planes.append(half_planes(polygon))
@@ -136,11 +132,11 @@ class Route:
 
         d = harbor.redundancy_distance + ROUTE_CLEARANCE
         self.box = box
-        self.polygons = [_pushed(np.asarray(o.polygon, dtype=float), harbor.redundancy_distance - ROUTE_SLACK)
-                         for o in harbor.obstacles]
+        self.blocking = [half_planes(_pushed(o.polygon, harbor.redundancy_distance - ROUTE_SLACK))
+                         for o in harbor.obstacles]  # computed once: every step asks what is in sight
         nodes = [np.asarray(target[:2], dtype=float)]
         for o in harbor.obstacles:
-            for q in _pushed(np.asarray(o.polygon, dtype=float), d):
+            for q in _pushed(o.polygon, d):
                 if self._free(q):
                     nodes.append(q)
         self.nodes = np.array(nodes)
@@ -161,11 +157,11 @@ class Route:
 
     def _free(self, q: np.ndarray) -> bool:
         x_min, x_max, y_min, y_max = self.box
-        return x_min <= q[0] <= x_max and y_min <= q[1] <= y_max and not any(_crosses(q, q, p) for p in self.polygons)
+        return x_min <= q[0] <= x_max and y_min <= q[1] <= y_max and not any(_crosses(q, q, p) for p in self.blocking)
 
     def visible(self, a: np.ndarray, b: np.ndarray) -> bool:
         """Whether the segment a-b stays clear of every obstacle grown by the redundancy distance (less ROUTE_SLACK)."""
-        return not any(_crosses(a, b, p) for p in self.polygons)
+        return not any(_crosses(a, b, p) for p in self.blocking)
 
     def waypoint(self, position: np.ndarray) -> np.ndarray:
         """The node to aim at from ``position``: the target when it is in sight, else the visible node with
@@ -183,20 +179,18 @@ class Route:
 def _pushed(polygon: np.ndarray, distance: float) -> np.ndarray:
     """A convex polygon's corners moved ``distance`` out along each corner's bisector, so that every edge
     moves out by ``distance``: a polygon that holds the polygon grown by ``distance``."""
+    polygon = _counter_clockwise(polygon)
     normals, _ = half_planes(polygon)
-    area = 0.5 * float(np.sum(polygon[:, 0] * np.roll(polygon[:, 1], -1) - np.roll(polygon[:, 0], -1) * polygon[:, 1]))
-    if area < 0:
-        polygon = polygon[::-1]
-        normals, _ = half_planes(polygon)
     before, after = np.roll(normals, 1, axis=0), normals  # the edges into and out of each corner
     bisector = before + after
     scale = distance / np.maximum(np.einsum("ij,ij->i", bisector, after), 1e-9)
     return polygon + bisector * scale[:, None]
 
 
-def _crosses(a: np.ndarray, b: np.ndarray, polygon: np.ndarray) -> bool:
-    """Whether the segment a-b (a point when a = b) enters the convex polygon's interior (Cyrus-Beck clipping)."""
-    normals, offsets = half_planes(polygon)
+def _crosses(a: np.ndarray, b: np.ndarray, planes: HalfPlanes) -> bool:
+    """Whether the segment a-b (a point when a = b) enters the interior of the convex polygon of ``planes``
+    (Cyrus-Beck clipping)."""
+    normals, offsets = planes
     low, high = 0.0, 1.0
     direction = b - a
     for n, o in zip(normals, offsets):
