@@ -17,7 +17,6 @@ import csv
 import os
 import statistics
 import sys
-import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -25,6 +24,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from fmu.files import scratch_folder
 from fmu.task import ACT_DIM, OBS_DIM
 from rlfd.config import MODELS, MPBE_OPTIMIZERS, field_default, make_config
 from rlfd.networks.nets import ACTOR_HIDDEN, CRITIC_HIDDEN
@@ -55,7 +55,7 @@ def ours(algo: str, episodes: int, backend: str, model: str, batch: int, warmup:
     cfg = make_config(algo, drop_foreign=True, backend=backend, episodes=episodes, seed=0, warmup_steps=warmup, model=model,
                       batch_size=batch, eval_every=10**6, checkpoint_every=10**6, **chosen)
     keep = keep if keep is not None else Keep()
-    with tempfile.TemporaryDirectory() as tmp:
+    with scratch_folder() as tmp:
         run, resumed = Path(tmp) / "run", set()
         train(cfg, run, progress=False, callbacks=[keep])
         while True:
@@ -242,7 +242,7 @@ def real_run() -> float:
     from rlfd.training.train import train
 
     cfg = TrainConfig.load(Path(__file__).resolve().parents[1] / "examples" / "pretrained" / "sgac-case1" / "config.json")
-    with tempfile.TemporaryDirectory() as tmp:
+    with scratch_folder() as tmp:
         train(cfg, Path(tmp) / "run", progress=False)
         rows = list(csv.DictReader((Path(tmp) / "run" / "metrics.csv").open()))
     return float(rows[-1]["wall_time"])

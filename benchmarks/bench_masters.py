@@ -15,7 +15,6 @@ from __future__ import annotations
 import argparse
 import shutil
 import sys
-import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -23,6 +22,7 @@ sys.path.insert(0, str(ROOT / "tests"))  # the masters' wrappers live with the t
 
 import cross_master as cm  # noqa: E402
 
+from fmu.files import scratch_folder  # noqa: E402
 from fmu.fmi.models import build_vessel_fmu  # noqa: E402
 from fmu.cosim.ssp_export import export_system  # noqa: E402
 from fmu.vessel import PAPER_VESSEL  # noqa: E402
@@ -62,7 +62,7 @@ def main() -> None:
     parser.add_argument("--run", default=str(ROOT / "examples" / "pretrained" / "sgac-case1"), help="training run to export")
     parser.add_argument("--before", metavar="FILE.fmu", help="another controller FMU to measure (e.g. an old export)")
     args = parser.parse_args()
-    with tempfile.TemporaryDirectory(prefix="bench-masters-") as scratch:
+    with scratch_folder(prefix="bench-masters-") as scratch:
         folder = Path(scratch)
         vessel = build_vessel_fmu(folder / "vessel")
         controllers = {"predictive (default)": export_fmu(args.run, folder / "predictive.fmu"),

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-import tempfile
 import timeit
 from pathlib import Path
 
@@ -23,6 +22,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from benchmarks.bench_learners import Keep  # noqa: E402
+from fmu.files import scratch_folder  # noqa: E402
 from rlfd.config import make_config  # noqa: E402
 from rlfd.training.train import train  # noqa: E402
 
@@ -38,7 +38,7 @@ def main() -> int:
                       model="learned", horizon=args.horizon, limit_handling="governor", eval_every=10**6,
                       checkpoint_every=10**6)
     keep = Keep()
-    with tempfile.TemporaryDirectory() as tmp:
+    with scratch_folder() as tmp:
         train(cfg, Path(tmp) / "run", progress=False, callbacks=[keep])
     learner = keep.trainer.learner
     mpbe = learner.mpbe

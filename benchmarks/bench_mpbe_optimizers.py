@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -26,6 +25,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from benchmarks.bench_learners import Keep  # noqa: E402
+from fmu.files import scratch_folder  # noqa: E402
 from rlfd.config import make_config  # noqa: E402
 from rlfd.training.train import train  # noqa: E402
 
@@ -54,7 +54,7 @@ def main() -> int:
     cfg = make_config("sgac", drop_foreign=True, backend="twin", episodes=args.episodes, seed=0, warmup_steps=256,
                       limit_handling="governor", eval_every=10**6, checkpoint_every=10**6)
     keep = Keep()
-    with tempfile.TemporaryDirectory() as tmp:
+    with scratch_folder() as tmp:
         train(cfg, Path(tmp) / "run", progress=False, callbacks=[keep])
     learner = keep.trainer.learner
     batch = learner.buffers["main"].all() if "main" in learner.buffers else next(iter(learner.buffers.values())).all()

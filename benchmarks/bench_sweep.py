@@ -19,11 +19,14 @@ import resource
 import shlex
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))  # run from a checkout without installing
+
+from fmu.files import scratch_folder  # noqa: E402
+
 SWEEP = """# benchmarks/bench_sweep.py: a fixed small sweep
 algos = ["sgac"]
 cases = [1]
@@ -61,7 +64,7 @@ def main() -> int:
     parser.add_argument("--workers", type=int, nargs="+", default=[1, 2])
     args = parser.parse_args()
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    with tempfile.TemporaryDirectory(prefix="bench-sweep-") as tmp:
+    with scratch_folder(prefix="bench-sweep-") as tmp:
         sweep = Path(tmp) / "bench.toml"
         sweep.write_text(SWEEP.format(runs=args.runs, episodes=args.episodes, backend=args.backend))
         subprocess.run([berth(), "fmu", "build", "--out", str(Path(tmp) / "fmu")], check=True, capture_output=True)

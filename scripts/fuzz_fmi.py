@@ -54,6 +54,8 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+from fmu.files import scratch_folder  # noqa: E402
+
 DRIVER = ROOT / "fmu" / "c" / "fuzz" / "fuzz_driver.c"
 DRIVER3 = ROOT / "fmu" / "c" / "fuzz" / "fuzz3_driver.c"
 # FMI version -> (driver, preprocessor definitions of the sources, suffix of the report names)
@@ -91,7 +93,7 @@ def sanitizer_support(cc: str | None = None) -> str | None:
         cc = cc or compiler()
     except Exception as exc:  # UserError: no compiler
         return str(exc)
-    with tempfile.TemporaryDirectory(prefix="fuzz-probe-") as scratch:
+    with scratch_folder(prefix="fuzz-probe-") as scratch:
         source, program = Path(scratch) / "probe.c", Path(scratch) / "probe"
         source.write_text("#include <stdlib.h>\nint main(void) { char *p = malloc(4); p[0] = 0; free(p); return 0; }\n")
         built = subprocess.run([cc, *SANITIZE, str(source), "-o", str(program)], capture_output=True, text=True)

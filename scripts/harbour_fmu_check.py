@@ -17,7 +17,6 @@ import io
 import json
 import math
 import sys
-import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -25,6 +24,7 @@ sys.path.insert(0, str(ROOT))  # run from a checkout without installing
 
 from tqdm import tqdm  # noqa: E402
 
+from fmu.files import scratch_folder  # noqa: E402
 from fmu.harbor.approach import held_out_poses  # noqa: E402
 from fmu.vessel import PAPER_HULL  # noqa: E402
 from rlfd.cli import main as berth  # noqa: E402
@@ -52,7 +52,7 @@ def main(argv: list[str] | None = None) -> int:
     cfg = TrainConfig.load(args.run / "config.json")
     harbor = resolve_harbor(cfg.harbor)
     poses = held_out_poses(harbor, harbor.approach, args.poses, PAPER_HULL)
-    with tempfile.TemporaryDirectory() as tmp:
+    with scratch_folder() as tmp:
         fmu = Path(tmp) / "controller.fmu"
         quiet(["export", str(args.run), "--out", str(fmu), "--feedthrough"])
         outcomes = []

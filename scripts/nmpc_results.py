@@ -26,7 +26,6 @@ import json
 import math
 import statistics
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -34,7 +33,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))  # run from a checkout without installing
 
-from fmu.files import atomic_write  # noqa: E402
+from fmu.files import atomic_write, scratch_folder  # noqa: E402
 from fmu.task import BerthTask, in_berth_zone, task_from_harbor  # noqa: E402
 from rlfd.export.timing import fmu_step_us  # noqa: E402
 
@@ -163,7 +162,7 @@ def main() -> int:
         atomic_write(cells_path, json.dumps(data, indent=1) + "\n")
     else:
         cells = []
-        with tempfile.TemporaryDirectory() as tmp:
+        with scratch_folder() as tmp:
             exported = {}
             for algo in ("sgac", "td3"):
                 for case in (1, 2, 3):

@@ -15,12 +15,12 @@ import argparse
 import json
 import shutil
 import sys
-import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from fmu.files import scratch_folder  # noqa: E402
 from rlfd.cli import main as berth  # noqa: E402
 
 CASES = (1, 2, 3)
@@ -59,7 +59,7 @@ def main() -> int:
     if args.work is not None:
         args.work.mkdir(parents=True, exist_ok=True)
         return run(args.out, args.work)
-    with tempfile.TemporaryDirectory() as work:
+    with scratch_folder() as work:
         return run(args.out, Path(work))
 
 

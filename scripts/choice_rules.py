@@ -1,0 +1,184 @@
+"""Apply the choice rules that were written down before their sweeps trained, to the runs and tests as
+they are, and print the tally behind each decision (docs/training.md, "MPBE's optimiser"; docs/harbour-wide.md).
+
+    python scripts/choice_rules.py faster [--tuning DIR] [--experts DIR]   # the new default MPBE variant
+    python scripts/choice_rules.py width [--tests DIR]                    # whether the 2 x 256 actor is taken
+
+``faster``: the rule of examples/sweeps/faster-experts.toml, for it and faster-tuning.toml together. Among
+the variants that learn their model and need no extra, the default becomes the one with the most
+successful final tests (episode 300) pooled over its 30 runs; within 2 runs of the best, the lowest
+median "holds from" episode decides (a run that never holds counts as later than any that does); the
+paper's setting stays if it is within 2 runs of the best and not later to hold than that choice. The
+NMPC expert gets its own report row if it has at least 5 more successful final tests than the default.
+
+``width``: the rule of examples/sweeps/harbour-width.toml: the wider actor is taken if its failures pooled
+over the held-out poses of seeds 10-13 are at most half of nmpc-cap10's and it is not worse on 3 of the 4.
+
+Either rule decides only on every run of its protocol: with runs missing it prints the tally so far,
+says that nothing is decided, and exits 1.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import statistics
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))  # run from a checkout without installing
+
+from fmu.errors import UserError  # noqa: E402
+
+SWEEPS = ROOT / "examples" / "sweeps"
+PAPER = "shooting-m10"  # the paper's setting: random shooting, M = 10, the learned f_hat
+CANDIDATES = ("shooting-m10", "shooting-m30", "cem-3x10", "mppi-3x10", "greybox-m10")  # learn their model, no extra
+BOUNDS = ("known-m10", "nmpc-cap10")  # the vessel's own model: bounds and alternatives, never the default
+WITHIN = 2  # runs of the best that still count as tied
+NMPC_ROW_MARGIN = 5  # more successes than the default that give the NMPC expert its own report row
+WIDTH_SEEDS = (10, 11, 12, 13)
+WIDE, BASE = "nmpc-cap10-actor256x2", "nmpc-cap10"
+
+
+@dataclass(frozen=True)
+class RunResult:
+    success: bool  # the final test (episode 300) within the limits
+    holds_from: int | None  # the episode of the first test a streak of 3 successes in 4 starts at
+
+
+@dataclass(frozen=True)
+class Tally:
+    variant: str
+    runs: int
+    successes: int
+    median_holds: float  # math.inf when more than half never hold
+
+
+def tally(variant: str, results: list[RunResult]) -> Tally:
+    holds = [math.inf if r.holds_from is None else float(r.holds_from) for r in results]
+    return Tally(variant, len(results), sum(r.success for r in results),
+                 statistics.median(holds) if holds else math.inf)
+
+
+@dataclass(frozen=True)
+class FasterChoice:
+    default: str
+    nmpc_row: bool | None  # None when the NMPC expert's runs are not all in
+    reason: str
+
+
+def choose_default(tallies: dict[str, Tally], nmpc: Tally | None = None) -> FasterChoice:
+    """The rule (module docstring) on complete tallies of the candidates."""
+    best = max(t.successes for t in tallies.values())
+    near = [t for t in tallies.values() if t.successes >= best - WITHIN]
+    pick = min(near, key=lambda t: (t.median_holds, -t.successes, t.variant != PAPER))
+    paper = tallies.get(PAPER)
+    if paper is not None and paper in near and paper.median_holds <= pick.median_holds:
+        pick = paper
+    reason = (f"most successes {best}; within {WITHIN}: " + ", ".join(f"{t.variant} ({t.successes})" for t in near)
+              + f"; earliest median holds-from among them: {pick.variant} ({_episode(pick.median_holds)})")
+    row = None if nmpc is None else nmpc.successes >= pick.successes + NMPC_ROW_MARGIN
+    return FasterChoice(pick.variant, row, reason)
+
+
+def _episode(value: float) -> str:
+    return "never" if math.isinf(value) else f"{value:.0f}"
+
+
+def read_runs(sweep_file: Path, runs_dir: Path) -> tuple[dict[str, list[RunResult]], dict[str, int]]:
+    """Each variant's finished runs (final test written) and how many runs its protocol has."""
+    from rlfd.sweep.sweep import load_sweep
+    from rlfd.sweep.sweep_report import summarise
+
+    found: dict[str, list[RunResult]] = {}
+    planned: dict[str, int] = {}
+    for run in load_sweep(sweep_file).runs:
+        planned[run.variant] = planned.get(run.variant, 0) + 1
+        summary = summarise(runs_dir / run.run_dir)
+        if summary is None or summary.final is None:
+            continue
+        holds = summary.holds_from
+        found.setdefault(run.variant, []).append(
+            RunResult(summary.final["success_rate"] >= 0.5, None if holds is None else holds.episode))
+    return found, planned
+
+
+def faster(tuning: Path, experts: Path) -> int:
+    found, planned = read_runs(SWEEPS / "faster-tuning.toml", tuning)
+    more, more_planned = read_runs(SWEEPS / "faster-experts.toml", experts)
+    found.update(more)
+    planned.update(more_planned)
+    tallies = {v: tally(v, found.get(v, [])) for v in (*CANDIDATES, *BOUNDS)}
+    print("| variant | finished runs | successful final tests | median holds from (episode) |")
+    print("|---|---|---|---|")
+    for v, t in tallies.items():
+        kind = " (bound)" if v in BOUNDS else ""
+        print(f"| {v}{kind} | {t.runs}/{planned.get(v, 0)} | {t.successes} | {_episode(t.median_holds)} |")
+    missing = [v for v in CANDIDATES if tallies[v].runs < planned.get(v, 0) or not planned.get(v)]
+    if missing:
+        print(f"\nnothing decided: runs missing for {', '.join(missing)} (the rule decides on all 30 runs of each)")
+        return 1
+    nmpc = tallies["nmpc-cap10"]
+    complete = nmpc.runs == planned.get("nmpc-cap10", -1)
+    choice = choose_default({v: tallies[v] for v in CANDIDATES}, nmpc if complete else None)
+    print(f"\ndefault: {choice.default} ({choice.reason})")
+    if choice.nmpc_row is None:
+        print(f"NMPC expert's report row: not decided ({nmpc.runs} of {planned.get('nmpc-cap10', 0)} runs finished)")
+    else:
+        print(f"NMPC expert's report row: {'yes' if choice.nmpc_row else 'no'} "
+              f"({nmpc.successes} successes against the default's {tallies[choice.default].successes}; "
+              f"it needs {NMPC_ROW_MARGIN} more)")
+    return 0
+
+
+def failures(path: Path) -> int:
+    data = json.loads(path.read_text())
+    return int(data["poses"]) - round(float(data["success_rate"]) * int(data["poses"]))
+
+
+def width_taken(wide: dict[int, int], base: dict[int, int]) -> tuple[bool, str]:
+    """The width rule on failures per seed (module docstring)."""
+    not_worse = sum(wide[s] <= base[s] for s in base)
+    pooled_wide, pooled_base = sum(wide.values()), sum(base.values())
+    taken = pooled_wide <= pooled_base / 2 and not_worse >= 3
+    return taken, (f"pooled failures {pooled_wide} against {pooled_base} (at most {pooled_base / 2:g} needed), "
+                   f"not worse on {not_worse} of {len(base)} seeds (3 needed)")
+
+
+def width(tests: Path) -> int:
+    wide = {s: failures(p) for s in WIDTH_SEEDS if (p := tests / f"{WIDE}-seed{s}.json").is_file()}
+    base = {s: failures(p) for s in WIDTH_SEEDS if (p := tests / f"{BASE}-seed{s}.json").is_file()}
+    print("| seed | nmpc-cap10 failures | 2 x 256 failures |")
+    print("|---|---|---|")
+    for s in WIDTH_SEEDS:
+        print(f"| {s} | {base.get(s, '-')} | {wide.get(s, '-')} |")
+    if len(wide) < len(WIDTH_SEEDS) or len(base) < len(WIDTH_SEEDS):
+        print(f"\nnothing decided: {len(wide)} of {len(WIDTH_SEEDS)} seeds of the 2 x 256 actor tested")
+        return 1
+    taken, reason = width_taken(wide, base)
+    print(f"\nthe 2 x 256 actor is {'taken' if taken else 'not taken'}: {reason}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    sub = parser.add_subparsers(dest="rule", required=True)
+    f = sub.add_parser("faster", help="the default MPBE variant (faster-tuning.toml and faster-experts.toml)")
+    f.add_argument("--tuning", type=Path, default=ROOT / "docs/results/faster/runs", help="faster-tuning's runs")
+    f.add_argument("--experts", type=Path, default=ROOT / "docs/results/faster-experts/runs",
+                   help="faster-experts' runs")
+    w = sub.add_parser("width", help="the 2 x 256 actor (harbour-width.toml)")
+    w.add_argument("--tests", type=Path, default=ROOT / "docs/results/harbour/tests", help="the pose tests' JSONs")
+    args = parser.parse_args(argv)
+    try:
+        return faster(args.tuning, args.experts) if args.rule == "faster" else width(args.tests)
+    except UserError as exc:
+        print(f"choice_rules: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

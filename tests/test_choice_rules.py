@@ -1,0 +1,92 @@
+"""scripts/choice_rules.py: the pre-registered choice rules, on made-up tallies and on the shipped runs."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import math
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+_spec = importlib.util.spec_from_file_location("choice_rules", ROOT / "scripts" / "choice_rules.py")
+rules = importlib.util.module_from_spec(_spec)
+sys.modules["choice_rules"] = rules  # dataclasses look their module up
+_spec.loader.exec_module(rules)
+
+
+def _t(variant: str, successes: int, holds: float) -> "rules.Tally":
+    return rules.Tally(variant, 30, successes, holds)
+
+
+def test_tally_counts_never_as_later_than_any():
+    runs = [rules.RunResult(True, 100), rules.RunResult(False, None), rules.RunResult(True, None)]
+    t = rules.tally("x", runs)
+    assert (t.runs, t.successes, t.median_holds) == (3, 2, math.inf)
+    assert rules.tally("x", runs[:2] + [rules.RunResult(True, 200)]).median_holds == 200
+
+
+def test_most_successes_wins_when_nothing_is_within_two():
+    c = rules.choose_default({"shooting-m10": _t("shooting-m10", 13, 260), "cem-3x10": _t("cem-3x10", 25, 300),
+                              "mppi-3x10": _t("mppi-3x10", 22, 100)})
+    assert c.default == "cem-3x10" and c.nmpc_row is None
+
+
+def test_within_two_the_earliest_to_hold_decides():
+    c = rules.choose_default({"cem-3x10": _t("cem-3x10", 25, 300), "mppi-3x10": _t("mppi-3x10", 23, 200),
+                              "shooting-m30": _t("shooting-m30", 22, 100)})
+    assert c.default == "mppi-3x10"  # shooting-m30 is 3 runs behind: out of the tie
+
+
+def test_the_papers_setting_stays_when_tied_and_not_later():
+    tied = {"shooting-m10": _t("shooting-m10", 24, 200), "cem-3x10": _t("cem-3x10", 25, 200)}
+    assert rules.choose_default(tied).default == "shooting-m10"
+    later = {"shooting-m10": _t("shooting-m10", 24, 210), "cem-3x10": _t("cem-3x10", 25, 200)}
+    assert rules.choose_default(later).default == "cem-3x10"
+
+
+def test_the_nmpc_row_needs_five_more_successes():
+    cands = {"cem-3x10": _t("cem-3x10", 22, 200)}
+    assert rules.choose_default(cands, _t("nmpc-cap10", 27, 50)).nmpc_row is True
+    assert rules.choose_default(cands, _t("nmpc-cap10", 26, 50)).nmpc_row is False
+
+
+def test_width_rule():
+    base = {10: 14, 11: 9, 12: 23, 13: 6}  # 52 pooled
+    assert rules.width_taken({10: 9, 11: 5, 12: 10, 13: 2}, base)[0]  # 26 pooled, better on all
+    assert not rules.width_taken({10: 9, 11: 5, 12: 10, 13: 3}, base)[0]  # 27 pooled: more than half
+    assert not rules.width_taken({10: 15, 11: 10, 12: 0, 13: 1}, base)[0]  # 26 pooled, worse on 2 seeds
+
+
+def test_width_cli_decides_only_on_all_four_seeds(tmp_path, capsys):
+    def write(name: str, seed: int, failed: int) -> None:
+        (tmp_path / f"{name}-seed{seed}.json").write_text(json.dumps({"poses": 200, "success_rate": (200 - failed) / 200}))
+
+    for seed, failed in {10: 14, 11: 9, 12: 23, 13: 6}.items():
+        write(rules.BASE, seed, failed)
+    for seed, failed in {10: 9, 11: 5, 12: 10}.items():
+        write(rules.WIDE, seed, failed)
+    assert rules.main(["width", "--tests", str(tmp_path)]) == 1
+    assert "nothing decided" in capsys.readouterr().out
+    write(rules.WIDE, 13, 2)
+    assert rules.main(["width", "--tests", str(tmp_path)]) == 0
+    assert "is taken: pooled failures 26 against 52" in capsys.readouterr().out
+
+
+def test_faster_reads_the_shipped_runs_final_tests():
+    """The tally of the shipped faster-tuning runs is a count of their final_test.json files."""
+    runs = ROOT / "docs" / "results" / "faster" / "runs"
+    found, planned = rules.read_runs(ROOT / "examples" / "sweeps" / "faster-tuning.toml", runs)
+    for variant, results in found.items():
+        finals = [json.loads(p.read_text())["actor"]["success_rate"] for p in (runs / variant).glob("*/final_test.json")]
+        assert len(results) == len(finals) > 0
+        assert sum(r.success for r in results) == sum(f >= 0.5 for f in finals)
+    assert planned == {v: 30 for v in ("shooting-m10", "shooting-m30", "cem-3x10", "mppi-3x10", "known-m10")}
+
+
+@pytest.mark.parametrize("args", [["faster", "--tuning", "nowhere", "--experts", "nowhere"]])
+def test_faster_with_no_runs_decides_nothing(args, capsys):
+    assert rules.main(args) == 1
+    assert "nothing decided" in capsys.readouterr().out
