@@ -423,12 +423,29 @@ def disturbance_text(value: str) -> str:
     return json.dumps(spec.to_dict(), sort_keys=True)  # type: ignore[attr-defined]
 
 
-def make_config(algo: str = "sgac", *, drop_foreign: bool = False, **settings: Any) -> TrainConfig:
-    """The config of learner ``algo`` with ``settings``. A setting that is not this learner's is a
-    ConfigError naming it (and the learners it belongs to), or, with ``drop_foreign``, left out when
-    some other learner has it (settings shared by a grid of learners)."""
+# Named sets of settings (docs/hyperparameters.md, "Presets"): a preset gives the values it names to the learners
+# that have them; a setting given beside it wins. "paper": MPBE as the paper's Algorithm 1 has it (random shooting
+# over M = 10 noise sequences through the learned f_hat), the settings of docs/results.md's learner rows.
+PRESETS: dict[str, dict[str, Any]] = {"paper": {"mpbe_optimizer": "shooting", "sequences": 10, "model": "learned"}}
+
+
+def preset_settings(algo: str, preset: str) -> dict[str, Any]:
+    """The settings preset ``preset`` gives learner ``algo`` (those of its names that are the learner's)."""
+    if preset not in PRESETS:
+        raise ConfigError("preset", f"must be one of {', '.join(PRESETS)}, got {preset!r}")
+    own = {f.name for f in fields(CONFIGS[algo])} if algo in CONFIGS else set()
+    return {k: v for k, v in PRESETS[preset].items() if k in own}
+
+
+def make_config(algo: str = "sgac", *, drop_foreign: bool = False, preset: str | None = None,
+                **settings: Any) -> TrainConfig:
+    """The config of learner ``algo`` with ``settings`` (over the values of ``preset``, if given). A setting
+    that is not this learner's is a ConfigError naming it (and the learners it belongs to), or, with
+    ``drop_foreign``, left out when some other learner has it (settings shared by a grid of learners)."""
     if algo not in CONFIGS:
         raise ConfigError("algo", f"must be one of {', '.join(ALGOS)}, got {algo!r}")
+    if preset is not None:
+        settings = {**preset_settings(algo, preset), **settings}
     config = CONFIGS[algo]
     own = {f.name for f in fields(config)}
     if drop_foreign:

@@ -9,7 +9,7 @@ from fmu.parsing import FLAG_TYPES, int_flag
 
 def register(subparsers) -> None:
     from fmu.harbor.harbors import shipped_harbors
-    from rlfd.config import ALGOS, BACKENDS, override_fields
+    from rlfd.config import ALGOS, BACKENDS, PRESETS, override_fields
 
     p = subparsers.add_parser("train", help="train a berthing controller (sgac, mpddpg, mpddpg-smbc, td3)",
                               description="Train a learner into RUN_DIR; prints RUN_DIR alone on stdout (RUN=$(berth train ...)), the progress "
@@ -32,6 +32,9 @@ def register(subparsers) -> None:
                    "stable-baselines3 makes them (N one more than the highest there; --resume continues the latest), "
                    "so runs sharing DIR stay apart (needs the tensorboard package)")
     group = p.add_argument_group("hyper-parameters (defaults: docs/hyperparameters.md; each learner takes its own)")
+    group.add_argument("--preset", choices=PRESETS, default=None,
+                       help="a named set of settings, under any flag given beside it: paper (MPBE as the paper's "
+                       "Algorithm 1: random shooting, M = 10, the learned f_hat; docs/hyperparameters.md, \"Presets\")")
     for f in override_fields():
         flag = "--" + f.name.replace("_", "-")
         default = f.default
@@ -64,7 +67,7 @@ def config_from_args(args):
 
         values["disturbance"] = disturbance_text(args.disturbance)
     values.update({f.name: getattr(args, f.name) for f in override_fields() if getattr(args, f.name) is not None})
-    return make_config(args.algo, **values)
+    return make_config(args.algo, preset=args.preset, **values)
 
 
 def run(args) -> int:
@@ -79,7 +82,10 @@ def run(args) -> int:
     run_dir = Path(args.out)
     cfg = config_from_args(args)
     if args.resume and (run_dir / "config.json").is_file():  # unspecified overrides keep the run's own values
-        given = {k: v for k, v in cfg.to_dict().items() if getattr(args, k, None) is not None}
+        from rlfd.config import preset_settings
+
+        named = preset_settings(args.algo, args.preset) if args.preset else {}  # a preset must agree too
+        given = {k: v for k, v in cfg.to_dict().items() if getattr(args, k, None) is not None or k in named}
         cfg = resume_config(run_dir, args.episodes, given)
     train(cfg, run_dir, resume=args.resume, progress=not args.quiet,
           tensorboard=Path(args.tensorboard) if args.tensorboard else None)
