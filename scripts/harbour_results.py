@@ -1,9 +1,10 @@
 """The held-out tests of docs/harbour-wide.md: one row per shipped pose test (docs/results/harbour/tests/*.json,
 each the JSON of ``berth eval RUN --starts 200`` or ``berth nmpc --starts 200``), written between the
-page's harbour-table markers.
+page's harbour-table markers, and the by-controller summary between the harbour-summary markers of
+docs/results/notes.md (the notes of docs/results.md: rebuild that page after it).
 
-    python scripts/harbour_results.py            # rewrites the table of docs/harbour-wide.md
-    python scripts/harbour_results.py --check    # exit 1 if the page's table differs
+    python scripts/harbour_results.py            # rewrites the tables of docs/harbour-wide.md and docs/results/notes.md
+    python scripts/harbour_results.py --check    # exit 1 if a page's table differs
     python scripts/harbour_results.py --time     # measure the exported FMU's doStep per actor width first
 """
 
@@ -22,6 +23,8 @@ TESTS = ROOT / "docs" / "results" / "harbour" / "tests"
 PAGE = ROOT / "docs" / "harbour-wide.md"
 COMPUTE = ROOT / "docs" / "results" / "harbour" / "compute.json"  # the exported FMU's doStep per actor width (--time)
 BEGIN, END = "<!-- harbour-table -->", "<!-- /harbour-table -->"
+NOTES = ROOT / "docs" / "results" / "notes.md"  # docs/results.md's notes: the by-controller summary, between its markers
+SUMMARY_BEGIN, SUMMARY_END = "<!-- harbour-summary -->", "<!-- /harbour-summary -->"
 SWEEPS = ROOT / "examples" / "sweeps"
 LEVERS = {SWEEPS / "harbour-levers.toml": "grey-box model, ", SWEEPS / "harbour-nmpc-expert.toml": "",
           SWEEPS / "harbour-nmpc-cap.toml": "", SWEEPS / "harbour-width.toml": ""}  # file: label prefix
@@ -146,16 +149,22 @@ def table() -> str:
             f"Every held-out test:\n\n" + "\n".join(lines))
 
 
+def between(text: str, begin: str, end: str, body: str) -> str:
+    """``text`` with what lies between the markers ``begin`` and ``end`` replaced by ``body``."""
+    head, rest = text.split(begin, 1)
+    _, tail = rest.split(end, 1)
+    return f"{head}{begin}\n{body}\n{end}{tail}"
+
+
 def main() -> int:
     if "--time" in sys.argv[1:]:
         measure(tests())
-    text = PAGE.read_text()
-    head, rest = text.split(BEGIN, 1)
-    _, tail = rest.split(END, 1)
-    new = f"{head}{BEGIN}\n{table()}\n{END}{tail}"
-    if "--check" in sys.argv[1:]:  # exit 1 if the page's table is not what the shipped tests give
-        return 0 if new == text else 1
-    atomic_write(PAGE, new)
+    pages = {PAGE: between(PAGE.read_text(), BEGIN, END, table()),
+             NOTES: between(NOTES.read_text(), SUMMARY_BEGIN, SUMMARY_END, summary())}
+    if "--check" in sys.argv[1:]:  # exit 1 if a page's table is not what the shipped tests give
+        return 0 if all(new == path.read_text() for path, new in pages.items()) else 1
+    for path, new in pages.items():
+        atomic_write(path, new)
     print(table())
     return 0
 
