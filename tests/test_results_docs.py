@@ -415,3 +415,17 @@ def test_the_nmpc_table_and_its_sentences_are_the_shipped_cells(tmp_path: Path) 
     assert f"NMPC succeeds under the current in {count('NMPC-drift', 'current')}" in text  # the drift estimate's row
     assert f"NMPC then berths in {count('NMPC-drift', 'hull', 'berthed')}" in text
     assert f"{count('NMPC-drift', 'hull').split(' of ')[0]} of 6 succeed" in text
+
+
+@pytest.mark.parametrize("page", sorted(p for p in PAGES if rebuild_command(ROOT / PAGES[p])[:3] == ["-m", "rlfd.cli", "sweep"]))
+def test_the_sweep_files_still_describe_their_shipped_runs(page: str) -> None:
+    """Every shipped run of a page's sweep has the settings its sweep file gives it now: a changed default
+    that a sweep file leaves to the defaults would make the file name another run (and a resume refuse)."""
+    from rlfd.sweep.sweep import load_sweep
+    from rlfd.sweep.sweep_state import config_conflict
+
+    cmd = rebuild_command(ROOT / PAGES[page])
+    sweep_file, runs = cmd[cmd.index("sweep") + 1], ROOT / cmd[cmd.index("--report") + 1]
+    conflicts = [c for run in load_sweep(ROOT / sweep_file).runs
+                 if (c := config_conflict(runs / run.run_dir, run)) is not None]
+    assert not conflicts, conflicts[:3]
