@@ -139,6 +139,24 @@ settings = {lr = 5e-4}
     assert len(load_sweep(SHIPPED_GRID, {"seeds": value}).runs) == 130
 
 
+
+def test_a_preset_pins_its_settings_under_the_files_own() -> None:
+    """``preset`` names a set of settings (rlfd.config.PRESETS) that each run gets explicitly, so a sweep
+    that relies on them still names the same runs when a default changes; the file's settings go over it,
+    a variant's ``preset = ""`` drops the top-level one, and TD3 (no MPBE) gets nothing from it."""
+    from rlfd.config import PRESETS
+
+    sweep = parse_sweep('algos = ["sgac", "td3"]\ncases = [1]\nseeds = [0]\nepisodes = 5\npreset = "paper"\n'
+                        '[variants.paper]\n[variants.m30]\nsettings = {sequences = 30}\n[variants.own]\npreset = ""\n'
+                        'algos = ["sgac"]\n', "p.toml")
+    by = {(r.variant, r.algo): r for r in sweep.runs}
+    assert by["paper", "sgac"].settings == PRESETS["paper"]
+    assert by["m30", "sgac"].settings == {**PRESETS["paper"], "sequences": 30}
+    assert by["paper", "td3"].settings == {} and by["own", "sgac"].settings == {}
+    assert by["paper", "sgac"].config().sequences == PRESETS["paper"]["sequences"]
+    assert "--sequences" in by["paper", "sgac"].command()  # the reproducing command names the pinned values
+
+
 BASE = 'algos = ["sgac", "td3"]\ncases = [1]\nseeds = [0, 1]\nepisodes = 5\n'
 BAD = [
     ("nonsense = 1\n" + BASE, "nonsense: unknown key"),
@@ -166,6 +184,8 @@ BAD = [
     (BASE + '[variants."a b"]\n', "variants.a b: a variant's name must be"),
     ('algos = ["td3"]\nseeds = [0]\nepisodes = 5\n', "variants.default.cases: is missing"),
     (BASE + "episodes = 6\n", "not a valid TOML file"),
+    (BASE + 'preset = "fast"\n', "preset: must be one of paper (or \"\", none), got 'fast'"),
+    (BASE + "[variants.a]\npreset = [1]\n", "variants.a.preset: must be one of paper"),
 ]
 
 

@@ -38,7 +38,7 @@ DEFAULT_RUN_DIR = "{variant}/{algo}-case{case}-seed{seed}"
 DEFAULT_RUN_DIR_HARBORS = "{variant}/{harbor}/{algo}-case{case}-seed{seed}"  # when the sweep names several harbours
 PLACEHOLDERS = ("variant", "algo", "case", "seed", "episodes", "harbor", "backend")
 LABEL_PLACEHOLDERS = ("learner", "algo", "variant")
-GRID_KEYS = ("algos", "cases", "harbors", "seeds", "episodes", "backend", "settings")
+GRID_KEYS = ("algos", "cases", "harbors", "seeds", "episodes", "backend", "preset", "settings")
 TOP_KEYS = ("title", "run_dir") + GRID_KEYS + ("variants",)
 VARIANT_KEYS = ("label",) + GRID_KEYS
 RUN_FIELDS = ("algo", "case", "harbor", "episodes", "seed", "backend")  # config fields the grid sets itself
@@ -231,7 +231,7 @@ def parse_sweep(text: str, source: str = "sweep", base: str | os.PathLike = ".",
     ``overrides`` maps dotted keys of the file to values that replace them before checking
     (``{"episodes": 5, "seeds": [0], "settings.warmup_steps": 50, "variants.long.episodes": 8}``):
     a reduced copy of a sweep without a second file (the CI copy of the results sweep)."""
-    from rlfd.config import ALGOS, ALL_FIELDS, BACKENDS, CONFIGS, ConfigError
+    from rlfd.config import ALGOS, ALL_FIELDS, BACKENDS, CONFIGS, PRESETS, ConfigError, preset_settings
 
     check = _Checker(source)
     line = _long_key_line(text)
@@ -306,6 +306,9 @@ def parse_sweep(text: str, source: str = "sweep", base: str | os.PathLike = ".",
         backend, bkey = grid_value(variant, vkey, "backend", "fmu")
         if backend not in BACKENDS:
             raise check.fail(bkey, f"must be one of {', '.join(BACKENDS)}, got {_show(backend)}")
+        preset, pkey = grid_value(variant, vkey, "preset", "")
+        if not isinstance(preset, str) or (preset and preset not in PRESETS):
+            raise check.fail(pkey, f"must be one of {', '.join(PRESETS)} (or \"\", none), got {_show(preset)}")
         harbors_v, hkey = grid_value(variant, vkey, "harbors", ["paper"])
         harbors = check.str_list(harbors_v, hkey, "harbours")
         label, lkey = variant.get("label", None), f"{vkey}.label"
@@ -354,7 +357,8 @@ def parse_sweep(text: str, source: str = "sweep", base: str | os.PathLike = ".",
                     raise check.fail(f"{ckey}[{j}]", f"case {case} is not a start of the paper harbour (it has 1, 2, 3)")
         for algo in algos:
             mine = {f.name for f in fields(CONFIGS[algo])}
-            settings = {k: v for k, (v, _) in merged.items() if k in mine}
+            named = preset_settings(algo, preset) if preset else {}  # under the file's own settings
+            settings = {**named, **{k: v for k, (v, _) in merged.items() if k in mine}}
             for case in cases:
                 for path, hname in resolved:
                     for seed in seeds:
@@ -363,7 +367,8 @@ def parse_sweep(text: str, source: str = "sweep", base: str | os.PathLike = ".",
                         try:
                             run.config()
                         except ConfigError as exc:
-                            where = merged[exc.field][1] if exc.field in merged else {"seed": skey, "episodes": ekey}.get(exc.field, exc.field)
+                            where = (merged[exc.field][1] if exc.field in merged else pkey if exc.field in named
+                                     else {"seed": skey, "episodes": ekey}.get(exc.field, exc.field))
                             raise check.fail(where, exc.reason) from None
                         runs.append(run)
                         if len(runs) > MAX_RUNS:
