@@ -395,3 +395,14 @@ def test_the_best_report_seed_is_shipped_as_the_example_of_its_case(tmp_path: Pa
     # the shipped example of the repository is this seed's run
     assert ((ROOT / "examples" / "pretrained" / "sgac-governor-case1" / "metrics.csv").read_bytes()
             == (best / "metrics.csv").read_bytes())
+
+
+@pytest.mark.parametrize("path", sorted((ROOT / "examples" / "sweeps").glob("*.toml")), ids=lambda p: p.name)
+def test_every_shipped_sweep_names_its_mpbe_settings(path: Path) -> None:
+    """The MPBE settings a default change may move (issue 29's choice of optimiser and model) are named in
+    every run of a shipped sweep file, by a preset or its own settings, so its runs stay the runs it names."""
+    from rlfd.config import PRESETS
+
+    loose = sorted({r.variant for r in load_sweep(path).runs
+                    if r.algo != "td3" and not set(PRESETS["paper"]) <= set(r.settings)})
+    assert not loose, f"{path.name}: variants {loose} leave MPBE's settings to the defaults"
