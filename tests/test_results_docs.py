@@ -20,6 +20,7 @@ PAGES = {  # page -> the notes file whose rebuild command makes it (results.md: 
     "docs/results/hp_levers.md": "docs/results/hp_levers_notes.md",
     "docs/results/hp_sigma.md": "docs/results/hp_sigma_notes.md",
     "docs/results/faster-tuning.md": "docs/results/faster_notes.md",
+    "docs/results/faster-experts.md": "docs/results/faster-experts_notes.md",
     "docs/results/harbour-tuning.md": "docs/results/harbour_notes.md",
 }
 
