@@ -125,3 +125,20 @@ def test_a_partly_finished_grid_says_how_far_it_is_and_lists_learners_without_ru
         assert f"**{shipped} of {total} runs of the sweep are finished.**" in text and "*No finished run yet: " in text
     else:
         assert "runs of the sweep are finished" not in text and "No finished run yet" not in text
+
+
+def test_a_case_without_a_finished_run_links_no_figure(tmp_path: Path) -> None:
+    """Every figure a page links exists: a case whose runs are all unfinished gets its 'no finished run'
+    line and no learning-curve link (the page of a sweep in progress)."""
+    import re
+    import shutil
+    import subprocess
+    import sys
+
+    run = "greybox-m10/sgac-case1-seed10"
+    shutil.copytree(ROOT / "docs" / "results" / "faster-experts" / "runs" / run, tmp_path / "runs" / run)
+    out = tmp_path / "page.md"
+    subprocess.run([sys.executable, "-m", "rlfd.cli", "sweep", "examples/sweeps/faster-experts.toml", "--report",
+                    str(tmp_path / "runs"), "--out", str(out)], cwd=ROOT, check=True, capture_output=True, text=True)
+    links = re.findall(r"\]\((figures/[^)]+)\)", out.read_text())
+    assert links == ["figures/page_case1.png"] and (tmp_path / links[0]).is_file()

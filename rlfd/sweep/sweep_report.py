@@ -481,7 +481,7 @@ def _page(jobs: list[Entry], out: Path, title: str, per_case: bool, notes: str |
             if not figures.is_dir():
                 folders.enter_context(new_folder(figures))
             plot_curves(groups, stage(figure), name)
-        lines += [f"![learning curves, {name}](figures/{figure.name})", ""]
+            lines += [f"![learning curves, {name}](figures/{figure.name})", ""]  # no figure, no link
     if 0 < finished < len(jobs):
         lines[banner_at:banner_at] = [f"**{finished} of {len(jobs)} runs of the sweep are finished.** A row counts "
                                       "the runs it names; the claims below are judged on the finished runs only.", ""]
