@@ -2,7 +2,7 @@
 
 A sweep file (``examples/sweeps/results.toml``; format in docs/scaling.md) holds the grid every
 variant starts from (``algos``, ``cases``, ``harbors``, ``seeds``, ``episodes``, ``backend``,
-``[settings]``), optional ``[variants.NAME]`` tables that override any of those keys, and the
+``preset``, ``[settings]``), optional ``[variants.NAME]`` tables that override any of those keys, and the
 run-directory template ``run_dir``. Every cell of the grid is one :class:`Run`, trained into a normal
 run directory (``rlfd.training.train.train``), so ``berth eval/export/view/plot`` read it unchanged.
 
