@@ -25,7 +25,8 @@ BACKENDS = ("fmu", "twin")
 MODELS = ("learned", "known", "greybox", "ensemble")
 MPBE_OPTIMIZERS = ("shooting", "cem", "mppi", "nmpc")  # MPBE's optimisers (rlfd.mpbe.mpbe; here because this module imports no torch)
 # config.json of a run made before a field existed: the value it ran with (not today's default)
-LEGACY_DEFAULTS: dict[str, Any] = {"limit_handling": "none"}  # (no run trained with cem before mpbe_warm_start)
+LEGACY_DEFAULTS: dict[str, Any] = {"limit_handling": "none",  # (no run trained with cem before mpbe_warm_start)
+                                  "mpbe_optimizer": "shooting"}  # the paper's random shooting, the default until 2026-12-25
 # config.json beside the settings: the SHA-256 of the harbour's content when the run started (docs/training.md,
 # "Resuming"); a run written before it has none, and nothing is checked
 HARBOR_DIGEST = "harbor_sha256"
@@ -269,8 +270,9 @@ class MPBEConfig(TrainConfig):
                      "ensemble_size f_hat networks)", choices=MODELS)
     ensemble_size: int = _hp(5, "ensemble: f_hat networks in the ensemble")
     include_actor: bool = _hp(False, "make the noise-free actor sequence one of the M MPBE candidates")
-    mpbe_optimizer: str = _hp("shooting", "MPBE's optimiser: random shooting (the paper's Algorithm 1), cem "
-                              "(the cross-entropy method over the noise sequences) or mppi (model predictive path "
+    mpbe_optimizer: str = _hp("cem", "MPBE's optimiser: cem (the cross-entropy method over the noise sequences, "
+                              "warm-started; the default since 2026-12-25, chosen on the tuning seeds: "
+                              "docs/results/faster-tuning.md), shooting (the paper's random shooting, Algorithm 1), mppi (model predictive path "
                               "integral: the score-weighted mean) or nmpc (the NMPC baseline as the expert, docs/nmpc.md; needs "
                               "model known and casadi)", choices=MPBE_OPTIMIZERS)
     cem_iterations: int = _hp(3, "cem and mppi: rounds of M sequences each (the first is random shooting's): "

@@ -68,13 +68,18 @@ def test_the_results_sweep_is_the_ten_seed_grid_within_the_limits() -> None:
     count = Counter((r.label, r.episodes) for r in sweep.runs)
     h3 = "SGAC, MPBE horizon 3 (the defaults until 2026-12-22)"
     assert count == {("SGAC", 700): 30, ("TD3", 700): 30, ("MP-DDPG (plain)", 700): 15, ("MP-DDPG (SM & BC)", 700): 15,
-                     ("TD3, 2000 episodes", 2000): 5, (h3, 700): 25}
+                     ("TD3, 2000 episodes", 2000): 5, (h3, 700): 25,
+                     ("SGAC, MPBE with CEM (the defaults from 2026-12-25)", 700): 30}
     assert {r.settings["limit_handling"] for r in sweep.runs} == {"governor"} and {r.backend for r in sweep.runs} == {"fmu"}
     assert {r.seed for r in sweep.runs} == set(range(10))  # the report seeds; tuning used 10-19
     from rlfd.sweep.sweep_report import CLAIM_VARIANTS
 
-    # every run counts for the claims but the H = 3 comparison rows (SGAC before the horizon became 10)
-    assert {r.variant for r in sweep.runs} == set(CLAIM_VARIANTS) | {"h3", "h3-case3"}
+    # every run counts for the claims but the H = 3 comparison rows (SGAC before the horizon became 10) and the
+    # report of the defaults chosen on the tuning seeds (CEM, a test every 10 episodes)
+    assert {r.variant for r in sweep.runs} == set(CLAIM_VARIANTS) | {"h3", "h3-case3", "faster"}
+    faster = {(r.settings["mpbe_optimizer"], r.settings["eval_every"]) for r in sweep.runs if r.variant == "faster"}
+    assert faster == {("cem", 10)} and {r.settings["mpbe_optimizer"] for r in sweep.runs
+                                         if r.variant != "faster" and r.algo != "td3"} == {"shooting"}
     assert {r.settings.get("horizon") for r in sweep.runs if r.variant.startswith("h3")} == {3}
     assert {r.settings.get("horizon", 10) for r in sweep.runs if not r.variant.startswith("h3")} == {10}
 
@@ -88,7 +93,7 @@ def test_the_shipped_results_grid_is_its_sweep_file() -> None:
     assert all(run_state(SHIPPED, r) == ("done", "") for r in sweep.runs)  # slim runs (no last.pt) are finished
     assert "39 runs: 39 done" in status_table(sweep, SHIPPED)
     assert sorted(p.relative_to(SHIPPED) for p in SHIPPED.rglob("*")) == before  # asking wrote nothing
-    assert len(ci_sweep().runs) == 7
+    assert len(ci_sweep().runs) == 8
 
 
 def test_a_reader_that_leaves_early_is_no_traceback(tmp_path: Path) -> None:
@@ -217,7 +222,7 @@ def reference(tmp_path_factory) -> Path:
 
     out = tmp_path_factory.mktemp("reference")
     outcomes = run_sweep(ci_sweep(), out, workers=2, progress=False)
-    assert [o.status for o in outcomes] == ["done"] * 7, [o.reason for o in outcomes]
+    assert [o.status for o in outcomes] == ["done"] * 8, [o.reason for o in outcomes]
     return out
 
 
@@ -238,11 +243,11 @@ def test_ray_gives_the_runs_of_the_local_pool(ray_cluster, reference: Path, tmp_
     out = tmp_path / "ray"
     outcomes = run_sweep(sweep, out, ray_address="auto", storage=tmp_path / "storage" if storage else None,
                          progress=False)
-    assert [o.status for o in outcomes] == ["done"] * 7, [o.reason for o in outcomes]
+    assert [o.status for o in outcomes] == ["done"] * 8, [o.reason for o in outcomes]
     same_runs(reference, out, sweep)
     if storage:  # the nodes' copies are in storage, the driver's in out
         same_runs(reference, tmp_path / "storage", sweep)
-    assert [o.status for o in run_sweep(sweep, out, ray_address="auto", progress=False)] == ["skipped"] * 7
+    assert [o.status for o in run_sweep(sweep, out, ray_address="auto", progress=False)] == ["skipped"] * 8
 
 
 def sweep_process(out: Path, env: dict[str, str] | None = None) -> subprocess.Popen:
@@ -279,7 +284,7 @@ def test_a_killed_sweep_started_again_gives_the_same_runs(reference: Path, tmp_p
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 0, err
     same_runs(reference, out, sweep)
-    assert "7 runs: 7 done" in status_table(sweep, out)
+    assert "8 runs: 8 done" in status_table(sweep, out)
 
 
 def _lock_free(run_dir: Path, timeout: float = 15.0) -> bool:
@@ -352,7 +357,7 @@ def test_shipped_slim_runs_are_finished_and_keep_their_actor(reference: Path, tm
     ship_runs = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(ship_runs)
     sweep = ci_sweep()
-    assert ship_runs.ship(RESULTS, reference, tmp_path / "slim", CI) == (7, 0)
+    assert ship_runs.ship(RESULTS, reference, tmp_path / "slim", CI) == (8, 0)
     for run in sweep.runs:
         slim = tmp_path / "slim" / run.run_dir
         assert not (slim / "checkpoints" / "last.pt").exists()
@@ -361,7 +366,7 @@ def test_shipped_slim_runs_are_finished_and_keep_their_actor(reference: Path, tm
         _, shipped, episode = final_actor_state(slim)
         assert episode == run.episodes
         assert all(torch.equal(trained[k], shipped[k]) for k in trained)
-    assert [o.status for o in run_sweep(sweep, tmp_path / "slim", workers=1, progress=False)] == ["skipped"] * 7
+    assert [o.status for o in run_sweep(sweep, tmp_path / "slim", workers=1, progress=False)] == ["skipped"] * 8
 
 
 def test_the_best_report_seed_is_shipped_as_the_example_of_its_case(tmp_path: Path) -> None:
