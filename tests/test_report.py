@@ -119,10 +119,14 @@ def test_a_partly_finished_grid_says_how_far_it_is_and_lists_learners_without_ru
                     "--out", str(out)], cwd=ROOT, check=True, capture_output=True, text=True)
     text = out.read_text()
     shipped = sum(1 for p in grid.glob("*/*/final_test.json"))
-    total = len(load_sweep(ROOT / "examples" / "sweeps" / "results.toml").runs)  # 95 and the 25 H = 3 comparison runs
+    sweep = load_sweep(ROOT / "examples" / "sweeps" / "results.toml")
+    total = len(sweep.runs)  # 95, the 25 H = 3 comparison runs and the 30 of the defaults chosen on 2026-12-25
     assert shipped > 0 and not any(" | 0 | " in line for line in text.splitlines() if line.startswith("|"))
+    groups = {(r.case, r.label) for r in sweep.runs}  # a row of a case's table, or its 'no finished run' line
+    empty = groups - {(r.case, r.label) for r in sweep.runs if (grid / r.run_dir / "final_test.json").is_file()}
+    assert ("*No finished run yet: " in text) == bool(empty)
     if shipped < total:
-        assert f"**{shipped} of {total} runs of the sweep are finished.**" in text and "*No finished run yet: " in text
+        assert f"**{shipped} of {total} runs of the sweep are finished.**" in text
     else:
         assert "runs of the sweep are finished" not in text and "No finished run yet" not in text
 
