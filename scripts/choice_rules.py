@@ -21,7 +21,6 @@ says that nothing is decided, and exits 1.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import statistics
 import sys
@@ -135,7 +134,9 @@ def faster(tuning: Path, experts: Path) -> int:
 
 
 def failures(path: Path) -> int:
-    data = json.loads(path.read_text())
+    from fmu.files import read_json
+
+    data = read_json(path, "pose test")  # a damaged file is one UserError line, not a traceback
     return int(data["poses"]) - round(float(data["success_rate"]) * int(data["poses"]))
 
 
