@@ -26,3 +26,25 @@ def test_a_streak_is_three_successes_in_four_tests_starting_with_a_success() -> 
 def test_the_rows_of_evaluations_csv_are_read_in_episode_order() -> None:
     rows = [{"episode": 20.0, "success": 1.0, "wall_time": 5.0}, {"episode": 10.0, "success": 0.0, "wall_time": 2.5}]
     assert read_trials(rows) == [Trial(10, False, 2.5), Trial(20, True, 5.0)]
+
+
+def test_the_time_table_counts_successes_at_the_goals_tests_among_the_runs_that_have_them() -> None:
+    from types import SimpleNamespace
+
+    from rlfd.sweep.time_report import time_table
+
+    def summary(outcomes: str, every: int) -> SimpleNamespace:
+        trials = run(outcomes, every)
+        return SimpleNamespace(first_success=first_success(trials), holds_from=holds_from(trials), test_interval=every,
+                               tests=[(float(t.episode), float(t.success)) for t in trials])
+
+    every_50 = summary("001011", 50)  # tests at 50 ... 300: 150 succeeds, 300 succeeds
+    every_10 = summary("0" * 14 + "0" + "1" * 15, 10)  # 150 fails, 300 succeeds
+    short = summary("0001", 50)  # no test at 300
+    lines = time_table({"a": [every_50, every_10, short], "none": []}, "case 1")
+    header = next(line for line in lines if line.startswith("| | runs"))
+    assert header.endswith("| success at the test of episode 150 | success at the test of episode 300 |")
+    row = next(line for line in lines if line.startswith("| a |"))
+    assert row.endswith("| 1/3 | 2/2 |"), row
+    assert not any(line.startswith("| none |") for line in lines)
+    assert "tests every 10/50 episodes" in " ".join(lines)

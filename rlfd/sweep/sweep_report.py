@@ -31,7 +31,8 @@ from fmu.files import atomic_outputs, check_not_an_input, new_folder, read_json,
 from fmu.names import bounded_name, shown_text
 from fmu.parsing import finite_float
 from rlfd.evaluation.stats import TOLERANCE, WINDOW, convergence_episode, flips_after, mean_sd, moving_mean, proportion, worst_drawdown
-from rlfd.evaluation.time_to_controller import Milestone, first_success, holds_from, read_trials
+from rlfd.evaluation.time_to_controller import Milestone
+from rlfd.sweep.time_report import milestones, time_table
 
 LAST_EVALS = 4  # success and distance are also reported over the last few evaluation checkpoints
 
@@ -147,41 +148,6 @@ def summarise(run_dir: Path) -> RunSummary | None:
         **final_test(run_dir),
         **milestones(evals),
     )
-
-
-def milestones(evals: list[dict[str, float]]) -> dict:
-    """The time-to-a-controller fields of a run's tests (rlfd.evaluation.time_to_controller)."""
-    trials = read_trials(evals)
-    interval = trials[0].episode if trials else 0
-    return {"first_success": first_success(trials), "holds_from": holds_from(trials), "test_interval": interval}
-
-
-def milestone_cell(marks: list[Milestone | None], wall: bool = False) -> str:
-    """Median and range over seeds of a milestone's episode (or wall time), and how many never reach it."""
-    reached = [(m.wall_time if wall else m.episode) for m in marks if m is not None]
-    never = len(marks) - len(reached)
-    if not reached:
-        return f"never ({never})"
-    unit = " s" if wall else ""
-    text = f"{statistics.median(reached):.0f}{unit} ({min(reached):.0f}-{max(reached):.0f})"
-    return text + (f", never in {never}" if never else "")
-
-
-def time_table(groups: dict[str, list[RunSummary]], title: str) -> list[str]:
-    """Time to a controller: the first successful test and the test a streak holds from, over seeds."""
-    intervals = sorted({r.test_interval for runs in groups.values() for r in runs})
-    lines = [f"#### Time to a controller, {title}", "",
-             f"Median (range) over seeds of the test's episode; tests every {'/'.join(map(str, intervals))} episodes. "
-             "\"Holds from\": the first test that starts 3 successes in 4 tests. Wall times are each run's own "
-             "clock (runs trained side by side share the cores).", "",
-             "| | runs | first successful test (episode) | holds from (episode) | holds from (wall time) |",
-             "|---|---|---|---|---|"]
-    for label, runs in groups.items():
-        if runs:
-            lines.append(f"| {label} | {len(runs)} | {milestone_cell([r.first_success for r in runs])} "
-                         f"| {milestone_cell([r.holds_from for r in runs])} "
-                         f"| {milestone_cell([r.holds_from for r in runs], wall=True)} |")
-    return lines + [""]
 
 
 def final_test(run_dir: Path) -> dict:
