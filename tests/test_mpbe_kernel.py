@@ -216,3 +216,29 @@ def test_c_rollout_with_the_drift_folded_plans_what_numpy_plans(governed):
     _, still = twins[0].label(states[:1], prev[:1], return_scores=True, drift=drift[:1])
     _, pushed = twins[1].label(states[:1], prev[:1], return_scores=True, drift=drift[:1] + 0.5)
     assert np.abs(still - pushed).min() > 0  # the same noise: the drift alone moves every score
+
+
+def test_the_rollouts_products_sum_in_the_order_of_the_inputs_from_zero():
+    """Every shipped run's MPBE labels rest on this order: each output is ((0 + x0 w0) + x1 w1) + ..., one
+    rounding per product and per sum. Checked on every remainder of the kernel's 4 x 4 blocks, against a
+    sequential float64 sum in numpy (which rounds as C does without FMA contraction)."""
+    import ctypes
+
+    from rlfd.mpbe.mpbe_kernel import library
+
+    lib = library()
+    p = ctypes.c_void_p
+    lib.mpbe_product.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_int, p, p, p]
+    lib.mpbe_product.restype = None
+    rng = np.random.default_rng(7)
+    for rows in range(1, 11):
+        for n_out in (1, 2, 3, 4, 5, 6, 7, 8, 9, 100):
+            n_in = int(rng.integers(1, 40))
+            x = np.ascontiguousarray(rng.normal(size=(rows, n_in)) * 10.0 ** rng.integers(-3, 4, size=(rows, n_in)))
+            w = np.ascontiguousarray(rng.normal(size=(n_in, n_out)))
+            out = np.empty((rows, n_out))
+            lib.mpbe_product(rows, n_in, n_out, x.ctypes.data, w.ctypes.data, out.ctypes.data)
+            expected = np.zeros((rows, n_out))
+            for i in range(n_in):
+                expected = expected + x[:, i:i + 1] * w[i:i + 1, :]
+            assert np.array_equal(out, expected), (rows, n_in, n_out)

@@ -29,36 +29,86 @@ typedef struct {
     const double *params;
 } Net;
 
-/* out (rows, n_out) = x (rows, n_in) W (n_in, n_out), each sum over i in order from 0.0. Blocks of
- * RB rows x JB outputs keep their sums in registers while i runs, so W is read once per RB rows. */
-#define RB 4
-#define JB 8
+/* out (rows, n_out) = x (rows, n_in) W (n_in, n_out), each sum over i in order from 0.0 (the order
+ * every build of this file has summed in: a change of it would change every shipped run's labels).
+ * Blocks of 4 rows x 4 outputs keep their 16 sums in named locals, which the compiler holds in
+ * registers (an array of sums it kept on the stack, zeroed and copied, ran at two thirds of this
+ * speed), so W is read once per 4 rows; the rows left over go 2 or 1 at a time, the outputs left over one by one. */
 static void product(int rows, int n_in, int n_out, const double *x, int x_stride, const double *w, double *out,
                     int out_stride) {
-    for (int k0 = 0; k0 < rows; k0 += RB) {
-        const int kn = rows - k0 < RB ? rows - k0 : RB;
-        for (int j0 = 0; j0 < n_out; j0 += JB) {
-            const int jn = n_out - j0 < JB ? n_out - j0 : JB;
-            double acc[RB][JB] = {{0.0}};
-            if (kn == RB && jn == JB) {
-                for (int i = 0; i < n_in; i++) {
-                    const double *wi = w + (size_t)i * n_out + j0;
-                    for (int r = 0; r < RB; r++) {
-                        const double xi = x[(k0 + r) * x_stride + i];
-                        for (int j = 0; j < JB; j++) acc[r][j] += xi * wi[j];
-                    }
-                }
-            } else {
-                for (int i = 0; i < n_in; i++) {
-                    const double *wi = w + (size_t)i * n_out + j0;
-                    for (int r = 0; r < kn; r++) {
-                        const double xi = x[(k0 + r) * x_stride + i];
-                        for (int j = 0; j < jn; j++) acc[r][j] += xi * wi[j];
-                    }
-                }
+    int k = 0;
+    for (; k + 4 <= rows; k += 4) {
+        const double *x0 = x + (size_t)k * x_stride, *x1 = x0 + x_stride, *x2 = x1 + x_stride, *x3 = x2 + x_stride;
+        double *o0 = out + (size_t)k * out_stride, *o1 = o0 + out_stride, *o2 = o1 + out_stride, *o3 = o2 + out_stride;
+        int j = 0;
+        for (; j + 4 <= n_out; j += 4) {
+            double a00 = 0.0, a01 = 0.0, a02 = 0.0, a03 = 0.0, a10 = 0.0, a11 = 0.0, a12 = 0.0, a13 = 0.0;
+            double a20 = 0.0, a21 = 0.0, a22 = 0.0, a23 = 0.0, a30 = 0.0, a31 = 0.0, a32 = 0.0, a33 = 0.0;
+            for (int i = 0; i < n_in; i++) {
+                const double *wi = w + (size_t)i * n_out + j;
+                const double w0 = wi[0], w1 = wi[1], w2 = wi[2], w3 = wi[3];
+                const double u0 = x0[i], u1 = x1[i], u2 = x2[i], u3 = x3[i];
+                a00 += u0 * w0; a01 += u0 * w1; a02 += u0 * w2; a03 += u0 * w3;
+                a10 += u1 * w0; a11 += u1 * w1; a12 += u1 * w2; a13 += u1 * w3;
+                a20 += u2 * w0; a21 += u2 * w1; a22 += u2 * w2; a23 += u2 * w3;
+                a30 += u3 * w0; a31 += u3 * w1; a32 += u3 * w2; a33 += u3 * w3;
             }
-            for (int r = 0; r < kn; r++)
-                for (int j = 0; j < jn; j++) out[(k0 + r) * out_stride + j0 + j] = acc[r][j];
+            o0[j] = a00; o0[j + 1] = a01; o0[j + 2] = a02; o0[j + 3] = a03;
+            o1[j] = a10; o1[j + 1] = a11; o1[j + 2] = a12; o1[j + 3] = a13;
+            o2[j] = a20; o2[j + 1] = a21; o2[j + 2] = a22; o2[j + 3] = a23;
+            o3[j] = a30; o3[j + 1] = a31; o3[j + 2] = a32; o3[j + 3] = a33;
+        }
+        for (; j < n_out; j++) {
+            double a0 = 0.0, a1 = 0.0, a2 = 0.0, a3 = 0.0;
+            for (int i = 0; i < n_in; i++) {
+                const double wij = w[(size_t)i * n_out + j];
+                a0 += x0[i] * wij; a1 += x1[i] * wij; a2 += x2[i] * wij; a3 += x3[i] * wij;
+            }
+            o0[j] = a0; o1[j] = a1; o2[j] = a2; o3[j] = a3;
+        }
+    }
+    for (; k + 2 <= rows; k += 2) {
+        const double *x0 = x + (size_t)k * x_stride, *x1 = x0 + x_stride;
+        double *o0 = out + (size_t)k * out_stride, *o1 = o0 + out_stride;
+        int j = 0;
+        for (; j + 4 <= n_out; j += 4) {
+            double a00 = 0.0, a01 = 0.0, a02 = 0.0, a03 = 0.0, a10 = 0.0, a11 = 0.0, a12 = 0.0, a13 = 0.0;
+            for (int i = 0; i < n_in; i++) {
+                const double *wi = w + (size_t)i * n_out + j;
+                const double w0 = wi[0], w1 = wi[1], w2 = wi[2], w3 = wi[3];
+                const double u0 = x0[i], u1 = x1[i];
+                a00 += u0 * w0; a01 += u0 * w1; a02 += u0 * w2; a03 += u0 * w3;
+                a10 += u1 * w0; a11 += u1 * w1; a12 += u1 * w2; a13 += u1 * w3;
+            }
+            o0[j] = a00; o0[j + 1] = a01; o0[j + 2] = a02; o0[j + 3] = a03;
+            o1[j] = a10; o1[j + 1] = a11; o1[j + 2] = a12; o1[j + 3] = a13;
+        }
+        for (; j < n_out; j++) {
+            double a0 = 0.0, a1 = 0.0;
+            for (int i = 0; i < n_in; i++) {
+                const double wij = w[(size_t)i * n_out + j];
+                a0 += x0[i] * wij; a1 += x1[i] * wij;
+            }
+            o0[j] = a0; o1[j] = a1;
+        }
+    }
+    for (; k < rows; k++) {
+        const double *xk = x + (size_t)k * x_stride;
+        double *ok = out + (size_t)k * out_stride;
+        int j = 0;
+        for (; j + 4 <= n_out; j += 4) {
+            double a0 = 0.0, a1 = 0.0, a2 = 0.0, a3 = 0.0;
+            for (int i = 0; i < n_in; i++) {
+                const double *wi = w + (size_t)i * n_out + j;
+                const double u = xk[i];
+                a0 += u * wi[0]; a1 += u * wi[1]; a2 += u * wi[2]; a3 += u * wi[3];
+            }
+            ok[j] = a0; ok[j + 1] = a1; ok[j + 2] = a2; ok[j + 3] = a3;
+        }
+        for (; j < n_out; j++) {
+            double a = 0.0;
+            for (int i = 0; i < n_in; i++) a += xk[i] * w[(size_t)i * n_out + j];
+            ok[j] = a;
         }
     }
 }
@@ -264,4 +314,10 @@ long mpbe_rollout(int rows, int horizon, const double *states, const double *pre
     }
     free(scratch);
     return invalid;
+}
+
+/* out (rows, n_out) = x (rows, n_in) W (n_in, n_out) as the rollout forms its products (contiguous arrays):
+ * tests/test_mpbe_kernel.py holds each sum to the order of i from 0.0, which every shipped run's labels rest on. */
+void mpbe_product(int rows, int n_in, int n_out, const double *x, const double *w, double *out) {
+    product(rows, n_in, n_out, x, n_in, w, out, n_out);
 }
