@@ -60,7 +60,7 @@ def main() -> int:
         kernel.lib = lib
         plans[name] = [kernel(states[k:k + 1], prev[k:k + 1], np.random.default_rng(k).normal(size=(10, 10, 2)) * 0.3)[:2]
                        for k in range(len(states))]
-    same = all(np.array_equal(a, b) for pa, pb in zip(*plans.values()) for a, b in zip(pa, pb))
+    same = all(a.tobytes() == b.tobytes() for pa, pb in zip(*plans.values()) for a, b in zip(pa, pb))
     z = np.random.default_rng(1).normal(size=(10, 10, 2)) * 0.3
     best = dict.fromkeys(libs, float("inf"))
     for _ in range(args.rounds):

@@ -220,25 +220,31 @@ def test_c_rollout_with_the_drift_folded_plans_what_numpy_plans(governed):
 
 def test_the_rollouts_products_sum_in_the_order_of_the_inputs_from_zero():
     """Every shipped run's MPBE labels rest on this order: each output is ((0 + x0 w0) + x1 w1) + ..., one
-    rounding per product and per sum. Checked on every remainder of the kernel's 4 x 4 blocks, against a
-    sequential float64 sum in numpy (which rounds as C does without FMA contraction)."""
+    rounding per product and per sum. Checked as bits on every remainder of the kernel's 4 x 4 blocks, with
+    no inputs, with signed zeros, and with rows further apart than their width (as the rollout lays out its
+    observations), against a sequential float64 sum in numpy (which rounds as C does without FMA contraction).
+    Another order of the same sums differs on most of these cases."""
     import ctypes
 
     from rlfd.mpbe.mpbe_kernel import library
 
     lib = library()
-    p = ctypes.c_void_p
-    lib.mpbe_product.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.c_int, p, p, p]
+    p, i = ctypes.c_void_p, ctypes.c_int
+    lib.mpbe_product.argtypes = [i, i, i, p, i, p, p, i]
     lib.mpbe_product.restype = None
     rng = np.random.default_rng(7)
-    for rows in range(1, 11):
+    for rows in range(0, 11):
         for n_out in (1, 2, 3, 4, 5, 6, 7, 8, 9, 100):
-            n_in = int(rng.integers(1, 40))
-            x = np.ascontiguousarray(rng.normal(size=(rows, n_in)) * 10.0 ** rng.integers(-3, 4, size=(rows, n_in)))
+            n_in = int(rng.integers(0, 40))
+            x_pad, out_pad = (int(v) for v in rng.integers(0, 3, size=2))
+            x = rng.normal(size=(rows, n_in + x_pad)) * 10.0 ** rng.integers(-3, 4, size=(rows, n_in + x_pad))
+            x[rng.random(x.shape) < 0.1] = -0.0
             w = np.ascontiguousarray(rng.normal(size=(n_in, n_out)))
-            out = np.empty((rows, n_out))
-            lib.mpbe_product(rows, n_in, n_out, x.ctypes.data, w.ctypes.data, out.ctypes.data)
+            out = np.full((rows, n_out + out_pad), 7.0)
+            lib.mpbe_product(rows, n_in, n_out, x.ctypes.data, n_in + x_pad, w.ctypes.data, out.ctypes.data,
+                             n_out + out_pad)
             expected = np.zeros((rows, n_out))
-            for i in range(n_in):
-                expected = expected + x[:, i:i + 1] * w[i:i + 1, :]
-            assert np.array_equal(out, expected), (rows, n_in, n_out)
+            for k in range(n_in):
+                expected = expected + x[:, k:k + 1] * w[k:k + 1, :]
+            assert out[:, :n_out].tobytes() == expected.tobytes(), (rows, n_in, n_out)
+            assert (out[:, n_out:] == 7.0).all(), "wrote between the rows"

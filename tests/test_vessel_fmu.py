@@ -500,17 +500,19 @@ def test_damaged_archive_or_missing_binary_is_a_user_error(vessel_fmu_path: Path
     FMUInstance(vessel_fmu_path).free()  # the intact FMU instantiates
 
 
-def test_illegal_member_path_is_a_user_error_and_leaves_no_extraction(vessel_fmu_path: Path, tmp_path: Path) -> None:
+def test_illegal_member_path_is_a_user_error_and_leaves_no_extraction(vessel_fmu_path: Path, tmp_path: Path,
+                                                                       monkeypatch: pytest.MonkeyPatch) -> None:
     bad = tmp_path / "backslash.fmu"
     with zipfile.ZipFile(vessel_fmu_path) as zin, zipfile.ZipFile(bad, "w") as zout:
         for name in zin.namelist():
             zout.writestr(name, zin.read(name))
         zout.writestr("documentation\\notes.txt", "fmpy refuses backslashes")
-    temp = Path(tempfile.gettempdir())
-    before = set(temp.glob("usv-berthing-fmu-*"))
+    temp = tmp_path / "temp"  # this test's own temporary folder: other test processes extract FMUs meanwhile
+    temp.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(temp))
     with pytest.raises(UserError, match="backslash.fmu: not a valid FMU: Illegal path"):
         FMU(bad)
-    assert set(temp.glob("usv-berthing-fmu-*")) == before
+    assert not any(temp.iterdir())
 
 
 def test_annotations_of_the_old_layout_and_bad_provenance(tmp_path: Path) -> None:

@@ -1,6 +1,6 @@
 /* MPBE's rollout (Algorithm 1, eq. 21-23) of one plan in C: rlfd.mpbe.MPBE.rollout's numpy path,
  * operation for operation, for the per-step query (float64 states, the stock networks, the box
- * redundancy rule). Built once per machine by rlfd/mpbe_kernel.py; docs/benchmarks.md ("MPBE's
+ * redundancy rule). Built once per machine by rlfd/mpbe/mpbe_kernel.py; docs/benchmarks.md ("MPBE's
  * label") has the measurement and why it is not bit-identical to numpy (BLAS sums in its own order,
  * libm's sin and cos are not numpy's), tests/test_mpbe_kernel.py the agreement to rounding.
  *
@@ -144,7 +144,7 @@ static void dense(const Net *net, int rows, const double *x, int x_stride, doubl
     }
 }
 
-/* The task's constants, in this order (rlfd/mpbe_kernel.py TASK_FIELDS). */
+/* The task's constants, in this order (rlfd/mpbe/mpbe_kernel.py TaskStruct). */
 typedef struct {
     double obs_offset[5], obs_scale[5], obs_bound;
     double target[6], weights[6], change_weight, log_offset, penalty, gamma;
@@ -316,8 +316,10 @@ long mpbe_rollout(int rows, int horizon, const double *states, const double *pre
     return invalid;
 }
 
-/* out (rows, n_out) = x (rows, n_in) W (n_in, n_out) as the rollout forms its products (contiguous arrays):
- * tests/test_mpbe_kernel.py holds each sum to the order of i from 0.0, which every shipped run's labels rest on. */
-void mpbe_product(int rows, int n_in, int n_out, const double *x, const double *w, double *out) {
-    product(rows, n_in, n_out, x, n_in, w, out, n_out);
+/* out (rows, n_out) = x (rows, n_in) W (n_in, n_out) as the rollout forms its products, rows of x and out
+ * ``x_stride`` and ``out_stride`` doubles apart: tests/test_mpbe_kernel.py holds each sum to the order of i
+ * from 0.0, which every shipped run's labels rest on. */
+void mpbe_product(int rows, int n_in, int n_out, const double *x, int x_stride, const double *w, double *out,
+                  int out_stride) {
+    product(rows, n_in, n_out, x, x_stride, w, out, out_stride);
 }

@@ -56,7 +56,8 @@ def time_table(groups: Mapping[str, Sequence[TimedRun]], title: str) -> list[str
     lines = [f"#### Time to a controller, {title}", "",
              f"Median (range) over seeds of the test's episode; tests every {'/'.join(map(str, intervals))} episodes. "
              "\"Holds from\": the first test that starts 3 successes in 4 tests. Wall times are each run's own "
-             "clock (runs trained side by side share the cores).", "",
+             "clock (runs trained side by side share the cores). \"Success at the test of episode N\": successful tests of "
+             "that episode over the runs that test there (-: none does).", "",
              f"| | runs | first successful test (episode) | holds from (episode) | holds from (wall time) | {at} |",
              "|---|---|---|---|---|" + "---|" * len(GOAL_EPISODES)]
     for label, runs in groups.items():
