@@ -1,10 +1,14 @@
 """Shared checks of the tests: a refusal is one line and exit status 2, the folder untouched; a
-served page is fetched once the server answers."""
+served page is fetched once the server answers; a viewer server started on a free port."""
 
 from __future__ import annotations
 
+import socket
+import subprocess
+import sys
 import time
 import urllib.request
+from collections.abc import Sequence
 
 
 def assert_one_line(status: int, err: str, says: str, unchanged: bool) -> str:
@@ -28,3 +32,22 @@ def fetch_when_served(url: str, seconds: float = 10.0) -> str:
         except OSError:
             assert time.monotonic() < deadline, "the server did not answer"
             time.sleep(0.1)
+
+
+def serve_on_a_free_port(args: Sequence[str], attempts: int = 5, **popen) -> tuple[subprocess.Popen, int, str]:
+    """``berth view ... --serve`` (``args`` before ``--port``) on a port the system had free, and the URL it
+    printed once bound. A port is only free when it is probed: another test process may take it before the
+    server binds it, so a server that exits without a URL is started again on another port."""
+    for _ in range(attempts):
+        with socket.socket() as probe:
+            probe.bind(("127.0.0.1", 0))
+            port = probe.getsockname()[1]
+        proc = subprocess.Popen([sys.executable, "-m", "rlfd.cli", *args, "--port", str(port)],
+                                stdout=subprocess.PIPE, text=True, **popen)
+        assert proc.stdout is not None
+        url = proc.stdout.readline().strip()
+        if url:
+            return proc, port, url
+        proc.wait(timeout=10)
+        proc.communicate(timeout=10)
+    raise AssertionError(f"berth view --serve printed no URL in {attempts} attempts")

@@ -106,19 +106,13 @@ def wall_box(image: np.ndarray) -> tuple[float, float, float, float]:
 @pytest.fixture(scope="module")
 def live_and_offline(tmp_path_factory):
     """The offline file and a live `berth view --serve` (127.0.0.1 only) of one trajectory."""
-    import socket
-    import sys
+    from refusals import serve_on_a_free_port
 
     folder = tmp_path_factory.mktemp("pages")
     traj = write_synthetic_trajectory(folder / "case1.csv", case=1, steps=30)
     offline = export_html([traj], folder / "berth.html")
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        port = probe.getsockname()[1]
-    proc = subprocess.Popen([sys.executable, "-m", "rlfd.cli", "view", str(traj), "--serve", "--host", "127.0.0.1", "--port", str(port)],
-                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    proc, port, url = serve_on_a_free_port(["view", str(traj), "--serve", "--host", "127.0.0.1"], stderr=subprocess.DEVNULL)
     try:
-        url = proc.stdout.readline().strip()
         assert url == f"http://127.0.0.1:{port}/static/"
         yield {"offline": offline, "live": url}, read_trajectory(traj)
     finally:

@@ -227,15 +227,11 @@ def _get(port: int, path: str) -> bytes:
 
 
 def test_refused_requests_say_nothing_on_stderr(traj_file: Path, tmp_path: Path) -> None:  # noqa: F811 (the fixture)
-    from refusals import fetch_when_served
+    from refusals import fetch_when_served, serve_on_a_free_port
 
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        port = probe.getsockname()[1]
-    proc = subprocess.Popen([sys.executable, "-m", "rlfd.cli", "view", str(traj_file), "--serve", "--port", str(port)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+    proc, port, url = serve_on_a_free_port(["view", str(traj_file), "--serve"], stderr=subprocess.PIPE, cwd=tmp_path)
     try:
-        fetch_when_served(proc.stdout.readline().strip())
+        fetch_when_served(url)
         for path in ("/static/../../../../etc/passwd", "/static/..%2f..%2f..%2f..%2fetc%2fpasswd",
                      "/static/%2e%2e/%2e%2e/%2e%2e/%2e%2e/etc/passwd", "/static/no-such-file.js"):
             assert _get(port, path).split()[1] in (b"403", b"404"), path

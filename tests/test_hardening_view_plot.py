@@ -90,15 +90,11 @@ def listening(pid: int) -> list[str]:
 
 
 def test_serve_listens_on_the_given_address_only(traj_file: Path) -> None:
-    port = _free_port()
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "rlfd.cli", "view", str(traj_file), "--serve", "--host", "127.0.0.1", "--port", str(port)],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )
+    from refusals import serve_on_a_free_port
+
+    proc, port, url = serve_on_a_free_port(["view", str(traj_file), "--serve", "--host", "127.0.0.1"], stderr=subprocess.PIPE)
     try:
-        assert proc.stdout is not None
-        url = proc.stdout.readline().strip()  # printed once the server is bound
-        assert url == f"http://127.0.0.1:{port}/static/", proc.stderr.read() if proc.poll() is not None else url
+        assert url == f"http://127.0.0.1:{port}/static/", url  # printed once the server is bound
         deadline = time.monotonic() + 10
         addresses = listening(proc.pid)
         while not addresses and time.monotonic() < deadline:
