@@ -19,7 +19,8 @@ compiled with ``-DFMI_VERSION=3`` and ``fmu/c/fuzz/fuzz3_driver.c``; its reports
 of their own face. With ``USV_BERTHING_WERROR=1`` (as in the tests) a compiler warning fails the build.
 
 A second mode checks the normal (unsanitized) FMU binary through ctypes: N instantiate/free cycles
-(initialize, step, FMU states, serialization, an error, reset) and the growth of this process's RSS.
+(initialize, step, FMU states, serialization, an error, reset) and the growth of this process's RSS
+(``scripts/fmi_cycles.py``).
 
     # the long form: 100,000 sequences per FMU and face, then 10,000 instantiate/free cycles per FMU
     python scripts/fuzz_fmi.py --sequences 100000 --fmu all --fmi-version all --seed 1
@@ -35,7 +36,6 @@ growth stayed under the limit. ``tests/test_fuzz_fmi.py`` runs a short form of t
 from __future__ import annotations
 
 import argparse
-import ctypes
 import os
 import re
 import shlex
@@ -46,7 +46,6 @@ import tempfile
 import time
 import zipfile
 from concurrent.futures import ThreadPoolExecutor
-from ctypes import CFUNCTYPE, POINTER, byref, c_char, c_char_p, c_double, c_int, c_size_t, c_uint, c_void_p
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -55,6 +54,9 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from fmu.files import scratch_folder  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # its second check, beside it
+from fmi_cycles import RSS_LIMIT_KIB, instantiate_free_cycles, instantiate_free_cycles3  # noqa: E402
 
 DRIVER = ROOT / "fmu" / "c" / "fuzz" / "fuzz_driver.c"
 DRIVER3 = ROOT / "fmu" / "c" / "fuzz" / "fuzz3_driver.c"
@@ -74,7 +76,6 @@ ASAN_OPTIONS = ":".join((
 UBSAN_OPTIONS = "print_stacktrace=1:halt_on_error=1"
 SANITIZER_BANNERS = ("ERROR: AddressSanitizer", "ERROR: LeakSanitizer", "runtime error:", "UndefinedBehaviorSanitizer")
 CRASH_BANNER = re.compile(r"AddressSanitizer: (SEGV|BUS|FPE|ILL|ABRT|stack-overflow)")
-RSS_LIMIT_KIB = 5 * 1024
 CHUNK = 10_000  # sequences per driver process (a process that dies is restarted after its sequence)
 
 
@@ -303,203 +304,6 @@ def run_regressions(exe: Path, timeout: float = 120.0) -> tuple[bool, str]:
                             env=sanitizer_env(), timeout=timeout)
     ok = result.returncode == 0 and "FAILED" not in result.stdout and not any(b in result.stderr for b in SANITIZER_BANNERS)
     return ok, result.stdout + result.stderr
-
-
-# ---------------------------------------------------------------- instantiate/free cycles (no sanitizers)
-
-_LOGGER = CFUNCTYPE(None, c_void_p, c_char_p, c_int, c_char_p, c_char_p)
-
-
-class _Callbacks(ctypes.Structure):
-    _fields_ = [("logger", _LOGGER), ("allocateMemory", c_void_p), ("freeMemory", c_void_p),
-                ("stepFinished", c_void_p), ("componentEnvironment", c_void_p)]
-
-
-def rss_kib() -> int:
-    with open("/proc/self/status") as status:
-        return next(int(line.split()[1]) for line in status if line.startswith("VmRSS"))
-
-
-def instantiate_free_cycles(fmu_path: Path, cycles: int, warmup: int = 500) -> tuple[int, int]:
-    """``cycles`` instantiate/free cycles of the normal FMU binary through ctypes: (RSS growth KiB, errors seen).
-
-    Each cycle: instantiate, initialize, set inputs, two steps, read the outputs, five FMU states (two
-    freed, three left to fmi2FreeInstance), serialize and deserialize one, an erroneous
-    call (unknown value reference), reset, a NULL-argument call, free. The growth is measured after
-    ``warmup`` cycles, so allocator pools and lazily loaded code do not count."""
-    from fmpy import read_model_description
-
-    md = read_model_description(str(fmu_path))
-    work = Path(tempfile.mkdtemp(prefix="fuzz-rss-"))
-    try:
-        with zipfile.ZipFile(fmu_path) as archive:
-            archive.extractall(work)
-        import fmpy
-
-        library = work / "binaries" / fmpy.platform / (md.coSimulation.modelIdentifier + fmpy.sharedLibraryExtension)
-        lib = ctypes.CDLL(str(library))
-        for name, restype, argtypes in (
-            ("fmi2Instantiate", c_void_p, [c_char_p, c_int, c_char_p, c_char_p, POINTER(_Callbacks), c_int, c_int]),
-            ("fmi2FreeInstance", None, [c_void_p]),
-            ("fmi2SetupExperiment", c_int, [c_void_p, c_int, c_double, c_double, c_int, c_double]),
-            ("fmi2EnterInitializationMode", c_int, [c_void_p]),
-            ("fmi2ExitInitializationMode", c_int, [c_void_p]),
-            ("fmi2SetReal", c_int, [c_void_p, c_void_p, c_size_t, c_void_p]),
-            ("fmi2GetReal", c_int, [c_void_p, c_void_p, c_size_t, c_void_p]),
-            ("fmi2DoStep", c_int, [c_void_p, c_double, c_double, c_int]),
-            ("fmi2GetFMUstate", c_int, [c_void_p, c_void_p]),
-            ("fmi2FreeFMUstate", c_int, [c_void_p, c_void_p]),
-            ("fmi2SerializedFMUstateSize", c_int, [c_void_p, c_void_p, c_void_p]),
-            ("fmi2SerializeFMUstate", c_int, [c_void_p, c_void_p, c_void_p, c_size_t]),
-            ("fmi2DeSerializeFMUstate", c_int, [c_void_p, c_void_p, c_size_t, c_void_p]),
-            ("fmi2Reset", c_int, [c_void_p]),
-        ):
-            function = getattr(lib, name)
-            function.restype, function.argtypes = restype, argtypes
-        variables = md.modelVariables
-        inputs = [v.valueReference for v in variables if v.causality == "input" and v.type == "Real"]
-        outputs = [v.valueReference for v in variables if v.causality == "output" and v.type == "Real"]
-        n_in, n_out = len(inputs), len(outputs)
-        in_vr, in_values = (c_uint * n_in)(*inputs), (c_double * n_in)(*([0.1] * n_in))
-        out_vr, out_values = (c_uint * n_out)(*outputs), (c_double * n_out)()
-        bad_vr, bad_value = (c_uint * 1)(99999), (c_double * 1)(1.0)
-        messages = [0]
-
-        @_LOGGER
-        def logger(env, name, status, category, message):  # noqa: ARG001
-            messages[0] += 1
-
-        callbacks = _Callbacks(logger, None, None, None, None)
-        guid, name = md.guid.encode(), b"rss"
-        kept = [c_void_p() for _ in range(3)]
-        temporary, restored, size = c_void_p(), c_void_p(), c_size_t()
-        buffer = (c_char * 65536)()
-
-        def cycle() -> None:
-            c = lib.fmi2Instantiate(name, 1, guid, b"", byref(callbacks), 0, 0)
-            assert c, "fmi2Instantiate failed"
-            lib.fmi2SetupExperiment(c, 0, 0.0, 0.0, 0, 0.0)
-            lib.fmi2EnterInitializationMode(c)
-            lib.fmi2ExitInitializationMode(c)
-            lib.fmi2SetReal(c, in_vr, n_in, in_values)
-            lib.fmi2DoStep(c, 0.0, 0.5, 1)
-            lib.fmi2DoStep(c, 0.5, 0.5, 1)
-            lib.fmi2GetReal(c, out_vr, n_out, out_values)
-            temporary.value = restored.value = None
-            for state in kept:  # left to fmi2FreeInstance
-                state.value = None
-                lib.fmi2GetFMUstate(c, byref(state))
-            lib.fmi2GetFMUstate(c, byref(temporary))
-            lib.fmi2SerializedFMUstateSize(c, temporary, byref(size))
-            lib.fmi2SerializeFMUstate(c, temporary, buffer, size.value)
-            lib.fmi2DeSerializeFMUstate(c, buffer, size.value, byref(restored))
-            lib.fmi2FreeFMUstate(c, byref(temporary))
-            lib.fmi2FreeFMUstate(c, byref(restored))
-            lib.fmi2SetReal(c, bad_vr, 1, bad_value)  # an error: unknown value reference
-            lib.fmi2Reset(c)
-            lib.fmi2GetReal(c, None, 1, out_values)  # an error: NULL vr with nvr = 1
-            lib.fmi2FreeInstance(c)
-
-        for _ in range(warmup):
-            cycle()
-        before = rss_kib()
-        for _ in range(cycles):
-            cycle()
-        return rss_kib() - before, messages[0]
-    finally:
-        shutil.rmtree(work, ignore_errors=True)
-
-
-_LOGGER3 = CFUNCTYPE(None, c_void_p, c_int, c_char_p, c_char_p)
-
-
-def instantiate_free_cycles3(fmu_path: Path, cycles: int, warmup: int = 500) -> tuple[int, int]:
-    """:func:`instantiate_free_cycles` for an FMI 3.0 FMU (the same cycle through the fmi3 functions)."""
-    from ctypes import c_bool
-
-    from fmpy import read_model_description
-
-    md = read_model_description(str(fmu_path))
-    work = Path(tempfile.mkdtemp(prefix="fuzz-rss3-"))
-    try:
-        with zipfile.ZipFile(fmu_path) as archive:
-            archive.extractall(work)
-        import fmpy
-
-        library = work / "binaries" / fmpy.platform_tuple / (md.coSimulation.modelIdentifier + fmpy.sharedLibraryExtension)
-        lib = ctypes.CDLL(str(library))
-        for name, restype, argtypes in (
-            ("fmi3InstantiateCoSimulation", c_void_p, [c_char_p, c_char_p, c_char_p, c_bool, c_bool, c_bool, c_bool,
-                                                       c_void_p, c_size_t, c_void_p, _LOGGER3, c_void_p]),
-            ("fmi3FreeInstance", None, [c_void_p]),
-            ("fmi3EnterInitializationMode", c_int, [c_void_p, c_bool, c_double, c_double, c_bool, c_double]),
-            ("fmi3ExitInitializationMode", c_int, [c_void_p]),
-            ("fmi3SetFloat64", c_int, [c_void_p, c_void_p, c_size_t, c_void_p, c_size_t]),
-            ("fmi3GetFloat64", c_int, [c_void_p, c_void_p, c_size_t, c_void_p, c_size_t]),
-            ("fmi3DoStep", c_int, [c_void_p, c_double, c_double, c_bool, c_void_p, c_void_p, c_void_p, c_void_p]),
-            ("fmi3GetFMUState", c_int, [c_void_p, c_void_p]),
-            ("fmi3FreeFMUState", c_int, [c_void_p, c_void_p]),
-            ("fmi3SerializedFMUStateSize", c_int, [c_void_p, c_void_p, c_void_p]),
-            ("fmi3SerializeFMUState", c_int, [c_void_p, c_void_p, c_void_p, c_size_t]),
-            ("fmi3DeserializeFMUState", c_int, [c_void_p, c_void_p, c_size_t, c_void_p]),
-            ("fmi3Reset", c_int, [c_void_p]),
-        ):
-            function = getattr(lib, name)
-            function.restype, function.argtypes = restype, argtypes
-        variables = md.modelVariables
-        inputs = [v.valueReference for v in variables if v.causality == "input" and v.type == "Float64"]
-        outputs = [v.valueReference for v in variables if v.causality == "output" and v.type == "Float64"]
-        n_in, n_out = len(inputs), len(outputs)
-        in_vr, in_values = (c_uint * n_in)(*inputs), (c_double * n_in)(*([0.1] * n_in))
-        out_vr, out_values = (c_uint * n_out)(*outputs), (c_double * n_out)()
-        bad_vr, bad_value = (c_uint * 1)(99999), (c_double * 1)(1.0)
-        messages = [0]
-
-        @_LOGGER3
-        def logger(env, status, category, message):  # noqa: ARG001
-            messages[0] += 1
-
-        token, name = md.guid.encode(), b"rss"
-        kept = [c_void_p() for _ in range(3)]
-        temporary, restored, size = c_void_p(), c_void_p(), c_size_t()
-        buffer = (c_char * 65536)()
-        flags, last = [c_bool() for _ in range(3)], c_double()
-
-        def cycle() -> None:
-            c = lib.fmi3InstantiateCoSimulation(name, token, b"", False, False, False, False, None, 0, None, logger, None)
-            assert c, "fmi3InstantiateCoSimulation failed"
-            lib.fmi3EnterInitializationMode(c, False, 0.0, 0.0, False, 0.0)
-            lib.fmi3ExitInitializationMode(c)
-            lib.fmi3SetFloat64(c, in_vr, n_in, in_values, n_in)
-            lib.fmi3DoStep(c, 0.0, 0.5, True, *(byref(f) for f in flags), byref(last))
-            lib.fmi3DoStep(c, 0.5, 0.5, True, *(byref(f) for f in flags), byref(last))
-            lib.fmi3GetFloat64(c, out_vr, n_out, out_values, n_out)
-            temporary.value = restored.value = None
-            for state in kept:  # left to fmi3FreeInstance
-                state.value = None
-                lib.fmi3GetFMUState(c, byref(state))
-            lib.fmi3GetFMUState(c, byref(temporary))
-            lib.fmi3SerializedFMUStateSize(c, temporary, byref(size))
-            lib.fmi3SerializeFMUState(c, temporary, buffer, size.value)
-            lib.fmi3DeserializeFMUState(c, buffer, size.value, byref(restored))
-            lib.fmi3FreeFMUState(c, byref(temporary))
-            lib.fmi3FreeFMUState(c, byref(restored))
-            lib.fmi3SetFloat64(c, bad_vr, 1, bad_value, 1)  # an error: unknown value reference
-            lib.fmi3Reset(c)
-            lib.fmi3GetFloat64(c, None, 1, out_values, 1)  # an error: NULL valueReferences with nValueReferences = 1
-            lib.fmi3FreeInstance(c)
-
-        for _ in range(warmup):
-            cycle()
-        before = rss_kib()
-        for _ in range(cycles):
-            cycle()
-        return rss_kib() - before, messages[0]
-    finally:
-        shutil.rmtree(work, ignore_errors=True)
-
-
-# ---------------------------------------------------------------- command line
 
 
 def main(argv: list[str] | None = None) -> int:
