@@ -98,12 +98,19 @@ def q1_input_backward(b: int) -> list[Matmul]:
     return [(b, 1, CRITIC_HIDDEN, 1), (b, CRITIC_HIDDEN, CRITIC_HIDDEN, 1), (b, CRITIC_HIDDEN, CRITIC_IN, 1)]
 
 
+ACTOR_WIDTHS = (OBS_DIM, *ACTOR_HIDDEN, ACT_DIM)  # the actor's layers in to out (ACTOR_HIDDEN: its hidden widths)
+
+
 def actor_forward(b: int) -> list[Matmul]:
-    return [(b, OBS_DIM, ACTOR_HIDDEN, 1), (b, ACTOR_HIDDEN, ACT_DIM, 1)]
+    return [(b, i, o, 1) for i, o in zip(ACTOR_WIDTHS, ACTOR_WIDTHS[1:])]
 
 
 def actor_backward(b: int) -> list[Matmul]:
-    return [(ACT_DIM, b, ACTOR_HIDDEN, 1), (b, ACT_DIM, ACTOR_HIDDEN, 1), (ACTOR_HIDDEN, b, OBS_DIM, 1)]
+    """Each layer's weight gradient, from the output down, and the gradient into each hidden layer below it."""
+    pairs = list(zip(ACTOR_WIDTHS, ACTOR_WIDTHS[1:]))[::-1]
+    weights = [(o, b, i, 1) for i, o in pairs]
+    inputs = [(b, o, i, 1) for i, o in pairs[:-1]]  # the input layer's own input needs no gradient
+    return [m for pair in zip(weights, inputs + [None]) for m in pair if m is not None]
 
 
 def update_matmuls(algo: str, b: int, actor_delay: int) -> list[Matmul]:

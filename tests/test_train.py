@@ -168,6 +168,17 @@ def test_learner_benchmark_extends_a_run_too_short_to_measure():
     assert bench.measured(table, 0, resumed=set()) == (80, 8.5)
 
 
+def test_learner_benchmark_counts_the_multiply_adds_of_an_update():
+    """The bench's arithmetic of one update (its MMAC and matmul-limit columns) from the networks' widths:
+    TD3 at batch 256 with the paper's 1 x 30 actor is 25.4 million multiply-adds (docs/benchmarks.md), and
+    the actor's products follow its hidden widths (ACTOR_HIDDEN became a tuple; the bench had kept an int)."""
+    bench = load_learner_benchmark()
+    assert bench.ACTOR_WIDTHS == (9, 30, 2)
+    assert round(bench.multiply_adds(bench.update_matmuls("td3", 256, 2)) / 1e6, 1) == 25.4
+    assert bench.actor_forward(4) == [(4, 9, 30, 1), (4, 30, 2, 1)]
+    assert bench.actor_backward(4) == [(2, 4, 30, 1), (4, 2, 30, 1), (30, 4, 9, 1)]
+
+
 def test_learner_benchmark_times_the_training_env_step_alone():
     """The SGAC ceiling's environment share: a real step of the training env, resetting across episode ends."""
     bench = load_learner_benchmark()
