@@ -44,7 +44,7 @@ def generated_harbor(vertices: int, diameter: float) -> dict:
                       {"name": "star", "kind": "breakwater", "polygon": star.round(6).tolist()}],
         "redundancy_distance": 0.5,
         "berth": {"target": {"X": -19.0, "Y": 0.0, "psi_deg": 180.0},
-                  "zone": {"center": [-18.0, 0.0], "length": 1.0, "width": 0.5, "angle_deg": 0.0}},
+                  "zone": {"center": [-19.0, 0.0], "length": 1.0, "width": 0.5, "angle_deg": 0.0}},
         "starts": {"1": {"X": 0.0, "Y": 0.1 * diameter, "psi_deg": 270.0}},
     }
 
