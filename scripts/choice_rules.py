@@ -3,6 +3,7 @@ they are, and print the tally behind each decision (docs/training.md, "MPBE's op
 
     python scripts/choice_rules.py faster [--tuning DIR] [--experts DIR]   # the new default MPBE variant
     python scripts/choice_rules.py width [--tests DIR]                    # whether the 2 x 256 actor is taken
+    python scripts/choice_rules.py dagger --dagger DIR [--tests DIR]      # whether the DAgger phase is taken
 
 ``faster``: the rule of examples/sweeps/faster-experts.toml, for it and faster-tuning.toml together. Among
 the variants that learn their model and need no extra, the default becomes the one with the most
@@ -13,6 +14,12 @@ NMPC expert gets its own report row if it has at least 5 more successful final t
 
 ``width``: the rule of examples/sweeps/harbour-width.toml: the wider actor is taken if its failures pooled
 over the held-out poses of seeds 10-13 are at most half of nmpc-cap10's and it is not worse on 3 of the 4.
+
+``dagger``: the rule of docs/harbour-wide.md ("A DAgger phase after SGAC"), written down before it ran: the
+protocol's held-out tests (``experiments/harbour_dagger_probe.py RUN --from-episode 700 ... --json``, one
+``nmpc-cap10-seed<N>.json`` per seed in ``--dagger``) against the same runs' own 1000-episode actors
+(``nmpc-cap10-seed<N>.json`` in ``--tests``): taken on the width rule's terms, pooled failures at most half
+and not worse on 3 of the 4 seeds.
 
 Either rule decides only on every run of its protocol: with runs missing it prints the tally so far,
 says that nothing is decided, and exits 1.
@@ -164,6 +171,32 @@ def width(tests: Path) -> int:
     return 0
 
 
+def dagger_failures(path: Path) -> int:
+    """The failures of a DAgger protocol's held-out test (the probe's JSON: its ``final`` pose test)."""
+    from fmu.files import read_json
+
+    data = read_json(path, "DAgger test")
+    final = data.get("final") if isinstance(data, dict) else None
+    if not isinstance(final, dict) or "poses" not in final or "success_rate" not in final:
+        raise UserError(f"{path}: no held-out test after the last iteration (\"final\")")
+    return int(final["poses"]) - round(float(final["success_rate"]) * int(final["poses"]))
+
+
+def dagger(runs: Path, tests: Path) -> int:
+    after = {s: dagger_failures(p) for s in WIDTH_SEEDS if (p := runs / f"{BASE}-seed{s}.json").is_file()}
+    base = {s: failures(p) for s in WIDTH_SEEDS if (p := tests / f"{BASE}-seed{s}.json").is_file()}
+    print("| seed | nmpc-cap10 failures (1000 SGAC episodes) | after 700 SGAC + 300 DAgger episodes |")
+    print("|---|---|---|")
+    for s in WIDTH_SEEDS:
+        print(f"| {s} | {base.get(s, '-')} | {after.get(s, '-')} |")
+    if len(after) < len(WIDTH_SEEDS) or len(base) < len(WIDTH_SEEDS):
+        print(f"\nnothing decided: {len(after)} of {len(WIDTH_SEEDS)} seeds through the DAgger protocol")
+        return 1
+    taken, reason = width_taken(after, base)
+    print(f"\nthe DAgger phase is {'taken' if taken else 'not taken'}: {reason}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="rule", required=True)
@@ -173,8 +206,13 @@ def main(argv: list[str] | None = None) -> int:
                    help="faster-experts' runs")
     w = sub.add_parser("width", help="the 2 x 256 actor (harbour-width.toml)")
     w.add_argument("--tests", type=Path, default=ROOT / "docs/results/harbour/tests", help="the pose tests' JSONs")
+    d = sub.add_parser("dagger", help="the DAgger phase (docs/harbour-wide.md)")
+    d.add_argument("--dagger", type=Path, required=True, help="the protocol's JSONs, nmpc-cap10-seed<N>.json")
+    d.add_argument("--tests", type=Path, default=ROOT / "docs/results/harbour/tests", help="the runs' own pose tests")
     args = parser.parse_args(argv)
     try:
+        if args.rule == "dagger":
+            return dagger(args.dagger, args.tests)
         return faster(args.tuning, args.experts) if args.rule == "faster" else width(args.tests)
     except UserError as exc:
         print(f"choice_rules: error: {exc}", file=sys.stderr)

@@ -75,6 +75,31 @@ def test_width_cli_decides_only_on_all_four_seeds(tmp_path, capsys):
     assert "is taken: pooled failures 26 against 52" in capsys.readouterr().out
 
 
+def test_dagger_cli_reads_the_protocols_final_tests_against_the_shipped_ones(tmp_path, capsys):
+    """The DAgger rule: the probe's JSONs (their "final" held-out test) against the runs' own shipped tests
+    (the nmpc-cap10 seeds 10-13 failed from 14, 9, 23 and 6 of 200 poses); a JSON without "final" is one line."""
+    shipped = ROOT / "docs" / "results" / "harbour" / "tests"
+    assert {s: rules.failures(shipped / f"nmpc-cap10-seed{s}.json") for s in rules.WIDTH_SEEDS} == {10: 14, 11: 9, 12: 23, 13: 6}
+
+    def write(seed: int, failed: int | None) -> None:
+        final = {} if failed is None else {"final": {"poses": 200, "success_rate": (200 - failed) / 200}}
+        (tmp_path / f"nmpc-cap10-seed{seed}.json").write_text(json.dumps({"tests": [], **final}))
+
+    for seed, failed in {10: 2, 11: 3, 12: 12}.items():
+        write(seed, failed)
+    assert rules.main(["dagger", "--dagger", str(tmp_path)]) == 1
+    assert "nothing decided: 3 of 4" in capsys.readouterr().out
+    write(13, 9)  # 26 pooled, but worse than 6 on seed 13: still better on 3 of 4
+    assert rules.main(["dagger", "--dagger", str(tmp_path)]) == 0
+    assert "the DAgger phase is taken: pooled failures 26 against 52" in capsys.readouterr().out
+    write(13, 10)  # 27 pooled: more than half
+    assert rules.main(["dagger", "--dagger", str(tmp_path)]) == 0
+    assert "is not taken" in capsys.readouterr().out
+    write(13, None)
+    assert rules.main(["dagger", "--dagger", str(tmp_path)]) == 2
+    assert "no held-out test after the last iteration" in capsys.readouterr().err
+
+
 def test_faster_reads_the_shipped_runs_final_tests():
     """The tally of the shipped faster-tuning runs is a count of their final_test.json files."""
     runs = ROOT / "docs" / "results" / "faster" / "runs"
