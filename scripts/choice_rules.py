@@ -156,19 +156,25 @@ def width_taken(wide: dict[int, int], base: dict[int, int]) -> tuple[bool, str]:
                    f"not worse on {not_worse} of {len(base)} seeds (3 needed)")
 
 
+def failures_rule(columns: tuple[str, str], lever: str, after: dict[int, int], base: dict[int, int]) -> int:
+    """The table of failures per seed (``columns``: the baseline's, the lever's) and the rule's verdict on the
+    ``lever`` once every seed of both is in (:func:`width_taken`); exit 1 while some are missing."""
+    print(f"| seed | {columns[0]} | {columns[1]} |")
+    print("|---|---|---|")
+    for s in WIDTH_SEEDS:
+        print(f"| {s} | {base.get(s, '-')} | {after.get(s, '-')} |")
+    if len(after) < len(WIDTH_SEEDS) or len(base) < len(WIDTH_SEEDS):
+        print(f"\nnothing decided: {len(after)} of {len(WIDTH_SEEDS)} seeds of {lever} tested")
+        return 1
+    taken, reason = width_taken(after, base)
+    print(f"\n{lever} is {'taken' if taken else 'not taken'}: {reason}")
+    return 0
+
+
 def width(tests: Path) -> int:
     wide = {s: failures(p) for s in WIDTH_SEEDS if (p := tests / f"{WIDE}-seed{s}.json").is_file()}
     base = {s: failures(p) for s in WIDTH_SEEDS if (p := tests / f"{BASE}-seed{s}.json").is_file()}
-    print("| seed | nmpc-cap10 failures | 2 x 256 failures |")
-    print("|---|---|---|")
-    for s in WIDTH_SEEDS:
-        print(f"| {s} | {base.get(s, '-')} | {wide.get(s, '-')} |")
-    if len(wide) < len(WIDTH_SEEDS) or len(base) < len(WIDTH_SEEDS):
-        print(f"\nnothing decided: {len(wide)} of {len(WIDTH_SEEDS)} seeds of the 2 x 256 actor tested")
-        return 1
-    taken, reason = width_taken(wide, base)
-    print(f"\nthe 2 x 256 actor is {'taken' if taken else 'not taken'}: {reason}")
-    return 0
+    return failures_rule(("nmpc-cap10 failures", "2 x 256 failures"), "the 2 x 256 actor", wide, base)
 
 
 def dagger_failures(path: Path) -> int:
@@ -185,16 +191,8 @@ def dagger_failures(path: Path) -> int:
 def dagger(runs: Path, tests: Path) -> int:
     after = {s: dagger_failures(p) for s in WIDTH_SEEDS if (p := runs / f"{BASE}-seed{s}.json").is_file()}
     base = {s: failures(p) for s in WIDTH_SEEDS if (p := tests / f"{BASE}-seed{s}.json").is_file()}
-    print("| seed | nmpc-cap10 failures (1000 SGAC episodes) | after 700 SGAC + 300 DAgger episodes |")
-    print("|---|---|---|")
-    for s in WIDTH_SEEDS:
-        print(f"| {s} | {base.get(s, '-')} | {after.get(s, '-')} |")
-    if len(after) < len(WIDTH_SEEDS) or len(base) < len(WIDTH_SEEDS):
-        print(f"\nnothing decided: {len(after)} of {len(WIDTH_SEEDS)} seeds through the DAgger protocol")
-        return 1
-    taken, reason = width_taken(after, base)
-    print(f"\nthe DAgger phase is {'taken' if taken else 'not taken'}: {reason}")
-    return 0
+    return failures_rule(("nmpc-cap10 failures (1000 SGAC episodes)", "after 700 SGAC + 300 DAgger episodes"),
+                         "the DAgger phase", after, base)
 
 
 def main(argv: list[str] | None = None) -> int:
