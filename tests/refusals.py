@@ -34,20 +34,27 @@ def fetch_when_served(url: str, seconds: float = 10.0) -> str:
             time.sleep(0.1)
 
 
-def serve_on_a_free_port(args: Sequence[str], attempts: int = 5, **popen) -> tuple[subprocess.Popen, int, str]:
-    """``berth view ... --serve`` (``args`` before ``--port``) on a port the system had free, and the URL it
-    printed once bound. A port is only free when it is probed: another test process may take it before the
-    server binds it, so a server that exits without a URL is started again on another port."""
+def free_port() -> int:
+    """A port of 127.0.0.1 that was free when probed (the system's choice for port 0)."""
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+def serve_on_a_free_port(args: Sequence[str], attempts: int = 5, command: Sequence[str] = (), **popen,
+                         ) -> tuple[subprocess.Popen, int, str]:
+    """``berth view ... --serve`` (``args`` before ``--port``; ``command``: the berth to run, by default
+    ``python -m rlfd.cli``) on a port the system had free, and the URL it printed once bound. A port is only
+    free when it is probed: another test process may take it before the server binds it, so a server that
+    exits without a URL is started again on another port."""
+    err = ""
     for _ in range(attempts):
-        with socket.socket() as probe:
-            probe.bind(("127.0.0.1", 0))
-            port = probe.getsockname()[1]
-        proc = subprocess.Popen([sys.executable, "-m", "rlfd.cli", *args, "--port", str(port)],
+        port = free_port()
+        proc = subprocess.Popen([*(command or (sys.executable, "-m", "rlfd.cli")), *args, "--port", str(port)],
                                 stdout=subprocess.PIPE, text=True, **popen)
         assert proc.stdout is not None
         url = proc.stdout.readline().strip()
         if url:
             return proc, port, url
-        proc.wait(timeout=10)
-        proc.communicate(timeout=10)
-    raise AssertionError(f"berth view --serve printed no URL in {attempts} attempts")
+        err = proc.communicate(timeout=10)[1] or ""  # it exited: its stderr, when piped, says why
+    raise AssertionError(f"berth view --serve printed no URL in {attempts} attempts: {err}")

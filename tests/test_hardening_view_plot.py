@@ -20,7 +20,7 @@ from pathlib import Path
 
 import pytest
 
-from refusals import assert_one_line
+from refusals import assert_one_line, free_port, serve_on_a_free_port
 
 from rlfd.cli import main
 from test_bad_input import _snapshot
@@ -46,12 +46,6 @@ def _refused(argv: list[str], folder: Path, capsys: pytest.CaptureFixture[str], 
 
 
 # ---- berth view --serve: one address only ----------------------------------------------------------
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
 
 def _socket_inodes(pid: int) -> set[str]:
     inodes = set()
@@ -90,8 +84,6 @@ def listening(pid: int) -> list[str]:
 
 
 def test_serve_listens_on_the_given_address_only(traj_file: Path) -> None:
-    from refusals import serve_on_a_free_port
-
     proc, port, url = serve_on_a_free_port(["view", str(traj_file), "--serve", "--host", "127.0.0.1"], stderr=subprocess.PIPE)
     try:
         assert url == f"http://127.0.0.1:{port}/static/", url  # printed once the server is bound
@@ -134,7 +126,7 @@ def test_serve_refuses_an_address_or_speed_it_cannot_use(flags: list[str], says:
     if "203.0.113.7" in flags and _is_local("203.0.113.7"):
         pytest.skip("203.0.113.7 (TEST-NET-3) is an address of this machine")
     if not any(f.startswith("--port") for f in flags):
-        flags = [*flags, "--port", str(_free_port())]
+        flags = [*flags, "--port", str(free_port())]
     done = _berth(["view", str(traj_file), "--serve", *flags])
     lines = done.stderr.strip().splitlines()
     assert done.returncode == 2, done.stderr

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from refusals import fetch_when_served
+from refusals import fetch_when_served, serve_on_a_free_port
 
 from fmu.trajectory import read_trajectory, write_trajectory
 from rlfd.cli import main
@@ -231,7 +231,6 @@ def test_live_and_offline_pages_are_one_page(tmp_path):
 
 def test_the_server_says_nothing_per_connection_or_request(tmp_path):
     import subprocess
-    import sys
     import time
     import urllib.error
     import urllib.request
@@ -240,15 +239,8 @@ def test_the_server_says_nothing_per_connection_or_request(tmp_path):
     from tornado.websocket import websocket_connect
 
     still, current = weather_pair(tmp_path)
-    import socket
-
-    with socket.socket() as probe:
-        probe.bind(("127.0.0.1", 0))
-        port = probe.getsockname()[1]
-    proc = subprocess.Popen([sys.executable, "-m", "rlfd.cli", "view", str(still), str(current), "--serve", "--port", str(port)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc, port, url = serve_on_a_free_port(["view", str(still), str(current), "--serve"], stderr=subprocess.PIPE)
     try:
-        url = proc.stdout.readline().strip()
         assert url == f"http://127.0.0.1:{port}/static/"
         page = fetch_when_served(url)
         assert 'id="berth-legend"' in page and '"live": true' in page and "ended: contact at t = 28.0 s" in page

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from refusals import fetch_when_served
+from refusals import fetch_when_served, serve_on_a_free_port
 import umsgpack
 
 from fmu.trajectory import read_trajectory
@@ -202,12 +202,6 @@ def test_bad_inputs_are_one_line_errors(traj_dir, tmp_path, capsys):
     assert not (tmp_path / "x.html").exists()
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def test_serve_on_a_busy_port_is_a_one_line_error(traj_dir, capsys):
     with socket.socket() as blocker:
         blocker.bind(("127.0.0.1", 0))
@@ -219,14 +213,10 @@ def test_serve_on_a_busy_port_is_a_one_line_error(traj_dir, capsys):
 
 
 def test_serve_prints_the_url_and_serves_the_viewer(traj_dir):
-    port = _free_port()
-    berth = Path(sys.executable).with_name("berth")
-    proc = subprocess.Popen(
-        [str(berth), "view", str(traj_dir / "case1.csv"), "--serve", "--port", str(port)],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )
+    berth = Path(sys.executable).with_name("berth")  # the console script itself
+    proc, port, url = serve_on_a_free_port(["view", str(traj_dir / "case1.csv"), "--serve"], command=[str(berth)],
+                                           stderr=subprocess.PIPE)
     try:
-        url = proc.stdout.readline().strip()
         assert url == f"http://127.0.0.1:{port}/static/"
         body = fetch_when_served(url)
         assert "MeshCat.Viewer" in body and "viewer.connect" in body
