@@ -107,10 +107,13 @@ def actor_forward(b: int) -> list[Matmul]:
 
 def actor_backward(b: int) -> list[Matmul]:
     """Each layer's weight gradient, from the output down, and the gradient into each hidden layer below it."""
-    pairs = list(zip(ACTOR_WIDTHS, ACTOR_WIDTHS[1:]))[::-1]
-    weights = [(o, b, i, 1) for i, o in pairs]
-    inputs = [(b, o, i, 1) for i, o in pairs[:-1]]  # the input layer's own input needs no gradient
-    return [m for pair in zip(weights, inputs + [None]) for m in pair if m is not None]
+    layers = list(zip(ACTOR_WIDTHS, ACTOR_WIDTHS[1:]))[::-1]  # (in, out), the output layer first
+    products = []
+    for n, (i, o) in enumerate(layers):
+        products.append((o, b, i, 1))  # the layer's weight gradient
+        if n < len(layers) - 1:  # the gradient into its input; the actor's own input needs none
+            products.append((b, o, i, 1))
+    return products
 
 
 def update_matmuls(algo: str, b: int, actor_delay: int) -> list[Matmul]:

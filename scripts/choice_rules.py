@@ -140,11 +140,15 @@ def faster(tuning: Path, experts: Path) -> int:
     return 0
 
 
+def failed_poses(test: dict) -> int:
+    """The poses a held-out test (``poses``, ``success_rate``) did not succeed from."""
+    return int(test["poses"]) - round(float(test["success_rate"]) * int(test["poses"]))
+
+
 def failures(path: Path) -> int:
     from fmu.files import read_json
 
-    data = read_json(path, "pose test")  # a damaged file is one UserError line, not a traceback
-    return int(data["poses"]) - round(float(data["success_rate"]) * int(data["poses"]))
+    return failed_poses(read_json(path, "pose test"))  # a damaged file is one UserError line, not a traceback
 
 
 def width_taken(wide: dict[int, int], base: dict[int, int]) -> tuple[bool, str]:
@@ -185,7 +189,7 @@ def dagger_failures(path: Path) -> int:
     final = data.get("final") if isinstance(data, dict) else None
     if not isinstance(final, dict) or "poses" not in final or "success_rate" not in final:
         raise UserError(f"{path}: no held-out test after the last iteration (\"final\")")
-    return int(final["poses"]) - round(float(final["success_rate"]) * int(final["poses"]))
+    return failed_poses(final)
 
 
 def dagger(runs: Path, tests: Path) -> int:
@@ -209,9 +213,9 @@ def main(argv: list[str] | None = None) -> int:
     d.add_argument("--tests", type=Path, default=ROOT / "docs/results/harbour/tests", help="the runs' own pose tests")
     args = parser.parse_args(argv)
     try:
-        if args.rule == "dagger":
-            return dagger(args.dagger, args.tests)
-        return faster(args.tuning, args.experts) if args.rule == "faster" else width(args.tests)
+        rule = {"faster": lambda: faster(args.tuning, args.experts), "width": lambda: width(args.tests),
+                "dagger": lambda: dagger(args.dagger, args.tests)}[args.rule]
+        return rule()
     except UserError as exc:
         print(f"choice_rules: error: {exc}", file=sys.stderr)
         return 2
