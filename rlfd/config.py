@@ -325,6 +325,12 @@ class SGACConfig(MPBEConfig):
     lambda_mode: str = _hp("dual", "dual ascent (paper) or fixed lambda normalised by |Q| (TD3+BC)", choices=LAMBDA_MODES)
     bc_alpha: float = _hp(2.5, "fixed mode: actor loss = -alpha Q/mean|Q| + D")
     q_filter: bool = _hp(False, "imitate only where Q1(s, a_E) > Q1(s, mu(s))")
+    dagger_after: int = _hp(0, "a DAgger phase after this many episodes: the deterministic actor acts, the expert labels "
+                            "every visited state, the actor is fitted to all labels so far (docs/training.md, \"A DAgger "
+                            "phase\"); 0: none, SGAC to the end")
+    dagger_episodes: int = _hp(20, "DAgger: episodes of one iteration (labels gathered before each fit)")
+    dagger_steps: int = _hp(1500, "DAgger: Adam steps of each fit, minibatches of batch_size")
+    dagger_lr: float = _hp(1e-4, "DAgger: the fit's learning rate")
     ALGO: ClassVar[str] = "sgac"
 
     def checks(self) -> list[tuple[bool, str, str]]:
@@ -334,6 +340,10 @@ class SGACConfig(MPBEConfig):
             (self.zeta >= 0, "zeta", "must be >= 0"),
             (self.lambda_max >= 0, "lambda_max", "must be >= 0 (0: unbounded, the paper)"),
             (self.lambda_max == 0 or self.lambda_init <= self.lambda_max, "lambda_init", "must be <= lambda_max"),
+            (self.dagger_after >= 0, "dagger_after", "must be >= 0 (0: no DAgger phase)"),
+            (self.dagger_episodes >= 1, "dagger_episodes", "must be >= 1"),
+            (self.dagger_steps >= 1, "dagger_steps", "must be >= 1"),
+            (self.dagger_lr > 0, "dagger_lr", "must be > 0"),
         ]
 
 

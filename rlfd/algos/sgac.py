@@ -1,5 +1,6 @@
 """SGAC (section 4, Algorithm 3): the agent acts, MPBE labels every visited state, the actor ascends Q
-under a dual-weighted KL to the expert (eq. 33-37); the critics are TD3's (eq. 38-40)."""
+under a dual-weighted KL to the expert (eq. 33-37); the critics are TD3's (eq. 38-40). With ``dagger_after``
+a DAgger phase follows that many episodes (``rlfd.algos.dagger``)."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ import torch
 from torch import nn
 
 from rlfd.algos.base import Decision, Learner, q_loss
+from rlfd.algos.dagger import DAGGER, DaggerPhase
 from rlfd.networks.nets import actor_forward, actor_grads, mean_grad, q1_action_grad
 
 
@@ -18,10 +20,49 @@ class SGAC(Learner):
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)
         self.imitation_weight = self.cfg.lambda_init
+        cfg = self.cfg
+        self.dagger = (DaggerPhase(cfg.dagger_after, cfg.dagger_episodes, cfg.dagger_steps, cfg.dagger_lr, cfg.batch_size,
+                                   cfg.seed) if cfg.dagger_after else None)
+        self.episodes_done = 0  # counted for the DAgger phase (in the checkpoint only with one)
+
+    def in_dagger(self) -> bool:
+        return self.dagger is not None and self.dagger.active(self.episodes_done)
 
     def behaviour(self, k, obs, state, prev_action, rng, warmup) -> Decision:
         label = self.expert(state, prev_action, obs)  # Algorithm 3 step 4: a^E as a label
+        if self.in_dagger():  # DAgger: the deterministic actor acts, its state's label is kept
+            return Decision(self.policy(obs), label, DAGGER)
         return Decision(self.explore(obs, rng, warmup), label)  # step 5: the agent acts, mu(s) + Z
+
+    def store(self, d: Decision, obs, next_obs, reward, terminated, state, prev_action, next_state) -> None:
+        if d.buffer == DAGGER:
+            assert self.dagger is not None and d.label is not None
+            self.dagger.add(obs, d.label)
+            return
+        super().store(d, obs, next_obs, reward, terminated, state, prev_action, next_state)
+
+    def end_episode(self) -> None:
+        if not self.in_dagger():
+            super().end_episode()
+            self.episodes_done += 1
+            return
+        assert self.dagger is not None and self.mpbe is not None
+        self.mpbe.reset_plan()  # the critics, targets and f_hat stay as SGAC left them
+        self.episodes_done += 1
+        if self.dagger.fit_due(self.episodes_done):
+            self.dagger.fit(self.actor)
+
+    def state_dict(self) -> dict:
+        state = super().state_dict()
+        if self.dagger is not None:
+            state["dagger"] = {**self.dagger.state_dict(), "episodes_done": self.episodes_done}
+        return state
+
+    def load_state_dict(self, state: dict) -> None:
+        super().load_state_dict(state)
+        if self.dagger is not None:
+            self.dagger.load_state_dict(state["dagger"])
+            self.episodes_done = int(state["dagger"]["episodes_done"])
 
     def kl(self, mu: torch.Tensor, a_expert: torch.Tensor) -> torch.Tensor:
         """D = ||mu(s) - a^E||^2 / (2 sigma^2): eq. (24) for equal covariances, per sample."""
@@ -50,6 +91,8 @@ class SGAC(Learner):
         self.actor_opt.step_grads(actor_grads(self.actor, obs, hidden, mu, g_mu))
 
     def update(self) -> None:
+        if self.in_dagger():  # the phase fits the actor at the end of its iterations (end_episode)
+            return
         cfg = self.cfg
         b = self.buffers["main"].sample()
         y = self.smoothed_target(b.rew, b.next_obs, b.terminated)  # eq. (39)
