@@ -430,3 +430,64 @@ def test_the_sweep_files_still_describe_their_shipped_runs(page: str) -> None:
     conflicts = [c for run in load_sweep(ROOT / sweep_file).runs
                  if (c := config_conflict(runs / run.run_dir, run)) is not None]
     assert not conflicts, conflicts[:3]
+
+
+# ---- docs/results/notes.md: the report of the defaults chosen on the tuning seeds (variant faster) ----------
+
+def faster_counts(case: int) -> tuple[int, int, int, int]:
+    """The shipped faster runs of ``case``: (runs, final tests that succeed, tests of episode 300 that do, of 150)."""
+    import csv
+    import json
+
+    runs = sorted((ROOT / "docs" / "results" / "grid" / "faster").glob(f"sgac_case{case}_seed*_ep700"))
+    final = at_300 = at_150 = 0
+    for run in runs:
+        final += json.loads((run / "final_test.json").read_text())["actor"]["success_rate"] >= 0.5
+        with (run / "evaluations.csv").open(newline="") as handle:
+            tests = {int(r["episode"]): float(r["success"]) >= 0.5 for r in csv.DictReader(handle)}
+        at_300 += tests[300]
+        at_150 += tests[150]
+    return len(runs), final, at_300, at_150
+
+
+@pytest.mark.parametrize("case", [1, 2, 3])
+def test_the_faster_report_sentences_are_the_shipped_runs(case: int) -> None:
+    runs, final, at_300, at_150 = faster_counts(case)
+    text = " ".join((ROOT / "docs" / "results" / "notes.md").read_text().split())
+    assert (f"Case {case}: the final test at episode 700 succeeds in {final}/{runs}, the test of episode 300 in "
+            f"{at_300}/{runs} and that of episode 150 in {at_150}/{runs}") in text
+
+
+def test_the_readme_gives_the_faster_report_as_shipped() -> None:
+    counts = [faster_counts(case) for case in (1, 2, 3)]
+    readme = " ".join((ROOT / "README.md").read_text().split())
+    finals, at_300 = (", ".join(f"{c[i]}/{c[0]}" for c in counts[:2]) + f" and {counts[2][i]}/{counts[2][0]}" for i in (1, 2))
+    assert f"succeeds in its final test in {finals} seeds, and at the test of episode 300 in {at_300}" in readme
+
+
+def test_the_idle_time_to_a_controller_sentences_are_the_shipped_timings() -> None:
+    """docs/results/notes.md, "Time to a controller, alone": the medians (the mean of each case's two middle runs)
+    and the step rates are those of docs/results/timing/'s JSONs over the shipped runs' metrics.csv."""
+    import csv
+    import json
+    import statistics
+
+    def timings(row: str, case: int) -> list[dict]:
+        return [json.loads(f.read_text())["results"][0] for f in sorted((ROOT / "docs/results/timing").glob(f"{row}-sgac_case{case}_*.json"))]
+
+    medians, rates = {}, {}
+    for row in ("faster", "paper"):
+        for case in (1, 2, 3):
+            runs = timings(row, case)
+            assert len(runs) == 2 and all(r["same_metrics"] for r in runs)
+            medians[row, case] = f"{statistics.mean(r['alone_s'] for r in runs):.0f} s"
+            for r in runs:
+                with (ROOT / r["run"] / "metrics.csv").open(newline="") as handle:
+                    steps = int(list(csv.DictReader(handle))[r["holds_from_episode"] - 1]["steps"])
+                rates.setdefault(row, []).append(steps / r["alone_s"])
+    text = " ".join((ROOT / "docs" / "results" / "notes.md").read_text().split())
+    for case in (1, 2, 3):
+        assert f"case {case} {medians['faster', case]} with CEM against {medians['paper', case]}" in text or \
+            f"case {case} {medians['faster', case]} against {medians['paper', case]}" in text
+    low, high = (f"{min(rates[r]):.0f}-{max(rates[r]):.0f}" for r in ("faster", "paper"))
+    assert f"it ran {low} environment steps a second, random shooting {high}" in text
