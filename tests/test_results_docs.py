@@ -434,12 +434,13 @@ def test_the_sweep_files_still_describe_their_shipped_runs(page: str) -> None:
 
 # ---- docs/results/notes.md: the report of the defaults chosen on the tuning seeds (variant faster) ----------
 
-def faster_counts(case: int) -> tuple[int, int, int, int]:
-    """The shipped faster runs of ``case``: (runs, final tests that succeed, tests of episode 300 that do, of 150)."""
+def faster_counts(case: int, row: str = "faster") -> tuple[int, int, int, int]:
+    """The shipped SGAC runs of ``case`` in the grid's ``row`` (faster: CEM; paper: the paper's random shooting):
+    (runs, final tests that succeed, tests of episode 300 that do, of 150)."""
     import csv
     import json
 
-    runs = sorted((ROOT / "docs" / "results" / "grid" / "faster").glob(f"sgac_case{case}_seed*_ep700"))
+    runs = sorted((ROOT / "docs" / "results" / "grid" / row).glob(f"sgac_case{case}_seed*_ep700"))
     final = at_300 = at_150 = 0
     for run in runs:
         final += json.loads((run / "final_test.json").read_text())["actor"]["success_rate"] >= 0.5
@@ -491,3 +492,11 @@ def test_the_idle_time_to_a_controller_sentences_are_the_shipped_timings() -> No
             f"case {case} {medians['faster', case]} against {medians['paper', case]}" in text
     low, high = (f"{min(rates[r]):.0f}-{max(rates[r]):.0f}" for r in ("faster", "paper"))
     assert f"it ran {low} environment steps a second, random shooting {high}" in text
+
+
+def test_the_hyperparameter_page_gives_the_faster_report_as_shipped() -> None:
+    counts = [faster_counts(case) for case in (1, 2, 3)]
+    text = " ".join((ROOT / "docs" / "hyperparameters.md").read_text().split())
+    paper = sum(faster_counts(case, "paper")[2] for case in (1, 2, 3))
+    assert (f"final tests {sum(c[1] for c in counts)} of 30, tests of episode 300 {sum(c[2] for c in counts)} of 30 "
+            f"against {paper} for the paper's random shooting") in text
