@@ -342,6 +342,9 @@ class SGACConfig(MPBEConfig):
             (self.lambda_max == 0 or self.lambda_init <= self.lambda_max, "lambda_init", "must be <= lambda_max"),
             (self.dagger_after >= 0, "dagger_after", "must be >= 0 (0: no DAgger phase)"),
             (self.dagger_episodes >= 1, "dagger_episodes", "must be >= 1"),
+            (not 0 < self.dagger_after < self.episodes or (self.episodes - self.dagger_after) % max(self.dagger_episodes, 1) == 0,
+             "dagger_episodes", f"must divide the DAgger phase's {self.episodes - self.dagger_after} episodes (episodes - "
+             "dagger_after): the labels of a last, shorter iteration would never be fitted"),
             (self.dagger_steps >= 1, "dagger_steps", "must be >= 1"),
             (self.dagger_lr > 0, "dagger_lr", "must be > 0"),
         ]
