@@ -78,7 +78,9 @@ def test_after_dagger_after_episodes_the_actor_acts_alone_only_labels_grow_and_i
 def test_the_fit_lowers_the_squared_error_on_the_labels() -> None:
     torch.manual_seed(0)
     actor = make_actor(OBS_DIM)
-    phase = DaggerPhase(after=0, episodes=1, steps=300, lr=1e-3, batch_size=64, seed=0)
+    phase = DaggerPhase(after=0, episodes=1, steps=300, lr=1e-3, batch_size=64, seed=0, obs_dim=OBS_DIM)
+    empty = phase.state_dict()  # a checkpoint before the phase: empty tables of the right widths
+    assert empty["observations"].shape == (0, OBS_DIM) and empty["labels"].shape == (0, 2)
     rng = np.random.default_rng(0)
     observations = rng.normal(size=(200, OBS_DIM)).astype(np.float32)
     labels = np.tanh(observations[:, :2] * 0.5)  # a mapping the actor can learn

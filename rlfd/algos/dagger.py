@@ -20,8 +20,9 @@ DAGGER = "dagger"  # the Decision.buffer of a DAgger step: its label goes to the
 class DaggerPhase:
     """The aggregated (observation, label) pairs of the phase, and the fit of the actor to them."""
 
-    def __init__(self, after: int, episodes: int, steps: int, lr: float, batch_size: int, seed: int) -> None:
+    def __init__(self, after: int, episodes: int, steps: int, lr: float, batch_size: int, seed: int, obs_dim: int) -> None:
         self.after, self.episodes, self.steps, self.lr, self.batch_size = after, episodes, steps, lr, batch_size
+        self.obs_dim = obs_dim
         self.observations: list[np.ndarray] = []
         self.labels: list[np.ndarray] = []
         self.generator = torch.Generator().manual_seed(seed + 20)  # the fit's minibatches
@@ -57,8 +58,7 @@ class DaggerPhase:
         return float(loss.detach())
 
     def state_dict(self) -> dict:
-        width = (lambda rows, n: np.stack(rows) if rows else np.zeros((0, n), np.float32))
-        return {"observations": torch.as_tensor(width(self.observations, 0)), "labels": torch.as_tensor(width(self.labels, 2)),
+        return {"observations": _table(self.observations, self.obs_dim), "labels": _table(self.labels, 2),
                 "generator": self.generator.get_state(), "fits": self.fits}
 
     def load_state_dict(self, state: dict) -> None:
@@ -66,3 +66,8 @@ class DaggerPhase:
         self.labels = [row.copy() for row in state["labels"].numpy()]
         self.generator.set_state(state["generator"])
         self.fits = int(state["fits"])
+
+
+def _table(rows: list[np.ndarray], width: int) -> torch.Tensor:
+    """The rows as one (n, width) float32 tensor, also when there are none yet."""
+    return torch.as_tensor(np.stack(rows) if rows else np.zeros((0, width), np.float32))

@@ -22,7 +22,7 @@ class SGAC(Learner):
         self.imitation_weight = self.cfg.lambda_init
         cfg = self.cfg
         self.dagger = (DaggerPhase(cfg.dagger_after, cfg.dagger_episodes, cfg.dagger_steps, cfg.dagger_lr, cfg.batch_size,
-                                   cfg.seed) if cfg.dagger_after else None)
+                                   cfg.seed, self.task.obs_dim) if cfg.dagger_after else None)
         self.episodes_done = 0  # counted for the DAgger phase (in the checkpoint only with one)
 
     def in_dagger(self) -> bool:
@@ -42,14 +42,14 @@ class SGAC(Learner):
         super().store(d, obs, next_obs, reward, terminated, state, prev_action, next_state)
 
     def end_episode(self) -> None:
-        if not self.in_dagger():
+        dagger = self.in_dagger()
+        if not dagger:
             super().end_episode()
-            self.episodes_done += 1
-            return
-        assert self.dagger is not None and self.mpbe is not None
-        self.mpbe.reset_plan()  # the critics, targets and f_hat stay as SGAC left them
+        else:
+            assert self.mpbe is not None
+            self.mpbe.reset_plan()  # the critics, targets and f_hat stay as SGAC left them
         self.episodes_done += 1
-        if self.dagger.fit_due(self.episodes_done):
+        if dagger and self.dagger.fit_due(self.episodes_done):
             self.dagger.fit(self.actor)
 
     def state_dict(self) -> dict:
