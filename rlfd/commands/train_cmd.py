@@ -22,6 +22,10 @@ def register(subparsers) -> None:
     p.add_argument("--seed", type=int_flag, required=True)
     p.add_argument("--out", required=True, metavar="RUN_DIR")
     p.add_argument("--resume", action="store_true", help="continue RUN_DIR from checkpoints/last.pt")
+    p.add_argument("--fork-from", metavar="SOURCE_RUN", default=None,
+                   help="start RUN_DIR (new) from SOURCE_RUN's last checkpoint, with more --episodes and a DAgger phase "
+                   "not begun by then; every other setting is the source's, so the fork is the run those settings "
+                   "train from episode 0 (docs/training.md, \"Forking a run\")")
     p.add_argument("--backend", default=None, choices=BACKENDS, help="fmu (default) or twin; --resume keeps the run's")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--disturbance", metavar="SPEC", default=None,
@@ -73,7 +77,7 @@ def config_from_args(args):
 def run(args) -> int:
     from pathlib import Path
 
-    from fmu.errors import note
+    from fmu.errors import UserError, note
     from fmu.files import read_json
     from rlfd.training.callbacks import FINAL_TEST
     from rlfd.evaluation.evaluate import result_line
@@ -81,13 +85,26 @@ def run(args) -> int:
 
     run_dir = Path(args.out)
     cfg = config_from_args(args)
-    if args.resume and (run_dir / "config.json").is_file():  # unspecified overrides keep the run's own values
+    resume = args.resume
+    if args.fork_from and args.resume:
+        raise UserError("--fork-from starts a new run directory and --resume continues one: give one of them",
+                        field="fork_from")
+    if args.fork_from or (args.resume and (run_dir / "config.json").is_file()):
         from rlfd.config import preset_settings
 
         named = preset_settings(args.algo, args.preset) if args.preset else {}  # a preset must agree too
+        # unspecified overrides keep the run's own values (the source's for a fork)
         given = {k: v for k, v in cfg.to_dict().items() if getattr(args, k, None) is not None or k in named}
-        cfg = resume_config(run_dir, args.episodes, given)
-    train(cfg, run_dir, resume=args.resume, progress=not args.quiet,
+        if args.fork_from:
+            from rlfd.training.fork import fork_config, fork_run
+
+            cfg = fork_config(Path(args.fork_from), args.episodes, given)
+            episode = fork_run(Path(args.fork_from), run_dir, cfg)
+            note(f"berth train: {run_dir} forked from {args.fork_from} at episode {episode}")
+            resume = True
+        else:
+            cfg = resume_config(run_dir, args.episodes, given)
+    train(cfg, run_dir, resume=resume, progress=not args.quiet,
           tensorboard=Path(args.tensorboard) if args.tensorboard else None)
     final = run_dir / FINAL_TEST
     if final.is_file():  # written when the last episode ends (rlfd.training.callbacks.FinalTest)
