@@ -55,10 +55,29 @@ def tests() -> list[tuple[str, str | None, dict]]:
     return sorted(found, key=lambda t: (order.index(t[0]), int(t[1] or 0)))
 
 
+def shipped_run(d: dict) -> Path | None:
+    """The tested run's folder in this checkout: its ``run_dir`` as the test names it, or a run tested where it
+    trained (``.../runs/SWEEP/VARIANT/RUN``) as shipped slim (``docs/results/SWEEP/runs/VARIANT/RUN``); None
+    when neither is here."""
+    if "run_dir" not in d:
+        return None
+    named = Path(d["run_dir"])
+    if (ROOT / named).is_dir():
+        return ROOT / named
+    parts = named.parts
+    if "runs" in parts[:-1]:
+        rest = parts[len(parts) - 1 - parts[::-1].index("runs") + 1:]  # after the last "runs"
+        slim = ROOT / "docs" / "results" / rest[0] / "runs" / Path(*rest[1:]) if len(rest) > 1 else None
+        if slim is not None and slim.is_dir():
+            return slim
+    return None
+
+
 def actor_width(d: dict) -> str:
     """The tested run's actor widths as ``30`` or ``256,256``: its config.json's ``actor_hidden``, the paper's 30
     for a run whose folder is not in this checkout (every such run trained before the setting existed)."""
-    config = ROOT / d["run_dir"] / "config.json"
+    run = shipped_run(d)
+    config = run / "config.json" if run is not None else ROOT / "missing"
     hidden = json.loads(config.read_text()).get("actor_hidden", [30]) if config.is_file() else [30]
     return ",".join(str(w) for w in hidden)
 
@@ -82,8 +101,9 @@ def measure(found: list[tuple[str, str | None, dict]]) -> dict:
 
     runs: dict[str, Path] = {}
     for _, _, d in found:
-        if "solve_ms_median" not in d and (ROOT / d["run_dir"] / "config.json").is_file():
-            runs.setdefault(actor_width(d), ROOT / d["run_dir"])
+        run = shipped_run(d)
+        if "solve_ms_median" not in d and run is not None and (run / "config.json").is_file():
+            runs.setdefault(actor_width(d), run)
     timings = {}
     with scratch_folder("berth-timing-") as tmp:
         for width, run in sorted(runs.items()):
@@ -92,6 +112,17 @@ def measure(found: list[tuple[str, str | None, dict]]) -> dict:
             "machine": platform.processor() or platform.machine(), "command": "python scripts/harbour_results.py --time"}
     atomic_write(COMPUTE, json.dumps(data, indent=1) + "\n")
     return timings
+
+
+def wall_minutes(d: dict) -> str:
+    """The tested run's training wall time in minutes: ``wall_time`` of its metrics.csv's last row (on this
+    machine, two runs at a time, pauses included); '-' for NMPC or a run whose folder is not in this checkout."""
+    run = shipped_run(d)
+    metrics = run / "metrics.csv" if run is not None else None
+    if metrics is None or not metrics.is_file():
+        return "-"
+    last = metrics.read_text().strip().splitlines()[-1].split(",")
+    return f"{float(last[-1]) / 60:.0f}"
 
 
 def failures(reasons: dict) -> str:
@@ -103,7 +134,7 @@ def row(name: str, d: dict, timings: dict) -> str:
     low, high = d["success_interval_95"]
     wins = round(d["success_rate"] * d["poses"])
     episodes = d.get("trained_episodes", "-")
-    return (f"| {name} | {episodes} | {wins}/{d['poses']} ({100 * d['success_rate']:.0f} %) "
+    return (f"| {name} | {episodes} | {wall_minutes(d)} | {wins}/{d['poses']} ({100 * d['success_rate']:.0f} %) "
             f"| {100 * low:.0f}-{100 * high:.0f} % | {d['berthed_rate'] * d['poses']:.0f} "
             f"| {d['median_final_position_error']:.3f} | {d['max_yaw_rate_deg_s']:.2f} | {failures(d['reasons'])} "
             f"| {compute(d, timings)} |")
@@ -141,8 +172,9 @@ def summary() -> str:
 def table() -> str:
     names = labels()
     timings = json.loads(COMPUTE.read_text())["us_per_step"] if COMPUTE.is_file() else {}
-    lines = ["| controller | episodes | success | 95 % interval | berthed | median final position error (m) "
-             "| max yaw rate (deg/s) | failures | compute per step (us) |", "|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| controller | episodes | training wall time (min) | success | 95 % interval | berthed "
+             "| median final position error (m) | max yaw rate (deg/s) | failures | compute per step (us) |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for kind, seed, d in tests():
         lines.append(row(names[kind] + (f", seed {seed}" if seed else ""), d, timings))
     return (f"By controller (each seed's 200 poses pooled):\n\n{summary()}\n\n"
