@@ -39,6 +39,7 @@ def labels() -> dict[str, str]:
     return {"specialist": "SGAC, the shipped case-1 specialist (trained from case 1 only)",
             "learned": "SGAC from the region, learned f_hat", "known": "SGAC from the region, the vessel's own model",
             "greybox": "SGAC from the region, grey-box model", **levers, "td3": "TD3 from the region",
+            "report-td3": "TD3 from the region, the report seeds",
             "nmpc": "NMPC (CasADi/IPOPT, known model)"}
 
 
