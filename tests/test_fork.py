@@ -104,10 +104,13 @@ def test_a_phase_that_would_have_begun_before_the_checkpoint_is_refused(tmp_path
 def test_a_fork_goes_into_a_new_folder_from_a_run_with_a_checkpoint(source: Path, tmp_path: Path, capsys) -> None:
     (tmp_path / "full").mkdir()
     (tmp_path / "full" / "notes.txt").write_text("mine")
+    (tmp_path / "unstarted").mkdir()  # a run that died before its first checkpoint
+    (tmp_path / "unstarted" / "config.json").write_bytes((source / "config.json").read_bytes())
     cases = [(["--fork-from", str(source), "--out", str(tmp_path / "full")], "not empty"),
              (["--fork-from", str(tmp_path / "nowhere"), "--out", str(tmp_path / "fork")], "does not exist"),
              (["--fork-from", str(source), "--resume", "--out", str(tmp_path / "fork")], "give one of them"),
-             (["--fork-from", str(source), "--out", str(source / "inside")], "inside the run directory")]
+             (["--fork-from", str(source), "--out", str(source / "inside")], "inside the run directory"),
+             (["--fork-from", str(tmp_path / "unstarted"), "--out", str(tmp_path / "fork")], "no checkpoint to fork from")]
     for flags, says in cases:
         status = main([*FLAGS, "--episodes", "6", "--dagger-after", "2", "--dagger-episodes", "1", *flags])
         assert_one_line(status, capsys.readouterr().err, says, unchanged=not (tmp_path / "fork").exists())

@@ -18,7 +18,7 @@ from typing import Any
 
 from fmu.errors import UserError
 from fmu.files import DirectoryLock, atomic_write, check_no_link_inside, make_folder
-from rlfd.config import TrainConfig, recorded_harbor_digest
+from rlfd.config import TrainConfig, check_harbor, recorded_harbor_digest
 from rlfd.runs.checkpoint import LAST, check_not_inside_a_run, has_checkpoint, load_checkpoint, save_checkpoint
 from rlfd.runs.provenance import PROVENANCE
 from rlfd.training.callbacks import rows_up_to, write_rows
@@ -55,6 +55,7 @@ def check_fork(source: Path, cfg: TrainConfig) -> dict[str, Any]:
     if differ:
         raise UserError(f"{source / 'config.json'} differs in {', '.join(differ)}; a fork may change only "
                         f"{', '.join(FORKABLE)} (the settings that act after the checkpoint)", field="fork_from")
+    check_harbor(source / "config.json", saved, field="harbor")  # its harbour changed since: refused, never mixed
     if not has_checkpoint(source / LAST):
         raise UserError(f"{source / LAST}: no checkpoint to fork from", field="fork_from")
     ckpt = load_checkpoint(source / LAST)
