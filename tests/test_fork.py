@@ -72,6 +72,18 @@ def test_a_fork_is_the_run_its_settings_train_from_episode_0_and_the_source_is_l
     assert len(json.loads((tmp_path / "fork" / "provenance.json").read_text())) == 2  # the source's start, the fork's
 
 
+def test_any_learner_forks_into_more_episodes(tmp_path: Path, capsys) -> None:
+    td3 = {**BASE, "algo": "td3"}
+    del td3["model_updates"]
+    train(make_config(**td3, episodes=4), tmp_path / "whole", progress=False)
+    train(make_config(**td3, episodes=2), tmp_path / "source", progress=False)
+    flags = [f for f in FLAGS if f not in ("--model-updates", "5")]
+    flags[flags.index("sgac")] = "td3"
+    status = main([*flags, "--episodes", "4", "--fork-from", str(tmp_path / "source"), "--out", str(tmp_path / "fork")])
+    assert status == 0, capsys.readouterr().err
+    same_run(tmp_path / "whole", tmp_path / "fork")
+
+
 @pytest.fixture(scope="module")
 def source(tmp_path_factory) -> Path:
     run = tmp_path_factory.mktemp("fork") / "source"

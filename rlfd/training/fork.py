@@ -63,11 +63,11 @@ def check_fork(source: Path, cfg: TrainConfig) -> dict[str, Any]:
     if cfg.episodes <= episode:
         raise UserError(f"{cfg.episodes}: {source / LAST} already holds {episode} episodes; a fork needs more",
                         field="episodes")
-    dagger_changed = any(mine[k] != theirs[k] for k in DAGGER_SETTINGS)
-    if dagger_changed and _phase_begun(saved.dagger_after, episode):
+    dagger_changed = any(mine.get(k) != theirs.get(k) for k in DAGGER_SETTINGS)  # SGAC's settings alone
+    if dagger_changed and _phase_begun(getattr(saved, "dagger_after", 0), episode):
         raise UserError(f"{source}: its DAgger phase began after episode {saved.dagger_after}, before the checkpoint's "
                         f"{episode}; a fork cannot change it", field="dagger_after")
-    if dagger_changed and _phase_begun(cfg.dagger_after, episode):
+    if dagger_changed and _phase_begun(getattr(cfg, "dagger_after", 0), episode):
         raise UserError(f"{cfg.dagger_after}: the phase would begin before the checkpoint's episode {episode} "
                         f"(fork from a checkpoint at or before it)", field="dagger_after")
     return ckpt
@@ -79,7 +79,7 @@ def _forked_learner(learner: dict[str, Any], cfg: TrainConfig, episode: int) -> 
     from rlfd.algos.dagger import DaggerPhase
 
     state = {k: v for k, v in learner.items() if k != "dagger"}
-    if cfg.dagger_after:
+    if getattr(cfg, "dagger_after", 0):  # SGAC's alone
         obs_dim = int(learner["actor"]["0.weight"].shape[1])  # the actor's input: the observation
         phase = DaggerPhase(cfg.dagger_after, cfg.dagger_episodes, cfg.dagger_steps, cfg.dagger_lr, cfg.batch_size,
                             cfg.seed, obs_dim)
@@ -127,7 +127,7 @@ def fork_run(source: str | Path, run_dir: str | Path, cfg: TrainConfig) -> int:
         if (source / PROVENANCE).is_file():  # the machines of the source's episodes; train appends the fork's
             shutil.copyfile(source / PROVENANCE, run_dir / PROVENANCE)
         cfg.save(run_dir / "config.json", harbor_sha256=recorded_harbor_digest(source / "config.json"))
-        note = {"source": str(source.resolve()), "episode": episode, "settings": {k: cfg.to_dict()[k] for k in FORKABLE}}
+        note = {"source": str(source.resolve()), "episode": episode, "settings": {k: v for k, v in cfg.to_dict().items() if k in FORKABLE}}
         atomic_write(run_dir / FORK_NOTE, json.dumps(note, indent=2) + "\n")
         save_checkpoint(run_dir / LAST, {**ckpt, "config": cfg.to_dict(),
                                          "learner": _forked_learner(ckpt["learner"], cfg, episode)})
