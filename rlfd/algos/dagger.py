@@ -28,6 +28,12 @@ class DaggerPhase:
         self.generator = torch.Generator().manual_seed(seed + 20)  # the fit's minibatches
         self.fits = 0
 
+    @classmethod
+    def from_config(cls, cfg, obs_dim: int) -> DaggerPhase:
+        """The phase of an SGAC config with ``dagger_after`` set (its minibatches as SGAC's ``batch_size``)."""
+        return cls(cfg.dagger_after, cfg.dagger_episodes, cfg.dagger_steps, cfg.dagger_lr, cfg.batch_size, cfg.seed,
+                   obs_dim)
+
     def active(self, episodes_done: int) -> bool:
         """Whether the episode after ``episodes_done`` ones is a DAgger episode."""
         return episodes_done >= self.after

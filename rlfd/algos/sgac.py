@@ -21,8 +21,7 @@ class SGAC(Learner):
         super().__init__(*args, **kwargs)
         self.imitation_weight = self.cfg.lambda_init
         cfg = self.cfg
-        self.dagger = (DaggerPhase(cfg.dagger_after, cfg.dagger_episodes, cfg.dagger_steps, cfg.dagger_lr, cfg.batch_size,
-                                   cfg.seed, self.task.obs_dim) if cfg.dagger_after else None)
+        self.dagger = DaggerPhase.from_config(cfg, self.task.obs_dim) if cfg.dagger_after else None
         self.episodes_done = 0  # counted for the DAgger phase (in the checkpoint only with one)
 
     def in_dagger(self) -> bool:

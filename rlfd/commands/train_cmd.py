@@ -85,26 +85,18 @@ def run(args) -> int:
 
     run_dir = Path(args.out)
     cfg = config_from_args(args)
-    resume = args.resume
     if args.fork_from and args.resume:
         raise UserError("--fork-from starts a new run directory and --resume continues one: give one of them",
                         field="fork_from")
-    if args.fork_from or (args.resume and (run_dir / "config.json").is_file()):
+    source = Path(args.fork_from) if args.fork_from else None
+    if source is not None or (args.resume and (run_dir / "config.json").is_file()):
         from rlfd.config import preset_settings
 
         named = preset_settings(args.algo, args.preset) if args.preset else {}  # a preset must agree too
         # unspecified overrides keep the run's own values (the source's for a fork)
         given = {k: v for k, v in cfg.to_dict().items() if getattr(args, k, None) is not None or k in named}
-        if args.fork_from:
-            from rlfd.training.fork import fork_config, fork_run
-
-            cfg = fork_config(Path(args.fork_from), args.episodes, given)
-            episode = fork_run(Path(args.fork_from), run_dir, cfg)
-            note(f"berth train: {run_dir} forked from {args.fork_from} at episode {episode}")
-            resume = True
-        else:
-            cfg = resume_config(run_dir, args.episodes, given)
-    train(cfg, run_dir, resume=resume, progress=not args.quiet,
+        cfg = resume_config(source or run_dir, args.episodes, given)
+    train(cfg, run_dir, resume=args.resume, fork_from=source, progress=not args.quiet,
           tensorboard=Path(args.tensorboard) if args.tensorboard else None)
     final = run_dir / FINAL_TEST
     if final.is_file():  # written when the last episode ends (rlfd.training.callbacks.FinalTest)

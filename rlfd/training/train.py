@@ -42,6 +42,7 @@ from rlfd.envs.factory import make_env
 from rlfd.mpbe.mpbe import harbor_rule
 from rlfd.runs.faults import check_fault_hook
 from rlfd.runs.provenance import record_start
+from rlfd.training.fork import check_fork, write_fork
 from rlfd.training.trainer import Trainer, seeded
 
 __all__ = ["METRICS_HEADER", "check_run_dir", "resume_config", "train"]
@@ -83,8 +84,9 @@ def check_run_dir(run_dir: Path, cfg: TrainConfig, resume: bool) -> tuple[TrainC
 
 
 def resume_config(run_dir: Path, episodes: int, overrides: dict[str, Any]) -> TrainConfig:
-    """The config saved in ``run_dir`` for a resume: ``episodes`` may extend the run; every setting in
-    ``overrides`` must agree with the saved one (``check_run_dir`` names those that do not)."""
+    """The config saved in ``run_dir`` for a resume (or a fork of it): ``episodes`` may extend the run; every
+    setting in ``overrides`` must agree with the saved one (``check_run_dir`` and ``rlfd.training.fork.check_fork``
+    name those that do not)."""
     saved = TrainConfig.load(Path(run_dir) / "config.json").to_dict()
     return TrainConfig.from_dict({**saved, **overrides, "episodes": episodes}, str(Path(run_dir) / "config.json"))
 
@@ -155,12 +157,17 @@ def restore(trainer: Trainer, path: Path, episodes: int) -> None:
 
 
 def train(cfg: TrainConfig, run_dir: str | os.PathLike, resume: bool = False, progress: bool = True,
-          tensorboard: str | os.PathLike | None = None, callbacks: list[Any] | tuple[Any, ...] = ()) -> Path:
-    """Train ``cfg`` into ``run_dir`` (or continue it with ``resume``); returns the run directory.
+          tensorboard: str | os.PathLike | None = None, callbacks: list[Any] | tuple[Any, ...] = (),
+          fork_from: str | os.PathLike | None = None) -> Path:
+    """Train ``cfg`` into ``run_dir`` (or continue it with ``resume``, or start it as a fork of the run
+    ``fork_from``: ``rlfd.training.fork``); returns the run directory.
 
     The run's own callbacks (metrics, evaluation, checkpoints, progress, TensorBoard with
     ``tensorboard``) come first, then ``callbacks``."""
     run_dir = Path(run_dir)
+    if fork_from is not None and resume:
+        raise UserError("--fork-from starts a new run directory and --resume continues one: give one of them",
+                        field="fork_from")
     cfg.validate()  # a config edited after construction (every UserError comes before run_dir is touched)
     check_fault_hook()
     if tensorboard is not None:
@@ -170,8 +177,10 @@ def train(cfg: TrainConfig, run_dir: str | os.PathLike, resume: bool = False, pr
     before = set(run_dir.iterdir()) if run_dir.is_dir() else None  # what the run directory held before this call
     made = None  # the outermost folder this call made (the run directory or a parent of it)
     locked = False
+    source = Path(fork_from) if fork_from is not None else None
     try:
         cfg, from_scratch = check_run_dir(run_dir, cfg, resume)
+        forked = check_fork(source, cfg) if source is not None else None  # the source's checkpoint, checked
         if not run_dir.exists():  # every check has passed: only now is anything created
             try:
                 made = make_folder(run_dir, exist_ok=False, field="out")  # what it made is removed again if that fails
@@ -180,6 +189,14 @@ def train(cfg: TrainConfig, run_dir: str | os.PathLike, resume: bool = False, pr
         lock.acquire()  # released by the OS however this process ends, kill -9 included
         locked = True
         cfg, from_scratch = check_run_dir(run_dir, cfg, resume)  # again: another run may have finished meanwhile
+        if source is not None and forked is not None:
+            try:
+                episode = int(forked["episode"])
+                write_fork(source, run_dir, cfg, forked, resumed_rows(source, cfg, episode), env.task.obs_dim)
+            except OSError as exc:
+                raise UserError(f"{run_dir}: cannot write the fork ({exc.strerror or exc})") from None
+            from_scratch = False
+            note(f"{run_dir}: forked from {source} at episode {episode}")
         if resume and from_scratch:
             note(f"{run_dir}: no checkpoint yet (the run stopped before its first one); starting it again from episode 0")
         rng = seeded(cfg.seed)
@@ -208,8 +225,9 @@ def train(cfg: TrainConfig, run_dir: str | os.PathLike, resume: bool = False, pr
     except BaseException:
         env.close()
         eval_env.close()
-        if (locked or made is not None) and not has_checkpoint(run_dir / LAST):  # failed before training (a full
-            _remove_created(run_dir, before, lock, made)  # disk, Ctrl-C, a refusal): nothing to keep
+        # failed before training (a full disk, Ctrl-C, a refusal): nothing to keep (a fork's checkpoint is the source's)
+        if (locked or made is not None) and (source is not None or not has_checkpoint(run_dir / LAST)):
+            _remove_created(run_dir, before, lock, made)
         lock.release()
         raise
     try:
