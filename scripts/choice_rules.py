@@ -4,6 +4,7 @@ they are, and print the tally behind each decision (docs/training.md, "MPBE's op
     python scripts/choice_rules.py faster [--tuning DIR] [--experts DIR]   # the new default MPBE variant
     python scripts/choice_rules.py width [--tests DIR]                    # whether the 2 x 256 actor is taken
     python scripts/choice_rules.py dagger --dagger DIR [--tests DIR]      # whether the DAgger phase is taken
+    python scripts/choice_rules.py width-dagger [--tests DIR]             # DAgger on the 2 x 256 actor
 
 ``faster``: the rule of examples/sweeps/faster-experts.toml, for it and faster-tuning.toml together. Among
 the variants that learn their model and need no extra, the default becomes the one with the most
@@ -14,6 +15,11 @@ NMPC expert gets its own report row if it has at least 5 more successful final t
 
 ``width``: the rule of examples/sweeps/harbour-width.toml: the wider actor is taken if its failures pooled
 over the held-out poses of seeds 10-13 are at most half of nmpc-cap10's and it is not worse on 3 of the 4.
+
+``width-dagger``: the rule of examples/sweeps/harbour-width-dagger.toml, on seeds 11-13: the 2 x 256 actor with
+the DAgger phase is taken over the plain 2 x 256 runs if its pooled failures are at most half of theirs and it is
+not worse on 2 of the 3 seeds; the later stages then train it if the width rule takes the 2 x 256 actor, and
+otherwise only if it passes the same terms against nmpc-cap10.
 
 ``dagger``: the rule of docs/harbour-wide.md ("A DAgger phase after SGAC"), written down before it ran: the
 protocol's held-out tests (``experiments/harbour_dagger_probe.py RUN --from-episode 700 ... --json``, one
@@ -151,13 +157,19 @@ def failures(path: Path) -> int:
     return failed_poses(read_json(path, "pose test"))  # a damaged file is one UserError line, not a traceback
 
 
+def halved(after: dict[int, int], base: dict[int, int], not_worse_needed: int) -> tuple[bool, str]:
+    """Failures per seed ``after`` against ``base``: taken if the pooled ones are at most half of the base's and
+    not worse on ``not_worse_needed`` seeds."""
+    not_worse = sum(after[s] <= base[s] for s in base)
+    pooled_after, pooled_base = sum(after.values()), sum(base.values())
+    taken = pooled_after <= pooled_base / 2 and not_worse >= not_worse_needed
+    return taken, (f"pooled failures {pooled_after} against {pooled_base} (at most {pooled_base / 2:g} needed), "
+                   f"not worse on {not_worse} of {len(base)} seeds ({not_worse_needed} needed)")
+
+
 def width_taken(wide: dict[int, int], base: dict[int, int]) -> tuple[bool, str]:
     """The width rule on failures per seed (module docstring)."""
-    not_worse = sum(wide[s] <= base[s] for s in base)
-    pooled_wide, pooled_base = sum(wide.values()), sum(base.values())
-    taken = pooled_wide <= pooled_base / 2 and not_worse >= 3
-    return taken, (f"pooled failures {pooled_wide} against {pooled_base} (at most {pooled_base / 2:g} needed), "
-                   f"not worse on {not_worse} of {len(base)} seeds (3 needed)")
+    return halved(wide, base, 3)
 
 
 def failures_rule(columns: tuple[str, str], lever: str, after: dict[int, int], base: dict[int, int]) -> int:
@@ -199,6 +211,41 @@ def dagger(runs: Path, tests: Path) -> int:
                          "the DAgger phase", after, base)
 
 
+WIDE_DAGGER = "nmpc-cap10-actor256x2-dagger"
+WIDE_DAGGER_SEEDS = (11, 12, 13)  # seed 10's 2 x 256 actor was probed with DAgger and looked at
+
+
+def width_dagger(tests: Path) -> int:
+    """The rule of examples/sweeps/harbour-width-dagger.toml (module docstring)."""
+    found = {name: {s: failures(p) for s in WIDE_DAGGER_SEEDS if (p := tests / f"{name}-seed{s}.json").is_file()}
+             for name in (BASE, WIDE, WIDE_DAGGER)}
+    print("| seed | nmpc-cap10 failures | 2 x 256 failures | 2 x 256 + DAgger failures |")
+    print("|---|---|---|---|")
+    for s in WIDE_DAGGER_SEEDS:
+        print(f"| {s} | {' | '.join(str(found[n].get(s, '-')) for n in (BASE, WIDE, WIDE_DAGGER))} |")
+    if any(len(found[n]) < len(WIDE_DAGGER_SEEDS) for n in found):
+        print(f"\nnothing decided: {len(found[WIDE_DAGGER])} of {len(WIDE_DAGGER_SEEDS)} seeds of the 2 x 256 actor "
+              f"with DAgger tested, {len(found[WIDE])} of the plain 2 x 256 runs")
+        return 1
+    taken, reason = halved(found[WIDE_DAGGER], found[WIDE], 2)
+    print(f"\n1. DAgger on the 2 x 256 actor is {'taken' if taken else 'not taken'}: {reason}")
+    if not taken:
+        print("3. the width rule's choice stands")
+        return 0
+    wide = {s: failures(p) for s in WIDTH_SEEDS if (p := tests / f"{WIDE}-seed{s}.json").is_file()}
+    base = {s: failures(p) for s in WIDTH_SEEDS if (p := tests / f"{BASE}-seed{s}.json").is_file()}
+    if len(wide) < len(WIDTH_SEEDS) or len(base) < len(WIDTH_SEEDS):
+        print("2. waits for the width rule (its seeds 10-13)")
+        return 1
+    if width_taken(wide, base)[0]:
+        print("2. the width rule takes the 2 x 256 actor: the later stages train it with DAgger")
+        return 0
+    on_base, reason = halved(found[WIDE_DAGGER], found[BASE], 2)
+    print(f"2. the width rule keeps the 1 x 30 actor; the 2 x 256 actor with DAgger against nmpc-cap10 on seeds "
+          f"11-13: {reason}: the later stages train {'it' if on_base else 'nmpc-cap10'}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="rule", required=True)
@@ -211,10 +258,12 @@ def main(argv: list[str] | None = None) -> int:
     d = sub.add_parser("dagger", help="the DAgger phase (docs/harbour-wide.md)")
     d.add_argument("--dagger", type=Path, required=True, help="the protocol's JSONs, nmpc-cap10-seed<N>.json")
     d.add_argument("--tests", type=Path, default=ROOT / "docs/results/harbour/tests", help="the runs' own pose tests")
+    wd = sub.add_parser("width-dagger", help="DAgger on the 2 x 256 actor (harbour-width-dagger.toml)")
+    wd.add_argument("--tests", type=Path, default=ROOT / "docs/results/harbour/tests", help="the pose tests' JSONs")
     args = parser.parse_args(argv)
     try:
         rule = {"faster": lambda: faster(args.tuning, args.experts), "width": lambda: width(args.tests),
-                "dagger": lambda: dagger(args.dagger, args.tests)}[args.rule]
+                "dagger": lambda: dagger(args.dagger, args.tests), "width-dagger": lambda: width_dagger(args.tests)}[args.rule]
         return rule()
     except UserError as exc:
         print(f"choice_rules: error: {exc}", file=sys.stderr)

@@ -115,3 +115,29 @@ def test_faster_reads_the_shipped_runs_final_tests():
 def test_faster_with_no_runs_decides_nothing(args, capsys):
     assert rules.main(args) == 1
     assert "nothing decided" in capsys.readouterr().out
+
+
+def test_width_dagger_cli_takes_it_on_seeds_11_to_13_then_asks_the_width_rule(tmp_path, capsys):
+    def write(name: str, seed: int, failed: int) -> None:
+        (tmp_path / f"{name}-seed{seed}.json").write_text(json.dumps({"poses": 200, "success_rate": (200 - failed) / 200}))
+
+    for seed, failed in {10: 14, 11: 9, 12: 23, 13: 6}.items():
+        write(rules.BASE, seed, failed)
+    for seed, failed in {11: 8, 12: 10, 13: 4}.items():  # 22 on seeds 11-13
+        write(rules.WIDE, seed, failed)
+    for seed, failed in {11: 2, 12: 3}.items():
+        write(rules.WIDE_DAGGER, seed, failed)
+    assert rules.main(["width-dagger", "--tests", str(tmp_path)]) == 1
+    assert "nothing decided: 2 of 3" in capsys.readouterr().out
+    write(rules.WIDE_DAGGER, 13, 6)  # 11 pooled: half of 22, worse on seed 13 only
+    assert rules.main(["width-dagger", "--tests", str(tmp_path)]) == 1  # the width rule lacks seed 10
+    out = capsys.readouterr().out
+    assert "is taken: pooled failures 11 against 22" in out and "waits for the width rule" in out
+    write(rules.WIDE, 10, 9)  # the width rule: 31 against 52, more than half: the 1 x 30 actor stays
+    assert rules.main(["width-dagger", "--tests", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "keeps the 1 x 30 actor" in out and "pooled failures 11 against 38" in out and "the later stages train it" in out
+    write(rules.WIDE_DAGGER, 13, 7)  # 12 pooled: more than half of 22
+    assert rules.main(["width-dagger", "--tests", str(tmp_path)]) == 0
+    assert "not taken" in capsys.readouterr().out
+
