@@ -77,6 +77,38 @@ def test_the_harbour_table_is_its_shipped_tests() -> None:
     assert f"succeeds from {round(specialist['success_rate'] * 200)} of the 200 poses" in text
 
 
+def test_the_dagger_result_is_its_shipped_protocol_tests() -> None:
+    """docs/harbour-wide.md's DAgger result: the protocol's final held-out tests (docs/results/harbour/dagger/)
+    and the same runs' 1000-episode tests, as the page quotes them."""
+    import json
+
+    text = " ".join((DOCS / "harbour-wide.md").read_text().split())
+    folder = ROOT / "docs" / "results" / "harbour"
+    seeds = (10, 11, 12, 13)
+    after = [json.loads((folder / "dagger" / f"nmpc-cap10-seed{s}.json").read_text())["final"] for s in seeds]
+    before = [json.loads((folder / "tests" / f"nmpc-cap10-seed{s}.json").read_text()) for s in seeds]
+
+    def wins(tests: list[dict]) -> list[int]:
+        return [round(t["success_rate"] * t["poses"]) for t in tests]
+
+    def listed(values: list) -> str:
+        return ", ".join(map(str, values[:-1])) + f" and {values[-1]}"
+
+    assert f"succeed from {listed(wins(after))} of the 200 held-out poses (seeds 10-13), against {listed(wins(before))}" in text
+    assert f"{sum(200 - w for w in wins(after))} failures pooled against {sum(200 - w for w in wins(before))}" in text
+    boundary = sum(t["reasons"]["boundary"] for t in after)
+    assert f"boundary violations ({boundary} of {sum(200 - w for w in wins(after))}), with {sum(t['reasons']['contact'] for t in after)} contacts" in text
+    start = [json.loads((folder / "dagger" / f"at700-nmpc-cap10-seed{s}.json").read_text()) for s in seeds]
+    assert all(t["trained_episodes"] == 700 for t in start)
+    assert f"`at700-*.json`): {listed(wins(start))}." in text
+    drops = [b - a for a, b in zip(wins(after), wins(start))]
+    assert f"by {min(drops)}-{max(drops)} poses" in text
+    assert f"({sum(200 - w for w in wins(start))} failures pooled at episode 700, {sum(200 - w for w in wins(before))} at 1000)" in text
+    errors, own = ([f"{t['median_final_position_error']:.3f}" for t in tests] for tests in (after, before))
+    assert f"({errors[0]} and {errors[1]} m against {own[0]} and {own[1]} m)" in text
+    assert f"({errors[2]} and {errors[3]} m against {own[2]} and {own[3]} m)" in text
+
+
 def test_every_relative_link_of_the_docs_resolves() -> None:
     """Pages link files that exist (the notes files are fragments of the pages they are inserted into,
     and resolve from there: they are checked through those pages)."""
