@@ -20,6 +20,8 @@ from fmu.files import atomic_write, read_json
 from fmu.task import MAX_SEED, TERMINATION_PENALTY
 from fmu.limits import GOVERNOR_MARGIN, LIMIT_HANDLING
 
+_ABSENT = object()  # a setting another learner's config does not have (TrainConfig.differing)
+
 ALGOS = ("sgac", "mpddpg", "mpddpg-smbc", "td3")
 BACKENDS = ("fmu", "twin")
 MODELS = ("learned", "known", "greybox", "ensemble")
@@ -215,6 +217,11 @@ class TrainConfig:
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
+
+    def differing(self, saved: TrainConfig, allowed: tuple[str, ...] = ("episodes",)) -> list[str]:
+        """The settings of this config, but ``allowed``, that ``saved`` holds otherwise (or, another learner's, not)."""
+        mine, theirs = self.to_dict(), saved.to_dict()
+        return [k for k in mine if k not in allowed and mine[k] != theirs.get(k, _ABSENT)]
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], source: str = "config") -> TrainConfig:

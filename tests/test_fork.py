@@ -24,6 +24,8 @@ BASE = dict(algo="sgac", backend="twin", warmup_steps=100, batch_size=32, eval_e
             model_updates=5, seed=3)
 FLAGS = ["train", "--algo", "sgac", "--case", "1", "--seed", "3", "--backend", "twin", "--warmup-steps", "100",
          "--batch-size", "32", "--eval-every", "2", "--checkpoint-every", "1", "--model-updates", "5", "--quiet"]
+TD3 = {k: v for k, v in BASE.items() if k != "model_updates"} | {"algo": "td3"}  # TD3 has no model to update
+TD3_FLAGS = [*FLAGS[:2], "td3", *FLAGS[3:FLAGS.index("--model-updates")], "--quiet"]
 
 
 def rows(path: Path) -> list[list[str]]:
@@ -90,13 +92,9 @@ def test_a_fork_is_the_run_its_settings_train_from_episode_0_and_the_source_is_l
 
 
 def test_any_learner_forks_into_more_episodes(tmp_path: Path, capsys) -> None:
-    td3 = {**BASE, "algo": "td3"}
-    del td3["model_updates"]
-    train(make_config(**td3, episodes=4), tmp_path / "whole", progress=False)
-    train(make_config(**td3, episodes=2), tmp_path / "source", progress=False)
-    flags = [f for f in FLAGS if f not in ("--model-updates", "5")]
-    flags[flags.index("sgac")] = "td3"
-    status = main([*flags, "--episodes", "4", "--fork-from", str(tmp_path / "source"), "--out", str(tmp_path / "fork")])
+    train(make_config(**TD3, episodes=4), tmp_path / "whole", progress=False)
+    train(make_config(**TD3, episodes=2), tmp_path / "source", progress=False)
+    status = main([*TD3_FLAGS, "--episodes", "4", "--fork-from", str(tmp_path / "source"), "--out", str(tmp_path / "fork")])
     assert status == 0, capsys.readouterr().err
     same_run(tmp_path / "whole", tmp_path / "fork")
 
@@ -135,9 +133,7 @@ def test_a_run_whose_phase_has_begun_forks_into_more_episodes_of_it(tmp_path: Pa
 
 
 def test_another_learner_is_refused_by_name(source: Path, tmp_path: Path, capsys) -> None:
-    flags = [*FLAGS, "--episodes", "6", "--fork-from", str(source), "--out", str(tmp_path / "fork")]
-    flags[flags.index("sgac")] = "td3"
-    flags = [f for f in flags if f not in ("--model-updates", "5")]
+    flags = [*TD3_FLAGS, "--episodes", "6", "--fork-from", str(source), "--out", str(tmp_path / "fork")]
     assert_one_line(main(flags), capsys.readouterr().err, "is a sgac run", unchanged=not (tmp_path / "fork").exists())
 
 

@@ -77,7 +77,7 @@ def config_from_args(args):
 def run(args) -> int:
     from pathlib import Path
 
-    from fmu.errors import UserError, note
+    from fmu.errors import note
     from fmu.files import read_json
     from rlfd.training.callbacks import FINAL_TEST
     from rlfd.evaluation.evaluate import result_line
@@ -85,9 +85,6 @@ def run(args) -> int:
 
     run_dir = Path(args.out)
     cfg = config_from_args(args)
-    if args.fork_from and args.resume:
-        raise UserError("--fork-from starts a new run directory and --resume continues one: give one of them",
-                        field="fork_from")
     source = Path(args.fork_from) if args.fork_from else None
     if source is not None or (args.resume and (run_dir / "config.json").is_file()):
         from rlfd.config import preset_settings

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import shutil
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -21,13 +22,22 @@ from rlfd.config import TrainConfig, check_harbor, recorded_harbor_digest
 from rlfd.runs.checkpoint import LAST, SNAPSHOT, has_checkpoint, load_checkpoint, save_checkpoint
 from rlfd.runs.provenance import PROVENANCE
 
-__all__ = ["FORKABLE", "FORK_NOTE", "check_fork", "write_fork"]
+__all__ = ["FORKABLE", "FORK_NOTE", "Fork", "check_fork", "write_fork"]
 
 # the settings a fork may change: each acts only after the source's checkpoint (checked in check_fork)
 DAGGER_SETTINGS = ("dagger_after", "dagger_episodes", "dagger_steps", "dagger_lr")  # SGAC's alone
 FORKABLE = ("episodes", *DAGGER_SETTINGS)
 FORK_NOTE = "forked_from.json"  # where the fork came from: the source, its episode, the fork's settings
-_MISSING = object()  # a setting the other learner's config does not have
+
+
+@dataclass(frozen=True)
+class Fork:
+    """A checked source: its folder, its config and its last checkpoint, of ``episode`` episodes."""
+
+    source: Path
+    saved: TrainConfig
+    checkpoint: dict[str, Any]
+    episode: int
 
 
 def _phase_begun(cfg: TrainConfig, episode: int) -> bool:
@@ -36,9 +46,9 @@ def _phase_begun(cfg: TrainConfig, episode: int) -> bool:
     return bool(after) and episode > after
 
 
-def check_fork(source: Path, cfg: TrainConfig) -> dict[str, Any]:
-    """The source's checkpoint, once ``cfg`` is known to differ from the source's config only in settings that
-    act after it; a one-line UserError otherwise. Reads the source only."""
+def check_fork(source: Path, cfg: TrainConfig) -> Fork:
+    """The source as read, once ``cfg`` is known to differ from the source's config only in settings that act
+    after its checkpoint; a one-line UserError otherwise. Reads the source only."""
     if DirectoryLock(source).held():
         raise UserError(f"{source}: is training (another process holds its lock); fork it when it stops",
                         field="fork_from")
@@ -47,8 +57,7 @@ def check_fork(source: Path, cfg: TrainConfig) -> dict[str, Any]:
     if saved.algo != cfg.algo:
         raise UserError(f"{source}: is a {saved.algo} run; a fork is of the same learner (--algo {saved.algo})",
                         field="fork_from")
-    mine, theirs = cfg.to_dict(), saved.to_dict()
-    differ = [k for k in mine if k not in FORKABLE and mine[k] != theirs.get(k, _MISSING)]
+    differ = cfg.differing(saved, allowed=FORKABLE)
     if differ:
         raise UserError(f"{source / 'config.json'} differs in {', '.join(differ)}; a fork may change only "
                         f"{', '.join(FORKABLE)} (the settings that act after the checkpoint)", field="fork_from")
@@ -65,14 +74,14 @@ def check_fork(source: Path, cfg: TrainConfig) -> dict[str, Any]:
     if cfg.episodes <= episode:
         raise UserError(f"{cfg.episodes}: {source / LAST} already holds {episode} episodes; a fork needs more",
                         field="episodes")
-    if any(mine.get(k) != theirs.get(k) for k in DAGGER_SETTINGS):
+    if any(getattr(cfg, k, None) != getattr(saved, k, None) for k in DAGGER_SETTINGS):
         if _phase_begun(saved, episode):
             raise UserError(f"{source}: its DAgger phase began after episode {saved.dagger_after}, before the "
                             f"checkpoint's {episode}; a fork cannot change it", field="dagger_after")
         if _phase_begun(cfg, episode):
             raise UserError(f"{cfg.dagger_after}: the phase would begin before the checkpoint's episode {episode} "
                             f"(fork from a checkpoint at or before it)", field="dagger_after")
-    return ckpt
+    return Fork(source, saved, ckpt, episode)
 
 
 def _forked_learner(learner: dict[str, Any], saved: TrainConfig, cfg: TrainConfig, episode: int,
@@ -97,16 +106,14 @@ def _on_grid(snapshot: Path, episode: int, every: int) -> bool:
     return m is not None and int(m.group(1)) <= episode and int(m.group(1)) % every == 0
 
 
-def write_fork(source: Path, run_dir: Path, cfg: TrainConfig, ckpt: dict[str, Any], rows: dict[str, Any],
-               obs_dim: int) -> None:
-    """Fill the empty, locked ``run_dir`` as the fork of ``source`` under ``cfg`` (``ckpt``: its checked
-    checkpoint; ``rows``: its tables' rows that a resume from it keeps): those rows, the snapshots up to the
-    checkpoint, ``provenance.json``, ``config.json`` (with the source's harbour digest), ``forked_from.json``
-    and ``last.pt`` under the fork's config. OSError on a failed write (the caller removes what was made)."""
+def write_fork(fork: Fork, run_dir: Path, cfg: TrainConfig, rows: dict[str, Any], obs_dim: int) -> None:
+    """Fill the empty, locked ``run_dir`` as ``fork`` under ``cfg`` (``rows``: the source's tables' rows that a
+    resume from its checkpoint keeps): those rows, the snapshots up to the checkpoint, ``provenance.json``,
+    ``config.json`` (with the source's harbour digest), ``forked_from.json`` and ``last.pt`` under the fork's
+    config. OSError on a failed write (the caller removes what was made)."""
     from rlfd.training.callbacks import write_rows
 
-    episode = int(ckpt["episode"])
-    saved = TrainConfig.load(source / "config.json")
+    source, episode = fork.source, fork.episode
     for name, kept in rows.items():
         write_rows(run_dir / name, kept)
     (run_dir / "checkpoints").mkdir(exist_ok=True)
@@ -119,5 +126,5 @@ def write_fork(source: Path, run_dir: Path, cfg: TrainConfig, ckpt: dict[str, An
     note = {"source": str(source.resolve()), "episode": episode,
             "settings": {k: v for k, v in cfg.to_dict().items() if k in FORKABLE}}
     atomic_write(run_dir / FORK_NOTE, json.dumps(note, indent=2) + "\n")
-    save_checkpoint(run_dir / LAST, {**ckpt, "config": cfg.to_dict(),
-                                     "learner": _forked_learner(ckpt["learner"], saved, cfg, episode, obs_dim)})
+    learner = _forked_learner(fork.checkpoint["learner"], fork.saved, cfg, episode, obs_dim)
+    save_checkpoint(run_dir / LAST, {**fork.checkpoint, "config": cfg.to_dict(), "learner": learner})

@@ -73,9 +73,7 @@ def check_run_dir(run_dir: Path, cfg: TrainConfig, resume: bool) -> tuple[TrainC
     if not config_path.is_file():
         raise UserError(f"{config_path} does not exist (nothing to resume; start the run afresh)", field="resume")
     saved = TrainConfig.load(config_path)
-    mine, theirs = cfg.to_dict(), saved.to_dict()
-    missing = object()  # a setting of another learner (resuming a td3 run with --algo sgac)
-    differ = [k for k in mine if k != "episodes" and mine[k] != theirs.get(k, missing)]
+    differ = cfg.differing(saved)  # another learner's run (--algo sgac on a td3 run) differs in its settings
     if differ:
         raise UserError(f"{config_path} differs in {', '.join(differ)}; resume with the run's own settings", field="resume")
     check_harbor(config_path, saved, field="harbor")  # the same path, another harbour: refused, never mixed
@@ -180,7 +178,7 @@ def train(cfg: TrainConfig, run_dir: str | os.PathLike, resume: bool = False, pr
     source = Path(fork_from) if fork_from is not None else None
     try:
         cfg, from_scratch = check_run_dir(run_dir, cfg, resume)
-        forked = check_fork(source, cfg) if source is not None else None  # the source's checkpoint, checked
+        forked = check_fork(source, cfg) if source is not None else None  # the source, checked
         if not run_dir.exists():  # every check has passed: only now is anything created
             try:
                 made = make_folder(run_dir, exist_ok=False, field="out")  # what it made is removed again if that fails
@@ -189,14 +187,13 @@ def train(cfg: TrainConfig, run_dir: str | os.PathLike, resume: bool = False, pr
         lock.acquire()  # released by the OS however this process ends, kill -9 included
         locked = True
         cfg, from_scratch = check_run_dir(run_dir, cfg, resume)  # again: another run may have finished meanwhile
-        if source is not None and forked is not None:
+        if forked is not None:
             try:
-                episode = int(forked["episode"])
-                write_fork(source, run_dir, cfg, forked, resumed_rows(source, cfg, episode), env.task.obs_dim)
+                write_fork(forked, run_dir, cfg, resumed_rows(forked.source, cfg, forked.episode), env.task.obs_dim)
             except OSError as exc:
                 raise UserError(f"{run_dir}: cannot write the fork ({exc.strerror or exc})") from None
             from_scratch = False
-            note(f"{run_dir}: forked from {source} at episode {episode}")
+            note(f"{run_dir}: forked from {forked.source} at episode {forked.episode}")
         if resume and from_scratch:
             note(f"{run_dir}: no checkpoint yet (the run stopped before its first one); starting it again from episode 0")
         rng = seeded(cfg.seed)
