@@ -167,6 +167,13 @@ def halved(after: dict[int, int], base: dict[int, int], not_worse_needed: int) -
                    f"not worse on {not_worse} of {len(base)} seeds ({not_worse_needed} needed)")
 
 
+def seed_failures(folder: Path, name: str, seeds: tuple[int, ...], read=None) -> dict[int, int]:
+    """The failures of each of ``seeds`` whose test ``folder/<name>-seed<N>.json`` is there (``read``: how a
+    file gives them, a pose test's by default)."""
+    read = read or failures
+    return {s: read(p) for s in seeds if (p := folder / f"{name}-seed{s}.json").is_file()}
+
+
 def width_taken(wide: dict[int, int], base: dict[int, int]) -> tuple[bool, str]:
     """The width rule on failures per seed (module docstring)."""
     return halved(wide, base, 3)
@@ -187,9 +194,13 @@ def failures_rule(columns: tuple[str, str], lever: str, after: dict[int, int], b
     return 0
 
 
+def width_failures(tests: Path) -> tuple[dict[int, int], dict[int, int]]:
+    """The width rule's inputs: the 2 x 256 runs' and nmpc-cap10's failures on seeds 10-13 (those tested)."""
+    return seed_failures(tests, WIDE, WIDTH_SEEDS), seed_failures(tests, BASE, WIDTH_SEEDS)
+
+
 def width(tests: Path) -> int:
-    wide = {s: failures(p) for s in WIDTH_SEEDS if (p := tests / f"{WIDE}-seed{s}.json").is_file()}
-    base = {s: failures(p) for s in WIDTH_SEEDS if (p := tests / f"{BASE}-seed{s}.json").is_file()}
+    wide, base = width_failures(tests)
     return failures_rule(("nmpc-cap10 failures", "2 x 256 failures"), "the 2 x 256 actor", wide, base)
 
 
@@ -205,8 +216,8 @@ def dagger_failures(path: Path) -> int:
 
 
 def dagger(runs: Path, tests: Path) -> int:
-    after = {s: dagger_failures(p) for s in WIDTH_SEEDS if (p := runs / f"{BASE}-seed{s}.json").is_file()}
-    base = {s: failures(p) for s in WIDTH_SEEDS if (p := tests / f"{BASE}-seed{s}.json").is_file()}
+    after = seed_failures(runs, BASE, WIDTH_SEEDS, read=dagger_failures)
+    base = seed_failures(tests, BASE, WIDTH_SEEDS)
     return failures_rule(("nmpc-cap10 failures (1000 SGAC episodes)", "after 700 SGAC + 300 DAgger episodes"),
                          "the DAgger phase", after, base)
 
@@ -217,8 +228,7 @@ WIDE_DAGGER_SEEDS = (11, 12, 13)  # seed 10's 2 x 256 actor was probed with DAgg
 
 def width_dagger(tests: Path) -> int:
     """The rule of examples/sweeps/harbour-width-dagger.toml (module docstring)."""
-    found = {name: {s: failures(p) for s in WIDE_DAGGER_SEEDS if (p := tests / f"{name}-seed{s}.json").is_file()}
-             for name in (BASE, WIDE, WIDE_DAGGER)}
+    found = {name: seed_failures(tests, name, WIDE_DAGGER_SEEDS) for name in (BASE, WIDE, WIDE_DAGGER)}
     print("| seed | nmpc-cap10 failures | 2 x 256 failures | 2 x 256 + DAgger failures |")
     print("|---|---|---|---|")
     for s in WIDE_DAGGER_SEEDS:
@@ -232,8 +242,7 @@ def width_dagger(tests: Path) -> int:
     if not taken:
         print("3. the width rule's choice stands")
         return 0
-    wide = {s: failures(p) for s in WIDTH_SEEDS if (p := tests / f"{WIDE}-seed{s}.json").is_file()}
-    base = {s: failures(p) for s in WIDTH_SEEDS if (p := tests / f"{BASE}-seed{s}.json").is_file()}
+    wide, base = width_failures(tests)
     if len(wide) < len(WIDTH_SEEDS) or len(base) < len(WIDTH_SEEDS):
         print("2. waits for the width rule (its seeds 10-13)")
         return 1

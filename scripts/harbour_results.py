@@ -66,20 +66,19 @@ def shipped_run(d: dict) -> Path | None:
     if (ROOT / named).is_dir():
         return ROOT / named
     parts = named.parts
-    if "runs" in parts[:-1]:
-        rest = parts[len(parts) - 1 - parts[::-1].index("runs") + 1:]  # after the last "runs"
-        slim = ROOT / "docs" / "results" / rest[0] / "runs" / Path(*rest[1:]) if len(rest) > 1 else None
-        if slim is not None and slim.is_dir():
-            return slim
-    return None
+    last = max((i for i, part in enumerate(parts) if part == "runs"), default=None)
+    if last is None or len(parts) - last < 3:  # no SWEEP and RUN after the last "runs"
+        return None
+    slim = ROOT / "docs" / "results" / parts[last + 1] / "runs" / Path(*parts[last + 2:])
+    return slim if slim.is_dir() else None
 
 
 def actor_width(d: dict) -> str:
     """The tested run's actor widths as ``30`` or ``256,256``: its config.json's ``actor_hidden``, the paper's 30
     for a run whose folder is not in this checkout (every such run trained before the setting existed)."""
     run = shipped_run(d)
-    config = run / "config.json" if run is not None else ROOT / "missing"
-    hidden = json.loads(config.read_text()).get("actor_hidden", [30]) if config.is_file() else [30]
+    config = None if run is None else run / "config.json"
+    hidden = json.loads(config.read_text()).get("actor_hidden", [30]) if config and config.is_file() else [30]
     return ",".join(str(w) for w in hidden)
 
 
@@ -118,12 +117,11 @@ def measure(found: list[tuple[str, str | None, dict]]) -> dict:
 def wall_minutes(d: dict) -> str:
     """The tested run's training wall time in minutes: ``wall_time`` of its metrics.csv's last row (on this
     machine, two runs at a time, pauses included); '-' for NMPC or a run whose folder is not in this checkout."""
+    from rlfd.training.callbacks import read_rows
+
     run = shipped_run(d)
-    metrics = run / "metrics.csv" if run is not None else None
-    if metrics is None or not metrics.is_file():
-        return "-"
-    last = metrics.read_text().strip().splitlines()[-1].split(",")
-    return f"{float(last[-1]) / 60:.0f}"
+    rows = read_rows(run / "metrics.csv") if run is not None else []
+    return f"{float(rows[-1][-1]) / 60:.0f}" if rows else "-"
 
 
 def failures(reasons: dict) -> str:
