@@ -5,6 +5,7 @@ they are, and print the tally behind each decision (docs/training.md, "MPBE's op
     python scripts/choice_rules.py width [--tests DIR]                    # whether the 2 x 256 actor is taken
     python scripts/choice_rules.py dagger --dagger DIR [--tests DIR]      # whether the DAgger phase is taken
     python scripts/choice_rules.py width-dagger [--tests DIR]             # DAgger on the 2 x 256 actor
+    python scripts/choice_rules.py report [--tests DIR]                   # the still-water report's variant
 
 ``faster``: the rule of examples/sweeps/faster-experts.toml, for it and faster-tuning.toml together. Among
 the variants that learn their model and need no extra, the default becomes the one with the most
@@ -20,6 +21,11 @@ over the held-out poses of seeds 10-13 are at most half of nmpc-cap10's and it i
 the DAgger phase is taken over the plain 2 x 256 runs if its pooled failures are at most half of theirs and it is
 not worse on 2 of the 3 seeds; the later stages then train it if the width rule takes the 2 x 256 actor, and
 otherwise only if it passes the same terms against nmpc-cap10.
+
+``report``: both rules together name the variant of examples/sweeps/harbour-report.toml that the report seeds
+train: the 2 x 256 actor with DAgger if the width-dagger rule takes it (and the width rule the 2 x 256 actor, or
+the phase passes the same terms against nmpc-cap10); otherwise the 2 x 256 actor if the width rule takes it,
+and nmpc-cap10 if not.
 
 ``dagger``: the rule of docs/harbour-wide.md ("A DAgger phase after SGAC"), written down before it ran: the
 protocol's held-out tests (``experiments/harbour_dagger_probe.py RUN --from-episode 700 ... --json``, one
@@ -255,6 +261,37 @@ def width_dagger(tests: Path) -> int:
     return 0
 
 
+def still_water_choice(tests: Path) -> str | None:
+    """The variant the still-water report trains, by the width rule and the width-dagger rule together (module
+    docstring); None while either has runs missing."""
+    wide, base = width_failures(tests)
+    found = {name: seed_failures(tests, name, WIDE_DAGGER_SEEDS) for name in (BASE, WIDE, WIDE_DAGGER)}
+    if min(len(wide), len(base)) < len(WIDTH_SEEDS) or min(map(len, found.values())) < len(WIDE_DAGGER_SEEDS):
+        return None
+    wide_taken = width_taken(wide, base)[0]
+    if halved(found[WIDE_DAGGER], found[WIDE], 2)[0] and (wide_taken or halved(found[WIDE_DAGGER], found[BASE], 2)[0]):
+        return WIDE_DAGGER
+    return WIDE if wide_taken else BASE
+
+
+def report(tests: Path) -> int:
+    """Both rules' tallies, then the variant of examples/sweeps/harbour-report.toml that trains (its last line,
+    ``variant: report-<name>``, is for scripts); exit 1 while a rule waits."""
+    width(tests)
+    print()
+    width_dagger(tests)
+    choice = still_water_choice(tests)
+    if choice is None:
+        print("\nthe report waits: a rule has runs missing")
+        return 1
+    print(f"\nthe still-water report seeds 0-9 train {choice}'s settings (examples/sweeps/harbour-report.toml)")
+    print(f"variant: {REPORT_PREFIX}{choice}")
+    return 0
+
+
+REPORT_PREFIX = "report-"  # harbour-report.toml's variant of each candidate
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="rule", required=True)
@@ -269,10 +306,13 @@ def main(argv: list[str] | None = None) -> int:
     d.add_argument("--tests", type=Path, default=ROOT / "docs/results/harbour/tests", help="the runs' own pose tests")
     wd = sub.add_parser("width-dagger", help="DAgger on the 2 x 256 actor (harbour-width-dagger.toml)")
     wd.add_argument("--tests", type=Path, default=ROOT / "docs/results/harbour/tests", help="the pose tests' JSONs")
+    r = sub.add_parser("report", help="the variant the still-water report trains (harbour-report.toml)")
+    r.add_argument("--tests", type=Path, default=ROOT / "docs/results/harbour/tests", help="the pose tests' JSONs")
     args = parser.parse_args(argv)
     try:
         rule = {"faster": lambda: faster(args.tuning, args.experts), "width": lambda: width(args.tests),
-                "dagger": lambda: dagger(args.dagger, args.tests), "width-dagger": lambda: width_dagger(args.tests)}[args.rule]
+                "dagger": lambda: dagger(args.dagger, args.tests), "width-dagger": lambda: width_dagger(args.tests),
+                "report": lambda: report(args.tests)}[args.rule]
         return rule()
     except UserError as exc:
         print(f"choice_rules: error: {exc}", file=sys.stderr)

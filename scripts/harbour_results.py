@@ -27,7 +27,8 @@ NOTES = ROOT / "docs" / "results" / "notes.md"  # docs/results.md's notes: the b
 SUMMARY_BEGIN, SUMMARY_END = "<!-- harbour-summary -->", "<!-- /harbour-summary -->"
 SWEEPS = ROOT / "examples" / "sweeps"
 LEVERS = {SWEEPS / "harbour-levers.toml": "grey-box model, ", SWEEPS / "harbour-nmpc-expert.toml": "",
-          SWEEPS / "harbour-nmpc-cap.toml": "", SWEEPS / "harbour-width.toml": ""}  # file: label prefix
+          SWEEPS / "harbour-nmpc-cap.toml": "", SWEEPS / "harbour-width.toml": "",
+          SWEEPS / "harbour-width-dagger.toml": "", SWEEPS / "harbour-report.toml": ""}  # file: label prefix
 
 
 def labels() -> dict[str, str]:

@@ -141,3 +141,44 @@ def test_width_dagger_cli_takes_it_on_seeds_11_to_13_then_asks_the_width_rule(tm
     assert rules.main(["width-dagger", "--tests", str(tmp_path)]) == 0
     assert "not taken" in capsys.readouterr().out
 
+
+
+@pytest.mark.parametrize("wide, dagger, chosen", [
+    ({10: 9, 11: 5, 12: 10, 13: 2}, {11: 5, 12: 10, 13: 2}, rules.WIDE),  # width taken, DAgger no better
+    ({10: 9, 11: 5, 12: 10, 13: 2}, {11: 2, 12: 5, 13: 1}, rules.WIDE_DAGGER),  # both taken
+    ({10: 9, 11: 8, 12: 10, 13: 4}, {11: 2, 12: 3, 13: 6}, rules.WIDE_DAGGER),  # 1 x 30 kept; DAgger passes it too
+    ({10: 9, 11: 8, 12: 10, 13: 4}, {11: 4, 12: 5, 13: 7}, rules.BASE),  # 1 x 30 kept; DAgger not taken (16 > 22 / 2)
+    ({10: 9, 11: 20, 12: 10, 13: 20}, {11: 10, 12: 0, 13: 8}, rules.BASE),  # DAgger taken, worse than 1 x 30 on 2 seeds
+    ({10: 9, 11: 8, 12: 10, 13: 4}, {11: 8, 12: 10, 13: 4}, rules.BASE),  # neither
+])
+def test_the_report_trains_the_variant_both_rules_name(tmp_path, capsys, wide, dagger, chosen):
+    def write(name: str, seed: int, failed: int) -> None:
+        (tmp_path / f"{name}-seed{seed}.json").write_text(json.dumps({"poses": 200, "success_rate": (200 - failed) / 200}))
+
+    for seed, failed in {10: 14, 11: 9, 12: 23, 13: 6}.items():
+        write(rules.BASE, seed, failed)
+    for seed, failed in wide.items():
+        write(rules.WIDE, seed, failed)
+    for seed, failed in list(dagger.items())[:2]:
+        write(rules.WIDE_DAGGER, seed, failed)
+    assert rules.still_water_choice(tmp_path) is None
+    assert rules.main(["report", "--tests", str(tmp_path)]) == 1
+    assert "the report waits" in capsys.readouterr().out
+    write(rules.WIDE_DAGGER, 13, dagger[13])
+    assert rules.still_water_choice(tmp_path) == chosen
+    assert rules.main(["report", "--tests", str(tmp_path)]) == 0
+    assert capsys.readouterr().out.splitlines()[-1] == f"variant: report-{chosen}"
+
+
+def test_each_report_variant_has_its_tuning_runs_settings():
+    from rlfd.sweep.sweep import load_sweep
+
+    report = {r.variant: r for r in load_sweep(ROOT / "examples/sweeps/harbour-report.toml").runs}
+    for name, sweep in ((rules.BASE, "harbour-nmpc-cap"), (rules.WIDE, "harbour-width"),
+                        (rules.WIDE_DAGGER, "harbour-width-dagger")):
+        tuned = next(r for r in load_sweep(ROOT / f"examples/sweeps/{sweep}.toml").runs if r.variant == name)
+        run = report[rules.REPORT_PREFIX + name]
+        assert (run.settings, run.algo, run.case, run.harbor, run.episodes, run.backend) == (
+            tuned.settings, tuned.algo, tuned.case, tuned.harbor, tuned.episodes, tuned.backend)
+    assert sorted({r.seed for r in report.values()}) == [9]  # the dict keeps each variant's last run: seed 9
+    assert sorted(r.seed for r in load_sweep(ROOT / "examples/sweeps/harbour-report.toml").runs) == sorted(list(range(10)) * 3)

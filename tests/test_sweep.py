@@ -411,3 +411,21 @@ def test_every_shipped_sweep_names_its_mpbe_settings(path: Path) -> None:
     loose = sorted({r.variant for r in load_sweep(path).runs
                     if r.algo != "td3" and not set(PRESETS["paper"]) <= set(r.settings)})
     assert not loose, f"{path.name}: variants {loose} leave MPBE's settings to the defaults"
+
+
+def test_variant_trains_only_the_named_variants_runs(tmp_path: Path, capsys) -> None:
+    file = tmp_path / "two.toml"
+    file.write_text('algos = ["td3"]\ncases = [1]\nseeds = [0]\nepisodes = 2\nbackend = "twin"\n'
+                    "[settings]\nwarmup_steps = 50\nbatch_size = 16\n"
+                    '[variants.a]\nlabel = "a"\n[variants.b]\nlabel = "b"\nsettings = {sigma = 0.2}\n')
+    out = tmp_path / "out"
+    assert main(["sweep", str(file), "--out", str(out), "--variant", "nope"]) == 2
+    assert capsys.readouterr().err == "berth sweep: error: --variant: nope: not a variant of two.toml (it has a, b)\n"
+    assert not out.exists()
+    assert main(["sweep", str(file), "--out", str(out), "--variant", "b", "--quiet"]) == 0
+    assert "1 runs: 1 trained" in capsys.readouterr().err
+    assert sorted(p.name for p in out.iterdir() if not p.name.startswith(".")) == ["b"]
+    assert main(["sweep", str(file), "--status", str(out), "--variant", "a"]) == 0
+    table = capsys.readouterr().out
+    assert "| a/td3-case1-seed0 | a | td3 | 1 | 0 | 2 | missing |  |" in table and "b/" not in table
+    assert len(load_sweep(file).only(["a", "b"]).runs) == 2 and load_sweep(file).only([]) == load_sweep(file)

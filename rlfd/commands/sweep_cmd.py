@@ -25,6 +25,8 @@ def register(subparsers) -> None:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a key of FILE with a TOML value (repeatable): episodes=20, seeds=[0], "
                         "settings.warmup_steps=50, variants.NAME.episodes=40")
+    p.add_argument("--variant", action="append", default=[], metavar="NAME",
+                   help="only the runs of the variant NAME (repeatable; with --status and --report too)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(handler=run)
 
@@ -48,7 +50,7 @@ def run(args) -> int:
     if args.notes is not None and args.report is None:
         raise UserError("goes with --report", field="notes")
     overrides = dict(parse_override(item) for item in args.set)
-    sweep = load_sweep(args.file, overrides)
+    sweep = load_sweep(args.file, overrides).only(args.variant)
     if args.status is not None:
         if not Path(args.status).is_dir():
             raise UserError(f"{args.status}: no such folder", field="status")

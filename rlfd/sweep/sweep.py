@@ -18,7 +18,7 @@ from __future__ import annotations
 import os
 import re
 import string
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path, PurePosixPath
 from typing import Any
 
@@ -110,6 +110,16 @@ class Sweep:
     @property
     def cases(self) -> list[int]:
         return sorted({r.case for r in self.runs})
+
+    def only(self, variants: list[str]) -> Sweep:
+        """The sweep with the runs of ``variants`` alone (``berth sweep --variant``); an unknown name is one line."""
+        if not variants:
+            return self
+        names = list(dict.fromkeys(r.variant for r in self.runs))
+        unknown = [v for v in variants if v not in names]
+        if unknown:
+            raise UserError(f"{unknown[0]}: not a variant of {self.source} (it has {', '.join(names)})", field="variant")
+        return replace(self, runs=tuple(r for r in self.runs if r.variant in variants))
 
 
 # ---- reading and checking a sweep file -----------------------------------------------------------
@@ -377,7 +387,7 @@ def parse_sweep(text: str, source: str = "sweep", base: str | os.PathLike = ".",
             labels = {a: label.format(learner=NAMES[a], algo=a, variant=vname) for a in algos}
         except (ValueError, TypeError) as exc:  # a conversion or format spec of another type: {learner!x}, {learner:d}
             raise check.fail(lkey, f"cannot be filled in ({exc})") from None
-        runs = [r if r.variant != vname else _replace(r, label=labels[r.algo]) for r in runs]
+        runs = [r if r.variant != vname else replace(r, label=labels[r.algo]) for r in runs]
     for name in top_settings:
         if not set(owners(name)) & all_algos:
             raise check.fail(f"settings.{name}", f"is a setting of {', '.join(owners(name))}, not of any learner "
@@ -394,7 +404,7 @@ def parse_sweep(text: str, source: str = "sweep", base: str | os.PathLike = ".",
                                    episodes=run.episodes, harbor=run.harbor_name, backend=run.backend)
         except (ValueError, TypeError) as exc:
             raise check.fail("run_dir", f"cannot be filled in ({exc})") from None
-        run = _replace(run, run_dir=_relative_run_dir(where, check))
+        run = replace(run, run_dir=_relative_run_dir(where, check))
         if run.run_dir in placed:
             other = placed[run.run_dir]
             raise check.fail("run_dir", f"gives {run.run_dir!r} to two runs ({_describe(other)} and {_describe(run)}): "
@@ -408,12 +418,6 @@ def parse_sweep(text: str, source: str = "sweep", base: str | os.PathLike = ".",
                 raise check.fail("run_dir", f"puts run {a!r} inside run {parent!r}")
             parent = str(PurePosixPath(parent).parent)
     return Sweep(source=source, title=title, runs=tuple(final), text=text)
-
-
-def _replace(run: Run, **changes: Any) -> Run:
-    from dataclasses import replace
-
-    return replace(run, **changes)
 
 
 def _describe(run: Run) -> str:
