@@ -1,14 +1,18 @@
 """The held-out pose tests of the harbour-wide sweeps (docs/harbour-wide.md): for every finished run
 of a sweep that has no test yet, ``berth eval RUN --starts 200`` into
 ``docs/results/harbour/tests/<variant>-seed<N>.json`` (a sweep without variants: ``<algo>-seed<N>``).
+With ``--current``, the current stage's test instead (harbour-current.toml): ``berth robustness RUN
+--starts 100 --speeds 10 --directions 8 --wind 1.0 --moor`` into ``docs/results/harbour/current/<name>/``.
 Resumable: a test already written is kept, and each is written whole.
 
     python scripts/harbour_pose_tests.py examples/sweeps/harbour-levers.toml runs/harbour-levers
+    python scripts/harbour_pose_tests.py examples/sweeps/harbour-current.toml runs/harbour-current --current
 """
 
 from __future__ import annotations
 
 import argparse
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -16,12 +20,15 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))  # run from a checkout without installing
 
-from fmu.files import atomic_write  # noqa: E402
+from fmu.files import atomic_write, scratch_folder  # noqa: E402
 from rlfd.sweep.sweep import load_sweep  # noqa: E402
 from rlfd.sweep.sweep_state import finished  # noqa: E402
 
 TESTS = ROOT / "docs" / "results" / "harbour" / "tests"
 POSES = 200  # the issue's held-out set: 200 poses drawn with the held-out seed
+CURRENT = TESTS.parent / "current"
+# the issue's current test: 100 held-out poses x 8 directions of a 10 % current, a 1 m/s wind the same way
+CURRENT_ARGS = ["--starts", "100", "--speeds", "10", "--directions", "8", "--wind", "1.0", "--moor"]
 
 
 def test_name(run) -> str:
@@ -34,20 +41,42 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("sweep", type=Path, help="the sweep file")
     parser.add_argument("runs", type=Path, help="the folder of its run directories")
+    parser.add_argument("--current", action="store_true", help="the current stage's test (berth robustness)")
     args = parser.parse_args(argv)
     sweep = load_sweep(args.sweep)
     for run in sweep.runs:
-        target = TESTS / f"{test_name(run)}.json"
+        target = (CURRENT / test_name(run)) if args.current else TESTS / f"{test_name(run)}.json"
         if target.exists() or not finished(args.runs / run.run_dir, run.episodes):
             continue
-        done = subprocess.run([sys.executable, "-m", "rlfd.cli", "eval", str(args.runs / run.run_dir),
-                               "--starts", str(POSES), "--quiet"], capture_output=True, text=True, cwd=ROOT)
-        if done.returncode != 0:
-            print(f"{run.run_dir}: {done.stderr.strip()}", file=sys.stderr)
+        if not (robustness_test if args.current else eval_test)(str(args.runs / run.run_dir), target):
             return 1
-        atomic_write(target, done.stdout)
-        print(target.relative_to(ROOT))
+        print(target.relative_to(ROOT) if target.is_relative_to(ROOT) else target)
     return 0
+
+
+def berth(argv: list[str]) -> subprocess.CompletedProcess:
+    """``berth argv`` in a fresh process; its error line goes to stderr when it fails."""
+    done = subprocess.run([sys.executable, "-m", "rlfd.cli", *argv, "--quiet"], capture_output=True, text=True, cwd=ROOT)
+    if done.returncode != 0:
+        print(f"{argv[1]}: {done.stderr.strip()}", file=sys.stderr)
+    return done
+
+
+def eval_test(run_dir: str, target: Path) -> bool:
+    done = berth(["eval", run_dir, "--starts", str(POSES)])
+    if done.returncode == 0:
+        atomic_write(target, done.stdout)
+    return done.returncode == 0
+
+
+def robustness_test(run_dir: str, target: Path) -> bool:
+    """The current test into a scratch folder, moved to ``target`` whole when it has finished."""
+    target.parent.mkdir(parents=True, exist_ok=True)
+    with scratch_folder("berth-current-", dir=target.parent) as tmp:
+        done = berth(["robustness", run_dir, *CURRENT_ARGS, "--out", str(tmp / "test")])
+        if done.returncode == 0:
+            shutil.move(str(tmp / "test"), str(target))
+    return done.returncode == 0
 
 
 if __name__ == "__main__":
