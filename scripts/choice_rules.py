@@ -153,14 +153,16 @@ def faster(tuning: Path, experts: Path) -> int:
 
 
 def failed_poses(test: dict) -> int:
-    """The poses a held-out test (``poses``, ``success_rate``) did not succeed from."""
-    return int(test["poses"]) - round(float(test["success_rate"]) * int(test["poses"]))
+    """The poses a checked pose test did not succeed from."""
+    from rlfd.evaluation.pose_test_json import successes
+
+    return int(test["poses"]) - successes(test)
 
 
 def failures(path: Path) -> int:
-    from fmu.files import read_json
+    from rlfd.evaluation.pose_test_json import read_pose_test
 
-    return failed_poses(read_json(path, "pose test"))  # a damaged file is one UserError line, not a traceback
+    return failed_poses(read_pose_test(path))  # a damaged or wrong file is one UserError line, not a traceback
 
 
 def halved(after: dict[int, int], base: dict[int, int], not_worse_needed: int) -> tuple[bool, str]:
@@ -175,7 +177,9 @@ def halved(after: dict[int, int], base: dict[int, int], not_worse_needed: int) -
 
 def seed_failures(folder: Path, name: str, seeds: tuple[int, ...], read=None) -> dict[int, int]:
     """The failures of each of ``seeds`` whose test ``folder/<name>-seed<N>.json`` is there (``read``: how a
-    file gives them, a pose test's by default)."""
+    file gives them, a pose test's by default); a folder that is not there is an error, not a rule that waits."""
+    if not folder.is_dir():
+        raise UserError(f"{folder}: no such folder of tests")
     read = read or failures
     return {s: read(p) for s in seeds if (p := folder / f"{name}-seed{s}.json").is_file()}
 
@@ -213,12 +217,13 @@ def width(tests: Path) -> int:
 def dagger_failures(path: Path) -> int:
     """The failures of a DAgger protocol's held-out test (the probe's JSON: its ``final`` pose test)."""
     from fmu.files import read_json
+    from rlfd.evaluation.pose_test_json import check_pose_test
 
     data = read_json(path, "DAgger test")
     final = data.get("final") if isinstance(data, dict) else None
-    if not isinstance(final, dict) or "poses" not in final or "success_rate" not in final:
+    if not isinstance(final, dict):
         raise UserError(f"{path}: no held-out test after the last iteration (\"final\")")
-    return failed_poses(final)
+    return failed_poses(check_pose_test(final, f"{path}: final"))
 
 
 def dagger(runs: Path, tests: Path) -> int:

@@ -53,7 +53,9 @@ def kind_of(stem: str) -> tuple[str, str | None]:
 def tests() -> list[tuple[str, str | None, dict]]:
     """Every shipped test as (kind, seed, JSON), in the rows' order."""
     order = list(labels())
-    found = [(*kind_of(p.stem), json.loads(p.read_text())) for p in TESTS.glob("*.json")]
+    from rlfd.evaluation.pose_test_json import read_pose_test
+
+    found = [(*kind_of(p.stem), read_pose_test(p)) for p in TESTS.glob("*.json")]
     return sorted(found, key=lambda t: (order.index(t[0]), int(t[1] or 0)))
 
 

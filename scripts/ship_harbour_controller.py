@@ -14,7 +14,6 @@ error, then the lower seed. A run counts when it has finished and its test is in
 from __future__ import annotations
 
 import argparse
-import json
 import shlex
 import shutil
 import sys
@@ -25,20 +24,24 @@ sys.path.insert(0, str(ROOT))  # run from a checkout without installing
 sys.path.insert(0, str(ROOT / "scripts"))
 
 from fmu.errors import UserError  # noqa: E402
-from fmu.files import read_json  # noqa: E402
+from fmu.files import scratch_folder  # noqa: E402
+from harbour_pose_tests import test_name  # noqa: E402
+from rlfd.config import TrainConfig  # noqa: E402
+from rlfd.evaluation.pose_test_json import held_out, read_pose_test, successes  # noqa: E402
 from rlfd.runs.checkpoint import newest_snapshot  # noqa: E402
 from rlfd.sweep.sweep import load_sweep  # noqa: E402
 from rlfd.sweep.sweep_state import finished  # noqa: E402
-from ship_runs import copy_slim  # noqa: E402
+from ship_runs import SLIM, copy_slim  # noqa: E402
 
 TESTS = ROOT / "docs" / "results" / "harbour" / "tests"
 NAME = "sgac-harbour"
+TEST_FILE = "pose_test.json"
+EXAMPLE = {*SLIM, "checkpoints", "COMMAND", "README.md", TEST_FILE}  # what a shipped example holds, at most
 README = """# SGAC from the whole harbour: one controller for every start pose of the {harbor} harbour
 
 The actor of the best report seed of `{sweep}`, variant `{variant}` (run `{run_dir}`): {label}; trained
-{episodes} episodes on the vessel FMU backend, each from a start pose drawn from the harbour's approach
-region. "Best", fixed before any report seed trained: the most successes of the 200 held-out poses, then
-the smaller median final position error, then the lower seed.
+{episodes} episodes on the {backend} backend, {starts}. "Best", fixed before any report seed trained: the
+most successes of the held-out poses, then the smaller median final position error, then the lower seed.
 
 Of the {n} report seeds tested, seed {seed} succeeds from {successes} of the {poses} held-out poses
 ({rate:.1f} %, Wilson 95 % interval {low:.1f}-{high:.1f} %, operating limits included) with a median final
@@ -55,11 +58,43 @@ berth simulate --start 5.0,3.0,90 --controller ctrl.fmu --out berth.csv   # X,Y 
 python scripts/harbour_fmu_check.py {out} --poses {poses} --eval {out}/pose_test.json  # every held-out pose
 ```
 """
+BACKENDS = {"fmu": "vessel FMU", "twin": "Python twin"}
 
 
 def rank(test: dict, seed: int) -> tuple[float, float, int]:
     """The sort key of "best": successes, then the smaller median final position error, then the lower seed."""
-    return (round(float(test["success_rate"]) * int(test["poses"])), -float(test["median_final_position_error"]), -seed)
+    return (successes(test), -float(test["median_final_position_error"]), -seed)
+
+
+def run_test(path: Path, run_dir: str) -> dict:
+    """The held-out test of the run ``run_dir`` (the sweep's folder of it), checked to be that run's."""
+    test = read_pose_test(path)
+    tested = test.get("run_dir")
+    if not isinstance(tested, str) or Path(tested).parts[-len(Path(run_dir).parts):] != Path(run_dir).parts:
+        raise UserError(f"{path}: is the test of {tested!r}, not of the run {run_dir}")
+    if not held_out(test):
+        raise UserError(f"{path}: is a test of {test['starts']}, not of the held-out poses (berth eval RUN --starts N)")
+    return test
+
+
+def check_target(target: Path, keep: list[Path]) -> None:
+    """Refuse a ``target`` that holds, or is inside, what the script reads, or that is a folder other than an
+    earlier shipped example (which it replaces)."""
+    for path in keep:
+        path = path.resolve()
+        if target == path or target in path.parents or path in target.parents:
+            raise UserError(f"{target}: holds or is inside {path}, which this reads; give another folder", field="out")
+    if target.exists():
+        if not target.is_dir() or not (target / "COMMAND").is_file() or not (target / TEST_FILE).is_file() \
+                or any(entry.name not in EXAMPLE for entry in target.iterdir()):
+            raise UserError(f"{target}: exists and is not a shipped example (COMMAND, {TEST_FILE}, the slim run); "
+                            f"give a new folder or remove it", field="out")
+
+
+def what_it_trained_on(cfg: TrainConfig) -> str:
+    if cfg.starts == "approach":
+        return "each episode from a start pose drawn from the harbour's approach region"
+    return f"from start case {cfg.case}"
 
 
 def ship(sweep_file: Path, runs_dir: Path, variant: str, tests: Path, target: Path) -> str:
@@ -67,32 +102,38 @@ def ship(sweep_file: Path, runs_dir: Path, variant: str, tests: Path, target: Pa
     runs = [r for r in load_sweep(sweep_file).runs if r.variant == variant]
     if not runs:
         raise UserError(f"{sweep_file.name} has no runs of the variant {variant!r}", field="variant")
+    check_target(target, [sweep_file, runs_dir, tests])
     tested = []
     for run in runs:
-        path = tests / f"{variant}-seed{run.seed}.json"
+        path = tests / f"{test_name(run)}.json"
         if path.is_file() and finished(runs_dir / run.run_dir, run.episodes) and newest_snapshot(runs_dir / run.run_dir):
-            tested.append((run, read_json(path, "pose test"), path))
+            tested.append((run, run_test(path, run.run_dir), path))  # every test checked before anything is written
     if not tested:
         raise UserError(f"no finished run of {variant} in {runs_dir} has its held-out test in {tests}")
     run, test, test_path = max(tested, key=lambda t: rank(t[1], t[0].seed))
-    if target.exists():
-        shutil.rmtree(target)
-    copy_slim(runs_dir / run.run_dir, target)
-    shutil.copy2(test_path, target / "pose_test.json")
+    cfg = TrainConfig.load(runs_dir / run.run_dir / "config.json")
     out = target.relative_to(ROOT) if target.is_relative_to(ROOT) else target
-    command = run.command(Path("."))
-    command[command.index("--out") + 1] = str(out)
-    (target / "COMMAND").write_text(shlex.join(command) + "\n")
-    poses = int(test["poses"])
-    successes = rank(test, run.seed)[0]
-    low, high = (100 * float(x) for x in test["success_interval_95"])
-    all_seeds = ", ".join(f"seed {r.seed} {rank(t, r.seed)[0]}" for r, t, _ in sorted(tested, key=lambda t: t[0].seed))
-    (target / "README.md").write_text(README.format(
-        harbor=run.harbor_name, sweep=sweep_file.relative_to(ROOT) if sweep_file.is_relative_to(ROOT) else sweep_file,
-        variant=variant, run_dir=run.run_dir, label=run.label, episodes=run.episodes, n=len(tested), seed=run.seed,
-        successes=successes, poses=poses, rate=100 * successes / poses, low=low, high=high,
-        error=float(test["median_final_position_error"]), all_seeds=all_seeds, out=out))
-    return f"seed {run.seed} of {len(tested)} tested ({successes}/{poses}) -> {out}"
+    target.parent.mkdir(parents=True, exist_ok=True)
+    with scratch_folder(f".{target.name}-", dir=target.parent) as tmp:  # built whole beside it, then swapped in
+        new = tmp / "example"
+        copy_slim(runs_dir / run.run_dir, new)
+        shutil.copy2(test_path, new / TEST_FILE)
+        command = run.command(Path("."))
+        command[command.index("--out") + 1] = str(out)
+        (new / "COMMAND").write_text(shlex.join(command) + "\n")
+        poses = int(test["poses"])
+        low, high = (100 * float(x) for x in test["success_interval_95"])
+        all_seeds = ", ".join(f"seed {r.seed} {successes(t)}" for r, t, _ in sorted(tested, key=lambda t: t[0].seed))
+        (new / "README.md").write_text(README.format(
+            harbor=run.harbor_name, sweep=sweep_file.relative_to(ROOT) if sweep_file.is_relative_to(ROOT) else sweep_file,
+            variant=variant, run_dir=run.run_dir, label=run.label, episodes=run.episodes,
+            backend=BACKENDS.get(cfg.backend, cfg.backend), starts=what_it_trained_on(cfg), n=len(tested),
+            seed=run.seed, successes=successes(test), poses=poses, rate=100 * successes(test) / poses, low=low,
+            high=high, error=float(test["median_final_position_error"]), all_seeds=all_seeds, out=out))
+        if target.exists():
+            target.rename(tmp / "old")  # removed with the scratch folder
+        new.rename(target)
+    return f"seed {run.seed} of {len(tested)} tested ({successes(test)}/{test['poses']}) -> {out}"
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -17,6 +17,12 @@ sys.modules["choice_rules"] = rules  # dataclasses look their module up
 _spec.loader.exec_module(rules)
 
 
+def pose_test(failed: int, poses: int = 200) -> dict:
+    """A held-out pose test's figures (as berth eval --starts writes them) with ``failed`` of ``poses`` failing."""
+    return {"starts": f"{poses} held-out poses of paper's approach region", "poses": poses,
+            "success_rate": (poses - failed) / poses, "success_interval_95": [0.0, 1.0], "median_final_position_error": 0.03}
+
+
 def _t(variant: str, successes: int, holds: float) -> "rules.Tally":
     return rules.Tally(variant, 30, successes, holds)
 
@@ -62,7 +68,7 @@ def test_width_rule():
 
 def test_width_cli_decides_only_on_all_four_seeds(tmp_path, capsys):
     def write(name: str, seed: int, failed: int) -> None:
-        (tmp_path / f"{name}-seed{seed}.json").write_text(json.dumps({"poses": 200, "success_rate": (200 - failed) / 200}))
+        (tmp_path / f"{name}-seed{seed}.json").write_text(json.dumps(pose_test(failed)))
 
     for seed, failed in {10: 14, 11: 9, 12: 23, 13: 6}.items():
         write(rules.BASE, seed, failed)
@@ -82,7 +88,7 @@ def test_dagger_cli_reads_the_protocols_final_tests_against_the_shipped_ones(tmp
     assert {s: rules.failures(shipped / f"nmpc-cap10-seed{s}.json") for s in rules.WIDTH_SEEDS} == {10: 14, 11: 9, 12: 23, 13: 6}
 
     def write(seed: int, failed: int | None) -> None:
-        final = {} if failed is None else {"final": {"poses": 200, "success_rate": (200 - failed) / 200}}
+        final = {} if failed is None else {"final": pose_test(failed)}
         (tmp_path / f"nmpc-cap10-seed{seed}.json").write_text(json.dumps({"tests": [], **final}))
 
     for seed, failed in {10: 2, 11: 3, 12: 12}.items():
@@ -119,7 +125,7 @@ def test_faster_with_no_runs_decides_nothing(args, capsys):
 
 def test_width_dagger_cli_takes_it_on_seeds_11_to_13_then_asks_the_width_rule(tmp_path, capsys):
     def write(name: str, seed: int, failed: int) -> None:
-        (tmp_path / f"{name}-seed{seed}.json").write_text(json.dumps({"poses": 200, "success_rate": (200 - failed) / 200}))
+        (tmp_path / f"{name}-seed{seed}.json").write_text(json.dumps(pose_test(failed)))
 
     for seed, failed in {10: 14, 11: 9, 12: 23, 13: 6}.items():
         write(rules.BASE, seed, failed)
@@ -153,7 +159,7 @@ def test_width_dagger_cli_takes_it_on_seeds_11_to_13_then_asks_the_width_rule(tm
 ])
 def test_the_report_trains_the_variant_both_rules_name(tmp_path, capsys, wide, dagger, chosen):
     def write(name: str, seed: int, failed: int) -> None:
-        (tmp_path / f"{name}-seed{seed}.json").write_text(json.dumps({"poses": 200, "success_rate": (200 - failed) / 200}))
+        (tmp_path / f"{name}-seed{seed}.json").write_text(json.dumps(pose_test(failed)))
 
     for seed, failed in {10: 14, 11: 9, 12: 23, 13: 6}.items():
         write(rules.BASE, seed, failed)
@@ -182,3 +188,22 @@ def test_each_report_variant_has_its_tuning_runs_settings():
             tuned.settings, tuned.algo, tuned.case, tuned.harbor, tuned.episodes, tuned.backend)
     assert sorted({r.seed for r in report.values()}) == [9]  # the dict keeps each variant's last run: seed 9
     assert sorted(r.seed for r in load_sweep(ROOT / "examples/sweeps/harbour-report.toml").runs) == sorted(list(range(10)) * 3)
+
+
+@pytest.mark.parametrize("content, message", [
+    ("[1]", "not a pose test (a JSON object from berth eval --starts), got list"),
+    ('{"poses": 200}', "success_rate: must be a number in [0, 1], got None"),
+    (json.dumps({**pose_test(0), "success_rate": 1.7}), "success_rate: must be a number in [0, 1], got 1.7"),
+    (json.dumps({**pose_test(0), "success_rate": 0.1234}), "success_rate: 0.1234 is no whole count of its 200 poses"),
+    (json.dumps({**pose_test(0), "poses": 0}), "poses: must be a whole number >= 1, got 0"),
+])
+def test_a_wrong_test_file_is_one_line_not_a_count(tmp_path, capsys, content, message):
+    (tmp_path / f"{rules.BASE}-seed10.json").write_text(content)
+    assert rules.main(["width", "--tests", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("choice_rules: error: ") and message in err and err.count("\n") == 1
+
+
+def test_a_tests_folder_that_is_not_there_is_an_error_not_a_wait(tmp_path, capsys):
+    assert rules.main(["report", "--tests", str(tmp_path / "nope")]) == 2
+    assert "no such folder of tests" in capsys.readouterr().err
