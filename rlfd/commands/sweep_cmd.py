@@ -68,7 +68,7 @@ def run(args) -> int:
         if notes is not None and not notes.is_file():
             raise UserError(f"{notes}: no such file", field="notes")
         page = report(entries(sweep, args.report), Path(args.out), sweep.title, per_case=len(sweep.cases) > 1,
-                      notes=notes, generator=f"`berth sweep {args.file} --report`", sources=[Path(args.file)])
+                      notes=notes, generator=f"`{report_command(args)}`", sources=[Path(args.file)])
         print(page)
         return 0
     from rlfd.sweep.sweep_run import run_sweep
@@ -78,7 +78,15 @@ def run(args) -> int:
     failed = [o for o in outcomes if o.status == "failed"]
     trained = sum(o.status == "done" for o in outcomes)
     skipped = sum(o.status == "skipped" for o in outcomes)
-    note(f"berth sweep: {len(outcomes)} runs: {trained} trained, {skipped} already done, {len(failed)} failed")
+    note(f"berth sweep: {len(outcomes)} run{'' if len(outcomes) == 1 else 's'}: {trained} trained, {skipped} already done, {len(failed)} failed")
     for o in failed:
         note(f"berth sweep: failed: {o.run.run_dir}: {o.reason}")
     return 1 if failed else 0
+
+
+def report_command(args) -> str:
+    """The ``berth sweep`` line that writes this page again: the file with its --set and --variant."""
+    import shlex
+
+    picks = [f"--set={item}" for item in args.set] + [f"--variant={name}" for name in args.variant]
+    return shlex.join(["berth", "sweep", args.file, *picks, "--report"])

@@ -367,7 +367,8 @@ def provenance(jobs: list[Entry], with_limits: bool = True) -> list[str]:
     return ["## How these numbers were made", "",
             f"Machine: {platform.machine()}, {platform.python_version()}, torch {torch.__version__}, one torch thread per run.",
             "Every run is one `berth train` command (below); `metrics.csv` holds one row per training episode, "
-            "`evaluations.csv` one row per test of the deterministic actor (every 50 episodes and at the end)"
+            f"`evaluations.csv` one row per test of the deterministic actor ({_every(cfg.get('eval_every', 50))} "
+            "and at the end)"
             + (", `final_test.json` the final test in full and MPBE acting alone with the critic and model of the end "
                "of training. Success includes the operating limits; berthed does not. Intervals are Wilson's 95 % "
                "score intervals over seeds. " if with_limits else
@@ -377,6 +378,10 @@ def provenance(jobs: list[Entry], with_limits: bool = True) -> list[str]:
             "between checkpoints, docs/conventions.md §7). Mean ± standard deviation over seeds.", "",
             "Defaults of the runs (config.json of the first run): ", "", "```json", json.dumps(cfg, indent=1), "```", "",
             "Commands:", "", "```"] + [shlex.join(j.command(False)) for j in jobs] + ["```", ""]
+
+
+def _every(episodes: int) -> str:
+    return "every episode" if episodes == 1 else f"every {episodes} episodes"
 
 
 def _page_target(out: Path) -> None:
