@@ -18,6 +18,12 @@ def one_line(text: str) -> str:
     return _UNPRINTABLE.sub(lambda match: match.group().encode("unicode_escape").decode("ascii"), text)
 
 
+def counted(count: int, noun: str, plural: str | None = None) -> str:
+    """``count`` and ``noun`` in the number it takes: ``1 pose``, ``2 poses``, ``0 poses`` (``plural``
+    for a noun that does not take an ``s``)."""
+    return f"{count} {noun if count == 1 else plural or noun + 's'}"
+
+
 def note(text: str, write: Callable[[str], object] | None = None) -> None:
     """Say ``text`` (a note, a warning, an outcome, an error) as ONE line on stderr (:func:`one_line`), or
     hand that line to ``write`` (a progress bar's ``write``, which keeps the bar below it): the one way

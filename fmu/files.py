@@ -168,6 +168,18 @@ def check_output_file(path: str | os.PathLike, field: str = "out") -> Path:
     return path
 
 
+def check_writable_beside(path: str | os.PathLike, what: str, field: str | None = None) -> None:
+    """Refuse an output whose folder takes no new file (read-only, no permission), before the work that
+    makes it: a temporary is made beside ``path`` (as the writers make theirs) and removed again."""
+    path = Path(path)
+    try:
+        fd, tmp = _temporary_beside(path)
+    except OSError as exc:
+        raise UserError(f"{path}: cannot write the {what} in {path.parent} ({exc.strerror or exc})", field=field) from None
+    os.close(fd)
+    tmp.unlink(missing_ok=True)
+
+
 def _missing_folders(path: Path, field: str | None) -> list[Path]:
     """The folders on the way down to ``path`` that do not exist, outermost first; a ``..`` among them
     (``sub/..`` with no ``sub``) is refused: it would make ``sub`` only to leave it again."""

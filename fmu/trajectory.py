@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from fmu.errors import UserError
+from fmu.errors import UserError, counted
 from fmu.files import atomic_outputs, check_not_an_input, read_json, read_text
 
 TRAJECTORY_COLUMNS: tuple[str, ...] = (
@@ -80,19 +80,19 @@ def outcome_line(outcome: Mapping[str, Any]) -> str:
     """The one-line verdict of a run (a sidecar's ``outcome``), worded as examples/demo.py prints it:
     berthed or not after how many steps, why a run stopped early, the final errors and the operating
     limits (docs/conventions.md §2)."""
-    steps = outcome.get("steps")
+    steps = counted(outcome.get("steps"), "step")
     reason = outcome.get("reason") or outcome.get("terminated_reason")
     if "berthed" not in outcome:  # no harbour layer: no task to judge by
-        return f"ran {steps} steps" + (f" ({reason})" if reason else "") + "; no harbour layer, so no berthing verdict"
+        return f"ran {steps}" + (f" ({reason})" if reason else "") + "; no harbour layer, so no berthing verdict"
     errors = (f"final position error {_measure(outcome.get('final_position_error'), 'm')}, heading error "
               f"{_measure(outcome.get('final_heading_error'), 'rad')}, speed {_measure(outcome.get('final_speed'), 'm/s')}")
     if not outcome["berthed"]:
         why = f" ({reason})" if reason and reason != "truncated" else ""
-        return f"did NOT berth after {steps} steps{why}; {errors}"
+        return f"did NOT berth after {steps}{why}; {errors}"
     if outcome.get("success"):
-        return f"berthed after {steps} steps; {errors}; within the operating limits"
-    return (f"berthed after {steps} steps; {errors}; but broke the operating limits at {outcome.get('limit_violations')} "
-            f"steps (max yaw rate {_measure(outcome.get('max_yaw_rate'), 'deg/s')})")
+        return f"berthed after {steps}; {errors}; within the operating limits"
+    return (f"berthed after {steps}; {errors}; but broke the operating limits at "
+            f"{counted(outcome.get('limit_violations'), 'step')} (max yaw rate {_measure(outcome.get('max_yaw_rate'), 'deg/s')})")
 
 
 def is_sidecar(data: Any) -> bool:

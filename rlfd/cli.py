@@ -17,6 +17,7 @@ with started_in_one_line("berth"):  # Ctrl-C while berth starts: held, then one 
     import importlib.abc
     import importlib.machinery
     import os
+    import re
     import sys
     from collections.abc import Iterator
     from typing import Any
@@ -39,6 +40,9 @@ def symlink_loop(exc: RuntimeError) -> str | None:
     text = str(exc)
     return text[len(SYMLINK_LOOP):].strip("'\"") if text.startswith(SYMLINK_LOOP) else None
 
+
+NEGATIVE_VALUE = re.compile(r"-\.?[0-9][0-9.eE+-]*(,[0-9.eE+-]*)*")  # -5, -1e3, -5,3,0, -5,-3.5,-1e2: values
+
 COMMANDS = ("fmu", "simulate", "train", "eval", "export", "export-system", "view", "plot", "sweep", "robustness", "nmpc")
 
 
@@ -52,6 +56,13 @@ class OneLineParser(argparse.ArgumentParser):
     def _is_command(self) -> bool:
         """A parser of its own flags only (``berth simulate``, ``berth fmu build``), no subcommands."""
         return not any(isinstance(a, argparse._SubParsersAction) for a in self._actions)
+
+    def _parse_optional(self, arg_string: str) -> Any:
+        """A word that starts with a minus and a digit is a value, never a flag (berth has none such): argparse
+        reads ``-5`` and ``-.5`` as numbers, but ``--start -5,3,0``'s pose as an unknown option."""
+        if NEGATIVE_VALUE.fullmatch(arg_string):
+            return None
+        return super()._parse_optional(arg_string)
 
     def unknown_options(self, args: list[str]) -> list[str]:
         """The option strings of ``args`` (up to ``--``) that are none of this parser's flags nor an

@@ -175,3 +175,135 @@ def test_robustness_takes_the_pose_set(tmp_path: Path) -> None:
     assert sorted({(c.start_X, c.start_Y, c.start_psi_deg) for c in cells}) == [(6.0, 3.0, 180.0), (9.0, 5.0, 270.0)]
     still = [c for c in cells if c.speed_percent == 0 and c.start_X == 9.0]
     assert all(c.success for c in still)  # case 1's own pose, in still water
+
+
+# ---- the success map's folder, the pose counts and files, the poses outside the water ------------
+
+def test_a_success_map_that_cannot_be_written_leaves_the_test_on_stdout(tmp_path: Path, capsys: pytest.CaptureFixture,
+                                                                       monkeypatch: pytest.MonkeyPatch) -> None:
+    """A full disk at the end printed `cannot write the success map` and nothing on stdout: the test was lost."""
+    import errno
+    import os
+
+    from visualization import success_map
+
+    class FullDisk:
+        def savefig(self, *args: object, **kwargs: object) -> None:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(success_map, "plot_success_map", lambda *args: FullDisk())
+    assert main(["eval", str(GOVERNED), "--starts", "2", "--map", str(tmp_path / "map.png"), "--quiet"]) == 2
+    captured = capsys.readouterr()
+    assert json.loads(captured.out)["poses"] == 2
+    err = captured.err.strip().splitlines()
+    assert len(err) == 1 and "cannot write the success map" in err[0] and "No space left" in err[0], err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_map_folder_that_cannot_be_written_is_refused_before_the_test(tmp_path: Path, capsys: pytest.CaptureFixture,
+                                                                       monkeypatch: pytest.MonkeyPatch) -> None:
+    """A read-only folder for --map was found only after every pose had run."""
+    import errno
+    import os
+    import tempfile
+
+    from rlfd.evaluation import pose_test
+
+    folder = tmp_path / "ro"
+    folder.mkdir()
+    real = tempfile.mkstemp
+
+    def read_only(*args, dir=None, **kwargs):  # noqa: A002 - tempfile's own name
+        if dir is not None and Path(dir).resolve() == folder.resolve():
+            raise OSError(errno.EROFS, os.strerror(errno.EROFS))
+        return real(*args, dir=dir, **kwargs)
+
+    monkeypatch.setattr(tempfile, "mkstemp", read_only)
+    monkeypatch.setattr(pose_test, "run_poses", lambda *a, **k: pytest.fail("the poses ran before the map was refused"))
+    assert main(["eval", str(GOVERNED), "--starts", "2", "--map", str(folder / "map.png"), "--quiet"]) == 2
+    captured = capsys.readouterr()
+    err = captured.err.strip().splitlines()
+    assert captured.out == "" and len(err) == 1 and "Read-only file system" in err[0] and "--map" in err[0], err
+    assert list(folder.iterdir()) == []
+
+
+@pytest.mark.parametrize("count", ["-1", "-5", "1.5", "+3", "0"])
+def test_a_number_that_is_no_pose_count_is_told_so(count: str, capsys: pytest.CaptureFixture) -> None:
+    """`--starts -1` said `-1: no such pose file`."""
+    assert main(["eval", str(GOVERNED), "--starts", count, "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "must be a pose count in [1, 100,000] or a CSV file" in err[0], err
+
+
+def test_a_pose_file_beyond_the_bound_is_refused_before_any_pose_is_checked(tmp_path: Path, capsys: pytest.CaptureFixture,
+                                                                            monkeypatch: pytest.MonkeyPatch) -> None:
+    """100,001 rows were refused only after every pose had been checked against the harbour (about 2 minutes)."""
+    from rlfd.evaluation import pose_test
+
+    checked = []
+    monkeypatch.setattr(pose_test, "pose_problem", lambda *pose: checked.append(pose))
+    path = tmp_path / "p.csv"
+    path.write_text("X,Y,psi_deg\n" + "5,3,0\n" * (pose_test.MAX_POSES + 1))
+    assert main(["eval", str(GOVERNED), "--starts", str(path), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "more than 100,000 poses" in err[0] and checked == [], (err, len(checked))
+    path.write_text("X,Y,psi_deg\n" + "5,3,0\n\n" * pose_test.MAX_POSES)  # at the bound, blank lines aside
+    assert len(pose_test.read_poses(path, paper_harbor(), PAPER_HULL)) == pose_test.MAX_POSES
+
+
+@pytest.mark.parametrize("harbor, start, says", [
+    ([], "50,3,200", "the bow is outside the water area"),
+    (["--harbor", "slip"], "2,1.6,0", "the bow is on obstacles[0] 'pier_south'"),
+    ([], "-5,3,0", "the bow is outside the water area"),  # a leading '-': a value of --start, not an option
+])
+def test_a_start_off_the_water_is_said_so(harbor: list[str], start: str, says: str, tmp_path: Path,
+                                          capsys: pytest.CaptureFixture) -> None:
+    """A pose outside the water said `the bow is -40 m from a wall or obstacle, closer than the redundancy distance`."""
+    assert main(["simulate", *harbor, "--start", start, "--out", str(tmp_path / "s.csv")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and says in err[0] and err[0].startswith("berth simulate: error: --start: ") and " m from" not in err[0], err
+
+
+def test_a_pose_file_row_off_the_water_is_said_so(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    (tmp_path / "p.csv").write_text("X,Y,psi_deg\n9,5,270\n50,3,200\n")
+    assert main(["eval", str(GOVERNED), "--starts", str(tmp_path / "p.csv"), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "line 3: pose (50, 3, 200 deg): the bow is outside the water area" in err[0], err
+
+
+@pytest.mark.parametrize("command", ["simulate", "nmpc"])
+def test_a_start_pose_with_a_negative_x_is_a_value(command: str) -> None:
+    """`--start -5,3,0` was `unrecognized arguments: -5,3,0` (argparse read it as an option)."""
+    from rlfd.cli import build_parser
+
+    args = build_parser().parse_args([command, "--start", "-5,-3.5,-1e2", "--out", "s.csv"])
+    assert args.start == "-5,-3.5,-1e2"
+
+
+def test_a_harbour_file_without_an_approach_region_is_named(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """`--starts approach --harbor FILE.json` said `harbour 'paper' has no approach region`, the file not named."""
+    from rlfd.evaluation.pose_test import pose_set
+
+    data = json.loads((HARBORS / "paper.json").read_text())
+    del data["approach"]
+    path = tmp_path / "plain.json"
+    path.write_text(json.dumps(data))
+    assert main(["train", "--algo", "td3", "--case", "1", "--episodes", "1", "--seed", "0", "--backend", "twin",
+                 "--quiet", "--harbor", str(path), "--starts", "approach", "--out", str(tmp_path / "run")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"{path.resolve()}: harbour 'paper' has no approach region" in err[0], err
+    with pytest.raises(UserError, match="plain.json: harbour 'paper' has no approach region"):
+        pose_set("3", load_harbor(path), PAPER_HULL)
+
+
+def test_the_pose_counts_are_said_in_good_grammar() -> None:
+    """`1 held-out poses`."""
+    from rlfd.evaluation.pose_test import pose_set
+    from visualization.success_map import map_title
+
+    harbor = paper_harbor()
+    assert pose_set("1", harbor, PAPER_HULL)[1] == "1 held-out pose of paper's approach region"
+    assert pose_set("2", harbor, PAPER_HULL)[1] == "2 held-out poses of paper's approach region"
+    one = {"success_rate": 1.0, "poses": 1, "success_interval_95": [0.2, 1.0]}
+    assert map_title(one, "t").startswith("t: 1 of 1 start pose succeeds (100 %")
+    assert map_title({**one, "poses": 2}, "t").startswith("t: 2 of 2 start poses succeed (100 %")

@@ -80,7 +80,7 @@ def test_the_resume_note_and_the_final_test_line_of_a_hostile_run_name_are_one_l
     assert len(lines) == 2, lines
     assert lines[0].endswith("r\\x1b[2J\\nrun\\u2028x\\r\\t: no checkpoint yet (the run stopped before its first one); "
                              "starting it again from episode 0"), lines[0]
-    assert lines[1].startswith("berth train: final test: 1 episode(s)"), lines[1]
+    assert lines[1].startswith("berth train: final test: 1 episode: "), lines[1]
 
 
 def test_every_line_on_stderr_goes_through_note() -> None:

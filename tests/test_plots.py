@@ -97,3 +97,40 @@ def test_plot_errors_are_one_line(tmp_path, capsys):
         code = main(["plot", str(path), "--out", str(tmp_path / "o")])
         err = capsys.readouterr().err
         assert code == 2 and err.count("\n") == 1 and message in err and str(path) in err, err
+
+
+def test_a_pose_tests_json_is_told_apart_from_a_trajectory(tmp_path, capsys):
+    """`berth plot pt.json` said `pt.json: missing column(s) time, u, v, ...` (the JSON read as a trajectory CSV)."""
+    test = sorted((Path(__file__).resolve().parent.parent / "docs" / "results" / "harbour" / "tests").glob("*.json"))[0]
+    assert main(["plot", str(test), "--out", str(tmp_path / "d")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"berth plot: error: {test}: a pose test (berth eval --starts), not a trajectory"), err
+    assert "berth eval RUN --starts N --map map.png" in err[0] and "missing column" not in err[0]
+    assert list(tmp_path.iterdir()) == []
+
+
+def _from_start(folder: Path, name: str, start: str) -> Path:
+    out = folder / f"{name}.csv"
+    assert main(["simulate", "--start", start, "--steps", "3", "--out", str(out)]) == 0
+    return out
+
+
+def test_trajectories_from_a_start_pose_are_named_after_it(tmp_path, capsys):
+    """They were drawn as time_histories_caseNone.png, "Time histories, case None: 2 episodes"."""
+    same = [_from_start(tmp_path, "a", "5,3,200"), _from_start(tmp_path, "b", "5,3,200")]
+    other = _from_start(tmp_path, "c", "6,2,90.5")
+    out = tmp_path / "figs"
+    assert main(["plot", *map(str, same), "--out", str(out)]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["harbor_plane.png", "time_histories_start.png"]
+    title = lambda paths: plot_time_histories([read_trajectory(p) for p in paths])._suptitle.get_text()  # noqa: E731
+    assert title(same) == "Time histories from the start pose (5, 3, 200 deg): 2 episodes"
+    assert title([*same, other]) == "Time histories from 2 start poses: 3 episodes"
+    assert title([other]).startswith("Time histories from the start pose (6, 2, 90.5 deg): ")
+
+
+def test_a_trajectorys_sidecar_is_told_apart_from_its_csv(tmp_path, capsys):
+    path = _from_start(tmp_path, "a", "5,3,200")
+    capsys.readouterr()
+    assert main(["plot", str(path.with_suffix(".json")), "--out", str(tmp_path / "d")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"berth plot: error: {path.with_suffix('.json')}: a trajectory's sidecar, not a trajectory: give its CSV, {path}"]

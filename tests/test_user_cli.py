@@ -68,7 +68,7 @@ def test_train_prints_its_run_directory_on_stdout_and_the_final_test_on_stderr(t
     assert captured.out == f"{run}\n"
     final = json.loads((run / "final_test.json").read_text())["actor"]
     (line,) = captured.err.splitlines()
-    assert line.startswith("berth train: final test: 1 episode(s): success rate 0.00 (berthed 0.00); final position "
+    assert line.startswith("berth train: final test: 1 episode: success rate 0.00 (berthed 0.00); final position "
                            f"error {final['final_position_error']:.3f} m"), line
 
 
@@ -99,6 +99,38 @@ def test_version(capsys) -> None:
     with pytest.raises(SystemExit) as exited:
         main(["--version"])
     assert exited.value.code == 0 and capsys.readouterr().out == f"berth {version('usv-berthing')}\n"
+
+
+def test_a_folder_given_as_the_controller_is_said_to_be_a_folder(tmp_path: Path, capsys) -> None:
+    """`--controller /some/folder` said `no such FMU file`."""
+    (tmp_path / "controller").mkdir()
+    refused(capsys, ["simulate", "--case", "1", "--controller", "controller", "--out", "s.csv"], tmp_path,
+            "controller: is a folder, not an FMU file")
+
+
+def test_counts_of_one_are_said_in_the_singular() -> None:
+    """`after 1 steps`, `1 episode(s)`, `1 limit violation(s)`."""
+    from fmu.trajectory import outcome_line
+    from rlfd.evaluation.evaluate import result_line
+
+    outcome = {"steps": 1, "berthed": True, "success": False, "limit_violations": 1, "final_position_error": 0.1,
+               "final_heading_error": 0.0, "final_speed": 0.0, "max_yaw_rate": 6.0}
+    assert outcome_line(outcome).startswith("berthed after 1 step; ")
+    assert outcome_line(outcome).endswith("but broke the operating limits at 1 step (max yaw rate 6.000 deg/s)")
+    assert outcome_line({**outcome, "steps": 2, "limit_violations": 2}).startswith("berthed after 2 steps; ")
+    assert outcome_line({"steps": 1}) == "ran 1 step; no harbour layer, so no berthing verdict"
+    result = {"episodes": 1, "success_rate": 0.0, "berthed_rate": 0.0, "final_position_error": 1.0,
+              "final_heading_error": 0.0, "final_speed": 0.0, "max_yaw_rate": 0.0, "limit_violations": 1}
+    assert result_line(result).startswith("1 episode: ") and result_line(result).endswith(", 1 limit violation")
+    assert result_line({**result, "episodes": 3, "limit_violations": 0}).startswith("3 episodes: ")
+    assert result_line({**result, "limit_violations": 0}).endswith(", 0 limit violations")
+    from fmu.errors import UserError
+    from rlfd.evaluation.robustness import check_grid_size
+
+    with pytest.raises(UserError, match=r"^1 cell \(runs x cases x speeds x directions, .*\) is more than 0: "):
+        check_grid_size(1, 0)
+    with pytest.raises(UserError, match=r"^2 cells \(.*\) are more than 1: "):
+        check_grid_size(2, 1)
 
 
 # ---- 11: output paths and the disturbance spec ---------------------------------------------------

@@ -112,10 +112,8 @@ def plot_time_histories(trajectories: Trajectory | Sequence[Trajectory]) -> Figu
         ax.grid(alpha=0.3)
     for ax in axes[-2:]:
         ax.set_xlabel("time (s)")
-    if len(trajs) == 1:
-        fig.suptitle(f"Time histories: {labels[0]}")
-    else:
-        fig.suptitle(f"Time histories, case {_case_of(trajs[0])}: {len(trajs)} episodes")
+    fig.suptitle(time_history_title(trajs, labels))
+    if len(trajs) > 1:
         axes[0].legend(fontsize=7, loc="best")
     fig.tight_layout()
     return fig
@@ -207,8 +205,36 @@ def write_polar_success(cells: Sequence[dict], path: str | os.PathLike, title: s
     return _save(plot_polar_success(cells, title), Path(path))
 
 
-def _case_of(traj: Trajectory) -> str:
-    return str(traj.sidecar.get("case", "?"))
+def time_history_title(trajs: Sequence[Trajectory], labels: Sequence[str]) -> str:
+    """The time histories' title: whence (a case, a start pose, several start poses) and the episodes (the
+    one episode's label; a case's label names its case)."""
+    case = _case_of(trajs[0])
+    if case is not None:
+        return f"Time histories: {labels[0]}" if len(trajs) == 1 else f"Time histories, case {case}: {len(trajs)} episodes"
+    poses = {_start_of(t) for t in trajs}
+    whence = f"the start pose {poses.pop()}" if len(poses) == 1 else f"{len(poses)} start poses"
+    return f"Time histories from {whence}: {labels[0] if len(trajs) == 1 else f'{len(trajs)} episodes'}"
+
+
+def _case_of(traj: Trajectory) -> str | None:
+    """The start case of a trajectory (``?`` if its sidecar does not say), None for one from a start pose
+    (``berth simulate --start``)."""
+    case = traj.sidecar.get("case", "?")
+    return None if case is None else str(case)
+
+
+def _start_of(traj: Trajectory) -> str:
+    """A trajectory's first pose as ``(X, Y, psi deg)``, as ``berth simulate --start`` takes it."""
+    x, y, psi = (float(traj[name][0]) for name in ("X", "Y", "psi"))
+    return f"({x:.4g}, {y:.4g}, {math.degrees(psi):.4g} deg)"
+
+
+def time_history_name(case: str | None, source: Path) -> str:
+    """The time histories' file of a start case (``time_histories_case<N>.png``; a case from a file's sidecar
+    ``source`` passes ``safe_name``) or of the start poses (``time_histories_start.png``)."""
+    if case is None:
+        return "time_histories_start.png"
+    return safe_name(f"time_histories_case{case}.png", f"{source}: case")  # a name, never a path (docs/reliability.md)
 
 
 def _image(fig: Figure, fmt: str = "png") -> bytes:
@@ -232,18 +258,17 @@ def render_figures(inputs: Iterable[str | os.PathLike], hull_every: int = 10) ->
     figures: dict[str, bytes] = {}
     notes: list[str] = []
     if trajectories:
-        of_case: dict[str, list[Trajectory]] = {}
+        of_case: dict[str | None, list[Trajectory]] = {}
         for traj in trajectories:
             of_case.setdefault(_case_of(traj), []).append(traj)
-        names = {case: safe_name(f"time_histories_case{case}.png", f"{sidecar_path(trajs[0].path)}: case")
-                 for case, trajs in of_case.items()}  # a name, never a path (docs/reliability.md)
+        names = {case: time_history_name(case, sidecar_path(trajs[0].path)) for case, trajs in of_case.items()}
         figures["harbor_plane.png"] = _image(plot_harbor_plane(trajectories, hull_every))
         for case, trajs in of_case.items():
             figures[names[case]] = _image(plot_time_histories(trajs[:TIME_HISTORY_RUNS]))
             if len(trajs) > TIME_HISTORY_RUNS:
                 left = ", ".join(t.path.name for t in trajs[TIME_HISTORY_RUNS:])
-                notes.append(f"{names[case]} draws the first {TIME_HISTORY_RUNS} of {len(trajs)} trajectories of "
-                             f"case {case}; left out: {left}")
+                notes.append(f"{names[case]} draws the first {TIME_HISTORY_RUNS} of {len(trajs)} trajectories "
+                             f"{'from start poses' if case is None else f'of case {case}'}; left out: {left}")
     else:
         notes.append("no eval trajectories found: skipping the harbor-plane and time-history figures")
     if any(len(r.metrics["episode"]) for r in runs):

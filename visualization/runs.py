@@ -19,7 +19,7 @@ import numpy as np
 
 from fmu.errors import UserError
 from fmu.files import read_json
-from fmu.trajectory import Trajectory, read_trajectory, sidecar_path
+from fmu.trajectory import Trajectory, is_sidecar, read_trajectory, sidecar_path
 
 METRICS_COLUMNS: tuple[str, ...] = ("episode", "steps", "return", "success", "final_distance", "lambda", "wall_time")
 PLOT_LIMIT = 1e12  # largest magnitude of a number drawn (docs/reliability.md); NaN and infinity are gaps
@@ -98,6 +98,24 @@ def trajectories_in(directory: Path) -> list[Path]:
     return []
 
 
+def check_not_json_results(path: Path) -> None:
+    """Refuse a JSON file of ours given as a trajectory (it was read as a CSV: ``missing column(s) time, u,
+    ...``): a pose test's (``berth eval --starts``), whose success map the test itself draws, or a
+    trajectory's sidecar, whose CSV is the trajectory."""
+    if path.suffix.lower() != ".json" or not path.is_file():
+        return
+    try:
+        data = read_json(path, "JSON file")
+    except UserError:
+        return  # not JSON of ours: read as a trajectory, which says what it lacks
+    if isinstance(data, dict) and {"poses", "success_rate", "results"} <= data.keys():
+        raise UserError(f"{path}: a pose test (berth eval --starts), not a trajectory; its success map is drawn as the "
+                        "test runs: `berth eval RUN --starts N --map map.png` (NMPC: `berth nmpc --starts N --map "
+                        "map.png`; docs/training.md)")
+    if is_sidecar(data):
+        raise UserError(f"{path}: a trajectory's sidecar, not a trajectory: give its CSV, {path.with_suffix('.csv')}")
+
+
 def resolve_inputs(inputs: Iterable[str | os.PathLike], with_runs: bool = False) -> tuple[list["Run"], list[Path]]:
     """Split CSV paths and run directories into (runs read from metrics.csv, trajectory files).
 
@@ -117,6 +135,7 @@ def resolve_inputs(inputs: Iterable[str | os.PathLike], with_runs: bool = False)
                 raise UserError(f"{path}: {what} in {path / 'eval'} (write them with `berth eval {path} --traj-out {path / 'eval'}`)")
             paths.extend(found)
         elif path.exists():
+            check_not_json_results(path)
             paths.append(path)
         else:
             raise UserError(f"{path}: no such trajectory file or run directory")

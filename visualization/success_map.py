@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 from matplotlib.figure import Figure
 
+from fmu.errors import counted
 from fmu.harbor.harbor import Harbor
 from visualization.frame import draw_harbor
 from visualization.plots import _figure
@@ -65,7 +66,9 @@ def plot_success_map(harbor: Harbor, results: Sequence[dict[str, Any]], title: s
 
 def map_title(summary: dict[str, Any], label: str) -> str:
     low, high = summary["success_interval_95"]
-    return (f"{label}: {summary['success_rate'] * summary['poses']:.0f} of {summary['poses']} start poses succeed "
+    poses = summary["poses"]
+    return (f"{label}: {summary['success_rate'] * poses:.0f} of {counted(poses, 'start pose')} "
+            f"{'succeeds' if poses == 1 else 'succeed'} "
             f"({100 * summary['success_rate']:.0f} %, 95 % interval {100 * low:.0f}-{100 * high:.0f} %)\n"
             "arrow: the bow and the heading at the start; colour: the outcome")
 

@@ -33,6 +33,8 @@ class FMU:
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
+        if self.path.is_dir():
+            raise UserError(f"{self.path}: is a folder, not an FMU file")
         if not self.path.is_file():
             raise UserError(f"{self.path}: no such FMU file")
         unzip_dir = tempfile.mkdtemp(prefix="usv-berthing-fmu-")

@@ -132,12 +132,23 @@ def _ring_clearance(harbor, ring: np.ndarray) -> float:
 
 
 def pose_problem(harbor, x: float, y: float, psi: float, hull) -> str | None:
-    """Why a start pose is not free in ``harbor`` (the bow within the redundancy distance, the hull
-    touching or outside the water), or None."""
+    """Why a start pose is not free in ``harbor`` (the bow outside the water or on an obstacle, within the
+    redundancy distance, the hull touching or outside the water), or None."""
     clearance = float(harbor.reference_clearance(np.array([[x, y]]))[0])
+    if clearance < 0:  # the distance to the nearest edge, negated off the water: no distance to speak of
+        return _bow_off_the_water(harbor, x, y)
     if clearance < harbor.redundancy_distance:
         return f"the bow is {clearance:.3g} m from a wall or obstacle, closer than the redundancy distance"
     return harbor.hull_obstruction(x, y, psi, hull)
+
+
+def _bow_off_the_water(harbor, x: float, y: float) -> str:
+    """Where a bow off the water is: outside the water area, or on which obstacle."""
+    point = np.array([[x, y]])
+    for i, obstacle in enumerate(harbor.obstacles):
+        if geo.inside(point, obstacle.polygon)[0]:
+            return f"the bow is on obstacles[{i}] {obstacle.name!r}, not in the water"
+    return "the bow is outside the water area"
 
 
 def parse_start(text: str) -> tuple[float, float, float]:

@@ -38,13 +38,13 @@ def register(subparsers) -> None:
 
 
 def check_map_path(path: str, inputs: list, runs: tuple[str, ...] = ()) -> None:
-    """A success map is a .png whose folder exists, not one of the command's ``inputs`` (its pose file,
-    harbour, disturbance file; ``None`` for one not given), nor reached through a link inside one of the
-    ``runs`` it tests (fmu.files.check_no_link_inside)."""
+    """A success map is a .png whose folder exists and takes a new file, not one of the command's ``inputs``
+    (its pose file, harbour, disturbance file; ``None`` for one not given), nor reached through a link inside
+    one of the ``runs`` it tests (fmu.files.check_no_link_inside): all known before the test runs."""
     from pathlib import Path
 
     from fmu.errors import UserError
-    from fmu.files import check_no_link_inside, check_not_an_input, check_suffix
+    from fmu.files import check_no_link_inside, check_not_an_input, check_suffix, check_writable_beside
 
     check_suffix(path, (".png",), "the success map", field="map")
     if Path(path).is_dir():
@@ -53,23 +53,43 @@ def check_map_path(path: str, inputs: list, runs: tuple[str, ...] = ()) -> None:
         raise UserError(f"{Path(path).parent}: no such folder for the success map", field="map")
     check_not_an_input(path, [source for source in inputs if source is not None], field="map")
     check_no_link_inside(Path(path).parent, runs, field="map")
+    check_writable_beside(path, "success map", field="map")
 
 
 def write_map(path: str, harbor, result: dict, paths: list) -> None:
-    """The success map (``visualization.success_map``) of a pose test, written atomically."""
+    """The success map (``visualization.success_map``) of a pose test, written atomically; OSError propagates."""
     from pathlib import Path
 
-    from fmu.errors import UserError
     from fmu.files import atomic_output
     from visualization.success_map import map_title, plot_success_map
 
     figure = plot_success_map(harbor, result["results"], map_title(result, f"{result['algo']} ({Path(result['run_dir']).name})"),
                               paths)
-    try:
-        with atomic_output(path) as partial:
-            figure.savefig(partial, format="png", dpi=120)
-    except OSError as exc:
-        raise UserError(f"{path}: cannot write the success map ({exc.strerror})") from None
+    with atomic_output(path) as partial:
+        figure.savefig(partial, format="png", dpi=120)
+
+
+def print_pose_test(result: dict, map_path: str | None, harbor, paths: list) -> None:
+    """Print a pose test's JSON, after drawing its success map into ``map_path`` if given. A map that
+    cannot be written (a full disk) is refused after the JSON is printed: the test is never lost."""
+    import json
+    import sys
+
+    from fmu.errors import UserError
+
+    failed = None
+    if map_path is not None:
+        kept = "the pose test is on stdout"
+        try:
+            write_map(map_path, harbor, result, paths)
+        except OSError as exc:
+            failed = UserError(f"{map_path}: cannot write the success map ({exc.strerror or exc}); {kept}")
+        except UserError as exc:  # the path made a FIFO or a device while the test ran
+            failed = UserError(f"{exc}; {kept}", field=exc.field)
+    print(json.dumps(result))
+    if failed is not None:
+        sys.stdout.flush()
+        raise failed
 
 
 def run(args) -> int:
@@ -95,9 +115,7 @@ def run(args) -> int:
             check_map_path(args.map, [args.starts, args.disturbance], (args.run_dir,))
         result, harbor, paths = evaluate_run_on_poses(args.run_dir, args.starts, disturbance, args.governor_estimate,
                                                       args.moor, progress=not args.quiet, paths=MAP_PATHS if args.map else 0)
-        if args.map is not None:
-            write_map(args.map, harbor, result, paths)
-        print(json.dumps(result))
+        print_pose_test(result, args.map, harbor, paths)
         return 0
     result = evaluate_run(args.run_dir, case=args.case, episodes=args.episodes, traj_out=args.traj_out,
                           progress=not args.quiet, disturbance=disturbance, governor_estimate=args.governor_estimate, moor=args.moor,

@@ -130,9 +130,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _pose_test(args: argparse.Namespace, env, provenance: dict) -> int:
     """``berth nmpc --starts``: NMPC from every pose of the set, the pose test's JSON with the solve times."""
-    import json
-
-    from rlfd.commands.eval_cmd import MAP_PATHS, write_map
+    from rlfd.commands.eval_cmd import MAP_PATHS, print_pose_test
     from rlfd.evaluation.pose_test import map_choice, pose_set, record_paths, run_poses, summary
     from rlfd.mpbe.nmpc import nmpc_policy
 
@@ -141,8 +139,7 @@ def _pose_test(args: argparse.Namespace, env, provenance: dict) -> int:
     results = run_poses(env, act, states, progress=not args.quiet)
     result = {"controller": provenance, "algo": "nmpc", "run_dir": "nmpc", "harbor": env.harbor.name,
               **summary(results, description), **controller.record.summary()}
-    if args.map is not None:
-        write_map(args.map, env.harbor, result, record_paths(env, act, states, map_choice(results, MAP_PATHS)))
+    paths = record_paths(env, act, states, map_choice(results, MAP_PATHS)) if args.map is not None else []
     env.close()
-    print(json.dumps(result))
+    print_pose_test(result, args.map, env.harbor, paths)
     return 0

@@ -91,7 +91,7 @@ class BerthingEnv(gym.Env):
         self.harbor = resolve_harbor(harbor)
         self.harbor_file = str(Path(harbor).resolve()) if isinstance(harbor, (str, Path)) else None  # for a run's config
         self.case = case
-        self.starts = _starts(starts, self.harbor)  # "case": every episode from ``case``; "approach": drawn per episode
+        self.starts = _starts(starts, self.harbor, harbor)  # "case": every episode from ``case``; "approach": drawn per episode
         self.task = task if task is not None else task_from_harbor(self.harbor)
         if max_steps is not None:
             self.task = replace(self.task, max_steps=int(max_steps))
@@ -375,12 +375,14 @@ def check_reset_options(options: Any) -> Mapping[str, Any]:
 STARTS = ("case", "approach")
 
 
-def _starts(starts: Any, harbor: Harbor) -> str:
-    """``starts`` checked: one of :data:`STARTS`, and "approach" only in a harbour that has one."""
+def _starts(starts: Any, harbor: Harbor, given: Any = None) -> str:
+    """``starts`` checked: one of :data:`STARTS`, and "approach" only in a harbour that has one (named by
+    the file or name ``given`` for it, else by its source)."""
     if starts not in STARTS:
         raise UserError(f"starts must be one of {', '.join(STARTS)}, got {starts!r}")
     if starts == "approach" and harbor.approach is None:
-        raise UserError(f"harbour {harbor.name!r} has no approach region (docs/harbor-format.md, \"approach\")")
+        where = given if isinstance(given, (str, Path)) else harbor.source
+        raise UserError(f"{where}: harbour {harbor.name!r} has no approach region (docs/harbor-format.md, \"approach\")")
     return starts
 
 

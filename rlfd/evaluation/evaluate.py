@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from fmu.errors import UserError
+from fmu.errors import UserError, counted
 from fmu.files import TEMP_SUFFIX, atomic_outputs, check_no_link_inside, new_folder
 from fmu.trajectory import check_trajectory_path, write_trajectory
 from rlfd.config import MAX_TEST_EPISODES, TrainConfig, load_run_config
@@ -102,10 +102,10 @@ def _summary(episodes: list[Episode]) -> dict[str, Any]:
 def result_line(result: dict[str, Any]) -> str:
     """One line of an eval JSON or a final test's result (:func:`summarise`): the rates and the mean
     final errors, the limits' record."""
-    return (f"{result['episodes']} episode(s): success rate {result['success_rate']:.2f} (berthed {result['berthed_rate']:.2f}); "
+    return (f"{counted(result['episodes'], 'episode')}: success rate {result['success_rate']:.2f} (berthed {result['berthed_rate']:.2f}); "
             f"final position error {result['final_position_error']:.3f} m, heading error "
             f"{result['final_heading_error']:.3f} rad, speed {result['final_speed']:.3f} m/s; "
-            f"max yaw rate {result['max_yaw_rate']:.1f} deg/s, {result['limit_violations']} limit violation(s)")
+            f"max yaw rate {result['max_yaw_rate']:.1f} deg/s, {counted(result['limit_violations'], 'limit violation')}")
 
 
 def episode_sidecar(env: Any, ep: Episode, controller: dict[str, Any]) -> dict[str, Any]:

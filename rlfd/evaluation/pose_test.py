@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from fmu.harbor.approach import held_out_poses, pose_problem
-from fmu.errors import UserError
+from fmu.errors import UserError, counted
 from fmu.files import read_text
 from fmu.parsing import parse_number
 from fmu.task import in_berth_zone
@@ -56,32 +56,46 @@ def read_poses(path: str | Path, harbor: Any, hull: Any) -> np.ndarray:
         raise UserError(f"{path}: not a CSV file of poses ({exc})") from None
     if not rows or [c.strip() for c in rows[0]] != POSE_HEADER:
         raise UserError(f"{path}: the header must be {','.join(POSE_HEADER)}")
-    states = []
-    for line, row in enumerate(rows[1:], start=2):
-        if not row:
-            continue
-        if len(row) != 3:
-            raise UserError(f"{path}: line {line}: expected 3 numbers, got {len(row)}")
-        try:
-            x, y, psi = (parse_number(v) for v in row)
-        except ValueError:
-            raise UserError(f"{path}: line {line}: not a number in {','.join(row)[:60]!r} (finite decimals: 1.5, -2e3)") from None
-        if not all(math.isfinite(v) and abs(v) <= 1e5 for v in (x, y, psi)):
-            raise UserError(f"{path}: line {line}: numbers must be finite and within 1e5")
-        why = pose_problem(harbor, x, y, math.radians(psi), hull)
-        if why:
-            raise UserError(f"{path}: line {line}: pose ({x:g}, {y:g}, {psi:g} deg): {why}")
-        states.append([0.0, 0.0, 0.0, x, y, math.radians(psi)])
-        if len(states) > MAX_POSES:
-            raise UserError(f"{path}: more than {MAX_POSES:,} poses")
-    if not states:
+    numbered = [(line, row) for line, row in enumerate(rows[1:], start=2) if row]
+    if len(numbered) > MAX_POSES:  # refused before the poses are checked (about 1 ms each)
+        raise UserError(f"{path}: more than {MAX_POSES:,} poses")
+    if not numbered:
         raise UserError(f"{path}: no poses")
-    return np.asarray(states)
+    return np.asarray([_pose_row(path, line, row, harbor, hull) for line, row in numbered])
+
+
+def _pose_row(path: str | Path, line: int, row: list[str], harbor: Any, hull: Any) -> list[float]:
+    """Line ``line`` of a pose file as a start state at rest, checked against ``harbor``."""
+    if len(row) != 3:
+        raise UserError(f"{path}: line {line}: expected 3 numbers, got {len(row)}")
+    try:
+        x, y, psi = (parse_number(v) for v in row)
+    except ValueError:
+        raise UserError(f"{path}: line {line}: not a number in {','.join(row)[:60]!r} (finite decimals: 1.5, -2e3)") from None
+    if not all(math.isfinite(v) and abs(v) <= 1e5 for v in (x, y, psi)):
+        raise UserError(f"{path}: line {line}: numbers must be finite and within 1e5")
+    why = pose_problem(harbor, x, y, math.radians(psi), hull)
+    if why:
+        raise UserError(f"{path}: line {line}: pose ({x:g}, {y:g}, {psi:g} deg): {why}")
+    return [0.0, 0.0, 0.0, x, y, math.radians(psi)]
 
 
 def pose_count(spec: str) -> int | None:
-    """The N of ``--starts N`` (known before any pose is drawn), or None for a pose file."""
-    return int(spec) if re.fullmatch(r"[0-9]+", spec) else None
+    """The N of ``--starts N`` (known before any pose is drawn), or None for a pose file. A number that is
+    no count (``-1``, ``1.5``, ``+3``) and no file either is refused as a count."""
+    if re.fullmatch(r"[0-9]+", spec):
+        return int(spec)
+    try:
+        parse_number(spec)
+    except ValueError:
+        return None
+    if Path(spec).exists():
+        return None
+    raise _count_error(spec)
+
+
+def _count_error(spec: str) -> UserError:
+    return UserError(f"must be a pose count in [1, {MAX_POSES:,}] or a CSV file, got {spec}", field="starts")
 
 
 def pose_set(spec: str, harbor: Any, hull: Any) -> tuple[np.ndarray, str]:
@@ -89,11 +103,12 @@ def pose_set(spec: str, harbor: Any, hull: Any) -> tuple[np.ndarray, str]:
     count = pose_count(spec)
     if count is not None:
         if not 1 <= count <= MAX_POSES:
-            raise UserError(f"must be a pose count in [1, {MAX_POSES:,}] or a CSV file, got {spec}", field="starts")
+            raise _count_error(spec)
         if harbor.approach is None:
-            raise UserError(f"harbour {harbor.name!r} has no approach region to draw poses from "
+            raise UserError(f"{harbor.source}: harbour {harbor.name!r} has no approach region to draw poses from "
                             "(docs/harbor-format.md); give the poses as a CSV file", field="starts")
-        return held_out_poses(harbor, harbor.approach, count, hull), f"{count} held-out poses of {harbor.name}'s approach region"
+        poses = held_out_poses(harbor, harbor.approach, count, hull)
+        return poses, f"{counted(count, 'held-out pose')} of {harbor.name}'s approach region"
     return read_poses(spec, harbor, hull), str(spec)
 
 

@@ -129,8 +129,9 @@ def check_grid_size(cells: int, max_cells: int) -> None:
     the time it would take at about ``SECONDS_PER_CELL``."""
     if cells > max_cells:
         hours = cells * SECONDS_PER_CELL / 3600
-        raise UserError(f"{cells:,} cells (runs x cases x speeds x directions, about {hours:,.1f} h at "
-                        f"{SECONDS_PER_CELL:g} s each) are more than {max_cells:,}: test fewer, or raise it",
+        raise UserError(f"{cells:,} {'cell' if cells == 1 else 'cells'} (runs x cases x speeds x directions, about "
+                        f"{hours:,.1f} h at {SECONDS_PER_CELL:g} s each) {'is' if cells == 1 else 'are'} more than "
+                        f"{max_cells:,}: test fewer, or raise it",
                         field="max_cells")
 
 
