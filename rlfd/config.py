@@ -37,7 +37,6 @@ STARTS = ("case", "approach")  # rlfd.envs.berthing.STARTS (here because this mo
 MAX_BUFFER = 20_000_000  # transitions: about 2 GB with the expert labels
 MAX_ROLLOUT = 1_000_000  # MPBE's M x H predicted states per environment step
 MAX_TEST_EPISODES = 100_000  # of one call (berth eval --episodes, --starts N, robustness cells): about 3 h on one core
-MAX_SEED = 2**32 - 1  # np.random.seed's limit; torch and the derived seeds (seed + 1000 ...) accept more
 MAX_INT = 2**63 - 1  # an integer setting: what config.json's reader takes back (fmu.parsing.MAX_JSON_INT_DIGITS)
 MAX_FLOAT = 3.4028234663852886e38  # a number setting: np.finfo(np.float32).max, the buffers and networks hold float32
 ACTOR_HIDDEN = (30,)  # the actor's hidden widths, the paper's 1 x 30 (section 5; rlfd.networks.nets.make_actor)
@@ -219,9 +218,11 @@ class TrainConfig:
         return asdict(self)
 
     def differing(self, saved: TrainConfig, allowed: tuple[str, ...] = ("episodes",)) -> list[str]:
-        """The settings of this config, but ``allowed``, that ``saved`` holds otherwise (or, another learner's, not)."""
+        """The settings of this config, but ``allowed``, that ``saved`` holds otherwise (or, another learner's, not); one harbour by two names is one."""
+        from fmu.harbor.harbor import same_harbor
+
         mine, theirs = self.to_dict(), saved.to_dict()
-        return [k for k in mine if k not in allowed and mine[k] != theirs.get(k, _ABSENT)]
+        return [k for k in mine if k not in allowed and mine[k] != theirs.get(k, _ABSENT) and not (k == "harbor" and same_harbor(mine[k], theirs[k]))]
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], source: str = "config") -> TrainConfig:
@@ -404,8 +405,7 @@ def check_harbor(path: str | os.PathLike, cfg: TrainConfig, field: str | None = 
     if recorded is None or harbor_digest(cfg.harbor) == recorded:
         return
     name = cfg.harbor if cfg.harbor is not None else "the paper's harbour"
-    text = (f"{name} changed since the run started (its content differs from the run's): restore it, or train a new "
-            f"run in it")
+    text = f"{name} changed since the run started (its content differs from the run's): restore it, or train a new run in it"
     raise UserError(text if field else f"{path}: {text}", field=field)
 
 

@@ -175,7 +175,7 @@ def test_a_resume_at_another_width_is_refused(wide_run: Path, tmp_path: Path, ca
 def test_a_checkpoint_of_other_widths_than_its_config_is_refused(wide_run: Path, tmp_path: Path,
                                                                  capsys: pytest.CaptureFixture) -> None:
     """config.json without actor_hidden (an older run: 30) over a 64,64 checkpoint: eval, export, resume and
-    Model.load each refuse in one line naming the checkpoint."""
+    Model.load each refuse in one line naming the checkpoint (the resume by the config the checkpoint stores)."""
     from rlfd.api import Model
 
     run = tmp_path / "edited"
@@ -184,11 +184,12 @@ def test_a_checkpoint_of_other_widths_than_its_config_is_refused(wide_run: Path,
     del config["actor_hidden"]
     (run / "config.json").write_text(json.dumps(config))
     says = "the actor's hidden layers are 64,64 wide"
-    for args in (("eval", str(run), "--episodes", "1", "--quiet"), ("export", str(run), "--out", str(tmp_path / "c.fmu")),
-                 ("train", "--algo", "sgac", "--case", "1", "--episodes", "3", "--seed", "0", "--backend", "twin",
-                  "--out", str(run), "--quiet", "--resume")):
-        line = assert_one_line(*berth(capsys, *args), says, not (tmp_path / "c.fmu").exists())
-        assert "last.pt" in line and "actor_hidden 30" in line
+    for args, named in ((("eval", str(run), "--episodes", "1", "--quiet"), "actor_hidden 30"),
+                        (("export", str(run), "--out", str(tmp_path / "c.fmu")), "actor_hidden 30"),
+                        (("train", "--algo", "sgac", "--case", "1", "--episodes", "3", "--seed", "0", "--backend", "twin",
+                          "--out", str(run), "--quiet", "--resume"), "actor_hidden (now [30], trained with [64, 64])")):
+        line = assert_one_line(*berth(capsys, *args), "last.pt", not (tmp_path / "c.fmu").exists())
+        assert (says in line or args[0] == "train") and named in line, line
     with pytest.raises(UserError, match=says):
         Model.load(run)
     (run / "checkpoints" / "last.pt").unlink()  # the newest snapshot instead

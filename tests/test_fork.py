@@ -195,3 +195,164 @@ def test_a_fork_that_cannot_be_written_leaves_nothing(source: Path, tmp_path: Pa
     assert_one_line(status, capsys.readouterr().err, "cannot write the fork (No space left on device)",
                     unchanged=not (tmp_path / "fork").exists())
     assert digests(source) == before
+
+
+# ---- a source (or a resumed run) that does not fit its checkpoint: refused as the fork's or the resume's ----
+
+ROOT = Path(__file__).resolve().parent.parent
+PAPER_FILE = ROOT / "fmu" / "harbor" / "harbors" / "paper.json"
+
+
+@pytest.fixture(scope="module")
+def plain(tmp_path_factory) -> Path:
+    """A source of 3 episodes in the default harbour (config.json: harbor null), its end off the evaluation grid."""
+    run = tmp_path_factory.mktemp("plain") / "source"
+    train(make_config(**BASE, episodes=3), run, progress=False)
+    return run
+
+
+def _go(how: str, run: Path, tmp_path: Path, extra: list[str] = ()) -> int:
+    """``berth train`` forking ``run`` into tmp_path/fork (4 episodes), or resuming it (its 3 episodes)."""
+    where = ["--episodes", "4", "--fork-from", str(run), "--out", str(tmp_path / "fork")] if how == "fork" else \
+        ["--episodes", "3", "--out", str(run), "--resume"]
+    return main([*FLAGS, *where, *extra])
+
+
+def _copy(plain: Path, tmp_path: Path) -> Path:
+    import shutil
+
+    return Path(shutil.copytree(plain, tmp_path / "copy", ignore=shutil.ignore_patterns(".lock")))
+
+
+def _cut_in_row_2(text: str) -> str:
+    """head -c: episode 3's row gone, episode 2's cut inside its last value (what remains parses as a row)."""
+    return text[:text.index("\r\n3,") - 2]
+
+
+def _rows_1_2(text: str) -> str:
+    return text[:text.index("\r\n3,") + 2]
+
+
+@pytest.mark.parametrize("how", ["fork", "resume"])
+@pytest.mark.parametrize("table, damage, says", [
+    ("metrics.csv", _cut_in_row_2, "cut short: line 3 (episode 2) has no line end, though it was written whole before "
+     "the checkpoint of episode 3"),
+    ("evaluations.csv", lambda text: text[:-5], "cut short: line 3 (episode 3) has no line end"),
+    ("metrics.csv", _rows_1_2, "cut short: its rows end at episode 2, though they reached episode 3 before the checkpoint"),
+    ("metrics.csv", None, "missing, though its rows reached episode 3 before the checkpoint of episode 3"),
+    ("evaluations.csv", lambda text: text.splitlines(keepends=True)[0],
+     "cut short: its rows end at episode 0, though they reached episode 2 before the checkpoint of episode 3"),
+], ids=["a row cut inside", "the checkpoint's evaluation cut", "rows lost whole", "no file", "evaluations lost"])
+def test_a_table_cut_short_before_the_checkpoint_is_refused_before_anything_is_written(
+        plain: Path, tmp_path: Path, capsys, how: str, table: str, damage, says: str) -> None:
+    """The fork (and a resume) kept the rows up to the checkpoint that were left: metrics.csv held episodes 1, 2, 4,
+    5, episode 2's clock cut, and the next resume of it was refused."""
+    run = _copy(plain, tmp_path)
+    if damage is None:
+        (run / table).unlink()
+    else:
+        (run / table).write_bytes(damage((run / table).read_bytes().decode()).encode())
+    before = digests(run)
+    line = assert_one_line(_go(how, run, tmp_path), capsys.readouterr().err, f"{run / table}: {says}",
+                           unchanged=not (tmp_path / "fork").exists() and digests(run) == before)
+    advice = "the source's table is damaged, so it cannot be forked" if how == "fork" else "restore it from a copy"
+    assert advice in line and ("--fork-from: " in line) == (how == "fork")
+
+
+@pytest.mark.parametrize("how", ["fork", "resume"])
+def test_a_row_cut_after_the_checkpoint_is_left_behind_as_before(plain: Path, tmp_path: Path, capsys, how: str) -> None:
+    run = _copy(plain, tmp_path)
+    with (run / "metrics.csv").open("ab") as handle:
+        handle.write(b"4,2")  # a kill inside the next episode's row
+    assert _go(how, run, tmp_path) == 0, capsys.readouterr().err
+    episodes = [r[0] for r in rows((tmp_path / "fork" if how == "fork" else run) / "metrics.csv")[1:]]
+    assert episodes == (["1", "2", "3", "4"] if how == "fork" else ["1", "2", "3"])
+
+
+@pytest.mark.parametrize("damage", [lambda text: text.replace("\r\n2,", "\r\n2\0,"), lambda text: "a,b\r\n1,2\r\n", None],
+                         ids=["a NUL in a row", "another header", "a link to nothing"])
+def test_a_damaged_table_of_a_source_is_the_sources_and_not_to_be_moved(plain: Path, tmp_path: Path, capsys,
+                                                                         damage) -> None:
+    """The source is read, never written: "move the file away" was advice about a folder the fork may not touch."""
+    run = _copy(plain, tmp_path)
+    if damage is None:
+        (run / "metrics.csv").unlink()
+        (run / "metrics.csv").symlink_to("../gone.csv")
+    else:
+        (run / "metrics.csv").write_bytes(damage((run / "metrics.csv").read_bytes().decode()).encode())
+    line = assert_one_line(_go("fork", run, tmp_path), capsys.readouterr().err,
+                           "the source's table is damaged, so it cannot be forked", unchanged=not (tmp_path / "fork").exists())
+    assert f"{run / 'metrics.csv'}: " in line and "move" not in line and "remove" not in line
+
+
+@pytest.mark.parametrize("how", ["fork", "resume"])
+@pytest.mark.parametrize("harbor", ["paper", str(PAPER_FILE), "fmu/harbor/harbors/paper.json"],
+                         ids=["its name", "its file", "its file, relative"])
+def test_the_default_harbour_by_another_name_is_the_same_setting(plain: Path, tmp_path: Path, capsys, monkeypatch,
+                                                                   how: str, harbor: str) -> None:
+    """config.json's null, "paper" and the shipped paper.json are one harbour; the run keeps its own spelling."""
+    monkeypatch.chdir(ROOT)
+    run = _copy(plain, tmp_path) if how == "resume" else plain
+    assert _go(how, run, tmp_path, ["--harbor", harbor]) == 0, capsys.readouterr().err
+    out = tmp_path / "fork" if how == "fork" else run
+    assert json.loads((out / "config.json").read_text())["harbor"] is None
+    assert load_checkpoint(out / LAST)["config"]["harbor"] is None
+
+
+@pytest.mark.parametrize("how", ["fork", "resume"])
+def test_another_harbour_is_refused_naming_both(plain: Path, tmp_path: Path, capsys, how: str) -> None:
+    run = _copy(plain, tmp_path) if how == "resume" else plain
+    before = digests(run)
+    whose = "the source's" if how == "fork" else "the run's"
+    assert_one_line(_go(how, run, tmp_path, ["--harbor", "slip"]), capsys.readouterr().err,
+                    f"differs in harbor (given slip, {whose} null)",
+                    unchanged=not (tmp_path / "fork").exists() and digests(run) == before)
+
+
+@pytest.mark.parametrize("how", ["fork", "resume"])
+def test_a_config_edited_after_training_is_refused_as_not_the_checkpoints(plain: Path, tmp_path: Path, capsys,
+                                                                          how: str) -> None:
+    """gamma 0.9 -> 0.95 by hand: last.pt was trained with 0.9, and the fork (or resume) went on with 0.95."""
+    run = _copy(plain, tmp_path)
+    text = (run / "config.json").read_text()
+    assert '"gamma": 0.9,' in text
+    (run / "config.json").write_text(text.replace('"gamma": 0.9,', '"gamma": 0.95,'))
+    before = digests(run)
+    line = assert_one_line(_go(how, run, tmp_path), capsys.readouterr().err,
+                           f"{run / 'config.json'}: differs from the settings of {run / LAST} in gamma (now 0.95, trained with 0.9)",
+                           unchanged=not (tmp_path / "fork").exists() and digests(run) == before)
+    assert line.startswith(f"berth train: error: --{'fork-from' if how == 'fork' else 'resume'}: ")
+
+
+def test_fork_and_resume_together_name_the_flag_once(plain: Path, tmp_path: Path, capsys) -> None:
+    status = main([*FLAGS, "--episodes", "4", "--fork-from", str(plain), "--resume", "--out", str(tmp_path / "fork")])
+    line = assert_one_line(status, capsys.readouterr().err, "give one of them", unchanged=not (tmp_path / "fork").exists())
+    assert line == "berth train: error: --fork-from: starts a new run directory, and a resume continues one: give one of them"
+
+
+@pytest.mark.parametrize("iteration", [20, 7], ids=["the default's", "the source's"])
+def test_a_phase_before_the_checkpoint_is_the_reason_given_first_with_advice_a_fork_can_follow(
+        plain: Path, tmp_path: Path, capsys, iteration: int) -> None:
+    """--dagger-after 2 from episode 3: an iteration's episodes (the default 20 of the command line, or the 7 the
+    source keeps) do not divide the phase's, but no --dagger-episodes would do; the advice was to fork from an
+    earlier checkpoint, which a fork cannot."""
+    from rlfd.runs.checkpoint import save_checkpoint
+
+    source, episodes = plain, "5"
+    if iteration != 20:  # a source trained with another (unused) dagger_episodes: 22 - 2 episodes are 20, not 7s
+        source, episodes = _copy(plain, tmp_path), "22"
+        config = {**json.loads((source / "config.json").read_text()), "dagger_episodes": iteration}
+        (source / "config.json").write_text(json.dumps(config))
+        ckpt = load_checkpoint(source / LAST)
+        save_checkpoint(source / LAST, {**ckpt, "config": {**ckpt["config"], "dagger_episodes": iteration}})
+    status = main([*FLAGS, "--episodes", episodes, "--dagger-after", "2", "--fork-from", str(source),
+                   "--out", str(tmp_path / "fork")])
+    line = assert_one_line(status, capsys.readouterr().err, "--dagger-after: 2: the phase would begin before the "
+                           "checkpoint's episode 3", unchanged=not (tmp_path / "fork").exists())
+    assert "give 3 or more" in line and "at or before" not in line
+
+
+def test_the_help_of_backend_says_a_fork_keeps_the_sources(capsys) -> None:
+    with pytest.raises(SystemExit):
+        main(["train", "--help"])
+    assert "--resume keeps the run's, --fork-from the source's" in " ".join(capsys.readouterr().out.split())

@@ -48,6 +48,23 @@ def test_paper_json_is_the_paper_harbor() -> None:
         assert tuple(paper.start_state(case)) == state
 
 
+def test_one_harbour_by_two_names_is_the_same_setting(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """What a resume or a fork compares (TrainConfig.differing): the file a setting resolves to, None being the
+    shipped paper.json (which holds the paper's harbour, as the default does); another file is another harbour."""
+    from fmu.harbor.harbor import SHIPPED, same_harbor
+
+    paper = SHIPPED / "paper.json"
+    assert load_harbor(paper) == paper_harbor()
+    (tmp_path / "copy.json").write_bytes(paper.read_bytes())
+    (tmp_path / "link.json").symlink_to(paper)
+    monkeypatch.chdir(SHIPPED)
+    same = [(None, "paper"), (None, str(paper)), ("paper", "paper.json"), (None, str(tmp_path / "link.json")),
+            ("slip", str(SHIPPED / "slip.json")), ("nowhere.json", "nowhere.json")]
+    other = [(None, "slip"), (None, str(tmp_path / "copy.json")), (None, "nowhere.json"), ("nowhere.json", "elsewhere.json")]
+    for a, b in same + other:
+        assert same_harbor(a, b) == same_harbor(b, a) == ((a, b) in same), (a, b)
+
+
 def test_berth_task_fields_build_a_task() -> None:
     from rlfd.task import BerthTask
 

@@ -147,11 +147,20 @@ def _with_other_checkpoint(two_runs: tuple[Path, Path], tmp_path: Path) -> Path:
 def test_resume_from_a_checkpoint_of_another_shape_is_one_line(two_runs: tuple[Path, Path], tmp_path: Path,
                                                                monkeypatch: pytest.MonkeyPatch,
                                                                capsys: pytest.CaptureFixture[str]) -> None:
+    """Another run's last.pt is refused by the settings it stores; one that stores this run's settings, by its
+    weights (torch's size mismatches were several lines)."""
+    from rlfd.runs.checkpoint import LAST, load_checkpoint, save_checkpoint
+
     monkeypatch.chdir(tmp_path)
-    _with_other_checkpoint(two_runs, tmp_path)
-    status, err = _berth(["train", "--algo", "td3", "--case", "1", "--out", "run", "--episodes", "3", "--seed", "0",
-                          "--backend", "twin", "--quiet", "--resume"], capsys)
-    assert status == 2 and len(err.strip().splitlines()) == 1, err  # torch's size mismatches were several lines
+    run = _with_other_checkpoint(two_runs, tmp_path)
+    argv = ["train", "--algo", "td3", "--case", "1", "--out", "run", "--episodes", "3", "--seed", "0", "--backend", "twin",
+            "--quiet", "--resume"]
+    status, err = _berth(argv, capsys)
+    assert status == 2 and len(err.strip().splitlines()) == 1, err
+    assert "in observe_drift (now false, trained with true)" in err
+    save_checkpoint(run / LAST, {**load_checkpoint(run / LAST), "config": load_checkpoint(two_runs[0] / LAST)["config"]})
+    status, err = _berth(argv, capsys)
+    assert status == 2 and len(err.strip().splitlines()) == 1, err
     assert "does not match this run" in err and "size mismatch" in err
 
 

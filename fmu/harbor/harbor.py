@@ -449,6 +449,25 @@ def harbor_path(harbor: str | Path, base: Path | None = None) -> Path:
     raise UserError(f"{path}: no such harbour file, nor a shipped harbour ({', '.join(shipped_harbors())})")
 
 
+def same_harbor(a: str | os.PathLike | None, b: str | os.PathLike | None) -> bool:
+    """Whether two harbour settings name one harbour: the same text, or the same file once resolved
+    (:func:`harbor_path`; None, the paper's harbour, is the shipped ``paper.json``, which holds it)."""
+    if a == b:
+        return True
+    file = _harbor_file(a)
+    return file is not None and file == _harbor_file(b)
+
+
+def _harbor_file(harbor: str | os.PathLike | None) -> Path | None:
+    """The file a harbour setting resolves to, None when it names none."""
+    if harbor is None:
+        return (SHIPPED / "paper.json").resolve()
+    try:
+        return harbor_path(harbor).resolve()
+    except (UserError, OSError, TypeError, ValueError):  # no such harbour (or no path at all): only the same text is it
+        return None
+
+
 def resolve_harbor(harbor: str | Path | Harbor | None, hull: Hull = PAPER_HULL) -> Harbor:
     """The one harbour resolver: a Harbor as it is; a file path or a shipped harbour's name
     (:func:`harbor_path`), validated for ``hull``; the paper's harbor for None."""

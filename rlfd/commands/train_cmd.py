@@ -26,7 +26,7 @@ def register(subparsers) -> None:
                    help="start RUN_DIR (new) from SOURCE_RUN's last checkpoint, with more --episodes and a DAgger phase "
                    "not begun by then; every other setting is the source's, so the fork is the run those settings "
                    "train from episode 0 (docs/training.md, \"Forking a run\")")
-    p.add_argument("--backend", default=None, choices=BACKENDS, help="fmu (default) or twin; --resume keeps the run's")
+    p.add_argument("--backend", default=None, choices=BACKENDS, help="fmu (default) or twin; --resume keeps the run's, --fork-from the source's")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--disturbance", metavar="SPEC", default=None,
                    help="train under a current and wind, fixed or drawn per episode from ranges: JSON text or a "
@@ -74,6 +74,34 @@ def config_from_args(args):
     return make_config(args.algo, preset=args.preset, **values)
 
 
+def run_config(args):
+    """The config ``berth train`` runs: the command line's, or, for a resume or a fork, the run's (the source's)
+    with the settings the command line gives. For a fork, a DAgger phase its source's checkpoint rules out is
+    refused before any other fault of the settings (rlfd.training.fork.check_phase_first)."""
+    from pathlib import Path
+
+    from fmu.errors import UserError
+    from rlfd.training.train import resume_config
+
+    run_dir, source = Path(args.out), Path(args.fork_from) if args.fork_from else None
+    try:
+        cfg = config_from_args(args)
+        if source is None and not (args.resume and (run_dir / "config.json").is_file()):
+            return cfg
+        from rlfd.config import preset_settings
+
+        named = preset_settings(args.algo, args.preset) if args.preset else {}  # a preset must agree too
+        # unspecified overrides keep the run's own values (the source's for a fork)
+        given = {k: v for k, v in cfg.to_dict().items() if getattr(args, k, None) is not None or k in named}
+        return resume_config(source or run_dir, args.episodes, given)
+    except UserError:
+        if source is not None and args.dagger_after is not None:
+            from rlfd.training.fork import check_phase_first
+
+            check_phase_first(source, args.algo, args.dagger_after)
+        raise
+
+
 def run(args) -> int:
     from pathlib import Path
 
@@ -81,18 +109,11 @@ def run(args) -> int:
     from fmu.files import read_json
     from rlfd.training.callbacks import FINAL_TEST
     from rlfd.evaluation.evaluate import result_line
-    from rlfd.training.train import resume_config, train
+    from rlfd.training.train import train
 
     run_dir = Path(args.out)
-    cfg = config_from_args(args)
     source = Path(args.fork_from) if args.fork_from else None
-    if source is not None or (args.resume and (run_dir / "config.json").is_file()):
-        from rlfd.config import preset_settings
-
-        named = preset_settings(args.algo, args.preset) if args.preset else {}  # a preset must agree too
-        # unspecified overrides keep the run's own values (the source's for a fork)
-        given = {k: v for k, v in cfg.to_dict().items() if getattr(args, k, None) is not None or k in named}
-        cfg = resume_config(source or run_dir, args.episodes, given)
+    cfg = run_config(args)
     train(cfg, run_dir, resume=args.resume, fork_from=source, progress=not args.quiet,
           tensorboard=Path(args.tensorboard) if args.tensorboard else None)
     final = run_dir / FINAL_TEST

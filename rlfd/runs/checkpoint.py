@@ -9,6 +9,7 @@ numpy, python and env generator states) and ``recent_success``.
 
 from __future__ import annotations
 
+import json
 import os
 import pickle
 import re
@@ -133,6 +134,36 @@ def check_actor_widths(state: dict[str, Any], cfg: TrainConfig, path: str | os.P
     if widths is not None and widths != cfg.actor_hidden:
         raise UserError(f"{path}: the actor's hidden layers are {_widths(widths)} wide, but {config} gives "
                         f"actor_hidden {_widths(cfg.actor_hidden)}")
+
+
+def shown_settings(names: list[str], ours: TrainConfig, theirs: TrainConfig, whose: tuple[str, str]) -> str:
+    """``names`` (of :meth:`TrainConfig.differing`), each with its two values where both configs have it, as
+    ``config.json`` writes them: ``lr (given 0.01, the run's 0.001)`` for ``whose`` ("given", "the run's")."""
+    mine, other = ours.to_dict(), theirs.to_dict()
+    return ", ".join(f"{k} ({whose[0]} {_shown(mine[k])}, {whose[1]} {_shown(other[k])})" if k in other else k
+                     for k in names)
+
+
+def _shown(value: Any) -> str:
+    text = value if isinstance(value, str) else json.dumps(value)
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
+def check_trained_config(ckpt: dict[str, Any], cfg: TrainConfig, path: str | os.PathLike,
+                         config: str | os.PathLike, field: str | None = None) -> None:
+    """UserError (naming ``field``) when the settings that ``ckpt`` (``last.pt``, read from ``path``) was trained
+    with are not ``cfg``'s (the file ``config``), but its episodes, which a resume may extend: ``config.json`` was
+    edited after training (or the checkpoint is another run's), and going on would train one run under two
+    configs. A checkpoint without its settings is not checked."""
+    stored = ckpt.get("config")
+    if not isinstance(stored, dict):
+        return
+    trained = TrainConfig.from_dict(stored, f"{path}: its config")
+    differ = cfg.differing(trained)
+    if differ:
+        shown = shown_settings(differ, cfg, trained, ("now", "trained with"))
+        raise UserError(f"{config}: differs from the settings of {path} in {shown}: edited after training, or the "
+                        "checkpoint is another run's; put the run's own back, or train a new run", field=field)
 
 
 def _widths(widths: tuple[int, ...]) -> str:

@@ -231,22 +231,28 @@ def read_rows(path: Path) -> list[list[str]]:
     ``evaluations.csv`` rise. A last line without its line end is a row cut short by a kill or a full
     disk and is left out unless it is whole. Anything else (not UTF-8, another header, a NUL, a BOM or a
     carriage return inside a line, mixed line ends, a blank line, a value that is not a number, an
-    episode twice or out of order) is a UserError naming the file and the line."""
+    episode twice or out of order) is a :class:`DamagedTable` naming the file and the line."""
+    return _read_table(path)[0]
+
+
+def _read_table(path: Path) -> tuple[list[list[str]], tuple[int, int] | None]:
+    """:func:`read_rows`'s rows, and the line number and episode of a last line without its line end (a row the
+    run was writing when it stopped, kept when whole) where its episode is whole, else None."""
     if not os.path.lexists(path):
-        return []
+        return [], None
     if not path.exists():  # a link to nothing: the run would append through it, outside the run
-        raise UserError(f"{path}: is a symbolic link to nothing (a run's table is a file of its own; remove the link)")
+        raise DamagedTable(f"{path}: is a symbolic link to nothing", "a run's table is a file of its own; remove the link")
     text = read_text(path, "run table (METRICS_HEADER rows)")
     if not text:
-        return []
+        return [], None
     end = "\r\n" if "\r\n" in text[:text.find("\n") + 1] else "\n"  # the header's line end, csv.writer's is \r\n
     *lines, rest = text.split(end)
     header = ",".join(METRICS_HEADER)
     if not lines and header.startswith(rest.removesuffix("\r")):  # a header cut short: no rows yet
-        return []
+        return [], None
     if not lines or lines[0] != header:
-        raise UserError(f"{path}: not a table of this run (its header is not {','.join(METRICS_HEADER)}); "
-                        "move it out of the way")
+        raise DamagedTable(f"{path}: not a table of this run (its header is not {','.join(METRICS_HEADER)})",
+                           "move it out of the way")
     consecutive = path.name == "metrics.csv"
     rows: list[list[str]] = []
     for number, line in enumerate(lines[1:], start=2):
@@ -259,7 +265,8 @@ def read_rows(path: Path) -> list[list[str]]:
         rows.append(tail.split(","))  # whole, only its line end is missing
     elif not _ROW_START.fullmatch(tail):  # a kill cuts a row short, it writes no other bytes
         raise _damaged(path, len(lines) + 1, _row_problem(tail, rows, consecutive) or "not a row")
-    return rows
+    episode, comma, _ = tail.partition(",")
+    return rows, (len(lines) + 1, int(episode)) if comma and _EPISODE.fullmatch(episode) else None
 
 
 _EPISODE = re.compile(r"[1-9][0-9]{0,9}")
@@ -290,16 +297,38 @@ def _row_problem(line: str, rows: list[list[str]], consecutive: bool) -> str | N
     return None
 
 
-def _damaged(path: Path, line: int, problem: str) -> UserError:
-    return UserError(f"{path}: line {line}: {problem} (a damaged table: repair or remove that line, or move the file away)")
+class DamagedTable(UserError):
+    """A run's table that is not as the run wrote it: ``problem`` says where and what, the message adds ``advice``."""
+
+    def __init__(self, problem: str, advice: str) -> None:
+        super().__init__(f"{problem} ({advice})")
+        self.problem = problem
 
 
-def rows_up_to(path: Path, episodes: int) -> list[list[str]] | None:
-    """The complete rows of ``path`` up to ``episodes`` (later ones were written after the
-    checkpoint a run resumes from), None when there is no file; a damaged file is a UserError."""
-    if not os.path.lexists(path):
+def _damaged(path: Path, line: int, problem: str) -> DamagedTable:
+    return DamagedTable(f"{path}: line {line}: {problem}", "a damaged table: repair or remove that line, or move the file away")
+
+
+def rows_up_to(path: Path, episodes: int, reach: int = 0) -> list[list[str]] | None:
+    """The complete rows of ``path`` up to ``episodes``, the checkpoint's (later ones were written after the
+    checkpoint a run resumes from); None when there is no file and ``reach`` is 0. The rows up to the
+    checkpoint were whole when it was written, so the table is damaged too (:class:`DamagedTable`) when one of
+    them has no line end (only a row after it may be cut short) or when they end before episode ``reach`` (or
+    there is no file)."""
+    exists = os.path.lexists(path)
+    if not exists and not reach:
         return None
-    return [r for r in read_rows(path) if int(r[0]) <= episodes]
+    rows, open_row = _read_table(path)
+    kept = [r for r in rows if int(r[0]) <= episodes]
+    last = int(kept[-1][0]) if kept else 0
+    before = f"before the checkpoint of episode {episodes}"
+    if open_row is not None and open_row[1] <= episodes:
+        problem = f"cut short: line {open_row[0]} (episode {open_row[1]}) has no line end, though it was written whole {before}"
+    elif last < reach:
+        problem = f"{f'cut short: its rows end at episode {last}, though they' if exists else 'missing, though its rows'} reached episode {reach} {before}"
+    else:
+        return kept
+    raise DamagedTable(f"{path}: {problem}", "restore it from a copy, or train the run afresh")
 
 
 def write_rows(path: Path, rows: list[list[str]] | None) -> None:

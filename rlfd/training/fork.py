@@ -19,10 +19,11 @@ from typing import Any
 from fmu.errors import UserError
 from fmu.files import DirectoryLock, atomic_write, check_no_link_inside
 from rlfd.config import TrainConfig, check_harbor, recorded_harbor_digest
-from rlfd.runs.checkpoint import LAST, SNAPSHOT, has_checkpoint, load_checkpoint, save_checkpoint
+from rlfd.runs.checkpoint import (LAST, SNAPSHOT, check_trained_config, has_checkpoint, load_checkpoint,
+                                  save_checkpoint, shown_settings)
 from rlfd.runs.provenance import PROVENANCE
 
-__all__ = ["FORKABLE", "FORK_NOTE", "Fork", "check_fork", "write_fork"]
+__all__ = ["FORKABLE", "FORK_NOTE", "Fork", "check_fork", "check_phase_first", "read_source", "write_fork"]
 
 # the settings a fork may change: each acts only after the source's checkpoint (checked in check_fork)
 DAGGER_SETTINGS = ("dagger_after", "dagger_episodes", "dagger_steps", "dagger_lr")  # SGAC's alone
@@ -40,28 +41,18 @@ class Fork:
     episode: int
 
 
-def _phase_begun(cfg: TrainConfig, episode: int) -> bool:
-    """Whether ``cfg``'s DAgger phase (none: no phase) has played an episode by ``episode``."""
-    after = getattr(cfg, "dagger_after", 0)
+def _phase_begun(after: int, episode: int) -> bool:
+    """Whether a DAgger phase after ``after`` episodes (0: no phase) has played an episode by ``episode``."""
     return bool(after) and episode > after
 
 
-def check_fork(source: Path, cfg: TrainConfig) -> Fork:
-    """The source as read, once ``cfg`` is known to differ from the source's config only in settings that act
-    after its checkpoint; a one-line UserError otherwise. Reads the source only."""
+def read_source(source: Path) -> Fork:
+    """The source as read, its checkpoint trained with its ``config.json``; a one-line UserError otherwise. Reads only."""
     if DirectoryLock(source).held():
         raise UserError(f"{source}: is training (another process holds its lock); fork it when it stops",
                         field="fork_from")
     check_no_link_inside(source / "checkpoints", [source], field="fork_from")
     saved = TrainConfig.load(source / "config.json")
-    if saved.algo != cfg.algo:
-        raise UserError(f"{source}: is a {saved.algo} run; a fork is of the same learner (--algo {saved.algo})",
-                        field="fork_from")
-    differ = cfg.differing(saved, allowed=FORKABLE)
-    if differ:
-        raise UserError(f"{source / 'config.json'} differs in {', '.join(differ)}; a fork may change only "
-                        f"{', '.join(FORKABLE)} (the settings that act after the checkpoint)", field="fork_from")
-    check_harbor(source / "config.json", saved, field="harbor")  # its harbour changed since: refused, never mixed
     if not has_checkpoint(source / LAST):
         raise UserError(f"{source / LAST}: no checkpoint to fork from", field="fork_from")
     ckpt = load_checkpoint(source / LAST)
@@ -71,17 +62,55 @@ def check_fork(source: Path, cfg: TrainConfig) -> Fork:
     except (KeyError, TypeError, ValueError) as exc:
         raise UserError(f"{source / LAST}: not a training checkpoint ({type(exc).__name__}: {exc})",
                         field="fork_from") from None
+    check_trained_config(ckpt, saved, source / LAST, source / "config.json", field="fork_from")
+    return Fork(source, saved, ckpt, episode)
+
+
+def check_fork(source: Path, cfg: TrainConfig) -> Fork:
+    """The source as read (:func:`read_source`), once ``cfg`` is known to differ from the source's config only in
+    settings that act after its checkpoint; a one-line UserError otherwise. Reads the source only."""
+    fork = read_source(source)
+    saved, episode = fork.saved, fork.episode
+    if saved.algo != cfg.algo:
+        raise UserError(f"{source}: is a {saved.algo} run; a fork is of the same learner (--algo {saved.algo})",
+                        field="fork_from")
+    differ = cfg.differing(saved, allowed=FORKABLE)
+    if differ:
+        shown = shown_settings(differ, cfg, saved, ("given", "the source's"))
+        raise UserError(f"{source / 'config.json'} differs in {shown}; a fork may change only {', '.join(FORKABLE)} "
+                        "(the settings that act after the checkpoint)", field="fork_from")
+    check_harbor(source / "config.json", saved, field="harbor")  # its harbour changed since: refused, never mixed
     if cfg.episodes <= episode:
         raise UserError(f"{cfg.episodes}: {source / LAST} already holds {episode} episodes; a fork needs more",
                         field="episodes")
     if any(getattr(cfg, k, None) != getattr(saved, k, None) for k in DAGGER_SETTINGS):
-        if _phase_begun(saved, episode):
-            raise UserError(f"{source}: its DAgger phase began after episode {saved.dagger_after}, before the "
-                            f"checkpoint's {episode}; a fork cannot change it", field="dagger_after")
-        if _phase_begun(cfg, episode):
-            raise UserError(f"{cfg.dagger_after}: the phase would begin before the checkpoint's episode {episode} "
-                            f"(fork from a checkpoint at or before it)", field="dagger_after")
-    return Fork(source, saved, ckpt, episode)
+        _check_phase(fork, cfg.dagger_after)
+    return fork
+
+
+def _check_phase(fork: Fork, after: int) -> None:
+    """Refuse a fork that changes the DAgger settings when the source's phase has begun by its checkpoint, or
+    when the fork's, after ``after`` episodes, would begin before it."""
+    saved, episode = fork.saved, fork.episode
+    if _phase_begun(saved.dagger_after, episode):
+        raise UserError(f"{fork.source}: its DAgger phase began after episode {saved.dagger_after}, before the "
+                        f"checkpoint's {episode}; a fork cannot change it", field="dagger_after")
+    if _phase_begun(after, episode):
+        raise UserError(f"{after}: the phase would begin before the checkpoint's episode {episode}, where a fork of "
+                        f"{fork.source} starts (its last checkpoint): give {episode} or more, or train a run with the "
+                        "phase from episode 0", field="dagger_after")
+
+
+def check_phase_first(source: Path, algo: str, after: int) -> None:
+    """:func:`check_fork`'s refusal of a DAgger phase after ``after`` episodes that the source's checkpoint rules
+    out whatever the fork's other settings, for ``berth train`` to give before those settings' own refusals;
+    nothing when the source cannot be read, is of another learner or keeps its ``dagger_after`` (check_fork says)."""
+    try:
+        fork = read_source(source)
+    except UserError:
+        return
+    if fork.saved.algo == algo and getattr(fork.saved, "dagger_after", after) != after:
+        _check_phase(fork, after)
 
 
 def _forked_learner(learner: dict[str, Any], saved: TrainConfig, cfg: TrainConfig, episode: int,

@@ -27,6 +27,7 @@ from rlfd.training.callbacks import (
     FINAL_TEST,
     METRICS_HEADER,
     Checkpoint,
+    DamagedTable,
     Evaluation,
     FinalTest,
     MetricsCSV,
@@ -35,14 +36,15 @@ from rlfd.training.callbacks import (
     rows_up_to,
     write_rows,
 )
-from rlfd.runs.checkpoint import LAST, check_actor_widths, check_not_inside_a_run, has_checkpoint, load_checkpoint
+from rlfd.runs.checkpoint import (LAST, check_actor_widths, check_not_inside_a_run, check_trained_config, has_checkpoint,
+                                  load_checkpoint, shown_settings)
 from rlfd.config import TrainConfig, check_harbor, harbor_digest, recorded_harbor_digest
 from rlfd.mpbe.dynamics import KnownModel
 from rlfd.envs.factory import make_env
 from rlfd.mpbe.mpbe import harbor_rule
 from rlfd.runs.faults import check_fault_hook
 from rlfd.runs.provenance import record_start
-from rlfd.training.fork import check_fork, write_fork
+from rlfd.training.fork import Fork, check_fork, write_fork
 from rlfd.training.trainer import Trainer, seeded
 
 __all__ = ["METRICS_HEADER", "check_run_dir", "resume_config", "train"]
@@ -75,7 +77,8 @@ def check_run_dir(run_dir: Path, cfg: TrainConfig, resume: bool) -> tuple[TrainC
     saved = TrainConfig.load(config_path)
     differ = cfg.differing(saved)  # another learner's run (--algo sgac on a td3 run) differs in its settings
     if differ:
-        raise UserError(f"{config_path} differs in {', '.join(differ)}; resume with the run's own settings", field="resume")
+        shown = shown_settings(differ, cfg, saved, ("given", "the run's"))
+        raise UserError(f"{config_path} differs in {shown}; resume with the run's own settings", field="resume")
     check_harbor(config_path, saved, field="harbor")  # the same path, another harbour: refused, never mixed
     saved.episodes = cfg.episodes  # resuming may extend a run (never shorten it: checked against the checkpoint)
     return saved, not has_checkpoint(run_dir / LAST)
@@ -84,9 +87,13 @@ def check_run_dir(run_dir: Path, cfg: TrainConfig, resume: bool) -> tuple[TrainC
 def resume_config(run_dir: Path, episodes: int, overrides: dict[str, Any]) -> TrainConfig:
     """The config saved in ``run_dir`` for a resume (or a fork of it): ``episodes`` may extend the run; every
     setting in ``overrides`` must agree with the saved one (``check_run_dir`` and ``rlfd.training.fork.check_fork``
-    name those that do not)."""
+    name those that do not); a harbour given by another name of the run's (:func:`fmu.harbor.harbor.same_harbor`)
+    keeps the run's."""
+    from fmu.harbor.harbor import same_harbor
+
     saved = TrainConfig.load(Path(run_dir) / "config.json").to_dict()
-    return TrainConfig.from_dict({**saved, **overrides, "episodes": episodes}, str(Path(run_dir) / "config.json"))
+    given = {k: v for k, v in overrides.items() if k != "harbor" or not same_harbor(v, saved["harbor"])}
+    return TrainConfig.from_dict({**saved, **given, "episodes": episodes}, str(Path(run_dir) / "config.json"))
 
 
 def write_run_dir(run_dir: Path, cfg: TrainConfig, from_scratch: bool) -> None:
@@ -113,12 +120,24 @@ def resumed_rows(run_dir: Path, cfg: TrainConfig, episode: int) -> dict[str, lis
     """The rows of the run's tables a resume from ``episode`` keeps: those up to it (later ones were written after
     the checkpoint), less the evaluation at ``episode`` when that was an earlier end off the ``eval_every`` grid
     and ``cfg`` extends the run beyond it. The extended run then has the rows of one trained that long from the
-    start (docs/training.md, "Resuming"); its earlier end's actor stays as ``checkpoints/actor_epNNNNN.pt``."""
-    kept = {name: rows_up_to(run_dir / name, episode) for name in RUN_FILES}
+    start (docs/training.md, "Resuming"); its earlier end's actor stays as ``checkpoints/actor_epNNNNN.pt``.
+    A table cut short before the checkpoint (its rows of every episode, of every evaluation on the grid, were
+    written before it) is a :class:`rlfd.training.callbacks.DamagedTable`."""
+    reach = {"metrics.csv": episode, "evaluations.csv": episode - episode % cfg.eval_every}
+    kept = {name: rows_up_to(run_dir / name, episode, reach[name]) for name in RUN_FILES}
     evaluations = kept["evaluations.csv"]
     if evaluations and episode < cfg.episodes and episode % cfg.eval_every:
         kept["evaluations.csv"] = [row for row in evaluations if int(row[0]) != episode]
     return kept
+
+
+def fork_rows(fork: Fork, cfg: TrainConfig) -> dict[str, list[list[str]] | None]:
+    """The rows of the source's tables that the fork ``cfg`` keeps (:func:`resumed_rows`); a damaged table is
+    refused as the source's (a source is read, never repaired)."""
+    try:
+        return resumed_rows(fork.source, cfg, fork.episode)
+    except DamagedTable as exc:
+        raise UserError(f"{exc.problem}: the source's table is damaged, so it cannot be forked", field="fork_from") from None
 
 
 _MISMATCH = (KeyError, RuntimeError, ValueError, TypeError, AssertionError)  # what a checkpoint of another run raises
@@ -142,15 +161,17 @@ def load_trainer_state(trainer: Trainer, ckpt: dict, path: Path) -> None:
         raise _mismatch(path, exc) from None
 
 
-def restore(trainer: Trainer, path: Path, episodes: int) -> None:
-    """Load ``last.pt`` into the trainer (learner, generators, counters)."""
+def restore(trainer: Trainer, path: Path, cfg: TrainConfig) -> None:
+    """Load ``last.pt`` into the trainer (learner, generators, counters), once it is known to be trained with
+    ``cfg``, the run's ``config.json`` (but its episodes)."""
     ckpt = load_checkpoint(path)
     try:
         done = int(ckpt["episode"])
     except _MISMATCH as exc:
         raise _mismatch(path, exc) from None
-    if episodes < done:
-        raise UserError(f"{episodes}: {path} already holds {done} episodes; resume with at least {done}", field="episodes")
+    check_trained_config(ckpt, cfg, path, path.parent.parent / "config.json", field="resume")
+    if cfg.episodes < done:
+        raise UserError(f"{cfg.episodes}: {path} already holds {done} episodes; resume with at least {done}", field="episodes")
     load_trainer_state(trainer, ckpt, path)
 
 
@@ -164,8 +185,7 @@ def train(cfg: TrainConfig, run_dir: str | os.PathLike, resume: bool = False, pr
     ``tensorboard``) come first, then ``callbacks``."""
     run_dir = Path(run_dir)
     if fork_from is not None and resume:
-        raise UserError("--fork-from starts a new run directory and --resume continues one: give one of them",
-                        field="fork_from")
+        raise UserError("starts a new run directory, and a resume continues one: give one of them", field="fork_from")
     cfg.validate()  # a config edited after construction (every UserError comes before run_dir is touched)
     check_fault_hook()
     if tensorboard is not None:
@@ -179,6 +199,7 @@ def train(cfg: TrainConfig, run_dir: str | os.PathLike, resume: bool = False, pr
     try:
         cfg, from_scratch = check_run_dir(run_dir, cfg, resume)
         forked = check_fork(source, cfg) if source is not None else None  # the source, checked
+        source_rows = fork_rows(forked, cfg) if forked is not None else {}  # and its tables, before anything is made
         if not run_dir.exists():  # every check has passed: only now is anything created
             try:
                 made = make_folder(run_dir, exist_ok=False, field="out")  # what it made is removed again if that fails
@@ -189,7 +210,7 @@ def train(cfg: TrainConfig, run_dir: str | os.PathLike, resume: bool = False, pr
         cfg, from_scratch = check_run_dir(run_dir, cfg, resume)  # again: another run may have finished meanwhile
         if forked is not None:
             try:
-                write_fork(forked, run_dir, cfg, resumed_rows(forked.source, cfg, forked.episode), env.task.obs_dim)
+                write_fork(forked, run_dir, cfg, source_rows, env.task.obs_dim)
             except OSError as exc:
                 raise UserError(f"{run_dir}: cannot write the fork ({exc.strerror or exc})") from None
             from_scratch = False
@@ -210,7 +231,7 @@ def train(cfg: TrainConfig, run_dir: str | os.PathLike, resume: bool = False, pr
                           curriculum=cfg.curriculum)
         kept = {}
         if not from_scratch:
-            restore(trainer, run_dir / LAST, cfg.episodes)
+            restore(trainer, run_dir / LAST, cfg)
             kept = resumed_rows(run_dir, cfg, trainer.episode)  # damaged: refused here
         write_run_dir(run_dir, cfg, from_scratch)
         try:
