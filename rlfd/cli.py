@@ -58,7 +58,7 @@ class OneLineParser(argparse.ArgumentParser):
         return not any(isinstance(a, argparse._SubParsersAction) for a in self._actions)
 
     def _parse_optional(self, arg_string: str) -> Any:
-        """A word that starts with a minus and a digit is a value, never a flag (berth has none such): argparse
+        """A negative number or a comma list of numbers that starts with one is a value, never a flag: argparse
         reads ``-5`` and ``-.5`` as numbers, but ``--start -5,3,0``'s pose as an unknown option."""
         if NEGATIVE_VALUE.fullmatch(arg_string):
             return None

@@ -59,6 +59,7 @@ WITHIN = 2  # runs of the best that still count as tied
 NMPC_ROW_MARGIN = 5  # more successes than the default that give the NMPC expert its own report row
 WIDTH_SEEDS = (10, 11, 12, 13)
 WIDE, BASE = "nmpc-cap10-actor256x2", "nmpc-cap10"
+TESTS = ROOT / "docs" / "results" / "harbour" / "tests"  # the held-out tests (scripts/harbour_pose_tests.py)
 
 
 @dataclass(frozen=True)
@@ -237,46 +238,56 @@ WIDE_DAGGER = "nmpc-cap10-actor256x2-dagger"
 WIDE_DAGGER_SEEDS = (11, 12, 13)  # seed 10's 2 x 256 actor was probed with DAgger and looked at
 
 
-def width_dagger(tests: Path) -> int:
-    """The rule of examples/sweeps/harbour-width-dagger.toml (module docstring)."""
+def dagger_verdict(tests: Path) -> tuple[bool, str | None, list[str]]:
+    """The width-dagger rule on its complete runs: (whether it takes the phase; the variant the later stages train,
+    None while the width rule waits; the lines saying why), as the module docstring has it."""
     found = {name: seed_failures(tests, name, WIDE_DAGGER_SEEDS) for name in (BASE, WIDE, WIDE_DAGGER)}
+    taken, reason = halved(found[WIDE_DAGGER], found[WIDE], 2)
+    lines = [f"1. DAgger on the 2 x 256 actor is {'taken' if taken else 'not taken'}: {reason}"]
+    wide, base = width_failures(tests)
+    if len(wide) < len(WIDTH_SEEDS) or len(base) < len(WIDTH_SEEDS):
+        return taken, None, lines + [f"{'2' if taken else '3'}. waits for the width rule (its seeds 10-13)"]
+    wide_taken = width_taken(wide, base)[0]
+    if not taken:
+        return taken, WIDE if wide_taken else BASE, lines + ["3. the width rule's choice stands"]
+    if wide_taken:
+        return taken, WIDE_DAGGER, lines + ["2. the width rule takes the 2 x 256 actor: the later stages train it with DAgger"]
+    on_base, reason = halved(found[WIDE_DAGGER], found[BASE], 2)
+    return taken, WIDE_DAGGER if on_base else BASE, lines + [
+        f"2. the width rule keeps the 1 x 30 actor; the 2 x 256 actor with DAgger against nmpc-cap10 on seeds 11-13: "
+        f"{reason}: the later stages train {'it' if on_base else 'nmpc-cap10'}"]
+
+
+def width_dagger_complete(tests: Path, show: bool = True) -> bool:
+    """Whether every run the width-dagger rule compares has its test (with ``show``, its table and what is missing)."""
+    found = {name: seed_failures(tests, name, WIDE_DAGGER_SEEDS) for name in (BASE, WIDE, WIDE_DAGGER)}
+    complete = all(len(found[n]) == len(WIDE_DAGGER_SEEDS) for n in found)
+    if not show:
+        return complete
     print("| seed | nmpc-cap10 failures | 2 x 256 failures | 2 x 256 + DAgger failures |")
     print("|---|---|---|---|")
     for s in WIDE_DAGGER_SEEDS:
         print(f"| {s} | {' | '.join(str(found[n].get(s, '-')) for n in (BASE, WIDE, WIDE_DAGGER))} |")
-    if any(len(found[n]) < len(WIDE_DAGGER_SEEDS) for n in found):
+    if not complete:
         print(f"\nnothing decided: {len(found[WIDE_DAGGER])} of {len(WIDE_DAGGER_SEEDS)} seeds of the 2 x 256 actor "
               f"with DAgger tested, {len(found[WIDE])} of the plain 2 x 256 runs")
+        return False
+    return True
+
+
+def width_dagger(tests: Path) -> int:
+    """The rule of examples/sweeps/harbour-width-dagger.toml (module docstring); exit 1 while it or the width rule waits."""
+    if not width_dagger_complete(tests):
         return 1
-    taken, reason = halved(found[WIDE_DAGGER], found[WIDE], 2)
-    print(f"\n1. DAgger on the 2 x 256 actor is {'taken' if taken else 'not taken'}: {reason}")
-    if not taken:
-        print("3. the width rule's choice stands")
-        return 0
-    wide, base = width_failures(tests)
-    if len(wide) < len(WIDTH_SEEDS) or len(base) < len(WIDTH_SEEDS):
-        print("2. waits for the width rule (its seeds 10-13)")
-        return 1
-    if width_taken(wide, base)[0]:
-        print("2. the width rule takes the 2 x 256 actor: the later stages train it with DAgger")
-        return 0
-    on_base, reason = halved(found[WIDE_DAGGER], found[BASE], 2)
-    print(f"2. the width rule keeps the 1 x 30 actor; the 2 x 256 actor with DAgger against nmpc-cap10 on seeds "
-          f"11-13: {reason}: the later stages train {'it' if on_base else 'nmpc-cap10'}")
-    return 0
+    taken, choice, lines = dagger_verdict(tests)
+    print("\n" + "\n".join(lines))
+    return 1 if taken and choice is None else 0
 
 
 def still_water_choice(tests: Path) -> str | None:
     """The variant the still-water report trains, by the width rule and the width-dagger rule together (module
     docstring); None while either has runs missing."""
-    wide, base = width_failures(tests)
-    found = {name: seed_failures(tests, name, WIDE_DAGGER_SEEDS) for name in (BASE, WIDE, WIDE_DAGGER)}
-    if min(len(wide), len(base)) < len(WIDTH_SEEDS) or min(map(len, found.values())) < len(WIDE_DAGGER_SEEDS):
-        return None
-    wide_taken = width_taken(wide, base)[0]
-    if halved(found[WIDE_DAGGER], found[WIDE], 2)[0] and (wide_taken or halved(found[WIDE_DAGGER], found[BASE], 2)[0]):
-        return WIDE_DAGGER
-    return WIDE if wide_taken else BASE
+    return dagger_verdict(tests)[1] if width_dagger_complete(tests, show=False) else None
 
 
 def report(tests: Path) -> int:
@@ -284,8 +295,10 @@ def report(tests: Path) -> int:
     ``variant: report-<name>``, is for scripts); exit 1 while a rule waits."""
     width(tests)
     print()
-    width_dagger(tests)
-    choice = still_water_choice(tests)
+    choice = None
+    if width_dagger_complete(tests):
+        _, choice, lines = dagger_verdict(tests)
+        print("\n" + "\n".join(lines))
     if choice is None:
         print("\nthe report waits: a rule has runs missing")
         return 1
@@ -305,14 +318,14 @@ def main(argv: list[str] | None = None) -> int:
     f.add_argument("--experts", type=Path, default=ROOT / "docs/results/faster-experts/runs",
                    help="faster-experts' runs")
     w = sub.add_parser("width", help="the 2 x 256 actor (harbour-width.toml)")
-    w.add_argument("--tests", type=Path, default=ROOT / "docs/results/harbour/tests", help="the pose tests' JSONs")
+    w.add_argument("--tests", type=Path, default=TESTS, help="the pose tests' JSONs")
     d = sub.add_parser("dagger", help="the DAgger phase (docs/harbour-wide.md)")
     d.add_argument("--dagger", type=Path, required=True, help="the protocol's JSONs, nmpc-cap10-seed<N>.json")
-    d.add_argument("--tests", type=Path, default=ROOT / "docs/results/harbour/tests", help="the runs' own pose tests")
+    d.add_argument("--tests", type=Path, default=TESTS, help="the runs' own pose tests")
     wd = sub.add_parser("width-dagger", help="DAgger on the 2 x 256 actor (harbour-width-dagger.toml)")
-    wd.add_argument("--tests", type=Path, default=ROOT / "docs/results/harbour/tests", help="the pose tests' JSONs")
+    wd.add_argument("--tests", type=Path, default=TESTS, help="the pose tests' JSONs")
     r = sub.add_parser("report", help="the variant the still-water report trains (harbour-report.toml)")
-    r.add_argument("--tests", type=Path, default=ROOT / "docs/results/harbour/tests", help="the pose tests' JSONs")
+    r.add_argument("--tests", type=Path, default=TESTS, help="the pose tests' JSONs")
     args = parser.parse_args(argv)
     try:
         rule = {"faster": lambda: faster(args.tuning, args.experts), "width": lambda: width(args.tests),

@@ -16,10 +16,10 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "scripts"))
 
 from fmu.files import atomic_write  # noqa: E402
-
-TESTS = ROOT / "docs" / "results" / "harbour" / "tests"
+from harbour_pose_tests import TESTS  # noqa: E402
 PAGE = ROOT / "docs" / "harbour-wide.md"
 COMPUTE = ROOT / "docs" / "results" / "harbour" / "compute.json"  # the exported FMU's doStep per actor width (--time)
 BEGIN, END = "<!-- harbour-table -->", "<!-- /harbour-table -->"

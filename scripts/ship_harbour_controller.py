@@ -25,7 +25,7 @@ sys.path.insert(0, str(ROOT / "scripts"))
 
 from fmu.errors import UserError  # noqa: E402
 from fmu.files import scratch_folder  # noqa: E402
-from harbour_pose_tests import test_name  # noqa: E402
+from harbour_pose_tests import TESTS, test_name  # noqa: E402
 from rlfd.config import TrainConfig  # noqa: E402
 from rlfd.evaluation.pose_test_json import held_out, read_pose_test, successes  # noqa: E402
 from rlfd.runs.checkpoint import newest_snapshot  # noqa: E402
@@ -33,7 +33,6 @@ from rlfd.sweep.sweep import load_sweep  # noqa: E402
 from rlfd.sweep.sweep_state import finished  # noqa: E402
 from ship_runs import SLIM, copy_slim  # noqa: E402
 
-TESTS = ROOT / "docs" / "results" / "harbour" / "tests"
 NAME = "sgac-harbour"
 TEST_FILE = "pose_test.json"
 EXAMPLE = {*SLIM, "checkpoints", "COMMAND", "README.md", TEST_FILE}  # what a shipped example holds, at most

@@ -212,9 +212,10 @@ def plain(tmp_path_factory) -> Path:
 
 
 def _go(how: str, run: Path, tmp_path: Path, extra: list[str] = ()) -> int:
-    """``berth train`` forking ``run`` into tmp_path/fork (4 episodes), or resuming it (its 3 episodes)."""
-    where = ["--episodes", "4", "--fork-from", str(run), "--out", str(tmp_path / "fork")] if how == "fork" else \
-        ["--episodes", "3", "--out", str(run), "--resume"]
+    """``berth train`` forking ``run`` into tmp_path/fork, or resuming it: to 4 episodes, one past its checkpoint,
+    so that both write a checkpoint and a config of their own."""
+    where = ["--fork-from", str(run), "--out", str(tmp_path / "fork")] if how == "fork" else ["--out", str(run), "--resume"]
+    where = ["--episodes", "4", *where]
     return main([*FLAGS, *where, *extra])
 
 
@@ -266,7 +267,7 @@ def test_a_row_cut_after_the_checkpoint_is_left_behind_as_before(plain: Path, tm
         handle.write(b"4,2")  # a kill inside the next episode's row
     assert _go(how, run, tmp_path) == 0, capsys.readouterr().err
     episodes = [r[0] for r in rows((tmp_path / "fork" if how == "fork" else run) / "metrics.csv")[1:]]
-    assert episodes == (["1", "2", "3", "4"] if how == "fork" else ["1", "2", "3"])
+    assert episodes == ["1", "2", "3", "4"]
 
 
 @pytest.mark.parametrize("damage", [lambda text: text.replace("\r\n2,", "\r\n2\0,"), lambda text: "a,b\r\n1,2\r\n", None],
@@ -356,3 +357,18 @@ def test_the_help_of_backend_says_a_fork_keeps_the_sources(capsys) -> None:
     with pytest.raises(SystemExit):
         main(["train", "--help"])
     assert "--resume keeps the run's, --fork-from the source's" in " ".join(capsys.readouterr().out.split())
+
+
+@pytest.mark.parametrize("how", ["fork", "resume"])
+def test_a_folder_model_save_wrote_is_sent_to_model_load(tmp_path: Path, capsys, how: str) -> None:
+    """Model.save writes a config and a checkpoint, no tables: berth train cannot resume or fork it as its own run
+    (it would begin the tables after the checkpoint, and the next resume would refuse them)."""
+    from rlfd.api import SGAC
+    from rlfd.envs.berthing import BerthingEnv
+
+    run = tmp_path / "saved"
+    settings = {k: v for k, v in BASE.items() if k not in ("algo", "backend")}
+    SGAC(BerthingEnv(case=1, backend="twin", limit_handling="governor"), **settings).learn(3).save(run)
+    before = digests(run)
+    assert_one_line(_go(how, run, tmp_path), capsys.readouterr().err, "as Model.save writes a folder",
+                    unchanged=not (tmp_path / "fork").exists() and digests(run) == before)

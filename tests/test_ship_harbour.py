@@ -124,3 +124,14 @@ def test_every_shipped_held_out_test_reads_back_as_one() -> None:
 
     found = sorted(TESTS.glob("*.json"))
     assert len(found) > 30 and all(held_out(read_pose_test(p)) for p in found)
+
+
+@pytest.mark.parametrize("count", ["1", "3"])
+def test_a_held_out_draw_of_any_size_reads_as_held_out(count: str) -> None:
+    from fmu.harbor.harbor import paper_harbor
+    from fmu.vessel import PAPER_HULL
+    from rlfd.evaluation.pose_test import pose_set
+    from rlfd.evaluation.pose_test_json import held_out
+
+    assert held_out({"starts": pose_set(count, paper_harbor(), PAPER_HULL)[1]})
+    assert not held_out({"starts": "3 poses of poses.csv"})

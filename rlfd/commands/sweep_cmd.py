@@ -34,7 +34,7 @@ def register(subparsers) -> None:
 def run(args) -> int:
     from pathlib import Path
 
-    from fmu.errors import UserError, note
+    from fmu.errors import UserError, counted, note
     from rlfd.sweep.sweep import load_sweep, parse_override
     from rlfd.sweep.sweep_state import status_table
 
@@ -78,7 +78,7 @@ def run(args) -> int:
     failed = [o for o in outcomes if o.status == "failed"]
     trained = sum(o.status == "done" for o in outcomes)
     skipped = sum(o.status == "skipped" for o in outcomes)
-    note(f"berth sweep: {len(outcomes)} run{'' if len(outcomes) == 1 else 's'}: {trained} trained, {skipped} already done, {len(failed)} failed")
+    note(f"berth sweep: {counted(len(outcomes), 'run')}: {trained} trained, {skipped} already done, {len(failed)} failed")
     for o in failed:
         note(f"berth sweep: failed: {o.run.run_dir}: {o.reason}")
     return 1 if failed else 0

@@ -77,7 +77,7 @@ def config_from_args(args):
 def run_config(args):
     """The config ``berth train`` runs: the command line's, or, for a resume or a fork, the run's (the source's)
     with the settings the command line gives. For a fork, a DAgger phase its source's checkpoint rules out is
-    refused before any other fault of the settings (rlfd.training.fork.check_phase_first)."""
+    refused before the faults of the settings' own values (rlfd.training.fork.check_phase_first)."""
     from pathlib import Path
 
     from fmu.errors import UserError

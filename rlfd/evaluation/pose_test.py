@@ -27,6 +27,7 @@ from fmu.task import in_berth_zone
 from rlfd.config import MAX_TEST_EPISODES
 
 POSE_HEADER = ["X", "Y", "psi_deg"]
+HELD_OUT_POSE = "held-out pose"  # the noun of a held-out test's description (``starts``), read back by pose_test_json
 MAX_POSES = MAX_TEST_EPISODES
 WORST = 10  # poses listed in the summary
 REASONS = ("success", "limits", "contact", "boundary", "diverged", "not in the zone", "heading", "speed")
@@ -108,7 +109,7 @@ def pose_set(spec: str, harbor: Any, hull: Any) -> tuple[np.ndarray, str]:
             raise UserError(f"{harbor.source}: harbour {harbor.name!r} has no approach region to draw poses from "
                             "(docs/harbor-format.md); give the poses as a CSV file", field="starts")
         poses = held_out_poses(harbor, harbor.approach, count, hull)
-        return poses, f"{counted(count, 'held-out pose')} of {harbor.name}'s approach region"
+        return poses, f"{counted(count, HELD_OUT_POSE)} of {harbor.name}'s approach region"
     return read_poses(spec, harbor, hull), str(spec)
 
 

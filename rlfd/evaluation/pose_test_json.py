@@ -10,7 +10,6 @@ from typing import Any
 from fmu.errors import UserError
 from fmu.files import read_json
 
-HELD_OUT = "held-out poses"  # in ``starts`` of a test on the held-out draw (pose_test.pose_set's description)
 
 
 def _number(test: dict, key: str, path: str, low: float, high: float) -> float:
@@ -54,4 +53,6 @@ def successes(test: dict[str, Any]) -> int:
 
 def held_out(test: dict[str, Any]) -> bool:
     """Whether the test ran on the held-out draw of the approach region (not a pose file)."""
-    return HELD_OUT in test["starts"]
+    from rlfd.evaluation.pose_test import HELD_OUT_POSE
+
+    return f" {HELD_OUT_POSE}" in f" {test['starts']}"

@@ -356,19 +356,19 @@ def provenance(jobs: list[Entry], with_limits: bool = True) -> list[str]:
 
     import torch
 
-    cfg = {}
+    configs = []
     for job in jobs:
         config = job.run_dir / "config.json"
         if config.is_file():
-            cfg = read_json(config, "run configuration")
-            if not isinstance(cfg, dict):
-                raise UserError(f"{config}: must be a JSON object, got {type(cfg).__name__}")
-            break
+            configs.append(read_json(config, "run configuration"))
+            if not isinstance(configs[-1], dict):
+                raise UserError(f"{config}: must be a JSON object, got {type(configs[-1]).__name__}")
+    cfg = configs[0] if configs else {}
+    intervals = sorted({c.get("eval_every", 50) for c in configs} or {50})
     return ["## How these numbers were made", "",
             f"Machine: {platform.machine()}, {platform.python_version()}, torch {torch.__version__}, one torch thread per run.",
             "Every run is one `berth train` command (below); `metrics.csv` holds one row per training episode, "
-            f"`evaluations.csv` one row per test of the deterministic actor ({_every(cfg.get('eval_every', 50))} "
-            "and at the end)"
+            f"`evaluations.csv` one row per test of the deterministic actor ({_every(intervals)} and at the end)"
             + (", `final_test.json` the final test in full and MPBE acting alone with the critic and model of the end "
                "of training. Success includes the operating limits; berthed does not. Intervals are Wilson's 95 % "
                "score intervals over seeds. " if with_limits else
@@ -380,8 +380,13 @@ def provenance(jobs: list[Entry], with_limits: bool = True) -> list[str]:
             "Commands:", "", "```"] + [shlex.join(j.command(False)) for j in jobs] + ["```", ""]
 
 
-def _every(episodes: int) -> str:
-    return "every episode" if episodes == 1 else f"every {episodes} episodes"
+def _every(intervals: list[int]) -> str:
+    """The runs' test interval (their ``eval_every``): ``every 50 episodes``, or several as each run has its own."""
+    if intervals == [1]:
+        return "every episode"
+    if len(intervals) == 1:
+        return f"every {intervals[0]} episodes"
+    return f"every {', '.join(map(str, intervals[:-1]))} or {intervals[-1]} episodes by each run's `eval_every`,"
 
 
 def _page_target(out: Path) -> None:

@@ -123,6 +123,10 @@ def resumed_rows(run_dir: Path, cfg: TrainConfig, episode: int) -> dict[str, lis
     start (docs/training.md, "Resuming"); its earlier end's actor stays as ``checkpoints/actor_epNNNNN.pt``.
     A table cut short before the checkpoint (its rows of every episode, of every evaluation on the grid, were
     written before it) is a :class:`rlfd.training.callbacks.DamagedTable`."""
+    if not any(os.path.lexists(run_dir / name) for name in RUN_FILES):
+        raise UserError(f"{run_dir}: holds a checkpoint but neither of its tables ({' nor '.join(RUN_FILES)}), as "
+                        f"Model.save writes a folder: berth train resumes and forks only runs it trained; continue this "
+                        f"one in Python, Model.load('{run_dir}').learn(N) (docs/training.md)")
     reach = {"metrics.csv": episode, "evaluations.csv": episode - episode % cfg.eval_every}
     kept = {name: rows_up_to(run_dir / name, episode, reach[name]) for name in RUN_FILES}
     evaluations = kept["evaluations.csv"]
