@@ -143,15 +143,15 @@ def row(name: str, d: dict, timings: dict) -> str:
 
 
 def summary() -> str:
-    """One row per controller: its seeds' success rates, their mean, and the pooled count with
-    Wilson's 95 % interval."""
+    """One row per controller: its seeds' success rates, their mean, the pooled count with Wilson's 95 %
+    interval (the poses as independent draws) and the pooled rate's interval with whole seeds resampled."""
     from statistics import mean, median
 
-    from rlfd.evaluation.stats import wilson
+    from rlfd.evaluation.stats import runs_bootstrap, wilson
 
     names = labels()
-    lines = ["| controller | seeds | success per seed (%) | mean | pooled [95 % interval] "
-             "| median final position error (m) | failures (pooled) |", "|---|---|---|---|---|---|---|"]
+    lines = ["| controller | seeds | success per seed (%) | mean | pooled [95 % interval] | seeds resampled [95 % interval] "
+             "| median final position error (m) | failures (pooled) |", "|---|---|---|---|---|---|---|---|"]
     for kind in names:
         group = [(seed, d) for k, seed, d in tests() if k == kind]
         if not group:
@@ -165,8 +165,13 @@ def summary() -> str:
             for reason, count in d["reasons"].items():
                 pooled[reason] = pooled.get(reason, 0) + count
         seeds = ", ".join(seed for seed, _ in group if seed) or "-"
+        resampled = "-"
+        if len(group) > 1:  # the seeds' spread: whole seeds resampled (their poses share an actor)
+            _, s_low, s_high = runs_bootstrap([round(d["success_rate"] * d["poses"]) for _, d in group],
+                                              [d["poses"] for _, d in group])
+            resampled = f"{100 * s_low:.0f}-{100 * s_high:.0f} %"
         lines.append(f"| {names[kind]} | {seeds} | {', '.join(f'{100 * r:.0f}' for r in rates)} | {100 * mean(rates):.0f} % "
-                     f"| {wins}/{poses} [{100 * low:.0f}-{100 * high:.0f} %] "
+                     f"| {wins}/{poses} [{100 * low:.0f}-{100 * high:.0f} %] | {resampled} "
                      f"| {median(d['median_final_position_error'] for _, d in group):.3f} | {failures(pooled)} |")
     return "\n".join(lines)
 

@@ -68,6 +68,7 @@ def test_the_harbour_table_is_its_shipped_tests() -> None:
     assert f"own model {quoted('known')}" in text
     assert f"grey-box model {quoted('greybox')}" in text
     assert f"TD3 from the region gives {quoted('td3')}" in text
+    assert f"TD3 on the report seeds gives {quoted('report-td3')}" in text
     assert f"H = 20 gives {quoted('h20')}" in text  # the levers (examples/sweeps/harbour-levers.toml)
     assert f"MPPI gives {quoted('mppi')}" in text
     assert f"MPPI with H = 20 {quoted('mppi-h20')}" in text

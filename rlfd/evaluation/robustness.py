@@ -255,18 +255,14 @@ def success_interval(cells: Sequence[Cell], level: float = 0.95, draws: int = 10
     draws (a run: its directory; a run tested from several cases counts once per case)."""
     from collections import Counter
 
-    import numpy as np
+    from rlfd.evaluation.stats import runs_bootstrap
 
     feasible = [c for c in cells if c.feasible]
     if not feasible:
         return math.nan, math.nan, math.nan
     per_run, won = Counter((c.run, c.case) for c in feasible), Counter((c.run, c.case) for c in feasible if c.success)
     runs = sorted(per_run)
-    wins, sizes = (np.array([count[r] for r in runs], dtype=float) for count in (won, per_run))
-    picks = np.random.default_rng(seed).integers(0, len(runs), size=(draws, len(runs)))
-    rates = wins[picks].sum(axis=1) / sizes[picks].sum(axis=1)
-    low, high = np.quantile(rates, [(1 - level) / 2, (1 + level) / 2])
-    return float(wins.sum() / sizes.sum()), float(low), float(high)
+    return runs_bootstrap([won[r] for r in runs], [per_run[r] for r in runs], level, draws, seed)
 
 
 def write_outputs(cells: Sequence[Cell], out: str | Path, draw: Callable[[Path], list[Path]] | None = None,

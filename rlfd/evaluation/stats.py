@@ -24,6 +24,19 @@ def wilson(k: float, n: int, z: float = 1.96) -> tuple[float, float]:
     return max(0.0, centre - half), min(1.0, centre + half)
 
 
+def runs_bootstrap(wins, sizes, level: float = 0.95, draws: int = 10_000, seed: int = 0) -> tuple[float, float, float]:
+    """(rate, low, high): the pooled success rate of runs that won ``wins[i]`` of ``sizes[i]`` tests each, and its
+    percentile bootstrap interval with whole runs resampled (one run's tests share an actor: they are not
+    independent draws, so the seeds' spread belongs in the interval)."""
+    import numpy as np
+
+    wins, sizes = np.asarray(wins, dtype=float), np.asarray(sizes, dtype=float)
+    picks = np.random.default_rng(seed).integers(0, len(wins), size=(draws, len(wins)))
+    rates = wins[picks].sum(axis=1) / sizes[picks].sum(axis=1)
+    low, high = np.quantile(rates, [(1 - level) / 2, (1 + level) / 2])
+    return float(wins.sum() / sizes.sum()), float(low), float(high)
+
+
 def proportion(k: float, n: int) -> str:
     low, high = wilson(k, n)
     return f"{k:.0f}/{n} [{low:.2f}, {high:.2f}]"
