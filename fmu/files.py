@@ -387,7 +387,7 @@ class DirectoryLock:
             return False  # no lock file (or a link, which acquire refuses): nobody holds it
         with handle:
             try:
-                fcntl.flock(handle.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+                fcntl.flock(handle.fileno(), fcntl.LOCK_SH | fcntl.LOCK_NB)  # shared: two askers never see each other as the holder
             except OSError:
                 return True
             fcntl.flock(handle.fileno(), fcntl.LOCK_UN)

@@ -269,3 +269,17 @@ def test_a_checkpoint_holding_code_is_our_own_line(tiny_run: Path, tmp_path: Pat
     line = _refused(argv, tmp_path, capsys, "checkpoints/last.pt: not a checkpoint this package wrote "
                                             "(it holds code or objects a safe load refuses)")
     assert "\x1b" not in line and "weights_only" not in line and "Weights" not in line, line
+
+
+def test_two_askers_of_a_lock_never_see_each_other_as_its_holder(tmp_path: Path) -> None:
+    """held() asks with a shared lock: another process asking at that moment (two forks of one source starting
+    together) is no holder, while a run that holds the lock is."""
+    import fcntl
+
+    lock = DirectoryLock(tmp_path)
+    lock.acquire()
+    assert DirectoryLock(tmp_path).held() is True
+    lock.release()
+    with open(tmp_path / DirectoryLock.NAME, "rb") as other:  # another asker, caught inside its ask
+        fcntl.flock(other.fileno(), fcntl.LOCK_SH | fcntl.LOCK_NB)
+        assert DirectoryLock(tmp_path).held() is False
