@@ -238,10 +238,16 @@ WIDE_DAGGER = "nmpc-cap10-actor256x2-dagger"
 WIDE_DAGGER_SEEDS = (11, 12, 13)  # seed 10's 2 x 256 actor was probed with DAgger and looked at
 
 
-def dagger_verdict(tests: Path) -> tuple[bool, str | None, list[str]]:
-    """The width-dagger rule on its complete runs: (whether it takes the phase; the variant the later stages train,
-    None while the width rule waits; the lines saying why), as the module docstring has it."""
-    found = {name: seed_failures(tests, name, WIDE_DAGGER_SEEDS) for name in (BASE, WIDE, WIDE_DAGGER)}
+def width_dagger_failures(tests: Path) -> dict[str, dict[int, int]]:
+    """The width-dagger rule's inputs: nmpc-cap10's, the 2 x 256 runs' and the DAgger runs' failures on seeds 11-13
+    (those tested)."""
+    return {name: seed_failures(tests, name, WIDE_DAGGER_SEEDS) for name in (BASE, WIDE, WIDE_DAGGER)}
+
+
+def dagger_verdict(tests: Path, found: dict[str, dict[int, int]]) -> tuple[bool, str | None, list[str]]:
+    """The width-dagger rule on its complete runs ``found`` (:func:`width_dagger_failures`): (whether it takes the
+    phase; the variant the later stages train, None while the width rule waits; the lines saying why), as the
+    module docstring has it."""
     taken, reason = halved(found[WIDE_DAGGER], found[WIDE], 2)
     lines = [f"1. DAgger on the 2 x 256 actor is {'taken' if taken else 'not taken'}: {reason}"]
     wide, base = width_failures(tests)
@@ -258,9 +264,9 @@ def dagger_verdict(tests: Path) -> tuple[bool, str | None, list[str]]:
         f"{reason}: the later stages train {'it' if on_base else 'nmpc-cap10'}"]
 
 
-def width_dagger_complete(tests: Path, show: bool = True) -> bool:
-    """Whether every run the width-dagger rule compares has its test (with ``show``, its table and what is missing)."""
-    found = {name: seed_failures(tests, name, WIDE_DAGGER_SEEDS) for name in (BASE, WIDE, WIDE_DAGGER)}
+def width_dagger_complete(found: dict[str, dict[int, int]], show: bool = True) -> bool:
+    """Whether every run the width-dagger rule compares has its test in ``found`` (with ``show``, its table and
+    what is missing)."""
     complete = all(len(found[n]) == len(WIDE_DAGGER_SEEDS) for n in found)
     if not show:
         return complete
@@ -277,9 +283,10 @@ def width_dagger_complete(tests: Path, show: bool = True) -> bool:
 
 def width_dagger(tests: Path) -> int:
     """The rule of examples/sweeps/harbour-width-dagger.toml (module docstring); exit 1 while it or the width rule waits."""
-    if not width_dagger_complete(tests):
+    found = width_dagger_failures(tests)
+    if not width_dagger_complete(found):
         return 1
-    taken, choice, lines = dagger_verdict(tests)
+    taken, choice, lines = dagger_verdict(tests, found)
     print("\n" + "\n".join(lines))
     return 1 if taken and choice is None else 0
 
@@ -287,7 +294,8 @@ def width_dagger(tests: Path) -> int:
 def still_water_choice(tests: Path) -> str | None:
     """The variant the still-water report trains, by the width rule and the width-dagger rule together (module
     docstring); None while either has runs missing."""
-    return dagger_verdict(tests)[1] if width_dagger_complete(tests, show=False) else None
+    found = width_dagger_failures(tests)
+    return dagger_verdict(tests, found)[1] if width_dagger_complete(found, show=False) else None
 
 
 def report(tests: Path) -> int:
@@ -295,9 +303,9 @@ def report(tests: Path) -> int:
     ``variant: report-<name>``, is for scripts); exit 1 while a rule waits."""
     width(tests)
     print()
-    choice = None
-    if width_dagger_complete(tests):
-        _, choice, lines = dagger_verdict(tests)
+    choice, found = None, width_dagger_failures(tests)
+    if width_dagger_complete(found):
+        _, choice, lines = dagger_verdict(tests, found)
         print("\n" + "\n".join(lines))
     if choice is None:
         print("\nthe report waits: a rule has runs missing")

@@ -133,8 +133,10 @@ def failures(reasons: dict) -> str:
 
 
 def row(name: str, d: dict, timings: dict) -> str:
+    from rlfd.evaluation.pose_test_json import successes
+
     low, high = d["success_interval_95"]
-    wins = round(d["success_rate"] * d["poses"])
+    wins = successes(d)
     episodes = d.get("trained_episodes", "-")
     return (f"| {name} | {episodes} | {wall_minutes(d)} | {wins}/{d['poses']} ({100 * d['success_rate']:.0f} %) "
             f"| {100 * low:.0f}-{100 * high:.0f} % | {d['berthed_rate'] * d['poses']:.0f} "
@@ -142,22 +144,23 @@ def row(name: str, d: dict, timings: dict) -> str:
             f"| {compute(d, timings)} |")
 
 
-def summary() -> str:
+def summary(found: list[tuple[str, str | None, dict]]) -> str:
     """One row per controller: its seeds' success rates, their mean, the pooled count with Wilson's 95 %
     interval (the poses as independent draws) and the pooled rate's interval with whole seeds resampled."""
     from statistics import mean, median
 
+    from rlfd.evaluation.pose_test_json import successes
     from rlfd.evaluation.stats import runs_bootstrap, wilson
 
     names = labels()
     lines = ["| controller | seeds | success per seed (%) | mean | pooled [95 % interval] | seeds resampled [95 % interval] "
              "| median final position error (m) | failures (pooled) |", "|---|---|---|---|---|---|---|---|"]
     for kind in names:
-        group = [(seed, d) for k, seed, d in tests() if k == kind]
+        group = [(seed, d) for k, seed, d in found if k == kind]
         if not group:
             continue
         rates = [d["success_rate"] for _, d in group]
-        wins = sum(round(d["success_rate"] * d["poses"]) for _, d in group)
+        wins = sum(successes(d) for _, d in group)
         poses = sum(d["poses"] for _, d in group)
         low, high = wilson(wins, poses)
         pooled: dict[str, int] = {}
@@ -167,8 +170,7 @@ def summary() -> str:
         seeds = ", ".join(seed for seed, _ in group if seed) or "-"
         resampled = "-"
         if len(group) > 1:  # the seeds' spread: whole seeds resampled (their poses share an actor)
-            _, s_low, s_high = runs_bootstrap([round(d["success_rate"] * d["poses"]) for _, d in group],
-                                              [d["poses"] for _, d in group])
+            _, s_low, s_high = runs_bootstrap([successes(d) for _, d in group], [d["poses"] for _, d in group])
             resampled = f"{100 * s_low:.0f}-{100 * s_high:.0f} %"
         lines.append(f"| {names[kind]} | {seeds} | {', '.join(f'{100 * r:.0f}' for r in rates)} | {100 * mean(rates):.0f} % "
                      f"| {wins}/{poses} [{100 * low:.0f}-{100 * high:.0f} %] | {resampled} "
@@ -176,15 +178,15 @@ def summary() -> str:
     return "\n".join(lines)
 
 
-def table() -> str:
+def table(found: list[tuple[str, str | None, dict]]) -> str:
     names = labels()
     timings = json.loads(COMPUTE.read_text())["us_per_step"] if COMPUTE.is_file() else {}
     lines = ["| controller | episodes | training wall time (min) | success | 95 % interval | berthed "
              "| median final position error (m) | max yaw rate (deg/s) | failures | compute per step (us) |",
              "|---|---|---|---|---|---|---|---|---|---|"]
-    for kind, seed, d in tests():
+    for kind, seed, d in found:
         lines.append(row(names[kind] + (f", seed {seed}" if seed else ""), d, timings))
-    return (f"By controller (each seed's 200 poses pooled):\n\n{summary()}\n\n"
+    return (f"By controller (each seed's 200 poses pooled):\n\n{summary(found)}\n\n"
             f"Every held-out test:\n\n" + "\n".join(lines))
 
 
@@ -196,15 +198,17 @@ def between(text: str, begin: str, end: str, body: str) -> str:
 
 
 def main() -> int:
+    found = tests()  # every test read (and checked) once
     if "--time" in sys.argv[1:]:
-        measure(tests())
-    pages = {PAGE: between(PAGE.read_text(), BEGIN, END, table()),
-             NOTES: between(NOTES.read_text(), SUMMARY_BEGIN, SUMMARY_END, summary())}
+        measure(found)
+    tables = table(found)
+    pages = {PAGE: between(PAGE.read_text(), BEGIN, END, tables),
+             NOTES: between(NOTES.read_text(), SUMMARY_BEGIN, SUMMARY_END, summary(found))}
     if "--check" in sys.argv[1:]:  # exit 1 if a page's table is not what the shipped tests give
         return 0 if all(new == path.read_text() for path, new in pages.items()) else 1
     for path, new in pages.items():
         atomic_write(path, new)
-    print(table())
+    print(tables)
     return 0
 
 

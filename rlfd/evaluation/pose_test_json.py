@@ -11,7 +11,6 @@ from fmu.errors import UserError
 from fmu.files import read_json
 
 
-
 def _number(test: dict, key: str, path: str, low: float, high: float) -> float:
     value = test.get(key)
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not low <= value <= high:
