@@ -207,3 +207,19 @@ def test_a_wrong_test_file_is_one_line_not_a_count(tmp_path, capsys, content, me
 def test_a_tests_folder_that_is_not_there_is_an_error_not_a_wait(tmp_path, capsys):
     assert rules.main(["report", "--tests", str(tmp_path / "nope")]) == 2
     assert "no such folder of tests" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("sweep, base", [("harbour-current", "nmpc-drift"), ("harbour-slip", "slip-nmpc-cap10")])
+def test_each_stage_has_a_variant_for_each_report_variant_with_its_extra_settings(sweep, base):
+    """The current and slip stages train the variant that matches the report's (report-nmpc-cap10<X>: <base><X>),
+    each with exactly what the report's variant adds to nmpc-cap10."""
+    from rlfd.sweep.sweep import load_sweep
+
+    report = {r.variant: r for r in load_sweep(ROOT / "examples/sweeps/harbour-report.toml").runs}
+    stage = {r.variant: r for r in load_sweep(ROOT / f"examples/sweeps/{sweep}.toml").runs}
+    plain = report[rules.REPORT_PREFIX + rules.BASE].settings
+    assert len(stage) == len(report) == 3
+    for name, run in report.items():
+        extra = name.removeprefix(rules.REPORT_PREFIX + rules.BASE)
+        added = {k: v for k, v in run.settings.items() if plain.get(k) != v}
+        assert stage[base + extra].settings == {**stage[base].settings, **added}

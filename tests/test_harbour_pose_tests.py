@@ -52,3 +52,29 @@ def test_the_current_test_is_the_robustness_grid_moved_in_whole(sweep, tmp_path,
     assert [p.name for p in (tmp_path / "current").iterdir()] == ["td3-seed0"]  # no scratch folder left
     cells = (tmp_path / "current" / "td3-seed0" / "cells.csv").read_text().splitlines()
     assert len(cells) == 1 + 2 * 2  # 2 poses x 2 directions at one speed
+
+
+def test_a_test_of_another_harbour_under_the_name_is_refused_in_one_line(sweep, tmp_path, monkeypatch, capsys) -> None:
+    file, runs = sweep
+    monkeypatch.setattr(tests_script, "TESTS", tmp_path / "tests")
+    (tmp_path / "tests").mkdir()
+    other = tmp_path / "tests" / "td3-seed0.json"
+    other.write_text(json.dumps({"algo": "td3", "harbor": "slip", "poses": 3}))
+    assert tests_script.main([str(file), str(runs)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "is a test of td3 in harbour slip" in err and "name of its own" in err
+    other.write_text("[1]")
+    assert tests_script.main([str(file), str(runs)]) == 2
+    assert "not a held-out test" in capsys.readouterr().err
+
+
+def test_no_two_harbour_sweeps_write_one_test_name() -> None:
+    """A held-out test is named <variant>-seed<N>: two sweeps' runs under one name must be the same run."""
+    from rlfd.sweep.sweep import load_sweep
+
+    seen: dict[str, tuple] = {}
+    for file in sorted((ROOT / "examples" / "sweeps").glob("harbour-*.toml")):
+        for run in load_sweep(file).runs:
+            what = (run.algo, run.harbor_name, run.case, run.episodes, run.backend, sorted(run.settings.items(), key=str))
+            name = tests_script.test_name(run)
+            assert seen.setdefault(name, (file.name, what))[1] == what, f"{name}: {seen[name][0]} and {file.name}"
