@@ -307,3 +307,57 @@ def test_the_pose_counts_are_said_in_good_grammar() -> None:
     one = {"success_rate": 1.0, "poses": 1, "success_interval_95": [0.2, 1.0]}
     assert map_title(one, "t").startswith("t: 1 of 1 start pose succeeds (100 %")
     assert map_title({**one, "poses": 2}, "t").startswith("t: 2 of 2 start poses succeed (100 %")
+
+
+@pytest.fixture(scope="module")
+def approach_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A two-episode TD3 run on the twin, trained from the paper harbour's approach region."""
+    run = tmp_path_factory.mktemp("approach") / "run"
+    assert main(["train", "--algo", "td3", "--case", "1", "--seed", "0", "--episodes", "2", "--backend", "twin", "--warmup-steps", "50",
+                 "--batch-size", "16", "--starts", "approach", "--out", str(run), "--quiet"]) == 0
+    return run
+
+
+def test_eval_of_a_run_from_the_region_starts_where_case_says(approach_run: Path, tmp_path: Path) -> None:
+    """``--case 2`` starts from case 2 also for a run trained from the region (it drew a pose instead)."""
+    from fmu.trajectory import read_trajectory
+
+    assert main(["eval", str(approach_run), "--case", "2", "--traj-out", str(tmp_path / "o"), "--quiet"]) == 0
+    traj = read_trajectory(tmp_path / "o" / "case2_episode000.csv")
+    first = [float(traj[name][0]) for name in ("X", "Y", "psi")]
+    assert first == pytest.approx(list(paper_harbor().start_state(2)[3:]))
+    assert traj.sidecar["case"] == 2
+
+
+def test_eval_of_a_run_from_the_region_files_its_drawn_starts_as_start_poses(approach_run: Path, tmp_path: Path) -> None:
+    """Without ``--case`` its episodes start from poses drawn from the region, as its training tests did: the
+    trajectories are start_episode<N>, their sidecars name no case, and berth plot files them as start poses."""
+    from fmu.trajectory import read_trajectory
+
+    assert main(["eval", str(approach_run), "--episodes", "2", "--traj-out", str(tmp_path / "o"), "--quiet"]) == 0
+    assert sorted(p.name for p in (tmp_path / "o").iterdir()) == [
+        "start_episode000.csv", "start_episode000.json", "start_episode001.csv", "start_episode001.json"]
+    harbor = paper_harbor()
+    for i in range(2):
+        traj = read_trajectory(tmp_path / "o" / f"start_episode00{i}.csv")
+        assert traj.sidecar["case"] is None
+        x, y, psi = (float(traj[name][0]) for name in ("X", "Y", "psi"))
+        assert pose_problem(harbor, x, y, psi, PAPER_HULL) is None and harbor.approach.contains(np.array([[x, y]])).all()
+    assert main(["eval", str(approach_run), "--episodes", "2", "--traj-out", str(tmp_path / "o"), "--quiet"]) == 0
+    assert main(["plot", str(tmp_path / "o" / "start_episode000.csv"), "--out", str(tmp_path / "p")]) == 0
+    assert (tmp_path / "p" / "time_histories_start.png").is_file()
+
+
+def test_robustness_of_a_run_from_the_region_starts_each_case_cell_at_its_case(approach_run: Path) -> None:
+    """berth robustness --cases builds its env with the cell's case: that case, not a pose drawn from the region
+    (every case cell of such a run started from one drawn pose)."""
+    from rlfd.envs.factory import make_env
+    from rlfd.config import load_run_config
+
+    cfg = load_run_config(approach_run)
+    assert make_env(cfg).starts == "approach"  # its training tests' starts, unchanged
+    for case in (1, 2, 3):
+        env = make_env(cfg, case)
+        env.reset(seed=1)
+        assert env.starts == "case" and np.allclose(env.state[3:], paper_harbor().start_state(case)[3:])
+        env.close()

@@ -141,7 +141,8 @@ def test_the_whole_hull_stays_in_the_water_from_near_the_walls(start: str, tmp_p
 
     out = tmp_path / "pose.csv"
     assert main(["nmpc", "--start", start, "--out", str(out)]) == 0
-    assert json.loads(out.with_suffix(".json").read_text())["outcome"]["success"]
+    sidecar = json.loads(out.with_suffix(".json").read_text())
+    assert sidecar["outcome"]["success"] and sidecar["case"] is None  # a start pose, no case (berth plot files it so)
     rows = read_trajectory(out).columns
     x, y, psi = (np.asarray(rows[n]) for n in ("X", "Y", "psi"))
     x_min, x_max, y_min, y_max = redundancy_bounds(paper_harbor())

@@ -13,7 +13,9 @@ def register(subparsers) -> None:
     p = subparsers.add_parser("eval", help="test a trained run with its deterministic actor",
                               description="Print one JSON object (episodes, mean_return, success_rate, final errors).")
     p.add_argument("run_dir", metavar="RUN_DIR")
-    p.add_argument("--case", type=int_flag, default=None, help="start case (default: the case it trained on)")
+    p.add_argument("--case", type=int_flag, default=None,
+                   help="start case (default: the case it trained on; a run trained from the approach region (--starts "
+                   "approach): a pose drawn from the region each episode, as its training tests, written as start_episodeNNN)")
     p.add_argument("--starts", metavar="N|FILE.csv", default=None,
                    help="test from many start poses instead of a case: N poses drawn from the harbour's approach region "
                    "with the held-out seed (the same set on every machine, disjoint from every training draw), or the "

@@ -115,7 +115,7 @@ def run(args: argparse.Namespace) -> int:
         return _pose_test(args, env, provenance)
     episode, controller = run_nmpc(env, horizon=args.horizon, seed=args.seed, start_state=start, max_iter=args.max_iter,
                                    estimate_drift=args.estimate_drift)
-    sidecar = episode_sidecar(env, episode, provenance)
+    sidecar = episode_sidecar(env, episode, provenance, env.case if start is None else None)
     sidecar["outcome"].update(controller.record.summary())
     env.close()
     path = write_trajectory(args.out, episode.rows, sidecar)

@@ -17,7 +17,9 @@ def make_env(cfg: TrainConfig, case: int | None = None, disturbance: str | None 
     rate governor is part of the controller, so every env of a governed run has it; ``terminate``
     ends only ``training`` episodes at a limit (tests run to the end and count the violations).
     ``governor_estimate`` replaces the run's own setting (the governor's one-step yaw-moment estimate;
-    only for a governed run); ``moor`` replaces its ``moor_at_berth`` (test a run under the mooring task)."""
+    only for a governed run); ``moor`` replaces its ``moor_at_berth`` (test a run under the mooring task).
+    ``case``, when given, is where every episode starts, also for a run trained from its harbour's approach
+    region; without it the run's own starts (its case, or poses drawn from the region)."""
     from dataclasses import replace
 
     from fmu.harbor.harbor import resolve_harbor
@@ -33,7 +35,7 @@ def make_env(cfg: TrainConfig, case: int | None = None, disturbance: str | None 
     estimate = governor_estimate_of(cfg, governor_estimate)
     return BerthingEnv(case=cfg.case if case is None else case, harbor=cfg.harbor or harbor, backend=cfg.backend, task=task,
                        environment=environment, limit_handling=handling, governor_margin=cfg.governor_margin,
-                       governor_estimate=estimate, starts=cfg.starts)
+                       governor_estimate=estimate, starts=cfg.starts if case is None else "case")
 
 
 def governor_estimate_of(cfg: TrainConfig, governor_estimate: bool | None, run: str = "") -> bool:

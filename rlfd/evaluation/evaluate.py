@@ -108,14 +108,15 @@ def result_line(result: dict[str, Any]) -> str:
             f"max yaw rate {result['max_yaw_rate']:.1f} deg/s, {counted(result['limit_violations'], 'limit violation')}")
 
 
-def episode_sidecar(env: Any, ep: Episode, controller: dict[str, Any]) -> dict[str, Any]:
-    """The trajectory sidecar of a recorded test episode on ``env`` (harbour, hull, case, the
-    ``controller``'s provenance, the weather if any, the outcome)."""
+def episode_sidecar(env: Any, ep: Episode, controller: dict[str, Any], case: int | None) -> dict[str, Any]:
+    """The trajectory sidecar of a recorded test episode on ``env`` (harbour, hull, its start ``case``
+    or None for an episode from a start pose, the ``controller``'s provenance, the weather if any, the
+    outcome)."""
     return {
         "harbor": env.harbor.to_dict(),
         "hull": asdict(env.hull),
         "step_size": float(getattr(env, "step_size", 1.0)),
-        "case": env.case,
+        "case": case,
         "controller": controller,
         **({"disturbance": env.weather_record()} if env.environment is not None else {}),
         "outcome": {"success": ep.success, "berthed": ep.berthed, **ep.limits,
@@ -126,13 +127,14 @@ def episode_sidecar(env: Any, ep: Episode, controller: dict[str, Any]) -> dict[s
     }
 
 
-def _trajectory_file(traj_out: str | Path, case: int, episode: int) -> Path:
-    """The trajectory CSV of test ``episode`` from ``case`` in ``traj_out`` (:data:`TRAJ_OUT_FILE`)."""
-    return Path(traj_out) / f"case{case}_episode{episode:03d}.csv"
+def _trajectory_file(traj_out: str | Path, case: int | None, episode: int) -> Path:
+    """The trajectory CSV of test ``episode`` from ``case`` in ``traj_out`` (:data:`TRAJ_OUT_FILE`);
+    ``start_episode<N>.csv`` for an episode from a pose drawn from the approach region (case None)."""
+    return Path(traj_out) / f"{'start' if case is None else f'case{case}'}_episode{episode:03d}.csv"
 
 
 # what a traj_out folder holds: the episodes' trajectories and sidecars, and a killed writer's temporaries
-_EPISODE_FILE = r"case\d+_episode\d{3,}\.(?:csv|json)"
+_EPISODE_FILE = r"(?:case\d+|start)_episode\d{3,}\.(?:csv|json)"
 TRAJ_OUT_FILE = re.compile(rf"{_EPISODE_FILE}|\.{_EPISODE_FILE}\.\w+{re.escape(TEMP_SUFFIX)}")
 
 
@@ -180,8 +182,9 @@ def evaluate_run(run_dir: str | Path, case: int | None = None, episodes: int = 1
     cfg = load_run_config(run_dir)
     actor, trained_episodes = load_actor(run_dir, cfg)
     env = make_env(cfg, case, disturbance, governor_estimate=governor_estimate, moor=moor)
+    start_case = env.case if env.starts == "case" else None  # None: each episode from a pose drawn from the region
     for i in range(episodes if traj_out is not None else 0):
-        check_trajectory_path(_trajectory_file(traj_out, env.case, i), inputs, field="traj_out")
+        check_trajectory_path(_trajectory_file(traj_out, start_case, i), inputs, field="traj_out")
     torch.set_num_threads(1)
     results = []
     controller = {"algo": cfg.algo, "case": cfg.case, "seed": cfg.seed, "episodes": trained_episodes,
@@ -193,8 +196,8 @@ def evaluate_run(run_dir: str | Path, case: int | None = None, episodes: int = 1
             ep = run_episode(env, actor, seed=cfg.seed + 1000 + i, record=traj_out is not None)
             results.append(ep)
             if traj_out is not None:
-                write_trajectory(_trajectory_file(traj_out, env.case, i), ep.rows, episode_sidecar(env, ep, controller),
-                                 stage=stage)
+                write_trajectory(_trajectory_file(traj_out, start_case, i), ep.rows,
+                                 episode_sidecar(env, ep, controller, start_case), stage=stage)
     env.close()
     return summarise(results)
 
