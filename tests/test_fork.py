@@ -372,3 +372,24 @@ def test_a_folder_model_save_wrote_is_sent_to_model_load(tmp_path: Path, capsys,
     before = digests(run)
     assert_one_line(_go(how, run, tmp_path), capsys.readouterr().err, "as Model.save writes a folder",
                     unchanged=not (tmp_path / "fork").exists() and digests(run) == before)
+
+
+def test_a_phase_flag_is_checked_beside_the_sources_other_phase_settings(plain: Path, tmp_path: Path, capsys) -> None:
+    """--dagger-after 3 to 7 episodes: 4 DAgger episodes, which the source's 2 a round divide and the command
+    line's default 20 would not (the fork was refused by a default it never uses)."""
+    from rlfd.runs.checkpoint import save_checkpoint
+
+    source = _copy(plain, tmp_path)
+    phase = {"dagger_episodes": 2, "dagger_steps": 5}
+    (source / "config.json").write_text(json.dumps({**json.loads((source / "config.json").read_text()), **phase}))
+    ckpt = load_checkpoint(source / LAST)
+    save_checkpoint(source / LAST, {**ckpt, "config": {**ckpt["config"], **phase}})
+    status = main([*FLAGS, "--episodes", "7", "--dagger-after", "3", "--fork-from", str(source), "--out", str(tmp_path / "fork")])
+    assert status == 0, capsys.readouterr().err
+    capsys.readouterr()
+    config = json.loads((tmp_path / "fork" / "config.json").read_text())
+    assert (config["dagger_after"], config["dagger_episodes"], config["dagger_steps"], config["episodes"]) == (3, 2, 5, 7)
+    status = main([*FLAGS, "--episodes", "8", "--dagger-after", "3", "--fork-from", str(source),
+                   "--out", str(tmp_path / "fork8")])  # 5 episodes: the source's 2 do not divide them either
+    assert_one_line(status, capsys.readouterr().err, "--dagger-episodes: must divide the DAgger phase's 5 episodes",
+                    unchanged=not (tmp_path / "fork8").exists())

@@ -53,7 +53,9 @@ def register(subparsers) -> None:
     p.set_defaults(handler=run)
 
 
-def config_from_args(args):
+def config_from_args(args, unset: dict | None = None):
+    """The command line's config; ``unset`` (a resume's or a fork's run settings) gives the settings the command
+    line leaves out, so that a setting is checked beside the run's own, not beside a default the run never had."""
     from pathlib import Path
 
     from rlfd.config import make_config, override_fields
@@ -71,6 +73,7 @@ def config_from_args(args):
 
         values["disturbance"] = disturbance_text(args.disturbance)
     values.update({f.name: getattr(args, f.name) for f in override_fields() if getattr(args, f.name) is not None})
+    values = {**(unset or {}), **values}
     return make_config(args.algo, preset=args.preset, **values)
 
 
@@ -85,12 +88,12 @@ def run_config(args):
 
     run_dir, source = Path(args.out), Path(args.fork_from) if args.fork_from else None
     try:
-        cfg = config_from_args(args)
         if source is None and not (args.resume and (run_dir / "config.json").is_file()):
-            return cfg
+            return config_from_args(args)
         from rlfd.config import preset_settings
 
         named = preset_settings(args.algo, args.preset) if args.preset else {}  # a preset must agree too
+        cfg = config_from_args(args, _run_settings(source or run_dir, args, named))
         # unspecified overrides keep the run's own values (the source's for a fork)
         given = {k: v for k, v in cfg.to_dict().items() if getattr(args, k, None) is not None or k in named}
         return resume_config(source or run_dir, args.episodes, given)
@@ -100,6 +103,26 @@ def run_config(args):
 
             check_phase_first(source, args.algo, args.dagger_after)
         raise
+
+
+def _run_settings(run_dir, args, named: dict) -> dict:
+    """The flag settings of ``run_dir``'s config.json that neither the command line nor its preset gives, for
+    learner ``args.algo``; none when the file cannot be read or is another learner's (resume_config and the
+    run's checks then say why)."""
+    from dataclasses import fields
+
+    from fmu.errors import UserError
+    from rlfd.config import CONFIGS, TrainConfig, override_fields
+
+    try:
+        saved = TrainConfig.load(run_dir / "config.json")
+    except (UserError, OSError):
+        return {}
+    if saved.algo != args.algo:
+        return {}
+    own = {f.name for f in fields(CONFIGS[args.algo])}
+    return {f.name: getattr(saved, f.name) for f in override_fields()
+            if f.name in own and getattr(args, f.name) is None and f.name not in named}
 
 
 def run(args) -> int:
