@@ -44,8 +44,8 @@ from fmu.harbor.harbor import paper_harbor
 from fmu.vessel import PAPER_HULL, PAPER_VESSEL
 from rlfd.algos import make_learner
 from rlfd.training.callbacks import BaseCallback, ProgressBar
-from rlfd.runs.checkpoint import (LAST, check_actor_widths, check_not_inside_a_run, final_actor_state, fit_actor,
-                                  load_checkpoint, save_actor, save_checkpoint)
+from rlfd.runs.checkpoint import (LAST, check_actor_widths, check_not_inside_a_run, check_trained_config,
+                                  final_actor_state, fit_actor, load_checkpoint, save_actor, save_checkpoint)
 from rlfd.config import TrainConfig, check_type, load_run_config, make_config
 from rlfd.mpbe.dynamics import KnownModel
 from rlfd.protocol import check_env, needs_mpbe
@@ -92,6 +92,7 @@ class Model:
                             "build it as USVBerthing-v0 with governor_estimate=True", field="governor_estimate")
         self.env, self.verbose = env, verbose
         self.slim: str | None = None  # the actor snapshot a slim run was loaded from: no training state
+        self.edited: str | None = None  # why config.json is not the loaded checkpoint's settings: no more training
         task = getattr(unwrapped, "task", None) or task_from_harbor(paper_harbor())
         rule = harbor_rule(unwrapped.harbor) if needs_mpbe(self.algo) else None
         known = KnownModel(unwrapped.vessel) if needs_mpbe(self.algo) else None
@@ -118,6 +119,8 @@ class Model:
         if self.slim is not None:
             raise UserError(f"{self.slim}: a slim run (its actor only, no checkpoints/last.pt): it predicts and "
                             "evaluates, it cannot continue training")
+        if self.edited is not None:  # as berth train --resume refuses it
+            raise UserError(self.edited)
         if (episodes is None) == (total_timesteps is None):
             raise UserError("give episodes or total_timesteps (one of them)", field="episodes")
         name, count = ("episodes", episodes) if total_timesteps is None else ("total_timesteps", total_timesteps)
@@ -229,7 +232,12 @@ class Model:
             model = model_class(env, seed=config.seed, **settings)
             if (run / LAST).is_file():
                 from rlfd.training.train import load_trainer_state
-                load_trainer_state(model.trainer, load_checkpoint(run / LAST), path / LAST)
+                ckpt = load_checkpoint(run / LAST)
+                try:  # it predicts and evaluates with config.json's env; to train on it must be the checkpoint's
+                    check_trained_config(ckpt, config, path / LAST, path / "config.json")
+                except UserError as exc:
+                    model.edited = str(exc)
+                load_trainer_state(model.trainer, ckpt, path / LAST)
             else:
                 snapshot, state, episode = final_actor_state(run)
                 check_actor_widths(state, config, path / snapshot.relative_to(run), path / "config.json")

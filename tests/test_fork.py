@@ -393,3 +393,24 @@ def test_a_phase_flag_is_checked_beside_the_sources_other_phase_settings(plain: 
                    "--out", str(tmp_path / "fork8")])  # 5 episodes: the source's 2 do not divide them either
     assert_one_line(status, capsys.readouterr().err, "--dagger-episodes: must divide the DAgger phase's 5 episodes",
                     unchanged=not (tmp_path / "fork8").exists())
+
+
+def test_a_config_edited_after_training_loads_to_predict_but_not_to_learn(plain: Path, tmp_path: Path) -> None:
+    """Model.load of that run predicts and evaluates; its learn() is refused as berth train --resume is."""
+    from fmu.errors import UserError
+    from rlfd.api import Model
+
+    run = _copy(plain, tmp_path)
+    text = (run / "config.json").read_text()
+    (run / "config.json").write_text(text.replace('"gamma": 0.9,', '"gamma": 0.95,'))
+    before = digests(run)
+    model = Model.load(run)
+    action, _ = model.predict(np.zeros(model.learner.task.obs_dim, dtype=np.float32))
+    assert action.shape == (2,)
+    with pytest.raises(UserError, match=r"differs from the settings of .* in gamma \(now 0.95, trained with 0.9\)"):
+        model.learn(1)
+    assert digests(run) == before
+    import shutil
+
+    unedited = Path(shutil.copytree(plain, tmp_path / "unedited", ignore=shutil.ignore_patterns(".lock")))
+    assert Model.load(unedited).learn(1).trainer.episode == 4  # the run as trained goes on
