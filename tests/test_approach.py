@@ -361,3 +361,12 @@ def test_robustness_of_a_run_from_the_region_starts_each_case_cell_at_its_case(a
         env.reset(seed=1)
         assert env.starts == "case" and np.allclose(env.state[3:], paper_harbor().start_state(case)[3:])
         env.close()
+
+
+def test_robustness_own_case_of_a_run_from_the_region_is_one_line(approach_run: Path, tmp_path: Path,
+                                                                   capsys: pytest.CaptureFixture) -> None:
+    assert main(["robustness", str(approach_run), "--own-case", "--directions", "1", "--speeds", "0", "--quiet",
+                 "--out", str(tmp_path / "grid")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "trained from its harbour's approach region, not from one case" in err
+    assert not (tmp_path / "grid").exists()

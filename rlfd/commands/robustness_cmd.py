@@ -33,7 +33,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                      help="also a steady wind of this speed, blowing the same way as each cell's current (default 0: "
                      "none; the goal of docs/robustness.md is judged without)")
     sub.add_argument("--own-case", action="store_true",
-                     help="test each run from the case it was trained on only (per-case controllers), not from --cases")
+                     help="test each run from the case it was trained on only (per-case controllers; a run trained from the "
+                     "approach region has none), not from --cases")
     sub.add_argument("--governor-estimate", action=argparse.BooleanOptionalAction, default=None,
                      help="the rate governor adds its one-step estimate of the yaw moment (a current's or wind's tau_d_r), for a run trained with the governor without it (docs/robustness.md); default: the run's own setting")
     sub.add_argument("--moor", action=argparse.BooleanOptionalAction, default=None,

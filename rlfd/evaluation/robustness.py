@@ -176,6 +176,11 @@ def evaluate_cells(run_dirs: Sequence[str | Path], cases: Sequence[int] = (1, 2,
     if not (math.isfinite(wind_speed) and 0 <= wind_speed <= 30):
         raise UserError(f"must be in [0, 30] m/s, got {wind_speed:g}", field="wind")
     runs = load_runs(run_dirs)
+    if own_case and starts is None:
+        region = [str(run_dir) for run_dir, cfg, _ in runs if cfg.starts == "approach"]
+        if region:  # its config's case is only where its evaluations would start without --starts
+            raise UserError(f"{region[0]}: trained from its harbour's approach region, not from one case: test it "
+                            "from --cases or from --starts poses", field="own_case")
     poses = None
     if starts is not None:
         from rlfd.evaluation.pose_test import pose_count, pose_set
