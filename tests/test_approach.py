@@ -370,3 +370,16 @@ def test_robustness_own_case_of_a_run_from_the_region_is_one_line(approach_run: 
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and "trained from its harbour's approach region, not from one case" in err
     assert not (tmp_path / "grid").exists()
+
+
+def test_the_fmu_of_a_run_from_the_region_says_so_and_names_no_case(approach_run: Path, tmp_path: Path) -> None:
+    from fmpy import read_model_description
+
+    from fmu.fmi.annotations import read_provenance
+
+    fmu = tmp_path / "c.fmu"
+    assert main(["export", str(approach_run), "--out", str(fmu)]) == 0
+    info = read_provenance(fmu)
+    assert info["starts"] == "approach" and info["case"] is None
+    description = read_model_description(str(fmu)).description
+    assert "trained from the approach region" in description and "case" not in description

@@ -154,6 +154,8 @@ def controller_spec(provenance: Mapping[str, Any]) -> Any:
     facts = [f"{label} {p[key]:.6g}" if isinstance(p[key], float) else f"{label} {p[key]}"
              for key, label in (("case", "case"), ("seed", "seed"), ("episodes", "episodes"), ("test_return", "test return"))
              if p.get(key) is not None]
+    if p.get("starts") == "approach":
+        facts.insert(0, "trained from the approach region")
     summary = f"{p.get('algorithm')} actor of usv-berthing ({', '.join([*facts, 'weights sha256 ' + p['weights_sha256'][:16]])})"
     if feedthrough:
         variant = "direct feedthrough: it outputs the actor's action for its current inputs"

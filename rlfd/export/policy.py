@@ -150,7 +150,8 @@ def load_run(run_dir: str | os.PathLike) -> RunPolicy:
     governor = cfg.governor_margin * task.limits.yaw_rate if cfg.limit_handling == "governor" else None
     provenance = {
         "algorithm": cfg.algo,
-        "case": cfg.case,
+        "case": cfg.case if cfg.starts == "case" else None,  # a run from the approach region has no case of its own
+        **({"starts": "approach"} if cfg.starts == "approach" else {}),
         "seed": cfg.seed,
         "episodes": episodes,
         "backend": cfg.backend,
