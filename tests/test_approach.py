@@ -383,3 +383,18 @@ def test_the_fmu_of_a_run_from_the_region_says_so_and_names_no_case(approach_run
     assert info["starts"] == "approach" and info["case"] is None
     description = read_model_description(str(fmu)).description
     assert "trained from the approach region" in description and "case" not in description
+
+
+def test_training_from_the_region_needs_no_case_and_a_resume_keeps_the_runs(tmp_path: Path,
+                                                                            capsys: pytest.CaptureFixture) -> None:
+    base = ["train", "--algo", "td3", "--seed", "0", "--backend", "twin", "--warmup-steps", "50", "--batch-size", "16",
+            "--quiet"]
+    assert main([*base, "--episodes", "1", "--out", str(tmp_path / "none")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "--case: give the start case" in err and not (tmp_path / "none").exists()
+    assert main([*base, "--episodes", "1", "--starts", "approach", "--out", str(tmp_path / "region")]) == 0
+    assert json.loads((tmp_path / "region" / "config.json").read_text())["case"] == 1
+    assert main([*base, "--episodes", "1", "--case", "2", "--out", str(tmp_path / "two")]) == 0
+    assert main([*base, "--episodes", "2", "--resume", "--out", str(tmp_path / "two")]) == 0
+    config = json.loads((tmp_path / "two" / "config.json").read_text())
+    assert (config["case"], config["episodes"], config["starts"]) == (2, 2, "case")

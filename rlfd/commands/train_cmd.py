@@ -15,7 +15,9 @@ def register(subparsers) -> None:
                               description="Train a learner into RUN_DIR; prints RUN_DIR alone on stdout (RUN=$(berth train ...)), the progress "
                               "and the final test's one-line result on stderr.")
     p.add_argument("--algo", required=True, choices=ALGOS)
-    p.add_argument("--case", type=int_flag, required=True, help="start case of the harbor (paper: 1, 2, 3)")
+    p.add_argument("--case", type=int_flag, default=None,
+                   help="start case of the harbor (paper: 1, 2, 3); not needed with --starts approach (its tests then "
+                   "start from poses of the region too), nor for --resume or --fork-from (the run's own)")
     p.add_argument("--harbor", default=None, metavar="FILE|NAME",
                    help=f"harbor file, or the name of a shipped one ({', '.join(shipped_harbors())}; default: paper)")
     p.add_argument("--episodes", type=int_flag, required=True)
@@ -66,15 +68,30 @@ def config_from_args(args, unset: dict | None = None):
 
         found = harbor_path(args.harbor)
         harbor = str(found.resolve()) if Path(args.harbor).exists() else args.harbor
-    values = {"case": args.case, "harbor": harbor, "episodes": args.episodes, "seed": args.seed,
+    case = args.case
+    if case is None:  # a resume's or fork's own; a run from the approach region records the first case
+        if unset is None and (args.starts or named_starts(args)) != "approach":
+            from fmu.errors import UserError
+
+            raise UserError("give the start case, --case N (paper: 1, 2, 3), or train from the approach region "
+                            "(--starts approach)", field="case")
+        case = (unset or {}).get("case", 1)
+    values = {"case": case, "harbor": harbor, "episodes": args.episodes, "seed": args.seed,
               "backend": args.backend or "fmu"}
     if args.disturbance is not None:
         from rlfd.config import disturbance_text
 
         values["disturbance"] = disturbance_text(args.disturbance)
     values.update({f.name: getattr(args, f.name) for f in override_fields() if getattr(args, f.name) is not None})
-    values = {**(unset or {}), **values}
+    values = {**{k: v for k, v in (unset or {}).items() if k != "case"}, **values}
     return make_config(args.algo, preset=args.preset, **values)
+
+
+def named_starts(args) -> str | None:
+    """The starts of ``args.preset``, if it names them."""
+    from rlfd.config import preset_settings
+
+    return preset_settings(args.algo, args.preset).get("starts") if args.preset else None
 
 
 def run_config(args):
@@ -121,8 +138,8 @@ def _run_settings(run_dir, args, named: dict) -> dict:
     if saved.algo != args.algo:
         return {}
     own = {f.name for f in fields(CONFIGS[args.algo])}
-    return {f.name: getattr(saved, f.name) for f in override_fields()
-            if f.name in own and getattr(args, f.name) is None and f.name not in named}
+    return {"case": saved.case, **{f.name: getattr(saved, f.name) for f in override_fields()
+                                   if f.name in own and getattr(args, f.name) is None and f.name not in named}}
 
 
 def run(args) -> int:
