@@ -327,6 +327,9 @@ def test_eval_of_a_run_from_the_region_starts_where_case_says(approach_run: Path
     first = [float(traj[name][0]) for name in ("X", "Y", "psi")]
     assert first == pytest.approx(list(paper_harbor().start_state(2)[3:]))
     assert traj.sidecar["case"] == 2
+    from visualization.scene import trajectory_label
+
+    assert trajectory_label(traj).startswith("td3 · trained from the approach region · seed 0")  # not "trained on case 1"
 
 
 def test_eval_of_a_run_from_the_region_files_its_drawn_starts_as_start_poses(approach_run: Path, tmp_path: Path) -> None:
@@ -341,6 +344,7 @@ def test_eval_of_a_run_from_the_region_files_its_drawn_starts_as_start_poses(app
     for i in range(2):
         traj = read_trajectory(tmp_path / "o" / f"start_episode00{i}.csv")
         assert traj.sidecar["case"] is None
+        assert (traj.sidecar["controller"]["case"], traj.sidecar["controller"]["starts"]) == (None, "approach")
         x, y, psi = (float(traj[name][0]) for name in ("X", "Y", "psi"))
         assert pose_problem(harbor, x, y, psi, PAPER_HULL) is None and harbor.approach.contains(np.array([[x, y]])).all()
     assert main(["eval", str(approach_run), "--episodes", "2", "--traj-out", str(tmp_path / "o"), "--quiet"]) == 0

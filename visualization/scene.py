@@ -368,6 +368,8 @@ def _controller_parts(traj: Trajectory) -> list[str]:
     case, trained = traj.sidecar.get("case"), controller.get("case")
     if trained is not None and case is not None and str(trained) != str(case):
         parts.append(f"trained on case {trained}")
+    elif controller.get("starts") == "approach":
+        parts.append("trained from the approach region")
     seed = controller.get("seed", config.get("seed"))
     if seed is not None:
         parts.append(f"seed {seed}")

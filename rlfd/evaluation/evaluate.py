@@ -187,7 +187,8 @@ def evaluate_run(run_dir: str | Path, case: int | None = None, episodes: int = 1
         check_trajectory_path(_trajectory_file(traj_out, start_case, i), inputs, field="traj_out")
     torch.set_num_threads(1)
     results = []
-    controller = {"algo": cfg.algo, "case": cfg.case, "seed": cfg.seed, "episodes": trained_episodes,
+    controller = {"algo": cfg.algo, "case": cfg.case if cfg.starts == "case" else None,  # trained from one case
+                  **({"starts": cfg.starts} if cfg.starts != "case" else {}), "seed": cfg.seed, "episodes": trained_episodes,
                   "limit_handling": cfg.limit_handling, "run_dir": str(run_dir.resolve()), "backend": cfg.backend}
     # every episode's trajectory and sidecar are one group: an interrupted or failed eval leaves
     # --traj-out as it was, never a mix of new and older episodes (docs/reliability.md)
