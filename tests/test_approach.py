@@ -402,3 +402,9 @@ def test_training_from_the_region_needs_no_case_and_a_resume_keeps_the_runs(tmp_
     assert main([*base, "--episodes", "2", "--resume", "--out", str(tmp_path / "two")]) == 0
     config = json.loads((tmp_path / "two" / "config.json").read_text())
     assert (config["case"], config["episodes"], config["starts"]) == (2, 2, "case")
+
+
+def test_learning_curves_of_a_run_from_the_region_are_labelled_so(approach_run: Path) -> None:
+    from visualization.runs import group_labels, group_runs, read_run
+
+    assert group_labels(group_runs([read_run(approach_run)])) == ["td3, the approach region (1 seed)"]

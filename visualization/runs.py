@@ -173,6 +173,11 @@ class Run:
     def seed(self) -> str:
         return str(self.config.get("seed", "?"))
 
+    @property
+    def starts(self) -> str:
+        """Where its episodes started: ``case N``, or ``the approach region`` (``berth train --starts approach``)."""
+        return "the approach region" if self.config.get("starts") == "approach" else f"case {self.case}"
+
 
 def _float(text: str) -> float:
     text = text.strip()
@@ -259,15 +264,15 @@ def group_runs(runs: Iterable[Run]) -> list[list[Run]]:
 
 
 def group_labels(groups: list[list[Run]]) -> list[str]:
-    """``algo, case N`` of each group, with the settings that tell it from the other groups of the same
-    algo and case (``limit_handling governor, horizon 10``), and the seed count."""
+    """``algo, case N`` (``algo, the approach region``) of each group, with the settings that tell it from the
+    other groups of the same algo and case (``limit_handling governor, horizon 10``), and the seed count."""
     labels = []
     for group in groups:
         head = group[0]
         alike = [run_settings(g[0].config) for g in groups if (g[0].algo, g[0].case) == (head.algo, head.case)]
         mine = run_settings(head.config)
-        parts = [f"{head.algo}, case {head.case}"]
-        parts += [f"{key} {_shown(mine[key])}" for key in differing_settings(alike) if key in mine]
+        parts = [f"{head.algo}, {head.starts}"]
+        parts += [f"{key} {_shown(mine[key])}" for key in differing_settings(alike) if key in mine and key != "starts"]
         seeds = len(group)
         labels.append(f"{', '.join(parts)} ({seeds} seed{'s' if seeds > 1 else ''})")
     return labels
