@@ -50,6 +50,7 @@ class Entry:
     run_dir: Path
     cmd: list[str] = field(default_factory=list)
     variant: str = ""
+    starts: str = "case"  # where its episodes start: its case, or poses drawn from the approach region
 
     def command(self, resume: bool = False) -> list[str]:
         return list(self.cmd)
@@ -64,7 +65,7 @@ def entries(sweep, runs_dir: str | Path) -> list[Entry]:
     """The report entries of a sweep's runs below ``runs_dir``."""
     runs_dir = Path(runs_dir)
     return [Entry(r.label, r.algo, r.case, r.seed, r.episodes, r.backend, runs_dir / r.run_dir,
-                  r.command(runs_dir), r.variant) for r in sweep.runs]
+                  r.command(runs_dir), r.variant, r.config().starts) for r in sweep.runs]
 
 
 METRICS_COLUMNS = ("episode", "steps", "return", "success", "wall_time")  # what the page reads of metrics.csv
@@ -447,7 +448,8 @@ def _page(jobs: list[Entry], out: Path, title: str, per_case: bool, notes: str |
                 if job.variant in CLAIM_VARIANTS:
                     by_algo.setdefault((job.algo, job.case, job.episodes), []).append(summary)
                 complete &= summary.final is not None
-        name = f"case {case}" if case is not None else f"case {chosen[0].case}, {chosen[0].algo}"
+        where = "the approach region" if all(j.starts == "approach" for j in chosen) else f"case {chosen[0].case}"
+        name = where if case is not None else f"{where}, {chosen[0].algo}"
         episodes = sorted({j.episodes for j in chosen})
         lines += table(groups, f"{name} ({'/'.join(map(str, episodes))} episodes, backend {chosen[0].backend})")
         if any(groups.values()):
