@@ -180,6 +180,8 @@ class Model:
         if self._unrecorded is not None:
             raise UserError(f"{path}: cannot save: the env's {self._unrecorded} is not in a run's config.json, "
                             "so berth eval would test another env; build the env without it")
+        if self.edited is not None:  # saved, its checkpoint would carry the edited settings and train on
+            raise UserError(f"{path}: cannot save: {self.edited}")
         _check_save_target(path)
         try:
             with new_folder(path if path.suffix != ".zip" else path.parent), \

@@ -3,8 +3,9 @@ of a sweep that has no test yet, ``berth eval RUN --starts 200`` into
 ``docs/results/harbour/tests/<variant>-seed<N>.json`` (a sweep without variants: ``<algo>-seed<N>``).
 With ``--current``, the current stage's test instead (harbour-current.toml): ``berth robustness RUN
 --starts 100 --speeds 10 --directions 8 --wind 1.0 --moor`` into ``docs/results/harbour/current/<name>/``.
-Resumable: a test already written is kept, and each is written whole. A held-out test already there of
-another learner or harbour (two sweeps' variants of one name) is refused in one line, not taken for written.
+Resumable: a test already written is kept, and each is written whole. A held-out test (``berth eval
+--starts``) already there of another learner or harbour (two sweeps' variants of one name) is refused in one
+line, not taken for written; the current stage's tests are named by that stage's own variants.
 
     python scripts/harbour_pose_tests.py examples/sweeps/harbour-levers.toml runs/harbour-levers
     python scripts/harbour_pose_tests.py examples/sweeps/harbour-current.toml runs/harbour-current --current

@@ -352,19 +352,21 @@ def test_eval_of_a_run_from_the_region_files_its_drawn_starts_as_start_poses(app
     assert (tmp_path / "p" / "time_histories_start.png").is_file()
 
 
-def test_robustness_of_a_run_from_the_region_starts_each_case_cell_at_its_case(approach_run: Path) -> None:
-    """berth robustness --cases builds its env with the cell's case: that case, not a pose drawn from the region
-    (every case cell of such a run started from one drawn pose)."""
-    from rlfd.envs.factory import make_env
+def test_robustness_of_a_run_from_the_region_starts_each_case_cell_at_its_case(approach_run: Path,
+                                                                               capsys: pytest.CaptureFixture) -> None:
+    """berth robustness --cases 2 tests from case 2, as berth eval --case 2 does (its cells of every case began at
+    one pose drawn from the region); without a case the env keeps the run's starts (its training tests)."""
     from rlfd.config import load_run_config
+    from rlfd.envs.factory import make_env
+    from rlfd.evaluation.robustness import evaluate_cells
 
-    cfg = load_run_config(approach_run)
-    assert make_env(cfg).starts == "approach"  # its training tests' starts, unchanged
-    for case in (1, 2, 3):
-        env = make_env(cfg, case)
-        env.reset(seed=1)
-        assert env.starts == "case" and np.allclose(env.state[3:], paper_harbor().start_state(case)[3:])
-        env.close()
+    assert make_env(load_run_config(approach_run)).starts == "approach"
+    assert main(["eval", str(approach_run), "--case", "2", "--quiet"]) == 0
+    from_case_2 = json.loads(capsys.readouterr().out)["final_position_error_m"]
+    cells = {case: evaluate_cells([approach_run], cases=(case,), speeds_percent=(0.0,), directions=1, progress=False)[0]
+             for case in (2, 3)}
+    assert cells[2].final_position_error == pytest.approx(from_case_2)
+    assert cells[3].final_position_error != pytest.approx(from_case_2)
 
 
 def test_robustness_own_case_of_a_run_from_the_region_is_one_line(approach_run: Path, tmp_path: Path,

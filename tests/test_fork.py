@@ -391,7 +391,7 @@ def test_a_phase_flag_is_checked_beside_the_sources_other_phase_settings(plain: 
     assert (config["dagger_after"], config["dagger_episodes"], config["dagger_steps"], config["episodes"]) == (3, 2, 5, 7)
     status = main([*FLAGS, "--episodes", "8", "--dagger-after", "3", "--fork-from", str(source),
                    "--out", str(tmp_path / "fork8")])  # 5 episodes: the source's 2 do not divide them either
-    assert_one_line(status, capsys.readouterr().err, "--dagger-episodes: must divide the DAgger phase's 5 episodes",
+    assert_one_line(status, capsys.readouterr().err, "the source's dagger_episodes (2): must divide the DAgger phase's 5 episodes",
                     unchanged=not (tmp_path / "fork8").exists())
 
 
@@ -409,8 +409,34 @@ def test_a_config_edited_after_training_loads_to_predict_but_not_to_learn(plain:
     assert action.shape == (2,)
     with pytest.raises(UserError, match=r"differs from the settings of .* in gamma \(now 0.95, trained with 0.9\)"):
         model.learn(1)
-    assert digests(run) == before
+    with pytest.raises(UserError, match=r"cannot save: .*differs from the settings of"):  # a copy would train on
+        model.save(tmp_path / "saved")
+    assert digests(run) == before and not (tmp_path / "saved").exists()
     import shutil
 
     unedited = Path(shutil.copytree(plain, tmp_path / "unedited", ignore=shutil.ignore_patterns(".lock")))
     assert Model.load(unedited).learn(1).trainer.episode == 4  # the run as trained goes on
+
+
+def test_a_fault_of_the_sources_own_setting_is_named_as_the_sources_not_as_a_flag(plain: Path, tmp_path: Path,
+                                                                                   capsys) -> None:
+    """To 6 episodes with --dagger-after 3, the source's 2 DAgger episodes a round do not divide 3: the line says so of
+    the source's setting, which the command line did not give."""
+    from rlfd.runs.checkpoint import save_checkpoint
+
+    source = _copy(plain, tmp_path)
+    phase = {"dagger_episodes": 2}
+    (source / "config.json").write_text(json.dumps({**json.loads((source / "config.json").read_text()), **phase}))
+    ckpt = load_checkpoint(source / LAST)
+    save_checkpoint(source / LAST, {**ckpt, "config": {**ckpt["config"], **phase}})
+    status = main([*FLAGS, "--episodes", "6", "--dagger-after", "3", "--fork-from", str(source), "--out", str(tmp_path / "f")])
+    line = assert_one_line(status, capsys.readouterr().err, "the source's dagger_episodes (2): must divide the DAgger "
+                           "phase's 3 episodes", unchanged=not (tmp_path / "f").exists())
+    assert "--dagger-episodes" not in line
+
+
+def test_a_resume_of_nothing_says_so_without_asking_for_a_case(tmp_path: Path, capsys) -> None:
+    at = FLAGS.index("--case")
+    flags = FLAGS[:at] + FLAGS[at + 2:]
+    status = main([*flags, "--episodes", "2", "--resume", "--out", str(tmp_path / "none")])
+    assert_one_line(status, capsys.readouterr().err, "nothing to resume", unchanged=not (tmp_path / "none").exists())

@@ -437,11 +437,11 @@ def test_variant_trains_only_the_named_variants_runs(tmp_path: Path, capsys) -> 
 
 
 def test_a_report_of_runs_from_the_approach_region_heads_them_so_not_case_1(tmp_path: Path) -> None:
-    from rlfd.sweep.sweep_report import entries
-
     file = tmp_path / "s.toml"
     file.write_text('algos = ["td3"]\ncases = [1]\nseeds = [0]\nepisodes = 2\nbackend = "twin"\n'
-                    '[settings]\nstarts = "approach"\n')
-    assert [e.starts for e in entries(load_sweep(file), tmp_path)] == ["approach"]
-    page = ROOT / "docs" / "results" / "harbour-tuning.md"
-    assert "### the approach region, sgac (1000 episodes" in page.read_text()
+                    '[settings]\nstarts = "approach"\nwarmup_steps = 50\nbatch_size = 16\n')
+    runs, page = tmp_path / "runs", tmp_path / "page.md"
+    assert main(["sweep", str(file), "--out", str(runs), "--quiet"]) == 0
+    assert main(["sweep", str(file), "--report", str(runs), "--out", str(page)]) == 0
+    text = page.read_text()
+    assert "### the approach region, td3 (2 episodes, backend twin)" in text and "case 1" not in text.split("## How")[0]

@@ -3,8 +3,13 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from fmu.parsing import FLAG_TYPES, int_flag
+
+if TYPE_CHECKING:
+    from rlfd.config import TrainConfig
 
 
 def register(subparsers) -> None:
@@ -55,12 +60,13 @@ def register(subparsers) -> None:
     p.set_defaults(handler=run)
 
 
-def config_from_args(args, unset: dict | None = None):
-    """The command line's config; ``unset`` (a resume's or a fork's run settings) gives the settings the command
-    line leaves out, so that a setting is checked beside the run's own, not beside a default the run never had."""
+def config_from_args(args: argparse.Namespace, unset: dict[str, Any] | None = None, whose: str = "the run's") -> TrainConfig:
+    """The command line's config; ``unset`` (a resume's or a fork's run settings, ``whose``) gives the settings the
+    command line leaves out, so that a setting is checked beside the run's own, not beside a default the run never
+    had (a fault of one of those is named as ``whose``, not as a flag the command line did not give)."""
     from pathlib import Path
 
-    from rlfd.config import make_config, override_fields
+    from rlfd.config import ConfigError, make_config, override_fields
 
     harbor = None
     if args.harbor:  # a file by its absolute path, so that runs stay evaluable from anywhere; a shipped harbour by name
@@ -70,7 +76,7 @@ def config_from_args(args, unset: dict | None = None):
         harbor = str(found.resolve()) if Path(args.harbor).exists() else args.harbor
     case = args.case
     if case is None:  # a resume's or fork's own; a run from the approach region records the first case
-        if unset is None and (args.starts or named_starts(args)) != "approach":
+        if unset is None and not args.resume and (args.starts or _named_starts(args)) != "approach":
             from fmu.errors import UserError
 
             raise UserError("give the start case, --case N (paper: 1, 2, 3), or train from the approach region "
@@ -83,11 +89,18 @@ def config_from_args(args, unset: dict | None = None):
 
         values["disturbance"] = disturbance_text(args.disturbance)
     values.update({f.name: getattr(args, f.name) for f in override_fields() if getattr(args, f.name) is not None})
-    values = {**{k: v for k, v in (unset or {}).items() if k != "case"}, **values}
-    return make_config(args.algo, preset=args.preset, **values)
+    kept = {k: v for k, v in (unset or {}).items() if k != "case"}
+    try:
+        return make_config(args.algo, preset=args.preset, **{**kept, **values})
+    except ConfigError as exc:
+        if exc.field in kept:
+            from fmu.errors import UserError
+
+            raise UserError(f"{whose} {exc.field} ({kept[exc.field]}): {exc.reason}") from None
+        raise
 
 
-def named_starts(args) -> str | None:
+def _named_starts(args: argparse.Namespace) -> str | None:
     """The starts of ``args.preset``, if it names them."""
     from rlfd.config import preset_settings
 
@@ -110,7 +123,8 @@ def run_config(args):
         from rlfd.config import preset_settings
 
         named = preset_settings(args.algo, args.preset) if args.preset else {}  # a preset must agree too
-        cfg = config_from_args(args, _run_settings(source or run_dir, args, named))
+        cfg = config_from_args(args, _run_settings(source or run_dir, args, named),
+                               "the source's" if source is not None else "the run's")
         # unspecified overrides keep the run's own values (the source's for a fork)
         given = {k: v for k, v in cfg.to_dict().items() if getattr(args, k, None) is not None or k in named}
         return resume_config(source or run_dir, args.episodes, given)
@@ -122,7 +136,7 @@ def run_config(args):
         raise
 
 
-def _run_settings(run_dir, args, named: dict) -> dict:
+def _run_settings(run_dir: Path, args: argparse.Namespace, named: dict[str, Any]) -> dict[str, Any]:
     """The flag settings of ``run_dir``'s config.json that neither the command line nor its preset gives, for
     learner ``args.algo``; none when the file cannot be read or is another learner's (resume_config and the
     run's checks then say why)."""

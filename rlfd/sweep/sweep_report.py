@@ -65,7 +65,7 @@ def entries(sweep, runs_dir: str | Path) -> list[Entry]:
     """The report entries of a sweep's runs below ``runs_dir``."""
     runs_dir = Path(runs_dir)
     return [Entry(r.label, r.algo, r.case, r.seed, r.episodes, r.backend, runs_dir / r.run_dir,
-                  r.command(runs_dir), r.variant, r.config().starts) for r in sweep.runs]
+                  r.command(runs_dir), r.variant, r.settings.get("starts", "case")) for r in sweep.runs]
 
 
 METRICS_COLUMNS = ("episode", "steps", "return", "success", "wall_time")  # what the page reads of metrics.csv
