@@ -78,6 +78,29 @@ def test_the_harbour_table_is_its_shipped_tests() -> None:
     assert f"succeeds from {round(specialist['success_rate'] * 200)} of the 200 poses" in text
 
 
+def test_the_width_rules_results_are_their_shipped_tests() -> None:
+    """docs/harbour-wide.md's results of the width rule and the width-dagger rule, as the shipped tests give them."""
+    import json
+
+    text = " ".join((DOCS / "harbour-wide.md").read_text().split())
+    folder = ROOT / "docs" / "results" / "harbour" / "tests"
+
+    def wins(variant: str, seeds: tuple[int, ...]) -> list[int]:
+        tests = [json.loads((folder / f"{variant}-seed{s}.json").read_text()) for s in seeds]
+        return [round(t["success_rate"] * t["poses"]) for t in tests]
+
+    def listed(values: list) -> str:
+        return ", ".join(map(str, values[:-1])) + f" and {values[-1]}"
+
+    wide, base = wins("nmpc-cap10-actor256x2", (10, 11, 12, 13)), wins("nmpc-cap10", (10, 11, 12, 13))
+    assert f"succeeds from {listed(wide)} of the 200 held-out poses, against nmpc-cap10's {listed(base)}: " \
+           f"{sum(200 - w for w in wide)} failures pooled against {sum(200 - w for w in base)}" in text
+    dagger, plain = wins("nmpc-cap10-actor256x2-dagger", (11, 12, 13)), wide[1:]
+    assert f"succeed from {listed(dagger)} of the 200 poses (seeds 11-13), against the plain 2 x 256 runs' " \
+           f"{listed(plain)} after 1000 SGAC episodes: {sum(200 - w for w in dagger)} failures pooled against " \
+           f"{sum(200 - w for w in plain)}" in text
+
+
 def test_the_dagger_result_is_its_shipped_protocol_tests() -> None:
     """docs/harbour-wide.md's DAgger result: the protocol's final held-out tests (docs/results/harbour/dagger/)
     and the same runs' 1000-episode tests, as the page quotes them."""
