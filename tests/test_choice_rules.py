@@ -223,3 +223,16 @@ def test_each_stage_has_a_variant_for_each_report_variant_with_its_extra_setting
         extra = name.removeprefix(rules.REPORT_PREFIX + rules.BASE)
         added = {k: v for k, v in run.settings.items() if plain.get(k) != v}
         assert stage[base + extra].settings == {**stage[base].settings, **added}
+
+
+def test_the_ensembles_runs_are_the_width_sweeps_variant_on_new_seeds():
+    """harbour-ensemble.toml trains harbour-width.toml's 2 x 256 runs, setting for setting, on the seeds 14-17 that
+    no rule or probe has seen."""
+    from rlfd.sweep.sweep import load_sweep
+
+    wide = next(r for r in load_sweep(ROOT / "examples/sweeps/harbour-width.toml").runs if r.variant == rules.WIDE)
+    runs = load_sweep(ROOT / "examples/sweeps/harbour-ensemble.toml").runs
+    assert sorted(r.seed for r in runs) == [14, 15, 16, 17]
+    for run in runs:
+        assert (run.variant, run.settings, run.algo, run.case, run.harbor, run.episodes, run.backend) == (
+            wide.variant, wide.settings, wide.algo, wide.case, wide.harbor, wide.episodes, wide.backend)
