@@ -49,13 +49,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--current", action="store_true", help="the current stage's test (berth robustness)")
     args = parser.parse_args(argv)
     try:
-        sweep = load_sweep(args.sweep)
-        for run in sweep.runs:
-            target = (CURRENT / test_name(run)) if args.current else TESTS / f"{test_name(run)}.json"
+        targets = [(run, (CURRENT / test_name(run)) if args.current else TESTS / f"{test_name(run)}.json")
+                   for run in load_sweep(args.sweep).runs]
+        for run, target in targets:  # every clash refused before the first test runs
             if not args.current and target.exists():
                 check_same_run(target, run)
-        for run in sweep.runs:
-            target = (CURRENT / test_name(run)) if args.current else TESTS / f"{test_name(run)}.json"
+        for run, target in targets:
             if target.exists() or not finished(args.runs / run.run_dir, run.episodes):
                 continue
             if not (robustness_test if args.current else eval_test)(str(args.runs / run.run_dir), target):

@@ -178,7 +178,8 @@ def summary(found: list[tuple[str, str | None, dict]]) -> str:
     return "\n".join(lines)
 
 
-def table(found: list[tuple[str, str | None, dict]]) -> str:
+def table(found: list[tuple[str, str | None, dict]], by_controller: str) -> str:
+    """The page's tables: ``by_controller`` (:func:`summary`), then every held-out test of ``found``."""
     names = labels()
     timings = json.loads(COMPUTE.read_text())["us_per_step"] if COMPUTE.is_file() else {}
     lines = ["| controller | episodes | training wall time (min) | success | 95 % interval | berthed "
@@ -186,7 +187,7 @@ def table(found: list[tuple[str, str | None, dict]]) -> str:
              "|---|---|---|---|---|---|---|---|---|---|"]
     for kind, seed, d in found:
         lines.append(row(names[kind] + (f", seed {seed}" if seed else ""), d, timings))
-    return (f"By controller (each seed's 200 poses pooled):\n\n{summary(found)}\n\n"
+    return (f"By controller (each seed's 200 poses pooled):\n\n{by_controller}\n\n"
             f"Every held-out test:\n\n" + "\n".join(lines))
 
 
@@ -201,9 +202,10 @@ def main() -> int:
     found = tests()  # every test read (and checked) once
     if "--time" in sys.argv[1:]:
         measure(found)
-    tables = table(found)
+    by_controller = summary(found)  # on both pages, its seed bootstraps drawn once
+    tables = table(found, by_controller)
     pages = {PAGE: between(PAGE.read_text(), BEGIN, END, tables),
-             NOTES: between(NOTES.read_text(), SUMMARY_BEGIN, SUMMARY_END, summary(found))}
+             NOTES: between(NOTES.read_text(), SUMMARY_BEGIN, SUMMARY_END, by_controller)}
     if "--check" in sys.argv[1:]:  # exit 1 if a page's table is not what the shipped tests give
         return 0 if all(new == path.read_text() for path, new in pages.items()) else 1
     for path, new in pages.items():

@@ -76,7 +76,7 @@ def config_from_args(args: argparse.Namespace, unset: dict[str, Any] | None = No
         harbor = str(found.resolve()) if Path(args.harbor).exists() else args.harbor
     case = args.case
     if case is None:  # a resume's or fork's own; a run from the approach region records the first case
-        if unset is None and not args.resume and (args.starts or _named_starts(args)) != "approach":
+        if unset is None and not args.resume and (args.starts or _preset_values(args).get("starts")) != "approach":
             from fmu.errors import UserError
 
             raise UserError("give the start case, --case N (paper: 1, 2, 3), or train from the approach region "
@@ -100,11 +100,11 @@ def config_from_args(args: argparse.Namespace, unset: dict[str, Any] | None = No
         raise
 
 
-def _named_starts(args: argparse.Namespace) -> str | None:
-    """The starts of ``args.preset``, if it names them."""
+def _preset_values(args: argparse.Namespace) -> dict[str, Any]:
+    """The settings ``args.preset`` names, none without a preset."""
     from rlfd.config import preset_settings
 
-    return preset_settings(args.algo, args.preset).get("starts") if args.preset else None
+    return preset_settings(args.algo, args.preset) if args.preset else {}
 
 
 def run_config(args):
@@ -120,9 +120,7 @@ def run_config(args):
     try:
         if source is None and not (args.resume and (run_dir / "config.json").is_file()):
             return config_from_args(args)
-        from rlfd.config import preset_settings
-
-        named = preset_settings(args.algo, args.preset) if args.preset else {}  # a preset must agree too
+        named = _preset_values(args)  # a preset must agree too
         cfg = config_from_args(args, _run_settings(source or run_dir, args, named),
                                "the source's" if source is not None else "the run's")
         # unspecified overrides keep the run's own values (the source's for a fork)

@@ -38,6 +38,14 @@ def make_env(cfg: TrainConfig, case: int | None = None, disturbance: str | None 
                        governor_estimate=estimate, starts=cfg.starts if case is None else "case")
 
 
+def trained_from(cfg: TrainConfig) -> dict[str, object]:
+    """Where a run's training episodes started, for its provenance records: its ``case``, or, for a run trained
+    from the approach region, no case (its config's case is only where its tests start) and ``starts``."""
+    if cfg.starts == "case":
+        return {"case": cfg.case}
+    return {"case": None, "starts": cfg.starts}
+
+
 def governor_estimate_of(cfg: TrainConfig, governor_estimate: bool | None, run: str = "") -> bool:
     """The run's own governor estimate setting, or ``governor_estimate`` when given: a one-line error
     (naming ``run``, if given) when it asks for the estimate of a run trained without the governor."""

@@ -22,7 +22,7 @@ from fmu.files import TEMP_SUFFIX, atomic_outputs, check_no_link_inside, new_fol
 from fmu.trajectory import check_trajectory_path, write_trajectory
 from rlfd.config import MAX_TEST_EPISODES, TrainConfig, load_run_config
 from rlfd.envs.episode import Episode, run_episode
-from rlfd.envs.factory import make_env
+from rlfd.envs.factory import make_env, trained_from
 
 RESULT_FORMAT_VERSION = 2  # 2: the unit-suffixed names beside the old ones (docs/conventions.md §6)
 UNIT_NAMES = {  # eval JSON name with its unit -> (the old name it repeats, factor from the old name's unit)
@@ -187,8 +187,7 @@ def evaluate_run(run_dir: str | Path, case: int | None = None, episodes: int = 1
         check_trajectory_path(_trajectory_file(traj_out, start_case, i), inputs, field="traj_out")
     torch.set_num_threads(1)
     results = []
-    controller = {"algo": cfg.algo, "case": cfg.case if cfg.starts == "case" else None,  # trained from one case
-                  **({"starts": cfg.starts} if cfg.starts != "case" else {}), "seed": cfg.seed, "episodes": trained_episodes,
+    controller = {"algo": cfg.algo, **trained_from(cfg), "seed": cfg.seed, "episodes": trained_episodes,
                   "limit_handling": cfg.limit_handling, "run_dir": str(run_dir.resolve()), "backend": cfg.backend}
     # every episode's trajectory and sidecar are one group: an interrupted or failed eval leaves
     # --traj-out as it was, never a mix of new and older episodes (docs/reliability.md)

@@ -140,6 +140,7 @@ def load_run(run_dir: str | os.PathLike) -> RunPolicy:
     from rlfd.runs.checkpoint import final_actor_state
     from fmu.task import task_from_harbor
     from rlfd.config import load_run_config
+    from rlfd.envs.factory import trained_from
 
     run_dir = Path(run_dir)
     cfg = load_run_config(run_dir)
@@ -150,8 +151,7 @@ def load_run(run_dir: str | os.PathLike) -> RunPolicy:
     governor = cfg.governor_margin * task.limits.yaw_rate if cfg.limit_handling == "governor" else None
     provenance = {
         "algorithm": cfg.algo,
-        "case": cfg.case if cfg.starts == "case" else None,  # a run from the approach region has no case of its own
-        **({"starts": "approach"} if cfg.starts == "approach" else {}),
+        **trained_from(cfg),  # a run from the approach region has no case of its own
         "seed": cfg.seed,
         "episodes": episodes,
         "backend": cfg.backend,
